@@ -1,0 +1,10 @@
+//! cuetrack: finds and tracks people in 3D from several calibrated, overlapping cameras.
+//!
+//! The crate follows the pipeline: [`geometry`] (cameras, the person box) and [`rig`]
+//! (a calibrated camera set) are the foundation; [`synth`] renders a multi-camera world
+//! with known ground truth; [`eval`] scores tracks against it with CLEAR-MOT and IDF1.
+
+pub mod eval;
+pub mod geometry;
+pub mod rig;
+pub mod synth;

@@ -1,0 +1,145 @@
+//! Importer for Qualisys calibration exports (`Calib.qca.txt`, XML).
+//!
+//! Conventions, worked out from the file and checked against the Pose2Sim demo videos (see
+//! the README and `tests/real_data.rs`):
+//! - `transform`: `x y z` is the camera centre in the world, millimetres; the matrix
+//!   `[r11 r12 r13; r21 r22 r23; r31 r32 r33]` (row-major) rotates world to a camera frame
+//!   whose y and z axes point opposite to OpenCV's, so `R_opencv = diag(1, -1, -1) * M`.
+//! - `intrinsic`: focal length and principal point in sensor sub-pixel units; the scale to
+//!   pixels is `(sensorMaxU - sensorMinU) / (fov_video_max.right - fov_video_max.left)`
+//!   (64 for these cameras). Distortion `radialDistortion1..3`, `tangentalDistortion1..2` is
+//!   OpenCV's `k1, k2, k3, p1, p2`.
+//! - `fov_video` gives the image rectangle (inclusive pixel bounds), whose top-left corner
+//!   is pixel (0, 0) of the exported video.
+//! - The tracking area is not in the file: the importer uses the square spanned by the
+//!   cameras' floor footprint centres, which the user can edit.
+
+use std::path::Path;
+
+use glam::{DMat3, DVec2, DVec3};
+
+use super::file::check_rotation;
+use super::{Rig, RigError, TrackingArea};
+use crate::geometry::{Camera, Distortion, Intrinsics};
+
+const MILLIMETRES_PER_METRE: f64 = 1000.0;
+
+pub fn import(path: &Path) -> Result<Rig, RigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read { path: path.to_owned(), source })?;
+    parse(&text, path)
+}
+
+fn error(path: &Path, message: String) -> RigError {
+    RigError::Import { path: path.to_owned(), message }
+}
+
+pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| error(path, format!("not valid XML: {e}")))?;
+    let mut cameras = Vec::new();
+    for node in doc.descendants().filter(|n| n.has_tag_name("camera")) {
+        let line = doc.text_pos_at(node.range().start).row;
+        let name = node.attribute("serial").unwrap_or("").to_owned();
+        let at = |what: &str| format!("line {line}, camera \"{name}\": {what}");
+        if node.attribute("active") == Some("0") {
+            continue;
+        }
+        if name.is_empty() {
+            return Err(error(path, at("no serial attribute to name the camera")));
+        }
+        if let Some(rotation) = node.attribute("viewrotation")
+            && rotation != "0"
+        {
+            return Err(error(path, at(&format!("viewrotation=\"{rotation}\" (rotated video) is not supported"))));
+        }
+        let child = |tag: &str| {
+            node.children().find(|n| n.has_tag_name(tag)).ok_or_else(|| error(path, at(&format!("no <{tag}> element"))))
+        };
+        let number = |element: roxmltree::Node, key: &str| -> Result<f64, RigError> {
+            let raw = element.attribute(key).ok_or_else(|| error(path, at(&format!("<{}> has no {key}", element.tag_name().name()))))?;
+            raw.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| error(path, at(&format!("{key}=\"{raw}\" is not a finite number"))))
+        };
+        let transform = child("transform")?;
+        let intrinsic = child("intrinsic")?;
+        let fov = child("fov_video")?;
+        let fov_max = node.children().find(|n| n.has_tag_name("fov_video_max")).unwrap_or(fov);
+
+        let mut m = [[0.0; 3]; 3];
+        for (i, row) in m.iter_mut().enumerate() {
+            for (j, value) in row.iter_mut().enumerate() {
+                *value = number(transform, &format!("r{}{}", i + 1, j + 1))?;
+            }
+        }
+        let qualisys = DMat3::from_cols_array_2d(&m).transpose();
+        let rotation = DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0)) * qualisys;
+        check_rotation(rotation).map_err(|msg| error(path, at(&format!("transform {msg}"))))?;
+        let centre_m = DVec3::new(number(transform, "x")?, number(transform, "y")?, number(transform, "z")?)
+            / MILLIMETRES_PER_METRE;
+
+        let (left, right) = (number(fov, "left")?, number(fov, "right")?);
+        let (top, bottom) = (number(fov, "top")?, number(fov, "bottom")?);
+        let (max_left, max_right) = (number(fov_max, "left")?, number(fov_max, "right")?);
+        let width = right - left + 1.0;
+        let height = bottom - top + 1.0;
+        if !(width >= 1.0 && height >= 1.0 && width <= 65536.0 && height <= 65536.0 && max_right > max_left) {
+            return Err(error(path, at(&format!("fov_video gives an image of {width}x{height} pixels"))));
+        }
+        let sensor_span = number(intrinsic, "sensorMaxU")? - number(intrinsic, "sensorMinU").unwrap_or(0.0);
+        let scale = sensor_span / (max_right - max_left);
+        if !(scale > 0.0) {
+            return Err(error(path, at("sensorMaxU/sensorMinU give no positive scale to pixels")));
+        }
+        let fx = number(intrinsic, "focalLengthU")? / scale;
+        let fy = number(intrinsic, "focalLengthV")? / scale;
+        if !(fx > 0.0 && fy > 0.0) {
+            return Err(error(path, at(&format!("focal lengths must be positive, got {fx} and {fy} px"))));
+        }
+        let intrinsics = Intrinsics {
+            fx_px: fx,
+            fy_px: fy,
+            cx_px: number(intrinsic, "centerPointU")? / scale - left,
+            cy_px: number(intrinsic, "centerPointV")? / scale - top,
+            skew_px: intrinsic.attribute("skew").map(|_| number(intrinsic, "skew")).transpose()?.unwrap_or(0.0) / scale,
+        };
+        let distortion = Distortion {
+            k1: number(intrinsic, "radialDistortion1")?,
+            k2: number(intrinsic, "radialDistortion2")?,
+            k3: number(intrinsic, "radialDistortion3")?,
+            p1: number(intrinsic, "tangentalDistortion1")?,
+            p2: number(intrinsic, "tangentalDistortion2")?,
+        };
+        if cameras.iter().any(|c: &Camera| c.name() == name) {
+            return Err(error(path, at("the serial is used by an earlier camera too")));
+        }
+        cameras.push(Camera::new(
+            name,
+            width as u32,
+            height as u32,
+            intrinsics,
+            distortion,
+            rotation,
+            -(rotation * centre_m),
+        ));
+    }
+    if cameras.is_empty() {
+        return Err(RigError::NoCameras { path: path.to_owned() });
+    }
+    let looks: Vec<DVec2> = cameras.iter().filter_map(|c| c.floor_point_of_view()).map(|p| p.truncate()).collect();
+    let area = if looks.len() >= 2 {
+        let mut min = DVec2::splat(f64::INFINITY);
+        let mut max = DVec2::splat(f64::NEG_INFINITY);
+        for p in &looks {
+            min = min.min(*p);
+            max = max.max(*p);
+        }
+        let centre = (min + max) / 2.0;
+        let half = ((max - min).max_element() / 2.0).max(0.5);
+        TrackingArea::rectangle(centre - DVec2::splat(half), centre + DVec2::splat(half))
+    } else {
+        TrackingArea::rectangle(DVec2::splat(-1.0), DVec2::splat(1.0))
+    };
+    Ok(Rig::new(cameras, area))
+}
