@@ -1,1 +1,268 @@
-fn main() {}
+//! The `cuetrack` command line.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use glam::DVec3;
+
+use cuetrack::eval::{self, TrackTable};
+use cuetrack::rig::{self, Rig};
+use cuetrack::synth;
+
+#[derive(Parser)]
+#[command(name = "cuetrack", version, about = "Multi-camera 3D people tracking: rigs, a synthetic world with ground truth, and evaluation")]
+#[command(long_about = "cuetrack finds and tracks people in 3D from several calibrated, overlapping cameras.\n\n\
+Quick start:\n  cuetrack synth --scenario four-people --seed 3 --frames 120 --out target/s\n  \
+cuetrack eval --gt target/s/gt.csv --tracks target/s/gt.csv\n\n\
+Set RUST_LOG=debug for more detail.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Import, inspect and check camera rigs.
+    #[command(subcommand)]
+    Rig(RigCommand),
+    /// Render a synthetic multi-camera scene with ground truth.
+    Synth(SynthArgs),
+    /// Score tracks against ground truth (CLEAR-MOT, IDF1).
+    Eval(EvalArgs),
+}
+
+#[derive(Subcommand)]
+enum RigCommand {
+    /// Convert another calibration format into a cuetrack rig file.
+    Import {
+        #[arg(long, value_enum)]
+        format: ImportFormat,
+        /// WILDTRACK: the calibrations folder; Qualisys: the Calib.qca.txt file.
+        #[arg(long)]
+        from: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// WILDTRACK only: which intrinsics to use.
+        #[arg(long, value_enum, default_value = "zero")]
+        intrinsics: WildtrackIntrinsics,
+    },
+    /// Print one line per camera: resolution, focal length, position, where it looks.
+    Show { rig: PathBuf },
+    /// Project world points (CSV x,y,z in metres) into every camera; CSV to stdout.
+    Project {
+        #[arg(long)]
+        rig: PathBuf,
+        #[arg(long)]
+        points: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ImportFormat {
+    Wildtrack,
+    Qualisys,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WildtrackIntrinsics {
+    /// intrinsic_zero: undistorted images (the annotations belong to these).
+    Zero,
+    /// intrinsic_original: the raw lens with distortion.
+    Original,
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    /// A built-in scenario name (see --list) or a scenario TOML file.
+    #[arg(long, required_unless_present = "list")]
+    scenario: Option<String>,
+    #[arg(long, default_value_t = synth::DEFAULT_SEED)]
+    seed: u64,
+    /// Frames to render (default: the scenario's).
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Output folder.
+    #[arg(long, required_unless_present = "list")]
+    out: Option<PathBuf>,
+    /// List the built-in scenarios and exit.
+    #[arg(long)]
+    list: bool,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Ground truth, CSV frame,id,x,y,z.
+    #[arg(long)]
+    gt: PathBuf,
+    /// Tracker output, CSV frame,id,x,y,z.
+    #[arg(long)]
+    tracks: PathBuf,
+    /// Largest ground-plane distance for a match, metres.
+    #[arg(long, default_value_t = eval::DEFAULT_THRESHOLD_M)]
+    threshold_m: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Rig(RigCommand::Import { format, from, out, intrinsics }) => {
+            let rig = match format {
+                ImportFormat::Wildtrack => {
+                    let which = match intrinsics {
+                        WildtrackIntrinsics::Zero => rig::wildtrack::Intrinsic::Zero,
+                        WildtrackIntrinsics::Original => rig::wildtrack::Intrinsic::Original,
+                    };
+                    rig::wildtrack::import(&from, which)?
+                }
+                ImportFormat::Qualisys => rig::qualisys::import(&from)?,
+            };
+            rig.save(&out)?;
+            tracing::info!("wrote {} cameras to {}", rig.cameras().len(), out.display());
+            Ok(())
+        }
+        Command::Rig(RigCommand::Show { rig }) => {
+            let rig = Rig::load(&rig)?;
+            print!("{}", show_rig(&rig));
+            Ok(())
+        }
+        Command::Rig(RigCommand::Project { rig, points }) => {
+            let rig = Rig::load(&rig)?;
+            let points = read_points(&points)?;
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            writeln!(out, "point,camera,u,v,visible")?;
+            for (i, p) in points.iter().enumerate() {
+                for camera in rig.cameras() {
+                    let proj = camera.projection(*p);
+                    if proj.in_front {
+                        writeln!(out, "{i},{},{:.3},{:.3},{}", camera.name(), proj.pixel.x, proj.pixel.y, u8::from(proj.visible))?;
+                    } else {
+                        writeln!(out, "{i},{},,,0", camera.name())?;
+                    }
+                }
+            }
+            out.flush()?;
+            Ok(())
+        }
+        Command::Synth(args) => synth_command(args),
+        Command::Eval(args) => {
+            let gt = TrackTable::read(&args.gt)?;
+            let tracks = TrackTable::read(&args.tracks)?;
+            let metrics = eval::evaluate(&gt, &tracks, args.threshold_m)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&metrics)?);
+            } else {
+                print!("{}", metrics.to_table());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn synth_command(args: SynthArgs) -> Result<()> {
+    if args.list {
+        for (name, description) in synth::BUILTIN {
+            println!("{name:<16} {description}");
+        }
+        return Ok(());
+    }
+    let (Some(name), Some(out)) = (args.scenario, args.out) else {
+        bail!("--scenario and --out are required");
+    };
+    let scenario = synth::resolve_scenario(&name)?;
+    let frames = args.frames.unwrap_or(scenario.frames);
+    let bar = indicatif::ProgressBar::new(frames as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} frame sets, {eta} left")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let summary = synth::generate(&scenario, args.seed, frames, &out, &|_| bar.inc(1))
+        .with_context(|| format!("rendering scenario \"{}\" into {}", scenario.name, out.display()))?;
+    bar.finish_and_clear();
+    tracing::info!(
+        "{}: {} frames x {} cameras, {} people, {} ground-truth rows in {:.1} s -> {}",
+        scenario.name,
+        summary.frames,
+        summary.cameras,
+        summary.people,
+        summary.gt_rows,
+        summary.seconds,
+        out.display()
+    );
+    Ok(())
+}
+
+fn show_rig(rig: &Rig) -> String {
+    let mut s = format!(
+        "{:<12} {:>10} {:>15} {:>24} {:>18}\n",
+        "camera", "size px", "focal px", "centre m (x, y, z)", "looks at floor m"
+    );
+    for c in rig.cameras() {
+        let k = c.intrinsics();
+        let p = c.centre_m();
+        let looks = c.floor_point_of_view().map_or("(above horizon)".to_owned(), |q| format!("({:.2}, {:.2})", q.x, q.y));
+        s.push_str(&format!(
+            "{:<12} {:>10} {:>15} {:>24} {:>18}\n",
+            c.name(),
+            format!("{}x{}", c.width_px(), c.height_px()),
+            format!("{:.1}/{:.1}", k.fx_px, k.fy_px),
+            format!("({:.2}, {:.2}, {:.2})", p.x, p.y, p.z),
+            looks
+        ));
+    }
+    let (min, max) = rig.area().bounds_m();
+    s.push_str(&format!(
+        "tracking area: {} vertices, {:.1} m^2, bounds ({:.2}, {:.2}) to ({:.2}, {:.2})\n",
+        rig.area().vertices_m().len(),
+        rig.area().area_m2(),
+        min.x,
+        min.y,
+        max.x,
+        max.y
+    ));
+    s
+}
+
+/// Reads `x,y,z` rows (metres); a first row that is not numeric is taken as a header.
+fn read_points(path: &Path) -> Result<Vec<DVec3>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut points = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let trimmed = line.trim();
+        if trimmed.is_empty() || trimmed.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = trimmed.split(',').map(str::trim).collect();
+        let numbers: Vec<Option<f64>> = fields.iter().map(|f| f.parse::<f64>().ok().filter(|v| v.is_finite())).collect();
+        if points.is_empty() && line_no == 1 && numbers.iter().all(Option::is_none) {
+            continue; // header
+        }
+        if fields.len() != 3 {
+            bail!("{} line {line_no}: expected 3 fields x,y,z, found {}", path.display(), fields.len());
+        }
+        match (numbers[0], numbers[1], numbers[2]) {
+            (Some(x), Some(y), Some(z)) => points.push(DVec3::new(x, y, z)),
+            _ => bail!("{} line {line_no}: \"{trimmed}\" is not three finite numbers", path.display()),
+        }
+    }
+    if points.is_empty() {
+        bail!("{}: no points", path.display());
+    }
+    Ok(points)
+}

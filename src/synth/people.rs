@@ -1,0 +1,390 @@
+//! Who walks where: appearance and motion of the synthetic people.
+//!
+//! Each person walks between random waypoints at a preferred speed in the scenario's
+//! range, turns at a bounded rate, sometimes pauses, keeps a little distance from others,
+//! and (visitors, and residents when asked) enters and leaves through the area's edges.
+//! Companions walk beside a leader. Everything is drawn from one seeded RNG.
+
+use glam::DVec2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::scenario::People;
+use crate::rig::TrackingArea;
+
+/// Linear RGB clothing colours, a realistic everyday palette.
+const SHIRTS: [[f64; 3]; 12] = [
+    [0.06, 0.08, 0.20], // navy
+    [0.04, 0.04, 0.04], // black
+    [0.80, 0.80, 0.78], // white
+    [0.35, 0.35, 0.36], // grey
+    [0.55, 0.06, 0.05], // red
+    [0.06, 0.22, 0.10], // dark green
+    [0.55, 0.45, 0.30], // beige
+    [0.35, 0.50, 0.70], // light blue
+    [0.30, 0.05, 0.10], // maroon
+    [0.65, 0.48, 0.08], // mustard
+    [0.45, 0.20, 0.45], // purple
+    [0.75, 0.35, 0.15], // orange
+];
+const TROUSERS: [[f64; 3]; 6] = [
+    [0.10, 0.14, 0.28], // jeans
+    [0.03, 0.03, 0.03], // black
+    [0.45, 0.38, 0.24], // khaki
+    [0.22, 0.22, 0.23], // grey
+    [0.16, 0.10, 0.06], // brown
+    [0.30, 0.36, 0.50], // light jeans
+];
+const SKIN: [[f64; 3]; 5] = [[0.78, 0.58, 0.46], [0.65, 0.45, 0.32], [0.48, 0.32, 0.22], [0.30, 0.19, 0.12], [0.85, 0.68, 0.58]];
+const HAIR: [[f64; 3]; 5] = [[0.03, 0.02, 0.02], [0.15, 0.08, 0.04], [0.55, 0.42, 0.20], [0.45, 0.44, 0.42], [0.30, 0.12, 0.05]];
+
+/// How a person looks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Appearance {
+    pub height_m: f64,
+    /// Shoulder width relative to a nominal build.
+    pub build: f64,
+    pub shirt: [f64; 3],
+    pub trousers: [f64; 3],
+    pub skin: [f64; 3],
+    pub hair: [f64; 3],
+    pub shoes: [f64; 3],
+    /// Short sleeves show skin on the forearms.
+    pub short_sleeves: bool,
+}
+
+/// A person's state in one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub position_m: DVec2,
+    /// Walking direction, radians from +x.
+    pub heading_rad: f64,
+    /// Gait phase, radians; legs swing with its sine.
+    pub gait_phase: f64,
+    /// 0 standing still to 1 at full stride.
+    pub stride: f64,
+}
+
+#[derive(Clone, Debug)]
+struct Walker {
+    id: u64,
+    appearance: Appearance,
+    speed_m_s: f64,
+    position_m: DVec2,
+    heading_rad: f64,
+    gait_phase: f64,
+    stride: f64,
+    waypoints: Vec<DVec2>,
+    pause_left_s: f64,
+    /// Seconds until the person enters; `None` once inside the simulation.
+    enter_in_s: Option<f64>,
+    leaves: bool,
+    gone: bool,
+    /// Walk beside this walker (index), on the given side (metres, + is left).
+    companion_of: Option<(usize, f64)>,
+}
+
+/// The cast and their motion over time.
+pub struct Crowd {
+    walkers: Vec<Walker>,
+    area: TrackingArea,
+    config: People,
+    rng: ChaCha8Rng,
+}
+
+const TURN_RATE_RAD_S: f64 = 2.5;
+const ARRIVE_M: f64 = 0.25;
+const PERSONAL_SPACE_M: f64 = 0.7;
+/// A person who leaves is removed this far outside the area's bounds.
+const EXIT_MARGIN_M: f64 = 1.2;
+
+fn jitter(rng: &mut ChaCha8Rng, c: [f64; 3], amount: f64) -> [f64; 3] {
+    c.map(|v| (v * (1.0 + rng.random_range(-amount..amount))).clamp(0.0, 1.0))
+}
+
+impl Crowd {
+    pub fn new(config: &People, area: &TrackingArea, floor_rgb: [f64; 3], wall_rgb: [f64; 3], seed: u64) -> Crowd {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_C0DE);
+        let total = (config.start_inside + config.visitors) as usize;
+        let mut appearances: Vec<Appearance> = Vec::with_capacity(total);
+        for i in 0..total {
+            let shirt = SHIRTS[rng.random_range(0..SHIRTS.len())];
+            let trousers = TROUSERS[rng.random_range(0..TROUSERS.len())];
+            let mut a = Appearance {
+                height_m: rng.random_range(config.height_m[0]..=config.height_m[1]),
+                build: rng.random_range(0.9..1.12),
+                shirt: jitter(&mut rng, shirt, 0.1),
+                trousers: jitter(&mut rng, trousers, 0.1),
+                skin: SKIN[rng.random_range(0..SKIN.len())],
+                hair: HAIR[rng.random_range(0..HAIR.len())],
+                shoes: jitter(&mut rng, [0.08, 0.07, 0.07], 0.5),
+                short_sleeves: rng.random_bool(0.4),
+            };
+            if config.similar_clothes && i % 2 == 1 {
+                // Dressed like the previous person, up to a few percent.
+                let twin = appearances[i - 1].clone();
+                a.shirt = jitter(&mut rng, twin.shirt, 0.04);
+                a.trousers = jitter(&mut rng, twin.trousers, 0.04);
+                a.short_sleeves = twin.short_sleeves;
+            }
+            if config.camouflage && i == 0 {
+                a.trousers = jitter(&mut rng, floor_rgb, 0.05);
+                a.shirt = jitter(&mut rng, wall_rgb, 0.05);
+            }
+            appearances.push(a);
+        }
+        let (min, max) = area.bounds_m();
+        let mut walkers = Vec::with_capacity(total);
+        for (i, appearance) in appearances.into_iter().enumerate() {
+            let resident = i < config.start_inside as usize;
+            let speed_m_s = rng.random_range(config.speed_m_s[0]..=config.speed_m_s[1]);
+            let (position_m, enter_in_s, leaves) = if resident {
+                (random_inside(&mut rng, area, 0.6), None, config.residents_leave)
+            } else {
+                let k = (i - config.start_inside as usize) as f64;
+                (random_outside(&mut rng, min, max), Some(1.0 + k * config.visitor_interval_s), true)
+            };
+            walkers.push(Walker {
+                id: i as u64 + 1,
+                appearance,
+                speed_m_s,
+                position_m,
+                heading_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                gait_phase: rng.random_range(0.0..std::f64::consts::TAU),
+                stride: 0.0,
+                waypoints: Vec::new(),
+                pause_left_s: 0.0,
+                enter_in_s,
+                leaves,
+                gone: false,
+                companion_of: None,
+            });
+        }
+        // Side-by-side pairs: residents 2k+1 follow 2k, starting beside them.
+        let pair_start = if config.crossing { 2 } else { 0 };
+        for p in 0..config.side_by_side_pairs as usize {
+            let (leader, follower) = (pair_start + 2 * p, pair_start + 2 * p + 1);
+            if follower < config.start_inside as usize {
+                let beside = DVec2::from_angle(walkers[leader].heading_rad).perp() * 0.65;
+                walkers[follower].companion_of = Some((leader, 0.65));
+                walkers[follower].speed_m_s = walkers[leader].speed_m_s;
+                walkers[follower].position_m = walkers[leader].position_m + beside;
+                walkers[follower].heading_rad = walkers[leader].heading_rad;
+            }
+        }
+        if config.crossing && config.start_inside >= 2 {
+            // Two people on opposite sides of the centre, heading through it, so that their
+            // paths cross in the middle at about the same time.
+            let c = area.centre_m();
+            let half = (max - min).min_element() * 0.35;
+            let angle = rng.random_range(0.0..std::f64::consts::PI);
+            let d = DVec2::from_angle(angle) * half;
+            let normal = d.perp().normalize() * 0.1;
+            let speed = walkers[0].speed_m_s.min(walkers[1].speed_m_s);
+            for (w, start, end) in [(0usize, c - d + normal, c + d), (1, c + d - normal, c - d)] {
+                walkers[w].position_m = start;
+                walkers[w].speed_m_s = speed;
+                walkers[w].waypoints = vec![end];
+                walkers[w].heading_rad = (end - start).to_angle();
+            }
+        }
+        Crowd { walkers, area: area.clone(), config: config.clone(), rng }
+    }
+
+    pub fn appearances(&self) -> Vec<(u64, Appearance)> {
+        self.walkers.iter().map(|w| (w.id, w.appearance.clone())).collect()
+    }
+
+    /// The people in the scene now (entered and not yet gone): id and pose.
+    pub fn poses(&self) -> Vec<(u64, Pose)> {
+        self.walkers
+            .iter()
+            .filter(|w| w.enter_in_s.is_none() && !w.gone)
+            .map(|w| {
+                (w.id, Pose { position_m: w.position_m, heading_rad: w.heading_rad, gait_phase: w.gait_phase, stride: w.stride })
+            })
+            .collect()
+    }
+
+    /// Advances everyone by `dt_s`.
+    pub fn step(&mut self, dt_s: f64) {
+        let (min, max) = self.area.bounds_m();
+        let positions: Vec<(DVec2, bool)> = self.walkers.iter().map(|w| (w.position_m, w.enter_in_s.is_none() && !w.gone)).collect();
+        for i in 0..self.walkers.len() {
+            if let Some(t) = self.walkers[i].enter_in_s {
+                let t = t - dt_s;
+                if t > 0.0 {
+                    self.walkers[i].enter_in_s = Some(t);
+                    continue;
+                }
+                self.walkers[i].enter_in_s = None;
+            }
+            if self.walkers[i].gone {
+                continue;
+            }
+            if let Some((leader, side_m)) = self.walkers[i].companion_of {
+                let l = self.walkers[leader].clone();
+                if l.gone || l.enter_in_s.is_some() {
+                    self.walkers[i].companion_of = None;
+                } else {
+                    let w = &mut self.walkers[i];
+                    let target = l.position_m + DVec2::from_angle(l.heading_rad).perp() * side_m;
+                    let to = target - w.position_m;
+                    let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
+                    w.position_m += step;
+                    w.heading_rad = turn_towards(w.heading_rad, l.heading_rad, TURN_RATE_RAD_S * dt_s);
+                    w.stride = l.stride;
+                    w.gait_phase = l.gait_phase + std::f64::consts::PI * 0.7;
+                    w.leaves = l.leaves;
+                    if l.gone {
+                        w.gone = true;
+                    }
+                    continue;
+                }
+            }
+            // Next waypoint, drawn when needed.
+            if self.walkers[i].waypoints.is_empty() {
+                let next = if self.walkers[i].leaves && self.rng.random_bool(0.35) {
+                    exit_point(&mut self.rng, min, max)
+                } else {
+                    random_inside(&mut self.rng, &self.area, 0.5)
+                };
+                self.walkers[i].waypoints.push(next);
+            }
+            let w = &mut self.walkers[i];
+            if w.pause_left_s > 0.0 {
+                w.pause_left_s -= dt_s;
+                w.stride = (w.stride - 3.0 * dt_s).max(0.0);
+                continue;
+            }
+            let target = w.waypoints[0];
+            let to = target - w.position_m;
+            if to.length() < ARRIVE_M {
+                w.waypoints.remove(0);
+                let outside = !self.area.contains(target);
+                if outside && w.leaves {
+                    w.gone = true;
+                } else if self.rng.random_bool(self.config.pause_probability) {
+                    w.pause_left_s = self.rng.random_range(self.config.pause_s[0]..=self.config.pause_s[1]);
+                }
+                continue;
+            }
+            let mut desired = to.to_angle();
+            // Step aside from anyone too close in front.
+            for (j, (p, active)) in positions.iter().enumerate() {
+                if j == i || !active {
+                    continue;
+                }
+                let away = w.position_m - *p;
+                let d = away.length();
+                if d < PERSONAL_SPACE_M && d > 1e-6 {
+                    let push = (PERSONAL_SPACE_M - d) / PERSONAL_SPACE_M;
+                    let blended = DVec2::from_angle(desired) + away / d * push * 1.5;
+                    desired = blended.to_angle();
+                }
+            }
+            w.heading_rad = turn_towards(w.heading_rad, desired, TURN_RATE_RAD_S * dt_s);
+            // Slow down while turning hard.
+            let misalignment = angle_diff(desired, w.heading_rad).abs();
+            let speed = w.speed_m_s * (1.0 - 0.6 * (misalignment / std::f64::consts::PI));
+            w.position_m += DVec2::from_angle(w.heading_rad) * speed * dt_s;
+            w.stride = (w.stride + 3.0 * dt_s).min(speed / 1.2).min(1.0).max(0.35);
+            // One gait cycle (two steps) covers about 0.8 of the height.
+            w.gait_phase += std::f64::consts::TAU * speed * dt_s / (0.8 * w.appearance.height_m);
+            let outside_far = w.position_m.x < min.x - EXIT_MARGIN_M - 1.0
+                || w.position_m.y < min.y - EXIT_MARGIN_M - 1.0
+                || w.position_m.x > max.x + EXIT_MARGIN_M + 1.0
+                || w.position_m.y > max.y + EXIT_MARGIN_M + 1.0;
+            if outside_far {
+                w.gone = true;
+            }
+        }
+    }
+}
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI { d - std::f64::consts::TAU } else { d }
+}
+
+fn turn_towards(current: f64, target: f64, max_step: f64) -> f64 {
+    current + angle_diff(target, current).clamp(-max_step, max_step)
+}
+
+fn random_inside(rng: &mut ChaCha8Rng, area: &TrackingArea, margin_m: f64) -> DVec2 {
+    let (min, max) = area.bounds_m();
+    let (lo, hi) = (min + DVec2::splat(margin_m), max - DVec2::splat(margin_m));
+    for _ in 0..1000 {
+        let p = DVec2::new(rng.random_range(lo.x..=hi.x.max(lo.x)), rng.random_range(lo.y..=hi.y.max(lo.y)));
+        if area.contains(p) {
+            return p;
+        }
+    }
+    area.centre_m()
+}
+
+/// A point just outside one of the bounding rectangle's edges, where visitors appear.
+fn random_outside(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
+    edge_point(rng, min, max, EXIT_MARGIN_M * 0.8)
+}
+
+fn exit_point(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
+    edge_point(rng, min, max, EXIT_MARGIN_M)
+}
+
+fn edge_point(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2, out_m: f64) -> DVec2 {
+    let along = rng.random_range(0.15..0.85);
+    match rng.random_range(0..4) {
+        0 => DVec2::new(min.x + along * (max.x - min.x), min.y - out_m),
+        1 => DVec2::new(min.x + along * (max.x - min.x), max.y + out_m),
+        2 => DVec2::new(min.x - out_m, min.y + along * (max.y - min.y)),
+        _ => DVec2::new(max.x + out_m, min.y + along * (max.y - min.y)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::Scenario;
+
+    fn area() -> TrackingArea {
+        TrackingArea::rectangle(DVec2::splat(-3.0), DVec2::splat(3.0))
+    }
+
+    #[test]
+    fn walkers_keep_speed_in_range_and_stay_near_the_area() {
+        let s = Scenario::builtin("four-people").unwrap();
+        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 3);
+        let dt = 1.0 / 25.0;
+        let mut last = crowd.poses();
+        for _ in 0..500 {
+            crowd.step(dt);
+            let now = crowd.poses();
+            for (id, pose) in &now {
+                if let Some((_, before)) = last.iter().find(|(i, _)| i == id) {
+                    let v = (pose.position_m - before.position_m).length() / dt;
+                    assert!(v <= 1.5 * 1.3 + 1e-9, "person {id} at {v} m/s");
+                }
+                assert!(pose.position_m.abs().max_element() < 3.0);
+            }
+            last = now;
+        }
+        assert_eq!(last.len(), 4);
+    }
+
+    #[test]
+    fn visitors_enter_and_leave() {
+        let s = Scenario::builtin("enter-leave").unwrap();
+        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 11);
+        let mut seen = std::collections::BTreeSet::new();
+        let mut max_count = 0;
+        for _ in 0..(60 * 25) {
+            crowd.step(1.0 / 25.0);
+            let poses = crowd.poses();
+            max_count = max_count.max(poses.len());
+            seen.extend(poses.iter().filter(|(_, p)| area().contains(p.position_m)).map(|(id, _)| *id));
+        }
+        assert_eq!(seen.len(), 5, "every visitor came in");
+        assert!(crowd.poses().len() < max_count, "someone left");
+    }
+}

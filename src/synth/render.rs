@@ -1,0 +1,202 @@
+//! Ray-cast rendering of one camera's view: the static room is traced once per camera,
+//! then each frame relights it, adds people's soft shadows and their bodies, applies
+//! white balance, camera gain and sensor noise, and quantises to 8-bit sRGB.
+
+use glam::{DVec2, DVec3};
+
+use super::body::{Capsule, intersect_capsule};
+use super::lighting::LightingFrame;
+use super::noise::{gaussian3, hash4};
+use super::scene::Room;
+use crate::geometry::{BoxRegion, Camera, PersonBox};
+
+/// Darkening of the directional light inside a person's shadow.
+const SHADOW_STRENGTH: f64 = 0.8;
+/// Soft-shadow edge width relative to the limb radius.
+const PENUMBRA: f64 = 0.6;
+/// Strength and radius of the ambient contact shadow under a person.
+const CONTACT_SHADOW: f64 = 0.35;
+const CONTACT_RADIUS_M: f64 = 0.35;
+/// Phong exponent of the lamps' reflections on the floor.
+const SPECULAR_EXPONENT: f64 = 40.0;
+
+/// The per-pixel static scene of one camera, traced once.
+pub struct CameraView {
+    pub width: usize,
+    pub height: usize,
+    centre_m: DVec3,
+    dirs: Vec<DVec3>,
+    albedo: Vec<[f32; 3]>,
+    /// max(0, n.L) where the directional light reaches the surface, else 0.
+    sun: Vec<f32>,
+    depth_m: Vec<f32>,
+    /// The floor point seen by the pixel, if it sees the floor.
+    floor: Vec<Option<DVec2>>,
+    /// Geometric specular term of the lamps (times the frame's specular strength).
+    specular: Vec<f32>,
+}
+
+/// One person in one frame, as the renderer needs it.
+pub struct PersonRender {
+    pub position_m: DVec2,
+    pub height_m: f64,
+    pub capsules: Vec<Capsule>,
+    /// Floor shadows of the capsules: 2D segments and radii.
+    shadow_segments: Vec<(DVec2, DVec2, f64)>,
+    shadow_min: DVec2,
+    shadow_max: DVec2,
+}
+
+impl PersonRender {
+    pub fn new(position_m: DVec2, height_m: f64, capsules: Vec<Capsule>, to_sun: DVec3) -> Self {
+        let project = |p: DVec3| (p - to_sun * (p.z / to_sun.z)).truncate();
+        let shadow_segments: Vec<(DVec2, DVec2, f64)> = capsules.iter().map(|c| (project(c.a), project(c.b), c.radius_m)).collect();
+        let mut shadow_min = position_m - DVec2::splat(CONTACT_RADIUS_M * 2.5);
+        let mut shadow_max = position_m + DVec2::splat(CONTACT_RADIUS_M * 2.5);
+        for (a, b, r) in &shadow_segments {
+            let margin = DVec2::splat(r * (1.0 + PENUMBRA));
+            shadow_min = shadow_min.min(a.min(*b) - margin);
+            shadow_max = shadow_max.max(a.max(*b) + margin);
+        }
+        PersonRender { position_m, height_m, capsules, shadow_segments, shadow_min, shadow_max }
+    }
+
+    /// Shadow darkening at a floor point: directional (0..1) and ambient contact (0..1).
+    fn shadow_at(&self, p: DVec2) -> (f64, f64) {
+        if p.x < self.shadow_min.x || p.y < self.shadow_min.y || p.x > self.shadow_max.x || p.y > self.shadow_max.y {
+            return (0.0, 0.0);
+        }
+        let mut shade: f64 = 0.0;
+        for (a, b, r) in &self.shadow_segments {
+            let ab = *b - *a;
+            let s = if ab.length_squared() > 1e-12 { ((p - *a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
+            let d = (p - (*a + ab * s)).length();
+            let (inner, outer) = (r * (1.0 - PENUMBRA * 0.5), r * (1.0 + PENUMBRA));
+            let x = ((outer - d) / (outer - inner)).clamp(0.0, 1.0);
+            shade = shade.max(x * x * (3.0 - 2.0 * x));
+        }
+        let d2 = (p - self.position_m).length_squared();
+        let contact = CONTACT_SHADOW * (-d2 / (2.0 * CONTACT_RADIUS_M * CONTACT_RADIUS_M)).exp();
+        (shade, contact)
+    }
+}
+
+impl CameraView {
+    pub fn new(camera: &Camera, room: &Room, to_sun: DVec3) -> CameraView {
+        let (width, height) = (camera.width_px() as usize, camera.height_px() as usize);
+        let n = width * height;
+        let centre_m = camera.centre_m();
+        let mut view = CameraView {
+            width,
+            height,
+            centre_m,
+            dirs: Vec::with_capacity(n),
+            albedo: Vec::with_capacity(n),
+            sun: Vec::with_capacity(n),
+            depth_m: Vec::with_capacity(n),
+            floor: Vec::with_capacity(n),
+            specular: Vec::with_capacity(n),
+        };
+        for j in 0..height {
+            for i in 0..width {
+                let (_, dir) = camera.ray(DVec2::new(i as f64, j as f64));
+                let hit = room.trace(centre_m, dir);
+                let lambert = hit.normal.dot(to_sun).max(0.0);
+                let sun = if lambert > 0.0 && room.sunlit(hit.point_m, to_sun) { lambert } else { 0.0 };
+                let mut spec = 0.0;
+                if hit.is_floor {
+                    let to_eye = -dir;
+                    for lamp in &room.lamps_m {
+                        let to_lamp = (*lamp - hit.point_m).normalize();
+                        let half = (to_lamp + to_eye).normalize();
+                        spec += half.z.max(0.0).powf(SPECULAR_EXPONENT);
+                    }
+                }
+                view.dirs.push(dir);
+                view.albedo.push(hit.albedo.map(|c| c as f32));
+                view.sun.push(sun as f32);
+                view.depth_m.push(hit.t_m as f32);
+                view.floor.push(hit.is_floor.then(|| hit.point_m.truncate()));
+                view.specular.push(spec as f32);
+            }
+        }
+        view
+    }
+
+    /// Renders one frame into `rgb` (8-bit sRGB, row-major, 3 bytes per pixel).
+    /// `noise_key` seeds the sensor noise for this camera and frame.
+    pub fn render(&self, camera: &Camera, people: &[PersonRender], light: &LightingFrame, camera_gain: f64, noise_key: u64, to_sun: DVec3, rgb: &mut Vec<u8>) {
+        rgb.clear();
+        rgb.resize(self.width * self.height * 3, 0);
+        // Each person's screen rectangle, from a generous box around the body.
+        let body_box = |h: f64| PersonBox { size_x_m: 1.3, size_y_m: 1.3, height_m: h + 0.05 };
+        let rects: Vec<Option<(u32, u32, u32, u32)>> = people
+            .iter()
+            .map(|p| match body_box(p.height_m).project(camera, p.position_m.extend(0.0)) {
+                BoxRegion::InImage { clipped, .. } => {
+                    let (cols, rows) = clipped.pixel_ranges();
+                    let pad = 3;
+                    Some((cols.start.saturating_sub(pad), rows.start.saturating_sub(pad), cols.end + pad, rows.end + pad))
+                }
+                _ => None,
+            })
+            .collect();
+        let wb = light.rgb_gain;
+        let sigma = light.noise_sigma as f32;
+        for j in 0..self.height {
+            for i in 0..self.width {
+                let idx = j * self.width + i;
+                let albedo = self.albedo[idx];
+                let mut ambient = light.ambient;
+                let mut direct = light.directional * self.sun[idx] as f64;
+                let mut specular = light.specular * self.specular[idx] as f64;
+                if let Some(p) = self.floor[idx] {
+                    let (mut shade, mut contact): (f64, f64) = (0.0, 0.0);
+                    for person in people {
+                        let (s, c) = person.shadow_at(p);
+                        shade = shade.max(s);
+                        contact = contact.max(c);
+                    }
+                    direct *= 1.0 - SHADOW_STRENGTH * shade;
+                    ambient *= 1.0 - contact;
+                    specular *= 1.0 - shade;
+                }
+                let mut colour = [0.0f64; 3];
+                for c in 0..3 {
+                    colour[c] = albedo[c] as f64 * (ambient + direct) * wb[c] + specular;
+                }
+                // People in front of the room.
+                let mut nearest = self.depth_m[idx] as f64;
+                for (person, rect) in people.iter().zip(&rects) {
+                    let Some((u0, v0, u1, v1)) = *rect else { continue };
+                    let (iu, jv) = (i as u32, j as u32);
+                    if iu < u0 || iu >= u1 || jv < v0 || jv >= v1 {
+                        continue;
+                    }
+                    for capsule in &person.capsules {
+                        if let Some((t, normal)) = intersect_capsule(self.centre_m, self.dirs[idx], capsule)
+                            && t < nearest
+                        {
+                            nearest = t;
+                            let lambert = normal.dot(to_sun).max(0.0);
+                            // A little light from below and behind (wrap) keeps bodies from going flat.
+                            let wrap = 0.25 * (1.0 - normal.dot(-self.dirs[idx]).abs());
+                            let shading = light.ambient * (0.85 + 0.15 * normal.z) + light.directional * (lambert + wrap);
+                            for c in 0..3 {
+                                colour[c] = capsule.rgb[c] * shading * wb[c];
+                            }
+                        }
+                    }
+                }
+                let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
+                for c in 0..3 {
+                    let linear = (colour[c] * camera_gain).clamp(0.0, 1.0) as f32;
+                    let encoded = linear.powf(1.0 / 2.2) * 255.0;
+                    // Shot noise grows with the signal, read noise does not.
+                    let s = sigma * (0.6 + 0.4 * (encoded / 128.0).sqrt());
+                    rgb[idx * 3 + c] = (encoded + s * noise[c]).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+    }
+}

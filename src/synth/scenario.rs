@@ -1,0 +1,395 @@
+//! Scenario description: every knob of the synthetic world, as TOML.
+//!
+//! A scenario plus a seed determines the output completely. The built-in scenarios are
+//! listed in [`BUILTIN`]; `fixtures/scenario-example.toml` documents the file format.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::SynthError;
+
+/// Name and one-line description of each built-in scenario.
+pub const BUILTIN: [(&str, &str); 9] = [
+    ("single", "one person walking between waypoints, pausing and turning"),
+    ("pair-crossing", "two people whose paths cross in the middle, occluding each other"),
+    ("four-people", "four people, two of them walking side by side"),
+    ("crowd-8", "eight people, some entering and leaving"),
+    ("similar-clothes", "four people in two pairs of near-identical clothes, one in floor colours"),
+    ("enter-leave", "people entering and leaving through the area's edges at staggered times"),
+    ("lights-dim", "four people; the light dims to 35% and back, with a white-balance shift"),
+    ("lights-out", "four people; the light drops to 20%, the cameras' auto-gain reacts, then back"),
+    ("flicker", "four people under flickering light with bright specular spots"),
+];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    /// `"builtin:ceiling4"` or a path to a rig file (relative to the scenario file).
+    #[serde(default = "default_rig")]
+    pub rig: String,
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+    /// Frames rendered when the command line does not say.
+    #[serde(default = "default_frames")]
+    pub frames: u32,
+    /// Empty-scene frames for background training.
+    #[serde(default = "default_background_frames")]
+    pub background_frames: u32,
+    pub people: People,
+    #[serde(default)]
+    pub scene: Scene,
+    #[serde(default)]
+    pub lighting: Lighting,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct People {
+    /// People present in the area from the first frame.
+    pub start_inside: u32,
+    /// People who walk in through an edge later, and leave again.
+    #[serde(default)]
+    pub visitors: u32,
+    /// Seconds between visitors' entries.
+    #[serde(default = "default_visitor_interval")]
+    pub visitor_interval_s: f64,
+    /// Whether people who start inside eventually leave through an edge.
+    #[serde(default)]
+    pub residents_leave: bool,
+    /// Pairs (of the people starting inside) that walk side by side.
+    #[serde(default)]
+    pub side_by_side_pairs: u32,
+    /// Make the first two people cross the middle of the area at the same time.
+    #[serde(default)]
+    pub crossing: bool,
+    /// Dress people in pairs of near-identical clothes.
+    #[serde(default)]
+    pub similar_clothes: bool,
+    /// Dress one person in colours close to the floor's and walls'.
+    #[serde(default)]
+    pub camouflage: bool,
+    #[serde(default = "default_speed")]
+    pub speed_m_s: [f64; 2],
+    #[serde(default = "default_height")]
+    pub height_m: [f64; 2],
+    /// Probability of pausing at a waypoint, and the pause length range.
+    #[serde(default = "default_pause_probability")]
+    pub pause_probability: f64,
+    #[serde(default = "default_pause")]
+    pub pause_s: [f64; 2],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Floor tile edge, metres.
+    pub tile_m: f64,
+    /// Base floor and wall colours, linear RGB in [0, 1].
+    pub floor_rgb: [f64; 3],
+    pub wall_rgb: [f64; 3],
+    /// Distance from the tracking area's bounds to the walls, metres.
+    pub wall_margin_m: f64,
+    pub wall_height_m: f64,
+    /// Furniture-like boxes placed between the area and the walls.
+    pub clutter_objects: u32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lighting {
+    /// Ambient and directional intensities at level 1.
+    pub ambient: f64,
+    pub directional: f64,
+    /// Direction towards the directional light: azimuth and elevation in degrees.
+    pub sun_azimuth_deg: f64,
+    pub sun_elevation_deg: f64,
+    /// Colour temperature at the start, kelvin.
+    pub colour_temperature_k: f64,
+    /// Ceiling lamps that make bright specular spots on the floor, and their strength.
+    pub specular_spots: u32,
+    pub specular_strength: f64,
+    /// Sensor noise standard deviation at gain 1, in 8-bit grey levels.
+    pub noise_sigma: f64,
+    /// Changes over time, applied in order.
+    #[serde(default)]
+    pub events: Vec<LightEvent>,
+}
+
+/// One change in the lighting timeline. Times are seconds from the first frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LightEvent {
+    /// The light level moves linearly from `from` to `to` between the two times.
+    Ramp { start_s: f64, end_s: f64, from: f64, to: f64 },
+    /// The light level jumps to `level` at `start_s` and back to 1 at `end_s`.
+    Step { start_s: f64, end_s: f64, level: f64 },
+    /// The level flickers randomly by up to `depth` (a fraction) at about `rate_hz`.
+    Flicker { start_s: f64, end_s: f64, depth: f64, rate_hz: f64 },
+    /// The colour temperature moves linearly to `to_k` between the two times.
+    WhiteBalance { start_s: f64, end_s: f64, to_k: f64 },
+    /// Camera gain moves linearly from `from` to `to` (all cameras unless one is named).
+    Gain {
+        start_s: f64,
+        end_s: f64,
+        from: f64,
+        to: f64,
+        #[serde(default)]
+        camera: Option<String>,
+    },
+}
+
+fn default_rig() -> String {
+    "builtin:ceiling4".into()
+}
+fn default_fps() -> f64 {
+    25.0
+}
+fn default_frames() -> u32 {
+    300
+}
+fn default_background_frames() -> u32 {
+    30
+}
+fn default_visitor_interval() -> f64 {
+    3.0
+}
+fn default_speed() -> [f64; 2] {
+    [0.5, 1.5]
+}
+fn default_height() -> [f64; 2] {
+    [1.55, 1.95]
+}
+fn default_pause_probability() -> f64 {
+    0.3
+}
+fn default_pause() -> [f64; 2] {
+    [0.8, 2.5]
+}
+
+impl Default for Scene {
+    fn default() -> Self {
+        Scene {
+            tile_m: 0.6,
+            floor_rgb: [0.55, 0.50, 0.44],
+            wall_rgb: [0.72, 0.70, 0.64],
+            wall_margin_m: 1.6,
+            wall_height_m: 3.0,
+            clutter_objects: 5,
+        }
+    }
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Lighting {
+            ambient: 0.38,
+            directional: 0.42,
+            sun_azimuth_deg: 35.0,
+            sun_elevation_deg: 58.0,
+            colour_temperature_k: 5200.0,
+            specular_spots: 3,
+            specular_strength: 0.35,
+            noise_sigma: 2.5,
+            events: Vec::new(),
+        }
+    }
+}
+
+impl People {
+    fn residents(n: u32) -> People {
+        People {
+            start_inside: n,
+            visitors: 0,
+            visitor_interval_s: default_visitor_interval(),
+            residents_leave: false,
+            side_by_side_pairs: 0,
+            crossing: false,
+            similar_clothes: false,
+            camouflage: false,
+            speed_m_s: default_speed(),
+            height_m: default_height(),
+            pause_probability: default_pause_probability(),
+            pause_s: default_pause(),
+        }
+    }
+}
+
+impl Scenario {
+    /// A built-in scenario by name.
+    pub fn builtin(name: &str) -> Option<Scenario> {
+        let base = |people: People| Scenario {
+            name: name.to_owned(),
+            rig: default_rig(),
+            fps: default_fps(),
+            frames: default_frames(),
+            background_frames: default_background_frames(),
+            people,
+            scene: Scene::default(),
+            lighting: Lighting::default(),
+        };
+        let four = || People { side_by_side_pairs: 1, camouflage: true, ..People::residents(4) };
+        let seconds = default_frames() as f64 / default_fps();
+        let scenario = match name {
+            "single" => base(People::residents(1)),
+            "pair-crossing" => base(People { crossing: true, ..People::residents(2) }),
+            "four-people" => base(four()),
+            "crowd-8" => base(People { visitors: 2, visitor_interval_s: 4.0, side_by_side_pairs: 1, ..People::residents(6) }),
+            "similar-clothes" => base(People { similar_clothes: true, camouflage: true, crossing: true, ..People::residents(4) }),
+            "enter-leave" => base(People {
+                visitors: 4,
+                visitor_interval_s: 2.5,
+                residents_leave: true,
+                ..People::residents(1)
+            }),
+            "lights-dim" => {
+                let mut s = base(four());
+                s.lighting.events = vec![
+                    LightEvent::Ramp { start_s: 0.2 * seconds, end_s: 0.5 * seconds, from: 1.0, to: 0.35 },
+                    LightEvent::WhiteBalance { start_s: 0.3 * seconds, end_s: 0.6 * seconds, to_k: 3200.0 },
+                    LightEvent::Ramp { start_s: 0.65 * seconds, end_s: 0.9 * seconds, from: 0.35, to: 1.0 },
+                ];
+                s
+            }
+            "lights-out" => {
+                let mut s = base(four());
+                let (off, on) = (0.4 * seconds, 0.7 * seconds);
+                s.lighting.events = vec![
+                    LightEvent::Step { start_s: off, end_s: on, level: 0.2 },
+                    LightEvent::Gain { start_s: off + 0.2, end_s: off + 1.2, from: 1.0, to: 2.5, camera: None },
+                    LightEvent::Gain { start_s: on + 0.2, end_s: on + 1.2, from: 2.5, to: 1.0, camera: None },
+                ];
+                s
+            }
+            "flicker" => {
+                let mut s = base(four());
+                s.lighting.specular_spots = 5;
+                s.lighting.specular_strength = 0.6;
+                s.lighting.events = vec![LightEvent::Flicker { start_s: 0.15 * seconds, end_s: 0.85 * seconds, depth: 0.45, rate_hz: 8.0 }];
+                s
+            }
+            _ => return None,
+        };
+        Some(scenario)
+    }
+
+    /// A scenario file; `rig` paths inside it are resolved against the file's folder.
+    pub fn load(path: &Path) -> Result<Scenario, SynthError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SynthError::Read { path: path.to_owned(), source })?;
+        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| SynthError::Scenario { path: path.to_owned(), message: e.to_string() })?;
+        if !scenario.rig.starts_with("builtin:") {
+            let rig = PathBuf::from(&scenario.rig);
+            if rig.is_relative() {
+                let base = path.parent().unwrap_or(Path::new("."));
+                scenario.rig = base.join(rig).to_string_lossy().into_owned();
+            }
+        }
+        scenario.validate().map_err(|message| SynthError::Scenario { path: path.to_owned(), message })?;
+        Ok(scenario)
+    }
+
+    /// Checks ranges a hand-written file could get wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = &self.people;
+        let range_ok = |r: [f64; 2], lo: f64, hi: f64| r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1] && r[1] <= hi;
+        if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(format!("fps must be in (0, 1000], got {}", self.fps));
+        }
+        if p.start_inside + p.visitors == 0 {
+            return Err("people: at least one person is needed (start_inside + visitors)".into());
+        }
+        if p.start_inside + p.visitors > 64 {
+            return Err("people: at most 64 people".into());
+        }
+        if 2 * p.side_by_side_pairs > p.start_inside {
+            return Err("people.side_by_side_pairs needs two people starting inside per pair".into());
+        }
+        if !range_ok(p.speed_m_s, 0.05, 5.0) {
+            return Err("people.speed_m_s must be [min, max] within [0.05, 5] m/s".into());
+        }
+        if !range_ok(p.height_m, 0.5, 2.5) {
+            return Err("people.height_m must be [min, max] within [0.5, 2.5] m".into());
+        }
+        if !range_ok(p.pause_s, 0.0, 60.0) || !(0.0..=1.0).contains(&p.pause_probability) {
+            return Err("people.pause_s must be within [0, 60] s and pause_probability within [0, 1]".into());
+        }
+        if !(p.visitor_interval_s.is_finite() && p.visitor_interval_s >= 0.0) {
+            return Err("people.visitor_interval_s must be a non-negative number".into());
+        }
+        let s = &self.scene;
+        if !(s.tile_m > 0.01 && s.wall_margin_m >= 0.2 && s.wall_height_m > 0.5 && s.clutter_objects <= 32) {
+            return Err("scene: tile_m > 0.01, wall_margin_m >= 0.2, wall_height_m > 0.5, clutter_objects <= 32".into());
+        }
+        if s.floor_rgb.iter().chain(&s.wall_rgb).any(|c| !(0.0..=1.0).contains(c)) {
+            return Err("scene: colours must be within [0, 1]".into());
+        }
+        let l = &self.lighting;
+        if !(l.ambient >= 0.0 && l.directional >= 0.0 && l.noise_sigma >= 0.0 && l.specular_strength >= 0.0 && l.specular_spots <= 32) {
+            return Err("lighting: intensities, noise and specular strength must be non-negative, specular_spots <= 32".into());
+        }
+        if !(1000.0..=20000.0).contains(&l.colour_temperature_k) || !(5.0..=90.0).contains(&l.sun_elevation_deg) {
+            return Err("lighting: colour_temperature_k within [1000, 20000], sun_elevation_deg within [5, 90]".into());
+        }
+        for (i, e) in l.events.iter().enumerate() {
+            let (start, end) = e.span_s();
+            if !(start.is_finite() && end.is_finite() && start <= end) {
+                return Err(format!("lighting.events[{i}]: start_s must not be after end_s"));
+            }
+            if let LightEvent::WhiteBalance { to_k, .. } = e
+                && !(1000.0..=20000.0).contains(to_k)
+            {
+                return Err(format!("lighting.events[{i}]: to_k within [1000, 20000]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl LightEvent {
+    pub fn span_s(&self) -> (f64, f64) {
+        match *self {
+            LightEvent::Ramp { start_s, end_s, .. }
+            | LightEvent::Step { start_s, end_s, .. }
+            | LightEvent::Flicker { start_s, end_s, .. }
+            | LightEvent::WhiteBalance { start_s, end_s, .. }
+            | LightEvent::Gain { start_s, end_s, .. } => (start_s, end_s),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_builtin_exists_validates_and_round_trips() {
+        for (name, _) in BUILTIN {
+            let s = Scenario::builtin(name).unwrap();
+            s.validate().unwrap();
+            let text = toml::to_string(&s).unwrap();
+            let back: Scenario = toml::from_str(&text).unwrap();
+            assert_eq!(back, s);
+        }
+        assert!(Scenario::builtin("nope").is_none());
+    }
+
+    #[test]
+    fn example_file_loads() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenario-example.toml");
+        let s = Scenario::load(&path).unwrap();
+        assert_eq!(s.people.start_inside, 3);
+    }
+
+    #[test]
+    fn bad_files_name_the_problem() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, "name = \"x\"\n[people]\nstart_inside = 2\nspeed_m_s = [2.0, 1.0]\n").unwrap();
+        let err = Scenario::load(&path).unwrap_err().to_string();
+        assert!(err.contains("s.toml") && err.contains("speed_m_s"), "{err}");
+        std::fs::write(&path, "name = \"x\"\n[people]\nstart_inside = \"two\"\n").unwrap();
+        let err = Scenario::load(&path).unwrap_err().to_string();
+        assert!(err.contains("line 3"), "{err}");
+    }
+}
