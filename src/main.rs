@@ -12,11 +12,17 @@ use cuetrack::rig::{self, Rig};
 use cuetrack::synth;
 
 #[derive(Parser)]
-#[command(name = "cuetrack", version, about = "Multi-camera 3D people tracking: rigs, a synthetic world with ground truth, and evaluation")]
-#[command(long_about = "cuetrack finds and tracks people in 3D from several calibrated, overlapping cameras.\n\n\
+#[command(
+    name = "cuetrack",
+    version,
+    about = "Multi-camera 3D people tracking: rigs, a synthetic world with ground truth, and evaluation"
+)]
+#[command(
+    long_about = "cuetrack finds and tracks people in 3D from several calibrated, overlapping cameras.\n\n\
 Quick start:\n  cuetrack synth --scenario four-people --seed 3 --frames 120 --out target/s\n  \
 cuetrack eval --gt target/s/gt.csv --tracks target/s/gt.csv\n\n\
-Set RUST_LOG=debug for more detail.")]
+Set RUST_LOG=debug for more detail."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -78,8 +84,9 @@ struct SynthArgs {
     /// A built-in scenario name (see --list) or a scenario TOML file.
     #[arg(long, required_unless_present = "list")]
     scenario: Option<String>,
-    #[arg(long, default_value_t = synth::DEFAULT_SEED)]
-    seed: u64,
+    /// Random seed (default: the scenario file's, else 1).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Frames to render (default: the scenario's).
     #[arg(long)]
     frames: Option<u32>,
@@ -109,7 +116,9 @@ struct EvalArgs {
 
 fn main() {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     if let Err(e) = run(Cli::parse()) {
@@ -120,7 +129,12 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Rig(RigCommand::Import { format, from, out, intrinsics }) => {
+        Command::Rig(RigCommand::Import {
+            format,
+            from,
+            out,
+            intrinsics,
+        }) => {
             let rig = match format {
                 ImportFormat::Wildtrack => {
                     let which = match intrinsics {
@@ -150,7 +164,14 @@ fn run(cli: Cli) -> Result<()> {
                 for camera in rig.cameras() {
                     let proj = camera.projection(*p);
                     if proj.in_front {
-                        writeln!(out, "{i},{},{:.3},{:.3},{}", camera.name(), proj.pixel.x, proj.pixel.y, u8::from(proj.visible))?;
+                        writeln!(
+                            out,
+                            "{i},{},{:.3},{:.3},{}",
+                            camera.name(),
+                            proj.pixel.x,
+                            proj.pixel.y,
+                            u8::from(proj.visible)
+                        )?;
                     } else {
                         writeln!(out, "{i},{},,,0", camera.name())?;
                     }
@@ -186,13 +207,22 @@ fn synth_command(args: SynthArgs) -> Result<()> {
     };
     let scenario = synth::resolve_scenario(&name)?;
     let frames = args.frames.unwrap_or(scenario.frames);
+    let seed = args.seed.or(scenario.seed).unwrap_or(synth::DEFAULT_SEED);
     let bar = indicatif::ProgressBar::new(frames as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} frame sets, {eta} left")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} rendering [{bar:30}] {pos}/{len} frame sets, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let summary = synth::generate(&scenario, args.seed, frames, &out, &|_| bar.inc(1))
-        .with_context(|| format!("rendering scenario \"{}\" into {}", scenario.name, out.display()))?;
+    let summary =
+        synth::generate(&scenario, seed, frames, &out, &|_| bar.inc(1)).with_context(|| {
+            format!(
+                "rendering scenario \"{}\" into {}",
+                scenario.name,
+                out.display()
+            )
+        })?;
     bar.finish_and_clear();
     tracing::info!(
         "{}: {} frames x {} cameras, {} people, {} ground-truth rows in {:.1} s -> {}",
@@ -215,7 +245,11 @@ fn show_rig(rig: &Rig) -> String {
     for c in rig.cameras() {
         let k = c.intrinsics();
         let p = c.centre_m();
-        let looks = c.floor_point_of_view().map_or("(above horizon)".to_owned(), |q| format!("({:.2}, {:.2})", q.x, q.y));
+        let looks = c
+            .floor_point_of_view()
+            .map_or("(above horizon)".to_owned(), |q| {
+                format!("({:.2}, {:.2})", q.x, q.y)
+            });
         s.push_str(&format!(
             "{:<12} {:>10} {:>15} {:>24} {:>18}\n",
             c.name(),
@@ -240,7 +274,8 @@ fn show_rig(rig: &Rig) -> String {
 
 /// Reads `x,y,z` rows (metres); a first row that is not numeric is taken as a header.
 fn read_points(path: &Path) -> Result<Vec<DVec3>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
     let mut points = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
@@ -249,16 +284,26 @@ fn read_points(path: &Path) -> Result<Vec<DVec3>> {
             continue;
         }
         let fields: Vec<&str> = trimmed.split(',').map(str::trim).collect();
-        let numbers: Vec<Option<f64>> = fields.iter().map(|f| f.parse::<f64>().ok().filter(|v| v.is_finite())).collect();
+        let numbers: Vec<Option<f64>> = fields
+            .iter()
+            .map(|f| f.parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect();
         if points.is_empty() && line_no == 1 && numbers.iter().all(Option::is_none) {
             continue; // header
         }
         if fields.len() != 3 {
-            bail!("{} line {line_no}: expected 3 fields x,y,z, found {}", path.display(), fields.len());
+            bail!(
+                "{} line {line_no}: expected 3 fields x,y,z, found {}",
+                path.display(),
+                fields.len()
+            );
         }
         match (numbers[0], numbers[1], numbers[2]) {
             (Some(x), Some(y), Some(z)) => points.push(DVec3::new(x, y, z)),
-            _ => bail!("{} line {line_no}: \"{trimmed}\" is not three finite numbers", path.display()),
+            _ => bail!(
+                "{} line {line_no}: \"{trimmed}\" is not three finite numbers",
+                path.display()
+            ),
         }
     }
     if points.is_empty() {

@@ -31,7 +31,10 @@ fn skip_or_fail(reason: &str) {
 
 fn motmetrics_available() -> bool {
     let ok = Command::new("python3")
-        .args(["-c", "import motmetrics; assert motmetrics.__version__ == '1.4.0', motmetrics.__version__"])
+        .args([
+            "-c",
+            "import motmetrics; assert motmetrics.__version__ == '1.4.0', motmetrics.__version__",
+        ])
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
@@ -41,7 +44,8 @@ fn motmetrics_available() -> bool {
 }
 
 fn wildtrack_truth() -> Option<TrackTable> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/wildtrack/annotations_positions");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/wildtrack/annotations_positions");
     if !dir.exists() {
         skip_or_fail(&format!("{} not found", dir.display()));
         return None;
@@ -60,7 +64,13 @@ fn wildtrack_truth() -> Option<TrackTable> {
         for p in people {
             let g = wildtrack::position_id_to_ground_m(p.position_id);
             // The dataset has a few duplicated person ids in a frame; keep the first.
-            table.insert(frame as u64, TrackPoint { id: p.person_id, position_m: g.extend(0.0) });
+            table.insert(
+                frame as u64,
+                TrackPoint {
+                    id: p.person_id,
+                    position_m: g.extend(0.0),
+                },
+            );
         }
     }
     Some(table)
@@ -80,7 +90,10 @@ fn corrupt(truth: &TrackTable, seed: u64) -> TrackTable {
         if rows.len() >= 2 && rng.random_bool(0.05) {
             let a = rows[rng.random_range(0..rows.len())].id;
             let b = rows[rng.random_range(0..rows.len())].id;
-            let (la, lb) = (*relabel.get(&a).unwrap_or(&a), *relabel.get(&b).unwrap_or(&b));
+            let (la, lb) = (
+                *relabel.get(&a).unwrap_or(&a),
+                *relabel.get(&b).unwrap_or(&b),
+            );
             relabel.insert(a, lb);
             relabel.insert(b, la);
         }
@@ -93,14 +106,31 @@ fn corrupt(truth: &TrackTable, seed: u64) -> TrackTable {
             if rng.random_bool(drop) {
                 continue;
             }
-            let offset = DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * noise_m;
+            let offset =
+                DVec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * noise_m;
             let id = *relabel.get(&p.id).unwrap_or(&p.id);
-            out.insert(*frame, TrackPoint { id, position_m: p.position_m + offset.extend(0.0) });
+            out.insert(
+                *frame,
+                TrackPoint {
+                    id,
+                    position_m: p.position_m + offset.extend(0.0),
+                },
+            );
         }
         let n_false = (rows.len() as f64 * false_rate).round() as usize;
         for _ in 0..n_false {
-            let at = DVec3::new(rng.random_range(-3.0..9.0), rng.random_range(-9.0..27.0), 0.0);
-            out.insert(*frame, TrackPoint { id: 50_000 + rng.random_range(0..40), position_m: at });
+            let at = DVec3::new(
+                rng.random_range(-3.0..9.0),
+                rng.random_range(-9.0..27.0),
+                0.0,
+            );
+            out.insert(
+                *frame,
+                TrackPoint {
+                    id: 50_000 + rng.random_range(0..40),
+                    position_m: at,
+                },
+            );
         }
     }
     out
@@ -114,13 +144,27 @@ fn write(table: &TrackTable, path: &Path) {
 
 fn reference(gt: &Path, tracks: &Path, threshold_m: f64) -> serde_json::Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/motmetrics_eval.py");
-    let out = Command::new("python3").arg(script).arg(gt).arg(tracks).arg(threshold_m.to_string()).output().unwrap();
-    assert!(out.status.success(), "motmetrics failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(gt)
+        .arg(tracks)
+        .arg(threshold_m.to_string())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "motmetrics failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
 fn compare(label: &str, ours: &Metrics, theirs: &serde_json::Value) {
-    let count = |k: &str| theirs[k].as_u64().unwrap_or_else(|| panic!("{label}: motmetrics gave no {k}: {theirs}"));
+    let count = |k: &str| {
+        theirs[k]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{label}: motmetrics gave no {k}: {theirs}"))
+    };
     let counts = [
         ("num_switches", ours.id_switches),
         ("num_fragmentations", ours.fragmentations),
@@ -138,7 +182,11 @@ fn compare(label: &str, ours: &Metrics, theirs: &serde_json::Value) {
     for (k, v) in counts {
         assert_eq!(v, count(k), "{label}: {k}");
     }
-    for (k, v) in [("idtp", ours.idtp), ("idfp", ours.idfp), ("idfn", ours.idfn)] {
+    for (k, v) in [
+        ("idtp", ours.idtp),
+        ("idfp", ours.idfp),
+        ("idfn", ours.idfn),
+    ] {
         assert_eq!(v as f64, theirs[k].as_f64().unwrap(), "{label}: {k}");
     }
     let ratios = [
@@ -152,19 +200,35 @@ fn compare(label: &str, ours: &Metrics, theirs: &serde_json::Value) {
     ];
     for (k, v) in ratios {
         match (v, theirs[k].as_f64()) {
-            (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-6, "{label}: {k} {a} vs motmetrics {b}"),
+            (Some(a), Some(b)) => {
+                assert!((a - b).abs() <= 1e-6, "{label}: {k} {a} vs motmetrics {b}")
+            }
             (None, None) => {}
             (a, b) => panic!("{label}: {k} {a:?} vs motmetrics {b:?}"),
         }
     }
 }
 
-fn check(label: &str, gt: &TrackTable, tracks: &TrackTable, threshold_m: f64, dir: &Path) -> Metrics {
-    let (gt_path, tr_path): (PathBuf, PathBuf) = (dir.join(format!("{label}-gt.csv")), dir.join(format!("{label}-tr.csv")));
+fn check(
+    label: &str,
+    gt: &TrackTable,
+    tracks: &TrackTable,
+    threshold_m: f64,
+    dir: &Path,
+) -> Metrics {
+    let (gt_path, tr_path): (PathBuf, PathBuf) = (
+        dir.join(format!("{label}-gt.csv")),
+        dir.join(format!("{label}-tr.csv")),
+    );
     write(gt, &gt_path);
     write(tracks, &tr_path);
     // Evaluate what was written, as `cuetrack eval` would.
-    let ours = eval::evaluate(&TrackTable::read(&gt_path).unwrap(), &TrackTable::read(&tr_path).unwrap(), threshold_m).unwrap();
+    let ours = eval::evaluate(
+        &TrackTable::read(&gt_path).unwrap(),
+        &TrackTable::read(&tr_path).unwrap(),
+        threshold_m,
+    )
+    .unwrap();
     compare(label, &ours, &reference(&gt_path, &tr_path, threshold_m));
     ours
 }
@@ -174,16 +238,33 @@ fn agrees_with_motmetrics_on_wildtrack_trajectories() {
     if !motmetrics_available() {
         return;
     }
-    let Some(truth) = wildtrack_truth() else { return };
+    let Some(truth) = wildtrack_truth() else {
+        return;
+    };
     let dir = tempfile::tempdir().unwrap();
     let perfect = check("self", &truth, &truth, 1.0, dir.path());
     assert_eq!((perfect.mota, perfect.idf1), (Some(1.0), Some(1.0)));
     for seed in [1u64, 2, 3, 4, 5, 6] {
         let tracks = corrupt(&truth, seed);
         let threshold = [1.0, 0.5, 0.3][seed as usize % 3];
-        let m = check(&format!("seed{seed}"), &truth, &tracks, threshold, dir.path());
-        assert!(m.id_switches > 0 && m.false_positives > 0 && m.misses > 0, "seed {seed}: the corruption must exercise every count");
-        eprintln!("seed {seed}: MOTA {:.4} IDF1 {:.4} switches {} frag {}", m.mota.unwrap(), m.idf1.unwrap(), m.id_switches, m.fragmentations);
+        let m = check(
+            &format!("seed{seed}"),
+            &truth,
+            &tracks,
+            threshold,
+            dir.path(),
+        );
+        assert!(
+            m.id_switches > 0 && m.false_positives > 0 && m.misses > 0,
+            "seed {seed}: the corruption must exercise every count"
+        );
+        eprintln!(
+            "seed {seed}: MOTA {:.4} IDF1 {:.4} switches {} frag {}",
+            m.mota.unwrap(),
+            m.idf1.unwrap(),
+            m.id_switches,
+            m.fragmentations
+        );
     }
 }
 
@@ -202,12 +283,30 @@ fn agrees_with_motmetrics_on_edge_cases() {
         for frame in 0..60u64 {
             for id in 0..people {
                 if rng.random_bool(0.85) {
-                    let p = DVec3::new((frame as f64 * 0.05 + id as f64) % 3.0, id as f64 * 0.4, 0.0);
+                    let p = DVec3::new(
+                        (frame as f64 * 0.05 + id as f64) % 3.0,
+                        id as f64 * 0.4,
+                        0.0,
+                    );
                     gt.insert(frame, TrackPoint { id, position_m: p });
                     if rng.random_bool(0.8) {
-                        let jitter = DVec3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), 0.0);
-                        let hid = if rng.random_bool(0.1) { rng.random_range(0..people + 2) } else { id };
-                        tr.insert(frame + rng.random_range(0..2), TrackPoint { id: hid + 100, position_m: p + jitter });
+                        let jitter = DVec3::new(
+                            rng.random_range(-0.5..0.5),
+                            rng.random_range(-0.5..0.5),
+                            0.0,
+                        );
+                        let hid = if rng.random_bool(0.1) {
+                            rng.random_range(0..people + 2)
+                        } else {
+                            id
+                        };
+                        tr.insert(
+                            frame + rng.random_range(0..2),
+                            TrackPoint {
+                                id: hid + 100,
+                                position_m: p + jitter,
+                            },
+                        );
                     }
                 }
             }

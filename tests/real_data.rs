@@ -10,14 +10,19 @@ use glam::{DVec2, DVec3};
 use serde::Deserialize;
 
 fn shared_data(sub: &str) -> Option<PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(sub);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(sub);
     if path.exists() {
         return Some(path);
     }
     if std::env::var("CI").is_ok_and(|v| v == "true") {
         panic!("{} is missing, and CI=true requires it", path.display());
     }
-    eprintln!("SKIPPED: {} not found (a fresh clone without ../shared/data)", path.display());
+    eprintln!(
+        "SKIPPED: {} not found (a fresh clone without ../shared/data)",
+        path.display()
+    );
     None
 }
 
@@ -44,7 +49,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Foot-point and head-edge distances (pixels) over the annotated frames `frames`.
-fn wildtrack_residuals(rig: &Rig, annotations: &Path, frames: impl Iterator<Item = u32>) -> (Vec<f64>, Vec<f64>) {
+fn wildtrack_residuals(
+    rig: &Rig,
+    annotations: &Path,
+    frames: impl Iterator<Item = u32>,
+) -> (Vec<f64>, Vec<f64>) {
     let (mut foot, mut head) = (Vec::new(), Vec::new());
     for frame in frames {
         let path = annotations.join(format!("{frame:08}.json"));
@@ -62,7 +71,10 @@ fn wildtrack_residuals(rig: &Rig, annotations: &Path, frames: impl Iterator<Item
                     continue;
                 }
                 let camera = &rig.cameras()[v.view];
-                let (Some(f), Some(t)) = (camera.project(ground.extend(0.0)), camera.project(DVec3::new(ground.x, ground.y, 1.8))) else {
+                let (Some(f), Some(t)) = (
+                    camera.project(ground.extend(0.0)),
+                    camera.project(DVec3::new(ground.x, ground.y, 1.8)),
+                ) else {
                     continue;
                 };
                 let bottom_centre = DVec2::new((v.xmin + v.xmax) as f64 / 2.0, v.ymax as f64);
@@ -76,32 +88,48 @@ fn wildtrack_residuals(rig: &Rig, annotations: &Path, frames: impl Iterator<Item
 
 #[test]
 fn wildtrack_projection_reproduces_annotated_boxes() {
-    let Some(root) = shared_data("wildtrack") else { return };
+    let Some(root) = shared_data("wildtrack") else {
+        return;
+    };
     let rig = wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Zero).unwrap();
     assert_eq!(rig.cameras().len(), 7);
     assert_eq!(rig.cameras()[4].name(), "IDIAP1");
     let annotations = root.join("annotations_positions");
     // Two disjoint halves of the annotated frames, each must pass on its own.
-    for (label, frames) in [("frames 0-495", (0..=495).step_by(5)), ("frames 500-995", (500..=995).step_by(5))] {
+    for (label, frames) in [
+        ("frames 0-495", (0..=495).step_by(5)),
+        ("frames 500-995", (500..=995).step_by(5)),
+    ] {
         let (foot, head) = wildtrack_residuals(&rig, &annotations, frames);
         assert!(foot.len() > 1000, "{label}: only {} boxes", foot.len());
         let (foot_px, head_px) = (median(foot), median(head));
-        eprintln!("WILDTRACK {label}: median foot-point distance {foot_px:.2} px, median head-edge distance {head_px:.2} px");
-        assert!(foot_px <= 10.0, "{label}: median foot distance {foot_px} px");
+        eprintln!(
+            "WILDTRACK {label}: median foot-point distance {foot_px:.2} px, median head-edge distance {head_px:.2} px"
+        );
+        assert!(
+            foot_px <= 10.0,
+            "{label}: median foot distance {foot_px} px"
+        );
         assert!(head_px <= 4.0, "{label}: median head distance {head_px} px");
     }
 }
 
 #[test]
 fn wildtrack_original_intrinsics_keep_the_lens_distortion() {
-    let Some(root) = shared_data("wildtrack") else { return };
+    let Some(root) = shared_data("wildtrack") else {
+        return;
+    };
     let zero = wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Zero).unwrap();
-    let original = wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Original).unwrap();
+    let original =
+        wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Original).unwrap();
     assert!(zero.cameras().iter().all(|c| c.distortion().is_zero()));
     assert!(original.cameras().iter().all(|c| !c.distortion().is_zero()));
     // Same poses, so the image centre ray hits the floor at the same place.
     for (a, b) in zero.cameras().iter().zip(original.cameras()) {
-        let (pa, pb) = (a.floor_point_of_view().unwrap(), b.floor_point_of_view().unwrap());
+        let (pa, pb) = (
+            a.floor_point_of_view().unwrap(),
+            b.floor_point_of_view().unwrap(),
+        );
         assert!((pa - pb).length() < 1e-6);
     }
 }
@@ -117,7 +145,9 @@ const POSE2SIM_CAMERAS_SEEN: [(&str, &str, f64, f64); 4] = [
 
 #[test]
 fn qualisys_import_sees_the_other_cameras_where_the_video_shows_them() {
-    let Some(root) = shared_data("pose2sim-demo") else { return };
+    let Some(root) = shared_data("pose2sim-demo") else {
+        return;
+    };
     let rig = qualisys::import(&root.join("Calib.qca.txt")).unwrap();
     assert_eq!(rig.cameras().len(), 4);
     for c in rig.cameras() {
@@ -134,7 +164,10 @@ fn qualisys_import_sees_the_other_cameras_where_the_video_shows_them() {
         let other = rig.camera(seen).unwrap().centre_m();
         let p = camera.project(other).unwrap();
         let d = (p - DVec2::new(u, v)).length();
-        eprintln!("Pose2Sim: {seen} projects into {seen_in} at ({:.0}, {:.0}), {d:.0} px from where the video shows it", p.x, p.y);
+        eprintln!(
+            "Pose2Sim: {seen} projects into {seen_in} at ({:.0}, {:.0}), {d:.0} px from where the video shows it",
+            p.x, p.y
+        );
         assert!(d < 40.0, "{seen} in {seen_in}: {d} px off");
     }
 }

@@ -14,7 +14,11 @@ pub fn min_cost_assignment(costs: &[Vec<Option<f64>>]) -> Vec<(usize, usize)> {
     if rows == 0 || cols == 0 {
         return Vec::new();
     }
-    let valid_max = costs.iter().flatten().flatten().fold(f64::NEG_INFINITY, |m, c| m.max(c.abs()));
+    let valid_max = costs
+        .iter()
+        .flatten()
+        .flatten()
+        .fold(f64::NEG_INFINITY, |m, c| m.max(c.abs()));
     if valid_max == f64::NEG_INFINITY {
         return Vec::new();
     }
@@ -26,9 +30,15 @@ pub fn min_cost_assignment(costs: &[Vec<Option<f64>>]) -> Vec<(usize, usize)> {
     let pairs = if rows <= cols {
         hungarian(rows, cols, dense)
     } else {
-        hungarian(cols, rows, |i, j| dense(j, i)).into_iter().map(|(j, i)| (i, j)).collect()
+        hungarian(cols, rows, |i, j| dense(j, i))
+            .into_iter()
+            .map(|(j, i)| (i, j))
+            .collect()
     };
-    let mut kept: Vec<(usize, usize)> = pairs.into_iter().filter(|&(i, j)| costs[i][j].is_some()).collect();
+    let mut kept: Vec<(usize, usize)> = pairs
+        .into_iter()
+        .filter(|&(i, j)| costs[i][j].is_some())
+        .collect();
     kept.sort_unstable();
     kept
 }
@@ -86,7 +96,10 @@ fn hungarian(n: usize, m: usize, cost: impl Fn(usize, usize) -> f64) -> Vec<(usi
             }
         }
     }
-    (1..=m).filter(|&j| row_of_col[j] != 0).map(|j| (row_of_col[j] - 1, j - 1)).collect()
+    (1..=m)
+        .filter(|&j| row_of_col[j] != 0)
+        .map(|j| (row_of_col[j] - 1, j - 1))
+        .collect()
 }
 
 #[cfg(test)]
@@ -96,7 +109,14 @@ mod tests {
 
     fn brute_force(costs: &[Vec<Option<f64>>]) -> (usize, f64) {
         // Best (cardinality, -cost) over all partial injections rows -> cols.
-        fn go(i: usize, costs: &[Vec<Option<f64>>], used: &mut Vec<bool>, best: &mut (usize, f64), k: usize, total: f64) {
+        fn go(
+            i: usize,
+            costs: &[Vec<Option<f64>>],
+            used: &mut Vec<bool>,
+            best: &mut (usize, f64),
+            k: usize,
+            total: f64,
+        ) {
             if i == costs.len() {
                 if k > best.0 || (k == best.0 && total < best.1 - 1e-12) {
                     *best = (k, total);
@@ -115,7 +135,14 @@ mod tests {
             }
         }
         let mut best = (0, 0.0);
-        go(0, costs, &mut vec![false; costs[0].len()], &mut best, 0, 0.0);
+        go(
+            0,
+            costs,
+            &mut vec![false; costs[0].len()],
+            &mut best,
+            0,
+            0.0,
+        );
         best
     }
 
@@ -126,7 +153,11 @@ mod tests {
             let rows = rng.random_range(1..6);
             let cols = rng.random_range(1..6);
             let costs: Vec<Vec<Option<f64>>> = (0..rows)
-                .map(|_| (0..cols).map(|_| rng.random_bool(0.6).then(|| rng.random_range(0.0..2.0))).collect())
+                .map(|_| {
+                    (0..cols)
+                        .map(|_| rng.random_bool(0.6).then(|| rng.random_range(0.0..2.0)))
+                        .collect()
+                })
                 .collect();
             let pairs = min_cost_assignment(&costs);
             let total: f64 = pairs.iter().map(|&(i, j)| costs[i][j].unwrap()).sum();

@@ -27,7 +27,10 @@ pub struct Accumulator {
 
 impl Accumulator {
     pub fn new(threshold_m: f64) -> Self {
-        Accumulator { threshold2_m2: threshold_m * threshold_m, ..Default::default() }
+        Accumulator {
+            threshold2_m2: threshold_m * threshold_m,
+            ..Default::default()
+        }
     }
 
     /// Adds one frame: `objects` (ground truth) and `hypotheses`, each sorted by id.
@@ -39,7 +42,8 @@ impl Accumulator {
                 hypotheses
                     .iter()
                     .map(|h| {
-                        let d2 = (o.position_m.truncate() - h.position_m.truncate()).length_squared();
+                        let d2 =
+                            (o.position_m.truncate() - h.position_m.truncate()).length_squared();
                         (d2 <= self.threshold2_m2).then(|| d2.sqrt())
                     })
                     .collect()
@@ -62,8 +66,14 @@ impl Accumulator {
         if !objects.is_empty() && !hypotheses.is_empty() {
             // 1. Keep last correspondences that are still within the threshold.
             for (i, o) in objects.iter().enumerate() {
-                let Some(&previous) = self.matched_hyp.get(&o.id) else { continue };
-                let Some(j) = hypotheses.iter().enumerate().position(|(j, h)| !hyp_done[j] && h.id == previous) else {
+                let Some(&previous) = self.matched_hyp.get(&o.id) else {
+                    continue;
+                };
+                let Some(j) = hypotheses
+                    .iter()
+                    .enumerate()
+                    .position(|(j, h)| !hyp_done[j] && h.id == previous)
+                else {
                     continue;
                 };
                 if let Some(d) = dist[i][j] {
@@ -100,7 +110,10 @@ impl Accumulator {
         self.misses += object_done.iter().filter(|d| !**d).count() as u64;
         self.false_positives += hyp_done.iter().filter(|d| !**d).count() as u64;
         for o in objects {
-            self.object_history.entry(o.id).or_default().push(matched_this_frame.contains(&o.id));
+            self.object_history
+                .entry(o.id)
+                .or_default()
+                .push(matched_this_frame.contains(&o.id));
         }
     }
 
@@ -124,10 +137,16 @@ impl Accumulator {
     pub fn fragmentations(&self) -> u64 {
         let mut total = 0;
         for history in self.object_history.values() {
-            let (Some(first), Some(last)) = (history.iter().position(|t| *t), history.iter().rposition(|t| *t)) else {
+            let (Some(first), Some(last)) = (
+                history.iter().position(|t| *t),
+                history.iter().rposition(|t| *t),
+            ) else {
                 continue;
             };
-            total += history[first..=last].windows(2).filter(|w| w[0] && !w[1]).count() as u64;
+            total += history[first..=last]
+                .windows(2)
+                .filter(|w| w[0] && !w[1])
+                .count() as u64;
         }
         total
     }

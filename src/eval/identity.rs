@@ -20,7 +20,20 @@ pub fn identity_true_positives(pair_frames: &BTreeMap<(u64, u64), u64>) -> u64 {
     hypotheses.dedup();
     let costs: Vec<Vec<Option<f64>>> = objects
         .iter()
-        .map(|o| hypotheses.iter().map(|h| Some(-(pair_frames.get(&(*o, *h)).copied().unwrap_or(0) as f64))).collect())
+        .map(|o| {
+            hypotheses
+                .iter()
+                .map(|h| Some(-(pair_frames.get(&(*o, *h)).copied().unwrap_or(0) as f64)))
+                .collect()
+        })
         .collect();
-    min_cost_assignment(&costs).iter().map(|&(i, j)| pair_frames.get(&(objects[i], hypotheses[j])).copied().unwrap_or(0)).sum()
+    min_cost_assignment(&costs)
+        .iter()
+        .map(|&(i, j)| {
+            pair_frames
+                .get(&(objects[i], hypotheses[j]))
+                .copied()
+                .unwrap_or(0)
+        })
+        .sum()
 }

@@ -24,9 +24,16 @@ pub const DEFAULT_THRESHOLD_M: f64 = 1.0;
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path} line {line}: {message}")]
-    Format { path: PathBuf, line: u64, message: String },
+    Format {
+        path: PathBuf,
+        line: u64,
+        message: String,
+    },
     #[error("threshold must be a positive number of metres, got {0}")]
     Threshold(f64),
 }
@@ -70,12 +77,21 @@ fn ratio(num: f64, den: f64) -> Option<f64> {
 }
 
 /// Scores `tracks` against `truth`, frame by frame over every frame either names.
-pub fn evaluate(truth: &TrackTable, tracks: &TrackTable, threshold_m: f64) -> Result<Metrics, EvalError> {
+pub fn evaluate(
+    truth: &TrackTable,
+    tracks: &TrackTable,
+    threshold_m: f64,
+) -> Result<Metrics, EvalError> {
     if !(threshold_m.is_finite() && threshold_m > 0.0) {
         return Err(EvalError::Threshold(threshold_m));
     }
     let mut acc = Accumulator::new(threshold_m);
-    let mut frames: Vec<u64> = truth.frames.keys().chain(tracks.frames.keys()).copied().collect();
+    let mut frames: Vec<u64> = truth
+        .frames
+        .keys()
+        .chain(tracks.frames.keys())
+        .copied()
+        .collect();
     frames.sort_unstable();
     frames.dedup();
     for frame in &frames {
@@ -90,7 +106,10 @@ pub fn evaluate(truth: &TrackTable, tracks: &TrackTable, threshold_m: f64) -> Re
     let (idfp, idfn) = (predictions - idtp, objects - idtp);
     let (mostly_tracked, partly_tracked, mostly_lost) = acc.track_coverage();
     Ok(Metrics {
-        mota: ratio(objects as f64 - (acc.misses + acc.switches + acc.false_positives) as f64, objects as f64),
+        mota: ratio(
+            objects as f64 - (acc.misses + acc.switches + acc.false_positives) as f64,
+            objects as f64,
+        ),
         motp_m: ratio(acc.distance_sum_m, detections as f64),
         idf1: ratio(2.0 * idtp as f64, (objects + predictions) as f64),
         idp: ratio(idtp as f64, (idtp + idfp) as f64),
@@ -122,16 +141,55 @@ impl Metrics {
     pub fn to_table(&self) -> String {
         let r = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{:.4}", v));
         let mut s = String::new();
-        s.push_str(&format!("frames {}  ground-truth entries {}  track entries {}  threshold {} m\n", self.frames, self.objects, self.predictions, self.threshold_m));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "MOTA", r(self.mota), "IDF1", r(self.idf1)));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "MOTP (m)", r(self.motp_m), "IDP", r(self.idp)));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "precision", r(self.precision), "IDR", r(self.idr)));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "recall", r(self.recall), "ID switches", self.id_switches));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "false positives", self.false_positives, "fragmentations", self.fragmentations));
-        s.push_str(&format!("{:<16}{:>10}    {:<16}{:>10}\n", "misses", self.misses, "matches", self.matches));
+        s.push_str(&format!(
+            "frames {}  ground-truth entries {}  track entries {}  threshold {} m\n",
+            self.frames, self.objects, self.predictions, self.threshold_m
+        ));
         s.push_str(&format!(
             "{:<16}{:>10}    {:<16}{:>10}\n",
-            "people", self.unique_objects, "MT / PT / ML", format!("{}/{}/{}", self.mostly_tracked, self.partly_tracked, self.mostly_lost)
+            "MOTA",
+            r(self.mota),
+            "IDF1",
+            r(self.idf1)
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "MOTP (m)",
+            r(self.motp_m),
+            "IDP",
+            r(self.idp)
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "precision",
+            r(self.precision),
+            "IDR",
+            r(self.idr)
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "recall",
+            r(self.recall),
+            "ID switches",
+            self.id_switches
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "false positives", self.false_positives, "fragmentations", self.fragmentations
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "misses", self.misses, "matches", self.matches
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10}    {:<16}{:>10}\n",
+            "people",
+            self.unique_objects,
+            "MT / PT / ML",
+            format!(
+                "{}/{}/{}",
+                self.mostly_tracked, self.partly_tracked, self.mostly_lost
+            )
         ));
         s
     }
@@ -145,25 +203,50 @@ mod tests {
     fn table(rows: &[(u64, u64, f64, f64)]) -> TrackTable {
         let mut t = TrackTable::default();
         for &(frame, id, x, y) in rows {
-            assert!(t.insert(frame, TrackPoint { id, position_m: DVec3::new(x, y, 0.0) }));
+            assert!(t.insert(
+                frame,
+                TrackPoint {
+                    id,
+                    position_m: DVec3::new(x, y, 0.0)
+                }
+            ));
         }
         t
     }
 
     #[test]
     fn truth_against_itself_is_perfect() {
-        let gt = table(&[(0, 1, 0.0, 0.0), (0, 2, 0.5, 0.0), (1, 1, 0.1, 0.0), (1, 2, 0.6, 0.1), (2, 2, 0.7, 0.1)]);
+        let gt = table(&[
+            (0, 1, 0.0, 0.0),
+            (0, 2, 0.5, 0.0),
+            (1, 1, 0.1, 0.0),
+            (1, 2, 0.6, 0.1),
+            (2, 2, 0.7, 0.1),
+        ]);
         let m = evaluate(&gt, &gt, 1.0).unwrap();
         assert_eq!(m.mota, Some(1.0));
         assert_eq!(m.idf1, Some(1.0));
         assert_eq!(m.motp_m, Some(0.0));
-        assert_eq!((m.id_switches, m.false_positives, m.misses, m.mostly_tracked), (0, 0, 0, 2));
+        assert_eq!(
+            (m.id_switches, m.false_positives, m.misses, m.mostly_tracked),
+            (0, 0, 0, 2)
+        );
     }
 
     #[test]
     fn a_swap_is_one_switch_per_person_and_halves_idf1() {
-        let gt = table(&[(0, 1, 0.0, 0.0), (0, 2, 5.0, 0.0), (1, 1, 0.0, 0.0), (1, 2, 5.0, 0.0)]);
-        let tr = table(&[(0, 10, 0.1, 0.0), (0, 20, 5.1, 0.0), (1, 20, 0.1, 0.0), (1, 10, 5.1, 0.0)]);
+        let gt = table(&[
+            (0, 1, 0.0, 0.0),
+            (0, 2, 5.0, 0.0),
+            (1, 1, 0.0, 0.0),
+            (1, 2, 5.0, 0.0),
+        ]);
+        let tr = table(&[
+            (0, 10, 0.1, 0.0),
+            (0, 20, 5.1, 0.0),
+            (1, 20, 0.1, 0.0),
+            (1, 10, 5.1, 0.0),
+        ]);
         let m = evaluate(&gt, &tr, 1.0).unwrap();
         assert_eq!(m.id_switches, 2);
         assert_eq!(m.matches, 2);
@@ -175,10 +258,23 @@ mod tests {
     #[test]
     fn misses_false_positives_and_fragmentations() {
         // Person 1 tracked, lost for a frame, tracked again; one far-away false track.
-        let gt = table(&[(0, 1, 0.0, 0.0), (1, 1, 0.0, 0.0), (2, 1, 0.0, 0.0), (3, 1, 0.0, 0.0)]);
-        let tr = table(&[(0, 7, 0.0, 0.2), (1, 8, 9.0, 9.0), (2, 7, 0.0, 0.2), (3, 7, 0.0, 0.2)]);
+        let gt = table(&[
+            (0, 1, 0.0, 0.0),
+            (1, 1, 0.0, 0.0),
+            (2, 1, 0.0, 0.0),
+            (3, 1, 0.0, 0.0),
+        ]);
+        let tr = table(&[
+            (0, 7, 0.0, 0.2),
+            (1, 8, 9.0, 9.0),
+            (2, 7, 0.0, 0.2),
+            (3, 7, 0.0, 0.2),
+        ]);
         let m = evaluate(&gt, &tr, 1.0).unwrap();
-        assert_eq!((m.misses, m.false_positives, m.fragmentations, m.id_switches), (1, 1, 1, 0));
+        assert_eq!(
+            (m.misses, m.false_positives, m.fragmentations, m.id_switches),
+            (1, 1, 1, 0)
+        );
         assert_eq!(m.mostly_tracked, 0);
         assert_eq!(m.partly_tracked, 1);
         assert!((m.mota.unwrap() - 0.5).abs() < 1e-12);

@@ -51,21 +51,35 @@ impl TrackTable {
     }
 
     pub fn read(path: &Path) -> Result<TrackTable, EvalError> {
-        let file = std::fs::File::open(path).map_err(|source| EvalError::Read { path: path.to_owned(), source })?;
+        let file = std::fs::File::open(path).map_err(|source| EvalError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_reader(file, path)
     }
 
     /// Parses CSV text; `path` names the source in errors.
     pub fn from_reader(reader: impl std::io::Read, path: &Path) -> Result<TrackTable, EvalError> {
-        let bad = |line: u64, message: String| EvalError::Format { path: PathBuf::from(path), line, message };
-        let mut csv = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(reader);
+        let bad = |line: u64, message: String| EvalError::Format {
+            path: PathBuf::from(path),
+            line,
+            message,
+        };
+        let mut csv = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(reader);
         let headers = csv.headers().map_err(|e| bad(1, e.to_string()))?.clone();
         let mut index = [0usize; 5];
         for (slot, name) in index.iter_mut().zip(COLUMNS) {
             *slot = headers
                 .iter()
                 .position(|h| h.eq_ignore_ascii_case(name))
-                .ok_or_else(|| bad(1, format!("missing column \"{name}\" (header must name frame,id,x,y,z)")))?;
+                .ok_or_else(|| {
+                    bad(
+                        1,
+                        format!("missing column \"{name}\" (header must name frame,id,x,y,z)"),
+                    )
+                })?;
         }
         let mut table = TrackTable::default();
         let mut first_line: BTreeMap<(u64, u64), u64> = BTreeMap::new();
@@ -77,23 +91,38 @@ impl TrackTable {
             let line = record.position().map(|p| p.line()).unwrap_or(0);
             let field = |i: usize| record.get(index[i]).unwrap_or("");
             let integer = |i: usize| {
-                field(i)
-                    .parse::<u64>()
-                    .map_err(|_| bad(line, format!("{} \"{}\" is not a non-negative integer", COLUMNS[i], field(i))))
+                field(i).parse::<u64>().map_err(|_| {
+                    bad(
+                        line,
+                        format!(
+                            "{} \"{}\" is not a non-negative integer",
+                            COLUMNS[i],
+                            field(i)
+                        ),
+                    )
+                })
             };
             let real = |i: usize| {
                 field(i)
                     .parse::<f64>()
                     .ok()
                     .filter(|v| v.is_finite())
-                    .ok_or_else(|| bad(line, format!("{} \"{}\" is not a finite number", COLUMNS[i], field(i))))
+                    .ok_or_else(|| {
+                        bad(
+                            line,
+                            format!("{} \"{}\" is not a finite number", COLUMNS[i], field(i)),
+                        )
+                    })
             };
             let frame = integer(0)?;
             let id = integer(1)?;
             let position_m = DVec3::new(real(2)?, real(3)?, real(4)?);
             if !table.insert(frame, TrackPoint { id, position_m }) {
                 let first = first_line.get(&(frame, id)).copied().unwrap_or(0);
-                return Err(bad(line, format!("id {id} appears twice in frame {frame} (first on line {first})")));
+                return Err(bad(
+                    line,
+                    format!("id {id} appears twice in frame {frame} (first on line {first})"),
+                ));
             }
             first_line.insert((frame, id), line);
         }
@@ -148,7 +177,10 @@ mod tests {
         ];
         for (text, line, word) in cases {
             let err = parse(text).unwrap_err().to_string();
-            assert!(err.contains("t.csv") && err.contains(line) && err.contains(word), "{text:?}: {err}");
+            assert!(
+                err.contains("t.csv") && err.contains(line) && err.contains(word),
+                "{text:?}: {err}"
+            );
         }
     }
 }

@@ -139,13 +139,25 @@ impl Camera {
         target_m: DVec3,
     ) -> Self {
         let forward = (target_m - centre_m).normalize();
-        let world_up = if forward.cross(DVec3::Z).length() < 1e-6 { DVec3::Y } else { DVec3::Z };
+        let world_up = if forward.cross(DVec3::Z).length() < 1e-6 {
+            DVec3::Y
+        } else {
+            DVec3::Z
+        };
         let right = forward.cross(world_up).normalize();
         let down = forward.cross(right);
         // Rows of R are the camera axes expressed in the world frame.
         let rotation = DMat3::from_cols(right, down, forward).transpose();
         let translation_m = -(rotation * centre_m);
-        Camera::new(name, width_px, height_px, intrinsics, distortion, rotation, translation_m)
+        Camera::new(
+            name,
+            width_px,
+            height_px,
+            intrinsics,
+            distortion,
+            rotation,
+            translation_m,
+        )
     }
 
     pub fn name(&self) -> &str {
@@ -229,8 +241,10 @@ impl Camera {
                 break;
             }
             let h = 1e-7 * (1.0 + x.length());
-            let dx = (distort(x + DVec2::new(h, 0.0)) - distort(x - DVec2::new(h, 0.0))) / (2.0 * h);
-            let dy = (distort(x + DVec2::new(0.0, h)) - distort(x - DVec2::new(0.0, h))) / (2.0 * h);
+            let dx =
+                (distort(x + DVec2::new(h, 0.0)) - distort(x - DVec2::new(h, 0.0))) / (2.0 * h);
+            let dy =
+                (distort(x + DVec2::new(0.0, h)) - distort(x - DVec2::new(0.0, h))) / (2.0 * h);
             let det = dx.x * dy.y - dy.x * dx.y;
             if det.abs() < 1e-15 {
                 break;
@@ -248,7 +262,10 @@ impl Camera {
     pub fn undistort_pixel(&self, pixel: DVec2) -> DVec2 {
         let n = self.pixel_to_normalized(pixel);
         let k = &self.intrinsics;
-        DVec2::new(k.fx_px * n.x + k.skew_px * n.y + k.cx_px, k.fy_px * n.y + k.cy_px)
+        DVec2::new(
+            k.fx_px * n.x + k.skew_px * n.y + k.cx_px,
+            k.fy_px * n.y + k.cy_px,
+        )
     }
 
     /// Pixel coordinates of a world point, or `None` when it is behind the camera.
@@ -262,12 +279,22 @@ impl Camera {
         let p = self.world_to_camera(point_m);
         let in_front = p.z > MIN_DEPTH_M;
         if !in_front {
-            return Projection { pixel: DVec2::splat(f64::NAN), depth_m: p.z, in_front, visible: false };
+            return Projection {
+                pixel: DVec2::splat(f64::NAN),
+                depth_m: p.z,
+                in_front,
+                visible: false,
+            };
         }
         let xy = DVec2::new(p.x / p.z, p.y / p.z);
         let pixel = self.normalized_to_pixel(xy);
         let visible = xy.length_squared() <= self.monotonic_radius2 && self.contains_pixel(pixel);
-        Projection { pixel, depth_m: p.z, in_front, visible }
+        Projection {
+            pixel,
+            depth_m: p.z,
+            in_front,
+            visible,
+        }
     }
 
     /// Whether a world point is in front of the camera and inside its image.
@@ -327,7 +354,13 @@ mod tests {
             "test",
             752,
             480,
-            Intrinsics { fx_px: 420.0, fy_px: 415.0, cx_px: 370.0, cy_px: 245.0, skew_px: 0.3 },
+            Intrinsics {
+                fx_px: 420.0,
+                fy_px: 415.0,
+                cx_px: 370.0,
+                cy_px: 245.0,
+                skew_px: 0.3,
+            },
             distortion,
             DVec3::new(-3.0, -3.0, 2.8),
             DVec3::new(0.5, 0.2, 0.0),
@@ -340,7 +373,13 @@ mod tests {
             "c",
             100,
             100,
-            Intrinsics { fx_px: 100.0, fy_px: 200.0, cx_px: 50.0, cy_px: 40.0, skew_px: 0.0 },
+            Intrinsics {
+                fx_px: 100.0,
+                fy_px: 200.0,
+                cx_px: 50.0,
+                cy_px: 40.0,
+                skew_px: 0.0,
+            },
             Distortion::default(),
             DMat3::IDENTITY,
             DVec3::new(0.0, 0.0, 2.0),
@@ -353,7 +392,13 @@ mod tests {
 
     #[test]
     fn distortion_matches_opencv_formula() {
-        let d = Distortion { k1: -0.2, k2: 0.05, p1: 0.001, p2: -0.002, k3: 0.01 };
+        let d = Distortion {
+            k1: -0.2,
+            k2: 0.05,
+            p1: 0.001,
+            p2: -0.002,
+            k3: 0.01,
+        };
         let (x, y) = (0.3_f64, -0.2_f64);
         let r2 = x * x + y * y;
         let radial = 1.0 + d.k1 * r2 + d.k2 * r2 * r2 + d.k3 * r2 * r2 * r2;
@@ -365,7 +410,13 @@ mod tests {
 
     #[test]
     fn undistort_inverts_distort_across_the_image() {
-        let cam = test_camera(Distortion { k1: -0.3, k2: 0.1, p1: 0.002, p2: -0.001, k3: 0.0 });
+        let cam = test_camera(Distortion {
+            k1: -0.3,
+            k2: 0.1,
+            p1: 0.002,
+            p2: -0.001,
+            k3: 0.0,
+        });
         for j in (0..480).step_by(37) {
             for i in (0..752).step_by(41) {
                 let pixel = DVec2::new(i as f64, j as f64);
@@ -378,8 +429,15 @@ mod tests {
 
     #[test]
     fn back_projection_to_a_plane_returns_the_point() {
-        let cam = test_camera(Distortion { k1: -0.05, ..Default::default() });
-        for p in [DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.3, -0.7, 0.0), DVec3::new(-0.4, 1.1, 1.8)] {
+        let cam = test_camera(Distortion {
+            k1: -0.05,
+            ..Default::default()
+        });
+        for p in [
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(1.3, -0.7, 0.0),
+            DVec3::new(-0.4, 1.1, 1.8),
+        ] {
             let pixel = cam.project(p).unwrap();
             let back = cam.pixel_to_plane(pixel, p.z).unwrap();
             assert!((back - p).length() < 1e-6, "{p} -> {back}");
@@ -389,7 +447,13 @@ mod tests {
     #[test]
     fn strong_distortion_does_not_fold_far_points_into_the_image() {
         // WILDTRACK's raw-lens coefficients fold back at a normalised radius of about 0.9.
-        let cam = test_camera(Distortion { k1: -0.432, k2: 0.611, p1: 0.008, p2: 0.002, k3: -0.692 });
+        let cam = test_camera(Distortion {
+            k1: -0.432,
+            k2: 0.611,
+            p1: 0.008,
+            p2: 0.002,
+            k3: -0.692,
+        });
         let far_side = cam.centre_m() + cam.rotation().row(0) * 50.0 + cam.forward_world() * 1.0;
         assert!(!cam.sees(far_side));
     }

@@ -22,7 +22,11 @@ pub struct PersonBox {
 impl Default for PersonBox {
     fn default() -> Self {
         let [size_x_m, size_y_m, height_m] = PAPER_BOX_SIZE_M;
-        PersonBox { size_x_m, size_y_m, height_m }
+        PersonBox {
+            size_x_m,
+            size_y_m,
+            height_m,
+        }
     }
 }
 
@@ -50,7 +54,10 @@ impl PixelRect {
     /// The integer pixel columns and rows whose centres lie inside the rectangle.
     pub fn pixel_ranges(&self) -> (std::ops::Range<u32>, std::ops::Range<u32>) {
         let to_index = |x: f64| x.ceil().max(0.0) as u32;
-        (to_index(self.u0)..to_index(self.u1), to_index(self.v0)..to_index(self.v1))
+        (
+            to_index(self.u0)..to_index(self.u1),
+            to_index(self.v0)..to_index(self.v1),
+        )
     }
 
     fn intersect(&self, other: &PixelRect) -> PixelRect {
@@ -133,7 +140,12 @@ impl PersonBox {
                 }
             }
         }
-        let mut full = PixelRect { u0: f64::INFINITY, v0: f64::INFINITY, u1: f64::NEG_INFINITY, v1: f64::NEG_INFINITY };
+        let mut full = PixelRect {
+            u0: f64::INFINITY,
+            v0: f64::INFINITY,
+            u1: f64::NEG_INFINITY,
+            v1: f64::NEG_INFINITY,
+        };
         for p in &points {
             full.u0 = full.u0.min(p.x);
             full.v0 = full.v0.min(p.y);
@@ -164,8 +176,17 @@ mod tests {
             "c",
             752,
             480,
-            Intrinsics { fx_px: 400.0, fy_px: 400.0, cx_px: 376.0, cy_px: 240.0, skew_px: 0.0 },
-            Distortion { k1: -0.05, ..Default::default() },
+            Intrinsics {
+                fx_px: 400.0,
+                fy_px: 400.0,
+                cx_px: 376.0,
+                cy_px: 240.0,
+                skew_px: 0.0,
+            },
+            Distortion {
+                k1: -0.05,
+                ..Default::default()
+            },
             DVec3::new(-3.0, -3.0, 2.8),
             DVec3::ZERO,
         )
@@ -212,13 +233,14 @@ mod tests {
         let mut found = false;
         for step in 0..400 {
             let p = DVec3::new(0.0, 0.0, 0.0) + right * (step as f64 * 0.02);
-            if let BoxRegion::InImage { clipped, full } = PersonBox::default().project(&cam, DVec3::new(p.x, p.y, 0.0)) {
-                if full.u1 > clipped.u1 {
-                    assert!((clipped.u1 - 751.5).abs() < 1e-9);
-                    assert!(clipped.area_px() < full.area_px());
-                    found = true;
-                    break;
-                }
+            if let BoxRegion::InImage { clipped, full } =
+                PersonBox::default().project(&cam, DVec3::new(p.x, p.y, 0.0))
+                && full.u1 > clipped.u1
+            {
+                assert!((clipped.u1 - 751.5).abs() < 1e-9);
+                assert!(clipped.area_px() < full.area_px());
+                found = true;
+                break;
             }
         }
         assert!(found);
@@ -231,13 +253,24 @@ mod tests {
             "h",
             640,
             480,
-            Intrinsics { fx_px: 300.0, fy_px: 300.0, cx_px: 320.0, cy_px: 240.0, skew_px: 0.0 },
+            Intrinsics {
+                fx_px: 300.0,
+                fy_px: 300.0,
+                cx_px: 320.0,
+                cy_px: 240.0,
+                skew_px: 0.0,
+            },
             Distortion::default(),
             DVec3::new(0.0, 0.0, 1.0),
             DVec3::new(5.0, 0.0, 1.0),
         );
-        let person = PersonBox { size_x_m: 2.0, size_y_m: 0.3, height_m: 1.8 };
-        let BoxRegion::InImage { clipped, .. } = person.project(&cam, DVec3::new(0.0, 0.0, 0.0)) else {
+        let person = PersonBox {
+            size_x_m: 2.0,
+            size_y_m: 0.3,
+            height_m: 1.8,
+        };
+        let BoxRegion::InImage { clipped, .. } = person.project(&cam, DVec3::new(0.0, 0.0, 0.0))
+        else {
             panic!("straddling box must still have a region");
         };
         // Its near parts fill the image from top to bottom.
@@ -247,7 +280,12 @@ mod tests {
 
     #[test]
     fn pixel_ranges_take_centres_inside() {
-        let r = PixelRect { u0: 1.2, v0: -0.5, u1: 4.0, v1: 2.0 };
+        let r = PixelRect {
+            u0: 1.2,
+            v0: -0.5,
+            u1: 4.0,
+            v1: 2.0,
+        };
         let (cols, rows) = r.pixel_ranges();
         assert_eq!(cols, 2..4);
         assert_eq!(rows, 0..2);

@@ -12,7 +12,12 @@ impl TrackingArea {
     /// An axis-aligned rectangle.
     pub fn rectangle(min_m: DVec2, max_m: DVec2) -> Self {
         TrackingArea {
-            vertices_m: vec![min_m, DVec2::new(max_m.x, min_m.y), max_m, DVec2::new(min_m.x, max_m.y)],
+            vertices_m: vec![
+                min_m,
+                DVec2::new(max_m.x, min_m.y),
+                max_m,
+                DVec2::new(min_m.x, max_m.y),
+            ],
         }
     }
 
@@ -20,7 +25,10 @@ impl TrackingArea {
     /// reversed so that the stored order is counter-clockwise.
     pub fn polygon(mut vertices_m: Vec<DVec2>) -> Result<Self, String> {
         if vertices_m.len() < 3 {
-            return Err(format!("needs at least 3 vertices, got {}", vertices_m.len()));
+            return Err(format!(
+                "needs at least 3 vertices, got {}",
+                vertices_m.len()
+            ));
         }
         if vertices_m.iter().any(|v| !v.is_finite()) {
             return Err("has a vertex that is not a finite number".into());
@@ -117,6 +125,8 @@ mod tests {
     fn degenerate_polygons_are_rejected() {
         assert!(TrackingArea::polygon(vec![DVec2::ZERO, DVec2::X]).is_err());
         assert!(TrackingArea::polygon(vec![DVec2::ZERO, DVec2::X, DVec2::X * 2.0]).is_err());
-        assert!(TrackingArea::polygon(vec![DVec2::ZERO, DVec2::X, DVec2::new(f64::NAN, 1.0)]).is_err());
+        assert!(
+            TrackingArea::polygon(vec![DVec2::ZERO, DVec2::X, DVec2::new(f64::NAN, 1.0)]).is_err()
+        );
     }
 }

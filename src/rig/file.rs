@@ -70,23 +70,40 @@ struct RawCamera {
 }
 
 fn line_of(text: &str, byte: usize) -> usize {
-    text[..byte.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
+    text[..byte.min(text.len())]
+        .bytes()
+        .filter(|b| *b == b'\n')
+        .count()
+        + 1
 }
 
 /// Parses and validates the text of a rig file; `path` is only used in error messages.
 pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
-    let raw: RawRig = toml::from_str(text).map_err(|e| RigError::Parse { path: path.to_owned(), message: e.to_string() })?;
-    let invalid = |line: Option<usize>, camera: Option<&str>, field: &str, message: String| RigError::Invalid {
+    let raw: RawRig = toml::from_str(text).map_err(|e| RigError::Parse {
         path: path.to_owned(),
-        line,
-        camera: camera.map(str::to_owned),
-        field: field.to_owned(),
-        message,
+        message: e.to_string(),
+    })?;
+    let invalid = |line: Option<usize>, camera: Option<&str>, field: &str, message: String| {
+        RigError::Invalid {
+            path: path.to_owned(),
+            line,
+            camera: camera.map(str::to_owned),
+            field: field.to_owned(),
+            message,
+        }
     };
-    let area = TrackingArea::polygon(raw.area.polygon_m.iter().map(|p| DVec2::new(p[0], p[1])).collect())
-        .map_err(|m| invalid(None, None, "area.polygon_m", m))?;
+    let area = TrackingArea::polygon(
+        raw.area
+            .polygon_m
+            .iter()
+            .map(|p| DVec2::new(p[0], p[1]))
+            .collect(),
+    )
+    .map_err(|m| invalid(None, None, "area.polygon_m", m))?;
     if raw.camera.is_empty() {
-        return Err(RigError::NoCameras { path: path.to_owned() });
+        return Err(RigError::NoCameras {
+            path: path.to_owned(),
+        });
     }
     let mut cameras = Vec::with_capacity(raw.camera.len());
     let mut seen: Vec<(String, usize)> = Vec::new();
@@ -108,14 +125,24 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
         }
         seen.push((name.to_owned(), line));
         if c.width_px == 0 || c.height_px == 0 {
-            return Err(fail("width_px/height_px", format!("image size {}x{} is empty", c.width_px, c.height_px)));
+            return Err(fail(
+                "width_px/height_px",
+                format!("image size {}x{} is empty", c.width_px, c.height_px),
+            ));
         }
         for (field, value) in [("fx_px", c.fx_px), ("fy_px", c.fy_px)] {
             if !(value.is_finite() && value > 0.0) {
-                return Err(fail(field, format!("focal length must be positive, got {value}")));
+                return Err(fail(
+                    field,
+                    format!("focal length must be positive, got {value}"),
+                ));
             }
         }
-        for (field, value) in [("cx_px", c.cx_px), ("cy_px", c.cy_px), ("skew_px", c.skew_px)] {
+        for (field, value) in [
+            ("cx_px", c.cx_px),
+            ("cy_px", c.cy_px),
+            ("skew_px", c.skew_px),
+        ] {
             if !value.is_finite() {
                 return Err(fail(field, format!("must be a finite number, got {value}")));
             }
@@ -134,7 +161,13 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
             name,
             c.width_px,
             c.height_px,
-            Intrinsics { fx_px: c.fx_px, fy_px: c.fy_px, cx_px: c.cx_px, cy_px: c.cy_px, skew_px: c.skew_px },
+            Intrinsics {
+                fx_px: c.fx_px,
+                fy_px: c.fy_px,
+                cx_px: c.cx_px,
+                cy_px: c.cy_px,
+                skew_px: c.skew_px,
+            },
             Distortion { k1, k2, p1, p2, k3 },
             rotation,
             DVec3::from_array(c.translation_m),
@@ -153,7 +186,9 @@ pub(crate) fn check_rotation(rotation: DMat3) -> Result<(), String> {
         .iter()
         .fold(0.0_f64, |m, v| m.max(v.abs()));
     if error > ORTHONORMAL_TOLERANCE {
-        return Err(format!("is not orthonormal (largest entry of R^T R - I is {error:.2e})"));
+        return Err(format!(
+            "is not orthonormal (largest entry of R^T R - I is {error:.2e})"
+        ));
     }
     if rotation.determinant() < 0.0 {
         return Err("is a reflection (determinant -1), not a rotation".into());
@@ -164,7 +199,9 @@ pub(crate) fn check_rotation(rotation: DMat3) -> Result<(), String> {
 /// The rig as the text of a native rig file.
 pub fn rig_to_toml(rig: &Rig) -> String {
     let raw = RawRig {
-        area: RawArea { polygon_m: rig.area().vertices_m().iter().map(|v| [v.x, v.y]).collect() },
+        area: RawArea {
+            polygon_m: rig.area().vertices_m().iter().map(|v| [v.x, v.y]).collect(),
+        },
         camera: rig
             .cameras()
             .iter()
@@ -242,29 +279,65 @@ translation_m = [0.0, 0.0, 3.0]
 
     #[test]
     fn syntax_errors_name_the_line() {
-        let err = parse(&GOOD.replace("fx_px = 400.0\nfy_px = 400.0\ncx_px = 375.5\ncy_px = 239.5\nrotation", "fx_px = 40x\nfy_px = 400.0\ncx_px = 375.5\ncy_px = 239.5\nrotation")).unwrap_err();
+        let err = parse(&GOOD.replace(
+            "fx_px = 400.0\nfy_px = 400.0\ncx_px = 375.5\ncy_px = 239.5\nrotation",
+            "fx_px = 40x\nfy_px = 400.0\ncx_px = 375.5\ncy_px = 239.5\nrotation",
+        ))
+        .unwrap_err();
         let text = err.to_string();
-        assert!(text.contains("test.toml") && text.contains("line 9"), "{text}");
+        assert!(
+            text.contains("test.toml") && text.contains("line 9"),
+            "{text}"
+        );
     }
 
     #[test]
     fn missing_field_is_named() {
-        let err = parse(&GOOD.replacen("cy_px = 239.5\n", "", 1)).unwrap_err().to_string();
+        let err = parse(&GOOD.replacen("cy_px = 239.5\n", "", 1))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("cy_px"), "{err}");
     }
 
     #[test]
     fn validation_errors_name_camera_line_and_field() {
         let cases = [
-            (GOOD.replacen("[0.0, 1.0, 0.0], [-1.0", "[0.0, 1.1, 0.0], [-1.0", 1), "rotation", "orthonormal"),
-            (GOOD.replacen("[[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]", "[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]", 1), "rotation", "reflection"),
-            (GOOD.replacen("fx_px = 400.0", "fx_px = -2.0", 1), "fx_px", "positive"),
-            (GOOD.replacen("fy_px = 400.0", "fy_px = 0.0", 1), "fy_px", "positive"),
-            (GOOD.replacen("width_px = 752", "width_px = 0", 1), "width_px", "empty"),
+            (
+                GOOD.replacen("[0.0, 1.0, 0.0], [-1.0", "[0.0, 1.1, 0.0], [-1.0", 1),
+                "rotation",
+                "orthonormal",
+            ),
+            (
+                GOOD.replacen(
+                    "[[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]",
+                    "[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]",
+                    1,
+                ),
+                "rotation",
+                "reflection",
+            ),
+            (
+                GOOD.replacen("fx_px = 400.0", "fx_px = -2.0", 1),
+                "fx_px",
+                "positive",
+            ),
+            (
+                GOOD.replacen("fy_px = 400.0", "fy_px = 0.0", 1),
+                "fy_px",
+                "positive",
+            ),
+            (
+                GOOD.replacen("width_px = 752", "width_px = 0", 1),
+                "width_px",
+                "empty",
+            ),
         ];
         for (text, field, word) in cases {
             let err = parse(&text).unwrap_err().to_string();
-            assert!(err.contains(field) && err.contains(word) && err.contains("camera \""), "{err}");
+            assert!(
+                err.contains(field) && err.contains(word) && err.contains("camera \""),
+                "{err}"
+            );
             assert!(err.contains(" line "), "{err}");
         }
     }
@@ -275,12 +348,29 @@ translation_m = [0.0, 0.0, 3.0]
         assert!(matches!(parse(none), Err(RigError::NoCameras { .. })));
         let dup = GOOD.replace("name = \"b\"", "name = \"a\"");
         let err = parse(&dup).unwrap_err();
-        assert!(matches!(err, RigError::DuplicateCamera { line: 16, first_line: 5, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                RigError::DuplicateCamera {
+                    line: 16,
+                    first_line: 5,
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
     fn garbage_never_panics() {
-        for text in ["", "[[camera]]", "area = 3", "\u{0}\u{1}", "[area]\npolygon_m = [[1,2]]\n", GOOD.split_at(200).0] {
+        for text in [
+            "",
+            "[[camera]]",
+            "area = 3",
+            "\u{0}\u{1}",
+            "[area]\npolygon_m = [[1,2]]\n",
+            GOOD.split_at(200).0,
+        ] {
             assert!(parse(text).is_err());
         }
     }

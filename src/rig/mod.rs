@@ -20,17 +20,36 @@ use crate::geometry::Camera;
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
     #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: cannot write: {source}")]
-    Write { path: PathBuf, source: std::io::Error },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}{}: {}{field}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default(), camera.as_ref().map(|c| format!("camera \"{c}\", ")).unwrap_or_default())]
-    Invalid { path: PathBuf, line: Option<usize>, camera: Option<String>, field: String, message: String },
+    Invalid {
+        path: PathBuf,
+        line: Option<usize>,
+        camera: Option<String>,
+        field: String,
+        message: String,
+    },
     #[error("{path}: the rig has no cameras")]
     NoCameras { path: PathBuf },
-    #[error("{path} line {line}: camera name \"{name}\" is used twice (first on line {first_line})")]
-    DuplicateCamera { path: PathBuf, line: usize, first_line: usize, name: String },
+    #[error(
+        "{path} line {line}: camera name \"{name}\" is used twice (first on line {first_line})"
+    )]
+    DuplicateCamera {
+        path: PathBuf,
+        line: usize,
+        first_line: usize,
+        name: String,
+    },
     #[error("{path}: {message}")]
     Import { path: PathBuf, message: String },
 }
@@ -50,13 +69,19 @@ impl Rig {
 
     /// Reads and validates a rig file.
     pub fn load(path: &Path) -> Result<Rig, RigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RigError::Read { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         parse_rig(&text, path)
     }
 
     /// Writes the rig in the native TOML format.
     pub fn save(&self, path: &Path) -> Result<(), RigError> {
-        std::fs::write(path, rig_to_toml(self)).map_err(|source| RigError::Write { path: path.to_owned(), source })
+        std::fs::write(path, rig_to_toml(self)).map_err(|source| RigError::Write {
+            path: path.to_owned(),
+            source,
+        })
     }
 
     pub fn cameras(&self) -> &[Camera] {

@@ -25,16 +25,23 @@ use crate::geometry::{Camera, Distortion, Intrinsics};
 const MILLIMETRES_PER_METRE: f64 = 1000.0;
 
 pub fn import(path: &Path) -> Result<Rig, RigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read { path: path.to_owned(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
     parse(&text, path)
 }
 
 fn error(path: &Path, message: String) -> RigError {
-    RigError::Import { path: path.to_owned(), message }
+    RigError::Import {
+        path: path.to_owned(),
+        message,
+    }
 }
 
 pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
-    let doc = roxmltree::Document::parse(text).map_err(|e| error(path, format!("not valid XML: {e}")))?;
+    let doc =
+        roxmltree::Document::parse(text).map_err(|e| error(path, format!("not valid XML: {e}")))?;
     let mut cameras = Vec::new();
     for node in doc.descendants().filter(|n| n.has_tag_name("camera")) {
         let line = doc.text_pos_at(node.range().start).row;
@@ -49,13 +56,25 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         if let Some(rotation) = node.attribute("viewrotation")
             && rotation != "0"
         {
-            return Err(error(path, at(&format!("viewrotation=\"{rotation}\" (rotated video) is not supported"))));
+            return Err(error(
+                path,
+                at(&format!(
+                    "viewrotation=\"{rotation}\" (rotated video) is not supported"
+                )),
+            ));
         }
         let child = |tag: &str| {
-            node.children().find(|n| n.has_tag_name(tag)).ok_or_else(|| error(path, at(&format!("no <{tag}> element"))))
+            node.children()
+                .find(|n| n.has_tag_name(tag))
+                .ok_or_else(|| error(path, at(&format!("no <{tag}> element"))))
         };
         let number = |element: roxmltree::Node, key: &str| -> Result<f64, RigError> {
-            let raw = element.attribute(key).ok_or_else(|| error(path, at(&format!("<{}> has no {key}", element.tag_name().name()))))?;
+            let raw = element.attribute(key).ok_or_else(|| {
+                error(
+                    path,
+                    at(&format!("<{}> has no {key}", element.tag_name().name())),
+                )
+            })?;
             raw.trim()
                 .parse::<f64>()
                 .ok()
@@ -65,7 +84,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         let transform = child("transform")?;
         let intrinsic = child("intrinsic")?;
         let fov = child("fov_video")?;
-        let fov_max = node.children().find(|n| n.has_tag_name("fov_video_max")).unwrap_or(fov);
+        let fov_max = node
+            .children()
+            .find(|n| n.has_tag_name("fov_video_max"))
+            .unwrap_or(fov);
 
         let mut m = [[0.0; 3]; 3];
         for (i, row) in m.iter_mut().enumerate() {
@@ -76,33 +98,60 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         let qualisys = DMat3::from_cols_array_2d(&m).transpose();
         let rotation = DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0)) * qualisys;
         check_rotation(rotation).map_err(|msg| error(path, at(&format!("transform {msg}"))))?;
-        let centre_m = DVec3::new(number(transform, "x")?, number(transform, "y")?, number(transform, "z")?)
-            / MILLIMETRES_PER_METRE;
+        let centre_m = DVec3::new(
+            number(transform, "x")?,
+            number(transform, "y")?,
+            number(transform, "z")?,
+        ) / MILLIMETRES_PER_METRE;
 
         let (left, right) = (number(fov, "left")?, number(fov, "right")?);
         let (top, bottom) = (number(fov, "top")?, number(fov, "bottom")?);
         let (max_left, max_right) = (number(fov_max, "left")?, number(fov_max, "right")?);
         let width = right - left + 1.0;
         let height = bottom - top + 1.0;
-        if !(width >= 1.0 && height >= 1.0 && width <= 65536.0 && height <= 65536.0 && max_right > max_left) {
-            return Err(error(path, at(&format!("fov_video gives an image of {width}x{height} pixels"))));
+        if !(width >= 1.0
+            && height >= 1.0
+            && width <= 65536.0
+            && height <= 65536.0
+            && max_right > max_left)
+        {
+            return Err(error(
+                path,
+                at(&format!(
+                    "fov_video gives an image of {width}x{height} pixels"
+                )),
+            ));
         }
-        let sensor_span = number(intrinsic, "sensorMaxU")? - number(intrinsic, "sensorMinU").unwrap_or(0.0);
+        let sensor_span =
+            number(intrinsic, "sensorMaxU")? - number(intrinsic, "sensorMinU").unwrap_or(0.0);
         let scale = sensor_span / (max_right - max_left);
-        if !(scale > 0.0) {
-            return Err(error(path, at("sensorMaxU/sensorMinU give no positive scale to pixels")));
+        if scale.is_nan() || scale <= 0.0 {
+            return Err(error(
+                path,
+                at("sensorMaxU/sensorMinU give no positive scale to pixels"),
+            ));
         }
         let fx = number(intrinsic, "focalLengthU")? / scale;
         let fy = number(intrinsic, "focalLengthV")? / scale;
         if !(fx > 0.0 && fy > 0.0) {
-            return Err(error(path, at(&format!("focal lengths must be positive, got {fx} and {fy} px"))));
+            return Err(error(
+                path,
+                at(&format!(
+                    "focal lengths must be positive, got {fx} and {fy} px"
+                )),
+            ));
         }
         let intrinsics = Intrinsics {
             fx_px: fx,
             fy_px: fy,
             cx_px: number(intrinsic, "centerPointU")? / scale - left,
             cy_px: number(intrinsic, "centerPointV")? / scale - top,
-            skew_px: intrinsic.attribute("skew").map(|_| number(intrinsic, "skew")).transpose()?.unwrap_or(0.0) / scale,
+            skew_px: intrinsic
+                .attribute("skew")
+                .map(|_| number(intrinsic, "skew"))
+                .transpose()?
+                .unwrap_or(0.0)
+                / scale,
         };
         let distortion = Distortion {
             k1: number(intrinsic, "radialDistortion1")?,
@@ -112,7 +161,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
             p2: number(intrinsic, "tangentalDistortion2")?,
         };
         if cameras.iter().any(|c: &Camera| c.name() == name) {
-            return Err(error(path, at("the serial is used by an earlier camera too")));
+            return Err(error(
+                path,
+                at("the serial is used by an earlier camera too"),
+            ));
         }
         cameras.push(Camera::new(
             name,
@@ -125,9 +177,15 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         ));
     }
     if cameras.is_empty() {
-        return Err(RigError::NoCameras { path: path.to_owned() });
+        return Err(RigError::NoCameras {
+            path: path.to_owned(),
+        });
     }
-    let looks: Vec<DVec2> = cameras.iter().filter_map(|c| c.floor_point_of_view()).map(|p| p.truncate()).collect();
+    let looks: Vec<DVec2> = cameras
+        .iter()
+        .filter_map(|c| c.floor_point_of_view())
+        .map(|p| p.truncate())
+        .collect();
     let area = if looks.len() >= 2 {
         let mut min = DVec2::splat(f64::INFINITY);
         let mut max = DVec2::splat(f64::NEG_INFINITY);

@@ -14,7 +14,9 @@ use super::{Rig, RigError, TrackingArea};
 use crate::geometry::{Camera, Distortion, Intrinsics, rodrigues};
 
 /// The seven views in WILDTRACK's view order 0..6.
-pub const CAMERA_NAMES: [&str; 7] = ["CVLab1", "CVLab2", "CVLab3", "CVLab4", "IDIAP1", "IDIAP2", "IDIAP3"];
+pub const CAMERA_NAMES: [&str; 7] = [
+    "CVLab1", "CVLab2", "CVLab3", "CVLab4", "IDIAP1", "IDIAP2", "IDIAP3",
+];
 pub const IMAGE_SIZE_PX: (u32, u32) = (1920, 1080);
 /// Chavdarova et al. 2018: the ground grid is 480 x 1440 cells of 2.5 cm, origin (-3, -9) m.
 pub const GRID_ORIGIN_M: (f64, f64) = (-3.0, -9.0);
@@ -57,50 +59,105 @@ pub fn import(folder: &Path, intrinsic: Intrinsic) -> Result<Rig, RigError> {
         let rvec = numbers(&extr, &extr_path, "rvec", 3)?;
         let tvec = numbers(&extr, &extr_path, "tvec", 3)?;
         if !(k[0] > 0.0 && k[4] > 0.0) {
-            return Err(import_error(&intr_path, format!("focal lengths must be positive, got {} and {}", k[0], k[4])));
+            return Err(import_error(
+                &intr_path,
+                format!("focal lengths must be positive, got {} and {}", k[0], k[4]),
+            ));
         }
         let rotation: DMat3 = rodrigues(DVec3::new(rvec[0], rvec[1], rvec[2]));
-        check_rotation(rotation).map_err(|m| import_error(&extr_path, format!("rvec gives a rotation that {m}")))?;
+        check_rotation(rotation)
+            .map_err(|m| import_error(&extr_path, format!("rvec gives a rotation that {m}")))?;
         cameras.push(Camera::new(
             name,
             IMAGE_SIZE_PX.0,
             IMAGE_SIZE_PX.1,
-            Intrinsics { fx_px: k[0], fy_px: k[4], cx_px: k[2], cy_px: k[5], skew_px: k[1] },
-            Distortion { k1: d[0], k2: d[1], p1: d[2], p2: d[3], k3: d[4] },
+            Intrinsics {
+                fx_px: k[0],
+                fy_px: k[4],
+                cx_px: k[2],
+                cy_px: k[5],
+                skew_px: k[1],
+            },
+            Distortion {
+                k1: d[0],
+                k2: d[1],
+                p1: d[2],
+                p2: d[3],
+                k3: d[4],
+            },
             rotation,
             DVec3::new(tvec[0], tvec[1], tvec[2]) / CENTIMETRES_PER_METRE,
         ));
     }
     let (x0, y0) = GRID_ORIGIN_M;
-    let max = DVec2::new(x0 + GRID_CELL_M * GRID_CELLS.0 as f64, y0 + GRID_CELL_M * GRID_CELLS.1 as f64);
-    Ok(Rig::new(cameras, TrackingArea::rectangle(DVec2::new(x0, y0), max)))
+    let max = DVec2::new(
+        x0 + GRID_CELL_M * GRID_CELLS.0 as f64,
+        y0 + GRID_CELL_M * GRID_CELLS.1 as f64,
+    );
+    Ok(Rig::new(
+        cameras,
+        TrackingArea::rectangle(DVec2::new(x0, y0), max),
+    ))
 }
 
 fn import_error(path: &Path, message: String) -> RigError {
-    RigError::Import { path: path.to_owned(), message }
+    RigError::Import {
+        path: path.to_owned(),
+        message,
+    }
 }
 
 fn read_storage(path: &Path) -> Result<(PathBuf, String), RigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read { path: path.to_owned(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
     Ok((path.to_owned(), text))
 }
 
 /// The numbers of an OpenCV storage node: either its `<data>` child or its own text.
-fn numbers(storage: &(PathBuf, String), path: &Path, node: &str, count: usize) -> Result<Vec<f64>, RigError> {
-    let doc = roxmltree::Document::parse(&storage.1).map_err(|e| import_error(path, format!("not valid XML: {e}")))?;
+fn numbers(
+    storage: &(PathBuf, String),
+    path: &Path,
+    node: &str,
+    count: usize,
+) -> Result<Vec<f64>, RigError> {
+    let doc = roxmltree::Document::parse(&storage.1)
+        .map_err(|e| import_error(path, format!("not valid XML: {e}")))?;
     let element = doc
         .descendants()
         .find(|n| n.has_tag_name(node))
         .ok_or_else(|| import_error(path, format!("no <{node}> element")))?;
-    let data = element.children().find(|n| n.has_tag_name("data")).unwrap_or(element);
-    let text: String = data.descendants().filter(|n| n.is_text()).filter_map(|n| n.text()).collect::<Vec<_>>().join(" ");
+    let data = element
+        .children()
+        .find(|n| n.has_tag_name("data"))
+        .unwrap_or(element);
+    let text: String = data
+        .descendants()
+        .filter(|n| n.is_text())
+        .filter_map(|n| n.text())
+        .collect::<Vec<_>>()
+        .join(" ");
     let line = doc.text_pos_at(data.range().start).row;
     let values = text
         .split_whitespace()
-        .map(|t| t.parse::<f64>().map_err(|_| import_error(path, format!("line {line}: <{node}> holds \"{t}\", not a number"))))
+        .map(|t| {
+            t.parse::<f64>().map_err(|_| {
+                import_error(
+                    path,
+                    format!("line {line}: <{node}> holds \"{t}\", not a number"),
+                )
+            })
+        })
         .collect::<Result<Vec<f64>, _>>()?;
     if values.len() != count || values.iter().any(|v| !v.is_finite()) {
-        return Err(import_error(path, format!("line {line}: <{node}> needs {count} finite numbers, found {}", values.len())));
+        return Err(import_error(
+            path,
+            format!(
+                "line {line}: <{node}> needs {count} finite numbers, found {}",
+                values.len()
+            ),
+        ));
     }
     Ok(values)
 }
@@ -124,8 +181,15 @@ mod tests {
         }
         let err = import(dir.path(), Intrinsic::Zero).unwrap_err().to_string();
         assert!(err.contains("intr_CVLab1.xml"), "{err}");
-        std::fs::write(dir.path().join("intrinsic_zero/intr_CVLab1.xml"), "<opencv_storage><camera_matrix><data>1 0 x</data></camera_matrix></opencv_storage>").unwrap();
+        std::fs::write(
+            dir.path().join("intrinsic_zero/intr_CVLab1.xml"),
+            "<opencv_storage><camera_matrix><data>1 0 x</data></camera_matrix></opencv_storage>",
+        )
+        .unwrap();
         let err = import(dir.path(), Intrinsic::Zero).unwrap_err().to_string();
-        assert!(err.contains("intr_CVLab1.xml") && err.contains("\"x\""), "{err}");
+        assert!(
+            err.contains("intr_CVLab1.xml") && err.contains("\"x\""),
+            "{err}"
+        );
     }
 }

@@ -33,7 +33,12 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
 
     let head_r = 0.105 * s;
     let head_c = at(0.0, 0.0, h - head_r);
-    parts.push(Capsule { a: head_c, b: head_c, radius_m: head_r, rgb: a.skin });
+    parts.push(Capsule {
+        a: head_c,
+        b: head_c,
+        radius_m: head_r,
+        rgb: a.skin,
+    });
     parts.push(Capsule {
         a: head_c + DVec3::Z * 0.03 * s - forward * 0.025 * s,
         b: head_c + DVec3::Z * 0.03 * s - forward * 0.025 * s,
@@ -42,7 +47,12 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
     });
     let neck_top = head_c - DVec3::Z * head_r * 0.8;
     let shoulder_z = h - 0.23 * s;
-    parts.push(Capsule { a: neck_top, b: at(0.0, 0.0, shoulder_z), radius_m: 0.05 * s, rgb: a.skin });
+    parts.push(Capsule {
+        a: neck_top,
+        b: at(0.0, 0.0, shoulder_z),
+        radius_m: 0.05 * s,
+        rgb: a.skin,
+    });
 
     let hip_z = 0.50 * h;
     let torso_half = 0.075 * s * a.build;
@@ -60,16 +70,34 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
     for (side, phase_sign) in [(-1.0, 1.0), (1.0, -1.0)] {
         let angle = LEG_SWING_RAD * swing * phase_sign;
         // The knee bends as the leg passes under the body on its way forward.
-        let bend = 0.5 * pose.stride * (pose.gait_phase * phase_sign).cos().max(0.0) * (angle < 0.3) as u8 as f64;
+        let bend = 0.5
+            * pose.stride
+            * (pose.gait_phase * phase_sign).cos().max(0.0)
+            * (angle < 0.3) as u8 as f64;
         let hip = at(0.0, side * 0.085 * s, hip_z);
         let thigh_dir = forward * angle.sin() - DVec3::Z * angle.cos();
         let knee = hip + thigh_dir * (leg_len * 0.5);
         let shin_angle = angle - bend;
         let shin_dir = forward * shin_angle.sin() - DVec3::Z * shin_angle.cos();
         let ankle = knee + shin_dir * (leg_len * 0.5);
-        parts.push(Capsule { a: hip, b: knee, radius_m: 0.075 * s, rgb: a.trousers });
-        parts.push(Capsule { a: knee, b: ankle, radius_m: 0.058 * s, rgb: a.trousers });
-        parts.push(Capsule { a: ankle, b: ankle + forward * 0.12 * s, radius_m: 0.045 * s, rgb: a.shoes });
+        parts.push(Capsule {
+            a: hip,
+            b: knee,
+            radius_m: 0.075 * s,
+            rgb: a.trousers,
+        });
+        parts.push(Capsule {
+            a: knee,
+            b: ankle,
+            radius_m: 0.058 * s,
+            rgb: a.trousers,
+        });
+        parts.push(Capsule {
+            a: ankle,
+            b: ankle + forward * 0.12 * s,
+            radius_m: 0.045 * s,
+            rgb: a.shoes,
+        });
     }
 
     for (side, phase_sign) in [(-1.0, -1.0), (1.0, 1.0)] {
@@ -79,11 +107,22 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
         let upper_dir = (forward * angle.sin() - DVec3::Z * angle.cos() + out).normalize();
         let elbow = shoulder + upper_dir * 0.29 * s;
         let fore_angle = angle + 0.25;
-        let fore_dir = (forward * fore_angle.sin() - DVec3::Z * fore_angle.cos() + out * 0.5).normalize();
+        let fore_dir =
+            (forward * fore_angle.sin() - DVec3::Z * fore_angle.cos() + out * 0.5).normalize();
         let hand = elbow + fore_dir * 0.27 * s;
-        parts.push(Capsule { a: shoulder, b: elbow, radius_m: 0.047 * s, rgb: a.shirt });
+        parts.push(Capsule {
+            a: shoulder,
+            b: elbow,
+            radius_m: 0.047 * s,
+            rgb: a.shirt,
+        });
         let forearm = if a.short_sleeves { a.skin } else { a.shirt };
-        parts.push(Capsule { a: elbow, b: hand, radius_m: 0.038 * s, rgb: forearm });
+        parts.push(Capsule {
+            a: elbow,
+            b: hand,
+            radius_m: 0.038 * s,
+            rgb: forearm,
+        });
     }
     parts
 }
@@ -140,13 +179,21 @@ mod tests {
 
     #[test]
     fn ray_hits_capsule_side_and_caps() {
-        let c = Capsule { a: DVec3::ZERO, b: DVec3::new(0.0, 0.0, 1.0), radius_m: 0.1, rgb: [0.0; 3] };
+        let c = Capsule {
+            a: DVec3::ZERO,
+            b: DVec3::new(0.0, 0.0, 1.0),
+            radius_m: 0.1,
+            rgb: [0.0; 3],
+        };
         let (t, n) = intersect_capsule(DVec3::new(-1.0, 0.0, 0.5), DVec3::X, &c).unwrap();
         assert!((t - 0.9).abs() < 1e-12 && (n - DVec3::NEG_X).length() < 1e-9);
         let (t, n) = intersect_capsule(DVec3::new(0.0, 0.0, 3.0), DVec3::NEG_Z, &c).unwrap();
         assert!((t - 1.9).abs() < 1e-12 && (n - DVec3::Z).length() < 1e-9);
         assert!(intersect_capsule(DVec3::new(-1.0, 0.2, 0.5), DVec3::X, &c).is_none());
-        assert!(intersect_capsule(DVec3::new(1.0, 0.0, 0.5), DVec3::X, &c).is_none(), "behind the ray");
+        assert!(
+            intersect_capsule(DVec3::new(1.0, 0.0, 0.5), DVec3::X, &c).is_none(),
+            "behind the ray"
+        );
     }
 
     #[test]
@@ -161,10 +208,21 @@ mod tests {
             shoes: [0.05; 3],
             short_sleeves: false,
         };
-        let pose = Pose { position_m: DVec2::new(1.0, 2.0), heading_rad: 0.3, gait_phase: 1.0, stride: 1.0 };
+        let pose = Pose {
+            position_m: DVec2::new(1.0, 2.0),
+            heading_rad: 0.3,
+            gait_phase: 1.0,
+            stride: 1.0,
+        };
         let parts = body_capsules(&a, &pose);
-        let top = parts.iter().map(|c| c.a.z.max(c.b.z) + c.radius_m).fold(0.0, f64::max);
-        let bottom = parts.iter().map(|c| c.a.z.min(c.b.z) - c.radius_m).fold(9.0, f64::min);
+        let top = parts
+            .iter()
+            .map(|c| c.a.z.max(c.b.z) + c.radius_m)
+            .fold(0.0, f64::max);
+        let bottom = parts
+            .iter()
+            .map(|c| c.a.z.min(c.b.z) - c.radius_m)
+            .fold(9.0, f64::min);
         assert!((top - 1.8).abs() < 0.03, "top {top}");
         assert!(bottom.abs() < 0.04, "bottom {bottom}");
         for c in &parts {

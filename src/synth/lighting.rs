@@ -26,7 +26,10 @@ pub struct LightingFrame {
 
 /// Direction towards the directional light, unit vector.
 pub fn sun_direction(lighting: &Lighting) -> DVec3 {
-    let (az, el) = (lighting.sun_azimuth_deg.to_radians(), lighting.sun_elevation_deg.to_radians());
+    let (az, el) = (
+        lighting.sun_azimuth_deg.to_radians(),
+        lighting.sun_elevation_deg.to_radians(),
+    );
     DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
 }
 
@@ -38,7 +41,13 @@ fn progress(t: f64, start: f64, end: f64) -> f64 {
 }
 
 /// The lighting at frame `frame`; flicker draws come from `seed`.
-pub fn lighting_at(lighting: &Lighting, camera_names: &[&str], seed: u64, frame: u32, fps: f64) -> LightingFrame {
+pub fn lighting_at(
+    lighting: &Lighting,
+    camera_names: &[&str],
+    seed: u64,
+    frame: u32,
+    fps: f64,
+) -> LightingFrame {
     let t = frame as f64 / fps;
     let mut level = 1.0;
     let mut flicker = 1.0;
@@ -46,17 +55,31 @@ pub fn lighting_at(lighting: &Lighting, camera_names: &[&str], seed: u64, frame:
     let mut gain = vec![1.0; camera_names.len()];
     for (index, event) in lighting.events.iter().enumerate() {
         match event {
-            LightEvent::Ramp { start_s, end_s, from, to } => {
+            LightEvent::Ramp {
+                start_s,
+                end_s,
+                from,
+                to,
+            } => {
                 if t >= *start_s {
                     level = from + (to - from) * progress(t, *start_s, *end_s);
                 }
             }
-            LightEvent::Step { start_s, end_s, level: l } => {
+            LightEvent::Step {
+                start_s,
+                end_s,
+                level: l,
+            } => {
                 if t >= *start_s && t < *end_s {
                     level = *l;
                 }
             }
-            LightEvent::Flicker { start_s, end_s, depth, rate_hz } => {
+            LightEvent::Flicker {
+                start_s,
+                end_s,
+                depth,
+                rate_hz,
+            } => {
                 if t >= *start_s && t < *end_s {
                     // Piecewise-constant random dips at about rate_hz, plus a faint 50 Hz beat.
                     let slot = (t * rate_hz.max(0.1)).floor() as u64;
@@ -66,13 +89,23 @@ pub fn lighting_at(lighting: &Lighting, camera_names: &[&str], seed: u64, frame:
                     flicker *= 1.0 - if on { depth * dip } else { 0.0 } + beat;
                 }
             }
-            LightEvent::WhiteBalance { start_s, end_s, to_k } => {
+            LightEvent::WhiteBalance {
+                start_s,
+                end_s,
+                to_k,
+            } => {
                 if t >= *start_s {
                     let from = temperature;
                     temperature = from + (to_k - from) * progress(t, *start_s, *end_s);
                 }
             }
-            LightEvent::Gain { start_s, end_s, from, to, camera } => {
+            LightEvent::Gain {
+                start_s,
+                end_s,
+                from,
+                to,
+                camera,
+            } => {
                 if t >= *start_s {
                     let g = from + (to - from) * progress(t, *start_s, *end_s);
                     for (slot, name) in gain.iter_mut().zip(camera_names) {
@@ -104,8 +137,16 @@ pub fn lighting_at(lighting: &Lighting, camera_names: &[&str], seed: u64, frame:
 /// RGB of a black body at `kelvin` (Tanner Helland's fit), in [0, 1].
 fn black_body_rgb(kelvin: f64) -> [f64; 3] {
     let t = kelvin / 100.0;
-    let r = if t <= 66.0 { 255.0 } else { 329.698_727_446 * (t - 60.0).powf(-0.133_204_759_2) };
-    let g = if t <= 66.0 { 99.470_802_586_1 * t.ln() - 161.119_568_166_1 } else { 288.122_169_528_3 * (t - 60.0).powf(-0.075_514_849_2) };
+    let r = if t <= 66.0 {
+        255.0
+    } else {
+        329.698_727_446 * (t - 60.0).powf(-0.133_204_759_2)
+    };
+    let g = if t <= 66.0 {
+        99.470_802_586_1 * t.ln() - 161.119_568_166_1
+    } else {
+        288.122_169_528_3 * (t - 60.0).powf(-0.075_514_849_2)
+    };
     let b = if t >= 66.0 {
         255.0
     } else if t <= 19.0 {

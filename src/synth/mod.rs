@@ -44,9 +44,15 @@ pub const DEFAULT_SEED: u64 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
     #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: cannot write: {source}")]
-    Write { path: PathBuf, source: std::io::Error },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Scenario { path: PathBuf, message: String },
     #[error("unknown scenario \"{0}\" (see `cuetrack synth --list`)")]
@@ -61,7 +67,8 @@ pub enum SynthError {
 pub fn ceiling4_rig() -> Rig {
     // The file is part of the binary and covered by a test, so parsing cannot fail here
     // unless the build itself is broken.
-    parse_rig(CEILING4_TOML, Path::new("calibration/ceiling4.toml")).expect("shipped calibration/ceiling4.toml is valid")
+    parse_rig(CEILING4_TOML, Path::new("calibration/ceiling4.toml"))
+        .expect("shipped calibration/ceiling4.toml is valid")
 }
 
 /// Resolves `--scenario`: a built-in name or a TOML file.
@@ -103,38 +110,78 @@ struct Resolved<'a> {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
-    std::fs::write(path, bytes).map_err(|source| SynthError::Write { path: path.to_owned(), source })
+    std::fs::write(path, bytes).map_err(|source| SynthError::Write {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 fn write_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result<(), SynthError> {
     let mut bytes = Vec::with_capacity(rgb.len() / 2);
     PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Sub)
-        .write_image(rgb, width as u32, height as u32, image::ExtendedColorType::Rgb8)
-        .map_err(|e| SynthError::Encode { path: path.to_owned(), message: e.to_string() })?;
+        .write_image(
+            rgb,
+            width as u32,
+            height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| SynthError::Encode {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
     write_file(path, &bytes)
 }
 
 fn create_dir(path: &Path) -> Result<(), SynthError> {
-    std::fs::create_dir_all(path).map_err(|source| SynthError::Write { path: path.to_owned(), source })
+    std::fs::create_dir_all(path).map_err(|source| SynthError::Write {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 /// Renders `frames` frames of `scenario` with `seed` into `out`. `on_frame` is called after
 /// each frame set is written (for progress reporting).
-pub fn generate(scenario: &Scenario, seed: u64, frames: u32, out: &Path, on_frame: &(dyn Fn(u32) + Sync)) -> Result<Summary, SynthError> {
+pub fn generate(
+    scenario: &Scenario,
+    seed: u64,
+    frames: u32,
+    out: &Path,
+    on_frame: &(dyn Fn(u32) + Sync),
+) -> Result<Summary, SynthError> {
     let started = std::time::Instant::now();
     scenario
         .validate()
-        .map_err(|message| SynthError::Scenario { path: PathBuf::from(&scenario.name), message })?;
+        .map_err(|message| SynthError::Scenario {
+            path: PathBuf::from(&scenario.name),
+            message,
+        })?;
     let rig = load_rig(scenario)?;
     let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
     let to_sun = sun_direction(&scenario.lighting);
-    let room = scene::Room::new(&scenario.scene, &rig, scenario.lighting.specular_spots, seed);
-    let views: Vec<render::CameraView> = rig.cameras().par_iter().map(|c| render::CameraView::new(c, &room, to_sun)).collect();
+    let room = scene::Room::new(
+        &scenario.scene,
+        &rig,
+        scenario.lighting.specular_spots,
+        seed,
+    );
+    let views: Vec<render::CameraView> = rig
+        .cameras()
+        .par_iter()
+        .map(|c| render::CameraView::new(c, &room, to_sun))
+        .collect();
 
     create_dir(out)?;
     rig.save(&out.join("rig.toml"))?;
-    let resolved = Resolved { seed, frames, scenario };
-    write_file(&out.join("scenario.toml"), toml::to_string(&resolved).unwrap_or_default().as_bytes())?;
+    // The resolved scenario regenerates this output: seed and frame count filled in, and
+    // a file rig replaced by its copy beside it.
+    let mut resolved = scenario.clone();
+    resolved.seed = Some(seed);
+    resolved.frames = frames;
+    if !resolved.rig.starts_with("builtin:") {
+        resolved.rig = "rig.toml".into();
+    }
+    let resolved_text = toml::to_string(&resolved).unwrap_or_default();
+    write_file(&out.join("scenario.toml"), resolved_text.as_bytes())?;
     for kind in ["background", "frames"] {
         for name in &names {
             create_dir(&out.join(kind).join(name))?;
@@ -144,15 +191,32 @@ pub fn generate(scenario: &Scenario, seed: u64, frames: u32, out: &Path, on_fram
     // Background: the empty room under the first frame's light, fresh noise each frame.
     let steady = lighting_at(&scenario.lighting, &names, seed, 0, scenario.fps);
     for b in 0..scenario.background_frames {
-        rig.cameras().par_iter().zip(&views).enumerate().try_for_each(|(ci, (camera, view))| {
-            let mut rgb = Vec::new();
-            let key = noise::hash4(seed, 0xBAC6, ci as u64, b as u64);
-            view.render(camera, &[], &steady, steady.camera_gain[ci], key, to_sun, &mut rgb);
-            write_png(&out.join("background").join(camera.name()).join(format!("{b:06}.png")), &rgb, view.width, view.height)
-        })?;
+        rig.cameras()
+            .par_iter()
+            .zip(&views)
+            .enumerate()
+            .try_for_each(|(ci, (camera, view))| {
+                let mut rgb = Vec::new();
+                let key = noise::hash4(seed, 0xBAC6, ci as u64, b as u64);
+                view.render(camera, &[], &steady, steady.camera_gain[ci], key, &mut rgb);
+                write_png(
+                    &out.join("background")
+                        .join(camera.name())
+                        .join(format!("{b:06}.png")),
+                    &rgb,
+                    view.width,
+                    view.height,
+                )
+            })?;
     }
 
-    let mut crowd = people::Crowd::new(&scenario.people, rig.area(), scenario.scene.floor_rgb, scenario.scene.wall_rgb, seed);
+    let mut crowd = people::Crowd::new(
+        &scenario.people,
+        rig.area(),
+        scenario.scene.floor_rgb,
+        scenario.scene.wall_rgb,
+        seed,
+    );
     let appearances = crowd.appearances();
     let mut gt = TrackTable::default();
     let mut lighting_csv = lighting::csv_header(&names);
@@ -167,25 +231,58 @@ pub fn generate(scenario: &Scenario, seed: u64, frames: u32, out: &Path, on_fram
             .iter()
             .filter_map(|(id, pose)| {
                 let (_, appearance) = appearances.iter().find(|(i, _)| i == id)?;
-                Some(render::PersonRender::new(pose.position_m, appearance.height_m, body::body_capsules(appearance, pose), to_sun))
+                Some(render::PersonRender::new(
+                    pose.position_m,
+                    appearance.height_m,
+                    body::body_capsules(appearance, pose),
+                    to_sun,
+                ))
             })
             .collect();
         for (id, pose) in &poses {
             if rig.area().contains(pose.position_m) {
-                gt.insert(f as u64, TrackPoint { id: *id, position_m: pose.position_m.extend(0.0) });
+                gt.insert(
+                    f as u64,
+                    TrackPoint {
+                        id: *id,
+                        position_m: pose.position_m.extend(0.0),
+                    },
+                );
             }
         }
-        rig.cameras().par_iter().zip(&views).enumerate().try_for_each(|(ci, (camera, view))| {
-            let mut rgb = Vec::new();
-            let key = noise::hash4(seed, 0xF4A3E, ci as u64, f as u64);
-            view.render(camera, &people, &light, light.camera_gain[ci], key, to_sun, &mut rgb);
-            write_png(&out.join("frames").join(camera.name()).join(format!("{f:06}.png")), &rgb, view.width, view.height)
-        })?;
+        rig.cameras()
+            .par_iter()
+            .zip(&views)
+            .enumerate()
+            .try_for_each(|(ci, (camera, view))| {
+                let mut rgb = Vec::new();
+                let key = noise::hash4(seed, 0xF4A3E, ci as u64, f as u64);
+                view.render(
+                    camera,
+                    &people,
+                    &light,
+                    light.camera_gain[ci],
+                    key,
+                    &mut rgb,
+                );
+                write_png(
+                    &out.join("frames")
+                        .join(camera.name())
+                        .join(format!("{f:06}.png")),
+                    &rgb,
+                    view.width,
+                    view.height,
+                )
+            })?;
         on_frame(f);
         crowd.step(dt);
     }
     let mut gt_bytes = Vec::new();
-    gt.write(&mut gt_bytes).map_err(|source| SynthError::Write { path: out.join("gt.csv"), source })?;
+    gt.write(&mut gt_bytes)
+        .map_err(|source| SynthError::Write {
+            path: out.join("gt.csv"),
+            source,
+        })?;
     write_file(&out.join("gt.csv"), &gt_bytes)?;
     write_file(&out.join("lighting.csv"), lighting_csv.as_bytes())?;
     Ok(Summary {

@@ -38,7 +38,8 @@ pub fn value_noise(seed: u64, x: f64, y: f64) -> f64 {
     let (xi, yi) = (x.floor(), y.floor());
     let (fx, fy) = (x - xi, y - yi);
     let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));
-    let corner = |dx: f64, dy: f64| hash_unit(seed, (xi + dx) as i64 as u64, (yi + dy) as i64 as u64, 7);
+    let corner =
+        |dx: f64, dy: f64| hash_unit(seed, (xi + dx) as i64 as u64, (yi + dy) as i64 as u64, 7);
     let top = corner(0.0, 0.0) + (corner(1.0, 0.0) - corner(0.0, 0.0)) * sx;
     let bottom = corner(0.0, 1.0) + (corner(1.0, 1.0) - corner(0.0, 1.0)) * sx;
     top + (bottom - top) * sy

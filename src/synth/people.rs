@@ -35,8 +35,20 @@ const TROUSERS: [[f64; 3]; 6] = [
     [0.16, 0.10, 0.06], // brown
     [0.30, 0.36, 0.50], // light jeans
 ];
-const SKIN: [[f64; 3]; 5] = [[0.78, 0.58, 0.46], [0.65, 0.45, 0.32], [0.48, 0.32, 0.22], [0.30, 0.19, 0.12], [0.85, 0.68, 0.58]];
-const HAIR: [[f64; 3]; 5] = [[0.03, 0.02, 0.02], [0.15, 0.08, 0.04], [0.55, 0.42, 0.20], [0.45, 0.44, 0.42], [0.30, 0.12, 0.05]];
+const SKIN: [[f64; 3]; 5] = [
+    [0.78, 0.58, 0.46],
+    [0.65, 0.45, 0.32],
+    [0.48, 0.32, 0.22],
+    [0.30, 0.19, 0.12],
+    [0.85, 0.68, 0.58],
+];
+const HAIR: [[f64; 3]; 5] = [
+    [0.03, 0.02, 0.02],
+    [0.15, 0.08, 0.04],
+    [0.55, 0.42, 0.20],
+    [0.45, 0.44, 0.42],
+    [0.30, 0.12, 0.05],
+];
 
 /// How a person looks.
 #[derive(Clone, Debug, PartialEq)]
@@ -103,7 +115,13 @@ fn jitter(rng: &mut ChaCha8Rng, c: [f64; 3], amount: f64) -> [f64; 3] {
 }
 
 impl Crowd {
-    pub fn new(config: &People, area: &TrackingArea, floor_rgb: [f64; 3], wall_rgb: [f64; 3], seed: u64) -> Crowd {
+    pub fn new(
+        config: &People,
+        area: &TrackingArea,
+        floor_rgb: [f64; 3],
+        wall_rgb: [f64; 3],
+        seed: u64,
+    ) -> Crowd {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_C0DE);
         let total = (config.start_inside + config.visitors) as usize;
         let mut appearances: Vec<Appearance> = Vec::with_capacity(total);
@@ -139,10 +157,18 @@ impl Crowd {
             let resident = i < config.start_inside as usize;
             let speed_m_s = rng.random_range(config.speed_m_s[0]..=config.speed_m_s[1]);
             let (position_m, enter_in_s, leaves) = if resident {
-                (random_inside(&mut rng, area, 0.6), None, config.residents_leave)
+                (
+                    random_inside(&mut rng, area, 0.6),
+                    None,
+                    config.residents_leave,
+                )
             } else {
                 let k = (i - config.start_inside as usize) as f64;
-                (random_outside(&mut rng, min, max), Some(1.0 + k * config.visitor_interval_s), true)
+                (
+                    random_outside(&mut rng, min, max),
+                    Some(1.0 + k * config.visitor_interval_s),
+                    true,
+                )
             };
             walkers.push(Walker {
                 id: i as u64 + 1,
@@ -188,11 +214,19 @@ impl Crowd {
                 walkers[w].heading_rad = (end - start).to_angle();
             }
         }
-        Crowd { walkers, area: area.clone(), config: config.clone(), rng }
+        Crowd {
+            walkers,
+            area: area.clone(),
+            config: config.clone(),
+            rng,
+        }
     }
 
     pub fn appearances(&self) -> Vec<(u64, Appearance)> {
-        self.walkers.iter().map(|w| (w.id, w.appearance.clone())).collect()
+        self.walkers
+            .iter()
+            .map(|w| (w.id, w.appearance.clone()))
+            .collect()
     }
 
     /// The people in the scene now (entered and not yet gone): id and pose.
@@ -201,7 +235,15 @@ impl Crowd {
             .iter()
             .filter(|w| w.enter_in_s.is_none() && !w.gone)
             .map(|w| {
-                (w.id, Pose { position_m: w.position_m, heading_rad: w.heading_rad, gait_phase: w.gait_phase, stride: w.stride })
+                (
+                    w.id,
+                    Pose {
+                        position_m: w.position_m,
+                        heading_rad: w.heading_rad,
+                        gait_phase: w.gait_phase,
+                        stride: w.stride,
+                    },
+                )
             })
             .collect()
     }
@@ -209,7 +251,11 @@ impl Crowd {
     /// Advances everyone by `dt_s`.
     pub fn step(&mut self, dt_s: f64) {
         let (min, max) = self.area.bounds_m();
-        let positions: Vec<(DVec2, bool)> = self.walkers.iter().map(|w| (w.position_m, w.enter_in_s.is_none() && !w.gone)).collect();
+        let positions: Vec<(DVec2, bool)> = self
+            .walkers
+            .iter()
+            .map(|w| (w.position_m, w.enter_in_s.is_none() && !w.gone))
+            .collect();
         for i in 0..self.walkers.len() {
             if let Some(t) = self.walkers[i].enter_in_s {
                 let t = t - dt_s;
@@ -232,13 +278,11 @@ impl Crowd {
                     let to = target - w.position_m;
                     let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
                     w.position_m += step;
-                    w.heading_rad = turn_towards(w.heading_rad, l.heading_rad, TURN_RATE_RAD_S * dt_s);
+                    w.heading_rad =
+                        turn_towards(w.heading_rad, l.heading_rad, TURN_RATE_RAD_S * dt_s);
                     w.stride = l.stride;
                     w.gait_phase = l.gait_phase + std::f64::consts::PI * 0.7;
                     w.leaves = l.leaves;
-                    if l.gone {
-                        w.gone = true;
-                    }
                     continue;
                 }
             }
@@ -265,7 +309,9 @@ impl Crowd {
                 if outside && w.leaves {
                     w.gone = true;
                 } else if self.rng.random_bool(self.config.pause_probability) {
-                    w.pause_left_s = self.rng.random_range(self.config.pause_s[0]..=self.config.pause_s[1]);
+                    w.pause_left_s = self
+                        .rng
+                        .random_range(self.config.pause_s[0]..=self.config.pause_s[1]);
                 }
                 continue;
             }
@@ -288,7 +334,7 @@ impl Crowd {
             let misalignment = angle_diff(desired, w.heading_rad).abs();
             let speed = w.speed_m_s * (1.0 - 0.6 * (misalignment / std::f64::consts::PI));
             w.position_m += DVec2::from_angle(w.heading_rad) * speed * dt_s;
-            w.stride = (w.stride + 3.0 * dt_s).min(speed / 1.2).min(1.0).max(0.35);
+            w.stride = (w.stride + 3.0 * dt_s).min(speed / 1.2).clamp(0.35, 1.0);
             // One gait cycle (two steps) covers about 0.8 of the height.
             w.gait_phase += std::f64::consts::TAU * speed * dt_s / (0.8 * w.appearance.height_m);
             let outside_far = w.position_m.x < min.x - EXIT_MARGIN_M - 1.0
@@ -304,7 +350,11 @@ impl Crowd {
 
 fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
-    if d > std::f64::consts::PI { d - std::f64::consts::TAU } else { d }
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
 }
 
 fn turn_towards(current: f64, target: f64, max_step: f64) -> f64 {
@@ -315,7 +365,10 @@ fn random_inside(rng: &mut ChaCha8Rng, area: &TrackingArea, margin_m: f64) -> DV
     let (min, max) = area.bounds_m();
     let (lo, hi) = (min + DVec2::splat(margin_m), max - DVec2::splat(margin_m));
     for _ in 0..1000 {
-        let p = DVec2::new(rng.random_range(lo.x..=hi.x.max(lo.x)), rng.random_range(lo.y..=hi.y.max(lo.y)));
+        let p = DVec2::new(
+            rng.random_range(lo.x..=hi.x.max(lo.x)),
+            rng.random_range(lo.y..=hi.y.max(lo.y)),
+        );
         if area.contains(p) {
             return p;
         }
@@ -382,7 +435,12 @@ mod tests {
             crowd.step(1.0 / 25.0);
             let poses = crowd.poses();
             max_count = max_count.max(poses.len());
-            seen.extend(poses.iter().filter(|(_, p)| area().contains(p.position_m)).map(|(id, _)| *id));
+            seen.extend(
+                poses
+                    .iter()
+                    .filter(|(_, p)| area().contains(p.position_m))
+                    .map(|(id, _)| *id),
+            );
         }
         assert_eq!(seen.len(), 5, "every visitor came in");
         assert!(crowd.poses().len() < max_count, "someone left");

@@ -25,6 +25,7 @@ pub struct CameraView {
     pub width: usize,
     pub height: usize,
     centre_m: DVec3,
+    to_sun: DVec3,
     dirs: Vec<DVec3>,
     albedo: Vec<[f32; 3]>,
     /// max(0, n.L) where the directional light reaches the surface, else 0.
@@ -50,7 +51,10 @@ pub struct PersonRender {
 impl PersonRender {
     pub fn new(position_m: DVec2, height_m: f64, capsules: Vec<Capsule>, to_sun: DVec3) -> Self {
         let project = |p: DVec3| (p - to_sun * (p.z / to_sun.z)).truncate();
-        let shadow_segments: Vec<(DVec2, DVec2, f64)> = capsules.iter().map(|c| (project(c.a), project(c.b), c.radius_m)).collect();
+        let shadow_segments: Vec<(DVec2, DVec2, f64)> = capsules
+            .iter()
+            .map(|c| (project(c.a), project(c.b), c.radius_m))
+            .collect();
         let mut shadow_min = position_m - DVec2::splat(CONTACT_RADIUS_M * 2.5);
         let mut shadow_max = position_m + DVec2::splat(CONTACT_RADIUS_M * 2.5);
         for (a, b, r) in &shadow_segments {
@@ -58,18 +62,33 @@ impl PersonRender {
             shadow_min = shadow_min.min(a.min(*b) - margin);
             shadow_max = shadow_max.max(a.max(*b) + margin);
         }
-        PersonRender { position_m, height_m, capsules, shadow_segments, shadow_min, shadow_max }
+        PersonRender {
+            position_m,
+            height_m,
+            capsules,
+            shadow_segments,
+            shadow_min,
+            shadow_max,
+        }
     }
 
     /// Shadow darkening at a floor point: directional (0..1) and ambient contact (0..1).
     fn shadow_at(&self, p: DVec2) -> (f64, f64) {
-        if p.x < self.shadow_min.x || p.y < self.shadow_min.y || p.x > self.shadow_max.x || p.y > self.shadow_max.y {
+        if p.x < self.shadow_min.x
+            || p.y < self.shadow_min.y
+            || p.x > self.shadow_max.x
+            || p.y > self.shadow_max.y
+        {
             return (0.0, 0.0);
         }
         let mut shade: f64 = 0.0;
         for (a, b, r) in &self.shadow_segments {
             let ab = *b - *a;
-            let s = if ab.length_squared() > 1e-12 { ((p - *a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
+            let s = if ab.length_squared() > 1e-12 {
+                ((p - *a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let d = (p - (*a + ab * s)).length();
             let (inner, outer) = (r * (1.0 - PENUMBRA * 0.5), r * (1.0 + PENUMBRA));
             let x = ((outer - d) / (outer - inner)).clamp(0.0, 1.0);
@@ -90,6 +109,7 @@ impl CameraView {
             width,
             height,
             centre_m,
+            to_sun,
             dirs: Vec::with_capacity(n),
             albedo: Vec::with_capacity(n),
             sun: Vec::with_capacity(n),
@@ -102,7 +122,11 @@ impl CameraView {
                 let (_, dir) = camera.ray(DVec2::new(i as f64, j as f64));
                 let hit = room.trace(centre_m, dir);
                 let lambert = hit.normal.dot(to_sun).max(0.0);
-                let sun = if lambert > 0.0 && room.sunlit(hit.point_m, to_sun) { lambert } else { 0.0 };
+                let sun = if lambert > 0.0 && room.sunlit(hit.point_m, to_sun) {
+                    lambert
+                } else {
+                    0.0
+                };
                 let mut spec = 0.0;
                 if hit.is_floor {
                     let to_eye = -dir;
@@ -116,7 +140,8 @@ impl CameraView {
                 view.albedo.push(hit.albedo.map(|c| c as f32));
                 view.sun.push(sun as f32);
                 view.depth_m.push(hit.t_m as f32);
-                view.floor.push(hit.is_floor.then(|| hit.point_m.truncate()));
+                view.floor
+                    .push(hit.is_floor.then(|| hit.point_m.truncate()));
                 view.specular.push(spec as f32);
             }
         }
@@ -125,22 +150,42 @@ impl CameraView {
 
     /// Renders one frame into `rgb` (8-bit sRGB, row-major, 3 bytes per pixel).
     /// `noise_key` seeds the sensor noise for this camera and frame.
-    pub fn render(&self, camera: &Camera, people: &[PersonRender], light: &LightingFrame, camera_gain: f64, noise_key: u64, to_sun: DVec3, rgb: &mut Vec<u8>) {
+    pub fn render(
+        &self,
+        camera: &Camera,
+        people: &[PersonRender],
+        light: &LightingFrame,
+        camera_gain: f64,
+        noise_key: u64,
+        rgb: &mut Vec<u8>,
+    ) {
         rgb.clear();
         rgb.resize(self.width * self.height * 3, 0);
         // Each person's screen rectangle, from a generous box around the body.
-        let body_box = |h: f64| PersonBox { size_x_m: 1.3, size_y_m: 1.3, height_m: h + 0.05 };
+        let body_box = |h: f64| PersonBox {
+            size_x_m: 1.3,
+            size_y_m: 1.3,
+            height_m: h + 0.05,
+        };
         let rects: Vec<Option<(u32, u32, u32, u32)>> = people
             .iter()
-            .map(|p| match body_box(p.height_m).project(camera, p.position_m.extend(0.0)) {
-                BoxRegion::InImage { clipped, .. } => {
-                    let (cols, rows) = clipped.pixel_ranges();
-                    let pad = 3;
-                    Some((cols.start.saturating_sub(pad), rows.start.saturating_sub(pad), cols.end + pad, rows.end + pad))
-                }
-                _ => None,
-            })
+            .map(
+                |p| match body_box(p.height_m).project(camera, p.position_m.extend(0.0)) {
+                    BoxRegion::InImage { clipped, .. } => {
+                        let (cols, rows) = clipped.pixel_ranges();
+                        let pad = 3;
+                        Some((
+                            cols.start.saturating_sub(pad),
+                            rows.start.saturating_sub(pad),
+                            cols.end + pad,
+                            rows.end + pad,
+                        ))
+                    }
+                    _ => None,
+                },
+            )
             .collect();
+        let to_sun = self.to_sun;
         let wb = light.rgb_gain;
         let sigma = light.noise_sigma as f32;
         for j in 0..self.height {
@@ -168,20 +213,24 @@ impl CameraView {
                 // People in front of the room.
                 let mut nearest = self.depth_m[idx] as f64;
                 for (person, rect) in people.iter().zip(&rects) {
-                    let Some((u0, v0, u1, v1)) = *rect else { continue };
+                    let Some((u0, v0, u1, v1)) = *rect else {
+                        continue;
+                    };
                     let (iu, jv) = (i as u32, j as u32);
                     if iu < u0 || iu >= u1 || jv < v0 || jv >= v1 {
                         continue;
                     }
                     for capsule in &person.capsules {
-                        if let Some((t, normal)) = intersect_capsule(self.centre_m, self.dirs[idx], capsule)
+                        if let Some((t, normal)) =
+                            intersect_capsule(self.centre_m, self.dirs[idx], capsule)
                             && t < nearest
                         {
                             nearest = t;
                             let lambert = normal.dot(to_sun).max(0.0);
                             // A little light from below and behind (wrap) keeps bodies from going flat.
                             let wrap = 0.25 * (1.0 - normal.dot(-self.dirs[idx]).abs());
-                            let shading = light.ambient * (0.85 + 0.15 * normal.z) + light.directional * (lambert + wrap);
+                            let shading = light.ambient * (0.85 + 0.15 * normal.z)
+                                + light.directional * (lambert + wrap);
                             for c in 0..3 {
                                 colour[c] = capsule.rgb[c] * shading * wb[c];
                             }

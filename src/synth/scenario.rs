@@ -11,21 +11,48 @@ use super::SynthError;
 
 /// Name and one-line description of each built-in scenario.
 pub const BUILTIN: [(&str, &str); 9] = [
-    ("single", "one person walking between waypoints, pausing and turning"),
-    ("pair-crossing", "two people whose paths cross in the middle, occluding each other"),
-    ("four-people", "four people, two of them walking side by side"),
+    (
+        "single",
+        "one person walking between waypoints, pausing and turning",
+    ),
+    (
+        "pair-crossing",
+        "two people whose paths cross in the middle, occluding each other",
+    ),
+    (
+        "four-people",
+        "four people, two of them walking side by side",
+    ),
     ("crowd-8", "eight people, some entering and leaving"),
-    ("similar-clothes", "four people in two pairs of near-identical clothes, one in floor colours"),
-    ("enter-leave", "people entering and leaving through the area's edges at staggered times"),
-    ("lights-dim", "four people; the light dims to 35% and back, with a white-balance shift"),
-    ("lights-out", "four people; the light drops to 20%, the cameras' auto-gain reacts, then back"),
-    ("flicker", "four people under flickering light with bright specular spots"),
+    (
+        "similar-clothes",
+        "four people in two pairs of near-identical clothes, one in floor colours",
+    ),
+    (
+        "enter-leave",
+        "people entering and leaving through the area's edges at staggered times",
+    ),
+    (
+        "lights-dim",
+        "four people; the light dims to 35% and back, with a white-balance shift",
+    ),
+    (
+        "lights-out",
+        "four people; the light drops to 20%, the cameras' auto-gain reacts, then back",
+    ),
+    (
+        "flicker",
+        "four people under flickering light with bright specular spots",
+    ),
 ];
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     pub name: String,
+    /// Seed used when the command line gives none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     /// `"builtin:ceiling4"` or a path to a rig file (relative to the scenario file).
     #[serde(default = "default_rig")]
     pub rig: String,
@@ -122,11 +149,25 @@ pub struct Lighting {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LightEvent {
     /// The light level moves linearly from `from` to `to` between the two times.
-    Ramp { start_s: f64, end_s: f64, from: f64, to: f64 },
+    Ramp {
+        start_s: f64,
+        end_s: f64,
+        from: f64,
+        to: f64,
+    },
     /// The light level jumps to `level` at `start_s` and back to 1 at `end_s`.
-    Step { start_s: f64, end_s: f64, level: f64 },
+    Step {
+        start_s: f64,
+        end_s: f64,
+        level: f64,
+    },
     /// The level flickers randomly by up to `depth` (a fraction) at about `rate_hz`.
-    Flicker { start_s: f64, end_s: f64, depth: f64, rate_hz: f64 },
+    Flicker {
+        start_s: f64,
+        end_s: f64,
+        depth: f64,
+        rate_hz: f64,
+    },
     /// The colour temperature moves linearly to `to_k` between the two times.
     WhiteBalance { start_s: f64, end_s: f64, to_k: f64 },
     /// Camera gain moves linearly from `from` to `to` (all cameras unless one is named).
@@ -221,6 +262,7 @@ impl Scenario {
     pub fn builtin(name: &str) -> Option<Scenario> {
         let base = |people: People| Scenario {
             name: name.to_owned(),
+            seed: None,
             rig: default_rig(),
             fps: default_fps(),
             frames: default_frames(),
@@ -229,14 +271,31 @@ impl Scenario {
             scene: Scene::default(),
             lighting: Lighting::default(),
         };
-        let four = || People { side_by_side_pairs: 1, camouflage: true, ..People::residents(4) };
+        let four = || People {
+            side_by_side_pairs: 1,
+            camouflage: true,
+            ..People::residents(4)
+        };
         let seconds = default_frames() as f64 / default_fps();
         let scenario = match name {
             "single" => base(People::residents(1)),
-            "pair-crossing" => base(People { crossing: true, ..People::residents(2) }),
+            "pair-crossing" => base(People {
+                crossing: true,
+                ..People::residents(2)
+            }),
             "four-people" => base(four()),
-            "crowd-8" => base(People { visitors: 2, visitor_interval_s: 4.0, side_by_side_pairs: 1, ..People::residents(6) }),
-            "similar-clothes" => base(People { similar_clothes: true, camouflage: true, crossing: true, ..People::residents(4) }),
+            "crowd-8" => base(People {
+                visitors: 2,
+                visitor_interval_s: 4.0,
+                side_by_side_pairs: 1,
+                ..People::residents(6)
+            }),
+            "similar-clothes" => base(People {
+                similar_clothes: true,
+                camouflage: true,
+                crossing: true,
+                ..People::residents(4)
+            }),
             "enter-leave" => base(People {
                 visitors: 4,
                 visitor_interval_s: 2.5,
@@ -246,9 +305,23 @@ impl Scenario {
             "lights-dim" => {
                 let mut s = base(four());
                 s.lighting.events = vec![
-                    LightEvent::Ramp { start_s: 0.2 * seconds, end_s: 0.5 * seconds, from: 1.0, to: 0.35 },
-                    LightEvent::WhiteBalance { start_s: 0.3 * seconds, end_s: 0.6 * seconds, to_k: 3200.0 },
-                    LightEvent::Ramp { start_s: 0.65 * seconds, end_s: 0.9 * seconds, from: 0.35, to: 1.0 },
+                    LightEvent::Ramp {
+                        start_s: 0.2 * seconds,
+                        end_s: 0.5 * seconds,
+                        from: 1.0,
+                        to: 0.35,
+                    },
+                    LightEvent::WhiteBalance {
+                        start_s: 0.3 * seconds,
+                        end_s: 0.6 * seconds,
+                        to_k: 3200.0,
+                    },
+                    LightEvent::Ramp {
+                        start_s: 0.65 * seconds,
+                        end_s: 0.9 * seconds,
+                        from: 0.35,
+                        to: 1.0,
+                    },
                 ];
                 s
             }
@@ -256,9 +329,25 @@ impl Scenario {
                 let mut s = base(four());
                 let (off, on) = (0.4 * seconds, 0.7 * seconds);
                 s.lighting.events = vec![
-                    LightEvent::Step { start_s: off, end_s: on, level: 0.2 },
-                    LightEvent::Gain { start_s: off + 0.2, end_s: off + 1.2, from: 1.0, to: 2.5, camera: None },
-                    LightEvent::Gain { start_s: on + 0.2, end_s: on + 1.2, from: 2.5, to: 1.0, camera: None },
+                    LightEvent::Step {
+                        start_s: off,
+                        end_s: on,
+                        level: 0.2,
+                    },
+                    LightEvent::Gain {
+                        start_s: off + 0.2,
+                        end_s: off + 1.2,
+                        from: 1.0,
+                        to: 2.5,
+                        camera: None,
+                    },
+                    LightEvent::Gain {
+                        start_s: on + 0.2,
+                        end_s: on + 1.2,
+                        from: 2.5,
+                        to: 1.0,
+                        camera: None,
+                    },
                 ];
                 s
             }
@@ -266,7 +355,12 @@ impl Scenario {
                 let mut s = base(four());
                 s.lighting.specular_spots = 5;
                 s.lighting.specular_strength = 0.6;
-                s.lighting.events = vec![LightEvent::Flicker { start_s: 0.15 * seconds, end_s: 0.85 * seconds, depth: 0.45, rate_hz: 8.0 }];
+                s.lighting.events = vec![LightEvent::Flicker {
+                    start_s: 0.15 * seconds,
+                    end_s: 0.85 * seconds,
+                    depth: 0.45,
+                    rate_hz: 8.0,
+                }];
                 s
             }
             _ => return None,
@@ -276,8 +370,14 @@ impl Scenario {
 
     /// A scenario file; `rig` paths inside it are resolved against the file's folder.
     pub fn load(path: &Path) -> Result<Scenario, SynthError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SynthError::Read { path: path.to_owned(), source })?;
-        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| SynthError::Scenario { path: path.to_owned(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SynthError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| SynthError::Scenario {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
         if !scenario.rig.starts_with("builtin:") {
             let rig = PathBuf::from(&scenario.rig);
             if rig.is_relative() {
@@ -285,14 +385,21 @@ impl Scenario {
                 scenario.rig = base.join(rig).to_string_lossy().into_owned();
             }
         }
-        scenario.validate().map_err(|message| SynthError::Scenario { path: path.to_owned(), message })?;
+        scenario
+            .validate()
+            .map_err(|message| SynthError::Scenario {
+                path: path.to_owned(),
+                message,
+            })?;
         Ok(scenario)
     }
 
     /// Checks ranges a hand-written file could get wrong.
     pub fn validate(&self) -> Result<(), String> {
         let p = &self.people;
-        let range_ok = |r: [f64; 2], lo: f64, hi: f64| r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1] && r[1] <= hi;
+        let range_ok = |r: [f64; 2], lo: f64, hi: f64| {
+            r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1] && r[1] <= hi
+        };
         if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 1000.0) {
             return Err(format!("fps must be in (0, 1000], got {}", self.fps));
         }
@@ -303,7 +410,9 @@ impl Scenario {
             return Err("people: at most 64 people".into());
         }
         if 2 * p.side_by_side_pairs > p.start_inside {
-            return Err("people.side_by_side_pairs needs two people starting inside per pair".into());
+            return Err(
+                "people.side_by_side_pairs needs two people starting inside per pair".into(),
+            );
         }
         if !range_ok(p.speed_m_s, 0.05, 5.0) {
             return Err("people.speed_m_s must be [min, max] within [0.05, 5] m/s".into());
@@ -312,29 +421,49 @@ impl Scenario {
             return Err("people.height_m must be [min, max] within [0.5, 2.5] m".into());
         }
         if !range_ok(p.pause_s, 0.0, 60.0) || !(0.0..=1.0).contains(&p.pause_probability) {
-            return Err("people.pause_s must be within [0, 60] s and pause_probability within [0, 1]".into());
+            return Err(
+                "people.pause_s must be within [0, 60] s and pause_probability within [0, 1]"
+                    .into(),
+            );
         }
         if !(p.visitor_interval_s.is_finite() && p.visitor_interval_s >= 0.0) {
             return Err("people.visitor_interval_s must be a non-negative number".into());
         }
         let s = &self.scene;
-        if !(s.tile_m > 0.01 && s.wall_margin_m >= 0.2 && s.wall_height_m > 0.5 && s.clutter_objects <= 32) {
+        if !(s.tile_m > 0.01
+            && s.wall_margin_m >= 0.2
+            && s.wall_height_m > 0.5
+            && s.clutter_objects <= 32)
+        {
             return Err("scene: tile_m > 0.01, wall_margin_m >= 0.2, wall_height_m > 0.5, clutter_objects <= 32".into());
         }
-        if s.floor_rgb.iter().chain(&s.wall_rgb).any(|c| !(0.0..=1.0).contains(c)) {
+        if s.floor_rgb
+            .iter()
+            .chain(&s.wall_rgb)
+            .any(|c| !(0.0..=1.0).contains(c))
+        {
             return Err("scene: colours must be within [0, 1]".into());
         }
         let l = &self.lighting;
-        if !(l.ambient >= 0.0 && l.directional >= 0.0 && l.noise_sigma >= 0.0 && l.specular_strength >= 0.0 && l.specular_spots <= 32) {
+        if !(l.ambient >= 0.0
+            && l.directional >= 0.0
+            && l.noise_sigma >= 0.0
+            && l.specular_strength >= 0.0
+            && l.specular_spots <= 32)
+        {
             return Err("lighting: intensities, noise and specular strength must be non-negative, specular_spots <= 32".into());
         }
-        if !(1000.0..=20000.0).contains(&l.colour_temperature_k) || !(5.0..=90.0).contains(&l.sun_elevation_deg) {
+        if !(1000.0..=20000.0).contains(&l.colour_temperature_k)
+            || !(5.0..=90.0).contains(&l.sun_elevation_deg)
+        {
             return Err("lighting: colour_temperature_k within [1000, 20000], sun_elevation_deg within [5, 90]".into());
         }
         for (i, e) in l.events.iter().enumerate() {
             let (start, end) = e.span_s();
             if !(start.is_finite() && end.is_finite() && start <= end) {
-                return Err(format!("lighting.events[{i}]: start_s must not be after end_s"));
+                return Err(format!(
+                    "lighting.events[{i}]: start_s must not be after end_s"
+                ));
             }
             if let LightEvent::WhiteBalance { to_k, .. } = e
                 && !(1000.0..=20000.0).contains(to_k)
@@ -385,7 +514,11 @@ mod tests {
     fn bad_files_name_the_problem() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("s.toml");
-        std::fs::write(&path, "name = \"x\"\n[people]\nstart_inside = 2\nspeed_m_s = [2.0, 1.0]\n").unwrap();
+        std::fs::write(
+            &path,
+            "name = \"x\"\n[people]\nstart_inside = 2\nspeed_m_s = [2.0, 1.0]\n",
+        )
+        .unwrap();
         let err = Scenario::load(&path).unwrap_err().to_string();
         assert!(err.contains("s.toml") && err.contains("speed_m_s"), "{err}");
         std::fs::write(&path, "name = \"x\"\n[people]\nstart_inside = \"two\"\n").unwrap();

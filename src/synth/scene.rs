@@ -38,8 +38,14 @@ pub struct Room {
     pub lamps_m: Vec<DVec3>,
 }
 
-const FURNITURE_COLOURS: [[f64; 3]; 6] =
-    [[0.45, 0.30, 0.16], [0.30, 0.30, 0.32], [0.15, 0.25, 0.45], [0.60, 0.58, 0.52], [0.25, 0.15, 0.10], [0.50, 0.12, 0.10]];
+const FURNITURE_COLOURS: [[f64; 3]; 6] = [
+    [0.45, 0.30, 0.16],
+    [0.30, 0.30, 0.32],
+    [0.15, 0.25, 0.45],
+    [0.60, 0.58, 0.52],
+    [0.25, 0.15, 0.10],
+    [0.50, 0.12, 0.10],
+];
 
 impl Room {
     pub fn new(config: &Scene, rig: &Rig, lamps: u32, seed: u64) -> Room {
@@ -57,21 +63,38 @@ impl Room {
         let mut attempts = 0;
         while furniture.len() < config.clutter_objects as usize && attempts < 500 {
             attempts += 1;
-            let size = DVec3::new(rng.random_range(0.4..1.3), rng.random_range(0.4..0.9), rng.random_range(0.4..1.2));
+            let size = DVec3::new(
+                rng.random_range(0.4..1.3),
+                rng.random_range(0.4..0.9),
+                rng.random_range(0.4..1.2),
+            );
             let centre = DVec2::new(
                 rng.random_range(walls_min_m.x + 0.1..walls_max_m.x - 0.1),
                 rng.random_range(walls_min_m.y + 0.1..walls_max_m.y - 0.1),
             );
-            let (lo, hi) = (centre - size.truncate() / 2.0, centre + size.truncate() / 2.0);
-            let clear_of_area = hi.x < area_min.x - 0.3 || lo.x > area_max.x + 0.3 || hi.y < area_min.y - 0.3 || lo.y > area_max.y + 0.3;
-            let inside_walls = lo.x > walls_min_m.x && lo.y > walls_min_m.y && hi.x < walls_max_m.x && hi.y < walls_max_m.y;
+            let (lo, hi) = (
+                centre - size.truncate() / 2.0,
+                centre + size.truncate() / 2.0,
+            );
+            let clear_of_area = hi.x < area_min.x - 0.3
+                || lo.x > area_max.x + 0.3
+                || hi.y < area_min.y - 0.3
+                || lo.y > area_max.y + 0.3;
+            let inside_walls = lo.x > walls_min_m.x
+                && lo.y > walls_min_m.y
+                && hi.x < walls_max_m.x
+                && hi.y < walls_max_m.y;
             let clear_of_cameras = rig.cameras().iter().all(|c| {
                 let p = c.centre_m().truncate();
                 p.x < lo.x - 0.5 || p.x > hi.x + 0.5 || p.y < lo.y - 0.5 || p.y > hi.y + 0.5
             });
             if clear_of_area && inside_walls && clear_of_cameras {
                 let rgb = FURNITURE_COLOURS[rng.random_range(0..FURNITURE_COLOURS.len())];
-                furniture.push(Furniture { min_m: lo.extend(0.0), max_m: hi.extend(size.z), rgb });
+                furniture.push(Furniture {
+                    min_m: lo.extend(0.0),
+                    max_m: hi.extend(size.z),
+                    rgb,
+                });
             }
         }
         let lamps_m = (0..lamps)
@@ -83,7 +106,14 @@ impl Room {
                 )
             })
             .collect();
-        Room { config: config.clone(), seed, walls_min_m, walls_max_m, furniture, lamps_m }
+        Room {
+            config: config.clone(),
+            seed,
+            walls_min_m,
+            walls_max_m,
+            furniture,
+            lamps_m,
+        }
     }
 
     fn floor_albedo(&self, p: DVec2) -> [f64; 3] {
@@ -96,7 +126,11 @@ impl Room {
         let speckle = 0.92 + 0.16 * value_noise(self.seed ^ 3, p.x * 25.0, p.y * 25.0);
         let stain = 0.93 + 0.14 * value_noise(self.seed ^ 5, p.x * 0.7, p.y * 0.7);
         let checker = if (tx + ty) as i64 % 2 == 0 { 1.0 } else { 0.9 };
-        let k = if grout { 0.55 } else { tile_var * speckle * stain * checker };
+        let k = if grout {
+            0.55
+        } else {
+            tile_var * speckle * stain * checker
+        };
         self.config.floor_rgb.map(|c| (c * k).clamp(0.0, 1.0))
     }
 
@@ -114,7 +148,8 @@ impl Room {
         let pick = hash_unit(self.seed, wall, panel as i64 as u64, 11);
         // A door on some panels, a poster on others.
         if pick < 0.12 && z < 2.1 && (0.15..0.85).contains(&f) {
-            return [0.40, 0.27, 0.15].map(|c| c * (0.95 + 0.1 * value_noise(self.seed, along_m * 12.0, z * 1.5)));
+            return [0.40, 0.27, 0.15]
+                .map(|c| c * (0.95 + 0.1 * value_noise(self.seed, along_m * 12.0, z * 1.5)));
         }
         if pick > 0.72 && (1.15..1.85).contains(&z) && (0.2..0.8).contains(&f) {
             let hue = hash_unit(self.seed, wall, panel as i64 as u64, 12);
@@ -129,17 +164,42 @@ impl Room {
     /// The nearest static surface along a ray (origin inside the room).
     pub fn trace(&self, origin: DVec3, dir: DVec3) -> Hit {
         let h = self.config.wall_height_m;
-        let mut best = Hit { t_m: f64::INFINITY, point_m: origin, normal: DVec3::Z, albedo: [0.5; 3], is_floor: false };
+        let mut best = Hit {
+            t_m: f64::INFINITY,
+            point_m: origin,
+            normal: DVec3::Z,
+            albedo: [0.5; 3],
+            is_floor: false,
+        };
         if dir.z < -1e-12 {
             let t = -origin.z / dir.z;
             let p = origin + dir * t;
-            best = Hit { t_m: t, point_m: p, normal: DVec3::Z, albedo: self.floor_albedo(p.truncate()), is_floor: true };
+            best = Hit {
+                t_m: t,
+                point_m: p,
+                normal: DVec3::Z,
+                albedo: self.floor_albedo(p.truncate()),
+                is_floor: true,
+            };
         } else if dir.z > 1e-12 {
             let t = (h - origin.z) / dir.z;
             let p = origin + dir * t;
-            let lamp = self.lamps_m.iter().any(|l| (l.truncate() - p.truncate()).length() < 0.25);
-            let albedo = if lamp { [1.0, 1.0, 0.97] } else { [0.78, 0.78, 0.76] };
-            best = Hit { t_m: t, point_m: p, normal: DVec3::NEG_Z, albedo, is_floor: false };
+            let lamp = self
+                .lamps_m
+                .iter()
+                .any(|l| (l.truncate() - p.truncate()).length() < 0.25);
+            let albedo = if lamp {
+                [1.0, 1.0, 0.97]
+            } else {
+                [0.78, 0.78, 0.76]
+            };
+            best = Hit {
+                t_m: t,
+                point_m: p,
+                normal: DVec3::NEG_Z,
+                albedo,
+                is_floor: false,
+            };
         }
         let walls = [
             (0usize, self.walls_min_m.x, DVec3::X, 0u64),
@@ -157,7 +217,13 @@ impl Room {
                 let p = origin + dir * t;
                 if (0.0..=h).contains(&p.z) {
                     let along = if axis == 0 { p.y } else { p.x };
-                    best = Hit { t_m: t, point_m: p, normal, albedo: self.wall_albedo(along, p.z, id), is_floor: false };
+                    best = Hit {
+                        t_m: t,
+                        point_m: p,
+                        normal,
+                        albedo: self.wall_albedo(along, p.z, id),
+                        is_floor: false,
+                    };
                 }
             }
         }
@@ -166,8 +232,16 @@ impl Room {
                 && t < best.t_m
             {
                 let p = origin + dir * t;
-                let grain = 0.9 + 0.2 * value_noise(self.seed ^ 9, p.x * 8.0 + p.z * 2.0, p.y * 8.0 + p.z * 30.0);
-                best = Hit { t_m: t, point_m: p, normal, albedo: f.rgb.map(|c| (c * grain).clamp(0.0, 1.0)), is_floor: false };
+                let grain = 0.9
+                    + 0.2
+                        * value_noise(self.seed ^ 9, p.x * 8.0 + p.z * 2.0, p.y * 8.0 + p.z * 30.0);
+                best = Hit {
+                    t_m: t,
+                    point_m: p,
+                    normal,
+                    albedo: f.rgb.map(|c| (c * grain).clamp(0.0, 1.0)),
+                    is_floor: false,
+                };
             }
         }
         best
@@ -176,7 +250,10 @@ impl Room {
     /// Whether the directional light reaches a point (only furniture casts static shadows).
     pub fn sunlit(&self, point: DVec3, to_sun: DVec3) -> bool {
         let start = point + to_sun * 1e-4;
-        !self.furniture.iter().any(|f| intersect_box(start, to_sun, f.min_m, f.max_m).is_some())
+        !self
+            .furniture
+            .iter()
+            .any(|f| intersect_box(start, to_sun, f.min_m, f.max_m).is_some())
     }
 }
 
@@ -193,7 +270,10 @@ fn intersect_box(origin: DVec3, dir: DVec3, min: DVec3, max: DVec3) -> Option<(f
             }
             continue;
         }
-        let (mut t0, mut t1) = ((min[axis] - origin[axis]) / d, (max[axis] - origin[axis]) / d);
+        let (mut t0, mut t1) = (
+            (min[axis] - origin[axis]) / d,
+            (max[axis] - origin[axis]) / d,
+        );
         let mut n = DVec3::ZERO;
         n[axis] = -d.signum();
         if t0 > t1 {
@@ -214,8 +294,22 @@ mod tests {
 
     #[test]
     fn box_intersection_returns_the_entry_face() {
-        let (t, n) = intersect_box(DVec3::new(-2.0, 0.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).unwrap();
+        let (t, n) = intersect_box(
+            DVec3::new(-2.0, 0.5, 0.5),
+            DVec3::X,
+            DVec3::ZERO,
+            DVec3::ONE,
+        )
+        .unwrap();
         assert!((t - 2.0).abs() < 1e-12 && n == DVec3::NEG_X);
-        assert!(intersect_box(DVec3::new(-2.0, 1.5, 0.5), DVec3::X, DVec3::ZERO, DVec3::ONE).is_none());
+        assert!(
+            intersect_box(
+                DVec3::new(-2.0, 1.5, 0.5),
+                DVec3::X,
+                DVec3::ZERO,
+                DVec3::ONE
+            )
+            .is_none()
+        );
     }
 }

@@ -1,0 +1,339 @@
+//! The command line, end to end: what a user types, what comes out.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn cuetrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+        .args(args)
+        .output()
+        .expect("cuetrack runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = cuetrack(args);
+    assert!(
+        out.status.success(),
+        "cuetrack {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = cuetrack(args);
+    assert!(!out.status.success(), "cuetrack {args:?} should fail");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a clean error exit, not a panic"
+    );
+    String::from_utf8(out.stderr).unwrap()
+}
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn read_tree(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut stack = vec![root.to_owned()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.push((
+                    path.strip_prefix(root).unwrap().to_owned(),
+                    std::fs::read(&path).unwrap(),
+                ));
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
+#[test]
+fn synth_is_deterministic_and_its_truth_scores_perfectly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    for out in [&a, &b] {
+        ok(&[
+            "synth",
+            "--scenario",
+            "pair-crossing",
+            "--seed",
+            "5",
+            "--frames",
+            "8",
+            "--out",
+            s(out),
+        ]);
+    }
+    ok(&[
+        "synth",
+        "--scenario",
+        "pair-crossing",
+        "--seed",
+        "6",
+        "--frames",
+        "8",
+        "--out",
+        s(&c),
+    ]);
+    let (ta, tb) = (read_tree(&a), read_tree(&b));
+    assert_eq!(
+        ta.len(),
+        4 + 4 * (30 + 8),
+        "rig, scenario, gt, lighting and the PNGs"
+    );
+    assert!(
+        ta == tb,
+        "same scenario and seed must give byte-identical output"
+    );
+    assert_ne!(
+        std::fs::read(a.join("gt.csv")).unwrap(),
+        std::fs::read(c.join("gt.csv")).unwrap()
+    );
+    for name in ["north-east", "north-west", "south-west", "south-east"] {
+        assert!(a.join("frames").join(name).join("000007.png").exists());
+        assert!(a.join("background").join(name).join("000029.png").exists());
+    }
+    let gt = s(&a.join("gt.csv")).to_owned();
+    let json = ok(&["eval", "--gt", &gt, "--tracks", &gt, "--json"]);
+    let m: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(m["mota"], 1.0);
+    assert_eq!(m["idf1"], 1.0);
+    assert_eq!(m["objects"], 16, "two people inside the area for 8 frames");
+    for key in [
+        "motp_m",
+        "idp",
+        "idr",
+        "precision",
+        "recall",
+        "id_switches",
+        "fragmentations",
+        "false_positives",
+        "misses",
+        "matches",
+        "mostly_tracked",
+        "partly_tracked",
+        "mostly_lost",
+    ] {
+        assert!(m.get(key).is_some(), "missing {key}");
+    }
+    // The resolved scenario regenerates the same output.
+    let d = dir.path().join("d");
+    ok(&[
+        "synth",
+        "--scenario",
+        s(&a.join("scenario.toml")),
+        "--out",
+        s(&d),
+    ]);
+    assert!(
+        read_tree(&d) == ta,
+        "scenario.toml alone must regenerate the output"
+    );
+}
+
+#[test]
+fn synth_lists_scenarios_and_rejects_unknown_ones() {
+    let list = ok(&["synth", "--list"]);
+    for name in [
+        "single",
+        "pair-crossing",
+        "four-people",
+        "crowd-8",
+        "similar-clothes",
+        "enter-leave",
+        "lights-dim",
+        "lights-out",
+        "flicker",
+    ] {
+        assert!(
+            list.lines().any(|l| l.starts_with(name)),
+            "{name} missing from --list"
+        );
+    }
+    let err = fails(&["synth", "--scenario", "nope", "--out", "/tmp/never"]);
+    assert!(err.contains("unknown scenario \"nope\""), "{err}");
+}
+
+#[test]
+fn rig_show_and_project_on_the_shipped_rig() {
+    let rig = repo("calibration/ceiling4.toml");
+    let table = ok(&["rig", "show", s(&rig)]);
+    assert_eq!(
+        table.lines().filter(|l| l.contains("752x480")).count(),
+        4,
+        "{table}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let points = dir.path().join("p.csv");
+    std::fs::write(&points, "x,y,z\n0,0,0\n0,0,1.8\n0,0,-50\n").unwrap();
+    let csv = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)]);
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "point,camera,u,v,visible");
+    assert_eq!(lines.len(), 1 + 3 * 4);
+    assert!(
+        lines[1..5].iter().all(|l| l.ends_with(",1")),
+        "the centre is seen by every camera: {csv}"
+    );
+    // Without a header, too.
+    std::fs::write(&points, "1.5,-0.5,0\n").unwrap();
+    assert_eq!(
+        ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)])
+            .lines()
+            .count(),
+        5
+    );
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[area]\npolygon_m = [[0,0],[1,0],[1,1]]\n[[camera]]\nname = 3\n",
+    )
+    .unwrap();
+    let err = fails(&["rig", "show", s(&bad)]);
+    assert!(err.contains("bad.toml") && err.contains("line 4"), "{err}");
+    let points = dir.path().join("p.csv");
+    std::fs::write(&points, "x,y,z\n1,2,3\n1,two,3\n").unwrap();
+    let err = fails(&[
+        "rig",
+        "project",
+        "--rig",
+        s(&repo("calibration/ceiling4.toml")),
+        "--points",
+        s(&points),
+    ]);
+    assert!(err.contains("p.csv line 3"), "{err}");
+    let gt = dir.path().join("gt.csv");
+    std::fs::write(&gt, "frame,id,x,y,z\n0,1,0,0,0\n0,1,1,1,0\n").unwrap();
+    let err = fails(&["eval", "--gt", s(&gt), "--tracks", s(&gt)]);
+    assert!(
+        err.contains("gt.csv line 3") && err.contains("twice"),
+        "{err}"
+    );
+    let err = fails(&[
+        "eval",
+        "--gt",
+        s(&dir.path().join("missing.csv")),
+        "--tracks",
+        s(&gt),
+    ]);
+    assert!(err.contains("missing.csv"), "{err}");
+}
+
+#[test]
+fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
+    let data = repo("../shared/data/wildtrack");
+    if !data.exists() {
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "{} missing under CI=true",
+            data.display()
+        );
+        eprintln!("SKIPPED: {} not found", data.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("w.toml");
+    ok(&[
+        "rig",
+        "import",
+        "--format",
+        "wildtrack",
+        "--from",
+        s(&data.join("calibrations")),
+        "--out",
+        s(&rig),
+    ]);
+    let shown = ok(&["rig", "show", s(&rig)]);
+    assert!(
+        shown.contains("CVLab1") && shown.contains("IDIAP3"),
+        "{shown}"
+    );
+    // Foot and head points of every annotated person in a sample of frames, through the CLI.
+    let mut points = String::from("x,y,z\n");
+    let mut boxes = Vec::new(); // (point index of the foot, view, xmin, ymin, xmax, ymax)
+    for frame in (0..=995).step_by(45) {
+        let text =
+            std::fs::read_to_string(data.join(format!("annotations_positions/{frame:08}.json")))
+                .unwrap();
+        let people: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for p in people.as_array().unwrap() {
+            let id = p["positionID"].as_u64().unwrap();
+            let (x, y) = (
+                -3.0 + 0.025 * (id % 480) as f64,
+                -9.0 + 0.025 * (id / 480) as f64,
+            );
+            let foot = boxes.len() * 2;
+            points.push_str(&format!("{x},{y},0\n{x},{y},1.8\n"));
+            let views: Vec<[i64; 5]> = p["views"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| {
+                    ["viewNum", "xmin", "ymin", "xmax", "ymax"].map(|k| v[k].as_i64().unwrap())
+                })
+                .collect();
+            boxes.push((foot, views));
+        }
+    }
+    let pts = dir.path().join("pts.csv");
+    std::fs::write(&pts, points).unwrap();
+    let csv = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&pts)]);
+    let names = [
+        "CVLab1", "CVLab2", "CVLab3", "CVLab4", "IDIAP1", "IDIAP2", "IDIAP3",
+    ];
+    let mut uv = std::collections::HashMap::new();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if let (Ok(i), Ok(u), Ok(v)) = (
+            f[0].parse::<usize>(),
+            f[2].parse::<f64>(),
+            f[3].parse::<f64>(),
+        ) {
+            uv.insert((i, f[1].to_owned()), (u, v));
+        }
+    }
+    let (mut foot_d, mut head_d) = (Vec::new(), Vec::new());
+    for (foot, views) in &boxes {
+        for [view, x0, y0, x1, y1] in views {
+            if *x0 <= 0 || *y0 <= 0 || *x1 >= 1919 || *y1 >= 1079 {
+                continue;
+            }
+            let name = names[*view as usize].to_owned();
+            let (Some(f), Some(h)) = (uv.get(&(*foot, name.clone())), uv.get(&(*foot + 1, name)))
+            else {
+                continue;
+            };
+            foot_d
+                .push((((x0 + x1) as f64 / 2.0 - f.0).powi(2) + (*y1 as f64 - f.1).powi(2)).sqrt());
+            head_d.push((h.1 - *y0 as f64).abs());
+        }
+    }
+    foot_d.sort_by(f64::total_cmp);
+    head_d.sort_by(f64::total_cmp);
+    let (foot, head) = (foot_d[foot_d.len() / 2], head_d[head_d.len() / 2]);
+    eprintln!(
+        "CLI on {} boxes: median foot {foot:.2} px, head {head:.2} px",
+        foot_d.len()
+    );
+    assert!(foot <= 10.0 && head <= 4.0);
+}
