@@ -271,7 +271,12 @@ impl Camera {
     /// Pixel coordinates of a world point, or `None` when it is behind the camera.
     pub fn project(&self, point_m: DVec3) -> Option<DVec2> {
         let p = self.world_to_camera(point_m);
-        (p.z > MIN_DEPTH_M).then(|| self.normalized_to_pixel(DVec2::new(p.x / p.z, p.y / p.z)))
+        (p.z > MIN_DEPTH_M).then(|| self.camera_to_pixel(p))
+    }
+
+    /// Pixel coordinates of a camera-frame point that is in front of the camera.
+    pub fn camera_to_pixel(&self, p_cam: DVec3) -> DVec2 {
+        self.normalized_to_pixel(DVec2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z))
     }
 
     /// Full projection record: pixel, depth, and whether the point is visible.

@@ -112,17 +112,31 @@ impl PersonBox {
     /// visible part of the box.
     pub fn project(&self, camera: &Camera, base_m: DVec3) -> BoxRegion {
         let corners = self.corners(base_m);
-        let depths = corners.map(|c| camera.world_to_camera(c).z);
-        let mut points: Vec<DVec2> = Vec::with_capacity(12);
-        for (corner, depth) in corners.iter().zip(depths) {
-            if depth > MIN_DEPTH_M {
-                points.extend(camera.project(*corner));
+        let in_camera = corners.map(|c| camera.world_to_camera(c));
+        let depths = in_camera.map(|c| c.z);
+        let mut full = PixelRect {
+            u0: f64::INFINITY,
+            v0: f64::INFINITY,
+            u1: f64::NEG_INFINITY,
+            v1: f64::NEG_INFINITY,
+        };
+        let mut include = |p: DVec2| {
+            full.u0 = full.u0.min(p.x);
+            full.v0 = full.v0.min(p.y);
+            full.u1 = full.u1.max(p.x);
+            full.v1 = full.v1.max(p.y);
+        };
+        let mut in_front = 0;
+        for c in &in_camera {
+            if c.z > MIN_DEPTH_M {
+                include(camera.camera_to_pixel(*c));
+                in_front += 1;
             }
         }
-        if points.is_empty() {
+        if in_front == 0 {
             return BoxRegion::BehindCamera;
         }
-        if points.len() < 8 {
+        if in_front < 8 {
             // The 12 edges join corners that differ in exactly one bit of their index.
             for a in 0..8 {
                 for bit in [1, 2, 4] {
@@ -134,23 +148,13 @@ impl PersonBox {
                     if (da > MIN_DEPTH_M) != (db > MIN_DEPTH_M) {
                         let cut_depth = 2.0 * MIN_DEPTH_M;
                         let s = (cut_depth - da) / (db - da);
-                        let cut = corners[a] + (corners[b] - corners[a]) * s;
-                        points.extend(camera.project(cut));
+                        include(
+                            camera
+                                .camera_to_pixel(in_camera[a] + (in_camera[b] - in_camera[a]) * s),
+                        );
                     }
                 }
             }
-        }
-        let mut full = PixelRect {
-            u0: f64::INFINITY,
-            v0: f64::INFINITY,
-            u1: f64::NEG_INFINITY,
-            v1: f64::NEG_INFINITY,
-        };
-        for p in &points {
-            full.u0 = full.u0.min(p.x);
-            full.v0 = full.v0.min(p.y);
-            full.u1 = full.u1.max(p.x);
-            full.v1 = full.v1.max(p.y);
         }
         let image = PixelRect {
             u0: -0.5,

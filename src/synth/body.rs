@@ -131,6 +131,13 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
 /// outward normal there.
 pub fn intersect_capsule(origin: DVec3, dir: DVec3, c: &Capsule) -> Option<(f64, DVec3)> {
     let ba = c.b - c.a;
+    // Cheap rejection against the bounding sphere first; most rays miss most limbs.
+    let bound = ba.length() * 0.5 + c.radius_m;
+    let to_mid = origin - (c.a + c.b) * 0.5;
+    let half_b = to_mid.dot(dir);
+    if half_b * half_b - (to_mid.length_squared() - bound * bound) < 0.0 {
+        return None;
+    }
     let oa = origin - c.a;
     let baba = ba.dot(ba);
     let r = c.radius_m;

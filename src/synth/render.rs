@@ -20,6 +20,20 @@ const CONTACT_RADIUS_M: f64 = 0.35;
 /// Phong exponent of the lamps' reflections on the floor.
 const SPECULAR_EXPONENT: f64 = 40.0;
 
+/// Entries of the linear-to-sRGB-ish (gamma 2.2) lookup table over [0, 1].
+const GAMMA_LUT_SIZE: usize = 1 << 16;
+
+/// Gamma 2.2 encoding scaled to [0, 255], tabulated: `powf` per channel per pixel was most
+/// of the renderer's time.
+fn gamma_lut() -> &'static [f32] {
+    static LUT: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    LUT.get_or_init(|| {
+        (0..GAMMA_LUT_SIZE)
+            .map(|i| (i as f64 / (GAMMA_LUT_SIZE - 1) as f64).powf(1.0 / 2.2) as f32 * 255.0)
+            .collect()
+    })
+}
+
 /// The per-pixel static scene of one camera, traced once.
 pub struct CameraView {
     pub width: usize,
@@ -237,13 +251,15 @@ impl CameraView {
                         }
                     }
                 }
+                let lut = gamma_lut();
                 let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
                 for c in 0..3 {
-                    let linear = (colour[c] * camera_gain).clamp(0.0, 1.0) as f32;
-                    let encoded = linear.powf(1.0 / 2.2) * 255.0;
+                    let linear = (colour[c] * camera_gain).clamp(0.0, 1.0);
+                    let encoded = lut[(linear * (GAMMA_LUT_SIZE - 1) as f64 + 0.5) as usize];
                     // Shot noise grows with the signal, read noise does not.
                     let s = sigma * (0.6 + 0.4 * (encoded / 128.0).sqrt());
-                    rgb[idx * 3 + c] = (encoded + s * noise[c]).round().clamp(0.0, 255.0) as u8;
+                    // Non-negative after the clamp, so adding 0.5 and truncating rounds.
+                    rgb[idx * 3 + c] = ((encoded + s * noise[c]).clamp(0.0, 255.0) + 0.5) as u8;
                 }
             }
         }
