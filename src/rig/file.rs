@@ -26,6 +26,9 @@ use serde::{Deserialize, Serialize};
 use super::{Rig, RigError, TrackingArea};
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
+/// Largest image side accepted, pixels; larger is surely a typo and would exhaust memory.
+pub(crate) const MAX_IMAGE_SIDE_PX: u32 = 32768;
+
 /// Largest deviation of `R^T R` from the identity accepted as orthonormal.
 const ORTHONORMAL_TOLERANCE: f64 = 1e-5;
 
@@ -128,6 +131,15 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
             return Err(fail(
                 "width_px/height_px",
                 format!("image size {}x{} is empty", c.width_px, c.height_px),
+            ));
+        }
+        if c.width_px > MAX_IMAGE_SIDE_PX || c.height_px > MAX_IMAGE_SIDE_PX {
+            return Err(fail(
+                "width_px/height_px",
+                format!(
+                    "image size {}x{} exceeds {MAX_IMAGE_SIDE_PX} pixels a side",
+                    c.width_px, c.height_px
+                ),
             ));
         }
         for (field, value) in [("fx_px", c.fx_px), ("fy_px", c.fy_px)] {

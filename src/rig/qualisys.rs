@@ -18,7 +18,7 @@ use std::path::Path;
 
 use glam::{DMat3, DVec2, DVec3};
 
-use super::file::check_rotation;
+use super::file::{MAX_IMAGE_SIDE_PX, check_rotation};
 use super::{Rig, RigError, TrackingArea};
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
@@ -111,8 +111,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         let height = bottom - top + 1.0;
         if !(width >= 1.0
             && height >= 1.0
-            && width <= 65536.0
-            && height <= 65536.0
+            && width <= MAX_IMAGE_SIDE_PX as f64
+            && height <= MAX_IMAGE_SIDE_PX as f64
             && max_right > max_left)
         {
             return Err(error(

@@ -100,15 +100,6 @@ pub struct Summary {
     pub seconds: f64,
 }
 
-/// The resolved scenario as written to `scenario.toml`.
-#[derive(Serialize)]
-struct Resolved<'a> {
-    seed: u64,
-    frames: u32,
-    #[serde(flatten)]
-    scenario: &'a Scenario,
-}
-
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
     std::fs::write(path, bytes).map_err(|source| SynthError::Write {
         path: path.to_owned(),

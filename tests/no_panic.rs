@@ -1,0 +1,79 @@
+//! Bad input never panics: seeded random corruptions of valid files go through every
+//! parser and must come back as `Ok` or as an error, never as a panic.
+
+use std::path::Path;
+
+use cuetrack::eval::TrackTable;
+use cuetrack::rig::{parse_rig, qualisys};
+use cuetrack::synth::Scenario;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn mutations(text: &str, seed: u64, count: usize) -> Vec<String> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let alphabet = b"0123456789-+.,eE[]{}=\"'\n #xyz_aNn\x00";
+    (0..count)
+        .map(|_| {
+            let mut bytes = text.as_bytes().to_vec();
+            for _ in 0..rng.random_range(1..6) {
+                if bytes.is_empty() {
+                    break;
+                }
+                let at = rng.random_range(0..bytes.len());
+                match rng.random_range(0..4) {
+                    0 => bytes[at] = alphabet[rng.random_range(0..alphabet.len())],
+                    1 => {
+                        bytes.remove(at);
+                    }
+                    2 => bytes.insert(at, alphabet[rng.random_range(0..alphabet.len())]),
+                    _ => bytes.truncate(at),
+                }
+            }
+            String::from_utf8_lossy(&bytes).into_owned()
+        })
+        .collect()
+}
+
+#[test]
+fn rig_parser_survives_corruption() {
+    let good = include_str!("../calibration/ceiling4.toml");
+    for text in mutations(good, 1, 3000) {
+        let _ = parse_rig(&text, Path::new("fuzz.toml"));
+    }
+}
+
+#[test]
+fn qualisys_parser_survives_corruption() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/pose2sim-demo/Calib.qca.txt");
+    let Ok(good) = std::fs::read_to_string(&path) else {
+        assert!(
+            std::env::var("CI").map_or(true, |v| v != "true"),
+            "{} missing under CI=true",
+            path.display()
+        );
+        eprintln!("SKIPPED: {} not found", path.display());
+        return;
+    };
+    for text in mutations(&good, 2, 3000) {
+        let _ = qualisys::parse(&text, Path::new("fuzz.qca.txt"));
+    }
+}
+
+#[test]
+fn tracks_parser_survives_corruption() {
+    let good = "frame,id,x,y,z\n0,1,0.5,1.5,0\n0,2,-1.25,2,0\n1,1,0.6,1.4,0\n3,7,1e3,-2,0.1\n";
+    for text in mutations(good, 3, 5000) {
+        let _ = TrackTable::from_reader(text.as_bytes(), Path::new("fuzz.csv"));
+    }
+}
+
+#[test]
+fn scenario_parser_survives_corruption() {
+    let good = include_str!("../fixtures/scenario-example.toml");
+    for text in mutations(good, 4, 2000) {
+        if let Ok(s) = toml::from_str::<Scenario>(&text) {
+            let _ = s.validate();
+        }
+    }
+}
