@@ -86,6 +86,10 @@ pub fn resolve_scenario(name_or_path: &str) -> Result<Scenario, SynthError> {
 fn load_rig(scenario: &Scenario) -> Result<Rig, SynthError> {
     match scenario.rig.as_str() {
         "builtin:ceiling4" => Ok(ceiling4_rig()),
+        other if other.starts_with("builtin:") => Err(SynthError::Scenario {
+            path: PathBuf::from(&scenario.name),
+            message: format!("rig \"{other}\": the only built-in rig is \"builtin:ceiling4\""),
+        }),
         path => Ok(Rig::load(Path::new(path))?),
     }
 }
@@ -283,4 +287,22 @@ pub fn generate(
         gt_rows: gt.len(),
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_rig_parses() {
+        assert_eq!(ceiling4_rig().cameras().len(), 4);
+    }
+
+    #[test]
+    fn unknown_builtin_rig_is_named() {
+        let mut s = Scenario::builtin("single").unwrap();
+        s.rig = "builtin:nope".into();
+        let err = load_rig(&s).unwrap_err().to_string();
+        assert!(err.contains("builtin:nope"), "{err}");
+    }
 }

@@ -178,7 +178,12 @@ impl Crowd {
                 heading_rad: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
                 gait_phase: rng.random_range(0.0..std::f64::consts::TAU),
                 stride: 0.0,
-                waypoints: Vec::new(),
+                // Visitors first walk in; everyone else draws waypoints as they go.
+                waypoints: if resident {
+                    Vec::new()
+                } else {
+                    vec![random_inside(&mut rng, area, 0.8)]
+                },
                 pause_left_s: 0.0,
                 enter_in_s,
                 leaves,
@@ -277,7 +282,13 @@ impl Crowd {
                     let target = l.position_m + DVec2::from_angle(l.heading_rad).perp() * side_m;
                     let to = target - w.position_m;
                     let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
-                    w.position_m += step;
+                    let next = w.position_m + step;
+                    if w.leaves
+                        || stays_inside(&self.area, next)
+                        || !stays_inside(&self.area, w.position_m)
+                    {
+                        w.position_m = next;
+                    }
                     w.heading_rad =
                         turn_towards(w.heading_rad, l.heading_rad, TURN_RATE_RAD_S * dt_s);
                     w.stride = l.stride;
@@ -333,7 +344,13 @@ impl Crowd {
             // Slow down while turning hard.
             let misalignment = angle_diff(desired, w.heading_rad).abs();
             let speed = w.speed_m_s * (1.0 - 0.6 * (misalignment / std::f64::consts::PI));
-            w.position_m += DVec2::from_angle(w.heading_rad) * speed * dt_s;
+            let next = w.position_m + DVec2::from_angle(w.heading_rad) * speed * dt_s;
+            // People who do not leave stay inside: a step that would cross the edge is not
+            // taken, and the next frame steers back towards the waypoint.
+            if w.leaves || stays_inside(&self.area, next) || !stays_inside(&self.area, w.position_m)
+            {
+                w.position_m = next;
+            }
             w.stride = (w.stride + 3.0 * dt_s).min(speed / 1.2).clamp(0.35, 1.0);
             // One gait cycle (two steps) covers about 0.8 of the height.
             w.gait_phase += std::f64::consts::TAU * speed * dt_s / (0.8 * w.appearance.height_m);
@@ -346,6 +363,22 @@ impl Crowd {
             }
         }
     }
+}
+
+/// Distance residents keep from the area's edge, metres.
+const EDGE_KEEP_OUT_M: f64 = 0.2;
+
+fn stays_inside(area: &TrackingArea, p: DVec2) -> bool {
+    let d = EDGE_KEEP_OUT_M;
+    [
+        DVec2::ZERO,
+        DVec2::new(d, 0.0),
+        DVec2::new(-d, 0.0),
+        DVec2::new(0.0, d),
+        DVec2::new(0.0, -d),
+    ]
+    .iter()
+    .all(|o| area.contains(p + *o))
 }
 
 fn angle_diff(a: f64, b: f64) -> f64 {
@@ -418,7 +451,11 @@ mod tests {
                     let v = (pose.position_m - before.position_m).length() / dt;
                     assert!(v <= 1.5 * 1.3 + 1e-9, "person {id} at {v} m/s");
                 }
-                assert!(pose.position_m.abs().max_element() < 3.0);
+                assert!(
+                    pose.position_m.abs().max_element() < 3.0,
+                    "person {id} left the area at {}",
+                    pose.position_m
+                );
             }
             last = now;
         }
