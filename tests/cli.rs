@@ -91,6 +91,30 @@ fn synth_is_deterministic_and_its_truth_scores_perfectly() {
         "--out",
         s(&c),
     ]);
+    // Rendering into a used folder replaces the old frames instead of mixing with them.
+    ok(&[
+        "synth",
+        "--scenario",
+        "pair-crossing",
+        "--seed",
+        "5",
+        "--frames",
+        "3",
+        "--out",
+        s(&b),
+    ]);
+    assert!(!b.join("frames/north-east/000003.png").exists());
+    ok(&[
+        "synth",
+        "--scenario",
+        "pair-crossing",
+        "--seed",
+        "5",
+        "--frames",
+        "8",
+        "--out",
+        s(&b),
+    ]);
     let (ta, tb) = (read_tree(&a), read_tree(&b));
     assert_eq!(
         ta.len(),

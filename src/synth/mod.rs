@@ -178,6 +178,15 @@ pub fn generate(
     let resolved_text = toml::to_string(&resolved).unwrap_or_default();
     write_file(&out.join("scenario.toml"), resolved_text.as_bytes())?;
     for kind in ["background", "frames"] {
+        // A previous, longer run into the same folder would leave stale frames behind.
+        let dir = out.join(kind);
+        if dir.exists() {
+            tracing::info!("replacing {}", dir.display());
+            std::fs::remove_dir_all(&dir).map_err(|source| SynthError::Write {
+                path: dir.clone(),
+                source,
+            })?;
+        }
         for name in &names {
             create_dir(&out.join(kind).join(name))?;
         }
