@@ -198,16 +198,22 @@ impl Camera {
         self.rotation * point_m + self.translation_m
     }
 
-    /// Normalised (z = 1) coordinates to pixels, through the lens model. Beyond the lens
-    /// polynomial's monotonic range the mapping continues linearly along the ray.
-    pub fn normalized_to_pixel(&self, xy: DVec2) -> DVec2 {
+    /// The lens model on normalised coordinates; beyond the polynomial's monotonic range
+    /// it continues linearly along the ray.
+    fn distort(&self, xy: DVec2) -> DVec2 {
         let r2 = xy.length_squared();
-        let distorted = if r2 > self.monotonic_radius2 {
+        if r2 > self.monotonic_radius2 {
             let scale = (r2 / self.monotonic_radius2).sqrt();
             self.distortion.apply_raw(xy / scale) * scale
         } else {
             self.distortion.apply_raw(xy)
-        };
+        }
+    }
+
+    /// Normalised (z = 1) coordinates to pixels, through the lens model. Beyond the lens
+    /// polynomial's monotonic range the mapping continues linearly along the ray.
+    pub fn normalized_to_pixel(&self, xy: DVec2) -> DVec2 {
+        let distorted = self.distort(xy);
         let k = &self.intrinsics;
         DVec2::new(
             k.fx_px * distorted.x + k.skew_px * distorted.y + k.cx_px,
@@ -225,26 +231,17 @@ impl Camera {
             return target;
         }
         // Newton's method on distort(x) = target, with a finite-difference Jacobian.
-        let distort = |p: DVec2| {
-            let r2 = p.length_squared();
-            if r2 > self.monotonic_radius2 {
-                let scale = (r2 / self.monotonic_radius2).sqrt();
-                self.distortion.apply_raw(p / scale) * scale
-            } else {
-                self.distortion.apply_raw(p)
-            }
-        };
         let mut x = target;
         for _ in 0..UNDISTORT_ITERATIONS {
-            let residual = distort(x) - target;
+            let residual = self.distort(x) - target;
             if residual.length() < 1e-14 {
                 break;
             }
             let h = 1e-7 * (1.0 + x.length());
-            let dx =
-                (distort(x + DVec2::new(h, 0.0)) - distort(x - DVec2::new(h, 0.0))) / (2.0 * h);
-            let dy =
-                (distort(x + DVec2::new(0.0, h)) - distort(x - DVec2::new(0.0, h))) / (2.0 * h);
+            let dx = (self.distort(x + DVec2::new(h, 0.0)) - self.distort(x - DVec2::new(h, 0.0)))
+                / (2.0 * h);
+            let dy = (self.distort(x + DVec2::new(0.0, h)) - self.distort(x - DVec2::new(0.0, h)))
+                / (2.0 * h);
             let det = dx.x * dy.y - dy.x * dx.y;
             if det.abs() < 1e-15 {
                 break;

@@ -134,6 +134,46 @@ fn create_dir(path: &Path) -> Result<(), SynthError> {
     })
 }
 
+/// One frame set to render: which folder, which frame, who is in it, under what light.
+struct FrameSet<'a> {
+    kind: &'static str,
+    index: u32,
+    people: &'a [render::PersonRender],
+    light: &'a LightingFrame,
+    /// Seeds the sensor noise; mixed with the camera and frame index per image.
+    noise_key: u64,
+}
+
+/// Renders every camera's image of a frame set in parallel and writes the PNGs.
+fn write_frame_set(
+    rig: &Rig,
+    views: &[render::CameraView],
+    out: &Path,
+    set: &FrameSet,
+) -> Result<(), SynthError> {
+    rig.cameras()
+        .par_iter()
+        .zip(views)
+        .enumerate()
+        .try_for_each(|(ci, (camera, view))| {
+            let mut rgb = Vec::new();
+            let key = noise::hash4(set.noise_key, ci as u64, set.index as u64, 0);
+            view.render(
+                camera,
+                set.people,
+                set.light,
+                set.light.camera_gain[ci],
+                key,
+                &mut rgb,
+            );
+            let path = out
+                .join(set.kind)
+                .join(camera.name())
+                .join(format!("{:06}.png", set.index));
+            write_png(&path, &rgb, view.width, view.height)
+        })
+}
+
 /// Renders `frames` frames of `scenario` with `seed` into `out`. `on_frame` is called after
 /// each frame set is written (for progress reporting).
 pub fn generate(
@@ -195,23 +235,14 @@ pub fn generate(
     // Background: the empty room under the first frame's light, fresh noise each frame.
     let steady = lighting_at(&scenario.lighting, &names, seed, 0, scenario.fps);
     for b in 0..scenario.background_frames {
-        rig.cameras()
-            .par_iter()
-            .zip(&views)
-            .enumerate()
-            .try_for_each(|(ci, (camera, view))| {
-                let mut rgb = Vec::new();
-                let key = noise::hash4(seed, 0xBAC6, ci as u64, b as u64);
-                view.render(camera, &[], &steady, steady.camera_gain[ci], key, &mut rgb);
-                write_png(
-                    &out.join("background")
-                        .join(camera.name())
-                        .join(format!("{b:06}.png")),
-                    &rgb,
-                    view.width,
-                    view.height,
-                )
-            })?;
+        let set = FrameSet {
+            kind: "background",
+            index: b,
+            people: &[],
+            light: &steady,
+            noise_key: noise::hash4(seed, 0xBAC6, 0, 0),
+        };
+        write_frame_set(&rig, &views, out, &set)?;
     }
 
     let mut crowd = people::Crowd::new(
@@ -254,30 +285,14 @@ pub fn generate(
                 );
             }
         }
-        rig.cameras()
-            .par_iter()
-            .zip(&views)
-            .enumerate()
-            .try_for_each(|(ci, (camera, view))| {
-                let mut rgb = Vec::new();
-                let key = noise::hash4(seed, 0xF4A3E, ci as u64, f as u64);
-                view.render(
-                    camera,
-                    &people,
-                    &light,
-                    light.camera_gain[ci],
-                    key,
-                    &mut rgb,
-                );
-                write_png(
-                    &out.join("frames")
-                        .join(camera.name())
-                        .join(format!("{f:06}.png")),
-                    &rgb,
-                    view.width,
-                    view.height,
-                )
-            })?;
+        let set = FrameSet {
+            kind: "frames",
+            index: f,
+            people: &people,
+            light: &light,
+            noise_key: noise::hash4(seed, 0xF4A3E, 0, 0),
+        };
+        write_frame_set(&rig, &views, out, &set)?;
         on_frame(f);
         crowd.step(dt);
     }
