@@ -34,6 +34,13 @@ enum Command {
     #[command(subcommand)]
     Rig(RigCommand),
     /// Render a synthetic multi-camera scene with ground truth.
+    #[command(
+        long_about = "Render a synthetic multi-camera scene with ground truth.\n\n\
+Writes into --out: rig.toml, background/<camera>/NNNNNN.png (empty-scene frames),\n\
+frames/<camera>/NNNNNN.png, gt.csv (frame,id,x,y,z of people inside the tracking\n\
+area), lighting.csv (per-frame lighting) and scenario.toml (regenerates the output).\n\
+Same scenario and seed give byte-identical output."
+    )]
     Synth(SynthArgs),
     /// Score tracks against ground truth (CLEAR-MOT, IDF1).
     Eval(EvalArgs),
@@ -55,11 +62,21 @@ enum RigCommand {
         intrinsics: WildtrackIntrinsics,
     },
     /// Print one line per camera: resolution, focal length, position, where it looks.
-    Show { rig: PathBuf },
+    Show {
+        /// Rig file (TOML).
+        rig: PathBuf,
+    },
     /// Project world points (CSV x,y,z in metres) into every camera; CSV to stdout.
+    #[command(long_about = "Project world points into every camera of a rig.\n\n\
+Reads CSV rows x,y,z (metres, world frame; a header line is optional) and writes CSV\n\
+point,camera,u,v,visible to stdout: one row per point and camera, point = 0-based row\n\
+index, u,v in pixels (empty when the point is behind the camera), visible = 1 when the\n\
+point is in front of the camera and inside its image.")]
     Project {
+        /// Rig file (TOML).
         #[arg(long)]
         rig: PathBuf,
+        /// CSV of x,y,z rows in metres.
         #[arg(long)]
         points: PathBuf,
     },

@@ -361,3 +361,50 @@ fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
     );
     assert!(foot <= 10.0 && head <= 4.0);
 }
+
+#[test]
+fn scenario_file_with_its_own_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two of the ceiling cameras at a quarter of the resolution.
+    let full = std::fs::read_to_string(repo("calibration/ceiling4.toml")).unwrap();
+    let mut small =
+        String::from("[area]\npolygon_m = [[-2.0, -2.0], [2.0, -2.0], [2.0, 2.0], [-2.0, 2.0]]\n");
+    for block in full.split("[[camera]]").skip(1).take(2) {
+        small.push_str("\n[[camera]]");
+        for line in block.lines() {
+            let scaled = |key: &str, div: f64| {
+                line.strip_prefix(key)
+                    .and_then(|v| v.trim().parse::<f64>().ok())
+                    .map(|v| format!("{key}{}", v / div))
+            };
+            let line = scaled("width_px = ", 4.0)
+                .or_else(|| scaled("height_px = ", 4.0))
+                .or_else(|| scaled("fx_px = ", 4.0))
+                .or_else(|| scaled("fy_px = ", 4.0))
+                .or_else(|| scaled("cx_px = ", 4.0))
+                .or_else(|| scaled("cy_px = ", 4.0))
+                .unwrap_or_else(|| line.to_owned());
+            small.push_str(&line);
+            small.push('\n');
+        }
+    }
+    std::fs::create_dir_all(dir.path().join("rigs")).unwrap();
+    std::fs::write(dir.path().join("rigs/small.toml"), &small).unwrap();
+    let scenario = dir.path().join("walk.toml");
+    std::fs::write(&scenario, "name = \"walk\"\nrig = \"rigs/small.toml\"\nseed = 9\nframes = 5\nbackground_frames = 2\n[people]\nstart_inside = 2\n").unwrap();
+    let out = dir.path().join("out");
+    ok(&["rig", "show", s(&dir.path().join("rigs/small.toml"))]);
+    ok(&["synth", "--scenario", s(&scenario), "--out", s(&out)]);
+    let png = image::open(out.join("frames/north-east/000004.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (188, 120));
+    assert!(out.join("background/north-west/000001.png").exists());
+    assert!(
+        !out.join("frames/south-west").exists(),
+        "only the rig's two cameras"
+    );
+    let resolved = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
+    assert!(
+        resolved.contains("rig = \"rig.toml\"") && resolved.contains("seed = 9"),
+        "{resolved}"
+    );
+}
