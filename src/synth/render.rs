@@ -265,3 +265,34 @@ impl CameraView {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{Scenario, ceiling4_rig, sun_direction};
+
+    #[test]
+    fn traced_surfaces_project_back_to_their_pixels() {
+        // The renderer sees through the same lens model the tracker projects with: the
+        // surface a pixel's ray hits must project to that pixel, corners included, where
+        // the distortion is strongest.
+        let rig = ceiling4_rig();
+        let scenario = Scenario::builtin("single").unwrap();
+        let room = Room::new(&scenario.scene, &rig, 2, 1);
+        let camera = &rig.cameras()[0];
+        let view = CameraView::new(camera, &room, sun_direction(&scenario.lighting));
+        let mut worst: f64 = 0.0;
+        for j in (0..view.height).step_by(53).chain([view.height - 1]) {
+            for i in (0..view.width).step_by(47).chain([view.width - 1]) {
+                let idx = j * view.width + i;
+                let hit = view.centre_m + view.dirs[idx] * view.depth_m[idx] as f64;
+                let back = camera.project(hit).unwrap();
+                worst = worst.max((back - DVec2::new(i as f64, j as f64)).length());
+            }
+        }
+        assert!(
+            worst < 0.05,
+            "a traced point lands {worst} px from its pixel"
+        );
+    }
+}

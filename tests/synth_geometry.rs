@@ -1,0 +1,122 @@
+//! The renderer and the camera model agree: people appear in the images exactly where
+//! projecting their ground truth through the rig says, lens distortion included.
+
+use cuetrack::eval::TrackTable;
+use cuetrack::geometry::{BoxRegion, PersonBox};
+use cuetrack::rig::Rig;
+use cuetrack::synth::{self, Scenario};
+use glam::DVec2;
+
+#[test]
+fn people_are_drawn_where_the_rig_projects_them() {
+    let mut scenario = Scenario::builtin("single").unwrap();
+    scenario.background_frames = 1;
+    scenario.lighting.noise_sigma = 0.0;
+    let dir = tempfile::tempdir().unwrap();
+    synth::generate(&scenario, 21, 3, dir.path(), &|_| {}).unwrap();
+    let rig = Rig::load(&dir.path().join("rig.toml")).unwrap();
+    let gt = TrackTable::read(&dir.path().join("gt.csv")).unwrap();
+    let person = gt.frames[&2][0].position_m;
+    let body = PersonBox {
+        size_x_m: 0.5,
+        size_y_m: 0.5,
+        height_m: 1.95,
+    };
+    let mut checked = 0;
+    for camera in rig.cameras() {
+        let BoxRegion::InImage { clipped, full } = body.project(camera, person) else {
+            continue;
+        };
+        if clipped != full {
+            continue;
+        }
+        let frame = image::open(
+            dir.path()
+                .join(format!("frames/{}/000002.png", camera.name())),
+        )
+        .unwrap()
+        .to_rgb8();
+        let empty = image::open(
+            dir.path()
+                .join(format!("background/{}/000000.png", camera.name())),
+        )
+        .unwrap()
+        .to_rgb8();
+        let changed = |i: u32, j: u32| {
+            let (a, b) = (frame.get_pixel(i, j).0, empty.get_pixel(i, j).0);
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (*x as i32 - y as i32).abs())
+                .max()
+                .unwrap_or(0)
+                > 12
+        };
+        // Pixels that changed: inside the projected box, and in a ring just around it.
+        let (cols, rows) = clipped.pixel_ranges();
+        let inside = rows
+            .clone()
+            .flat_map(|j| cols.clone().map(move |i| (i, j)))
+            .filter(|&(i, j)| changed(i, j))
+            .count();
+        let area = (cols.len() * rows.len()) as f64;
+        assert!(
+            inside as f64 > 0.25 * area,
+            "{}: only {inside} of {area} box pixels show the person",
+            camera.name()
+        );
+        // The topmost drawn pixels are the top of the head, directly above the ground point:
+        // they must lie on the projection (a curve, under distortion) of the head's region.
+        let top = rows
+            .clone()
+            .find(|&j| cols.clone().filter(|&i| changed(i, j)).count() >= 2)
+            .unwrap();
+        let drawn: Vec<u32> = cols.clone().filter(|&i| changed(i, top)).collect();
+        let crown = DVec2::new(
+            drawn.iter().sum::<u32>() as f64 / drawn.len() as f64,
+            top as f64,
+        );
+        // The head is a sphere of about 0.1 m (plus hair), so its silhouette's top may lie
+        // up to that far from the vertical: search the disc of that radius.
+        let mut off_px = f64::INFINITY;
+        for cm in 140..=200 {
+            for k in 0..24 {
+                for r_m in [0.0, 0.04, 0.08, 0.12] {
+                    let a = k as f64 * std::f64::consts::TAU / 24.0;
+                    let p =
+                        person + glam::DVec3::new(r_m * a.cos(), r_m * a.sin(), cm as f64 / 100.0);
+                    if let Some(px) = camera.project(p) {
+                        off_px = off_px.min((px - crown).length());
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "{}: head top {off_px:.2} px from the projected head region",
+            camera.name()
+        );
+        assert!(
+            off_px < 4.0,
+            "{}: head top drawn {off_px:.1} px from the projected vertical",
+            camera.name()
+        );
+        // Far from the person (2 m to the side on the floor, outside any shadow), nothing changed.
+        let away =
+            person.truncate() + DVec2::new(2.0, 2.0) * if person.x > 0.0 { -1.0 } else { 1.0 };
+        if let Some(p) = camera
+            .projection(away.extend(1.0))
+            .visible
+            .then(|| camera.project(away.extend(1.0)).unwrap())
+        {
+            assert!(
+                !changed(p.x.round() as u32, p.y.round() as u32),
+                "{}: change far from the person",
+                camera.name()
+            );
+        }
+        checked += 1;
+    }
+    assert!(
+        checked >= 2,
+        "the person must be wholly in view of at least two cameras"
+    );
+}
