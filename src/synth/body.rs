@@ -15,6 +15,27 @@ pub struct Capsule {
     pub b: DVec3,
     pub radius_m: f64,
     pub rgb: [f64; 3],
+    /// Horizontal stripes of a second colour (shirts only).
+    pub stripes: Option<Stripes>,
+    /// Cloth gets a woven, folded texture; skin and hair stay smooth.
+    pub cloth: bool,
+}
+
+/// Horizontal stripes: every other band of `period_m` height is `rgb`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stripes {
+    pub rgb: [f64; 3],
+    pub period_m: f64,
+}
+
+impl Capsule {
+    /// The surface colour at height `z_m` (before the cloth texture).
+    pub fn albedo_at(&self, z_m: f64) -> [f64; 3] {
+        match self.stripes {
+            Some(s) if (z_m / s.period_m).floor().rem_euclid(2.0) == 1.0 => s.rgb,
+            _ => self.rgb,
+        }
+    }
 }
 
 /// Leg swing amplitude at full stride, radians.
@@ -38,12 +59,16 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
         b: head_c,
         radius_m: head_r,
         rgb: a.skin,
+        stripes: None,
+        cloth: false,
     });
     parts.push(Capsule {
         a: head_c + DVec3::Z * 0.03 * s - forward * 0.025 * s,
         b: head_c + DVec3::Z * 0.03 * s - forward * 0.025 * s,
         radius_m: head_r * 0.97,
         rgb: a.hair,
+        stripes: None,
+        cloth: false,
     });
     let neck_top = head_c - DVec3::Z * head_r * 0.8;
     let shoulder_z = h - 0.23 * s;
@@ -52,6 +77,8 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
         b: at(0.0, 0.0, shoulder_z),
         radius_m: 0.05 * s,
         rgb: a.skin,
+        stripes: None,
+        cloth: false,
     });
 
     let hip_z = 0.50 * h;
@@ -62,6 +89,8 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             b: at(0.0, side * torso_half, shoulder_z - 0.05 * s),
             radius_m: 0.115 * s * a.build,
             rgb: a.shirt,
+            stripes: a.shirt_stripes,
+            cloth: true,
         });
     }
 
@@ -85,18 +114,24 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             b: knee,
             radius_m: 0.075 * s,
             rgb: a.trousers,
+            stripes: None,
+            cloth: true,
         });
         parts.push(Capsule {
             a: knee,
             b: ankle,
             radius_m: 0.058 * s,
             rgb: a.trousers,
+            stripes: None,
+            cloth: true,
         });
         parts.push(Capsule {
             a: ankle,
             b: ankle + forward * 0.12 * s,
             radius_m: 0.045 * s,
             rgb: a.shoes,
+            stripes: None,
+            cloth: true,
         });
     }
 
@@ -115,6 +150,8 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             b: elbow,
             radius_m: 0.047 * s,
             rgb: a.shirt,
+            stripes: a.shirt_stripes,
+            cloth: true,
         });
         let forearm = if a.short_sleeves { a.skin } else { a.shirt };
         parts.push(Capsule {
@@ -122,6 +159,12 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             b: hand,
             radius_m: 0.038 * s,
             rgb: forearm,
+            stripes: if a.short_sleeves {
+                None
+            } else {
+                a.shirt_stripes
+            },
+            cloth: !a.short_sleeves,
         });
     }
     parts
@@ -191,6 +234,8 @@ mod tests {
             b: DVec3::new(0.0, 0.0, 1.0),
             radius_m: 0.1,
             rgb: [0.0; 3],
+            stripes: None,
+            cloth: false,
         };
         let (t, n) = intersect_capsule(DVec3::new(-1.0, 0.0, 0.5), DVec3::X, &c).unwrap();
         assert!((t - 0.9).abs() < 1e-12 && (n - DVec3::NEG_X).length() < 1e-9);
@@ -214,6 +259,7 @@ mod tests {
             hair: [0.1; 3],
             shoes: [0.05; 3],
             short_sleeves: false,
+            shirt_stripes: None,
         };
         let pose = Pose {
             position_m: DVec2::new(1.0, 2.0),

@@ -269,6 +269,8 @@ pub fn generate(
                 Some(render::PersonRender::new(
                     pose.position_m,
                     appearance.height_m,
+                    pose.heading_rad,
+                    noise::hash4(seed, *id, 0xC107, 0),
                     body::body_capsules(appearance, pose),
                     to_sun,
                 ))

@@ -9,6 +9,7 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::body::Stripes;
 use super::scenario::People;
 use crate::rig::TrackingArea;
 
@@ -63,6 +64,8 @@ pub struct Appearance {
     pub shoes: [f64; 3],
     /// Short sleeves show skin on the forearms.
     pub short_sleeves: bool,
+    /// Some shirts are striped in a second colour.
+    pub shirt_stripes: Option<Stripes>,
 }
 
 /// A person's state in one frame.
@@ -137,17 +140,27 @@ impl Crowd {
                 hair: HAIR[rng.random_range(0..HAIR.len())],
                 shoes: jitter(&mut rng, [0.08, 0.07, 0.07], 0.5),
                 short_sleeves: rng.random_bool(0.4),
+                shirt_stripes: None,
             };
+            if rng.random_bool(0.3) {
+                let second = SHIRTS[rng.random_range(0..SHIRTS.len())];
+                a.shirt_stripes = Some(Stripes {
+                    rgb: jitter(&mut rng, second, 0.1),
+                    period_m: rng.random_range(0.03..0.12),
+                });
+            }
             if config.similar_clothes && i % 2 == 1 {
                 // Dressed like the previous person, up to a few percent.
                 let twin = appearances[i - 1].clone();
                 a.shirt = jitter(&mut rng, twin.shirt, 0.04);
                 a.trousers = jitter(&mut rng, twin.trousers, 0.04);
                 a.short_sleeves = twin.short_sleeves;
+                a.shirt_stripes = twin.shirt_stripes;
             }
             if config.camouflage && i == 0 {
                 a.trousers = jitter(&mut rng, floor_rgb, 0.05);
                 a.shirt = jitter(&mut rng, wall_rgb, 0.05);
+                a.shirt_stripes = None;
             }
             appearances.push(a);
         }

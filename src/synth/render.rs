@@ -6,7 +6,7 @@ use glam::{DVec2, DVec3};
 
 use super::body::{Capsule, intersect_capsule};
 use super::lighting::LightingFrame;
-use super::noise::{gaussian3, hash4};
+use super::noise::{gaussian3, hash4, value_noise};
 use super::scene::Room;
 use crate::geometry::{BoxRegion, Camera, PersonBox};
 
@@ -34,6 +34,15 @@ fn gamma_lut() -> &'static [f32] {
     })
 }
 
+/// Brightness variation of cloth at a surface point: broad folds and a fine weave, in
+/// body coordinates (angle around the vertical relative to the heading, and height).
+fn cloth_texture(person: &PersonRender, normal: DVec3, z_m: f64) -> f64 {
+    let around = normal.y.atan2(normal.x) - person.heading_rad;
+    let folds = value_noise(person.texture_seed, around * 2.0, z_m * 9.0);
+    let weave = value_noise(person.texture_seed ^ 0x5EA7, around * 14.0, z_m * 70.0);
+    0.8 + 0.25 * folds + 0.1 * weave
+}
+
 /// The per-pixel static scene of one camera, traced once.
 pub struct CameraView {
     pub width: usize,
@@ -55,6 +64,10 @@ pub struct CameraView {
 pub struct PersonRender {
     pub position_m: DVec2,
     pub height_m: f64,
+    /// Walking direction, radians: cloth texture is fixed to the body, not to the world.
+    pub heading_rad: f64,
+    /// Seeds the person's cloth texture.
+    pub texture_seed: u64,
     pub capsules: Vec<Capsule>,
     /// Floor shadows of the capsules: 2D segments and radii.
     shadow_segments: Vec<(DVec2, DVec2, f64)>,
@@ -63,7 +76,14 @@ pub struct PersonRender {
 }
 
 impl PersonRender {
-    pub fn new(position_m: DVec2, height_m: f64, capsules: Vec<Capsule>, to_sun: DVec3) -> Self {
+    pub fn new(
+        position_m: DVec2,
+        height_m: f64,
+        heading_rad: f64,
+        texture_seed: u64,
+        capsules: Vec<Capsule>,
+        to_sun: DVec3,
+    ) -> Self {
         let project = |p: DVec3| (p - to_sun * (p.z / to_sun.z)).truncate();
         let shadow_segments: Vec<(DVec2, DVec2, f64)> = capsules
             .iter()
@@ -79,6 +99,8 @@ impl PersonRender {
         PersonRender {
             position_m,
             height_m,
+            heading_rad,
+            texture_seed,
             capsules,
             shadow_segments,
             shadow_min,
@@ -245,8 +267,15 @@ impl CameraView {
                             let wrap = 0.25 * (1.0 - normal.dot(-self.dirs[idx]).abs());
                             let shading = light.ambient * (0.85 + 0.15 * normal.z)
                                 + light.directional * (lambert + wrap);
+                            let hit = self.centre_m + self.dirs[idx] * t;
+                            let base = capsule.albedo_at(hit.z);
+                            let weave = if capsule.cloth {
+                                cloth_texture(person, normal, hit.z)
+                            } else {
+                                1.0
+                            };
                             for c in 0..3 {
-                                colour[c] = capsule.rgb[c] * shading * wb[c];
+                                colour[c] = base[c] * weave * shading * wb[c];
                             }
                         }
                     }
