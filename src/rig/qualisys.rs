@@ -11,8 +11,9 @@
 //!   OpenCV's `k1, k2, k3, p1, p2`.
 //! - `fov_video` gives the image rectangle (inclusive pixel bounds), whose top-left corner
 //!   is pixel (0, 0) of the exported video.
-//! - The tracking area is not in the file: the importer uses the square spanned by the
-//!   cameras' floor footprint centres, which the user can edit.
+//! - The tracking area is not in the file: the importer takes the bounding rectangle of
+//!   the floor where a standing person is seen by all cameras but one (see
+//!   [`covered_area`]); the user can edit it.
 
 use std::path::Path;
 
@@ -181,23 +182,51 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
             path: path.to_owned(),
         });
     }
-    let looks: Vec<DVec2> = cameras
-        .iter()
-        .filter_map(|c| c.floor_point_of_view())
-        .map(|p| p.truncate())
-        .collect();
-    let area = if looks.len() >= 2 {
-        let mut min = DVec2::splat(f64::INFINITY);
-        let mut max = DVec2::splat(f64::NEG_INFINITY);
-        for p in &looks {
-            min = min.min(*p);
-            max = max.max(*p);
-        }
-        let centre = (min + max) / 2.0;
-        let half = ((max - min).max_element() / 2.0).max(0.5);
-        TrackingArea::rectangle(centre - DVec2::splat(half), centre + DVec2::splat(half))
-    } else {
-        TrackingArea::rectangle(DVec2::splat(-1.0), DVec2::splat(1.0))
-    };
+    let area = covered_area(&cameras);
     Ok(Rig::new(cameras, area))
+}
+
+/// Floor grid step for estimating the covered area, metres.
+const COVERAGE_STEP_M: f64 = 0.1;
+/// A standing person's head height for the coverage test, metres.
+const COVERAGE_HEAD_M: f64 = 1.8;
+
+/// The file names no tracking area, so take the bounding rectangle of the floor points
+/// where a standing person's feet and head are both seen by all cameras but one (all, for
+/// two cameras); the user can edit it.
+fn covered_area(cameras: &[Camera]) -> TrackingArea {
+    let needed = if cameras.len() > 2 {
+        cameras.len() - 1
+    } else {
+        cameras.len()
+    };
+    let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    for c in cameras {
+        lo = lo.min(c.centre_m().truncate());
+        hi = hi.max(c.centre_m().truncate());
+    }
+    let (mut min, mut max) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    let steps = |a: f64, b: f64| ((b - a) / COVERAGE_STEP_M).ceil().clamp(0.0, 2000.0) as usize;
+    for i in 0..=steps(lo.x, hi.x) {
+        for j in 0..=steps(lo.y, hi.y) {
+            let p = DVec2::new(
+                lo.x + i as f64 * COVERAGE_STEP_M,
+                lo.y + j as f64 * COVERAGE_STEP_M,
+            );
+            let seen = cameras
+                .iter()
+                .filter(|c| c.sees(p.extend(0.0)) && c.sees(p.extend(COVERAGE_HEAD_M)))
+                .count();
+            if seen >= needed {
+                min = min.min(p);
+                max = max.max(p);
+            }
+        }
+    }
+    if min.x < max.x && min.y < max.y {
+        TrackingArea::rectangle(min, max)
+    } else {
+        let centre = (lo + hi) / 2.0;
+        TrackingArea::rectangle(centre - DVec2::splat(1.0), centre + DVec2::splat(1.0))
+    }
 }
