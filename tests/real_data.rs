@@ -150,7 +150,10 @@ fn qualisys_import_sees_the_other_cameras_where_the_video_shows_them() {
     };
     let rig = qualisys::import(&root.join("Calib.qca.txt")).unwrap();
     assert_eq!(rig.cameras().len(), 4);
-    assert!(rig.area().contains(DVec2::ZERO), "the estimated area covers the lab's centre");
+    assert!(
+        rig.area().contains(DVec2::ZERO),
+        "the estimated area covers the lab's centre"
+    );
     for c in rig.cameras() {
         assert_eq!((c.width_px(), c.height_px()), (1088, 1920));
         // The lab's origin is on the floor in the middle of every view.

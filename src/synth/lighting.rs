@@ -21,6 +21,7 @@ pub struct LightingFrame {
     pub specular: f64,
     /// Per camera, in rig order.
     pub camera_gain: Vec<f64>,
+    /// Sensor noise at gain 1 (8-bit levels); a camera at gain g gets sqrt(g) times it.
     pub noise_sigma: f64,
 }
 
@@ -118,7 +119,6 @@ pub fn lighting_at(
         }
     }
     let light = level * flicker;
-    let noise_scale = gain.iter().copied().fold(1.0, f64::max);
     LightingFrame {
         frame,
         time_s: t,
@@ -130,7 +130,7 @@ pub fn lighting_at(
         rgb_gain: white_balance_gains(temperature, lighting.colour_temperature_k),
         specular: lighting.specular_strength * light,
         camera_gain: gain,
-        noise_sigma: lighting.noise_sigma * noise_scale.sqrt(),
+        noise_sigma: lighting.noise_sigma,
     }
 }
 

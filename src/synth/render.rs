@@ -223,7 +223,8 @@ impl CameraView {
             .collect();
         let to_sun = self.to_sun;
         let wb = light.rgb_gain;
-        let sigma = light.noise_sigma as f32;
+        // Gain amplifies the sensor's noise along with its signal.
+        let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
         for j in 0..self.height {
             for i in 0..self.width {
                 let idx = j * self.width + i;
