@@ -15,6 +15,7 @@
 //! noise is a hash of (seed, camera, frame, pixel), independent of thread scheduling.
 
 mod body;
+mod builtin;
 mod lighting;
 mod noise;
 mod people;
@@ -29,9 +30,10 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use rayon::prelude::*;
 use serde::Serialize;
 
+pub use builtin::BUILTIN;
 pub use lighting::{LightingFrame, lighting_at, sun_direction};
 pub use people::{Appearance, Pose};
-pub use scenario::{BUILTIN, LightEvent, Lighting, People, Scenario, Scene};
+pub use scenario::{LightEvent, Lighting, People, Scenario, Scene};
 
 use crate::eval::{TrackPoint, TrackTable};
 use crate::rig::{Rig, RigError, parse_rig};

@@ -1,0 +1,195 @@
+//! The built-in scenarios: `cuetrack synth --list`.
+//!
+//! The people scenarios have steady light with sensor noise; the lighting scenarios put a
+//! lighting timeline over the four-person scene.
+
+use super::scenario::{
+    LightEvent, Lighting, People, Scenario, Scene, default_background_frames, default_fps,
+    default_frames, default_height, default_pause, default_pause_probability, default_rig,
+    default_speed, default_visitor_interval,
+};
+
+/// Name and one-line description of each built-in scenario.
+pub const BUILTIN: [(&str, &str); 9] = [
+    (
+        "single",
+        "one person walking between waypoints, pausing and turning",
+    ),
+    (
+        "pair-crossing",
+        "two people whose paths cross in the middle, occluding each other",
+    ),
+    (
+        "four-people",
+        "four people, two of them walking side by side",
+    ),
+    ("crowd-8", "eight people, some entering and leaving"),
+    (
+        "similar-clothes",
+        "four people in two pairs of near-identical clothes, one in floor colours",
+    ),
+    (
+        "enter-leave",
+        "people entering and leaving through the area's edges at staggered times",
+    ),
+    (
+        "lights-dim",
+        "four people; the light dims to 35% and back, with a white-balance shift",
+    ),
+    (
+        "lights-out",
+        "four people; the light drops to 20%, the cameras' auto-gain reacts, then back",
+    ),
+    (
+        "flicker",
+        "four people under flickering light with bright specular spots",
+    ),
+];
+
+impl People {
+    fn residents(n: u32) -> People {
+        People {
+            start_inside: n,
+            visitors: 0,
+            visitor_interval_s: default_visitor_interval(),
+            residents_leave: false,
+            side_by_side_pairs: 0,
+            crossing: false,
+            similar_clothes: false,
+            camouflage: false,
+            speed_m_s: default_speed(),
+            height_m: default_height(),
+            pause_probability: default_pause_probability(),
+            pause_s: default_pause(),
+        }
+    }
+}
+
+impl Scenario {
+    /// A built-in scenario by name.
+    pub fn builtin(name: &str) -> Option<Scenario> {
+        let base = |people: People| Scenario {
+            name: name.to_owned(),
+            seed: None,
+            rig: default_rig(),
+            fps: default_fps(),
+            frames: default_frames(),
+            background_frames: default_background_frames(),
+            people,
+            scene: Scene::default(),
+            lighting: Lighting::default(),
+        };
+        let four = || People {
+            side_by_side_pairs: 1,
+            camouflage: true,
+            ..People::residents(4)
+        };
+        let seconds = default_frames() as f64 / default_fps();
+        let scenario = match name {
+            "single" => base(People::residents(1)),
+            "pair-crossing" => base(People {
+                crossing: true,
+                ..People::residents(2)
+            }),
+            "four-people" => base(four()),
+            "crowd-8" => base(People {
+                visitors: 2,
+                visitor_interval_s: 4.0,
+                side_by_side_pairs: 1,
+                ..People::residents(6)
+            }),
+            "similar-clothes" => base(People {
+                similar_clothes: true,
+                camouflage: true,
+                crossing: true,
+                ..People::residents(4)
+            }),
+            "enter-leave" => base(People {
+                visitors: 4,
+                visitor_interval_s: 2.5,
+                residents_leave: true,
+                ..People::residents(1)
+            }),
+            "lights-dim" => {
+                let mut s = base(four());
+                s.lighting.events = vec![
+                    LightEvent::Ramp {
+                        start_s: 0.2 * seconds,
+                        end_s: 0.5 * seconds,
+                        from: 1.0,
+                        to: 0.35,
+                    },
+                    LightEvent::WhiteBalance {
+                        start_s: 0.3 * seconds,
+                        end_s: 0.6 * seconds,
+                        to_k: 3200.0,
+                    },
+                    LightEvent::Ramp {
+                        start_s: 0.65 * seconds,
+                        end_s: 0.9 * seconds,
+                        from: 0.35,
+                        to: 1.0,
+                    },
+                ];
+                s
+            }
+            "lights-out" => {
+                let mut s = base(four());
+                let (off, on) = (0.4 * seconds, 0.7 * seconds);
+                s.lighting.events = vec![
+                    LightEvent::Step {
+                        start_s: off,
+                        end_s: on,
+                        level: 0.2,
+                    },
+                    LightEvent::Gain {
+                        start_s: off + 0.2,
+                        end_s: off + 1.2,
+                        from: 1.0,
+                        to: 2.5,
+                        camera: None,
+                    },
+                    LightEvent::Gain {
+                        start_s: on + 0.2,
+                        end_s: on + 1.2,
+                        from: 2.5,
+                        to: 1.0,
+                        camera: None,
+                    },
+                ];
+                s
+            }
+            "flicker" => {
+                let mut s = base(four());
+                s.lighting.specular_spots = 5;
+                s.lighting.specular_strength = 0.6;
+                s.lighting.events = vec![LightEvent::Flicker {
+                    start_s: 0.15 * seconds,
+                    end_s: 0.85 * seconds,
+                    depth: 0.45,
+                    rate_hz: 8.0,
+                }];
+                s
+            }
+            _ => return None,
+        };
+        Some(scenario)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_builtin_exists_validates_and_round_trips() {
+        for (name, _) in BUILTIN {
+            let s = Scenario::builtin(name).unwrap();
+            s.validate().unwrap();
+            let text = toml::to_string(&s).unwrap();
+            let back: Scenario = toml::from_str(&text).unwrap();
+            assert_eq!(back, s);
+        }
+        assert!(Scenario::builtin("nope").is_none());
+    }
+}
