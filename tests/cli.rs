@@ -214,6 +214,9 @@ fn rig_show_and_project_on_the_shipped_rig() {
         lines[1..5].iter().all(|l| l.ends_with(",1")),
         "the centre is seen by every camera: {csv}"
     );
+    // A header may name more columns, in any order.
+    std::fs::write(&points, "# checkpoints\nid,z,x,y\n7,0,1.5,-0.5\n").unwrap();
+    let named = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)]);
     // Without a header, too.
     std::fs::write(&points, "1.5,-0.5,0\n").unwrap();
     assert_eq!(
