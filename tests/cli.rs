@@ -219,12 +219,9 @@ fn rig_show_and_project_on_the_shipped_rig() {
     let named = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)]);
     // Without a header, too.
     std::fs::write(&points, "1.5,-0.5,0\n").unwrap();
-    assert_eq!(
-        ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)])
-            .lines()
-            .count(),
-        5
-    );
+    let plain = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&points)]);
+    assert_eq!(plain.lines().count(), 5);
+    assert_eq!(plain, named);
 }
 
 #[test]
