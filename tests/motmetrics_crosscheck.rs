@@ -63,13 +63,14 @@ fn wildtrack_truth() -> Option<TrackTable> {
         let people: Vec<Person> = serde_json::from_str(&text).unwrap();
         for p in people {
             let g = wildtrack::position_id_to_ground_m(p.position_id);
-            // The dataset has a few duplicated person ids in a frame; keep the first.
-            table.insert(
-                frame as u64,
-                TrackPoint {
-                    id: p.person_id,
-                    position_m: g.extend(0.0),
-                },
+            let point = TrackPoint {
+                id: p.person_id,
+                position_m: g.extend(0.0),
+            };
+            assert!(
+                table.insert(frame as u64, point),
+                "person {} twice in frame {frame}",
+                p.person_id
             );
         }
     }
