@@ -115,9 +115,7 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
         let c = spanned.get_ref();
         let name = c.name.as_str();
         let fail = |field: &str, message: String| invalid(Some(line), Some(name), field, message);
-        if name.trim().is_empty() {
-            return Err(fail("name", "must not be empty".into()));
-        }
+        check_camera_name(name).map_err(|m| fail("name", m))?;
         if let Some((_, first_line)) = seen.iter().find(|(n, _)| n == name) {
             return Err(RigError::DuplicateCamera {
                 path: path.to_owned(),
@@ -186,6 +184,20 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
         ));
     }
     Ok(Rig::new(cameras, area))
+}
+
+/// Camera names become folder names (`frames/<camera>/`), so they must be plain: letters,
+/// digits, `-`, `_` and `.`, not starting with a dot, at most 64 characters.
+pub(crate) fn check_camera_name(name: &str) -> Result<(), String> {
+    let plain = name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if name.is_empty() || name.len() > 64 || name.starts_with('.') || !plain {
+        return Err(format!(
+            "\"{name}\" is not a usable camera name (1 to 64 of A-Z a-z 0-9 - _ ., not starting with a dot)"
+        ));
+    }
+    Ok(())
 }
 
 /// Checks that a matrix is a proper rotation: orthonormal with determinant +1.

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use glam::{DMat3, DVec2, DVec3};
 
-use super::file::{MAX_IMAGE_SIDE_PX, check_rotation};
+use super::file::{MAX_IMAGE_SIDE_PX, check_camera_name, check_rotation};
 use super::{Rig, RigError, TrackingArea};
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
@@ -54,6 +54,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
         if name.is_empty() {
             return Err(error(path, at("no serial attribute to name the camera")));
         }
+        check_camera_name(&name).map_err(|m| error(path, at(&format!("serial {m}"))))?;
         if let Some(rotation) = node.attribute("viewrotation")
             && rotation != "0"
         {

@@ -113,9 +113,22 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
     })
 }
 
-fn write_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result<(), SynthError> {
-    let mut bytes = Vec::with_capacity(rgb.len() / 2);
-    PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Sub)
+/// Per-camera buffers, reused from frame to frame.
+#[derive(Default)]
+struct Scratch {
+    rgb: Vec<u8>,
+    png: Vec<u8>,
+}
+
+fn write_png(
+    path: &Path,
+    rgb: &[u8],
+    width: usize,
+    height: usize,
+    png: &mut Vec<u8>,
+) -> Result<(), SynthError> {
+    png.clear();
+    PngEncoder::new_with_quality(&mut *png, CompressionType::Fast, FilterType::Sub)
         .write_image(
             rgb,
             width as u32,
@@ -126,7 +139,7 @@ fn write_png(path: &Path, rgb: &[u8], width: usize, height: usize) -> Result<(),
             path: path.to_owned(),
             message: e.to_string(),
         })?;
-    write_file(path, &bytes)
+    write_file(path, png)
 }
 
 fn create_dir(path: &Path) -> Result<(), SynthError> {
@@ -150,15 +163,16 @@ struct FrameSet<'a> {
 fn write_frame_set(
     rig: &Rig,
     views: &[render::CameraView],
+    scratch: &mut [Scratch],
     out: &Path,
     set: &FrameSet,
 ) -> Result<(), SynthError> {
     rig.cameras()
         .par_iter()
         .zip(views)
+        .zip(scratch.par_iter_mut())
         .enumerate()
-        .try_for_each(|(ci, (camera, view))| {
-            let mut rgb = Vec::new();
+        .try_for_each(|(ci, ((camera, view), buffers))| {
             let key = noise::hash4(set.noise_key, ci as u64, set.index as u64, 0);
             view.render(
                 camera,
@@ -166,13 +180,19 @@ fn write_frame_set(
                 set.light,
                 set.light.camera_gain[ci],
                 key,
-                &mut rgb,
+                &mut buffers.rgb,
             );
             let path = out
                 .join(set.kind)
                 .join(camera.name())
                 .join(format!("{:06}.png", set.index));
-            write_png(&path, &rgb, view.width, view.height)
+            write_png(
+                &path,
+                &buffers.rgb,
+                view.width,
+                view.height,
+                &mut buffers.png,
+            )
         })
 }
 
@@ -234,6 +254,7 @@ pub fn generate(
         }
     }
 
+    let mut scratch: Vec<Scratch> = rig.cameras().iter().map(|_| Scratch::default()).collect();
     // Background: the empty room under the first frame's light, fresh noise each frame.
     let steady = lighting_at(&scenario.lighting, &names, seed, 0, scenario.fps);
     for b in 0..scenario.background_frames {
@@ -244,7 +265,7 @@ pub fn generate(
             light: &steady,
             noise_key: noise::hash4(seed, 0xBAC6, 0, 0),
         };
-        write_frame_set(&rig, &views, out, &set)?;
+        write_frame_set(&rig, &views, &mut scratch, out, &set)?;
     }
 
     let mut crowd = people::Crowd::new(
@@ -296,7 +317,7 @@ pub fn generate(
             light: &light,
             noise_key: noise::hash4(seed, 0xF4A3E, 0, 0),
         };
-        write_frame_set(&rig, &views, out, &set)?;
+        write_frame_set(&rig, &views, &mut scratch, out, &set)?;
         on_frame(f);
         crowd.step(dt);
     }
