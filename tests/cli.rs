@@ -1,5 +1,7 @@
 //! The command line, end to end: what a user types, what comes out.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -265,16 +267,9 @@ fn bad_input_gets_a_clear_error_naming_the_file() {
 
 #[test]
 fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
-    let data = repo("../shared/data/wildtrack");
-    if !data.exists() {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "{} missing under CI=true",
-            data.display()
-        );
-        eprintln!("SKIPPED: {} not found", data.display());
+    let Some(data) = common::shared_data("wildtrack") else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     let rig = dir.path().join("w.toml");
     ok(&[

@@ -8,6 +8,8 @@
 //! Needs `python3` with `motmetrics==1.4.0` (`.ci/run` installs it). Outside CI a missing
 //! interpreter or package skips with a printed reason; under `CI=true` it fails.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -18,17 +20,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-fn in_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true")
-}
-
-fn skip_or_fail(reason: &str) {
-    if in_ci() {
-        panic!("{reason}, and CI=true requires it");
-    }
-    eprintln!("SKIPPED: {reason}");
-}
-
 fn motmetrics_available() -> bool {
     let ok = Command::new("python3")
         .args([
@@ -38,18 +29,13 @@ fn motmetrics_available() -> bool {
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
-        skip_or_fail("python3 with motmetrics==1.4.0 is not installed");
+        common::skip_or_fail("python3 with motmetrics==1.4.0 is not installed");
     }
     ok
 }
 
 fn wildtrack_truth() -> Option<TrackTable> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/wildtrack/annotations_positions");
-    if !dir.exists() {
-        skip_or_fail(&format!("{} not found", dir.display()));
-        return None;
-    }
+    let dir = common::shared_data("wildtrack")?.join("annotations_positions");
     #[derive(Deserialize)]
     struct Person {
         #[serde(rename = "personID")]

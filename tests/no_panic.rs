@@ -1,6 +1,8 @@
 //! Bad input never panics: seeded random corruptions of valid files go through every
 //! parser and must come back as `Ok` or as an error, never as a panic.
 
+mod common;
+
 use std::path::Path;
 
 use cuetrack::eval::TrackTable;
@@ -44,17 +46,10 @@ fn rig_parser_survives_corruption() {
 
 #[test]
 fn qualisys_parser_survives_corruption() {
-    let path =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/pose2sim-demo/Calib.qca.txt");
-    let Ok(good) = std::fs::read_to_string(&path) else {
-        assert!(
-            std::env::var("CI").map_or(true, |v| v != "true"),
-            "{} missing under CI=true",
-            path.display()
-        );
-        eprintln!("SKIPPED: {} not found", path.display());
+    let Some(dir) = common::shared_data("pose2sim-demo") else {
         return;
     };
+    let good = std::fs::read_to_string(dir.join("Calib.qca.txt")).unwrap();
     for text in mutations(&good, 2, 3000) {
         let _ = qualisys::parse(&text, Path::new("fuzz.qca.txt"));
     }

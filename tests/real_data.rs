@@ -3,28 +3,13 @@
 //! Outside CI a missing data folder skips these tests with a printed reason; under
 //! `CI=true` it is a failure.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 use cuetrack::rig::{Rig, qualisys, wildtrack};
 use glam::{DVec2, DVec3};
 use serde::Deserialize;
-
-fn shared_data(sub: &str) -> Option<PathBuf> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(sub);
-    if path.exists() {
-        return Some(path);
-    }
-    if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("{} is missing, and CI=true requires it", path.display());
-    }
-    eprintln!(
-        "SKIPPED: {} not found (a fresh clone without ../shared/data)",
-        path.display()
-    );
-    None
-}
 
 #[derive(Deserialize)]
 struct Person {
@@ -88,7 +73,7 @@ fn wildtrack_residuals(
 
 #[test]
 fn wildtrack_projection_reproduces_annotated_boxes() {
-    let Some(root) = shared_data("wildtrack") else {
+    let Some(root) = common::shared_data("wildtrack") else {
         return;
     };
     let rig = wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Zero).unwrap();
@@ -116,7 +101,7 @@ fn wildtrack_projection_reproduces_annotated_boxes() {
 
 #[test]
 fn wildtrack_original_intrinsics_keep_the_lens_distortion() {
-    let Some(root) = shared_data("wildtrack") else {
+    let Some(root) = common::shared_data("wildtrack") else {
         return;
     };
     let zero = wildtrack::import(&root.join("calibrations"), wildtrack::Intrinsic::Zero).unwrap();
@@ -145,7 +130,7 @@ const POSE2SIM_CAMERAS_SEEN: [(&str, &str, f64, f64); 4] = [
 
 #[test]
 fn qualisys_import_sees_the_other_cameras_where_the_video_shows_them() {
-    let Some(root) = shared_data("pose2sim-demo") else {
+    let Some(root) = common::shared_data("pose2sim-demo") else {
         return;
     };
     let rig = qualisys::import(&root.join("Calib.qca.txt")).unwrap();
