@@ -69,54 +69,26 @@ fn synth_is_deterministic_and_its_truth_scores_perfectly() {
         dir.path().join("b"),
         dir.path().join("c"),
     );
-    for out in [&a, &b] {
+    let pair_crossing = |seed: &str, frames: &str, out: &Path| {
         ok(&[
             "synth",
             "--scenario",
             "pair-crossing",
             "--seed",
-            "5",
+            seed,
             "--frames",
-            "8",
+            frames,
             "--out",
             s(out),
         ]);
-    }
-    ok(&[
-        "synth",
-        "--scenario",
-        "pair-crossing",
-        "--seed",
-        "6",
-        "--frames",
-        "8",
-        "--out",
-        s(&c),
-    ]);
+    };
+    pair_crossing("5", "8", &a);
+    pair_crossing("5", "8", &b);
+    pair_crossing("6", "8", &c);
     // Rendering into a used folder replaces the old frames instead of mixing with them.
-    ok(&[
-        "synth",
-        "--scenario",
-        "pair-crossing",
-        "--seed",
-        "5",
-        "--frames",
-        "3",
-        "--out",
-        s(&b),
-    ]);
+    pair_crossing("5", "3", &b);
     assert!(!b.join("frames/north-east/000003.png").exists());
-    ok(&[
-        "synth",
-        "--scenario",
-        "pair-crossing",
-        "--seed",
-        "5",
-        "--frames",
-        "8",
-        "--out",
-        s(&b),
-    ]);
+    pair_crossing("5", "8", &b);
     let (ta, tb) = (read_tree(&a), read_tree(&b));
     assert_eq!(
         ta.len(),

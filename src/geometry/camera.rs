@@ -127,7 +127,7 @@ impl Camera {
         }
     }
 
-    /// A distortion-free camera at `centre_m` looking at `target_m`, with the image's up
+    /// A camera at `centre_m` whose optical axis passes through `target_m`, with the image's up
     /// direction as close to world +z as the view allows.
     pub fn looking_at(
         name: impl Into<String>,
