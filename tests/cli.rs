@@ -3,6 +3,9 @@
 mod common;
 
 use std::path::{Path, PathBuf};
+
+use cuetrack::rig::wildtrack;
+use glam::DVec2;
 use std::process::{Command, Output};
 
 fn cuetrack(args: &[&str]) -> Output {
@@ -268,11 +271,8 @@ fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
                 .unwrap();
         let people: serde_json::Value = serde_json::from_str(&text).unwrap();
         for p in people.as_array().unwrap() {
-            let id = p["positionID"].as_u64().unwrap();
-            let (x, y) = (
-                -3.0 + 0.025 * (id % 480) as f64,
-                -9.0 + 0.025 * (id / 480) as f64,
-            );
+            let id = p["positionID"].as_u64().unwrap() as u32;
+            let DVec2 { x, y } = wildtrack::position_id_to_ground_m(id);
             let foot = boxes.len() * 2;
             points.push_str(&format!("{x},{y},0\n{x},{y},1.8\n"));
             let views: Vec<[i64; 5]> = p["views"]
@@ -289,9 +289,8 @@ fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
     let pts = dir.path().join("pts.csv");
     std::fs::write(&pts, points).unwrap();
     let csv = ok(&["rig", "project", "--rig", s(&rig), "--points", s(&pts)]);
-    let names = [
-        "CVLab1", "CVLab2", "CVLab3", "CVLab4", "IDIAP1", "IDIAP2", "IDIAP3",
-    ];
+    let names = wildtrack::CAMERA_NAMES;
+    let (width, height) = wildtrack::IMAGE_SIZE_PX;
     let mut uv = std::collections::HashMap::new();
     for line in csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
@@ -306,7 +305,8 @@ fn wildtrack_import_and_project_reproduce_the_annotated_boxes() {
     let (mut foot_d, mut head_d) = (Vec::new(), Vec::new());
     for (foot, views) in &boxes {
         for [view, x0, y0, x1, y1] in views {
-            if *x0 <= 0 || *y0 <= 0 || *x1 >= 1919 || *y1 >= 1079 {
+            // Boxes cut by the image border have no true bottom or top edge.
+            if *x0 <= 0 || *y0 <= 0 || *x1 >= width as i64 - 1 || *y1 >= height as i64 - 1 {
                 continue;
             }
             let name = names[*view as usize].to_owned();

@@ -296,10 +296,7 @@ impl Crowd {
                     let to = target - w.position_m;
                     let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
                     let next = w.position_m + step;
-                    if w.leaves
-                        || stays_inside(&self.area, next)
-                        || !stays_inside(&self.area, w.position_m)
-                    {
+                    if may_step(&self.area, w.leaves, w.position_m, next) {
                         w.position_m = next;
                     }
                     w.heading_rad =
@@ -358,10 +355,7 @@ impl Crowd {
             let misalignment = angle_diff(desired, w.heading_rad).abs();
             let speed = w.speed_m_s * (1.0 - 0.6 * (misalignment / std::f64::consts::PI));
             let next = w.position_m + DVec2::from_angle(w.heading_rad) * speed * dt_s;
-            // People who do not leave stay inside: a step that would cross the edge is not
-            // taken, and the next frame steers back towards the waypoint.
-            if w.leaves || stays_inside(&self.area, next) || !stays_inside(&self.area, w.position_m)
-            {
+            if may_step(&self.area, w.leaves, w.position_m, next) {
                 w.position_m = next;
             }
             w.stride = (w.stride + 3.0 * dt_s).min(speed / 1.2).clamp(0.35, 1.0);
@@ -380,6 +374,13 @@ impl Crowd {
 
 /// Distance residents keep from the area's edge, metres.
 const EDGE_KEEP_OUT_M: f64 = 0.2;
+
+/// People who do not leave stay inside: a step that would take them over the edge is not
+/// taken (the next frame steers back towards the waypoint). Someone already outside, a
+/// visitor or a companion placed beside a leader, may always step.
+fn may_step(area: &TrackingArea, leaves: bool, from: DVec2, to: DVec2) -> bool {
+    leaves || stays_inside(area, to) || !stays_inside(area, from)
+}
 
 fn stays_inside(area: &TrackingArea, p: DVec2) -> bool {
     let d = EDGE_KEEP_OUT_M;

@@ -222,6 +222,7 @@ impl CameraView {
             )
             .collect();
         let to_sun = self.to_sun;
+        let lut = gamma_lut();
         let wb = light.rgb_gain;
         // Gain amplifies the sensor's noise along with its signal.
         let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
@@ -281,7 +282,6 @@ impl CameraView {
                         }
                     }
                 }
-                let lut = gamma_lut();
                 let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
                 for c in 0..3 {
                     let linear = (colour[c] * camera_gain).clamp(0.0, 1.0);
