@@ -4,7 +4,14 @@
 //! (a calibrated camera set) are the foundation; [`synth`] renders a multi-camera world
 //! with known ground truth; [`eval`] scores tracks against it with CLEAR-MOT and IDF1.
 
+pub mod background;
+pub mod detect;
 pub mod eval;
 pub mod geometry;
+pub mod occlusion;
+pub mod output;
 pub mod rig;
+pub mod segment;
+pub mod source;
 pub mod synth;
+pub mod track;

@@ -7,9 +7,12 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use glam::DVec3;
 
+use cuetrack::background::{self, BackgroundModel};
 use cuetrack::eval::{self, TrackTable};
+use cuetrack::output::{FrameRecord, JsonWriter, TracksWriter};
 use cuetrack::rig::{self, Rig};
 use cuetrack::synth;
+use cuetrack::track::{self, Tracker, TrackerConfig};
 
 #[derive(Parser)]
 #[command(
@@ -44,6 +47,93 @@ Same scenario and seed give byte-identical output."
     Synth(SynthArgs),
     /// Score tracks against ground truth (CLEAR-MOT, IDF1).
     Eval(EvalArgs),
+    /// Train a background model from empty-scene frames (or by a temporal median).
+    Background(BackgroundArgs),
+    /// Track people through a multi-camera sequence; writes tracks.csv.
+    Run(RunArgs),
+    /// Time the full per-frame step on a synthetic scene.
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct BackgroundArgs {
+    /// Input: a synth output, a folder of per-camera image folders, or of per-camera videos.
+    #[arg(long)]
+    input: PathBuf,
+    /// Rig file (default: the input's rig.toml).
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// Output folder for the model.
+    #[arg(long)]
+    out: PathBuf,
+    /// mean-spread needs empty frames; median tolerates people passing through.
+    #[arg(long, value_enum, default_value = "mean-spread")]
+    method: background::Method,
+    /// Use at most this many frame sets.
+    #[arg(long)]
+    frames: Option<usize>,
+}
+
+/// Which implementation runs the per-frame step.
+#[derive(Clone, Copy, ValueEnum)]
+enum Backend {
+    Cpu,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Input: a synth output, a folder of per-camera image folders, or of per-camera videos.
+    #[arg(long)]
+    input: PathBuf,
+    /// Rig file (TOML).
+    #[arg(long)]
+    rig: PathBuf,
+    /// Background: a model from `cuetrack background`, or a folder of per-camera
+    /// empty-scene frames (such as a synth output's background/).
+    #[arg(long)]
+    background: PathBuf,
+    /// Output CSV frame,id,x,y,z.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Global particle budget N_p.
+    #[arg(long, default_value_t = track::DEFAULT_PARTICLES)]
+    particles: usize,
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: Backend,
+    /// Write one overlay PNG per frame set here.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Write one occupancy heat map PNG per frame set here.
+    #[arg(long)]
+    occupancy_out: Option<PathBuf>,
+    /// Write one JSON object per frame set here.
+    #[arg(long)]
+    json_out: Option<PathBuf>,
+    /// Stop after this many frame sets.
+    #[arg(long)]
+    frames: Option<u64>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: Backend,
+    #[arg(long, default_value_t = 4)]
+    cameras: usize,
+    #[arg(long, default_value_t = 8)]
+    targets: usize,
+    #[arg(long, default_value_t = track::DEFAULT_PARTICLES)]
+    particles: usize,
+    /// Timed frame sets (after warm-up).
+    #[arg(long, default_value_t = 300)]
+    iterations: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Subcommand)]
@@ -199,6 +289,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Synth(args) => synth_command(args),
+        Command::Background(args) => background_command(args),
+        Command::Run(args) => run_command(args),
+        Command::Bench(args) => bench_command(args),
         Command::Eval(args) => {
             let gt = TrackTable::read(&args.gt)?;
             let tracks = TrackTable::read(&args.tracks)?;
@@ -253,6 +346,106 @@ fn synth_command(args: SynthArgs) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+fn background_command(args: BackgroundArgs) -> Result<()> {
+    let rig_path = args
+        .rig
+        .clone()
+        .unwrap_or_else(|| args.input.join("rig.toml"));
+    let rig = Rig::load(&rig_path)?;
+    let mut source = cuetrack::source::open(&args.input, &rig)?;
+    let model = background::train(source.as_mut(), &rig, args.method, args.frames)
+        .with_context(|| format!("training the background from {}", args.input.display()))?;
+    model.save(&args.out)?;
+    tracing::info!(
+        "background from {} frame sets x {} cameras -> {}",
+        model.frames,
+        model.cameras.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn run_command(args: RunArgs) -> Result<()> {
+    let Backend::Cpu = args.backend;
+    let rig = Rig::load(&args.rig)?;
+    let background = BackgroundModel::open(&args.background, &rig)
+        .with_context(|| format!("background {}", args.background.display()))?;
+    let mut source = cuetrack::source::open(&args.input, &rig)
+        .with_context(|| format!("input {}", args.input.display()))?;
+    let config = TrackerConfig {
+        particles: args.particles,
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(rig, background, config.clone(), args.seed);
+    let mut tracks = TracksWriter::create(&args.out)?;
+    let mut json = args
+        .json_out
+        .as_deref()
+        .map(JsonWriter::create)
+        .transpose()?;
+    for dir in [&args.overlay, &args.occupancy_out].into_iter().flatten() {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    let total = source
+        .len_hint()
+        .map(|n| args.frames.map_or(n, |m| m.min(n)));
+    let bar = match total {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} tracking [{bar:30}] {pos}/{len} frame sets, {per_sec}, {eta} left {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let started = std::time::Instant::now();
+    let mut sets = 0u64;
+    while args.frames.is_none_or(|m| sets < m) {
+        let Some(set) = source.next_set()? else { break };
+        let report = tracker.step(&set);
+        tracks.write(set.index, &tracker)?;
+        if let Some(json) = json.as_mut() {
+            json.write(&FrameRecord::new(&report, &tracker))?;
+        }
+        if let Some(dir) = &args.overlay {
+            let path = dir.join(format!("{:06}.png", set.index));
+            cuetrack::output::render_overlay(&set, &tracker)
+                .save(&path)
+                .with_context(|| format!("{}: cannot write", path.display()))?;
+        }
+        if let Some(dir) = &args.occupancy_out {
+            let path = dir.join(format!("{:06}.png", set.index));
+            cuetrack::detect::write_occupancy_png(
+                &path,
+                tracker.grid(),
+                tracker.occupancy(),
+                &report.detections,
+                config.detect.min_occupancy,
+            )
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+        }
+        sets += 1;
+        bar.set_message(format!("{} targets", tracker.reported_targets().count()));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    tracing::info!(
+        "{sets} frame sets in {:.1} s, {} targets at the end -> {}",
+        started.elapsed().as_secs_f64(),
+        tracker.reported_targets().count(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn bench_command(args: BenchArgs) -> Result<()> {
+    let Backend::Cpu = args.backend;
+    let _ = args;
+    bail!("not yet")
 }
 
 fn show_rig(rig: &Rig) -> String {

@@ -13,5 +13,5 @@
 mod camera;
 mod person_box;
 
-pub use camera::{Camera, Distortion, Intrinsics, Projection, rodrigues};
+pub use camera::{Camera, Distortion, Intrinsics, MIN_DEPTH_M, Projection, rodrigues};
 pub use person_box::{BoxRegion, PersonBox, PixelRect};

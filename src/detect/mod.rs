@@ -1,0 +1,257 @@
+//! Online target detection: a scan of the tracking area on a floor grid with the person
+//! box. At each cell, the occupancy in a camera is the foreground fraction of the box's
+//! region there, read from the integral image of the foreground mask (four lookups per
+//! cell and camera). A cell is a detection where the occupancy is at least
+//! [`DetectParams::min_occupancy`] in every camera in which the cell is unoccluded by the
+//! targets already tracked, and it is unoccluded in at least [`DetectParams::min_cameras`].
+//! Cells near existing targets are skipped; detections are thinned by non-maximum
+//! suppression and refined to the occupancy-weighted centre of their passing neighbours.
+//!
+//! The regions of every cell in every camera are static, so they are projected once, when
+//! the grid is built, not per frame.
+
+mod occupancy_png;
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+
+pub use occupancy_png::write_occupancy_png;
+
+use crate::geometry::PersonBox;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::rig::Rig;
+use crate::segment::Segmentation;
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DetectParams {
+    /// Floor grid spacing.
+    pub cell_m: f64,
+    /// Paper: the foreground fills at least 70% of the projected box.
+    pub min_occupancy: f64,
+    /// Paper: a target must be seen by at least 2 cameras.
+    pub min_cameras: usize,
+    /// Detections closer than this to a stronger one are suppressed.
+    pub nms_radius_m: f64,
+    /// Cells closer than this to an existing target are not scanned.
+    pub exclusion_radius_m: f64,
+    /// Passing cells within this radius of a peak refine its position.
+    pub refine_radius_m: f64,
+}
+
+impl Default for DetectParams {
+    fn default() -> Self {
+        DetectParams {
+            cell_m: 0.1,
+            min_occupancy: 0.35,
+            min_cameras: 2,
+            nms_radius_m: 0.5,
+            exclusion_radius_m: 0.6,
+            refine_radius_m: 0.25,
+        }
+    }
+}
+
+struct Cell {
+    position_m: DVec2,
+    regions: Vec<Option<Region>>,
+}
+
+/// The floor grid over the tracking area, with every cell's region per camera.
+pub struct DetectionGrid {
+    pub origin_m: DVec2,
+    pub cols: usize,
+    pub rows: usize,
+    pub cell_m: f64,
+    /// Row-major, `rows x cols`; `None` for cells outside the tracking area.
+    cells: Vec<Option<Cell>>,
+}
+
+/// Occupancy per grid cell (row-major): the smallest occupancy over the cameras in which
+/// the cell is unoccluded, or a negative code (see the constants) where it was not scored.
+#[derive(Debug, Clone, Default)]
+pub struct OccupancyMap {
+    pub cols: usize,
+    pub rows: usize,
+    pub values: Vec<f32>,
+}
+
+pub const OCCUPANCY_OUTSIDE: f32 = -1.0;
+pub const OCCUPANCY_TOO_FEW_CAMERAS: f32 = -2.0;
+pub const OCCUPANCY_NEAR_TARGET: f32 = -3.0;
+
+/// A detected person: ground position and the cameras that saw the box filled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    pub position_m: DVec2,
+    pub occupancy: f64,
+    pub cameras: Vec<usize>,
+}
+
+/// A target already tracked, as the scan needs it.
+#[derive(Debug, Clone)]
+pub struct Known {
+    pub position_m: DVec2,
+    /// Its region per camera (`None` where not seen).
+    pub regions: Vec<Option<Region>>,
+}
+
+impl DetectionGrid {
+    pub fn new(rig: &Rig, shape: &PersonBox, cell_m: f64) -> DetectionGrid {
+        let (min, max) = rig.area().bounds_m();
+        let cols = (((max.x - min.x) / cell_m).ceil() as usize).max(1);
+        let rows = (((max.y - min.y) / cell_m).ceil() as usize).max(1);
+        let cells = (0..rows * cols)
+            .into_par_iter()
+            .map(|i| {
+                let position_m =
+                    min + DVec2::new((i % cols) as f64 + 0.5, (i / cols) as f64 + 0.5) * cell_m;
+                rig.area().contains(position_m).then(|| Cell {
+                    position_m,
+                    regions: rig
+                        .cameras()
+                        .iter()
+                        .map(|c| occlusion::region(c, shape, position_m.extend(0.0)))
+                        .collect(),
+                })
+            })
+            .collect();
+        DetectionGrid {
+            origin_m: min,
+            cols,
+            rows,
+            cell_m,
+            cells,
+        }
+    }
+
+    /// Scans one frame set. `segmentations[c]` is `None` for a camera missing from it.
+    pub fn scan(
+        &self,
+        segmentations: &[Option<Segmentation>],
+        known: &[Known],
+        params: &DetectParams,
+        map: &mut OccupancyMap,
+    ) -> Vec<Detection> {
+        map.cols = self.cols;
+        map.rows = self.rows;
+        map.values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
+        let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
+        map.values
+            .par_iter_mut()
+            .zip(self.cells.par_iter())
+            .for_each(|(value, cell)| {
+                let Some(cell) = cell else {
+                    *value = OCCUPANCY_OUTSIDE;
+                    return;
+                };
+                if known
+                    .iter()
+                    .any(|k| k.position_m.distance_squared(cell.position_m) < exclusion2)
+                {
+                    *value = OCCUPANCY_NEAR_TARGET;
+                    return;
+                }
+                let mut cameras = 0;
+                let mut lowest = f64::INFINITY;
+                for (c, region) in cell.regions.iter().enumerate() {
+                    let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
+                        continue;
+                    };
+                    if !unoccluded(region, c, known) {
+                        continue;
+                    }
+                    let occupancy = occupancy(seg, region);
+                    cameras += 1;
+                    lowest = lowest.min(occupancy);
+                }
+                *value = if cameras >= params.min_cameras {
+                    lowest as f32
+                } else {
+                    OCCUPANCY_TOO_FEW_CAMERAS
+                };
+            });
+        self.peaks(segmentations, known, params, map)
+    }
+
+    fn peaks(
+        &self,
+        segmentations: &[Option<Segmentation>],
+        known: &[Known],
+        params: &DetectParams,
+        map: &OccupancyMap,
+    ) -> Vec<Detection> {
+        let threshold = params.min_occupancy as f32;
+        let mut candidates: Vec<usize> = (0..map.values.len())
+            .filter(|&i| map.values[i] >= threshold)
+            .collect();
+        candidates.sort_by(|&a, &b| {
+            map.values[b]
+                .partial_cmp(&map.values[a])
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(a.cmp(&b))
+        });
+        let mut detections: Vec<Detection> = Vec::new();
+        let nms2 = params.nms_radius_m * params.nms_radius_m;
+        let refine2 = params.refine_radius_m * params.refine_radius_m;
+        for &i in &candidates {
+            let Some(cell) = &self.cells[i] else { continue };
+            if detections
+                .iter()
+                .any(|d| d.position_m.distance_squared(cell.position_m) < nms2)
+            {
+                continue;
+            }
+            let (mut sum, mut weight) = (DVec2::ZERO, 0.0);
+            for &j in &candidates {
+                let Some(other) = &self.cells[j] else {
+                    continue;
+                };
+                if other.position_m.distance_squared(cell.position_m) <= refine2 {
+                    let w = (map.values[j] - threshold) as f64 + 1e-3;
+                    sum += other.position_m * w;
+                    weight += w;
+                }
+            }
+            let cameras = cell
+                .regions
+                .iter()
+                .enumerate()
+                .filter(|(c, r)| {
+                    r.as_ref().is_some_and(|r| unoccluded(r, *c, known))
+                        && segmentations.get(*c).is_some_and(|s| s.is_some())
+                })
+                .map(|(c, _)| c)
+                .collect();
+            detections.push(Detection {
+                position_m: sum / weight,
+                occupancy: map.values[i] as f64,
+                cameras,
+            });
+        }
+        detections
+    }
+
+    /// The ground point of cell `(col, row)`.
+    pub fn cell_position_m(&self, col: usize, row: usize) -> DVec3 {
+        (self.origin_m + DVec2::new(col as f64 + 0.5, row as f64 + 0.5) * self.cell_m).extend(0.0)
+    }
+}
+
+/// Foreground fraction of a region: four integral-image lookups per band.
+pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
+    let inside: u32 = region
+        .bands
+        .iter()
+        .map(|b| seg.count(b.u0, b.u1, b.v0, b.v1))
+        .sum();
+    inside as f64 / region.area_px().max(1) as f64
+}
+
+fn unoccluded(region: &Region, camera: usize, known: &[Known]) -> bool {
+    let others: Vec<Region> = known
+        .iter()
+        .filter_map(|k| k.regions.get(camera).copied().flatten())
+        .filter(|r| !r.span.intersect(&region.span).is_empty())
+        .collect();
+    others.is_empty() || occlusion::uncovered_fraction(region, &others) >= MIN_UNCOVERED_FRACTION
+}

@@ -1,0 +1,289 @@
+//! The occlusion test: per camera, targets' image regions rendered from the farthest to the
+//! nearest; a target whose region stays at least [`MIN_UNCOVERED_FRACTION`] uncovered by
+//! nearer targets is visible in that camera.
+//!
+//! Regions are integer pixel spans (columns `u0..u1`, rows `v0..v1`) of the person box's
+//! projected bounding rectangle, clipped to the image. A box that falls mostly outside the
+//! image ([`MIN_IN_IMAGE_FRACTION`]) does not count as seen by that camera at all.
+
+use glam::DVec3;
+
+use crate::geometry::{Camera, PersonBox};
+
+/// Paper: a target that stays 70% uncovered counts as visible.
+pub const MIN_UNCOVERED_FRACTION: f64 = 0.7;
+
+/// A box region cut by the image border counts only if this much of it is inside.
+pub const MIN_IN_IMAGE_FRACTION: f64 = 0.7;
+
+/// Integer pixel span: columns `u0..u1`, rows `v0..v1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Span {
+    pub u0: u32,
+    pub u1: u32,
+    pub v0: u32,
+    pub v1: u32,
+}
+
+impl Span {
+    pub fn area_px(&self) -> u64 {
+        (self.u1.saturating_sub(self.u0)) as u64 * (self.v1.saturating_sub(self.v0)) as u64
+    }
+
+    pub fn intersect(&self, other: &Span) -> Span {
+        Span {
+            u0: self.u0.max(other.u0),
+            u1: self.u1.min(other.u1),
+            v0: self.v0.max(other.v0),
+            v1: self.v1.min(other.v1),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.u1 <= self.u0 || self.v1 <= self.v0
+    }
+}
+
+/// Horizontal bands of a region, bottom to top.
+pub const BANDS: usize = 4;
+
+/// A target's (or candidate's) region in one camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Region {
+    /// Bounding span of the bands: what the occlusion test renders.
+    pub span: Span,
+    pub bands: [Span; BANDS],
+    /// Distance from the camera centre to the box centre.
+    pub depth_m: f64,
+}
+
+/// The region of `shape` standing at `base_m` in `camera`, or `None` when the camera does
+/// not see enough of it.
+///
+/// The region is the box's silhouette as that camera sees it: a vertical rectangle through
+/// the box's axis, facing the camera, as wide as the box's footprint measured across the
+/// line of sight and as tall as the box, cut into [`BANDS`] horizontal bands, each the
+/// bounding rectangle of its slice. The bands follow the lean that perspective gives a
+/// vertical person seen from above; a single bounding rectangle of all eight corners would
+/// also take in the box's top and side faces and the lean, and a person would fill barely a
+/// third of it.
+pub fn region(camera: &Camera, shape: &PersonBox, base_m: DVec3) -> Option<Region> {
+    let centre_m = camera.centre_m();
+    let sight = (base_m - centre_m).truncate();
+    let across = if sight.length_squared() > 1e-12 {
+        let d = sight.normalize();
+        glam::DVec2::new(-d.y, d.x)
+    } else {
+        glam::DVec2::X
+    };
+    let width_m = shape.size_x_m * across.x.abs() + shape.size_y_m * across.y.abs();
+    let half = (across * (width_m / 2.0)).extend(0.0);
+    // Left and right edge points at each band boundary, bottom to top.
+    let mut edges = [[glam::DVec2::ZERO; 2]; BANDS + 1];
+    for (k, edge) in edges.iter_mut().enumerate() {
+        let z = shape.height_m * k as f64 / BANDS as f64;
+        let mid = base_m + DVec3::new(0.0, 0.0, z);
+        for (side, point) in [mid - half, mid + half].into_iter().enumerate() {
+            let p = camera.world_to_camera(point);
+            if p.z <= crate::geometry::MIN_DEPTH_M {
+                return None;
+            }
+            edge[side] = camera.camera_to_pixel(p);
+        }
+    }
+    let (w, h) = (camera.width_px() as f64, camera.height_px() as f64);
+    let mut bands = [Span::default(); BANDS];
+    let (mut full_area, mut clipped_area) = (0.0, 0.0);
+    for (k, band) in bands.iter_mut().enumerate() {
+        let pts = [edges[k][0], edges[k][1], edges[k + 1][0], edges[k + 1][1]];
+        let (mut u0, mut v0, mut u1, mut v1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for p in pts {
+            u0 = u0.min(p.x);
+            v0 = v0.min(p.y);
+            u1 = u1.max(p.x);
+            v1 = v1.max(p.y);
+        }
+        let full = crate::geometry::PixelRect { u0, v0, u1, v1 };
+        let clipped = crate::geometry::PixelRect {
+            u0: u0.max(-0.5),
+            v0: v0.max(-0.5),
+            u1: u1.min(w - 0.5),
+            v1: v1.min(h - 0.5),
+        };
+        full_area += full.area_px();
+        if clipped.u1 <= clipped.u0 || clipped.v1 <= clipped.v0 {
+            continue;
+        }
+        clipped_area += clipped.area_px();
+        let (cols, rows) = clipped.pixel_ranges();
+        *band = Span {
+            u0: cols.start,
+            u1: cols.end.min(camera.width_px()),
+            v0: rows.start,
+            v1: rows.end.min(camera.height_px()),
+        };
+    }
+    if clipped_area <= 0.0 || clipped_area < MIN_IN_IMAGE_FRACTION * full_area {
+        return None;
+    }
+    let span = bands
+        .iter()
+        .filter(|b| !b.is_empty())
+        .fold(None, |acc: Option<Span>, b| {
+            Some(acc.map_or(*b, |a| Span {
+                u0: a.u0.min(b.u0),
+                u1: a.u1.max(b.u1),
+                v0: a.v0.min(b.v0),
+                v1: a.v1.max(b.v1),
+            }))
+        })?;
+    let centre = base_m + DVec3::new(0.0, 0.0, shape.height_m / 2.0);
+    Some(Region {
+        span,
+        bands,
+        depth_m: (centre - centre_m).length(),
+    })
+}
+
+impl Region {
+    /// Pixels in the bands (bands overlap by at most a row at their boundaries).
+    pub fn area_px(&self) -> u64 {
+        self.bands.iter().map(Span::area_px).sum()
+    }
+}
+
+/// Pixels of `span` covered by the union of `occluders` (exact, by coordinate compression).
+pub fn covered_px(span: &Span, occluders: &[Span]) -> u64 {
+    let clipped: Vec<Span> = occluders
+        .iter()
+        .map(|o| o.intersect(span))
+        .filter(|o| !o.is_empty())
+        .collect();
+    match clipped.len() {
+        0 => return 0,
+        1 => return clipped[0].area_px(),
+        _ => {}
+    }
+    let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
+    let mut vs: Vec<u32> = clipped.iter().flat_map(|s| [s.v0, s.v1]).collect();
+    us.sort_unstable();
+    us.dedup();
+    vs.sort_unstable();
+    vs.dedup();
+    let mut total = 0;
+    for u in us.windows(2) {
+        for v in vs.windows(2) {
+            let covered = clipped
+                .iter()
+                .any(|s| s.u0 <= u[0] && u[1] <= s.u1 && s.v0 <= v[0] && v[1] <= s.v1);
+            if covered {
+                total += (u[1] - u[0]) as u64 * (v[1] - v[0]) as u64;
+            }
+        }
+    }
+    total
+}
+
+/// Fraction of `region` left uncovered by the regions in `others` that are nearer.
+pub fn uncovered_fraction(region: &Region, others: &[Region]) -> f64 {
+    let nearer: Vec<Span> = others
+        .iter()
+        .filter(|o| o.depth_m < region.depth_m)
+        .map(|o| o.span)
+        .collect();
+    let area = region.span.area_px();
+    if area == 0 {
+        return 0.0;
+    }
+    1.0 - covered_px(&region.span, &nearer) as f64 / area as f64
+}
+
+/// Visibility of every target in one camera: renders the regions far to near and keeps
+/// those that stay at least [`MIN_UNCOVERED_FRACTION`] uncovered. Ties in depth are broken
+/// by index, so the result does not depend on sort stability.
+pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
+    let mut order: Vec<usize> = (0..regions.len())
+        .filter(|&i| regions[i].is_some())
+        .collect();
+    order.sort_by(|&a, &b| {
+        let (da, db) = (regions[a].map(|r| r.depth_m), regions[b].map(|r| r.depth_m));
+        db.partial_cmp(&da)
+            .unwrap_or(std::cmp::Ordering::Equal)
+            .then(a.cmp(&b))
+    });
+    let mut visible = vec![false; regions.len()];
+    for (k, &i) in order.iter().enumerate() {
+        let Some(region) = regions[i] else { continue };
+        // Everything later in the far-to-near order is painted over this target.
+        let nearer: Vec<Span> = order[k + 1..]
+            .iter()
+            .filter_map(|&j| regions[j].map(|r| r.span))
+            .collect();
+        let area = region.span.area_px();
+        let uncovered = 1.0 - covered_px(&region.span, &nearer) as f64 / area.max(1) as f64;
+        visible[i] = uncovered >= MIN_UNCOVERED_FRACTION;
+    }
+    visible
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn span(u0: u32, u1: u32, v0: u32, v1: u32) -> Span {
+        Span { u0, u1, v0, v1 }
+    }
+
+    /// The compressed union agrees with a pixel count on overlapping rectangles.
+    #[test]
+    fn covered_matches_pixel_count() {
+        let target = span(10, 50, 5, 40);
+        let occluders = [
+            span(0, 20, 0, 20),
+            span(15, 30, 10, 60),
+            span(45, 90, 35, 38),
+            span(70, 80, 0, 5),
+        ];
+        let mut direct = 0;
+        for v in target.v0..target.v1 {
+            for u in target.u0..target.u1 {
+                if occluders
+                    .iter()
+                    .any(|o| o.u0 <= u && u < o.u1 && o.v0 <= v && v < o.v1)
+                {
+                    direct += 1;
+                }
+            }
+        }
+        assert_eq!(covered_px(&target, &occluders), direct);
+    }
+
+    #[test]
+    fn far_target_behind_near_one_is_occluded() {
+        let near = Some(Region {
+            span: span(0, 100, 0, 100),
+            bands: [span(0, 100, 0, 100); BANDS],
+            depth_m: 2.0,
+        });
+        let far = Some(Region {
+            span: span(10, 60, 10, 60),
+            bands: [span(10, 60, 10, 60); BANDS],
+            depth_m: 5.0,
+        });
+        let beside = Some(Region {
+            span: span(80, 180, 0, 100),
+            bands: [span(80, 180, 0, 100); BANDS],
+            depth_m: 6.0,
+        });
+        // `beside` is 20% covered: still visible.
+        assert_eq!(
+            visibility(&[far, near, None, beside]),
+            vec![false, true, false, true]
+        );
+    }
+}

@@ -1,0 +1,183 @@
+//! What a run writes: `tracks.csv` (the `frame,id,x,y,z` format that `eval` reads), one
+//! JSON object per frame set, overlay PNGs, and occupancy heat maps (in [`crate::detect`]).
+//! Every writer flushes after each frame set, so a run that stops early keeps everything
+//! up to its last complete frame set.
+
+mod font;
+mod overlay;
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+pub use overlay::render_overlay;
+
+use crate::track::{Removal, StageTimes, StepReport, Tracker};
+
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot write: {source}")]
+pub struct OutputError {
+    pub path: PathBuf,
+    pub source: std::io::Error,
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, OutputError> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|source| OutputError {
+            path: parent.to_owned(),
+            source,
+        })?;
+    }
+    File::create(path)
+        .map(BufWriter::new)
+        .map_err(|source| OutputError {
+            path: path.to_owned(),
+            source,
+        })
+}
+
+/// Streams `tracks.csv`.
+pub struct TracksWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl TracksWriter {
+    pub fn create(path: &Path) -> Result<TracksWriter, OutputError> {
+        let mut out = create(path)?;
+        writeln!(out, "frame,id,x,y,z").map_err(|source| OutputError {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(TracksWriter {
+            path: path.to_owned(),
+            out,
+        })
+    }
+
+    /// Appends the reported targets of frame `index` and flushes.
+    pub fn write(&mut self, index: u64, tracker: &Tracker) -> Result<(), OutputError> {
+        let result = (|| {
+            for t in tracker.reported_targets() {
+                let p = t.position_m;
+                writeln!(
+                    self.out,
+                    "{index},{},{:.4},{:.4},{:.4}",
+                    t.id, p.x, p.y, p.z
+                )?;
+            }
+            self.out.flush()
+        })();
+        result.map_err(|source| OutputError {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+/// One target in a frame record.
+#[derive(Debug, Serialize)]
+pub struct TargetRecord {
+    pub id: u64,
+    pub position_m: [f64; 3],
+    pub velocity_m_s: [f64; 3],
+    pub visible_cameras: Vec<String>,
+    /// Best particle likelihood this frame; 0 while coasting.
+    pub likelihood: f64,
+    pub coasting: bool,
+    pub particles: usize,
+}
+
+/// One frame set's JSON record.
+#[derive(Debug, Serialize)]
+pub struct FrameRecord {
+    pub frame: u64,
+    pub timestamp_s: f64,
+    pub cameras: Vec<String>,
+    pub targets: Vec<TargetRecord>,
+    pub detections: usize,
+    pub registered: Vec<u64>,
+    pub removed: Vec<RemovedRecord>,
+    pub stages_ms: StageTimes,
+}
+
+#[derive(Debug, Serialize)]
+pub struct RemovedRecord {
+    pub id: u64,
+    pub reason: Removal,
+}
+
+impl FrameRecord {
+    pub fn new(report: &StepReport, tracker: &Tracker) -> FrameRecord {
+        let names: Vec<String> = tracker
+            .rig()
+            .cameras()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect();
+        FrameRecord {
+            frame: report.index,
+            timestamp_s: report.timestamp_s,
+            cameras: names
+                .iter()
+                .zip(tracker.segmentations())
+                .filter(|(_, s)| s.is_some())
+                .map(|(n, _)| n.clone())
+                .collect(),
+            targets: tracker
+                .reported_targets()
+                .map(|t| TargetRecord {
+                    id: t.id,
+                    position_m: t.position_m.to_array(),
+                    velocity_m_s: t.velocity_m_s.to_array(),
+                    visible_cameras: names
+                        .iter()
+                        .zip(&t.visible)
+                        .filter(|(_, v)| **v)
+                        .map(|(n, _)| n.clone())
+                        .collect(),
+                    likelihood: t.likelihood,
+                    coasting: t.is_coasting(),
+                    particles: t.filter.particles.len(),
+                })
+                .collect(),
+            detections: report.detections.len(),
+            registered: report.registered.clone(),
+            removed: report
+                .removed
+                .iter()
+                .map(|&(id, reason)| RemovedRecord { id, reason })
+                .collect(),
+            stages_ms: report.stage_ms,
+        }
+    }
+}
+
+/// Streams JSON lines, one [`FrameRecord`] per frame set.
+pub struct JsonWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl JsonWriter {
+    pub fn create(path: &Path) -> Result<JsonWriter, OutputError> {
+        Ok(JsonWriter {
+            path: path.to_owned(),
+            out: create(path)?,
+        })
+    }
+
+    pub fn write(&mut self, record: &FrameRecord) -> Result<(), OutputError> {
+        let result = (|| {
+            serde_json::to_writer(&mut self.out, record)?;
+            writeln!(self.out)?;
+            self.out.flush()
+        })();
+        result.map_err(|source| OutputError {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}

@@ -1,0 +1,229 @@
+//! Foreground segmentation against the background model, shadow suppression, and RGB to
+//! HSV for the foreground: one pass per camera image that writes a label per pixel and the
+//! integral image of the foreground mask.
+//!
+//! A pixel is foreground when its colour lies farther from the background mean than
+//! [`SegmentParams::sigmas`] times the pixel's spread (and at least
+//! [`SegmentParams::min_distance_levels`]), unless it is shadow: darker than the background
+//! by a brightness factor in [`SegmentParams::shadow_brightness`] with the same
+//! chromaticity (the colour vector's direction changes by less than
+//! [`SegmentParams::shadow_chroma`], in radians, beyond what the pixel's noise explains).
+
+pub mod hsv;
+
+use image::RgbImage;
+
+pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
+
+use crate::background::CameraBackground;
+
+/// Labels below [`HS_BINS`] are foreground and hold the pixel's hue-saturation bin.
+pub const LABEL_SHADOW: u8 = 254;
+pub const LABEL_BACKGROUND: u8 = 255;
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SegmentParams {
+    /// Foreground distance threshold, in multiples of the pixel's spread.
+    pub sigmas: f32,
+    /// Foreground distance threshold floor, Euclidean in 8-bit RGB levels.
+    pub min_distance_levels: f32,
+    /// Brightness ratio (pixel over background) that a shadow may have.
+    pub shadow_brightness: [f32; 2],
+    /// Largest change of colour direction (radians) that still counts as shadow.
+    pub shadow_chroma: f32,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        SegmentParams {
+            sigmas: 4.0,
+            min_distance_levels: 20.0,
+            shadow_brightness: [0.5, 1.0],
+            shadow_chroma: 0.04,
+        }
+    }
+}
+
+/// One camera's segmentation.
+#[derive(Debug, Clone, Default)]
+pub struct Segmentation {
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Per pixel: a hue-saturation bin (foreground), [`LABEL_SHADOW`] or [`LABEL_BACKGROUND`].
+    pub labels: Vec<u8>,
+    /// Integral image of the foreground mask, `(width + 1) x (height + 1)`, row-major:
+    /// entry `(x, y)` counts the foreground pixels above and left of pixel `(x, y)`.
+    pub integral: Vec<u32>,
+}
+
+#[inline]
+pub fn is_foreground(label: u8) -> bool {
+    (label as usize) < HS_BINS
+}
+
+impl Segmentation {
+    /// Foreground pixels in columns `u0..u1` and rows `v0..v1` (clamped to the image).
+    #[inline]
+    pub fn count(&self, u0: u32, u1: u32, v0: u32, v1: u32) -> u32 {
+        let stride = self.width_px as usize + 1;
+        let (u0, u1) = (
+            u0.min(self.width_px) as usize,
+            u1.min(self.width_px) as usize,
+        );
+        let (v0, v1) = (
+            v0.min(self.height_px) as usize,
+            v1.min(self.height_px) as usize,
+        );
+        if u1 <= u0 || v1 <= v0 {
+            return 0;
+        }
+        let at = |u: usize, v: usize| self.integral[v * stride + u];
+        at(u1, v1) + at(u0, v0) - at(u0, v1) - at(u1, v0)
+    }
+
+    pub fn foreground_px(&self) -> u32 {
+        *self.integral.last().unwrap_or(&0)
+    }
+}
+
+/// Segments `image` against `background` into `out`, reusing its buffers.
+pub fn segment(
+    image: &RgbImage,
+    background: &CameraBackground,
+    params: &SegmentParams,
+    out: &mut Segmentation,
+) {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    out.width_px = w as u32;
+    out.height_px = h as u32;
+    out.labels.resize(w * h, LABEL_BACKGROUND);
+    out.integral.resize((w + 1) * (h + 1), 0);
+    out.integral[..w + 1].fill(0);
+    let rgb = image.as_raw();
+    let stride = w + 1;
+    for y in 0..h {
+        let row = y * w;
+        let mut row_sum = 0u32;
+        out.integral[(y + 1) * stride] = 0;
+        for x in 0..w {
+            let p = row + x;
+            let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
+            let mean = [
+                background.mean[p * 3],
+                background.mean[p * 3 + 1],
+                background.mean[p * 3 + 2],
+            ];
+            let label = classify(pixel, mean, background.spread[p], params);
+            out.labels[p] = label;
+            row_sum += is_foreground(label) as u32;
+            out.integral[(y + 1) * stride + x + 1] = out.integral[y * stride + x + 1] + row_sum;
+        }
+    }
+}
+
+/// The label of one pixel.
+#[inline]
+pub fn classify(pixel: [u8; 3], mean: [u8; 3], spread: u8, params: &SegmentParams) -> u8 {
+    let d = [
+        pixel[0] as i32 - mean[0] as i32,
+        pixel[1] as i32 - mean[1] as i32,
+        pixel[2] as i32 - mean[2] as i32,
+    ];
+    let distance2 = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f32;
+    let noise = params.sigmas * spread as f32;
+    let threshold = noise.max(params.min_distance_levels);
+    if distance2 <= threshold * threshold {
+        return LABEL_BACKGROUND;
+    }
+    if is_shadow(pixel, mean, noise, params) {
+        return LABEL_SHADOW;
+    }
+    hs_bin(pixel[0], pixel[1], pixel[2])
+}
+
+fn is_shadow(pixel: [u8; 3], mean: [u8; 3], noise: f32, params: &SegmentParams) -> bool {
+    let i = pixel.map(|v| v as f32);
+    let m = mean.map(|v| v as f32);
+    let mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2];
+    if mm <= 0.0 {
+        return false;
+    }
+    let im = i[0] * m[0] + i[1] * m[1] + i[2] * m[2];
+    let alpha = im / mm;
+    let [lo, hi] = params.shadow_brightness;
+    if !(lo..=hi).contains(&alpha) {
+        return false;
+    }
+    // Distance of the pixel from the background's colour line, against what the angle
+    // tolerance and the noise allow at this brightness.
+    let residual2 = (i[0] * i[0] + i[1] * i[1] + i[2] * i[2] - alpha * im).max(0.0);
+    let allowed = params.shadow_chroma * alpha * mm.sqrt() + noise / params.sigmas.max(1.0);
+    residual2 <= allowed * allowed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn background(w: u32, h: u32, colour: [u8; 3]) -> CameraBackground {
+        CameraBackground {
+            camera: "c".into(),
+            width_px: w,
+            height_px: h,
+            mean: colour.repeat((w * h) as usize),
+            spread: vec![2; (w * h) as usize],
+        }
+    }
+
+    #[test]
+    fn foreground_shadow_and_background() {
+        let params = SegmentParams::default();
+        let grey = [120, 110, 100];
+        assert_eq!(classify(grey, grey, 2, &params), LABEL_BACKGROUND);
+        assert_eq!(
+            classify([123, 108, 101], grey, 2, &params),
+            LABEL_BACKGROUND
+        );
+        // Same chromaticity, 65% brightness: shadow.
+        assert_eq!(classify([78, 72, 65], grey, 2, &params), LABEL_SHADOW);
+        // Red shirt: foreground, red hue, high saturation.
+        let red = classify([200, 30, 30], grey, 2, &params);
+        assert!(is_foreground(red));
+        assert_eq!(red, hs_bin(200, 30, 30));
+        // Very dark clothing is not shadow.
+        assert!(is_foreground(classify([20, 20, 22], grey, 2, &params)));
+    }
+
+    /// The integral image agrees with a direct count on random rectangles, including ones
+    /// cut by the border, on an image whose width is odd.
+    #[test]
+    fn integral_counts_match_direct_counts() {
+        let (w, h) = (37u32, 23u32);
+        let bg = background(w, h, [100, 100, 100]);
+        let mut image = RgbImage::from_pixel(w, h, image::Rgb([100, 100, 100]));
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        for _ in 0..300 {
+            let (x, y) = (next() % w, next() % h);
+            image.put_pixel(x, y, image::Rgb([250, 10, 10]));
+        }
+        let mut seg = Segmentation::default();
+        segment(&image, &bg, &SegmentParams::default(), &mut seg);
+        for _ in 0..200 {
+            let (u0, v0) = (next() % (w + 5), next() % (h + 5));
+            let (u1, v1) = (u0 + next() % 20, v0 + next() % 20);
+            let mut direct = 0;
+            for v in v0..v1.min(h) {
+                for u in u0..u1.min(w) {
+                    direct += is_foreground(seg.labels[(v * w + u) as usize]) as u32;
+                }
+            }
+            assert_eq!(seg.count(u0, u1, v0, v1), direct);
+        }
+    }
+}

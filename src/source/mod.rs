@@ -1,0 +1,199 @@
+//! Frame sources: one synchronised frame set (one RGB image per rig camera) at a time.
+//!
+//! A source is opened against a rig, so its cameras are the rig's cameras in the rig's
+//! order and every image has the size that camera's calibration says. Offline sources
+//! (a `synth` output folder, per-camera image folders, per-camera video files) yield every
+//! frame in order; a live source fits the same trait by returning the latest frame of each
+//! camera on every call. A camera whose frame fails to decode, or that has run out early,
+//! is dropped from that frame set with a warning (`None` in [`FrameSet::images`]); a set
+//! with fewer than [`MIN_CAMERAS`] images ends the run with [`SourceError::TooFewCameras`].
+
+mod folder;
+mod video;
+
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+
+pub use folder::{ImageFolders, list_images};
+pub use video::VideoFiles;
+
+use crate::rig::Rig;
+
+/// A frame set needs at least this many cameras to localise anyone in 3D.
+pub const MIN_CAMERAS: usize = 2;
+
+/// Frame rate assumed when a source does not say (the paper's cameras ran at 25-35 fps).
+pub const DEFAULT_FPS: f64 = 25.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Layout { path: PathBuf, message: String },
+    #[error("{path} (camera \"{camera}\"): {message}")]
+    Camera {
+        path: PathBuf,
+        camera: String,
+        message: String,
+    },
+    #[error(
+        "frame set {index}: only {available} of {cameras} cameras delivered a frame ({reasons}); at least {MIN_CAMERAS} are needed"
+    )]
+    TooFewCameras {
+        index: u64,
+        available: usize,
+        cameras: usize,
+        reasons: String,
+    },
+}
+
+/// One synchronised frame set.
+#[derive(Debug, Clone)]
+pub struct FrameSet {
+    /// 0-based frame index in the sequence.
+    pub index: u64,
+    /// Seconds since the start of the sequence.
+    pub timestamp_s: f64,
+    /// One entry per rig camera, in rig order; `None` where the camera was dropped.
+    pub images: Vec<Option<RgbImage>>,
+}
+
+impl FrameSet {
+    pub fn available(&self) -> usize {
+        self.images.iter().filter(|i| i.is_some()).count()
+    }
+}
+
+/// Yields frame sets until the sequence ends.
+pub trait FrameSource: Send {
+    /// Camera names, in rig order.
+    fn cameras(&self) -> &[String];
+    /// The next frame set, `Ok(None)` once every camera has run out. A live source blocks
+    /// until each camera has a frame newer than the last one returned and returns the
+    /// newest, dropping any older ones.
+    fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError>;
+    /// How many frame sets an offline source holds, for progress reporting.
+    fn len_hint(&self) -> Option<u64>;
+}
+
+/// What kind of input a path is, decided from its layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SourceKind {
+    /// A `cuetrack synth` output folder: `frames/<camera>/*.png`.
+    Synth,
+    /// A folder with one image folder per camera: `<camera>/*.png|jpg`.
+    ImageFolders,
+    /// A folder with one video per camera: `<camera>.mp4` (or .avi, .mkv, .mov, .webm).
+    VideoFiles,
+}
+
+pub const VIDEO_EXTENSIONS: [&str; 5] = ["mp4", "avi", "mkv", "mov", "webm"];
+
+/// Opens `path` as a frame source for `rig`, recognising its layout (see [`SourceKind`]).
+pub fn open(path: &Path, rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError> {
+    Ok(match detect_kind(path)? {
+        SourceKind::Synth => {
+            let fps = synth_fps(path).unwrap_or(DEFAULT_FPS);
+            Box::new(ImageFolders::open(&path.join("frames"), rig, fps)?)
+        }
+        SourceKind::ImageFolders => Box::new(ImageFolders::open(path, rig, DEFAULT_FPS)?),
+        SourceKind::VideoFiles => Box::new(VideoFiles::open(path, rig)?),
+    })
+}
+
+pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
+    let meta = std::fs::metadata(path).map_err(|source| SourceError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    if !meta.is_dir() {
+        return Err(SourceError::Layout {
+            path: path.to_owned(),
+            message: "an input is a folder (a synth output, one image folder per camera, or one video per camera)".into(),
+        });
+    }
+    if path.join("frames").is_dir() {
+        return Ok(SourceKind::Synth);
+    }
+    let entries = std::fs::read_dir(path).map_err(|source| SourceError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut dirs = 0;
+    let mut videos = 0;
+    for entry in entries.flatten() {
+        let p = entry.path();
+        if p.is_dir() {
+            dirs += 1;
+        } else if is_video(&p) {
+            videos += 1;
+        }
+    }
+    match (dirs > 0, videos > 0) {
+        (_, true) if dirs == 0 => Ok(SourceKind::VideoFiles),
+        (true, false) => Ok(SourceKind::ImageFolders),
+        (true, true) => Err(SourceError::Layout {
+            path: path.to_owned(),
+            message: "holds both camera folders and video files; keep one kind per input".into(),
+        }),
+        _ => Err(SourceError::Layout {
+            path: path.to_owned(),
+            message: "holds neither frames/, camera folders, nor video files".into(),
+        }),
+    }
+}
+
+fn is_video(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+/// The frame rate a synth folder's `scenario.toml` states.
+fn synth_fps(path: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(path.join("scenario.toml")).ok()?;
+    let value: toml::Table = toml::from_str(&text).ok()?;
+    value.get("fps")?.as_float().filter(|f| *f > 0.0)
+}
+
+/// Combines per-camera results into a frame set, applying the [`MIN_CAMERAS`] rule.
+/// `reasons` holds, per dropped camera, why it was dropped.
+pub(crate) fn assemble(
+    index: u64,
+    timestamp_s: f64,
+    cameras: &[String],
+    images: Vec<Result<RgbImage, String>>,
+) -> Result<FrameSet, SourceError> {
+    let mut reasons = Vec::new();
+    let images: Vec<Option<RgbImage>> = images
+        .into_iter()
+        .zip(cameras)
+        .map(|(r, name)| match r {
+            Ok(image) => Some(image),
+            Err(why) => {
+                tracing::warn!("frame set {index}: camera \"{name}\" dropped: {why}");
+                reasons.push(format!("{name}: {why}"));
+                None
+            }
+        })
+        .collect();
+    let set = FrameSet {
+        index,
+        timestamp_s,
+        images,
+    };
+    if set.available() < MIN_CAMERAS {
+        return Err(SourceError::TooFewCameras {
+            index,
+            available: set.available(),
+            cameras: cameras.len(),
+            reasons: reasons.join("; "),
+        });
+    }
+    Ok(set)
+}

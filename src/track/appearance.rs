@@ -1,0 +1,179 @@
+//! Appearance models and the colour likelihood.
+//!
+//! A model is a 10x10 hue-saturation histogram of the foreground pixels in a target's
+//! region, normalised to sum 1 and stored as the square roots of its bins. A hypothesis is
+//! scored on a fixed grid of [`SAMPLE_COLS`] x [`SAMPLE_ROWS`] points spread over its
+//! region, so its cost does not grow with the box's size in pixels. Its histogram is
+//! normalised by the number of sample points, not of foreground samples: background
+//! inside the box then counts as a mismatch, and a hypothesis that drifts off the person
+//! loses weight even where the person's colours are uniform.
+//!
+//! Score: Bhattacharyya coefficient `BC = sum_i sqrt(p_i q_i)`, distance `d^2 = 1 - BC`,
+//! likelihood `exp(-d^2 / (2 lambda))`.
+
+use crate::occlusion::Span;
+use crate::segment::{HS_BINS, Segmentation, is_foreground};
+
+/// Sample grid of a hypothesis: columns and rows of points in its region.
+pub const SAMPLE_COLS: u32 = 8;
+pub const SAMPLE_ROWS: u32 = 16;
+pub const SAMPLES: usize = (SAMPLE_COLS * SAMPLE_ROWS) as usize;
+
+/// A reference model needs at least this many foreground pixels.
+pub const MIN_MODEL_PIXELS: u32 = 60;
+
+/// Square roots of a normalised hue-saturation histogram.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Appearance {
+    pub sqrt_bins: [f32; HS_BINS],
+    /// Foreground pixels it was built from.
+    pub pixels: u32,
+}
+
+impl Appearance {
+    /// The histogram of every foreground pixel in `span`, or `None` when there are fewer
+    /// than [`MIN_MODEL_PIXELS`].
+    pub fn from_region(seg: &Segmentation, span: &Span) -> Option<Appearance> {
+        let mut counts = [0u32; HS_BINS];
+        let w = seg.width_px as usize;
+        for v in span.v0..span.v1.min(seg.height_px) {
+            let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
+            for &label in &row[span.u0 as usize..(span.u1 as usize).min(w)] {
+                if is_foreground(label) {
+                    counts[label as usize] += 1;
+                }
+            }
+        }
+        let total: u32 = counts.iter().sum();
+        if total < MIN_MODEL_PIXELS {
+            return None;
+        }
+        let mut sqrt_bins = [0f32; HS_BINS];
+        for (s, &c) in sqrt_bins.iter_mut().zip(&counts) {
+            *s = (c as f32 / total as f32).sqrt();
+        }
+        Some(Appearance {
+            sqrt_bins,
+            pixels: total,
+        })
+    }
+}
+
+/// `sqrt(k)` for every sample count `k`.
+fn sqrt_table() -> &'static [f32; SAMPLES + 1] {
+    static TABLE: std::sync::OnceLock<[f32; SAMPLES + 1]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|k| (k as f32).sqrt()))
+}
+
+/// The sample points' pixel columns (or rows) for a span `a..b` and `n` points: the
+/// centres of `n` equal slices.
+#[inline]
+fn sample_positions<const N: usize>(a: u32, b: u32) -> [u32; N] {
+    let len = (b - a) as u64;
+    std::array::from_fn(|i| a + ((2 * i as u64 + 1) * len / (2 * N as u64)) as u32)
+}
+
+/// Bhattacharyya coefficient between the sampled region `span` and `model`.
+pub fn bhattacharyya(seg: &Segmentation, span: &Span, model: &Appearance) -> f32 {
+    if span.is_empty() {
+        return 0.0;
+    }
+    let mut counts = [0u8; HS_BINS];
+    let mut touched = [0u8; SAMPLES];
+    let mut n_touched = 0;
+    let cols = sample_positions::<{ SAMPLE_COLS as usize }>(span.u0, span.u1);
+    let rows = sample_positions::<{ SAMPLE_ROWS as usize }>(span.v0, span.v1);
+    let w = seg.width_px as usize;
+    for &v in &rows {
+        let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
+        for &u in &cols {
+            let label = row[u as usize];
+            if is_foreground(label) {
+                if counts[label as usize] == 0 {
+                    touched[n_touched] = label;
+                    n_touched += 1;
+                }
+                counts[label as usize] += 1;
+            }
+        }
+    }
+    let table = sqrt_table();
+    let mut sum = 0f32;
+    for &bin in &touched[..n_touched] {
+        sum += table[counts[bin as usize] as usize] * model.sqrt_bins[bin as usize];
+    }
+    sum / table[SAMPLES]
+}
+
+/// The colour likelihood of a Bhattacharyya coefficient.
+#[inline]
+pub fn likelihood(bc: f32, lambda: f32) -> f32 {
+    let d2 = (1.0 - bc).max(0.0);
+    (-d2 / (2.0 * lambda)).exp()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::segment::LABEL_BACKGROUND;
+
+    fn seg_with(w: u32, h: u32, fill: impl Fn(u32, u32) -> u8) -> Segmentation {
+        let mut labels = vec![LABEL_BACKGROUND; (w * h) as usize];
+        for v in 0..h {
+            for u in 0..w {
+                labels[(v * w + u) as usize] = fill(u, v);
+            }
+        }
+        Segmentation {
+            width_px: w,
+            height_px: h,
+            labels,
+            integral: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn identical_region_scores_one_and_background_scores_zero() {
+        let seg = seg_with(200, 200, |u, v| {
+            if (50..90).contains(&u) && (20..180).contains(&v) {
+                ((u / 10) % 3 + 10 * (v / 60)) as u8
+            } else {
+                LABEL_BACKGROUND
+            }
+        });
+        let span = Span {
+            u0: 50,
+            u1: 90,
+            v0: 20,
+            v1: 180,
+        };
+        let model = Appearance::from_region(&seg, &span).unwrap();
+        let bc = bhattacharyya(&seg, &span, &model);
+        assert!((bc - 1.0).abs() < 0.05, "bc {bc}");
+        let empty = Span {
+            u0: 120,
+            u1: 160,
+            v0: 20,
+            v1: 180,
+        };
+        assert_eq!(bhattacharyya(&seg, &empty, &model), 0.0);
+        let half = Span {
+            u0: 70,
+            u1: 110,
+            v0: 20,
+            v1: 180,
+        };
+        let bc_half = bhattacharyya(&seg, &half, &model);
+        assert!(bc_half < 0.8 && bc_half > 0.3, "bc {bc_half}");
+        assert!(likelihood(bc, 0.02) > likelihood(bc_half, 0.02));
+    }
+
+    #[test]
+    fn samples_stay_inside_the_span() {
+        let p = sample_positions::<8>(10, 13);
+        assert!(p.iter().all(|&x| (10..13).contains(&x)));
+        let p = sample_positions::<16>(0, 480);
+        assert_eq!(p[0], 15);
+        assert_eq!(p[15], 465);
+    }
+}

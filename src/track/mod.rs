@@ -1,0 +1,578 @@
+//! The tracker: per frame set, segmentation, occlusion test, one SIR particle filter per
+//! target over a shared particle budget, lifecycle, and detection of new targets.
+//!
+//! Order within [`Tracker::step`]:
+//! 1. segment every camera's image (foreground, shadow, hue-saturation bins, integral);
+//! 2. occlusion test at the targets' current estimates, per camera, far to near;
+//! 3. each filter moves its particles (Brownian), weights them by the colour likelihood
+//!    averaged over the cameras where the target is visible and has a model, takes the
+//!    weighted mean, smooths it exponentially and resamples; with fewer than two such
+//!    cameras it coasts (moves its particles, keeps its estimate);
+//! 4. lifecycle: cameras that became visible get a model; a target that left the area, lost
+//!    its likelihood for [`TrackerConfig::lost_frames`] frames or coasted too long is
+//!    removed; of two targets closer than [`TrackerConfig::merge_distance_m`] the weaker is
+//!    removed, so two filters never settle on one person;
+//! 5. the detection scan registers new targets; the particle budget is re-split.
+//!
+//! Coordinates: world metres, z up, the floor at z = 0; a target's position is its box's
+//! ground point. Every random draw comes from the target's own seeded RNG, so results do
+//! not depend on thread scheduling.
+
+pub mod appearance;
+pub mod filter;
+mod target;
+
+use std::time::Instant;
+
+use glam::{DVec2, DVec3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+pub use appearance::Appearance;
+pub use filter::ParticleFilter;
+pub use target::Target;
+
+use crate::background::BackgroundModel;
+use crate::detect::{DetectParams, Detection, DetectionGrid, Known, OccupancyMap};
+use crate::geometry::PersonBox;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::rig::Rig;
+use crate::segment::{SegmentParams, Segmentation, segment};
+use crate::source::FrameSet;
+
+/// Paper default for the global particle budget N_p.
+pub const DEFAULT_PARTICLES: usize = 2000;
+
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct TrackerConfig {
+    /// Global particle budget N_p, split N_p / N among the N targets.
+    pub particles: usize,
+    /// A filter never gets fewer particles than this.
+    pub min_particles_per_target: usize,
+    /// Brownian motion: standard deviation per frame on x, y, z.
+    pub motion_sigma_m: [f64; 3],
+    /// The box's ground point may move this far from the floor (z).
+    pub z_range_m: [f64; 2],
+    /// Variance lambda of the Gaussian in the Bhattacharyya distance.
+    pub lambda: f32,
+    /// Exponential smoothing: weight of the new weighted mean.
+    pub smoothing: f64,
+    /// A frame counts as lost when no particle reaches this Bhattacharyya coefficient
+    /// (averaged over the scoring cameras' likelihoods).
+    pub lost_bhattacharyya: f32,
+    /// A target lost this many frames in a row is removed.
+    pub lost_frames: u32,
+    /// A target that cannot be scored this many frames in a row is removed.
+    pub max_coast_frames: u32,
+    /// A target outside the area this many frames in a row is removed.
+    pub exit_frames: u32,
+    /// Two targets closer than this (on the floor) are one person: the weaker goes.
+    pub merge_distance_m: f64,
+    pub shape: PersonBox,
+    pub segment: SegmentParams,
+    pub detect: DetectParams,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig {
+            particles: DEFAULT_PARTICLES,
+            min_particles_per_target: 50,
+            motion_sigma_m: [0.05, 0.05, 0.01],
+            z_range_m: [-0.2, 0.2],
+            lambda: 0.02,
+            smoothing: 0.6,
+            lost_bhattacharyya: 0.3,
+            lost_frames: 10,
+            max_coast_frames: 50,
+            exit_frames: 3,
+            merge_distance_m: 0.3,
+            shape: PersonBox::default(),
+            segment: SegmentParams::default(),
+            detect: DetectParams::default(),
+        }
+    }
+}
+
+/// Milliseconds per stage of one step.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StageTimes {
+    pub segment: f64,
+    pub occlusion: f64,
+    pub filters: f64,
+    pub resample: f64,
+    pub lifecycle: f64,
+    pub detect: f64,
+}
+
+impl StageTimes {
+    pub const NAMES: [&'static str; 6] = [
+        "segment",
+        "occlusion",
+        "filters",
+        "resample",
+        "lifecycle",
+        "detect",
+    ];
+
+    pub fn values(&self) -> [f64; 6] {
+        [
+            self.segment,
+            self.occlusion,
+            self.filters,
+            self.resample,
+            self.lifecycle,
+            self.detect,
+        ]
+    }
+
+    pub fn total(&self) -> f64 {
+        self.values().iter().sum()
+    }
+}
+
+/// Why a target was removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Removal {
+    LeftArea,
+    Lost,
+    Coasted,
+    Duplicate,
+}
+
+/// What one step produced.
+#[derive(Debug, Clone, Default)]
+pub struct StepReport {
+    pub index: u64,
+    pub timestamp_s: f64,
+    pub detections: Vec<Detection>,
+    pub registered: Vec<u64>,
+    pub removed: Vec<(u64, Removal)>,
+    pub stage_ms: StageTimes,
+}
+
+pub struct Tracker {
+    rig: Rig,
+    background: BackgroundModel,
+    config: TrackerConfig,
+    grid: DetectionGrid,
+    seed: u64,
+    segmentations: Vec<Option<Segmentation>>,
+    targets: Vec<Target>,
+    next_id: u64,
+    occupancy: OccupancyMap,
+    last_timestamp_s: Option<f64>,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// Mixes a seed and a target ID into an independent RNG stream.
+fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
+    let mut z = seed ^ id.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ChaCha8Rng::seed_from_u64(z ^ (z >> 31))
+}
+
+impl Tracker {
+    /// A tracker for `rig` with a trained `background` (one model per rig camera).
+    pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
+        let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
+        let cameras = rig.cameras().len();
+        Tracker {
+            rig,
+            background,
+            config,
+            grid,
+            seed,
+            segmentations: vec![None; cameras],
+            targets: Vec::new(),
+            next_id: 1,
+            occupancy: OccupancyMap::default(),
+            last_timestamp_s: None,
+        }
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+    /// Targets, sorted by ID.
+    pub fn targets(&self) -> &[Target] {
+        &self.targets
+    }
+    pub fn segmentations(&self) -> &[Option<Segmentation>] {
+        &self.segmentations
+    }
+    pub fn occupancy(&self) -> &OccupancyMap {
+        &self.occupancy
+    }
+    pub fn grid(&self) -> &DetectionGrid {
+        &self.grid
+    }
+
+    /// Targets inside the tracking area: what a run reports.
+    pub fn reported_targets(&self) -> impl Iterator<Item = &Target> {
+        self.targets
+            .iter()
+            .filter(|t| self.rig.area().contains(t.position_m.truncate()))
+    }
+
+    /// Processes one frame set.
+    pub fn step(&mut self, set: &FrameSet) -> StepReport {
+        let mut times = StageTimes::default();
+        let dt_s = self
+            .last_timestamp_s
+            .map(|t| (set.timestamp_s - t).max(1e-3))
+            .unwrap_or(1.0 / crate::source::DEFAULT_FPS);
+        self.last_timestamp_s = Some(set.timestamp_s);
+
+        let t = Instant::now();
+        self.segment(set);
+        times.segment = ms(t);
+
+        let t = Instant::now();
+        self.occlusion_test();
+        times.occlusion = ms(t);
+
+        let t = Instant::now();
+        let (rig, segs, config) = (&self.rig, &self.segmentations, &self.config);
+        self.targets
+            .par_iter_mut()
+            .for_each(|target| weigh(target, rig, segs, config));
+        times.filters = ms(t);
+
+        let t = Instant::now();
+        let smoothing = self.config.smoothing;
+        self.targets.par_iter_mut().for_each(|target| {
+            if target.scored_cameras < 2 {
+                return;
+            }
+            let count = target.filter.particles.len();
+            let mean = target.filter.mean();
+            let previous = target.position_m;
+            target.position_m = previous + (mean - previous) * smoothing;
+            let velocity = (target.position_m - previous) / dt_s;
+            target.velocity_m_s += (velocity - target.velocity_m_s) * smoothing;
+            let (filter, rng) = (&mut target.filter, &mut target.rng);
+            filter.resample(count, rng);
+        });
+        times.resample = ms(t);
+
+        let t = Instant::now();
+        let removed = self.lifecycle();
+        times.lifecycle = ms(t);
+
+        let t = Instant::now();
+        let known: Vec<Known> = self
+            .targets
+            .iter()
+            .map(|t| Known {
+                position_m: t.position_m.truncate(),
+                regions: self.regions_at(&t.shape, t.position_m),
+            })
+            .collect();
+        let detections = self.grid.scan(
+            &self.segmentations,
+            &known,
+            &self.config.detect,
+            &mut self.occupancy,
+        );
+        let registered = self.register(&detections, known);
+        self.split_budget();
+        times.detect = ms(t);
+
+        StepReport {
+            index: set.index,
+            timestamp_s: set.timestamp_s,
+            detections,
+            registered,
+            removed,
+            stage_ms: times,
+        }
+    }
+
+    fn segment(&mut self, set: &FrameSet) {
+        let params = self.config.segment;
+        self.segmentations
+            .par_iter_mut()
+            .zip(set.images.par_iter())
+            .zip(self.background.cameras.par_iter())
+            .for_each(|((slot, image), background)| match image {
+                Some(image) => {
+                    let mut seg = slot.take().unwrap_or_default();
+                    segment(image, background, &params, &mut seg);
+                    *slot = Some(seg);
+                }
+                None => *slot = None,
+            });
+    }
+
+    fn regions_at(&self, shape: &PersonBox, position_m: DVec3) -> Vec<Option<Region>> {
+        self.rig
+            .cameras()
+            .iter()
+            .zip(&self.segmentations)
+            .map(|(c, s)| {
+                s.as_ref()
+                    .and_then(|_| occlusion::region(c, shape, position_m))
+            })
+            .collect()
+    }
+
+    fn occlusion_test(&mut self) {
+        let regions: Vec<Vec<Option<Region>>> = self
+            .targets
+            .iter()
+            .map(|t| self.regions_at(&t.shape, t.position_m))
+            .collect();
+        for c in 0..self.rig.cameras().len() {
+            let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
+            let visible = occlusion::visibility(&in_camera);
+            for (target, v) in self.targets.iter_mut().zip(visible) {
+                target.visible[c] = v;
+            }
+        }
+    }
+
+    fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
+        // Models for cameras in which a target has become visible.
+        for target in &mut self.targets {
+            for (c, camera) in self.rig.cameras().iter().enumerate() {
+                if !target.visible[c] || target.models[c].is_some() {
+                    continue;
+                }
+                let (Some(seg), Some(region)) = (
+                    &self.segmentations[c],
+                    occlusion::region(camera, &target.shape, target.position_m),
+                ) else {
+                    continue;
+                };
+                target.models[c] = Appearance::from_region(seg, &region.span);
+            }
+        }
+        let mut removed = Vec::new();
+        let area = self.rig.area().clone();
+        for target in &mut self.targets {
+            if area.contains(target.position_m.truncate()) {
+                target.outside_frames = 0;
+            } else {
+                target.outside_frames += 1;
+            }
+        }
+        let config = &self.config;
+        self.targets.retain(|t| {
+            let why = if t.outside_frames >= config.exit_frames {
+                Some(Removal::LeftArea)
+            } else if t.low_frames >= config.lost_frames {
+                Some(Removal::Lost)
+            } else if t.coast_frames >= config.max_coast_frames {
+                Some(Removal::Coasted)
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                removed.push((t.id, why));
+            }
+            why.is_none()
+        });
+        // Duplicates: the weaker of two targets closer than the merge distance goes.
+        let merge2 = config.merge_distance_m * config.merge_distance_m;
+        let mut gone = vec![false; self.targets.len()];
+        for i in 0..self.targets.len() {
+            for j in i + 1..self.targets.len() {
+                if gone[i] || gone[j] {
+                    continue;
+                }
+                let (a, b) = (&self.targets[i], &self.targets[j]);
+                if a.position_m
+                    .truncate()
+                    .distance_squared(b.position_m.truncate())
+                    < merge2
+                {
+                    // Ties go to the older target (lower ID, earlier in the list).
+                    let weaker = if b.quality > a.quality { i } else { j };
+                    gone[weaker] = true;
+                    removed.push((self.targets[weaker].id, Removal::Duplicate));
+                }
+            }
+        }
+        let mut k = 0;
+        self.targets.retain(|_| {
+            k += 1;
+            !gone[k - 1]
+        });
+        removed
+    }
+
+    /// Registers detections as targets, strongest first: models from the cameras where the
+    /// new target is unoccluded by all other targets, old and new.
+    fn register(&mut self, detections: &[Detection], mut known: Vec<Known>) -> Vec<u64> {
+        let mut registered = Vec::new();
+        let cameras = self.rig.cameras().len();
+        for detection in detections {
+            let position_m = detection.position_m.extend(0.0);
+            let shape = self.config.shape;
+            let regions = self.regions_at(&shape, position_m);
+            let mut models = vec![None; cameras];
+            let mut visible = vec![false; cameras];
+            let mut with_model = 0;
+            for c in 0..cameras {
+                let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
+                    continue;
+                };
+                let others: Vec<Region> = known
+                    .iter()
+                    .filter_map(|k| k.regions[c])
+                    .filter(|r| !r.span.intersect(&region.span).is_empty())
+                    .collect();
+                // Unoccluded both ways: nothing nearer covers it, and it covers nothing
+                // nearer that would leak into its model.
+                let overlap_free = others.iter().all(|o| {
+                    let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
+                    shared / region.span.area_px() as f64 <= 1.0 - MIN_UNCOVERED_FRACTION
+                });
+                if !overlap_free {
+                    continue;
+                }
+                visible[c] = true;
+                models[c] = Appearance::from_region(seg, &region.span);
+                with_model += models[c].is_some() as usize;
+            }
+            if with_model < self.config.detect.min_cameras {
+                continue;
+            }
+            let id = self.next_id;
+            self.next_id += 1;
+            let mut rng = target_rng(self.seed, id);
+            let sigma = DVec3::from(self.config.motion_sigma_m);
+            let filter = ParticleFilter::new(
+                position_m,
+                self.config.min_particles_per_target,
+                sigma,
+                &mut rng,
+            );
+            self.targets.push(Target {
+                id,
+                position_m,
+                velocity_m_s: DVec3::ZERO,
+                shape,
+                models,
+                visible,
+                scored_cameras: 0,
+                likelihood: 0.0,
+                quality: 0.0,
+                filter,
+                rng,
+                low_frames: 0,
+                coast_frames: 0,
+                outside_frames: 0,
+                age_frames: 0,
+            });
+            known.push(Known {
+                position_m: detection.position_m,
+                regions,
+            });
+            registered.push(id);
+        }
+        registered
+    }
+
+    /// Re-splits the particle budget N_p / N after targets were added or removed.
+    fn split_budget(&mut self) {
+        if self.targets.is_empty() {
+            return;
+        }
+        let share =
+            (self.config.particles / self.targets.len()).max(self.config.min_particles_per_target);
+        for target in &mut self.targets {
+            if target.filter.particles.len() != share {
+                let (filter, rng) = (&mut target.filter, &mut target.rng);
+                filter.resample(share, rng);
+            }
+        }
+    }
+
+    /// Registers a target at `position_m` now (for benchmarks and tests), with models
+    /// sampled from the current segmentation.
+    pub fn register_at(&mut self, position_m: DVec2) -> Option<u64> {
+        let known = self
+            .targets
+            .iter()
+            .map(|t| Known {
+                position_m: t.position_m.truncate(),
+                regions: self.regions_at(&t.shape, t.position_m),
+            })
+            .collect();
+        let detection = Detection {
+            position_m,
+            occupancy: 1.0,
+            cameras: Vec::new(),
+        };
+        let id = self.register(&[detection], known).first().copied();
+        self.split_budget();
+        id
+    }
+
+    /// Segments a frame set without tracking (for `register_at` before the first step).
+    pub fn segment_only(&mut self, set: &FrameSet) {
+        self.segment(set);
+    }
+}
+
+/// Moves a target's particles and weights them (step 3, without the resampling).
+fn weigh(target: &mut Target, rig: &Rig, segs: &[Option<Segmentation>], config: &TrackerConfig) {
+    target.age_frames += 1;
+    let sigma = DVec3::from(config.motion_sigma_m);
+    {
+        let (filter, rng) = (&mut target.filter, &mut target.rng);
+        filter.propagate(sigma, config.z_range_m, rng);
+    }
+    let scored: Vec<(usize, &Segmentation, &Appearance)> = (0..rig.cameras().len())
+        .filter(|&c| target.visible[c])
+        .filter_map(|c| Some((c, segs[c].as_ref()?, target.models[c].as_ref()?)))
+        .collect();
+    target.scored_cameras = scored.len();
+    if scored.len() < 2 {
+        target.coast_frames += 1;
+        target.likelihood = 0.0;
+        return;
+    }
+    target.coast_frames = 0;
+    let shape = target.shape;
+    let lambda = config.lambda;
+    let cameras = rig.cameras();
+    let inv = 1.0 / scored.len() as f32;
+    let filter = &mut target.filter;
+    filter
+        .particles
+        .par_iter()
+        .with_min_len(64)
+        .map(|p| {
+            let mut sum = 0.0f32;
+            for &(c, seg, model) in &scored {
+                if let Some(region) = occlusion::region(&cameras[c], &shape, *p) {
+                    let bc = appearance::bhattacharyya(seg, &region.span, model);
+                    sum += appearance::likelihood(bc, lambda);
+                }
+            }
+            (sum * inv) as f64
+        })
+        .collect_into_vec(&mut filter.weights);
+    let best = filter.weights.iter().copied().fold(0.0, f64::max);
+    target.likelihood = best;
+    target.quality += (best - target.quality) * 0.2;
+    if best < appearance::likelihood(config.lost_bhattacharyya, lambda) as f64 {
+        target.low_frames += 1;
+    } else {
+        target.low_frames = 0;
+    }
+    filter.normalise();
+}

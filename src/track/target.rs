@@ -1,0 +1,40 @@
+//! A tracked target: identity, shape, per-camera appearance and its particle filter.
+
+use glam::DVec3;
+use rand_chacha::ChaCha8Rng;
+
+use super::appearance::Appearance;
+use super::filter::ParticleFilter;
+use crate::geometry::PersonBox;
+
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// Unique over the run; never reused.
+    pub id: u64,
+    /// Smoothed estimate of the box's ground point.
+    pub position_m: DVec3,
+    pub velocity_m_s: DVec3,
+    pub shape: PersonBox,
+    /// Per rig camera; `None` until the target has been seen unoccluded there.
+    pub models: Vec<Option<Appearance>>,
+    /// Per rig camera, from this frame's occlusion test.
+    pub visible: Vec<bool>,
+    /// Cameras that scored this frame (visible, with a model).
+    pub scored_cameras: usize,
+    /// Best particle likelihood this frame (0 while coasting).
+    pub likelihood: f64,
+    /// Smoothed best likelihood, used to pick the weaker of two duplicates.
+    pub quality: f64,
+    pub filter: ParticleFilter,
+    pub(crate) rng: ChaCha8Rng,
+    pub(crate) low_frames: u32,
+    pub(crate) coast_frames: u32,
+    pub(crate) outside_frames: u32,
+    pub age_frames: u64,
+}
+
+impl Target {
+    pub fn is_coasting(&self) -> bool {
+        self.coast_frames > 0
+    }
+}
