@@ -5,6 +5,7 @@
 //! with known ground truth; [`eval`] scores tracks against it with CLEAR-MOT and IDF1.
 
 pub mod background;
+pub mod bench;
 pub mod detect;
 pub mod eval;
 pub mod geometry;

@@ -444,8 +444,27 @@ fn run_command(args: RunArgs) -> Result<()> {
 
 fn bench_command(args: BenchArgs) -> Result<()> {
     let Backend::Cpu = args.backend;
-    let _ = args;
-    bail!("not yet")
+    let config = cuetrack::bench::BenchConfig {
+        cameras: args.cameras,
+        targets: args.targets,
+        particles: args.particles,
+        iterations: args.iterations.max(1),
+        seed: args.seed,
+        ..Default::default()
+    };
+    tracing::info!(
+        "rendering the bench scene ({} cameras, {} people)",
+        config.cameras,
+        config.targets
+    );
+    let scene = cuetrack::bench::prepare(&config)?;
+    let result = cuetrack::bench::run(&scene, &config);
+    if args.json {
+        println!("{}", serde_json::to_string(&result)?);
+    } else {
+        print!("{}", result.to_table());
+    }
+    Ok(())
 }
 
 fn show_rig(rig: &Rig) -> String {

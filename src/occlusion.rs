@@ -157,17 +157,16 @@ impl Region {
     }
 }
 
-/// Pixels of `span` covered by the union of `occluders` (exact, by coordinate compression).
-pub fn covered_px(span: &Span, occluders: &[Span]) -> u64 {
+/// The part of `span` covered by the union of `occluders`, as disjoint spans (by
+/// coordinate compression; merged along rows where neighbours line up).
+pub fn covered_spans(span: &Span, occluders: &[Span]) -> Vec<Span> {
     let clipped: Vec<Span> = occluders
         .iter()
         .map(|o| o.intersect(span))
         .filter(|o| !o.is_empty())
         .collect();
-    match clipped.len() {
-        0 => return 0,
-        1 => return clipped[0].area_px(),
-        _ => {}
+    if clipped.len() <= 1 {
+        return clipped;
     }
     let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
     let mut vs: Vec<u32> = clipped.iter().flat_map(|s| [s.v0, s.v1]).collect();
@@ -175,18 +174,38 @@ pub fn covered_px(span: &Span, occluders: &[Span]) -> u64 {
     us.dedup();
     vs.sort_unstable();
     vs.dedup();
-    let mut total = 0;
-    for u in us.windows(2) {
-        for v in vs.windows(2) {
+    let mut out: Vec<Span> = Vec::new();
+    for v in vs.windows(2) {
+        let mut run: Option<Span> = None;
+        for u in us.windows(2) {
             let covered = clipped
                 .iter()
                 .any(|s| s.u0 <= u[0] && u[1] <= s.u1 && s.v0 <= v[0] && v[1] <= s.v1);
-            if covered {
-                total += (u[1] - u[0]) as u64 * (v[1] - v[0]) as u64;
+            match (&mut run, covered) {
+                (Some(r), true) => r.u1 = u[1],
+                (None, true) => {
+                    run = Some(Span {
+                        u0: u[0],
+                        u1: u[1],
+                        v0: v[0],
+                        v1: v[1],
+                    })
+                }
+                (Some(_), false) => out.extend(run.take()),
+                (None, false) => {}
             }
         }
+        out.extend(run);
     }
-    total
+    out
+}
+
+/// Pixels of `span` covered by the union of `occluders` (exact).
+pub fn covered_px(span: &Span, occluders: &[Span]) -> u64 {
+    covered_spans(span, occluders)
+        .iter()
+        .map(Span::area_px)
+        .sum()
 }
 
 /// Fraction of `region` left uncovered by the regions in `others` that are nearer.

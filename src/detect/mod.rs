@@ -18,7 +18,7 @@ use rayon::prelude::*;
 pub use occupancy_png::write_occupancy_png;
 
 use crate::geometry::PersonBox;
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::rig::Rig;
 use crate::segment::Segmentation;
 
@@ -26,8 +26,11 @@ use crate::segment::Segmentation;
 pub struct DetectParams {
     /// Floor grid spacing.
     pub cell_m: f64,
-    /// Paper: the foreground fills at least 70% of the projected box.
+    /// Mean occupancy over the unoccluded cameras that a detection needs (the paper asks
+    /// 70% of its projected box in each; see the README for why this is lower here).
     pub min_occupancy: f64,
+    /// Occupancy that each unoccluded camera must reach on its own.
+    pub min_camera_occupancy: f64,
     /// Paper: a target must be seen by at least 2 cameras.
     pub min_cameras: usize,
     /// Detections closer than this to a stronger one are suppressed.
@@ -43,9 +46,10 @@ impl Default for DetectParams {
         DetectParams {
             cell_m: 0.1,
             min_occupancy: 0.35,
+            min_camera_occupancy: 0.15,
             min_cameras: 2,
-            nms_radius_m: 0.5,
-            exclusion_radius_m: 0.6,
+            nms_radius_m: 0.4,
+            exclusion_radius_m: 0.35,
             refine_radius_m: 0.25,
         }
     }
@@ -66,8 +70,10 @@ pub struct DetectionGrid {
     cells: Vec<Option<Cell>>,
 }
 
-/// Occupancy per grid cell (row-major): the smallest occupancy over the cameras in which
-/// the cell is unoccluded, or a negative code (see the constants) where it was not scored.
+/// Occupancy per grid cell (row-major): the mean occupancy over the cameras in which the
+/// cell is unoccluded (0 where one of them is below
+/// [`DetectParams::min_camera_occupancy`]), or a negative code (see the constants) where
+/// it was not scored.
 #[derive(Debug, Clone, Default)]
 pub struct OccupancyMap {
     pub cols: usize,
@@ -153,19 +159,24 @@ impl DetectionGrid {
                 }
                 let mut cameras = 0;
                 let mut lowest = f64::INFINITY;
+                let mut sum = 0.0;
                 for (c, region) in cell.regions.iter().enumerate() {
                     let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
                         continue;
                     };
-                    if !unoccluded(region, c, known) {
+                    let Some(occupancy) = unexplained_occupancy(seg, region, c, known) else {
                         continue;
-                    }
-                    let occupancy = occupancy(seg, region);
+                    };
                     cameras += 1;
                     lowest = lowest.min(occupancy);
+                    sum += occupancy;
                 }
                 *value = if cameras >= params.min_cameras {
-                    lowest as f32
+                    if lowest >= params.min_camera_occupancy {
+                        (sum / cameras as f64) as f32
+                    } else {
+                        0.0
+                    }
                 } else {
                     OCCUPANCY_TOO_FEW_CAMERAS
                 };
@@ -245,6 +256,48 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
         .map(|b| seg.count(b.u0, b.u1, b.v0, b.v1))
         .sum();
     inside as f64 / region.area_px().max(1) as f64
+}
+
+/// Occupancy of the part of `region` that no known target's region overlaps: foreground
+/// there is already explained by a tracked person, so it neither creates nor hides a new
+/// one. `None` when known targets overlap more than `1 - MIN_UNCOVERED_FRACTION` of the
+/// region (occluded, or occluding a tracked person): the camera cannot judge this cell.
+fn unexplained_occupancy(
+    seg: &Segmentation,
+    region: &Region,
+    camera: usize,
+    known: &[Known],
+) -> Option<f64> {
+    let overlapping: Vec<Span> = known
+        .iter()
+        .filter_map(|k| k.regions.get(camera).copied().flatten())
+        .filter(|r| !r.span.intersect(&region.span).is_empty())
+        .map(|r| r.span)
+        .collect();
+    if overlapping.is_empty() {
+        return Some(occupancy(seg, region));
+    }
+    let (mut inside, mut area) = (0u64, 0u64);
+    let mut covered_area = 0u64;
+    for band in &region.bands {
+        if band.is_empty() {
+            continue;
+        }
+        let covered = occlusion::covered_spans(band, &overlapping);
+        let covered_fg: u64 = covered
+            .iter()
+            .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
+            .sum();
+        let covered_px: u64 = covered.iter().map(Span::area_px).sum();
+        inside += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
+        area += band.area_px() - covered_px;
+        covered_area += covered_px;
+    }
+    let total = area + covered_area;
+    if total == 0 || (area as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
+        return None;
+    }
+    Some(inside as f64 / area.max(1) as f64)
 }
 
 fn unoccluded(region: &Region, camera: usize, known: &[Known]) -> bool {

@@ -15,7 +15,11 @@ use image::RgbImage;
 
 pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
 
+use glam::DVec2;
+
 use crate::background::CameraBackground;
+use crate::geometry::Camera;
+use crate::rig::TrackingArea;
 
 /// Labels below [`HS_BINS`] are foreground and hold the pixel's hue-saturation bin.
 pub const LABEL_SHADOW: u8 = 254;
@@ -31,15 +35,19 @@ pub struct SegmentParams {
     pub shadow_brightness: [f32; 2],
     /// Largest change of colour direction (radians) that still counts as shadow.
     pub shadow_chroma: f32,
+    /// Shadow is looked for only where the floor within this distance of the tracking
+    /// area is seen (see [`shadow_floor_mask`]).
+    pub shadow_margin_m: f64,
 }
 
 impl Default for SegmentParams {
     fn default() -> Self {
         SegmentParams {
             sigmas: 4.0,
-            min_distance_levels: 20.0,
+            min_distance_levels: 12.0,
             shadow_brightness: [0.5, 1.0],
             shadow_chroma: 0.04,
+            shadow_margin_m: 1.2,
         }
     }
 }
@@ -86,10 +94,31 @@ impl Segmentation {
     }
 }
 
-/// Segments `image` against `background` into `out`, reusing its buffers.
+/// Which pixels of `camera` may hold a person's shadow: those whose ray meets the floor
+/// within `margin_m` of the tracking area's bounds. Shadows from ceiling lights fall on the
+/// floor around people; a wall or a person's clothing of the wall's colour is not dimmed
+/// floor, and treating it as shadow would cut holes into grey-clad people.
+pub fn shadow_floor_mask(camera: &Camera, area: &TrackingArea, margin_m: f64) -> Vec<bool> {
+    let (min, max) = area.bounds_m();
+    let (min, max) = (min - DVec2::splat(margin_m), max + DVec2::splat(margin_m));
+    let (w, h) = (camera.width_px(), camera.height_px());
+    (0..w as usize * h as usize)
+        .map(|i| {
+            let pixel = DVec2::new((i % w as usize) as f64, (i / w as usize) as f64);
+            camera
+                .pixel_to_plane(pixel, 0.0)
+                .is_some_and(|p| p.x >= min.x && p.y >= min.y && p.x <= max.x && p.y <= max.y)
+        })
+        .collect()
+}
+
+/// Segments `image` against `background` into `out`, reusing its buffers. `shadow_floor`
+/// (from [`shadow_floor_mask`]) says where shadow may be; an empty slice allows it
+/// everywhere.
 pub fn segment(
     image: &RgbImage,
     background: &CameraBackground,
+    shadow_floor: &[bool],
     params: &SegmentParams,
     out: &mut Segmentation,
 ) {
@@ -113,7 +142,11 @@ pub fn segment(
                 background.mean[p * 3 + 1],
                 background.mean[p * 3 + 2],
             ];
-            let label = classify(pixel, mean, background.spread[p], params);
+            let spread = background.spread[p];
+            let mut label = classify(pixel, mean, spread, params);
+            if label == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
+                label = hs_bin(pixel[0], pixel[1], pixel[2]);
+            }
             out.labels[p] = label;
             row_sum += is_foreground(label) as u32;
             out.integral[(y + 1) * stride + x + 1] = out.integral[y * stride + x + 1] + row_sum;
@@ -213,7 +246,7 @@ mod tests {
             image.put_pixel(x, y, image::Rgb([250, 10, 10]));
         }
         let mut seg = Segmentation::default();
-        segment(&image, &bg, &SegmentParams::default(), &mut seg);
+        segment(&image, &bg, &[], &SegmentParams::default(), &mut seg);
         for _ in 0..200 {
             let (u0, v0) = (next() % (w + 5), next() % (h + 5));
             let (u1, v1) = (u0 + next() % 20, v0 + next() % 20);

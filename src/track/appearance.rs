@@ -11,12 +11,12 @@
 //! Score: Bhattacharyya coefficient `BC = sum_i sqrt(p_i q_i)`, distance `d^2 = 1 - BC`,
 //! likelihood `exp(-d^2 / (2 lambda))`.
 
-use crate::occlusion::Span;
+use crate::occlusion::Region;
 use crate::segment::{HS_BINS, Segmentation, is_foreground};
 
 /// Sample grid of a hypothesis: columns and rows of points in its region.
 pub const SAMPLE_COLS: u32 = 8;
-pub const SAMPLE_ROWS: u32 = 16;
+pub const SAMPLE_ROWS: u32 = 24;
 pub const SAMPLES: usize = (SAMPLE_COLS * SAMPLE_ROWS) as usize;
 
 /// A reference model needs at least this many foreground pixels.
@@ -31,14 +31,16 @@ pub struct Appearance {
 }
 
 impl Appearance {
-    /// The histogram of every foreground pixel in `span`, or `None` when there are fewer
-    /// than [`MIN_MODEL_PIXELS`].
-    pub fn from_region(seg: &Segmentation, span: &Span) -> Option<Appearance> {
+    /// The histogram of every foreground pixel in `region` (row by row, each row over its
+    /// band's columns), or `None` when there are fewer than [`MIN_MODEL_PIXELS`].
+    pub fn from_region(seg: &Segmentation, region: &Region) -> Option<Appearance> {
         let mut counts = [0u32; HS_BINS];
         let w = seg.width_px as usize;
+        let span = &region.span;
         for v in span.v0..span.v1.min(seg.height_px) {
+            let (u0, u1) = band_columns(region, v);
             let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
-            for &label in &row[span.u0 as usize..(span.u1 as usize).min(w)] {
+            for &label in &row[u0 as usize..(u1 as usize).min(w)] {
                 if is_foreground(label) {
                     counts[label as usize] += 1;
                 }
@@ -59,6 +61,17 @@ impl Appearance {
     }
 }
 
+/// The columns of row `v` of a region: those of the lowest band that contains the row
+/// (bands are stored bottom to top), or the whole span where no band does.
+#[inline]
+pub fn band_columns(region: &Region, v: u32) -> (u32, u32) {
+    region
+        .bands
+        .iter()
+        .find(|b| !b.is_empty() && b.v0 <= v && v < b.v1)
+        .map_or((region.span.u0, region.span.u1), |b| (b.u0, b.u1))
+}
+
 /// `sqrt(k)` for every sample count `k`.
 fn sqrt_table() -> &'static [f32; SAMPLES + 1] {
     static TABLE: std::sync::OnceLock<[f32; SAMPLES + 1]> = std::sync::OnceLock::new();
@@ -73,18 +86,22 @@ fn sample_positions<const N: usize>(a: u32, b: u32) -> [u32; N] {
     std::array::from_fn(|i| a + ((2 * i as u64 + 1) * len / (2 * N as u64)) as u32)
 }
 
-/// Bhattacharyya coefficient between the sampled region `span` and `model`.
-pub fn bhattacharyya(seg: &Segmentation, span: &Span, model: &Appearance) -> f32 {
+/// Bhattacharyya coefficient between the sampled region and `model`. The sample rows are
+/// spread over the region's height; each row's columns over the width of the band that
+/// row falls in.
+pub fn bhattacharyya(seg: &Segmentation, region: &Region, model: &Appearance) -> f32 {
+    let span = &region.span;
     if span.is_empty() {
         return 0.0;
     }
     let mut counts = [0u8; HS_BINS];
     let mut touched = [0u8; SAMPLES];
     let mut n_touched = 0;
-    let cols = sample_positions::<{ SAMPLE_COLS as usize }>(span.u0, span.u1);
     let rows = sample_positions::<{ SAMPLE_ROWS as usize }>(span.v0, span.v1);
     let w = seg.width_px as usize;
     for &v in &rows {
+        let (u0, u1) = band_columns(region, v);
+        let cols = sample_positions::<{ SAMPLE_COLS as usize }>(u0, u1);
         let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
         for &u in &cols {
             let label = row[u as usize];
@@ -108,14 +125,29 @@ pub fn bhattacharyya(seg: &Segmentation, span: &Span, model: &Appearance) -> f32
 /// The colour likelihood of a Bhattacharyya coefficient.
 #[inline]
 pub fn likelihood(bc: f32, lambda: f32) -> f32 {
-    let d2 = (1.0 - bc).max(0.0);
-    (-d2 / (2.0 * lambda)).exp()
+    likelihood_of_distance2(1.0 - bc, lambda)
+}
+
+/// The Gaussian in a squared Bhattacharyya distance `d^2 = 1 - BC`.
+#[inline]
+pub fn likelihood_of_distance2(d2: f32, lambda: f32) -> f32 {
+    (-d2.max(0.0) / (2.0 * lambda)).exp()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::occlusion::{BANDS, Span};
     use crate::segment::LABEL_BACKGROUND;
+
+    fn region(u0: u32, u1: u32, v0: u32, v1: u32) -> Region {
+        let span = Span { u0, u1, v0, v1 };
+        Region {
+            span,
+            bands: [span; BANDS],
+            depth_m: 1.0,
+        }
+    }
 
     fn seg_with(w: u32, h: u32, fill: impl Fn(u32, u32) -> u8) -> Segmentation {
         let mut labels = vec![LABEL_BACKGROUND; (w * h) as usize];

@@ -70,6 +70,9 @@ pub struct TrackerConfig {
     pub exit_frames: u32,
     /// Two targets closer than this (on the floor) are one person: the weaker goes.
     pub merge_distance_m: f64,
+    /// Radius of the exclusion around other targets' estimates: a particle at distance d
+    /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
+    pub repulsion_radius_m: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     pub detect: DetectParams,
@@ -82,13 +85,14 @@ impl Default for TrackerConfig {
             min_particles_per_target: 50,
             motion_sigma_m: [0.05, 0.05, 0.01],
             z_range_m: [-0.2, 0.2],
-            lambda: 0.02,
+            lambda: 0.005,
             smoothing: 0.6,
             lost_bhattacharyya: 0.3,
             lost_frames: 10,
             max_coast_frames: 50,
             exit_frames: 3,
-            merge_distance_m: 0.3,
+            merge_distance_m: 0.15,
+            repulsion_radius_m: 0.12,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
@@ -161,6 +165,8 @@ pub struct Tracker {
     grid: DetectionGrid,
     seed: u64,
     segmentations: Vec<Option<Segmentation>>,
+    /// Per camera, where shadow may be (see [`crate::segment::shadow_floor_mask`]).
+    shadow_floor: Vec<Vec<bool>>,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
@@ -184,7 +190,15 @@ impl Tracker {
     pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
         let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
         let cameras = rig.cameras().len();
+        let shadow_floor = rig
+            .cameras()
+            .par_iter()
+            .map(|c| {
+                crate::segment::shadow_floor_mask(c, rig.area(), config.segment.shadow_margin_m)
+            })
+            .collect();
         Tracker {
+            shadow_floor,
             rig,
             background,
             config,
@@ -244,9 +258,14 @@ impl Tracker {
 
         let t = Instant::now();
         let (rig, segs, config) = (&self.rig, &self.segmentations, &self.config);
+        let others: Vec<(u64, DVec2)> = self
+            .targets
+            .iter()
+            .map(|t| (t.id, t.position_m.truncate()))
+            .collect();
         self.targets
             .par_iter_mut()
-            .for_each(|target| weigh(target, rig, segs, config));
+            .for_each(|target| weigh(target, rig, segs, &others, config));
         times.filters = ms(t);
 
         let t = Instant::now();
@@ -305,10 +324,11 @@ impl Tracker {
             .par_iter_mut()
             .zip(set.images.par_iter())
             .zip(self.background.cameras.par_iter())
-            .for_each(|((slot, image), background)| match image {
+            .zip(self.shadow_floor.par_iter())
+            .for_each(|(((slot, image), background), floor)| match image {
                 Some(image) => {
                     let mut seg = slot.take().unwrap_or_default();
-                    segment(image, background, &params, &mut seg);
+                    segment(image, background, floor, &params, &mut seg);
                     *slot = Some(seg);
                 }
                 None => *slot = None,
@@ -355,7 +375,7 @@ impl Tracker {
                 ) else {
                     continue;
                 };
-                target.models[c] = Appearance::from_region(seg, &region.span);
+                target.models[c] = Appearance::from_region(seg, &region);
             }
         }
         let mut removed = Vec::new();
@@ -443,7 +463,7 @@ impl Tracker {
                     continue;
                 }
                 visible[c] = true;
-                models[c] = Appearance::from_region(seg, &region.span);
+                models[c] = Appearance::from_region(seg, &region);
                 with_model += models[c].is_some() as usize;
             }
             if with_model < self.config.detect.min_cameras {
@@ -528,7 +548,13 @@ impl Tracker {
 }
 
 /// Moves a target's particles and weights them (step 3, without the resampling).
-fn weigh(target: &mut Target, rig: &Rig, segs: &[Option<Segmentation>], config: &TrackerConfig) {
+fn weigh(
+    target: &mut Target,
+    rig: &Rig,
+    segs: &[Option<Segmentation>],
+    others: &[(u64, DVec2)],
+    config: &TrackerConfig,
+) {
     target.age_frames += 1;
     let sigma = DVec3::from(config.motion_sigma_m);
     {
@@ -550,20 +576,36 @@ fn weigh(target: &mut Target, rig: &Rig, segs: &[Option<Segmentation>], config: 
     let lambda = config.lambda;
     let cameras = rig.cameras();
     let inv = 1.0 / scored.len() as f32;
+    let id = target.id;
+    let near: Vec<DVec2> = others
+        .iter()
+        .filter(|(other, p)| {
+            *other != id
+                && p.distance(target.position_m.truncate()) < 4.0 * config.repulsion_radius_m + 1.0
+        })
+        .map(|(_, p)| *p)
+        .collect();
+    let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
     let filter = &mut target.filter;
     filter
         .particles
         .par_iter()
         .with_min_len(64)
         .map(|p| {
-            let mut sum = 0.0f32;
+            let mut distance2 = 0.0f32;
             for &(c, seg, model) in &scored {
-                if let Some(region) = occlusion::region(&cameras[c], &shape, *p) {
-                    let bc = appearance::bhattacharyya(seg, &region.span, model);
-                    sum += appearance::likelihood(bc, lambda);
-                }
+                let bc = occlusion::region(&cameras[c], &shape, *p)
+                    .map_or(0.0, |region| appearance::bhattacharyya(seg, &region, model));
+                distance2 += 1.0 - bc;
             }
-            (sum * inv) as f64
+            let colour = appearance::likelihood_of_distance2(distance2 * inv, lambda) as f64;
+            // Two people cannot stand in one place: a hypothesis on another target's
+            // estimate is suppressed, so two filters do not settle on one person.
+            let apart: f64 = near
+                .iter()
+                .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
+                .product();
+            colour * apart
         })
         .collect_into_vec(&mut filter.weights);
     let best = filter.weights.iter().copied().fold(0.0, f64::max);

@@ -1,0 +1,286 @@
+//! `cuetrack bench`: times the full per-frame step (segmentation, HSV, detection scan,
+//! occlusion test, every filter, resampling) on a rendered synthetic scene.
+//!
+//! The scene is rendered once into a temporary folder (a few dozen frame sets), loaded
+//! into memory, and played back and forth so that motion stays continuous. The targets
+//! are registered at their ground-truth positions on the first frame set, so the run
+//! times exactly the requested number of filters; then the tracker runs untouched,
+//! including its detection scan and lifecycle. Times exclude decoding.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::background::{BackgroundModel, Method, train};
+use crate::eval::TrackTable;
+use crate::geometry::Camera;
+use crate::rig::{Rig, TrackingArea};
+use crate::source::{FrameSet, FrameSource, ImageFolders};
+use crate::synth;
+use crate::track::{StageTimes, Tracker, TrackerConfig};
+
+#[derive(Debug, Clone)]
+pub struct BenchConfig {
+    pub cameras: usize,
+    pub targets: usize,
+    pub particles: usize,
+    /// Timed frame sets.
+    pub iterations: usize,
+    /// Untimed frame sets before them.
+    pub warmup: usize,
+    /// Frame sets rendered (played back and forth).
+    pub rendered_frames: u32,
+    pub seed: u64,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        BenchConfig {
+            cameras: 4,
+            targets: 8,
+            particles: crate::track::DEFAULT_PARTICLES,
+            iterations: 300,
+            warmup: 20,
+            rendered_frames: 40,
+            seed: 1,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    pub backend: String,
+    pub cameras: usize,
+    pub width: u32,
+    pub height: u32,
+    pub targets: usize,
+    pub particles: usize,
+    pub iterations: usize,
+    pub threads: usize,
+    pub frame_sets_per_s: f64,
+    pub p50_ms: f64,
+    pub p95_ms: f64,
+    pub mean_ms: f64,
+    /// Stage name to median milliseconds.
+    pub stages_ms: BTreeMap<String, f64>,
+    /// Targets still tracked after the timed run.
+    pub targets_at_end: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("bench: {0}")]
+    Setup(String),
+    #[error(transparent)]
+    Synth(#[from] synth::SynthError),
+    #[error(transparent)]
+    Source(#[from] crate::source::SourceError),
+    #[error(transparent)]
+    Background(#[from] crate::background::BackgroundError),
+    #[error(transparent)]
+    Eval(#[from] crate::eval::EvalError),
+}
+
+/// A rendered scene in memory.
+pub struct BenchScene {
+    pub rig: Rig,
+    pub background: BackgroundModel,
+    pub frames: Vec<FrameSet>,
+    /// Ground-truth ground points on the first frame set.
+    pub start_m: Vec<DVec3>,
+}
+
+/// `n` cameras on a ring around the ceiling4 area, at its cameras' height and radius and
+/// with its lens, looking at the centre; `n = 4` is ceiling4 itself.
+pub fn ring_rig(n: usize) -> Rig {
+    let base = synth::ceiling4_rig();
+    if n == 4 {
+        return base;
+    }
+    let first: &Camera = &base.cameras()[0];
+    let centre = first.centre_m();
+    let radius = centre.truncate().length();
+    let cameras = (0..n)
+        .map(|i| {
+            let angle = std::f64::consts::TAU * (i as f64 + 0.5) / n as f64;
+            Camera::looking_at(
+                format!("ring-{i}"),
+                first.width_px(),
+                first.height_px(),
+                *first.intrinsics(),
+                *first.distortion(),
+                DVec3::new(radius * angle.cos(), radius * angle.sin(), centre.z),
+                DVec3::new(0.0, 0.0, 1.0),
+            )
+        })
+        .collect();
+    Rig::new(cameras, TrackingArea::clone(base.area()))
+}
+
+struct TempDir(PathBuf);
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Renders the bench scene: `config.targets` people walking in the ceiling4 room.
+pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
+    if config.cameras < 2 {
+        return Err(BenchError::Setup("needs at least 2 cameras".into()));
+    }
+    if config.targets == 0 || config.particles == 0 {
+        return Err(BenchError::Setup(
+            "needs at least one target and one particle".into(),
+        ));
+    }
+    let dir = TempDir(std::env::temp_dir().join(format!(
+        "cuetrack-bench-{}-{}",
+        std::process::id(),
+        config.seed
+    )));
+    let rig = ring_rig(config.cameras);
+    std::fs::create_dir_all(&dir.0)
+        .map_err(|e| BenchError::Setup(format!("{}: {e}", dir.0.display())))?;
+    let rig_path = dir.0.join("bench-rig.toml");
+    rig.save(&rig_path).map_err(synth::SynthError::from)?;
+    let mut scenario = synth::resolve_scenario("four-people")?;
+    scenario.name = "bench".into();
+    scenario.rig = rig_path.to_string_lossy().into_owned();
+    scenario.people.start_inside = config.targets as u32;
+    scenario.background_frames = 10;
+    let out = dir.0.join("scene");
+    synth::generate(
+        &scenario,
+        config.seed,
+        config.rendered_frames,
+        &out,
+        &|_| {},
+    )?;
+    let rig = Rig::load(&out.join("rig.toml")).map_err(synth::SynthError::from)?;
+    let mut bg_source = ImageFolders::open(&out.join("background"), &rig, 25.0)?;
+    let background = train(&mut bg_source, &rig, Method::MeanSpread, None)?;
+    let mut source = ImageFolders::open(&out.join("frames"), &rig, 25.0)?;
+    let mut frames = Vec::new();
+    while let Some(set) = source.next_set()? {
+        frames.push(set);
+    }
+    let gt = TrackTable::read(&out.join("gt.csv"))?;
+    let start_m = gt
+        .frames
+        .get(&0)
+        .map(|rows| rows.iter().map(|p| p.position_m).collect())
+        .unwrap_or_default();
+    Ok(BenchScene {
+        rig,
+        background,
+        frames,
+        start_m,
+    })
+}
+
+/// Index of timed step `i` when playing `n` frames forwards and backwards.
+fn ping_pong(i: usize, n: usize) -> usize {
+    if n <= 1 {
+        return 0;
+    }
+    let period = 2 * (n - 1);
+    let k = i % period;
+    if k < n { k } else { period - k }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = (q * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
+/// Runs the timed loop on a prepared scene.
+pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
+    let tracker_config = TrackerConfig {
+        particles: config.particles,
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(
+        scene.rig.clone(),
+        scene.background.clone(),
+        tracker_config,
+        config.seed,
+    );
+    let n = scene.frames.len();
+    if let Some(first) = scene.frames.first() {
+        tracker.segment_only(first);
+        for p in &scene.start_m {
+            tracker.register_at(p.truncate());
+        }
+    }
+    let targets = tracker.targets().len();
+    let mut totals = Vec::with_capacity(config.iterations);
+    let mut stages: Vec<StageTimes> = Vec::with_capacity(config.iterations);
+    for i in 0..config.warmup + config.iterations {
+        let set = &scene.frames[ping_pong(i + 1, n)];
+        let started = Instant::now();
+        let report = tracker.step(set);
+        let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+        if i >= config.warmup {
+            totals.push(elapsed_ms);
+            stages.push(report.stage_ms);
+        }
+    }
+    let mean_ms = totals.iter().sum::<f64>() / totals.len().max(1) as f64;
+    let mut sorted = totals.clone();
+    sorted.sort_by(f64::total_cmp);
+    let mut stages_ms = BTreeMap::new();
+    for (k, name) in StageTimes::NAMES.iter().enumerate() {
+        let mut values: Vec<f64> = stages.iter().map(|s| s.values()[k]).collect();
+        values.sort_by(f64::total_cmp);
+        stages_ms.insert(name.to_string(), percentile(&values, 0.5));
+    }
+    let first = scene.rig.cameras().first();
+    BenchResult {
+        backend: "cpu".into(),
+        cameras: scene.rig.cameras().len(),
+        width: first.map_or(0, |c| c.width_px()),
+        height: first.map_or(0, |c| c.height_px()),
+        targets,
+        particles: config.particles,
+        iterations: totals.len(),
+        threads: rayon::current_num_threads(),
+        frame_sets_per_s: if mean_ms > 0.0 { 1e3 / mean_ms } else { 0.0 },
+        p50_ms: percentile(&sorted, 0.5),
+        p95_ms: percentile(&sorted, 0.95),
+        mean_ms,
+        stages_ms,
+        targets_at_end: tracker.targets().len(),
+    }
+}
+
+impl BenchResult {
+    pub fn to_table(&self) -> String {
+        let mut s = format!(
+            "backend {}  {} cameras {}x{}  {} targets  {} particles  {} threads  {} frame sets\n",
+            self.backend,
+            self.cameras,
+            self.width,
+            self.height,
+            self.targets,
+            self.particles,
+            self.threads,
+            self.iterations
+        );
+        s += &format!(
+            "frame sets/s {:.1}   p50 {:.2} ms   p95 {:.2} ms   mean {:.2} ms\n",
+            self.frame_sets_per_s, self.p50_ms, self.p95_ms, self.mean_ms
+        );
+        for (name, ms) in &self.stages_ms {
+            s += &format!("  {name:<10} {ms:>8.3} ms (median)\n");
+        }
+        s += &format!("targets tracked at the end: {}\n", self.targets_at_end);
+        s
+    }
+}
