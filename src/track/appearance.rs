@@ -11,7 +11,7 @@
 //! Score: Bhattacharyya coefficient `BC = sum_i sqrt(p_i q_i)`, distance `d^2 = 1 - BC`,
 //! likelihood `exp(-d^2 / (2 lambda))`.
 
-use crate::occlusion::Region;
+use crate::occlusion::{Region, Span};
 use crate::segment::{HS_BINS, Segmentation, is_foreground};
 
 /// Sample grid of a hypothesis: columns and rows of points in its region.
@@ -88,22 +88,41 @@ fn sample_positions<const N: usize>(a: u32, b: u32) -> [u32; N] {
 
 /// Bhattacharyya coefficient between the sampled region and `model`. The sample rows are
 /// spread over the region's height; each row's columns over the width of the band that
-/// row falls in.
-pub fn bhattacharyya(seg: &Segmentation, region: &Region, model: &Appearance) -> f32 {
+/// row falls in. Sample points inside `exclude` (other targets' regions) are skipped and
+/// not counted: those pixels are explained by someone else.
+pub fn bhattacharyya(
+    seg: &Segmentation,
+    region: &Region,
+    model: &Appearance,
+    exclude: &[Span],
+) -> Score {
     let span = &region.span;
     if span.is_empty() {
-        return 0.0;
+        return Score::default();
     }
     let mut counts = [0u8; HS_BINS];
     let mut touched = [0u8; SAMPLES];
     let mut n_touched = 0;
     let rows = sample_positions::<{ SAMPLE_ROWS as usize }>(span.v0, span.v1);
     let w = seg.width_px as usize;
+    let mut counted = 0usize;
+    let mut row_exclude: Vec<(u32, u32)> = Vec::new();
     for &v in &rows {
         let (u0, u1) = band_columns(region, v);
         let cols = sample_positions::<{ SAMPLE_COLS as usize }>(u0, u1);
         let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
+        row_exclude.clear();
+        row_exclude.extend(
+            exclude
+                .iter()
+                .filter(|e| e.v0 <= v && v < e.v1)
+                .map(|e| (e.u0, e.u1)),
+        );
         for &u in &cols {
+            if row_exclude.iter().any(|&(a, b)| a <= u && u < b) {
+                continue;
+            }
+            counted += 1;
             let label = row[u as usize];
             if is_foreground(label) {
                 if counts[label as usize] == 0 {
@@ -119,25 +138,42 @@ pub fn bhattacharyya(seg: &Segmentation, region: &Region, model: &Appearance) ->
     for &bin in &touched[..n_touched] {
         sum += table[counts[bin as usize] as usize] * model.sqrt_bins[bin as usize];
     }
-    sum / table[SAMPLES]
+    let foreground: usize = touched[..n_touched]
+        .iter()
+        .map(|&b| counts[b as usize] as usize)
+        .sum();
+    if foreground == 0 {
+        return Score::default();
+    }
+    Score {
+        bc: sum / table[foreground],
+        fill: foreground as f32 / counted as f32,
+    }
 }
 
-/// The colour likelihood of a Bhattacharyya coefficient.
-#[inline]
-pub fn likelihood(bc: f32, lambda: f32) -> f32 {
-    likelihood_of_distance2(1.0 - bc, lambda)
+/// What a hypothesis region scores in one camera.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Score {
+    /// Bhattacharyya coefficient of the foreground samples' histogram with the model.
+    pub bc: f32,
+    /// Fraction of the (not excluded) samples that are foreground.
+    pub fill: f32,
 }
 
-/// The Gaussian in a squared Bhattacharyya distance `d^2 = 1 - BC`.
+/// The likelihood of a hypothesis from its mean squared Bhattacharyya distance
+/// `d^2 = 1 - BC` and its mean emptiness `1 - fill` over the scoring cameras: a Gaussian
+/// in the distance with variance `lambda`, times a Gaussian in the emptiness with variance
+/// `lambda_fill`, which keeps hypotheses on the person without letting the amount of
+/// foreground outweigh its colour.
 #[inline]
-pub fn likelihood_of_distance2(d2: f32, lambda: f32) -> f32 {
-    (-d2.max(0.0) / (2.0 * lambda)).exp()
+pub fn likelihood(d2: f32, emptiness: f32, lambda: f32, lambda_fill: f32) -> f32 {
+    (-d2.max(0.0) / (2.0 * lambda) - emptiness.max(0.0) / (2.0 * lambda_fill)).exp()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::occlusion::{BANDS, Span};
+    use crate::occlusion::BANDS;
     use crate::segment::LABEL_BACKGROUND;
 
     fn region(u0: u32, u1: u32, v0: u32, v1: u32) -> Region {
@@ -180,7 +216,7 @@ mod tests {
             v1: 180,
         };
         let model = Appearance::from_region(&seg, &span).unwrap();
-        let bc = bhattacharyya(&seg, &span, &model);
+        let bc = bhattacharyya(&seg, &span, &model, &[]);
         assert!((bc - 1.0).abs() < 0.05, "bc {bc}");
         let empty = Span {
             u0: 120,
@@ -188,14 +224,14 @@ mod tests {
             v0: 20,
             v1: 180,
         };
-        assert_eq!(bhattacharyya(&seg, &empty, &model), 0.0);
+        assert_eq!(bhattacharyya(&seg, &empty, &model, &[]), 0.0);
         let half = Span {
             u0: 70,
             u1: 110,
             v0: 20,
             v1: 180,
         };
-        let bc_half = bhattacharyya(&seg, &half, &model);
+        let bc_half = bhattacharyya(&seg, &half, &model, &[]);
         assert!(bc_half < 0.8 && bc_half > 0.3, "bc {bc_half}");
         assert!(likelihood(bc, 0.02) > likelihood(bc_half, 0.02));
     }

@@ -37,7 +37,7 @@ pub use target::Target;
 use crate::background::BackgroundModel;
 use crate::detect::{DetectParams, Detection, DetectionGrid, Known, OccupancyMap};
 use crate::geometry::PersonBox;
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::rig::Rig;
 use crate::segment::{SegmentParams, Segmentation, segment};
 use crate::source::FrameSet;
@@ -55,13 +55,17 @@ pub struct TrackerConfig {
     pub motion_sigma_m: [f64; 3],
     /// The box's ground point may move this far from the floor (z).
     pub z_range_m: [f64; 2],
-    /// Variance lambda of the Gaussian in the Bhattacharyya distance.
+    /// Variance lambda of the Gaussian in the squared Bhattacharyya distance.
     pub lambda: f32,
+    /// Variance of the Gaussian in a hypothesis's emptiness (1 - foreground fraction).
+    pub lambda_fill: f32,
     /// Exponential smoothing: weight of the new weighted mean.
     pub smoothing: f64,
-    /// A frame counts as lost when no particle reaches this Bhattacharyya coefficient
-    /// (averaged over the scoring cameras' likelihoods).
+    /// A frame counts as lost when no particle reaches the likelihood of this mean
+    /// Bhattacharyya coefficient together with [`TrackerConfig::lost_fill`].
     pub lost_bhattacharyya: f32,
+    /// Mean foreground fraction that goes with [`TrackerConfig::lost_bhattacharyya`].
+    pub lost_fill: f32,
     /// A target lost this many frames in a row is removed.
     pub lost_frames: u32,
     /// A target that cannot be scored this many frames in a row is removed.
@@ -85,14 +89,16 @@ impl Default for TrackerConfig {
             min_particles_per_target: 50,
             motion_sigma_m: [0.05, 0.05, 0.01],
             z_range_m: [-0.2, 0.2],
-            lambda: 0.005,
+            lambda: 0.01,
+            lambda_fill: 0.05,
             smoothing: 0.6,
-            lost_bhattacharyya: 0.3,
+            lost_bhattacharyya: 0.5,
+            lost_fill: 0.2,
             lost_frames: 10,
             max_coast_frames: 50,
             exit_frames: 3,
             merge_distance_m: 0.15,
-            repulsion_radius_m: 0.12,
+            repulsion_radius_m: 0.25,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
@@ -165,6 +171,9 @@ pub struct Tracker {
     grid: DetectionGrid,
     seed: u64,
     segmentations: Vec<Option<Segmentation>>,
+    /// Per target (in `targets` order) and camera, the region at the current estimate,
+    /// from this frame's occlusion test.
+    regions: Vec<Vec<Option<Region>>>,
     /// Per camera, where shadow may be (see [`crate::segment::shadow_floor_mask`]).
     shadow_floor: Vec<Vec<bool>>,
     targets: Vec<Target>,
@@ -205,6 +214,7 @@ impl Tracker {
             grid,
             seed,
             segmentations: vec![None; cameras],
+            regions: Vec::new(),
             targets: Vec::new(),
             next_id: 1,
             occupancy: OccupancyMap::default(),
@@ -263,9 +273,29 @@ impl Tracker {
             .iter()
             .map(|t| (t.id, t.position_m.truncate()))
             .collect();
+        let regions = &self.regions;
         self.targets
             .par_iter_mut()
-            .for_each(|target| weigh(target, rig, segs, &others, config));
+            .enumerate()
+            .for_each(|(i, target)| {
+                // Nearer targets' regions, per camera: their pixels hide this target.
+                let exclude: Vec<Vec<Span>> = (0..rig.cameras().len())
+                    .map(|c| {
+                        let Some(own) = regions[i][c] else {
+                            return Vec::new();
+                        };
+                        regions
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .filter_map(|(_, r)| r[c])
+                            .filter(|r| r.depth_m < own.depth_m && near_span(&own.span, &r.span))
+                            .map(|r| r.span)
+                            .collect()
+                    })
+                    .collect();
+                weigh(target, rig, segs, &others, &exclude, config)
+            });
         times.filters = ms(t);
 
         let t = Instant::now();
@@ -353,6 +383,7 @@ impl Tracker {
             .iter()
             .map(|t| self.regions_at(&t.shape, t.position_m))
             .collect();
+        self.regions = regions.clone();
         for c in 0..self.rig.cameras().len() {
             let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
             let visible = occlusion::visibility(&in_camera);
@@ -547,12 +578,20 @@ impl Tracker {
     }
 }
 
+/// Whether `other` lies within one region size of `own`: only those can meet the
+/// hypotheses of a filter.
+fn near_span(own: &Span, other: &Span) -> bool {
+    let (w, h) = (own.u1 - own.u0, own.v1 - own.v0);
+    other.u0 < own.u1 + w && own.u0 < other.u1 + w && other.v0 < own.v1 + h && own.v0 < other.v1 + h
+}
+
 /// Moves a target's particles and weights them (step 3, without the resampling).
 fn weigh(
     target: &mut Target,
     rig: &Rig,
     segs: &[Option<Segmentation>],
     others: &[(u64, DVec2)],
+    exclude: &[Vec<Span>],
     config: &TrackerConfig,
 ) {
     target.age_frames += 1;
@@ -574,6 +613,7 @@ fn weigh(
     target.coast_frames = 0;
     let shape = target.shape;
     let lambda = config.lambda;
+    let lambda_fill = config.lambda_fill;
     let cameras = rig.cameras();
     let inv = 1.0 / scored.len() as f32;
     let id = target.id;
@@ -592,13 +632,17 @@ fn weigh(
         .par_iter()
         .with_min_len(64)
         .map(|p| {
-            let mut distance2 = 0.0f32;
+            let (mut distance2, mut emptiness) = (0.0f32, 0.0f32);
             for &(c, seg, model) in &scored {
-                let bc = occlusion::region(&cameras[c], &shape, *p)
-                    .map_or(0.0, |region| appearance::bhattacharyya(seg, &region, model));
-                distance2 += 1.0 - bc;
+                let score = occlusion::region(&cameras[c], &shape, *p)
+                    .map(|region| appearance::bhattacharyya(seg, &region, model, &exclude[c]))
+                    .unwrap_or_default();
+                distance2 += 1.0 - score.bc;
+                emptiness += 1.0 - score.fill;
             }
-            let colour = appearance::likelihood_of_distance2(distance2 * inv, lambda) as f64;
+            let colour =
+                appearance::likelihood(distance2 * inv, emptiness * inv, lambda, lambda_fill)
+                    as f64;
             // Two people cannot stand in one place: a hypothesis on another target's
             // estimate is suppressed, so two filters do not settle on one person.
             let apart: f64 = near
@@ -611,7 +655,14 @@ fn weigh(
     let best = filter.weights.iter().copied().fold(0.0, f64::max);
     target.likelihood = best;
     target.quality += (best - target.quality) * 0.2;
-    if best < appearance::likelihood(config.lost_bhattacharyya, lambda) as f64 {
+    if best
+        < appearance::likelihood(
+            1.0 - config.lost_bhattacharyya,
+            1.0 - config.lost_fill,
+            lambda,
+            lambda_fill,
+        ) as f64
+    {
         target.low_frames += 1;
     } else {
         target.low_frames = 0;
