@@ -213,13 +213,23 @@ pub fn uncovered_fraction(region: &Region, others: &[Region]) -> f64 {
     let nearer: Vec<Span> = others
         .iter()
         .filter(|o| o.depth_m < region.depth_m)
-        .map(|o| o.span)
+        .flat_map(|o| o.bands)
+        .filter(|b| !b.is_empty())
         .collect();
-    let area = region.span.area_px();
+    uncovered_bands(region, &nearer)
+}
+
+/// Fraction of the bands of `region` that `occluders` leave uncovered.
+fn uncovered_bands(region: &Region, occluders: &[Span]) -> f64 {
+    let area = region.area_px();
     if area == 0 {
         return 0.0;
     }
-    1.0 - covered_px(&region.span, &nearer) as f64 / area as f64
+    if occluders.is_empty() {
+        return 1.0;
+    }
+    let covered: u64 = region.bands.iter().map(|b| covered_px(b, occluders)).sum();
+    1.0 - covered as f64 / area as f64
 }
 
 /// Visibility of every target in one camera: renders the regions far to near and keeps
@@ -241,11 +251,12 @@ pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
         // Everything later in the far-to-near order is painted over this target.
         let nearer: Vec<Span> = order[k + 1..]
             .iter()
-            .filter_map(|&j| regions[j].map(|r| r.span))
+            .filter_map(|&j| regions[j])
+            .filter(|r| !r.span.intersect(&region.span).is_empty())
+            .flat_map(|r| r.bands)
+            .filter(|b| !b.is_empty())
             .collect();
-        let area = region.span.area_px();
-        let uncovered = 1.0 - covered_px(&region.span, &nearer) as f64 / area.max(1) as f64;
-        visible[i] = uncovered >= MIN_UNCOVERED_FRACTION;
+        visible[i] = uncovered_bands(&region, &nearer) >= MIN_UNCOVERED_FRACTION;
     }
     visible
 }

@@ -86,6 +86,9 @@ pub struct TargetRecord {
     pub visible_cameras: Vec<String>,
     /// Best particle likelihood this frame; 0 while coasting.
     pub likelihood: f64,
+    /// The best particle's mean Bhattacharyya coefficient and foreground fraction.
+    pub bhattacharyya: f32,
+    pub fill: f32,
     pub coasting: bool,
     pub particles: usize,
 }
@@ -139,6 +142,8 @@ impl FrameRecord {
                         .map(|(n, _)| n.clone())
                         .collect(),
                     likelihood: t.likelihood,
+                    bhattacharyya: t.bhattacharyya,
+                    fill: t.fill,
                     coasting: t.is_coasting(),
                     particles: t.filter.particles.len(),
                 })

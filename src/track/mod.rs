@@ -61,10 +61,9 @@ pub struct TrackerConfig {
     pub lambda_fill: f32,
     /// Exponential smoothing: weight of the new weighted mean.
     pub smoothing: f64,
-    /// A frame counts as lost when no particle reaches the likelihood of this mean
-    /// Bhattacharyya coefficient together with [`TrackerConfig::lost_fill`].
+    /// A frame counts as lost when the best particle's mean Bhattacharyya coefficient is
+    /// below this, or its mean foreground fraction below [`TrackerConfig::lost_fill`].
     pub lost_bhattacharyya: f32,
-    /// Mean foreground fraction that goes with [`TrackerConfig::lost_bhattacharyya`].
     pub lost_fill: f32,
     /// A target lost this many frames in a row is removed.
     pub lost_frames: u32,
@@ -87,15 +86,15 @@ impl Default for TrackerConfig {
         TrackerConfig {
             particles: DEFAULT_PARTICLES,
             min_particles_per_target: 50,
-            motion_sigma_m: [0.05, 0.05, 0.01],
+            motion_sigma_m: [0.07, 0.07, 0.01],
             z_range_m: [-0.2, 0.2],
             lambda: 0.01,
             lambda_fill: 0.05,
             smoothing: 0.6,
-            lost_bhattacharyya: 0.5,
-            lost_fill: 0.2,
+            lost_bhattacharyya: 0.6,
+            lost_fill: 0.25,
             lost_frames: 10,
-            max_coast_frames: 50,
+            max_coast_frames: 25,
             exit_frames: 3,
             merge_distance_m: 0.15,
             repulsion_radius_m: 0.25,
@@ -519,6 +518,8 @@ impl Tracker {
                 visible,
                 scored_cameras: 0,
                 likelihood: 0.0,
+                bhattacharyya: 0.0,
+                fill: 0.0,
                 quality: 0.0,
                 filter,
                 rng,
@@ -627,42 +628,41 @@ fn weigh(
         .collect();
     let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
     let filter = &mut target.filter;
-    filter
+    let scores: Vec<(f64, f32, f32)> = filter
         .particles
         .par_iter()
         .with_min_len(64)
         .map(|p| {
-            let (mut distance2, mut emptiness) = (0.0f32, 0.0f32);
+            let (mut bc, mut fill) = (0.0f32, 0.0f32);
             for &(c, seg, model) in &scored {
                 let score = occlusion::region(&cameras[c], &shape, *p)
                     .map(|region| appearance::bhattacharyya(seg, &region, model, &exclude[c]))
                     .unwrap_or_default();
-                distance2 += 1.0 - score.bc;
-                emptiness += 1.0 - score.fill;
+                bc += score.bc;
+                fill += score.fill;
             }
-            let colour =
-                appearance::likelihood(distance2 * inv, emptiness * inv, lambda, lambda_fill)
-                    as f64;
+            let (bc, fill) = (bc * inv, fill * inv);
+            let colour = appearance::likelihood(1.0 - bc, 1.0 - fill, lambda, lambda_fill) as f64;
             // Two people cannot stand in one place: a hypothesis on another target's
             // estimate is suppressed, so two filters do not settle on one person.
             let apart: f64 = near
                 .iter()
                 .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
                 .product();
-            colour * apart
+            (colour * apart, bc, fill)
         })
-        .collect_into_vec(&mut filter.weights);
-    let best = filter.weights.iter().copied().fold(0.0, f64::max);
+        .collect();
+    filter.weights.clear();
+    filter.weights.extend(scores.iter().map(|s| s.0));
+    let (best, bc, fill) = scores
+        .iter()
+        .copied()
+        .fold((0.0, 0.0, 0.0), |a, s| if s.0 > a.0 { s } else { a });
     target.likelihood = best;
-    target.quality += (best - target.quality) * 0.2;
-    if best
-        < appearance::likelihood(
-            1.0 - config.lost_bhattacharyya,
-            1.0 - config.lost_fill,
-            lambda,
-            lambda_fill,
-        ) as f64
-    {
+    target.bhattacharyya = bc;
+    target.fill = fill;
+    target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
+    if bc < config.lost_bhattacharyya || fill < config.lost_fill {
         target.low_frames += 1;
     } else {
         target.low_frames = 0;

@@ -23,7 +23,11 @@ pub struct Target {
     pub scored_cameras: usize,
     /// Best particle likelihood this frame (0 while coasting).
     pub likelihood: f64,
-    /// Smoothed best likelihood, used to pick the weaker of two duplicates.
+    /// The best particle's mean Bhattacharyya coefficient and foreground fraction.
+    pub bhattacharyya: f32,
+    pub fill: f32,
+    /// Smoothed `bhattacharyya * fill` of the best particle, used to pick the weaker of
+    /// two duplicates.
     pub quality: f64,
     pub filter: ParticleFilter,
     pub(crate) rng: ChaCha8Rng,
