@@ -49,7 +49,7 @@ impl Default for DetectParams {
             min_camera_occupancy: 0.15,
             min_cameras: 2,
             nms_radius_m: 0.4,
-            exclusion_radius_m: 0.35,
+            exclusion_radius_m: 0.5,
             refine_radius_m: 0.25,
         }
     }

@@ -10,6 +10,9 @@
 //! [`SegmentParams::shadow_chroma`], in radians, beyond what the pixel's noise explains).
 
 pub mod hsv;
+mod shadow;
+
+pub use shadow::FloorViews;
 
 use image::RgbImage;
 
@@ -112,10 +115,22 @@ pub fn shadow_floor_mask(camera: &Camera, area: &TrackingArea, margin_m: f64) ->
         .collect()
 }
 
-/// Segments `image` against `background` into `out`, reusing its buffers. `shadow_floor`
-/// (from [`shadow_floor_mask`]) says where shadow may be; an empty slice allows it
-/// everywhere.
+/// Segments `image` against `background` into `out`, reusing its buffers: labels, then the
+/// integral image. `shadow_floor` (from [`shadow_floor_mask`]) says where shadow may be;
+/// an empty slice allows it everywhere.
 pub fn segment(
+    image: &RgbImage,
+    background: &CameraBackground,
+    shadow_floor: &[bool],
+    params: &SegmentParams,
+    out: &mut Segmentation,
+) {
+    label_pixels(image, background, shadow_floor, params, out);
+    integrate(out);
+}
+
+/// The labels of every pixel (first pass; [`integrate`] completes a segmentation).
+pub fn label_pixels(
     image: &RgbImage,
     background: &CameraBackground,
     shadow_floor: &[bool],
@@ -126,30 +141,37 @@ pub fn segment(
     out.width_px = w as u32;
     out.height_px = h as u32;
     out.labels.resize(w * h, LABEL_BACKGROUND);
-    out.integral.resize((w + 1) * (h + 1), 0);
-    out.integral[..w + 1].fill(0);
     let rgb = image.as_raw();
+    for (p, label_out) in out.labels.iter_mut().enumerate() {
+        let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
+        let mean = [
+            background.mean[p * 3],
+            background.mean[p * 3 + 1],
+            background.mean[p * 3 + 2],
+        ];
+        let mut label = classify(pixel, mean, background.spread[p], params);
+        if label == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
+            label = hs_bin(pixel[0], pixel[1], pixel[2]);
+        }
+        *label_out = label;
+    }
+}
+
+/// The integral image of the foreground labels.
+pub fn integrate(out: &mut Segmentation) {
+    let (w, h) = (out.width_px as usize, out.height_px as usize);
     let stride = w + 1;
+    out.integral.resize(stride * (h + 1), 0);
+    out.integral[..stride].fill(0);
     for y in 0..h {
-        let row = y * w;
         let mut row_sum = 0u32;
         out.integral[(y + 1) * stride] = 0;
+        let labels = &out.labels[y * w..(y + 1) * w];
+        let (above, below) = out.integral.split_at_mut((y + 1) * stride);
+        let above = &above[y * stride..];
         for x in 0..w {
-            let p = row + x;
-            let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
-            let mean = [
-                background.mean[p * 3],
-                background.mean[p * 3 + 1],
-                background.mean[p * 3 + 2],
-            ];
-            let spread = background.spread[p];
-            let mut label = classify(pixel, mean, spread, params);
-            if label == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
-                label = hs_bin(pixel[0], pixel[1], pixel[2]);
-            }
-            out.labels[p] = label;
-            row_sum += is_foreground(label) as u32;
-            out.integral[(y + 1) * stride + x + 1] = out.integral[y * stride + x + 1] + row_sum;
+            row_sum += is_foreground(labels[x]) as u32;
+            below[x + 1] = above[x + 1] + row_sum;
         }
     }
 }

@@ -39,7 +39,7 @@ use crate::detect::{DetectParams, Detection, DetectionGrid, Known, OccupancyMap}
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::rig::Rig;
-use crate::segment::{SegmentParams, Segmentation, segment};
+use crate::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
 use crate::source::FrameSet;
 
 /// Paper default for the global particle budget N_p.
@@ -62,7 +62,9 @@ pub struct TrackerConfig {
     /// Exponential smoothing: weight of the new weighted mean.
     pub smoothing: f64,
     /// A frame counts as lost when the best particle's mean Bhattacharyya coefficient is
-    /// below this, or its mean foreground fraction below [`TrackerConfig::lost_fill`].
+    /// below this, or its foreground fraction in one of the scoring cameras is below
+    /// [`TrackerConfig::lost_fill`] (a filter that has slid off its person keeps part of
+    /// the person in some views, but not in all).
     pub lost_bhattacharyya: f32,
     pub lost_fill: f32,
     /// A target lost this many frames in a row is removed.
@@ -73,6 +75,10 @@ pub struct TrackerConfig {
     pub exit_frames: u32,
     /// Two targets closer than this (on the floor) are one person: the weaker goes.
     pub merge_distance_m: f64,
+    /// A detection is registered once seen in this many consecutive frame sets...
+    pub confirm_frames: u32,
+    /// ...within this distance of where it was the frame set before.
+    pub confirm_radius_m: f64,
     /// Radius of the exclusion around other targets' estimates: a particle at distance d
     /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
     pub repulsion_radius_m: f64,
@@ -92,12 +98,14 @@ impl Default for TrackerConfig {
             lambda_fill: 0.05,
             smoothing: 0.6,
             lost_bhattacharyya: 0.6,
-            lost_fill: 0.25,
+            lost_fill: 0.2,
             lost_frames: 10,
             max_coast_frames: 25,
             exit_frames: 3,
             merge_distance_m: 0.15,
             repulsion_radius_m: 0.25,
+            confirm_frames: 3,
+            confirm_radius_m: 0.25,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
@@ -173,11 +181,13 @@ pub struct Tracker {
     /// Per target (in `targets` order) and camera, the region at the current estimate,
     /// from this frame's occlusion test.
     regions: Vec<Vec<Option<Region>>>,
-    /// Per camera, where shadow may be (see [`crate::segment::shadow_floor_mask`]).
-    shadow_floor: Vec<Vec<bool>>,
+    /// Where shadow may be, and the cross-view floor correspondences that confirm it.
+    floor_views: FloorViews,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
+    /// Detections of the last frame set and for how many frame sets each has been seen.
+    pending: Vec<(DVec2, u32)>,
     last_timestamp_s: Option<f64>,
 }
 
@@ -198,15 +208,9 @@ impl Tracker {
     pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
         let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
         let cameras = rig.cameras().len();
-        let shadow_floor = rig
-            .cameras()
-            .par_iter()
-            .map(|c| {
-                crate::segment::shadow_floor_mask(c, rig.area(), config.segment.shadow_margin_m)
-            })
-            .collect();
+        let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
         Tracker {
-            shadow_floor,
+            floor_views,
             rig,
             background,
             config,
@@ -217,6 +221,7 @@ impl Tracker {
             targets: Vec::new(),
             next_id: 1,
             occupancy: OccupancyMap::default(),
+            pending: Vec::new(),
             last_timestamp_s: None,
         }
     }
@@ -333,7 +338,30 @@ impl Tracker {
             &self.config.detect,
             &mut self.occupancy,
         );
-        let registered = self.register(&detections, known);
+        // A detection becomes a target once it has been seen in
+        // `confirm_frames` consecutive frame sets at nearly the same place.
+        let radius2 = self.config.confirm_radius_m * self.config.confirm_radius_m;
+        let streaks: Vec<(DVec2, u32)> = detections
+            .iter()
+            .map(|d| {
+                let before = self
+                    .pending
+                    .iter()
+                    .filter(|(p, _)| p.distance_squared(d.position_m) <= radius2)
+                    .map(|(_, n)| *n)
+                    .max()
+                    .unwrap_or(0);
+                (d.position_m, before + 1)
+            })
+            .collect();
+        let confirmed: Vec<Detection> = detections
+            .iter()
+            .zip(&streaks)
+            .filter(|(_, (_, n))| *n >= self.config.confirm_frames)
+            .map(|(d, _)| d.clone())
+            .collect();
+        self.pending = streaks;
+        let registered = self.register(&confirmed, known);
         self.split_budget();
         times.detect = ms(t);
 
@@ -353,15 +381,21 @@ impl Tracker {
             .par_iter_mut()
             .zip(set.images.par_iter())
             .zip(self.background.cameras.par_iter())
-            .zip(self.shadow_floor.par_iter())
+            .zip(self.floor_views.eligible.par_iter())
             .for_each(|(((slot, image), background), floor)| match image {
                 Some(image) => {
                     let mut seg = slot.take().unwrap_or_default();
-                    segment(image, background, floor, &params, &mut seg);
+                    label_pixels(image, background, floor, &params, &mut seg);
                     *slot = Some(seg);
                 }
                 None => *slot = None,
             });
+        self.floor_views
+            .confirm_shadows(&mut self.segmentations, &set.images);
+        self.segmentations
+            .par_iter_mut()
+            .flatten()
+            .for_each(integrate);
     }
 
     fn regions_at(&self, shape: &PersonBox, position_m: DVec3) -> Vec<Option<Region>> {
@@ -628,18 +662,19 @@ fn weigh(
         .collect();
     let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
     let filter = &mut target.filter;
-    let scores: Vec<(f64, f32, f32)> = filter
+    let scores: Vec<(f64, f32, f32, f32)> = filter
         .particles
         .par_iter()
         .with_min_len(64)
         .map(|p| {
-            let (mut bc, mut fill) = (0.0f32, 0.0f32);
+            let (mut bc, mut fill, mut min_fill) = (0.0f32, 0.0f32, 1.0f32);
             for &(c, seg, model) in &scored {
                 let score = occlusion::region(&cameras[c], &shape, *p)
                     .map(|region| appearance::bhattacharyya(seg, &region, model, &exclude[c]))
                     .unwrap_or_default();
                 bc += score.bc;
                 fill += score.fill;
+                min_fill = min_fill.min(score.fill);
             }
             let (bc, fill) = (bc * inv, fill * inv);
             let colour = appearance::likelihood(1.0 - bc, 1.0 - fill, lambda, lambda_fill) as f64;
@@ -649,20 +684,20 @@ fn weigh(
                 .iter()
                 .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
                 .product();
-            (colour * apart, bc, fill)
+            (colour * apart, bc, fill, min_fill)
         })
         .collect();
     filter.weights.clear();
     filter.weights.extend(scores.iter().map(|s| s.0));
-    let (best, bc, fill) = scores
+    let (best, bc, fill, min_fill) = scores
         .iter()
         .copied()
-        .fold((0.0, 0.0, 0.0), |a, s| if s.0 > a.0 { s } else { a });
+        .fold((0.0, 0.0, 0.0, 0.0), |a, s| if s.0 > a.0 { s } else { a });
     target.likelihood = best;
     target.bhattacharyya = bc;
     target.fill = fill;
     target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
-    if bc < config.lost_bhattacharyya || fill < config.lost_fill {
+    if bc < config.lost_bhattacharyya || min_fill < config.lost_fill {
         target.low_frames += 1;
     } else {
         target.low_frames = 0;

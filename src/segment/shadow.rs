@@ -1,0 +1,127 @@
+//! The cross-view shadow test. A shadow lies on the floor, so every camera that sees its
+//! floor point sees it dimmed; a person standing on the floor hides a different floor
+//! point from each camera. A shadow candidate whose floor point looks like plain, lit
+//! background in another camera is therefore not shadow but a person in colours close to
+//! the floor's (grey clothes over a grey floor), and becomes foreground.
+
+use glam::{DVec2, DVec3};
+use image::RgbImage;
+use rayon::prelude::*;
+
+use super::{LABEL_BACKGROUND, LABEL_SHADOW, Segmentation, hs_bin};
+use crate::rig::Rig;
+
+/// No pixel: the floor point is outside that camera's image or behind it.
+const NONE: u32 = u32::MAX;
+
+/// Per camera and pixel: whether shadow may be there, and where the same floor point is
+/// in every other camera.
+pub struct FloorViews {
+    cameras: usize,
+    /// `eligible[c][p]`: the pixel's ray meets the floor near the tracking area.
+    pub eligible: Vec<Vec<bool>>,
+    /// `links[c][p * (cameras - 1) + k]`: the pixel index in the k-th other camera.
+    links: Vec<Vec<u32>>,
+}
+
+impl FloorViews {
+    pub fn new(rig: &Rig, margin_m: f64) -> FloorViews {
+        let cameras = rig.cameras();
+        let n = cameras.len();
+        let (min, max) = rig.area().bounds_m();
+        let (min, max) = (min - DVec2::splat(margin_m), max + DVec2::splat(margin_m));
+        let per_camera: Vec<(Vec<bool>, Vec<u32>)> = cameras
+            .par_iter()
+            .enumerate()
+            .map(|(c, camera)| {
+                let (w, h) = (camera.width_px() as usize, camera.height_px() as usize);
+                let mut eligible = vec![false; w * h];
+                let mut links = vec![NONE; w * h * n.saturating_sub(1)];
+                for p in 0..w * h {
+                    let pixel = DVec2::new((p % w) as f64, (p / w) as f64);
+                    let Some(floor) = camera.pixel_to_plane(pixel, 0.0) else {
+                        continue;
+                    };
+                    if floor.x < min.x || floor.y < min.y || floor.x > max.x || floor.y > max.y {
+                        continue;
+                    }
+                    eligible[p] = true;
+                    for (k, other) in cameras
+                        .iter()
+                        .enumerate()
+                        .filter(|(o, _)| *o != c)
+                        .map(|(_, o)| o)
+                        .enumerate()
+                    {
+                        links[p * (n - 1) + k] = pixel_of(other, floor);
+                    }
+                }
+                (eligible, links)
+            })
+            .collect();
+        let (eligible, links) = per_camera.into_iter().unzip();
+        FloorViews {
+            cameras: n,
+            eligible,
+            links,
+        }
+    }
+
+    /// Turns shadow candidates into foreground where another camera sees their floor point
+    /// as background. `segs[c]` holds first-pass labels; cameras missing from the frame set
+    /// are `None` and give no evidence.
+    pub fn confirm_shadows(&self, segs: &mut [Option<Segmentation>], images: &[Option<RgbImage>]) {
+        let n = self.cameras;
+        let flips: Vec<Vec<u32>> = (0..n)
+            .into_par_iter()
+            .map(|c| {
+                let Some(seg) = segs.get(c).and_then(|s| s.as_ref()) else {
+                    return Vec::new();
+                };
+                let others: Vec<Option<&Segmentation>> = (0..n)
+                    .filter(|&o| o != c)
+                    .map(|o| segs.get(o).and_then(|s| s.as_ref()))
+                    .collect();
+                let links = &self.links[c];
+                seg.labels
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, l)| **l == LABEL_SHADOW)
+                    .filter(|(p, _)| {
+                        others.iter().enumerate().any(|(k, other)| {
+                            let link = links[p * (n - 1) + k];
+                            link != NONE
+                                && other.is_some_and(|o| {
+                                    o.labels.get(link as usize) == Some(&LABEL_BACKGROUND)
+                                })
+                        })
+                    })
+                    .map(|(p, _)| p as u32)
+                    .collect()
+            })
+            .collect();
+        for ((seg, image), flips) in segs.iter_mut().zip(images).zip(flips) {
+            let (Some(seg), Some(image)) = (seg.as_mut(), image.as_ref()) else {
+                continue;
+            };
+            let rgb = image.as_raw();
+            for p in flips {
+                let q = p as usize * 3;
+                seg.labels[p as usize] = hs_bin(rgb[q], rgb[q + 1], rgb[q + 2]);
+            }
+        }
+    }
+}
+
+fn pixel_of(camera: &crate::geometry::Camera, point: DVec3) -> u32 {
+    let proj = camera.projection(point);
+    if !proj.visible {
+        return NONE;
+    }
+    let (u, v) = (proj.pixel.x.round(), proj.pixel.y.round());
+    let (w, h) = (camera.width_px() as f64, camera.height_px() as f64);
+    if u < 0.0 || v < 0.0 || u >= w || v >= h {
+        return NONE;
+    }
+    (v as u32) * camera.width_px() + u as u32
+}
