@@ -45,8 +45,8 @@ impl Default for DetectParams {
     fn default() -> Self {
         DetectParams {
             cell_m: 0.1,
-            min_occupancy: 0.35,
-            min_camera_occupancy: 0.15,
+            min_occupancy: 0.4,
+            min_camera_occupancy: 0.25,
             min_cameras: 2,
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,
