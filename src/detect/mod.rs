@@ -167,6 +167,12 @@ impl DetectionGrid {
                     let Some(occupancy) = unexplained_occupancy(seg, region, c, known) else {
                         continue;
                     };
+                    if occupancy < params.min_camera_occupancy {
+                        // The cell fails whatever the other cameras say.
+                        lowest = 0.0;
+                        cameras = cameras.max(params.min_cameras);
+                        break;
+                    }
                     cameras += 1;
                     lowest = lowest.min(occupancy);
                     sum += occupancy;
@@ -268,15 +274,17 @@ fn unexplained_occupancy(
     camera: usize,
     known: &[Known],
 ) -> Option<f64> {
-    let overlapping: Vec<Span> = known
-        .iter()
-        .filter_map(|k| k.regions.get(camera).copied().flatten())
-        .filter(|r| !r.span.intersect(&region.span).is_empty())
-        .map(|r| r.span)
-        .collect();
-    if overlapping.is_empty() {
+    let touches = |k: &Known| {
+        k.regions
+            .get(camera)
+            .copied()
+            .flatten()
+            .filter(|r| !r.span.intersect(&region.span).is_empty())
+    };
+    if !known.iter().any(|k| touches(k).is_some()) {
         return Some(occupancy(seg, region));
     }
+    let overlapping: Vec<Span> = known.iter().filter_map(touches).map(|r| r.span).collect();
     let (mut inside, mut area) = (0u64, 0u64);
     let mut covered_area = 0u64;
     for band in &region.bands {

@@ -26,6 +26,8 @@ use crate::rig::TrackingArea;
 
 /// Labels below [`HS_BINS`] are foreground and hold the pixel's hue-saturation bin.
 pub const LABEL_SHADOW: u8 = 254;
+/// Transient label inside [`label_pixels`]: differs from the background, not yet classified.
+const LABEL_CANDIDATE: u8 = 253;
 pub const LABEL_BACKGROUND: u8 = 255;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -142,18 +144,43 @@ pub fn label_pixels(
     out.height_px = h as u32;
     out.labels.resize(w * h, LABEL_BACKGROUND);
     let rgb = image.as_raw();
-    for (p, label_out) in out.labels.iter_mut().enumerate() {
+    // Pass 1, branch-free so that it vectorises: which pixels differ from the background
+    // by more than the threshold. Pass 2 classifies only those (a few percent).
+    let thresholds2: [u32; 256] = std::array::from_fn(|spread| {
+        let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
+        // Distances are integers: d^2 > t^2 exactly when d^2 > floor(t^2).
+        (t * t).min(u32::MAX as f32) as u32
+    });
+    let mean = &background.mean;
+    let spread = &background.spread;
+    let n = out.labels.len();
+    let (rgb, mean, spread) = (&rgb[..n * 3], &mean[..n * 3], &spread[..n]);
+    for (p, label) in out.labels.iter_mut().enumerate() {
+        let d0 = rgb[p * 3] as i32 - mean[p * 3] as i32;
+        let d1 = rgb[p * 3 + 1] as i32 - mean[p * 3 + 1] as i32;
+        let d2 = rgb[p * 3 + 2] as i32 - mean[p * 3 + 2] as i32;
+        let distance2 = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
+        *label = if distance2 > thresholds2[spread[p] as usize] {
+            LABEL_CANDIDATE
+        } else {
+            LABEL_BACKGROUND
+        };
+    }
+    for (p, label) in out.labels.iter_mut().enumerate() {
+        if *label != LABEL_CANDIDATE {
+            continue;
+        }
         let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
         let mean = [
             background.mean[p * 3],
             background.mean[p * 3 + 1],
             background.mean[p * 3 + 2],
         ];
-        let mut label = classify(pixel, mean, background.spread[p], params);
-        if label == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
-            label = hs_bin(pixel[0], pixel[1], pixel[2]);
+        let mut l = classify(pixel, mean, background.spread[p], params);
+        if l == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
+            l = hs_bin(pixel[0], pixel[1], pixel[2]);
         }
-        *label_out = label;
+        *label = l;
     }
 }
 

@@ -16,7 +16,7 @@ use crate::segment::{HS_BINS, Segmentation, is_foreground};
 
 /// Sample grid of a hypothesis: columns and rows of points in its region.
 pub const SAMPLE_COLS: u32 = 8;
-pub const SAMPLE_ROWS: u32 = 24;
+pub const SAMPLE_ROWS: u32 = 16;
 pub const SAMPLES: usize = (SAMPLE_COLS * SAMPLE_ROWS) as usize;
 
 /// A reference model needs at least this many foreground pixels.
