@@ -4,37 +4,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
+use common::{fails, ok};
 use cuetrack::rig::wildtrack;
 use glam::DVec2;
-use std::process::{Command, Output};
-
-fn cuetrack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cuetrack"))
-        .args(args)
-        .output()
-        .expect("cuetrack runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = cuetrack(args);
-    assert!(
-        out.status.success(),
-        "cuetrack {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn fails(args: &[&str]) -> String {
-    let out = cuetrack(args);
-    assert!(!out.status.success(), "cuetrack {args:?} should fail");
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "a clean error exit, not a panic"
-    );
-    String::from_utf8(out.stderr).unwrap()
-}
 
 fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)

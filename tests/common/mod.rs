@@ -5,6 +5,7 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 pub fn in_ci() -> bool {
     std::env::var("CI").is_ok_and(|v| v == "true")
@@ -33,4 +34,35 @@ pub fn shared_data(sub: &str) -> Option<PathBuf> {
         path.display()
     ));
     None
+}
+
+/// Runs the `cuetrack` binary.
+pub fn cuetrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+        .args(args)
+        .output()
+        .expect("cuetrack runs")
+}
+
+/// Runs `cuetrack` and returns its stdout; fails the test if it fails.
+pub fn ok(args: &[&str]) -> String {
+    let out = cuetrack(args);
+    assert!(
+        out.status.success(),
+        "cuetrack {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs `cuetrack`, expects a clean error exit (not a panic) and returns its stderr.
+pub fn fails(args: &[&str]) -> String {
+    let out = cuetrack(args);
+    assert!(!out.status.success(), "cuetrack {args:?} should fail");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "a clean error exit, not a panic"
+    );
+    String::from_utf8(out.stderr).unwrap()
 }

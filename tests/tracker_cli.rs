@@ -1,0 +1,376 @@
+//! The tracker end to end through the command line: accuracy on short synthetic runs,
+//! determinism, outputs, and clear errors on bad input.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{fails, ok};
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Renders a scenario into a fresh folder.
+fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scene");
+    ok(&[
+        "synth",
+        "--scenario",
+        scenario,
+        "--seed",
+        &seed.to_string(),
+        "--frames",
+        &frames.to_string(),
+        "--out",
+        s(&out),
+    ]);
+    (dir, out)
+}
+
+fn run(scene: &Path, tracks: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "run",
+        "--input",
+        s(scene),
+        "--rig",
+        s(&scene.join("rig.toml")).to_owned().leak(),
+        "--background",
+        s(&scene.join("background")).to_owned().leak(),
+        "--out",
+        s(tracks),
+    ];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
+fn metrics(scene: &Path, tracks: &Path) -> serde_json::Value {
+    let json = ok(&[
+        "eval",
+        "--gt",
+        s(&scene.join("gt.csv")),
+        "--tracks",
+        s(tracks),
+        "--json",
+    ]);
+    serde_json::from_str(&json).unwrap()
+}
+
+fn assert_bar(name: &str, m: &serde_json::Value) {
+    let (mota, idf1, motp) = (
+        m["mota"].as_f64().unwrap(),
+        m["idf1"].as_f64().unwrap(),
+        m["motp_m"].as_f64().unwrap(),
+    );
+    eprintln!("{name}: MOTA {mota:.3} IDF1 {idf1:.3} MOTP {motp:.3} m");
+    assert!(
+        mota >= 0.9 && idf1 >= 0.9 && motp <= 0.15,
+        "{name} misses the bar: {m}"
+    );
+}
+
+/// The accuracy bar (MOTA >= 0.9, IDF1 >= 0.9, MOTP <= 0.15 m at 1 m) on short runs of
+/// two built-in scenarios.
+#[test]
+fn accuracy_bar_on_pair_crossing_and_enter_leave() {
+    for (scenario, seed, frames) in [("pair-crossing", 7, 150), ("enter-leave", 8, 150)] {
+        let (_dir, scene) = synth(scenario, seed, frames);
+        let tracks = scene.join("tracks.csv");
+        run(&scene, &tracks, &[]);
+        assert_bar(scenario, &metrics(&scene, &tracks));
+    }
+}
+
+/// Same input and seed, byte-identical tracks; the JSON and image outputs are complete.
+#[test]
+fn deterministic_with_complete_outputs() {
+    let (dir, scene) = synth("four-people", 4, 30);
+    let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+    let (json, overlay, occupancy) = (
+        dir.path().join("run.jsonl"),
+        dir.path().join("overlay"),
+        dir.path().join("occupancy"),
+    );
+    run(
+        &scene,
+        &a,
+        &[
+            "--seed",
+            "3",
+            "--json-out",
+            s(&json),
+            "--overlay",
+            s(&overlay),
+            "--occupancy-out",
+            s(&occupancy),
+        ],
+    );
+    run(&scene, &b, &["--seed", "3"]);
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let text = std::fs::read_to_string(&a).unwrap();
+    assert!(
+        text.starts_with("frame,id,x,y,z\n") && text.lines().count() > 30,
+        "{text}"
+    );
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(&json)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), 30);
+    let last = &records[29];
+    for key in ["frame", "timestamp_s", "cameras", "targets", "stages_ms"] {
+        assert!(last.get(key).is_some(), "no {key} in {last}");
+    }
+    let target = &last["targets"][0];
+    for key in [
+        "id",
+        "position_m",
+        "velocity_m_s",
+        "visible_cameras",
+        "likelihood",
+    ] {
+        assert!(target.get(key).is_some(), "no {key} in {target}");
+    }
+    assert_eq!(std::fs::read_dir(&overlay).unwrap().count(), 30);
+    assert_eq!(std::fs::read_dir(&occupancy).unwrap().count(), 30);
+    let png = image::open(overlay.join("000029.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (2 * 752, 2 * 480));
+}
+
+/// A rig that does not match the input, a missing background, a camera folder that runs
+/// out, a corrupt frame: clear errors naming the file and camera, or a warning and a
+/// dropped camera, never a panic; rows written before an error stay in tracks.csv.
+#[test]
+fn bad_input_errors_name_the_file_and_camera() {
+    let (dir, scene) = synth("single", 2, 6);
+    let tracks = dir.path().join("t.csv");
+    let rig = scene.join("rig.toml");
+    let bg = scene.join("background");
+    let args = |rig: &Path, bg: &Path, input: &Path| {
+        vec![
+            "run".to_owned(),
+            "--input".into(),
+            s(input).into(),
+            "--rig".into(),
+            s(rig).into(),
+            "--background".into(),
+            s(bg).into(),
+            "--out".into(),
+            s(&tracks).into(),
+        ]
+    };
+    let run_fails = |a: Vec<String>| fails(&a.iter().map(String::as_str).collect::<Vec<_>>());
+
+    // Missing background.
+    let err = run_fails(args(&rig, &dir.path().join("nope"), &scene));
+    assert!(
+        err.contains("nope") && err.contains("no such background"),
+        "{err}"
+    );
+
+    // A rig whose image size differs from the frames.
+    let text = std::fs::read_to_string(&rig).unwrap();
+    let small = dir.path().join("small.toml");
+    std::fs::write(
+        &small,
+        text.replace("width_px = 752", "width_px = 640")
+            .replace("cx_px = 378.2", "cx_px = 320.0"),
+    )
+    .unwrap();
+    let err = run_fails(args(&small, &bg, &scene));
+    assert!(
+        err.contains("north-east") && err.contains("752x480") && err.contains("640x480"),
+        "{err}"
+    );
+
+    // A rig with a camera the input lacks.
+    let extra = dir.path().join("extra.toml");
+    let first = text.find("[[camera]]").unwrap();
+    let block = &text[first..text[first + 5..].find("[[camera]]").unwrap() + first + 5];
+    std::fs::write(
+        &extra,
+        format!("{text}\n{}", block.replace("north-east", "roof")),
+    )
+    .unwrap();
+    let err = run_fails(args(&extra, &bg, &scene));
+    assert!(err.contains("roof"), "{err}");
+
+    // A corrupt frame in one camera: dropped with a warning, the run goes on.
+    let frame = scene.join("frames/south-west/000003.png");
+    std::fs::write(&frame, b"not a png").unwrap();
+    let out = common::cuetrack(
+        &args(&rig, &bg, &scene)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("south-west") && stderr.contains("000003.png"),
+        "{stderr}"
+    );
+
+    // Three corrupt cameras in one frame set: a clear error, and the frame sets before it
+    // are in tracks.csv.
+    for camera in ["north-east", "north-west", "south-east"] {
+        std::fs::write(scene.join(format!("frames/{camera}/000003.png")), b"broken").unwrap();
+    }
+    let err = run_fails(args(&rig, &bg, &scene));
+    assert!(
+        err.contains("frame set 3") && err.contains("at least 2"),
+        "{err}"
+    );
+    let rows = std::fs::read_to_string(&tracks).unwrap();
+    assert!(
+        rows.lines().any(|l| l.starts_with("2,")),
+        "frames 0-2 kept: {rows}"
+    );
+}
+
+/// `cuetrack background` trains a model that `run` accepts; a model for other cameras is
+/// refused, naming the camera.
+#[test]
+fn trained_background_round_trip() {
+    let (dir, scene) = synth("single", 3, 10);
+    let model = dir.path().join("bg");
+    ok(&[
+        "background",
+        "--input",
+        s(&scene.join("background")),
+        "--rig",
+        s(&scene.join("rig.toml")),
+        "--out",
+        s(&model),
+    ]);
+    assert!(model.join("background.toml").is_file() && model.join("north-east/mean.png").is_file());
+    let tracks = dir.path().join("t.csv");
+    ok(&[
+        "run",
+        "--input",
+        s(&scene),
+        "--rig",
+        s(&scene.join("rig.toml")),
+        "--background",
+        s(&model),
+        "--out",
+        s(&tracks),
+    ]);
+    let manifest = std::fs::read_to_string(model.join("background.toml")).unwrap();
+    std::fs::write(
+        model.join("background.toml"),
+        manifest.replace("north-east", "elsewhere"),
+    )
+    .unwrap();
+    let err = fails(&[
+        "run",
+        "--input",
+        s(&scene),
+        "--rig",
+        s(&scene.join("rig.toml")),
+        "--background",
+        s(&model),
+        "--out",
+        s(&tracks),
+    ]);
+    assert!(
+        err.contains("north-east") && err.contains("background.toml"),
+        "{err}"
+    );
+}
+
+/// Videos decoded by ffmpeg: a synth sequence encoded losslessly per camera tracks like
+/// the PNGs; a video ffmpeg cannot open is an error naming the file and camera.
+#[test]
+fn video_input_through_ffmpeg() {
+    if std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_err()
+    {
+        common::skip_or_fail("ffmpeg is not installed");
+        return;
+    }
+    let (dir, scene) = synth("single", 5, 20);
+    let videos = dir.path().join("videos");
+    std::fs::create_dir_all(&videos).unwrap();
+    for camera in ["north-east", "north-west", "south-west", "south-east"] {
+        let status = std::process::Command::new("ffmpeg")
+            .args(["-v", "error", "-framerate", "25", "-i"])
+            .arg(scene.join(format!("frames/{camera}/%06d.png")))
+            .args(["-c:v", "ffv1"])
+            .arg(videos.join(format!("{camera}.mkv")))
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+    let (from_png, from_video) = (dir.path().join("png.csv"), dir.path().join("video.csv"));
+    run(&scene, &from_png, &[]);
+    ok(&[
+        "run",
+        "--input",
+        s(&videos),
+        "--rig",
+        s(&scene.join("rig.toml")),
+        "--background",
+        s(&scene.join("background")),
+        "--out",
+        s(&from_video),
+    ]);
+    assert_eq!(
+        std::fs::read(&from_png).unwrap(),
+        std::fs::read(&from_video).unwrap()
+    );
+
+    std::fs::write(videos.join("north-west.mkv"), b"garbage").unwrap();
+    let err = fails(&[
+        "run",
+        "--input",
+        s(&videos),
+        "--rig",
+        s(&scene.join("rig.toml")),
+        "--background",
+        s(&scene.join("background")),
+        "--out",
+        s(&from_video),
+    ]);
+    assert!(
+        err.contains("north-west.mkv") && err.contains("north-west"),
+        "{err}"
+    );
+}
+
+/// `cuetrack bench --json` prints the keys the issue names, for a small configuration.
+#[test]
+fn bench_json_has_the_documented_keys() {
+    let json = ok(&[
+        "bench",
+        "--json",
+        "--targets",
+        "2",
+        "--particles",
+        "200",
+        "--iterations",
+        "5",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    for key in [
+        "backend",
+        "cameras",
+        "width",
+        "height",
+        "targets",
+        "particles",
+        "frame_sets_per_s",
+        "p50_ms",
+        "p95_ms",
+        "stages_ms",
+    ] {
+        assert!(v.get(key).is_some(), "no {key} in {v}");
+    }
+    assert_eq!(v["targets"], 2);
+    assert_eq!(v["cameras"], 4);
+    assert!(v["stages_ms"]["filters"].as_f64().is_some());
+}
