@@ -1,0 +1,224 @@
+//! Benchmarks of the CPU tracker: each stage of the per-frame step on a rendered scene
+//! (4 cameras at 752x480, 8 people), particle-scoring throughput at 500 / 2000 / 8000
+//! hypotheses, and the cost of one hypothesis as its box grows (flat: a fixed sample grid)
+//! against the pixel loop it replaces. `cargo bench --bench tracker -- --test` runs each
+//! once (CI smoke mode).
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use cuetrack::bench::{BenchConfig, BenchScene, prepare};
+use cuetrack::detect::{DetectParams, DetectionGrid, OccupancyMap};
+use cuetrack::geometry::PersonBox;
+use cuetrack::occlusion::{self, BANDS, Region, Span};
+use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
+use cuetrack::track::appearance::{self, Appearance};
+use cuetrack::track::{Tracker, TrackerConfig};
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn scene() -> BenchScene {
+    let config = BenchConfig {
+        rendered_frames: 4,
+        ..BenchConfig::default()
+    };
+    prepare(&config).expect("bench scene renders")
+}
+
+fn segmentations(scene: &BenchScene) -> Vec<Option<Segmentation>> {
+    let views = FloorViews::new(&scene.rig, SegmentParams::default().shadow_margin_m);
+    let set = &scene.frames[0];
+    let mut segs: Vec<Option<Segmentation>> = vec![Some(Segmentation::default()); set.images.len()];
+    for (c, seg) in segs.iter_mut().enumerate() {
+        let seg = seg.as_mut().unwrap();
+        label_pixels(
+            set.images[c].as_ref().unwrap(),
+            &scene.background.cameras[c],
+            &views.eligible[c],
+            &SegmentParams::default(),
+            seg,
+        );
+    }
+    views.confirm_shadows(&mut segs, &set.images);
+    segs.iter_mut().flatten().for_each(integrate);
+    segs
+}
+
+fn stages(c: &mut Criterion) {
+    let scene = scene();
+    let set = &scene.frames[0];
+    let params = SegmentParams::default();
+    let views = FloorViews::new(&scene.rig, params.shadow_margin_m);
+    let mut group = c.benchmark_group("stage");
+    let pixels = 752 * 480;
+    group.throughput(Throughput::Elements(pixels));
+    let mut seg = Segmentation::default();
+    group.bench_function("segment/label/752x480", |b| {
+        b.iter(|| {
+            label_pixels(
+                set.images[0].as_ref().unwrap(),
+                &scene.background.cameras[0],
+                &views.eligible[0],
+                &params,
+                &mut seg,
+            )
+        })
+    });
+    group.bench_function("segment/integral/752x480", |b| {
+        b.iter(|| integrate(&mut seg))
+    });
+    let mut segs = segmentations(&scene);
+    group.throughput(Throughput::Elements(4 * pixels));
+    group.bench_function("segment/shadows/4cams", |b| {
+        b.iter(|| views.confirm_shadows(&mut segs, &set.images))
+    });
+    let segs = segmentations(&scene);
+    let grid = DetectionGrid::new(&scene.rig, &PersonBox::default(), 0.1);
+    let mut map = OccupancyMap::default();
+    group.throughput(Throughput::Elements((grid.cols * grid.rows) as u64));
+    group.bench_function("detect/scan/4cams/0.1m", |b| {
+        b.iter(|| black_box(grid.scan(&segs, &[], &DetectParams::default(), &mut map)))
+    });
+    let shape = PersonBox::default();
+    let regions: Vec<Option<Region>> = scene
+        .start_m
+        .iter()
+        .map(|p| occlusion::region(&scene.rig.cameras()[0], &shape, *p))
+        .collect();
+    group.throughput(Throughput::Elements(regions.len() as u64));
+    group.bench_function("occlusion/8targets/1cam", |b| {
+        b.iter(|| black_box(occlusion::visibility(&regions)))
+    });
+    group.finish();
+
+    let mut group = c.benchmark_group("step");
+    let mut tracker = Tracker::new(
+        scene.rig.clone(),
+        scene.background.clone(),
+        TrackerConfig::default(),
+        1,
+    );
+    tracker.segment_only(&scene.frames[0]);
+    for p in &scene.start_m {
+        tracker.register_at(p.truncate());
+    }
+    let mut i = 0;
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("cpu/4cams/8targets/2000p", |b| {
+        b.iter(|| {
+            i += 1;
+            black_box(tracker.step(&scene.frames[i % scene.frames.len()]))
+        })
+    });
+    group.finish();
+}
+
+/// Hypotheses around the scene's people, scored in every camera as a filter does.
+fn scoring(c: &mut Criterion) {
+    let scene = scene();
+    let segs = segmentations(&scene);
+    let shape = PersonBox::default();
+    let cameras = scene.rig.cameras();
+    let models: Vec<Vec<Option<Appearance>>> = scene
+        .start_m
+        .iter()
+        .map(|p| {
+            cameras
+                .iter()
+                .zip(&segs)
+                .map(|(cam, seg)| {
+                    Appearance::from_region(seg.as_ref()?, &occlusion::region(cam, &shape, *p)?)
+                })
+                .collect()
+        })
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut group = c.benchmark_group("score");
+    for n in [500usize, 2000, 8000] {
+        let hypotheses: Vec<(usize, DVec3)> = (0..n)
+            .map(|i| {
+                let t = i % scene.start_m.len();
+                let jitter = DVec3::new(
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-0.2..0.2),
+                    0.0,
+                );
+                (t, scene.start_m[t] + jitter)
+            })
+            .collect();
+        group.throughput(Throughput::Elements(n as u64));
+        group.bench_with_input(
+            BenchmarkId::new("cpu/4cams", n),
+            &hypotheses,
+            |b, hypotheses| {
+                b.iter(|| {
+                    let mut total = 0.0f32;
+                    for (t, p) in hypotheses {
+                        for (c, camera) in cameras.iter().enumerate() {
+                            let (Some(seg), Some(model)) = (&segs[c], &models[*t][c]) else {
+                                continue;
+                            };
+                            if let Some(region) = occlusion::region(camera, &shape, *p) {
+                                let s = appearance::bhattacharyya(seg, &region, model, &[]);
+                                total +=
+                                    appearance::likelihood(1.0 - s.bc, 1.0 - s.fill, 0.01, 0.05);
+                            }
+                        }
+                    }
+                    black_box(total)
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+/// One hypothesis's histogram cost against its box's height in pixels: the sample grid
+/// stays flat, the pixel loop (the reference-model builder) grows with the area.
+fn box_size(c: &mut Criterion) {
+    let (w, h) = (1600u32, 1200u32);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let labels: Vec<u8> = (0..w * h)
+        .map(|_| {
+            if rng.random_bool(0.6) {
+                rng.random_range(0..100)
+            } else {
+                255
+            }
+        })
+        .collect();
+    let mut seg = Segmentation {
+        width_px: w,
+        height_px: h,
+        labels,
+        integral: Vec::new(),
+    };
+    integrate(&mut seg);
+    let mut group = c.benchmark_group("histogram");
+    for height in [60u32, 120, 240, 480, 960] {
+        let span = Span {
+            u0: 100,
+            u1: 100 + height / 3,
+            v0: 100,
+            v1: 100 + height,
+        };
+        let region = Region {
+            span,
+            bands: [span; BANDS],
+            depth_m: 3.0,
+        };
+        let model = Appearance::from_region(&seg, &region).unwrap();
+        group.throughput(Throughput::Elements(1));
+        group.bench_with_input(BenchmarkId::new("sampled", height), &region, |b, r| {
+            b.iter(|| black_box(appearance::bhattacharyya(&seg, r, &model, &[])))
+        });
+        group.bench_with_input(BenchmarkId::new("pixel-loop", height), &region, |b, r| {
+            b.iter(|| black_box(Appearance::from_region(&seg, r)))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, stages, scoring, box_size);
+criterion_main!(benches);
