@@ -285,27 +285,44 @@ fn unexplained_occupancy(
         return Some(occupancy(seg, region));
     }
     let overlapping: Vec<Span> = known.iter().filter_map(touches).map(|r| r.span).collect();
-    let (mut inside, mut area) = (0u64, 0u64);
-    let mut covered_area = 0u64;
+    let split = exclusive_foreground(seg, region, &overlapping);
+    let total = split.area_px + split.covered_px;
+    if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
+        return None;
+    }
+    Some(split.foreground_px as f64 / split.area_px.max(1) as f64)
+}
+
+/// A region split by other regions into the part they overlap and the rest.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Exclusive {
+    /// Foreground pixels in the part no other region overlaps.
+    pub foreground_px: u64,
+    /// Pixels in that part.
+    pub area_px: u64,
+    /// Pixels the other regions overlap.
+    pub covered_px: u64,
+}
+
+/// Splits `region`'s bands by the union of `others` (integral-image lookups on disjoint
+/// rectangles).
+pub fn exclusive_foreground(seg: &Segmentation, region: &Region, others: &[Span]) -> Exclusive {
+    let mut split = Exclusive::default();
     for band in &region.bands {
         if band.is_empty() {
             continue;
         }
-        let covered = occlusion::covered_spans(band, &overlapping);
+        let covered = occlusion::covered_spans(band, others);
         let covered_fg: u64 = covered
             .iter()
             .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
             .sum();
         let covered_px: u64 = covered.iter().map(Span::area_px).sum();
-        inside += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
-        area += band.area_px() - covered_px;
-        covered_area += covered_px;
+        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
+        split.area_px += band.area_px() - covered_px;
+        split.covered_px += covered_px;
     }
-    let total = area + covered_area;
-    if total == 0 || (area as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
-        return None;
-    }
-    Some(inside as f64 / area.max(1) as f64)
+    split
 }
 
 fn unoccluded(region: &Region, camera: usize, known: &[Known]) -> bool {

@@ -89,6 +89,8 @@ pub struct TargetRecord {
     /// The best particle's mean Bhattacharyya coefficient and foreground fraction.
     pub bhattacharyya: f32,
     pub fill: f32,
+    /// Foreground only this target explains, in its best visible camera.
+    pub support: f64,
     pub coasting: bool,
     pub particles: usize,
 }
@@ -144,6 +146,7 @@ impl FrameRecord {
                     likelihood: t.likelihood,
                     bhattacharyya: t.bhattacharyya,
                     fill: t.fill,
+                    support: t.support,
                     coasting: t.is_coasting(),
                     particles: t.filter.particles.len(),
                 })

@@ -62,11 +62,13 @@ pub struct TrackerConfig {
     /// Exponential smoothing: weight of the new weighted mean.
     pub smoothing: f64,
     /// A frame counts as lost when the best particle's mean Bhattacharyya coefficient is
-    /// below this, or its foreground fraction in one of the scoring cameras is below
-    /// [`TrackerConfig::lost_fill`] (a filter that has slid off its person keeps part of
-    /// the person in some views, but not in all).
+    /// below this, its mean foreground fraction below [`TrackerConfig::lost_fill`], or its
+    /// foreground fraction in one of the scoring cameras below
+    /// [`TrackerConfig::lost_camera_fill`] (a filter that has slid off its person keeps
+    /// part of the person in some views, but not in all).
     pub lost_bhattacharyya: f32,
     pub lost_fill: f32,
+    pub lost_camera_fill: f32,
     /// A target lost this many frames in a row is removed.
     pub lost_frames: u32,
     /// A target that cannot be scored this many frames in a row is removed.
@@ -75,6 +77,10 @@ pub struct TrackerConfig {
     pub exit_frames: u32,
     /// Two targets closer than this (on the floor) are one person: the weaker goes.
     pub merge_distance_m: f64,
+    /// A target whose own foreground (not overlapped by other targets' regions, as a
+    /// fraction of its region, in its best visible camera) stays below this for
+    /// [`TrackerConfig::lost_frames`] frames duplicates others and is removed.
+    pub min_support: f64,
     /// A detection is registered once seen in this many consecutive frame sets...
     pub confirm_frames: u32,
     /// ...within this distance of where it was the frame set before.
@@ -96,14 +102,16 @@ impl Default for TrackerConfig {
             z_range_m: [-0.2, 0.2],
             lambda: 0.01,
             lambda_fill: 0.05,
-            smoothing: 0.6,
+            smoothing: 0.8,
             lost_bhattacharyya: 0.6,
-            lost_fill: 0.2,
+            lost_fill: 0.25,
+            lost_camera_fill: 0.1,
             lost_frames: 10,
             max_coast_frames: 25,
             exit_frames: 3,
             merge_distance_m: 0.15,
             repulsion_radius_m: 0.25,
+            min_support: 0.3,
             confirm_frames: 3,
             confirm_radius_m: 0.25,
             shape: PersonBox::default(),
@@ -442,6 +450,43 @@ impl Tracker {
                 target.models[c] = Appearance::from_region(seg, &region);
             }
         }
+        // Support: the foreground that only this target explains, in its best camera. A
+        // filter that has settled beside a person another target already explains has
+        // almost none in every view; a real neighbour has some in at least one.
+        let regions: Vec<Vec<Option<Region>>> = self
+            .targets
+            .iter()
+            .map(|t| self.regions_at(&t.shape, t.position_m))
+            .collect();
+        for (i, target) in self.targets.iter_mut().enumerate() {
+            if target.scored_cameras < 2 {
+                continue;
+            }
+            let mut support: f64 = 0.0;
+            for c in 0..self.rig.cameras().len() {
+                let (Some(region), Some(seg), true) =
+                    (regions[i][c], &self.segmentations[c], target.visible[c])
+                else {
+                    continue;
+                };
+                let others: Vec<Span> = regions
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .filter_map(|(_, r)| r[c].map(|r| r.span))
+                    .filter(|s| !s.intersect(&region.span).is_empty())
+                    .collect();
+                let split = crate::detect::exclusive_foreground(seg, &region, &others);
+                let total = (split.area_px + split.covered_px).max(1);
+                support = support.max(split.foreground_px as f64 / total as f64);
+            }
+            target.support = support;
+            if support < self.config.min_support {
+                target.unsupported_frames += 1;
+            } else {
+                target.unsupported_frames = 0;
+            }
+        }
         let mut removed = Vec::new();
         let area = self.rig.area().clone();
         for target in &mut self.targets {
@@ -459,6 +504,8 @@ impl Tracker {
                 Some(Removal::Lost)
             } else if t.coast_frames >= config.max_coast_frames {
                 Some(Removal::Coasted)
+            } else if t.unsupported_frames >= config.lost_frames {
+                Some(Removal::Duplicate)
             } else {
                 None
             };
@@ -555,6 +602,8 @@ impl Tracker {
                 bhattacharyya: 0.0,
                 fill: 0.0,
                 quality: 0.0,
+                support: 1.0,
+                unsupported_frames: 0,
                 filter,
                 rng,
                 low_frames: 0,
@@ -697,7 +746,10 @@ fn weigh(
     target.bhattacharyya = bc;
     target.fill = fill;
     target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
-    if bc < config.lost_bhattacharyya || min_fill < config.lost_fill {
+    if bc < config.lost_bhattacharyya
+        || fill < config.lost_fill
+        || min_fill < config.lost_camera_fill
+    {
         target.low_frames += 1;
     } else {
         target.low_frames = 0;

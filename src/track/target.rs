@@ -29,6 +29,10 @@ pub struct Target {
     /// Smoothed `bhattacharyya * fill` of the best particle, used to pick the weaker of
     /// two duplicates.
     pub quality: f64,
+    /// Foreground only this target explains, in its best visible camera (see
+    /// [`super::TrackerConfig::min_support`]).
+    pub support: f64,
+    pub(crate) unsupported_frames: u32,
     pub filter: ParticleFilter,
     pub(crate) rng: ChaCha8Rng,
     pub(crate) low_frames: u32,
