@@ -369,7 +369,7 @@ impl Tracker {
             .map(|(d, _)| d.clone())
             .collect();
         self.pending = streaks;
-        let registered = self.register(&confirmed, known);
+        let registered = self.register(&confirmed, known, true);
         self.split_budget();
         times.detect = ms(t);
 
@@ -545,7 +545,12 @@ impl Tracker {
 
     /// Registers detections as targets, strongest first: models from the cameras where the
     /// new target is unoccluded by all other targets, old and new.
-    fn register(&mut self, detections: &[Detection], mut known: Vec<Known>) -> Vec<u64> {
+    fn register(
+        &mut self,
+        detections: &[Detection],
+        mut known: Vec<Known>,
+        strict: bool,
+    ) -> Vec<u64> {
         let mut registered = Vec::new();
         let cameras = self.rig.cameras().len();
         for detection in detections {
@@ -570,7 +575,7 @@ impl Tracker {
                     let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
                     shared / region.span.area_px() as f64 <= 1.0 - MIN_UNCOVERED_FRACTION
                 });
-                if !overlap_free {
+                if strict && !overlap_free {
                     continue;
                 }
                 visible[c] = true;
@@ -636,7 +641,8 @@ impl Tracker {
     }
 
     /// Registers a target at `position_m` now (for benchmarks and tests), with models
-    /// sampled from the current segmentation.
+    /// sampled from the current segmentation in every camera that sees it, overlapped by
+    /// other targets or not.
     pub fn register_at(&mut self, position_m: DVec2) -> Option<u64> {
         let known = self
             .targets
@@ -651,7 +657,7 @@ impl Tracker {
             occupancy: 1.0,
             cameras: Vec::new(),
         };
-        let id = self.register(&[detection], known).first().copied();
+        let id = self.register(&[detection], known, false).first().copied();
         self.split_budget();
         id
     }
