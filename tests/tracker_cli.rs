@@ -82,7 +82,8 @@ fn accuracy_bar_on_pair_crossing_and_enter_leave() {
     }
 }
 
-/// Same input and seed, byte-identical tracks; the JSON and image outputs are complete.
+/// Same input and seed, byte-identical tracks, on two threads or one; the JSON and image
+/// outputs are complete.
 #[test]
 fn deterministic_with_complete_outputs() {
     let (dir, scene) = synth("four-people", 4, 30);
@@ -106,7 +107,13 @@ fn deterministic_with_complete_outputs() {
             s(&occupancy),
         ],
     );
-    run(&scene, &b, &["--seed", "3"]);
+    // The second run on one thread: the result must not depend on scheduling.
+    let single = std::process::Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+        .env("RAYON_NUM_THREADS", "1")
+        .args(["run", "--input", s(&scene), "--rig", s(&scene.join("rig.toml")), "--background", s(&scene.join("background")), "--out", s(&b), "--seed", "3"])
+        .output()
+        .unwrap();
+    assert!(single.status.success(), "{}", String::from_utf8_lossy(&single.stderr));
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let text = std::fs::read_to_string(&a).unwrap();
     assert!(
