@@ -110,10 +110,26 @@ fn deterministic_with_complete_outputs() {
     // The second run on one thread: the result must not depend on scheduling.
     let single = std::process::Command::new(env!("CARGO_BIN_EXE_cuetrack"))
         .env("RAYON_NUM_THREADS", "1")
-        .args(["run", "--input", s(&scene), "--rig", s(&scene.join("rig.toml")), "--background", s(&scene.join("background")), "--out", s(&b), "--seed", "3"])
+        .args([
+            "run",
+            "--input",
+            s(&scene),
+            "--rig",
+            s(&scene.join("rig.toml")),
+            "--background",
+            s(&scene.join("background")),
+            "--out",
+            s(&b),
+            "--seed",
+            "3",
+        ])
         .output()
         .unwrap();
-    assert!(single.status.success(), "{}", String::from_utf8_lossy(&single.stderr));
+    assert!(
+        single.status.success(),
+        "{}",
+        String::from_utf8_lossy(&single.stderr)
+    );
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let text = std::fs::read_to_string(&a).unwrap();
     assert!(

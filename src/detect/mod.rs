@@ -70,10 +70,10 @@ pub struct DetectionGrid {
     cells: Vec<Option<Cell>>,
 }
 
-/// Occupancy per grid cell (row-major): the mean occupancy over the cameras in which the
-/// cell is unoccluded (0 where one of them is below
-/// [`DetectParams::min_camera_occupancy`]), or a negative code (see the constants) where
-/// it was not scored.
+/// Occupancy per grid cell (row-major): the mean occupancy, over the cameras that can
+/// judge the cell, of the foreground no tracked target explains (0 where one of them is
+/// below [`DetectParams::min_camera_occupancy`]), or a negative code (see the constants)
+/// where it was not scored.
 #[derive(Debug, Clone, Default)]
 pub struct OccupancyMap {
     pub cols: usize,
@@ -157,35 +157,7 @@ impl DetectionGrid {
                     *value = OCCUPANCY_NEAR_TARGET;
                     return;
                 }
-                let mut cameras = 0;
-                let mut lowest = f64::INFINITY;
-                let mut sum = 0.0;
-                for (c, region) in cell.regions.iter().enumerate() {
-                    let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
-                        continue;
-                    };
-                    let Some(occupancy) = unexplained_occupancy(seg, region, c, known) else {
-                        continue;
-                    };
-                    if occupancy < params.min_camera_occupancy {
-                        // The cell fails whatever the other cameras say.
-                        lowest = 0.0;
-                        cameras = cameras.max(params.min_cameras);
-                        break;
-                    }
-                    cameras += 1;
-                    lowest = lowest.min(occupancy);
-                    sum += occupancy;
-                }
-                *value = if cameras >= params.min_cameras {
-                    if lowest >= params.min_camera_occupancy {
-                        (sum / cameras as f64) as f32
-                    } else {
-                        0.0
-                    }
-                } else {
-                    OCCUPANCY_TOO_FEW_CAMERAS
-                };
+                *value = score_cell(cell, segmentations, known, params);
             });
         self.peaks(segmentations, known, params, map)
     }
@@ -210,6 +182,9 @@ impl DetectionGrid {
         let mut detections: Vec<Detection> = Vec::new();
         let nms2 = params.nms_radius_m * params.nms_radius_m;
         let refine2 = params.refine_radius_m * params.refine_radius_m;
+        // Strongest first, each accepted detection explains its foreground for the rest: a
+        // ghost made of two people's silhouettes fails once one of them is accepted.
+        let mut explained: Vec<Known> = known.to_vec();
         for &i in &candidates {
             let Some(cell) = &self.cells[i] else { continue };
             if detections
@@ -218,6 +193,15 @@ impl DetectionGrid {
             {
                 continue;
             }
+            if explained.len() > known.len()
+                && score_cell(cell, segmentations, &explained, params) < threshold
+            {
+                continue;
+            }
+            explained.push(Known {
+                position_m: cell.position_m,
+                regions: cell.regions.clone(),
+            });
             let (mut sum, mut weight) = (DVec2::ZERO, 0.0);
             for &j in &candidates {
                 let Some(other) = &self.cells[j] else {
@@ -251,6 +235,37 @@ impl DetectionGrid {
     /// The ground point of cell `(col, row)`.
     pub fn cell_position_m(&self, col: usize, row: usize) -> DVec3 {
         (self.origin_m + DVec2::new(col as f64 + 0.5, row as f64 + 0.5) * self.cell_m).extend(0.0)
+    }
+}
+
+/// The occupancy-map value of one cell given the targets already known (see
+/// [`OccupancyMap`]).
+fn score_cell(
+    cell: &Cell,
+    segmentations: &[Option<Segmentation>],
+    known: &[Known],
+    params: &DetectParams,
+) -> f32 {
+    let mut cameras = 0;
+    let mut sum = 0.0;
+    for (c, region) in cell.regions.iter().enumerate() {
+        let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
+            continue;
+        };
+        let Some(occupancy) = unexplained_occupancy(seg, region, c, known) else {
+            continue;
+        };
+        if occupancy < params.min_camera_occupancy {
+            // The cell fails whatever the other cameras say.
+            return 0.0;
+        }
+        cameras += 1;
+        sum += occupancy;
+    }
+    if cameras >= params.min_cameras {
+        (sum / cameras as f64) as f32
+    } else {
+        OCCUPANCY_TOO_FEW_CAMERAS
     }
 }
 

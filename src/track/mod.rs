@@ -98,7 +98,7 @@ impl Default for TrackerConfig {
         TrackerConfig {
             particles: DEFAULT_PARTICLES,
             min_particles_per_target: 50,
-            motion_sigma_m: [0.07, 0.07, 0.01],
+            motion_sigma_m: [0.11, 0.11, 0.01],
             z_range_m: [-0.2, 0.2],
             lambda: 0.01,
             lambda_fill: 0.05,
