@@ -40,7 +40,7 @@ pub fn train(
     while frames < limit {
         let Some(set) = source.next_set()? else { break };
         frames += 1;
-        if method == Method::Median && (set.index as usize) % stride != 0 {
+        if method == Method::Median && !(set.index as usize).is_multiple_of(stride) {
             continue;
         }
         for (ci, image) in set.images.into_iter().enumerate() {

@@ -209,31 +209,25 @@ mod tests {
                 LABEL_BACKGROUND
             }
         });
-        let span = Span {
-            u0: 50,
-            u1: 90,
-            v0: 20,
-            v1: 180,
-        };
-        let model = Appearance::from_region(&seg, &span).unwrap();
-        let bc = bhattacharyya(&seg, &span, &model, &[]);
-        assert!((bc - 1.0).abs() < 0.05, "bc {bc}");
-        let empty = Span {
-            u0: 120,
-            u1: 160,
-            v0: 20,
-            v1: 180,
-        };
-        assert_eq!(bhattacharyya(&seg, &empty, &model, &[]), 0.0);
-        let half = Span {
-            u0: 70,
-            u1: 110,
-            v0: 20,
-            v1: 180,
-        };
-        let bc_half = bhattacharyya(&seg, &half, &model, &[]);
-        assert!(bc_half < 0.8 && bc_half > 0.3, "bc {bc_half}");
-        assert!(likelihood(bc, 0.02) > likelihood(bc_half, 0.02));
+        let person = region(50, 90, 20, 180);
+        let model = Appearance::from_region(&seg, &person).unwrap();
+        let full = bhattacharyya(&seg, &person, &model, &[]);
+        assert!((full.bc - 1.0).abs() < 0.05 && full.fill == 1.0, "{full:?}");
+        let empty = region(120, 160, 20, 180);
+        assert_eq!(bhattacharyya(&seg, &empty, &model, &[]), Score::default());
+        let half = region(70, 110, 20, 180);
+        let h = bhattacharyya(&seg, &half, &model, &[]);
+        assert!(h.fill > 0.4 && h.fill < 0.6, "{h:?}");
+        let l = |s: Score| likelihood(1.0 - s.bc, 1.0 - s.fill, 0.01, 0.05);
+        assert!(l(full) > l(h));
+        // Excluding the empty right half leaves only the person's samples.
+        let exclude = [Span {
+            u0: 90,
+            u1: 200,
+            v0: 0,
+            v1: 200,
+        }];
+        assert_eq!(bhattacharyya(&seg, &half, &model, &exclude).fill, 1.0);
     }
 
     #[test]
