@@ -36,6 +36,7 @@ fn segmentations(scene: &BenchScene) -> Vec<Option<Segmentation>> {
             set.images[c].as_ref().unwrap(),
             &scene.background.cameras[c],
             &views.eligible[c],
+            &[],
             &SegmentParams::default(),
             seg,
         );
@@ -60,6 +61,28 @@ fn stages(c: &mut Criterion) {
                 set.images[0].as_ref().unwrap(),
                 &scene.background.cameras[0],
                 &views.eligible[0],
+                &[],
+                &params,
+                &mut seg,
+            )
+        })
+    });
+    // What the tracker does: only the rows' columns a target's region can reach.
+    let rows = cuetrack::segment::relevant_columns(
+        &scene.rig.cameras()[0],
+        scene.rig.area(),
+        &PersonBox::default(),
+        1.0,
+        0.1,
+        12,
+    );
+    group.bench_function("segment/label-relevant/752x480", |b| {
+        b.iter(|| {
+            label_pixels(
+                set.images[0].as_ref().unwrap(),
+                &scene.background.cameras[0],
+                &views.eligible[0],
+                &rows,
                 &params,
                 &mut seg,
             )

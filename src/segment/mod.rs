@@ -28,6 +28,8 @@ use crate::rig::TrackingArea;
 pub const LABEL_SHADOW: u8 = 254;
 /// Transient label inside [`label_pixels`]: differs from the background, not yet classified.
 const LABEL_CANDIDATE: u8 = 253;
+/// Not looked at: outside every place a target's region can reach.
+pub const LABEL_SKIPPED: u8 = 252;
 pub const LABEL_BACKGROUND: u8 = 255;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -127,15 +129,19 @@ pub fn segment(
     params: &SegmentParams,
     out: &mut Segmentation,
 ) {
-    label_pixels(image, background, shadow_floor, params, out);
+    label_pixels(image, background, shadow_floor, &[], params, out);
     integrate(out);
 }
 
 /// The labels of every pixel (first pass; [`integrate`] completes a segmentation).
+/// `rows[y]`, where given, is the column range of row `y` that any target's region can
+/// reach (see [`relevant_columns`]); the rest of the row is labelled [`LABEL_SKIPPED`]
+/// without being looked at. An empty `rows` labels everything.
 pub fn label_pixels(
     image: &RgbImage,
     background: &CameraBackground,
     shadow_floor: &[bool],
+    rows: &[(u32, u32)],
     params: &SegmentParams,
     out: &mut Segmentation,
 ) {
@@ -155,16 +161,29 @@ pub fn label_pixels(
     let spread = &background.spread;
     let n = out.labels.len();
     let (rgb, mean, spread) = (&rgb[..n * 3], &mean[..n * 3], &spread[..n]);
-    for (p, label) in out.labels.iter_mut().enumerate() {
-        let d0 = rgb[p * 3] as i32 - mean[p * 3] as i32;
-        let d1 = rgb[p * 3 + 1] as i32 - mean[p * 3 + 1] as i32;
-        let d2 = rgb[p * 3 + 2] as i32 - mean[p * 3 + 2] as i32;
-        let distance2 = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
-        *label = if distance2 > thresholds2[spread[p] as usize] {
-            LABEL_CANDIDATE
-        } else {
-            LABEL_BACKGROUND
-        };
+    for y in 0..h {
+        let (a, b) = rows
+            .get(y)
+            .map_or((0, w), |&(a, b)| ((a as usize).min(w), (b as usize).min(w)));
+        let row = &mut out.labels[y * w..(y + 1) * w];
+        if a >= b {
+            row.fill(LABEL_SKIPPED);
+            continue;
+        }
+        row[..a].fill(LABEL_SKIPPED);
+        row[b..].fill(LABEL_SKIPPED);
+        for (x, label) in row[a..b].iter_mut().enumerate() {
+            let p = y * w + a + x;
+            let d0 = rgb[p * 3] as i32 - mean[p * 3] as i32;
+            let d1 = rgb[p * 3 + 1] as i32 - mean[p * 3 + 1] as i32;
+            let d2 = rgb[p * 3 + 2] as i32 - mean[p * 3 + 2] as i32;
+            let distance2 = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
+            *label = if distance2 > thresholds2[spread[p] as usize] {
+                LABEL_CANDIDATE
+            } else {
+                LABEL_BACKGROUND
+            };
+        }
     }
     for (p, label) in out.labels.iter_mut().enumerate() {
         if *label != LABEL_CANDIDATE {
@@ -182,6 +201,43 @@ pub fn label_pixels(
         }
         *label = l;
     }
+}
+
+/// Per image row, the range of columns that the region of a person box standing anywhere
+/// within `margin_m` of the tracking area can cover (sampled on a `step_m` grid, widened
+/// by `pad_px`). Pixels outside never enter detection or scoring, so segmentation skips
+/// them; for a ceiling camera that is the ceiling and the upper walls.
+pub fn relevant_columns(
+    camera: &Camera,
+    area: &TrackingArea,
+    shape: &crate::geometry::PersonBox,
+    margin_m: f64,
+    step_m: f64,
+    pad_px: u32,
+) -> Vec<(u32, u32)> {
+    let (w, h) = (camera.width_px(), camera.height_px());
+    let mut rows = vec![(u32::MAX, 0u32); h as usize];
+    let (min, max) = area.bounds_m();
+    let (min, max) = (min - DVec2::splat(margin_m), max + DVec2::splat(margin_m));
+    let nx = ((max.x - min.x) / step_m).ceil() as usize + 1;
+    let ny = ((max.y - min.y) / step_m).ceil() as usize + 1;
+    for i in 0..nx {
+        for j in 0..ny {
+            let p = DVec2::new(min.x + i as f64 * step_m, min.y + j as f64 * step_m);
+            let Some(region) = crate::occlusion::region(camera, shape, p.extend(0.0)) else {
+                continue;
+            };
+            let s = region.span;
+            let (u0, u1) = (s.u0.saturating_sub(pad_px), (s.u1 + pad_px).min(w));
+            for v in s.v0.saturating_sub(pad_px)..(s.v1 + pad_px).min(h) {
+                let r = &mut rows[v as usize];
+                *r = (r.0.min(u0), r.1.max(u1));
+            }
+        }
+    }
+    rows.into_iter()
+        .map(|(a, b)| if a >= b { (0, 0) } else { (a, b) })
+        .collect()
 }
 
 /// The integral image of the foreground labels.
@@ -306,6 +362,44 @@ mod tests {
                 }
             }
             assert_eq!(seg.count(u0, u1, v0, v1), direct);
+        }
+    }
+}
+
+#[cfg(test)]
+mod relevance_tests {
+    use super::*;
+    use crate::geometry::PersonBox;
+
+    /// On the ceiling rig the relevant columns cover every region of a box inside the area
+    /// and leave out a good part of each image (ceiling, upper walls).
+    #[test]
+    fn relevant_columns_cover_every_region_and_skip_the_ceiling() {
+        let rig = crate::synth::ceiling4_rig();
+        let shape = PersonBox::default();
+        for camera in rig.cameras() {
+            let rows = relevant_columns(camera, rig.area(), &shape, 1.0, 0.1, 12);
+            let covered: u64 = rows.iter().map(|(a, b)| (b - a) as u64).sum();
+            let fraction = covered as f64 / (camera.width_px() * camera.height_px()) as f64;
+            assert!(
+                (0.3..0.95).contains(&fraction),
+                "{}: {fraction}",
+                camera.name()
+            );
+            for (x, y) in [(0.0, 0.0), (2.9, 2.9), (-2.9, 1.0), (1.37, -2.51)] {
+                let Some(r) = crate::occlusion::region(camera, &shape, glam::DVec3::new(x, y, 0.0))
+                else {
+                    continue;
+                };
+                for v in r.span.v0..r.span.v1 {
+                    let (a, b) = rows[v as usize];
+                    assert!(
+                        a <= r.span.u0 && r.span.u1 <= b,
+                        "{} row {v}",
+                        camera.name()
+                    );
+                }
+            }
         }
     }
 }

@@ -42,6 +42,12 @@ use crate::rig::Rig;
 use crate::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
 use crate::source::FrameSet;
 
+/// Segmentation looks only where a box within this distance of the tracking area can
+/// project (targets are kept until 3 frame sets outside, particles spread beyond them).
+const RELEVANT_MARGIN_M: f64 = 1.0;
+/// ...widened by this many pixels (the z range of particles, rounding).
+const RELEVANT_PAD_PX: u32 = 12;
+
 /// Paper default for the global particle budget N_p.
 pub const DEFAULT_PARTICLES: usize = 2000;
 
@@ -191,6 +197,8 @@ pub struct Tracker {
     regions: Vec<Vec<Option<Region>>>,
     /// Where shadow may be, and the cross-view floor correspondences that confirm it.
     floor_views: FloorViews,
+    /// Per camera and image row, the columns segmentation needs to look at.
+    relevant_rows: Vec<Vec<(u32, u32)>>,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
@@ -217,8 +225,23 @@ impl Tracker {
         let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
         let cameras = rig.cameras().len();
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
+        let relevant_rows = rig
+            .cameras()
+            .par_iter()
+            .map(|c| {
+                crate::segment::relevant_columns(
+                    c,
+                    rig.area(),
+                    &config.shape,
+                    RELEVANT_MARGIN_M,
+                    0.1,
+                    RELEVANT_PAD_PX,
+                )
+            })
+            .collect();
         Tracker {
             floor_views,
+            relevant_rows,
             rig,
             background,
             config,
@@ -390,10 +413,11 @@ impl Tracker {
             .zip(set.images.par_iter())
             .zip(self.background.cameras.par_iter())
             .zip(self.floor_views.eligible.par_iter())
-            .for_each(|(((slot, image), background), floor)| match image {
+            .zip(self.relevant_rows.par_iter())
+            .for_each(|((((slot, image), background), floor), rows)| match image {
                 Some(image) => {
                     let mut seg = slot.take().unwrap_or_default();
-                    label_pixels(image, background, floor, &params, &mut seg);
+                    label_pixels(image, background, floor, rows, &params, &mut seg);
                     *slot = Some(seg);
                 }
                 None => *slot = None,
