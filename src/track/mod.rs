@@ -85,8 +85,13 @@ pub struct TrackerConfig {
     pub merge_distance_m: f64,
     /// A target whose own foreground (not overlapped by other targets' regions, as a
     /// fraction of its region, in its best visible camera) stays below this for
-    /// [`TrackerConfig::lost_frames`] frames duplicates others and is removed.
+    /// [`TrackerConfig::unsupported_frames`] frames duplicates others and is removed.
     pub min_support: f64,
+    /// Long enough that people walking close together for a while keep their targets.
+    pub unsupported_frames: u32,
+    /// A new target needs appearance models from at least this many cameras where it
+    /// overlaps no other target; models for the others follow as it becomes visible there.
+    pub min_models: usize,
     /// A detection is registered once seen in this many consecutive frame sets...
     pub confirm_frames: u32,
     /// ...within this distance of where it was the frame set before.
@@ -118,6 +123,8 @@ impl Default for TrackerConfig {
             merge_distance_m: 0.15,
             repulsion_radius_m: 0.25,
             min_support: 0.3,
+            unsupported_frames: 25,
+            min_models: 2,
             confirm_frames: 3,
             confirm_radius_m: 0.25,
             shape: PersonBox::default(),
@@ -528,7 +535,7 @@ impl Tracker {
                 Some(Removal::Lost)
             } else if t.coast_frames >= config.max_coast_frames {
                 Some(Removal::Coasted)
-            } else if t.unsupported_frames >= config.lost_frames {
+            } else if t.unsupported_frames >= config.unsupported_frames {
                 Some(Removal::Duplicate)
             } else {
                 None
@@ -606,7 +613,7 @@ impl Tracker {
                 models[c] = Appearance::from_region(seg, &region);
                 with_model += models[c].is_some() as usize;
             }
-            if with_model < self.config.detect.min_cameras {
+            if with_model < self.config.min_models {
                 continue;
             }
             let id = self.next_id;
