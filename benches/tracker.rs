@@ -216,6 +216,7 @@ fn box_size(c: &mut Criterion) {
         height_px: h,
         labels,
         integral: Vec::new(),
+        shadow_px: Vec::new(),
     };
     integrate(&mut seg);
     let mut group = c.benchmark_group("histogram");

@@ -26,8 +26,6 @@ use crate::rig::TrackingArea;
 
 /// Labels below [`HS_BINS`] are foreground and hold the pixel's hue-saturation bin.
 pub const LABEL_SHADOW: u8 = 254;
-/// Transient label inside [`label_pixels`]: differs from the background, not yet classified.
-const LABEL_CANDIDATE: u8 = 253;
 /// Not looked at: outside every place a target's region can reach.
 pub const LABEL_SKIPPED: u8 = 252;
 pub const LABEL_BACKGROUND: u8 = 255;
@@ -69,6 +67,8 @@ pub struct Segmentation {
     /// Integral image of the foreground mask, `(width + 1) x (height + 1)`, row-major:
     /// entry `(x, y)` counts the foreground pixels above and left of pixel `(x, y)`.
     pub integral: Vec<u32>,
+    /// Indices of the pixels labelled [`LABEL_SHADOW`], for the cross-view test.
+    pub shadow_px: Vec<u32>,
 }
 
 #[inline]
@@ -150,8 +150,6 @@ pub fn label_pixels(
     out.height_px = h as u32;
     out.labels.resize(w * h, LABEL_BACKGROUND);
     let rgb = image.as_raw();
-    // Pass 1, branch-free so that it vectorises: which pixels differ from the background
-    // by more than the threshold. Pass 2 classifies only those (a few percent).
     let thresholds2: [u32; 256] = std::array::from_fn(|spread| {
         let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
         // Distances are integers: d^2 > t^2 exactly when d^2 > floor(t^2).
@@ -161,6 +159,7 @@ pub fn label_pixels(
     let spread = &background.spread;
     let n = out.labels.len();
     let (rgb, mean, spread) = (&rgb[..n * 3], &mean[..n * 3], &spread[..n]);
+    out.shadow_px.clear();
     for y in 0..h {
         let (a, b) = rows
             .get(y)
@@ -174,32 +173,28 @@ pub fn label_pixels(
         row[b..].fill(LABEL_SKIPPED);
         for (x, label) in row[a..b].iter_mut().enumerate() {
             let p = y * w + a + x;
-            let d0 = rgb[p * 3] as i32 - mean[p * 3] as i32;
-            let d1 = rgb[p * 3 + 1] as i32 - mean[p * 3 + 1] as i32;
-            let d2 = rgb[p * 3 + 2] as i32 - mean[p * 3 + 2] as i32;
+            let (r, g, bl) = (rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]);
+            let m = [mean[p * 3], mean[p * 3 + 1], mean[p * 3 + 2]];
+            let d0 = r as i32 - m[0] as i32;
+            let d1 = g as i32 - m[1] as i32;
+            let d2 = bl as i32 - m[2] as i32;
             let distance2 = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
-            *label = if distance2 > thresholds2[spread[p] as usize] {
-                LABEL_CANDIDATE
-            } else {
-                LABEL_BACKGROUND
-            };
+            if distance2 <= thresholds2[spread[p] as usize] {
+                *label = LABEL_BACKGROUND;
+                continue;
+            }
+            // A few percent of pixels: the full classification, inline (the pass is
+            // bound by memory traffic, not arithmetic).
+            let mut l = classify([r, g, bl], m, spread[p], params);
+            if l == LABEL_SHADOW {
+                if shadow_floor.get(p).copied().unwrap_or(true) {
+                    out.shadow_px.push(p as u32);
+                } else {
+                    l = hs_bin(r, g, bl);
+                }
+            }
+            *label = l;
         }
-    }
-    for (p, label) in out.labels.iter_mut().enumerate() {
-        if *label != LABEL_CANDIDATE {
-            continue;
-        }
-        let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
-        let mean = [
-            background.mean[p * 3],
-            background.mean[p * 3 + 1],
-            background.mean[p * 3 + 2],
-        ];
-        let mut l = classify(pixel, mean, background.spread[p], params);
-        if l == LABEL_SHADOW && !shadow_floor.get(p).copied().unwrap_or(true) {
-            l = hs_bin(pixel[0], pixel[1], pixel[2]);
-        }
-        *label = l;
     }
 }
 

@@ -68,8 +68,9 @@ impl FloorViews {
     }
 
     /// Turns shadow candidates into foreground where another camera sees their floor point
-    /// as background. `segs[c]` holds first-pass labels; cameras missing from the frame set
-    /// are `None` and give no evidence.
+    /// as background. `segs[c]` holds first-pass labels and the list of its shadow pixels
+    /// (from [`super::label_pixels`]); cameras missing from the frame set are `None` and
+    /// give no evidence.
     pub fn confirm_shadows(&self, segs: &mut [Option<Segmentation>], images: &[Option<RgbImage>]) {
         let n = self.cameras;
         let flips: Vec<Vec<u32>> = (0..n)
@@ -83,11 +84,12 @@ impl FloorViews {
                     .map(|o| segs.get(o).and_then(|s| s.as_ref()))
                     .collect();
                 let links = &self.links[c];
-                seg.labels
+                seg.shadow_px
                     .iter()
-                    .enumerate()
-                    .filter(|(_, l)| **l == LABEL_SHADOW)
-                    .filter(|(p, _)| {
+                    .copied()
+                    .filter(|&p| seg.labels.get(p as usize) == Some(&LABEL_SHADOW))
+                    .filter(|&p| {
+                        let p = p as usize;
                         others.iter().enumerate().any(|(k, other)| {
                             let link = links[p * (n - 1) + k];
                             link != NONE
@@ -96,7 +98,6 @@ impl FloorViews {
                                 })
                         })
                     })
-                    .map(|(p, _)| p as u32)
                     .collect()
             })
             .collect();

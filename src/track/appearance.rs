@@ -197,6 +197,7 @@ mod tests {
             height_px: h,
             labels,
             integral: Vec::new(),
+            shadow_px: Vec::new(),
         }
     }
 
