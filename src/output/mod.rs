@@ -102,10 +102,17 @@ pub struct FrameRecord {
     pub timestamp_s: f64,
     pub cameras: Vec<String>,
     pub targets: Vec<TargetRecord>,
-    pub detections: usize,
+    /// This frame set's detections (before confirmation): ground point and occupancy.
+    pub detections: Vec<DetectionRecord>,
     pub registered: Vec<u64>,
     pub removed: Vec<RemovedRecord>,
     pub stages_ms: StageTimes,
+}
+
+#[derive(Debug, Serialize)]
+pub struct DetectionRecord {
+    pub position_m: [f64; 2],
+    pub occupancy: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -151,7 +158,14 @@ impl FrameRecord {
                     particles: t.filter.particles.len(),
                 })
                 .collect(),
-            detections: report.detections.len(),
+            detections: report
+                .detections
+                .iter()
+                .map(|d| DetectionRecord {
+                    position_m: d.position_m.to_array(),
+                    occupancy: d.occupancy,
+                })
+                .collect(),
             registered: report.registered.clone(),
             removed: report
                 .removed
