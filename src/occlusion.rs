@@ -208,17 +208,6 @@ pub fn covered_px(span: &Span, occluders: &[Span]) -> u64 {
         .sum()
 }
 
-/// Fraction of `region` left uncovered by the regions in `others` that are nearer.
-pub fn uncovered_fraction(region: &Region, others: &[Region]) -> f64 {
-    let nearer: Vec<Span> = others
-        .iter()
-        .filter(|o| o.depth_m < region.depth_m)
-        .flat_map(|o| o.bands)
-        .filter(|b| !b.is_empty())
-        .collect();
-    uncovered_bands(region, &nearer)
-}
-
 /// Fraction of the bands of `region` that `occluders` leave uncovered.
 fn uncovered_bands(region: &Region, occluders: &[Span]) -> f64 {
     let area = region.area_px();

@@ -12,7 +12,7 @@
 
 mod occupancy_png;
 
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 use rayon::prelude::*;
 
 pub use occupancy_png::write_occupancy_png;
@@ -85,12 +85,11 @@ pub const OCCUPANCY_OUTSIDE: f32 = -1.0;
 pub const OCCUPANCY_TOO_FEW_CAMERAS: f32 = -2.0;
 pub const OCCUPANCY_NEAR_TARGET: f32 = -3.0;
 
-/// A detected person: ground position and the cameras that saw the box filled.
+/// A detected person: ground position and the occupancy it was detected with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Detection {
     pub position_m: DVec2,
     pub occupancy: f64,
-    pub cameras: Vec<usize>,
 }
 
 /// A target already tracked, as the scan needs it.
@@ -213,28 +212,12 @@ impl DetectionGrid {
                     weight += w;
                 }
             }
-            let cameras = cell
-                .regions
-                .iter()
-                .enumerate()
-                .filter(|(c, r)| {
-                    r.as_ref().is_some_and(|r| unoccluded(r, *c, known))
-                        && segmentations.get(*c).is_some_and(|s| s.is_some())
-                })
-                .map(|(c, _)| c)
-                .collect();
             detections.push(Detection {
                 position_m: sum / weight,
                 occupancy: map.values[i] as f64,
-                cameras,
             });
         }
         detections
-    }
-
-    /// The ground point of cell `(col, row)`.
-    pub fn cell_position_m(&self, col: usize, row: usize) -> DVec3 {
-        (self.origin_m + DVec2::new(col as f64 + 0.5, row as f64 + 0.5) * self.cell_m).extend(0.0)
     }
 }
 
@@ -338,13 +321,4 @@ pub fn exclusive_foreground(seg: &Segmentation, region: &Region, others: &[Span]
         split.covered_px += covered_px;
     }
     split
-}
-
-fn unoccluded(region: &Region, camera: usize, known: &[Known]) -> bool {
-    let others: Vec<Region> = known
-        .iter()
-        .filter_map(|k| k.regions.get(camera).copied().flatten())
-        .filter(|r| !r.span.intersect(&region.span).is_empty())
-        .collect();
-    others.is_empty() || occlusion::uncovered_fraction(region, &others) >= MIN_UNCOVERED_FRACTION
 }

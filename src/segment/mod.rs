@@ -41,7 +41,7 @@ pub struct SegmentParams {
     /// Largest change of colour direction (radians) that still counts as shadow.
     pub shadow_chroma: f32,
     /// Shadow is looked for only where the floor within this distance of the tracking
-    /// area is seen (see [`shadow_floor_mask`]).
+    /// area is seen (see [`FloorViews`]).
     pub shadow_margin_m: f64,
 }
 
@@ -101,26 +101,8 @@ impl Segmentation {
     }
 }
 
-/// Which pixels of `camera` may hold a person's shadow: those whose ray meets the floor
-/// within `margin_m` of the tracking area's bounds. Shadows from ceiling lights fall on the
-/// floor around people; a wall or a person's clothing of the wall's colour is not dimmed
-/// floor, and treating it as shadow would cut holes into grey-clad people.
-pub fn shadow_floor_mask(camera: &Camera, area: &TrackingArea, margin_m: f64) -> Vec<bool> {
-    let (min, max) = area.bounds_m();
-    let (min, max) = (min - DVec2::splat(margin_m), max + DVec2::splat(margin_m));
-    let (w, h) = (camera.width_px(), camera.height_px());
-    (0..w as usize * h as usize)
-        .map(|i| {
-            let pixel = DVec2::new((i % w as usize) as f64, (i / w as usize) as f64);
-            camera
-                .pixel_to_plane(pixel, 0.0)
-                .is_some_and(|p| p.x >= min.x && p.y >= min.y && p.x <= max.x && p.y <= max.y)
-        })
-        .collect()
-}
-
 /// Segments `image` against `background` into `out`, reusing its buffers: labels, then the
-/// integral image. `shadow_floor` (from [`shadow_floor_mask`]) says where shadow may be;
+/// integral image. `shadow_floor` (from [`FloorViews::eligible`]) says where shadow may be;
 /// an empty slice allows it everywhere.
 pub fn segment(
     image: &RgbImage,

@@ -362,14 +362,7 @@ impl Tracker {
         times.lifecycle = ms(t);
 
         let t = Instant::now();
-        let known: Vec<Known> = self
-            .targets
-            .iter()
-            .map(|t| Known {
-                position_m: t.position_m.truncate(),
-                regions: self.regions_at(&t.shape, t.position_m),
-            })
-            .collect();
+        let known = self.known_targets();
         let detections = self.grid.scan(
             &self.segmentations,
             &known,
@@ -449,15 +442,30 @@ impl Tracker {
             .collect()
     }
 
-    fn occlusion_test(&mut self) {
-        let regions: Vec<Vec<Option<Region>>> = self
-            .targets
+    /// Every target's region per camera at its current estimate (in `targets` order).
+    fn target_regions(&self) -> Vec<Vec<Option<Region>>> {
+        self.targets
             .iter()
             .map(|t| self.regions_at(&t.shape, t.position_m))
-            .collect();
-        self.regions = regions.clone();
+            .collect()
+    }
+
+    /// The targets as the detection scan and registration see them.
+    fn known_targets(&self) -> Vec<Known> {
+        self.targets
+            .iter()
+            .zip(self.target_regions())
+            .map(|(t, regions)| Known {
+                position_m: t.position_m.truncate(),
+                regions,
+            })
+            .collect()
+    }
+
+    fn occlusion_test(&mut self) {
+        self.regions = self.target_regions();
         for c in 0..self.rig.cameras().len() {
-            let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
+            let in_camera: Vec<Option<Region>> = self.regions.iter().map(|r| r[c]).collect();
             let visible = occlusion::visibility(&in_camera);
             for (target, v) in self.targets.iter_mut().zip(visible) {
                 target.visible[c] = v;
@@ -466,29 +474,23 @@ impl Tracker {
     }
 
     fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
+        // Regions at the new estimates, for the models and the support below.
+        let regions = self.target_regions();
         // Models for cameras in which a target has become visible.
-        for target in &mut self.targets {
-            for (c, camera) in self.rig.cameras().iter().enumerate() {
+        for (target, regions) in self.targets.iter_mut().zip(&regions) {
+            for (c, region) in regions.iter().enumerate() {
                 if !target.visible[c] || target.models[c].is_some() {
                     continue;
                 }
-                let (Some(seg), Some(region)) = (
-                    &self.segmentations[c],
-                    occlusion::region(camera, &target.shape, target.position_m),
-                ) else {
+                let (Some(seg), Some(region)) = (&self.segmentations[c], region) else {
                     continue;
                 };
-                target.models[c] = Appearance::from_region(seg, &region);
+                target.models[c] = Appearance::from_region(seg, region);
             }
         }
         // Support: the foreground that only this target explains, in its best camera. A
         // filter that has settled beside a person another target already explains has
         // almost none in every view; a real neighbour has some in at least one.
-        let regions: Vec<Vec<Option<Region>>> = self
-            .targets
-            .iter()
-            .map(|t| self.regions_at(&t.shape, t.position_m))
-            .collect();
         for (i, target) in self.targets.iter_mut().enumerate() {
             if target.scored_cameras < 2 {
                 continue;
@@ -675,18 +677,10 @@ impl Tracker {
     /// sampled from the current segmentation in every camera that sees it, overlapped by
     /// other targets or not.
     pub fn register_at(&mut self, position_m: DVec2) -> Option<u64> {
-        let known = self
-            .targets
-            .iter()
-            .map(|t| Known {
-                position_m: t.position_m.truncate(),
-                regions: self.regions_at(&t.shape, t.position_m),
-            })
-            .collect();
+        let known = self.known_targets();
         let detection = Detection {
             position_m,
             occupancy: 1.0,
-            cameras: Vec::new(),
         };
         let id = self.register(&[detection], known, false).first().copied();
         self.split_budget();
