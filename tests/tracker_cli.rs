@@ -29,20 +29,37 @@ fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, PathBuf)
     (dir, out)
 }
 
-fn run(scene: &Path, tracks: &Path, extra: &[&str]) -> String {
-    let mut args = vec![
+/// `cuetrack run` with the given input, rig, background and output.
+fn run_args(input: &Path, rig: &Path, background: &Path, out: &Path) -> Vec<String> {
+    [
         "run",
         "--input",
-        s(scene),
+        s(input),
         "--rig",
-        s(&scene.join("rig.toml")).to_owned().leak(),
+        s(rig),
         "--background",
-        s(&scene.join("background")).to_owned().leak(),
+        s(background),
         "--out",
-        s(tracks),
-    ];
-    args.extend_from_slice(extra);
-    ok(&args)
+        s(out),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}
+
+/// Tracks a synth output with its own rig and background; `extra` adds options.
+fn run(scene: &Path, tracks: &Path, extra: &[&str]) -> String {
+    let mut args = run_args(
+        scene,
+        &scene.join("rig.toml"),
+        &scene.join("background"),
+        tracks,
+    );
+    args.extend(extra.iter().map(|a| a.to_string()));
+    ok(&strs(&args))
 }
 
 fn metrics(scene: &Path, tracks: &Path) -> serde_json::Value {
@@ -110,19 +127,13 @@ fn deterministic_with_complete_outputs() {
     // The second run on one thread: the result must not depend on scheduling.
     let single = std::process::Command::new(env!("CARGO_BIN_EXE_cuetrack"))
         .env("RAYON_NUM_THREADS", "1")
-        .args([
-            "run",
-            "--input",
-            s(&scene),
-            "--rig",
-            s(&scene.join("rig.toml")),
-            "--background",
-            s(&scene.join("background")),
-            "--out",
-            s(&b),
-            "--seed",
-            "3",
-        ])
+        .args(run_args(
+            &scene,
+            &scene.join("rig.toml"),
+            &scene.join("background"),
+            &b,
+        ))
+        .args(["--seed", "3"])
         .output()
         .unwrap();
     assert!(
@@ -171,20 +182,8 @@ fn bad_input_errors_name_the_file_and_camera() {
     let tracks = dir.path().join("t.csv");
     let rig = scene.join("rig.toml");
     let bg = scene.join("background");
-    let args = |rig: &Path, bg: &Path, input: &Path| {
-        vec![
-            "run".to_owned(),
-            "--input".into(),
-            s(input).into(),
-            "--rig".into(),
-            s(rig).into(),
-            "--background".into(),
-            s(bg).into(),
-            "--out".into(),
-            s(&tracks).into(),
-        ]
-    };
-    let run_fails = |a: Vec<String>| fails(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let args = |rig: &Path, bg: &Path, input: &Path| run_args(input, rig, bg, &tracks);
+    let run_fails = |a: Vec<String>| fails(&strs(&a));
 
     // Missing background.
     let err = run_fails(args(&rig, &dir.path().join("nope"), &scene));
@@ -223,12 +222,7 @@ fn bad_input_errors_name_the_file_and_camera() {
     // A corrupt frame in one camera: dropped with a warning, the run goes on.
     let frame = scene.join("frames/south-west/000003.png");
     std::fs::write(&frame, b"not a png").unwrap();
-    let out = common::cuetrack(
-        &args(&rig, &bg, &scene)
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let out = common::cuetrack(&strs(&args(&rig, &bg, &scene)));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(
@@ -270,34 +264,15 @@ fn trained_background_round_trip() {
     ]);
     assert!(model.join("background.toml").is_file() && model.join("north-east/mean.png").is_file());
     let tracks = dir.path().join("t.csv");
-    ok(&[
-        "run",
-        "--input",
-        s(&scene),
-        "--rig",
-        s(&scene.join("rig.toml")),
-        "--background",
-        s(&model),
-        "--out",
-        s(&tracks),
-    ]);
+    let with_model = run_args(&scene, &scene.join("rig.toml"), &model, &tracks);
+    ok(&strs(&with_model));
     let manifest = std::fs::read_to_string(model.join("background.toml")).unwrap();
     std::fs::write(
         model.join("background.toml"),
         manifest.replace("north-east", "elsewhere"),
     )
     .unwrap();
-    let err = fails(&[
-        "run",
-        "--input",
-        s(&scene),
-        "--rig",
-        s(&scene.join("rig.toml")),
-        "--background",
-        s(&model),
-        "--out",
-        s(&tracks),
-    ]);
+    let err = fails(&strs(&with_model));
     assert!(
         err.contains("north-east") && err.contains("background.toml"),
         "{err}"
@@ -331,34 +306,20 @@ fn video_input_through_ffmpeg() {
     }
     let (from_png, from_video) = (dir.path().join("png.csv"), dir.path().join("video.csv"));
     run(&scene, &from_png, &[]);
-    ok(&[
-        "run",
-        "--input",
-        s(&videos),
-        "--rig",
-        s(&scene.join("rig.toml")),
-        "--background",
-        s(&scene.join("background")),
-        "--out",
-        s(&from_video),
-    ]);
+    let from_videos = run_args(
+        &videos,
+        &scene.join("rig.toml"),
+        &scene.join("background"),
+        &from_video,
+    );
+    ok(&strs(&from_videos));
     assert_eq!(
         std::fs::read(&from_png).unwrap(),
         std::fs::read(&from_video).unwrap()
     );
 
     std::fs::write(videos.join("north-west.mkv"), b"garbage").unwrap();
-    let err = fails(&[
-        "run",
-        "--input",
-        s(&videos),
-        "--rig",
-        s(&scene.join("rig.toml")),
-        "--background",
-        s(&scene.join("background")),
-        "--out",
-        s(&from_video),
-    ]);
+    let err = fails(&strs(&from_videos));
     assert!(
         err.contains("north-west.mkv") && err.contains("north-west"),
         "{err}"
