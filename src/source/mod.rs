@@ -135,13 +135,13 @@ pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
         }
     }
     match (dirs > 0, videos > 0) {
-        (_, true) if dirs == 0 => Ok(SourceKind::VideoFiles),
+        (false, true) => Ok(SourceKind::VideoFiles),
         (true, false) => Ok(SourceKind::ImageFolders),
         (true, true) => Err(SourceError::Layout {
             path: path.to_owned(),
             message: "holds both camera folders and video files; keep one kind per input".into(),
         }),
-        _ => Err(SourceError::Layout {
+        (false, false) => Err(SourceError::Layout {
             path: path.to_owned(),
             message: "holds neither frames/, camera folders, nor video files".into(),
         }),
