@@ -97,9 +97,13 @@ struct RunArgs {
     out: PathBuf,
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Global particle budget N_p.
-    #[arg(long, default_value_t = track::DEFAULT_PARTICLES)]
-    particles: usize,
+    /// Tracker parameters (TOML, any fields of `TrackerConfig`; the rest keep their
+    /// defaults). `cuetrack run --print-config` prints them all.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Global particle budget N_p (overrides the config file).
+    #[arg(long)]
+    particles: Option<usize>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
     /// Write one overlay PNG per frame set here.
@@ -374,10 +378,13 @@ fn run_command(args: RunArgs) -> Result<()> {
         .with_context(|| format!("background {}", args.background.display()))?;
     let mut source = cuetrack::source::open(&args.input, &rig)
         .with_context(|| format!("input {}", args.input.display()))?;
-    let config = TrackerConfig {
-        particles: args.particles,
-        ..TrackerConfig::default()
+    let mut config = match &args.config {
+        Some(path) => track::load_config(path)?,
+        None => TrackerConfig::default(),
     };
+    if let Some(particles) = args.particles {
+        config.particles = particles;
+    }
     let mut tracker = Tracker::new(rig, background, config.clone(), args.seed);
     let mut tracks = TracksWriter::create(&args.out)?;
     let mut json = args

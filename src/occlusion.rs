@@ -225,6 +225,15 @@ fn uncovered_bands(region: &Region, occluders: &[Span]) -> f64 {
 /// those that stay at least [`MIN_UNCOVERED_FRACTION`] uncovered. Ties in depth are broken
 /// by index, so the result does not depend on sort stability.
 pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
+    uncovered_fractions(regions)
+        .into_iter()
+        .map(|f| f >= MIN_UNCOVERED_FRACTION)
+        .collect()
+}
+
+/// The fraction of every target's region in one camera that nearer targets leave
+/// uncovered, rendering far to near (0 where the target has no region there).
+pub fn uncovered_fractions(regions: &[Option<Region>]) -> Vec<f64> {
     let mut order: Vec<usize> = (0..regions.len())
         .filter(|&i| regions[i].is_some())
         .collect();
@@ -234,7 +243,7 @@ pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
             .unwrap_or(std::cmp::Ordering::Equal)
             .then(a.cmp(&b))
     });
-    let mut visible = vec![false; regions.len()];
+    let mut uncovered = vec![0.0; regions.len()];
     for (k, &i) in order.iter().enumerate() {
         let Some(region) = regions[i] else { continue };
         // Everything later in the far-to-near order is painted over this target.
@@ -245,9 +254,9 @@ pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
             .flat_map(|r| r.bands)
             .filter(|b| !b.is_empty())
             .collect();
-        visible[i] = uncovered_bands(&region, &nearer) >= MIN_UNCOVERED_FRACTION;
+        uncovered[i] = uncovered_bands(&region, &nearer);
     }
-    visible
+    uncovered
 }
 
 #[cfg(test)]

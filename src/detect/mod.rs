@@ -23,6 +23,7 @@ use crate::rig::Rig;
 use crate::segment::Segmentation;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DetectParams {
     /// Floor grid spacing.
     pub cell_m: f64,
@@ -282,7 +283,12 @@ fn unexplained_occupancy(
     if !known.iter().any(|k| touches(k).is_some()) {
         return Some(occupancy(seg, region));
     }
-    let overlapping: Vec<Span> = known.iter().filter_map(touches).map(|r| r.span).collect();
+    let overlapping: Vec<Span> = known
+        .iter()
+        .filter_map(touches)
+        .flat_map(|r| r.bands)
+        .filter(|b| !b.is_empty())
+        .collect();
     let split = exclusive_foreground(seg, region, &overlapping);
     let total = split.area_px + split.covered_px;
     if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {

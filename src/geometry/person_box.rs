@@ -11,6 +11,7 @@ pub const PAPER_BOX_SIZE_M: [f64; 3] = [0.2, 0.3, 1.8];
 
 /// An axis-aligned 3D box; its base is centred on the person's ground point.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PersonBox {
     /// Extent along world x, metres.
     pub size_x_m: f64,

@@ -31,6 +31,7 @@ pub const LABEL_SKIPPED: u8 = 252;
 pub const LABEL_BACKGROUND: u8 = 255;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SegmentParams {
     /// Foreground distance threshold, in multiples of the pixel's spread.
     pub sigmas: f32,

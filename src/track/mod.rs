@@ -48,10 +48,15 @@ const RELEVANT_MARGIN_M: f64 = 1.0;
 /// ...widened by this many pixels (the z range of particles, rounding).
 const RELEVANT_PAD_PX: u32 = 12;
 
+/// Unsupported targets closer than this take each other's support away: only the weakest
+/// of them is removed at a time.
+const UNSUPPORTED_NEIGHBOURHOOD_M: f64 = 1.0;
+
 /// Paper default for the global particle budget N_p.
 pub const DEFAULT_PARTICLES: usize = 2000;
 
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
     /// Global particle budget N_p, split N_p / N among the N targets.
     pub particles: usize,
@@ -81,8 +86,10 @@ pub struct TrackerConfig {
     pub max_coast_frames: u32,
     /// A target outside the area this many frames in a row is removed.
     pub exit_frames: u32,
-    /// Two targets closer than this (on the floor) are one person: the weaker goes.
+    /// Two targets closer than this (on the floor) for [`TrackerConfig::merge_frames`]
+    /// frame sets in a row are one person: the weaker goes.
     pub merge_distance_m: f64,
+    pub merge_frames: u32,
     /// A target whose own foreground (not overlapped by other targets' regions, as a
     /// fraction of its region, in its best visible camera) stays below this for
     /// [`TrackerConfig::unsupported_frames`] frames duplicates others and is removed.
@@ -96,6 +103,13 @@ pub struct TrackerConfig {
     pub confirm_frames: u32,
     /// ...within this distance of where it was the frame set before.
     pub confirm_radius_m: f64,
+    /// Partial views: a camera where nearer targets leave at least this fraction of a
+    /// target's region uncovered scores it too, on the uncovered sample points only, with
+    /// weight equal to that fraction. The paper scores only visible cameras (at least 70%
+    /// uncovered): set 0.7 for that. Lower, an occluded view still says whether the
+    /// visible part of the box holds the person, which is what tells a filter on a ghost
+    /// (an intersection of two other people's rays) from one on its person.
+    pub partial_view_fraction: f64,
     /// Radius of the exclusion around other targets' estimates: a particle at distance d
     /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
     pub repulsion_radius_m: f64,
@@ -121,16 +135,90 @@ impl Default for TrackerConfig {
             max_coast_frames: 25,
             exit_frames: 3,
             merge_distance_m: 0.15,
+            merge_frames: 5,
             repulsion_radius_m: 0.25,
             min_support: 0.3,
             unsupported_frames: 25,
             min_models: 2,
             confirm_frames: 3,
             confirm_radius_m: 0.25,
+            partial_view_fraction: 0.15,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
         }
+    }
+}
+
+/// A tracker parameter file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read tracker config: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: invalid tracker config: {source}")]
+    Parse {
+        path: String,
+        source: toml::de::Error,
+    },
+    #[error("{path}: invalid tracker config: {why}")]
+    Invalid { path: String, why: String },
+}
+
+/// Reads tracker parameters from a TOML file: any fields of [`TrackerConfig`] (nested
+/// tables `[segment]`, `[detect]`, `[shape]`), the rest keep their defaults.
+/// `fixtures/tracker.toml` lists every field with its default.
+pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: name.clone(),
+        source,
+    })?;
+    let config: TrackerConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+        path: name.clone(),
+        source,
+    })?;
+    config
+        .validate()
+        .map_err(|why| ConfigError::Invalid { path: name, why })?;
+    Ok(config)
+}
+
+impl TrackerConfig {
+    /// Checks the values a tracker cannot run with.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("lambda", self.lambda as f64),
+            ("lambda_fill", self.lambda_fill as f64),
+            ("repulsion_radius_m", self.repulsion_radius_m),
+            ("detect.cell_m", self.detect.cell_m),
+            ("shape.size_x_m", self.shape.size_x_m),
+            ("shape.size_y_m", self.shape.size_y_m),
+            ("shape.height_m", self.shape.height_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be positive, not {v}"));
+            }
+        }
+        if self.particles == 0 || self.min_particles_per_target == 0 {
+            return Err("particles and min_particles_per_target must be at least 1".into());
+        }
+        if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
+            return Err(format!("smoothing must be in (0, 1], not {}", self.smoothing));
+        }
+        if self.motion_sigma_m.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return Err("motion_sigma_m must be finite and not negative".into());
+        }
+        if !(self.z_range_m[0] <= self.z_range_m[1]) {
+            return Err("z_range_m must be [low, high] with low <= high".into());
+        }
+        if self.detect.cell_m < 0.01 {
+            return Err("detect.cell_m below 0.01 m would make a huge grid".into());
+        }
+        Ok(())
     }
 }
 
@@ -320,22 +408,7 @@ impl Tracker {
             .par_iter_mut()
             .enumerate()
             .for_each(|(i, target)| {
-                // Nearer targets' regions, per camera: their pixels hide this target.
-                let exclude: Vec<Vec<Span>> = (0..rig.cameras().len())
-                    .map(|c| {
-                        let Some(own) = regions[i][c] else {
-                            return Vec::new();
-                        };
-                        regions
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != i)
-                            .filter_map(|(_, r)| r[c])
-                            .filter(|r| r.depth_m < own.depth_m && near_span(&own.span, &r.span))
-                            .map(|r| r.span)
-                            .collect()
-                    })
-                    .collect();
+                let exclude = nearer_spans(regions, i);
                 weigh(target, rig, segs, &others, &exclude, config)
             });
         times.filters = ms(t);
@@ -466,9 +539,10 @@ impl Tracker {
         self.regions = self.target_regions();
         for c in 0..self.rig.cameras().len() {
             let in_camera: Vec<Option<Region>> = self.regions.iter().map(|r| r[c]).collect();
-            let visible = occlusion::visibility(&in_camera);
-            for (target, v) in self.targets.iter_mut().zip(visible) {
-                target.visible[c] = v;
+            let uncovered = occlusion::uncovered_fractions(&in_camera);
+            for (target, f) in self.targets.iter_mut().zip(uncovered) {
+                target.visible[c] = f >= MIN_UNCOVERED_FRACTION;
+                target.uncovered[c] = f;
             }
         }
     }
@@ -476,16 +550,26 @@ impl Tracker {
     fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
         // Regions at the new estimates, for the models and the support below.
         let regions = self.target_regions();
-        // Models for cameras in which a target has become visible.
-        for (target, regions) in self.targets.iter_mut().zip(&regions) {
-            for (c, region) in regions.iter().enumerate() {
+        // Models for cameras in which a target has become visible, and where its region
+        // overlaps no other target's (a farther neighbour's pixels would leak into it).
+        for i in 0..self.targets.len() {
+            for c in 0..self.rig.cameras().len() {
+                let target = &self.targets[i];
                 if !target.visible[c] || target.models[c].is_some() {
                     continue;
                 }
-                let (Some(seg), Some(region)) = (&self.segmentations[c], region) else {
+                let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
                     continue;
                 };
-                target.models[c] = Appearance::from_region(seg, region);
+                let others = regions
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .filter_map(|(_, r)| r[c].as_ref());
+                if !overlap_free(region, others) {
+                    continue;
+                }
+                self.targets[i].models[c] = Appearance::from_region(seg, region);
             }
         }
         // Support: the foreground that only this target explains, in its best camera. A
@@ -530,6 +614,25 @@ impl Tracker {
             }
         }
         let config = &self.config;
+        // Of unsupported targets near each other (they take each other's support away),
+        // only the weakest goes; the others get their support back once it has.
+        let expired: Vec<usize> = (0..self.targets.len())
+            .filter(|&i| self.targets[i].unsupported_frames >= config.unsupported_frames)
+            .collect();
+        let spared: Vec<u64> = expired
+            .iter()
+            .filter(|&&i| {
+                let a = &self.targets[i];
+                expired.iter().any(|&j| {
+                    let b = &self.targets[j];
+                    j != i
+                        && a.position_m.truncate().distance(b.position_m.truncate())
+                            < UNSUPPORTED_NEIGHBOURHOOD_M
+                        && (b.quality, std::cmp::Reverse(b.id)) < (a.quality, std::cmp::Reverse(a.id))
+                })
+            })
+            .map(|&i| self.targets[i].id)
+            .collect();
         self.targets.retain(|t| {
             let why = if t.outside_frames >= config.exit_frames {
                 Some(Removal::LeftArea)
@@ -537,7 +640,7 @@ impl Tracker {
                 Some(Removal::Lost)
             } else if t.coast_frames >= config.max_coast_frames {
                 Some(Removal::Coasted)
-            } else if t.unsupported_frames >= config.unsupported_frames {
+            } else if t.unsupported_frames >= config.unsupported_frames && !spared.contains(&t.id) {
                 Some(Removal::Duplicate)
             } else {
                 None
@@ -547,14 +650,13 @@ impl Tracker {
             }
             why.is_none()
         });
-        // Duplicates: the weaker of two targets closer than the merge distance goes.
+        // Duplicates: the weaker of two targets closer than the merge distance for
+        // `merge_frames` frame sets in a row goes (people brushing past each other can
+        // pull two filters together for a moment; they part again when the people do).
         let merge2 = config.merge_distance_m * config.merge_distance_m;
-        let mut gone = vec![false; self.targets.len()];
+        let mut merging = vec![false; self.targets.len()];
         for i in 0..self.targets.len() {
             for j in i + 1..self.targets.len() {
-                if gone[i] || gone[j] {
-                    continue;
-                }
                 let (a, b) = (&self.targets[i], &self.targets[j]);
                 if a.position_m
                     .truncate()
@@ -563,9 +665,20 @@ impl Tracker {
                 {
                     // Ties go to the older target (lower ID, earlier in the list).
                     let weaker = if b.quality > a.quality { i } else { j };
-                    gone[weaker] = true;
-                    removed.push((self.targets[weaker].id, Removal::Duplicate));
+                    merging[weaker] = true;
                 }
+            }
+        }
+        let mut gone = vec![false; self.targets.len()];
+        for (i, target) in self.targets.iter_mut().enumerate() {
+            target.merging_frames = if merging[i] {
+                target.merging_frames + 1
+            } else {
+                0
+            };
+            if target.merging_frames >= config.merge_frames.max(1) {
+                gone[i] = true;
+                removed.push((target.id, Removal::Duplicate));
             }
         }
         let mut k = 0;
@@ -597,18 +710,8 @@ impl Tracker {
                 let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
                     continue;
                 };
-                let others: Vec<Region> = known
-                    .iter()
-                    .filter_map(|k| k.regions[c])
-                    .filter(|r| !r.span.intersect(&region.span).is_empty())
-                    .collect();
-                // Unoccluded both ways: nothing nearer covers it, and it covers nothing
-                // nearer that would leak into its model.
-                let overlap_free = others.iter().all(|o| {
-                    let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
-                    shared / region.span.area_px() as f64 <= 1.0 - MIN_UNCOVERED_FRACTION
-                });
-                if strict && !overlap_free {
+                let others = known.iter().filter_map(|k| k.regions[c].as_ref());
+                if strict && !overlap_free(&region, others) {
                     continue;
                 }
                 visible[c] = true;
@@ -634,6 +737,7 @@ impl Tracker {
                 velocity_m_s: DVec3::ZERO,
                 shape,
                 models,
+                uncovered: visible.iter().map(|&v| v as u8 as f64).collect(),
                 visible,
                 scored_cameras: 0,
                 likelihood: 0.0,
@@ -645,6 +749,7 @@ impl Tracker {
                 filter,
                 rng,
                 low_frames: 0,
+                merging_frames: 0,
                 coast_frames: 0,
                 outside_frames: 0,
                 age_frames: 0,
@@ -687,10 +792,64 @@ impl Tracker {
         id
     }
 
+    /// Diagnostics: what a hypothesis at `position_m` for target `id` scores in each camera
+    /// against the last step's segmentation and occlusion test: `(camera, visible, score)`
+    /// for every camera where the target has a model and the box projects.
+    pub fn probe(&self, id: u64, position_m: DVec3) -> Vec<(usize, bool, appearance::Score)> {
+        let Some(i) = self.targets.iter().position(|t| t.id == id) else {
+            return Vec::new();
+        };
+        if self.regions.len() != self.targets.len() {
+            return Vec::new();
+        }
+        let target = &self.targets[i];
+        let exclude = nearer_spans(&self.regions, i);
+        (0..self.rig.cameras().len())
+            .filter_map(|c| {
+                let seg = self.segmentations[c].as_ref()?;
+                let model = target.models[c].as_ref()?;
+                let region = occlusion::region(&self.rig.cameras()[c], &target.shape, position_m)?;
+                let score = appearance::bhattacharyya(seg, &region, model, &exclude[c]);
+                Some((c, target.visible[c], score))
+            })
+            .collect()
+    }
+
     /// Segments a frame set without tracking (for `register_at` before the first step).
     pub fn segment_only(&mut self, set: &FrameSet) {
         self.segment(set);
     }
+}
+
+/// Per camera, the regions of targets nearer than target `i` (from an occlusion test's
+/// `regions`) that its hypotheses can meet: their pixels hide it.
+fn nearer_spans(regions: &[Vec<Option<Region>>], i: usize) -> Vec<Vec<Span>> {
+    (0..regions[i].len())
+        .map(|c| {
+            let Some(own) = regions[i][c] else {
+                return Vec::new();
+            };
+            regions
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .filter_map(|(_, r)| r[c])
+                .filter(|r| r.depth_m < own.depth_m && near_span(&own.span, &r.span))
+                .map(|r| r.span)
+                .collect()
+        })
+        .collect()
+}
+
+/// Unoccluded both ways: no other region, nearer or farther, covers more than
+/// `1 - MIN_UNCOVERED_FRACTION` of `region`, so that neither hides it nor leaks into a
+/// model sampled from it.
+fn overlap_free<'a>(region: &Region, others: impl IntoIterator<Item = &'a Region>) -> bool {
+    let area = region.span.area_px().max(1) as f64;
+    others.into_iter().all(|o| {
+        let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
+        shared / area <= 1.0 - MIN_UNCOVERED_FRACTION
+    })
 }
 
 /// Whether `other` lies within one region size of `own`: only those can meet the
@@ -715,9 +874,17 @@ fn weigh(
         let (filter, rng) = (&mut target.filter, &mut target.rng);
         filter.propagate(sigma, config.z_range_m, rng);
     }
-    let scored: Vec<(usize, &Segmentation, &Appearance)> = (0..rig.cameras().len())
-        .filter(|&c| target.visible[c])
-        .filter_map(|c| Some((c, segs[c].as_ref()?, target.models[c].as_ref()?)))
+    let partial = config.partial_view_fraction.min(MIN_UNCOVERED_FRACTION);
+    let scored: Vec<(usize, &Segmentation, &Appearance, f32)> = (0..rig.cameras().len())
+        .filter(|&c| target.visible[c] || target.uncovered[c] >= partial)
+        .filter_map(|c| {
+            let weight = if target.visible[c] {
+                1.0
+            } else {
+                target.uncovered[c] as f32
+            };
+            Some((c, segs[c].as_ref()?, target.models[c].as_ref()?, weight))
+        })
         .collect();
     target.scored_cameras = scored.len();
     if scored.len() < 2 {
@@ -730,7 +897,7 @@ fn weigh(
     let lambda = config.lambda;
     let lambda_fill = config.lambda_fill;
     let cameras = rig.cameras();
-    let inv = 1.0 / scored.len() as f32;
+    let inv = 1.0 / scored.iter().map(|s| s.3).sum::<f32>();
     let id = target.id;
     let near: Vec<DVec2> = others
         .iter()
@@ -748,12 +915,12 @@ fn weigh(
         .with_min_len(64)
         .map(|p| {
             let (mut bc, mut fill, mut min_fill) = (0.0f32, 0.0f32, 1.0f32);
-            for &(c, seg, model) in &scored {
+            for &(c, seg, model, weight) in &scored {
                 let score = occlusion::region(&cameras[c], &shape, *p)
                     .map(|region| appearance::bhattacharyya(seg, &region, model, &exclude[c]))
                     .unwrap_or_default();
-                bc += score.bc;
-                fill += score.fill;
+                bc += score.bc * weight;
+                fill += score.fill * weight;
                 min_fill = min_fill.min(score.fill);
             }
             let (bc, fill) = (bc * inv, fill * inv);

@@ -19,7 +19,10 @@ pub struct Target {
     pub models: Vec<Option<Appearance>>,
     /// Per rig camera, from this frame's occlusion test.
     pub visible: Vec<bool>,
-    /// Cameras that scored this frame (visible, with a model).
+    /// Per rig camera, the fraction of the region that nearer targets leave uncovered.
+    pub uncovered: Vec<f64>,
+    /// Cameras that scored this frame (with a model, and visible or, with
+    /// [`super::TrackerConfig::partial_view_fraction`] below 0.7, partly visible).
     pub scored_cameras: usize,
     /// Best particle likelihood this frame (0 while coasting).
     pub likelihood: f64,
@@ -36,6 +39,7 @@ pub struct Target {
     pub filter: ParticleFilter,
     pub(crate) rng: ChaCha8Rng,
     pub(crate) low_frames: u32,
+    pub(crate) merging_frames: u32,
     pub(crate) coast_frames: u32,
     pub(crate) outside_frames: u32,
     pub age_frames: u64,
