@@ -219,6 +219,19 @@ fn bad_input_errors_name_the_file_and_camera() {
     let err = run_fails(args(&extra, &bg, &scene));
     assert!(err.contains("roof"), "{err}");
 
+    // A tracker config with an unknown field, and one with a value it cannot run with.
+    for (name, text, expect) in [
+        ("typo.toml", "particels = 10\n", "particels"),
+        ("zero.toml", "lambda = 0.0\n", "lambda must be positive"),
+    ] {
+        let config = dir.path().join(name);
+        std::fs::write(&config, text).unwrap();
+        let mut a = args(&rig, &bg, &scene);
+        a.extend(["--config".to_owned(), s(&config).to_owned()]);
+        let err = run_fails(a);
+        assert!(err.contains(name) && err.contains(expect), "{err}");
+    }
+
     // A corrupt frame in one camera: dropped with a warning, the run goes on.
     let frame = scene.join("frames/south-west/000003.png");
     std::fs::write(&frame, b"not a png").unwrap();

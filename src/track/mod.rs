@@ -207,12 +207,19 @@ impl TrackerConfig {
             return Err("particles and min_particles_per_target must be at least 1".into());
         }
         if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
-            return Err(format!("smoothing must be in (0, 1], not {}", self.smoothing));
+            return Err(format!(
+                "smoothing must be in (0, 1], not {}",
+                self.smoothing
+            ));
         }
-        if self.motion_sigma_m.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+        if self
+            .motion_sigma_m
+            .iter()
+            .any(|s| !(s.is_finite() && *s >= 0.0))
+        {
             return Err("motion_sigma_m must be finite and not negative".into());
         }
-        if !(self.z_range_m[0] <= self.z_range_m[1]) {
+        if self.z_range_m.iter().any(|z| !z.is_finite()) || self.z_range_m[0] > self.z_range_m[1] {
             return Err("z_range_m must be [low, high] with low <= high".into());
         }
         if self.detect.cell_m < 0.01 {
@@ -628,7 +635,8 @@ impl Tracker {
                     j != i
                         && a.position_m.truncate().distance(b.position_m.truncate())
                             < UNSUPPORTED_NEIGHBOURHOOD_M
-                        && (b.quality, std::cmp::Reverse(b.id)) < (a.quality, std::cmp::Reverse(a.id))
+                        && (b.quality, std::cmp::Reverse(b.id))
+                            < (a.quality, std::cmp::Reverse(a.id))
                 })
             })
             .map(|&i| self.targets[i].id)
@@ -953,4 +961,53 @@ fn weigh(
         target.low_frames = 0;
     }
     filter.normalise();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fixture_lists_every_default() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tracker.toml");
+        assert_eq!(load_config(&path).unwrap(), TrackerConfig::default());
+        // Every field is written out: the file re-serialised has the same keys.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let written: toml::Table = toml::from_str(&text).unwrap();
+        let defaults = toml::Table::try_from(TrackerConfig::default()).unwrap();
+        let keys = |t: &toml::Table| -> Vec<String> {
+            let mut k: Vec<String> = t
+                .iter()
+                .flat_map(|(name, v)| match v.as_table() {
+                    Some(sub) => sub.keys().map(|s| format!("{name}.{s}")).collect(),
+                    None => vec![name.clone()],
+                })
+                .collect();
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&written), keys(&defaults));
+    }
+
+    #[test]
+    fn configs_a_tracker_cannot_run_with_are_refused() {
+        let bad = [
+            TrackerConfig {
+                smoothing: 0.0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                z_range_m: [0.2, -0.2],
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                particles: 0,
+                ..TrackerConfig::default()
+            },
+        ];
+        for config in bad {
+            assert!(config.validate().is_err(), "{config:?}");
+        }
+        assert!(TrackerConfig::default().validate().is_ok());
+    }
 }
