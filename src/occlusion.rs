@@ -165,7 +165,12 @@ pub fn covered_spans(span: &Span, occluders: &[Span]) -> Vec<Span> {
         .map(|o| o.intersect(span))
         .filter(|o| !o.is_empty())
         .collect();
-    if clipped.len() <= 1 {
+    let disjoint = |i: usize| {
+        clipped[i + 1..]
+            .iter()
+            .all(|b| clipped[i].intersect(b).is_empty())
+    };
+    if (0..clipped.len()).all(disjoint) {
         return clipped;
     }
     let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
@@ -175,12 +180,22 @@ pub fn covered_spans(span: &Span, occluders: &[Span]) -> Vec<Span> {
     vs.sort_unstable();
     vs.dedup();
     let mut out: Vec<Span> = Vec::new();
+    let mut active: Vec<(u32, u32)> = Vec::with_capacity(clipped.len());
     for v in vs.windows(2) {
+        // The occluders spanning this row interval, by columns.
+        active.clear();
+        active.extend(
+            clipped
+                .iter()
+                .filter(|s| s.v0 <= v[0] && v[1] <= s.v1)
+                .map(|s| (s.u0, s.u1)),
+        );
+        if active.is_empty() {
+            continue;
+        }
         let mut run: Option<Span> = None;
         for u in us.windows(2) {
-            let covered = clipped
-                .iter()
-                .any(|s| s.u0 <= u[0] && u[1] <= s.u1 && s.v0 <= v[0] && v[1] <= s.v1);
+            let covered = active.iter().any(|&(a, b)| a <= u[0] && u[1] <= b);
             match (&mut run, covered) {
                 (Some(r), true) => r.u1 = u[1],
                 (None, true) => {

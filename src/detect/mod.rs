@@ -283,12 +283,7 @@ fn unexplained_occupancy(
     if !known.iter().any(|k| touches(k).is_some()) {
         return Some(occupancy(seg, region));
     }
-    let overlapping: Vec<Span> = known
-        .iter()
-        .filter_map(touches)
-        .flat_map(|r| r.bands)
-        .filter(|b| !b.is_empty())
-        .collect();
+    let overlapping: Vec<Span> = known.iter().filter_map(touches).map(|r| r.span).collect();
     let split = exclusive_foreground(seg, region, &overlapping);
     let total = split.area_px + split.covered_px;
     if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
@@ -312,16 +307,46 @@ pub struct Exclusive {
 /// rectangles).
 pub fn exclusive_foreground(seg: &Segmentation, region: &Region, others: &[Span]) -> Exclusive {
     let mut split = Exclusive::default();
+    // Up to this many overlapping pieces per band are handled on the stack.
+    const STACK: usize = 16;
     for band in &region.bands {
         if band.is_empty() {
             continue;
         }
-        let covered = occlusion::covered_spans(band, others);
-        let covered_fg: u64 = covered
-            .iter()
-            .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
-            .sum();
-        let covered_px: u64 = covered.iter().map(Span::area_px).sum();
+        let mut pieces = [Span::default(); STACK];
+        let mut n = 0;
+        let mut overflow = false;
+        for o in others {
+            let piece = o.intersect(band);
+            if piece.is_empty() {
+                continue;
+            }
+            if n == STACK || pieces[..n].iter().any(|p| !p.intersect(&piece).is_empty()) {
+                overflow = true;
+                break;
+            }
+            pieces[n] = piece;
+            n += 1;
+        }
+        let (covered_fg, covered_px) = if overflow {
+            let covered = occlusion::covered_spans(band, others);
+            (
+                covered
+                    .iter()
+                    .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
+                    .sum::<u64>(),
+                covered.iter().map(Span::area_px).sum::<u64>(),
+            )
+        } else {
+            // Disjoint pieces: their union is their sum.
+            (
+                pieces[..n]
+                    .iter()
+                    .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
+                    .sum(),
+                pieces[..n].iter().map(Span::area_px).sum(),
+            )
+        };
         split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
         split.area_px += band.area_px() - covered_px;
         split.covered_px += covered_px;
