@@ -173,6 +173,14 @@ pub fn covered_spans(span: &Span, occluders: &[Span]) -> Vec<Span> {
     if (0..clipped.len()).all(disjoint) {
         return clipped;
     }
+    union_by_rows(&clipped)
+}
+
+/// The union of `rects` as disjoint spans in row order: one row interval after another
+/// (ascending, so both `v0` and `v1` never decrease along the list), each interval's runs
+/// left to right, by coordinate compression.
+pub fn union_by_rows(rects: &[Span]) -> Vec<Span> {
+    let clipped: Vec<Span> = rects.iter().copied().filter(|r| !r.is_empty()).collect();
     let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
     let mut vs: Vec<u32> = clipped.iter().flat_map(|s| [s.v0, s.v1]).collect();
     us.sort_unstable();
@@ -304,6 +312,41 @@ mod tests {
             }
         }
         assert_eq!(covered_px(&target, &occluders), direct);
+    }
+
+    /// The union in row order: disjoint, exactly the covered pixels, rows never going back
+    /// (what the detection scan's binary search relies on), on random rectangles.
+    #[test]
+    fn union_by_rows_is_exact_disjoint_and_row_ordered() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..50 {
+            let rects: Vec<Span> = (0..rng.random_range(1..12))
+                .map(|_| {
+                    let (u0, v0) = (rng.random_range(0..60), rng.random_range(0..60));
+                    span(
+                        u0,
+                        u0 + rng.random_range(1..30),
+                        v0,
+                        v0 + rng.random_range(1..30),
+                    )
+                })
+                .collect();
+            let union = union_by_rows(&rects);
+            let inside = |r: &Span, u: u32, v: u32| r.u0 <= u && u < r.u1 && r.v0 <= v && v < r.v1;
+            for v in 0..90 {
+                for u in 0..90 {
+                    let covered = rects.iter().any(|r| inside(r, u, v));
+                    let hits = union.iter().filter(|r| inside(r, u, v)).count();
+                    assert_eq!(hits, covered as usize, "pixel ({u}, {v})");
+                }
+            }
+            assert!(
+                union
+                    .windows(2)
+                    .all(|w| w[0].v0 <= w[1].v0 && w[0].v1 <= w[1].v1)
+            );
+        }
     }
 
     #[test]

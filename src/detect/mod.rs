@@ -73,8 +73,9 @@ pub struct DetectionGrid {
 
 /// Occupancy per grid cell (row-major): the mean occupancy, over the cameras that can
 /// judge the cell, of the foreground no tracked target explains (0 where one of them is
-/// below [`DetectParams::min_camera_occupancy`]), or a negative code (see the constants)
-/// where it was not scored.
+/// below [`DetectParams::min_camera_occupancy`], or where the cell cannot reach the
+/// threshold whatever the targets explain), or a negative code (see the constants) where
+/// it was not scored.
 #[derive(Debug, Clone, Default)]
 pub struct OccupancyMap {
     pub cols: usize,
@@ -142,6 +143,7 @@ impl DetectionGrid {
         map.rows = self.rows;
         map.values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
         let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
+        let cover = cover(known, segmentations.len());
         map.values
             .par_iter_mut()
             .zip(self.cells.par_iter())
@@ -157,7 +159,7 @@ impl DetectionGrid {
                     *value = OCCUPANCY_NEAR_TARGET;
                     return;
                 }
-                *value = score_cell(cell, segmentations, known, params);
+                *value = score_cell(cell, segmentations, &cover, params);
             });
         self.peaks(segmentations, known, params, map)
     }
@@ -194,7 +196,12 @@ impl DetectionGrid {
                 continue;
             }
             if explained.len() > known.len()
-                && score_cell(cell, segmentations, &explained, params) < threshold
+                && score_cell(
+                    cell,
+                    segmentations,
+                    &cover(&explained, segmentations.len()),
+                    params,
+                ) < threshold
             {
                 continue;
             }
@@ -227,16 +234,19 @@ impl DetectionGrid {
 fn score_cell(
     cell: &Cell,
     segmentations: &[Option<Segmentation>],
-    known: &[Known],
+    cover: &[Vec<Span>],
     params: &DetectParams,
 ) -> f32 {
+    if !can_pass(cell, segmentations, params) {
+        return 0.0;
+    }
     let mut cameras = 0;
     let mut sum = 0.0;
     for (c, region) in cell.regions.iter().enumerate() {
         let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
             continue;
         };
-        let Some(occupancy) = unexplained_occupancy(seg, region, c, known) else {
+        let Some(occupancy) = unexplained_occupancy(seg, region, &cover[c]) else {
             continue;
         };
         if occupancy < params.min_camera_occupancy {
@@ -253,6 +263,28 @@ fn score_cell(
     }
 }
 
+/// Whether a cell can reach the detection threshold at all, from its plain occupancy per
+/// camera (no targets taken into account): a judging camera leaves at least
+/// `MIN_UNCOVERED_FRACTION` of the region unexplained, so its unexplained occupancy is at
+/// most `occupancy / MIN_UNCOVERED_FRACTION`. A cell needs two cameras whose bound reaches
+/// the per-camera floor and one whose bound reaches the mean threshold; the rest (most
+/// cells near people, along their lines of sight) cannot pass and are not split by the
+/// known targets' regions, which is the scan's expensive part.
+fn can_pass(cell: &Cell, segmentations: &[Option<Segmentation>], params: &DetectParams) -> bool {
+    let (mut strong, mut best) = (0, 0.0f64);
+    for (c, region) in cell.regions.iter().enumerate() {
+        let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
+            continue;
+        };
+        let bound = occupancy(seg, region) / MIN_UNCOVERED_FRACTION;
+        if bound >= params.min_camera_occupancy {
+            strong += 1;
+        }
+        best = best.max(bound);
+    }
+    strong >= params.min_cameras && best >= params.min_occupancy
+}
+
 /// Foreground fraction of a region: four integral-image lookups per band.
 pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
     let inside: u32 = region
@@ -263,28 +295,54 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
     inside as f64 / region.area_px().max(1) as f64
 }
 
-/// Occupancy of the part of `region` that no known target's region overlaps: foreground
-/// there is already explained by a tracked person, so it neither creates nor hides a new
-/// one. `None` when known targets overlap more than `1 - MIN_UNCOVERED_FRACTION` of the
-/// region (occluded, or occluding a tracked person): the camera cannot judge this cell.
-fn unexplained_occupancy(
-    seg: &Segmentation,
-    region: &Region,
-    camera: usize,
-    known: &[Known],
-) -> Option<f64> {
-    let touches = |k: &Known| {
-        k.regions
-            .get(camera)
-            .copied()
-            .flatten()
-            .filter(|r| !r.span.intersect(&region.span).is_empty())
-    };
-    if !known.iter().any(|k| touches(k).is_some()) {
+/// Per camera, the union of the known targets' regions (their silhouette bands) as
+/// disjoint spans, ordered by rows ([`occlusion::union_by_rows`]): computed once per scan, so that splitting a cell's region by it is a
+/// sum over pieces, not a union per cell.
+fn cover(known: &[Known], cameras: usize) -> Vec<Vec<Span>> {
+    (0..cameras)
+        .map(|c| {
+            let bands: Vec<Span> = known
+                .iter()
+                .filter_map(|k| k.regions.get(c).copied().flatten())
+                .flat_map(|r| r.bands)
+                .filter(|b| !b.is_empty())
+                .collect();
+            occlusion::union_by_rows(&bands)
+        })
+        .collect()
+}
+
+/// Occupancy of the part of `region` that no known target's region overlaps (`cover`, from
+/// [`cover`]): foreground there is already explained by a tracked person, so it neither
+/// creates nor hides a new one. `None` when known targets overlap more than
+/// `1 - MIN_UNCOVERED_FRACTION` of the region (occluded, or occluding a tracked person):
+/// the camera cannot judge this cell.
+fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &[Span]) -> Option<f64> {
+    let mut split = Exclusive::default();
+    let mut touched = false;
+    for band in &region.bands {
+        if band.is_empty() {
+            continue;
+        }
+        let (mut covered_fg, mut covered_px) = (0u64, 0u64);
+        // `cover` is ordered by rows (one row interval after another): only a run of it
+        // can meet this band's rows.
+        let first = cover.partition_point(|s| s.v1 <= band.v0);
+        let last = first + cover[first..].partition_point(|s| s.v0 < band.v1);
+        for piece in cover[first..last].iter().map(|s| s.intersect(band)) {
+            if !piece.is_empty() {
+                covered_fg += seg.count(piece.u0, piece.u1, piece.v0, piece.v1) as u64;
+                covered_px += piece.area_px();
+            }
+        }
+        touched |= covered_px > 0;
+        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
+        split.area_px += band.area_px() - covered_px;
+        split.covered_px += covered_px;
+    }
+    if !touched {
         return Some(occupancy(seg, region));
     }
-    let overlapping: Vec<Span> = known.iter().filter_map(touches).map(|r| r.span).collect();
-    let split = exclusive_foreground(seg, region, &overlapping);
     let total = split.area_px + split.covered_px;
     if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
         return None;
