@@ -106,20 +106,49 @@ pub fn bhattacharyya(
     let rows = sample_positions::<{ SAMPLE_ROWS as usize }>(span.v0, span.v1);
     let w = seg.width_px as usize;
     let mut counted = 0usize;
-    let mut row_exclude: Vec<(u32, u32)> = Vec::new();
+    // The excluded spans that meet this region, kept on the stack (a handful at most in
+    // practice; the rest, if any, are checked from the slice).
+    const NEAR: usize = 8;
+    let mut near = [Span::default(); NEAR];
+    let mut n_near = 0;
+    let mut spill = false;
+    for e in exclude {
+        if e.intersect(span).is_empty() {
+            continue;
+        }
+        if n_near == NEAR {
+            spill = true;
+            break;
+        }
+        near[n_near] = *e;
+        n_near += 1;
+    }
+    let near: &[Span] = if spill { exclude } else { &near[..n_near] };
     for &v in &rows {
         let (u0, u1) = band_columns(region, v);
         let cols = sample_positions::<{ SAMPLE_COLS as usize }>(u0, u1);
         let row = &seg.labels[v as usize * w..(v as usize + 1) * w];
-        row_exclude.clear();
-        row_exclude.extend(
-            exclude
-                .iter()
-                .filter(|e| e.v0 <= v && v < e.v1)
-                .map(|e| (e.u0, e.u1)),
-        );
+        let mut row_exclude = [(0u32, 0u32); NEAR];
+        let mut n_row = 0;
+        let mut row_spill = false;
+        for e in near.iter().filter(|e| e.v0 <= v && v < e.v1) {
+            if n_row == NEAR {
+                row_spill = true;
+                break;
+            }
+            row_exclude[n_row] = (e.u0, e.u1);
+            n_row += 1;
+        }
+        let excluded = |u: u32| {
+            if row_spill {
+                near.iter()
+                    .any(|e| e.v0 <= v && v < e.v1 && e.u0 <= u && u < e.u1)
+            } else {
+                row_exclude[..n_row].iter().any(|&(a, b)| a <= u && u < b)
+            }
+        };
         for &u in &cols {
-            if row_exclude.iter().any(|&(a, b)| a <= u && u < b) {
+            if n_row > 0 && excluded(u) {
                 continue;
             }
             counted += 1;
