@@ -1,8 +1,8 @@
 //! Benchmarks of the CPU tracker: each stage of the per-frame step on a rendered scene
 //! (4 cameras at 752x480, 8 people), particle-scoring throughput at 500 / 2000 / 8000
 //! hypotheses, and the cost of one hypothesis as its box grows (flat: a fixed sample grid)
-//! against the pixel loop it replaces. `cargo bench --bench tracker -- --test` runs each
-//! once (CI smoke mode).
+//! against the pixel loop it replaces, and segmentation on the CPU against the GPU kernel.
+//! `cargo bench --bench tracker -- --test` runs each once (CI smoke mode).
 
 use std::hint::black_box;
 
@@ -244,5 +244,80 @@ fn box_size(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, stages, scoring, box_size);
+/// Segmentation of one frame set, 4 cameras at 752x480, relevant columns only: the CPU
+/// path (cameras in parallel, as the tracker runs it) against the GPU kernel (upload,
+/// dispatch, readback of the labels). Without a GPU adapter the GPU half is skipped with a
+/// printed reason, and fails under `CI=true`.
+fn segment_backends(c: &mut Criterion) {
+    use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
+    use rayon::prelude::*;
+    let scene = scene();
+    let set = &scene.frames[0];
+    let params = SegmentParams::default();
+    let views = FloorViews::new(&scene.rig, params.shadow_margin_m);
+    let rows: Vec<Vec<(u32, u32)>> = scene
+        .rig
+        .cameras()
+        .iter()
+        .map(|cam| {
+            cuetrack::segment::relevant_columns(
+                cam,
+                scene.rig.area(),
+                &PersonBox::default(),
+                1.0,
+                0.1,
+                12,
+            )
+        })
+        .collect();
+    let cameras = set.images.len();
+    let mut group = c.benchmark_group("segment");
+    group.throughput(Throughput::Elements(cameras as u64 * 752 * 480));
+    let mut cpu = vec![Segmentation::default(); cameras];
+    group.bench_function("cpu/4cams/752x480", |b| {
+        b.iter(|| {
+            cpu.par_iter_mut().enumerate().for_each(|(i, seg)| {
+                label_pixels(
+                    set.images[i].as_ref().unwrap(),
+                    &scene.background.cameras[i],
+                    &views.eligible[i],
+                    &rows[i],
+                    &params,
+                    seg,
+                )
+            })
+        })
+    });
+    let ctx = match cuetrack::gpu::GpuContext::new() {
+        Ok(ctx) => ctx,
+        Err(e) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("no GPU adapter ({e}), and CI=true requires it");
+            }
+            eprintln!("SKIPPED segment/gpu: no GPU adapter ({e})");
+            return;
+        }
+    };
+    let inputs: Vec<CameraInput> = (0..cameras)
+        .map(|i| CameraInput {
+            background: &scene.background.cameras[i],
+            shadow_floor: &views.eligible[i],
+            rows: &rows[i],
+        })
+        .collect();
+    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).expect("segment kernel");
+    let images: Vec<Option<&image::RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
+    let mut gpu = vec![Segmentation::default(); cameras];
+    let name = format!("gpu/4cams/752x480 [{}]", ctx.adapter.name);
+    group.bench_function(name, |b| {
+        b.iter(|| {
+            kernel
+                .label(&ctx, &images, &mut gpu)
+                .expect("segment on the GPU")
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, stages, scoring, box_size, segment_backends);
 criterion_main!(benches);

@@ -9,6 +9,7 @@ pub mod bench;
 pub mod detect;
 pub mod eval;
 pub mod geometry;
+pub mod gpu;
 pub mod occlusion;
 pub mod output;
 pub mod rig;

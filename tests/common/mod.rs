@@ -66,3 +66,23 @@ pub fn fails(args: &[&str]) -> String {
     );
     String::from_utf8(out.stderr).unwrap()
 }
+
+/// The GPU context for a GPU test: `None` (with a printed reason) when there is no usable
+/// Vulkan adapter outside CI; under `CI=true` a missing adapter, or one that is not Vulkan
+/// (wgpu falls back to GL when the Vulkan driver is missing), fails the test.
+pub fn gpu() -> Option<cuetrack::gpu::GpuContext> {
+    match cuetrack::gpu::GpuContext::new() {
+        Ok(ctx) if ctx.adapter.backend == wgpu::Backend::Vulkan => {
+            let _ = writeln!(std::io::stderr(), "GPU adapter: {}", ctx.adapter);
+            Some(ctx)
+        }
+        Ok(ctx) => {
+            skip_or_fail(&format!("the GPU adapter is {}, not Vulkan", ctx.adapter));
+            None
+        }
+        Err(e) => {
+            skip_or_fail(&format!("no GPU adapter ({e})"));
+            None
+        }
+    }
+}

@@ -1,0 +1,119 @@
+// Foreground segmentation, shadow test and hue-saturation bins: the GPU twin of
+// `segment::label_pixels` (src/segment/mod.rs), label for label.
+//
+// One invocation labels 4 consecutive pixels (row-major over the whole image) and writes
+// them packed into one u32, so no two invocations touch the same word. Labels: 0..99 the
+// pixel's hue-saturation bin (foreground), 252 skipped (no target region can reach it),
+// 254 shadow, 255 background.
+
+struct Params {
+    width: u32,
+    height: u32,
+    // Shadow test, as `segment::is_shadow`.
+    shadow_lo: f32,
+    shadow_hi: f32,
+    shadow_chroma: f32,
+    sigmas: f32,
+    // max(sigmas, 1)
+    sigmas_floor: f32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var frame: texture_2d<u32>;
+// rgb: the background mean, a: its spread.
+@group(0) @binding(1) var background: texture_2d<u32>;
+@group(0) @binding(2) var<uniform> params: Params;
+// Squared distance thresholds by spread, exactly the CPU's table.
+@group(0) @binding(3) var<storage, read> thresholds2: array<u32, 256>;
+// Per row: first and one-past-last column to look at.
+@group(0) @binding(4) var<storage, read> rows: array<vec2<u32>>;
+// One bit per pixel: shadow may be here (the floor near the tracking area).
+@group(0) @binding(5) var<storage, read> shadow_floor: array<u32>;
+@group(0) @binding(6) var<storage, read_write> labels: array<u32>;
+
+const LABEL_SKIPPED: u32 = 252u;
+const LABEL_SHADOW: u32 = 254u;
+const LABEL_BACKGROUND: u32 = 255u;
+
+fn hs_bin(c: vec3<u32>) -> u32 {
+    let mx = max(c.r, max(c.g, c.b));
+    let mn = min(c.r, min(c.g, c.b));
+    let delta = mx - mn;
+    if (delta == 0u) {
+        return 0u;
+    }
+    var hue6: u32;
+    if (mx == c.r) {
+        if (c.g >= c.b) {
+            hue6 = c.g - c.b;
+        } else {
+            hue6 = 6u * delta - (c.b - c.g);
+        }
+    } else if (mx == c.g) {
+        hue6 = 2u * delta + c.b - c.r;
+    } else {
+        hue6 = 4u * delta + c.r - c.g;
+    }
+    let h_bin = min(10u * hue6 / (6u * delta), 9u);
+    let s_bin = min(10u * delta / mx, 9u);
+    return h_bin * 10u + s_bin;
+}
+
+fn is_shadow(c: vec3<u32>, m: vec3<u32>, noise: f32) -> bool {
+    let i = vec3<f32>(c);
+    let mf = vec3<f32>(m);
+    let mm = mf.x * mf.x + mf.y * mf.y + mf.z * mf.z;
+    if (mm <= 0.0) {
+        return false;
+    }
+    let im = i.x * mf.x + i.y * mf.y + i.z * mf.z;
+    let alpha = im / mm;
+    if (!(alpha >= params.shadow_lo && alpha <= params.shadow_hi)) {
+        return false;
+    }
+    let residual2 = max(i.x * i.x + i.y * i.y + i.z * i.z - alpha * im, 0.0);
+    let allowed = params.shadow_chroma * alpha * sqrt(mm) + noise / params.sigmas_floor;
+    return residual2 <= allowed * allowed;
+}
+
+fn label(p: u32) -> u32 {
+    let y = p / params.width;
+    let x = p - y * params.width;
+    let span = rows[y];
+    if (x < span.x || x >= span.y) {
+        return LABEL_SKIPPED;
+    }
+    let c = textureLoad(frame, vec2<u32>(x, y), 0).rgb;
+    let bg = textureLoad(background, vec2<u32>(x, y), 0);
+    let d = vec3<i32>(c) - vec3<i32>(bg.rgb);
+    let distance2 = u32(d.x * d.x + d.y * d.y + d.z * d.z);
+    if (distance2 <= thresholds2[bg.a]) {
+        return LABEL_BACKGROUND;
+    }
+    let noise = params.sigmas * f32(bg.a);
+    if (is_shadow(c, bg.rgb, noise)) {
+        let floor = (shadow_floor[p / 32u] >> (p % 32u)) & 1u;
+        if (floor == 1u) {
+            return LABEL_SHADOW;
+        }
+    }
+    return hs_bin(c);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    let n = params.width * params.height;
+    let first = id.x * 4u;
+    if (first >= n) {
+        return;
+    }
+    var word = 0u;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        var l = LABEL_BACKGROUND;
+        if (first + k < n) {
+            l = label(first + k);
+        }
+        word = word | (l << (8u * k));
+    }
+    labels[id.x] = word;
+}

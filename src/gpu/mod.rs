@@ -1,0 +1,158 @@
+//! The GPU path: one wgpu context per process, and the compute kernels (WGSL, one per file
+//! in `shaders/`), each owned by a struct that builds its pipeline and labelled bind group
+//! layout once. Headless: no window, no surface.
+//!
+//! Adapter choice honours `WGPU_BACKEND` (which backends to try, through wgpu's
+//! `InstanceDescriptor::new_without_display_handle_from_env`), `WGPU_ADAPTER_NAME` (a
+//! case-insensitive substring of the adapter's name; an error, not a panic, when none
+//! matches) and `WGPU_POWER_PREF`.
+//!
+//! Status: the context and the segmentation kernel ([`segment::SegmentKernel`], parity
+//! with the CPU path tested on lavapipe). Particle scoring, the backend switch and the GPU
+//! benches are the GPU issue's remaining work.
+
+pub mod segment;
+
+use std::fmt;
+
+/// Why no GPU context could be made.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter found (WGPU_BACKEND={backend}): {why}")]
+    NoAdapter { backend: String, why: String },
+    #[error("WGPU_ADAPTER_NAME={wanted}: no adapter matches; found: {found}")]
+    NoMatchingAdapter { wanted: String, found: String },
+    #[error("GPU device request failed on {adapter}: {why}")]
+    Device { adapter: String, why: String },
+    #[error("GPU readback failed: {0}")]
+    Readback(String),
+    #[error("{what}: {got} does not fit this kernel ({why})")]
+    Input {
+        what: &'static str,
+        got: String,
+        why: &'static str,
+    },
+}
+
+/// The adapter in words: what the log line and the benches report.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: wgpu::Backend,
+    pub device_type: wgpu::DeviceType,
+    pub driver: String,
+}
+
+impl fmt::Display for AdapterSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} ({:?}, {:?}{})",
+            self.name,
+            self.backend,
+            self.device_type,
+            if self.driver.is_empty() {
+                String::new()
+            } else {
+                format!(", {}", self.driver)
+            }
+        )
+    }
+}
+
+/// The process's GPU: device and queue, and what the adapter is.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: AdapterSummary,
+    pub features: wgpu::Features,
+}
+
+impl GpuContext {
+    /// Opens the adapter the environment asks for (see the module docs) and logs it.
+    pub fn new() -> Result<GpuContext, GpuError> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let backend = std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "all".into());
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(wanted) => {
+                let adapters =
+                    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+                let needle = wanted.to_lowercase();
+                let found: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| GpuError::NoMatchingAdapter {
+                        wanted,
+                        found: if found.is_empty() {
+                            "none".into()
+                        } else {
+                            found.join(", ")
+                        },
+                    })?
+            }
+            Err(_) => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
+                ..Default::default()
+            }))
+            .map_err(|e| GpuError::NoAdapter {
+                backend,
+                why: e.to_string(),
+            })?,
+        };
+        let info = adapter.get_info();
+        let summary = AdapterSummary {
+            name: info.name.clone(),
+            backend: info.backend,
+            device_type: info.device_type,
+            driver: [info.driver, info.driver_info]
+                .into_iter()
+                .filter(|s| !s.is_empty())
+                .collect::<Vec<_>>()
+                .join(" "),
+        };
+        // Timestamps are used where the adapter has them, never required.
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("cuetrack"),
+            required_features: features,
+            required_limits: wgpu::Limits::default().using_resolution(adapter.limits()),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device {
+            adapter: summary.to_string(),
+            why: e.to_string(),
+        })?;
+        tracing::info!("GPU adapter: {summary}");
+        Ok(GpuContext {
+            device,
+            queue,
+            adapter: summary,
+            features,
+        })
+    }
+
+    /// A real GPU (discrete or integrated), as opposed to a CPU rasteriser such as
+    /// lavapipe: what `--backend auto` will choose the GPU path for.
+    pub fn is_real_gpu(&self) -> bool {
+        matches!(
+            self.adapter.device_type,
+            wgpu::DeviceType::DiscreteGpu | wgpu::DeviceType::IntegratedGpu
+        )
+    }
+
+    /// Blocks until the queue's work is done.
+    pub(crate) fn wait(&self) -> Result<(), GpuError> {
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .map(|_| ())
+            .map_err(|e| GpuError::Readback(e.to_string()))
+    }
+}
+
+/// The WGSL source of every kernel, by file name (what the validation test walks).
+pub const SHADERS: &[(&str, &str)] = &[("segment.wgsl", segment::SHADER)];

@@ -1,0 +1,421 @@
+//! The segmentation kernel (`shaders/segment.wgsl`): the GPU twin of
+//! [`crate::segment::label_pixels`]. Per camera, a frame texture (reused every frame set),
+//! the background model as one texture (mean in rgb, spread in alpha, uploaded once), the
+//! relevant columns per row and the shadow-floor mask (uploaded once), and a label buffer
+//! read back into a [`Segmentation`]. The cross-view shadow confirmation and the integral
+//! image stay on the CPU ([`crate::segment::FloorViews::confirm_shadows`],
+//! [`crate::segment::integrate`]).
+
+use bytemuck::{Pod, Zeroable};
+use image::RgbImage;
+
+use super::{GpuContext, GpuError};
+use crate::background::CameraBackground;
+use crate::segment::{LABEL_SHADOW, SegmentParams, Segmentation};
+
+pub const SHADER: &str = include_str!("../../shaders/segment.wgsl");
+
+/// Pixels per invocation (packed into one u32 label word) and invocations per workgroup.
+const PIXELS_PER_INVOCATION: u32 = 4;
+const WORKGROUP: u32 = 64;
+
+/// Mirrors `Params` in segment.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct SegmentUniform {
+    pub width: u32,
+    pub height: u32,
+    pub shadow_lo: f32,
+    pub shadow_hi: f32,
+    pub shadow_chroma: f32,
+    pub sigmas: f32,
+    pub sigmas_floor: f32,
+    pub _pad: u32,
+}
+
+/// What one camera needs on the GPU.
+pub struct CameraInput<'a> {
+    pub background: &'a CameraBackground,
+    /// Per pixel: shadow may be here (empty: everywhere).
+    pub shadow_floor: &'a [bool],
+    /// Per row: the columns to look at (empty: every column).
+    pub rows: &'a [(u32, u32)],
+}
+
+struct CameraSlot {
+    width: u32,
+    height: u32,
+    frame: wgpu::Texture,
+    labels: wgpu::Buffer,
+    readback: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    /// The frame as RGBA, reused.
+    staging: Vec<u8>,
+}
+
+/// The pipeline and every camera's resources, built once.
+pub struct SegmentKernel {
+    pipeline: wgpu::ComputePipeline,
+    cameras: Vec<CameraSlot>,
+}
+
+fn label_words(width: u32, height: u32) -> u64 {
+    (width as u64 * height as u64).div_ceil(PIXELS_PER_INVOCATION as u64)
+}
+
+impl SegmentKernel {
+    pub fn new(
+        ctx: &GpuContext,
+        cameras: &[CameraInput<'_>],
+        params: &SegmentParams,
+    ) -> Result<SegmentKernel, GpuError> {
+        let device = &ctx.device;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("segment.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let texture = |binding: u32| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Uint,
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("segment: frame, background, params, thresholds, rows, floor, labels"),
+            entries: &[
+                texture(0),
+                texture(1),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage(3, true),
+                storage(4, true),
+                storage(5, true),
+                storage(6, false),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("segment"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("segment"),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        // The CPU's threshold table, exactly (see `label_pixels`).
+        let thresholds2: [u32; 256] = std::array::from_fn(|spread| {
+            let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
+            (t * t).min(u32::MAX as f32) as u32
+        });
+        let mut slots = Vec::with_capacity(cameras.len());
+        for (c, input) in cameras.iter().enumerate() {
+            slots.push(Self::camera_slot(
+                ctx,
+                &layout,
+                c,
+                input,
+                params,
+                &thresholds2,
+            )?);
+        }
+        Ok(SegmentKernel {
+            pipeline,
+            cameras: slots,
+        })
+    }
+
+    fn camera_slot(
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        c: usize,
+        input: &CameraInput<'_>,
+        params: &SegmentParams,
+        thresholds2: &[u32; 256],
+    ) -> Result<CameraSlot, GpuError> {
+        use wgpu::util::DeviceExt;
+        let device = &ctx.device;
+        let bg = input.background;
+        let (width, height) = (bg.width_px, bg.height_px);
+        let n = width as usize * height as usize;
+        if width == 0 || height == 0 || bg.mean.len() != n * 3 || bg.spread.len() != n {
+            return Err(GpuError::Input {
+                what: "background model",
+                got: format!("camera {} ({width}x{height})", bg.camera),
+                why: "mean and spread must cover every pixel",
+            });
+        }
+        if !input.rows.is_empty() && input.rows.len() != height as usize {
+            return Err(GpuError::Input {
+                what: "relevant rows",
+                got: format!("{} rows for camera {}", input.rows.len(), bg.camera),
+                why: "one entry per image row",
+            });
+        }
+        let size = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
+        let texture_desc = |label: &'static str| wgpu::TextureDescriptor {
+            label: Some(label),
+            size,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8Uint,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        };
+        let frame = device.create_texture(&texture_desc("segment: frame"));
+        let background = device.create_texture(&texture_desc("segment: background"));
+        let mut rgba = Vec::with_capacity(n * 4);
+        for (m, s) in bg.mean.chunks_exact(3).zip(&bg.spread) {
+            rgba.extend_from_slice(&[m[0], m[1], m[2], *s]);
+        }
+        write_rgba(ctx, &background, &rgba, width, height);
+        let uniform = SegmentUniform {
+            width,
+            height,
+            shadow_lo: params.shadow_brightness[0],
+            shadow_hi: params.shadow_brightness[1],
+            shadow_chroma: params.shadow_chroma,
+            sigmas: params.sigmas,
+            sigmas_floor: params.sigmas.max(1.0),
+            _pad: 0,
+        };
+        let rows: Vec<[u32; 2]> = if input.rows.is_empty() {
+            vec![[0, width]; height as usize]
+        } else {
+            input
+                .rows
+                .iter()
+                .map(|&(a, b)| [a.min(width), b.min(width)])
+                .collect()
+        };
+        let mut floor = vec![0u32; n.div_ceil(32)];
+        for p in 0..n {
+            if input.shadow_floor.get(p).copied().unwrap_or(true) {
+                floor[p / 32] |= 1 << (p % 32);
+            }
+        }
+        let init = |label: &'static str, contents: &[u8], usage: wgpu::BufferUsages| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+        };
+        let uniform = init(
+            "segment: params",
+            bytemuck::bytes_of(&uniform),
+            wgpu::BufferUsages::UNIFORM,
+        );
+        let thresholds = init(
+            "segment: thresholds",
+            bytemuck::cast_slice(thresholds2),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let rows = init(
+            "segment: rows",
+            bytemuck::cast_slice(&rows),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let floor = init(
+            "segment: shadow floor",
+            bytemuck::cast_slice(&floor),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let bytes = label_words(width, height) * 4;
+        let labels = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("segment: labels"),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("segment: labels readback"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_view = frame.create_view(&Default::default());
+        let background_view = background.create_view(&Default::default());
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("segment"),
+            layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&frame_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&background_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: uniform.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: thresholds.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: rows.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: floor.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 6,
+                    resource: labels.as_entire_binding(),
+                },
+            ],
+        });
+        tracing::debug!("segment kernel: camera {c} {width}x{height}");
+        Ok(CameraSlot {
+            width,
+            height,
+            frame,
+            labels,
+            readback,
+            bind_group,
+            staging: Vec::with_capacity(n * 4),
+        })
+    }
+
+    /// Labels every camera's frame in one submission: `images[c]` (None: camera missing
+    /// from this frame set, its `out[c]` left as it is). Fills labels and the shadow
+    /// pixel list, like [`crate::segment::label_pixels`].
+    pub fn label(
+        &mut self,
+        ctx: &GpuContext,
+        images: &[Option<&RgbImage>],
+        out: &mut [Segmentation],
+    ) -> Result<(), GpuError> {
+        if images.len() != self.cameras.len() || out.len() != self.cameras.len() {
+            return Err(GpuError::Input {
+                what: "frame set",
+                got: format!("{} images", images.len()),
+                why: "one entry per camera the kernel was built for",
+            });
+        }
+        let mut encoder = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("segment"),
+            });
+        for (c, (slot, image)) in self.cameras.iter_mut().zip(images).enumerate() {
+            let Some(image) = image else { continue };
+            if image.width() != slot.width || image.height() != slot.height {
+                return Err(GpuError::Input {
+                    what: "frame",
+                    got: format!("camera {c}: {}x{}", image.width(), image.height()),
+                    why: "not the size of the camera's background model",
+                });
+            }
+            slot.staging.clear();
+            for p in image.as_raw().chunks_exact(3) {
+                slot.staging.extend_from_slice(&[p[0], p[1], p[2], 0]);
+            }
+            write_rgba(ctx, &slot.frame, &slot.staging, slot.width, slot.height);
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("segment"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&self.pipeline);
+                pass.set_bind_group(0, &slot.bind_group, &[]);
+                let invocations = label_words(slot.width, slot.height) as u32;
+                pass.dispatch_workgroups(invocations.div_ceil(WORKGROUP), 1, 1);
+            }
+            encoder.copy_buffer_to_buffer(&slot.labels, 0, &slot.readback, 0, None);
+        }
+        ctx.queue.submit([encoder.finish()]);
+        for (slot, image) in self.cameras.iter().zip(images) {
+            if image.is_some() {
+                slot.readback
+                    .slice(..)
+                    .map_async(wgpu::MapMode::Read, |_| {});
+            }
+        }
+        ctx.wait()?;
+        for ((slot, image), seg) in self.cameras.iter().zip(images).zip(out.iter_mut()) {
+            if image.is_none() {
+                continue;
+            }
+            let n = slot.width as usize * slot.height as usize;
+            {
+                let view = slot
+                    .readback
+                    .slice(..)
+                    .get_mapped_range()
+                    .map_err(|e| GpuError::Readback(e.to_string()))?;
+                seg.width_px = slot.width;
+                seg.height_px = slot.height;
+                seg.labels.clear();
+                seg.labels.extend_from_slice(&view[..n]);
+            }
+            slot.readback.unmap();
+            seg.shadow_px.clear();
+            seg.shadow_px.extend(
+                seg.labels
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, l)| **l == LABEL_SHADOW)
+                    .map(|(p, _)| p as u32),
+            );
+        }
+        Ok(())
+    }
+}
+
+fn write_rgba(ctx: &GpuContext, texture: &wgpu::Texture, rgba: &[u8], width: u32, height: u32) {
+    ctx.queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture,
+            mip_level: 0,
+            origin: wgpu::Origin3d::ZERO,
+            aspect: wgpu::TextureAspect::All,
+        },
+        rgba,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(width * 4),
+            rows_per_image: Some(height),
+        },
+        wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+    );
+}

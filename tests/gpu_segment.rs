@@ -1,0 +1,157 @@
+//! The segmentation kernel against the CPU path, label for label: random inputs (odd
+//! sizes, pixels near the background so that the threshold and shadow tests are exercised
+//! at their boundaries) and rendered frames of a synthetic scene with its background model.
+//! Every test here compares GPU output; without a Vulkan adapter it skips outside CI and
+//! fails under `CI=true`.
+
+mod common;
+
+use cuetrack::background::{BackgroundModel, CameraBackground};
+use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
+use cuetrack::segment::{
+    LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, SegmentParams, Segmentation, label_pixels,
+};
+use image::RgbImage;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn compare(name: &str, cpu: &Segmentation, gpu: &Segmentation) {
+    assert_eq!((cpu.width_px, cpu.height_px), (gpu.width_px, gpu.height_px));
+    let diff: Vec<usize> = (0..cpu.labels.len())
+        .filter(|&p| cpu.labels[p] != gpu.labels[p])
+        .collect();
+    assert!(
+        diff.is_empty(),
+        "{name}: {} of {} labels differ; first at pixel {} (cpu {}, gpu {})",
+        diff.len(),
+        cpu.labels.len(),
+        diff[0],
+        cpu.labels[diff[0]],
+        gpu.labels[diff[0]]
+    );
+    assert_eq!(cpu.shadow_px, gpu.shadow_px, "{name}: shadow pixel lists");
+}
+
+#[test]
+fn random_inputs_label_for_label() {
+    let Some(ctx) = common::gpu() else { return };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let params = SegmentParams::default();
+    // Widths that are not multiples of 4 (pixels per invocation) or 64 (workgroup).
+    for (w, h) in [(37u32, 19u32), (64, 5), (1, 7), (129, 33)] {
+        let n = (w * h) as usize;
+        let mean: Vec<u8> = (0..n * 3).map(|_| rng.random_range(0..=255)).collect();
+        let spread: Vec<u8> = (0..n).map(|_| rng.random_range(2..=12)).collect();
+        let background = CameraBackground {
+            camera: format!("random-{w}x{h}"),
+            width_px: w,
+            height_px: h,
+            mean: mean.clone(),
+            spread,
+        };
+        let floor: Vec<bool> = (0..n).map(|_| rng.random_bool(0.7)).collect();
+        let rows: Vec<(u32, u32)> = (0..h)
+            .map(|_| {
+                let a = rng.random_range(0..=w / 3);
+                (a, rng.random_range(a..=w + 2))
+            })
+            .collect();
+        // Pixels: the background scaled (shadow-like), shifted, or anything.
+        let mut image = RgbImage::new(w, h);
+        for (p, px) in image.pixels_mut().enumerate() {
+            let m = [mean[p * 3], mean[p * 3 + 1], mean[p * 3 + 2]];
+            px.0 = match rng.random_range(0..3) {
+                0 => {
+                    let a: f32 = rng.random_range(0.3..1.1);
+                    m.map(|v| (v as f32 * a + rng.random_range(-3.0..3.0)).clamp(0.0, 255.0) as u8)
+                }
+                1 => m.map(|v| v.saturating_add_signed(rng.random_range(-40..40))),
+                _ => [rng.random(), rng.random(), rng.random()],
+            };
+        }
+        let mut cpu = Segmentation::default();
+        label_pixels(&image, &background, &floor, &rows, &params, &mut cpu);
+        let input = CameraInput {
+            background: &background,
+            shadow_floor: &floor,
+            rows: &rows,
+        };
+        let mut kernel = SegmentKernel::new(&ctx, &[input], &params).unwrap();
+        let mut gpu = vec![Segmentation::default()];
+        kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
+        compare(&format!("{w}x{h}"), &cpu, &gpu[0]);
+        // Every kind of label occurs, so the comparison covers each branch.
+        for kind in [LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED] {
+            assert!(
+                w * h < 100 || cpu.labels.contains(&kind),
+                "{w}x{h}: no label {kind}"
+            );
+        }
+        assert!(
+            cpu.labels.iter().any(|&l| l < 100),
+            "{w}x{h}: no foreground"
+        );
+    }
+}
+
+#[test]
+fn synthetic_frames_label_for_label() {
+    let Some(ctx) = common::gpu() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s");
+    common::ok(&[
+        "synth",
+        "--scenario",
+        "four-people",
+        "--seed",
+        "4",
+        "--frames",
+        "3",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
+    let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+    let params = SegmentParams::default();
+    let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
+    let shape = cuetrack::geometry::PersonBox::default();
+    let rows: Vec<Vec<(u32, u32)>> = rig
+        .cameras()
+        .iter()
+        .map(|c| cuetrack::segment::relevant_columns(c, rig.area(), &shape, 1.0, 0.1, 12))
+        .collect();
+    let inputs: Vec<CameraInput> = (0..rig.cameras().len())
+        .map(|c| CameraInput {
+            background: &model.cameras[c],
+            shadow_floor: &floor.eligible[c],
+            rows: &rows[c],
+        })
+        .collect();
+    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).unwrap();
+    let mut source = cuetrack::source::open(&scene, &rig).unwrap();
+    let mut gpu = vec![Segmentation::default(); rig.cameras().len()];
+    let mut sets = 0;
+    while let Some(set) = source.next_set().unwrap() {
+        let images: Vec<Option<&RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
+        kernel.label(&ctx, &images, &mut gpu).unwrap();
+        for c in 0..rig.cameras().len() {
+            let mut cpu = Segmentation::default();
+            let image = set.images[c].as_ref().unwrap();
+            label_pixels(
+                image,
+                &model.cameras[c],
+                &floor.eligible[c],
+                &rows[c],
+                &params,
+                &mut cpu,
+            );
+            assert!(
+                cpu.labels.iter().filter(|&&l| l < 100).count() > 1000,
+                "people in view"
+            );
+            compare(&format!("frame {} camera {c}", set.index), &cpu, &gpu[c]);
+        }
+        sets += 1;
+    }
+    assert_eq!(sets, 3);
+}

@@ -1,0 +1,63 @@
+//! Every WGSL kernel parses and validates with naga (no GPU needed), every file in
+//! `shaders/` is one the crate builds, and every Rust struct mirrored in WGSL has the size
+//! naga lays the WGSL struct out with.
+
+use std::collections::BTreeSet;
+
+use cuetrack::gpu::SHADERS;
+
+fn module(name: &str) -> naga::Module {
+    let (_, source) = SHADERS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .unwrap_or_else(|| panic!("{name} is not in gpu::SHADERS"));
+    naga::front::wgsl::parse_str(source)
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)))
+}
+
+#[test]
+fn every_shader_validates() {
+    for (name, source) in SHADERS {
+        let module = module(name);
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::default(),
+        )
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)));
+    }
+}
+
+#[test]
+fn every_shader_file_is_built() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let files: BTreeSet<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
+    let built: BTreeSet<String> = SHADERS.iter().map(|(n, _)| n.to_string()).collect();
+    assert_eq!(files, built);
+}
+
+/// The size naga gives the WGSL struct `name` in `shader`.
+fn wgsl_size(shader: &str, name: &str) -> u32 {
+    let module = module(shader);
+    module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .map(|(_, t)| match t.inner {
+            naga::TypeInner::Struct { span, .. } => span,
+            _ => panic!("{shader}: {name} is not a struct"),
+        })
+        .unwrap_or_else(|| panic!("{shader}: no struct {name}"))
+}
+
+#[test]
+fn mirrored_structs_have_the_wgsl_size() {
+    assert_eq!(
+        std::mem::size_of::<cuetrack::gpu::segment::SegmentUniform>() as u32,
+        wgsl_size("segment.wgsl", "Params")
+    );
+}
