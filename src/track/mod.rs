@@ -222,6 +222,12 @@ impl TrackerConfig {
         if self.z_range_m.iter().any(|z| !z.is_finite()) || self.z_range_m[0] > self.z_range_m[1] {
             return Err("z_range_m must be [low, high] with low <= high".into());
         }
+        if !(self.partial_view_fraction > 0.0 && self.partial_view_fraction <= 1.0) {
+            return Err(format!(
+                "partial_view_fraction must be in (0, 1], not {}",
+                self.partial_view_fraction
+            ));
+        }
         if self.detect.cell_m < 0.01 {
             return Err("detect.cell_m below 0.01 m would make a huge grid".into());
         }
@@ -1002,6 +1008,10 @@ mod tests {
             },
             TrackerConfig {
                 particles: 0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                partial_view_fraction: 0.0,
                 ..TrackerConfig::default()
             },
         ];
