@@ -100,9 +100,15 @@ pub fn bhattacharyya(
     if span.is_empty() {
         return Score::default();
     }
-    let mut counts = [0u8; HS_BINS];
-    let mut touched = [0u8; SAMPLES];
+    // Every label has a slot (bins 0..99 are foreground, the rest background, shadow or
+    // skipped), and the list of foreground bins in the order they were first met grows by
+    // arithmetic, not by a branch: foreground and background samples alternate at random,
+    // and a branch on the label mispredicted about half the time (filters 3.9 -> 2.0 ms in
+    // `cuetrack bench`).
+    let mut counts = [0u8; 256];
+    let mut touched = [0u8; SAMPLES + 1];
     let mut n_touched = 0;
+    let mut foreground = 0usize;
     let rows = sample_positions::<{ SAMPLE_ROWS as usize }>(span.v0, span.v1);
     let w = seg.width_px as usize;
     let mut counted = 0usize;
@@ -153,13 +159,12 @@ pub fn bhattacharyya(
             }
             counted += 1;
             let label = row[u as usize];
-            if is_foreground(label) {
-                if counts[label as usize] == 0 {
-                    touched[n_touched] = label;
-                    n_touched += 1;
-                }
-                counts[label as usize] += 1;
-            }
+            let seen = counts[label as usize];
+            let is_fg = is_foreground(label);
+            touched[n_touched] = label;
+            n_touched += (seen == 0 && is_fg) as usize;
+            counts[label as usize] = seen + 1;
+            foreground += is_fg as usize;
         }
     }
     let table = sqrt_table();
@@ -167,10 +172,6 @@ pub fn bhattacharyya(
     for &bin in &touched[..n_touched] {
         sum += table[counts[bin as usize] as usize] * model.sqrt_bins[bin as usize];
     }
-    let foreground: usize = touched[..n_touched]
-        .iter()
-        .map(|&b| counts[b as usize] as usize)
-        .sum();
     if foreground == 0 {
         return Score::default();
     }
