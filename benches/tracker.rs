@@ -255,21 +255,7 @@ fn segment_backends(c: &mut Criterion) {
     let set = &scene.frames[0];
     let params = SegmentParams::default();
     let views = FloorViews::new(&scene.rig, params.shadow_margin_m);
-    let rows: Vec<Vec<(u32, u32)>> = scene
-        .rig
-        .cameras()
-        .iter()
-        .map(|cam| {
-            cuetrack::segment::relevant_columns(
-                cam,
-                scene.rig.area(),
-                &PersonBox::default(),
-                1.0,
-                0.1,
-                12,
-            )
-        })
-        .collect();
+    let rows = cuetrack::track::relevant_rows(&scene.rig, &PersonBox::default());
     let cameras = set.images.len();
     let mut group = c.benchmark_group("segment");
     group.throughput(Throughput::Elements(cameras as u64 * 752 * 480));

@@ -114,12 +114,7 @@ fn synthetic_frames_label_for_label() {
     let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
     let params = SegmentParams::default();
     let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
-    let shape = cuetrack::geometry::PersonBox::default();
-    let rows: Vec<Vec<(u32, u32)>> = rig
-        .cameras()
-        .iter()
-        .map(|c| cuetrack::segment::relevant_columns(c, rig.area(), &shape, 1.0, 0.1, 12))
-        .collect();
+    let rows = cuetrack::track::relevant_rows(&rig, &cuetrack::geometry::PersonBox::default());
     let inputs: Vec<CameraInput> = (0..rig.cameras().len())
         .map(|c| CameraInput {
             background: &model.cameras[c],

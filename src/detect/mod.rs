@@ -296,8 +296,8 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
 }
 
 /// Per camera, the union of the known targets' regions (their silhouette bands) as
-/// disjoint spans, ordered by rows ([`occlusion::union_by_rows`]): computed once per scan, so that splitting a cell's region by it is a
-/// sum over pieces, not a union per cell.
+/// disjoint spans, ordered by rows ([`occlusion::union_by_rows`]): computed once per scan,
+/// so that splitting a cell's region by it is a sum over pieces, not a union per cell.
 fn cover(known: &[Known], cameras: usize) -> Vec<Vec<Span>> {
     (0..cameras)
         .map(|c| {
@@ -341,7 +341,8 @@ fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &[Span]) ->
         split.covered_px += covered_px;
     }
     if !touched {
-        return Some(occupancy(seg, region));
+        // Nothing explained: the plain occupancy, from the counts already taken.
+        return Some(split.foreground_px as f64 / split.area_px.max(1) as f64);
     }
     let total = split.area_px + split.covered_px;
     if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
@@ -365,46 +366,16 @@ pub struct Exclusive {
 /// rectangles).
 pub fn exclusive_foreground(seg: &Segmentation, region: &Region, others: &[Span]) -> Exclusive {
     let mut split = Exclusive::default();
-    // Up to this many overlapping pieces per band are handled on the stack.
-    const STACK: usize = 16;
     for band in &region.bands {
         if band.is_empty() {
             continue;
         }
-        let mut pieces = [Span::default(); STACK];
-        let mut n = 0;
-        let mut overflow = false;
-        for o in others {
-            let piece = o.intersect(band);
-            if piece.is_empty() {
-                continue;
-            }
-            if n == STACK || pieces[..n].iter().any(|p| !p.intersect(&piece).is_empty()) {
-                overflow = true;
-                break;
-            }
-            pieces[n] = piece;
-            n += 1;
-        }
-        let (covered_fg, covered_px) = if overflow {
-            let covered = occlusion::covered_spans(band, others);
-            (
-                covered
-                    .iter()
-                    .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
-                    .sum::<u64>(),
-                covered.iter().map(Span::area_px).sum::<u64>(),
-            )
-        } else {
-            // Disjoint pieces: their union is their sum.
-            (
-                pieces[..n]
-                    .iter()
-                    .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
-                    .sum(),
-                pieces[..n].iter().map(Span::area_px).sum(),
-            )
-        };
+        let covered = occlusion::covered_spans(band, others);
+        let covered_fg: u64 = covered
+            .iter()
+            .map(|s| seg.count(s.u0, s.u1, s.v0, s.v1) as u64)
+            .sum();
+        let covered_px: u64 = covered.iter().map(Span::area_px).sum();
         split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
         split.area_px += band.area_px() - covered_px;
         split.covered_px += covered_px;

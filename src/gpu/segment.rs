@@ -128,11 +128,8 @@ impl SegmentKernel {
             compilation_options: Default::default(),
             cache: None,
         });
-        // The CPU's threshold table, exactly (see `label_pixels`).
-        let thresholds2: [u32; 256] = std::array::from_fn(|spread| {
-            let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
-            (t * t).min(u32::MAX as f32) as u32
-        });
+        // The CPU's threshold table itself.
+        let thresholds2 = crate::segment::thresholds2(params);
         let mut slots = Vec::with_capacity(cameras.len());
         for (c, input) in cameras.iter().enumerate() {
             slots.push(Self::camera_slot(

@@ -133,11 +133,7 @@ pub fn label_pixels(
     out.height_px = h as u32;
     out.labels.resize(w * h, LABEL_BACKGROUND);
     let rgb = image.as_raw();
-    let thresholds2: [u32; 256] = std::array::from_fn(|spread| {
-        let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
-        // Distances are integers: d^2 > t^2 exactly when d^2 > floor(t^2).
-        (t * t).min(u32::MAX as f32) as u32
-    });
+    let thresholds2 = thresholds2(params);
     let mean = &background.mean;
     let spread = &background.spread;
     let n = out.labels.len();
@@ -179,6 +175,17 @@ pub fn label_pixels(
             *label = l;
         }
     }
+}
+
+/// The squared foreground distance threshold for every spread value: a pixel whose
+/// squared RGB distance from the background mean is at most `thresholds2[spread]` is
+/// background. Distances are integers, so `d^2 > t^2` exactly when `d^2 > floor(t^2)`; the
+/// GPU kernel uploads this same table.
+pub fn thresholds2(params: &SegmentParams) -> [u32; 256] {
+    std::array::from_fn(|spread| {
+        let t = (params.sigmas * spread as f32).max(params.min_distance_levels);
+        (t * t).min(u32::MAX as f32) as u32
+    })
 }
 
 /// Per image row, the range of columns that the region of a person box standing anywhere

@@ -319,6 +319,24 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
+/// Per camera and image row, the columns the tracker's segmentation looks at: where the
+/// region of a `shape` standing within [`RELEVANT_MARGIN_M`] of the area can reach.
+pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
+    rig.cameras()
+        .par_iter()
+        .map(|c| {
+            crate::segment::relevant_columns(
+                c,
+                rig.area(),
+                shape,
+                RELEVANT_MARGIN_M,
+                0.1,
+                RELEVANT_PAD_PX,
+            )
+        })
+        .collect()
+}
+
 /// Mixes a seed and a target ID into an independent RNG stream.
 fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
     let mut z = seed ^ id.wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -333,20 +351,7 @@ impl Tracker {
         let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
         let cameras = rig.cameras().len();
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
-        let relevant_rows = rig
-            .cameras()
-            .par_iter()
-            .map(|c| {
-                crate::segment::relevant_columns(
-                    c,
-                    rig.area(),
-                    &config.shape,
-                    RELEVANT_MARGIN_M,
-                    0.1,
-                    RELEVANT_PAD_PX,
-                )
-            })
-            .collect();
+        let relevant_rows = relevant_rows(&rig, &config.shape);
         Tracker {
             floor_views,
             relevant_rows,
