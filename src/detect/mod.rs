@@ -187,6 +187,8 @@ impl DetectionGrid {
         // Strongest first, each accepted detection explains its foreground for the rest: a
         // ghost made of two people's silhouettes fails once one of them is accepted.
         let mut explained: Vec<Known> = known.to_vec();
+        // The union of the explained regions, rebuilt only when a detection is accepted.
+        let mut explained_cover = Vec::new();
         for &i in &candidates {
             let Some(cell) = &self.cells[i] else { continue };
             if detections
@@ -196,12 +198,7 @@ impl DetectionGrid {
                 continue;
             }
             if explained.len() > known.len()
-                && score_cell(
-                    cell,
-                    segmentations,
-                    &cover(&explained, segmentations.len()),
-                    params,
-                ) < threshold
+                && score_cell(cell, segmentations, &explained_cover, params) < threshold
             {
                 continue;
             }
@@ -209,6 +206,7 @@ impl DetectionGrid {
                 position_m: cell.position_m,
                 regions: cell.regions.clone(),
             });
+            explained_cover = cover(&explained, segmentations.len());
             let (mut sum, mut weight) = (DVec2::ZERO, 0.0);
             for &j in &candidates {
                 let Some(other) = &self.cells[j] else {
