@@ -56,8 +56,21 @@ fn wgsl_size(shader: &str, name: &str) -> u32 {
 
 #[test]
 fn mirrored_structs_have_the_wgsl_size() {
-    assert_eq!(
-        std::mem::size_of::<cuetrack::gpu::segment::SegmentUniform>() as u32,
-        wgsl_size("segment.wgsl", "Params")
-    );
+    use cuetrack::gpu::score;
+    use std::mem::size_of;
+    let pairs = [
+        (
+            size_of::<cuetrack::gpu::segment::SegmentUniform>(),
+            "segment.wgsl",
+            "Params",
+        ),
+        (size_of::<score::ScoreParams>(), "score.wgsl", "Params"),
+        (size_of::<score::CameraUniform>(), "score.wgsl", "Camera"),
+        (size_of::<score::TargetUniform>(), "score.wgsl", "Target"),
+        (size_of::<score::ViewUniform>(), "score.wgsl", "View"),
+        (size_of::<score::RegionUniform>(), "score.wgsl", "RegionOut"),
+    ];
+    for (rust, shader, name) in pairs {
+        assert_eq!(rust as u32, wgsl_size(shader, name), "{shader}: {name}");
+    }
 }

@@ -179,6 +179,11 @@ impl Camera {
     pub fn rotation(&self) -> DMat3 {
         self.rotation
     }
+    /// The squared normalised radius where the lens polynomial stops being monotonic
+    /// (infinity when it never does): beyond it the projection continues linearly.
+    pub fn monotonic_radius2(&self) -> f64 {
+        self.monotonic_radius2
+    }
     /// World-to-camera translation, metres.
     pub fn translation_m(&self) -> DVec3 {
         self.translation_m

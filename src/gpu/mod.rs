@@ -11,9 +11,14 @@
 //! with the CPU path tested on lavapipe). Particle scoring, the backend switch and the GPU
 //! benches are the GPU issue's remaining work.
 
+pub mod score;
 pub mod segment;
+pub mod timestamps;
 
 use std::fmt;
+
+/// Storage buffers per stage asked of the device (where the adapter has them).
+pub const MAX_STORAGE_BUFFERS: u32 = 16;
 
 /// Why no GPU context could be made.
 #[derive(Debug, thiserror::Error)]
@@ -117,7 +122,15 @@ impl GpuContext {
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("cuetrack"),
             required_features: features,
-            required_limits: wgpu::Limits::default().using_resolution(adapter.limits()),
+            required_limits: wgpu::Limits {
+                // The scoring kernel binds 11 storage buffers; every desktop Vulkan driver
+                // (lavapipe included) allows far more than the default 8.
+                max_storage_buffers_per_shader_stage: adapter
+                    .limits()
+                    .max_storage_buffers_per_shader_stage
+                    .min(MAX_STORAGE_BUFFERS),
+                ..wgpu::Limits::default().using_resolution(adapter.limits())
+            },
             ..Default::default()
         }))
         .map_err(|e| GpuError::Device {
@@ -155,4 +168,21 @@ impl GpuContext {
 }
 
 /// The WGSL source of every kernel, by file name (what the validation test walks).
-pub const SHADERS: &[(&str, &str)] = &[("segment.wgsl", segment::SHADER)];
+pub const SHADERS: &[(&str, &str)] = &[
+    ("score.wgsl", score::SHADER),
+    ("segment.wgsl", segment::SHADER),
+];
+
+/// The process's one GPU context, opened on first use and shared after that; the error of
+/// a failed first attempt is kept and returned to every later caller.
+pub fn shared_context() -> Result<std::sync::Arc<GpuContext>, String> {
+    static CONTEXT: std::sync::OnceLock<Result<std::sync::Arc<GpuContext>, String>> =
+        std::sync::OnceLock::new();
+    CONTEXT
+        .get_or_init(|| {
+            GpuContext::new()
+                .map(std::sync::Arc::new)
+                .map_err(|e| e.to_string())
+        })
+        .clone()
+}

@@ -9,6 +9,7 @@
 use bytemuck::{Pod, Zeroable};
 use image::RgbImage;
 
+use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError};
 use crate::background::CameraBackground;
 use crate::segment::{LABEL_SHADOW, SegmentParams, Segmentation};
@@ -57,6 +58,9 @@ struct CameraSlot {
 pub struct SegmentKernel {
     pipeline: wgpu::ComputePipeline,
     cameras: Vec<CameraSlot>,
+    timer: Option<PassTimer>,
+    /// Milliseconds of the last submission's pass, from the GPU's clock.
+    pub last_gpu_ms: Vec<(&'static str, f64)>,
 }
 
 fn label_words(width: u32, height: u32) -> u64 {
@@ -144,6 +148,8 @@ impl SegmentKernel {
         Ok(SegmentKernel {
             pipeline,
             cameras: slots,
+            timer: PassTimer::new(ctx, &["segment"]),
+            last_gpu_ms: Vec::new(),
         })
     }
 
@@ -344,17 +350,30 @@ impl SegmentKernel {
                 slot.staging.extend_from_slice(&[p[0], p[1], p[2], 0]);
             }
             write_rgba(ctx, &slot.frame, &slot.staging, slot.width, slot.height);
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("segment"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.pipeline);
+        }
+        // Every camera in one pass.
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("segment"),
+                timestamp_writes: self.timer.as_ref().map(|t| t.writes(0)),
+            });
+            pass.set_pipeline(&self.pipeline);
+            for (slot, image) in self.cameras.iter().zip(images) {
+                if image.is_none() {
+                    continue;
+                }
                 pass.set_bind_group(0, &slot.bind_group, &[]);
                 let invocations = label_words(slot.width, slot.height) as u32;
                 pass.dispatch_workgroups(invocations.div_ceil(WORKGROUP), 1, 1);
             }
-            encoder.copy_buffer_to_buffer(&slot.labels, 0, &slot.readback, 0, None);
+        }
+        for (slot, image) in self.cameras.iter().zip(images) {
+            if image.is_some() {
+                encoder.copy_buffer_to_buffer(&slot.labels, 0, &slot.readback, 0, None);
+            }
+        }
+        if let Some(timer) = &self.timer {
+            timer.resolve(&mut encoder);
         }
         ctx.queue.submit([encoder.finish()]);
         for (slot, image) in self.cameras.iter().zip(images) {
@@ -364,7 +383,13 @@ impl SegmentKernel {
                     .map_async(wgpu::MapMode::Read, |_| {});
             }
         }
+        if let Some(timer) = &self.timer {
+            timer.map();
+        }
         ctx.wait()?;
+        if let Some(timer) = &self.timer {
+            self.last_gpu_ms = timer.read()?;
+        }
         for ((slot, image), seg) in self.cameras.iter().zip(images).zip(out.iter_mut()) {
             if image.is_none() {
                 continue;

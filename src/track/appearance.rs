@@ -73,7 +73,7 @@ pub fn band_columns(region: &Region, v: u32) -> (u32, u32) {
 }
 
 /// `sqrt(k)` for every sample count `k`.
-fn sqrt_table() -> &'static [f32; SAMPLES + 1] {
+pub(crate) fn sqrt_table() -> &'static [f32; SAMPLES + 1] {
     static TABLE: std::sync::OnceLock<[f32; SAMPLES + 1]> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| std::array::from_fn(|k| (k as f32).sqrt()))
 }

@@ -19,7 +19,9 @@
 //! not depend on thread scheduling.
 
 pub mod appearance;
+mod backend;
 pub mod filter;
+pub mod score;
 mod target;
 
 use std::time::Instant;
@@ -31,6 +33,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use appearance::Appearance;
+pub use backend::{Backend, BackendError};
+pub use score::{TargetJob, ViewJob};
 pub use filter::ParticleFilter;
 pub use target::Target;
 
@@ -313,6 +317,8 @@ pub struct Tracker {
     /// Detections of the last frame set and for how many frame sets each has been seen.
     pending: Vec<(DVec2, u32)>,
     last_timestamp_s: Option<f64>,
+    /// The GPU kernels, when the GPU path runs the image work.
+    gpu: Option<backend::GpuStages>,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -367,7 +373,53 @@ impl Tracker {
             occupancy: OccupancyMap::default(),
             pending: Vec::new(),
             last_timestamp_s: None,
+            gpu: None,
         }
+    }
+
+    /// A tracker whose segmentation and particle scoring run on `backend` (see
+    /// [`Backend`]; `Tracker::new` is the CPU path).
+    pub fn with_backend(
+        rig: Rig,
+        background: BackgroundModel,
+        config: TrackerConfig,
+        seed: u64,
+        backend: Backend,
+    ) -> Result<Tracker, BackendError> {
+        let mut tracker = Tracker::new(rig, background, config, seed);
+        tracker.gpu = backend::GpuStages::for_backend(
+            backend,
+            &tracker.rig,
+            &tracker.background,
+            &tracker.floor_views.eligible,
+            &tracker.relevant_rows,
+            &tracker.config.segment,
+        )?;
+        Ok(tracker)
+    }
+
+    /// "cpu", or "gpu" with the adapter.
+    pub fn backend_name(&self) -> String {
+        match &self.gpu {
+            Some(g) => format!("gpu: {}", g.ctx.adapter),
+            None => "cpu".into(),
+        }
+    }
+
+    /// The GPU's own milliseconds per kernel pass in the last step (empty on the CPU path
+    /// or without timestamp queries).
+    pub fn gpu_kernel_ms(&self) -> Vec<(&'static str, f64)> {
+        self.gpu
+            .as_ref()
+            .map(|g| g.last_gpu_ms())
+            .unwrap_or_default()
+    }
+
+    /// A GPU failure mid-run (device lost, readback failed): logged once, and the tracker
+    /// carries on with the CPU path.
+    fn gpu_failed(&mut self, stage: &str, e: crate::gpu::GpuError) {
+        tracing::error!("GPU {stage} failed ({e}); continuing on the CPU path");
+        self.gpu = None;
     }
 
     pub fn rig(&self) -> &Rig {
@@ -415,20 +467,7 @@ impl Tracker {
         times.occlusion = ms(t);
 
         let t = Instant::now();
-        let (rig, segs, config) = (&self.rig, &self.segmentations, &self.config);
-        let others: Vec<(u64, DVec2)> = self
-            .targets
-            .iter()
-            .map(|t| (t.id, t.position_m.truncate()))
-            .collect();
-        let regions = &self.regions;
-        self.targets
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(i, target)| {
-                let exclude = nearer_spans(regions, i);
-                weigh(target, rig, segs, &others, &exclude, config)
-            });
+        self.weigh_filters();
         times.filters = ms(t);
 
         let t = Instant::now();
@@ -498,6 +537,28 @@ impl Tracker {
     }
 
     fn segment(&mut self, set: &FrameSet) {
+        if let Some(gpu) = &mut self.gpu {
+            if let Err(e) = gpu.label(&set.images, &mut self.segmentations) {
+                self.gpu_failed("segmentation", e);
+            }
+        }
+        if self.gpu.is_none() {
+            self.label_cpu(set);
+        }
+        self.floor_views
+            .confirm_shadows(&mut self.segmentations, &set.images);
+        self.segmentations
+            .par_iter_mut()
+            .flatten()
+            .for_each(integrate);
+        if let Some(gpu) = &self.gpu {
+            if let Err(e) = gpu.upload_labels(&self.segmentations) {
+                self.gpu_failed("label upload", e);
+            }
+        }
+    }
+
+    fn label_cpu(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         self.segmentations
             .par_iter_mut()
@@ -513,12 +574,111 @@ impl Tracker {
                 }
                 None => *slot = None,
             });
-        self.floor_views
-            .confirm_shadows(&mut self.segmentations, &set.images);
-        self.segmentations
+    }
+
+    /// Step 3 without the resampling: every filter moves its particles, every particle is
+    /// scored (on the CPU per target, or in one GPU submission for all of them), and the
+    /// weights are set.
+    fn weigh_filters(&mut self) {
+        let config = &self.config;
+        let segs = &self.segmentations;
+        let picked: Vec<Option<Vec<Option<f32>>>> = self
+            .targets
             .par_iter_mut()
-            .flatten()
-            .for_each(integrate);
+            .map(|t| move_and_pick_views(t, segs, config))
+            .collect();
+        let excludes: Vec<Vec<Vec<Span>>> = (0..self.targets.len())
+            .map(|i| nearer_spans(&self.regions, i))
+            .collect();
+        let weighed: Vec<Option<Weighed>> = {
+            let jobs: Vec<(usize, TargetJob)> = picked
+                .iter()
+                .enumerate()
+                .filter_map(|(i, weights)| {
+                    let weights = weights.as_ref()?;
+                    let target = &self.targets[i];
+                    let views = weights
+                        .iter()
+                        .enumerate()
+                        .map(|(c, w)| {
+                            Some(ViewJob {
+                                weight: (*w)?,
+                                model: target.models[c].as_ref()?,
+                                exclude: &excludes[i][c],
+                            })
+                        })
+                        .collect();
+                    Some((
+                        i,
+                        TargetJob {
+                            shape: target.shape,
+                            particles: &target.filter.particles,
+                            views,
+                        },
+                    ))
+                })
+                .collect();
+            let (lambda, lambda_fill) = (config.lambda, config.lambda_fill);
+            let cameras = self.rig.cameras();
+            let cpu = |jobs: &[(usize, TargetJob)]| -> Vec<Vec<f32>> {
+                jobs.par_iter()
+                    .map(|(_, job)| {
+                        let mut out = Vec::new();
+                        score::score_cpu(cameras, segs, job, lambda, lambda_fill, &mut out);
+                        out
+                    })
+                    .collect()
+            };
+            let mut failure = None;
+            let colours = match &mut self.gpu {
+                Some(gpu) if !jobs.is_empty() => {
+                    let only: Vec<TargetJob> = jobs.iter().map(|(_, j)| j.clone()).collect();
+                    match gpu.score(&only, lambda, lambda_fill) {
+                        Ok(colours) => colours,
+                        Err(e) => {
+                            failure = Some(e);
+                            cpu(&jobs)
+                        }
+                    }
+                }
+                _ => cpu(&jobs),
+            };
+            let others: Vec<(u64, DVec2)> = self
+                .targets
+                .iter()
+                .map(|t| (t.id, t.position_m.truncate()))
+                .collect();
+            let mut weighed: Vec<Option<Weighed>> =
+                (0..self.targets.len()).map(|_| None).collect();
+            let results: Vec<(usize, Weighed)> = jobs
+                .par_iter()
+                .zip(&colours)
+                .map(|((i, job), colour)| {
+                    let target = &self.targets[*i];
+                    (
+                        *i,
+                        weights_of(target, job, colour, &others, cameras, segs, config),
+                    )
+                })
+                .collect();
+            for (i, w) in results {
+                weighed[i] = Some(w);
+            }
+            if let Some(e) = failure {
+                drop(jobs);
+                self.gpu_failed("scoring", e);
+            }
+            weighed
+        };
+        let config = &self.config;
+        self.targets
+            .par_iter_mut()
+            .zip(weighed)
+            .for_each(|(target, w)| {
+                if let Some(w) = w {
+                    apply_weights(target, w, config);
+                }
+            });
     }
 
     fn regions_at(&self, shape: &PersonBox, position_m: DVec3) -> Vec<Option<Region>> {
@@ -878,15 +1038,14 @@ fn near_span(own: &Span, other: &Span) -> bool {
     other.u0 < own.u1 + w && own.u0 < other.u1 + w && other.v0 < own.v1 + h && own.v0 < other.v1 + h
 }
 
-/// Moves a target's particles and weights them (step 3, without the resampling).
-fn weigh(
+/// Moves a target's particles (Brownian) and picks the cameras that score it: per camera
+/// its weight (1 where visible, the uncovered fraction for a partial view), `None` where it
+/// does not score. With fewer than two the target coasts and `None` is returned.
+fn move_and_pick_views(
     target: &mut Target,
-    rig: &Rig,
     segs: &[Option<Segmentation>],
-    others: &[(u64, DVec2)],
-    exclude: &[Vec<Span>],
     config: &TrackerConfig,
-) {
+) -> Option<Vec<Option<f32>>> {
     target.age_frames += 1;
     let sigma = DVec3::from(config.motion_sigma_m);
     {
@@ -894,72 +1053,103 @@ fn weigh(
         filter.propagate(sigma, config.z_range_m, rng);
     }
     let partial = config.partial_view_fraction.min(MIN_UNCOVERED_FRACTION);
-    let scored: Vec<(usize, &Segmentation, &Appearance, f32)> = (0..rig.cameras().len())
-        .filter(|&c| target.visible[c] || target.uncovered[c] >= partial)
-        .filter_map(|c| {
-            let weight = if target.visible[c] {
-                1.0
-            } else {
-                target.uncovered[c] as f32
-            };
-            Some((c, segs[c].as_ref()?, target.models[c].as_ref()?, weight))
+    let weights: Vec<Option<f32>> = (0..segs.len())
+        .map(|c| {
+            let scores = (target.visible[c] || target.uncovered[c] >= partial)
+                && segs[c].is_some()
+                && target.models[c].is_some();
+            scores.then(|| {
+                if target.visible[c] {
+                    1.0
+                } else {
+                    target.uncovered[c] as f32
+                }
+            })
         })
         .collect();
-    target.scored_cameras = scored.len();
-    if scored.len() < 2 {
+    target.scored_cameras = weights.iter().flatten().count();
+    if target.scored_cameras < 2 {
         target.coast_frames += 1;
         target.likelihood = 0.0;
-        return;
+        return None;
     }
     target.coast_frames = 0;
-    let shape = target.shape;
-    let lambda = config.lambda;
-    let lambda_fill = config.lambda_fill;
-    let cameras = rig.cameras();
-    let inv = 1.0 / scored.iter().map(|s| s.3).sum::<f32>();
-    let id = target.id;
+    Some(weights)
+}
+
+/// A filter's particle weights for this frame set and what its best particle scored.
+struct Weighed {
+    weights: Vec<f64>,
+    best: f64,
+    hypothesis: score::Hypothesis,
+}
+
+/// Weights from the colour likelihoods (`colour`, one per particle, from either backend)
+/// times the repulsion from other targets; the best particle is scored again on the CPU
+/// for its mean coefficient and fills (one hypothesis, so that only one float per particle
+/// has to come back from the GPU).
+fn weights_of(
+    target: &Target,
+    job: &TargetJob<'_>,
+    colour: &[f32],
+    others: &[(u64, DVec2)],
+    cameras: &[crate::geometry::Camera],
+    segs: &[Option<Segmentation>],
+    config: &TrackerConfig,
+) -> Weighed {
     let near: Vec<DVec2> = others
         .iter()
         .filter(|(other, p)| {
-            *other != id
+            *other != target.id
                 && p.distance(target.position_m.truncate()) < 4.0 * config.repulsion_radius_m + 1.0
         })
         .map(|(_, p)| *p)
         .collect();
     let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
-    let filter = &mut target.filter;
-    let scores: Vec<(f64, f32, f32, f32)> = filter
+    let weights: Vec<f64> = job
         .particles
-        .par_iter()
-        .with_min_len(64)
-        .map(|p| {
-            let (mut bc, mut fill, mut min_fill) = (0.0f32, 0.0f32, 1.0f32);
-            for &(c, seg, model, weight) in &scored {
-                let score = occlusion::region(&cameras[c], &shape, *p)
-                    .map(|region| appearance::bhattacharyya(seg, &region, model, &exclude[c]))
-                    .unwrap_or_default();
-                bc += score.bc * weight;
-                fill += score.fill * weight;
-                min_fill = min_fill.min(score.fill);
-            }
-            let (bc, fill) = (bc * inv, fill * inv);
-            let colour = appearance::likelihood(1.0 - bc, 1.0 - fill, lambda, lambda_fill) as f64;
+        .iter()
+        .zip(colour)
+        .map(|(p, &colour)| {
             // Two people cannot stand in one place: a hypothesis on another target's
             // estimate is suppressed, so two filters do not settle on one person.
             let apart: f64 = near
                 .iter()
                 .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
                 .product();
-            (colour * apart, bc, fill, min_fill)
+            colour as f64 * apart
         })
         .collect();
-    filter.weights.clear();
-    filter.weights.extend(scores.iter().map(|s| s.0));
-    let (best, bc, fill, min_fill) = scores
+    let (best, best_index) = weights
         .iter()
-        .copied()
-        .fold((0.0, 0.0, 0.0, 0.0), |a, s| if s.0 > a.0 { s } else { a });
-    target.likelihood = best;
+        .enumerate()
+        .fold((0.0, None), |a, (i, &w)| if w > a.0 { (w, Some(i)) } else { a });
+    let hypothesis = best_index
+        .map(|i| {
+            score::hypothesis(
+                cameras,
+                segs,
+                job,
+                job.particles[i],
+                config.lambda,
+                config.lambda_fill,
+            )
+        })
+        .unwrap_or_default();
+    Weighed {
+        weights,
+        best,
+        hypothesis,
+    }
+}
+
+/// Sets a filter's weights and its target's scores (step 3, without the resampling).
+fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) {
+    let score::Hypothesis {
+        bc, fill, min_fill, ..
+    } = weighed.hypothesis;
+    target.filter.weights = weighed.weights;
+    target.likelihood = weighed.best;
     target.bhattacharyya = bc;
     target.fill = fill;
     target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
@@ -971,7 +1161,7 @@ fn weigh(
     } else {
         target.low_frames = 0;
     }
-    filter.normalise();
+    target.filter.normalise();
 }
 
 #[cfg(test)]
