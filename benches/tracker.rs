@@ -1,7 +1,10 @@
-//! Benchmarks of the CPU tracker: each stage of the per-frame step on a rendered scene
-//! (4 cameras at 752x480, 8 people), particle-scoring throughput at 500 / 2000 / 8000
-//! hypotheses, and the cost of one hypothesis as its box grows (flat: a fixed sample grid)
-//! against the pixel loop it replaces, and segmentation on the CPU against the GPU kernel.
+//! Benchmarks of the tracker on both backends: each CPU stage of the per-frame step on a
+//! rendered scene (4 cameras at 752x480, 8 people); the whole step on the CPU and the GPU
+//! for 1, 8 and 32 targets; particle scoring on the CPU and the GPU at 500 / 2000 / 8000 /
+//! 32000 hypotheses in 4 and 8 cameras (throughput: particle-camera evaluations); the cost
+//! of one hypothesis as its box grows (flat: a fixed sample grid) against the pixel loop it
+//! replaces; and segmentation on the CPU against the GPU kernel. Without a GPU adapter the
+//! GPU benches are skipped with a printed reason (a failure under `CI=true`).
 //! `cargo bench --bench tracker -- --test` runs each once (CI smoke mode).
 
 use std::hint::black_box;
@@ -10,16 +13,26 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use cuetrack::bench::{BenchConfig, BenchScene, prepare};
 use cuetrack::detect::{DetectParams, DetectionGrid, OccupancyMap};
 use cuetrack::geometry::PersonBox;
+use cuetrack::gpu::score::ScoreKernel;
 use cuetrack::occlusion::{self, BANDS, Region, Span};
 use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
 use cuetrack::track::appearance::{self, Appearance};
-use cuetrack::track::{Tracker, TrackerConfig};
+use cuetrack::track::score::{self, TargetJob, ViewJob};
+use cuetrack::track::{Backend, Tracker, TrackerConfig};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 fn scene() -> BenchScene {
+    scene_with(4, 8)
+}
+
+/// The bench scene with `cameras` cameras on a ring and `targets` people.
+fn scene_with(cameras: usize, targets: usize) -> BenchScene {
     let config = BenchConfig {
+        cameras,
+        targets,
         rendered_frames: 4,
         ..BenchConfig::default()
     };
@@ -115,84 +128,159 @@ fn stages(c: &mut Criterion) {
     });
     group.finish();
 
+    group_step(c);
+}
+
+/// The whole step (every stage, the lifecycle and the detection scan included) on both
+/// backends, 4 cameras, 2000 particles shared by 1, 8 or 32 targets.
+fn group_step(c: &mut Criterion) {
+    let gpu = gpu_context("step/gpu");
     let mut group = c.benchmark_group("step");
-    let mut tracker = Tracker::new(
-        scene.rig.clone(),
-        scene.background.clone(),
-        TrackerConfig::default(),
-        1,
-    );
-    tracker.segment_only(&scene.frames[0]);
-    for p in &scene.start_m {
-        tracker.register_at(p.truncate());
-    }
-    let mut i = 0;
     group.throughput(Throughput::Elements(1));
-    group.bench_function("cpu/4cams/8targets/2000p", |b| {
-        b.iter(|| {
-            i += 1;
-            black_box(tracker.step(&scene.frames[i % scene.frames.len()]))
-        })
-    });
+    for targets in [1usize, 8, 32] {
+        let scene = scene_with(4, targets);
+        let mut backends = vec![("cpu", Backend::Cpu)];
+        if gpu.is_some() {
+            backends.push(("gpu", Backend::Gpu));
+        }
+        for (name, backend) in backends {
+            let mut tracker = Tracker::with_backend(
+                scene.rig.clone(),
+                scene.background.clone(),
+                TrackerConfig::default(),
+                1,
+                backend,
+            )
+            .expect("tracker on this backend");
+            tracker.segment_only(&scene.frames[0]);
+            for p in &scene.start_m {
+                tracker.register_at(p.truncate());
+            }
+            let mut i = 0;
+            let id = format!("{name}/4cams/{targets}targets/2000p");
+            group.bench_function(id, |b| {
+                b.iter(|| {
+                    i += 1;
+                    black_box(tracker.step(&scene.frames[i % scene.frames.len()]))
+                })
+            });
+        }
+    }
     group.finish();
 }
 
-/// Hypotheses around the scene's people, scored in every camera as a filter does.
+/// The GPU context for a GPU bench: `None` (skipped with a printed reason) without an
+/// adapter; under `CI=true` a missing adapter fails the bench.
+fn gpu_context(what: &str) -> Option<std::sync::Arc<cuetrack::gpu::GpuContext>> {
+    match cuetrack::gpu::shared_context() {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("no GPU adapter ({e}), and CI=true requires it");
+            }
+            eprintln!("SKIPPED {what}: no GPU adapter ({e})");
+            None
+        }
+    }
+}
+
+/// Hypotheses around the scene's people, scored in every camera as a filter does: the CPU
+/// path (targets and particles in parallel, as the tracker runs it) against the GPU kernel
+/// (upload, both passes, readback of one float per particle). Throughput counts
+/// particle-camera evaluations.
 fn scoring(c: &mut Criterion) {
-    let scene = scene();
-    let segs = segmentations(&scene);
-    let shape = PersonBox::default();
-    let cameras = scene.rig.cameras();
-    let models: Vec<Vec<Option<Appearance>>> = scene
-        .start_m
-        .iter()
-        .map(|p| {
-            cameras
-                .iter()
-                .zip(&segs)
-                .map(|(cam, seg)| {
-                    Appearance::from_region(seg.as_ref()?, &occlusion::region(cam, &shape, *p)?)
-                })
-                .collect()
-        })
-        .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let gpu = gpu_context("score/gpu");
     let mut group = c.benchmark_group("score");
-    for n in [500usize, 2000, 8000] {
-        let hypotheses: Vec<(usize, DVec3)> = (0..n)
-            .map(|i| {
-                let t = i % scene.start_m.len();
-                let jitter = DVec3::new(
-                    rng.random_range(-0.2..0.2),
-                    rng.random_range(-0.2..0.2),
-                    0.0,
-                );
-                (t, scene.start_m[t] + jitter)
+    for cams in [4usize, 8] {
+        let scene = scene_with(cams, 8);
+        let segs = segmentations(&scene);
+        let shape = PersonBox::default();
+        let cameras = scene.rig.cameras();
+        let models: Vec<Vec<Option<Appearance>>> = scene
+            .start_m
+            .iter()
+            .map(|p| {
+                cameras
+                    .iter()
+                    .zip(&segs)
+                    .map(|(cam, seg)| {
+                        Appearance::from_region(seg.as_ref()?, &occlusion::region(cam, &shape, *p)?)
+                    })
+                    .collect()
             })
             .collect();
-        group.throughput(Throughput::Elements(n as u64));
-        group.bench_with_input(
-            BenchmarkId::new("cpu/4cams", n),
-            &hypotheses,
-            |b, hypotheses| {
-                b.iter(|| {
-                    let mut total = 0.0f32;
-                    for (t, p) in hypotheses {
-                        for (c, camera) in cameras.iter().enumerate() {
-                            let (Some(seg), Some(model)) = (&segs[c], &models[*t][c]) else {
-                                continue;
-                            };
-                            if let Some(region) = occlusion::region(camera, &shape, *p) {
-                                let s = appearance::bhattacharyya(seg, &region, model, &[]);
-                                total +=
-                                    appearance::likelihood(1.0 - s.bc, 1.0 - s.fill, 0.01, 0.05);
-                            }
-                        }
-                    }
-                    black_box(total)
+        let mut kernel = gpu.as_ref().map(|ctx| {
+            let k = ScoreKernel::new(ctx, cameras).expect("score kernel");
+            k.upload_labels(ctx, &segs).expect("labels upload");
+            k
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for n in [500usize, 2000, 8000, 32000] {
+            let per_target = n / scene.start_m.len();
+            let particles: Vec<Vec<DVec3>> = scene
+                .start_m
+                .iter()
+                .map(|p| {
+                    (0..per_target)
+                        .map(|_| {
+                            *p + DVec3::new(
+                                rng.random_range(-0.2..0.2),
+                                rng.random_range(-0.2..0.2),
+                                0.0,
+                            )
+                        })
+                        .collect()
                 })
-            },
-        );
+                .collect();
+            let jobs: Vec<TargetJob> = particles
+                .iter()
+                .zip(&models)
+                .map(|(particles, models)| TargetJob {
+                    shape,
+                    particles,
+                    views: models
+                        .iter()
+                        .map(|m| {
+                            Some(ViewJob {
+                                weight: 1.0,
+                                model: m.as_ref()?,
+                                exclude: &[],
+                            })
+                        })
+                        .collect(),
+                })
+                .collect();
+            let evaluations: usize = jobs
+                .iter()
+                .map(|j| j.particles.len() * j.views.iter().flatten().count())
+                .sum();
+            group.throughput(Throughput::Elements(evaluations as u64));
+            let id = format!("{n}p");
+            group.bench_function(BenchmarkId::new(format!("cpu/{cams}cams"), &id), |b| {
+                b.iter(|| {
+                    let out: Vec<Vec<f32>> = jobs
+                        .par_iter()
+                        .map(|job| {
+                            let mut out = Vec::new();
+                            score::score_cpu(cameras, &segs, job, 0.01, 0.05, &mut out);
+                            out
+                        })
+                        .collect();
+                    black_box(out)
+                })
+            });
+            if let (Some(ctx), Some(kernel)) = (&gpu, kernel.as_mut()) {
+                let mut out = Vec::new();
+                group.bench_function(BenchmarkId::new(format!("gpu/{cams}cams"), &id), |b| {
+                    b.iter(|| {
+                        kernel
+                            .score(ctx, &jobs, 0.01, 0.05, &mut out)
+                            .expect("scoring on the GPU");
+                        black_box(&out);
+                    })
+                });
+            }
+        }
     }
     group.finish();
 }
@@ -250,7 +338,6 @@ fn box_size(c: &mut Criterion) {
 /// printed reason, and fails under `CI=true`.
 fn segment_backends(c: &mut Criterion) {
     use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
-    use rayon::prelude::*;
     let scene = scene();
     let set = &scene.frames[0];
     let params = SegmentParams::default();
@@ -274,15 +361,8 @@ fn segment_backends(c: &mut Criterion) {
             })
         })
     });
-    let ctx = match cuetrack::gpu::GpuContext::new() {
-        Ok(ctx) => ctx,
-        Err(e) => {
-            if std::env::var("CI").is_ok_and(|v| v == "true") {
-                panic!("no GPU adapter ({e}), and CI=true requires it");
-            }
-            eprintln!("SKIPPED segment/gpu: no GPU adapter ({e})");
-            return;
-        }
+    let Some(ctx) = gpu_context("segment/gpu") else {
+        return;
     };
     let inputs: Vec<CameraInput> = (0..cameras)
         .map(|i| CameraInput {
@@ -294,7 +374,8 @@ fn segment_backends(c: &mut Criterion) {
     let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).expect("segment kernel");
     let images: Vec<Option<&image::RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
     let mut gpu = vec![Segmentation::default(); cameras];
-    let name = format!("gpu/4cams/752x480 [{}]", ctx.adapter.name);
+    eprintln!("segment/gpu runs on {}", ctx.adapter);
+    let name = "gpu/4cams/752x480";
     group.bench_function(name, |b| {
         b.iter(|| {
             kernel

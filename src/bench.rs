@@ -24,6 +24,7 @@ use crate::track::{StageTimes, Tracker, TrackerConfig};
 
 #[derive(Debug, Clone)]
 pub struct BenchConfig {
+    pub backend: crate::track::Backend,
     pub cameras: usize,
     pub targets: usize,
     pub particles: usize,
@@ -39,6 +40,7 @@ pub struct BenchConfig {
 impl Default for BenchConfig {
     fn default() -> Self {
         BenchConfig {
+            backend: crate::track::Backend::Cpu,
             cameras: 4,
             targets: 8,
             particles: crate::track::DEFAULT_PARTICLES,
@@ -66,6 +68,9 @@ pub struct BenchResult {
     pub mean_ms: f64,
     /// Stage name to median milliseconds.
     pub stages_ms: BTreeMap<String, f64>,
+    /// GPU pass name to median milliseconds on the GPU's own clock (GPU backend, where the
+    /// adapter has timestamp queries).
+    pub gpu_kernels_ms: BTreeMap<String, f64>,
     /// Targets still tracked after the timed run.
     pub targets_at_end: usize,
 }
@@ -76,6 +81,8 @@ pub enum BenchError {
     Setup(String),
     #[error(transparent)]
     Synth(#[from] synth::SynthError),
+    #[error(transparent)]
+    Backend(#[from] crate::track::BackendError),
     #[error(transparent)]
     Source(#[from] crate::source::SourceError),
     #[error(transparent)]
@@ -201,17 +208,18 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Runs the timed loop on a prepared scene.
-pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
+pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, BenchError> {
     let tracker_config = TrackerConfig {
         particles: config.particles,
         ..TrackerConfig::default()
     };
-    let mut tracker = Tracker::new(
+    let mut tracker = Tracker::with_backend(
         scene.rig.clone(),
         scene.background.clone(),
         tracker_config,
         config.seed,
-    );
+        config.backend,
+    )?;
     let n = scene.frames.len();
     if let Some(first) = scene.frames.first() {
         tracker.segment_only(first);
@@ -222,6 +230,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
     let targets = tracker.targets().len();
     let mut totals = Vec::with_capacity(config.iterations);
     let mut stages: Vec<StageTimes> = Vec::with_capacity(config.iterations);
+    let mut kernels: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for i in 0..config.warmup + config.iterations {
         let set = &scene.frames[ping_pong(i + 1, n)];
         let started = Instant::now();
@@ -230,6 +239,9 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
         if i >= config.warmup {
             totals.push(elapsed_ms);
             stages.push(report.stage_ms);
+            for (name, ms) in tracker.gpu_kernel_ms() {
+                kernels.entry(name.to_string()).or_default().push(ms);
+            }
         }
     }
     let mean_ms = totals.iter().sum::<f64>() / totals.len().max(1) as f64;
@@ -241,9 +253,17 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
         values.sort_by(f64::total_cmp);
         stages_ms.insert(name.to_string(), percentile(&values, 0.5));
     }
+    let gpu_kernels_ms = kernels
+        .into_iter()
+        .map(|(name, mut values)| {
+            values.sort_by(f64::total_cmp);
+            (name, percentile(&values, 0.5))
+        })
+        .collect();
     let first = scene.rig.cameras().first();
-    BenchResult {
-        backend: "cpu".into(),
+    Ok(BenchResult {
+        backend: tracker.backend_name(),
+        gpu_kernels_ms,
         cameras: scene.rig.cameras().len(),
         width: first.map_or(0, |c| c.width_px()),
         height: first.map_or(0, |c| c.height_px()),
@@ -257,7 +277,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> BenchResult {
         mean_ms,
         stages_ms,
         targets_at_end: tracker.targets().len(),
-    }
+    })
 }
 
 impl BenchResult {
@@ -279,6 +299,12 @@ impl BenchResult {
         );
         for (name, ms) in &self.stages_ms {
             s += &format!("  {name:<10} {ms:>8.3} ms (median)\n");
+        }
+        if !self.gpu_kernels_ms.is_empty() {
+            s += "GPU timestamps (the GPU's own clock, median per frame set):\n";
+            for (name, ms) in &self.gpu_kernels_ms {
+                s += &format!("  {name:<14} {ms:>8.3} ms\n");
+            }
         }
         s += &format!("targets tracked at the end: {}\n", self.targets_at_end);
         s

@@ -74,10 +74,24 @@ struct BackgroundArgs {
     frames: Option<usize>,
 }
 
-/// Which implementation runs the per-frame step.
+/// Which implementation runs the image work of the per-frame step (segmentation, HSV,
+/// particle scoring): `cpu`, `gpu` (any adapter, lavapipe included) or `auto` (the GPU
+/// when the adapter is a real GPU, else the CPU).
 #[derive(Clone, Copy, ValueEnum)]
 enum Backend {
     Cpu,
+    Gpu,
+    Auto,
+}
+
+impl From<Backend> for track::Backend {
+    fn from(b: Backend) -> track::Backend {
+        match b {
+            Backend::Cpu => track::Backend::Cpu,
+            Backend::Gpu => track::Backend::Gpu,
+            Backend::Auto => track::Backend::Auto,
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -372,7 +386,6 @@ fn background_command(args: BackgroundArgs) -> Result<()> {
 }
 
 fn run_command(args: RunArgs) -> Result<()> {
-    let Backend::Cpu = args.backend;
     let rig = Rig::load(&args.rig)?;
     let background = BackgroundModel::open(&args.background, &rig)
         .with_context(|| format!("background {}", args.background.display()))?;
@@ -385,7 +398,14 @@ fn run_command(args: RunArgs) -> Result<()> {
     if let Some(particles) = args.particles {
         config.particles = particles;
     }
-    let mut tracker = Tracker::new(rig, background, config.clone(), args.seed);
+    let mut tracker = Tracker::with_backend(
+        rig,
+        background,
+        config.clone(),
+        args.seed,
+        args.backend.into(),
+    )?;
+    tracing::info!("backend: {}", tracker.backend_name());
     let mut tracks = TracksWriter::create(&args.out)?;
     let mut json = args
         .json_out
@@ -450,8 +470,8 @@ fn run_command(args: RunArgs) -> Result<()> {
 }
 
 fn bench_command(args: BenchArgs) -> Result<()> {
-    let Backend::Cpu = args.backend;
     let config = cuetrack::bench::BenchConfig {
+        backend: args.backend.into(),
         cameras: args.cameras,
         targets: args.targets,
         particles: args.particles,
@@ -465,7 +485,7 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         config.targets
     );
     let scene = cuetrack::bench::prepare(&config)?;
-    let result = cuetrack::bench::run(&scene, &config);
+    let result = cuetrack::bench::run(&scene, &config)?;
     if args.json {
         println!("{}", serde_json::to_string(&result)?);
     } else {

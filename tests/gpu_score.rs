@@ -366,8 +366,8 @@ fn rendered_scene_hypotheses_match_the_cpu() {
         scene.to_str().unwrap(),
     ]);
     let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
-    let model = cuetrack::background::BackgroundModel::open(&scene.join("background"), &rig)
-        .unwrap();
+    let model =
+        cuetrack::background::BackgroundModel::open(&scene.join("background"), &rig).unwrap();
     let truth = std::fs::read_to_string(scene.join("gt.csv")).unwrap();
     let mut tracker = cuetrack::track::Tracker::new(
         rig.clone(),
@@ -398,7 +398,9 @@ fn rendered_scene_hypotheses_match_the_cpu() {
             rig.cameras()
                 .iter()
                 .zip(&segs)
-                .map(|(c, s)| Appearance::from_region(s.as_ref()?, &occlusion::region(c, &shape, *p)?))
+                .map(|(c, s)| {
+                    Appearance::from_region(s.as_ref()?, &occlusion::region(c, &shape, *p)?)
+                })
                 .collect()
         })
         .collect();

@@ -3,89 +3,9 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use common::{fails, ok};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// Renders a scenario into a fresh folder.
-fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, PathBuf) {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("scene");
-    ok(&[
-        "synth",
-        "--scenario",
-        scenario,
-        "--seed",
-        &seed.to_string(),
-        "--frames",
-        &frames.to_string(),
-        "--out",
-        s(&out),
-    ]);
-    (dir, out)
-}
-
-/// `cuetrack run` with the given input, rig, background and output.
-fn run_args(input: &Path, rig: &Path, background: &Path, out: &Path) -> Vec<String> {
-    [
-        "run",
-        "--input",
-        s(input),
-        "--rig",
-        s(rig),
-        "--background",
-        s(background),
-        "--out",
-        s(out),
-    ]
-    .map(String::from)
-    .to_vec()
-}
-
-fn strs(args: &[String]) -> Vec<&str> {
-    args.iter().map(String::as_str).collect()
-}
-
-/// Tracks a synth output with its own rig and background; `extra` adds options.
-fn run(scene: &Path, tracks: &Path, extra: &[&str]) -> String {
-    let mut args = run_args(
-        scene,
-        &scene.join("rig.toml"),
-        &scene.join("background"),
-        tracks,
-    );
-    args.extend(extra.iter().map(|a| a.to_string()));
-    ok(&strs(&args))
-}
-
-fn metrics(scene: &Path, tracks: &Path) -> serde_json::Value {
-    let json = ok(&[
-        "eval",
-        "--gt",
-        s(&scene.join("gt.csv")),
-        "--tracks",
-        s(tracks),
-        "--json",
-    ]);
-    serde_json::from_str(&json).unwrap()
-}
-
-fn assert_bar(name: &str, m: &serde_json::Value) {
-    let (mota, idf1, motp) = (
-        m["mota"].as_f64().unwrap(),
-        m["idf1"].as_f64().unwrap(),
-        m["motp_m"].as_f64().unwrap(),
-    );
-    eprintln!("{name}: MOTA {mota:.3} IDF1 {idf1:.3} MOTP {motp:.3} m");
-    assert!(
-        mota >= 0.9 && idf1 >= 0.9 && motp <= 0.15,
-        "{name} misses the bar: {m}"
-    );
-}
+use common::{assert_bar, fails, metrics, ok, run, run_args, s, strs, synth};
 
 /// The accuracy bar (MOTA >= 0.9, IDF1 >= 0.9, MOTP <= 0.15 m at 1 m) on short runs of
 /// two built-in scenarios.

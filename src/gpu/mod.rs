@@ -119,20 +119,22 @@ impl GpuContext {
         };
         // Timestamps are used where the adapter has them, never required.
         let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("cuetrack"),
-            required_features: features,
-            required_limits: wgpu::Limits {
-                // The scoring kernel binds 11 storage buffers; every desktop Vulkan driver
-                // (lavapipe included) allows far more than the default 8.
-                max_storage_buffers_per_shader_stage: adapter
-                    .limits()
-                    .max_storage_buffers_per_shader_stage
-                    .min(MAX_STORAGE_BUFFERS),
-                ..wgpu::Limits::default().using_resolution(adapter.limits())
-            },
-            ..Default::default()
-        }))
+        let (device, queue) = pollster::block_on(
+            adapter.request_device(&wgpu::DeviceDescriptor {
+                label: Some("cuetrack"),
+                required_features: features,
+                required_limits: wgpu::Limits {
+                    // The scoring kernel binds 11 storage buffers; every desktop Vulkan driver
+                    // (lavapipe included) allows far more than the default 8.
+                    max_storage_buffers_per_shader_stage: adapter
+                        .limits()
+                        .max_storage_buffers_per_shader_stage
+                        .min(MAX_STORAGE_BUFFERS),
+                    ..wgpu::Limits::default().using_resolution(adapter.limits())
+                },
+                ..Default::default()
+            }),
+        )
         .map_err(|e| GpuError::Device {
             adapter: summary.to_string(),
             why: e.to_string(),

@@ -118,7 +118,12 @@ impl Growable {
     }
 }
 
-fn create(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+fn create(
+    device: &wgpu::Device,
+    label: &str,
+    size: u64,
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
     device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size,
@@ -401,11 +406,23 @@ impl ScoreKernel {
         }
         let mut grown = self.bind_group.is_none();
         let sizes = [
-            (&mut self.targets, std::mem::size_of_val(&self.target_data[..])),
+            (
+                &mut self.targets,
+                std::mem::size_of_val(&self.target_data[..]),
+            ),
             (&mut self.views, std::mem::size_of_val(&self.view_data[..])),
-            (&mut self.models, std::mem::size_of_val(&self.model_data[..])),
-            (&mut self.excluded, std::mem::size_of_val(&self.excluded_data[..])),
-            (&mut self.particles, std::mem::size_of_val(&self.particle_data[..])),
+            (
+                &mut self.models,
+                std::mem::size_of_val(&self.model_data[..]),
+            ),
+            (
+                &mut self.excluded,
+                std::mem::size_of_val(&self.excluded_data[..]),
+            ),
+            (
+                &mut self.particles,
+                std::mem::size_of_val(&self.particle_data[..]),
+            ),
         ];
         for (buffer, bytes) in sizes {
             grown |= buffer.reserve(device, bytes as u64);
@@ -413,9 +430,10 @@ impl ScoreKernel {
         grown |= self.scores.reserve(device, views_n * 8);
         grown |= self.likelihoods.reserve(device, particles as u64 * 4);
         if debug.is_some() {
-            grown |= self
-                .regions
-                .reserve(device, views_n * std::mem::size_of::<RegionUniform>() as u64);
+            grown |= self.regions.reserve(
+                device,
+                views_n * std::mem::size_of::<RegionUniform>() as u64,
+            );
         }
         self.readback.reserve(device, particles as u64 * 4);
         if grown {
@@ -445,9 +463,10 @@ impl ScoreKernel {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("score"),
         });
-        let bind_group = self.bind_group.as_ref().ok_or_else(|| {
-            GpuError::Readback("score: bind group missing after staging".into())
-        })?;
+        let bind_group = self
+            .bind_group
+            .as_ref()
+            .ok_or_else(|| GpuError::Readback("score: bind group missing after staging".into()))?;
         let passes = [
             (&self.views_pipeline, views_n as u32, "score/views"),
             (&self.combine_pipeline, particles as u32, "score/combine"),
@@ -525,11 +544,16 @@ impl ScoreKernel {
             let scores: Vec<[f32; 2]> = read_pod(&s)?;
             for p in 0..particles {
                 let row = p * cameras..(p + 1) * cameras;
-                debug.regions.push(regions[row.clone()].iter().map(to_region).collect());
+                debug
+                    .regions
+                    .push(regions[row.clone()].iter().map(to_region).collect());
                 debug.scores.push(
                     scores[row]
                         .iter()
-                        .map(|s| appearance::Score { bc: s[0], fill: s[1] })
+                        .map(|s| appearance::Score {
+                            bc: s[0],
+                            fill: s[1],
+                        })
                         .collect(),
                 );
             }
@@ -623,7 +647,6 @@ impl ScoreKernel {
     }
 }
 
-
 fn camera_uniform(c: &Camera, first_word: u32) -> CameraUniform {
     let r = c.rotation();
     let t = c.translation_m();
@@ -645,7 +668,11 @@ fn camera_uniform(c: &Camera, first_word: u32) -> CameraUniform {
             centre.x as f32,
             centre.y as f32,
             centre.z as f32,
-            if mono.is_finite() { mono as f32 } else { f32::MAX },
+            if mono.is_finite() {
+                mono as f32
+            } else {
+                f32::MAX
+            },
         ],
         intrinsics: [
             k.fx_px as f32,

@@ -34,8 +34,8 @@ use serde::Serialize;
 
 pub use appearance::Appearance;
 pub use backend::{Backend, BackendError};
-pub use score::{TargetJob, ViewJob};
 pub use filter::ParticleFilter;
+pub use score::{TargetJob, ViewJob};
 pub use target::Target;
 
 use crate::background::BackgroundModel;
@@ -537,10 +537,10 @@ impl Tracker {
     }
 
     fn segment(&mut self, set: &FrameSet) {
-        if let Some(gpu) = &mut self.gpu {
-            if let Err(e) = gpu.label(&set.images, &mut self.segmentations) {
-                self.gpu_failed("segmentation", e);
-            }
+        if let Some(gpu) = &mut self.gpu
+            && let Err(e) = gpu.label(&set.images, &mut self.segmentations)
+        {
+            self.gpu_failed("segmentation", e);
         }
         if self.gpu.is_none() {
             self.label_cpu(set);
@@ -551,10 +551,10 @@ impl Tracker {
             .par_iter_mut()
             .flatten()
             .for_each(integrate);
-        if let Some(gpu) = &self.gpu {
-            if let Err(e) = gpu.upload_labels(&self.segmentations) {
-                self.gpu_failed("label upload", e);
-            }
+        if let Some(gpu) = &self.gpu
+            && let Err(e) = gpu.upload_labels(&self.segmentations)
+        {
+            self.gpu_failed("label upload", e);
         }
     }
 
@@ -648,8 +648,7 @@ impl Tracker {
                 .iter()
                 .map(|t| (t.id, t.position_m.truncate()))
                 .collect();
-            let mut weighed: Vec<Option<Weighed>> =
-                (0..self.targets.len()).map(|_| None).collect();
+            let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
             let results: Vec<(usize, Weighed)> = jobs
                 .par_iter()
                 .zip(&colours)
@@ -1120,10 +1119,11 @@ fn weights_of(
             colour as f64 * apart
         })
         .collect();
-    let (best, best_index) = weights
-        .iter()
-        .enumerate()
-        .fold((0.0, None), |a, (i, &w)| if w > a.0 { (w, Some(i)) } else { a });
+    let (best, best_index) =
+        weights.iter().enumerate().fold(
+            (0.0, None),
+            |a, (i, &w)| if w > a.0 { (w, Some(i)) } else { a },
+        );
     let hypothesis = best_index
         .map(|i| {
             score::hypothesis(

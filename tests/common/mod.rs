@@ -86,3 +86,85 @@ pub fn gpu() -> Option<cuetrack::gpu::GpuContext> {
         }
     }
 }
+
+// The tracker through the command line: render, run, score.
+
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Renders a scenario into a fresh folder.
+pub fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scene");
+    ok(&[
+        "synth",
+        "--scenario",
+        scenario,
+        "--seed",
+        &seed.to_string(),
+        "--frames",
+        &frames.to_string(),
+        "--out",
+        s(&out),
+    ]);
+    (dir, out)
+}
+
+/// `cuetrack run` with the given input, rig, background and output.
+pub fn run_args(input: &Path, rig: &Path, background: &Path, out: &Path) -> Vec<String> {
+    [
+        "run",
+        "--input",
+        s(input),
+        "--rig",
+        s(rig),
+        "--background",
+        s(background),
+        "--out",
+        s(out),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+pub fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}
+
+/// Tracks a synth output with its own rig and background; `extra` adds options.
+pub fn run(scene: &Path, tracks: &Path, extra: &[&str]) -> String {
+    let mut args = run_args(
+        scene,
+        &scene.join("rig.toml"),
+        &scene.join("background"),
+        tracks,
+    );
+    args.extend(extra.iter().map(|a| a.to_string()));
+    ok(&strs(&args))
+}
+
+pub fn metrics(scene: &Path, tracks: &Path) -> serde_json::Value {
+    let json = ok(&[
+        "eval",
+        "--gt",
+        s(&scene.join("gt.csv")),
+        "--tracks",
+        s(tracks),
+        "--json",
+    ]);
+    serde_json::from_str(&json).unwrap()
+}
+
+pub fn assert_bar(name: &str, m: &serde_json::Value) {
+    let (mota, idf1, motp) = (
+        m["mota"].as_f64().unwrap(),
+        m["idf1"].as_f64().unwrap(),
+        m["motp_m"].as_f64().unwrap(),
+    );
+    eprintln!("{name}: MOTA {mota:.3} IDF1 {idf1:.3} MOTP {motp:.3} m");
+    assert!(
+        mota >= 0.9 && idf1 >= 0.9 && motp <= 0.15,
+        "{name} misses the bar: {m}"
+    );
+}

@@ -1,0 +1,105 @@
+//! The whole tracker on the GPU backend against the CPU backend, through the command line:
+//! the same scenes and seeds, the accuracy bar on the GPU's tracks, and the same MOTA and
+//! IDF1 to 0.01 (not the same tracks to the millimetre: the GPU projects boxes in f32 and
+//! its `exp` and division are not the CPU's to the last bit, so particle weights differ in
+//! their last bits and systematic resampling picks a different particle now and then; the
+//! runs then drift apart by centimetres, see the README). Also `--backend auto` on a CPU
+//! adapter and the GPU bench's output. Without a Vulkan adapter these skip outside CI and
+//! fail under `CI=true`.
+
+mod common;
+
+use common::{assert_bar, metrics, ok, run, synth};
+
+fn tracks_by_backend(scenario: &str, seed: u64, frames: u32) {
+    let (_dir, scene) = synth(scenario, seed, frames);
+    let cpu = scene.join("cpu.csv");
+    let gpu = scene.join("gpu.csv");
+    run(&scene, &cpu, &["--backend", "cpu"]);
+    run(&scene, &gpu, &["--backend", "gpu"]);
+    let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
+    assert_bar(&format!("{scenario} seed {seed} on the GPU"), &g);
+    for key in ["mota", "idf1"] {
+        let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
+        assert!(
+            (a - b).abs() <= 0.01,
+            "{scenario} seed {seed}: {key} cpu {a:.4} gpu {b:.4}"
+        );
+    }
+}
+
+#[test]
+fn pair_crossing_same_metrics_on_both_backends() {
+    if common::gpu().is_none() {
+        return;
+    }
+    tracks_by_backend("pair-crossing", 7, 150);
+}
+
+#[test]
+fn four_people_same_metrics_on_both_backends() {
+    if common::gpu().is_none() {
+        return;
+    }
+    tracks_by_backend("four-people", 21, 150);
+}
+
+#[test]
+fn auto_takes_the_cpu_on_a_cpu_adapter_and_gpu_forces_it() {
+    let Some(ctx) = common::gpu() else { return };
+    let (_dir, scene) = synth("single", 3, 5);
+    let out = scene.join("t.csv");
+    let (rig, background) = (scene.join("rig.toml"), scene.join("background"));
+    let log = |backend: &str| {
+        let args = [
+            "run",
+            "--input",
+            scene.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--background",
+            background.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            backend,
+        ];
+        let o = common::cuetrack(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let auto = log("auto");
+    if ctx.is_real_gpu() {
+        assert!(auto.contains("backend: gpu"), "{auto}");
+    } else {
+        assert!(auto.contains("backend: cpu"), "{auto}");
+    }
+    let forced = log("gpu");
+    assert!(forced.contains("backend: gpu"), "{forced}");
+}
+
+#[test]
+fn gpu_bench_reports_the_kernels() {
+    let Some(ctx) = common::gpu() else { return };
+    let json = ok(&[
+        "bench",
+        "--backend",
+        "gpu",
+        "--json",
+        "--targets",
+        "2",
+        "--particles",
+        "200",
+        "--iterations",
+        "3",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert!(v["backend"].as_str().unwrap().starts_with("gpu"), "{v}");
+    assert!(v["stages_ms"]["filters"].as_f64().is_some(), "{v}");
+    if ctx.features.contains(wgpu::Features::TIMESTAMP_QUERY) {
+        for kernel in ["segment", "score/views", "score/combine"] {
+            let ms = v["gpu_kernels_ms"][kernel].as_f64();
+            assert!(ms.is_some_and(|ms| ms > 0.0), "no {kernel} time in {v}");
+        }
+    }
+}
