@@ -158,6 +158,11 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
     scenario.name = "bench".into();
     scenario.rig = rig_path.to_string_lossy().into_owned();
     scenario.people.start_inside = config.targets as u32;
+    // A single person cannot stand side by side with anyone.
+    scenario.people.side_by_side_pairs = scenario
+        .people
+        .side_by_side_pairs
+        .min(config.targets as u32 / 2);
     scenario.background_frames = 10;
     let out = dir.0.join("scene");
     synth::generate(
