@@ -237,25 +237,15 @@ fn label_at(cam: Camera, u: u32, v: u32) -> u32 {
     return (labels[cam.size.z + p / 4u] >> (8u * (p % 4u))) & 0xffu;
 }
 
-@compute @workgroup_size(64)
-fn views(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let total = params.particles * params.cameras;
-    let i = gid.x;
-    if i >= total {
-        return;
-    }
-    // Camera-major: neighbouring invocations score neighbouring particles (mostly of one
-    // target) in one camera, and read nearby labels.
-    let c = i / params.particles;
-    let p = i % params.particles;
+// (bc, fill) of particle `p` in camera `c`; writes the region in debug mode.
+fn view_score(c: u32, p: u32) -> vec2<f32> {
     let out_index = p * params.cameras + c;
     let particle = particles[p];
     let t = bitcast<u32>(particle.w);
     let target_ = targets[t];
     let view = views_in[t * params.cameras + c];
     if view.weight == 0.0 {
-        scores[out_index] = vec2<f32>(0.0, 0.0);
-        return;
+        return vec2<f32>(0.0, 0.0);
     }
     let cam = cameras[c];
     let s = silhouette(cam, target_.shape.xyz, particle.xyz);
@@ -268,8 +258,7 @@ fn views(@builtin(global_invocation_id) gid: vec3<u32>) {
         regions[out_index] = r;
     }
     if !s.ok {
-        scores[out_index] = vec2<f32>(0.0, 0.0);
-        return;
+        return vec2<f32>(0.0, 0.0);
     }
     // Packed u8 counts per bin (a bin holds at most 128 samples), and the foreground bins
     // in the order they were first met: the CPU sums in that order.
@@ -320,8 +309,7 @@ fn views(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     if foreground == 0u {
-        scores[out_index] = vec2<f32>(0.0, 0.0);
-        return;
+        return vec2<f32>(0.0, 0.0);
     }
     let model = (t * params.cameras + c) * HS_BINS;
     var sum = 0.0;
@@ -330,7 +318,31 @@ fn views(@builtin(global_invocation_id) gid: vec3<u32>) {
         let count = (counts[bin / 4u] >> (8u * (bin % 4u))) & 0xffu;
         sum += sqrt_table[count] * models[model + bin];
     }
-    scores[out_index] = vec2<f32>(sum / sqrt_table[foreground], f32(foreground) / f32(counted));
+    return vec2<f32>(sum / sqrt_table[foreground], f32(foreground) / f32(counted));
+}
+
+@compute @workgroup_size(64)
+fn views(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let total = params.particles * params.cameras;
+    let i = gid.x;
+    if i >= total {
+        return;
+    }
+    // Camera-major: neighbouring invocations score neighbouring particles (mostly of one
+    // target) in one camera, and read nearby labels.
+    let c = i / params.particles;
+    let p = i % params.particles;
+    scores[p * params.cameras + c] = view_score(c, p);
+}
+
+// The weighted sums' mean and `appearance::likelihood`.
+fn likelihood_of(t: u32, bc_sum: f32, fill_sum: f32) -> f32 {
+    let inv = targets[t].shape.w;
+    let bc = bc_sum * inv;
+    let fill = fill_sum * inv;
+    let d2 = max(1.0 - bc, 0.0);
+    let emptiness = max(1.0 - fill, 0.0);
+    return exp(-d2 / (2.0 * params.lambda) - emptiness / (2.0 * params.lambda_fill));
 }
 
 @compute @workgroup_size(64)
@@ -351,11 +363,5 @@ fn combine(@builtin(global_invocation_id) gid: vec3<u32>) {
         bc += s.x * weight;
         fill += s.y * weight;
     }
-    let inv = targets[t].shape.w;
-    bc *= inv;
-    fill *= inv;
-    // `appearance::likelihood`
-    let d2 = max(1.0 - bc, 0.0);
-    let emptiness = max(1.0 - fill, 0.0);
-    likelihoods[p] = exp(-d2 / (2.0 * params.lambda) - emptiness / (2.0 * params.lambda_fill));
+    likelihoods[p] = likelihood_of(t, bc, fill);
 }

@@ -2,7 +2,8 @@
 //! - regions: the GPU projects in f32, the CPU in f64; they must agree for all but a rare
 //!   few hypotheses (an edge within ~1e-4 px of a pixel centre), and then by one pixel;
 //! - histograms: on the region the GPU projected, the CPU's sampled histogram gives the
-//!   same fill exactly (integer counts) and the same coefficient to 1e-5 relative;
+//!   same fill (the same integer counts: to 1e-6 relative, where two different count ratios
+//!   differ by 6e-5 or more) and the same coefficient to 1e-5 relative;
 //! - likelihoods: within 1e-4 relative of the CPU's, for every hypothesis whose regions
 //!   agree, and of the CPU's combination of the GPU's regions for the rest.
 //!
@@ -127,8 +128,11 @@ fn compare(
                         Score::default()
                     }
                 };
-                assert_eq!(
-                    gpu_score.fill, cpu_score.fill,
+                // fill = foreground / counted, both at most 128: two different ratios differ
+                // by at least 1/128^2 relative, so 1e-6 means the same counts (and leaves room
+                // for a driver whose f32 division is not correctly rounded).
+                assert!(
+                    relative(gpu_score.fill, cpu_score.fill) <= 1e-6,
                     "target {t} particle {position} camera {c}: fill (gpu {gpu_score:?}, cpu {cpu_score:?})"
                 );
                 assert!(
