@@ -186,7 +186,7 @@ fn gpu_context(what: &str) -> Option<std::sync::Arc<cuetrack::gpu::GpuContext>> 
 
 /// Hypotheses around the scene's people, scored in every camera as a filter does: the CPU
 /// path (targets and particles in parallel, as the tracker runs it) against the GPU kernel
-/// (upload, both passes, readback of one float per particle). Throughput counts
+/// (upload, both passes, readback of one u32 per particle). Throughput counts
 /// particle-camera evaluations.
 fn scoring(c: &mut Criterion) {
     let gpu = gpu_context("score/gpu");
@@ -258,11 +258,11 @@ fn scoring(c: &mut Criterion) {
             let id = format!("{n}p");
             group.bench_function(BenchmarkId::new(format!("cpu/{cams}cams"), &id), |b| {
                 b.iter(|| {
-                    let out: Vec<Vec<f32>> = jobs
+                    let out: Vec<Vec<u32>> = jobs
                         .par_iter()
                         .map(|job| {
                             let mut out = Vec::new();
-                            score::score_cpu(cameras, &segs, job, 0.01, 0.05, &mut out);
+                            score::score_cpu(cameras, &segs, job, &mut out);
                             out
                         })
                         .collect();
@@ -274,7 +274,7 @@ fn scoring(c: &mut Criterion) {
                 group.bench_function(BenchmarkId::new(format!("gpu/{cams}cams"), &id), |b| {
                     b.iter(|| {
                         kernel
-                            .score(ctx, &jobs, 0.01, 0.05, &mut out)
+                            .score(ctx, &jobs, &mut out)
                             .expect("scoring on the GPU");
                         black_box(&out);
                     })

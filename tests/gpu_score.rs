@@ -1,32 +1,31 @@
 //! The particle-scoring kernel against the CPU path (`track::score`), per stage:
-//! - regions: the GPU projects in f32, the CPU in f64; they must agree for all but a rare
-//!   few hypotheses (an edge within ~1e-4 px of a pixel centre), and then by one pixel;
+//! - regions: where the device has f64 the GPU projects as the CPU does and every region
+//!   must agree; in f32 all but a rare few (an edge within ~1e-4 px of a pixel centre, at
+//!   most 1%) must, and those by one pixel;
 //! - histograms: on the region the GPU projected, the CPU's sampled histogram gives the
-//!   same fill (the same integer counts: to 1e-6 relative, where two different count ratios
-//!   differ by 6e-5 or more) and the same coefficient to 1e-5 relative;
-//! - likelihoods: within 1e-4 relative of the CPU's, for every hypothesis whose regions
-//!   agree, and of the CPU's combination of the GPU's regions for the rest.
+//!   same integer score (fixed-point sum, foreground and counted samples), exactly;
+//! - means: the packed u32 per particle equals the CPU's exactly, for every hypothesis
+//!   (against the CPU's combination of the GPU's regions, and against the CPU's own
+//!   `score::hypothesis` wherever the regions agree).
 //!
 //! Inputs: random labels and hypotheses over cameras of odd sizes (one with lens
 //! distortion, one standing inside the scene so that boxes fall behind it), boxes cut by
-//! the image border, excluded spans, partial-view weights, a target with one camera; and
-//! hypotheses around the people of a rendered `four-people` scene. Every test compares GPU
-//! output; without a Vulkan adapter it skips outside CI and fails under `CI=true`.
+//! the image border, excluded spans, partial-view weights, a target with one camera, particle
+//! counts that are not multiples of the workgroup; and hypotheses around the people of a
+//! rendered `four-people` scene. Every test compares GPU output; without a Vulkan adapter
+//! it skips outside CI and fails under `CI=true`.
 
 mod common;
 
 use cuetrack::geometry::{Camera, Distortion, Intrinsics, PersonBox};
-use cuetrack::gpu::score::ScoreKernel;
+use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, Region, Span};
 use cuetrack::segment::{LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Segmentation};
 use cuetrack::track::appearance::{self, Appearance, Score};
-use cuetrack::track::score::{self, TargetJob, ViewJob};
+use cuetrack::track::score::{self, Means, TargetJob, ViewJob};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-const LAMBDA: f32 = 0.01;
-const LAMBDA_FILL: f32 = 0.05;
 
 fn same_region(a: &Region, b: &Region) -> bool {
     a.span == b.span && a.bands == b.bands
@@ -40,10 +39,6 @@ fn off_by_at_most_one(a: &Region, b: &Region) -> bool {
             && x.v1.abs_diff(y.v1) <= 1
     };
     close(&a.span, &b.span) && a.bands.iter().zip(&b.bands).all(|(x, y)| close(x, y))
-}
-
-fn relative(a: f32, b: f32) -> f32 {
-    (a - b).abs() / a.abs().max(b.abs()).max(1e-30)
 }
 
 /// What a comparison saw, for the coverage assertions.
@@ -60,28 +55,46 @@ struct Seen {
     exact_particles: usize,
 }
 
-/// Runs the kernel in debug mode on `jobs` and checks every stage against the CPU.
+/// Runs the kernel in debug mode on `jobs` and checks every stage against the CPU, in
+/// every precision the device has.
 fn compare(
     ctx: &cuetrack::gpu::GpuContext,
     cameras: &[Camera],
     segs: &[Option<Segmentation>],
     jobs: &[TargetJob<'_>],
 ) -> Seen {
-    let mut kernel = ScoreKernel::new(ctx, cameras).unwrap();
+    let mut precisions = vec![Precision::F32];
+    if ctx.features.contains(wgpu::Features::SHADER_F64) {
+        precisions.push(Precision::F64);
+    } else {
+        eprintln!("no SHADER_F64 on {}: f32 projection only", ctx.adapter);
+    }
+    let mut seen = Seen::default();
+    for precision in precisions {
+        seen = compare_in(ctx, cameras, segs, jobs, precision);
+    }
+    seen
+}
+
+fn compare_in(
+    ctx: &cuetrack::gpu::GpuContext,
+    cameras: &[Camera],
+    segs: &[Option<Segmentation>],
+    jobs: &[TargetJob<'_>],
+    precision: Precision,
+) -> Seen {
+    let mut kernel = ScoreKernel::with_precision(ctx, cameras, precision).unwrap();
     kernel.upload_labels(ctx, segs).unwrap();
     let mut gpu = Vec::new();
-    let debug = kernel
-        .score_debug(ctx, jobs, LAMBDA, LAMBDA_FILL, &mut gpu)
-        .unwrap();
+    let debug = kernel.score_debug(ctx, jobs, &mut gpu).unwrap();
     let total: usize = jobs.iter().map(|j| j.particles.len()).sum();
-    assert_eq!(gpu.len(), total, "one likelihood per particle");
+    assert_eq!(gpu.len(), total, "one value per particle");
     assert_eq!(debug.regions.len(), total);
     let mut seen = Seen::default();
     let mut p = 0;
     for (t, job) in jobs.iter().enumerate() {
-        let inv = job.inverse_weight();
         for &position in job.particles {
-            let (mut bc, mut fill) = (0.0f32, 0.0f32);
+            let mut on_gpu_regions = Vec::new();
             let mut all_exact = true;
             for (c, view) in job.views.iter().enumerate() {
                 let Some(view) = view else { continue };
@@ -104,7 +117,6 @@ fn compare(
                     }
                     _ => {}
                 }
-                let gpu_score = debug.scores[p][c];
                 let cpu_score = match &gpu_region {
                     Some(region) => {
                         seen.with_region += 1;
@@ -128,34 +140,23 @@ fn compare(
                         Score::default()
                     }
                 };
-                // fill = foreground / counted, both at most 128: two different ratios differ
-                // by at least 1/128^2 relative, so 1e-6 means the same counts (and leaves room
-                // for a driver whose f32 division is not correctly rounded).
-                assert!(
-                    relative(gpu_score.fill, cpu_score.fill) <= 1e-6,
-                    "target {t} particle {position} camera {c}: fill (gpu {gpu_score:?}, cpu {cpu_score:?})"
+                assert_eq!(
+                    debug.scores[p][c], cpu_score,
+                    "target {t} particle {position} camera {c}: integer score"
                 );
-                assert!(
-                    relative(gpu_score.bc, cpu_score.bc) <= 1e-5,
-                    "target {t} particle {position} camera {c}: bc (gpu {gpu_score:?}, cpu {cpu_score:?})"
-                );
-                bc += cpu_score.bc * view.weight;
-                fill += cpu_score.fill * view.weight;
+                on_gpu_regions.push((score::weight_q10(view.weight), cpu_score));
             }
-            let on_gpu_regions =
-                appearance::likelihood(1.0 - bc * inv, 1.0 - fill * inv, LAMBDA, LAMBDA_FILL);
-            assert!(
-                relative(gpu[p], on_gpu_regions) <= 1e-4,
-                "target {t} particle {position}: likelihood gpu {} cpu {on_gpu_regions}",
-                gpu[p]
+            assert_eq!(
+                Means::unpack(gpu[p]),
+                Means::of(on_gpu_regions),
+                "target {t} particle {position}: means"
             );
             if all_exact {
-                let cpu = score::hypothesis(cameras, segs, job, position, LAMBDA, LAMBDA_FILL);
-                assert!(
-                    relative(gpu[p], cpu.likelihood) <= 1e-4,
-                    "target {t} particle {position}: likelihood gpu {} cpu {}",
-                    gpu[p],
-                    cpu.likelihood
+                let cpu = score::hypothesis(cameras, segs, job, position);
+                assert_eq!(
+                    Means::unpack(gpu[p]),
+                    cpu.means,
+                    "target {t} particle {position}: means against the CPU path"
                 );
                 seen.exact_particles += 1;
             }
@@ -163,12 +164,17 @@ fn compare(
             p += 1;
         }
     }
-    // The f32 projection differs from the f64 one only where an edge meets a pixel centre.
-    assert!(
-        (seen.region_mismatch + seen.none_some_mismatch) * 100 <= seen.views,
-        "more than 1% of regions differ: {seen:?}"
-    );
-    eprintln!("{seen:?}");
+    eprintln!("{:?} projection: {seen:?}", kernel.precision());
+    let mismatched = seen.region_mismatch + seen.none_some_mismatch;
+    match kernel.precision() {
+        // The CPU's precision and order of operations: every region agrees.
+        Precision::F64 => assert_eq!(mismatched, 0, "{seen:?}"),
+        // An f32 edge differs from the f64 one only where it meets a pixel centre.
+        Precision::F32 => assert!(
+            mismatched * 100 <= seen.views,
+            "more than 1% of regions differ: {seen:?}"
+        ),
+    }
     seen
 }
 
@@ -222,10 +228,7 @@ fn random_model(rng: &mut impl Rng) -> Appearance {
     for (s, r) in sqrt_bins.iter_mut().zip(&raw) {
         *s = (r / total).sqrt();
     }
-    Appearance {
-        sqrt_bins,
-        pixels: 1000,
-    }
+    Appearance::from_sqrt_bins(sqrt_bins, 1000)
 }
 
 #[test]
@@ -350,7 +353,10 @@ fn random_hypotheses_match_the_cpu() {
     assert!(seen.cut_by_border > 20, "{seen:?}");
     assert!(seen.no_region > 20, "{seen:?}");
     assert!(seen.exclusion_mattered > 20, "{seen:?}");
-    assert!(seen.exact_particles * 10 >= seen.particles * 9, "{seen:?}");
+    assert!(
+        seen.exact_particles * 100 >= seen.particles * 99,
+        "{seen:?}"
+    );
 }
 
 #[test]

@@ -1,9 +1,9 @@
 //! The whole tracker on the GPU backend against the CPU backend, through the command line:
-//! the same scenes and seeds, the accuracy bar on the GPU's tracks, and the same MOTA and
-//! IDF1 to 0.01 (not the same tracks to the millimetre: the GPU projects boxes in f32 and
-//! its `exp` and division are not the CPU's to the last bit, so particle weights differ in
-//! their last bits and systematic resampling picks a different particle now and then; the
-//! runs then drift apart by centimetres, see the README). Also `--backend auto` on a CPU
+//! the same scenes and seeds give the same tracks, byte for byte, where the device has f64
+//! (then the kernel's regions are the CPU's, and its integer scores and means are the CPU's
+//! to the bit, so the filters get identical weights); without f64 the projection is f32,
+//! a region now and then is one pixel off, and the check is the same MOTA and IDF1 to
+//! 0.01. The GPU's tracks meet the accuracy bar either way. Also `--backend auto` on a CPU
 //! adapter and the GPU bench's output. Without a Vulkan adapter these skip outside CI and
 //! fail under `CI=true`.
 
@@ -11,7 +11,7 @@ mod common;
 
 use common::{assert_bar, metrics, ok, run, synth};
 
-fn tracks_by_backend(scenario: &str, seed: u64, frames: u32) {
+fn tracks_by_backend(ctx: &cuetrack::gpu::GpuContext, scenario: &str, seed: u64, frames: u32) {
     let (_dir, scene) = synth(scenario, seed, frames);
     let cpu = scene.join("cpu.csv");
     let gpu = scene.join("gpu.csv");
@@ -19,6 +19,13 @@ fn tracks_by_backend(scenario: &str, seed: u64, frames: u32) {
     run(&scene, &gpu, &["--backend", "gpu"]);
     let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
     assert_bar(&format!("{scenario} seed {seed} on the GPU"), &g);
+    if ctx.features.contains(wgpu::Features::SHADER_F64) {
+        let (a, b) = (std::fs::read(&cpu).unwrap(), std::fs::read(&gpu).unwrap());
+        assert!(
+            a == b,
+            "{scenario} seed {seed}: tracks differ between the backends"
+        );
+    }
     for key in ["mota", "idf1"] {
         let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
         assert!(
@@ -29,19 +36,15 @@ fn tracks_by_backend(scenario: &str, seed: u64, frames: u32) {
 }
 
 #[test]
-fn pair_crossing_same_metrics_on_both_backends() {
-    if common::gpu().is_none() {
-        return;
-    }
-    tracks_by_backend("pair-crossing", 7, 150);
+fn pair_crossing_same_tracks_on_both_backends() {
+    let Some(ctx) = common::gpu() else { return };
+    tracks_by_backend(&ctx, "pair-crossing", 7, 150);
 }
 
 #[test]
-fn four_people_same_metrics_on_both_backends() {
-    if common::gpu().is_none() {
-        return;
-    }
-    tracks_by_backend("four-people", 21, 150);
+fn four_people_same_tracks_on_both_backends() {
+    let Some(ctx) = common::gpu() else { return };
+    tracks_by_backend(&ctx, "four-people", 21, 150);
 }
 
 #[test]

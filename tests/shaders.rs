@@ -4,28 +4,38 @@
 
 use std::collections::BTreeSet;
 
-use cuetrack::gpu::SHADERS;
+use cuetrack::gpu::score::{self, Precision};
+use cuetrack::gpu::{SHADERS, shader_variants};
 
 fn module(name: &str) -> naga::Module {
-    let (_, source) = SHADERS
-        .iter()
-        .find(|(n, _)| *n == name)
-        .unwrap_or_else(|| panic!("{name} is not in gpu::SHADERS"));
-    naga::front::wgsl::parse_str(source)
-        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)))
+    let source = shader_variants()
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("{name} is not in gpu::shader_variants"))
+        .1;
+    naga::front::wgsl::parse_str(&source)
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&source)))
 }
 
 #[test]
 fn every_shader_validates() {
-    for (name, source) in SHADERS {
-        let module = module(name);
+    for (name, source) in shader_variants() {
+        let module = module(&name);
+        // f64 is used only where the device has it (the scoring kernel's f64 variant).
         naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
+            naga::valid::Capabilities::FLOAT64,
         )
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)));
+        .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&source)));
     }
+    // The f32 variant must not need f64.
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    )
+    .validate(&module("score.wgsl [F32]"))
+    .expect("the f32 variant needs no f64");
 }
 
 #[test]
@@ -38,6 +48,11 @@ fn every_shader_file_is_built() {
         .collect();
     let built: BTreeSet<String> = SHADERS.iter().map(|(n, _)| n.to_string()).collect();
     assert_eq!(files, built);
+    let variants: BTreeSet<String> = shader_variants()
+        .into_iter()
+        .map(|(n, _)| n.split(' ').next().unwrap().to_string())
+        .collect();
+    assert_eq!(files, variants);
 }
 
 /// The size naga gives the WGSL struct `name` in `shader`.
@@ -56,7 +71,6 @@ fn wgsl_size(shader: &str, name: &str) -> u32 {
 
 #[test]
 fn mirrored_structs_have_the_wgsl_size() {
-    use cuetrack::gpu::score;
     use std::mem::size_of;
     let pairs = [
         (
@@ -64,11 +78,37 @@ fn mirrored_structs_have_the_wgsl_size() {
             "segment.wgsl",
             "Params",
         ),
-        (size_of::<score::ScoreParams>(), "score.wgsl", "Params"),
-        (size_of::<score::CameraUniform>(), "score.wgsl", "Camera"),
-        (size_of::<score::TargetUniform>(), "score.wgsl", "Target"),
-        (size_of::<score::ViewUniform>(), "score.wgsl", "View"),
-        (size_of::<score::RegionUniform>(), "score.wgsl", "RegionOut"),
+        (
+            size_of::<score::ScoreParams>(),
+            "score.wgsl [F32]",
+            "Params",
+        ),
+        (size_of::<score::ViewUniform>(), "score.wgsl [F32]", "View"),
+        (
+            size_of::<score::RegionUniform>(),
+            "score.wgsl [F32]",
+            "RegionOut",
+        ),
+        (
+            score::camera_bytes(Precision::F32),
+            "score.wgsl [F32]",
+            "Camera",
+        ),
+        (
+            score::camera_bytes(Precision::F64),
+            "score.wgsl [F64]",
+            "Camera",
+        ),
+        (
+            score::target_bytes(Precision::F32),
+            "score.wgsl [F32]",
+            "Target",
+        ),
+        (
+            score::target_bytes(Precision::F64),
+            "score.wgsl [F64]",
+            "Target",
+        ),
     ];
     for (rust, shader, name) in pairs {
         assert_eq!(rust as u32, wgsl_size(shader, name), "{shader}: {name}");

@@ -7,9 +7,10 @@
 //! case-insensitive substring of the adapter's name; an error, not a panic, when none
 //! matches) and `WGPU_POWER_PREF`.
 //!
-//! Status: the context and the segmentation kernel ([`segment::SegmentKernel`], parity
-//! with the CPU path tested on lavapipe). Particle scoring, the backend switch and the GPU
-//! benches are the GPU issue's remaining work.
+//! Kernels: [`segment::SegmentKernel`] (background subtraction, shadow test, HSV bin per
+//! pixel) and [`score::ScoreKernel`] (every hypothesis of every target in every scoring
+//! camera: projection, sampled histogram, Bhattacharyya, likelihood). The tracker drives
+//! them through `track::Backend`; `timestamps` times their passes on the GPU's own clock.
 
 pub mod score;
 pub mod segment;
@@ -117,8 +118,10 @@ impl GpuContext {
                 .collect::<Vec<_>>()
                 .join(" "),
         };
-        // Timestamps are used where the adapter has them, never required.
-        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        // Used where the adapter has them, never required: timestamps for the benches, f64
+        // for the scoring kernel's projection (the CPU's precision).
+        let features =
+            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F64);
         let (device, queue) = pollster::block_on(
             adapter.request_device(&wgpu::DeviceDescriptor {
                 label: Some("cuetrack"),
@@ -169,7 +172,21 @@ impl GpuContext {
     }
 }
 
-/// The WGSL source of every kernel, by file name (what the validation test walks).
+/// Every kernel as the device compiles it, by file name and variant (what the validation
+/// test walks): the scoring kernel in both precisions.
+pub fn shader_variants() -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for precision in [score::Precision::F32, score::Precision::F64] {
+        out.push((
+            format!("score.wgsl [{precision:?}]"),
+            score::shader_source(precision),
+        ));
+    }
+    out.push(("segment.wgsl".into(), segment::SHADER.into()));
+    out
+}
+
+/// The WGSL file of every kernel, by file name.
 pub const SHADERS: &[(&str, &str)] = &[
     ("score.wgsl", score::SHADER),
     ("segment.wgsl", segment::SHADER),

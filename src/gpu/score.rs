@@ -1,15 +1,15 @@
 //! The particle-scoring kernel (`shaders/score.wgsl`): every hypothesis of every target in
-//! every scoring camera in one submission, the GPU twin of the CPU filter's loop
-//! ([`crate::occlusion::region`], [`crate::track::appearance::bhattacharyya`],
-//! [`crate::track::appearance::likelihood`]). One float per particle comes back: the colour
-//! likelihood; the CPU multiplies in the repulsion between targets and resamples.
+//! every scoring camera in one submission, the GPU twin of [`crate::track::score`]. One
+//! u32 per particle comes back: its weighted mean coefficient and fill as 16-bit fractions
+//! ([`crate::track::score::Means`]); the CPU turns it into the likelihood and multiplies in
+//! the repulsion between targets, for either backend alike.
 //!
-//! Exactness: the sampling, the integer histogram, the sum order and the square-root table
-//! are the CPU's, so given the same region the coefficient and fill agree to the last bit
-//! or two (the GPU may fuse a multiply-add). The projection runs in f32 where the CPU's is
-//! f64: a region edge that falls within about 1e-4 px of a pixel centre can round the other
-//! way, and that hypothesis then samples a grid one pixel off. The parity tests measure both
-//! (regions read back in debug mode).
+//! Exactness: sampling, counting, the fixed-point sums and the means are integer
+//! arithmetic, the same as the CPU's. The projection is floating point: in f64 where the
+//! device has `SHADER_F64` (the CPU's own precision and order of operations: regions then
+//! agree unless an edge falls within ~1e-13 px of a pixel centre), else in f32 (an edge
+//! within ~1e-4 px of a pixel centre can round the other way, about one region in a
+//! thousand, by one pixel). The parity tests read the regions back in debug mode.
 //!
 //! Buffers grow (doubling) when a frame set brings more targets, particles or excluded
 //! spans than any before, and are reused otherwise; the bind group is rebuilt only then.
@@ -21,12 +21,14 @@ use super::{GpuContext, GpuError};
 use crate::geometry::Camera;
 use crate::occlusion::{BANDS, Region, Span};
 use crate::segment::{HS_BINS, Segmentation};
-use crate::track::appearance;
 pub use crate::track::score::{TargetJob, ViewJob};
+use crate::track::{appearance, score};
 
 pub const SHADER: &str = include_str!("../../shaders/score.wgsl");
 
 const WORKGROUP: u32 = 64;
+/// The integer means fit a u32 with up to this many cameras (1024 * 65535 per camera).
+pub const MAX_CAMERAS: usize = 32;
 /// Storage buffers the kernel binds.
 const STORAGE_BUFFERS: u32 = 11;
 
@@ -36,37 +38,72 @@ const STORAGE_BUFFERS: u32 = 11;
 pub struct ScoreParams {
     pub particles: u32,
     pub cameras: u32,
-    pub lambda: f32,
-    pub lambda_fill: f32,
     pub debug: u32,
-    pub _pad: [u32; 3],
+    pub _pad: u32,
 }
 
-/// Mirrors `Camera` in score.wgsl.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-pub struct CameraUniform {
-    pub rot: [[f32; 4]; 3],
-    pub centre: [f32; 4],
-    pub intrinsics: [f32; 4],
-    pub distortion: [f32; 4],
-    pub extra: [f32; 4],
-    pub size: [u32; 4],
+/// The projection's float type in the kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    F32,
+    F64,
 }
 
-/// Mirrors `Target` in score.wgsl.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
-pub struct TargetUniform {
-    pub shape: [f32; 4],
-    pub range: [u32; 4],
+impl Precision {
+    fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::F64 => "f64",
+        }
+    }
+
+    fn bytes(self) -> usize {
+        match self {
+            Precision::F32 => 4,
+            Precision::F64 => 8,
+        }
+    }
+
+    /// `x` in this precision, little-endian.
+    fn push(self, out: &mut Vec<u8>, x: f64) {
+        match self {
+            Precision::F32 => out.extend_from_slice(&(x as f32).to_le_bytes()),
+            Precision::F64 => out.extend_from_slice(&x.to_le_bytes()),
+        }
+    }
+
+    /// The largest finite value (an unbounded lens range).
+    fn max(self) -> f64 {
+        match self {
+            Precision::F32 => f32::MAX as f64,
+            Precision::F64 => f64::MAX,
+        }
+    }
+}
+
+/// The kernel's source for a precision: `real` aliased to f32 or f64.
+pub fn shader_source(precision: Precision) -> String {
+    format!("alias real = {};\n{SHADER}", precision.name())
+}
+
+/// Bytes of one `Camera` in score.wgsl: 7 `vec4<real>` then 2 `vec4<u32>`, rounded up to
+/// the struct's alignment (that of `vec4<real>`).
+pub fn camera_bytes(precision: Precision) -> usize {
+    let v = 4 * precision.bytes();
+    (7 * v + 32).next_multiple_of(v)
+}
+
+/// Bytes of one `Target` in score.wgsl: a `vec4<real>` and a `vec4<u32>`, aligned.
+pub fn target_bytes(precision: Precision) -> usize {
+    let v = 4 * precision.bytes();
+    (v + 16).next_multiple_of(v)
 }
 
 /// Mirrors `View` in score.wgsl.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct ViewUniform {
-    pub weight: f32,
+    pub weight: u32,
     pub _pad: u32,
     pub exclude_first: u32,
     pub exclude_count: u32,
@@ -80,8 +117,8 @@ pub struct RegionUniform {
     pub bands: [[u32; 4]; BANDS],
 }
 
-/// What a debug run reads back besides the likelihoods: per particle (all targets in
-/// order) and camera, the region the GPU projected and its (bc, fill).
+/// What a debug run reads back besides the means: per particle (all targets in order) and
+/// camera, the region the GPU projected and its integer score.
 #[derive(Debug, Clone, Default)]
 pub struct ScoreDebug {
     pub regions: Vec<Vec<Option<Region>>>,
@@ -149,30 +186,54 @@ pub struct ScoreKernel {
     excluded: Growable,
     particles: Growable,
     scores: Growable,
-    likelihoods: Growable,
+    means: Growable,
     regions: Growable,
     readback: Growable,
     bind_group: Option<wgpu::BindGroup>,
     timer: Option<PassTimer>,
+    precision: Precision,
     /// Milliseconds per pass of the last submission, from the GPU's clock.
     pub last_gpu_ms: Vec<(&'static str, f64)>,
     // Per-frame staging, reused.
-    target_data: Vec<TargetUniform>,
+    target_data: Vec<u8>,
     view_data: Vec<ViewUniform>,
-    model_data: Vec<f32>,
+    model_data: Vec<u32>,
     excluded_data: Vec<[u32; 4]>,
-    particle_data: Vec<[f32; 4]>,
+    particle_data: Vec<u8>,
+    particle_count: usize,
 }
 
 impl ScoreKernel {
+    /// The kernel for `cameras`, projecting in f64 where the device has it.
     pub fn new(ctx: &GpuContext, cameras: &[Camera]) -> Result<ScoreKernel, GpuError> {
+        let precision = if ctx.features.contains(wgpu::Features::SHADER_F64) {
+            Precision::F64
+        } else {
+            Precision::F32
+        };
+        Self::with_precision(ctx, cameras, precision)
+    }
+
+    /// The kernel with a chosen projection precision (f64 needs `SHADER_F64`).
+    pub fn with_precision(
+        ctx: &GpuContext,
+        cameras: &[Camera],
+        precision: Precision,
+    ) -> Result<ScoreKernel, GpuError> {
         use wgpu::util::DeviceExt;
+        if precision == Precision::F64 && !ctx.features.contains(wgpu::Features::SHADER_F64) {
+            return Err(GpuError::Input {
+                what: "device",
+                got: ctx.adapter.to_string(),
+                why: "f64 projection needs SHADER_F64",
+            });
+        }
         let device = &ctx.device;
-        if cameras.is_empty() {
+        if cameras.is_empty() || cameras.len() > MAX_CAMERAS {
             return Err(GpuError::Input {
                 what: "rig",
-                got: "no cameras".into(),
-                why: "the scoring kernel needs at least one camera",
+                got: format!("{} cameras", cameras.len()),
+                why: "the scoring kernel takes 1 to 32 cameras",
             });
         }
         let have = device.limits().max_storage_buffers_per_shader_stage;
@@ -185,7 +246,7 @@ impl ScoreKernel {
         }
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("score.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source(precision).into()),
         });
         let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
             binding,
@@ -236,16 +297,13 @@ impl ScoreKernel {
 
         let mut label_slots = Vec::with_capacity(cameras.len());
         let mut words = 0u64;
-        let camera_data: Vec<CameraUniform> = cameras
-            .iter()
-            .map(|c| {
-                let (w, h) = (c.width_px(), c.height_px());
-                label_slots.push((words, w, h));
-                let first = words as u32;
-                words += (w as u64 * h as u64).div_ceil(4);
-                camera_uniform(c, first)
-            })
-            .collect();
+        let mut camera_data = Vec::new();
+        for c in cameras {
+            let (w, h) = (c.width_px(), c.height_px());
+            label_slots.push((words, w, h));
+            camera_record(&mut camera_data, c, words as u32, precision);
+            words += (w as u64 * h as u64).div_ceil(4);
+        }
         let init = |label: &'static str, contents: &[u8], usage: wgpu::BufferUsages| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -253,14 +311,10 @@ impl ScoreKernel {
                 usage,
             })
         };
-        let cameras_buffer = init(
-            "score: cameras",
-            bytemuck::cast_slice(&camera_data),
-            wgpu::BufferUsages::STORAGE,
-        );
+        let cameras_buffer = init("score: cameras", &camera_data, wgpu::BufferUsages::STORAGE);
         let sqrt_table = init(
             "score: sqrt table",
-            bytemuck::cast_slice(appearance::sqrt_table()),
+            bytemuck::cast_slice(appearance::sqrt_q14()),
             wgpu::BufferUsages::STORAGE,
         );
         let labels = create(
@@ -291,23 +345,30 @@ impl ScoreKernel {
             excluded: Growable::new(device, "score: excluded", input),
             particles: Growable::new(device, "score: particles", input),
             scores: Growable::new(device, "score: scores", output),
-            likelihoods: Growable::new(device, "score: likelihoods", output),
+            means: Growable::new(device, "score: means", output),
             regions: Growable::new(device, "score: regions", output),
             readback: Growable::new(
                 device,
-                "score: likelihoods readback",
+                "score: means readback",
                 wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             ),
             layout,
             bind_group: None,
             timer: PassTimer::new(ctx, &["score/views", "score/combine"]),
+            precision,
             last_gpu_ms: Vec::new(),
             target_data: Vec::new(),
             view_data: Vec::new(),
             model_data: Vec::new(),
             excluded_data: Vec::new(),
             particle_data: Vec::new(),
+            particle_count: 0,
         })
+    }
+
+    /// The projection's precision on this device.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// Uploads the labels the hypotheses are scored on (after the CPU's shadow
@@ -350,18 +411,15 @@ impl ScoreKernel {
         Ok(())
     }
 
-    /// Scores every job's particles: `out` gets one colour likelihood per particle, jobs
-    /// one after the other, with `lambda` and `lambda_fill` as in
-    /// [`appearance::likelihood`].
+    /// Scores every job's particles: `out` gets one packed
+    /// [`crate::track::score::Means`] per particle, jobs one after the other.
     pub fn score(
         &mut self,
         ctx: &GpuContext,
         jobs: &[TargetJob<'_>],
-        lambda: f32,
-        lambda_fill: f32,
-        out: &mut Vec<f32>,
+        out: &mut Vec<u32>,
     ) -> Result<(), GpuError> {
-        self.run(ctx, jobs, lambda, lambda_fill, out, None)
+        self.run(ctx, jobs, out, None)
     }
 
     /// [`Self::score`], also reading back every region and per-camera score (tests).
@@ -369,12 +427,10 @@ impl ScoreKernel {
         &mut self,
         ctx: &GpuContext,
         jobs: &[TargetJob<'_>],
-        lambda: f32,
-        lambda_fill: f32,
-        out: &mut Vec<f32>,
+        out: &mut Vec<u32>,
     ) -> Result<ScoreDebug, GpuError> {
         let mut debug = ScoreDebug::default();
-        self.run(ctx, jobs, lambda, lambda_fill, out, Some(&mut debug))?;
+        self.run(ctx, jobs, out, Some(&mut debug))?;
         Ok(debug)
     }
 
@@ -382,15 +438,13 @@ impl ScoreKernel {
         &mut self,
         ctx: &GpuContext,
         jobs: &[TargetJob<'_>],
-        lambda: f32,
-        lambda_fill: f32,
-        out: &mut Vec<f32>,
+        out: &mut Vec<u32>,
         debug: Option<&mut ScoreDebug>,
     ) -> Result<(), GpuError> {
         let cameras = self.label_slots.len();
         self.stage(jobs)?;
         out.clear();
-        let particles = self.particle_data.len();
+        let particles = self.particle_count;
         if particles == 0 {
             return Ok(());
         }
@@ -427,8 +481,8 @@ impl ScoreKernel {
         for (buffer, bytes) in sizes {
             grown |= buffer.reserve(device, bytes as u64);
         }
-        grown |= self.scores.reserve(device, views_n * 8);
-        grown |= self.likelihoods.reserve(device, particles as u64 * 4);
+        grown |= self.scores.reserve(device, views_n * 16);
+        grown |= self.means.reserve(device, particles as u64 * 4);
         if debug.is_some() {
             grown |= self.regions.reserve(
                 device,
@@ -445,18 +499,16 @@ impl ScoreKernel {
                 queue.write_buffer(&g.buffer, 0, bytes);
             }
         };
-        write(&self.targets, bytemuck::cast_slice(&self.target_data));
+        write(&self.targets, &self.target_data);
         write(&self.views, bytemuck::cast_slice(&self.view_data));
         write(&self.models, bytemuck::cast_slice(&self.model_data));
         write(&self.excluded, bytemuck::cast_slice(&self.excluded_data));
-        write(&self.particles, bytemuck::cast_slice(&self.particle_data));
+        write(&self.particles, &self.particle_data);
         let params = ScoreParams {
             particles: particles as u32,
             cameras: cameras as u32,
-            lambda,
-            lambda_fill,
             debug: debug.is_some() as u32,
-            _pad: [0; 3],
+            _pad: 0,
         };
         queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
 
@@ -481,13 +533,7 @@ impl ScoreKernel {
             pass.dispatch_workgroups(invocations.div_ceil(WORKGROUP), 1, 1);
         }
         let bytes = particles as u64 * 4;
-        encoder.copy_buffer_to_buffer(
-            &self.likelihoods.buffer,
-            0,
-            &self.readback.buffer,
-            0,
-            Some(bytes),
-        );
+        encoder.copy_buffer_to_buffer(&self.means.buffer, 0, &self.readback.buffer, 0, Some(bytes));
         if let Some(timer) = &self.timer {
             timer.resolve(&mut encoder);
         }
@@ -502,7 +548,7 @@ impl ScoreKernel {
             let scores = create(
                 device,
                 "score: scores readback",
-                views_n * 8,
+                views_n * 16,
                 wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             );
             encoder.copy_buffer_to_buffer(
@@ -512,7 +558,7 @@ impl ScoreKernel {
                 0,
                 Some(views_n * std::mem::size_of::<RegionUniform>() as u64),
             );
-            encoder.copy_buffer_to_buffer(&self.scores.buffer, 0, &scores, 0, Some(views_n * 8));
+            encoder.copy_buffer_to_buffer(&self.scores.buffer, 0, &scores, 0, Some(views_n * 16));
             (regions, scores)
         });
         queue.submit([encoder.finish()]);
@@ -532,7 +578,7 @@ impl ScoreKernel {
                 .map_err(|e| GpuError::Readback(e.to_string()))?;
             out.extend(
                 view.chunks_exact(4)
-                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
             );
         }
         self.readback.buffer.unmap();
@@ -541,7 +587,7 @@ impl ScoreKernel {
         }
         if let (Some(debug), Some((r, s))) = (debug, debug_buffers) {
             let regions: Vec<RegionUniform> = read_pod(&r)?;
-            let scores: Vec<[f32; 2]> = read_pod(&s)?;
+            let scores: Vec<[u32; 4]> = read_pod(&s)?;
             for p in 0..particles {
                 let row = p * cameras..(p + 1) * cameras;
                 debug
@@ -551,8 +597,9 @@ impl ScoreKernel {
                     scores[row]
                         .iter()
                         .map(|s| appearance::Score {
-                            bc: s[0],
-                            fill: s[1],
+                            sum_q28: s[0],
+                            foreground: s[1],
+                            counted: s[2],
                         })
                         .collect(),
                 );
@@ -564,11 +611,13 @@ impl ScoreKernel {
     /// Lays the jobs out as the kernel reads them.
     fn stage(&mut self, jobs: &[TargetJob<'_>]) -> Result<(), GpuError> {
         let cameras = self.label_slots.len();
+        let precision = self.precision;
         self.target_data.clear();
         self.view_data.clear();
         self.model_data.clear();
         self.excluded_data.clear();
         self.particle_data.clear();
+        self.particle_count = 0;
         for (t, job) in jobs.iter().enumerate() {
             if job.views.len() != cameras {
                 return Err(GpuError::Input {
@@ -577,41 +626,55 @@ impl ScoreKernel {
                     why: "one entry per camera the kernel was built for",
                 });
             }
-            let first = self.particle_data.len() as u32;
-            self.target_data.push(TargetUniform {
-                shape: [
-                    job.shape.size_x_m as f32,
-                    job.shape.size_y_m as f32,
-                    job.shape.height_m as f32,
-                    job.inverse_weight(),
-                ],
-                range: [first, job.particles.len() as u32, 0, 0],
-            });
+            let start = self.target_data.len();
+            for x in [
+                job.shape.size_x_m,
+                job.shape.size_y_m,
+                job.shape.height_m,
+                0.0,
+            ] {
+                precision.push(&mut self.target_data, x);
+            }
+            let weights: u32 = job
+                .views
+                .iter()
+                .flatten()
+                .map(|v| score::weight_q10(v.weight))
+                .sum();
+            for x in [
+                self.particle_count as u32,
+                job.particles.len() as u32,
+                weights,
+                0,
+            ] {
+                self.target_data.extend_from_slice(&x.to_le_bytes());
+            }
+            self.target_data.resize(start + target_bytes(precision), 0);
             for view in &job.views {
                 match view {
-                    Some(v) if v.weight > 0.0 => {
+                    Some(v) => {
                         self.view_data.push(ViewUniform {
-                            weight: v.weight,
+                            weight: score::weight_q10(v.weight),
                             _pad: 0,
                             exclude_first: self.excluded_data.len() as u32,
                             exclude_count: v.exclude.len() as u32,
                         });
-                        self.model_data.extend_from_slice(&v.model.sqrt_bins);
+                        self.model_data.extend_from_slice(&v.model.sqrt_bins_q14);
                         self.excluded_data
                             .extend(v.exclude.iter().map(|e| [e.u0, e.u1, e.v0, e.v1]));
                     }
-                    _ => {
+                    None => {
                         self.view_data.push(ViewUniform::zeroed());
-                        self.model_data.extend_from_slice(&[0.0; HS_BINS]);
+                        self.model_data.extend_from_slice(&[0; HS_BINS]);
                     }
                 }
             }
-            let index = f32::from_bits(t as u32);
-            self.particle_data.extend(
-                job.particles
-                    .iter()
-                    .map(|p| [p.x as f32, p.y as f32, p.z as f32, index]),
-            );
+            for p in job.particles {
+                for x in [p.x, p.y, p.z, t as f64] {
+                    precision.push(&mut self.particle_data, x);
+                }
+            }
+            self.particle_count += job.particles.len();
         }
         Ok(())
     }
@@ -628,7 +691,7 @@ impl ScoreKernel {
             &self.labels,
             &self.sqrt_table,
             &self.scores.buffer,
-            &self.likelihoods.buffer,
+            &self.means.buffer,
             &self.regions.buffer,
         ];
         let entries: Vec<wgpu::BindGroupEntry> = buffers
@@ -647,48 +710,40 @@ impl ScoreKernel {
     }
 }
 
-fn camera_uniform(c: &Camera, first_word: u32) -> CameraUniform {
+/// Appends one camera as score.wgsl's `Camera` lays it out ([`camera_bytes`]).
+fn camera_record(out: &mut Vec<u8>, c: &Camera, first_word: u32, precision: Precision) {
+    let start = out.len();
     let r = c.rotation();
     let t = c.translation_m();
     let centre = c.centre_m();
     let k = c.intrinsics();
     let d = c.distortion();
     let mono = c.monotonic_radius2();
-    let row = |i: usize| {
+    let reals = [
+        [r.row(0).x, r.row(0).y, r.row(0).z, t.x],
+        [r.row(1).x, r.row(1).y, r.row(1).z, t.y],
+        [r.row(2).x, r.row(2).y, r.row(2).z, t.z],
         [
-            r.row(i).x as f32,
-            r.row(i).y as f32,
-            r.row(i).z as f32,
-            t[i] as f32,
-        ]
-    };
-    CameraUniform {
-        rot: [row(0), row(1), row(2)],
-        centre: [
-            centre.x as f32,
-            centre.y as f32,
-            centre.z as f32,
+            centre.x,
+            centre.y,
+            centre.z,
             if mono.is_finite() {
-                mono as f32
+                mono.min(precision.max())
             } else {
-                f32::MAX
+                precision.max()
             },
         ],
-        intrinsics: [
-            k.fx_px as f32,
-            k.fy_px as f32,
-            k.cx_px as f32,
-            k.cy_px as f32,
-        ],
-        distortion: [d.k1 as f32, d.k2 as f32, d.p1 as f32, d.p2 as f32],
-        extra: [
-            d.k3 as f32,
-            k.skew_px as f32,
-            c.width_px() as f32,
-            c.height_px() as f32,
-        ],
-        size: [c.width_px(), c.height_px(), first_word, 0],
+        [k.fx_px, k.fy_px, k.cx_px, k.cy_px],
+        [d.k1, d.k2, d.p1, d.p2],
+        [d.k3, k.skew_px, c.width_px() as f64, c.height_px() as f64],
+    ];
+    for x in reals.iter().flatten() {
+        precision.push(out, *x);
     }
+    for x in [c.width_px(), c.height_px(), first_word, 0, 0, 0, 0, 0] {
+        out.extend_from_slice(&x.to_le_bytes());
+    }
+    out.resize(start + camera_bytes(precision), 0);
 }
 
 fn to_region(r: &RegionUniform) -> Option<Region> {

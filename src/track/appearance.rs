@@ -10,6 +10,14 @@
 //!
 //! Score: Bhattacharyya coefficient `BC = sum_i sqrt(p_i q_i)`, distance `d^2 = 1 - BC`,
 //! likelihood `exp(-d^2 / (2 lambda))`.
+//!
+//! Fixed point, so that the CPU and the GPU kernel (`shaders/score.wgsl`) compute the same
+//! integers whatever their float rounding: the model's square roots are held as
+//! `round(sqrt(q_i) * 16384)`, the samples' as `round(sqrt(count) * 16384)`
+//! ([`sqrt_q14`]), their products summed exactly in a u32 (below 3.04e9 for a normalised
+//! model, by Cauchy-Schwarz: `2^28 * sqrt(128)` plus the rounding), and the coefficient and the fill are 16-bit fractions
+//! ([`Score::bc_q16`], [`Score::fill_q16`]). Only the final `exp` is a float, computed on
+//! the CPU for either backend.
 
 use crate::occlusion::{Region, Span};
 use crate::segment::{HS_BINS, Segmentation, is_foreground};
@@ -22,15 +30,34 @@ pub const SAMPLES: usize = (SAMPLE_COLS * SAMPLE_ROWS) as usize;
 /// A reference model needs at least this many foreground pixels.
 pub const MIN_MODEL_PIXELS: u32 = 60;
 
+/// Fixed-point scale of square roots: 14 fractional bits.
+pub const SQRT_SCALE: f64 = 16384.0;
+
+/// 16-bit fractions: the coefficient is `bc_q16 / 65536`, the fill `fill_q16 / 65535` (so
+/// that a full box is exactly 1).
+pub const BC_SCALE: f32 = 65536.0;
+pub const FILL_SCALE: u32 = 65535;
+
 /// Square roots of a normalised hue-saturation histogram.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Appearance {
     pub sqrt_bins: [f32; HS_BINS],
+    /// `round(sqrt_bins * 16384)`: what scoring multiplies with.
+    pub sqrt_bins_q14: [u32; HS_BINS],
     /// Foreground pixels it was built from.
     pub pixels: u32,
 }
 
 impl Appearance {
+    /// A model from the square roots of a normalised histogram.
+    pub fn from_sqrt_bins(sqrt_bins: [f32; HS_BINS], pixels: u32) -> Appearance {
+        Appearance {
+            sqrt_bins_q14: sqrt_bins.map(|s| (s.max(0.0) as f64 * SQRT_SCALE).round() as u32),
+            sqrt_bins,
+            pixels,
+        }
+    }
+
     /// The histogram of every foreground pixel in `region` (row by row, each row over its
     /// band's columns), or `None` when there are fewer than [`MIN_MODEL_PIXELS`].
     pub fn from_region(seg: &Segmentation, region: &Region) -> Option<Appearance> {
@@ -54,10 +81,7 @@ impl Appearance {
         for (s, &c) in sqrt_bins.iter_mut().zip(&counts) {
             *s = (c as f32 / total as f32).sqrt();
         }
-        Some(Appearance {
-            sqrt_bins,
-            pixels: total,
-        })
+        Some(Appearance::from_sqrt_bins(sqrt_bins, total))
     }
 }
 
@@ -72,10 +96,10 @@ pub fn band_columns(region: &Region, v: u32) -> (u32, u32) {
         .map_or((region.span.u0, region.span.u1), |b| (b.u0, b.u1))
 }
 
-/// `sqrt(k)` for every sample count `k`.
-pub(crate) fn sqrt_table() -> &'static [f32; SAMPLES + 1] {
-    static TABLE: std::sync::OnceLock<[f32; SAMPLES + 1]> = std::sync::OnceLock::new();
-    TABLE.get_or_init(|| std::array::from_fn(|k| (k as f32).sqrt()))
+/// `round(sqrt(k) * 16384)` for every sample count `k` (the GPU kernel gets this table).
+pub fn sqrt_q14() -> &'static [u32; SAMPLES + 1] {
+    static TABLE: std::sync::OnceLock<[u32; SAMPLES + 1]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|k| ((k as f64).sqrt() * SQRT_SCALE).round() as u32))
 }
 
 /// The sample points' pixel columns (or rows) for a span `a..b` and `n` points: the
@@ -167,27 +191,59 @@ pub fn bhattacharyya(
             foreground += is_fg as usize;
         }
     }
-    let table = sqrt_table();
-    let mut sum = 0f32;
+    let table = sqrt_q14();
+    let mut sum = 0u32;
     for &bin in &touched[..n_touched] {
-        sum += table[counts[bin as usize] as usize] * model.sqrt_bins[bin as usize];
-    }
-    if foreground == 0 {
-        return Score::default();
+        // Wrapping, as the GPU's u32: a normalised model cannot overflow (see `bc_q16`).
+        sum = sum.wrapping_add(
+            table[counts[bin as usize] as usize].wrapping_mul(model.sqrt_bins_q14[bin as usize]),
+        );
     }
     Score {
-        bc: sum / table[foreground],
-        fill: foreground as f32 / counted as f32,
+        sum_q28: sum,
+        foreground: foreground as u32,
+        counted: counted as u32,
     }
 }
 
-/// What a hypothesis region scores in one camera.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// What a hypothesis region scores in one camera: integers, identical on both backends.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Score {
-    /// Bhattacharyya coefficient of the foreground samples' histogram with the model.
-    pub bc: f32,
-    /// Fraction of the (not excluded) samples that are foreground.
-    pub fill: f32,
+    /// `sum_i round(sqrt(count_i) * 16384) * round(sqrt(q_i) * 16384)` over the foreground
+    /// samples' bins.
+    pub sum_q28: u32,
+    /// Foreground samples, and samples not excluded.
+    pub foreground: u32,
+    pub counted: u32,
+}
+
+impl Score {
+    /// The Bhattacharyya coefficient of the foreground samples' histogram with the model,
+    /// times 65536 (floor), at most 65535.
+    pub fn bc_q16(&self) -> u32 {
+        if self.foreground == 0 {
+            return 0;
+        }
+        // floor(4 * sum / t) without overflowing: 4 * sum would pass 2^32.
+        let t = sqrt_q14()[self.foreground as usize];
+        (4 * (self.sum_q28 / t) + 4 * (self.sum_q28 % t) / t).min(u16::MAX as u32)
+    }
+
+    /// The fraction of the (not excluded) samples that are foreground, times 65535 (floor).
+    pub fn fill_q16(&self) -> u32 {
+        if self.counted == 0 {
+            return 0;
+        }
+        self.foreground * FILL_SCALE / self.counted
+    }
+
+    pub fn bc(&self) -> f32 {
+        self.bc_q16() as f32 / BC_SCALE
+    }
+
+    pub fn fill(&self) -> f32 {
+        self.fill_q16() as f32 / FILL_SCALE as f32
+    }
 }
 
 /// The likelihood of a hypothesis from its mean squared Bhattacharyya distance
@@ -243,13 +299,17 @@ mod tests {
         let person = region(50, 90, 20, 180);
         let model = Appearance::from_region(&seg, &person).unwrap();
         let full = bhattacharyya(&seg, &person, &model, &[]);
-        assert!((full.bc - 1.0).abs() < 0.05 && full.fill == 1.0, "{full:?}");
+        assert!(
+            (full.bc() - 1.0).abs() < 0.05 && full.fill() == 1.0,
+            "{full:?}"
+        );
         let empty = region(120, 160, 20, 180);
-        assert_eq!(bhattacharyya(&seg, &empty, &model, &[]), Score::default());
+        let e = bhattacharyya(&seg, &empty, &model, &[]);
+        assert!(e.bc() == 0.0 && e.fill() == 0.0, "{e:?}");
         let half = region(70, 110, 20, 180);
         let h = bhattacharyya(&seg, &half, &model, &[]);
-        assert!(h.fill > 0.4 && h.fill < 0.6, "{h:?}");
-        let l = |s: Score| likelihood(1.0 - s.bc, 1.0 - s.fill, 0.01, 0.05);
+        assert!(h.fill() > 0.4 && h.fill() < 0.6, "{h:?}");
+        let l = |s: Score| likelihood(1.0 - s.bc(), 1.0 - s.fill(), 0.01, 0.05);
         assert!(l(full) > l(h));
         // Excluding the empty right half leaves only the person's samples.
         let exclude = [Span {
@@ -258,7 +318,20 @@ mod tests {
             v0: 0,
             v1: 200,
         }];
-        assert_eq!(bhattacharyya(&seg, &half, &model, &exclude).fill, 1.0);
+        assert_eq!(bhattacharyya(&seg, &half, &model, &exclude).fill(), 1.0);
+    }
+
+    #[test]
+    fn the_fixed_point_sum_fits_a_u32_at_its_largest() {
+        // Every sample in one bin that holds the whole model: the largest sum there is.
+        let seg = seg_with(40, 80, |_, _| 7);
+        let r = region(0, 40, 0, 80);
+        let model = Appearance::from_region(&seg, &r).unwrap();
+        let s = bhattacharyya(&seg, &r, &model, &[]);
+        assert_eq!(s.foreground, SAMPLES as u32);
+        assert_eq!(s.sum_q28 as u64, sqrt_q14()[SAMPLES] as u64 * 16384);
+        assert_eq!(s.bc_q16(), u16::MAX as u32);
+        assert_eq!(s.fill_q16(), FILL_SCALE);
     }
 
     #[test]

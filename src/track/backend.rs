@@ -57,8 +57,8 @@ pub(crate) struct GpuStages {
     /// Segmentations the kernel writes into, swapped with the tracker's (no allocation
     /// per frame set).
     scratch: Vec<Segmentation>,
-    /// Flat likelihoods of one submission, reused.
-    flat: Vec<f32>,
+    /// Flat packed means of one submission, reused.
+    flat: Vec<u32>,
 }
 
 impl GpuStages {
@@ -133,19 +133,13 @@ impl GpuStages {
         self.score.upload_labels(&self.ctx, segs)
     }
 
-    /// Every job's colour likelihoods, one submission for all of them.
-    pub fn score(
-        &mut self,
-        jobs: &[TargetJob<'_>],
-        lambda: f32,
-        lambda_fill: f32,
-    ) -> Result<Vec<Vec<f32>>, GpuError> {
-        self.score
-            .score(&self.ctx, jobs, lambda, lambda_fill, &mut self.flat)?;
+    /// Every job's packed means (`track::score::Means`), one submission for all of them.
+    pub fn score(&mut self, jobs: &[TargetJob<'_>]) -> Result<Vec<Vec<u32>>, GpuError> {
+        self.score.score(&self.ctx, jobs, &mut self.flat)?;
         let total: usize = jobs.iter().map(|j| j.particles.len()).sum();
         if self.flat.len() != total {
             return Err(GpuError::Readback(format!(
-                "score: {} likelihoods for {total} particles",
+                "score: {} results for {total} particles",
                 self.flat.len()
             )));
         }

@@ -618,22 +618,21 @@ impl Tracker {
                     ))
                 })
                 .collect();
-            let (lambda, lambda_fill) = (config.lambda, config.lambda_fill);
             let cameras = self.rig.cameras();
-            let cpu = |jobs: &[(usize, TargetJob)]| -> Vec<Vec<f32>> {
+            let cpu = |jobs: &[(usize, TargetJob)]| -> Vec<Vec<u32>> {
                 jobs.par_iter()
                     .map(|(_, job)| {
                         let mut out = Vec::new();
-                        score::score_cpu(cameras, segs, job, lambda, lambda_fill, &mut out);
+                        score::score_cpu(cameras, segs, job, &mut out);
                         out
                     })
                     .collect()
             };
             let mut failure = None;
-            let colours = match &mut self.gpu {
+            let means = match &mut self.gpu {
                 Some(gpu) if !jobs.is_empty() => {
                     let only: Vec<TargetJob> = jobs.iter().map(|(_, j)| j.clone()).collect();
-                    match gpu.score(&only, lambda, lambda_fill) {
+                    match gpu.score(&only) {
                         Ok(colours) => colours,
                         Err(e) => {
                             failure = Some(e);
@@ -651,12 +650,12 @@ impl Tracker {
             let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
             let results: Vec<(usize, Weighed)> = jobs
                 .par_iter()
-                .zip(&colours)
-                .map(|((i, job), colour)| {
+                .zip(&means)
+                .map(|((i, job), means)| {
                     let target = &self.targets[*i];
                     (
                         *i,
-                        weights_of(target, job, colour, &others, cameras, segs, config),
+                        weights_of(target, job, means, &others, cameras, segs, config),
                     )
                 })
                 .collect();
@@ -1083,14 +1082,14 @@ struct Weighed {
     hypothesis: score::Hypothesis,
 }
 
-/// Weights from the colour likelihoods (`colour`, one per particle, from either backend)
-/// times the repulsion from other targets; the best particle is scored again on the CPU
-/// for its mean coefficient and fills (one hypothesis, so that only one float per particle
-/// has to come back from the GPU).
+/// Weights from the colour likelihoods of the particles' packed [`score::Means`] (one u32
+/// per particle, from either backend) times the repulsion from other targets; the best
+/// particle is scored again on the CPU for its least fill (one hypothesis, so that only one
+/// u32 per particle has to come back from the GPU).
 fn weights_of(
     target: &Target,
     job: &TargetJob<'_>,
-    colour: &[f32],
+    means: &[u32],
     others: &[(u64, DVec2)],
     cameras: &[crate::geometry::Camera],
     segs: &[Option<Segmentation>],
@@ -1108,8 +1107,9 @@ fn weights_of(
     let weights: Vec<f64> = job
         .particles
         .iter()
-        .zip(colour)
-        .map(|(p, &colour)| {
+        .zip(means)
+        .map(|(p, &means)| {
+            let colour = score::Means::unpack(means).likelihood(config.lambda, config.lambda_fill);
             // Two people cannot stand in one place: a hypothesis on another target's
             // estimate is suppressed, so two filters do not settle on one person.
             let apart: f64 = near
@@ -1125,16 +1125,7 @@ fn weights_of(
             |a, (i, &w)| if w > a.0 { (w, Some(i)) } else { a },
         );
     let hypothesis = best_index
-        .map(|i| {
-            score::hypothesis(
-                cameras,
-                segs,
-                job,
-                job.particles[i],
-                config.lambda,
-                config.lambda_fill,
-            )
-        })
+        .map(|i| score::hypothesis(cameras, segs, job, job.particles[i]))
         .unwrap_or_default();
     Weighed {
         weights,
@@ -1145,9 +1136,8 @@ fn weights_of(
 
 /// Sets a filter's weights and its target's scores (step 3, without the resampling).
 fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) {
-    let score::Hypothesis {
-        bc, fill, min_fill, ..
-    } = weighed.hypothesis;
+    let score::Hypothesis { means, min_fill } = weighed.hypothesis;
+    let (bc, fill) = (means.bc(), means.fill());
     target.filter.weights = weighed.weights;
     target.likelihood = weighed.best;
     target.bhattacharyya = bc;
