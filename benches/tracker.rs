@@ -13,7 +13,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use cuetrack::bench::{BenchConfig, BenchScene, prepare};
 use cuetrack::detect::{DetectParams, DetectionGrid, OccupancyMap};
 use cuetrack::geometry::PersonBox;
-use cuetrack::gpu::score::ScoreKernel;
+use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, BANDS, Region, Span};
 use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
 use cuetrack::track::appearance::{self, Appearance};
@@ -214,6 +214,13 @@ fn scoring(c: &mut Criterion) {
             k.upload_labels(ctx, &segs).expect("labels upload");
             k
         });
+        // The f32 projection (devices without f64) beside it, 4 cameras only.
+        let mut kernel_f32 = gpu.as_ref().filter(|_| cams == 4).map(|ctx| {
+            let k =
+                ScoreKernel::with_precision(ctx, cameras, Precision::F32).expect("score kernel");
+            k.upload_labels(ctx, &segs).expect("labels upload");
+            k
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for n in [500usize, 2000, 8000, 32000] {
             let per_target = n / scene.start_m.len();
@@ -269,9 +276,13 @@ fn scoring(c: &mut Criterion) {
                     black_box(out)
                 })
             });
-            if let (Some(ctx), Some(kernel)) = (&gpu, kernel.as_mut()) {
+            for (name, kernel) in [("gpu", kernel.as_mut()), ("gpu-f32", kernel_f32.as_mut())] {
+                let (Some(ctx), Some(kernel)) = (&gpu, kernel) else {
+                    continue;
+                };
                 let mut out = Vec::new();
-                group.bench_function(BenchmarkId::new(format!("gpu/{cams}cams"), &id), |b| {
+                let label = format!("{name}/{cams}cams");
+                group.bench_function(BenchmarkId::new(label, &id), |b| {
                     b.iter(|| {
                         kernel
                             .score(ctx, &jobs, &mut out)
