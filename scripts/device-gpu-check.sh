@@ -37,8 +37,8 @@ icd=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 export CI=true WGPU_BACKEND=vulkan XDG_RUNTIME_DIR=/tmp
 # The test binaries run `cuetrack` from the path they were built with.
 here_bin="$(pwd)/.devbin/cuetrack"
-built_bin="$(strings .devbin/gpu_tracker | grep -m1 '/target/release/cuetrack$' || true)"
-if [ -n "$built_bin" ] && [ "$built_bin" != "$here_bin" ]; then
+built_bin="$(grep -ao '/[[:alnum:]/._+-]*/target/release/cuetrack' .devbin/gpu_tracker | head -1 || true)"
+if [ -n "$built_bin" ] && [ ! -e "$built_bin" ]; then
   mkdir -p "$(dirname "$built_bin")" && ln -sf "$here_bin" "$built_bin"
 fi
 

@@ -18,6 +18,10 @@ pub mod timestamps;
 
 use std::fmt;
 
+/// How long a submission may take before the GPU counts as hung (lavapipe's slowest
+/// frame set here takes well under a second).
+pub const WAIT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
+
 /// Storage buffers per stage asked of the device (where the adapter has them).
 pub const MAX_STORAGE_BUFFERS: u32 = 16;
 
@@ -160,12 +164,13 @@ impl GpuContext {
         )
     }
 
-    /// Blocks until the queue's work is done.
+    /// Blocks until the queue's work is done, or fails after [`WAIT_TIMEOUT`] (a hung or
+    /// lost device: the tracker then carries on on the CPU path).
     pub(crate) fn wait(&self) -> Result<(), GpuError> {
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: None,
-                timeout: None,
+                timeout: Some(WAIT_TIMEOUT),
             })
             .map(|_| ())
             .map_err(|e| GpuError::Readback(e.to_string()))

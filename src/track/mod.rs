@@ -591,37 +591,34 @@ impl Tracker {
             .map(|i| nearer_spans(&self.regions, i))
             .collect();
         let weighed: Vec<Option<Weighed>> = {
-            let jobs: Vec<(usize, TargetJob)> = picked
-                .iter()
-                .enumerate()
-                .filter_map(|(i, weights)| {
-                    let weights = weights.as_ref()?;
-                    let target = &self.targets[i];
-                    let views = weights
-                        .iter()
-                        .enumerate()
-                        .map(|(c, w)| {
-                            Some(ViewJob {
-                                weight: (*w)?,
-                                model: target.models[c].as_ref()?,
-                                exclude: &excludes[i][c],
-                            })
+            // The scoring targets (`indices[k]` is the target of `jobs[k]`).
+            let mut indices = Vec::new();
+            let mut jobs = Vec::new();
+            for (i, weights) in picked.iter().enumerate() {
+                let Some(weights) = weights else { continue };
+                let target = &self.targets[i];
+                let views = weights
+                    .iter()
+                    .enumerate()
+                    .map(|(c, w)| {
+                        Some(ViewJob {
+                            weight: (*w)?,
+                            model: target.models[c].as_ref()?,
+                            exclude: &excludes[i][c],
                         })
-                        .collect();
-                    Some((
-                        i,
-                        TargetJob {
-                            shape: target.shape,
-                            particles: &target.filter.particles,
-                            views,
-                        },
-                    ))
-                })
-                .collect();
+                    })
+                    .collect();
+                indices.push(i);
+                jobs.push(TargetJob {
+                    shape: target.shape,
+                    particles: &target.filter.particles,
+                    views,
+                });
+            }
             let cameras = self.rig.cameras();
-            let cpu = |jobs: &[(usize, TargetJob)]| -> Vec<Vec<u32>> {
+            let cpu = |jobs: &[TargetJob]| -> Vec<Vec<u32>> {
                 jobs.par_iter()
-                    .map(|(_, job)| {
+                    .map(|job| {
                         let mut out = Vec::new();
                         score::score_cpu(cameras, segs, job, &mut out);
                         out
@@ -630,16 +627,10 @@ impl Tracker {
             };
             let mut failure = None;
             let means = match &mut self.gpu {
-                Some(gpu) if !jobs.is_empty() => {
-                    let only: Vec<TargetJob> = jobs.iter().map(|(_, j)| j.clone()).collect();
-                    match gpu.score(&only) {
-                        Ok(colours) => colours,
-                        Err(e) => {
-                            failure = Some(e);
-                            cpu(&jobs)
-                        }
-                    }
-                }
+                Some(gpu) if !jobs.is_empty() => gpu.score(&jobs).unwrap_or_else(|e| {
+                    failure = Some(e);
+                    cpu(&jobs)
+                }),
                 _ => cpu(&jobs),
             };
             let others: Vec<(u64, DVec2)> = self
@@ -647,19 +638,16 @@ impl Tracker {
                 .iter()
                 .map(|t| (t.id, t.position_m.truncate()))
                 .collect();
-            let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
-            let results: Vec<(usize, Weighed)> = jobs
+            let results: Vec<Weighed> = jobs
                 .par_iter()
+                .zip(&indices)
                 .zip(&means)
-                .map(|((i, job), means)| {
-                    let target = &self.targets[*i];
-                    (
-                        *i,
-                        weights_of(target, job, means, &others, cameras, segs, config),
-                    )
+                .map(|((job, &i), means)| {
+                    weights_of(&self.targets[i], job, means, &others, cameras, segs, config)
                 })
                 .collect();
-            for (i, w) in results {
+            let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
+            for (i, w) in indices.into_iter().zip(results) {
                 weighed[i] = Some(w);
             }
             if let Some(e) = failure {
