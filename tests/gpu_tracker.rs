@@ -106,3 +106,37 @@ fn gpu_bench_reports_the_kernels() {
         }
     }
 }
+
+/// `--backend gpu` without a usable adapter is a clean error naming what was asked for and
+/// what was found; `auto` falls back to the CPU and says so. Needs no GPU.
+#[test]
+fn gpu_without_a_matching_adapter_is_a_clean_error_and_auto_falls_back() {
+    let (_dir, scene) = synth("single", 3, 3);
+    let out = scene.join("t.csv");
+    let run = |backend: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+            .args(["run", "--input"])
+            .arg(&scene)
+            .arg("--rig")
+            .arg(scene.join("rig.toml"))
+            .arg("--background")
+            .arg(scene.join("background"))
+            .arg("--out")
+            .arg(&out)
+            .args(["--backend", backend])
+            .env("WGPU_ADAPTER_NAME", "no-such-adapter-anywhere")
+            .output()
+            .unwrap()
+    };
+    let forced = run("gpu");
+    let err = String::from_utf8_lossy(&forced.stderr);
+    assert_eq!(forced.status.code(), Some(1), "a clean error exit: {err}");
+    assert!(
+        err.contains("--backend gpu") && err.contains("no-such-adapter-anywhere"),
+        "{err}"
+    );
+    let auto = run("auto");
+    let log = String::from_utf8_lossy(&auto.stderr);
+    assert!(auto.status.success(), "{log}");
+    assert!(log.contains("backend: cpu"), "{log}");
+}
