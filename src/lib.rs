@@ -10,6 +10,7 @@ pub mod detect;
 pub mod eval;
 pub mod geometry;
 pub mod gpu;
+pub mod link;
 pub mod occlusion;
 pub mod output;
 pub mod rig;

@@ -1,0 +1,246 @@
+//! The robot link's wire format: newline-delimited JSON, one request per line, one reply
+//! per request, plus events the server pushes (documented in docs/PROTOCOL.md).
+//!
+//! Units: metres and metres per second in the world frame (z up, floor at 0), seconds for
+//! the capture timestamp, milliseconds for intervals.
+
+use serde::{Deserialize, Serialize};
+
+/// Longest request line accepted; a longer one closes the connection.
+pub const MAX_LINE_BYTES: usize = 64 * 1024;
+
+/// Which targets a connection is served: every one, or these IDs.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Selection {
+    All(AllTag),
+    Ids(Vec<u64>),
+}
+
+/// The literal string `"all"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AllTag {
+    All,
+}
+
+impl Selection {
+    pub fn all() -> Selection {
+        Selection::All(AllTag::All)
+    }
+
+    pub fn contains(&self, id: u64) -> bool {
+        match self {
+            Selection::All(_) => true,
+            Selection::Ids(ids) => ids.contains(&id),
+        }
+    }
+}
+
+/// A client's request. `seq`, when given, is echoed in the reply.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "request", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Request {
+    /// The latest frame set's targets (`selected_only`: only the selected ones).
+    Targets {
+        #[serde(default)]
+        seq: Option<u64>,
+        #[serde(default)]
+        selected_only: bool,
+    },
+    /// Which targets are selected for the robot (shared by every connection and the GUI).
+    Select {
+        #[serde(default)]
+        seq: Option<u64>,
+        ids: Selection,
+    },
+    /// Push a `targets` reply every `interval_ms` (0 stops).
+    Subscribe {
+        #[serde(default)]
+        seq: Option<u64>,
+        interval_ms: u64,
+        #[serde(default)]
+        selected_only: bool,
+    },
+    /// The safety state and its reason.
+    Safety {
+        #[serde(default)]
+        seq: Option<u64>,
+    },
+    /// Clears a latched stop once the area is clear; needs the control token.
+    Reset {
+        #[serde(default)]
+        seq: Option<u64>,
+        token: String,
+    },
+}
+
+impl Request {
+    pub fn seq(&self) -> Option<u64> {
+        match self {
+            Request::Targets { seq, .. }
+            | Request::Select { seq, .. }
+            | Request::Subscribe { seq, .. }
+            | Request::Safety { seq }
+            | Request::Reset { seq, .. } => *seq,
+        }
+    }
+}
+
+/// Shortest subscription interval served.
+pub const MIN_INTERVAL_MS: u64 = 10;
+
+/// Parses one request line (without its newline). The error says what was wrong, in words
+/// a client's log can show.
+pub fn parse_request(line: &str) -> Result<Request, String> {
+    let request: Request = serde_json::from_str(line.trim()).map_err(|e| e.to_string())?;
+    if let Request::Subscribe { interval_ms, .. } = &request
+        && *interval_ms != 0
+        && *interval_ms < MIN_INTERVAL_MS
+    {
+        return Err(format!(
+            "interval_ms {interval_ms}: at least {MIN_INTERVAL_MS}, or 0 to stop"
+        ));
+    }
+    Ok(request)
+}
+
+/// One target in a `targets` reply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetState {
+    pub id: u64,
+    pub position_m: [f64; 3],
+    pub velocity_m_s: [f64; 3],
+    /// Rig camera indices where the target is visible.
+    pub visible_cameras: Vec<usize>,
+    pub selected: bool,
+}
+
+/// The safety state as replies and events carry it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SafetyState {
+    /// True while the robot must stand still.
+    pub stop: bool,
+    /// Why (empty when clear).
+    pub reason: String,
+    /// The stop holds until a `reset`, even if its cause has gone.
+    pub latched: bool,
+}
+
+/// Everything the server sends: replies to requests and pushed events.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "reply", rename_all = "snake_case")]
+pub enum Reply {
+    Targets {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        frame: u64,
+        timestamp_s: f64,
+        cameras_live: usize,
+        targets: Vec<TargetState>,
+        safety: SafetyState,
+    },
+    Selected {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        ids: Selection,
+    },
+    Subscribed {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        interval_ms: u64,
+    },
+    Safety {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        #[serde(flatten)]
+        state: SafetyState,
+    },
+    Reset {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        #[serde(flatten)]
+        state: SafetyState,
+    },
+    /// Pushed to every connection the moment the safety state changes.
+    SafetyEvent {
+        #[serde(flatten)]
+        state: SafetyState,
+    },
+    Error {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        message: String,
+    },
+}
+
+impl Reply {
+    /// The reply as one line, newline included.
+    pub fn to_line(&self) -> String {
+        let mut s = serde_json::to_string(self)
+            .unwrap_or_else(|e| format!("{{\"reply\":\"error\",\"message\":\"{e}\"}}"));
+        s.push('\n');
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_parse_and_bad_ones_say_why() {
+        assert_eq!(
+            parse_request(r#"{"request":"targets"}"#),
+            Ok(Request::Targets {
+                seq: None,
+                selected_only: false
+            })
+        );
+        assert_eq!(
+            parse_request(r#"{"request":"select","ids":"all","seq":4}"#),
+            Ok(Request::Select {
+                seq: Some(4),
+                ids: Selection::all()
+            })
+        );
+        assert_eq!(
+            parse_request(r#" {"request":"select","ids":[3,1]} "#),
+            Ok(Request::Select {
+                seq: None,
+                ids: Selection::Ids(vec![3, 1])
+            })
+        );
+        for (line, why) in [
+            ("", "EOF"),
+            ("{", "EOF"),
+            (r#"{"request":"fly"}"#, "unknown variant"),
+            (r#"{"request":"select"}"#, "missing field `ids`"),
+            (r#"{"request":"select","ids":"some"}"#, "did not match"),
+            (r#"{"request":"targets","colour":1}"#, "unknown field"),
+            (r#"{"request":"subscribe","interval_ms":1}"#, "at least 10"),
+            (r#"{"request":"reset"}"#, "missing field `token`"),
+        ] {
+            let e = parse_request(line).unwrap_err();
+            assert!(e.contains(why), "{line:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn replies_are_one_line_of_tagged_json() {
+        let line = Reply::Safety {
+            seq: Some(2),
+            state: SafetyState {
+                stop: true,
+                reason: "target 3 at 1.50 m".into(),
+                latched: true,
+            },
+        }
+        .to_line();
+        assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["reply"], "safety");
+        assert_eq!(v["stop"], true);
+        assert_eq!(v["seq"], 2);
+    }
+}
