@@ -15,6 +15,7 @@ pub mod occlusion;
 pub mod output;
 pub mod rig;
 pub mod segment;
+pub mod serve;
 pub mod source;
 pub mod synth;
 pub mod track;

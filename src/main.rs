@@ -53,6 +53,139 @@ Same scenario and seed give byte-identical output."
     Run(RunArgs),
     /// Time the full per-frame step on a synthetic scene.
     Bench(BenchArgs),
+    /// Run the tracker live on a replayed input and serve the robot link until stopped.
+    Serve(ServeArgs),
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Serve configuration (TOML; fixtures/serve.toml lists every field). The flags below
+    /// override it; without it --rig, --input and --background are needed.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// An offline input (synth output, image folders, videos), replayed at its frame rate.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    #[arg(long)]
+    background: Option<PathBuf>,
+    /// Replay the input again and again.
+    #[arg(long = "loop")]
+    looping: bool,
+    /// The robot link's address (default 127.0.0.1:7700).
+    #[arg(long)]
+    link: Option<String>,
+    /// The control token for `reset` (default: a random one, printed at start).
+    #[arg(long)]
+    token: Option<String>,
+    /// The robot's floor position, "x,y" in metres.
+    #[arg(long, value_parser = parse_xy)]
+    robot: Option<[f64; 2]>,
+    /// Safety radius around the robot, metres (default 2).
+    #[arg(long)]
+    radius_m: Option<f64>,
+    /// Tracks CSV, written as the run goes.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    backend: Option<Backend>,
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let [x, y] = parts.as_slice() else {
+        return Err(format!("{s:?}: expected x,y in metres"));
+    };
+    let num = |t: &str| {
+        t.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{s:?}: {t:?} is not a number"))
+    };
+    Ok([num(x)?, num(y)?])
+}
+
+fn serve_command(args: ServeArgs) -> Result<()> {
+    use cuetrack::serve::{ServeConfig, run};
+    let mut config = match &args.config {
+        Some(path) => ServeConfig::load(path)?,
+        None => {
+            let need = |p: &Option<PathBuf>, flag: &str| {
+                p.clone()
+                    .ok_or_else(|| anyhow::anyhow!("serve: --{flag} is needed without --config"))
+            };
+            ServeConfig {
+                rig: need(&args.rig, "rig")?,
+                input: need(&args.input, "input")?,
+                background: need(&args.background, "background")?,
+                r#loop: false,
+                link: "127.0.0.1:7700".into(),
+                token: None,
+                out: None,
+                backend: None,
+                seed: 1,
+                robot: Default::default(),
+                tracker: TrackerConfig::default(),
+            }
+        }
+    };
+    if let Some(p) = args.rig {
+        config.rig = p;
+    }
+    if let Some(p) = args.input {
+        config.input = p;
+    }
+    if let Some(p) = args.background {
+        config.background = p;
+    }
+    config.r#loop |= args.looping;
+    if let Some(l) = args.link {
+        config.link = l;
+    }
+    if let Some(t) = args.token {
+        config.token = Some(t);
+    }
+    if let Some(r) = args.robot {
+        config.robot.position_m = r;
+    }
+    if let Some(r) = args.radius_m {
+        config.robot.radius_m = r;
+    }
+    if let Some(o) = args.out {
+        config.out = Some(o);
+    }
+    if let Some(b) = args.backend {
+        config.backend = Some(
+            match b {
+                Backend::Cpu => "cpu",
+                Backend::Gpu => "gpu",
+                Backend::Auto => "auto",
+            }
+            .into(),
+        );
+    }
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("serve: {e}"))?;
+    let token = config
+        .token
+        .clone()
+        .unwrap_or_else(cuetrack::serve::random_token);
+    config.token = Some(token.clone());
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))
+            .context("installing the Ctrl-C / SIGTERM handler")?;
+    }
+    let summary = run(&config, None, stop, |addr| {
+        println!("robot link: {addr}");
+        println!("control token: {token}");
+    })?;
+    tracing::info!("served {} frame sets", summary.frame_sets);
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -310,6 +443,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Background(args) => background_command(args),
         Command::Run(args) => run_command(args),
         Command::Bench(args) => bench_command(args),
+        Command::Serve(args) => serve_command(args),
         Command::Eval(args) => {
             let gt = TrackTable::read(&args.gt)?;
             let tracks = TrackTable::read(&args.tracks)?;

@@ -104,6 +104,11 @@ impl Shared {
         outbox.ready.notify_one();
     }
 
+    fn event(&self, state: protocol::SafetyState) -> String {
+        let frame = lock(&self.snapshot).frame;
+        Reply::SafetyEvent { frame, state }.to_line()
+    }
+
     fn broadcast(&self, line: &str) {
         let outboxes = lock(&self.outboxes).clone();
         for outbox in outboxes {
@@ -164,12 +169,7 @@ impl Shared {
                 let result = lock(&self.safety).reset(&token);
                 match result {
                     Ok(state) => {
-                        self.broadcast(
-                            &Reply::SafetyEvent {
-                                state: state.clone(),
-                            }
-                            .to_line(),
-                        );
+                        self.broadcast(&self.event(state.clone()));
                         Reply::Reset { seq, state }
                     }
                     Err(e) => Reply::Error {
@@ -222,7 +222,7 @@ impl LinkServer {
                     let event = lock(&shared.safety).check_watchdog(shared.now_s());
                     if let Some(state) = event {
                         tracing::warn!("safety stop: {}", state.reason);
-                        shared.broadcast(&Reply::SafetyEvent { state }.to_line());
+                        shared.broadcast(&shared.event(state));
                     }
                     std::thread::sleep(WATCHDOG_TICK);
                 }
@@ -257,8 +257,7 @@ impl LinkServer {
             if state.stop {
                 tracing::warn!("safety stop: {}", state.reason);
             }
-            self.shared
-                .broadcast(&Reply::SafetyEvent { state }.to_line());
+            self.shared.broadcast(&self.shared.event(state));
         }
     }
 
@@ -341,7 +340,7 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     lock(&shared.outboxes).push(outbox.clone());
     // A fresh connection learns the safety state at once.
     let state = lock(&shared.safety).state();
-    shared.push(&outbox, Reply::SafetyEvent { state }.to_line());
+    shared.push(&outbox, shared.event(state));
     let writer = {
         let (shared, outbox) = (shared.clone(), outbox.clone());
         std::thread::spawn(move || write_loop(write_half, &shared, &outbox))

@@ -162,8 +162,10 @@ pub enum Reply {
         #[serde(flatten)]
         state: SafetyState,
     },
-    /// Pushed to every connection the moment the safety state changes.
+    /// Pushed to every connection the moment the safety state changes: `frame` is the
+    /// frame set that changed it (for the watchdog, the last one seen).
     SafetyEvent {
+        frame: u64,
         #[serde(flatten)]
         state: SafetyState,
     },

@@ -9,6 +9,7 @@
 //! with fewer than [`MIN_CAMERAS`] images ends the run with [`SourceError::TooFewCameras`].
 
 mod folder;
+mod replay;
 mod video;
 
 use std::path::{Path, PathBuf};
@@ -16,6 +17,7 @@ use std::path::{Path, PathBuf};
 use image::RgbImage;
 
 pub use folder::{ImageFolders, list_images};
+pub use replay::Replay;
 pub use video::VideoFiles;
 
 use crate::rig::Rig;
