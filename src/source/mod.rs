@@ -9,6 +9,7 @@
 //! with fewer than [`MIN_CAMERAS`] images ends the run with [`SourceError::TooFewCameras`].
 
 mod folder;
+pub mod live;
 mod replay;
 mod video;
 

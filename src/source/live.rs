@@ -1,0 +1,544 @@
+//! Live cameras: one capture thread per camera streams decoded frames into a latest-frame
+//! slot, and the source hands the tracker each camera's newest frame, as the paper does
+//! (older frames are overwritten, and counted). A camera is any [`CameraDevice`]: a V4L2
+//! device (`v4l` feature), or a fake one in tests.
+//!
+//! Frames keep the driver's capture timestamp, not their arrival time, so that a user can
+//! judge the cameras' synchronisation. A camera that fails (device gone, decode errors)
+//! drops out of the frame sets (`None`), the others go on; with fewer than
+//! [`super::MIN_CAMERAS`] the source returns [`SourceError::TooFewCameras`] and the caller
+//! (the robot link's watchdog) asserts the safety stop.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use image::RgbImage;
+
+use super::{FrameSet, FrameSource, SourceError};
+
+/// Pixel formats a camera may deliver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// YUV 4:2:2, Y0 U Y1 V per pixel pair (V4L2's YUYV).
+    Yuyv,
+    /// One JPEG per frame (V4L2's MJPG).
+    Mjpeg,
+}
+
+/// One captured frame as the device delivered it.
+#[derive(Debug, Clone)]
+pub struct RawFrame {
+    pub format: PixelFormat,
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u8>,
+    /// The driver's capture time, seconds on its clock.
+    pub capture_s: f64,
+}
+
+/// Why a device stopped delivering.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DeviceError {
+    #[error("device gone: {0}")]
+    Gone(String),
+    #[error("capture failed: {0}")]
+    Capture(String),
+}
+
+/// A camera that blocks until its next frame.
+pub trait CameraDevice: Send {
+    fn name(&self) -> &str;
+    fn capture(&mut self) -> Result<RawFrame, DeviceError>;
+}
+
+/// YUYV to RGB with the BT.601 limited-range integer transform (as libv4l converts).
+pub fn yuyv_to_rgb(data: &[u8], width: u32, height: u32) -> Result<RgbImage, String> {
+    let (w, h) = (width as usize, height as usize);
+    if w % 2 != 0 {
+        return Err(format!("YUYV width {w} is odd"));
+    }
+    if data.len() < w * h * 2 {
+        return Err(format!(
+            "YUYV {w}x{h}: {} bytes, expected {}",
+            data.len(),
+            w * h * 2
+        ));
+    }
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    let clamp = |x: i32| x.clamp(0, 255) as u8;
+    for quad in data[..w * h * 2].chunks_exact(4) {
+        let (u, v) = (quad[1] as i32 - 128, quad[3] as i32 - 128);
+        for y in [quad[0], quad[2]] {
+            let c = 298 * (y as i32 - 16);
+            rgb.push(clamp((c + 409 * v + 128) >> 8));
+            rgb.push(clamp((c - 100 * u - 208 * v + 128) >> 8));
+            rgb.push(clamp((c + 516 * u + 128) >> 8));
+        }
+    }
+    RgbImage::from_raw(width, height, rgb).ok_or_else(|| "YUYV: buffer size".into())
+}
+
+/// Decodes a raw frame to RGB; the error says what was wrong with it.
+pub fn decode(frame: &RawFrame) -> Result<RgbImage, String> {
+    let image = match frame.format {
+        PixelFormat::Yuyv => yuyv_to_rgb(&frame.data, frame.width, frame.height)?,
+        PixelFormat::Mjpeg => {
+            image::load_from_memory_with_format(&frame.data, image::ImageFormat::Jpeg)
+                .map_err(|e| format!("MJPEG: {e}"))?
+                .to_rgb8()
+        }
+    };
+    if image.width() != frame.width || image.height() != frame.height {
+        return Err(format!(
+            "frame is {}x{}, the device said {}x{}",
+            image.width(),
+            image.height(),
+            frame.width,
+            frame.height
+        ));
+    }
+    Ok(image)
+}
+
+/// The newest value a producer has put, for a consumer that only ever wants the newest.
+pub struct LatestSlot<T> {
+    state: Mutex<SlotState<T>>,
+    changed: Condvar,
+}
+
+struct SlotState<T> {
+    value: Option<T>,
+    /// Values put so far; a consumer asks for one newer than the last it saw.
+    sequence: u64,
+    /// Values overwritten before anyone took them.
+    overwritten: u64,
+    /// Set when the producer has stopped for good.
+    ended: Option<String>,
+    taken: bool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl<T: Clone> Default for LatestSlot<T> {
+    fn default() -> Self {
+        LatestSlot {
+            state: Mutex::new(SlotState {
+                value: None,
+                sequence: 0,
+                overwritten: 0,
+                ended: None,
+                taken: true,
+            }),
+            changed: Condvar::new(),
+        }
+    }
+}
+
+/// What a consumer got from a slot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Latest<T> {
+    /// A value newer than the one asked past, with its sequence number.
+    New(u64, T),
+    /// Nothing newer within the timeout.
+    Stale,
+    /// The producer has stopped, and why.
+    Ended(String),
+}
+
+impl<T: Clone> LatestSlot<T> {
+    pub fn put(&self, value: T) {
+        let mut s = lock(&self.state);
+        if !s.taken {
+            s.overwritten += 1;
+        }
+        s.value = Some(value);
+        s.sequence += 1;
+        s.taken = false;
+        self.changed.notify_all();
+    }
+
+    pub fn end(&self, why: String) {
+        lock(&self.state).ended = Some(why);
+        self.changed.notify_all();
+    }
+
+    /// The newest value with a sequence number above `after`, waiting up to `timeout`.
+    pub fn newer_than(&self, after: u64, timeout: Duration) -> Latest<T> {
+        let deadline = Instant::now() + timeout;
+        let mut s = lock(&self.state);
+        loop {
+            if s.sequence > after
+                && let Some(v) = s.value.clone()
+            {
+                s.taken = true;
+                return Latest::New(s.sequence, v);
+            }
+            if let Some(why) = &s.ended {
+                return Latest::Ended(why.clone());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Latest::Stale;
+            }
+            s = self
+                .changed
+                .wait_timeout(s, deadline - now)
+                .map(|(g, _)| g)
+                .unwrap_or_else(|e| e.into_inner().0);
+        }
+    }
+
+    /// Values overwritten before they were taken.
+    pub fn overwritten(&self) -> u64 {
+        lock(&self.state).overwritten
+    }
+}
+
+/// A decoded frame and its capture time.
+#[derive(Debug, Clone)]
+pub struct Captured {
+    pub image: Arc<RgbImage>,
+    pub capture_s: f64,
+}
+
+/// Consecutive decode failures after which a camera counts as lost.
+pub const MAX_DECODE_ERRORS: u32 = 10;
+
+/// Cameras streaming into latest-frame slots; a [`FrameSource`].
+pub struct LiveSource {
+    names: Vec<String>,
+    slots: Vec<Arc<LatestSlot<Captured>>>,
+    seen: Vec<u64>,
+    lost: Vec<Option<String>>,
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    /// How long `next_set` waits for a camera's next frame before leaving it out.
+    pub frame_timeout: Duration,
+    index: u64,
+    first_capture_s: Option<f64>,
+}
+
+impl LiveSource {
+    /// Starts one capture thread per device (in rig order).
+    pub fn start(devices: Vec<Box<dyn CameraDevice>>) -> LiveSource {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut names = Vec::new();
+        let mut slots = Vec::new();
+        let mut threads = Vec::new();
+        for mut device in devices {
+            let name = device.name().to_string();
+            let slot = Arc::new(LatestSlot::default());
+            let (slot2, stop2) = (slot.clone(), stop.clone());
+            threads.push(std::thread::spawn(move || {
+                let mut errors = 0;
+                while !stop2.load(Ordering::Relaxed) {
+                    match device.capture() {
+                        Ok(raw) => match decode(&raw) {
+                            Ok(image) => {
+                                errors = 0;
+                                slot2.put(Captured {
+                                    image: Arc::new(image),
+                                    capture_s: raw.capture_s,
+                                });
+                            }
+                            Err(e) => {
+                                errors += 1;
+                                tracing::warn!("camera {}: {e}", device.name());
+                                if errors >= MAX_DECODE_ERRORS {
+                                    slot2.end(format!(
+                                        "{errors} frames in a row failed to decode ({e})"
+                                    ));
+                                    return;
+                                }
+                            }
+                        },
+                        Err(e) => {
+                            tracing::warn!("camera {}: {e}", device.name());
+                            slot2.end(e.to_string());
+                            return;
+                        }
+                    }
+                }
+            }));
+            names.push(name);
+            slots.push(slot);
+        }
+        LiveSource {
+            seen: vec![0; names.len()],
+            lost: vec![None; names.len()],
+            names,
+            slots,
+            stop,
+            threads,
+            frame_timeout: Duration::from_millis(500),
+            index: 0,
+            first_capture_s: None,
+        }
+    }
+
+    /// Per camera, why it dropped out for good (`None`: live).
+    pub fn lost(&self) -> &[Option<String>] {
+        &self.lost
+    }
+
+    /// Per camera, frames overwritten before the tracker took them.
+    pub fn overwritten(&self) -> Vec<u64> {
+        self.slots.iter().map(|s| s.overwritten()).collect()
+    }
+}
+
+impl FrameSource for LiveSource {
+    fn cameras(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Each camera's newest frame newer than the last one returned (waiting up to
+    /// `frame_timeout` for it); the set's timestamp is the latest capture time in it.
+    fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
+        let mut images = Vec::with_capacity(self.slots.len());
+        let mut reasons = Vec::new();
+        let mut capture_s = f64::NEG_INFINITY;
+        for c in 0..self.slots.len() {
+            if let Some(why) = &self.lost[c] {
+                images.push(None);
+                reasons.push(format!("{}: {why}", self.names[c]));
+                continue;
+            }
+            match self.slots[c].newer_than(self.seen[c], self.frame_timeout) {
+                Latest::New(sequence, frame) => {
+                    self.seen[c] = sequence;
+                    capture_s = capture_s.max(frame.capture_s);
+                    images.push(Some(RgbImage::clone(&frame.image)));
+                }
+                Latest::Stale => {
+                    images.push(None);
+                    reasons.push(format!("{}: no new frame", self.names[c]));
+                }
+                Latest::Ended(why) => {
+                    tracing::warn!("camera {} lost: {why}", self.names[c]);
+                    reasons.push(format!("{}: {why}", self.names[c]));
+                    self.lost[c] = Some(why);
+                    images.push(None);
+                }
+            }
+        }
+        let index = self.index;
+        self.index += 1;
+        let available = images.iter().filter(|i| i.is_some()).count();
+        if available < super::MIN_CAMERAS {
+            return Err(SourceError::TooFewCameras {
+                index,
+                available,
+                cameras: self.slots.len(),
+                reasons: reasons.join("; "),
+            });
+        }
+        let first = *self.first_capture_s.get_or_insert(capture_s);
+        Ok(Some(FrameSet {
+            index,
+            timestamp_s: capture_s - first,
+            images,
+        }))
+    }
+
+    fn len_hint(&self) -> Option<u64> {
+        None
+    }
+}
+
+impl Drop for LiveSource {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for s in &self.slots {
+            s.end("source closed".into());
+        }
+        // Capture threads blocked in a device return with its next frame; do not wait.
+        for t in self.threads.drain(..) {
+            drop(t);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn yuyv(width: u32, height: u32, y: u8, u: u8, v: u8) -> Vec<u8> {
+        [y, u, y, v].repeat((width * height / 2) as usize)
+    }
+
+    #[test]
+    fn yuyv_decodes_with_bt601_and_rejects_bad_buffers() {
+        let white = yuyv_to_rgb(&yuyv(4, 2, 235, 128, 128), 4, 2).unwrap();
+        assert_eq!(white.get_pixel(3, 1).0, [255, 255, 255]);
+        let black = yuyv_to_rgb(&yuyv(4, 2, 16, 128, 128), 4, 2).unwrap();
+        assert_eq!(black.get_pixel(0, 0).0, [0, 0, 0]);
+        let red = yuyv_to_rgb(&yuyv(2, 1, 81, 90, 240), 2, 1).unwrap();
+        assert_eq!(red.get_pixel(1, 0).0, [255, 0, 0]);
+        assert!(
+            yuyv_to_rgb(&yuyv(4, 2, 0, 0, 0), 3, 2)
+                .unwrap_err()
+                .contains("odd")
+        );
+        assert!(
+            yuyv_to_rgb(&[0; 10], 4, 2)
+                .unwrap_err()
+                .contains("expected 16")
+        );
+    }
+
+    #[test]
+    fn mjpeg_decodes_and_a_wrong_size_or_garbage_is_an_error() {
+        let image = RgbImage::from_fn(32, 16, |u, v| {
+            image::Rgb([(u * 8) as u8, (v * 16) as u8, 90])
+        });
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .encode_image(&image)
+            .unwrap();
+        let frame = |width, data: Vec<u8>| RawFrame {
+            format: PixelFormat::Mjpeg,
+            width,
+            height: 16,
+            data,
+            capture_s: 0.0,
+        };
+        let decoded = decode(&frame(32, jpeg.clone())).unwrap();
+        let p = decoded.get_pixel(20, 10).0;
+        assert!(
+            (p[0] as i32 - 160).abs() < 12 && (p[2] as i32 - 90).abs() < 12,
+            "{p:?}"
+        );
+        assert!(
+            decode(&frame(64, jpeg))
+                .unwrap_err()
+                .contains("the device said 64x16")
+        );
+        assert!(
+            decode(&frame(32, vec![1, 2, 3]))
+                .unwrap_err()
+                .starts_with("MJPEG")
+        );
+    }
+
+    #[test]
+    fn a_slow_consumer_always_gets_the_newest_value() {
+        let slot = Arc::new(LatestSlot::default());
+        let producer = {
+            let slot = slot.clone();
+            std::thread::spawn(move || {
+                for i in 1..=2000u64 {
+                    slot.put(i);
+                    if i % 100 == 0 {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                }
+                slot.end("done".into());
+            })
+        };
+        let (mut seen, mut last) = (0, 0);
+        let mut takes = 0;
+        loop {
+            match slot.newer_than(seen, Duration::from_secs(5)) {
+                Latest::New(sequence, value) => {
+                    assert!(sequence > seen && value > last, "newer each time");
+                    assert_eq!(sequence, value, "the newest at the time");
+                    (seen, last) = (sequence, value);
+                    takes += 1;
+                    std::thread::sleep(Duration::from_millis(3));
+                }
+                Latest::Ended(why) => {
+                    assert_eq!(why, "done");
+                    break;
+                }
+                Latest::Stale => panic!("stale while producing"),
+            }
+        }
+        producer.join().unwrap();
+        assert_eq!(last, 2000, "the last value is never lost");
+        assert!(takes < 2000 && slot.overwritten() > 0);
+        assert_eq!(slot.overwritten() + takes, 2000);
+    }
+
+    /// Frames of one colour every `period`, then (optionally) the device disappears.
+    struct FakeCamera {
+        name: String,
+        frames: u32,
+        gone_after: Option<u32>,
+        period: Duration,
+    }
+
+    impl CameraDevice for FakeCamera {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn capture(&mut self) -> Result<RawFrame, DeviceError> {
+            if self.gone_after.is_some_and(|n| self.frames >= n) {
+                return Err(DeviceError::Gone(format!("{} unplugged", self.name)));
+            }
+            std::thread::sleep(self.period);
+            self.frames += 1;
+            Ok(RawFrame {
+                format: PixelFormat::Yuyv,
+                width: 8,
+                height: 4,
+                data: yuyv(8, 4, 128, 128, 128),
+                capture_s: 100.0 + self.frames as f64 * self.period.as_secs_f64(),
+            })
+        }
+    }
+
+    fn fake(name: &str, gone_after: Option<u32>) -> Box<dyn CameraDevice> {
+        Box::new(FakeCamera {
+            name: name.into(),
+            frames: 0,
+            gone_after,
+            period: Duration::from_millis(2),
+        })
+    }
+
+    #[test]
+    fn a_camera_that_disappears_drops_out_and_too_few_end_tracking() {
+        let mut source = LiveSource::start(vec![
+            fake("a", None),
+            fake("b", Some(20)),
+            fake("c", Some(60)),
+        ]);
+        source.frame_timeout = Duration::from_millis(200);
+        let first = source.next_set().unwrap().unwrap();
+        assert_eq!(first.available(), 3);
+        assert_eq!(first.timestamp_s, 0.0);
+        // Camera b goes after 20 frames (about 40 ms): the sets go on with a and c.
+        let mut after_b = None;
+        for _ in 0..200 {
+            match source.next_set() {
+                Ok(Some(set)) if set.images[1].is_none() => {
+                    assert!(set.images[0].is_some() && set.images[2].is_some());
+                    after_b = Some(set);
+                    break;
+                }
+                Ok(Some(_)) => std::thread::sleep(Duration::from_millis(1)),
+                other => panic!("{other:?}"),
+            }
+        }
+        let set = after_b.expect("camera b dropped out");
+        assert!(set.timestamp_s > 0.0, "capture time, not arrival");
+        assert!(source.lost()[1].as_deref().unwrap().contains("unplugged"));
+        // Camera c goes too: one camera left is an error naming both.
+        let err = loop {
+            match source.next_set() {
+                Ok(Some(_)) => std::thread::sleep(Duration::from_millis(1)),
+                Ok(None) => panic!("a live source does not end"),
+                Err(e) => break e.to_string(),
+            }
+        };
+        assert!(
+            err.contains("only 1 of 3") && err.contains("b: device gone"),
+            "{err}"
+        );
+    }
+}
