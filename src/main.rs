@@ -70,6 +70,10 @@ struct ServeArgs {
     input: Option<PathBuf>,
     #[arg(long)]
     background: Option<PathBuf>,
+    /// A live V4L2 camera (repeat, in rig order) instead of --input; needs the `v4l`
+    /// feature.
+    #[arg(long = "camera")]
+    cameras: Vec<String>,
     /// Replay the input again and again.
     #[arg(long = "loop")]
     looping: bool,
@@ -118,7 +122,12 @@ fn serve_command(args: ServeArgs) -> Result<()> {
             };
             ServeConfig {
                 rig: need(&args.rig, "rig")?,
-                input: need(&args.input, "input")?,
+                input: if args.cameras.is_empty() {
+                    need(&args.input, "input")?
+                } else {
+                    PathBuf::new()
+                },
+                cameras: Vec::new(),
                 background: need(&args.background, "background")?,
                 r#loop: false,
                 link: "127.0.0.1:7700".into(),
@@ -139,6 +148,9 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     }
     if let Some(p) = args.background {
         config.background = p;
+    }
+    if !args.cameras.is_empty() {
+        config.cameras = args.cameras;
     }
     config.r#loop |= args.looping;
     if let Some(l) = args.link {

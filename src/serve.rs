@@ -47,8 +47,12 @@ impl Default for RobotConfig {
 #[serde(deny_unknown_fields)]
 pub struct ServeConfig {
     pub rig: PathBuf,
-    /// An offline input replayed at its frame rate.
+    /// An offline input replayed at its frame rate (ignored when `cameras` is given).
     pub input: PathBuf,
+    /// Live USB cameras instead: V4L2 device paths in rig order (feature `v4l`), each
+    /// opened at its rig camera's image size.
+    #[serde(default)]
+    pub cameras: Vec<String>,
     /// A background model, or a folder of empty-scene frames.
     pub background: PathBuf,
     /// Replay the input again and again.
@@ -181,6 +185,33 @@ pub fn snapshot(tracker: &Tracker, index: u64, timestamp_s: f64, cameras_live: u
     }
 }
 
+/// The rig's cameras as V4L2 devices, streaming into latest-frame slots.
+#[cfg(feature = "v4l")]
+fn live_source(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
+    if paths.len() != rig.cameras().len() {
+        return Err(ServeError::Setup(format!(
+            "{} camera devices for a rig of {} cameras",
+            paths.len(),
+            rig.cameras().len()
+        )));
+    }
+    let mut devices: Vec<Box<dyn crate::source::live::CameraDevice>> = Vec::new();
+    for (path, camera) in paths.iter().zip(rig.cameras()) {
+        let device =
+            crate::source::v4l_camera::V4lCamera::open(path, camera.width_px(), camera.height_px())
+                .map_err(|e| ServeError::Setup(format!("camera {}: {e}", camera.name())))?;
+        devices.push(Box::new(device));
+    }
+    Ok(Box::new(crate::source::live::LiveSource::start(devices)))
+}
+
+#[cfg(not(feature = "v4l"))]
+fn live_source(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
+    Err(ServeError::Setup(
+        "live cameras need the `v4l` feature (cargo build --release --features v4l)".into(),
+    ))
+}
+
 /// Runs until the source ends or `stop` is raised. `on_link` is called once the link
 /// listens (with its address), before the first frame set.
 pub fn run(
@@ -195,6 +226,7 @@ pub fn run(
     })?;
     let mut source = match source {
         Some(s) => s,
+        None if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
         None => Box::new(Replay::open(&config.input, &rig, config.r#loop)?),
     };
     let backend = match &config.backend {

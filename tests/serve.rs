@@ -184,6 +184,7 @@ fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
     let config = cuetrack::serve::ServeConfig {
         rig: scene.join("rig.toml"),
         input: scene.clone(),
+        cameras: Vec::new(),
         background: scene.join("background"),
         r#loop: false,
         link: "127.0.0.1:0".into(),

@@ -11,6 +11,8 @@
 mod folder;
 pub mod live;
 mod replay;
+#[cfg(feature = "v4l")]
+pub mod v4l_camera;
 mod video;
 
 use std::path::{Path, PathBuf};
