@@ -18,6 +18,30 @@ pub mod timestamps;
 
 use std::fmt;
 
+/// A compute-stage storage buffer binding (read-only or read-write), for the kernels'
+/// explicit bind group layouts.
+pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    buffer_entry(binding, wgpu::BufferBindingType::Storage { read_only })
+}
+
+/// A compute-stage uniform buffer binding.
+pub(crate) fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    buffer_entry(binding, wgpu::BufferBindingType::Uniform)
+}
+
+fn buffer_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
 /// How long a submission may take before the GPU counts as hung (lavapipe's slowest
 /// frame set here takes well under a second).
 pub const WAIT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);

@@ -17,7 +17,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::timestamps::PassTimer;
-use super::{GpuContext, GpuError};
+use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::geometry::Camera;
 use crate::occlusion::{BANDS, Region, Span};
 use crate::segment::{HS_BINS, Segmentation};
@@ -248,32 +248,13 @@ impl ScoreKernel {
             label: Some("score.wgsl"),
             source: wgpu::ShaderSource::Wgsl(shader_source(precision).into()),
         });
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
-        let mut entries = vec![wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        }];
-        entries.extend((1..=8).map(|b| storage(b, true)));
-        entries.extend((9..=11).map(|b| storage(b, false)));
+        let mut entries = vec![uniform_entry(0)];
+        entries.extend((1..=8).map(|b| storage_entry(b, true)));
+        entries.extend((9..=11).map(|b| storage_entry(b, false)));
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some(
                 "score: params, cameras, targets, views, models, excluded, particles, labels, \
-                 sqrt table, scores, likelihoods, regions",
+                 sqrt table, scores, means, regions",
             ),
             entries: &entries,
         });

@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use image::RgbImage;
 
 use super::timestamps::PassTimer;
-use super::{GpuContext, GpuError};
+use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::background::CameraBackground;
 use crate::segment::{LABEL_SHADOW, SegmentParams, Segmentation};
 
@@ -78,16 +78,6 @@ impl SegmentKernel {
             label: Some("segment.wgsl"),
             source: wgpu::ShaderSource::Wgsl(SHADER.into()),
         });
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
         let texture = |binding: u32| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::COMPUTE,
@@ -103,20 +93,11 @@ impl SegmentKernel {
             entries: &[
                 texture(0),
                 texture(1),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 2,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage(3, true),
-                storage(4, true),
-                storage(5, true),
-                storage(6, false),
+                uniform_entry(2),
+                storage_entry(3, true),
+                storage_entry(4, true),
+                storage_entry(5, true),
+                storage_entry(6, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
