@@ -120,24 +120,16 @@ fn serve_command(args: ServeArgs) -> Result<()> {
                 p.clone()
                     .ok_or_else(|| anyhow::anyhow!("serve: --{flag} is needed without --config"))
             };
-            ServeConfig {
-                rig: need(&args.rig, "rig")?,
-                input: if args.cameras.is_empty() {
-                    need(&args.input, "input")?
-                } else {
-                    PathBuf::new()
-                },
-                cameras: Vec::new(),
-                background: need(&args.background, "background")?,
-                r#loop: false,
-                link: "127.0.0.1:7700".into(),
-                token: None,
-                out: None,
-                backend: None,
-                seed: 1,
-                robot: Default::default(),
-                tracker: TrackerConfig::default(),
-            }
+            let input = if args.cameras.is_empty() {
+                need(&args.input, "input")?
+            } else {
+                PathBuf::new()
+            };
+            ServeConfig::new(
+                need(&args.rig, "rig")?,
+                input,
+                need(&args.background, "background")?,
+            )
         }
     };
     if let Some(p) = args.rig {
@@ -169,14 +161,7 @@ fn serve_command(args: ServeArgs) -> Result<()> {
         config.out = Some(o);
     }
     if let Some(b) = args.backend {
-        config.backend = Some(
-            match b {
-                Backend::Cpu => "cpu",
-                Backend::Gpu => "gpu",
-                Backend::Auto => "auto",
-            }
-            .into(),
-        );
+        config.backend = b.into();
     }
     config
         .validate()

@@ -68,9 +68,11 @@ pub struct ServeConfig {
     /// Tracks CSV, written as the run goes.
     #[serde(default)]
     pub out: Option<PathBuf>,
+    /// cpu (default), gpu or auto.
     #[serde(default)]
-    pub backend: Option<String>,
-    #[serde(default)]
+    pub backend: Backend,
+    /// The tracker's seed (as `run --seed`).
+    #[serde(default = "default_seed")]
     pub seed: u64,
     #[serde(default)]
     pub robot: RobotConfig,
@@ -78,8 +80,32 @@ pub struct ServeConfig {
     pub tracker: TrackerConfig,
 }
 
+fn default_seed() -> u64 {
+    1
+}
+
 fn default_link() -> String {
     "127.0.0.1:7700".into()
+}
+
+impl ServeConfig {
+    /// A config for `rig`, `input` and `background` with every other field at its default.
+    pub fn new(rig: PathBuf, input: PathBuf, background: PathBuf) -> ServeConfig {
+        ServeConfig {
+            rig,
+            input,
+            cameras: Vec::new(),
+            background,
+            r#loop: false,
+            link: default_link(),
+            token: None,
+            out: None,
+            backend: Backend::default(),
+            seed: default_seed(),
+            robot: RobotConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -143,9 +169,6 @@ impl ServeConfig {
         }
         if !r.position_m.iter().all(|x| x.is_finite()) {
             return Err("robot.position_m: must be finite".into());
-        }
-        if let Some(b) = &self.backend {
-            b.parse::<Backend>()?;
         }
         self.tracker.validate()
     }
@@ -229,16 +252,12 @@ pub fn run(
         None if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
         None => Box::new(Replay::open(&config.input, &rig, config.r#loop)?),
     };
-    let backend = match &config.backend {
-        Some(b) => b.parse::<Backend>().map_err(ServeError::Setup)?,
-        None => Backend::Cpu,
-    };
     let mut tracker = Tracker::with_backend(
         rig.clone(),
         background,
         config.tracker.clone(),
         config.seed,
-        backend,
+        config.backend,
     )?;
     let token = config.token.clone().unwrap_or_else(random_token);
     let link = LinkServer::start(

@@ -53,6 +53,33 @@ fn truth(scene: &std::path::Path) -> Vec<(u64, u64, f64, f64)> {
         .collect()
 }
 
+/// Starts `cuetrack serve` on a synth output with the link on a free port, writing tracks
+/// to `tracks`; `extra` adds flags. Returns the process and its stdout.
+fn spawn_serve(
+    scene: &std::path::Path,
+    tracks: &std::path::Path,
+    extra: &[&str],
+) -> (std::process::Child, BufReader<std::process::ChildStdout>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+        .arg("serve")
+        .arg("--input")
+        .arg(scene)
+        .arg("--rig")
+        .arg(scene.join("rig.toml"))
+        .arg("--background")
+        .arg(scene.join("background"))
+        .args(["--link", "127.0.0.1:0"])
+        .args(extra)
+        .arg("--out")
+        .arg(tracks)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = BufReader::new(child.stdout.take().unwrap());
+    (child, stdout)
+}
+
 #[test]
 fn the_stop_reaches_a_client_in_the_frame_set_of_the_crossing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -66,23 +93,9 @@ fn the_stop_reaches_a_client_in_the_frame_set_of_the_crossing() {
     assert!(gt.iter().filter(|g| g.0 < 5).all(|g| distance(g) > 2.4));
     assert!(gt.iter().any(|g| distance(g) < 1.8));
     let tracks = scene.join("live.csv");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cuetrack"))
-        .arg("serve")
-        .arg("--input")
-        .arg(&scene)
-        .arg("--rig")
-        .arg(scene.join("rig.toml"))
-        .arg("--background")
-        .arg(scene.join("background"))
-        .args(["--link", "127.0.0.1:0", "--token", TOKEN])
-        .args(["--robot", &format!("{},{}", robot.0, robot.1)])
-        .arg("--out")
-        .arg(&tracks)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let robot_arg = format!("{},{}", robot.0, robot.1);
+    let (mut child, mut stdout) =
+        spawn_serve(&scene, &tracks, &["--token", TOKEN, "--robot", &robot_arg]);
     let mut first = String::new();
     stdout.read_line(&mut first).unwrap();
     let addr = first
@@ -181,23 +194,14 @@ impl cuetrack::source::FrameSource for Stalling {
 fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, scene) = synth("single", 3, 40);
-    let config = cuetrack::serve::ServeConfig {
-        rig: scene.join("rig.toml"),
-        input: scene.clone(),
-        cameras: Vec::new(),
-        background: scene.join("background"),
-        r#loop: false,
-        link: "127.0.0.1:0".into(),
-        token: Some(TOKEN.into()),
-        out: None,
-        backend: None,
-        seed: 1,
-        robot: cuetrack::serve::RobotConfig {
-            position_m: [100.0, 100.0],
-            ..Default::default()
-        },
-        tracker: Default::default(),
-    };
+    let mut config = cuetrack::serve::ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.clone(),
+        scene.join("background"),
+    );
+    config.link = "127.0.0.1:0".into();
+    config.token = Some(TOKEN.into());
+    config.robot.position_m = [100.0, 100.0];
     let rig = cuetrack::rig::Rig::load(&config.rig).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let source = Stalling {
@@ -295,22 +299,7 @@ fn sigterm_is_a_clean_shutdown() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, scene) = synth("single", 5, 10);
     let tracks = scene.join("live.csv");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cuetrack"))
-        .arg("serve")
-        .arg("--input")
-        .arg(&scene)
-        .arg("--rig")
-        .arg(scene.join("rig.toml"))
-        .arg("--background")
-        .arg(scene.join("background"))
-        .args(["--link", "127.0.0.1:0", "--loop"])
-        .arg("--out")
-        .arg(&tracks)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let (mut child, mut stdout) = spawn_serve(&scene, &tracks, &["--loop"]);
     let mut line = String::new();
     stdout.read_line(&mut line).unwrap();
     assert!(line.starts_with("robot link: "), "{line}");

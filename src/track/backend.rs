@@ -19,7 +19,7 @@ use crate::gpu::{GpuContext, GpuError};
 use crate::rig::Rig;
 use crate::segment::{SegmentParams, Segmentation};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     #[default]
