@@ -17,7 +17,7 @@ use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, BANDS, Region, Span};
 use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
 use cuetrack::track::appearance::{self, Appearance};
-use cuetrack::track::score::{self, TargetJob, ViewJob};
+use cuetrack::track::score::{self, TargetJob};
 use cuetrack::track::{Backend, Tracker, TrackerConfig};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
@@ -242,20 +242,7 @@ fn scoring(c: &mut Criterion) {
             let jobs: Vec<TargetJob> = particles
                 .iter()
                 .zip(&models)
-                .map(|(particles, models)| TargetJob {
-                    shape,
-                    particles,
-                    views: models
-                        .iter()
-                        .map(|m| {
-                            Some(ViewJob {
-                                weight: 1.0,
-                                model: m.as_ref()?,
-                                exclude: &[],
-                            })
-                        })
-                        .collect(),
-                })
+                .map(|(particles, models)| TargetJob::unoccluded(shape, particles, models))
                 .collect();
             let evaluations: usize = jobs
                 .iter()

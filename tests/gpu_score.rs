@@ -429,20 +429,7 @@ fn rendered_scene_hypotheses_match_the_cpu() {
         })
         .collect();
     let jobs: Vec<TargetJob> = (0..people.len())
-        .map(|t| TargetJob {
-            shape,
-            particles: &particles[t],
-            views: models[t]
-                .iter()
-                .map(|m| {
-                    Some(ViewJob {
-                        weight: 1.0,
-                        model: m.as_ref()?,
-                        exclude: &[],
-                    })
-                })
-                .collect(),
-        })
+        .map(|t| TargetJob::unoccluded(shape, &particles[t], &models[t]))
         .collect();
     assert!(jobs.iter().all(|j| j.views.iter().flatten().count() >= 2));
     let seen = compare(&ctx, rig.cameras(), &segs, &jobs);

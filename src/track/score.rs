@@ -43,6 +43,32 @@ pub struct TargetJob<'a> {
     pub views: Vec<Option<ViewJob<'a>>>,
 }
 
+impl<'a> TargetJob<'a> {
+    /// Scored at full weight in every camera that has a model, nothing excluded (a target
+    /// no one hides: what the benches and parity tests score).
+    pub fn unoccluded(
+        shape: PersonBox,
+        particles: &'a [DVec3],
+        models: &'a [Option<Appearance>],
+    ) -> TargetJob<'a> {
+        let views = models
+            .iter()
+            .map(|m| {
+                Some(ViewJob {
+                    weight: 1.0,
+                    model: m.as_ref()?,
+                    exclude: &[],
+                })
+            })
+            .collect();
+        TargetJob {
+            shape,
+            particles,
+            views,
+        }
+    }
+}
+
 /// A hypothesis's weighted mean coefficient and fill over its scoring cameras, as 16-bit
 /// fractions ([`Score::bc_q16`], [`Score::fill_q16`]): `sum(w * q) / sum(w)`, floor, with
 /// the weights of [`weight_q10`].
