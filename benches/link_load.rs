@@ -28,6 +28,7 @@ fn snapshot(frame: u64) -> Snapshot {
         frame,
         timestamp_s: frame as f64 / 25.0,
         cameras_live: 4,
+        cameras_lost: Vec::new(),
         targets: (1..=8)
             .map(|id| TargetSnapshot {
                 id,

@@ -10,6 +10,7 @@ pub mod detect;
 pub mod eval;
 pub mod geometry;
 pub mod gpu;
+pub mod gui;
 pub mod link;
 pub mod occlusion;
 pub mod output;

@@ -80,6 +80,15 @@ struct ServeArgs {
     /// The robot link's address (default 127.0.0.1:7700).
     #[arg(long)]
     link: Option<String>,
+    /// The web GUI's address (default 127.0.0.1:8080).
+    #[arg(long)]
+    gui: Option<String>,
+    /// Allow the link and the GUI to listen on addresses other machines can reach.
+    #[arg(long)]
+    allow_remote: bool,
+    /// Stop after this many frame sets.
+    #[arg(long)]
+    frames: Option<u64>,
     /// The control token for `reset` (default: a random one, printed at start).
     #[arg(long)]
     token: Option<String>,
@@ -148,6 +157,13 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     if let Some(l) = args.link {
         config.link = l;
     }
+    if let Some(g) = args.gui {
+        config.gui = g;
+    }
+    config.allow_remote |= args.allow_remote;
+    if let Some(n) = args.frames {
+        config.frames = Some(n);
+    }
     if let Some(t) = args.token {
         config.token = Some(t);
     }
@@ -166,23 +182,24 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("serve: {e}"))?;
-    let token = config
-        .token
-        .clone()
-        .unwrap_or_else(cuetrack::serve::random_token);
-    config.token = Some(token.clone());
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))
-            .context("installing the Ctrl-C / SIGTERM handler")?;
-    }
-    let summary = run(&config, None, stop, |addr| {
-        println!("robot link: {addr}");
-        println!("control token: {token}");
-    })?;
+    let summary = run(&config, None, stop_on_signal()?, print_ready)?;
     tracing::info!("served {} frame sets", summary.frame_sets);
     Ok(())
+}
+
+/// A flag raised by Ctrl-C or SIGTERM.
+fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+        .context("installing the Ctrl-C / SIGTERM handler")?;
+    Ok(stop)
+}
+
+fn print_ready(ready: &cuetrack::serve::Ready) {
+    println!("GUI: http://{}/#token={}", ready.gui, ready.token);
+    println!("robot link: {}", ready.link);
+    println!("control token: {}", ready.token);
 }
 
 #[derive(clap::Args)]

@@ -1,25 +1,36 @@
-//! `cuetrack serve`: the tracker as a running system. A source (the replay of an offline
-//! input, at its real frame rate) feeds the tracker; every frame set is published to the
-//! robot link, whose safety stop watches it; tracks are written as they come. Runs until
-//! the source ends (a replay that does not loop) or the stop flag is raised (Ctrl-C or
-//! SIGTERM in the binary), then flushes its outputs.
+//! `cuetrack serve`: the tracker as a running system. A source (live cameras, or the
+//! replay of an offline input at its real frame rate) feeds the tracker; every frame set is
+//! published to the robot link, whose safety stop watches it, and to the web GUI; tracks
+//! are written as they come. Runs until the source ends (a replay that does not loop), the
+//! frame limit is reached or the stop flag is raised (Ctrl-C or SIGTERM in the binary),
+//! then flushes its outputs.
+//!
+//! The GUI's controls act here, between frame sets: Stop pauses the tracker (no frame set
+//! is taken, so the link's watchdog asserts the safety stop), Start resumes it, Train
+//! collects the next N frame sets into a background trainer on its own thread while
+//! tracking goes on with the old model, then swaps the new model in (targets kept).
 //!
 //! The config file (TOML; `fixtures/serve.toml` is an example with every field) names the
-//! rig, the input, the background, the link's address and control token, the robot's
-//! position and safety radius, and the tracker's parameters; the command line overrides it.
+//! rig, the input, the background, the link's and the GUI's addresses and control token,
+//! the robot's position and safety radius, and the tracker's parameters; the command line
+//! overrides it.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
-use crate::background::BackgroundModel;
+use crate::background::{BackgroundError, BackgroundModel};
+use crate::gui::{Controls, GuiServer, SceneView, TrainRequest, Training, ViewBuilder};
 use crate::link::safety::{DEFAULT_RADIUS_M, DEFAULT_WATCHDOG_S, SafetyConfig};
 use crate::link::{LinkServer, Snapshot, TargetSnapshot};
 use crate::output::TracksWriter;
 use crate::rig::Rig;
-use crate::source::{FrameSource, Replay};
+use crate::source::{FrameSet, FrameSource, Replay};
 use crate::track::{Backend, Tracker, TrackerConfig};
 
 /// The robot's side of the link.
@@ -61,6 +72,19 @@ pub struct ServeConfig {
     /// The robot link's address.
     #[serde(default = "default_link")]
     pub link: String,
+    /// The web GUI's address.
+    #[serde(default = "default_gui")]
+    pub gui: String,
+    /// Let the link and the GUI listen on addresses other machines can reach (refused
+    /// otherwise; a warning when allowed).
+    #[serde(default)]
+    pub allow_remote: bool,
+    /// Stop after this many frame sets.
+    #[serde(default)]
+    pub frames: Option<u64>,
+    /// Replay at the input's frame rate (false: as fast as the tracker goes).
+    #[serde(default = "default_realtime")]
+    pub realtime: bool,
     /// The control token a `reset` must carry; a random one is made (and printed) if
     /// absent.
     #[serde(default)]
@@ -88,6 +112,14 @@ fn default_link() -> String {
     "127.0.0.1:7700".into()
 }
 
+fn default_gui() -> String {
+    crate::gui::DEFAULT_ADDR.into()
+}
+
+fn default_realtime() -> bool {
+    true
+}
+
 impl ServeConfig {
     /// A config for `rig`, `input` and `background` with every other field at its default.
     pub fn new(rig: PathBuf, input: PathBuf, background: PathBuf) -> ServeConfig {
@@ -98,6 +130,10 @@ impl ServeConfig {
             background,
             r#loop: false,
             link: default_link(),
+            gui: default_gui(),
+            allow_remote: false,
+            frames: None,
+            realtime: true,
             token: None,
             out: None,
             backend: Backend::default(),
@@ -125,6 +161,8 @@ pub enum ServeError {
     Link(#[from] crate::link::LinkError),
     #[error(transparent)]
     Backend(#[from] crate::track::BackendError),
+    #[error(transparent)]
+    Gui(#[from] crate::gui::GuiError),
 }
 
 impl ServeConfig {
@@ -179,6 +217,15 @@ impl ServeConfig {
 pub struct ServeSummary {
     pub frame_sets: u64,
     pub link: Option<std::net::SocketAddr>,
+    pub gui: Option<std::net::SocketAddr>,
+}
+
+/// Where a starting run listens, handed to `run`'s `on_ready`.
+#[derive(Debug, Clone)]
+pub struct Ready {
+    pub link: std::net::SocketAddr,
+    pub gui: std::net::SocketAddr,
+    pub token: String,
 }
 
 /// A token for `reset` when the config has none: not guessable from outside the machine.
@@ -191,11 +238,19 @@ pub fn random_token() -> String {
 }
 
 /// The frame set as the link serves it.
-pub fn snapshot(tracker: &Tracker, index: u64, timestamp_s: f64, cameras_live: usize) -> Snapshot {
+pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
     Snapshot {
-        frame: index,
-        timestamp_s,
-        cameras_live,
+        frame: set.index,
+        timestamp_s: set.timestamp_s,
+        cameras_live: set.available(),
+        cameras_lost: tracker
+            .rig()
+            .cameras()
+            .iter()
+            .zip(&set.images)
+            .filter(|(_, image)| image.is_none())
+            .map(|(c, _)| c.name().to_string())
+            .collect(),
         targets: tracker
             .reported_targets()
             .map(|t| TargetSnapshot {
@@ -235,14 +290,88 @@ fn live_source(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, Se
     ))
 }
 
-/// Runs until the source ends or `stop` is raised. `on_link` is called once the link
-/// listens (with its address), before the first frame set.
+/// Feeds frame sets to a background trainer running on its own thread.
+struct TrainingRun {
+    frames: Option<mpsc::SyncSender<FrameSet>>,
+    trainer: JoinHandle<Result<BackgroundModel, BackgroundError>>,
+    sent: usize,
+    total: usize,
+}
+
+/// The trainer's view of the frame sets sent to it.
+struct Fed {
+    cameras: Vec<String>,
+    frames: mpsc::Receiver<FrameSet>,
+    total: usize,
+}
+
+impl FrameSource for Fed {
+    fn cameras(&self) -> &[String] {
+        &self.cameras
+    }
+    fn next_set(&mut self) -> Result<Option<FrameSet>, crate::source::SourceError> {
+        Ok(self.frames.recv().ok())
+    }
+    fn len_hint(&self) -> Option<u64> {
+        Some(self.total as u64)
+    }
+}
+
+impl TrainingRun {
+    fn start(request: TrainRequest, rig: &Rig) -> TrainingRun {
+        let (tx, rx) = mpsc::sync_channel(2);
+        let rig = rig.clone();
+        let total = request.frames;
+        let trainer = std::thread::spawn(move || {
+            let mut fed = Fed {
+                cameras: rig.cameras().iter().map(|c| c.name().to_string()).collect(),
+                frames: rx,
+                total,
+            };
+            crate::background::train(&mut fed, &rig, request.method, Some(total))
+        });
+        TrainingRun {
+            frames: Some(tx),
+            trainer,
+            sent: 0,
+            total,
+        }
+    }
+
+    /// Hands a frame set over; once `total` have gone, the trainer fits the model.
+    fn feed(&mut self, set: &FrameSet, controls: &Controls) {
+        let Some(tx) = &self.frames else { return };
+        if set.available() < set.images.len() {
+            // The trainer needs every camera; a set with one missing is skipped.
+            return;
+        }
+        if tx.send(set.clone()).is_err() {
+            self.frames = None;
+            return;
+        }
+        self.sent += 1;
+        if self.sent >= self.total {
+            self.frames = None;
+            controls.set_training(Training::Fitting { total: self.total });
+        } else {
+            controls.set_training(Training::Collecting {
+                done: self.sent,
+                total: self.total,
+            });
+        }
+    }
+}
+
+/// Runs until the source ends, `config.frames` frame sets are done, or `stop` is raised.
+/// `on_ready` is called once the link and the GUI listen, before the first frame set.
 pub fn run(
     config: &ServeConfig,
     source: Option<Box<dyn FrameSource>>,
     stop: Arc<AtomicBool>,
-    on_link: impl FnOnce(std::net::SocketAddr),
+    on_ready: impl FnOnce(&Ready),
 ) -> Result<ServeSummary, ServeError> {
+    crate::gui::check_bind("robot link", &config.link, config.allow_remote)?;
+    crate::gui::check_bind("GUI", &config.gui, config.allow_remote)?;
     let rig = Rig::load(&config.rig).map_err(|e| ServeError::Setup(e.to_string()))?;
     let background = BackgroundModel::open(&config.background, &rig).map_err(|e| {
         ServeError::Setup(format!("background {}: {e}", config.background.display()))
@@ -250,7 +379,14 @@ pub fn run(
     let mut source = match source {
         Some(s) => s,
         None if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
-        None => Box::new(Replay::open(&config.input, &rig, config.r#loop)?),
+        None => {
+            let replay = Replay::open(&config.input, &rig, config.r#loop)?;
+            Box::new(if config.realtime {
+                replay
+            } else {
+                replay.unpaced()
+            })
+        }
     };
     let mut tracker = Tracker::with_backend(
         rig.clone(),
@@ -266,10 +402,30 @@ pub fn run(
             robot_m: glam::DVec2::from(config.robot.position_m),
             radius_m: config.robot.radius_m,
             watchdog_s: config.robot.watchdog_ms / 1e3,
-            token,
+            token: token.clone(),
         },
     )?;
-    on_link(link.local_addr());
+    let controls = Arc::new(Controls::default());
+    let shape = &config.tracker.shape;
+    let scene = SceneView::new(
+        &rig,
+        tracker.grid(),
+        [shape.size_x_m, shape.size_y_m, shape.height_m],
+        glam::DVec2::from(config.robot.position_m),
+        config.robot.radius_m,
+    );
+    let gui = GuiServer::start(
+        &config.gui,
+        &scene,
+        controls.clone(),
+        link.handle(),
+        tracker.backend_name(),
+    )?;
+    on_ready(&Ready {
+        link: link.local_addr(),
+        gui: gui.local_addr(),
+        token,
+    });
     let mut tracks = match &config.out {
         Some(path) => {
             Some(TracksWriter::create(path).map_err(|e| ServeError::Setup(e.to_string()))?)
@@ -279,8 +435,25 @@ pub fn run(
     let mut summary = ServeSummary {
         frame_sets: 0,
         link: Some(link.local_addr()),
+        gui: Some(gui.local_addr()),
     };
-    while !stop.load(Ordering::Relaxed) {
+    let mut views = ViewBuilder::default();
+    let mut training: Option<TrainingRun> = None;
+    let clock = Instant::now();
+    while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
+        if !controls.running() {
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        }
+        if training.is_none()
+            && let Some(request) = controls.take_training_request()
+        {
+            tracing::info!(
+                "training the background from the next {} frame sets",
+                request.frames
+            );
+            training = Some(TrainingRun::start(request, &rig));
+        }
         let set = match source.next_set() {
             Ok(Some(set)) => set,
             Ok(None) => break,
@@ -291,20 +464,49 @@ pub fn run(
             }
             Err(e) => return Err(e.into()),
         };
-        tracker.step(&set);
+        if let Some(run) = training.as_mut() {
+            run.feed(&set, &controls);
+        }
+        if let Some(run) = training.take_if(|r| r.trainer.is_finished()) {
+            controls.set_training(finish_training(run, &mut tracker));
+        }
+        let report = tracker.step(&set);
         if let Some(tracks) = tracks.as_mut() {
             tracks
                 .write(set.index, &tracker)
                 .map_err(|e| ServeError::Setup(e.to_string()))?;
         }
-        link.publish(snapshot(
-            &tracker,
-            set.index,
-            set.timestamp_s,
-            set.available(),
-        ));
+        link.publish(snapshot(&tracker, &set));
+        let view = views.build(&tracker, &set, &report, clock.elapsed().as_secs_f64());
+        gui.publish(
+            view,
+            set.images.into_iter().map(|i| i.map(Arc::new)).collect(),
+        );
         summary.frame_sets += 1;
     }
+    gui.shutdown();
     link.shutdown();
     Ok(summary)
+}
+
+/// Swaps a finished training's model into the tracker.
+fn finish_training(run: TrainingRun, tracker: &mut Tracker) -> Training {
+    let frames = run.sent;
+    match run.trainer.join() {
+        Ok(Ok(model)) => match tracker.set_background(model) {
+            Ok(()) => {
+                tracing::info!("background trained from {frames} frame sets and in use");
+                Training::Done { frames }
+            }
+            Err(e) => Training::Failed {
+                message: e.to_string(),
+            },
+        },
+        Ok(Err(e)) => Training::Failed {
+            message: e.to_string(),
+        },
+        Err(_) => Training::Failed {
+            message: "the trainer thread panicked".into(),
+        },
+    }
 }

@@ -68,7 +68,7 @@ fn spawn_serve(
         .arg(scene.join("rig.toml"))
         .arg("--background")
         .arg(scene.join("background"))
-        .args(["--link", "127.0.0.1:0"])
+        .args(["--link", "127.0.0.1:0", "--gui", "127.0.0.1:0"])
         .args(extra)
         .arg("--out")
         .arg(tracks)
@@ -78,6 +78,23 @@ fn spawn_serve(
         .unwrap();
     let stdout = BufReader::new(child.stdout.take().unwrap());
     (child, stdout)
+}
+
+/// The three lines `serve` prints at start: the GUI's URL, the link's address, the token.
+fn read_ready(stdout: &mut BufReader<std::process::ChildStdout>) -> (String, String, String) {
+    let mut field = |prefix: &str| {
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        line.trim()
+            .strip_prefix(prefix)
+            .unwrap_or_else(|| panic!("expected {prefix:?}, got {line:?}"))
+            .to_string()
+    };
+    (
+        field("GUI: "),
+        field("robot link: "),
+        field("control token: "),
+    )
 }
 
 #[test]
@@ -96,13 +113,7 @@ fn the_stop_reaches_a_client_in_the_frame_set_of_the_crossing() {
     let robot_arg = format!("{},{}", robot.0, robot.1);
     let (mut child, mut stdout) =
         spawn_serve(&scene, &tracks, &["--token", TOKEN, "--robot", &robot_arg]);
-    let mut first = String::new();
-    stdout.read_line(&mut first).unwrap();
-    let addr = first
-        .trim()
-        .strip_prefix("robot link: ")
-        .unwrap()
-        .to_string();
+    let (_gui, addr, _token) = read_ready(&mut stdout);
     let (mut writer, mut reader) = connect(&addr);
     assert_eq!(read(&mut reader)["stop"], true, "starts stopped");
     // A reset without the right token is refused; with it, once frames flow, it clears.
@@ -200,6 +211,7 @@ fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
         scene.join("background"),
     );
     config.link = "127.0.0.1:0".into();
+    config.gui = "127.0.0.1:0".into();
     config.token = Some(TOKEN.into());
     config.robot.position_m = [100.0, 100.0];
     let rig = cuetrack::rig::Rig::load(&config.rig).unwrap();
@@ -213,8 +225,8 @@ fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
     let server = {
         let stop = stop.clone();
         std::thread::spawn(move || {
-            cuetrack::serve::run(&config, Some(Box::new(source)), stop, |addr| {
-                tx.send(addr).unwrap();
+            cuetrack::serve::run(&config, Some(Box::new(source)), stop, |ready| {
+                tx.send(ready.link).unwrap();
             })
         })
     };
@@ -300,12 +312,10 @@ fn sigterm_is_a_clean_shutdown() {
     let (_dir, scene) = synth("single", 5, 10);
     let tracks = scene.join("live.csv");
     let (mut child, mut stdout) = spawn_serve(&scene, &tracks, &["--loop"]);
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
-    assert!(line.starts_with("robot link: "), "{line}");
-    line.clear();
-    stdout.read_line(&mut line).unwrap();
-    assert!(line.starts_with("control token: "), "{line}");
+    let (gui, _link, token) = read_ready(&mut stdout);
+    assert!(gui.starts_with("http://127.0.0.1:"), "{gui}");
+    assert!(gui.ends_with(&format!("/#token={token}")), "{gui}");
+    assert_eq!(token.len(), 24, "a random token");
     // Past one loop of the 10 frame sets (0.4 s at 25 fps).
     std::thread::sleep(Duration::from_millis(900));
     let killed = Command::new("kill")

@@ -48,6 +48,8 @@ pub struct Snapshot {
     /// Capture time of the frame set, seconds.
     pub timestamp_s: f64,
     pub cameras_live: usize,
+    /// Names of the rig cameras that delivered no frame to this set, in rig order.
+    pub cameras_lost: Vec<String>,
     pub targets: Vec<TargetSnapshot>,
 }
 
@@ -116,6 +118,12 @@ impl Shared {
         }
     }
 
+    fn reset(&self, token: &str) -> Result<protocol::SafetyState, safety::ResetError> {
+        let state = lock(&self.safety).reset(token)?;
+        self.broadcast(&self.event(state.clone()));
+        Ok(state)
+    }
+
     fn targets_reply(&self, seq: Option<u64>, selected_only: bool) -> Reply {
         let snapshot = lock(&self.snapshot).clone();
         let selection = lock(&self.selection).clone();
@@ -136,6 +144,7 @@ impl Shared {
             frame: snapshot.frame,
             timestamp_s: snapshot.timestamp_s,
             cameras_live: snapshot.cameras_live,
+            cameras_lost: snapshot.cameras_lost,
             targets,
             safety: lock(&self.safety).state(),
         }
@@ -165,20 +174,46 @@ impl Shared {
                 seq,
                 state: lock(&self.safety).state(),
             },
-            Request::Reset { seq, token } => {
-                let result = lock(&self.safety).reset(&token);
-                match result {
-                    Ok(state) => {
-                        self.broadcast(&self.event(state.clone()));
-                        Reply::Reset { seq, state }
-                    }
-                    Err(e) => Reply::Error {
-                        seq,
-                        message: e.to_string(),
-                    },
-                }
-            }
+            Request::Reset { seq, token } => match self.reset(&token) {
+                Ok(state) => Reply::Reset { seq, state },
+                Err(e) => Reply::Error {
+                    seq,
+                    message: e.to_string(),
+                },
+            },
         }
+    }
+}
+
+/// What the GUI may see and change of a running link; cheap to clone.
+#[derive(Clone)]
+pub struct LinkHandle {
+    shared: Arc<Shared>,
+}
+
+impl LinkHandle {
+    pub fn selection(&self) -> Selection {
+        lock(&self.shared.selection).clone()
+    }
+
+    /// Sets the selection, as a `select` request does.
+    pub fn set_selection(&self, selection: Selection) {
+        *lock(&self.shared.selection) = selection;
+    }
+
+    pub fn safety(&self) -> protocol::SafetyState {
+        lock(&self.shared.safety).state()
+    }
+
+    /// Clears a latched stop, as a `reset` request does (pushing the new state to every
+    /// connection).
+    pub fn reset(&self, token: &str) -> Result<protocol::SafetyState, safety::ResetError> {
+        self.shared.reset(token)
+    }
+
+    /// Whether `token` is the control token (the GUI's controls need it too).
+    pub fn token_matches(&self, token: &str) -> bool {
+        lock(&self.shared.safety).token_matches(token)
     }
 }
 
@@ -261,13 +296,21 @@ impl LinkServer {
         }
     }
 
+    /// A handle for the GUI: the selection, the safety state and `reset`, shared with
+    /// every connection.
+    pub fn handle(&self) -> LinkHandle {
+        LinkHandle {
+            shared: self.shared.clone(),
+        }
+    }
+
     /// The selection (what `select` and the GUI's switches set).
     pub fn selection(&self) -> Selection {
-        lock(&self.shared.selection).clone()
+        self.handle().selection()
     }
 
     pub fn safety(&self) -> protocol::SafetyState {
-        lock(&self.shared.safety).state()
+        self.handle().safety()
     }
 
     /// Lines dropped because a client did not read them.

@@ -137,6 +137,9 @@ pub enum Reply {
         frame: u64,
         timestamp_s: f64,
         cameras_live: usize,
+        /// Rig cameras that delivered no frame to this set (device gone, decode errors).
+        #[serde(default)]
+        cameras_lost: Vec<String>,
         targets: Vec<TargetState>,
         safety: SafetyState,
     },

@@ -130,9 +130,16 @@ impl SafetyMonitor {
         (now != was).then_some(now)
     }
 
+    /// Whether `token` is the control token. Takes the same time wherever the first
+    /// difference is, so the token cannot be found a byte at a time from reply timings.
+    pub fn token_matches(&self, token: &str) -> bool {
+        let (a, b) = (token.as_bytes(), self.config.token.as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+
     /// Clears a latched stop: needs the token and no current hazard.
     pub fn reset(&mut self, token: &str) -> Result<SafetyState, ResetError> {
-        if token != self.config.token {
+        if !self.token_matches(token) {
             return Err(ResetError::Token);
         }
         if !self.hazard.is_empty() {

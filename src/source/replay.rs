@@ -1,7 +1,10 @@
 //! A replay source: plays an offline input (a synth output, image folders or videos) at its
 //! real frame rate, from its own timestamps, looping on request, so that the live parts
 //! (`cuetrack serve`, the robot link, the GUI) run and are tested without cameras. When it
-//! loops, frame indices and timestamps keep counting up, as a live source's would.
+//! loops, frame indices and timestamps keep counting up, as a live source's would. After a
+//! stall (the consumer paused, or fell behind by more than [`STALL_S`]) it carries on from
+//! the next frame in real time instead of rushing to catch up. Unpaced, it plays as fast as
+//! it is read (`cuetrack demo --headless`).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -9,11 +12,15 @@ use std::time::{Duration, Instant};
 use super::{FrameSet, FrameSource, SourceError, open};
 use crate::rig::Rig;
 
+/// Behind schedule by more than this, the replay takes the delay as a pause.
+pub const STALL_S: f64 = 0.5;
+
 pub struct Replay {
     path: PathBuf,
     rig: Rig,
     inner: Box<dyn FrameSource>,
     looping: bool,
+    paced: bool,
     /// Wall-clock start, and the sequence time it corresponds to.
     started: Option<Instant>,
     /// Added to the inner source's timestamps (one whole sequence per loop).
@@ -33,12 +40,19 @@ impl Replay {
             rig: rig.clone(),
             inner,
             looping,
+            paced: true,
             started: None,
             offset_s: 0.0,
             last_s: 0.0,
             period_s: 1.0 / super::DEFAULT_FPS,
             emitted: 0,
         })
+    }
+
+    /// Plays as fast as it is read, without waiting for each frame's time.
+    pub fn unpaced(mut self) -> Replay {
+        self.paced = false;
+        self
     }
 }
 
@@ -67,10 +81,17 @@ impl FrameSource for Replay {
         set.timestamp_s += self.offset_s;
         set.index = self.emitted;
         self.emitted += 1;
-        let started = *self.started.get_or_insert_with(Instant::now);
-        let due = started + Duration::from_secs_f64(set.timestamp_s.max(0.0));
-        if let Some(wait) = due.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
+        if self.paced {
+            let now = Instant::now();
+            let offset = Duration::from_secs_f64(set.timestamp_s.max(0.0));
+            let mut started = *self.started.get_or_insert(now);
+            if now.duration_since(started + offset).as_secs_f64() > STALL_S {
+                started = now.checked_sub(offset).unwrap_or(now);
+                self.started = Some(started);
+            }
+            if let Some(wait) = (started + offset).checked_duration_since(now) {
+                std::thread::sleep(wait);
+            }
         }
         Ok(Some(set))
     }

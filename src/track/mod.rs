@@ -398,6 +398,26 @@ impl Tracker {
         Ok(tracker)
     }
 
+    /// Swaps in a new background model (one trained while running, from the GUI); the
+    /// targets and their IDs stay. On the GPU path the model is uploaded again.
+    pub fn set_background(&mut self, background: BackgroundModel) -> Result<(), BackendError> {
+        if let Some(gpu) = &self.gpu {
+            let label = format!("gpu: {}", gpu.ctx.adapter);
+            let stages = backend::GpuStages::for_backend(
+                Backend::Gpu,
+                &self.rig,
+                &background,
+                &self.floor_views.eligible,
+                &self.relevant_rows,
+                &self.config.segment,
+            )?;
+            tracing::info!("background replaced ({label})");
+            self.gpu = stages;
+        }
+        self.background = background;
+        Ok(())
+    }
+
     /// "cpu", or "gpu" with the adapter.
     pub fn backend_name(&self) -> String {
         match &self.gpu {

@@ -1,0 +1,101 @@
+//! What the GUI's buttons ask of the running tracker, shared between the HTTP threads
+//! (which set it) and `serve`'s loop (which acts on it between frame sets).
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use serde::Serialize;
+
+use crate::background::Method;
+
+/// The most frame sets a background may be trained from at once (the median trainer keeps
+/// at most 31 of them, spread over the run).
+pub const MAX_TRAIN_FRAMES: usize = 1000;
+
+/// A request to train the background from the next `frames` frame sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrainRequest {
+    pub frames: usize,
+    pub method: Method,
+}
+
+/// Where a background training stands.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum Training {
+    Idle,
+    Collecting { done: usize, total: usize },
+    Fitting { total: usize },
+    Done { frames: usize },
+    Failed { message: String },
+}
+
+#[derive(Debug)]
+pub struct Controls {
+    running: AtomicBool,
+    train_request: Mutex<Option<TrainRequest>>,
+    training: Mutex<Training>,
+}
+
+impl Default for Controls {
+    fn default() -> Self {
+        Controls {
+            running: AtomicBool::new(true),
+            train_request: Mutex::new(None),
+            training: Mutex::new(Training::Idle),
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Controls {
+    /// Whether the tracker takes frame sets (Stop pauses it; the link's watchdog then
+    /// asserts the safety stop, as it must when nobody is watching the area).
+    pub fn running(&self) -> bool {
+        self.running.load(Ordering::Relaxed)
+    }
+
+    pub fn set_running(&self, running: bool) {
+        self.running.store(running, Ordering::Relaxed);
+    }
+
+    /// Asks for a training; refused while one is under way.
+    pub fn request_training(&self, request: TrainRequest) -> Result<(), String> {
+        if request.frames == 0 || request.frames > MAX_TRAIN_FRAMES {
+            return Err(format!(
+                "frames {}: must be 1 to {MAX_TRAIN_FRAMES}",
+                request.frames
+            ));
+        }
+        let busy = matches!(
+            *lock(&self.training),
+            Training::Collecting { .. } | Training::Fitting { .. }
+        );
+        let mut pending = lock(&self.train_request);
+        if busy || pending.is_some() {
+            return Err("a background training is already under way".into());
+        }
+        *pending = Some(request);
+        *lock(&self.training) = Training::Collecting {
+            done: 0,
+            total: request.frames,
+        };
+        Ok(())
+    }
+
+    /// The pending request, taken by the loop that acts on it.
+    pub fn take_training_request(&self) -> Option<TrainRequest> {
+        lock(&self.train_request).take()
+    }
+
+    pub fn training(&self) -> Training {
+        lock(&self.training).clone()
+    }
+
+    pub fn set_training(&self, training: Training) {
+        *lock(&self.training) = training;
+    }
+}
