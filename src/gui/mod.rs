@@ -211,7 +211,10 @@ fn with_header(reply: Reply, name: &str, value: &str) -> Reply {
 }
 
 fn body(status: u16, content_type: &str, data: Vec<u8>) -> Reply {
-    let reply = tiny_http::Response::from_data(data).with_status_code(status);
+    // Whole bodies with a Content-Length (tiny_http would chunk those over 32 KiB).
+    let reply = tiny_http::Response::from_data(data)
+        .with_status_code(status)
+        .with_chunked_threshold(usize::MAX);
     with_header(
         with_header(reply, "Content-Type", content_type),
         "Cache-Control",
@@ -421,6 +424,16 @@ fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Rep
                     );
                 }
             };
+            if train.frames == 0 || train.frames > controls::MAX_TRAIN_FRAMES {
+                return error(
+                    400,
+                    format!(
+                        "train: frames {}: must be 1 to {}",
+                        train.frames,
+                        controls::MAX_TRAIN_FRAMES
+                    ),
+                );
+            }
             match shared.controls.request_training(TrainRequest {
                 frames: train.frames,
                 method,

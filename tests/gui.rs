@@ -1,0 +1,383 @@
+//! The GUI's HTTP API end to end, on `serve` running a replayed synthetic scene: the page
+//! and the state are served; camera frames decode at their camera's size; every control
+//! needs the token and bad requests get clear errors; the per-target switch is the robot
+//! link's selection; Stop pauses the tracker (and the watchdog stops the robot); training
+//! the background from the GUI runs to the end and the tracker keeps its targets; a camera
+//! that delivers nothing is named in the link's replies and marked in the GUI. The page in
+//! a real browser: tests/gui_browser.rs.
+
+mod common;
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use common::synth;
+use cuetrack::source::{FrameSet, FrameSource, SourceError};
+use serde_json::{Value, json};
+
+const TOKEN: &str = "gui-t0ken";
+
+/// One HTTP/1.1 request; returns the status, the headers (lowercase names) and the body.
+pub fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: &[u8],
+) -> (u16, Vec<(String, String)>, Vec<u8>) {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    if let Some(t) = token {
+        head.push_str(&format!("X-Cuetrack-Token: {t}\r\n"));
+    }
+    head.push_str("\r\n");
+    stream.write_all(head.as_bytes()).unwrap();
+    stream.write_all(body).unwrap();
+    let mut reply = Vec::new();
+    stream.read_to_end(&mut reply).unwrap();
+    let split = reply
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a header block");
+    let head = String::from_utf8_lossy(&reply[..split]).to_string();
+    let mut lines = head.lines();
+    let status = lines
+        .next()
+        .unwrap()
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let headers = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_lowercase(), v.trim().to_string()))
+        .collect();
+    (status, headers, reply[split + 4..].to_vec())
+}
+
+fn get_json(addr: SocketAddr, path: &str) -> Value {
+    let (status, _, body) = http(addr, "GET", path, None, b"");
+    assert_eq!(status, 200, "{path}: {}", String::from_utf8_lossy(&body));
+    serde_json::from_slice(&body).unwrap()
+}
+
+fn post(addr: SocketAddr, action: &str, token: Option<&str>, body: Value) -> (u16, Value) {
+    let (status, _, reply) = http(
+        addr,
+        "POST",
+        &format!("/api/{action}"),
+        token,
+        body.to_string().as_bytes(),
+    );
+    (status, serde_json::from_slice(&reply).unwrap())
+}
+
+/// One request on the robot link, skipping pushed safety events.
+fn link_request(addr: SocketAddr, request: Value) -> Value {
+    let stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let mut writer = stream.try_clone().unwrap();
+    writer.write_all(format!("{request}\n").as_bytes()).unwrap();
+    let mut reader = BufReader::new(stream);
+    loop {
+        let mut line = String::new();
+        assert!(reader.read_line(&mut line).unwrap() > 0, "link closed");
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["reply"] != "safety_event" {
+            return v;
+        }
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A replay whose camera `lost` delivers nothing from frame set `from` on.
+struct LosingCamera {
+    inner: cuetrack::source::Replay,
+    lost: usize,
+    from: u64,
+}
+
+impl FrameSource for LosingCamera {
+    fn cameras(&self) -> &[String] {
+        self.inner.cameras()
+    }
+    fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
+        let mut set = self.inner.next_set()?;
+        if let Some(set) = set.as_mut()
+            && set.index >= self.from
+        {
+            set.images[self.lost] = None;
+        }
+        Ok(set)
+    }
+    fn len_hint(&self) -> Option<u64> {
+        None
+    }
+}
+
+struct Running {
+    gui: SocketAddr,
+    link: SocketAddr,
+    stop: Arc<AtomicBool>,
+    thread:
+        std::thread::JoinHandle<Result<cuetrack::serve::ServeSummary, cuetrack::serve::ServeError>>,
+}
+
+impl Running {
+    fn finish(self) -> cuetrack::serve::ServeSummary {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.join().unwrap().unwrap()
+    }
+}
+
+fn start(scene: &std::path::Path, source: Option<Box<dyn FrameSource>>) -> Running {
+    let mut config = cuetrack::serve::ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.to_path_buf(),
+        scene.join("background"),
+    );
+    config.link = "127.0.0.1:0".into();
+    config.gui = "127.0.0.1:0".into();
+    config.token = Some(TOKEN.into());
+    config.r#loop = true;
+    config.robot.position_m = [100.0, 100.0];
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let thread = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            cuetrack::serve::run(&config, source, stop, |ready| {
+                tx.send((ready.gui, ready.link)).unwrap();
+            })
+        })
+    };
+    let (gui, link) = rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    Running {
+        gui,
+        link,
+        stop,
+        thread,
+    }
+}
+
+#[test]
+fn the_gui_serves_views_and_guards_its_controls() {
+    let (_dir, scene) = synth("pair-crossing", 7, 40);
+    let run = start(&scene, None);
+    let gui = run.gui;
+
+    let (status, headers, page) = http(gui, "GET", "/", None, b"");
+    assert_eq!(status, 200);
+    assert!(headers.contains(&("content-type".into(), "text/html; charset=utf-8".into())));
+    assert!(String::from_utf8_lossy(&page).contains("<script src=\"/app.js\">"));
+    for asset in ["/app.js", "/style.css"] {
+        assert_eq!(http(gui, "GET", asset, None, b"").0, 200, "{asset}");
+    }
+    let scene_json = get_json(gui, "/api/scene");
+    let cameras = scene_json["cameras"].as_array().unwrap().clone();
+    assert_eq!(cameras.len(), 4);
+
+    // Frame sets flow and someone is tracked.
+    wait_for("a tracked target", Duration::from_secs(30), || {
+        get_json(gui, "/api/state")["view"]["targets"]
+            .as_array()
+            .is_some_and(|t| !t.is_empty())
+    });
+    // Every camera's frame is a JPEG of that camera's size.
+    for (i, camera) in cameras.iter().enumerate() {
+        let (status, headers, jpeg) = http(gui, "GET", &format!("/api/camera/{i}.jpg"), None, b"");
+        assert_eq!(status, 200);
+        assert!(headers.iter().any(|(k, _)| k == "x-cuetrack-frame"));
+        let image = image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg).unwrap();
+        assert_eq!(image.width() as u64, camera["width_px"].as_u64().unwrap());
+        assert_eq!(image.height() as u64, camera["height_px"].as_u64().unwrap());
+    }
+    let (status, _, body) = http(gui, "GET", "/api/camera/4.jpg", None, b"");
+    assert_eq!(status, 404, "{}", String::from_utf8_lossy(&body));
+    assert_eq!(http(gui, "GET", "/api/camera/x.png", None, b"").0, 404);
+    assert_eq!(http(gui, "GET", "/nothing", None, b"").0, 404);
+    assert_eq!(http(gui, "DELETE", "/api/state", None, b"").0, 405);
+
+    // Controls need the token.
+    let (status, reply) = post(gui, "stop", None, json!({}));
+    assert_eq!(status, 403);
+    assert!(
+        reply["error"].as_str().unwrap().contains("control token"),
+        "{reply}"
+    );
+    let (status, reply) = post(gui, "stop", Some("guess"), json!({}));
+    assert_eq!(status, 403);
+    assert!(
+        reply["error"].as_str().unwrap().contains("wrong"),
+        "{reply}"
+    );
+    assert_eq!(get_json(gui, "/api/state")["running"], true);
+    // Bad bodies are named.
+    let (status, _, body) = http(gui, "POST", "/api/train", Some(TOKEN), b"{not json");
+    assert_eq!(status, 400);
+    assert!(String::from_utf8_lossy(&body).contains("bad JSON"));
+    let (status, reply) = post(gui, "train", Some(TOKEN), json!({"frames": 0}));
+    assert_eq!(status, 400, "{reply}");
+    assert!(
+        reply["error"].as_str().unwrap().contains("frames 0"),
+        "{reply}"
+    );
+    let (status, reply) = post(
+        gui,
+        "train",
+        Some(TOKEN),
+        json!({"frames": 5, "method": "mode"}),
+    );
+    assert_eq!(status, 400, "{reply}");
+    let (status, reply) = post(gui, "select", Some(TOKEN), json!({"id": 1}));
+    assert_eq!(status, 400, "{reply}");
+    let big = vec![b' '; 70 * 1024];
+    assert_eq!(http(gui, "POST", "/api/select", Some(TOKEN), &big).0, 413);
+    assert_eq!(post(gui, "fly", Some(TOKEN), json!({})).0, 404);
+
+    // The per-target switch is the link's selection.
+    let id = get_json(gui, "/api/state")["view"]["targets"][0]["id"]
+        .as_u64()
+        .unwrap();
+    let (status, reply) = post(
+        gui,
+        "select",
+        Some(TOKEN),
+        json!({"id": id, "selected": false}),
+    );
+    assert_eq!(status, 200, "{reply}");
+    let targets = link_request(run.link, json!({"request": "targets"}));
+    for t in targets["targets"].as_array().unwrap() {
+        assert_eq!(t["selected"], t["id"].as_u64() != Some(id), "{targets}");
+    }
+    assert!(
+        !get_json(gui, "/api/state")["selected"]
+            .as_array()
+            .unwrap()
+            .contains(&json!(id))
+    );
+    // ... and the link's select is the GUI's.
+    link_request(run.link, json!({"request": "select", "ids": "all"}));
+    assert!(
+        get_json(gui, "/api/state")["selected"]
+            .as_array()
+            .unwrap()
+            .contains(&json!(id))
+    );
+
+    // Stop pauses the tracker; the watchdog stops the robot; Start resumes.
+    assert_eq!(post(gui, "stop", Some(TOKEN), json!({})).0, 200);
+    std::thread::sleep(Duration::from_millis(400));
+    let paused = get_json(gui, "/api/state");
+    assert_eq!(paused["running"], false);
+    assert_eq!(paused["safety"]["stop"], true, "{}", paused["safety"]);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        get_json(gui, "/api/state")["view"]["frame"],
+        paused["view"]["frame"],
+        "no frame set while stopped"
+    );
+    assert_eq!(post(gui, "start", Some(TOKEN), json!({})).0, 200);
+    wait_for("frames after Start", Duration::from_secs(10), || {
+        get_json(gui, "/api/state")["view"]["frame"].as_u64() > paused["view"]["frame"].as_u64()
+    });
+    // With the area clear, the GUI's reset clears the latched stop.
+    wait_for("a reset that clears", Duration::from_secs(10), || {
+        post(gui, "reset", Some(TOKEN), json!({})).0 == 200
+    });
+    assert_eq!(get_json(gui, "/api/state")["safety"]["stop"], false);
+
+    // Train the background from the next 8 frame sets; tracking goes on with its IDs.
+    let before: Vec<u64> = ids(&get_json(gui, "/api/state"));
+    let (status, reply) = post(gui, "train", Some(TOKEN), json!({"frames": 8}));
+    assert_eq!(status, 200, "{reply}");
+    let (status, reply) = post(gui, "train", Some(TOKEN), json!({"frames": 8}));
+    assert_eq!(status, 409, "one training at a time: {reply}");
+    wait_for("the training to finish", Duration::from_secs(60), || {
+        let t = &get_json(gui, "/api/state")["training"];
+        assert_ne!(t["state"], "failed", "{t}");
+        t["state"] == "done"
+    });
+    assert_eq!(get_json(gui, "/api/state")["training"]["frames"], 8);
+    let after = ids(&get_json(gui, "/api/state"));
+    assert!(
+        before.iter().any(|id| after.contains(id)),
+        "targets kept across the new background: {before:?} -> {after:?}"
+    );
+    let summary = run.finish();
+    assert!(summary.frame_sets > 10);
+}
+
+fn ids(state: &Value) -> Vec<u64> {
+    state["view"]["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["id"].as_u64().unwrap())
+        .collect()
+}
+
+#[test]
+fn a_lost_camera_is_named_in_the_link_and_marked_in_the_gui() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
+    let lost_name = rig.cameras()[2].name().to_string();
+    let source = LosingCamera {
+        inner: cuetrack::source::Replay::open(&scene, &rig, true).unwrap(),
+        lost: 2,
+        from: 5,
+    };
+    let run = start(&scene, Some(Box::new(source)));
+    wait_for("frame set 6", Duration::from_secs(30), || {
+        get_json(run.gui, "/api/state")["view"]["frame"].as_u64() >= Some(6)
+    });
+    let targets = link_request(run.link, json!({"request": "targets"}));
+    assert_eq!(targets["cameras_live"], 3, "{targets}");
+    assert_eq!(targets["cameras_lost"], json!([lost_name]), "{targets}");
+    let state = get_json(run.gui, "/api/state");
+    assert_eq!(
+        state["view"]["cameras_live"],
+        json!([true, true, false, true])
+    );
+    let (status, _, body) = http(run.gui, "GET", "/api/camera/2.jpg", None, b"");
+    assert_eq!(status, 503, "{}", String::from_utf8_lossy(&body));
+    assert_eq!(http(run.gui, "GET", "/api/camera/1.jpg", None, b"").0, 200);
+    run.finish();
+}
+
+#[test]
+fn binding_beyond_this_machine_needs_allow_remote() {
+    let (_dir, scene) = synth("single", 3, 2);
+    let mut config = cuetrack::serve::ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.to_path_buf(),
+        scene.join("background"),
+    );
+    config.gui = "0.0.0.0:0".into();
+    config.link = "127.0.0.1:0".into();
+    let stop = Arc::new(AtomicBool::new(false));
+    let err = cuetrack::serve::run(&config, None, stop, |_| {}).unwrap_err();
+    assert!(err.to_string().contains("--allow-remote"), "{err}");
+    assert!(cuetrack::gui::is_loopback("127.0.0.1:8080"));
+    assert!(cuetrack::gui::is_loopback("[::1]:8080"));
+    assert!(!cuetrack::gui::is_loopback("0.0.0.0:8080"));
+}
