@@ -111,11 +111,19 @@ function updateCameras(view) {
 
 // ---- floor, from above --------------------------------------------------------------
 
+// The map frames the tracking area and the cameras, and the robot when it is near them.
+const NEAR_M = 4;
 function floorBounds() {
   const xs = [], ys = [];
   for (const v of scene.area_m) { xs.push(v[0]); ys.push(v[1]); }
-  xs.push(scene.robot_m[0] - scene.radius_m, scene.robot_m[0] + scene.radius_m);
-  ys.push(scene.robot_m[1] - scene.radius_m, scene.robot_m[1] + scene.radius_m);
+  for (const c of scene.cameras) { xs.push(c.centre_m[0]); ys.push(c.centre_m[1]); }
+  const [rx, ry] = scene.robot_m;
+  const near = rx > Math.min(...xs) - NEAR_M && rx < Math.max(...xs) + NEAR_M &&
+    ry > Math.min(...ys) - NEAR_M && ry < Math.max(...ys) + NEAR_M;
+  if (near) {
+    xs.push(rx - scene.radius_m, rx + scene.radius_m);
+    ys.push(ry - scene.radius_m, ry + scene.radius_m);
+  }
   const pad = 0.5;
   return [Math.min(...xs) - pad, Math.min(...ys) - pad, Math.max(...xs) + pad, Math.max(...ys) + pad];
 }
@@ -155,9 +163,19 @@ function drawFloor(view, safety) {
   ctx.strokeStyle = '#c62828';
   ctx.stroke();
   ctx.fillStyle = '#1d1f23';
-  ctx.fillRect(ru - 7, rv - 7, 14, 14);
   ctx.font = '12px sans-serif';
-  ctx.fillText('robot', ru + 9, rv + 4);
+  if (ru >= 0 && ru <= canvas.width && rv >= 0 && rv <= canvas.height) {
+    ctx.fillRect(ru - 7, rv - 7, 14, 14);
+    ctx.fillText('robot', ru + 9, rv + 4);
+  } else {
+    ctx.fillText(`robot off the map at (${scene.robot_m[0].toFixed(1)}, ${scene.robot_m[1].toFixed(1)}) m`, 8, 16);
+  }
+  ctx.fillStyle = '#1565c0';
+  for (const c of scene.cameras) {
+    const [u, v] = px(c.centre_m[0], c.centre_m[1]);
+    ctx.fillRect(u - 4, v - 4, 8, 8);
+    ctx.fillText(c.name, u + 6, v + 12);
+  }
   for (const t of view.targets) {
     ctx.strokeStyle = colour(t.id);
     ctx.lineWidth = 2;

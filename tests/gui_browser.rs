@@ -1,0 +1,92 @@
+//! The GUI in a real browser: `serve` runs a replayed synthetic scene and
+//! tests/browser/gui_check.py drives the page in headless Chromium (Selenium with Debian's
+//! chromedriver): camera views render, the targets shown equal the tracker's, switching one
+//! off reaches the robot link, a wrong token is refused, and a screenshot is saved
+//! (target/gui-browser.png). Needs `chromium`, `chromium-driver` and Python's `selenium`
+//! (bash .ci/run installs them): skipped with a reason without them, failed under CI=true.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use common::{skip_or_fail, synth};
+
+const TOKEN: &str = "browser-t0ken";
+
+fn found(path: &str) -> bool {
+    Path::new(path).exists()
+}
+
+#[test]
+fn the_page_works_in_headless_chromium() {
+    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    let driver = std::env::var("CHROMEDRIVER").unwrap_or_else(|_| "/usr/bin/chromedriver".into());
+    if !found(&chromium) || !found(&driver) {
+        skip_or_fail(&format!(
+            "no browser: {chromium} or {driver} missing (apt-get install chromium chromium-driver)"
+        ));
+        return;
+    }
+    let selenium = Command::new("python3")
+        .args(["-c", "import selenium"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !selenium {
+        skip_or_fail("Python's selenium is missing (pip install selenium)");
+        return;
+    }
+
+    let (_dir, scene) = synth("pair-crossing", 7, 60);
+    let mut config = cuetrack::serve::ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.clone(),
+        scene.join("background"),
+    );
+    config.link = "127.0.0.1:0".into();
+    config.gui = "127.0.0.1:0".into();
+    config.token = Some(TOKEN.into());
+    config.r#loop = true;
+    // Out of everyone's way, so that the reset after Start clears the stop.
+    config.robot.position_m = [30.0, 30.0];
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            cuetrack::serve::run(&config, None, stop, |ready| {
+                tx.send((ready.gui, ready.link)).unwrap();
+            })
+        })
+    };
+    let (gui, link) = rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    let screenshot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("gui-browser.png");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/browser/gui_check.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg("--gui")
+        .arg(format!("http://{gui}/"))
+        .arg("--link")
+        .arg(link.to_string())
+        .args(["--token", TOKEN, "--chromium", &chromium, "--driver", &driver])
+        .arg("--screenshot")
+        .arg(&screenshot)
+        .output()
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let summary = server.join().unwrap().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "browser check failed:\n{stdout}\n{stderr}");
+    eprintln!("browser check: {stdout}");
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(seen["camera_views"], 4);
+    assert!(!seen["targets_shown"].as_array().unwrap().is_empty());
+    assert_eq!(seen["targets_shown"], seen["targets_tracked"]);
+    let png = image::open(&screenshot).unwrap();
+    assert!(png.width() >= 1000, "screenshot {}x{}", png.width(), png.height());
+    assert!(summary.frame_sets > 10);
+}
