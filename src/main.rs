@@ -53,8 +53,46 @@ Same scenario and seed give byte-identical output."
     Run(RunArgs),
     /// Time the full per-frame step on a synthetic scene.
     Bench(BenchArgs),
-    /// Run the tracker live on a replayed input and serve the robot link until stopped.
+    /// Run the tracker live (cameras or a replayed input), serving the GUI and the robot
+    /// link until stopped.
     Serve(ServeArgs),
+    /// The whole system on a synthetic scene (rendered once, then cached): GUI, robot link,
+    /// real-time replay. --headless runs it once without waiting and prints the metrics.
+    Demo(DemoArgs),
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// A builtin scenario (cuetrack synth --list) or a scenario file.
+    #[arg(long, default_value = cuetrack::demo::DEFAULT_SCENARIO)]
+    scenario: String,
+    #[arg(long, default_value_t = cuetrack::synth::DEFAULT_SEED)]
+    seed: u64,
+    /// Frame sets in the scene (rendered once per scenario, seed and length).
+    #[arg(long, default_value_t = cuetrack::demo::DEFAULT_FRAMES)]
+    frames: u32,
+    /// Run the scene once as fast as the tracker goes, then print the tracking metrics
+    /// against its ground truth and exit.
+    #[arg(long)]
+    headless: bool,
+    /// With --headless: the metrics as one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// Where rendered scenes are kept (default $CUETRACK_CACHE, $XDG_CACHE_HOME/cuetrack
+    /// or ~/.cache/cuetrack).
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// The web GUI's address (default 127.0.0.1:8080; --headless: a free port).
+    #[arg(long)]
+    gui: Option<String>,
+    /// The robot link's address (default 127.0.0.1:7700; --headless: a free port).
+    #[arg(long)]
+    link: Option<String>,
+    /// The control token (default: a random one, printed).
+    #[arg(long)]
+    token: Option<String>,
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: Backend,
 }
 
 #[derive(clap::Args)]
@@ -185,6 +223,78 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     let summary = run(&config, None, stop_on_signal()?, print_ready)?;
     tracing::info!("served {} frame sets", summary.frame_sets);
     Ok(())
+}
+
+fn demo_command(args: DemoArgs) -> Result<()> {
+    use cuetrack::demo;
+    let cache = args.cache.clone().unwrap_or_else(demo::cache_dir);
+    let bar = indicatif::ProgressBar::new(args.frames as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} rendering the demo scene once (cached) [{bar:30}] {pos}/{len}, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let (scene, rendered) = demo::scene(&cache, &args.scenario, args.seed, args.frames, &|_| {
+        bar.inc(1)
+    })
+    .with_context(|| format!("preparing the demo scene in {}", cache.display()))?;
+    bar.finish_and_clear();
+    tracing::info!(
+        "demo scene {} ({})",
+        scene.display(),
+        if rendered { "rendered now" } else { "cached" }
+    );
+    let mut config = demo::serve_config(&scene)?;
+    config.backend = args.backend.into();
+    config.token = args.token.clone();
+    if let Some(g) = args.gui {
+        config.gui = g;
+    }
+    if let Some(l) = args.link {
+        config.link = l;
+    }
+    if !args.headless {
+        config.r#loop = true;
+        let summary = cuetrack::serve::run(&config, None, stop_on_signal()?, print_ready)?;
+        tracing::info!("served {} frame sets", summary.frame_sets);
+        return Ok(());
+    }
+    // Headless: the same system without waiting, once through, then the metrics.
+    config.realtime = false;
+    if config.gui == cuetrack::gui::DEFAULT_ADDR {
+        config.gui = "127.0.0.1:0".into();
+    }
+    if config.link == "127.0.0.1:7700" {
+        config.link = "127.0.0.1:0".into();
+    }
+    let tracks = tempfile_path(&cache, "demo-tracks.csv");
+    config.out = Some(tracks.clone());
+    let started = std::time::Instant::now();
+    let summary = cuetrack::serve::run(&config, None, stop_on_signal()?, |_| {})?;
+    let seconds = started.elapsed().as_secs_f64();
+    let gt = TrackTable::read(&scene.join("gt.csv"))?;
+    let table = TrackTable::read(&tracks)?;
+    let _ = std::fs::remove_file(&tracks);
+    let metrics = eval::evaluate(&gt, &table, eval::DEFAULT_THRESHOLD_M)?;
+    if args.json {
+        let mut value = serde_json::to_value(&metrics)?;
+        value["frame_sets"] = summary.frame_sets.into();
+        value["seconds"] = seconds.into();
+        println!("{value}");
+    } else {
+        println!(
+            "demo: {} frame sets of {} (seed {}) in {seconds:.1} s",
+            summary.frame_sets, args.scenario, args.seed
+        );
+        print!("{}", metrics.to_table());
+    }
+    Ok(())
+}
+
+/// A file name in `dir` no other process uses.
+fn tempfile_path(dir: &Path, name: &str) -> PathBuf {
+    dir.join(format!("{}-{name}", std::process::id()))
 }
 
 /// A flag raised by Ctrl-C or SIGTERM.
@@ -458,6 +568,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Run(args) => run_command(args),
         Command::Bench(args) => bench_command(args),
         Command::Serve(args) => serve_command(args),
+        Command::Demo(args) => demo_command(args),
         Command::Eval(args) => {
             let gt = TrackTable::read(&args.gt)?;
             let tracks = TrackTable::read(&args.tracks)?;

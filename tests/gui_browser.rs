@@ -71,7 +71,14 @@ fn the_page_works_in_headless_chromium() {
         .arg(format!("http://{gui}/"))
         .arg("--link")
         .arg(link.to_string())
-        .args(["--token", TOKEN, "--chromium", &chromium, "--driver", &driver])
+        .args([
+            "--token",
+            TOKEN,
+            "--chromium",
+            &chromium,
+            "--driver",
+            &driver,
+        ])
         .arg("--screenshot")
         .arg(&screenshot)
         .output()
@@ -80,13 +87,21 @@ fn the_page_works_in_headless_chromium() {
     let summary = server.join().unwrap().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "browser check failed:\n{stdout}\n{stderr}");
+    assert!(
+        out.status.success(),
+        "browser check failed:\n{stdout}\n{stderr}"
+    );
     eprintln!("browser check: {stdout}");
     let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(seen["camera_views"], 4);
     assert!(!seen["targets_shown"].as_array().unwrap().is_empty());
     assert_eq!(seen["targets_shown"], seen["targets_tracked"]);
     let png = image::open(&screenshot).unwrap();
-    assert!(png.width() >= 1000, "screenshot {}x{}", png.width(), png.height());
+    assert!(
+        png.width() >= 1000,
+        "screenshot {}x{}",
+        png.width(),
+        png.height()
+    );
     assert!(summary.frame_sets > 10);
 }

@@ -1,0 +1,107 @@
+//! `cuetrack demo`: the whole system on a synthetic scene, no cameras needed. The scene is
+//! rendered once into a cache folder (reused while its scenario, seed and length are the
+//! same), then played through `serve`: in real time, looping, with the GUI and the robot
+//! link (interactive), or as fast as the tracker goes, once, ending with the tracking
+//! metrics against the scene's ground truth (headless, for CI).
+
+use std::path::{Path, PathBuf};
+
+use crate::rig::Rig;
+use crate::serve::ServeConfig;
+
+/// The demo's default scene: four people with different clothes crossing paths.
+pub const DEFAULT_SCENARIO: &str = "four-people";
+/// Ten seconds at 25 fps.
+pub const DEFAULT_FRAMES: u32 = 250;
+/// Written last into a cached scene: without it the folder is an interrupted render.
+const COMPLETE: &str = "complete";
+
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error(transparent)]
+    Synth(#[from] crate::synth::SynthError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Rig(#[from] crate::rig::RigError),
+}
+
+/// Where rendered scenes are kept: `$CUETRACK_CACHE`, else `$XDG_CACHE_HOME/cuetrack`, else
+/// `~/.cache/cuetrack`, else the temp folder.
+pub fn cache_dir() -> PathBuf {
+    let env = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    env("CUETRACK_CACHE")
+        .or_else(|| env("XDG_CACHE_HOME").map(|p| p.join("cuetrack")))
+        .or_else(|| env("HOME").map(|p| p.join(".cache").join("cuetrack")))
+        .unwrap_or_else(|| std::env::temp_dir().join("cuetrack"))
+}
+
+/// The scene's folder in `cache`, rendering it first when it is not there yet. Returns the
+/// folder and whether it was rendered now.
+pub fn scene(
+    cache: &Path,
+    scenario: &str,
+    seed: u64,
+    frames: u32,
+    on_frame: &(dyn Fn(u32) + Sync),
+) -> Result<(PathBuf, bool), DemoError> {
+    let resolved = crate::synth::resolve_scenario(scenario)?;
+    // A scenario file is named by its stem; a builtin by its name.
+    let name: String = Path::new(scenario)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| resolved.name.clone())
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let dir = cache.join(format!("{name}-seed{seed}-{frames}f"));
+    if dir.join(COMPLETE).exists() {
+        return Ok((dir, false));
+    }
+    let io = |path: &Path| {
+        let path = path.to_owned();
+        move |source| DemoError::Io { path, source }
+    };
+    let partial = cache.join(format!(
+        "{name}-seed{seed}-{frames}f.partial-{}",
+        std::process::id()
+    ));
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
+    }
+    crate::synth::generate(&resolved, seed, frames, &partial, on_frame)?;
+    std::fs::write(partial.join(COMPLETE), b"").map_err(io(&partial))?;
+    if dir.exists() {
+        // An interrupted render (no marker): replace it.
+        std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
+    }
+    std::fs::rename(&partial, &dir).map_err(io(&dir))?;
+    Ok((dir, true))
+}
+
+/// `serve`'s config for a rendered scene: the robot stands just outside the tracking area,
+/// beside its middle, so that people walking by trip the safety stop now and then.
+pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
+    let rig = Rig::load(&scene.join("rig.toml"))?;
+    let (min, max) = rig.area().bounds_m();
+    let mut config = ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.to_path_buf(),
+        scene.join("background"),
+    );
+    config.robot.position_m = [max.x + 0.5, (min.y + max.y) / 2.0];
+    Ok(config)
+}
