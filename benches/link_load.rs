@@ -3,9 +3,13 @@
 //! latency (p50, p99, max) and any missed reply (a poll without its reply within 1 s).
 //!
 //!     cargo bench --bench link_load                 # 100 clients, 60 s
+//!     cargo bench --bench link_load -- --tracker    # the same against `serve` tracking
 //!     cargo bench --bench link_load -- --test       # CI smoke: 20 clients, 2 s
 //!
-//! `LINK_LOAD_CLIENTS` and `LINK_LOAD_SECS` override the size.
+//! With `--tracker` the frame sets come from the real system instead of a publisher:
+//! `serve` tracks the demo scene (`four-people`, rendered once into the demo cache) in real
+//! time, with its GUI polled as a browser would (state every 150 ms, every camera's JPEG
+//! per new frame set). `LINK_LOAD_CLIENTS` and `LINK_LOAD_SECS` override the size.
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
@@ -85,10 +89,130 @@ fn client(addr: std::net::SocketAddr, until: Instant) -> (Vec<Duration>, u64) {
     (latencies, missed)
 }
 
+/// A browser's share of the load: the GUI's state every 150 ms and each camera's frame
+/// when the frame set changes. Returns the requests made.
+fn gui_poller(gui: std::net::SocketAddr, cameras: usize, until: Instant) -> u64 {
+    let get = |path: &str| -> Option<Vec<u8>> {
+        use std::io::Read;
+        let mut s = TcpStream::connect(gui).ok()?;
+        s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+        let request = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+        s.write_all(request.as_bytes()).ok()?;
+        let mut reply = Vec::new();
+        s.read_to_end(&mut reply).ok()?;
+        Some(reply)
+    };
+    let (mut requests, mut last) = (0, String::new());
+    while Instant::now() < until {
+        if let Some(reply) = get("/api/state") {
+            requests += 1;
+            let text = String::from_utf8_lossy(&reply);
+            let frame = text
+                .split("\"frame\":")
+                .nth(1)
+                .and_then(|t| t.split(',').next())
+                .unwrap_or("")
+                .to_string();
+            if frame != last {
+                for c in 0..cameras {
+                    get(&format!("/api/camera/{c}.jpg"));
+                    requests += 1;
+                }
+                last = frame;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    requests
+}
+
+/// Runs `clients` pollers against `addr` for `secs`; returns sorted latencies and misses.
+fn measure(addr: std::net::SocketAddr, clients: usize, secs: u64) -> (Vec<Duration>, u64) {
+    let until = Instant::now() + Duration::from_secs(secs);
+    let handles: Vec<_> = (0..clients)
+        .map(|_| std::thread::spawn(move || client(addr, until)))
+        .collect();
+    let mut latencies = Vec::new();
+    let mut missed = 0;
+    for h in handles {
+        let (l, m) = h.join().expect("client thread");
+        latencies.extend(l);
+        missed += m;
+    }
+    latencies.sort();
+    (latencies, missed)
+}
+
+fn report(latencies: &[Duration], missed: u64) -> String {
+    let at = |q: f64| {
+        latencies
+            .get(((latencies.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or_default()
+    };
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    format!(
+        "replies {}  missed {missed}  latency p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms",
+        latencies.len(),
+        ms(at(0.5)),
+        ms(at(0.99)),
+        ms(latencies.last().copied().unwrap_or_default()),
+    )
+}
+
+/// The link of a running `serve` tracking the demo scene in real time, its GUI polled.
+fn with_tracker(clients: usize, secs: u64) {
+    let cache = cuetrack::demo::cache_dir();
+    let (scene, _) = cuetrack::demo::scene(
+        &cache,
+        cuetrack::demo::DEFAULT_SCENARIO,
+        cuetrack::synth::DEFAULT_SEED,
+        cuetrack::demo::DEFAULT_FRAMES,
+        &|_| {},
+    )
+    .expect("demo scene");
+    let mut config = cuetrack::demo::serve_config(&scene).expect("serve config");
+    config.r#loop = true;
+    config.link = "127.0.0.1:0".into();
+    config.gui = "127.0.0.1:0".into();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            cuetrack::serve::run(&config, None, stop, |ready| {
+                let _ = tx.send((ready.link, ready.gui));
+            })
+        })
+    };
+    let (link, gui) = rx
+        .recv_timeout(Duration::from_secs(120))
+        .expect("serve starts");
+    let until = Instant::now() + Duration::from_secs(secs);
+    let browser = std::thread::spawn(move || gui_poller(gui, 4, until));
+    let started = Instant::now();
+    let (latencies, missed) = measure(link, clients, secs);
+    let elapsed = started.elapsed().as_secs_f64();
+    let gui_requests = browser.join().expect("GUI poller");
+    stop.store(true, Ordering::Relaxed);
+    let summary = server.join().expect("serve thread").expect("serve");
+    println!(
+        "link load with the tracker: {clients} clients x {secs} s, polls every 100 ms; serve tracked {} frame sets ({:.1} per s) of four-people; GUI polled ({gui_requests} requests)",
+        summary.frame_sets,
+        summary.frame_sets as f64 / elapsed
+    );
+    println!("{}", report(&latencies, missed));
+    assert_eq!(missed, 0, "missed replies");
+}
+
 fn main() {
     let smoke = std::env::args().any(|a| a == "--test");
     let clients = env_or("LINK_LOAD_CLIENTS", if smoke { 20 } else { 100 }) as usize;
     let secs = env_or("LINK_LOAD_SECS", if smoke { 2 } else { 60 });
+    if std::env::args().any(|a| a == "--tracker") {
+        with_tracker(clients, secs);
+        return;
+    }
     let server = LinkServer::start(
         "127.0.0.1:0",
         SafetyConfig {
@@ -117,37 +241,16 @@ fn main() {
             (frame, worst)
         })
     };
-    let until = Instant::now() + Duration::from_secs(secs);
-    let handles: Vec<_> = (0..clients)
-        .map(|_| std::thread::spawn(move || client(addr, until)))
-        .collect();
-    let mut latencies = Vec::new();
-    let mut missed = 0;
-    for h in handles {
-        let (l, m) = h.join().expect("client thread");
-        latencies.extend(l);
-        missed += m;
-    }
+    let (latencies, missed) = measure(addr, clients, secs);
     running.store(false, Ordering::Relaxed);
     let (frames, worst_publish) = publisher.join().expect("publisher");
-    latencies.sort();
-    let at = |q: f64| {
-        latencies
-            .get(((latencies.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or_default()
-    };
-    let ms = |d: Duration| d.as_secs_f64() * 1e3;
     println!(
         "link load: {clients} clients x {secs} s, polls every 100 ms, {frames} frame sets published at 25 fps"
     );
     println!(
-        "replies {}  missed {missed}  latency p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  worst publish {:.3} ms  dropped lines {}",
-        latencies.len(),
-        ms(at(0.5)),
-        ms(at(0.99)),
-        ms(latencies.last().copied().unwrap_or_default()),
-        ms(worst_publish),
+        "{}  worst publish {:.3} ms  dropped lines {}",
+        report(&latencies, missed),
+        worst_publish.as_secs_f64() * 1e3,
         server.dropped_lines()
     );
     assert_eq!(missed, 0, "missed replies");
