@@ -381,3 +381,79 @@ fn binding_beyond_this_machine_needs_allow_remote() {
     assert!(cuetrack::gui::is_loopback("[::1]:8080"));
     assert!(!cuetrack::gui::is_loopback("0.0.0.0:8080"));
 }
+
+/// Random requests (seeded): odd paths, methods, tokens and bodies, and raw garbage on the
+/// socket. Every HTTP reply is a status the API documents, never a server error; the
+/// server answers normally afterwards and the system is unchanged where no valid token was
+/// given.
+#[test]
+fn random_requests_get_clear_replies_and_change_nothing_without_the_token() {
+    use rand::{Rng, SeedableRng};
+    let (_dir, scene) = synth("single", 3, 10);
+    let run = start(&scene, None);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let paths = [
+        "/",
+        "/api/state",
+        "/api/scene",
+        "/api/camera/0.jpg",
+        "/api/camera/",
+        "/api/camera/99.jpg",
+        "/api/camera/-1.jpg",
+        "/api/start",
+        "/api/stop",
+        "/api/train",
+        "/api/reset",
+        "/api/select",
+        "/api/../etc/passwd",
+        "/api/state?x=%00",
+        "/app.js",
+    ];
+    let bodies: [&[u8]; 8] = [
+        b"",
+        b"{}",
+        b"{\"frames\": -3}",
+        b"{\"frames\": 1e40}",
+        b"{\"id\": 18446744073709551615, \"selected\": true}",
+        b"{\"ids\": \"none\"}",
+        b"[1,2,3]",
+        b"\xff\xfe\x00garbage",
+    ];
+    for _ in 0..300 {
+        let method = ["GET", "POST", "PUT", "HEAD"][rng.random_range(0..4)];
+        let mut path = paths[rng.random_range(0..paths.len())].to_string();
+        if rng.random_bool(0.3) {
+            path.push_str(&format!("{}", rng.random::<u32>()));
+        }
+        let token = match rng.random_range(0..3) {
+            0 => None,
+            1 => Some("wrong"),
+            _ => Some("also-wrong-but-longer-than-the-real-one"),
+        };
+        let body = bodies[rng.random_range(0..bodies.len())];
+        let (status, _, _) = http(run.gui, method, &path, token, body);
+        assert!(
+            [200, 400, 403, 404, 405, 503].contains(&status),
+            "{method} {path}: {status}"
+        );
+    }
+    for garbage in [
+        &b"\x00\x01\x02\r\n\r\n"[..],
+        b"GET\r\n\r\n",
+        b"POST /api/stop HTTP/9.9\r\n\r\n",
+    ] {
+        let mut s = TcpStream::connect(run.gui).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let _ = s.write_all(garbage);
+        let mut reply = Vec::new();
+        let _ = s.read_to_end(&mut reply);
+    }
+    let state = get_json(run.gui, "/api/state");
+    assert_eq!(
+        state["running"], true,
+        "no control went through without the token"
+    );
+    assert_eq!(state["selection"], "all");
+    assert_eq!(state["training"]["state"], "idle");
+    run.finish();
+}

@@ -95,6 +95,7 @@ struct Images {
 
 struct Shared {
     scene_json: String,
+    cameras: usize,
     view: Mutex<Arc<FrameView>>,
     images: Mutex<Images>,
     controls: Arc<Controls>,
@@ -134,6 +135,7 @@ impl GuiServer {
         let server = Arc::new(server);
         let shared = Arc::new(Shared {
             scene_json: serde_json::to_string(scene).unwrap_or_else(|_| "{}".into()),
+            cameras: scene.cameras.len(),
             view: Mutex::new(Arc::new(FrameView::default())),
             images: Mutex::new(Images::default()),
             controls,
@@ -315,11 +317,14 @@ fn camera(shared: &Shared, path: &str) -> Reply {
     else {
         return error(404, format!("{path}: expected /api/camera/<index>.jpg"));
     };
+    if index >= shared.cameras {
+        return error(
+            404,
+            format!("{path}: no camera {index} (the rig has {})", shared.cameras),
+        );
+    }
     let (image, cached, frame) = {
         let slot = lock(&shared.images);
-        if index >= slot.images.len().max(1) && !slot.images.is_empty() {
-            return error(404, format!("{path}: no camera {index}"));
-        }
         (
             slot.images.get(index).cloned().flatten(),
             slot.jpegs.get(index).cloned().flatten(),
