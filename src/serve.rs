@@ -439,6 +439,7 @@ pub fn run(
     };
     let mut views = ViewBuilder::default();
     let mut training: Option<TrainingRun> = None;
+    let mut noticed = false;
     let clock = Instant::now();
     while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
         if !controls.running() {
@@ -460,10 +461,15 @@ pub fn run(
             // Too few cameras: the link's watchdog asserts the stop; keep trying.
             Err(e @ crate::source::SourceError::TooFewCameras { .. }) => {
                 tracing::warn!("{e}");
+                gui.set_notice(Some(e.to_string()));
+                noticed = true;
                 continue;
             }
             Err(e) => return Err(e.into()),
         };
+        if std::mem::take(&mut noticed) {
+            gui.set_notice(None);
+        }
         if let Some(run) = training.as_mut() {
             run.feed(&set, &controls);
         }

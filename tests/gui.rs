@@ -109,11 +109,14 @@ fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
     }
 }
 
-/// A replay whose camera `lost` delivers nothing from frame set `from` on.
+/// A replay whose camera `lost` delivers nothing from frame set `from` on, and all but one
+/// camera from frame set `all_but_one` on (the source then reports too few cameras, as
+/// the live source does).
 struct LosingCamera {
     inner: cuetrack::source::Replay,
     lost: usize,
     from: u64,
+    all_but_one: u64,
 }
 
 impl FrameSource for LosingCamera {
@@ -122,10 +125,18 @@ impl FrameSource for LosingCamera {
     }
     fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
         let mut set = self.inner.next_set()?;
-        if let Some(set) = set.as_mut()
-            && set.index >= self.from
-        {
-            set.images[self.lost] = None;
+        if let Some(set) = set.as_mut() {
+            if set.index >= self.all_but_one {
+                return Err(SourceError::TooFewCameras {
+                    index: set.index,
+                    available: 1,
+                    cameras: set.images.len(),
+                    reasons: "3 cameras unplugged".into(),
+                });
+            }
+            if set.index >= self.from {
+                set.images[self.lost] = None;
+            }
         }
         Ok(set)
     }
@@ -345,6 +356,7 @@ fn a_lost_camera_is_named_in_the_link_and_marked_in_the_gui() {
         inner: cuetrack::source::Replay::open(&scene, &rig, true).unwrap(),
         lost: 2,
         from: 5,
+        all_but_one: 15,
     };
     let run = start(&scene, Some(Box::new(source)));
     wait_for("frame set 6", Duration::from_secs(30), || {
@@ -361,6 +373,20 @@ fn a_lost_camera_is_named_in_the_link_and_marked_in_the_gui() {
     let (status, _, body) = http(run.gui, "GET", "/api/camera/2.jpg", None, b"");
     assert_eq!(status, 503, "{}", String::from_utf8_lossy(&body));
     assert_eq!(http(run.gui, "GET", "/api/camera/1.jpg", None, b"").0, 200);
+    assert_eq!(state["notice"], Value::Null);
+    // All but one lost: no frame set, the GUI says why, the watchdog stops the robot.
+    wait_for(
+        "the too-few-cameras notice",
+        Duration::from_secs(30),
+        || get_json(run.gui, "/api/state")["notice"].is_string(),
+    );
+    let state = get_json(run.gui, "/api/state");
+    let notice = state["notice"].as_str().unwrap();
+    assert!(notice.contains("only 1 of 4 cameras"), "{notice}");
+    assert!(notice.contains("unplugged"), "{notice}");
+    std::thread::sleep(Duration::from_millis(300));
+    let safety = link_request(run.link, json!({"request": "safety"}));
+    assert_eq!(safety["stop"], true, "{safety}");
     run.finish();
 }
 

@@ -98,6 +98,8 @@ struct Shared {
     cameras: usize,
     view: Mutex<Arc<FrameView>>,
     images: Mutex<Images>,
+    /// Why no frame set is coming, while that lasts (too few cameras).
+    notice: Mutex<Option<String>>,
     controls: Arc<Controls>,
     link: LinkHandle,
     backend: String,
@@ -138,6 +140,7 @@ impl GuiServer {
             cameras: scene.cameras.len(),
             view: Mutex::new(Arc::new(FrameView::default())),
             images: Mutex::new(Images::default()),
+            notice: Mutex::new(None),
             controls,
             link,
             backend,
@@ -181,6 +184,11 @@ impl GuiServer {
         slot.frame = frame;
         slot.jpegs = vec![None; images.len()];
         slot.images = images;
+    }
+
+    /// Shows why frame sets are not coming (`None` once they come again).
+    pub fn set_notice(&self, notice: Option<String>) {
+        *lock(&self.shared.notice) = notice;
     }
 
     pub fn shutdown(mut self) {
@@ -301,6 +309,7 @@ fn state(shared: &Shared) -> Reply {
         "view": &*view,
         "running": shared.controls.running(),
         "training": shared.controls.training(),
+        "notice": *lock(&shared.notice),
         "safety": shared.link.safety(),
         "selection": selection,
         "selected": selected,

@@ -349,6 +349,9 @@ function updateStatus(s) {
   banner.textContent = s.safety.stop
     ? `ROBOT STOP: ${s.safety.reason}${s.safety.latched ? ' (latched: reset when clear)' : ''}`
     : 'CLEAR: no one within the safety radius';
+  const notice = $('notice');
+  notice.hidden = !s.notice;
+  notice.textContent = s.notice || '';
   const tr = s.training;
   const progress = $('train-progress');
   if (tr.state === 'collecting') {
