@@ -43,7 +43,9 @@ def main():
             elif kind == "targets":
                 stopped = message["safety"]["stop"]
                 people = ", ".join(f'{t["id"]}@({t["position_m"][0]:.2f},{t["position_m"][1]:.2f})' for t in message["targets"])
-                print(f'frame {message["frame"]}: {"STOP " if stopped else ""}{people}')
+                lost = message.get("cameras_lost") or []
+                lost_note = f' (cameras lost: {", ".join(lost)})' if lost else ""
+                print(f'frame {message["frame"]}: {"STOP " if stopped else ""}{people}{lost_note}')
             elif kind == "error":
                 print("error:", message["message"])
     print("connection lost: STOP")
