@@ -1,6 +1,7 @@
 //! `cuetrack demo`: the whole system on a synthetic scene, no cameras needed. The scene is
-//! rendered once into a cache folder (reused while its scenario, seed and length are the
-//! same), then played through `serve`: in real time, looping, with the GUI and the robot
+//! rendered once into a cache folder (reused while its scenario, seed, length and the
+//! crate's version are the same; delete the folder to render again), then played through
+//! `serve`: in real time, looping, with the GUI and the robot
 //! link (interactive), or as fast as the tracker goes, once, ending with the tracking
 //! metrics against the scene's ground truth (headless, for CI).
 
@@ -67,7 +68,15 @@ pub fn scene(
             }
         })
         .collect();
-    let dir = cache.join(format!("{name}-seed{seed}-{frames}f"));
+    // The key covers what the scene is made from: a changed scenario file renders anew.
+    let key = {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        toml::to_string(&resolved).unwrap_or_default().hash(&mut h);
+        env!("CARGO_PKG_VERSION").hash(&mut h);
+        h.finish() as u32
+    };
+    let dir = cache.join(format!("{name}-seed{seed}-{frames}f-{key:08x}"));
     if dir.join(COMPLETE).exists() {
         return Ok((dir, false));
     }
@@ -84,6 +93,11 @@ pub fn scene(
     }
     crate::synth::generate(&resolved, seed, frames, &partial, on_frame)?;
     std::fs::write(partial.join(COMPLETE), b"").map_err(io(&partial))?;
+    if dir.join(COMPLETE).exists() {
+        // Another process finished the same scene meanwhile: same inputs, same bytes.
+        std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
+        return Ok((dir, true));
+    }
     if dir.exists() {
         // An interrupted render (no marker): replace it.
         std::fs::remove_dir_all(&dir).map_err(io(&dir))?;

@@ -69,7 +69,8 @@ struct DemoArgs {
     #[arg(long, default_value_t = cuetrack::synth::DEFAULT_SEED)]
     seed: u64,
     /// Frame sets in the scene (rendered once per scenario, seed and length).
-    #[arg(long, default_value_t = cuetrack::demo::DEFAULT_FRAMES)]
+    #[arg(long, default_value_t = cuetrack::demo::DEFAULT_FRAMES,
+          value_parser = clap::value_parser!(u32).range(1..))]
     frames: u32,
     /// Run the scene once as fast as the tracker goes, then print the tracking metrics
     /// against its ground truth and exit.

@@ -41,12 +41,14 @@ fn headless_demo_prints_metrics_and_reuses_its_scene() {
     let mota = metrics["mota"].as_f64().unwrap();
     let idf1 = metrics["idf1"].as_f64().unwrap();
     assert!(mota > 0.8 && idf1 > 0.8, "{metrics}");
-    assert!(
-        cache
-            .path()
-            .join("pair-crossing-seed7-40f/complete")
-            .exists()
-    );
+    let scenes: Vec<_> = std::fs::read_dir(cache.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(scenes.len(), 1, "{scenes:?}");
+    let name = scenes[0].file_name().unwrap().to_string_lossy().to_string();
+    assert!(name.starts_with("pair-crossing-seed7-40f-"), "{name}");
+    assert!(scenes[0].join("complete").exists());
 
     let second = demo(cache.path(), &args);
     let stderr = String::from_utf8_lossy(&second.stderr);
