@@ -19,5 +19,6 @@ pub mod rig;
 pub mod segment;
 pub mod serve;
 pub mod source;
+mod sync;
 pub mod synth;
 pub mod track;

@@ -11,10 +11,10 @@ mod common;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use common::synth;
+use common::{Served, serve_config, synth};
 use cuetrack::source::{FrameSet, FrameSource, SourceError};
 use serde_json::{Value, json};
 
@@ -145,49 +145,12 @@ impl FrameSource for LosingCamera {
     }
 }
 
-struct Running {
-    gui: SocketAddr,
-    link: SocketAddr,
-    stop: Arc<AtomicBool>,
-    thread:
-        std::thread::JoinHandle<Result<cuetrack::serve::ServeSummary, cuetrack::serve::ServeError>>,
-}
-
-impl Running {
-    fn finish(self) -> cuetrack::serve::ServeSummary {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.join().unwrap().unwrap()
-    }
-}
-
-fn start(scene: &std::path::Path, source: Option<Box<dyn FrameSource>>) -> Running {
-    let mut config = cuetrack::serve::ServeConfig::new(
-        scene.join("rig.toml"),
-        scene.to_path_buf(),
-        scene.join("background"),
-    );
-    config.link = "127.0.0.1:0".into();
-    config.gui = "127.0.0.1:0".into();
-    config.token = Some(TOKEN.into());
+/// `serve` looping over `scene` (or `source`), the robot far away.
+fn start(scene: &std::path::Path, source: Option<Box<dyn FrameSource>>) -> Served {
+    let mut config = serve_config(scene, TOKEN);
     config.r#loop = true;
     config.robot.position_m = [100.0, 100.0];
-    let stop = Arc::new(AtomicBool::new(false));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let thread = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            cuetrack::serve::run(&config, source, stop, |ready| {
-                tx.send((ready.gui, ready.link)).unwrap();
-            })
-        })
-    };
-    let (gui, link) = rx.recv_timeout(Duration::from_secs(60)).unwrap();
-    Running {
-        gui,
-        link,
-        stop,
-        thread,
-    }
+    Served::start(config, source, Arc::new(AtomicBool::new(false)))
 }
 
 #[test]
@@ -393,13 +356,8 @@ fn a_lost_camera_is_named_in_the_link_and_marked_in_the_gui() {
 #[test]
 fn binding_beyond_this_machine_needs_allow_remote() {
     let (_dir, scene) = synth("single", 3, 2);
-    let mut config = cuetrack::serve::ServeConfig::new(
-        scene.join("rig.toml"),
-        scene.to_path_buf(),
-        scene.join("background"),
-    );
+    let mut config = serve_config(&scene, TOKEN);
     config.gui = "0.0.0.0:0".into();
-    config.link = "127.0.0.1:0".into();
     let stop = Arc::new(AtomicBool::new(false));
     let err = cuetrack::serve::run(&config, None, stop, |_| {}).unwrap_err();
     assert!(err.to_string().contains("--allow-remote"), "{err}");

@@ -10,10 +10,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::sync::atomic::AtomicBool;
 
-use common::{skip_or_fail, synth};
+use common::{Served, serve_config, skip_or_fail, synth};
 
 const TOKEN: &str = "browser-t0ken";
 
@@ -41,28 +40,12 @@ fn the_page_works_in_headless_chromium() {
     }
 
     let (_dir, scene) = synth("pair-crossing", 7, 60);
-    let mut config = cuetrack::serve::ServeConfig::new(
-        scene.join("rig.toml"),
-        scene.clone(),
-        scene.join("background"),
-    );
-    config.link = "127.0.0.1:0".into();
-    config.gui = "127.0.0.1:0".into();
-    config.token = Some(TOKEN.into());
+    let mut config = serve_config(&scene, TOKEN);
     config.r#loop = true;
     // Out of everyone's way, so that the reset after Start clears the stop.
     config.robot.position_m = [30.0, 30.0];
-    let stop = Arc::new(AtomicBool::new(false));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let server = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            cuetrack::serve::run(&config, None, stop, |ready| {
-                tx.send((ready.gui, ready.link)).unwrap();
-            })
-        })
-    };
-    let (gui, link) = rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    let served = Served::start(config, None, Arc::new(AtomicBool::new(false)));
+    let (gui, link) = (served.gui, served.link);
     let screenshot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("gui-browser.png");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/browser/gui_check.py");
     let out = Command::new("python3")
@@ -83,8 +66,7 @@ fn the_page_works_in_headless_chromium() {
         .arg(&screenshot)
         .output()
         .unwrap();
-    stop.store(true, Ordering::Relaxed);
-    let summary = server.join().unwrap().unwrap();
+    let summary = served.finish();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use common::synth;
+use common::{Served, serve_config, synth};
 use serde_json::Value;
 
 const TOKEN: &str = "t0ken";
@@ -205,14 +205,7 @@ impl cuetrack::source::FrameSource for Stalling {
 fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, scene) = synth("single", 3, 40);
-    let mut config = cuetrack::serve::ServeConfig::new(
-        scene.join("rig.toml"),
-        scene.clone(),
-        scene.join("background"),
-    );
-    config.link = "127.0.0.1:0".into();
-    config.gui = "127.0.0.1:0".into();
-    config.token = Some(TOKEN.into());
+    let mut config = serve_config(&scene, TOKEN);
     config.robot.position_m = [100.0, 100.0];
     let rig = cuetrack::rig::Rig::load(&config.rig).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
@@ -221,16 +214,8 @@ fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
         left: 25,
         stop: stop.clone(),
     };
-    let (tx, rx) = std::sync::mpsc::channel();
-    let server = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            cuetrack::serve::run(&config, Some(Box::new(source)), stop, |ready| {
-                tx.send(ready.link).unwrap();
-            })
-        })
-    };
-    let addr = rx.recv_timeout(Duration::from_secs(30)).unwrap();
+    let served = Served::start(config, Some(Box::new(source)), stop);
+    let addr = served.link;
     let (mut writer, mut reader) = connect(&addr.to_string());
     // Clear the initial stop, then watch the frames until they stop coming.
     let mut last_frame_at = Instant::now();
@@ -271,8 +256,7 @@ fn a_paused_source_asserts_the_stop_within_the_watchdog_period() {
         waited >= Duration::from_millis(150) && waited <= Duration::from_millis(300),
         "{waited:?}"
     );
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let summary = server.join().unwrap().unwrap();
+    let summary = served.finish();
     assert_eq!(summary.frame_sets, 25);
 }
 

@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::Serialize;
 
 use crate::background::Method;
+use crate::sync::lock;
 
 /// The most frame sets a background may be trained from at once (the median trainer keeps
 /// at most 31 of them, spread over the run).
@@ -45,10 +46,6 @@ impl Default for Controls {
             training: Mutex::new(Training::Idle),
         }
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl Controls {

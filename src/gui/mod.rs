@@ -19,7 +19,7 @@ pub mod view;
 use std::io::Read;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -30,6 +30,7 @@ use serde_json::json;
 use crate::background::Method;
 use crate::link::LinkHandle;
 use crate::link::protocol::Selection;
+use crate::sync::lock;
 pub use controls::{Controls, TrainRequest, Training};
 pub use view::{FrameView, SceneView, ViewBuilder};
 
@@ -104,10 +105,6 @@ struct Shared {
     link: LinkHandle,
     backend: String,
     shutdown: AtomicBool,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The running GUI server. Dropping it (or [`GuiServer::shutdown`]) stops its threads.

@@ -16,12 +16,14 @@ use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use protocol::{MAX_LINE_BYTES, Reply, Request, Selection, TargetState};
 use safety::{Observation, SafetyConfig, SafetyMonitor};
+
+use crate::sync::lock;
 
 /// Lines a connection may have waiting before the oldest is dropped.
 pub const QUEUE_LINES: usize = 256;
@@ -81,11 +83,6 @@ struct Shared {
     dropped: AtomicU64,
     shutdown: AtomicBool,
     clock: Instant,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    // A panicked holder leaves the data as it was; serving it is better than stopping.
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl Shared {

@@ -10,13 +10,14 @@
 //! (the robot link's watchdog) asserts the safety stop.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use image::RgbImage;
 
 use super::{FrameSet, FrameSource, SourceError};
+use crate::sync::lock;
 
 /// Pixel formats a camera may deliver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,10 +118,6 @@ struct SlotState<T> {
     /// Set when the producer has stopped for good.
     ended: Option<String>,
     taken: bool,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl<T: Clone> Default for LatestSlot<T> {

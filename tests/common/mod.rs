@@ -168,3 +168,61 @@ pub fn assert_bar(name: &str, m: &serde_json::Value) {
         "{name} misses the bar: {m}"
     );
 }
+
+/// A `serve` config for a rendered scene: the link and the GUI on free ports, `token` as
+/// the control token, everything else at its default.
+pub fn serve_config(scene: &Path, token: &str) -> cuetrack::serve::ServeConfig {
+    let mut config = cuetrack::serve::ServeConfig::new(
+        scene.join("rig.toml"),
+        scene.to_path_buf(),
+        scene.join("background"),
+    );
+    config.link = "127.0.0.1:0".into();
+    config.gui = "127.0.0.1:0".into();
+    config.token = Some(token.into());
+    config
+}
+
+type ServeResult = Result<cuetrack::serve::ServeSummary, cuetrack::serve::ServeError>;
+
+/// `serve` running in a thread, with the addresses it listens on.
+pub struct Served {
+    pub gui: std::net::SocketAddr,
+    pub link: std::net::SocketAddr,
+    pub stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<ServeResult>,
+}
+
+impl Served {
+    /// Starts `serve::run` (on `source`, or the config's input) and waits until it listens.
+    pub fn start(
+        config: cuetrack::serve::ServeConfig,
+        source: Option<Box<dyn cuetrack::source::FrameSource>>,
+        stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    ) -> Served {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let thread = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                cuetrack::serve::run(&config, source, stop, |ready| {
+                    let _ = tx.send((ready.gui, ready.link));
+                })
+            })
+        };
+        let (gui, link) = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("serve listens");
+        Served {
+            gui,
+            link,
+            stop,
+            thread,
+        }
+    }
+
+    /// Raises the stop flag and waits for the run's end.
+    pub fn finish(self) -> cuetrack::serve::ServeSummary {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().expect("serve thread").expect("serve")
+    }
+}
