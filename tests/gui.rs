@@ -185,6 +185,29 @@ fn the_gui_serves_views_and_guards_its_controls() {
         assert_eq!(image.width() as u64, camera["width_px"].as_u64().unwrap());
         assert_eq!(image.height() as u64, camera["height_px"].as_u64().unwrap());
     }
+    // The image of the frame set the state names (one of the last few), or 410 once gone.
+    let frame = get_json(gui, "/api/state")["view"]["frame"]
+        .as_u64()
+        .unwrap();
+    let (status, headers, _) = http(
+        gui,
+        "GET",
+        &format!("/api/camera/1.jpg?frame={frame}"),
+        None,
+        b"",
+    );
+    assert_eq!(status, 200);
+    assert!(
+        headers.contains(&("x-cuetrack-frame".into(), frame.to_string())),
+        "{headers:?}"
+    );
+    wait_for("frame set 8", Duration::from_secs(30), || {
+        get_json(gui, "/api/state")["view"]["frame"].as_u64() > Some(8)
+    });
+    assert_eq!(
+        http(gui, "GET", "/api/camera/1.jpg?frame=0", None, b"").0,
+        410
+    );
     let (status, _, body) = http(gui, "GET", "/api/camera/4.jpg", None, b"");
     assert_eq!(status, 404, "{}", String::from_utf8_lossy(&body));
     assert_eq!(http(gui, "GET", "/api/camera/x.png", None, b"").0, 404);
@@ -417,7 +440,7 @@ fn random_requests_get_clear_replies_and_change_nothing_without_the_token() {
         let body = bodies[rng.random_range(0..bodies.len())];
         let (status, _, _) = http(run.gui, method, &path, token, body);
         assert!(
-            [200, 400, 403, 404, 405, 503].contains(&status),
+            [200, 400, 403, 404, 405, 410, 503].contains(&status),
             "{method} {path}: {status}"
         );
     }

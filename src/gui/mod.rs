@@ -10,12 +10,14 @@
 //!
 //! Endpoints: `GET /` (the page), `GET /api/scene` (fixed: cameras, area, robot),
 //! `GET /api/state` (the latest frame set, the controls' state, the safety state and the
-//! selection), `GET /api/camera/<index>.jpg` (that camera's latest frame),
+//! selection), `GET /api/camera/<index>.jpg[?frame=N]` (that camera's image of frame set
+//! N, one of the last few, or of the latest),
 //! `POST /api/{start,stop,train,reset,select}` (JSON bodies, see [`handle_control`]).
 
 pub mod controls;
 pub mod view;
 
+use std::collections::VecDeque;
 use std::io::Read;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -86,8 +88,11 @@ pub fn check_bind(what: &str, addr: &str, allow_remote: bool) -> Result<(), GuiE
     Ok(())
 }
 
-/// The latest frame set's images and their JPEG encodings, made on first request.
-#[derive(Default)]
+/// Frame sets whose images are kept, so that a page that asks for the frame set its state
+/// named gets that one, boxes and image alike, though newer ones came meanwhile.
+const KEPT_FRAME_SETS: usize = 4;
+
+/// One frame set's images and their JPEG encodings (made on first request).
 struct Images {
     frame: u64,
     images: Vec<Option<Arc<RgbImage>>>,
@@ -98,7 +103,8 @@ struct Shared {
     scene_json: String,
     cameras: usize,
     view: Mutex<Arc<FrameView>>,
-    images: Mutex<Images>,
+    /// The latest frame sets' images, oldest first.
+    images: Mutex<VecDeque<Images>>,
     /// Why no frame set is coming, while that lasts (too few cameras).
     notice: Mutex<Option<String>>,
     controls: Arc<Controls>,
@@ -136,7 +142,7 @@ impl GuiServer {
             scene_json: serde_json::to_string(scene).unwrap_or_else(|_| "{}".into()),
             cameras: scene.cameras.len(),
             view: Mutex::new(Arc::new(FrameView::default())),
-            images: Mutex::new(Images::default()),
+            images: Mutex::new(VecDeque::new()),
             notice: Mutex::new(None),
             controls,
             link,
@@ -177,10 +183,15 @@ impl GuiServer {
     pub fn publish(&self, view: FrameView, images: Vec<Option<Arc<RgbImage>>>) {
         let frame = view.frame;
         *lock(&self.shared.view) = Arc::new(view);
-        let mut slot = lock(&self.shared.images);
-        slot.frame = frame;
-        slot.jpegs = vec![None; images.len()];
-        slot.images = images;
+        let mut kept = lock(&self.shared.images);
+        if kept.len() >= KEPT_FRAME_SETS {
+            kept.pop_front();
+        }
+        kept.push_back(Images {
+            frame,
+            jpegs: vec![None; images.len()],
+            images,
+        });
     }
 
     /// Shows why frame sets are not coming (`None` once they come again).
@@ -256,7 +267,9 @@ fn answer(shared: &Shared, mut request: tiny_http::Request) {
             shared.scene_json.clone().into_bytes(),
         ),
         (tiny_http::Method::Get, "/api/state") => state(shared),
-        (tiny_http::Method::Get, p) if p.starts_with("/api/camera/") => camera(shared, p),
+        (tiny_http::Method::Get, p) if p.starts_with("/api/camera/") => {
+            camera(shared, p, query_u64(&url, "frame"))
+        }
         (tiny_http::Method::Post, p) if p.starts_with("/api/") => {
             let token = request
                 .headers()
@@ -315,7 +328,17 @@ fn state(shared: &Shared) -> Reply {
     json_reply(200, &value)
 }
 
-fn camera(shared: &Shared, path: &str) -> Reply {
+/// The value of `key=<u64>` in the URL's query, if present and a number.
+fn query_u64(url: &str, key: &str) -> Option<u64> {
+    let (_, query) = url.split_once('?')?;
+    query
+        .split('&')
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+        .and_then(|v| v.parse().ok())
+}
+
+/// Camera `index`'s image of frame set `frame` (default: the latest).
+fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
     let name = &path["/api/camera/".len()..];
     let Some(index) = name
         .strip_suffix(".jpg")
@@ -329,13 +352,25 @@ fn camera(shared: &Shared, path: &str) -> Reply {
             format!("{path}: no camera {index} (the rig has {})", shared.cameras),
         );
     }
-    let (image, cached, frame) = {
-        let slot = lock(&shared.images);
-        (
-            slot.images.get(index).cloned().flatten(),
-            slot.jpegs.get(index).cloned().flatten(),
-            slot.frame,
-        )
+    let found = {
+        let kept = lock(&shared.images);
+        let set = match frame {
+            Some(f) => kept.iter().find(|s| s.frame == f),
+            None => kept.back(),
+        };
+        set.map(|s| {
+            (
+                s.images.get(index).cloned().flatten(),
+                s.jpegs.get(index).cloned().flatten(),
+                s.frame,
+            )
+        })
+    };
+    let Some((image, cached, frame)) = found else {
+        return match frame {
+            Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
+            None => error(503, format!("camera {index}: no frame set yet")),
+        };
     };
     let jpeg = match (cached, image) {
         (Some(jpeg), _) => jpeg,
@@ -347,9 +382,11 @@ fn camera(shared: &Shared, path: &str) -> Reply {
                 return error(500, format!("{path}: cannot encode: {e}"));
             }
             let data = Arc::new(data);
-            let mut slot = lock(&shared.images);
-            if slot.frame == frame
-                && let Some(entry) = slot.jpegs.get_mut(index)
+            let mut kept = lock(&shared.images);
+            if let Some(entry) = kept
+                .iter_mut()
+                .find(|s| s.frame == frame)
+                .and_then(|s| s.jpegs.get_mut(index))
             {
                 *entry = Some(data.clone());
             }
@@ -358,7 +395,7 @@ fn camera(shared: &Shared, path: &str) -> Reply {
         (None, None) => {
             return error(
                 503,
-                format!("camera {index}: no frame (lost or not started)"),
+                format!("camera {index}: no frame in frame set {frame} (camera lost)"),
             );
         }
     };

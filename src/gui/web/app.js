@@ -104,7 +104,8 @@ function updateCameras(view) {
     cam.loading = true;
     const img = new Image();
     img.onload = () => { cam.loading = false; drawCamera(i, img, view); };
-    img.onerror = () => { cam.loading = false; drawCamera(i, null, view); };
+    // Gone already (a newer frame set came first) or not there: the next poll asks again.
+    img.onerror = () => { cam.loading = false; };
     img.src = `/api/camera/${i}.jpg?frame=${view.frame}`;
   });
 }
