@@ -1,7 +1,8 @@
 //! The GUI in a real browser: `serve` runs a replayed synthetic scene and
 //! tests/browser/gui_check.py drives the page in headless Chromium (Selenium with Debian's
 //! chromedriver): camera views render, the targets shown equal the tracker's, switching one
-//! off reaches the robot link, a wrong token is refused, and a screenshot is saved
+//! off reaches the robot link, a wrong token is refused, Train retrains the background
+//! with its progress shown, and a screenshot is saved
 //! (target/gui-browser.png). Needs `chromium`, `chromium-driver` and Python's `selenium`
 //! (bash .ci/run installs them): skipped with a reason without them, failed under CI=true.
 
@@ -78,6 +79,7 @@ fn the_page_works_in_headless_chromium() {
     assert_eq!(seen["camera_views"], 4);
     assert!(!seen["targets_shown"].as_array().unwrap().is_empty());
     assert_eq!(seen["targets_shown"], seen["targets_tracked"]);
+    assert_eq!(seen["training"], "trained from 5 frame sets");
     let png = image::open(&screenshot).unwrap();
     assert!(
         png.width() >= 1000,

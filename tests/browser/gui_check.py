@@ -7,7 +7,9 @@ running `cuetrack serve`, and checks it with the robot link:
    number the tracker reports on the robot link, for the same frame set;
 3. switching a target off in the page makes the link report it unselected;
 4. a control with a wrong token is refused and changes nothing;
-5. Start resumes the tracker; a screenshot is saved.
+5. Start resumes the tracker;
+6. Train retrains the background from the next 5 frame sets and the page says so;
+a screenshot is saved.
 
 Run by tests/gui_browser.rs; prints one JSON line with what it saw.
 """
@@ -144,6 +146,13 @@ def main():
         # 5. Start again: frame sets flow; the screenshot shows the running system.
         driver.find_element(By.ID, "start").click()
         wait.until(lambda d: int(d.find_element(By.TAG_NAME, "body").get_attribute("data-frame")) > frame + 5)
+        # 6. Train the background from the next 5 frame sets: progress, then done.
+        frames = driver.find_element(By.ID, "train-frames")
+        frames.clear()
+        frames.send_keys("5")
+        driver.find_element(By.ID, "train").click()
+        wait.until(lambda d: d.find_element(By.ID, "train-state").text.startswith("trained from 5"))
+        seen["training"] = driver.find_element(By.ID, "train-state").text
         driver.find_element(By.ID, "reset").click()
         time.sleep(1.0)
         driver.save_screenshot(args.screenshot)
