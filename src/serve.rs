@@ -459,8 +459,11 @@ pub fn run(
             Ok(Some(set)) => set,
             Ok(None) => break,
             // Too few cameras: the link's watchdog asserts the stop; keep trying.
+            // Logged once per spell (the GUI shows the latest reason throughout).
             Err(e @ crate::source::SourceError::TooFewCameras { .. }) => {
-                tracing::warn!("{e}");
+                if !noticed {
+                    tracing::warn!("{e}");
+                }
                 gui.set_notice(Some(e.to_string()));
                 noticed = true;
                 continue;
@@ -468,6 +471,7 @@ pub fn run(
             Err(e) => return Err(e.into()),
         };
         if std::mem::take(&mut noticed) {
+            tracing::info!("frame set {}: enough cameras again", set.index);
             gui.set_notice(None);
         }
         if let Some(run) = training.as_mut() {
