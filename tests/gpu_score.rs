@@ -362,19 +362,7 @@ fn random_hypotheses_match_the_cpu() {
 #[test]
 fn rendered_scene_hypotheses_match_the_cpu() {
     let Some(ctx) = common::gpu() else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("s");
-    common::ok(&[
-        "synth",
-        "--scenario",
-        "four-people",
-        "--seed",
-        "6",
-        "--frames",
-        "2",
-        "--out",
-        scene.to_str().unwrap(),
-    ]);
+    let (_dir, scene) = common::synth("four-people", 6, 2);
     let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
     let model =
         cuetrack::background::BackgroundModel::open(&scene.join("background"), &rig).unwrap();

@@ -97,19 +97,7 @@ fn random_inputs_label_for_label() {
 #[test]
 fn synthetic_frames_label_for_label() {
     let Some(ctx) = common::gpu() else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("s");
-    common::ok(&[
-        "synth",
-        "--scenario",
-        "four-people",
-        "--seed",
-        "4",
-        "--frames",
-        "3",
-        "--out",
-        scene.to_str().unwrap(),
-    ]);
+    let (_dir, scene) = common::synth("four-people", 4, 3);
     let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
     let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
     let params = SegmentParams::default();

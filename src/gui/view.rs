@@ -7,7 +7,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 use serde::Serialize;
 
 use crate::detect::{DetectionGrid, OccupancyMap};
@@ -199,11 +199,10 @@ impl ViewBuilder {
             if trail.len() > TRAIL_POINTS {
                 trail.pop_front();
             }
-            let base = DVec3::new(t.position_m.x, t.position_m.y, t.position_m.z);
             let boxes_px = rig
                 .cameras()
                 .iter()
-                .map(|c| match t.shape.project(c, base) {
+                .map(|c| match t.shape.project(c, t.position_m) {
                     BoxRegion::InImage { clipped, .. } => Some([
                         clipped.u0 as f32,
                         clipped.v0 as f32,
