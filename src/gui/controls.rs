@@ -31,6 +31,15 @@ pub enum Training {
     Failed { message: String },
 }
 
+/// Why a training was not started.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TrainRefusal {
+    #[error("frames {0}: must be 1 to {MAX_TRAIN_FRAMES}")]
+    Frames(usize),
+    #[error("a background training is already under way")]
+    Busy,
+}
+
 #[derive(Debug)]
 pub struct Controls {
     running: AtomicBool,
@@ -59,13 +68,11 @@ impl Controls {
         self.running.store(running, Ordering::Relaxed);
     }
 
-    /// Asks for a training; refused while one is under way.
-    pub fn request_training(&self, request: TrainRequest) -> Result<(), String> {
+    /// Asks for a training; refused for a frame count out of range, or while one is under
+    /// way.
+    pub fn request_training(&self, request: TrainRequest) -> Result<(), TrainRefusal> {
         if request.frames == 0 || request.frames > MAX_TRAIN_FRAMES {
-            return Err(format!(
-                "frames {}: must be 1 to {MAX_TRAIN_FRAMES}",
-                request.frames
-            ));
+            return Err(TrainRefusal::Frames(request.frames));
         }
         let busy = matches!(
             *lock(&self.training),
@@ -73,7 +80,7 @@ impl Controls {
         );
         let mut pending = lock(&self.train_request);
         if busy || pending.is_some() {
-            return Err("a background training is already under way".into());
+            return Err(TrainRefusal::Busy);
         }
         *pending = Some(request);
         *lock(&self.training) = Training::Collecting {

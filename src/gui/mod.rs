@@ -33,7 +33,7 @@ use crate::background::Method;
 use crate::link::LinkHandle;
 use crate::link::protocol::Selection;
 use crate::sync::lock;
-pub use controls::{Controls, TrainRequest, Training};
+pub use controls::{Controls, TrainRefusal, TrainRequest, Training};
 pub use view::{FrameView, SceneView, ViewBuilder};
 
 /// The GUI's default address: this machine only.
@@ -410,8 +410,9 @@ fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
 #[serde(deny_unknown_fields)]
 struct TrainBody {
     frames: usize,
+    /// "median" (default: people may pass through) or "mean-spread".
     #[serde(default)]
-    method: Option<String>,
+    method: Option<Method>,
 }
 
 #[derive(Deserialize)]
@@ -462,32 +463,13 @@ fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Rep
                 Ok(t) => t,
                 Err(e) => return error(400, format!("train: {e}")),
             };
-            let method = match train.method.as_deref() {
-                None | Some("median") => Method::Median,
-                Some("mean-spread") => Method::MeanSpread,
-                Some(other) => {
-                    return error(
-                        400,
-                        format!("train: method {other:?}: expected \"median\" or \"mean-spread\""),
-                    );
-                }
-            };
-            if train.frames == 0 || train.frames > controls::MAX_TRAIN_FRAMES {
-                return error(
-                    400,
-                    format!(
-                        "train: frames {}: must be 1 to {}",
-                        train.frames,
-                        controls::MAX_TRAIN_FRAMES
-                    ),
-                );
-            }
             match shared.controls.request_training(TrainRequest {
                 frames: train.frames,
-                method,
+                method: train.method.unwrap_or(Method::Median),
             }) {
                 Ok(()) => json_reply(200, &json!({ "training": shared.controls.training() })),
-                Err(e) => error(409, format!("train: {e}")),
+                Err(e @ TrainRefusal::Frames(_)) => error(400, format!("train: {e}")),
+                Err(e @ TrainRefusal::Busy) => error(409, format!("train: {e}")),
             }
         }
         "select" => {
