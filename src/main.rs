@@ -249,10 +249,13 @@ fn demo_command(args: DemoArgs) -> Result<()> {
     let mut config = demo::serve_config(&scene)?;
     config.backend = args.backend.into();
     config.token = args.token.clone();
-    if let Some(g) = args.gui {
+    // Headless runs serve on free ports unless told otherwise, so that it never collides
+    // with a running demo or serve.
+    let any_port = || "127.0.0.1:0".to_string();
+    if let Some(g) = args.gui.clone().or_else(|| args.headless.then(any_port)) {
         config.gui = g;
     }
-    if let Some(l) = args.link {
+    if let Some(l) = args.link.clone().or_else(|| args.headless.then(any_port)) {
         config.link = l;
     }
     if !args.headless {
@@ -263,12 +266,6 @@ fn demo_command(args: DemoArgs) -> Result<()> {
     }
     // Headless: the same system without waiting, once through, then the metrics.
     config.realtime = false;
-    if config.gui == cuetrack::gui::DEFAULT_ADDR {
-        config.gui = "127.0.0.1:0".into();
-    }
-    if config.link == "127.0.0.1:7700" {
-        config.link = "127.0.0.1:0".into();
-    }
     let tracks = tempfile_path(&cache, "demo-tracks.csv");
     config.out = Some(tracks.clone());
     let started = std::time::Instant::now();
