@@ -81,8 +81,8 @@ def main():
     try:
         driver.get(args.gui)
         wait = WebDriverWait(driver, TIMEOUT_S)
-        cameras = len(link_request(args.link, {"request": "targets"})["cameras_lost"]) + \
-            link_request(args.link, {"request": "targets"})["cameras_live"]
+        first = link_request(args.link, {"request": "targets"})
+        cameras = first["cameras_live"] + len(first["cameras_lost"])
 
         # 1. Every camera view has drawn an image.
         def drawn(d):
