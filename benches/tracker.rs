@@ -16,8 +16,8 @@ use cuetrack::geometry::PersonBox;
 use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, BANDS, Region, Span};
 use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
-use cuetrack::track::appearance::{self, Appearance};
-use cuetrack::track::score::{self, TargetJob};
+use cuetrack::cue::colour::{self, Appearance};
+use cuetrack::cue::score::{self, TargetJob};
 use cuetrack::track::{Backend, Tracker, TrackerConfig};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
@@ -321,7 +321,7 @@ fn box_size(c: &mut Criterion) {
         let model = Appearance::from_region(&seg, &region).unwrap();
         group.throughput(Throughput::Elements(1));
         group.bench_with_input(BenchmarkId::new("sampled", height), &region, |b, r| {
-            b.iter(|| black_box(appearance::bhattacharyya(&seg, r, &model, &[])))
+            b.iter(|| black_box(colour::bhattacharyya(&seg, r, &model, &[])))
         });
         group.bench_with_input(BenchmarkId::new("pixel-loop", height), &region, |b, r| {
             b.iter(|| black_box(Appearance::from_region(&seg, r)))

@@ -6,6 +6,7 @@
 
 pub mod background;
 pub mod bench;
+pub mod cue;
 pub mod demo;
 pub mod detect;
 pub mod eval;

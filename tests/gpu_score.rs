@@ -1,4 +1,4 @@
-//! The particle-scoring kernel against the CPU path (`track::score`), per stage:
+//! The particle-scoring kernel against the CPU path (`cue::score`), per stage:
 //! - regions: where the device has f64 the GPU projects as the CPU does and every region
 //!   must agree; in f32 all but a rare few (an edge within ~1e-4 px of a pixel centre, at
 //!   most 1%) must, and those by one pixel;
@@ -21,8 +21,8 @@ use cuetrack::geometry::{Camera, Distortion, Intrinsics, PersonBox};
 use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, Region, Span};
 use cuetrack::segment::{LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Segmentation};
-use cuetrack::track::appearance::{self, Appearance, Score};
-use cuetrack::track::score::{self, Means, TargetJob, ViewJob};
+use cuetrack::cue::colour::{self, Appearance, Score};
+use cuetrack::cue::score::{self, Means, TargetJob, ViewJob};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -129,8 +129,8 @@ fn compare_in(
                         {
                             seen.cut_by_border += 1;
                         }
-                        let s = appearance::bhattacharyya(seg, region, view.model, view.exclude);
-                        if s != appearance::bhattacharyya(seg, region, view.model, &[]) {
+                        let s = colour::bhattacharyya(seg, region, view.model, view.exclude);
+                        if s != colour::bhattacharyya(seg, region, view.model, &[]) {
                             seen.exclusion_mattered += 1;
                         }
                         s

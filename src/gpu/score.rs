@@ -1,7 +1,7 @@
 //! The particle-scoring kernel (`shaders/score.wgsl`): every hypothesis of every target in
 //! every scoring camera in one submission, the GPU twin of [`crate::track::score`]. One
 //! u32 per particle comes back: its weighted mean coefficient and fill as 16-bit fractions
-//! ([`crate::track::score::Means`]); the CPU turns it into the likelihood and multiplies in
+//! ([`crate::cue::score::Means`]); the CPU turns it into the likelihood and multiplies in
 //! the repulsion between targets, for either backend alike.
 //!
 //! Exactness: sampling, counting, the fixed-point sums and the means are integer
@@ -21,8 +21,8 @@ use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::geometry::Camera;
 use crate::occlusion::{BANDS, Region, Span};
 use crate::segment::{HS_BINS, Segmentation};
-pub use crate::track::score::{TargetJob, ViewJob};
-use crate::track::{appearance, score};
+pub use crate::cue::score::{TargetJob, ViewJob};
+use crate::cue::{colour, score};
 
 pub const SHADER: &str = include_str!("../../shaders/score.wgsl");
 
@@ -122,7 +122,7 @@ pub struct RegionUniform {
 #[derive(Debug, Clone, Default)]
 pub struct ScoreDebug {
     pub regions: Vec<Vec<Option<Region>>>,
-    pub scores: Vec<Vec<appearance::Score>>,
+    pub scores: Vec<Vec<colour::Score>>,
 }
 
 /// A storage buffer that grows when asked for more than it holds.
@@ -295,7 +295,7 @@ impl ScoreKernel {
         let cameras_buffer = init("score: cameras", &camera_data, wgpu::BufferUsages::STORAGE);
         let sqrt_table = init(
             "score: sqrt table",
-            bytemuck::cast_slice(appearance::sqrt_q14()),
+            bytemuck::cast_slice(colour::sqrt_q14()),
             wgpu::BufferUsages::STORAGE,
         );
         let labels = create(
@@ -393,7 +393,7 @@ impl ScoreKernel {
     }
 
     /// Scores every job's particles: `out` gets one packed
-    /// [`crate::track::score::Means`] per particle, jobs one after the other.
+    /// [`crate::cue::score::Means`] per particle, jobs one after the other.
     pub fn score(
         &mut self,
         ctx: &GpuContext,
@@ -577,7 +577,7 @@ impl ScoreKernel {
                 debug.scores.push(
                     scores[row]
                         .iter()
-                        .map(|s| appearance::Score {
+                        .map(|s| colour::Score {
                             sum_q28: s[0],
                             foreground: s[1],
                             counted: s[2],

@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use image::RgbImage;
 
-use super::score::TargetJob;
+use crate::cue::score::TargetJob;
 use crate::background::BackgroundModel;
 use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};

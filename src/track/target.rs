@@ -3,7 +3,7 @@
 use glam::DVec3;
 use rand_chacha::ChaCha8Rng;
 
-use super::appearance::Appearance;
+use crate::cue::colour::Appearance;
 use super::filter::ParticleFilter;
 use crate::geometry::PersonBox;
 

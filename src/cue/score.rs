@@ -1,6 +1,6 @@
 //! Particle scoring, the CPU path: for every hypothesis of a target, its region in each
 //! scoring camera ([`occlusion::region`]), the sampled histogram's score against the
-//! camera's model ([`appearance::bhattacharyya`]: integers), and the weighted means of the
+//! camera's model ([`colour::bhattacharyya`]: integers), and the weighted means of the
 //! coefficient and the fill over the cameras, as 16-bit fractions packed in one u32
 //! ([`Means`]). The GPU kernel (`shaders/score.wgsl`, [`crate::gpu::score::ScoreKernel`])
 //! has the same two steps, `views` and `combine`, takes the same [`TargetJob`]s and
@@ -11,7 +11,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::appearance::{self, Appearance, Score};
+use super::colour::{self, Appearance, Score};
 use crate::geometry::{Camera, PersonBox};
 use crate::occlusion::{self, Span};
 use crate::segment::Segmentation;
@@ -109,17 +109,17 @@ impl Means {
     }
 
     pub fn bc(&self) -> f32 {
-        self.bc_q16 as f32 / appearance::BC_SCALE
+        self.bc_q16 as f32 / colour::BC_SCALE
     }
 
     pub fn fill(&self) -> f32 {
-        self.fill_q16 as f32 / appearance::FILL_SCALE as f32
+        self.fill_q16 as f32 / colour::FILL_SCALE as f32
     }
 
-    /// The colour likelihood ([`appearance::likelihood`]): what the filter weighs by,
+    /// The colour likelihood ([`colour::likelihood`]): what the filter weighs by,
     /// before the repulsion between targets.
     pub fn likelihood(&self, lambda: f32, lambda_fill: f32) -> f32 {
-        appearance::likelihood(1.0 - self.bc(), 1.0 - self.fill(), lambda, lambda_fill)
+        colour::likelihood(1.0 - self.bc(), 1.0 - self.fill(), lambda, lambda_fill)
     }
 }
 
@@ -140,7 +140,7 @@ pub fn view(
     view: &ViewJob<'_>,
 ) -> Score {
     occlusion::region(camera, shape, position_m)
-        .map(|region| appearance::bhattacharyya(seg, &region, view.model, view.exclude))
+        .map(|region| colour::bhattacharyya(seg, &region, view.model, view.exclude))
         .unwrap_or_default()
 }
 

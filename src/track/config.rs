@@ -1,0 +1,244 @@
+//! Tracker parameters: [`TrackerConfig`], its defaults (the paper's where it gives them)
+//! and the TOML file that overrides them.
+
+use serde::Serialize;
+
+use crate::detect::DetectParams;
+use crate::geometry::PersonBox;
+use crate::segment::SegmentParams;
+
+/// Paper default for the global particle budget N_p.
+pub const DEFAULT_PARTICLES: usize = 2000;
+
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Global particle budget N_p, split N_p / N among the N targets.
+    pub particles: usize,
+    /// A filter never gets fewer particles than this.
+    pub min_particles_per_target: usize,
+    /// Brownian motion: standard deviation per frame on x, y, z.
+    pub motion_sigma_m: [f64; 3],
+    /// The box's ground point may move this far from the floor (z).
+    pub z_range_m: [f64; 2],
+    /// Variance lambda of the Gaussian in the squared Bhattacharyya distance.
+    pub lambda: f32,
+    /// Variance of the Gaussian in a hypothesis's emptiness (1 - foreground fraction).
+    pub lambda_fill: f32,
+    /// Exponential smoothing: weight of the new weighted mean.
+    pub smoothing: f64,
+    /// A frame counts as lost when the best particle's mean Bhattacharyya coefficient is
+    /// below this, its mean foreground fraction below [`TrackerConfig::lost_fill`], or its
+    /// foreground fraction in one of the scoring cameras below
+    /// [`TrackerConfig::lost_camera_fill`] (a filter that has slid off its person keeps
+    /// part of the person in some views, but not in all).
+    pub lost_bhattacharyya: f32,
+    pub lost_fill: f32,
+    pub lost_camera_fill: f32,
+    /// A target lost this many frames in a row is removed.
+    pub lost_frames: u32,
+    /// A target that cannot be scored this many frames in a row is removed.
+    pub max_coast_frames: u32,
+    /// A target outside the area this many frames in a row is removed.
+    pub exit_frames: u32,
+    /// Two targets closer than this (on the floor) for [`TrackerConfig::merge_frames`]
+    /// frame sets in a row are one person: the weaker goes.
+    pub merge_distance_m: f64,
+    pub merge_frames: u32,
+    /// A target whose own foreground (not overlapped by other targets' regions, as a
+    /// fraction of its region, in its best visible camera) stays below this for
+    /// [`TrackerConfig::unsupported_frames`] frames duplicates others and is removed.
+    pub min_support: f64,
+    /// Long enough that people walking close together for a while keep their targets.
+    pub unsupported_frames: u32,
+    /// A new target needs appearance models from at least this many cameras where it
+    /// overlaps no other target; models for the others follow as it becomes visible there.
+    pub min_models: usize,
+    /// A detection is registered once seen in this many consecutive frame sets...
+    pub confirm_frames: u32,
+    /// ...within this distance of where it was the frame set before.
+    pub confirm_radius_m: f64,
+    /// Partial views: a camera where nearer targets leave at least this fraction of a
+    /// target's region uncovered scores it too, on the uncovered sample points only, with
+    /// weight equal to that fraction. The paper scores only visible cameras (at least 70%
+    /// uncovered): set 0.7 for that. Lower, an occluded view still says whether the
+    /// visible part of the box holds the person, which is what tells a filter on a ghost
+    /// (an intersection of two other people's rays) from one on its person.
+    pub partial_view_fraction: f64,
+    /// Radius of the exclusion around other targets' estimates: a particle at distance d
+    /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
+    pub repulsion_radius_m: f64,
+    pub shape: PersonBox,
+    pub segment: SegmentParams,
+    pub detect: DetectParams,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig {
+            particles: DEFAULT_PARTICLES,
+            min_particles_per_target: 50,
+            motion_sigma_m: [0.11, 0.11, 0.01],
+            z_range_m: [-0.2, 0.2],
+            lambda: 0.01,
+            lambda_fill: 0.05,
+            smoothing: 0.8,
+            lost_bhattacharyya: 0.6,
+            lost_fill: 0.25,
+            lost_camera_fill: 0.1,
+            lost_frames: 10,
+            max_coast_frames: 25,
+            exit_frames: 3,
+            merge_distance_m: 0.15,
+            merge_frames: 5,
+            repulsion_radius_m: 0.25,
+            min_support: 0.3,
+            unsupported_frames: 25,
+            min_models: 2,
+            confirm_frames: 3,
+            confirm_radius_m: 0.25,
+            partial_view_fraction: 0.15,
+            shape: PersonBox::default(),
+            segment: SegmentParams::default(),
+            detect: DetectParams::default(),
+        }
+    }
+}
+
+/// A tracker parameter file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read tracker config: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: invalid tracker config: {source}")]
+    Parse {
+        path: String,
+        source: toml::de::Error,
+    },
+    #[error("{path}: invalid tracker config: {why}")]
+    Invalid { path: String, why: String },
+}
+
+/// Reads tracker parameters from a TOML file: any fields of [`TrackerConfig`] (nested
+/// tables `[segment]`, `[detect]`, `[shape]`), the rest keep their defaults.
+/// `fixtures/tracker.toml` lists every field with its default.
+pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: name.clone(),
+        source,
+    })?;
+    let config: TrackerConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+        path: name.clone(),
+        source,
+    })?;
+    config
+        .validate()
+        .map_err(|why| ConfigError::Invalid { path: name, why })?;
+    Ok(config)
+}
+
+impl TrackerConfig {
+    /// Checks the values a tracker cannot run with.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("lambda", self.lambda as f64),
+            ("lambda_fill", self.lambda_fill as f64),
+            ("repulsion_radius_m", self.repulsion_radius_m),
+            ("detect.cell_m", self.detect.cell_m),
+            ("shape.size_x_m", self.shape.size_x_m),
+            ("shape.size_y_m", self.shape.size_y_m),
+            ("shape.height_m", self.shape.height_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be positive, not {v}"));
+            }
+        }
+        if self.particles == 0 || self.min_particles_per_target == 0 {
+            return Err("particles and min_particles_per_target must be at least 1".into());
+        }
+        if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
+            return Err(format!(
+                "smoothing must be in (0, 1], not {}",
+                self.smoothing
+            ));
+        }
+        if self
+            .motion_sigma_m
+            .iter()
+            .any(|s| !(s.is_finite() && *s >= 0.0))
+        {
+            return Err("motion_sigma_m must be finite and not negative".into());
+        }
+        if self.z_range_m.iter().any(|z| !z.is_finite()) || self.z_range_m[0] > self.z_range_m[1] {
+            return Err("z_range_m must be [low, high] with low <= high".into());
+        }
+        if !(self.partial_view_fraction > 0.0 && self.partial_view_fraction <= 1.0) {
+            return Err(format!(
+                "partial_view_fraction must be in (0, 1], not {}",
+                self.partial_view_fraction
+            ));
+        }
+        if self.detect.cell_m < 0.01 {
+            return Err("detect.cell_m below 0.01 m would make a huge grid".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fixture_lists_every_default() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tracker.toml");
+        assert_eq!(load_config(&path).unwrap(), TrackerConfig::default());
+        // Every field is written out: the file re-serialised has the same keys.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let written: toml::Table = toml::from_str(&text).unwrap();
+        let defaults = toml::Table::try_from(TrackerConfig::default()).unwrap();
+        let keys = |t: &toml::Table| -> Vec<String> {
+            let mut k: Vec<String> = t
+                .iter()
+                .flat_map(|(name, v)| match v.as_table() {
+                    Some(sub) => sub.keys().map(|s| format!("{name}.{s}")).collect(),
+                    None => vec![name.clone()],
+                })
+                .collect();
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&written), keys(&defaults));
+    }
+
+    #[test]
+    fn configs_a_tracker_cannot_run_with_are_refused() {
+        let bad = [
+            TrackerConfig {
+                smoothing: 0.0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                z_range_m: [0.2, -0.2],
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                particles: 0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                partial_view_fraction: 0.0,
+                ..TrackerConfig::default()
+            },
+        ];
+        for config in bad {
+            assert!(config.validate().is_err(), "{config:?}");
+        }
+        assert!(TrackerConfig::default().validate().is_ok());
+    }
+}

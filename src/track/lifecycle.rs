@@ -1,0 +1,177 @@
+//! Step 4 of [`Tracker::step`]: models for cameras where a target became visible, support,
+//! and the removal of targets that left, were lost, coasted too long or duplicate others.
+
+use serde::Serialize;
+
+use super::Tracker;
+use super::weigh::overlap_free;
+use crate::cue::colour::Appearance;
+use crate::occlusion::Span;
+
+/// Unsupported targets closer than this take each other's support away: only the weakest
+/// of them is removed at a time.
+const UNSUPPORTED_NEIGHBOURHOOD_M: f64 = 1.0;
+
+/// Why a target was removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Removal {
+    LeftArea,
+    Lost,
+    Coasted,
+    Duplicate,
+}
+
+impl Tracker {
+    pub(super) fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
+        // Regions at the new estimates, for the models and the support below.
+        self.project_targets();
+        let regions = self.target_regions();
+        let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
+        // Models for cameras in which a target has become visible, and where its region
+        // overlaps no other target's (a farther neighbour's pixels would leak into it).
+        for i in 0..self.targets.len() {
+            for c in 0..self.rig.cameras().len() {
+                let target = &self.targets[i];
+                if !target.visible[c] || target.models[c].is_some() {
+                    continue;
+                }
+                let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
+                    continue;
+                };
+                let others = regions
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .filter_map(|(_, r)| r[c].as_ref());
+                if !overlap_free(region, others) {
+                    continue;
+                }
+                self.targets[i].models[c] = Appearance::from_region(seg, region);
+            }
+        }
+        // Support: the foreground that only this target explains, in its best camera. A
+        // filter that has settled beside a person another target already explains has
+        // almost none in every view; a real neighbour has some in at least one.
+        for (i, target) in self.targets.iter_mut().enumerate() {
+            if target.scored_cameras < 2 {
+                continue;
+            }
+            let mut support: f64 = 0.0;
+            for c in 0..self.rig.cameras().len() {
+                let (Some(region), Some(seg), true) =
+                    (regions[i][c], &self.segmentations[c], target.visible[c])
+                else {
+                    continue;
+                };
+                let others: Vec<Span> = regions
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .filter_map(|(_, r)| r[c].map(|r| r.span))
+                    .filter(|s| !s.intersect(&region.span).is_empty())
+                    .collect();
+                let split = crate::detect::exclusive_foreground(seg, &region, &others);
+                let total = (split.area_px + split.covered_px).max(1);
+                support = support.max(split.foreground_px as f64 / total as f64);
+            }
+            target.support = support;
+            if support < self.config.min_support {
+                target.unsupported_frames += 1;
+            } else {
+                target.unsupported_frames = 0;
+            }
+        }
+        let mut removed = Vec::new();
+        let area = self.rig.area().clone();
+        for target in &mut self.targets {
+            if area.contains(target.position_m.truncate()) {
+                target.outside_frames = 0;
+            } else {
+                target.outside_frames += 1;
+            }
+        }
+        let config = &self.config;
+        // Of unsupported targets near each other (they take each other's support away),
+        // only the weakest goes; the others get their support back once it has.
+        let expired: Vec<usize> = (0..self.targets.len())
+            .filter(|&i| self.targets[i].unsupported_frames >= config.unsupported_frames)
+            .collect();
+        let spared: Vec<u64> = expired
+            .iter()
+            .filter(|&&i| {
+                let a = &self.targets[i];
+                expired.iter().any(|&j| {
+                    let b = &self.targets[j];
+                    j != i
+                        && a.position_m.truncate().distance(b.position_m.truncate())
+                            < UNSUPPORTED_NEIGHBOURHOOD_M
+                        && (b.quality, std::cmp::Reverse(b.id))
+                            < (a.quality, std::cmp::Reverse(a.id))
+                })
+            })
+            .map(|&i| self.targets[i].id)
+            .collect();
+        self.targets.retain(|t| {
+            let why = if t.outside_frames >= config.exit_frames {
+                Some(Removal::LeftArea)
+            } else if t.low_frames >= config.lost_frames {
+                Some(Removal::Lost)
+            } else if t.coast_frames >= config.max_coast_frames {
+                Some(Removal::Coasted)
+            } else if t.unsupported_frames >= config.unsupported_frames && !spared.contains(&t.id) {
+                Some(Removal::Duplicate)
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                removed.push((t.id, why));
+            }
+            why.is_none()
+        });
+        // Duplicates: the weaker of two targets closer than the merge distance for
+        // `merge_frames` frame sets in a row goes (people brushing past each other can
+        // pull two filters together for a moment; they part again when the people do).
+        let merge2 = config.merge_distance_m * config.merge_distance_m;
+        let mut merging = vec![false; self.targets.len()];
+        for i in 0..self.targets.len() {
+            for j in i + 1..self.targets.len() {
+                let (a, b) = (&self.targets[i], &self.targets[j]);
+                if a.position_m
+                    .truncate()
+                    .distance_squared(b.position_m.truncate())
+                    < merge2
+                {
+                    // Ties go to the older target (lower ID, earlier in the list).
+                    let weaker = if b.quality > a.quality { i } else { j };
+                    merging[weaker] = true;
+                }
+            }
+        }
+        let mut gone = vec![false; self.targets.len()];
+        for (i, target) in self.targets.iter_mut().enumerate() {
+            target.merging_frames = if merging[i] {
+                target.merging_frames + 1
+            } else {
+                0
+            };
+            if target.merging_frames >= config.merge_frames.max(1) {
+                gone[i] = true;
+                removed.push((target.id, Removal::Duplicate));
+            }
+        }
+        let mut k = 0;
+        self.targets.retain(|_| {
+            k += 1;
+            !gone[k - 1]
+        });
+        let projected = std::mem::take(&mut self.projected);
+        self.projected = ids
+            .into_iter()
+            .zip(projected)
+            .filter(|(id, _)| !removed.iter().any(|(r, _)| r == id))
+            .map(|(_, p)| p)
+            .collect();
+        removed
+    }
+}

@@ -1,0 +1,126 @@
+//! Step 5 of [`Tracker::step`]: detections become targets (with an ID, a filter and
+//! appearance models), and the particle budget is re-split N_p / N.
+
+use glam::{DVec2, DVec3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::weigh::overlap_free;
+use super::{ParticleFilter, Target, Tracker};
+use crate::cue::colour::Appearance;
+use crate::detect::{Detection, Known};
+
+/// Mixes a seed and a target ID into an independent RNG stream.
+fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
+    let mut z = seed ^ id.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ChaCha8Rng::seed_from_u64(z ^ (z >> 31))
+}
+
+impl Tracker {
+    /// Registers detections as targets, strongest first: models from the cameras where the
+    /// new target is unoccluded by all other targets, old and new.
+    pub(super) fn register(
+        &mut self,
+        detections: &[Detection],
+        mut known: Vec<Known>,
+        strict: bool,
+    ) -> Vec<u64> {
+        let mut registered = Vec::new();
+        let cameras = self.rig.cameras().len();
+        for detection in detections {
+            let position_m = detection.position_m.extend(0.0);
+            let shape = self.config.shape;
+            let projected = self.project(&shape, position_m);
+            let regions = self.delivered(&projected);
+            let mut models = vec![None; cameras];
+            let mut visible = vec![false; cameras];
+            let mut with_model = 0;
+            for c in 0..cameras {
+                let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
+                    continue;
+                };
+                let others = known.iter().filter_map(|k| k.regions[c].as_ref());
+                if strict && !overlap_free(&region, others) {
+                    continue;
+                }
+                visible[c] = true;
+                models[c] = Appearance::from_region(seg, &region);
+                with_model += models[c].is_some() as usize;
+            }
+            if with_model < self.config.min_models {
+                continue;
+            }
+            let id = self.next_id;
+            self.next_id += 1;
+            let mut rng = target_rng(self.seed, id);
+            let sigma = DVec3::from(self.config.motion_sigma_m);
+            let filter = ParticleFilter::new(
+                position_m,
+                self.config.min_particles_per_target,
+                sigma,
+                &mut rng,
+            );
+            self.targets.push(Target {
+                id,
+                position_m,
+                velocity_m_s: DVec3::ZERO,
+                shape,
+                models,
+                uncovered: visible.iter().map(|&v| v as u8 as f64).collect(),
+                visible,
+                scored_cameras: 0,
+                likelihood: 0.0,
+                bhattacharyya: 0.0,
+                fill: 0.0,
+                quality: 0.0,
+                support: 1.0,
+                unsupported_frames: 0,
+                filter,
+                rng,
+                low_frames: 0,
+                merging_frames: 0,
+                coast_frames: 0,
+                outside_frames: 0,
+                age_frames: 0,
+            });
+            self.projected.push(projected);
+            known.push(Known {
+                position_m: detection.position_m,
+                regions,
+            });
+            registered.push(id);
+        }
+        registered
+    }
+
+    /// Re-splits the particle budget N_p / N after targets were added or removed.
+    pub(super) fn split_budget(&mut self) {
+        if self.targets.is_empty() {
+            return;
+        }
+        let share =
+            (self.config.particles / self.targets.len()).max(self.config.min_particles_per_target);
+        for target in &mut self.targets {
+            if target.filter.particles.len() != share {
+                let (filter, rng) = (&mut target.filter, &mut target.rng);
+                filter.resample(share, rng);
+            }
+        }
+    }
+
+    /// Registers a target at `position_m` now (for benchmarks and tests), with models
+    /// sampled from the current segmentation in every camera that sees it, overlapped by
+    /// other targets or not.
+    pub fn register_at(&mut self, position_m: DVec2) -> Option<u64> {
+        let known = self.known_targets();
+        let detection = Detection {
+            position_m,
+            occupancy: 1.0,
+        };
+        let id = self.register(&[detection], known, false).first().copied();
+        self.split_budget();
+        id
+    }
+}

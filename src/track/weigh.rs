@@ -1,0 +1,259 @@
+//! Step 3 of [`Tracker::step`] without the resampling: every filter moves its particles,
+//! picks the cameras that score its target, and weighs its hypotheses.
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+
+use super::{Target, TargetJob, Tracker, TrackerConfig, ViewJob};
+use crate::cue::score;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
+use crate::segment::Segmentation;
+
+impl Tracker {
+    /// Step 3 without the resampling: every filter moves its particles, every particle is
+    /// scored (on the CPU per target, or in one GPU submission for all of them), and the
+    /// weights are set.
+    pub(super) fn weigh_filters(&mut self) {
+        let config = &self.config;
+        let segs = &self.segmentations;
+        let picked: Vec<Option<Vec<Option<f32>>>> = self
+            .targets
+            .par_iter_mut()
+            .map(|t| move_and_pick_views(t, segs, config))
+            .collect();
+        let excludes: Vec<Vec<Vec<Span>>> = (0..self.targets.len())
+            .map(|i| nearer_spans(&self.regions, i))
+            .collect();
+        let weighed: Vec<Option<Weighed>> = {
+            // The scoring targets (`indices[k]` is the target of `jobs[k]`).
+            let mut indices = Vec::new();
+            let mut jobs = Vec::new();
+            for (i, weights) in picked.iter().enumerate() {
+                let Some(weights) = weights else { continue };
+                let target = &self.targets[i];
+                let views = weights
+                    .iter()
+                    .enumerate()
+                    .map(|(c, w)| {
+                        Some(ViewJob {
+                            weight: (*w)?,
+                            model: target.models[c].as_ref()?,
+                            exclude: &excludes[i][c],
+                        })
+                    })
+                    .collect();
+                indices.push(i);
+                jobs.push(TargetJob {
+                    shape: target.shape,
+                    particles: &target.filter.particles,
+                    views,
+                });
+            }
+            let cameras = self.rig.cameras();
+            let cpu = |jobs: &[TargetJob]| -> Vec<Vec<u32>> {
+                jobs.par_iter()
+                    .map(|job| {
+                        let mut out = Vec::new();
+                        score::score_cpu(cameras, segs, job, &mut out);
+                        out
+                    })
+                    .collect()
+            };
+            let mut failure = None;
+            let means = match &mut self.gpu {
+                Some(gpu) if !jobs.is_empty() => gpu.score(&jobs).unwrap_or_else(|e| {
+                    failure = Some(e);
+                    cpu(&jobs)
+                }),
+                _ => cpu(&jobs),
+            };
+            let others: Vec<(u64, DVec2)> = self
+                .targets
+                .iter()
+                .map(|t| (t.id, t.position_m.truncate()))
+                .collect();
+            let results: Vec<Weighed> = jobs
+                .par_iter()
+                .zip(&indices)
+                .zip(&means)
+                .map(|((job, &i), means)| {
+                    weights_of(&self.targets[i], job, means, &others, cameras, segs, config)
+                })
+                .collect();
+            let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
+            for (i, w) in indices.into_iter().zip(results) {
+                weighed[i] = Some(w);
+            }
+            if let Some(e) = failure {
+                drop(jobs);
+                self.gpu_failed("scoring", e);
+            }
+            weighed
+        };
+        let config = &self.config;
+        self.targets
+            .par_iter_mut()
+            .zip(weighed)
+            .for_each(|(target, w)| {
+                if let Some(w) = w {
+                    apply_weights(target, w, config);
+                }
+            });
+    }
+}
+
+/// Per camera, the regions of targets nearer than target `i` (from an occlusion test's
+/// `regions`) that its hypotheses can meet: their pixels hide it.
+pub(super) fn nearer_spans(regions: &[Vec<Option<Region>>], i: usize) -> Vec<Vec<Span>> {
+    (0..regions[i].len())
+        .map(|c| {
+            let Some(own) = regions[i][c] else {
+                return Vec::new();
+            };
+            regions
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .filter_map(|(_, r)| r[c])
+                .filter(|r| r.depth_m < own.depth_m && near_span(&own.span, &r.span))
+                .map(|r| r.span)
+                .collect()
+        })
+        .collect()
+}
+
+/// Unoccluded both ways: no other region, nearer or farther, covers more than
+/// `1 - MIN_UNCOVERED_FRACTION` of `region`, so that neither hides it nor leaks into a
+/// model sampled from it.
+pub(super) fn overlap_free<'a>(region: &Region, others: impl IntoIterator<Item = &'a Region>) -> bool {
+    let area = region.span.area_px().max(1) as f64;
+    others.into_iter().all(|o| {
+        let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
+        shared / area <= 1.0 - MIN_UNCOVERED_FRACTION
+    })
+}
+
+/// Whether `other` lies within one region size of `own`: only those can meet the
+/// hypotheses of a filter.
+fn near_span(own: &Span, other: &Span) -> bool {
+    let (w, h) = (own.u1 - own.u0, own.v1 - own.v0);
+    other.u0 < own.u1 + w && own.u0 < other.u1 + w && other.v0 < own.v1 + h && own.v0 < other.v1 + h
+}
+
+/// Moves a target's particles (Brownian) and picks the cameras that score it: per camera
+/// its weight (1 where visible, the uncovered fraction for a partial view), `None` where it
+/// does not score. With fewer than two the target coasts and `None` is returned.
+fn move_and_pick_views(
+    target: &mut Target,
+    segs: &[Option<Segmentation>],
+    config: &TrackerConfig,
+) -> Option<Vec<Option<f32>>> {
+    target.age_frames += 1;
+    let sigma = DVec3::from(config.motion_sigma_m);
+    {
+        let (filter, rng) = (&mut target.filter, &mut target.rng);
+        filter.propagate(sigma, config.z_range_m, rng);
+    }
+    let partial = config.partial_view_fraction.min(MIN_UNCOVERED_FRACTION);
+    let weights: Vec<Option<f32>> = (0..segs.len())
+        .map(|c| {
+            let scores = (target.visible[c] || target.uncovered[c] >= partial)
+                && segs[c].is_some()
+                && target.models[c].is_some();
+            scores.then(|| {
+                if target.visible[c] {
+                    1.0
+                } else {
+                    target.uncovered[c] as f32
+                }
+            })
+        })
+        .collect();
+    target.scored_cameras = weights.iter().flatten().count();
+    if target.scored_cameras < 2 {
+        target.coast_frames += 1;
+        target.likelihood = 0.0;
+        return None;
+    }
+    target.coast_frames = 0;
+    Some(weights)
+}
+
+/// A filter's particle weights for this frame set and what its best particle scored.
+struct Weighed {
+    weights: Vec<f64>,
+    best: f64,
+    hypothesis: score::Hypothesis,
+}
+
+/// Weights from the colour likelihoods of the particles' packed [`score::Means`] (one u32
+/// per particle, from either backend) times the repulsion from other targets; the best
+/// particle is scored again on the CPU for its least fill (one hypothesis, so that only one
+/// u32 per particle has to come back from the GPU).
+fn weights_of(
+    target: &Target,
+    job: &TargetJob<'_>,
+    means: &[u32],
+    others: &[(u64, DVec2)],
+    cameras: &[crate::geometry::Camera],
+    segs: &[Option<Segmentation>],
+    config: &TrackerConfig,
+) -> Weighed {
+    let near: Vec<DVec2> = others
+        .iter()
+        .filter(|(other, p)| {
+            *other != target.id
+                && p.distance(target.position_m.truncate()) < 4.0 * config.repulsion_radius_m + 1.0
+        })
+        .map(|(_, p)| *p)
+        .collect();
+    let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
+    let weights: Vec<f64> = job
+        .particles
+        .iter()
+        .zip(means)
+        .map(|(p, &means)| {
+            let colour = score::Means::unpack(means).likelihood(config.lambda, config.lambda_fill);
+            // Two people cannot stand in one place: a hypothesis on another target's
+            // estimate is suppressed, so two filters do not settle on one person.
+            let apart: f64 = near
+                .iter()
+                .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
+                .product();
+            colour as f64 * apart
+        })
+        .collect();
+    let (best, best_index) =
+        weights.iter().enumerate().fold(
+            (0.0, None),
+            |a, (i, &w)| if w > a.0 { (w, Some(i)) } else { a },
+        );
+    let hypothesis = best_index
+        .map(|i| score::hypothesis(cameras, segs, job, job.particles[i]))
+        .unwrap_or_default();
+    Weighed {
+        weights,
+        best,
+        hypothesis,
+    }
+}
+
+/// Sets a filter's weights and its target's scores (step 3, without the resampling).
+fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) {
+    let score::Hypothesis { means, min_fill } = weighed.hypothesis;
+    let (bc, fill) = (means.bc(), means.fill());
+    target.filter.weights = weighed.weights;
+    target.likelihood = weighed.best;
+    target.bhattacharyya = bc;
+    target.fill = fill;
+    target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
+    if bc < config.lost_bhattacharyya
+        || fill < config.lost_fill
+        || min_fill < config.lost_camera_fill
+    {
+        target.low_frames += 1;
+    } else {
+        target.low_frames = 0;
+    }
+    target.filter.normalise();
+}
