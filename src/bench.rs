@@ -28,6 +28,8 @@ pub struct BenchConfig {
     pub cameras: usize,
     pub targets: usize,
     pub particles: usize,
+    /// The cues in use.
+    pub cues: Vec<crate::cue::CueName>,
     /// Timed frame sets.
     pub iterations: usize,
     /// Untimed frame sets before them.
@@ -43,6 +45,7 @@ impl Default for BenchConfig {
             backend: crate::track::Backend::Cpu,
             cameras: 4,
             targets: 8,
+            cues: crate::track::TrackerConfig::default().cue.enabled,
             particles: crate::track::DEFAULT_PARTICLES,
             iterations: 300,
             warmup: 20,
@@ -60,6 +63,8 @@ pub struct BenchResult {
     pub height: u32,
     pub targets: usize,
     pub particles: usize,
+    /// The cues in use.
+    pub cues: Vec<String>,
     pub iterations: usize,
     pub threads: usize,
     pub frame_sets_per_s: f64,
@@ -214,10 +219,11 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// Runs the timed loop on a prepared scene.
 pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, BenchError> {
-    let tracker_config = TrackerConfig {
+    let mut tracker_config = TrackerConfig {
         particles: config.particles,
         ..TrackerConfig::default()
     };
+    tracker_config.cue.enabled = config.cues.clone();
     let mut tracker = Tracker::with_backend(
         scene.rig.clone(),
         scene.background.clone(),
@@ -274,6 +280,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         height: first.map_or(0, |c| c.height_px()),
         targets,
         particles: config.particles,
+        cues: config.cues.iter().map(|c| c.to_string()).collect(),
         iterations: totals.len(),
         threads: rayon::current_num_threads(),
         frame_sets_per_s: if mean_ms > 0.0 { 1e3 / mean_ms } else { 0.0 },
@@ -288,8 +295,9 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
 impl BenchResult {
     pub fn to_table(&self) -> String {
         let mut s = format!(
-            "backend {}  {} cameras {}x{}  {} targets  {} particles  {} threads  {} frame sets\n",
+            "backend {}  cues {}  {} cameras {}x{}  {} targets  {} particles  {} threads  {} frame sets\n",
             self.backend,
+            self.cues.join(","),
             self.cameras,
             self.width,
             self.height,

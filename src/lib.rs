@@ -10,6 +10,7 @@ pub mod cue;
 pub mod demo;
 pub mod detect;
 pub mod eval;
+pub mod features;
 pub mod geometry;
 pub mod gpu;
 pub mod gui;

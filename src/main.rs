@@ -12,6 +12,7 @@ use cuetrack::eval::{self, TrackTable};
 use cuetrack::output::{FrameRecord, JsonWriter, TracksWriter};
 use cuetrack::rig::{self, Rig};
 use cuetrack::synth;
+use cuetrack::cue::CueName;
 use cuetrack::track::{self, Tracker, TrackerConfig};
 
 #[derive(Parser)]
@@ -94,6 +95,9 @@ struct DemoArgs {
     token: Option<String>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
+    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    #[arg(long, value_parser = parse_cues)]
+    cues: Option<CueList>,
 }
 
 #[derive(clap::Args)]
@@ -142,6 +146,17 @@ struct ServeArgs {
     out: Option<PathBuf>,
     #[arg(long, value_enum)]
     backend: Option<Backend>,
+    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    #[arg(long, value_parser = parse_cues)]
+    cues: Option<CueList>,
+}
+
+/// `--cues`: a comma-separated cue list.
+#[derive(Debug, Clone)]
+struct CueList(Vec<CueName>);
+
+fn parse_cues(s: &str) -> Result<CueList, String> {
+    cuetrack::cue::parse_list(s).map(CueList)
 }
 
 fn parse_xy(s: &str) -> Result<[f64; 2], String> {
@@ -218,6 +233,9 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     if let Some(b) = args.backend {
         config.backend = b.into();
     }
+    if let Some(cues) = args.cues {
+        config.tracker.cue.enabled = cues.0;
+    }
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("serve: {e}"))?;
@@ -248,6 +266,9 @@ fn demo_command(args: DemoArgs) -> Result<()> {
     );
     let mut config = demo::serve_config(&scene)?;
     config.backend = args.backend.into();
+    if let Some(cues) = args.cues.clone() {
+        config.tracker.cue.enabled = cues.0;
+    }
     config.token = args.token.clone();
     // Headless runs serve on free ports unless told otherwise, so that it never collides
     // with a running demo or serve.
@@ -373,6 +394,9 @@ struct RunArgs {
     /// Global particle budget N_p (overrides the config file).
     #[arg(long)]
     particles: Option<usize>,
+    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    #[arg(long, value_parser = parse_cues)]
+    cues: Option<CueList>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
     /// Write one overlay PNG per frame set here.
@@ -399,6 +423,9 @@ struct BenchArgs {
     targets: usize,
     #[arg(long, default_value_t = track::DEFAULT_PARTICLES)]
     particles: usize,
+    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    #[arg(long, value_parser = parse_cues)]
+    cues: Option<CueList>,
     /// Timed frame sets (after warm-up).
     #[arg(long, default_value_t = 300)]
     iterations: usize,
@@ -655,6 +682,12 @@ fn run_command(args: RunArgs) -> Result<()> {
     if let Some(particles) = args.particles {
         config.particles = particles;
     }
+    if let Some(cues) = args.cues {
+        config.cue.enabled = cues.0;
+    }
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
     let mut tracker = Tracker::with_backend(
         rig,
         background,
@@ -732,6 +765,10 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         cameras: args.cameras,
         targets: args.targets,
         particles: args.particles,
+        cues: args
+            .cues
+            .map(|c| c.0)
+            .unwrap_or_else(|| TrackerConfig::default().cue.enabled),
         iterations: args.iterations.max(1),
         seed: args.seed,
         ..Default::default()

@@ -10,6 +10,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
 
 pub use overlay::render_overlay;
@@ -93,6 +95,10 @@ pub struct TargetRecord {
     pub support: f64,
     pub coasting: bool,
     pub particles: usize,
+    /// Per cue in use, the best particle's mean score over its cameras in [0, 1]
+    /// (colour: its Bhattacharyya coefficient); a cue that could not judge the target this
+    /// frame set is left out.
+    pub cues: BTreeMap<String, f32>,
 }
 
 /// One frame set's JSON record.
@@ -156,6 +162,11 @@ impl FrameRecord {
                     support: t.support,
                     coasting: t.is_coasting(),
                     particles: t.filter.particles.len(),
+                    cues: t
+                        .cue_scores
+                        .iter()
+                        .map(|(c, v)| (c.to_string(), *v))
+                        .collect(),
                 })
                 .collect(),
             detections: report

@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use crate::cue::CueConfig;
 use crate::detect::DetectParams;
 use crate::geometry::PersonBox;
 use crate::segment::SegmentParams;
@@ -71,6 +72,8 @@ pub struct TrackerConfig {
     pub shape: PersonBox,
     pub segment: SegmentParams,
     pub detect: DetectParams,
+    /// The cues and their fusion (`[cue]`, `[cue.NAME]`).
+    pub cue: CueConfig,
 }
 
 impl Default for TrackerConfig {
@@ -101,6 +104,7 @@ impl Default for TrackerConfig {
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
+            cue: CueConfig::default(),
         }
     }
 }
@@ -186,7 +190,7 @@ impl TrackerConfig {
         if self.detect.cell_m < 0.01 {
             return Err("detect.cell_m below 0.01 m would make a huge grid".into());
         }
-        Ok(())
+        self.cue.validate()
     }
 }
 

@@ -50,6 +50,31 @@ impl Tracker {
                 self.targets[i].models[c] = Appearance::from_region(seg, region);
             }
         }
+        // The same for the cues that keep a model.
+        for i in 0..self.targets.len() {
+            for c in 0..self.rig.cameras().len() {
+                let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
+                    continue;
+                };
+                for q in 0..self.cues.len() {
+                    let target = &self.targets[i];
+                    if !target.visible[c]
+                        || !self.cues[q].needs_model()
+                        || target.cue_models[q][c].is_some()
+                    {
+                        continue;
+                    }
+                    let others = regions
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| *j != i)
+                        .filter_map(|(_, r)| r[c].as_ref());
+                    if overlap_free(region, others) {
+                        self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
+                    }
+                }
+            }
+        }
         // Support: the foreground that only this target explains, in its best camera. A
         // filter that has settled beside a person another target already explains has
         // almost none in every view; a real neighbour has some in at least one.

@@ -41,6 +41,8 @@ pub use lifecycle::Removal;
 pub use target::Target;
 
 use crate::background::BackgroundModel;
+use crate::cue::{Cue, CueName};
+use crate::features::{self, CameraFrames};
 use crate::cue::colour;
 use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
 use crate::geometry::PersonBox;
@@ -56,8 +58,9 @@ const RELEVANT_MARGIN_M: f64 = 1.0;
 /// ...widened by this many pixels (the z range of particles, rounding).
 const RELEVANT_PAD_PX: u32 = 12;
 
-/// Milliseconds per stage of one step.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+/// Milliseconds per stage of one step. The cues' stages (their feature images) run after
+/// segmentation; their scoring is part of `filters`.
+#[derive(Debug, Clone, Copy, Default)]
 pub struct StageTimes {
     pub segment: f64,
     pub occlusion: f64,
@@ -65,19 +68,28 @@ pub struct StageTimes {
     pub resample: f64,
     pub lifecycle: f64,
     pub detect: f64,
+    /// The shared frame state (grey pyramids), when a cue beyond colour is in use.
+    pub features: f64,
+    pub edges: f64,
+    pub motion: f64,
+    pub flow: f64,
 }
 
 impl StageTimes {
-    pub const NAMES: [&'static str; 6] = [
+    pub const NAMES: [&'static str; 10] = [
         "segment",
         "occlusion",
         "filters",
         "resample",
         "lifecycle",
         "detect",
+        "features",
+        "edges",
+        "motion",
+        "flow",
     ];
 
-    pub fn values(&self) -> [f64; 6] {
+    pub fn values(&self) -> [f64; 10] {
         [
             self.segment,
             self.occlusion,
@@ -85,14 +97,38 @@ impl StageTimes {
             self.resample,
             self.lifecycle,
             self.detect,
+            self.features,
+            self.edges,
+            self.motion,
+            self.flow,
         ]
     }
 
     pub fn total(&self) -> f64 {
         self.values().iter().sum()
     }
+
+    /// A cue's own stage (colour's is `segment`).
+    fn set_cue(&mut self, cue: CueName, ms: f64) {
+        match cue {
+            CueName::Colour => self.segment += ms,
+            CueName::Edges => self.edges = ms,
+            CueName::Motion => self.motion = ms,
+            CueName::Flow => self.flow = ms,
+        }
+    }
 }
 
+impl Serialize for StageTimes {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(Self::NAMES.len()))?;
+        for (name, value) in Self::NAMES.iter().zip(self.values()) {
+            map.serialize_entry(name, &value)?;
+        }
+        map.end()
+    }
+}
 
 /// What one step produced.
 #[derive(Debug, Clone, Default)]
@@ -130,6 +166,11 @@ pub struct Tracker {
     last_timestamp_s: Option<f64>,
     /// The GPU kernels, when the GPU path runs the image work.
     gpu: Option<backend::GpuStages>,
+    /// Per camera, the current and previous frame (kept only when a cue beyond colour
+    /// is in use).
+    frames: Vec<Option<CameraFrames>>,
+    /// The cues beyond colour in use, in [`CueName`] order.
+    cues: Vec<Box<dyn Cue>>,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -162,6 +203,7 @@ impl Tracker {
         let cameras = rig.cameras().len();
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
         let relevant_rows = relevant_rows(&rig, &config.shape);
+        let cues = config.cue.build(cameras);
         Tracker {
             floor_views,
             relevant_rows,
@@ -179,6 +221,8 @@ impl Tracker {
             pending: Vec::new(),
             last_timestamp_s: None,
             gpu: None,
+            frames: vec![None; cameras],
+            cues,
         }
     }
 
@@ -286,6 +330,17 @@ impl Tracker {
         let t = Instant::now();
         self.segment(set);
         times.segment = ms(t);
+
+        if !self.cues.is_empty() {
+            let t = Instant::now();
+            features::advance_all(&mut self.frames, &set.images);
+            times.features = ms(t);
+            for cue in &mut self.cues {
+                let t = Instant::now();
+                cue.prepare(&self.frames);
+                times.set_cue(cue.name(), ms(t));
+            }
+        }
 
         let t = Instant::now();
         self.occlusion_test();

@@ -35,6 +35,7 @@ impl Tracker {
             let projected = self.project(&shape, position_m);
             let regions = self.delivered(&projected);
             let mut models = vec![None; cameras];
+            let mut cue_models = vec![vec![None; cameras]; self.cues.len()];
             let mut visible = vec![false; cameras];
             let mut with_model = 0;
             for c in 0..cameras {
@@ -47,6 +48,11 @@ impl Tracker {
                 }
                 visible[c] = true;
                 models[c] = Appearance::from_region(seg, &region);
+                for (q, cue) in self.cues.iter().enumerate() {
+                    if cue.needs_model() {
+                        cue_models[q][c] = cue.model(c, &region, seg);
+                    }
+                }
                 with_model += models[c].is_some() as usize;
             }
             if with_model < self.config.min_models {
@@ -68,6 +74,8 @@ impl Tracker {
                 velocity_m_s: DVec3::ZERO,
                 shape,
                 models,
+                cue_models,
+                cue_scores: Vec::new(),
                 uncovered: visible.iter().map(|&v| v as u8 as f64).collect(),
                 visible,
                 scored_cameras: 0,

@@ -4,6 +4,7 @@ use glam::DVec3;
 use rand_chacha::ChaCha8Rng;
 
 use crate::cue::colour::Appearance;
+use crate::cue::{CueName, Model};
 use super::filter::ParticleFilter;
 use crate::geometry::PersonBox;
 
@@ -17,6 +18,12 @@ pub struct Target {
     pub shape: PersonBox,
     /// Per rig camera; `None` until the target has been seen unoccluded there.
     pub models: Vec<Option<Appearance>>,
+    /// Per cue beyond colour (in the tracker's cue order) and rig camera, the cue's model;
+    /// `None` where the cue needs none or the target has not been seen unoccluded there.
+    pub cue_models: Vec<Vec<Option<Model>>>,
+    /// Per cue in use, the best particle's mean score over its cameras in [0, 1] (colour:
+    /// its Bhattacharyya coefficient); a cue that could not judge the target is left out.
+    pub cue_scores: Vec<(CueName, f32)>,
     /// Per rig camera, from this frame's occlusion test.
     pub visible: Vec<bool>,
     /// Per rig camera, the fraction of the region that nearer targets leave uncovered.

@@ -5,7 +5,7 @@ use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
 use super::{Target, TargetJob, Tracker, TrackerConfig, ViewJob};
-use crate::cue::score;
+use crate::cue::{Cue, CueConfig, CueName, Reference, SCORE_SCALE, fusion, hypotheses, score};
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::segment::Segmentation;
 
@@ -72,12 +72,22 @@ impl Tracker {
                 .iter()
                 .map(|t| (t.id, t.position_m.truncate()))
                 .collect();
+            let cue_means: Vec<Vec<Option<Vec<u32>>>> = indices
+                .par_iter()
+                .map(|&i| self.cue_means(i, picked[i].as_deref().unwrap_or_default()))
+                .collect();
+            let cues = CueScoring {
+                cues: &self.cues,
+                config: &config.cue,
+            };
             let results: Vec<Weighed> = jobs
                 .par_iter()
                 .zip(&indices)
-                .zip(&means)
-                .map(|((job, &i), means)| {
-                    weights_of(&self.targets[i], job, means, &others, cameras, segs, config)
+                .zip(means.par_iter().zip(&cue_means))
+                .map(|((job, &i), (means, cue_means))| {
+                    let target = &self.targets[i];
+                    let scored = Scored { means, cue_means };
+                    weights_of(target, job, scored, &cues, &others, cameras, segs, config)
                 })
                 .collect();
             let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
@@ -99,6 +109,46 @@ impl Tracker {
                     apply_weights(target, w, config);
                 }
             });
+    }
+}
+
+impl Tracker {
+    /// Per cue beyond colour, every particle of target `i` scored in the cameras where it
+    /// is visible, scores (`weights`) and the cue has a reference.
+    fn cue_means(&self, i: usize, weights: &[Option<f32>]) -> Vec<Option<Vec<u32>>> {
+        if self.cues.is_empty() {
+            return Vec::new();
+        }
+        let target = &self.targets[i];
+        let references: Vec<Vec<Option<Reference>>> = self
+            .cues
+            .iter()
+            .enumerate()
+            .map(|(q, cue)| {
+                (0..self.rig.cameras().len())
+                    .map(|c| {
+                        let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
+                        let (Some(frames), Some(seg), Some(region)) =
+                            (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
+                        else {
+                            return None;
+                        };
+                        let model = target.cue_models[q][c].as_ref();
+                        if !scores || (cue.needs_model() && model.is_none()) {
+                            return None;
+                        }
+                        cue.reference(c, frames, region, seg, model)
+                    })
+                    .collect()
+            })
+            .collect();
+        hypotheses::cue_means(
+            self.rig.cameras(),
+            &self.cues,
+            &target.shape,
+            &target.filter.particles,
+            &references,
+        )
     }
 }
 
@@ -180,20 +230,38 @@ fn move_and_pick_views(
 }
 
 /// A filter's particle weights for this frame set and what its best particle scored.
-struct Weighed {
+pub(super) struct Weighed {
     weights: Vec<f64>,
     best: f64,
     hypothesis: score::Hypothesis,
+    /// Per cue in use, the best particle's mean score in [0, 1].
+    cue_scores: Vec<(CueName, f32)>,
 }
 
-/// Weights from the colour likelihoods of the particles' packed [`score::Means`] (one u32
-/// per particle, from either backend) times the repulsion from other targets; the best
-/// particle is scored again on the CPU for its least fill (one hypothesis, so that only one
-/// u32 per particle has to come back from the GPU).
+/// What a target's particles scored: the colour cue's packed [`score::Means`] (one u32 per
+/// particle, from either backend) and, per cue beyond colour, the means of
+/// [`hypotheses::cue_means`].
+struct Scored<'a> {
+    means: &'a [u32],
+    cue_means: &'a [Option<Vec<u32>>],
+}
+
+/// The cues beyond colour and how they are fused.
+struct CueScoring<'a> {
+    cues: &'a [Box<dyn Cue>],
+    config: &'a CueConfig,
+}
+
+/// Weights from the cues' likelihoods, fused ([`fusion::fuse`]; colour alone: the colour
+/// likelihood itself), times the repulsion from other targets; the best particle is
+/// scored again on the CPU for its least fill (one hypothesis, so that only one u32 per
+/// particle has to come back from the GPU).
+#[allow(clippy::too_many_arguments)]
 fn weights_of(
     target: &Target,
     job: &TargetJob<'_>,
-    means: &[u32],
+    scored: Scored<'_>,
+    cues: &CueScoring<'_>,
     others: &[(u64, DVec2)],
     cameras: &[crate::geometry::Camera],
     segs: &[Option<Segmentation>],
@@ -208,19 +276,43 @@ fn weights_of(
         .map(|(_, p)| *p)
         .collect();
     let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
+    let colour: Vec<f64> = scored
+        .means
+        .iter()
+        .map(|&m| score::Means::unpack(m).likelihood(config.lambda, config.lambda_fill) as f64)
+        .collect();
+    let with_colour = cues.config.enabled.contains(&CueName::Colour);
+    let likelihood = if cues.cues.is_empty() && with_colour {
+        colour
+    } else {
+        // Without colour among the cues its scores still judge whether a target is lost
+        // (`apply_weights`), but do not weigh its particles.
+        let mut likelihoods = vec![with_colour.then_some(colour)];
+        let mut weights = vec![cues.config.weight(CueName::Colour)];
+        for (cue, means) in cues.cues.iter().zip(scored.cue_means) {
+            likelihoods.push(
+                means
+                    .as_ref()
+                    .map(|m| m.iter().map(|&q| cue.likelihood(q)).collect()),
+            );
+            weights.push(cues.config.weight(cue.name()));
+        }
+        let mut fused = Vec::new();
+        fusion::fuse(&likelihoods, &weights, cues.config.floor, &mut fused);
+        fused
+    };
     let weights: Vec<f64> = job
         .particles
         .iter()
-        .zip(means)
-        .map(|(p, &means)| {
-            let colour = score::Means::unpack(means).likelihood(config.lambda, config.lambda_fill);
+        .zip(likelihood)
+        .map(|(p, l)| {
             // Two people cannot stand in one place: a hypothesis on another target's
             // estimate is suppressed, so two filters do not settle on one person.
             let apart: f64 = near
                 .iter()
                 .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
                 .product();
-            colour as f64 * apart
+            l * apart
         })
         .collect();
     let (best, best_index) =
@@ -231,10 +323,19 @@ fn weights_of(
     let hypothesis = best_index
         .map(|i| score::hypothesis(cameras, segs, job, job.particles[i]))
         .unwrap_or_default();
+    let mut cue_scores = vec![(CueName::Colour, hypothesis.means.bc())];
+    if let Some(i) = best_index {
+        for (cue, means) in cues.cues.iter().zip(scored.cue_means) {
+            if let Some(m) = means {
+                cue_scores.push((cue.name(), m[i] as f32 / SCORE_SCALE as f32));
+            }
+        }
+    }
     Weighed {
         weights,
         best,
         hypothesis,
+        cue_scores,
     }
 }
 
@@ -243,6 +344,7 @@ fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) 
     let score::Hypothesis { means, min_fill } = weighed.hypothesis;
     let (bc, fill) = (means.bc(), means.fill());
     target.filter.weights = weighed.weights;
+    target.cue_scores = weighed.cue_scores;
     target.likelihood = weighed.best;
     target.bhattacharyya = bc;
     target.fill = fill;
