@@ -54,6 +54,9 @@ Same scenario and seed give byte-identical output."
     Run(RunArgs),
     /// Time the full per-frame step on a synthetic scene.
     Bench(BenchArgs),
+    /// The visual cues beyond colour: calibration on scenes with ground truth.
+    #[command(subcommand)]
+    Cues(CuesCommand),
     /// Run the tracker live (cameras or a replayed input), serving the GUI and the robot
     /// link until stopped.
     Serve(ServeArgs),
@@ -437,6 +440,30 @@ struct BenchArgs {
 }
 
 #[derive(Subcommand)]
+enum CuesCommand {
+    /// Scores every person's true box and boxes displaced from it with each cue, and
+    /// prints the likelihood variance lambda that fits (the mean disagreement at the true
+    /// box over 2).
+    Calibrate {
+        /// A synth output (frames, rig.toml, background/, gt.csv) or any input with --rig,
+        /// --background and --gt.
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        rig: Option<PathBuf>,
+        #[arg(long)]
+        background: Option<PathBuf>,
+        #[arg(long)]
+        gt: Option<PathBuf>,
+        #[arg(long)]
+        frames: Option<u64>,
+        /// One JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum RigCommand {
     /// Convert another calibration format into a cuetrack rig file.
     Import {
@@ -592,6 +619,47 @@ fn run(cli: Cli) -> Result<()> {
         Command::Background(args) => background_command(args),
         Command::Run(args) => run_command(args),
         Command::Bench(args) => bench_command(args),
+        Command::Cues(CuesCommand::Calibrate {
+            input,
+            rig,
+            background,
+            gt,
+            frames,
+            json,
+        }) => {
+            let rig_path = rig.unwrap_or_else(|| input.join("rig.toml"));
+            let rig = Rig::load(&rig_path)?;
+            let background_path = background.unwrap_or_else(|| input.join("background"));
+            let background = BackgroundModel::open(&background_path, &rig)
+                .with_context(|| format!("background {}", background_path.display()))?;
+            let truth = TrackTable::read(&gt.unwrap_or_else(|| input.join("gt.csv")))?;
+            let mut source = cuetrack::source::open(&input, &rig)
+                .with_context(|| format!("input {}", input.display()))?;
+            let mut config = TrackerConfig::default();
+            config.cue.enabled = CueName::ALL.to_vec();
+            let mut tracker = Tracker::new(rig, background, config, 1);
+            let report =
+                track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, frames)?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!("cue      samples  1-g true  1-g @0.1m  @0.2m  @0.3m  lambda");
+                for c in &report {
+                    let d = &c.displaced_disagreement;
+                    println!(
+                        "{:<8} {:>7}  {:>8.4}  {:>9.4}  {:>5.4}  {:>5.4}  {:.4}",
+                        c.cue.as_str(),
+                        c.samples,
+                        c.true_disagreement,
+                        d[0],
+                        d[1],
+                        d[2],
+                        c.lambda
+                    );
+                }
+            }
+            Ok(())
+        }
         Command::Serve(args) => serve_command(args),
         Command::Demo(args) => demo_command(args),
         Command::Eval(args) => {

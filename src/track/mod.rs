@@ -19,6 +19,7 @@
 //! not depend on thread scheduling.
 
 mod backend;
+pub mod calibrate;
 mod config;
 pub mod filter;
 mod lifecycle;
@@ -330,17 +331,7 @@ impl Tracker {
         let t = Instant::now();
         self.segment(set);
         times.segment = ms(t);
-
-        if !self.cues.is_empty() {
-            let t = Instant::now();
-            features::advance_all(&mut self.frames, &set.images);
-            times.features = ms(t);
-            for cue in &mut self.cues {
-                let t = Instant::now();
-                cue.prepare(&self.frames);
-                times.set_cue(cue.name(), ms(t));
-            }
-        }
+        self.prepare_cues(set, &mut times);
 
         let t = Instant::now();
         self.occlusion_test();
@@ -540,6 +531,29 @@ impl Tracker {
                 Some((c, target.visible[c], score))
             })
             .collect()
+    }
+
+    /// The frame state and every cue's feature images of a frame set (when a cue beyond
+    /// colour is in use).
+    fn prepare_cues(&mut self, set: &FrameSet, times: &mut StageTimes) {
+        if self.cues.is_empty() {
+            return;
+        }
+        let t = Instant::now();
+        features::advance_all(&mut self.frames, &set.images);
+        times.features = ms(t);
+        for cue in &mut self.cues {
+            let t = Instant::now();
+            cue.prepare(&self.frames);
+            times.set_cue(cue.name(), ms(t));
+        }
+    }
+
+    /// Segmentation, frame state and cue features of a frame set, without tracking (for
+    /// calibration).
+    pub fn prepare(&mut self, set: &FrameSet) {
+        self.segment(set);
+        self.prepare_cues(set, &mut StageTimes::default());
     }
 
     /// Segments a frame set without tracking (for `register_at` before the first step).

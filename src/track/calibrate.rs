@@ -1,0 +1,161 @@
+//! Calibrating the cues on a scene with ground truth: how each cue scores the true box of
+//! every person against boxes displaced from it, and the likelihood variance that fits.
+//!
+//! Every cue beyond colour turns its weighted mean score `g` into a likelihood
+//! `exp(-(1 - g) / (2 lambda))`: an exponential model of the disagreement `d = 1 - g` at
+//! the true hypothesis, whose maximum-likelihood `lambda` is `mean(d) / 2` over the true
+//! hypotheses. This module measures that mean per cue (and, for comparison, the mean
+//! disagreement of boxes displaced by [`DISPLACEMENTS_M`]) the way the tracker scores: in
+//! the cameras where the person is visible (70% uncovered by the other people), with the
+//! reference at the person's previous true position and, for the cues that keep a model,
+//! the model taken where the person was first seen unoccluded in that camera.
+
+use std::collections::BTreeMap;
+
+use glam::{DVec2, DVec3};
+
+use super::Tracker;
+use crate::cue::{CueName, Model, SCORE_SCALE, mean_q16};
+use crate::eval::TrackTable;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::source::FrameSource;
+
+/// How far the displaced boxes are moved (eight directions each).
+pub const DISPLACEMENTS_M: [f64; 3] = [0.1, 0.2, 0.3];
+
+/// One cue's figures over a scene.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CueCalibration {
+    pub cue: CueName,
+    /// Person-frames in which the cue judged the true box.
+    pub samples: usize,
+    /// Mean disagreement `1 - g` at the true box...
+    pub true_disagreement: f64,
+    /// ...and at boxes displaced by each of [`DISPLACEMENTS_M`].
+    pub displaced_disagreement: Vec<f64>,
+    /// The maximum-likelihood lambda: `true_disagreement / 2`.
+    pub lambda: f64,
+}
+
+/// Runs the scene through the tracker's preparation stages (no tracking) and scores every
+/// person's true and displaced boxes with every cue beyond colour in `tracker`.
+pub fn calibrate(
+    tracker: &mut Tracker,
+    source: &mut dyn FrameSource,
+    truth: &TrackTable,
+    frames: Option<u64>,
+) -> Result<Vec<CueCalibration>, crate::source::SourceError> {
+    let cues = tracker.cues.len();
+    let cameras = tracker.rig.cameras().len();
+    let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
+    let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
+    // Per cue: (sum of true disagreement, count), and per displacement the same.
+    let mut sums = vec![(0.0f64, 0usize, vec![(0.0f64, 0usize); DISPLACEMENTS_M.len()]); cues];
+    let mut done = 0u64;
+    while let Some(set) = source.next_set()? {
+        if frames.is_some_and(|n| done >= n) {
+            break;
+        }
+        done += 1;
+        tracker.prepare(&set);
+        let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
+        let shape = tracker.config.shape;
+        let rig = &tracker.rig;
+        // Regions of everyone now, for the visibility test.
+        let regions: Vec<Vec<Option<Region>>> = people
+            .iter()
+            .map(|p| tracker.delivered(&tracker.project(&shape, p.position_m)))
+            .collect();
+        let visible: Vec<Vec<bool>> = {
+            let mut v = vec![vec![false; cameras]; people.len()];
+            for c in 0..cameras {
+                let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
+                for (i, f) in occlusion::uncovered_fractions(&in_camera).into_iter().enumerate() {
+                    v[i][c] = f >= MIN_UNCOVERED_FRACTION;
+                }
+            }
+            v
+        };
+        for (i, person) in people.iter().enumerate() {
+            let before = previous.get(&person.id).copied();
+            for c in 0..cameras {
+                let (Some(seg), Some(region), true) =
+                    (&tracker.segmentations[c], &regions[i][c], visible[i][c])
+                else {
+                    continue;
+                };
+                for q in 0..cues {
+                    let cue = &tracker.cues[q];
+                    if cue.needs_model() && !models.contains_key(&(person.id, c, q)) {
+                        if let Some(m) = cue.model(c, region, seg) {
+                            models.insert((person.id, c, q), m);
+                        }
+                    }
+                }
+            }
+            let Some(before) = before else { continue };
+            let reference_regions = tracker.delivered(&tracker.project(&shape, before));
+            for q in 0..cues {
+                let cue = &tracker.cues[q];
+                let refs: Vec<_> = (0..cameras)
+                    .map(|c| {
+                        let (Some(frames), Some(seg), Some(region), true) = (
+                            &tracker.frames[c],
+                            &tracker.segmentations[c],
+                            &reference_regions[c],
+                            visible[i][c],
+                        ) else {
+                            return None;
+                        };
+                        let model = models.get(&(person.id, c, q));
+                        if cue.needs_model() && model.is_none() {
+                            return None;
+                        }
+                        cue.reference(c, frames, region, seg, model)
+                    })
+                    .collect();
+                let score_at = |p: DVec3| {
+                    mean_q16((0..cameras).filter_map(|c| {
+                        let r = refs[c].as_ref()?;
+                        let s = occlusion::region(&rig.cameras()[c], &shape, p)
+                            .map(|region| cue.score(c, &region, r))
+                            .unwrap_or(0);
+                        Some((r.weight_q10, s))
+                    }))
+                };
+                let Some(g) = score_at(person.position_m) else {
+                    continue;
+                };
+                sums[q].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
+                sums[q].1 += 1;
+                for (k, &d) in DISPLACEMENTS_M.iter().enumerate() {
+                    for j in 0..8 {
+                        let a = j as f64 * std::f64::consts::FRAC_PI_4;
+                        let offset = (DVec2::from_angle(a) * d).extend(0.0);
+                        if let Some(g) = score_at(person.position_m + offset) {
+                            sums[q].2[k].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
+                            sums[q].2[k].1 += 1;
+                        }
+                    }
+                }
+            }
+        }
+        previous = people.iter().map(|p| (p.id, p.position_m)).collect();
+    }
+    Ok(tracker
+        .cues
+        .iter()
+        .zip(sums)
+        .map(|(cue, (sum, n, displaced))| {
+            let mean = |s: f64, n: usize| if n > 0 { s / n as f64 } else { f64::NAN };
+            let true_disagreement = mean(sum, n);
+            CueCalibration {
+                cue: cue.name(),
+                samples: n,
+                true_disagreement,
+                displaced_disagreement: displaced.iter().map(|&(s, n)| mean(s, n)).collect(),
+                lambda: true_disagreement / 2.0,
+            }
+        })
+        .collect())
+}
