@@ -402,6 +402,10 @@ struct RunArgs {
     cues: Option<CueList>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
+    /// With --backend gpu: a GPU failure mid-run ends the run with an error instead of
+    /// carrying on on the CPU path (for tests and benchmarks that must run on the GPU).
+    #[arg(long)]
+    no_fallback: bool,
     /// Write one overlay PNG per frame set here.
     #[arg(long)]
     overlay: Option<PathBuf>,
@@ -792,6 +796,13 @@ fn run_command(args: RunArgs) -> Result<()> {
     while args.frames.is_none_or(|m| sets < m) {
         let Some(set) = source.next_set()? else { break };
         let report = tracker.step(&set);
+        if let (Some(why), true) = (tracker.gpu_failure(), args.no_fallback) {
+            anyhow::bail!(
+                "frame set {}: {why}; --no-fallback ends the run ({} has the frame sets before it)",
+                set.index,
+                args.out.display()
+            );
+        }
         tracks.write(set.index, &tracker)?;
         if let Some(json) = json.as_mut() {
             json.write(&FrameRecord::new(&report, &tracker))?;

@@ -16,7 +16,9 @@ fn tracks_by_backend(ctx: &cuetrack::gpu::GpuContext, scenario: &str, seed: u64,
     let cpu = scene.join("cpu.csv");
     let gpu = scene.join("gpu.csv");
     run(&scene, &cpu, &["--backend", "cpu"]);
-    run(&scene, &gpu, &["--backend", "gpu"]);
+    // --no-fallback: a GPU failure mid-run fails the run, so that this never compares the
+    // CPU path with itself.
+    run(&scene, &gpu, &["--backend", "gpu", "--no-fallback"]);
     let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
     assert_bar(&format!("{scenario} seed {seed} on the GPU"), &g);
     if ctx.features.contains(wgpu::Features::SHADER_F64) {

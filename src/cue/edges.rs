@@ -46,7 +46,7 @@ impl Default for EdgesParams {
     fn default() -> Self {
         EdgesParams {
             weight: 1.0,
-            lambda: 0.02,
+            lambda: 0.03,
         }
     }
 }
@@ -259,7 +259,7 @@ impl Cue for Edges {
     }
 
     /// Mean gradient magnitude (of the largest) and the fraction of strong edges.
-    fn quality(&self, camera: usize) -> Vec<f32> {
+    fn quality(&self, camera: usize, _frames: &CameraFrames) -> Vec<f32> {
         let Some(image) = self.image(camera) else {
             return vec![0.0, 0.0];
         };

@@ -10,21 +10,24 @@
 //! hypothesis puts it. Only points whose tracked place is foreground now count (the
 //! background inside the box does not move with the person).
 //!
-//! Flow runs on the grey pyramids of [`crate::features`] (3 levels), windows of
+//! Flow runs on the first [`LEVELS`] levels of the grey pyramids of [`crate::features`], windows of
 //! `(2 * WINDOW_RADIUS + 1)^2` pixels, bilinear interpolation, in f32 on the CPU.
 //! Positions and displacements in the reference are kept in 1/256 pixel.
 
 use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
-use crate::features::{Grey, LEVELS, Pyramid};
+use crate::features::{Grey, Pyramid};
 use crate::occlusion::Region;
 use crate::segment::{Segmentation, is_foreground};
 
 /// Tracked points per region: columns and rows of the grid.
 pub const GRID_COLS: u32 = 3;
 pub const GRID_ROWS: u32 = 6;
+/// Pyramid levels the flow uses (full and half resolution: people move a few pixels per
+/// frame, well within what two levels of a 7x7 window follow).
+pub const LEVELS: usize = 2;
 /// Half size of the Lucas-Kanade window.
 pub const WINDOW_RADIUS: i32 = 3;
-const MAX_ITERATIONS: usize = 6;
+const MAX_ITERATIONS: usize = 5;
 /// An update smaller than this (pixels) ends the iterations.
 const EPSILON_PX: f32 = 0.03;
 /// A window whose gradient matrix has a smaller eigenvalue (per pixel, grey levels
@@ -55,7 +58,7 @@ impl Default for FlowParams {
     fn default() -> Self {
         FlowParams {
             weight: 1.0,
-            lambda: 0.1,
+            lambda: 0.2,
             tolerance_px: 2.0,
             max_fb_error_px: 1.0,
             min_points: 5,
@@ -81,7 +84,13 @@ fn sample(g: &Grey, x: f32, y: f32) -> f32 {
 /// `track_point`: where the point `(x, y)` of `from` (full-resolution pixels) went in
 /// `to`, or `None` where its window lacks texture or it leaves the image.
 pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32, f32)> {
+    const SIDE: usize = (2 * WINDOW_RADIUS + 1) as usize;
+    const N: usize = SIDE * SIDE;
+    // The window with a one-pixel rim, for the central differences.
+    const RIM_SIDE: usize = SIDE + 2;
     let mut guess = (0.0f32, 0.0f32);
+    let mut rim = [0.0f32; RIM_SIDE * RIM_SIDE];
+    let mut moved = [0.0f32; N];
     for level in (0..LEVELS).rev() {
         let (i, j) = (&from.levels[level], &to.levels[level]);
         if i.width_px < 2 || i.height_px < 2 {
@@ -90,45 +99,40 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32,
         let scale = (1u32 << level) as f32;
         let (px, py) = (x / scale, y / scale);
         // The window's levels and gradients in `from`, and its gradient matrix.
-        let side = (2 * WINDOW_RADIUS + 1) as usize;
-        let mut patch = [(0.0f32, 0.0f32, 0.0f32); 64];
+        sample_window(i, px, py, WINDOW_RADIUS + 1, &mut rim);
+        let mut patch = [(0.0f32, 0.0f32, 0.0f32); N];
         let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
-        let mut k = 0;
-        for dy in -WINDOW_RADIUS..=WINDOW_RADIUS {
-            for dx in -WINDOW_RADIUS..=WINDOW_RADIUS {
-                let (sx, sy) = (px + dx as f32, py + dy as f32);
-                let ix = (sample(i, sx + 1.0, sy) - sample(i, sx - 1.0, sy)) * 0.5;
-                let iy = (sample(i, sx, sy + 1.0) - sample(i, sx, sy - 1.0)) * 0.5;
-                patch[k] = (sample(i, sx, sy), ix, iy);
+        for r in 0..SIDE {
+            for c in 0..SIDE {
+                let at = (r + 1) * RIM_SIDE + c + 1;
+                let ix = (rim[at + 1] - rim[at - 1]) * 0.5;
+                let iy = (rim[at + RIM_SIDE] - rim[at - RIM_SIDE]) * 0.5;
+                patch[r * SIDE + c] = (rim[at], ix, iy);
                 gxx += ix * ix;
                 gxy += ix * iy;
                 gyy += iy * iy;
-                k += 1;
             }
         }
-        let n = (side * side) as f32;
         let det = gxx * gyy - gxy * gxy;
-        let min_eig = (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * n);
+        let min_eig =
+            (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * N as f32);
         if min_eig < MIN_EIGENVALUE || det.abs() < f32::EPSILON {
             return None;
         }
         let mut nu = (0.0f32, 0.0f32);
         for _ in 0..MAX_ITERATIONS {
+            sample_window(j, px + guess.0 + nu.0, py + guess.1 + nu.1, WINDOW_RADIUS, &mut moved);
             let (mut bx, mut by) = (0.0f32, 0.0f32);
-            let mut k = 0;
-            for dy in -WINDOW_RADIUS..=WINDOW_RADIUS {
-                for dx in -WINDOW_RADIUS..=WINDOW_RADIUS {
-                    let (value, ix, iy) = patch[k];
-                    let qx = px + dx as f32 + guess.0 + nu.0;
-                    let qy = py + dy as f32 + guess.1 + nu.1;
-                    let diff = value - sample(j, qx, qy);
-                    bx += diff * ix;
-                    by += diff * iy;
-                    k += 1;
-                }
+            for (&(value, ix, iy), &m) in patch.iter().zip(&moved) {
+                let diff = value - m;
+                bx += diff * ix;
+                by += diff * iy;
             }
             let eta = ((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
             nu = (nu.0 + eta.0, nu.1 + eta.1);
+            if !(eta.0.is_finite() && eta.1.is_finite()) {
+                return None;
+            }
             if eta.0.abs() < EPSILON_PX && eta.1.abs() < EPSILON_PX {
                 break;
             }
@@ -142,6 +146,44 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32,
     let g = &to.levels[0];
     let inside = qx >= 0.0 && qy >= 0.0 && qx <= (g.width_px - 1) as f32 && qy <= (g.height_px - 1) as f32;
     (inside && qx.is_finite() && qy.is_finite()).then_some((qx, qy))
+}
+
+/// Bilinear samples of `g` at `(x + dx, y + dy)` for `dx, dy` in `-radius..=radius`, row by
+/// row into `out`. The fractions are the same for every sample of the window, so inside
+/// the image each sample is four loads; near the border it falls back to [`sample`].
+fn sample_window(g: &Grey, x: f32, y: f32, radius: i32, out: &mut [f32]) {
+    let side = (2 * radius + 1) as usize;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (u0, v0) = (x0 as i64 - radius as i64, y0 as i64 - radius as i64);
+    let (w, h) = (g.width_px as i64, g.height_px as i64);
+    let inside = x.is_finite()
+        && y.is_finite()
+        && u0 >= 0
+        && v0 >= 0
+        && u0 + side as i64 + 1 <= w
+        && v0 + side as i64 + 1 <= h;
+    if !inside {
+        for r in 0..side {
+            for c in 0..side {
+                let (dx, dy) = (c as i32 - radius, r as i32 - radius);
+                out[r * side + c] = sample(g, x + dx as f32, y + dy as f32);
+            }
+        }
+        return;
+    }
+    let (a, b, c, d) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+    let wu = w as usize;
+    for r in 0..side {
+        let top = &g.pixels[(v0 as usize + r) * wu + u0 as usize..][..side + 1];
+        let bottom = &g.pixels[(v0 as usize + r + 1) * wu + u0 as usize..][..side + 1];
+        for k in 0..side {
+            out[r * side + k] = top[k] as f32 * a
+                + top[k + 1] as f32 * b
+                + bottom[k] as f32 * c
+                + bottom[k + 1] as f32 * d;
+        }
+    }
 }
 
 /// Forward then backward: the tracked place and the forward-backward error.
@@ -192,15 +234,11 @@ fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
 /// The optical-flow cue of a rig.
 pub struct Flow {
     params: FlowParams,
-    quality: Vec<Vec<f32>>,
 }
 
 impl Flow {
-    pub fn new(params: FlowParams, cameras: usize) -> Flow {
-        Flow {
-            params,
-            quality: vec![vec![0.0; 6]; cameras],
-        }
+    pub fn new(params: FlowParams, _cameras: usize) -> Flow {
+        Flow { params }
     }
 }
 
@@ -209,13 +247,8 @@ impl Cue for Flow {
         CueName::Flow
     }
 
-    fn prepare(&mut self, frames: &[Option<CameraFrames>]) {
-        use rayon::prelude::*;
-        frames
-            .par_iter()
-            .map(|f| quality_of(f.as_ref()))
-            .collect_into_vec(&mut self.quality);
-    }
+    /// Flow needs nothing beyond the shared frame state.
+    fn prepare(&mut self, _frames: &[Option<CameraFrames>]) {}
 
     fn model(&self, _camera: usize, _region: &Region, _seg: &Segmentation) -> Option<Model> {
         None
@@ -281,8 +314,8 @@ impl Cue for Flow {
 
     /// Tracked fraction and mean forward-backward error of a grid over the image, then the
     /// flow-magnitude histogram (4 bins).
-    fn quality(&self, camera: usize) -> Vec<f32> {
-        self.quality[camera].clone()
+    fn quality(&self, _camera: usize, frames: &CameraFrames) -> Vec<f32> {
+        quality_of(Some(frames))
     }
 }
 

@@ -1,14 +1,29 @@
 //! Scoring the hypotheses of a target with the cues beyond colour, the CPU path: per
 //! particle, its region in each camera where some cue has a reference (projected once for
-//! all cues), each cue's integer score there, and per cue the weighted mean over the
-//! cameras ([`super::mean_q16`]).
+//! all cues, and for the colour cue too where it is scored here), each cue's integer score
+//! there, and per cue the weighted mean over the cameras ([`super::mean_q16`]).
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{Cue, Reference};
+use super::score::{Means, TargetJob, weight_q10};
+use super::{Cue, Reference, colour};
 use crate::geometry::{Camera, PersonBox};
 use crate::occlusion;
+use crate::segment::Segmentation;
+
+/// The one pass holds a hypothesis's colour scores on the stack: rigs with more cameras
+/// score colour separately.
+pub const MAX_ONE_PASS_CAMERAS: usize = 32;
+
+/// The colour cue's part when it is scored in the same pass: its job and the
+/// segmentations; its packed [`Means`] per particle go to `out` (the same numbers as
+/// [`super::score::score_cpu`]).
+pub struct ColourPass<'a, 'j> {
+    pub job: &'a TargetJob<'j>,
+    pub segs: &'a [Option<Segmentation>],
+    pub out: &'a mut Vec<u32>,
+}
 
 /// Per cue (in `cues` order) and particle, the weighted mean score over the cameras where
 /// the cue has a reference (`references[cue][camera]`); `None` for a cue with none.
@@ -18,22 +33,40 @@ pub fn cue_means(
     shape: &PersonBox,
     particles: &[DVec3],
     references: &[Vec<Option<Reference>>],
+    colour: Option<ColourPass<'_, '_>>,
 ) -> Vec<Option<Vec<u32>>> {
     let speaks: Vec<bool> = references
         .iter()
         .map(|r| r.iter().any(Option::is_some))
         .collect();
+    let colour_views = |c: usize| {
+        let pass = colour.as_ref()?;
+        Some((pass.job.views[c].as_ref()?, pass.segs[c].as_ref()?))
+    };
     let used: Vec<usize> = (0..cameras.len())
-        .filter(|&c| references.iter().any(|r| r[c].is_some()))
+        .filter(|&c| references.iter().any(|r| r[c].is_some()) || colour_views(c).is_some())
         .collect();
-    // Per particle, per cue: the mean (u32::MAX where the cue does not speak).
-    let per_particle: Vec<Vec<u32>> = particles
+    // Per particle: the colour cue's packed means (0 when not scored here), then per cue
+    // the mean (u32::MAX where the cue does not speak).
+    let per_particle: Vec<(u32, Vec<u32>)> = particles
         .par_iter()
         .with_min_len(32)
         .map(|p| {
             let mut sums = vec![(0u64, 0u64); cues.len()];
+            let mut colour_scores = [(0u32, colour::Score::default()); MAX_ONE_PASS_CAMERAS];
+            let mut n_colour = 0;
             for &c in &used {
-                let Some(region) = occlusion::region(&cameras[c], shape, *p) else {
+                let region = occlusion::region(&cameras[c], shape, *p);
+                if let Some((view, seg)) = colour_views(c) {
+                    let score = region
+                        .map(|r| colour::bhattacharyya(seg, &r, view.model, view.exclude))
+                        .unwrap_or_default();
+                    if n_colour < colour_scores.len() {
+                        colour_scores[n_colour] = (weight_q10(view.weight), score);
+                        n_colour += 1;
+                    }
+                }
+                let Some(region) = region else {
                     // Out of view: every cue that has a reference here scores 0.
                     for (q, r) in references.iter().enumerate() {
                         if let Some(r) = &r[c] {
@@ -50,12 +83,18 @@ pub fn cue_means(
                     }
                 }
             }
-            sums.iter()
+            let means = sums
+                .iter()
                 .map(|&(s, w)| if w > 0 { (s / w) as u32 } else { u32::MAX })
-                .collect()
+                .collect();
+            (Means::of(colour_scores[..n_colour].iter().copied()).pack(), means)
         })
         .collect();
+    if let Some(pass) = colour {
+        pass.out.clear();
+        pass.out.extend(per_particle.iter().map(|(m, _)| *m));
+    }
     (0..cues.len())
-        .map(|q| speaks[q].then(|| per_particle.iter().map(|m| m[q]).collect()))
+        .map(|q| speaks[q].then(|| per_particle.iter().map(|(_, m)| m[q]).collect()))
         .collect()
 }

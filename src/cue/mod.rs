@@ -138,8 +138,9 @@ pub trait Cue: Send + Sync {
     /// `mean_q16`, in (0, 1].
     fn likelihood(&self, mean_q16: u32) -> f64;
 
-    /// Features that describe the cue's quality in the current scene, per camera.
-    fn quality(&self, camera: usize) -> Vec<f32>;
+    /// Features that describe the cue's quality in the current scene in camera `camera`
+    /// (computed when asked: the ratings read them every few frame sets, not every one).
+    fn quality(&self, camera: usize, frames: &CameraFrames) -> Vec<f32>;
 }
 
 /// Everything about the cues a tracker is configured with: `[cue]` and `[cue.NAME]`.

@@ -42,7 +42,7 @@ impl Default for MotionParams {
     fn default() -> Self {
         MotionParams {
             weight: 1.0,
-            lambda: 0.05,
+            lambda: 0.15,
             diff_levels: 15,
             duration_frames: 6,
             min_evidence: 0.03,
@@ -252,7 +252,7 @@ impl Cue for Motion {
     }
 
     /// The changed-pixel fraction and the mean absolute frame difference.
-    fn quality(&self, camera: usize) -> Vec<f32> {
+    fn quality(&self, camera: usize, _frames: &CameraFrames) -> Vec<f32> {
         self.image(camera)
             .map(|i| vec![i.changed_fraction, i.mean_change])
             .unwrap_or_else(|| vec![0.0, 0.0])

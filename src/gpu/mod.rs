@@ -49,8 +49,9 @@ pub const WAIT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20)
 /// Storage buffers per stage asked of the device (where the adapter has them).
 pub const MAX_STORAGE_BUFFERS: u32 = 16;
 
-/// Why no GPU context could be made.
-#[derive(Debug, thiserror::Error)]
+/// What went wrong on the GPU path: no context could be made, an input does not fit a
+/// kernel, or a submission failed.
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum GpuError {
     #[error("no GPU adapter found (WGPU_BACKEND={backend}): {why}")]
     NoAdapter { backend: String, why: String },
@@ -60,6 +61,9 @@ pub enum GpuError {
     Device { adapter: String, why: String },
     #[error("GPU readback failed: {0}")]
     Readback(String),
+    /// A kernel was dispatched before its buffers were bound (a bug, not a device fault).
+    #[error("{kernel}: dispatched without a bind group")]
+    Unbound { kernel: &'static str },
     #[error("{what}: {got} does not fit this kernel ({why})")]
     Input {
         what: &'static str,
@@ -223,14 +227,10 @@ pub const SHADERS: &[(&str, &str)] = &[
 
 /// The process's one GPU context, opened on first use and shared after that; the error of
 /// a failed first attempt is kept and returned to every later caller.
-pub fn shared_context() -> Result<std::sync::Arc<GpuContext>, String> {
-    static CONTEXT: std::sync::OnceLock<Result<std::sync::Arc<GpuContext>, String>> =
+pub fn shared_context() -> Result<std::sync::Arc<GpuContext>, GpuError> {
+    static CONTEXT: std::sync::OnceLock<Result<std::sync::Arc<GpuContext>, GpuError>> =
         std::sync::OnceLock::new();
     CONTEXT
-        .get_or_init(|| {
-            GpuContext::new()
-                .map(std::sync::Arc::new)
-                .map_err(|e| e.to_string())
-        })
+        .get_or_init(|| GpuContext::new().map(std::sync::Arc::new))
         .clone()
 }

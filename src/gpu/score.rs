@@ -499,7 +499,7 @@ impl ScoreKernel {
         let bind_group = self
             .bind_group
             .as_ref()
-            .ok_or_else(|| GpuError::Readback("score: bind group missing after staging".into()))?;
+            .ok_or(GpuError::Unbound { kernel: "score" })?;
         let passes = [
             (&self.views_pipeline, views_n as u32, "score/views"),
             (&self.combine_pipeline, particles as u32, "score/combine"),

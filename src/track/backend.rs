@@ -44,7 +44,7 @@ impl std::str::FromStr for Backend {
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
     #[error("--backend gpu: {0}")]
-    NoGpu(String),
+    NoGpu(GpuError),
     #[error("--backend gpu: {0}")]
     Kernel(#[from] GpuError),
 }

@@ -172,6 +172,8 @@ pub struct Tracker {
     frames: Vec<Option<CameraFrames>>,
     /// The cues beyond colour in use, in [`CueName`] order.
     cues: Vec<Box<dyn Cue>>,
+    /// Set when the GPU path failed mid-run and the CPU took over.
+    gpu_failure: Option<String>,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -224,6 +226,7 @@ impl Tracker {
             gpu: None,
             frames: vec![None; cameras],
             cues,
+            gpu_failure: None,
         }
     }
 
@@ -290,6 +293,13 @@ impl Tracker {
     pub(super) fn gpu_failed(&mut self, stage: &str, e: crate::gpu::GpuError) {
         tracing::error!("GPU {stage} failed ({e}); continuing on the CPU path");
         self.gpu = None;
+        self.gpu_failure = Some(format!("GPU {stage} failed: {e}"));
+    }
+
+    /// Why the GPU path was given up mid-run (the tracker then runs on the CPU path), if
+    /// it was.
+    pub fn gpu_failure(&self) -> Option<&str> {
+        self.gpu_failure.as_deref()
     }
 
     pub fn rig(&self) -> &Rig {

@@ -60,21 +60,44 @@ impl Tracker {
                     .collect()
             };
             let mut failure = None;
-            let means = match &mut self.gpu {
-                Some(gpu) if !jobs.is_empty() => gpu.score(&jobs).unwrap_or_else(|e| {
-                    failure = Some(e);
-                    cpu(&jobs)
-                }),
-                _ => cpu(&jobs),
+            // On the CPU path with cues beyond colour, one pass scores them all, so that
+            // each hypothesis is projected once.
+            let one_pass = self.gpu.is_none()
+                && !self.cues.is_empty()
+                && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
+            let (means, cue_means): (Vec<Vec<u32>>, Vec<Vec<Option<Vec<u32>>>>) = if one_pass {
+                jobs.par_iter()
+                    .zip(&indices)
+                    .map(|(job, &i)| {
+                        let mut out = Vec::new();
+                        let weights = picked[i].as_deref().unwrap_or_default();
+                        let pass = hypotheses::ColourPass {
+                            job,
+                            segs,
+                            out: &mut out,
+                        };
+                        let cue_means = self.cue_means(i, weights, Some(pass));
+                        (out, cue_means)
+                    })
+                    .unzip()
+            } else {
+                let means = match &mut self.gpu {
+                    Some(gpu) if !jobs.is_empty() => gpu.score(&jobs).unwrap_or_else(|e| {
+                        failure = Some(e);
+                        cpu(&jobs)
+                    }),
+                    _ => cpu(&jobs),
+                };
+                let cue_means = indices
+                    .par_iter()
+                    .map(|&i| self.cue_means(i, picked[i].as_deref().unwrap_or_default(), None))
+                    .collect();
+                (means, cue_means)
             };
             let others: Vec<(u64, DVec2)> = self
                 .targets
                 .iter()
                 .map(|t| (t.id, t.position_m.truncate()))
-                .collect();
-            let cue_means: Vec<Vec<Option<Vec<u32>>>> = indices
-                .par_iter()
-                .map(|&i| self.cue_means(i, picked[i].as_deref().unwrap_or_default()))
                 .collect();
             let cues = CueScoring {
                 cues: &self.cues,
@@ -115,7 +138,12 @@ impl Tracker {
 impl Tracker {
     /// Per cue beyond colour, every particle of target `i` scored in the cameras where it
     /// is visible, scores (`weights`) and the cue has a reference.
-    fn cue_means(&self, i: usize, weights: &[Option<f32>]) -> Vec<Option<Vec<u32>>> {
+    fn cue_means(
+        &self,
+        i: usize,
+        weights: &[Option<f32>],
+        colour: Option<hypotheses::ColourPass<'_, '_>>,
+    ) -> Vec<Option<Vec<u32>>> {
         if self.cues.is_empty() {
             return Vec::new();
         }
@@ -148,6 +176,7 @@ impl Tracker {
             &target.shape,
             &target.filter.particles,
             &references,
+            colour,
         )
     }
 }
