@@ -11,13 +11,13 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use cuetrack::bench::{BenchConfig, BenchScene, prepare};
+use cuetrack::cue::colour::{self, Appearance};
+use cuetrack::cue::score::{self, TargetJob};
 use cuetrack::detect::{DetectParams, DetectionGrid, OccupancyMap};
 use cuetrack::geometry::PersonBox;
 use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, BANDS, Region, Span};
 use cuetrack::segment::{FloorViews, SegmentParams, Segmentation, integrate, label_pixels};
-use cuetrack::cue::colour::{self, Appearance};
-use cuetrack::cue::score::{self, TargetJob};
 use cuetrack::track::{Backend, Tracker, TrackerConfig};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};

@@ -8,11 +8,11 @@ use clap::{Parser, Subcommand, ValueEnum};
 use glam::DVec3;
 
 use cuetrack::background::{self, BackgroundModel};
+use cuetrack::cue::CueName;
 use cuetrack::eval::{self, TrackTable};
 use cuetrack::output::{FrameRecord, JsonWriter, TracksWriter};
 use cuetrack::rig::{self, Rig};
 use cuetrack::synth;
-use cuetrack::cue::CueName;
 use cuetrack::track::{self, Tracker, TrackerConfig};
 
 #[derive(Parser)]

@@ -17,12 +17,12 @@
 
 mod common;
 
+use cuetrack::cue::colour::{self, Appearance, Score};
+use cuetrack::cue::score::{self, Means, TargetJob, ViewJob};
 use cuetrack::geometry::{Camera, Distortion, Intrinsics, PersonBox};
 use cuetrack::gpu::score::{Precision, ScoreKernel};
 use cuetrack::occlusion::{self, Region, Span};
 use cuetrack::segment::{LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Segmentation};
-use cuetrack::cue::colour::{self, Appearance, Score};
-use cuetrack::cue::score::{self, Means, TargetJob, ViewJob};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -77,7 +77,11 @@ pub fn gradients(grey: &[u8], w: u32, h: u32, out: &mut EdgeImage) {
         return;
     }
     for v in 1..hu - 1 {
-        let (up, row, down) = (&grey[(v - 1) * wu..], &grey[v * wu..], &grey[(v + 1) * wu..]);
+        let (up, row, down) = (
+            &grey[(v - 1) * wu..],
+            &grey[v * wu..],
+            &grey[(v + 1) * wu..],
+        );
         for u in 1..wu - 1 {
             let p = |r: &[u8], x: usize| r[x] as i32;
             let gx = (p(up, u + 1) + 2 * p(row, u + 1) + p(down, u + 1))
@@ -113,8 +117,8 @@ pub fn integrate(image: &mut EdgeImage) {
             let i = v * w + u;
             row[image.orientation[i] as usize] += image.magnitude[i] as u32;
             let at = (v + 1) * stride + (u + 1) * ORIENTATIONS;
-            for b in 0..ORIENTATIONS {
-                image.integral[at + b] = image.integral[at - stride + b] + row[b];
+            for (b, &r) in row.iter().enumerate() {
+                image.integral[at + b] = image.integral[at - stride + b] + r;
             }
         }
     }
@@ -147,7 +151,12 @@ impl EdgeImage {
             if span.is_empty() {
                 continue;
             }
-            let sums = self.box_sums(span.u0 >> LEVEL, span.u1.div_ceil(2), span.v0 >> LEVEL, span.v1.div_ceil(2));
+            let sums = self.box_sums(
+                span.u0 >> LEVEL,
+                span.u1.div_ceil(2),
+                span.v0 >> LEVEL,
+                span.v1.div_ceil(2),
+            );
             out[band * ORIENTATIONS..(band + 1) * ORIENTATIONS].copy_from_slice(&sums);
         }
         out
@@ -178,17 +187,21 @@ pub fn bhattacharyya(histogram: &[u32; BINS], model: &[i32]) -> u32 {
 }
 
 /// One camera's step of [`Cue::prepare`].
-fn prepare_camera(slot: &mut Option<EdgeImage>, frames: Option<&CameraFrames>, _params: &EdgesParams) {
-        let Some(frames) = frames else {
-            *slot = None;
-            return;
-        };
-        let grey = &frames.current.levels[LEVEL];
-        let mut image = slot.take().unwrap_or_default();
-        gradients(&grey.pixels, grey.width_px, grey.height_px, &mut image);
-        integrate(&mut image);
-        *slot = Some(image);
-    }
+fn prepare_camera(
+    slot: &mut Option<EdgeImage>,
+    frames: Option<&CameraFrames>,
+    _params: &EdgesParams,
+) {
+    let Some(frames) = frames else {
+        *slot = None;
+        return;
+    };
+    let grey = &frames.current.levels[LEVEL];
+    let mut image = slot.take().unwrap_or_default();
+    gradients(&grey.pixels, grey.width_px, grey.height_px, &mut image);
+    integrate(&mut image);
+    *slot = Some(image);
+}
 
 /// The edge cue of a rig.
 pub struct Edges {
@@ -265,7 +278,11 @@ impl Cue for Edges {
         };
         let n = image.magnitude.len().max(1) as f64;
         let sum: u64 = image.magnitude.iter().map(|&m| m as u64).sum();
-        let strong = image.magnitude.iter().filter(|&&m| m as u32 >= STRONG_EDGE).count();
+        let strong = image
+            .magnitude
+            .iter()
+            .filter(|&&m| m as u32 >= STRONG_EDGE)
+            .count();
         vec![
             (sum as f64 / n / MAX_MAGNITUDE as f64) as f32,
             (strong as f64 / n) as f32,
@@ -323,8 +340,15 @@ mod tests {
     fn orientation_bins_follow_the_angle() {
         for deg in 0..180 {
             let a = (deg as f64 + 0.25).to_radians();
-            let (gx, gy) = ((a.cos() * 1000.0).round() as i32, (a.sin() * 1000.0).round() as i32);
-            assert_eq!(orientation_bin(gx, gy) as i32, ((deg as f64 + 0.25) / 22.5) as i32, "{deg}");
+            let (gx, gy) = (
+                (a.cos() * 1000.0).round() as i32,
+                (a.sin() * 1000.0).round() as i32,
+            );
+            assert_eq!(
+                orientation_bin(gx, gy) as i32,
+                ((deg as f64 + 0.25) / 22.5) as i32,
+                "{deg}"
+            );
             // The opposite gradient is the same orientation.
             assert_eq!(orientation_bin(-gx, -gy), orientation_bin(gx, gy));
         }
@@ -335,7 +359,12 @@ mod tests {
         let (w, h) = (67u32, 45u32);
         let grey = scene(w, h, 1.0);
         let e = edge_image(&grey, w, h);
-        for (u0, u1, v0, v1) in [(0, 67, 0, 45), (3, 9, 5, 44), (60, 80, 40, 60), (10, 10, 0, 5)] {
+        for (u0, u1, v0, v1) in [
+            (0, 67, 0, 45),
+            (3, 9, 5, 44),
+            (60, 80, 40, 60),
+            (10, 10, 0, 5),
+        ] {
             let sums = e.box_sums(u0, u1, v0, v1);
             let mut direct = [0u32; ORIENTATIONS];
             for v in v0..v1.min(h) {

@@ -121,7 +121,13 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32,
         }
         let mut nu = (0.0f32, 0.0f32);
         for _ in 0..MAX_ITERATIONS {
-            sample_window(j, px + guess.0 + nu.0, py + guess.1 + nu.1, WINDOW_RADIUS, &mut moved);
+            sample_window(
+                j,
+                px + guess.0 + nu.0,
+                py + guess.1 + nu.1,
+                WINDOW_RADIUS,
+                &mut moved,
+            );
             let (mut bx, mut by) = (0.0f32, 0.0f32);
             for (&(value, ix, iy), &m) in patch.iter().zip(&moved) {
                 let diff = value - m;
@@ -144,7 +150,8 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32,
     }
     let (qx, qy) = (x + guess.0, y + guess.1);
     let g = &to.levels[0];
-    let inside = qx >= 0.0 && qy >= 0.0 && qx <= (g.width_px - 1) as f32 && qy <= (g.height_px - 1) as f32;
+    let inside =
+        qx >= 0.0 && qy >= 0.0 && qx <= (g.width_px - 1) as f32 && qy <= (g.height_px - 1) as f32;
     (inside && qx.is_finite() && qy.is_finite()).then_some((qx, qy))
 }
 
@@ -161,8 +168,8 @@ fn sample_window(g: &Grey, x: f32, y: f32, radius: i32, out: &mut [f32]) {
         && y.is_finite()
         && u0 >= 0
         && v0 >= 0
-        && u0 + side as i64 + 1 <= w
-        && v0 + side as i64 + 1 <= h;
+        && u0 + (side as i64) < w
+        && v0 + (side as i64) < h;
     if !inside {
         for r in 0..side {
             for c in 0..side {
@@ -172,7 +179,12 @@ fn sample_window(g: &Grey, x: f32, y: f32, radius: i32, out: &mut [f32]) {
         }
         return;
     }
-    let (a, b, c, d) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+    let (a, b, c, d) = (
+        (1.0 - fx) * (1.0 - fy),
+        fx * (1.0 - fy),
+        (1.0 - fx) * fy,
+        fx * fy,
+    );
     let wu = w as usize;
     for r in 0..side {
         let top = &g.pixels[(v0 as usize + r) * wu + u0 as usize..][..side + 1];
@@ -202,34 +214,38 @@ fn grid(a: u32, b: u32, i: u32, n: u32) -> f32 {
 
 /// The quality features of one camera (see [`Cue::quality`]).
 fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
-        // Quality: a coarse grid over the whole image: tracked fraction, mean
-        // forward-backward error, and the flow magnitudes' histogram (< 0.5, < 2, < 8, >= 8 px).
-        let mut q = vec![0.0f32; 6];
-        if let Some(f) = frames {
-            let g = &f.current.levels[0];
-            let (mut tracked, mut fb_sum) = (0u32, 0.0f32);
-            for r in 0..QUALITY_ROWS {
-                for c in 0..QUALITY_COLS {
-                    let x = grid(0, g.width_px, c, QUALITY_COLS);
-                    let y = grid(0, g.height_px, r, QUALITY_ROWS);
-                    if let Some(((qx, qy), fb)) = track_checked(f, x, y) {
-                        tracked += 1;
-                        fb_sum += fb;
-                        let m = (qx - x).hypot(qy - y);
-                        let bin = [0.5, 2.0, 8.0].iter().filter(|&&t| m >= t).count();
-                        q[2 + bin] += 1.0;
-                    }
+    // Quality: a coarse grid over the whole image: tracked fraction, mean
+    // forward-backward error, and the flow magnitudes' histogram (< 0.5, < 2, < 8, >= 8 px).
+    let mut q = vec![0.0f32; 6];
+    if let Some(f) = frames {
+        let g = &f.current.levels[0];
+        let (mut tracked, mut fb_sum) = (0u32, 0.0f32);
+        for r in 0..QUALITY_ROWS {
+            for c in 0..QUALITY_COLS {
+                let x = grid(0, g.width_px, c, QUALITY_COLS);
+                let y = grid(0, g.height_px, r, QUALITY_ROWS);
+                if let Some(((qx, qy), fb)) = track_checked(f, x, y) {
+                    tracked += 1;
+                    fb_sum += fb;
+                    let m = (qx - x).hypot(qy - y);
+                    let bin = [0.5, 2.0, 8.0].iter().filter(|&&t| m >= t).count();
+                    q[2 + bin] += 1.0;
                 }
             }
-            let n = (QUALITY_COLS * QUALITY_ROWS) as f32;
-            q[0] = tracked as f32 / n;
-            q[1] = if tracked > 0 { fb_sum / tracked as f32 } else { 0.0 };
-            for b in &mut q[2..] {
-                *b /= tracked.max(1) as f32;
-            }
         }
-        q
+        let n = (QUALITY_COLS * QUALITY_ROWS) as f32;
+        q[0] = tracked as f32 / n;
+        q[1] = if tracked > 0 {
+            fb_sum / tracked as f32
+        } else {
+            0.0
+        };
+        for b in &mut q[2..] {
+            *b /= tracked.max(1) as f32;
+        }
     }
+    q
+}
 
 /// The optical-flow cue of a rig.
 pub struct Flow {
@@ -289,7 +305,9 @@ impl Cue for Flow {
                 if fb as f64 > self.params.max_fb_error_px || !on_person {
                     continue;
                 }
-                let rel = |p: f32, a: u32, b: u32| ((p - a as f32) / (b - a) as f32 * 65536.0).round() as i32;
+                let rel = |p: f32, a: u32, b: u32| {
+                    ((p - a as f32) / (b - a) as f32 * 65536.0).round() as i32
+                };
                 data.extend_from_slice(&[
                     rel(x, span.u0, span.u1),
                     rel(y, span.v0, span.v1),
@@ -305,7 +323,11 @@ impl Cue for Flow {
     }
 
     fn score(&self, _camera: usize, region: &Region, reference: &Reference) -> u32 {
-        agreement(region, &reference.data, (self.params.tolerance_px * Q8 as f64) as i64)
+        agreement(
+            region,
+            &reference.data,
+            (self.params.tolerance_px * Q8 as f64) as i64,
+        )
     }
 
     fn likelihood(&self, mean_q16: u32) -> f64 {
@@ -347,7 +369,9 @@ mod tests {
     fn textured(w: u32, h: u32, shift_x: f32, shift_y: f32) -> image::RgbImage {
         image::RgbImage::from_fn(w, h, |u, v| {
             let (x, y) = (u as f32 - shift_x, v as f32 - shift_y);
-            let t = 128.0 + 60.0 * (x * 0.21).sin() * (y * 0.17).cos() + 40.0 * (x * 0.05 + y * 0.08).sin();
+            let t = 128.0
+                + 60.0 * (x * 0.21).sin() * (y * 0.17).cos()
+                + 40.0 * (x * 0.05 + y * 0.08).sin();
             let g = t.clamp(0.0, 255.0) as u8;
             image::Rgb([g, g, g])
         })
@@ -361,7 +385,10 @@ mod tests {
         let mut good = 0;
         for (x, y) in [(40.0, 40.0), (80.0, 60.0), (110.0, 70.0), (60.5, 50.25)] {
             if let Some(((qx, qy), fb)) = track_checked(&frames, x, y) {
-                assert!((qx - x - 3.4).abs() < 0.3 && (qy - y + 2.2).abs() < 0.3, "{x},{y} -> {qx},{qy}");
+                assert!(
+                    (qx - x - 3.4).abs() < 0.3 && (qy - y + 2.2).abs() < 0.3,
+                    "{x},{y} -> {qx},{qy}"
+                );
                 assert!(fb < 0.3);
                 good += 1;
             }
@@ -371,9 +398,18 @@ mod tests {
 
     #[test]
     fn hypotheses_that_follow_the_flow_score_higher() {
-        let span = Span { u0: 100, u1: 130, v0: 50, v1: 170 };
+        let span = Span {
+            u0: 100,
+            u1: 130,
+            v0: 50,
+            v1: 170,
+        };
         let region = |dx: u32| Region {
-            span: Span { u0: span.u0 + dx, u1: span.u1 + dx, ..span },
+            span: Span {
+                u0: span.u0 + dx,
+                u1: span.u1 + dx,
+                ..span
+            },
             bands: [span; BANDS],
             depth_m: 1.0,
         };
@@ -383,7 +419,12 @@ mod tests {
                 let (rx, ry) = (10000 + i * 8000, 5000 + i * 9000);
                 let x = span.u0 as f32 + rx as f32 / 65536.0 * 30.0 + 4.0;
                 let y = span.v0 as f32 + ry as f32 / 65536.0 * 120.0;
-                [rx, ry, (x * 256.0).round() as i32, (y * 256.0).round() as i32]
+                [
+                    rx,
+                    ry,
+                    (x * 256.0).round() as i32,
+                    (y * 256.0).round() as i32,
+                ]
             })
             .collect();
         let tol = 2 * 256;

@@ -22,7 +22,12 @@
 /// is cue `k`'s likelihood of particle `i`, `None` for a cue with nothing to say about this
 /// target; `weights[k]` its fusion weight.
 pub fn fuse(likelihoods: &[Option<Vec<f64>>], weights: &[f64], floor: f64, out: &mut Vec<f64>) {
-    let n = likelihoods.iter().flatten().map(Vec::len).max().unwrap_or(0);
+    let n = likelihoods
+        .iter()
+        .flatten()
+        .map(Vec::len)
+        .max()
+        .unwrap_or(0);
     out.clear();
     out.resize(n, 0.0);
     let speaking: Vec<(&Vec<f64>, f64)> = likelihoods

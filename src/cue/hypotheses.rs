@@ -85,9 +85,12 @@ pub fn cue_means(
             }
             let means = sums
                 .iter()
-                .map(|&(s, w)| if w > 0 { (s / w) as u32 } else { u32::MAX })
+                .map(|&(s, w)| s.checked_div(w).map_or(u32::MAX, |m| m as u32))
                 .collect();
-            (Means::of(colour_scores[..n_colour].iter().copied()).pack(), means)
+            (
+                Means::of(colour_scores[..n_colour].iter().copied()).pack(),
+                means,
+            )
         })
         .collect();
     if let Some(pass) = colour {

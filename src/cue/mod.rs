@@ -43,7 +43,12 @@ pub enum CueName {
 }
 
 impl CueName {
-    pub const ALL: [CueName; 4] = [CueName::Colour, CueName::Edges, CueName::Motion, CueName::Flow];
+    pub const ALL: [CueName; 4] = [
+        CueName::Colour,
+        CueName::Edges,
+        CueName::Motion,
+        CueName::Flow,
+    ];
 
     /// Its config table (`[cue.NAME]`), JSON key and stage name.
     pub fn as_str(self) -> &'static str {
@@ -287,7 +292,11 @@ mod tests {
             vec![CueName::Colour, CueName::Flow]
         );
         assert!(parse_list("colour,colour").unwrap_err().contains("twice"));
-        assert!(parse_list("colour,sound").unwrap_err().contains("\"sound\""));
+        assert!(
+            parse_list("colour,sound")
+                .unwrap_err()
+                .contains("\"sound\"")
+        );
         assert!(CueConfig::default().validate().is_ok());
         let bad = CueConfig {
             floor: 1.0,

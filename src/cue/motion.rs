@@ -87,7 +87,9 @@ pub fn update_history(
         out.mean_change = 0.0;
         return;
     };
-    let decay = (TAU as u32).div_ceil(params.duration_frames.max(1)).min(255) as u8;
+    let decay = (TAU as u32)
+        .div_ceil(params.duration_frames.max(1))
+        .min(255) as u8;
     let (mut changed, mut change) = (0u64, 0u64);
     for ((m, &a), &b) in out.history.iter_mut().zip(previous).zip(current) {
         let d = a.abs_diff(b);
@@ -165,25 +167,32 @@ pub fn contrast(image: &MotionImage, region: &Region) -> u32 {
 }
 
 /// One camera's step of [`Cue::prepare`].
-fn prepare_camera(slot: &mut Option<MotionImage>, frames: Option<&CameraFrames>, params: &MotionParams) {
-        let Some(frames) = frames else {
-            *slot = None;
-            return;
-        };
-        let grey = &frames.current.levels[LEVEL];
-        let previous = frames.previous.as_ref().map(|p| &p.levels[LEVEL].pixels[..]);
-        let mut image = slot.take().unwrap_or_default();
-        update_history(
-            previous,
-            &grey.pixels,
-            grey.width_px,
-            grey.height_px,
-            params,
-            &mut image,
-        );
-        integrate(&mut image);
-        *slot = Some(image);
-    }
+fn prepare_camera(
+    slot: &mut Option<MotionImage>,
+    frames: Option<&CameraFrames>,
+    params: &MotionParams,
+) {
+    let Some(frames) = frames else {
+        *slot = None;
+        return;
+    };
+    let grey = &frames.current.levels[LEVEL];
+    let previous = frames
+        .previous
+        .as_ref()
+        .map(|p| &p.levels[LEVEL].pixels[..]);
+    let mut image = slot.take().unwrap_or_default();
+    update_history(
+        previous,
+        &grey.pixels,
+        grey.width_px,
+        grey.height_px,
+        params,
+        &mut image,
+    );
+    integrate(&mut image);
+    *slot = Some(image);
+}
 
 /// The motion-history cue of a rig.
 pub struct Motion {
@@ -279,7 +288,11 @@ mod tests {
                 (0..w).map(move |u| {
                     // A striped blob: its inside changes as it moves, not only its edges.
                     let on = (x..x + 10).contains(&u) && (10..50).contains(&v);
-                    if on { 120 + 100 * ((u - x) % 2) as u8 } else { 50 }
+                    if on {
+                        120 + 100 * ((u - x) % 2) as u8
+                    } else {
+                        50
+                    }
                 })
             })
             .collect()
@@ -312,14 +325,22 @@ mod tests {
         frames.previous = Some(frames.current.clone());
         cue.prepare(&[Some(frames.clone())]);
         let seg = Segmentation::default();
-        assert!(cue.reference(0, &frames, &region(10, 30, 4, 30), &seg, None).is_none());
+        assert!(
+            cue.reference(0, &frames, &region(10, 30, 4, 30), &seg, None)
+                .is_none()
+        );
 
         let mut image = MotionImage::default();
         let a: Vec<u8> = (0..w * h).map(|i| (i * 37 % 256) as u8).collect();
         let b: Vec<u8> = (0..w * h).map(|i| (i * 53 % 256) as u8).collect();
         update_history(Some(&a), &b, w, h, &params, &mut image);
         integrate(&mut image);
-        let span = Span { u0: 6, u1: 41, v0: 2, v1: 29 };
+        let span = Span {
+            u0: 6,
+            u1: 41,
+            v0: 2,
+            v1: 29,
+        };
         let (s, area) = image.sum(&span);
         let direct: u64 = (1..15u32)
             .flat_map(|v| (3..21u32).map(move |u| (u, v)))

@@ -94,8 +94,15 @@ impl CameraFrames {
         std::mem::swap(&mut next, &mut self.current);
         self.previous = Some(next);
         Pyramid::build(image, &mut self.current);
-        if self.previous.as_ref().map(|p| &p.levels[0]).map(|g| (g.width_px, g.height_px))
-            != Some((self.current.levels[0].width_px, self.current.levels[0].height_px))
+        if self
+            .previous
+            .as_ref()
+            .map(|p| &p.levels[0])
+            .map(|g| (g.width_px, g.height_px))
+            != Some((
+                self.current.levels[0].width_px,
+                self.current.levels[0].height_px,
+            ))
         {
             self.previous = None;
         }
@@ -131,7 +138,11 @@ mod tests {
     fn luma_and_pyramid_match_a_scalar_oracle_at_odd_sizes() {
         let (w, h) = (101u32, 77u32);
         let image = RgbImage::from_fn(w, h, |u, v| {
-            image::Rgb([(u * 7 % 256) as u8, (v * 13 % 256) as u8, ((u + v) * 3 % 256) as u8])
+            image::Rgb([
+                (u * 7 % 256) as u8,
+                (v * 13 % 256) as u8,
+                ((u + v) * 3 % 256) as u8,
+            ])
         });
         let mut p = Pyramid::default();
         Pyramid::build(&image, &mut p);

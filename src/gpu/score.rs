@@ -18,11 +18,11 @@ use bytemuck::{Pod, Zeroable};
 
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
+pub use crate::cue::score::{TargetJob, ViewJob};
+use crate::cue::{colour, score};
 use crate::geometry::Camera;
 use crate::occlusion::{BANDS, Region, Span};
 use crate::segment::{HS_BINS, Segmentation};
-pub use crate::cue::score::{TargetJob, ViewJob};
-use crate::cue::{colour, score};
 
 pub const SHADER: &str = include_str!("../../shaders/score.wgsl");
 

@@ -112,6 +112,8 @@ pub struct FrameView {
     /// Frame sets per second over the last second or so (wall clock).
     pub fps: f64,
     pub stage_ms: BTreeMap<&'static str, f64>,
+    /// The cues in use and their fusion weights.
+    pub cue_weights: BTreeMap<&'static str, f64>,
     /// Per rig camera: whether it delivered a frame to this set.
     pub cameras_live: Vec<bool>,
     pub targets: Vec<TargetView>,
@@ -223,8 +225,12 @@ impl ViewBuilder {
         }
         self.trails.retain(|id, _| alive.contains(id));
         let mut stage = BTreeMap::new();
+        let cue_stage = |name: &str| ["features", "edges", "motion", "flow"].contains(&name);
         for (name, ms) in StageTimes::NAMES.into_iter().zip(report.stage_ms.values()) {
-            stage.insert(name, ms);
+            // The cues' stages only where cues beyond colour are in use.
+            if !cue_stage(name) || ms > 0.0 {
+                stage.insert(name, ms);
+            }
         }
         stage.insert("total", report.stage_ms.total());
         FrameView {
@@ -232,6 +238,11 @@ impl ViewBuilder {
             timestamp_s: set.timestamp_s,
             fps,
             stage_ms: stage,
+            cue_weights: tracker
+                .cue_weights()
+                .into_iter()
+                .map(|(c, w)| (c.as_str(), w))
+                .collect(),
             cameras_live: set.images.iter().map(Option::is_some).collect(),
             targets,
             detections_m: report

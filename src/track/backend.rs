@@ -11,8 +11,8 @@ use std::sync::Arc;
 
 use image::RgbImage;
 
-use crate::cue::score::TargetJob;
 use crate::background::BackgroundModel;
+use crate::cue::score::TargetJob;
 use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};

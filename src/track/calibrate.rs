@@ -50,7 +50,14 @@ pub fn calibrate(
     let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
     let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
     // Per cue: (sum of true disagreement, count), and per displacement the same.
-    let mut sums = vec![(0.0f64, 0usize, vec![(0.0f64, 0usize); DISPLACEMENTS_M.len()]); cues];
+    let mut sums = vec![
+        (
+            0.0f64,
+            0usize,
+            vec![(0.0f64, 0usize); DISPLACEMENTS_M.len()]
+        );
+        cues
+    ];
     let mut done = 0u64;
     while let Some(set) = source.next_set()? {
         if frames.is_some_and(|n| done >= n) {
@@ -70,7 +77,10 @@ pub fn calibrate(
             let mut v = vec![vec![false; cameras]; people.len()];
             for c in 0..cameras {
                 let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
-                for (i, f) in occlusion::uncovered_fractions(&in_camera).into_iter().enumerate() {
+                for (i, f) in occlusion::uncovered_fractions(&in_camera)
+                    .into_iter()
+                    .enumerate()
+                {
                     v[i][c] = f >= MIN_UNCOVERED_FRACTION;
                 }
             }
@@ -86,17 +96,17 @@ pub fn calibrate(
                 };
                 for q in 0..cues {
                     let cue = &tracker.cues[q];
-                    if cue.needs_model() && !models.contains_key(&(person.id, c, q)) {
-                        if let Some(m) = cue.model(c, region, seg) {
-                            models.insert((person.id, c, q), m);
-                        }
+                    if cue.needs_model()
+                        && !models.contains_key(&(person.id, c, q))
+                        && let Some(m) = cue.model(c, region, seg)
+                    {
+                        models.insert((person.id, c, q), m);
                     }
                 }
             }
             let Some(before) = before else { continue };
             let reference_regions = tracker.delivered(&tracker.project(&shape, before));
-            for q in 0..cues {
-                let cue = &tracker.cues[q];
+            for (q, (cue, sums)) in tracker.cues.iter().zip(sums.iter_mut()).enumerate() {
                 let refs: Vec<_> = (0..cameras)
                     .map(|c| {
                         let (Some(frames), Some(seg), Some(region), true) = (
@@ -126,15 +136,15 @@ pub fn calibrate(
                 let Some(g) = score_at(person.position_m) else {
                     continue;
                 };
-                sums[q].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
-                sums[q].1 += 1;
+                sums.0 += 1.0 - g as f64 / SCORE_SCALE as f64;
+                sums.1 += 1;
                 for (k, &d) in DISPLACEMENTS_M.iter().enumerate() {
                     for j in 0..8 {
                         let a = j as f64 * std::f64::consts::FRAC_PI_4;
                         let offset = (DVec2::from_angle(a) * d).extend(0.0);
                         if let Some(g) = score_at(person.position_m + offset) {
-                            sums[q].2[k].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
-                            sums[q].2[k].1 += 1;
+                            sums.2[k].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
+                            sums.2[k].1 += 1;
                         }
                     }
                 }

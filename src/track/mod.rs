@@ -42,10 +42,10 @@ pub use lifecycle::Removal;
 pub use target::Target;
 
 use crate::background::BackgroundModel;
-use crate::cue::{Cue, CueName};
-use crate::features::{self, CameraFrames};
 use crate::cue::colour;
+use crate::cue::{Cue, CueName};
 use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
+use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::rig::Rig;
@@ -198,7 +198,6 @@ pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
         .collect()
 }
 
-
 impl Tracker {
     /// A tracker for `rig` with a trained `background` (one model per rig camera).
     pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
@@ -300,6 +299,16 @@ impl Tracker {
     /// it was.
     pub fn gpu_failure(&self) -> Option<&str> {
         self.gpu_failure.as_deref()
+    }
+
+    /// The cues in use and their fusion weights.
+    pub fn cue_weights(&self) -> Vec<(CueName, f64)> {
+        self.config
+            .cue
+            .enabled
+            .iter()
+            .map(|&c| (c, self.config.cue.weight(c)))
+            .collect()
     }
 
     pub fn rig(&self) -> &Rig {
@@ -457,7 +466,6 @@ impl Tracker {
             });
     }
 
-
     /// The region of `shape` at `position_m` in every rig camera, whether or not it
     /// delivered a frame in this set (see [`Tracker::delivered`]).
     pub(super) fn project(&self, shape: &PersonBox, position_m: DVec3) -> Vec<Option<Region>> {
@@ -571,4 +579,3 @@ impl Tracker {
         self.segment(set);
     }
 }
-

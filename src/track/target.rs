@@ -3,9 +3,9 @@
 use glam::DVec3;
 use rand_chacha::ChaCha8Rng;
 
+use super::filter::ParticleFilter;
 use crate::cue::colour::Appearance;
 use crate::cue::{CueName, Model};
-use super::filter::ParticleFilter;
 use crate::geometry::PersonBox;
 
 #[derive(Debug, Clone)]

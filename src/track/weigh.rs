@@ -65,7 +65,7 @@ impl Tracker {
             let one_pass = self.gpu.is_none()
                 && !self.cues.is_empty()
                 && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
-            let (means, cue_means): (Vec<Vec<u32>>, Vec<Vec<Option<Vec<u32>>>>) = if one_pass {
+            let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
                 jobs.par_iter()
                     .zip(&indices)
                     .map(|(job, &i)| {
@@ -155,7 +155,8 @@ impl Tracker {
             .map(|(q, cue)| {
                 (0..self.rig.cameras().len())
                     .map(|c| {
-                        let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
+                        let scores =
+                            target.visible[c] && weights.get(c).copied().flatten().is_some();
                         let (Some(frames), Some(seg), Some(region)) =
                             (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
                         else {
@@ -204,7 +205,10 @@ pub(super) fn nearer_spans(regions: &[Vec<Option<Region>>], i: usize) -> Vec<Vec
 /// Unoccluded both ways: no other region, nearer or farther, covers more than
 /// `1 - MIN_UNCOVERED_FRACTION` of `region`, so that neither hides it nor leaks into a
 /// model sampled from it.
-pub(super) fn overlap_free<'a>(region: &Region, others: impl IntoIterator<Item = &'a Region>) -> bool {
+pub(super) fn overlap_free<'a>(
+    region: &Region,
+    others: impl IntoIterator<Item = &'a Region>,
+) -> bool {
     let area = region.span.area_px().max(1) as f64;
     others.into_iter().all(|o| {
         let shared = occlusion::covered_px(&region.span, &[o.span]) as f64;
@@ -266,6 +270,9 @@ pub(super) struct Weighed {
     /// Per cue in use, the best particle's mean score in [0, 1].
     cue_scores: Vec<(CueName, f32)>,
 }
+
+/// Per cue beyond colour, every particle's mean score (`None`: the cue had no reference).
+type CueMeans = Vec<Option<Vec<u32>>>;
 
 /// What a target's particles scored: the colour cue's packed [`score::Means`] (one u32 per
 /// particle, from either backend) and, per cue beyond colour, the means of

@@ -371,6 +371,8 @@ function updateStatus(s) {
   }
   const rows = Object.entries(v.stage_ms).map(([k, ms]) => `<tr><td>${k}</td><td>${ms.toFixed(2)} ms</td></tr>`);
   $('timings').tBodies[0].innerHTML = rows.join('');
+  const cues = Object.entries(v.cue_weights || {}).map(([k, w]) => `<tr><td>${k}</td><td>${w.toFixed(2)}</td></tr>`);
+  $('cue-weights').tBodies[0].innerHTML = cues.join('');
 }
 
 async function poll() {
