@@ -59,8 +59,10 @@ const RELEVANT_MARGIN_M: f64 = 1.0;
 /// ...widened by this many pixels (the z range of particles, rounding).
 const RELEVANT_PAD_PX: u32 = 12;
 
-/// Milliseconds per stage of one step. The cues' stages (their feature images) run after
-/// segmentation; their scoring is part of `filters`.
+/// Milliseconds per stage of one step. A cue's stage is its feature images (after
+/// segmentation) and its references (per target and camera, before scoring); the scoring
+/// of the hypotheses, all cues in one pass, is part of `filters`, and the time `filters`
+/// reports excludes the cues' references.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StageTimes {
     pub segment: f64,
@@ -109,13 +111,14 @@ impl StageTimes {
         self.values().iter().sum()
     }
 
-    /// A cue's own stage (colour's is `segment`).
-    fn set_cue(&mut self, cue: CueName, ms: f64) {
+    /// Adds to a cue's own stage: its feature images and its references (colour's is
+    /// `segment`).
+    fn add_cue(&mut self, cue: CueName, ms: f64) {
         match cue {
             CueName::Colour => self.segment += ms,
-            CueName::Edges => self.edges = ms,
-            CueName::Motion => self.motion = ms,
-            CueName::Flow => self.flow = ms,
+            CueName::Edges => self.edges += ms,
+            CueName::Motion => self.motion += ms,
+            CueName::Flow => self.flow += ms,
         }
     }
 }
@@ -357,8 +360,10 @@ impl Tracker {
         times.occlusion = ms(t);
 
         let t = Instant::now();
-        self.weigh_filters();
-        times.filters = ms(t);
+        let cues_before = times.edges + times.motion + times.flow;
+        self.weigh_filters(&mut times);
+        let references = times.edges + times.motion + times.flow - cues_before;
+        times.filters = ms(t) - references;
 
         let t = Instant::now();
         let smoothing = self.config.smoothing;
@@ -563,7 +568,7 @@ impl Tracker {
         for cue in &mut self.cues {
             let t = Instant::now();
             cue.prepare(&self.frames);
-            times.set_cue(cue.name(), ms(t));
+            times.add_cue(cue.name(), ms(t));
         }
     }
 

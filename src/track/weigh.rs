@@ -4,7 +4,9 @@
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::{Target, TargetJob, Tracker, TrackerConfig, ViewJob};
+use std::time::Instant;
+
+use super::{StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
 use crate::cue::{Cue, CueConfig, CueName, Reference, SCORE_SCALE, fusion, hypotheses, score};
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::segment::Segmentation;
@@ -13,7 +15,7 @@ impl Tracker {
     /// Step 3 without the resampling: every filter moves its particles, every particle is
     /// scored (on the CPU per target, or in one GPU submission for all of them), and the
     /// weights are set.
-    pub(super) fn weigh_filters(&mut self) {
+    pub(super) fn weigh_filters(&mut self, times: &mut StageTimes) {
         let config = &self.config;
         let segs = &self.segmentations;
         let picked: Vec<Option<Vec<Option<f32>>>> = self
@@ -65,18 +67,19 @@ impl Tracker {
             let one_pass = self.gpu.is_none()
                 && !self.cues.is_empty()
                 && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
+            let references = self.all_references(&indices, &picked, times);
             let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
                 jobs.par_iter()
                     .zip(&indices)
-                    .map(|(job, &i)| {
+                    .zip(&references)
+                    .map(|((job, &i), refs)| {
                         let mut out = Vec::new();
-                        let weights = picked[i].as_deref().unwrap_or_default();
                         let pass = hypotheses::ColourPass {
                             job,
                             segs,
                             out: &mut out,
                         };
-                        let cue_means = self.cue_means(i, weights, Some(pass));
+                        let cue_means = self.cue_means(i, refs, Some(pass));
                         (out, cue_means)
                     })
                     .unzip()
@@ -90,7 +93,8 @@ impl Tracker {
                 };
                 let cue_means = indices
                     .par_iter()
-                    .map(|&i| self.cue_means(i, picked[i].as_deref().unwrap_or_default(), None))
+                    .zip(&references)
+                    .map(|(&i, refs)| self.cue_means(i, refs, None))
                     .collect();
                 (means, cue_means)
             };
@@ -138,45 +142,65 @@ impl Tracker {
 impl Tracker {
     /// Per cue beyond colour, every particle of target `i` scored in the cameras where it
     /// is visible, scores (`weights`) and the cue has a reference.
+    /// Per cue beyond colour and camera, what target `i`'s hypotheses are compared with:
+    /// in the cameras where it is visible, scores (`weights`) and the cue has a model if
+    /// it needs one.
+    fn cue_references(&self, q: usize, i: usize, weights: &[Option<f32>]) -> Vec<Option<Reference>> {
+        let (cue, target) = (&self.cues[q], &self.targets[i]);
+        (0..self.rig.cameras().len())
+            .map(|c| {
+                let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
+                let (Some(frames), Some(seg), Some(region)) =
+                    (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
+                else {
+                    return None;
+                };
+                let model = target.cue_models[q][c].as_ref();
+                if !scores || (cue.needs_model() && model.is_none()) {
+                    return None;
+                }
+                cue.reference(c, frames, region, seg, model)
+            })
+            .collect()
+    }
+
+    /// Every scoring target's references (`[job][cue][camera]`), cue by cue so that each
+    /// cue's time goes to its stage.
+    fn all_references(
+        &self,
+        indices: &[usize],
+        picked: &[Option<Vec<Option<f32>>>],
+        times: &mut StageTimes,
+    ) -> Vec<Vec<Vec<Option<Reference>>>> {
+        let mut out: Vec<Vec<Vec<Option<Reference>>>> = vec![Vec::new(); indices.len()];
+        for q in 0..self.cues.len() {
+            let t = Instant::now();
+            let refs: Vec<Vec<Option<Reference>>> = indices
+                .par_iter()
+                .map(|&i| self.cue_references(q, i, picked[i].as_deref().unwrap_or_default()))
+                .collect();
+            for (o, r) in out.iter_mut().zip(refs) {
+                o.push(r);
+            }
+            times.add_cue(self.cues[q].name(), ms(t));
+        }
+        out
+    }
+
+    /// Per cue beyond colour, every particle of target `i` scored against `references`.
     fn cue_means(
         &self,
         i: usize,
-        weights: &[Option<f32>],
+        references: &[Vec<Option<Reference>>],
         colour: Option<hypotheses::ColourPass<'_, '_>>,
     ) -> Vec<Option<Vec<u32>>> {
-        if self.cues.is_empty() {
-            return Vec::new();
-        }
         let target = &self.targets[i];
-        let references: Vec<Vec<Option<Reference>>> = self
-            .cues
-            .iter()
-            .enumerate()
-            .map(|(q, cue)| {
-                (0..self.rig.cameras().len())
-                    .map(|c| {
-                        let scores =
-                            target.visible[c] && weights.get(c).copied().flatten().is_some();
-                        let (Some(frames), Some(seg), Some(region)) =
-                            (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
-                        else {
-                            return None;
-                        };
-                        let model = target.cue_models[q][c].as_ref();
-                        if !scores || (cue.needs_model() && model.is_none()) {
-                            return None;
-                        }
-                        cue.reference(c, frames, region, seg, model)
-                    })
-                    .collect()
-            })
-            .collect();
         hypotheses::cue_means(
             self.rig.cameras(),
             &self.cues,
             &target.shape,
             &target.filter.particles,
-            &references,
+            references,
             colour,
         )
     }
