@@ -1,8 +1,15 @@
 //! cuetrack: finds and tracks people in 3D from several calibrated, overlapping cameras.
 //!
-//! The crate follows the pipeline: [`geometry`] (cameras, the person box) and [`rig`]
-//! (a calibrated camera set) are the foundation; [`synth`] renders a multi-camera world
-//! with known ground truth; [`eval`] scores tracks against it with CLEAR-MOT and IDF1.
+//! The crate follows the pipeline. Foundations: [`geometry`] (cameras, the person box),
+//! [`rig`] (a calibrated camera set), [`synth`] (a multi-camera world with ground truth),
+//! [`eval`] (CLEAR-MOT and IDF1). Per frame set: [`source`] delivers the images;
+//! [`background`] and [`segment`] label foreground (with HSV bins); [`features`] keeps
+//! each camera's frame state; [`occlusion`] orders targets far to near; [`cue`] holds the
+//! visual cues, their scoring contract and their fusion; [`detect`] scans the floor;
+//! [`track`] runs the particle filters and the target lifecycle on top of them. [`gpu`]
+//! runs segmentation and colour scoring as WGSL kernels, implementing the contracts of
+//! `segment` and `cue::score`. Around it: [`output`], [`bench`], the robot [`link`], the
+//! [`gui`], [`serve`] and [`demo`].
 
 pub mod background;
 pub mod bench;

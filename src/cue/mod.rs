@@ -166,8 +166,8 @@ pub struct CueConfig {
 impl Default for CueConfig {
     fn default() -> Self {
         CueConfig {
-            enabled: vec![CueName::Colour],
-            floor: 0.1,
+            enabled: vec![CueName::Colour, CueName::Edges],
+            floor: 0.03,
             colour: ColourParams::default(),
             edges: edges::EdgesParams::default(),
             motion: motion::MotionParams::default(),

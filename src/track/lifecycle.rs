@@ -28,12 +28,17 @@ impl Tracker {
         self.project_targets();
         let regions = self.target_regions();
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
-        // Models for cameras in which a target has become visible, and where its region
-        // overlaps no other target's (a farther neighbour's pixels would leak into it).
+        // Models (colour's, and those of the cues that keep one) for cameras in which a
+        // target has become visible, and where its region overlaps no other target's (a
+        // farther neighbour's pixels would leak into it).
         for i in 0..self.targets.len() {
             for c in 0..self.rig.cameras().len() {
                 let target = &self.targets[i];
-                if !target.visible[c] || target.models[c].is_some() {
+                let colour_missing = target.models[c].is_none();
+                let cues_missing: Vec<usize> = (0..self.cues.len())
+                    .filter(|&q| self.cues[q].needs_model() && target.cue_models[q][c].is_none())
+                    .collect();
+                if !target.visible[c] || (!colour_missing && cues_missing.is_empty()) {
                     continue;
                 }
                 let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
@@ -47,31 +52,11 @@ impl Tracker {
                 if !overlap_free(region, others) {
                     continue;
                 }
-                self.targets[i].models[c] = Appearance::from_region(seg, region);
-            }
-        }
-        // The same for the cues that keep a model.
-        for i in 0..self.targets.len() {
-            for c in 0..self.rig.cameras().len() {
-                let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
-                    continue;
-                };
-                for q in 0..self.cues.len() {
-                    let target = &self.targets[i];
-                    if !target.visible[c]
-                        || !self.cues[q].needs_model()
-                        || target.cue_models[q][c].is_some()
-                    {
-                        continue;
-                    }
-                    let others = regions
-                        .iter()
-                        .enumerate()
-                        .filter(|(j, _)| *j != i)
-                        .filter_map(|(_, r)| r[c].as_ref());
-                    if overlap_free(region, others) {
-                        self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
-                    }
+                if colour_missing {
+                    self.targets[i].models[c] = Appearance::from_region(seg, region);
+                }
+                for q in cues_missing {
+                    self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
                 }
             }
         }

@@ -145,7 +145,12 @@ impl Tracker {
     /// Per cue beyond colour and camera, what target `i`'s hypotheses are compared with:
     /// in the cameras where it is visible, scores (`weights`) and the cue has a model if
     /// it needs one.
-    fn cue_references(&self, q: usize, i: usize, weights: &[Option<f32>]) -> Vec<Option<Reference>> {
+    fn cue_references(
+        &self,
+        q: usize,
+        i: usize,
+        weights: &[Option<f32>],
+    ) -> Vec<Option<Reference>> {
         let (cue, target) = (&self.cues[q], &self.targets[i]);
         (0..self.rig.cameras().len())
             .map(|c| {
