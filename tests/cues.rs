@@ -30,6 +30,16 @@ fn colour_alone_is_the_colour_tracker_and_a_config_can_say_so() {
 }
 
 #[test]
+fn each_cue_alone_tracks() {
+    let (_dir, scene) = synth("crowd-8", 6, 30);
+    for cue in ["edges", "motion", "flow"] {
+        let tracks = scene.join(format!("{cue}.csv"));
+        run(&scene, &tracks, &["--cues", cue]);
+        assert!(metrics(&scene, &tracks)["mota"].as_f64().is_some(), "{cue}");
+    }
+}
+
+#[test]
 fn all_cues_on_a_lighting_scene_report_scores_and_stage_times() {
     let (_dir, scene) = synth("lights-out", 9, 40);
     let tracks = scene.join("t.csv");

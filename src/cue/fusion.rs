@@ -18,23 +18,23 @@
 //! With colour alone the weight is the colour likelihood itself, unnormalised and
 //! unfloored: the paper's tracker, unchanged.
 
-/// Fuses per-cue likelihoods into `out` (one weight per particle). `likelihoods[k][i]`
-/// is cue `k`'s likelihood of particle `i`, `None` for a cue with nothing to say about this
-/// target; `weights[k]` its fusion weight.
-pub fn fuse(likelihoods: &[Option<Vec<f64>>], weights: &[f64], floor: f64, out: &mut Vec<f64>) {
-    let n = likelihoods
-        .iter()
-        .flatten()
-        .map(Vec::len)
-        .max()
-        .unwrap_or(0);
+/// Fuses per-cue likelihoods of `n` particles into `out` (one weight per particle; all 1
+/// where no cue speaks). `likelihoods[k][i]` is cue `k`'s likelihood of particle `i`,
+/// `None` for a cue with nothing to say about this target; `weights[k]` its fusion weight.
+pub fn fuse(
+    n: usize,
+    likelihoods: &[Option<Vec<f64>>],
+    weights: &[f64],
+    floor: f64,
+    out: &mut Vec<f64>,
+) {
     out.clear();
     out.resize(n, 0.0);
     let speaking: Vec<(&Vec<f64>, f64)> = likelihoods
         .iter()
         .zip(weights)
         .filter_map(|(l, &w)| Some((l.as_ref()?, w)))
-        .filter(|(_, w)| *w > 0.0)
+        .filter(|(l, w)| *w > 0.0 && l.len() == n)
         .collect();
     let maxima: Vec<f64> = speaking
         .iter()
@@ -59,16 +59,26 @@ mod tests {
         let colour = Some(vec![0.002, 0.004, 0.001]);
         let failing = Some(vec![0.0, 0.0, 1e-9]);
         let mut out = Vec::new();
-        fuse(&[colour.clone(), failing], &[1.0, 1.0], 0.1, &mut out);
+        fuse(3, &[colour.clone(), failing], &[1.0, 1.0], 0.1, &mut out);
         // The true hypothesis (index 1) keeps at least beta of what colour alone gives it.
         assert!(out[1] >= 0.1 * 1.0 - 1e-12, "{out:?}");
         assert!(out[1] > out[0]);
         let mut alone = Vec::new();
-        fuse(&[colour.clone(), None], &[1.0, 1.0], 0.1, &mut alone);
+        fuse(3, &[colour.clone(), None], &[1.0, 1.0], 0.1, &mut alone);
         let mut same = Vec::new();
-        fuse(&[colour, Some(vec![0.3; 3])], &[1.0, 1.0], 0.1, &mut same);
+        fuse(
+            3,
+            &[colour, Some(vec![0.3; 3])],
+            &[1.0, 1.0],
+            0.1,
+            &mut same,
+        );
         for (a, b) in alone.iter().zip(&same) {
             assert!((a - b).abs() < 1e-12);
         }
+        // No cue speaks: every particle keeps weight 1.
+        let mut silent = Vec::new();
+        fuse(4, &[None, None], &[1.0, 1.0], 0.1, &mut silent);
+        assert_eq!(silent, vec![1.0; 4]);
     }
 }

@@ -363,7 +363,13 @@ fn weights_of(
             weights.push(cues.config.weight(cue.name()));
         }
         let mut fused = Vec::new();
-        fusion::fuse(&likelihoods, &weights, cues.config.floor, &mut fused);
+        fusion::fuse(
+            job.particles.len(),
+            &likelihoods,
+            &weights,
+            cues.config.floor,
+            &mut fused,
+        );
         fused
     };
     let weights: Vec<f64> = job
