@@ -1,7 +1,7 @@
 //! Benchmarks of the cues beyond colour on the CPU: each cue's feature images for one
 //! 752x480 camera (the stage a frame set pays per camera), and one hypothesis's score as
 //! its box grows (flat: integral images and a fixed point grid). The cues have no GPU
-//! kernels yet, so there is no GPU side to compare. `cargo bench --bench cues -- --test`
+//! kernels yet, so there is no GPU side to compare. `cargo bench --bench cue_costs -- --test`
 //! runs each once (CI smoke mode).
 
 use std::hint::black_box;
