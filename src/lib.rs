@@ -24,6 +24,7 @@ pub mod gui;
 pub mod link;
 pub mod occlusion;
 pub mod output;
+pub mod params;
 pub mod rig;
 pub mod segment;
 pub mod serve;

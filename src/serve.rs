@@ -208,7 +208,7 @@ impl ServeConfig {
         if !r.position_m.iter().all(|x| x.is_finite()) {
             return Err("robot.position_m: must be finite".into());
         }
-        self.tracker.validate()
+        self.tracker.validate().map_err(|e| e.to_string())
     }
 }
 

@@ -25,6 +25,7 @@ use std::sync::Arc;
 
 use crate::features::CameraFrames;
 use crate::occlusion::Region;
+use crate::params::InvalidParameter;
 use crate::segment::Segmentation;
 
 /// 16-bit fractions: `score_q16 / 65535`.
@@ -202,22 +203,31 @@ impl CueConfig {
     }
 
     /// Checks what a tracker cannot run with; the error names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidParameter> {
         if self.enabled.is_empty() {
-            return Err("cue.enabled must name at least one cue".into());
+            return Err(InvalidParameter::new(
+                "cue.enabled",
+                "must name at least one cue",
+            ));
         }
         let mut sorted = self.enabled.clone();
         sorted.sort();
         if sorted.windows(2).any(|w| w[0] == w[1]) {
-            return Err("cue.enabled names a cue twice".into());
+            return Err(InvalidParameter::new("cue.enabled", "names a cue twice"));
         }
         if !(self.floor > 0.0 && self.floor < 1.0) {
-            return Err(format!("cue.floor must be in (0, 1), not {}", self.floor));
+            return Err(InvalidParameter::new(
+                "cue.floor",
+                format!("must be in (0, 1), not {}", self.floor),
+            ));
         }
         for cue in CueName::ALL {
             let w = self.weight(cue);
             if !(w.is_finite() && w >= 0.0) {
-                return Err(format!("cue.{cue}.weight must be finite and >= 0, not {w}"));
+                return Err(InvalidParameter::new(
+                    format!("cue.{cue}.weight"),
+                    format!("must be finite and >= 0, not {w}"),
+                ));
             }
         }
         let lambdas = [
@@ -228,11 +238,17 @@ impl CueConfig {
         ];
         for (name, v) in lambdas {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be positive, not {v}"));
+                return Err(InvalidParameter::new(
+                    name,
+                    format!("must be positive, not {v}"),
+                ));
             }
         }
         if self.motion.duration_frames == 0 {
-            return Err("cue.motion.duration_frames must be at least 1".into());
+            return Err(InvalidParameter::new(
+                "cue.motion.duration_frames",
+                "must be at least 1",
+            ));
         }
         Ok(())
     }
@@ -302,7 +318,7 @@ mod tests {
             floor: 1.0,
             ..CueConfig::default()
         };
-        assert!(bad.validate().unwrap_err().contains("cue.floor"));
+        assert_eq!(bad.validate().unwrap_err().field, "cue.floor");
     }
 
     #[test]

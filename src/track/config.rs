@@ -6,6 +6,7 @@ use serde::Serialize;
 use crate::cue::CueConfig;
 use crate::detect::DetectParams;
 use crate::geometry::PersonBox;
+pub use crate::params::InvalidParameter;
 use crate::segment::SegmentParams;
 
 /// Paper default for the global particle budget N_p.
@@ -122,8 +123,11 @@ pub enum ConfigError {
         path: String,
         source: toml::de::Error,
     },
-    #[error("{path}: invalid tracker config: {why}")]
-    Invalid { path: String, why: String },
+    #[error("{path}: invalid tracker config: {source}")]
+    Invalid {
+        path: String,
+        source: InvalidParameter,
+    },
 }
 
 /// Reads tracker parameters from a TOML file: any fields of [`TrackerConfig`] (nested
@@ -141,13 +145,13 @@ pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError>
     })?;
     config
         .validate()
-        .map_err(|why| ConfigError::Invalid { path: name, why })?;
+        .map_err(|source| ConfigError::Invalid { path: name, source })?;
     Ok(config)
 }
 
 impl TrackerConfig {
     /// Checks the values a tracker cannot run with.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidParameter> {
         let positive = [
             ("lambda", self.lambda as f64),
             ("lambda_fill", self.lambda_fill as f64),
@@ -159,16 +163,22 @@ impl TrackerConfig {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be positive, not {v}"));
+                return Err(InvalidParameter::new(
+                    name,
+                    format!("must be positive, not {v}"),
+                ));
             }
         }
         if self.particles == 0 || self.min_particles_per_target == 0 {
-            return Err("particles and min_particles_per_target must be at least 1".into());
+            return Err(InvalidParameter::new(
+                "particles and min_particles_per_target",
+                "must be at least 1",
+            ));
         }
         if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
-            return Err(format!(
-                "smoothing must be in (0, 1], not {}",
-                self.smoothing
+            return Err(InvalidParameter::new(
+                "smoothing",
+                format!("must be in (0, 1], not {}", self.smoothing),
             ));
         }
         if self
@@ -176,19 +186,28 @@ impl TrackerConfig {
             .iter()
             .any(|s| !(s.is_finite() && *s >= 0.0))
         {
-            return Err("motion_sigma_m must be finite and not negative".into());
+            return Err(InvalidParameter::new(
+                "motion_sigma_m",
+                "must be finite and not negative",
+            ));
         }
         if self.z_range_m.iter().any(|z| !z.is_finite()) || self.z_range_m[0] > self.z_range_m[1] {
-            return Err("z_range_m must be [low, high] with low <= high".into());
+            return Err(InvalidParameter::new(
+                "z_range_m",
+                "must be [low, high] with low <= high",
+            ));
         }
         if !(self.partial_view_fraction > 0.0 && self.partial_view_fraction <= 1.0) {
-            return Err(format!(
-                "partial_view_fraction must be in (0, 1], not {}",
-                self.partial_view_fraction
+            return Err(InvalidParameter::new(
+                "partial_view_fraction",
+                format!("must be in (0, 1], not {}", self.partial_view_fraction),
             ));
         }
         if self.detect.cell_m < 0.01 {
-            return Err("detect.cell_m below 0.01 m would make a huge grid".into());
+            return Err(InvalidParameter::new(
+                "detect.cell_m",
+                "below 0.01 m would make a huge grid",
+            ));
         }
         self.cue.validate()
     }

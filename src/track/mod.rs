@@ -36,7 +36,7 @@ use serde::Serialize;
 pub use crate::cue::colour::Appearance;
 pub use crate::cue::score::{TargetJob, ViewJob};
 pub use backend::{Backend, BackendError};
-pub use config::{ConfigError, DEFAULT_PARTICLES, TrackerConfig, load_config};
+pub use config::{ConfigError, DEFAULT_PARTICLES, InvalidParameter, TrackerConfig, load_config};
 pub use filter::ParticleFilter;
 pub use lifecycle::Removal;
 pub use target::Target;
