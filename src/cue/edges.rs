@@ -38,7 +38,7 @@ const SQRT_SCALE: f64 = 16384.0;
 pub struct EdgesParams {
     /// Fusion weight.
     pub weight: f64,
-    /// Variance of the Gaussian in `1 - BC`.
+    /// Variance of the Gaussian in the distance `sqrt(1 - BC)` (see [`super::gaussian_likelihood`]).
     pub lambda: f64,
 }
 

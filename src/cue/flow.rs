@@ -44,7 +44,7 @@ const QUALITY_ROWS: u32 = 6;
 pub struct FlowParams {
     /// Fusion weight.
     pub weight: f64,
-    /// Variance of the Gaussian in `1 - score`.
+    /// Variance of the Gaussian in the distance `sqrt(1 - score)` (see [`super::gaussian_likelihood`]).
     pub lambda: f64,
     /// A point whose flow misses the hypothesis's prediction by this much scores 0.
     pub tolerance_px: f64,

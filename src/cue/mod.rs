@@ -7,6 +7,7 @@
 //! - [`colour`]: the paper's colour cue, 10x10 hue-saturation histograms compared by the
 //!   Bhattacharyya coefficient;
 //! - [`edges`], [`motion`], [`flow`]: the cues beyond colour, each a [`Cue`];
+//! - [`hypotheses`]: the CPU pass that scores every particle with every cue;
 //! - [`fusion`]: how the cues' likelihoods become one particle weight.
 //!
 //! Every cue's per-hypothesis score is an integer, a 16-bit fraction of "how well this
@@ -100,8 +101,8 @@ pub type Model = Arc<[i32]>;
 
 /// What a target's hypotheses in one camera are compared with in this frame set: built
 /// from the model, or measured now (the flow of the target's region), with a weight in
-/// (0, 1] as `weight_q10` (a cue that has little evidence in this camera now counts less;
-/// 0 never happens: no reference is made instead).
+/// (0, 1] as `weight_q10`, for a cue whose evidence varies by camera (every cue here
+/// uses 1024, full weight; a camera without evidence gets no reference instead).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
     pub data: Vec<i32>,
@@ -144,8 +145,8 @@ pub trait Cue: Send + Sync {
     /// `mean_q16`, in (0, 1].
     fn likelihood(&self, mean_q16: u32) -> f64;
 
-    /// Features that describe the cue's quality in the current scene in camera `camera`
-    /// (computed when asked: the ratings read them every few frame sets, not every one).
+    /// Features that describe the cue's quality in the current scene in camera `camera`,
+    /// computed when asked (for a rating of the cues; nothing calls it yet).
     fn quality(&self, camera: usize, frames: &CameraFrames) -> Vec<f32>;
 }
 
@@ -155,8 +156,8 @@ pub trait Cue: Send + Sync {
 pub struct CueConfig {
     /// The cues in use.
     pub enabled: Vec<CueName>,
-    /// The fusion's floor beta (see [`fusion`]): one failing cue can cut a hypothesis's
-    /// weight by at most this factor.
+    /// The fusion's floor beta (see [`fusion`]): one failing cue of weight `omega` can cut
+    /// a hypothesis's weight against the best by at most `beta^omega`.
     pub floor: f64,
     pub colour: ColourParams,
     pub edges: edges::EdgesParams,
@@ -289,8 +290,10 @@ pub fn mean_q16(views: impl IntoIterator<Item = (u32, u32)>) -> Option<u32> {
     (total > 0).then(|| (sum / total) as u32)
 }
 
-/// The likelihood shared by the cues beyond colour: a Gaussian in the disagreement
-/// `1 - mean score` with variance `lambda`, as the colour cue's in its distance.
+/// The likelihood shared by the cues beyond colour, `exp(-(1 - g) / (2 lambda))` for the
+/// mean score `g`: as the colour cue's, a Gaussian with variance `lambda` in the distance
+/// `d = sqrt(1 - g)`, that is an exponential in the disagreement `1 - g` (the model that
+/// `cuetrack cues calibrate` fits).
 #[inline]
 pub fn gaussian_likelihood(mean_q16: u32, lambda: f64) -> f64 {
     let disagreement = 1.0 - mean_q16 as f64 / SCORE_SCALE as f64;

@@ -28,7 +28,7 @@ pub const LEVEL: usize = 1;
 pub struct MotionParams {
     /// Fusion weight.
     pub weight: f64,
-    /// Variance of the Gaussian in `1 - score`.
+    /// Variance of the Gaussian in the distance `sqrt(1 - score)` (see [`super::gaussian_likelihood`]).
     pub lambda: f64,
     /// A grey-level change above this (of 255) between frames is motion.
     pub diff_levels: u8,

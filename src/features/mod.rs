@@ -9,8 +9,8 @@
 
 use image::RgbImage;
 
-/// Levels of each pyramid: full, half and quarter resolution.
-pub const LEVELS: usize = 3;
+/// Levels of each pyramid: full and half resolution (what the cues read).
+pub const LEVELS: usize = 2;
 
 /// One grey-level image, row-major.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -154,7 +154,6 @@ mod tests {
             }
         }
         assert_eq!((p.levels[1].width_px, p.levels[1].height_px), (50, 38));
-        assert_eq!((p.levels[2].width_px, p.levels[2].height_px), (25, 19));
         let l0 = &p.levels[0];
         let s = l0.at(4, 6) as u32 + l0.at(5, 6) as u32 + l0.at(4, 7) as u32 + l0.at(5, 7) as u32;
         assert_eq!(p.levels[1].at(2, 3) as u32, (s + 2) / 4);

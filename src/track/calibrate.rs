@@ -8,7 +8,8 @@
 //! disagreement of boxes displaced by [`DISPLACEMENTS_M`]) the way the tracker scores: in
 //! the cameras where the person is visible (70% uncovered by the other people), with the
 //! reference at the person's previous true position and, for the cues that keep a model,
-//! the model taken where the person was first seen unoccluded in that camera.
+//! the model taken where the person was first seen at least 70% uncovered in that camera
+//! (the tracker's registration asks more: no overlap with anyone beyond 30% either way).
 
 use std::collections::BTreeMap;
 

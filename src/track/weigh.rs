@@ -140,8 +140,6 @@ impl Tracker {
 }
 
 impl Tracker {
-    /// Per cue beyond colour, every particle of target `i` scored in the cameras where it
-    /// is visible, scores (`weights`) and the cue has a reference.
     /// Per cue beyond colour and camera, what target `i`'s hypotheses are compared with:
     /// in the cameras where it is visible, scores (`weights`) and the cue has a model if
     /// it needs one.
