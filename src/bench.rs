@@ -262,8 +262,8 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
     for (k, name) in StageTimes::NAMES.iter().enumerate() {
         let mut values: Vec<f64> = stages.iter().map(|s| s.values()[k]).collect();
         values.sort_by(f64::total_cmp);
-        // A cue's stage only where it is in use (colour's is `segment`).
-        let cue_stage = *name == "features" || name.parse::<crate::cue::CueName>().is_ok();
+        // A cue's stage only where it is in use (colour's is `segment`); `features` where
+        // any cue beyond colour is.
         let in_use = match name.parse::<crate::cue::CueName>() {
             Ok(cue) => config.cues.contains(&cue),
             Err(_) => config
@@ -271,7 +271,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
                 .iter()
                 .any(|&c| c != crate::cue::CueName::Colour),
         };
-        if !cue_stage || in_use {
+        if !StageTimes::CUE_STAGES.contains(name) || in_use {
             stages_ms.insert(name.to_string(), percentile(&values, 0.5));
         }
     }

@@ -7,7 +7,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::score::{Means, TargetJob, weight_q10};
-use super::{Cue, Reference, colour};
+use super::{Cue, CueName, Reference, colour};
 use crate::geometry::{Camera, PersonBox};
 use crate::occlusion;
 use crate::segment::Segmentation;
@@ -15,6 +15,9 @@ use crate::segment::Segmentation;
 /// The one pass holds a hypothesis's colour scores on the stack: rigs with more cameras
 /// score colour separately.
 pub const MAX_ONE_PASS_CAMERAS: usize = 32;
+
+/// At most this many cues beyond colour ([`super::CueConfig::build`] makes each once).
+const MAX_CUES: usize = CueName::ALL.len();
 
 /// The colour cue's part when it is scored in the same pass: its job and the
 /// segmentations; its packed [`Means`] per particle go to `out` (the same numbers as
@@ -35,6 +38,11 @@ pub fn cue_means(
     references: &[Vec<Option<Reference>>],
     colour: Option<ColourPass<'_, '_>>,
 ) -> Vec<Option<Vec<u32>>> {
+    assert!(
+        cues.len() <= MAX_CUES,
+        "{} cues: each cue is built once",
+        cues.len()
+    );
     let speaks: Vec<bool> = references
         .iter()
         .map(|r| r.iter().any(Option::is_some))
@@ -48,11 +56,11 @@ pub fn cue_means(
         .collect();
     // Per particle: the colour cue's packed means (0 when not scored here), then per cue
     // the mean (u32::MAX where the cue does not speak).
-    let per_particle: Vec<(u32, Vec<u32>)> = particles
+    let per_particle: Vec<(u32, [u32; MAX_CUES])> = particles
         .par_iter()
         .with_min_len(32)
         .map(|p| {
-            let mut sums = vec![(0u64, 0u64); cues.len()];
+            let mut sums = [(0u64, 0u64); MAX_CUES];
             let mut colour_scores = [(0u32, colour::Score::default()); MAX_ONE_PASS_CAMERAS];
             let mut n_colour = 0;
             for &c in &used {
@@ -83,10 +91,7 @@ pub fn cue_means(
                     }
                 }
             }
-            let means = sums
-                .iter()
-                .map(|&(s, w)| s.checked_div(w).map_or(u32::MAX, |m| m as u32))
-                .collect();
+            let means = sums.map(|(s, w)| s.checked_div(w).map_or(u32::MAX, |m| m as u32));
             (
                 Means::of(colour_scores[..n_colour].iter().copied()).pack(),
                 means,

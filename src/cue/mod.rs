@@ -255,7 +255,7 @@ impl CueConfig {
     }
 
     /// The cues beyond colour that are enabled, built for `cameras` cameras, in
-    /// [`CueName`] order: the registry.
+    /// [`CueName`] order, each once: the registry.
     pub fn build(&self, cameras: usize) -> Vec<Box<dyn Cue>> {
         let mut cues: Vec<Box<dyn Cue>> = Vec::new();
         for name in &self.enabled {
@@ -267,6 +267,7 @@ impl CueConfig {
             }
         }
         cues.sort_by_key(|c| c.name());
+        cues.dedup_by_key(|c| c.name());
         cues
     }
 }

@@ -225,10 +225,9 @@ impl ViewBuilder {
         }
         self.trails.retain(|id, _| alive.contains(id));
         let mut stage = BTreeMap::new();
-        let cue_stage = |name: &str| ["features", "edges", "motion", "flow"].contains(&name);
         for (name, ms) in StageTimes::NAMES.into_iter().zip(report.stage_ms.values()) {
             // The cues' stages only where cues beyond colour are in use.
-            if !cue_stage(name) || ms > 0.0 {
+            if !StageTimes::CUE_STAGES.contains(&name) || ms > 0.0 {
                 stage.insert(name, ms);
             }
         }

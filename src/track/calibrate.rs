@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use glam::{DVec2, DVec3};
 
 use super::Tracker;
-use crate::cue::{CueName, Model, SCORE_SCALE, mean_q16};
+use crate::cue::{CueName, Model, SCORE_SCALE, hypotheses};
 use crate::eval::TrackTable;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::source::FrameSource;
@@ -107,46 +107,56 @@ pub fn calibrate(
             }
             let Some(before) = before else { continue };
             let reference_regions = tracker.delivered(&tracker.project(&shape, before));
-            for (q, (cue, sums)) in tracker.cues.iter().zip(sums.iter_mut()).enumerate() {
-                let refs: Vec<_> = (0..cameras)
-                    .map(|c| {
-                        let (Some(frames), Some(seg), Some(region), true) = (
-                            &tracker.frames[c],
-                            &tracker.segmentations[c],
-                            &reference_regions[c],
-                            visible[i][c],
-                        ) else {
-                            return None;
-                        };
-                        let model = models.get(&(person.id, c, q));
-                        if cue.needs_model() && model.is_none() {
-                            return None;
-                        }
-                        cue.reference(c, frames, region, seg, model)
-                    })
-                    .collect();
-                let score_at = |p: DVec3| {
-                    mean_q16((0..cameras).filter_map(|c| {
-                        let r = refs[c].as_ref()?;
-                        let s = occlusion::region(&rig.cameras()[c], &shape, p)
-                            .map(|region| cue.score(c, &region, r))
-                            .unwrap_or(0);
-                        Some((r.weight_q10, s))
-                    }))
-                };
-                let Some(g) = score_at(person.position_m) else {
-                    continue;
-                };
-                sums.0 += 1.0 - g as f64 / SCORE_SCALE as f64;
+            let references: Vec<Vec<_>> = tracker
+                .cues
+                .iter()
+                .enumerate()
+                .map(|(q, cue)| {
+                    (0..cameras)
+                        .map(|c| {
+                            let (Some(frames), Some(seg), Some(region), true) = (
+                                &tracker.frames[c],
+                                &tracker.segmentations[c],
+                                &reference_regions[c],
+                                visible[i][c],
+                            ) else {
+                                return None;
+                            };
+                            let model = models.get(&(person.id, c, q));
+                            if cue.needs_model() && model.is_none() {
+                                return None;
+                            }
+                            cue.reference(c, frames, region, seg, model)
+                        })
+                        .collect()
+                })
+                .collect();
+            // The true box first, then eight directions per displacement.
+            let mut positions = vec![person.position_m];
+            for &d in &DISPLACEMENTS_M {
+                for j in 0..8 {
+                    let a = j as f64 * std::f64::consts::FRAC_PI_4;
+                    positions.push(person.position_m + (DVec2::from_angle(a) * d).extend(0.0));
+                }
+            }
+            let means = hypotheses::cue_means(
+                rig.cameras(),
+                &tracker.cues,
+                &shape,
+                &positions,
+                &references,
+                None,
+            );
+            let disagreement = |g: u32| 1.0 - g as f64 / SCORE_SCALE as f64;
+            for (means, sums) in means.iter().zip(sums.iter_mut()) {
+                // `None`: the cue could judge this person in no camera.
+                let Some(means) = means else { continue };
+                sums.0 += disagreement(means[0]);
                 sums.1 += 1;
-                for (k, &d) in DISPLACEMENTS_M.iter().enumerate() {
-                    for j in 0..8 {
-                        let a = j as f64 * std::f64::consts::FRAC_PI_4;
-                        let offset = (DVec2::from_angle(a) * d).extend(0.0);
-                        if let Some(g) = score_at(person.position_m + offset) {
-                            sums.2[k].0 += 1.0 - g as f64 / SCORE_SCALE as f64;
-                            sums.2[k].1 += 1;
-                        }
+                for (k, displaced) in means[1..].chunks(8).enumerate() {
+                    for &g in displaced {
+                        sums.2[k].0 += disagreement(g);
+                        sums.2[k].1 += 1;
                     }
                 }
             }

@@ -92,6 +92,10 @@ impl StageTimes {
         "flow",
     ];
 
+    /// The stages that only cues beyond colour have: the shared frame state and each cue's
+    /// own stage.
+    pub const CUE_STAGES: [&'static str; 4] = ["features", "edges", "motion", "flow"];
+
     pub fn values(&self) -> [f64; 10] {
         [
             self.segment,
