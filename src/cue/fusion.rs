@@ -34,8 +34,11 @@ pub fn fuse(
         .iter()
         .zip(weights)
         .filter_map(|(l, &w)| Some((l.as_ref()?, w)))
-        .filter(|(l, w)| *w > 0.0 && l.len() == n)
+        .filter(|(_, w)| *w > 0.0)
         .collect();
+    for (l, _) in &speaking {
+        assert_eq!(l.len(), n, "a cue's likelihoods are one per particle");
+    }
     let maxima: Vec<f64> = speaking
         .iter()
         .map(|(l, _)| l.iter().copied().fold(0.0, f64::max))

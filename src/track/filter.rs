@@ -62,11 +62,6 @@ impl ParticleFilter {
             self.weights.clear();
             return;
         }
-        if self.weights.len() != self.particles.len() {
-            // Weights that do not match the particles (a caller's bug) count as uniform.
-            let n = self.particles.len();
-            self.weights = vec![1.0 / n as f64; n];
-        }
         let step = 1.0 / count as f64;
         let mut pointer = rng.random::<f64>() * step;
         let mut out = Vec::with_capacity(count);
