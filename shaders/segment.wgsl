@@ -4,7 +4,8 @@
 // One invocation labels 4 consecutive pixels (row-major over the whole image) and writes
 // them packed into one u32, so no two invocations touch the same word. Labels: 0..99 the
 // pixel's hue-saturation bin (foreground), 252 skipped (no target region can reach it),
-// 254 shadow, 255 background.
+// 254 shadow, 255 background (the constants come from the generated prelude,
+// src/gpu/prelude.rs).
 
 struct Params {
     width: u32,
@@ -31,9 +32,6 @@ struct Params {
 @group(0) @binding(5) var<storage, read> shadow_floor: array<u32>;
 @group(0) @binding(6) var<storage, read_write> labels: array<u32>;
 
-const LABEL_SKIPPED: u32 = 252u;
-const LABEL_SHADOW: u32 = 254u;
-const LABEL_BACKGROUND: u32 = 255u;
 
 fn hs_bin(c: vec3<u32>) -> u32 {
     let mx = max(c.r, max(c.g, c.b));
@@ -54,9 +52,9 @@ fn hs_bin(c: vec3<u32>) -> u32 {
     } else {
         hue6 = 4u * delta + c.r - c.g;
     }
-    let h_bin = min(10u * hue6 / (6u * delta), 9u);
-    let s_bin = min(10u * delta / mx, 9u);
-    return h_bin * 10u + s_bin;
+    let h_bin = min(HUE_BINS * hue6 / (6u * delta), HUE_BINS - 1u);
+    let s_bin = min(SATURATION_BINS * delta / mx, SATURATION_BINS - 1u);
+    return h_bin * SATURATION_BINS + s_bin;
 }
 
 fn is_shadow(c: vec3<u32>, m: vec3<u32>, noise: f32) -> bool {

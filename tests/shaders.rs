@@ -5,7 +5,7 @@
 use std::collections::BTreeSet;
 
 use cuetrack::gpu::score::{self, Precision};
-use cuetrack::gpu::{SHADERS, shader_variants};
+use cuetrack::gpu::{INCLUDES, SHADERS, shader_variants};
 
 fn module(name: &str) -> naga::Module {
     let source = shader_variants()
@@ -48,10 +48,11 @@ fn every_shader_file_is_built() {
         .collect();
     let built: BTreeSet<String> = SHADERS.iter().map(|(n, _)| n.to_string()).collect();
     assert_eq!(files, built);
-    let variants: BTreeSet<String> = shader_variants()
+    let mut variants: BTreeSet<String> = shader_variants()
         .into_iter()
         .map(|(n, _)| n.split(' ').next().unwrap().to_string())
         .collect();
+    variants.extend(INCLUDES.iter().map(|n| n.to_string()));
     assert_eq!(files, variants);
 }
 
@@ -112,5 +113,27 @@ fn mirrored_structs_have_the_wgsl_size() {
     ];
     for (rust, shader, name) in pairs {
         assert_eq!(rust as u32, wgsl_size(shader, name), "{shader}: {name}");
+    }
+}
+
+/// No WGSL file defines by hand a constant that the prelude generates from Rust.
+#[test]
+fn no_shader_copies_a_generated_constant() {
+    let generated: BTreeSet<String> = cuetrack::gpu::prelude::constants()
+        .lines()
+        .filter_map(|l| l.strip_prefix("const "))
+        .map(|l| l.split([':', ' ', '=']).next().unwrap().to_string())
+        .collect();
+    assert!(generated.contains("HS_BINS"), "{generated:?}");
+    for (name, source) in SHADERS {
+        for line in source.lines() {
+            if let Some(rest) = line.trim().strip_prefix("const ") {
+                let constant = rest.split([':', ' ', '=']).next().unwrap();
+                assert!(
+                    !generated.contains(constant),
+                    "{name} defines {constant}, which the prelude generates"
+                );
+            }
+        }
     }
 }

@@ -27,11 +27,11 @@ pub const LEVEL: usize = 1;
 /// Largest Sobel L1 magnitude on 8-bit images.
 pub const MAX_MAGNITUDE: u32 = 2040;
 /// tan(22.5), tan(45), tan(67.5) degrees in 12-bit fixed point.
-const TAN_Q12: [i64; 3] = [1697, 4096, 9889];
+pub const TAN_Q12: [i64; 3] = [1697, 4096, 9889];
 /// A gradient this strong (of [`MAX_MAGNITUDE`]) counts as an edge in the quality features.
 const STRONG_EDGE: u32 = 128;
 /// Square roots in fixed point: 14 fractional bits, as the colour model's.
-const SQRT_SCALE: f64 = 16384.0;
+pub const SQRT_SCALE: f64 = 16384.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]

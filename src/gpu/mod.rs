@@ -12,6 +12,7 @@
 //! camera: projection, sampled histogram, Bhattacharyya, likelihood). The tracker drives
 //! them through `track::Backend`; `timestamps` times their passes on the GPU's own clock.
 
+pub mod prelude;
 pub mod score;
 pub mod segment;
 pub mod timestamps;
@@ -215,12 +216,16 @@ pub fn shader_variants() -> Vec<(String, String)> {
             score::shader_source(precision),
         ));
     }
-    out.push(("segment.wgsl".into(), segment::SHADER.into()));
+    out.push(("segment.wgsl".into(), segment::shader_source()));
     out
 }
 
-/// The WGSL file of every kernel, by file name.
+/// The WGSL files that kernels include rather than run on their own.
+pub const INCLUDES: &[&str] = &["project.wgsl"];
+
+/// The WGSL file of every kernel and include, by file name.
 pub const SHADERS: &[(&str, &str)] = &[
+    ("project.wgsl", prelude::PROJECT),
     ("score.wgsl", score::SHADER),
     ("segment.wgsl", segment::SHADER),
 ];

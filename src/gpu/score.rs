@@ -16,6 +16,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
+pub use super::prelude::Precision;
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 pub use crate::cue::score::{TargetJob, ViewJob};
@@ -42,48 +43,10 @@ pub struct ScoreParams {
     pub _pad: u32,
 }
 
-/// The projection's float type in the kernel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Precision {
-    F32,
-    F64,
-}
-
-impl Precision {
-    fn name(self) -> &'static str {
-        match self {
-            Precision::F32 => "f32",
-            Precision::F64 => "f64",
-        }
-    }
-
-    fn bytes(self) -> usize {
-        match self {
-            Precision::F32 => 4,
-            Precision::F64 => 8,
-        }
-    }
-
-    /// `x` in this precision, little-endian.
-    fn push(self, out: &mut Vec<u8>, x: f64) {
-        match self {
-            Precision::F32 => out.extend_from_slice(&(x as f32).to_le_bytes()),
-            Precision::F64 => out.extend_from_slice(&x.to_le_bytes()),
-        }
-    }
-
-    /// The largest finite value (an unbounded lens range).
-    fn max(self) -> f64 {
-        match self {
-            Precision::F32 => f32::MAX as f64,
-            Precision::F64 => f64::MAX,
-        }
-    }
-}
-
-/// The kernel's source for a precision: `real` aliased to f32 or f64.
+/// The kernel's source for a precision: `real` aliased to f32 or f64, after the prelude
+/// and project.wgsl.
 pub fn shader_source(precision: Precision) -> String {
-    format!("alias real = {};\n{SHADER}", precision.name())
+    super::prelude::source(SHADER, Some(precision), true)
 }
 
 /// Bytes of one `Camera` in score.wgsl: 7 `vec4<real>` then 2 `vec4<u32>`, rounded up to

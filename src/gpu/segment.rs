@@ -16,6 +16,11 @@ use crate::segment::{LABEL_SHADOW, SegmentParams, Segmentation};
 
 pub const SHADER: &str = include_str!("../../shaders/segment.wgsl");
 
+/// The kernel's source: the prelude, then segment.wgsl.
+pub fn shader_source() -> String {
+    super::prelude::source(SHADER, None, false)
+}
+
 /// Pixels per invocation (packed into one u32 label word) and invocations per workgroup.
 const PIXELS_PER_INVOCATION: u32 = 4;
 const WORKGROUP: u32 = 64;
@@ -76,7 +81,7 @@ impl SegmentKernel {
         let device = &ctx.device;
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("segment.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source().into()),
         });
         let texture = |binding: u32| wgpu::BindGroupLayoutEntry {
             binding,
