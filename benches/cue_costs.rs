@@ -1,8 +1,9 @@
-//! Benchmarks of the cues beyond colour on the CPU: each cue's feature images for one
-//! 752x480 camera (the stage a frame set pays per camera), and one hypothesis's score as
-//! its box grows (flat: integral images and a fixed point grid). The cues have no GPU
-//! kernels yet, so there is no GPU side to compare. `cargo bench --bench cue_costs -- --test`
-//! runs each once (CI smoke mode).
+//! Benchmarks of the cues beyond colour: each cue's feature images for one 752x480 camera
+//! (the stage a frame set pays per camera) on the CPU and, for the cues with kernels
+//! (edges, motion), on the GPU (`cue-prepare/gpu/...`: upload, segmentation, grey levels
+//! and the cue's feature passes, to the queue's completion); and one hypothesis's score as
+//! its box grows on the CPU (flat: integral images and a fixed point grid). `cargo bench
+//! --bench cue_costs -- --test` runs each once (CI smoke mode).
 
 use std::hint::black_box;
 
@@ -100,5 +101,105 @@ fn box_size(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, prepare, box_size);
+/// The GPU side of `cue-prepare`: the frame's upload and segmentation, the frame state's
+/// grey levels and each cue kernel's feature passes for the same camera, timed to the
+/// queue's completion. Skips (with a message) without an f64-capable adapter.
+fn prepare_gpu(c: &mut Criterion) {
+    use cuetrack::background::CameraBackground;
+    use cuetrack::geometry::{Camera, Distortion, Intrinsics};
+    use cuetrack::gpu::cues::{CueLayouts, GpuCue};
+    use cuetrack::gpu::edges::EdgesKernel;
+    use cuetrack::gpu::features::FeatureKernel;
+    use cuetrack::gpu::motion::MotionKernel;
+    use cuetrack::gpu::score::ScoreKernel;
+    use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
+    let ctx = match cuetrack::gpu::shared_context() {
+        Ok(ctx) if ctx.features.contains(wgpu::Features::SHADER_F64) => ctx,
+        Ok(ctx) => {
+            eprintln!(
+                "cue-prepare/gpu skipped: {} has no f64 in shaders",
+                ctx.adapter
+            );
+            return;
+        }
+        Err(e) => {
+            eprintln!("cue-prepare/gpu skipped: {e}");
+            return;
+        }
+    };
+    let camera = Camera::looking_at(
+        "bench",
+        W,
+        H,
+        Intrinsics {
+            fx_px: 500.0,
+            fy_px: 500.0,
+            cx_px: W as f64 / 2.0,
+            cy_px: H as f64 / 2.0,
+            skew_px: 0.0,
+        },
+        Distortion::default(),
+        glam::DVec3::new(-3.0, -3.0, 2.5),
+        glam::DVec3::new(2.0, 2.0, 0.9),
+    );
+    let n = (W * H) as usize;
+    let background = CameraBackground {
+        camera: "bench".into(),
+        width_px: W,
+        height_px: H,
+        mean: vec![100; n * 3],
+        spread: vec![8; n],
+    };
+    let input = CameraInput {
+        background: &background,
+        shadow_floor: &[],
+        rows: &[],
+    };
+    let params = cuetrack::segment::SegmentParams::default();
+    let mut segment = SegmentKernel::new(&ctx, &[input], &params).expect("segment kernel");
+    let score = ScoreKernel::new(&ctx, std::slice::from_ref(&camera)).expect("score kernel");
+    let mut features = FeatureKernel::new(&ctx, &segment).expect("feature kernel");
+    let layouts = CueLayouts::new(&ctx.device);
+    let mut edges = EdgesKernel::new(&ctx, &layouts, &features).expect("edges kernel");
+    let mut motion =
+        MotionKernel::new(&ctx, &layouts, &features, &Default::default()).expect("motion kernel");
+    let images = [frame(0), frame(3)];
+    let mut segs = vec![Segmentation::default()];
+    let mut group = c.benchmark_group("cue-prepare");
+    group.throughput(Throughput::Elements((W * H) as u64));
+    for name in ["edges", "motion"] {
+        group.bench_function(format!("gpu/{name}/{W}x{H}"), |b| {
+            b.iter_custom(|iterations| {
+                let start = std::time::Instant::now();
+                for i in 0..iterations {
+                    segment
+                        .label(&ctx, &[Some(&images[i as usize % 2])], &mut segs)
+                        .expect("segmentation");
+                    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+                    features
+                        .encode(&ctx, &mut encoder, &[true])
+                        .expect("frame state");
+                    let cue: &mut dyn GpuCue = if name == "edges" {
+                        &mut edges
+                    } else {
+                        &mut motion
+                    };
+                    cue.encode_features(&ctx, &mut encoder, &score.hypotheses(), &features)
+                        .expect("feature passes");
+                    ctx.queue.submit([encoder.finish()]);
+                    ctx.device
+                        .poll(wgpu::PollType::Wait {
+                            submission_index: None,
+                            timeout: None,
+                        })
+                        .expect("queue");
+                }
+                start.elapsed()
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, prepare, prepare_gpu, box_size);
 criterion_main!(benches);

@@ -111,6 +111,28 @@ fn mirrored_structs_have_the_wgsl_size() {
             "Target",
         ),
     ];
+    let pairs = pairs.into_iter().chain([
+        (
+            size_of::<cuetrack::gpu::cues::FeatureCamera>(),
+            "edges.wgsl",
+            "FeatureCamera",
+        ),
+        (
+            size_of::<cuetrack::gpu::cues::CueView>(),
+            "edges.wgsl",
+            "CueView",
+        ),
+        (
+            size_of::<cuetrack::gpu::motion::MotionUniform>(),
+            "motion.wgsl",
+            "MotionParams",
+        ),
+        (
+            size_of::<cuetrack::gpu::features::GreyUniform>(),
+            "features.wgsl",
+            "GreyParams",
+        ),
+    ]);
     for (rust, shader, name) in pairs {
         assert_eq!(rust as u32, wgsl_size(shader, name), "{shader}: {name}");
     }

@@ -87,9 +87,7 @@ pub fn update_history(
         out.mean_change = 0.0;
         return;
     };
-    let decay = (TAU as u32)
-        .div_ceil(params.duration_frames.max(1))
-        .min(255) as u8;
+    let decay = decay(params);
     let (mut changed, mut change) = (0u64, 0u64);
     for ((m, &a), &b) in out.history.iter_mut().zip(previous).zip(current) {
         let d = a.abs_diff(b);
@@ -103,6 +101,14 @@ pub fn update_history(
     }
     out.changed_fraction = (changed as f64 / n.max(1) as f64) as f32;
     out.mean_change = (change as f64 / n.max(1) as f64 / 255.0) as f32;
+}
+
+/// What a pixel's history loses per frame without motion: `TAU / duration_frames`, rounded
+/// up.
+pub fn decay(params: &MotionParams) -> u8 {
+    (TAU as u32)
+        .div_ceil(params.duration_frames.max(1))
+        .min(255) as u8
 }
 
 /// `integrate`: the integral image of the history.

@@ -12,6 +12,10 @@
 //! camera: projection, sampled histogram, Bhattacharyya, likelihood). The tracker drives
 //! them through `track::Backend`; `timestamps` times their passes on the GPU's own clock.
 
+pub mod cues;
+pub mod edges;
+pub mod features;
+pub mod motion;
 pub mod prelude;
 pub mod score;
 pub mod segment;
@@ -41,6 +45,88 @@ fn buffer_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLay
         },
         count: None,
     }
+}
+
+/// A storage buffer that grows when asked for more than it holds.
+pub(crate) struct Growable {
+    label: &'static str,
+    usage: wgpu::BufferUsages,
+    pub(crate) buffer: wgpu::Buffer,
+    capacity: u64,
+}
+
+impl Growable {
+    pub(crate) fn new(
+        device: &wgpu::Device,
+        label: &'static str,
+        usage: wgpu::BufferUsages,
+    ) -> Growable {
+        let capacity = 256;
+        Growable {
+            label,
+            usage,
+            buffer: create(device, label, capacity, usage),
+            capacity,
+        }
+    }
+
+    /// Makes room for `bytes`; true when the buffer was replaced.
+    pub(crate) fn reserve(&mut self, device: &wgpu::Device, bytes: u64) -> bool {
+        if bytes <= self.capacity {
+            return false;
+        }
+        self.capacity = bytes.max(2 * self.capacity).next_multiple_of(256);
+        self.buffer = create(device, self.label, self.capacity, self.usage);
+        true
+    }
+}
+
+pub(crate) fn create(
+    device: &wgpu::Device,
+    label: &str,
+    size: u64,
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage,
+        mapped_at_creation: false,
+    })
+}
+
+/// A mapped buffer's contents as `T`s; unmaps it.
+pub(crate) fn read_pod<T: bytemuck::Pod>(buffer: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
+    let out = {
+        let view = buffer
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        bytemuck::pod_collect_to_vec(&view)
+    };
+    buffer.unmap();
+    Ok(out)
+}
+
+/// A whole storage buffer's contents as u32s, copied out and waited for: for tests and
+/// debugging (it allocates a staging buffer per call).
+pub fn read_u32(ctx: &GpuContext, buffer: &wgpu::Buffer) -> Result<Vec<u32>, GpuError> {
+    let staging = create(
+        &ctx.device,
+        "read_u32 staging",
+        buffer.size(),
+        wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+    );
+    let mut encoder = ctx
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("read_u32"),
+        });
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, None);
+    ctx.queue.submit([encoder.finish()]);
+    staging.slice(..).map_async(wgpu::MapMode::Read, |_| {});
+    ctx.wait()?;
+    read_pod(&staging)
 }
 
 /// How long a submission may take before the GPU counts as hung (lavapipe's slowest
@@ -217,15 +303,22 @@ pub fn shader_variants() -> Vec<(String, String)> {
         ));
     }
     out.push(("segment.wgsl".into(), segment::shader_source()));
+    out.push(("features.wgsl".into(), features::shader_source()));
+    out.push(("edges.wgsl".into(), cues::shader_source(edges::SHADER)));
+    out.push(("motion.wgsl".into(), cues::shader_source(motion::SHADER)));
     out
 }
 
 /// The WGSL files that kernels include rather than run on their own.
-pub const INCLUDES: &[&str] = &["project.wgsl"];
+pub const INCLUDES: &[&str] = &["project.wgsl", "cue.wgsl"];
 
 /// The WGSL file of every kernel and include, by file name.
 pub const SHADERS: &[(&str, &str)] = &[
     ("project.wgsl", prelude::PROJECT),
+    ("cue.wgsl", cues::SHADER),
+    ("features.wgsl", features::SHADER),
+    ("edges.wgsl", edges::SHADER),
+    ("motion.wgsl", motion::SHADER),
     ("score.wgsl", score::SHADER),
     ("segment.wgsl", segment::SHADER),
 ];

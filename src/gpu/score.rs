@@ -16,9 +16,11 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use super::cues::{GpuCue, Hypotheses};
+use super::features::FeatureKernel;
 pub use super::prelude::Precision;
 use super::timestamps::PassTimer;
-use super::{GpuContext, GpuError, storage_entry, uniform_entry};
+use super::{GpuContext, GpuError, Growable, create, read_pod, storage_entry, uniform_entry};
 pub use crate::cue::score::{TargetJob, ViewJob};
 use crate::cue::{colour, score};
 use crate::geometry::Camera;
@@ -88,50 +90,6 @@ pub struct ScoreDebug {
     pub scores: Vec<Vec<colour::Score>>,
 }
 
-/// A storage buffer that grows when asked for more than it holds.
-struct Growable {
-    label: &'static str,
-    usage: wgpu::BufferUsages,
-    buffer: wgpu::Buffer,
-    capacity: u64,
-}
-
-impl Growable {
-    fn new(device: &wgpu::Device, label: &'static str, usage: wgpu::BufferUsages) -> Growable {
-        let capacity = 256;
-        Growable {
-            label,
-            usage,
-            buffer: create(device, label, capacity, usage),
-            capacity,
-        }
-    }
-
-    /// Makes room for `bytes`; true when the buffer was replaced.
-    fn reserve(&mut self, device: &wgpu::Device, bytes: u64) -> bool {
-        if bytes <= self.capacity {
-            return false;
-        }
-        self.capacity = bytes.max(2 * self.capacity).next_multiple_of(256);
-        self.buffer = create(device, self.label, self.capacity, self.usage);
-        true
-    }
-}
-
-fn create(
-    device: &wgpu::Device,
-    label: &str,
-    size: u64,
-    usage: wgpu::BufferUsages,
-) -> wgpu::Buffer {
-    device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size,
-        usage,
-        mapped_at_creation: false,
-    })
-}
-
 /// The pipelines, the per-camera constants and the growable per-frame buffers.
 pub struct ScoreKernel {
     layout: wgpu::BindGroupLayout,
@@ -153,6 +111,8 @@ pub struct ScoreKernel {
     regions: Growable,
     readback: Growable,
     bind_group: Option<wgpu::BindGroup>,
+    /// Bumped whenever a hypothesis buffer is replaced (the cue kernels bind them too).
+    generation: u64,
     timer: Option<PassTimer>,
     precision: Precision,
     /// Milliseconds per pass of the last submission, from the GPU's clock.
@@ -298,6 +258,7 @@ impl ScoreKernel {
             ),
             layout,
             bind_group: None,
+            generation: 0,
             timer: PassTimer::new(ctx, &["score/views", "score/combine"]),
             precision,
             last_gpu_ms: Vec::new(),
@@ -363,7 +324,34 @@ impl ScoreKernel {
         jobs: &[TargetJob<'_>],
         out: &mut Vec<u32>,
     ) -> Result<(), GpuError> {
-        self.run(ctx, jobs, out, None)
+        self.run(ctx, jobs, out, None, &mut [], None)
+    }
+
+    /// [`Self::score`], and in the same submission the cue kernels' scoring passes on the
+    /// same hypotheses (each cue staged with its references beforehand); one wait reads
+    /// every result back, each cue's into its `scoring().out`.
+    pub fn score_with_cues(
+        &mut self,
+        ctx: &GpuContext,
+        jobs: &[TargetJob<'_>],
+        out: &mut Vec<u32>,
+        cues: &mut [&mut dyn GpuCue],
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError> {
+        self.run(ctx, jobs, out, None, cues, Some(features))
+    }
+
+    /// The hypothesis buffers as the cue kernels bind them.
+    pub fn hypotheses(&self) -> Hypotheses<'_> {
+        Hypotheses {
+            params: &self.params,
+            cameras: &self.cameras,
+            targets: &self.targets.buffer,
+            particles: &self.particles.buffer,
+            generation: self.generation,
+            particle_count: self.particle_count as u32,
+            camera_count: self.label_slots.len() as u32,
+        }
     }
 
     /// [`Self::score`], also reading back every region and per-camera score (tests).
@@ -374,7 +362,7 @@ impl ScoreKernel {
         out: &mut Vec<u32>,
     ) -> Result<ScoreDebug, GpuError> {
         let mut debug = ScoreDebug::default();
-        self.run(ctx, jobs, out, Some(&mut debug))?;
+        self.run(ctx, jobs, out, Some(&mut debug), &mut [], None)?;
         Ok(debug)
     }
 
@@ -384,12 +372,17 @@ impl ScoreKernel {
         jobs: &[TargetJob<'_>],
         out: &mut Vec<u32>,
         debug: Option<&mut ScoreDebug>,
+        cues: &mut [&mut dyn GpuCue],
+        features: Option<&FeatureKernel>,
     ) -> Result<(), GpuError> {
         let cameras = self.label_slots.len();
         self.stage(jobs)?;
         out.clear();
         let particles = self.particle_count;
         if particles == 0 {
+            for cue in cues.iter_mut() {
+                cue.scoring().out.clear();
+            }
             return Ok(());
         }
         let device = &ctx.device;
@@ -436,6 +429,7 @@ impl ScoreKernel {
         self.readback.reserve(device, particles as u64 * 4);
         if grown {
             self.bind_group = Some(self.bind_group(device));
+            self.generation += 1;
         }
         let queue = &ctx.queue;
         let write = |g: &Growable, bytes: &[u8]| {
@@ -478,6 +472,12 @@ impl ScoreKernel {
         }
         let bytes = particles as u64 * 4;
         encoder.copy_buffer_to_buffer(&self.means.buffer, 0, &self.readback.buffer, 0, Some(bytes));
+        if let Some(features) = features {
+            let hypotheses = self.hypotheses();
+            for cue in cues.iter_mut() {
+                cue.encode_scoring(ctx, &mut encoder, &hypotheses, features)?;
+            }
+        }
         if let Some(timer) = &self.timer {
             timer.resolve(&mut encoder);
         }
@@ -511,6 +511,9 @@ impl ScoreKernel {
         if let Some(timer) = &self.timer {
             timer.map();
         }
+        for cue in cues.iter_mut() {
+            cue.scoring().map();
+        }
         if let Some((r, s)) = &debug_buffers {
             r.slice(..).map_async(wgpu::MapMode::Read, |_| {});
             s.slice(..).map_async(wgpu::MapMode::Read, |_| {});
@@ -526,6 +529,9 @@ impl ScoreKernel {
             );
         }
         self.readback.buffer.unmap();
+        for cue in cues.iter_mut() {
+            cue.scoring().read()?;
+        }
         if let Some(timer) = &self.timer {
             self.last_gpu_ms = timer.read()?;
         }
@@ -706,16 +712,4 @@ fn to_region(r: &RegionUniform) -> Option<Region> {
         bands: r.bands.map(span),
         depth_m: 0.0,
     })
-}
-
-fn read_pod<T: Pod>(buffer: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
-    let out = {
-        let view = buffer
-            .slice(..)
-            .get_mapped_range()
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
-        bytemuck::pod_collect_to_vec(&view)
-    };
-    buffer.unmap();
-    Ok(out)
 }

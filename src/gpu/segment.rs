@@ -301,6 +301,22 @@ impl SegmentKernel {
         })
     }
 
+    /// Cameras the kernel was built for.
+    pub fn cameras(&self) -> usize {
+        self.cameras.len()
+    }
+
+    /// Camera `c`'s image size.
+    pub fn size(&self, c: usize) -> (u32, u32) {
+        (self.cameras[c].width, self.cameras[c].height)
+    }
+
+    /// Camera `c`'s frame texture (RGBA8, the last frame it delivered): what the frame
+    /// state on the GPU is computed from.
+    pub fn frame(&self, c: usize) -> &wgpu::Texture {
+        &self.cameras[c].frame
+    }
+
     /// Labels every camera's frame in one submission: `images[c]` (None: camera missing
     /// from this frame set, its `out[c]` left as it is). Fills labels and the shadow
     /// pixel list, like [`crate::segment::label_pixels`].

@@ -13,6 +13,12 @@ use image::RgbImage;
 
 use crate::background::BackgroundModel;
 use crate::cue::score::TargetJob;
+use crate::cue::{CueConfig, CueName};
+use crate::gpu::cues::{CueJob, CueLayouts, GpuCue};
+use crate::gpu::edges::EdgesKernel;
+use crate::gpu::features::FeatureKernel;
+use crate::gpu::motion::MotionKernel;
+use crate::gpu::score::Precision;
 use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};
@@ -59,7 +65,15 @@ pub(crate) struct GpuStages {
     scratch: Vec<Segmentation>,
     /// Flat packed means of one submission, reused.
     flat: Vec<u32>,
+    /// The frame state and the kernels of the cues beyond colour that run on the GPU
+    /// (edges, motion; on devices with f64), in `CueName` order.
+    features: Option<FeatureKernel>,
+    cues: Vec<Box<dyn GpuCue>>,
 }
+
+/// Per cue on the GPU (in [`GpuStages::cue_names`] order) and scored target, every
+/// particle's mean score (`None`: no camera judged the target).
+pub(crate) type GpuCueMeans = Vec<Vec<Option<Vec<u32>>>>;
 
 impl GpuStages {
     /// The GPU stages for `backend`, or `None` for the CPU path (`auto` on a CPU adapter,
@@ -71,6 +85,7 @@ impl GpuStages {
         floor: &[Vec<bool>],
         rows: &[Vec<(u32, u32)>],
         params: &SegmentParams,
+        cue: &CueConfig,
     ) -> Result<Option<GpuStages>, BackendError> {
         let ctx = match backend {
             Backend::Cpu => return Ok(None),
@@ -99,13 +114,77 @@ impl GpuStages {
             .collect();
         let segment = SegmentKernel::new(&ctx, &inputs, params)?;
         let score = ScoreKernel::new(&ctx, rig.cameras())?;
+        let wanted: Vec<CueName> = cue
+            .enabled
+            .iter()
+            .copied()
+            .filter(|c| matches!(c, CueName::Edges | CueName::Motion))
+            .collect();
+        let (mut features, mut cues) = (None, Vec::<Box<dyn GpuCue>>::new());
+        if !wanted.is_empty() {
+            if score.precision() == Precision::F64 {
+                let f = FeatureKernel::new(&ctx, &segment)?;
+                let layouts = CueLayouts::new(&ctx.device);
+                for name in &wanted {
+                    cues.push(match name {
+                        CueName::Edges => Box::new(EdgesKernel::new(&ctx, &layouts, &f)?),
+                        _ => Box::new(MotionKernel::new(&ctx, &layouts, &f, &cue.motion)?),
+                    });
+                }
+                features = Some(f);
+            } else {
+                tracing::info!(
+                    "{}: no f64 in shaders; the cues beyond colour score on the CPU",
+                    ctx.adapter
+                );
+            }
+        }
         Ok(Some(GpuStages {
             segment,
             score,
             scratch: vec![Segmentation::default(); rig.cameras().len()],
             flat: Vec::new(),
+            features,
+            cues,
             ctx,
         }))
+    }
+
+    /// The cues beyond colour that this GPU scores.
+    pub fn cue_names(&self) -> Vec<CueName> {
+        self.cues.iter().map(|c| c.name()).collect()
+    }
+
+    /// What a target's view sends cue `k` (of [`Self::cue_names`]) as its reference.
+    pub fn cue_view_data(
+        &self,
+        k: usize,
+        region: &crate::occlusion::Region,
+        model: Option<&crate::cue::Model>,
+    ) -> Option<Vec<i32>> {
+        self.cues[k].view_data(region, model)
+    }
+
+    /// The frame state and the GPU cues' feature images of a frame set, from the frames
+    /// the segmentation uploaded (`delivered[c]`: camera `c` is in the set). Submitted
+    /// without waiting: the scoring submission comes after it in the queue.
+    pub fn prepare_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
+        let Some(features) = &mut self.features else {
+            return Ok(());
+        };
+        let mut encoder = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("features"),
+            });
+        features.encode(&self.ctx, &mut encoder, delivered)?;
+        let hypotheses = self.score.hypotheses();
+        for cue in &mut self.cues {
+            cue.encode_features(&self.ctx, &mut encoder, &hypotheses, features)?;
+        }
+        self.ctx.queue.submit([encoder.finish()]);
+        Ok(())
     }
 
     /// Labels every camera's image into `segs` (a camera missing from the set: `None`).
@@ -133,9 +212,29 @@ impl GpuStages {
         self.score.upload_labels(&self.ctx, segs)
     }
 
-    /// Every job's packed means (`track::score::Means`), one submission for all of them.
-    pub fn score(&mut self, jobs: &[TargetJob<'_>]) -> Result<Vec<Vec<u32>>, GpuError> {
-        self.score.score(&self.ctx, jobs, &mut self.flat)?;
+    /// Every job's packed means (`track::score::Means`), and per GPU cue every job's
+    /// means given its references (`cue_jobs[k][job]`), one submission for all of them.
+    pub fn score(
+        &mut self,
+        jobs: &[TargetJob<'_>],
+        cue_jobs: &[Vec<CueJob>],
+    ) -> Result<(Vec<Vec<u32>>, GpuCueMeans), GpuError> {
+        let cameras = self.segment.cameras();
+        for (cue, cue_job) in self.cues.iter_mut().zip(cue_jobs) {
+            cue.stage(cue_job, cameras)?;
+        }
+        match &self.features {
+            Some(features) if !self.cues.is_empty() => {
+                let mut cues: Vec<&mut dyn GpuCue> = self
+                    .cues
+                    .iter_mut()
+                    .map(|c| &mut **c as &mut dyn GpuCue)
+                    .collect();
+                self.score
+                    .score_with_cues(&self.ctx, jobs, &mut self.flat, &mut cues, features)?;
+            }
+            _ => self.score.score(&self.ctx, jobs, &mut self.flat)?,
+        }
         let total: usize = jobs.iter().map(|j| j.particles.len()).sum();
         if self.flat.len() != total {
             return Err(GpuError::Readback(format!(
@@ -143,14 +242,38 @@ impl GpuStages {
                 self.flat.len()
             )));
         }
-        let mut out = Vec::with_capacity(jobs.len());
-        let mut at = 0;
-        for job in jobs {
-            let n = job.particles.len();
-            out.push(self.flat[at..at + n].to_vec());
-            at += n;
+        fn split<'a>(jobs: &[TargetJob<'_>], flat: &'a [u32]) -> Vec<&'a [u32]> {
+            let mut at = 0;
+            jobs.iter()
+                .map(|job| {
+                    let n = job.particles.len();
+                    at += n;
+                    &flat[at - n..at]
+                })
+                .collect()
         }
-        Ok(out)
+        let out = split(jobs, &self.flat)
+            .into_iter()
+            .map(<[u32]>::to_vec)
+            .collect();
+        let mut cue_means = Vec::with_capacity(self.cues.len());
+        for cue in &mut self.cues {
+            let name = cue.name();
+            let flat = &cue.scoring().out;
+            if flat.len() != total {
+                return Err(GpuError::Readback(format!(
+                    "{name}: {} results for {total} particles",
+                    flat.len()
+                )));
+            }
+            cue_means.push(
+                split(jobs, flat)
+                    .into_iter()
+                    .map(|m| m.iter().any(|&x| x != u32::MAX).then(|| m.to_vec()))
+                    .collect(),
+            );
+        }
+        Ok((out, cue_means))
     }
 
     /// The GPU's own time per kernel pass of the last scoring submission (empty without

@@ -28,6 +28,16 @@ impl Tracker {
         self.project_targets();
         let regions = self.target_regions();
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
+        let wants_cue_model = self.targets.iter().any(|t| {
+            (0..self.rig.cameras().len()).any(|c| {
+                t.visible[c]
+                    && (0..self.cues.len())
+                        .any(|q| self.cues[q].needs_model() && t.cue_models[q][c].is_none())
+            })
+        });
+        if wants_cue_model {
+            self.refresh_cpu_cues();
+        }
         // Models (colour's, and those of the cues that keep one) for cameras in which a
         // target has become visible, and where its region overlaps no other target's (a
         // farther neighbour's pixels would leak into it).

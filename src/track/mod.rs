@@ -181,6 +181,8 @@ pub struct Tracker {
     cues: Vec<Box<dyn Cue>>,
     /// Set when the GPU path failed mid-run and the CPU took over.
     gpu_failure: Option<String>,
+    /// Per cue: its CPU features are not this frame set's (the GPU prepared its own).
+    cpu_cues_stale: Vec<bool>,
 }
 
 fn ms(since: Instant) -> f64 {
@@ -213,6 +215,7 @@ impl Tracker {
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
         let relevant_rows = relevant_rows(&rig, &config.shape);
         let cues = config.cue.build(cameras);
+        let cues_len = cues.len();
         Tracker {
             floor_views,
             relevant_rows,
@@ -233,6 +236,7 @@ impl Tracker {
             frames: vec![None; cameras],
             cues,
             gpu_failure: None,
+            cpu_cues_stale: vec![false; cues_len],
         }
     }
 
@@ -253,6 +257,7 @@ impl Tracker {
             &tracker.floor_views.eligible,
             &tracker.relevant_rows,
             &tracker.config.segment,
+            &tracker.config.cue,
         )?;
         Ok(tracker)
     }
@@ -269,6 +274,7 @@ impl Tracker {
                 &self.floor_views.eligible,
                 &self.relevant_rows,
                 &self.config.segment,
+                &self.config.cue,
             )?;
             tracing::info!("background replaced ({label})");
             self.gpu = stages;
@@ -568,11 +574,38 @@ impl Tracker {
         }
         let t = Instant::now();
         features::advance_all(&mut self.frames, &set.images);
+        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+        if !on_gpu.is_empty() {
+            let delivered: Vec<bool> = set.images.iter().map(Option::is_some).collect();
+            if let Some(gpu) = &mut self.gpu
+                && let Err(e) = gpu.prepare_features(&delivered)
+            {
+                self.gpu_failed("cue features", e);
+            }
+        }
         times.features = ms(t);
-        for cue in &mut self.cues {
+        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+        for (q, cue) in self.cues.iter_mut().enumerate() {
+            // A cue the GPU scores prepares its CPU features only when a registration
+            // needs a model from them (`register`).
+            self.cpu_cues_stale[q] = on_gpu.contains(&cue.name());
+            if self.cpu_cues_stale[q] {
+                continue;
+            }
             let t = Instant::now();
             cue.prepare(&self.frames);
             times.add_cue(cue.name(), ms(t));
+        }
+    }
+
+    /// Prepares on the CPU, for this frame set, the cues whose models a registration is
+    /// about to take and whose features only the GPU has.
+    pub(super) fn refresh_cpu_cues(&mut self) {
+        for (q, cue) in self.cues.iter_mut().enumerate() {
+            if self.cpu_cues_stale[q] && cue.needs_model() {
+                cue.prepare(&self.frames);
+                self.cpu_cues_stale[q] = false;
+            }
         }
     }
 

@@ -28,6 +28,9 @@ impl Tracker {
         strict: bool,
     ) -> Vec<u64> {
         let mut registered = Vec::new();
+        if !detections.is_empty() {
+            self.refresh_cpu_cues();
+        }
         let cameras = self.rig.cameras().len();
         for detection in detections {
             let position_m = detection.position_m.extend(0.0);

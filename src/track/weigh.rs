@@ -7,7 +7,11 @@ use rayon::prelude::*;
 use std::time::Instant;
 
 use super::{StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
-use crate::cue::{Cue, CueConfig, CueName, Reference, SCORE_SCALE, fusion, hypotheses, score};
+use crate::cue::{
+    Cue, CueConfig, CueName, Model, Reference, SCORE_SCALE, fusion, hypotheses, score,
+};
+use crate::features::CameraFrames;
+use crate::gpu::cues::{CueJob, CueViewInput};
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};
 use crate::segment::Segmentation;
 
@@ -67,7 +71,8 @@ impl Tracker {
             let one_pass = self.gpu.is_none()
                 && !self.cues.is_empty()
                 && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
-            let references = self.all_references(&indices, &picked, times);
+            let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+            let references = self.all_references(&indices, &picked, &on_gpu, times);
             let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
                 jobs.par_iter()
                     .zip(&indices)
@@ -84,18 +89,31 @@ impl Tracker {
                     })
                     .unzip()
             } else {
-                let means = match &mut self.gpu {
-                    Some(gpu) if !jobs.is_empty() => gpu.score(&jobs).unwrap_or_else(|e| {
-                        failure = Some(e);
-                        cpu(&jobs)
-                    }),
-                    _ => cpu(&jobs),
+                let cue_jobs = self.gpu_cue_jobs(&indices, &picked, &on_gpu);
+                let (means, gpu_means) = match &mut self.gpu {
+                    Some(gpu) if !jobs.is_empty() => {
+                        gpu.score(&jobs, &cue_jobs).unwrap_or_else(|e| {
+                            // This frame set the GPU's cues stay silent; the next one
+                            // scores everything on the CPU.
+                            failure = Some(e);
+                            (cpu(&jobs), Vec::new())
+                        })
+                    }
+                    _ => (cpu(&jobs), Vec::new()),
                 };
-                let cue_means = indices
+                let mut cue_means: Vec<CueMeans> = indices
                     .par_iter()
                     .zip(&references)
                     .map(|(&i, refs)| self.cue_means(i, refs, None))
                     .collect();
+                for (name, per_job) in on_gpu.iter().zip(gpu_means) {
+                    let q = self.cues.iter().position(|c| c.name() == *name);
+                    for (m, gpu) in cue_means.iter_mut().zip(per_job) {
+                        if let Some(q) = q {
+                            m[q] = gpu;
+                        }
+                    }
+                }
                 (means, cue_means)
             };
             let others: Vec<(u64, DVec2)> = self
@@ -149,20 +167,71 @@ impl Tracker {
         i: usize,
         weights: &[Option<f32>],
     ) -> Vec<Option<Reference>> {
-        let (cue, target) = (&self.cues[q], &self.targets[i]);
         (0..self.rig.cameras().len())
             .map(|c| {
-                let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
-                let (Some(frames), Some(seg), Some(region)) =
-                    (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
-                else {
-                    return None;
+                let (frames, seg, region, model) = self.judges(q, i, c, weights)?;
+                self.cues[q].reference(c, frames, region, seg, model)
+            })
+            .collect()
+    }
+
+    /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, has its
+    /// frame, segmentation and region, and the target has the cue's model where it needs
+    /// one (which it returns).
+    fn judges(
+        &self,
+        q: usize,
+        i: usize,
+        c: usize,
+        weights: &[Option<f32>],
+    ) -> Option<(&CameraFrames, &Segmentation, &Region, Option<&Model>)> {
+        let (cue, target) = (&self.cues[q], &self.targets[i]);
+        let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
+        let (Some(frames), Some(seg), Some(region)) =
+            (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
+        else {
+            return None;
+        };
+        let model = target.cue_models[q][c].as_ref();
+        if !scores || (cue.needs_model() && model.is_none()) {
+            return None;
+        }
+        Some((frames, seg, region, model))
+    }
+
+    /// Per cue the GPU scores (`on_gpu`) and scoring target, what each camera's view
+    /// sends the kernel.
+    fn gpu_cue_jobs(
+        &self,
+        indices: &[usize],
+        picked: &[Option<Vec<Option<f32>>>],
+        on_gpu: &[CueName],
+    ) -> Vec<Vec<CueJob>> {
+        let Some(gpu) = &self.gpu else {
+            return Vec::new();
+        };
+        on_gpu
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let Some(q) = self.cues.iter().position(|c| c.name() == *name) else {
+                    return vec![vec![None; self.rig.cameras().len()]; indices.len()];
                 };
-                let model = target.cue_models[q][c].as_ref();
-                if !scores || (cue.needs_model() && model.is_none()) {
-                    return None;
-                }
-                cue.reference(c, frames, region, seg, model)
+                indices
+                    .iter()
+                    .map(|&i| {
+                        let weights = picked[i].as_deref().unwrap_or_default();
+                        (0..self.rig.cameras().len())
+                            .map(|c| {
+                                let (_, _, region, model) = self.judges(q, i, c, weights)?;
+                                Some(CueViewInput {
+                                    weight_q10: 1024,
+                                    data: gpu.cue_view_data(k, region, model)?,
+                                })
+                            })
+                            .collect()
+                    })
+                    .collect()
             })
             .collect()
     }
@@ -173,10 +242,17 @@ impl Tracker {
         &self,
         indices: &[usize],
         picked: &[Option<Vec<Option<f32>>>],
+        on_gpu: &[CueName],
         times: &mut StageTimes,
     ) -> Vec<Vec<Vec<Option<Reference>>>> {
         let mut out: Vec<Vec<Vec<Option<Reference>>>> = vec![Vec::new(); indices.len()];
         for q in 0..self.cues.len() {
+            if on_gpu.contains(&self.cues[q].name()) {
+                for o in &mut out {
+                    o.push(vec![None; self.rig.cameras().len()]);
+                }
+                continue;
+            }
             let t = Instant::now();
             let refs: Vec<Vec<Option<Reference>>> = indices
                 .par_iter()

@@ -1,0 +1,420 @@
+//! What the kernels of the cues beyond colour share (`shaders/cue.wgsl`): the hypothesis
+//! buffers they bind from the colour kernel (cameras, targets, particles: uploaded once per
+//! frame set), the per-view references and per-particle means, and the pipelines' layouts.
+//!
+//! A cue kernel runs in two parts: its feature passes right after the frame state's
+//! ([`super::features`]), in the frame set's first submission, and its scoring passes in
+//! the colour kernel's submission, whose one wait reads every cue's means back. A cue
+//! kernel needs `SHADER_F64`: its sums exceed 32 bits and f64 holds them exactly.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::features::FeatureKernel;
+use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
+use crate::cue::{CueName, Model, edges, motion};
+use crate::occlusion::Region;
+
+pub const SHADER: &str = include_str!("../../shaders/cue.wgsl");
+
+pub(crate) const WORKGROUP: u32 = 64;
+
+// Both cues read level 1; `level1_span` in cue.wgsl halves spans once.
+const _: () = assert!(edges::LEVEL == 1 && motion::LEVEL == 1);
+
+/// Mirrors `FeatureCamera` in cue.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct FeatureCamera {
+    pub width: u32,
+    pub height: u32,
+    pub pixel_first: u32,
+    pub integral_first: u32,
+    pub flags: u32,
+    pub _pad: [u32; 3],
+}
+
+pub const FLAG_DELIVERED: u32 = 1;
+pub const FLAG_PREVIOUS: u32 = 2;
+
+/// Mirrors `CueView` in cue.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct CueView {
+    pub weight: u32,
+    pub data_first: u32,
+    pub data_count: u32,
+    pub _pad: u32,
+}
+
+/// What one target's hypotheses in one camera are compared with: the reference's weight
+/// (`weight_q10`) and its integers (the edge model; the span at the estimate for motion).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CueViewInput {
+    pub weight_q10: u32,
+    pub data: Vec<i32>,
+}
+
+/// Per target (in the colour jobs' order) and camera.
+pub type CueJob = Vec<Option<CueViewInput>>;
+
+/// A cue kernel's source: the prelude (`real` is f64), project.wgsl, cue.wgsl, its file.
+pub fn shader_source(kernel: &str) -> String {
+    let mut s = super::prelude::source(SHADER, Some(super::prelude::Precision::F64), true);
+    s.push_str(kernel);
+    s
+}
+
+/// The colour kernel's hypothesis buffers, bound by the cue kernels as their group 0;
+/// `generation` changes whenever one of them is replaced.
+pub struct Hypotheses<'a> {
+    pub params: &'a wgpu::Buffer,
+    pub cameras: &'a wgpu::Buffer,
+    pub targets: &'a wgpu::Buffer,
+    pub particles: &'a wgpu::Buffer,
+    pub generation: u64,
+    pub particle_count: u32,
+    pub camera_count: u32,
+}
+
+/// The bind group layouts every cue kernel shares, built once.
+#[derive(Clone)]
+pub struct CueLayouts {
+    pub hypotheses: wgpu::BindGroupLayout,
+    pub scoring: wgpu::BindGroupLayout,
+}
+
+impl CueLayouts {
+    pub fn new(device: &wgpu::Device) -> CueLayouts {
+        let hypotheses = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("cue hypotheses: params, cameras, targets, particles"),
+            entries: &[
+                uniform_entry(0),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+            ],
+        });
+        let scoring = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("cue scoring: features, grey, previous grey, views, data, scores, means"),
+            entries: &[
+                storage_entry(0, true),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, false),
+                storage_entry(4, true),
+                storage_entry(5, false),
+                storage_entry(6, false),
+            ],
+        });
+        CueLayouts {
+            hypotheses,
+            scoring,
+        }
+    }
+}
+
+/// A cue kernel's pipelines: the layout with its own group 2, and one pipeline per entry.
+pub(crate) fn pipelines<const N: usize>(
+    device: &wgpu::Device,
+    label: &'static str,
+    source: &str,
+    layouts: &CueLayouts,
+    own: &wgpu::BindGroupLayout,
+    entries: [&'static str; N],
+) -> [wgpu::ComputePipeline; N] {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &[Some(&layouts.hypotheses), Some(&layouts.scoring), Some(own)],
+        immediate_size: 0,
+    });
+    entries.map(|entry| {
+        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(&layout),
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    })
+}
+
+/// The per-frame-set part of a cue kernel's scoring: its views and reference data, the
+/// per-(particle, camera) scores and per-particle means, their readback, and the bind
+/// groups (rebuilt only when a buffer is replaced or the frame parity flips).
+pub struct CueScoring {
+    name: CueName,
+    layouts: CueLayouts,
+    views: Growable,
+    data: Growable,
+    scores: Growable,
+    means: Growable,
+    readback: Growable,
+    view_data: Vec<CueView>,
+    data_data: Vec<i32>,
+    /// Bind groups 0 and 1, and what they were built for: (hypotheses generation, own
+    /// generation, frame parity).
+    groups: Option<(wgpu::BindGroup, wgpu::BindGroup, (u64, u64, usize))>,
+    generation: u64,
+    particles: u32,
+    pub out: Vec<u32>,
+}
+
+impl CueScoring {
+    pub fn new(device: &wgpu::Device, name: CueName, layouts: &CueLayouts) -> CueScoring {
+        let input = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let output = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        CueScoring {
+            name,
+            layouts: layouts.clone(),
+            views: Growable::new(device, "cue: views", input | output),
+            data: Growable::new(device, "cue: data", input),
+            scores: Growable::new(device, "cue: scores", output),
+            means: Growable::new(device, "cue: means", output),
+            readback: Growable::new(
+                device,
+                "cue: means readback",
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            ),
+            view_data: Vec::new(),
+            data_data: Vec::new(),
+            groups: None,
+            generation: 0,
+            particles: 0,
+            out: Vec::new(),
+        }
+    }
+
+    /// Lays out every target's views (one entry per camera).
+    pub fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
+        self.view_data.clear();
+        self.data_data.clear();
+        for (t, job) in jobs.iter().enumerate() {
+            if job.len() != cameras {
+                return Err(GpuError::Input {
+                    what: "cue job",
+                    got: format!("{}: target {t}: {} cameras", self.name, job.len()),
+                    why: "one entry per camera the kernel was built for",
+                });
+            }
+            for view in job {
+                self.view_data.push(match view {
+                    Some(v) => {
+                        let first = self.data_data.len() as u32;
+                        self.data_data.extend_from_slice(&v.data);
+                        CueView {
+                            weight: v.weight_q10,
+                            data_first: first,
+                            data_count: v.data.len() as u32,
+                            _pad: 0,
+                        }
+                    }
+                    None => CueView::default(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Views in use (targets * cameras).
+    pub fn view_count(&self) -> u32 {
+        self.view_data.len() as u32
+    }
+
+    /// Makes room for this submission's particles, writes the views and data, and builds
+    /// bind groups 0 and 1 where needed ([`Self::groups`]).
+    pub fn bind(
+        &mut self,
+        ctx: &GpuContext,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) {
+        let device = &ctx.device;
+        let particles = hypotheses.particle_count as u64;
+        let views_n = particles * hypotheses.camera_count as u64;
+        let mut grown = false;
+        grown |= self
+            .views
+            .reserve(device, std::mem::size_of_val(&self.view_data[..]) as u64);
+        grown |= self
+            .data
+            .reserve(device, std::mem::size_of_val(&self.data_data[..]) as u64);
+        grown |= self.scores.reserve(device, views_n * 4);
+        grown |= self.means.reserve(device, particles * 4);
+        self.readback.reserve(device, particles * 4);
+        if grown {
+            self.generation += 1;
+        }
+        if !self.view_data.is_empty() {
+            ctx.queue
+                .write_buffer(&self.views.buffer, 0, bytemuck::cast_slice(&self.view_data));
+        }
+        if !self.data_data.is_empty() {
+            ctx.queue
+                .write_buffer(&self.data.buffer, 0, bytemuck::cast_slice(&self.data_data));
+        }
+        self.particles = hypotheses.particle_count;
+        self.ensure_groups(device, hypotheses, features);
+    }
+
+    /// Builds bind groups 0 and 1 unless those of the last call still hold.
+    pub fn ensure_groups(
+        &mut self,
+        device: &wgpu::Device,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) {
+        let layouts = &self.layouts;
+        let key = (hypotheses.generation, self.generation, features.parity());
+        if self.groups.as_ref().map(|g| g.2) != Some(key) {
+            fn entries<'a>(buffers: &[&'a wgpu::Buffer]) -> Vec<wgpu::BindGroupEntry<'a>> {
+                buffers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    })
+                    .collect()
+            }
+            let group0 = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("cue hypotheses"),
+                layout: &layouts.hypotheses,
+                entries: &entries(&[
+                    hypotheses.params,
+                    hypotheses.cameras,
+                    hypotheses.targets,
+                    hypotheses.particles,
+                ]),
+            });
+            let group1 = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("cue scoring"),
+                layout: &layouts.scoring,
+                entries: &entries(&[
+                    features.layout_buffer(),
+                    features.current(),
+                    features.previous(),
+                    &self.views.buffer,
+                    &self.data.buffer,
+                    &self.scores.buffer,
+                    &self.means.buffer,
+                ]),
+            });
+            self.groups = Some((group0, group1, key));
+        }
+    }
+
+    /// Bind groups 0 and 1 of the last [`Self::bind`].
+    pub fn groups(&self) -> Result<(&wgpu::BindGroup, &wgpu::BindGroup), GpuError> {
+        self.groups
+            .as_ref()
+            .map(|(a, b, _)| (a, b))
+            .ok_or(GpuError::Unbound {
+                kernel: self.name.as_str(),
+            })
+    }
+
+    /// Dispatches the cue's `views` and `combine` (after whatever passes the caller ran)
+    /// and copies the means to the readback buffer.
+    pub fn encode_views_and_combine(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        own: &wgpu::BindGroup,
+        views: &wgpu::ComputePipeline,
+        combine: &wgpu::ComputePipeline,
+        cameras: u32,
+    ) -> Result<(), GpuError> {
+        let particles = self.particles;
+        let groups = self.groups()?;
+        // Separate passes: `combine` reads what `views` wrote.
+        let dispatches = [
+            (views, (particles * cameras).div_ceil(WORKGROUP)),
+            (combine, particles.div_ceil(WORKGROUP)),
+        ];
+        for (pipeline, groups_x) in dispatches {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(self.name.as_str()),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, groups.0, &[]);
+            pass.set_bind_group(1, groups.1, &[]);
+            pass.set_bind_group(2, own, &[]);
+            pass.set_pipeline(pipeline);
+            pass.dispatch_workgroups(groups_x, 1, 1);
+        }
+        let bytes = particles as u64 * 4;
+        if bytes > 0 {
+            encoder.copy_buffer_to_buffer(
+                &self.means.buffer,
+                0,
+                &self.readback.buffer,
+                0,
+                Some(bytes),
+            );
+        }
+        Ok(())
+    }
+
+    pub fn map(&self) {
+        if self.particles > 0 {
+            self.readback
+                .buffer
+                .slice(..self.particles as u64 * 4)
+                .map_async(wgpu::MapMode::Read, |_| {});
+        }
+    }
+
+    /// After the submission's wait: the means into `out`.
+    pub fn read(&mut self) -> Result<(), GpuError> {
+        self.out.clear();
+        if self.particles == 0 {
+            return Ok(());
+        }
+        {
+            let view = self
+                .readback
+                .buffer
+                .slice(..self.particles as u64 * 4)
+                .get_mapped_range()
+                .map_err(|e| GpuError::Readback(e.to_string()))?;
+            self.out.extend(
+                view.chunks_exact(4)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            );
+        }
+        self.readback.buffer.unmap();
+        Ok(())
+    }
+}
+
+/// A cue's GPU twin as the scoring submission drives it.
+pub trait GpuCue: Send + Sync {
+    fn name(&self) -> CueName;
+    /// Its feature passes for the frame set, after the frame state's.
+    fn encode_features(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError>;
+    /// What a view of a target sends the kernel as its reference, from the target's
+    /// region at its estimate and its model (where the cue needs one): `None` where the
+    /// view cannot judge.
+    fn view_data(&self, region: &Region, model: Option<&Model>) -> Option<Vec<i32>>;
+    /// Lays out the references of this submission's targets.
+    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError>;
+    /// Its scoring passes, in the colour kernel's encoder.
+    fn encode_scoring(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError>;
+    fn scoring(&mut self) -> &mut CueScoring;
+}

@@ -1,0 +1,171 @@
+//! The edge cue's kernel (`shaders/edges.wgsl`), the GPU twin of [`crate::cue::edges`]:
+//! Sobel gradients and the integral histogram of every camera in the frame set's first
+//! submission, and per hypothesis the band-by-orientation histogram's Bhattacharyya
+//! coefficient with the target's model in the scoring submission. The same integers as
+//! the CPU's (`tests/gpu_cues.rs`).
+
+use super::cues::{CueJob, CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::features::FeatureKernel;
+use super::{GpuContext, GpuError, create, storage_entry};
+use crate::cue::{CueName, Model, edges};
+use crate::occlusion::Region;
+
+pub const SHADER: &str = include_str!("../../shaders/edges.wgsl");
+
+pub struct EdgesKernel {
+    gradients: wgpu::ComputePipeline,
+    rows: wgpu::ComputePipeline,
+    columns: wgpu::ComputePipeline,
+    views: wgpu::ComputePipeline,
+    combine: wgpu::ComputePipeline,
+    /// Group 2: the gradient pixels and the integral histogram.
+    own: wgpu::BindGroup,
+    pixels: wgpu::Buffer,
+    integral: wgpu::Buffer,
+    scoring: CueScoring,
+}
+
+impl EdgesKernel {
+    pub fn new(
+        ctx: &GpuContext,
+        layouts: &CueLayouts,
+        features: &FeatureKernel,
+    ) -> Result<EdgesKernel, GpuError> {
+        let device = &ctx.device;
+        let own_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("edges: gradient pixels, integral histogram"),
+            entries: &[storage_entry(0, false), storage_entry(1, false)],
+        });
+        let [gradients, rows, columns, views, combine] = super::cues::pipelines(
+            device,
+            "edges.wgsl",
+            &shader_source(SHADER),
+            layouts,
+            &own_layout,
+            [
+                "gradients",
+                "integrate_rows",
+                "integrate_columns",
+                "views",
+                "combine",
+            ],
+        );
+        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        let pixels = create(
+            device,
+            "edges: gradient pixels",
+            (features.pixels() * 4).max(4),
+            usage,
+        );
+        let integral = create(
+            device,
+            "edges: integral histogram",
+            (features.integral_entries() * edges::ORIENTATIONS as u64 * 4).max(4),
+            usage,
+        );
+        let own = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("edges"),
+            layout: &own_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: pixels.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: integral.as_entire_binding(),
+                },
+            ],
+        });
+        Ok(EdgesKernel {
+            gradients,
+            rows,
+            columns,
+            views,
+            combine,
+            own,
+            pixels,
+            integral,
+            scoring: CueScoring::new(device, CueName::Edges, layouts),
+        })
+    }
+
+    /// The gradient pixels (`orientation << 16 | magnitude`) and the integral histogram
+    /// of every camera, for the parity tests.
+    pub fn buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
+        (&self.pixels, &self.integral)
+    }
+}
+
+impl GpuCue for EdgesKernel {
+    fn name(&self) -> CueName {
+        CueName::Edges
+    }
+
+    fn encode_features(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError> {
+        self.scoring
+            .ensure_groups(&ctx.device, hypotheses, features);
+        let (g0, g1) = self.scoring.groups()?;
+        let cameras = features.cameras();
+        let n = cameras.len() as u32;
+        let max_rows = cameras.iter().map(|f| f.height + 1).max().unwrap_or(0);
+        let max_columns = cameras.iter().map(|f| f.width + 1).max().unwrap_or(0);
+        // One pass per dispatch: each reads what the one before wrote, and wgpu orders
+        // storage writes between passes, not between dispatches of one pass.
+        let dispatches = [
+            (&self.gradients, features.pixel_groups()),
+            (&self.rows, max_rows.div_ceil(WORKGROUP)),
+            (
+                &self.columns,
+                (max_columns * edges::ORIENTATIONS as u32).div_ceil(WORKGROUP),
+            ),
+        ];
+        for (pipeline, groups) in dispatches {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("edges features"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, g0, &[]);
+            pass.set_bind_group(1, g1, &[]);
+            pass.set_bind_group(2, &self.own, &[]);
+            pass.set_pipeline(pipeline);
+            pass.dispatch_workgroups(groups, n, 1);
+        }
+        Ok(())
+    }
+
+    fn view_data(&self, _region: &Region, model: Option<&Model>) -> Option<Vec<i32>> {
+        Some(model?.to_vec())
+    }
+
+    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
+        self.scoring.stage(jobs, cameras)
+    }
+
+    fn encode_scoring(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError> {
+        self.scoring.bind(ctx, hypotheses, features);
+        self.scoring.encode_views_and_combine(
+            encoder,
+            &self.own,
+            &self.views,
+            &self.combine,
+            hypotheses.camera_count,
+        )
+    }
+
+    fn scoring(&mut self) -> &mut CueScoring {
+        &mut self.scoring
+    }
+}

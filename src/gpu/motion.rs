@@ -1,0 +1,226 @@
+//! The motion-history cue's kernel (`shaders/motion.wgsl`), the GPU twin of
+//! [`crate::cue::motion`]: every camera's motion history (kept on the GPU from frame set to
+//! frame set) and its integral image in the frame set's first submission; per target and
+//! camera the evidence test, and per hypothesis the inside-against-ring contrast, in the
+//! scoring submission. The same integers as the CPU's (`tests/gpu_cues.rs`).
+
+use bytemuck::{Pod, Zeroable};
+
+use super::cues::{CueJob, CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::features::FeatureKernel;
+use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
+use crate::cue::{CueName, Model, motion};
+use crate::occlusion::Region;
+
+pub const SHADER: &str = include_str!("../../shaders/motion.wgsl");
+
+/// Mirrors `MotionParams` in motion.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct MotionUniform {
+    pub min_evidence: f64,
+    pub diff_levels: u32,
+    pub decay: u32,
+    pub views: u32,
+    pub _pad: [u32; 3],
+}
+
+pub struct MotionKernel {
+    history: wgpu::ComputePipeline,
+    rows: wgpu::ComputePipeline,
+    columns: wgpu::ComputePipeline,
+    evidence: wgpu::ComputePipeline,
+    views: wgpu::ComputePipeline,
+    combine: wgpu::ComputePipeline,
+    /// Group 2: the history, its integral image and the parameters.
+    own: wgpu::BindGroup,
+    history_buffer: wgpu::Buffer,
+    integral: wgpu::Buffer,
+    uniform: wgpu::Buffer,
+    params: MotionUniform,
+    scoring: CueScoring,
+}
+
+impl MotionKernel {
+    pub fn new(
+        ctx: &GpuContext,
+        layouts: &CueLayouts,
+        features: &FeatureKernel,
+        params: &motion::MotionParams,
+    ) -> Result<MotionKernel, GpuError> {
+        let device = &ctx.device;
+        let own_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("motion: history, integral image, params"),
+            entries: &[
+                storage_entry(0, false),
+                storage_entry(1, false),
+                uniform_entry(2),
+            ],
+        });
+        let [history, rows, columns, evidence, views, combine] = super::cues::pipelines(
+            device,
+            "motion.wgsl",
+            &shader_source(SHADER),
+            layouts,
+            &own_layout,
+            [
+                "history_pass",
+                "integrate_rows",
+                "integrate_columns",
+                "evidence",
+                "views",
+                "combine",
+            ],
+        );
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
+        let history_buffer = create(
+            device,
+            "motion: history",
+            (features.pixels() * 4).max(4),
+            usage,
+        );
+        let integral = create(
+            device,
+            "motion: integral image",
+            (features.integral_entries() * 4).max(4),
+            usage,
+        );
+        let uniform = create(
+            device,
+            "motion: params",
+            std::mem::size_of::<MotionUniform>() as u64,
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        );
+        let entries = [&history_buffer, &integral, &uniform];
+        let own = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("motion"),
+            layout: &own_layout,
+            entries: &entries
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: b.as_entire_binding(),
+                })
+                .collect::<Vec<_>>(),
+        });
+        let params = MotionUniform {
+            min_evidence: params.min_evidence,
+            diff_levels: params.diff_levels as u32,
+            decay: motion::decay(params) as u32,
+            views: 0,
+            _pad: [0; 3],
+        };
+        Ok(MotionKernel {
+            history,
+            rows,
+            columns,
+            evidence,
+            views,
+            combine,
+            own,
+            history_buffer,
+            integral,
+            uniform,
+            params,
+            scoring: CueScoring::new(device, CueName::Motion, layouts),
+        })
+    }
+
+    /// The history and the integral image of every camera, for the parity tests.
+    pub fn buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
+        (&self.history_buffer, &self.integral)
+    }
+}
+
+impl GpuCue for MotionKernel {
+    fn name(&self) -> CueName {
+        CueName::Motion
+    }
+
+    fn encode_features(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError> {
+        self.scoring
+            .ensure_groups(&ctx.device, hypotheses, features);
+        let (g0, g1) = self.scoring.groups()?;
+        let cameras = features.cameras();
+        let n = cameras.len() as u32;
+        let max_rows = cameras.iter().map(|f| f.height + 1).max().unwrap_or(0);
+        let max_columns = cameras.iter().map(|f| f.width + 1).max().unwrap_or(0);
+        ctx.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
+        // One pass per dispatch: each reads what the one before wrote, and wgpu orders
+        // storage writes between passes, not between dispatches of one pass.
+        let dispatches = [
+            (&self.history, features.pixel_groups()),
+            (&self.rows, max_rows.div_ceil(WORKGROUP)),
+            (&self.columns, max_columns.div_ceil(WORKGROUP)),
+        ];
+        for (pipeline, groups) in dispatches {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("motion features"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, g0, &[]);
+            pass.set_bind_group(1, g1, &[]);
+            pass.set_bind_group(2, &self.own, &[]);
+            pass.set_pipeline(pipeline);
+            pass.dispatch_workgroups(groups, n, 1);
+        }
+        Ok(())
+    }
+
+    /// The span at the estimate, whose window the evidence test reads.
+    fn view_data(&self, region: &Region, _model: Option<&Model>) -> Option<Vec<i32>> {
+        let s = region.span;
+        Some([s.u0, s.u1, s.v0, s.v1].map(|x| x as i32).to_vec())
+    }
+
+    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
+        self.scoring.stage(jobs, cameras)
+    }
+
+    fn encode_scoring(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> Result<(), GpuError> {
+        self.scoring.bind(ctx, hypotheses, features);
+        let views = self.scoring.view_count();
+        self.params.views = views;
+        ctx.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
+        {
+            let (g0, g1) = self.scoring.groups()?;
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("motion evidence"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, g0, &[]);
+            pass.set_bind_group(1, g1, &[]);
+            pass.set_bind_group(2, &self.own, &[]);
+            pass.set_pipeline(&self.evidence);
+            pass.dispatch_workgroups(views.div_ceil(WORKGROUP), 1, 1);
+        }
+        self.scoring.encode_views_and_combine(
+            encoder,
+            &self.own,
+            &self.views,
+            &self.combine,
+            hypotheses.camera_count,
+        )
+    }
+
+    fn scoring(&mut self) -> &mut CueScoring {
+        &mut self.scoring
+    }
+}
