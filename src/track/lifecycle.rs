@@ -28,19 +28,8 @@ impl Tracker {
         self.project_targets();
         let regions = self.target_regions();
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
-        let wants_cue_model = self.targets.iter().any(|t| {
-            (0..self.rig.cameras().len()).any(|c| {
-                t.visible[c]
-                    && (0..self.cues.len())
-                        .any(|q| self.cues[q].needs_model() && t.cue_models[q][c].is_none())
-            })
-        });
-        if wants_cue_model {
-            self.refresh_cpu_cues();
-        }
-        // Models (colour's, and those of the cues that keep one) for cameras in which a
-        // target has become visible, and where its region overlaps no other target's (a
-        // farther neighbour's pixels would leak into it).
+        // Which models to take: (target, camera, colour's missing, cues missing).
+        let mut wanted: Vec<(usize, usize, bool, Vec<usize>)> = Vec::new();
         for i in 0..self.targets.len() {
             for c in 0..self.rig.cameras().len() {
                 let target = &self.targets[i];
@@ -51,7 +40,7 @@ impl Tracker {
                 if !target.visible[c] || (!colour_missing && cues_missing.is_empty()) {
                     continue;
                 }
-                let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
+                let (Some(_), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
                     continue;
                 };
                 let others = regions
@@ -59,15 +48,23 @@ impl Tracker {
                     .enumerate()
                     .filter(|(j, _)| *j != i)
                     .filter_map(|(_, r)| r[c].as_ref());
-                if !overlap_free(region, others) {
-                    continue;
+                if overlap_free(region, others) {
+                    wanted.push((i, c, colour_missing, cues_missing));
                 }
-                if colour_missing {
-                    self.targets[i].models[c] = Appearance::from_region(seg, region);
-                }
-                for q in cues_missing {
-                    self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
-                }
+            }
+        }
+        if wanted.iter().any(|w| !w.3.is_empty()) {
+            self.refresh_cpu_cues();
+        }
+        for (i, c, colour_missing, cues_missing) in wanted {
+            let (Some(seg), Some(region)) = (&self.segmentations[c], &regions[i][c]) else {
+                continue;
+            };
+            if colour_missing {
+                self.targets[i].models[c] = Appearance::from_region(seg, region);
+            }
+            for q in cues_missing {
+                self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
             }
         }
         // Support: the foreground that only this target explains, in its best camera. A
