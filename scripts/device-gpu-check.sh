@@ -17,7 +17,7 @@ if [ "${1:-}" = --prepare ]; then
   mkdir -p .devbin
   grep -qx '/.devbin/' .git/info/exclude 2>/dev/null || echo '/.devbin/' >> .git/info/exclude
   cp target/release/cuetrack .devbin/
-  for t in gpu_segment gpu_score gpu_tracker cues tracker; do
+  for t in gpu_segment gpu_score gpu_cues gpu_tracker cues tracker cue_costs; do
     f=$(ls -t target/release/deps/"$t"-* | grep -v '\.d$' | head -1)
     cp "$f" .devbin/"$t"
   done
@@ -46,11 +46,14 @@ fi
 {
   .devbin/gpu_segment --nocapture
   .devbin/gpu_score --nocapture
+  .devbin/gpu_cues --nocapture
   .devbin/gpu_tracker --nocapture --test-threads 1
   .devbin/cues --nocapture all_cues_same_tracks_on_both_backends
 } 2>&1 | tee "$out/parity.txt"
 .devbin/cuetrack bench --backend gpu --json > "$out/bench-gpu.json"
 .devbin/cuetrack bench --backend cpu --json > "$out/bench-cpu.json"
 .devbin/cuetrack bench --backend gpu --cues colour,edges,motion,flow --json > "$out/bench-gpu-all-cues.json"
+.devbin/cue_costs --bench --warm-up-time 1 --measurement-time 2 '^cue-prepare/' 2>&1 \
+  | grep -E '^cue-prepare|time:|thrpt:|skipped' | tee "$out/criterion-cues.txt"
 .devbin/tracker --bench --warm-up-time 1 --measurement-time 2 '^(score|segment|step)/' 2>&1 \
   | grep -E '^(score|segment|step)|time:|thrpt:|runs on|SKIPPED' | tee "$out/criterion.txt"

@@ -8,9 +8,12 @@
 //! matches) and `WGPU_POWER_PREF`.
 //!
 //! Kernels: [`segment::SegmentKernel`] (background subtraction, shadow test, HSV bin per
-//! pixel) and [`score::ScoreKernel`] (every hypothesis of every target in every scoring
-//! camera: projection, sampled histogram, Bhattacharyya, likelihood). The tracker drives
-//! them through `track::Backend`; `timestamps` times their passes on the GPU's own clock.
+//! pixel), [`score::ScoreKernel`] (the colour cue: every hypothesis of every target in
+//! every scoring camera: projection, sampled histogram, Bhattacharyya), and for the cues
+//! beyond colour [`features::FeatureKernel`] (the frame state), [`edges::EdgesKernel`] and
+//! [`motion::MotionKernel`], which share [`cues`]. Every source starts with the prelude of
+//! [`prelude`]. The tracker drives them through `track::Backend`; `timestamps` times their
+//! passes on the GPU's own clock.
 
 pub mod cues;
 pub mod edges;

@@ -1,5 +1,6 @@
 //! Which path runs the image work of a step: the CPU (the reference) or the GPU kernels
-//! (segmentation with HSV bins, and particle scoring). Either way the CPU keeps the shadow
+//! (segmentation with HSV bins, particle scoring, and the edge and motion cues where the
+//! device has f64). Either way the CPU keeps the shadow
 //! confirmation, the integral image, the occlusion ordering, resampling, the lifecycle and
 //! the detection scan.
 //!
