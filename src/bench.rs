@@ -76,6 +76,10 @@ pub struct BenchResult {
     /// GPU pass name to median milliseconds on the GPU's own clock (GPU backend, where the
     /// adapter has timestamp queries).
     pub gpu_kernels_ms: BTreeMap<String, f64>,
+    /// GPU backend: bytes that crossed the bus per timed frame set (`frames_up`,
+    /// `labels_down`, `labels_up`: the labels stay on the GPU, only the words the shadow
+    /// confirmation changed go back up).
+    pub gpu_transfer_bytes_per_frame_set: BTreeMap<String, f64>,
     /// Targets still tracked after the timed run.
     pub targets_at_end: usize,
 }
@@ -242,7 +246,11 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
     let mut totals = Vec::with_capacity(config.iterations);
     let mut stages: Vec<StageTimes> = Vec::with_capacity(config.iterations);
     let mut kernels: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut transfers_before = None;
     for i in 0..config.warmup + config.iterations {
+        if i == config.warmup {
+            transfers_before = tracker.gpu_transfers();
+        }
         let set = &scene.frames[ping_pong(i + 1, n)];
         let started = Instant::now();
         let report = tracker.step(set);
@@ -282,8 +290,23 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
             (name, percentile(&values, 0.5))
         })
         .collect();
+    let mut gpu_transfer_bytes_per_frame_set = BTreeMap::new();
+    if let (Some(a), Some(b)) = (transfers_before, tracker.gpu_transfers()) {
+        let per = |x: u64, y: u64| (y - x) as f64 / config.iterations.max(1) as f64;
+        for (name, bytes) in [
+            ("frames_up", per(a.frame_upload_bytes, b.frame_upload_bytes)),
+            (
+                "labels_down",
+                per(a.label_download_bytes, b.label_download_bytes),
+            ),
+            ("labels_up", per(a.label_upload_bytes, b.label_upload_bytes)),
+        ] {
+            gpu_transfer_bytes_per_frame_set.insert(name.to_string(), bytes);
+        }
+    }
     let first = scene.rig.cameras().first();
     Ok(BenchResult {
+        gpu_transfer_bytes_per_frame_set,
         backend: tracker.backend_name(),
         gpu_kernels_ms,
         cameras: scene.rig.cameras().len(),
@@ -328,6 +351,12 @@ impl BenchResult {
             s += "GPU timestamps (the GPU's own clock, median per frame set):\n";
             for (name, ms) in &self.gpu_kernels_ms {
                 s += &format!("  {name:<14} {ms:>8.3} ms\n");
+            }
+        }
+        if !self.gpu_transfer_bytes_per_frame_set.is_empty() {
+            s += "Bytes across the bus per frame set:\n";
+            for (name, bytes) in &self.gpu_transfer_bytes_per_frame_set {
+                s += &format!("  {name:<14} {bytes:>12.0}\n");
             }
         }
         s += &format!("targets tracked at the end: {}\n", self.targets_at_end);

@@ -7,9 +7,9 @@
 //! each camera's frame state; [`occlusion`] orders targets far to near; [`cue`] holds the
 //! visual cues, their scoring contract and their fusion; [`detect`] scans the floor;
 //! [`track`] runs the particle filters and the target lifecycle on top of them. [`gpu`]
-//! runs segmentation, the colour scoring and the edge and motion cues as WGSL kernels,
-//! implementing the contracts of `segment`, `features`, `cue::score`, `cue::edges` and
-//! `cue::motion`. Around it: [`output`], [`bench`], the robot [`link`], the
+//! runs segmentation, the colour scoring and the cues beyond colour as WGSL kernels,
+//! implementing the contracts of `segment`, `features`, `cue::score`, `cue::edges`,
+//! `cue::motion` and `cue::flow`. Around it: [`output`], [`bench`], the robot [`link`], the
 //! [`gui`], [`serve`] and [`demo`].
 
 pub mod background;

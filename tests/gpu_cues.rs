@@ -1,8 +1,9 @@
 //! The kernels of the cues beyond colour against their CPU twins, exactly (integers, or
 //! f64 holding integers): the level-1 grey levels of the frame state, the edge cue's
 //! gradient pixels and integral histogram, the motion history and its integral image over
-//! a run of frames (one with a camera missing), and every hypothesis's mean score per cue,
-//! with the motion cue's evidence test deciding which views judge.
+//! a run of frames (one with a camera missing), and every hypothesis's mean score per cue
+//! (edges, motion, flow), with the motion cue's evidence test deciding which views judge
+//! and the flow cue's points tracked on the CPU.
 //!
 //! Inputs: textured random frames at odd sizes (neither a multiple of 2, 4 nor 64), a
 //! moving blob so that motion has something to see, hypotheses around two targets, boxes
@@ -15,6 +16,7 @@ mod common;
 use cuetrack::background::CameraBackground;
 use cuetrack::cue::colour::Appearance;
 use cuetrack::cue::edges::{self, Edges, EdgesParams};
+use cuetrack::cue::flow::{Flow, FlowParams};
 use cuetrack::cue::motion::{Motion, MotionParams};
 use cuetrack::cue::score::{TargetJob, ViewJob};
 use cuetrack::cue::{Cue, Model, Reference};
@@ -23,6 +25,7 @@ use cuetrack::geometry::{Camera, Distortion, Intrinsics, PersonBox};
 use cuetrack::gpu::cues::{CueLayouts, CueViewInput, GpuCue};
 use cuetrack::gpu::edges::EdgesKernel;
 use cuetrack::gpu::features::FeatureKernel;
+use cuetrack::gpu::flow::FlowKernel;
 use cuetrack::gpu::motion::MotionKernel;
 use cuetrack::gpu::read_u32;
 use cuetrack::gpu::score::ScoreKernel;
@@ -143,6 +146,11 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
     let motion_params = MotionParams::default();
     let mut edges_gpu = EdgesKernel::new(&ctx, &layouts, &features).unwrap();
     let mut motion_gpu = MotionKernel::new(&ctx, &layouts, &features, &motion_params).unwrap();
+    let mut flow_gpu = FlowKernel::new(&ctx, &layouts, &FlowParams::default())
+        .unwrap()
+        .expect("the default tolerance fits the flow kernel");
+    let flow_cpu = Flow::new(FlowParams::default(), cameras.len());
+    let mut judged_flow_views = 0;
     let mut edges_cpu = Edges::new(EdgesParams::default(), cameras.len());
     let mut motion_cpu = Motion::new(motion_params, cameras.len());
     let mut frames: Vec<Option<CameraFrames>> = vec![None; cameras.len()];
@@ -274,46 +282,63 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
         let mut jobs = Vec::new();
         let mut edge_jobs = Vec::new();
         let mut motion_jobs = Vec::new();
+        let mut flow_jobs = Vec::new();
         let mut cpu_means = Vec::new();
         for (t, e) in estimates.iter().enumerate() {
             let mut edge_refs = Vec::new();
             let mut motion_refs = Vec::new();
+            let mut flow_refs = Vec::new();
             let mut edge_job = Vec::new();
             let mut motion_job = Vec::new();
+            let mut flow_job = Vec::new();
             for (c, cam) in cameras.iter().enumerate() {
                 let region = occlusion::region(cam, &shape, *e);
                 let state = frames[c].as_ref();
                 let (Some(region), Some(state), Some(seg)) = (region, state, &seg_views[c]) else {
                     edge_refs.push(None);
                     motion_refs.push(None);
+                    flow_refs.push(None);
                     edge_job.push(None);
                     motion_job.push(None);
+                    flow_job.push(None);
                     continue;
                 };
+                let f: Option<Reference> = flow_cpu.reference(c, state, &region, seg, None);
+                judged_flow_views += f.is_some() as usize;
+                flow_job.push(f.as_ref().and_then(|r| {
+                    flow_gpu
+                        .view_data(&region, None, Some(r))
+                        .map(|data| CueViewInput {
+                            weight_q10: r.weight_q10,
+                            data,
+                        })
+                }));
+                flow_refs.push(f);
                 let model: Option<Model> = edges_cpu.model(c, &region, seg);
                 edge_refs.push(edges_cpu.reference(c, state, &region, seg, model.as_ref()));
-                edge_job.push(edges_gpu.view_data(&region, model.as_ref()).map(|data| {
-                    CueViewInput {
-                        weight_q10: 1024,
-                        data,
-                    }
-                }));
-                let r: Option<Reference> = motion_cpu.reference(c, state, &region, seg, None);
-                judged_motion_views += r.is_some() as usize;
-                silent_motion_views += r.is_none() as usize;
-                motion_refs.push(r);
-                motion_job.push(
-                    motion_gpu
-                        .view_data(&region, None)
+                edge_job.push(
+                    edges_gpu
+                        .view_data(&region, model.as_ref(), None)
                         .map(|data| CueViewInput {
                             weight_q10: 1024,
                             data,
                         }),
                 );
+                let r: Option<Reference> = motion_cpu.reference(c, state, &region, seg, None);
+                judged_motion_views += r.is_some() as usize;
+                silent_motion_views += r.is_none() as usize;
+                motion_refs.push(r);
+                motion_job.push(motion_gpu.view_data(&region, None, None).map(|data| {
+                    CueViewInput {
+                        weight_q10: 1024,
+                        data,
+                    }
+                }));
             }
-            cpu_means.push((edge_refs, motion_refs));
+            cpu_means.push((edge_refs, motion_refs, flow_refs));
             edge_jobs.push(edge_job);
             motion_jobs.push(motion_job);
+            flow_jobs.push(flow_job);
             jobs.push(t);
         }
         let target_jobs: Vec<TargetJob> = jobs
@@ -334,23 +359,26 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
             .collect();
         edges_gpu.stage(&edge_jobs, cameras.len()).unwrap();
         motion_gpu.stage(&motion_jobs, cameras.len()).unwrap();
+        flow_gpu.stage(&flow_jobs, cameras.len()).unwrap();
         let mut colour = Vec::new();
         {
-            let mut cues: Vec<&mut dyn GpuCue> = vec![&mut edges_gpu, &mut motion_gpu];
+            let mut cues: Vec<&mut dyn GpuCue> =
+                vec![&mut edges_gpu, &mut motion_gpu, &mut flow_gpu];
             score
                 .score_with_cues(&ctx, &target_jobs, &mut colour, &mut cues, &features)
                 .unwrap();
         }
         let mut at = 0;
-        for (t, (edge_refs, motion_refs)) in cpu_means.iter().enumerate() {
+        for (t, (edge_refs, motion_refs, flow_refs)) in cpu_means.iter().enumerate() {
             let n = particles[t].len();
-            let cues: [CueCheck; 2] = [
+            let cues: [CueCheck; 3] = [
                 (&edges_cpu, edge_refs, &edges_gpu.scoring().out[at..at + n]),
                 (
                     &motion_cpu,
                     motion_refs,
                     &motion_gpu.scoring().out[at..at + n],
                 ),
+                (&flow_cpu, flow_refs, &flow_gpu.scoring().out[at..at + n]),
             ];
             for (cue, refs, gpu) in cues {
                 let speaks = refs.iter().any(Option::is_some);
@@ -382,6 +410,10 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
         }
     }
     assert!(scored_particles > 0);
+    assert!(
+        judged_flow_views > 0,
+        "no flow reference: the agreement was not compared"
+    );
     assert!(
         judged_motion_views > 0 && silent_motion_views > 0,
         "the evidence test decided both ways: {judged_motion_views} judged, \

@@ -128,6 +128,16 @@ fn mirrored_structs_have_the_wgsl_size() {
             "MotionParams",
         ),
         (
+            size_of::<cuetrack::gpu::labels::PatchUniform>(),
+            "labels.wgsl",
+            "PatchParams",
+        ),
+        (
+            size_of::<cuetrack::gpu::flow::FlowUniform>(),
+            "flow.wgsl",
+            "FlowParams",
+        ),
+        (
             size_of::<cuetrack::gpu::features::GreyUniform>(),
             "features.wgsl",
             "GreyParams",

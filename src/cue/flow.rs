@@ -323,11 +323,7 @@ impl Cue for Flow {
     }
 
     fn score(&self, _camera: usize, region: &Region, reference: &Reference) -> u32 {
-        agreement(
-            region,
-            &reference.data,
-            (self.params.tolerance_px * Q8 as f64) as i64,
-        )
+        agreement(region, &reference.data, tolerance_q8(&self.params))
     }
 
     fn likelihood(&self, mean_q16: u32) -> f64 {
@@ -339,6 +335,11 @@ impl Cue for Flow {
     fn quality(&self, _camera: usize, frames: &CameraFrames) -> Vec<f32> {
         quality_of(Some(frames))
     }
+}
+
+/// The tolerance in 1/256 pixel, as [`agreement`] takes it.
+pub fn tolerance_q8(params: &FlowParams) -> i64 {
+    (params.tolerance_px * Q8 as f64) as i64
 }
 
 /// `agreement`: how well the tracked points of a reference agree with the places a

@@ -11,7 +11,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
-use crate::cue::{CueName, Model, edges, motion};
+use crate::cue::{CueName, Model, Reference, edges, motion};
 use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/cue.wgsl");
@@ -402,10 +402,21 @@ pub trait GpuCue: Send + Sync {
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
     ) -> Result<(), GpuError>;
-    /// What a view of a target sends the kernel as its reference, from the target's
-    /// region at its estimate and its model (where the cue needs one): `None` where the
-    /// view cannot judge.
-    fn view_data(&self, region: &Region, model: Option<&Model>) -> Option<Vec<i32>>;
+    /// Whether the tracker computes the cue's references on the CPU ([`crate::cue::Cue::reference`])
+    /// for the kernel to score against (flow: its tracked points), rather than the kernel
+    /// working from the region and the model alone.
+    fn reference_on_cpu(&self) -> bool {
+        false
+    }
+    /// What a view of a target sends the kernel: from the target's region at its estimate,
+    /// its model (where the cue needs one) and, where [`Self::reference_on_cpu`], the CPU's
+    /// reference; `None` where the view cannot judge.
+    fn view_data(
+        &self,
+        region: &Region,
+        model: Option<&Model>,
+        reference: Option<&Reference>,
+    ) -> Option<Vec<i32>>;
     /// Lays out the references of this submission's targets.
     fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError>;
     /// Its scoring passes, in the colour kernel's encoder.

@@ -341,6 +341,16 @@ impl ScoreKernel {
         self.run(ctx, jobs, out, None, cues, Some(features))
     }
 
+    /// First label word, width and height per camera in [`Self::labels_buffer`].
+    pub fn label_slots(&self) -> &[(u64, u32, u32)] {
+        &self.label_slots
+    }
+
+    /// The labels the hypotheses are scored on, every camera's one after the other.
+    pub fn labels_buffer(&self) -> &wgpu::Buffer {
+        &self.labels
+    }
+
     /// The hypothesis buffers as the cue kernels bind them.
     pub fn hypotheses(&self) -> Hypotheses<'_> {
         Hypotheses {

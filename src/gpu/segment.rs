@@ -4,7 +4,8 @@
 //! relevant columns per row and the shadow-floor mask (uploaded once), and a label buffer
 //! read back into a [`Segmentation`]. The cross-view shadow confirmation and the integral
 //! image stay on the CPU ([`crate::segment::FloorViews::confirm_shadows`],
-//! [`crate::segment::integrate`]).
+//! [`crate::segment::integrate`]); for scoring the labels stay on the GPU
+//! ([`super::labels`]).
 
 use bytemuck::{Pod, Zeroable};
 use image::RgbImage;
@@ -309,6 +310,11 @@ impl SegmentKernel {
     /// Camera `c`'s image size.
     pub fn size(&self, c: usize) -> (u32, u32) {
         (self.cameras[c].width, self.cameras[c].height)
+    }
+
+    /// Camera `c`'s label buffer (4 labels per word), as the last submission wrote it.
+    pub fn labels(&self, c: usize) -> &wgpu::Buffer {
+        &self.cameras[c].labels
     }
 
     /// Camera `c`'s frame texture (RGBA8, the last frame it delivered): what the frame

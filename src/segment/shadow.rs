@@ -70,8 +70,12 @@ impl FloorViews {
     /// Turns shadow candidates into foreground where another camera sees their floor point
     /// as background. `segs[c]` holds first-pass labels and the list of its shadow pixels
     /// (from [`super::label_pixels`]); cameras missing from the frame set are `None` and
-    /// give no evidence.
-    pub fn confirm_shadows(&self, segs: &mut [Option<Segmentation>], images: &[Option<RgbImage>]) {
+    /// give no evidence. Returns, per camera, the pixels it turned into foreground.
+    pub fn confirm_shadows(
+        &self,
+        segs: &mut [Option<Segmentation>],
+        images: &[Option<RgbImage>],
+    ) -> Vec<Vec<u32>> {
         let n = self.cameras;
         let flips: Vec<Vec<u32>> = (0..n)
             .into_par_iter()
@@ -101,16 +105,20 @@ impl FloorViews {
                     .collect()
             })
             .collect();
-        for ((seg, image), flips) in segs.iter_mut().zip(images).zip(flips) {
+        let mut applied = vec![Vec::new(); n];
+        for (((seg, image), flips), out) in segs.iter_mut().zip(images).zip(flips).zip(&mut applied)
+        {
             let (Some(seg), Some(image)) = (seg.as_mut(), image.as_ref()) else {
                 continue;
             };
             let rgb = image.as_raw();
-            for p in flips {
+            for &p in &flips {
                 let q = p as usize * 3;
                 seg.labels[p as usize] = hs_bin(rgb[q], rgb[q + 1], rgb[q + 2]);
             }
+            *out = flips;
         }
+        applied
     }
 }
 

@@ -1,5 +1,5 @@
 //! Which path runs the image work of a step: the CPU (the reference) or the GPU kernels
-//! (segmentation with HSV bins, particle scoring, and the edge and motion cues where the
+//! (segmentation with HSV bins, particle scoring, and the cues beyond colour where the
 //! device has f64). Either way the CPU keeps the shadow
 //! confirmation, the integral image, the occlusion ordering, resampling, the lifecycle and
 //! the detection scan.
@@ -18,6 +18,8 @@ use crate::cue::{CueConfig, CueName};
 use crate::gpu::cues::{CueJob, CueLayouts, GpuCue};
 use crate::gpu::edges::EdgesKernel;
 use crate::gpu::features::FeatureKernel;
+use crate::gpu::flow::FlowKernel;
+use crate::gpu::labels::{LabelKernel, Transfers};
 use crate::gpu::motion::MotionKernel;
 use crate::gpu::score::Precision;
 use crate::gpu::score::ScoreKernel;
@@ -66,10 +68,12 @@ pub(crate) struct GpuStages {
     scratch: Vec<Segmentation>,
     /// Flat packed means of one submission, reused.
     flat: Vec<u32>,
-    /// The frame state and the kernels of the cues beyond colour that run on the GPU
-    /// (edges, motion; on devices with f64), in `CueName` order.
+    /// The frame state and the kernels of the cues beyond colour that run on the GPU (on
+    /// devices with f64), in `CueName` order.
     features: Option<FeatureKernel>,
     cues: Vec<Box<dyn GpuCue>>,
+    labels: LabelKernel,
+    transfers: Transfers,
 }
 
 /// Per cue on the GPU (in [`GpuStages::cue_names`] order) and scored target, every
@@ -119,7 +123,7 @@ impl GpuStages {
             .enabled
             .iter()
             .copied()
-            .filter(|c| matches!(c, CueName::Edges | CueName::Motion))
+            .filter(|c| *c != CueName::Colour)
             .collect();
         let (mut features, mut cues) = (None, Vec::<Box<dyn GpuCue>>::new());
         if !wanted.is_empty() {
@@ -127,10 +131,26 @@ impl GpuStages {
                 let f = FeatureKernel::new(&ctx, &segment)?;
                 let layouts = CueLayouts::new(&ctx.device);
                 for name in &wanted {
-                    cues.push(match name {
-                        CueName::Edges => Box::new(EdgesKernel::new(&ctx, &layouts, &f)?),
-                        _ => Box::new(MotionKernel::new(&ctx, &layouts, &f, &cue.motion)?),
-                    });
+                    match name {
+                        CueName::Edges => {
+                            cues.push(Box::new(EdgesKernel::new(&ctx, &layouts, &f)?));
+                        }
+                        CueName::Motion => cues.push(Box::new(MotionKernel::new(
+                            &ctx,
+                            &layouts,
+                            &f,
+                            &cue.motion,
+                        )?)),
+                        CueName::Flow => match FlowKernel::new(&ctx, &layouts, &cue.flow)? {
+                            Some(k) => cues.push(Box::new(k)),
+                            None => tracing::info!(
+                                "cue.flow.tolerance_px {}: too large for the flow kernel's \
+                                 sums; flow scores on the CPU",
+                                cue.flow.tolerance_px
+                            ),
+                        },
+                        CueName::Colour => {}
+                    }
                 }
                 features = Some(f);
             } else {
@@ -147,6 +167,8 @@ impl GpuStages {
             flat: Vec::new(),
             features,
             cues,
+            labels: LabelKernel::new(&ctx),
+            transfers: Transfers::default(),
             ctx,
         }))
     }
@@ -156,14 +178,21 @@ impl GpuStages {
         self.cues.iter().map(|c| c.name()).collect()
     }
 
+    /// Whether GPU cue `k` (of [`Self::cue_names`]) scores against references the CPU
+    /// computes (see [`GpuCue::reference_on_cpu`]).
+    pub fn cue_reference_on_cpu(&self, k: usize) -> bool {
+        self.cues[k].reference_on_cpu()
+    }
+
     /// What a target's view sends cue `k` (of [`Self::cue_names`]) as its reference.
     pub fn cue_view_data(
         &self,
         k: usize,
         region: &crate::occlusion::Region,
         model: Option<&crate::cue::Model>,
+        reference: Option<&crate::cue::Reference>,
     ) -> Option<Vec<i32>> {
-        self.cues[k].view_data(region, model)
+        self.cues[k].view_data(region, model, reference)
     }
 
     /// The frame state and the GPU cues' feature images of a frame set, from the frames
@@ -196,6 +225,13 @@ impl GpuStages {
     ) -> Result<(), GpuError> {
         let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
         self.segment.label(&self.ctx, &views, &mut self.scratch)?;
+        for image in images.iter().flatten() {
+            let pixels = image.width() as u64 * image.height() as u64;
+            self.transfers.frame_uploads += 1;
+            self.transfers.frame_upload_bytes += pixels * 4;
+            self.transfers.label_downloads += 1;
+            self.transfers.label_download_bytes += pixels.div_ceil(4) * 4;
+        }
         for ((slot, scratch), image) in segs.iter_mut().zip(&mut self.scratch).zip(images) {
             if image.is_none() {
                 *slot = None;
@@ -208,9 +244,24 @@ impl GpuStages {
         Ok(())
     }
 
-    /// The final labels (after shadow confirmation), for scoring.
-    pub fn upload_labels(&self, segs: &[Option<Segmentation>]) -> Result<(), GpuError> {
-        self.score.upload_labels(&self.ctx, segs)
+    /// The final labels (after shadow confirmation) for scoring, kept on the GPU: the
+    /// segmentation's labels copied there, and only the words holding the pixels the
+    /// confirmation changed (`changed[c]`) uploaded.
+    pub fn keep_labels(
+        &mut self,
+        segs: &[Option<Segmentation>],
+        changed: &[Vec<u32>],
+    ) -> Result<(), GpuError> {
+        let bytes = self
+            .labels
+            .keep(&self.ctx, &self.segment, &self.score, segs, changed)?;
+        self.transfers.label_upload_bytes += bytes;
+        Ok(())
+    }
+
+    /// Everything that crossed the bus since the stages were built.
+    pub fn transfers(&self) -> Transfers {
+        self.transfers
     }
 
     /// Every job's packed means (`track::score::Means`), and per GPU cue every job's

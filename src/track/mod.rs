@@ -283,6 +283,12 @@ impl Tracker {
         Ok(())
     }
 
+    /// On the GPU path, what crossed the bus between the CPU and the GPU so far (frames,
+    /// labels); `None` on the CPU path.
+    pub fn gpu_transfers(&self) -> Option<crate::gpu::labels::Transfers> {
+        self.gpu.as_ref().map(|g| g.transfers())
+    }
+
     /// "cpu", or "gpu" with the adapter.
     pub fn backend_name(&self) -> String {
         match &self.gpu {
@@ -450,14 +456,15 @@ impl Tracker {
         if self.gpu.is_none() {
             self.label_cpu(set);
         }
-        self.floor_views
+        let changed = self
+            .floor_views
             .confirm_shadows(&mut self.segmentations, &set.images);
         self.segmentations
             .par_iter_mut()
             .flatten()
             .for_each(integrate);
-        if let Some(gpu) = &self.gpu
-            && let Err(e) = gpu.upload_labels(&self.segmentations)
+        if let Some(gpu) = &mut self.gpu
+            && let Err(e) = gpu.keep_labels(&self.segmentations, &changed)
         {
             self.gpu_failed("label upload", e);
         }
