@@ -391,7 +391,7 @@ struct RunArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Tracker parameters (TOML, any fields of `TrackerConfig`; the rest keep their
-    /// defaults). `cuetrack run --print-config` prints them all.
+    /// defaults). fixtures/tracker.toml lists them all with their defaults.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Global particle budget N_p (overrides the config file).

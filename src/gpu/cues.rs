@@ -318,6 +318,55 @@ impl CueScoring {
             })
     }
 
+    /// Dispatches `passes` (pipeline, workgroups along x and y), each in its own compute
+    /// pass so that each reads what the one before wrote (wgpu orders storage writes
+    /// between passes), with bind groups 0, 1 and the cue's own `own`.
+    pub fn encode_passes(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        own: &wgpu::BindGroup,
+        passes: &[(&wgpu::ComputePipeline, u32, u32)],
+    ) -> Result<(), GpuError> {
+        let groups = self.groups()?;
+        for &(pipeline, x, y) in passes {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(self.name.as_str()),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, groups.0, &[]);
+            pass.set_bind_group(1, groups.1, &[]);
+            pass.set_bind_group(2, own, &[]);
+            pass.set_pipeline(pipeline);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        Ok(())
+    }
+
+    /// A cue's per-camera feature passes over `features` (y: the camera): one per pixel,
+    /// one per integral row and one per integral column times `channels`.
+    pub fn encode_feature_passes(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        own: &wgpu::BindGroup,
+        features: &FeatureKernel,
+        [per_pixel, rows, columns]: [&wgpu::ComputePipeline; 3],
+        channels: u32,
+    ) -> Result<(), GpuError> {
+        let cameras = features.cameras();
+        let n = cameras.len() as u32;
+        let max_rows = cameras.iter().map(|f| f.height + 1).max().unwrap_or(0);
+        let max_columns = cameras.iter().map(|f| f.width + 1).max().unwrap_or(0);
+        self.encode_passes(
+            encoder,
+            own,
+            &[
+                (per_pixel, features.pixel_groups(), n),
+                (rows, max_rows.div_ceil(WORKGROUP), n),
+                (columns, (max_columns * channels).div_ceil(WORKGROUP), n),
+            ],
+        )
+    }
+
     /// Dispatches the cue's `views` and `combine` (after whatever passes the caller ran)
     /// and copies the means to the readback buffer.
     pub fn encode_views_and_combine(
@@ -329,23 +378,14 @@ impl CueScoring {
         cameras: u32,
     ) -> Result<(), GpuError> {
         let particles = self.particles;
-        let groups = self.groups()?;
-        // Separate passes: `combine` reads what `views` wrote.
-        let dispatches = [
-            (views, (particles * cameras).div_ceil(WORKGROUP)),
-            (combine, particles.div_ceil(WORKGROUP)),
-        ];
-        for (pipeline, groups_x) in dispatches {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(self.name.as_str()),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, groups.0, &[]);
-            pass.set_bind_group(1, groups.1, &[]);
-            pass.set_bind_group(2, own, &[]);
-            pass.set_pipeline(pipeline);
-            pass.dispatch_workgroups(groups_x, 1, 1);
-        }
+        self.encode_passes(
+            encoder,
+            own,
+            &[
+                (views, (particles * cameras).div_ceil(WORKGROUP), 1),
+                (combine, particles.div_ceil(WORKGROUP), 1),
+            ],
+        )?;
         let bytes = particles as u64 * 4;
         if bytes > 0 {
             encoder.copy_buffer_to_buffer(
@@ -418,7 +458,9 @@ pub trait GpuCue: Send + Sync {
         reference: Option<&Reference>,
     ) -> Option<Vec<i32>>;
     /// Lays out the references of this submission's targets.
-    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError>;
+    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
+        self.scoring().stage(jobs, cameras)
+    }
     /// Its scoring passes, in the colour kernel's encoder.
     fn encode_scoring(
         &mut self,

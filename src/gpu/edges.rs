@@ -4,7 +4,7 @@
 //! coefficient with the target's model in the scoring submission. The same integers as
 //! the CPU's (`tests/gpu_cues.rs`).
 
-use super::cues::{CueJob, CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry};
 use crate::cue::{CueName, Model, Reference, edges};
@@ -111,33 +111,13 @@ impl GpuCue for EdgesKernel {
     ) -> Result<(), GpuError> {
         self.scoring
             .ensure_groups(&ctx.device, hypotheses, features);
-        let (g0, g1) = self.scoring.groups()?;
-        let cameras = features.cameras();
-        let n = cameras.len() as u32;
-        let max_rows = cameras.iter().map(|f| f.height + 1).max().unwrap_or(0);
-        let max_columns = cameras.iter().map(|f| f.width + 1).max().unwrap_or(0);
-        // One pass per dispatch: each reads what the one before wrote, and wgpu orders
-        // storage writes between passes, not between dispatches of one pass.
-        let dispatches = [
-            (&self.gradients, features.pixel_groups()),
-            (&self.rows, max_rows.div_ceil(WORKGROUP)),
-            (
-                &self.columns,
-                (max_columns * edges::ORIENTATIONS as u32).div_ceil(WORKGROUP),
-            ),
-        ];
-        for (pipeline, groups) in dispatches {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("edges features"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, g0, &[]);
-            pass.set_bind_group(1, g1, &[]);
-            pass.set_bind_group(2, &self.own, &[]);
-            pass.set_pipeline(pipeline);
-            pass.dispatch_workgroups(groups, n, 1);
-        }
-        Ok(())
+        self.scoring.encode_feature_passes(
+            encoder,
+            &self.own,
+            features,
+            [&self.gradients, &self.rows, &self.columns],
+            edges::ORIENTATIONS as u32,
+        )
     }
 
     fn view_data(
@@ -147,10 +127,6 @@ impl GpuCue for EdgesKernel {
         _reference: Option<&Reference>,
     ) -> Option<Vec<i32>> {
         Some(model?.to_vec())
-    }
-
-    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
-        self.scoring.stage(jobs, cameras)
     }
 
     fn encode_scoring(

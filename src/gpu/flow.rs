@@ -7,7 +7,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::cues::{CueJob, CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
+use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, uniform_entry};
 use crate::cue::{CueName, Model, Reference, flow};
@@ -111,10 +111,6 @@ impl GpuCue for FlowKernel {
         reference: Option<&Reference>,
     ) -> Option<Vec<i32>> {
         Some(reference?.data.clone())
-    }
-
-    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
-        self.scoring.stage(jobs, cameras)
     }
 
     fn encode_scoring(

@@ -6,7 +6,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::cues::{CueJob, CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
 use crate::cue::{CueName, Model, Reference, motion};
@@ -149,32 +149,15 @@ impl GpuCue for MotionKernel {
     ) -> Result<(), GpuError> {
         self.scoring
             .ensure_groups(&ctx.device, hypotheses, features);
-        let (g0, g1) = self.scoring.groups()?;
-        let cameras = features.cameras();
-        let n = cameras.len() as u32;
-        let max_rows = cameras.iter().map(|f| f.height + 1).max().unwrap_or(0);
-        let max_columns = cameras.iter().map(|f| f.width + 1).max().unwrap_or(0);
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-        // One pass per dispatch: each reads what the one before wrote, and wgpu orders
-        // storage writes between passes, not between dispatches of one pass.
-        let dispatches = [
-            (&self.history, features.pixel_groups()),
-            (&self.rows, max_rows.div_ceil(WORKGROUP)),
-            (&self.columns, max_columns.div_ceil(WORKGROUP)),
-        ];
-        for (pipeline, groups) in dispatches {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("motion features"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, g0, &[]);
-            pass.set_bind_group(1, g1, &[]);
-            pass.set_bind_group(2, &self.own, &[]);
-            pass.set_pipeline(pipeline);
-            pass.dispatch_workgroups(groups, n, 1);
-        }
-        Ok(())
+        self.scoring.encode_feature_passes(
+            encoder,
+            &self.own,
+            features,
+            [&self.history, &self.rows, &self.columns],
+            1,
+        )
     }
 
     /// The span at the estimate, whose window the evidence test reads.
@@ -186,10 +169,6 @@ impl GpuCue for MotionKernel {
     ) -> Option<Vec<i32>> {
         let s = region.span;
         Some([s.u0, s.u1, s.v0, s.v1].map(|x| x as i32).to_vec())
-    }
-
-    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
-        self.scoring.stage(jobs, cameras)
     }
 
     fn encode_scoring(
@@ -204,18 +183,11 @@ impl GpuCue for MotionKernel {
         self.params.views = views;
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-        {
-            let (g0, g1) = self.scoring.groups()?;
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("motion evidence"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, g0, &[]);
-            pass.set_bind_group(1, g1, &[]);
-            pass.set_bind_group(2, &self.own, &[]);
-            pass.set_pipeline(&self.evidence);
-            pass.dispatch_workgroups(views.div_ceil(WORKGROUP), 1, 1);
-        }
+        self.scoring.encode_passes(
+            encoder,
+            &self.own,
+            &[(&self.evidence, views.div_ceil(WORKGROUP), 1)],
+        )?;
         self.scoring.encode_views_and_combine(
             encoder,
             &self.own,
