@@ -20,6 +20,7 @@ use crate::segment::Segmentation;
 
 /// Orientation bins over [0, 180) degrees.
 pub const ORIENTATIONS: usize = 8;
+const _: () = assert!(ORIENTATIONS.is_power_of_two());
 /// Bins of a region's histogram.
 pub const BINS: usize = BANDS * ORIENTATIONS;
 /// The pyramid level the gradients are taken at (half resolution).
@@ -112,13 +113,24 @@ pub fn integrate(image: &mut EdgeImage) {
     image.integral.clear();
     image.integral.resize(stride * (h + 1), 0);
     for v in 0..h {
+        // Row v + 1 is row v plus this row's running sums, 8 bins at a time (fixed-size
+        // chunks, so that the additions vectorise).
+        let (above, below) = image.integral.split_at_mut((v + 1) * stride);
+        let above = &above[v * stride..];
+        let below = &mut below[..stride];
+        let orientation = &image.orientation[v * w..(v + 1) * w];
+        let magnitude = &image.magnitude[v * w..(v + 1) * w];
         let mut row = [0u32; ORIENTATIONS];
-        for u in 0..w {
-            let i = v * w + u;
-            row[image.orientation[i] as usize] += image.magnitude[i] as u32;
-            let at = (v + 1) * stride + (u + 1) * ORIENTATIONS;
-            for (b, &r) in row.iter().enumerate() {
-                image.integral[at + b] = image.integral[at - stride + b] + r;
+        for (((out, up), &o), &m) in below[ORIENTATIONS..]
+            .chunks_exact_mut(ORIENTATIONS)
+            .zip(above[ORIENTATIONS..].chunks_exact(ORIENTATIONS))
+            .zip(orientation)
+            .zip(magnitude)
+        {
+            // Bins are below ORIENTATIONS, a power of two: the mask drops a bounds check.
+            row[o as usize & (ORIENTATIONS - 1)] += m as u32;
+            for ((out, &up), &r) in out.iter_mut().zip(up).zip(&row) {
+                *out = up + r;
             }
         }
     }

@@ -114,13 +114,21 @@ pub fn decay(params: &MotionParams) -> u8 {
 /// `integrate`: the integral image of the history.
 pub fn integrate(image: &mut MotionImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
+    let stride = w + 1;
     image.integral.clear();
-    image.integral.resize((w + 1) * (h + 1), 0);
+    image.integral.resize(stride * (h + 1), 0);
     for v in 0..h {
+        let (above, below) = image.integral.split_at_mut((v + 1) * stride);
+        let above = &above[v * stride + 1..];
+        let below = &mut below[1..stride];
         let mut row = 0u32;
-        for u in 0..w {
-            row += image.history[v * w + u] as u32;
-            image.integral[(v + 1) * (w + 1) + u + 1] = image.integral[v * (w + 1) + u + 1] + row;
+        for ((out, &up), &m) in below
+            .iter_mut()
+            .zip(above)
+            .zip(&image.history[v * w..(v + 1) * w])
+        {
+            row += m as u32;
+            *out = up + row;
         }
     }
 }
