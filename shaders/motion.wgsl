@@ -1,6 +1,6 @@
 // The motion-history cue: the GPU twin of `cue::motion` (built after the prelude,
 // project.wgsl and cue.wgsl). Passes, dispatched in this order:
-//   `history`:           one invocation per level-1 pixel of a camera (y: the camera): set
+//   `update_history`:    one invocation per level-1 pixel of a camera (y: the camera): set
 //                        to MOTION_TAU where the grey level changed by more than the
 //                        threshold, else decayed; cleared without a previous frame
 //                        (`motion::update_history`);
@@ -24,28 +24,28 @@ struct MotionParams {
     _pad2: u32,
 }
 
-@group(2) @binding(0) var<storage, read_write> history: array<u32>;
+@group(2) @binding(0) var<storage, read_write> motion_history: array<u32>;
 @group(2) @binding(1) var<storage, read_write> integral: array<u32>;
 @group(2) @binding(2) var<uniform> motion: MotionParams;
 
 @compute @workgroup_size(64)
-fn history_pass(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn update_history(@builtin(global_invocation_id) gid: vec3<u32>) {
     let f = features[gid.y];
     if (f.flags & FLAG_DELIVERED) == 0u || gid.x >= f.width * f.height {
         return;
     }
     let at = f.pixel_first + gid.x;
     if (f.flags & FLAG_PREVIOUS) == 0u {
-        history[at] = 0u;
+        motion_history[at] = 0u;
         return;
     }
     let a = grey_previous[at];
     let b = grey[at];
     let d = max(a, b) - min(a, b);
     if d > motion.diff_levels {
-        history[at] = MOTION_TAU;
+        motion_history[at] = MOTION_TAU;
     } else {
-        history[at] = history[at] - min(history[at], motion.decay);
+        motion_history[at] = motion_history[at] - min(motion_history[at], motion.decay);
     }
 }
 
@@ -64,7 +64,7 @@ fn integrate_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
     integral[integral_at(f, 0u, v)] = 0u;
     for (var u = 0u; u < f.width; u++) {
         if v > 0u {
-            row += history[f.pixel_first + (v - 1u) * f.width + u];
+            row += motion_history[f.pixel_first + (v - 1u) * f.width + u];
         }
         integral[integral_at(f, u + 1u, v)] = row;
     }

@@ -64,7 +64,7 @@ impl MotionKernel {
             layouts,
             &own_layout,
             [
-                "history_pass",
+                "update_history",
                 "integrate_rows",
                 "integrate_columns",
                 "evidence",
