@@ -9,7 +9,8 @@
 // other in one buffer: camera `c`'s pixel (u, v) is at `features[c].pixel_first + v *
 // width + u`, its integral entry (u, v) at `(features[c].integral_first + v * (width + 1)
 // + u) * channels`. Everything a score is made of is integer, or f64 holding integers
-// exactly: the scores are the CPU's to the bit.
+// exactly; with IEEE-rounded f64 division and square root (lavapipe) the scores are the
+// CPU's to the bit.
 
 // Mirrors `gpu::cues::FeatureCamera`.
 struct FeatureCamera {

@@ -153,3 +153,55 @@ fn gpu_without_a_matching_adapter_is_a_clean_error_and_auto_falls_back() {
     assert!(auto.status.success(), "{log}");
     assert!(log.contains("backend: cpu"), "{log}");
 }
+
+/// A background swapped in mid-run (what the GUI's retraining does) restarts the frame
+/// state on both paths alike, so that the motion cue's history stays in step and the
+/// tracks stay the same.
+#[test]
+fn a_new_background_mid_run_keeps_the_backends_in_step() {
+    use cuetrack::background::BackgroundModel;
+    use cuetrack::cue::CueName;
+    use cuetrack::rig::Rig;
+    use cuetrack::track::{Backend, Tracker, TrackerConfig};
+    let Some(ctx) = common::gpu() else { return };
+    if !ctx.features.contains(wgpu::Features::SHADER_F64) {
+        return;
+    }
+    let (_dir, scene) = synth("four-people", 13, 50);
+    let track = |backend: Backend| -> Vec<String> {
+        let rig = Rig::load(&scene.join("rig.toml")).unwrap();
+        let background = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+        let mut config = TrackerConfig::default();
+        config.cue.enabled = vec![CueName::Colour, CueName::Motion];
+        let mut tracker =
+            Tracker::with_backend(rig.clone(), background, config, 1, backend).unwrap();
+        let mut source = cuetrack::source::open(&scene, &rig).unwrap();
+        let mut out = Vec::new();
+        while let Some(set) = source.next_set().unwrap() {
+            if set.index == 25 {
+                let background = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+                tracker.set_background(background).unwrap();
+            }
+            tracker.step(&set);
+            assert!(
+                tracker.gpu_failure().is_none(),
+                "{:?}",
+                tracker.gpu_failure()
+            );
+            for t in tracker.reported_targets() {
+                out.push(format!(
+                    "{},{},{:.4},{:.4}",
+                    set.index, t.id, t.position_m.x, t.position_m.y
+                ));
+            }
+        }
+        out
+    };
+    let (cpu, gpu) = (track(Backend::Cpu), track(Backend::Gpu));
+    assert!(!cpu.is_empty());
+    let first = cpu.iter().zip(&gpu).position(|(a, b)| a != b);
+    assert!(
+        cpu == gpu,
+        "tracks differ after the background swap, first at row {first:?}"
+    );
+}

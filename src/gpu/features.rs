@@ -13,8 +13,10 @@ use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
 
 pub const SHADER: &str = include_str!("../../shaders/features.wgsl");
 
-/// Largest level-1 image of a camera: the cue kernels' f64 sums stay exact below it.
-pub const MAX_PIXELS: u64 = 1 << 22;
+/// Largest level-1 image of a camera: one dispatch of 64-pixel workgroups covers it
+/// (wgpu's default limit of 65535 workgroups per dimension), and the cue kernels' f64
+/// sums stay exact below it.
+pub const MAX_PIXELS: u64 = 65535 * 64;
 
 /// Mirrors `GreyParams` in features.wgsl.
 #[repr(C)]
@@ -57,7 +59,7 @@ impl FeatureKernel {
                 return Err(GpuError::Input {
                     what: "camera",
                     got: format!("camera {c}: {}x{}", 2 * w, 2 * h),
-                    why: "the cue kernels take images up to 16 megapixels",
+                    why: "the cue kernels take images up to 16.7 megapixels (4 x 65535 x 64 pixels)",
                 });
             }
             cameras.push(FeatureCamera {

@@ -263,7 +263,10 @@ impl Tracker {
     }
 
     /// Swaps in a new background model (one trained while running, from the GUI); the
-    /// targets and their IDs stay. On the GPU path the model is uploaded again.
+    /// targets and their IDs stay. On the GPU path the model is uploaded again (the GPU
+    /// stages are rebuilt). On either path the frame state starts afresh, as after a
+    /// missed frame set: the motion cues see no previous frame in the next frame set, so
+    /// both paths keep writing the same tracks.
     pub fn set_background(&mut self, background: BackgroundModel) -> Result<(), BackendError> {
         if let Some(gpu) = &self.gpu {
             let label = format!("gpu: {}", gpu.ctx.adapter);
@@ -280,6 +283,7 @@ impl Tracker {
             self.gpu = stages;
         }
         self.background = background;
+        self.frames.iter_mut().for_each(|f| *f = None);
         Ok(())
     }
 
