@@ -205,3 +205,61 @@ fn a_new_background_mid_run_keeps_the_backends_in_step() {
         "tracks differ after the background swap, first at row {first:?}"
     );
 }
+
+/// A camera past the device's texture limit is an error from `--backend gpu` (wgpu's
+/// validation error caught in an error scope), not a panic in wgpu's default handler.
+#[test]
+fn a_camera_past_the_device_limits_is_an_error_not_a_panic() {
+    use cuetrack::background::{BackgroundModel, CameraBackground, Method};
+    use cuetrack::geometry::{Camera, Distortion, Intrinsics};
+    use cuetrack::rig::{Rig, TrackingArea};
+    use cuetrack::track::{Backend, Tracker, TrackerConfig};
+    use glam::{DVec2, DVec3};
+    let Some(ctx) = common::gpu() else { return };
+    let (w, h) = (ctx.device.limits().max_texture_dimension_2d + 2, 4);
+    let cameras: Vec<Camera> = (0..2)
+        .map(|i| {
+            Camera::looking_at(
+                format!("wide{i}"),
+                w,
+                h,
+                Intrinsics {
+                    fx_px: 500.0,
+                    fy_px: 500.0,
+                    cx_px: w as f64 / 2.0,
+                    cy_px: h as f64 / 2.0,
+                    skew_px: 0.0,
+                },
+                Distortion::default(),
+                DVec3::new(-5.0 + 10.0 * i as f64, -5.0, 2.5),
+                DVec3::new(0.0, 0.0, 0.9),
+            )
+        })
+        .collect();
+    let background = BackgroundModel {
+        method: Method::Median,
+        frames: 1,
+        cameras: cameras
+            .iter()
+            .map(|c| CameraBackground {
+                camera: c.name().to_string(),
+                width_px: w,
+                height_px: h,
+                mean: vec![50; (w * h * 3) as usize],
+                spread: vec![8; (w * h) as usize],
+            })
+            .collect(),
+    };
+    let rig = Rig::new(
+        cameras,
+        TrackingArea::rectangle(DVec2::new(-2.0, -2.0), DVec2::new(2.0, 2.0)),
+    );
+    let config = TrackerConfig::default();
+    match Tracker::with_backend(rig, background, config, 1, Backend::Gpu) {
+        Ok(_) => panic!("a {w}-pixel-wide camera was accepted by the GPU path"),
+        Err(e) => {
+            let message = e.to_string();
+            assert!(message.contains("wgpu reported an error"), "{message}");
+        }
+    }
+}

@@ -114,6 +114,28 @@ pub(crate) fn read_pod<T: bytemuck::Pod>(buffer: &wgpu::Buffer) -> Result<Vec<T>
     Ok(out)
 }
 
+/// Runs `f` inside wgpu's validation and out-of-memory error scopes, so that an error
+/// wgpu reports while `f` runs comes back as [`GpuError::Wgpu`] (the tracker then falls
+/// back to the CPU path) instead of panicking in wgpu's default handler.
+pub(crate) fn scoped<T>(
+    ctx: &GpuContext,
+    what: &'static str,
+    f: impl FnOnce() -> Result<T, GpuError>,
+) -> Result<T, GpuError> {
+    let out_of_memory = ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let out = f();
+    let invalid = pollster::block_on(validation.pop());
+    let oom = pollster::block_on(out_of_memory.pop());
+    match invalid.or(oom) {
+        Some(e) => Err(GpuError::Wgpu {
+            what,
+            why: e.to_string(),
+        }),
+        None => out,
+    }
+}
+
 /// A whole storage buffer's contents as u32s, copied out and waited for: for tests and
 /// debugging (it allocates a staging buffer per call).
 pub fn read_u32(ctx: &GpuContext, buffer: &wgpu::Buffer) -> Result<Vec<u32>, GpuError> {
@@ -154,6 +176,10 @@ pub enum GpuError {
     Device { adapter: String, why: String },
     #[error("GPU readback failed: {0}")]
     Readback(String),
+    /// wgpu rejected a call (validation) or ran out of memory: an input past a device
+    /// limit that no earlier check caught.
+    #[error("{what}: wgpu reported an error: {why}")]
+    Wgpu { what: &'static str, why: String },
     /// A kernel was dispatched before its buffers were bound (a bug, not a device fault).
     #[error("{kernel}: dispatched without a bind group")]
     Unbound { kernel: &'static str },

@@ -110,6 +110,22 @@ impl GpuStages {
                 }
             },
         };
+        crate::gpu::scoped(&ctx.clone(), "building the GPU stages", || {
+            Self::build(ctx, rig, background, floor, rows, params, cue)
+        })
+        .map(Some)
+        .map_err(BackendError::Kernel)
+    }
+
+    fn build(
+        ctx: Arc<GpuContext>,
+        rig: &Rig,
+        background: &BackgroundModel,
+        floor: &[Vec<bool>],
+        rows: &[Vec<(u32, u32)>],
+        params: &SegmentParams,
+        cue: &CueConfig,
+    ) -> Result<GpuStages, GpuError> {
         let inputs: Vec<CameraInput> = (0..rig.cameras().len())
             .map(|c| CameraInput {
                 background: &background.cameras[c],
@@ -160,7 +176,7 @@ impl GpuStages {
                 );
             }
         }
-        Ok(Some(GpuStages {
+        Ok(GpuStages {
             segment,
             score,
             scratch: vec![Segmentation::default(); rig.cameras().len()],
@@ -170,7 +186,7 @@ impl GpuStages {
             labels: LabelKernel::new(&ctx),
             transfers: Transfers::default(),
             ctx,
-        }))
+        })
     }
 
     /// The cues beyond colour that this GPU scores.
@@ -199,6 +215,11 @@ impl GpuStages {
     /// the segmentation uploaded (`delivered[c]`: camera `c` is in the set). Submitted
     /// without waiting: the scoring submission comes after it in the queue.
     pub fn prepare_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
+        let ctx = self.ctx.clone();
+        crate::gpu::scoped(&ctx, "cue features", || self.encode_features(delivered))
+    }
+
+    fn encode_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
         let Some(features) = &mut self.features else {
             return Ok(());
         };
@@ -224,7 +245,8 @@ impl GpuStages {
         segs: &mut [Option<Segmentation>],
     ) -> Result<(), GpuError> {
         let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
-        self.segment.label(&self.ctx, &views, &mut self.scratch)?;
+        let (ctx, segment, scratch) = (&self.ctx, &mut self.segment, &mut self.scratch);
+        crate::gpu::scoped(ctx, "segmentation", || segment.label(ctx, &views, scratch))?;
         for image in images.iter().flatten() {
             let pixels = image.width() as u64 * image.height() as u64;
             self.transfers.frame_uploads += 1;
@@ -252,9 +274,11 @@ impl GpuStages {
         segs: &[Option<Segmentation>],
         changed: &[Vec<u32>],
     ) -> Result<(), GpuError> {
-        let bytes = self
-            .labels
-            .keep(&self.ctx, &self.segment, &self.score, segs, changed)?;
+        let (ctx, labels) = (&self.ctx, &mut self.labels);
+        let (segment, score) = (&self.segment, &self.score);
+        let bytes = crate::gpu::scoped(ctx, "label upload", || {
+            labels.keep(ctx, segment, score, segs, changed)
+        })?;
         self.transfers.label_upload_bytes += bytes;
         Ok(())
     }
@@ -267,6 +291,15 @@ impl GpuStages {
     /// Every job's packed means (`track::score::Means`), and per GPU cue every job's
     /// means given its references (`cue_jobs[k][job]`), one submission for all of them.
     pub fn score(
+        &mut self,
+        jobs: &[TargetJob<'_>],
+        cue_jobs: &[Vec<CueJob>],
+    ) -> Result<(Vec<Vec<u32>>, GpuCueMeans), GpuError> {
+        let ctx = self.ctx.clone();
+        crate::gpu::scoped(&ctx, "scoring", || self.score_unscoped(jobs, cue_jobs))
+    }
+
+    fn score_unscoped(
         &mut self,
         jobs: &[TargetJob<'_>],
         cue_jobs: &[Vec<CueJob>],
