@@ -160,7 +160,9 @@ pub struct CueScoring {
     /// generation, frame parity).
     groups: Option<(wgpu::BindGroup, wgpu::BindGroup, (u64, u64, usize))>,
     generation: u64,
+    /// Particles and cameras of the last [`Self::bind`].
     particles: u32,
+    cameras: u32,
     pub out: Vec<u32>,
 }
 
@@ -185,6 +187,7 @@ impl CueScoring {
             groups: None,
             generation: 0,
             particles: 0,
+            cameras: 0,
             out: Vec::new(),
         }
     }
@@ -258,6 +261,7 @@ impl CueScoring {
                 .write_buffer(&self.data.buffer, 0, bytemuck::cast_slice(&self.data_data));
         }
         self.particles = hypotheses.particle_count;
+        self.cameras = hypotheses.camera_count;
         self.ensure_groups(device, hypotheses, features);
     }
 
@@ -375,9 +379,8 @@ impl CueScoring {
         own: &wgpu::BindGroup,
         views: &wgpu::ComputePipeline,
         combine: &wgpu::ComputePipeline,
-        cameras: u32,
     ) -> Result<(), GpuError> {
-        let particles = self.particles;
+        let (particles, cameras) = (self.particles, self.cameras);
         self.encode_passes(
             encoder,
             own,

@@ -121,13 +121,8 @@ impl GpuCue for FlowKernel {
         features: &FeatureKernel,
     ) -> Result<(), GpuError> {
         self.scoring.bind(ctx, hypotheses, features);
-        self.scoring.encode_views_and_combine(
-            encoder,
-            &self.own,
-            &self.views,
-            &self.combine,
-            hypotheses.camera_count,
-        )
+        self.scoring
+            .encode_views_and_combine(encoder, &self.own, &self.views, &self.combine)
     }
 
     fn scoring(&mut self) -> &mut CueScoring {

@@ -188,13 +188,8 @@ impl GpuCue for MotionKernel {
             &self.own,
             &[(&self.evidence, views.div_ceil(WORKGROUP), 1)],
         )?;
-        self.scoring.encode_views_and_combine(
-            encoder,
-            &self.own,
-            &self.views,
-            &self.combine,
-            hypotheses.camera_count,
-        )
+        self.scoring
+            .encode_views_and_combine(encoder, &self.own, &self.views, &self.combine)
     }
 
     fn scoring(&mut self) -> &mut CueScoring {
