@@ -165,6 +165,7 @@ fn a_new_background_mid_run_keeps_the_backends_in_step() {
     use cuetrack::track::{Backend, Tracker, TrackerConfig};
     let Some(ctx) = common::gpu() else { return };
     if !ctx.features.contains(wgpu::Features::SHADER_F64) {
+        common::skip_or_fail("byte-identical tracks need SHADER_F64, which this device lacks");
         return;
     }
     let (_dir, scene) = synth("four-people", 13, 50);
