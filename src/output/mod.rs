@@ -112,6 +112,9 @@ pub struct FrameRecord {
     pub detections: Vec<DetectionRecord>,
     pub registered: Vec<u64>,
     pub removed: Vec<RemovedRecord>,
+    /// Pairs of targets that traded identities after a close pass (their filters had come
+    /// out on each other's person).
+    pub swapped: Vec<[u64; 2]>,
     pub stages_ms: StageTimes,
 }
 
@@ -183,6 +186,7 @@ impl FrameRecord {
                 .iter()
                 .map(|&(id, reason)| RemovedRecord { id, reason })
                 .collect(),
+            swapped: report.swapped.iter().map(|&(a, b)| [a, b]).collect(),
             stages_ms: report.stage_ms,
         }
     }

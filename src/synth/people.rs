@@ -1,8 +1,9 @@
 //! Who walks where: appearance and motion of the synthetic people.
 //!
 //! Each person walks between random waypoints at a preferred speed in the scenario's
-//! range, turns at a bounded rate, sometimes pauses, keeps a little distance from others,
-//! and (visitors, and residents when asked) enters and leaves through the area's edges.
+//! range, turns at a bounded rate, sometimes pauses, steers to keep a little distance from
+//! others and never walks into anyone (bodies stay [`MIN_SEPARATION_M`] apart, centre to
+//! centre; people who meet slide past each other), and (visitors, and residents when asked) enters and leaves through the area's edges.
 //! Companions walk beside a leader. Everything is drawn from one seeded RNG.
 
 use glam::DVec2;
@@ -110,6 +111,12 @@ pub struct Crowd {
 const TURN_RATE_RAD_S: f64 = 2.5;
 const ARRIVE_M: f64 = 0.25;
 const PERSONAL_SPACE_M: f64 = 0.7;
+/// Bodies never come closer than this, centre to centre (shoulder to shoulder, about two
+/// shoulder half-widths): a step that would bring two people nearer than this is taken
+/// only along the tangent, so that they slide past each other.
+pub const MIN_SEPARATION_M: f64 = 0.4;
+/// Residents start at least this far from each other where the area allows.
+const START_APART_M: f64 = PERSONAL_SPACE_M;
 /// A person who leaves is removed this far outside the area's bounds.
 const EXIT_MARGIN_M: f64 = 1.2;
 
@@ -165,13 +172,14 @@ impl Crowd {
             appearances.push(a);
         }
         let (min, max) = area.bounds_m();
-        let mut walkers = Vec::with_capacity(total);
+        let mut walkers: Vec<Walker> = Vec::with_capacity(total);
         for (i, appearance) in appearances.into_iter().enumerate() {
             let resident = i < config.start_inside as usize;
             let speed_m_s = rng.random_range(config.speed_m_s[0]..=config.speed_m_s[1]);
             let (position_m, enter_in_s, leaves) = if resident {
+                let placed: Vec<DVec2> = walkers.iter().map(|w| w.position_m).collect();
                 (
-                    random_inside(&mut rng, area, 0.6),
+                    random_apart(&mut rng, area, 0.6, &placed),
                     None,
                     config.residents_leave,
                 )
@@ -286,6 +294,15 @@ impl Crowd {
             if self.walkers[i].gone {
                 continue;
             }
+            // Everyone else in the scene, where they are now (those already moved this
+            // frame, after their step).
+            let others: Vec<DVec2> = self
+                .walkers
+                .iter()
+                .enumerate()
+                .filter(|(j, o)| *j != i && o.enter_in_s.is_none() && !o.gone)
+                .map(|(_, o)| o.position_m)
+                .collect();
             if let Some((leader, side_m)) = self.walkers[i].companion_of {
                 let l = self.walkers[leader].clone();
                 if l.gone || l.enter_in_s.is_some() {
@@ -295,6 +312,7 @@ impl Crowd {
                     let target = l.position_m + DVec2::from_angle(l.heading_rad).perp() * side_m;
                     let to = target - w.position_m;
                     let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
+                    let step = keep_apart(w.position_m, step, &others);
                     let next = w.position_m + step;
                     if may_step(&self.area, w.leaves, w.position_m, next) {
                         w.position_m = next;
@@ -354,7 +372,12 @@ impl Crowd {
             // Slow down while turning hard.
             let misalignment = angle_diff(desired, w.heading_rad).abs();
             let speed = w.speed_m_s * (1.0 - 0.6 * (misalignment / std::f64::consts::PI));
-            let next = w.position_m + DVec2::from_angle(w.heading_rad) * speed * dt_s;
+            let step = keep_apart(
+                w.position_m,
+                DVec2::from_angle(w.heading_rad) * speed * dt_s,
+                &others,
+            );
+            let next = w.position_m + step;
             if may_step(&self.area, w.leaves, w.position_m, next) {
                 w.position_m = next;
             }
@@ -370,6 +393,51 @@ impl Crowd {
             }
         }
     }
+}
+
+/// `step` from `from`, without its component towards anyone in `others` it would bring
+/// nearer than [`MIN_SEPARATION_M`].
+fn keep_apart(from: DVec2, mut step: DVec2, others: &[DVec2]) -> DVec2 {
+    for p in others {
+        let to = *p - from;
+        let d = to.length();
+        if d < 1e-9 || (from + step).distance(*p) >= MIN_SEPARATION_M {
+            continue;
+        }
+        let u = to / d;
+        let towards = step.dot(u);
+        if towards > 0.0 {
+            step -= u * towards;
+        }
+    }
+    step
+}
+
+/// A random point inside, at least [`START_APART_M`] from every point of `placed` where one
+/// is found in a few hundred draws (else the farthest found).
+fn random_apart(
+    rng: &mut ChaCha8Rng,
+    area: &TrackingArea,
+    margin_m: f64,
+    placed: &[DVec2],
+) -> DVec2 {
+    let clearance = |p: DVec2| {
+        placed
+            .iter()
+            .map(|q| q.distance(p))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut best = random_inside(rng, area, margin_m);
+    for _ in 0..300 {
+        if clearance(best) >= START_APART_M {
+            break;
+        }
+        let p = random_inside(rng, area, margin_m);
+        if clearance(p) > clearance(best) {
+            best = p;
+        }
+    }
+    best
 }
 
 /// Distance residents keep from the area's edge, metres.
@@ -474,6 +542,34 @@ mod tests {
             last = now;
         }
         assert_eq!(last.len(), 4);
+    }
+
+    #[test]
+    fn nobody_walks_into_anyone() {
+        for (name, seed) in [
+            ("crowd-8", 2002),
+            ("crowd-8", 2004),
+            ("similar-clothes", 1001),
+        ] {
+            let s = Scenario::builtin(name).unwrap();
+            let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], seed);
+            let mut closest = f64::INFINITY;
+            for _ in 0..(40 * 25) {
+                crowd.step(1.0 / 25.0);
+                let poses = crowd.poses();
+                for (k, (_, a)) in poses.iter().enumerate() {
+                    for (_, b) in &poses[k + 1..] {
+                        closest = closest.min(a.position_m.distance(b.position_m));
+                    }
+                }
+            }
+            // Two walkers stepping towards each other in the same frame may each take the
+            // last few centimetres.
+            assert!(
+                closest > MIN_SEPARATION_M - 0.1,
+                "{name} {seed}: {closest:.3} m"
+            );
+        }
     }
 
     #[test]

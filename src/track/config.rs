@@ -70,6 +70,18 @@ pub struct TrackerConfig {
     /// Radius of the exclusion around other targets' estimates: a particle at distance d
     /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
     pub repulsion_radius_m: f64,
+    /// Two targets this close to each other and to no one else are in a close pass: what
+    /// each was doing is noted, and when they part it is judged whether their filters
+    /// came out on each other's person (src/track/crossing.rs).
+    pub interaction_radius_m: f64,
+    /// A pass longer than this (people walking together) is not judged.
+    pub max_interaction_s: f64,
+    /// Two targets that parted trade identities where the crossed pairing explains their
+    /// velocities after parting by those they met with with at most this fraction of the
+    /// error of the pairing as they are (sums of squared differences)...
+    pub swap_ratio: f64,
+    /// ...and with less by at least this speed, squared.
+    pub swap_margin_m_s: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     pub detect: DetectParams,
@@ -96,6 +108,10 @@ impl Default for TrackerConfig {
             merge_distance_m: 0.15,
             merge_frames: 5,
             repulsion_radius_m: 0.25,
+            interaction_radius_m: 0.6,
+            max_interaction_s: 3.0,
+            swap_ratio: 0.5,
+            swap_margin_m_s: 0.5,
             min_support: 0.3,
             unsupported_frames: 25,
             min_models: 2,
@@ -156,6 +172,10 @@ impl TrackerConfig {
             ("lambda", self.lambda as f64),
             ("lambda_fill", self.lambda_fill as f64),
             ("repulsion_radius_m", self.repulsion_radius_m),
+            ("interaction_radius_m", self.interaction_radius_m),
+            ("max_interaction_s", self.max_interaction_s),
+            ("swap_ratio", self.swap_ratio),
+            ("swap_margin_m_s", self.swap_margin_m_s),
             ("detect.cell_m", self.detect.cell_m),
             ("shape.size_x_m", self.shape.size_x_m),
             ("shape.size_y_m", self.shape.size_y_m),

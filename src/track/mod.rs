@@ -8,7 +8,9 @@
 //!    averaged over the cameras where the target is visible and has a model, takes the
 //!    weighted mean, smooths it exponentially and resamples; with fewer than two such
 //!    cameras it coasts (moves its particles, keeps its estimate);
-//! 4. lifecycle: cameras that became visible get a model; a target that left the area, lost
+//! 4. close passes: two targets that came out of a close pass on each other's person
+//!    (judged by their velocities before and after, `crossing`) trade identities;
+//!    lifecycle: cameras that became visible get a model; a target that left the area, lost
 //!    its likelihood for [`TrackerConfig::lost_frames`] frames or coasted too long is
 //!    removed; of two targets closer than [`TrackerConfig::merge_distance_m`] the weaker is
 //!    removed, so two filters never settle on one person;
@@ -21,6 +23,7 @@
 mod backend;
 pub mod calibrate;
 mod config;
+pub mod crossing;
 pub mod filter;
 mod lifecycle;
 mod register;
@@ -146,6 +149,8 @@ pub struct StepReport {
     pub detections: Vec<Detection>,
     pub registered: Vec<u64>,
     pub removed: Vec<(u64, Removal)>,
+    /// Pairs of targets that traded identities after a close pass.
+    pub swapped: Vec<(u64, u64)>,
     pub stage_ms: StageTimes,
 }
 
@@ -403,6 +408,7 @@ impl Tracker {
         times.resample = ms(t);
 
         let t = Instant::now();
+        let swapped = self.resolve_crossings(set.timestamp_s);
         let removed = self.lifecycle();
         times.lifecycle = ms(t);
 
@@ -447,6 +453,7 @@ impl Tracker {
             detections,
             registered,
             removed,
+            swapped,
             stage_ms: times,
         }
     }

@@ -95,6 +95,8 @@ impl Tracker {
                 coast_frames: 0,
                 outside_frames: 0,
                 age_frames: 0,
+                history: Default::default(),
+                encounter: None,
             });
             self.projected.push(projected);
             known.push(Known {

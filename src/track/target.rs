@@ -50,6 +50,10 @@ pub struct Target {
     pub(crate) coast_frames: u32,
     pub(crate) outside_frames: u32,
     pub age_frames: u64,
+    /// The last estimates on the floor, with their timestamps (for the walking velocity).
+    pub(crate) history: std::collections::VecDeque<(f64, glam::DVec2)>,
+    /// The close pass this target is in, if it is in one.
+    pub(crate) encounter: Option<super::crossing::Encounter>,
 }
 
 impl Target {
