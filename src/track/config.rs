@@ -70,11 +70,12 @@ pub struct TrackerConfig {
     /// Radius of the exclusion around other targets' estimates: a particle at distance d
     /// from another target has its weight multiplied by `1 - exp(-d^2 / (2 r^2))`.
     pub repulsion_radius_m: f64,
-    /// Two targets this close to each other and to no one else are in a close pass: what
-    /// each was doing is noted, and when they part it is judged whether their filters
+    /// Two targets this close to each other are in a close pass: how each was walking is
+    /// noted, and when they part it is judged whether their filters
     /// came out on each other's person (src/track/crossing.rs).
     pub interaction_radius_m: f64,
-    /// A pass longer than this (people walking together) is not judged.
+    /// Two targets together for longer than this (people walking together) are not
+    /// judged.
     pub max_interaction_s: f64,
     /// Two targets that parted trade identities where the crossed pairing explains their
     /// velocities after parting by those they met with with at most this fraction of the
@@ -109,9 +110,9 @@ impl Default for TrackerConfig {
             merge_frames: 5,
             repulsion_radius_m: 0.25,
             interaction_radius_m: 0.6,
-            max_interaction_s: 3.0,
-            swap_ratio: 0.5,
-            swap_margin_m_s: 0.5,
+            max_interaction_s: 1.5,
+            swap_ratio: 0.6,
+            swap_margin_m_s: 1.0,
             min_support: 0.3,
             unsupported_frames: 25,
             min_models: 2,

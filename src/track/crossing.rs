@@ -6,14 +6,15 @@
 //! each comes out of the pass on whichever person is on its side, so two people walking
 //! through each other's place come out swapped.
 //!
-//! Motion tells them apart. When two targets come within
-//! [`TrackerConfig::interaction_radius_m`] of each other and of no one else, each one's
-//! walking velocity (over the last [`HISTORY_LEN`] frame sets) is noted. When they have
-//! parted again and walked on for [`PARTED_S`], each one's velocity since parting is
-//! compared with both noted velocities; where the crossed pairing explains the motion
-//! clearly better (a bounce: both turned back, or the one who stood still walks on with
-//! the other's velocity), the two targets trade places: each identity, with its appearance
-//! models, goes on with the filter that followed its person.
+//! Motion tells them apart. When a target comes within
+//! [`TrackerConfig::interaction_radius_m`] of another, its walking velocity (over the last
+//! [`HISTORY_LEN`] frame sets) is noted, and so is everyone it meets until it is on its
+//! own again. Once two targets that met have both been on their own for [`PARTED_S`],
+//! each one's velocity since parting is compared with both noted velocities; where the
+//! crossed pairing explains the motion clearly better (a bounce: both turned back, or the
+//! one who stood still walks on with the other's velocity), the two targets trade places:
+//! each identity, with its appearance models, goes on with the filter that followed its
+//! person. Groups of three or more are judged pair by pair.
 
 use std::collections::VecDeque;
 
@@ -21,29 +22,38 @@ use glam::DVec2;
 
 use super::{Target, Tracker, TrackerConfig};
 
-/// How many past estimates each target keeps for its walking velocity.
-pub const HISTORY_LEN: usize = 10;
+/// How many past estimates each target keeps for its walking velocity...
+pub const HISTORY_LEN: usize = 14;
+/// ...of which the last few are left out of it: a filter slows down as it comes near
+/// another, a few frame sets before the two are within the interaction radius.
+pub const HISTORY_SKIP: usize = 4;
 
-/// How long after two targets parted their velocities are compared with those they met
-/// with...
+/// How long two targets that met must both have been on their own before their
+/// velocities since parting are compared with those they met with.
 pub const PARTED_S: f64 = 0.3;
-/// ...or, if a third target comes near them before that, this long at least (otherwise
-/// the pass is not judged).
-pub const MIN_PARTED_S: f64 = 0.1;
 
-/// What was noted about a target when it met another.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How long a target that parted waits for the others it met to part too.
+pub const MAX_WAIT_S: f64 = 1.0;
+
+/// A target's close pass: from when it first came near another until it has been on its
+/// own long enough to be judged.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Encounter {
-    /// The other target.
-    pub partner: u64,
     pub start_s: f64,
-    /// The walking velocity it met the other with.
-    pub velocity_m_s: DVec2,
-    /// When and where it parted from the other, once it has.
+    /// Everyone it came near during the pass and was not yet judged with: their ID, and
+    /// when it first came near them and its own walking velocity then.
+    pub met: Vec<(u64, f64, DVec2)>,
+    /// When and where it was last on its own again, once it is.
     pub parted: Option<(f64, DVec2)>,
-    /// The pass lasted longer than [`TrackerConfig::max_interaction_s`] (people walking
-    /// together): it is not judged, only ended once they part.
-    pub expired: bool,
+}
+
+impl Encounter {
+    /// The velocity since parting, at `position_m` and `now_s`, once it is [`PARTED_S`]
+    /// old.
+    fn velocity_out(&self, position_m: DVec2, now_s: f64) -> Option<DVec2> {
+        let (t0, p0) = self.parted?;
+        (now_s - t0 >= PARTED_S - 1e-9).then(|| (position_m - p0) / (now_s - t0))
+    }
 }
 
 /// How well each pairing explains the velocities two targets had after they parted
@@ -63,131 +73,144 @@ pub fn crossed(met: [DVec2; 2], out: [DVec2; 2], config: &TrackerConfig) -> bool
     crossed <= config.swap_ratio * kept && kept - crossed >= config.swap_margin_m_s.powi(2)
 }
 
-/// A target's walking velocity over its kept history (zero with fewer than two entries).
+/// A target's walking velocity over its kept history, without the last [`HISTORY_SKIP`]
+/// entries where there are enough (zero with fewer than two entries).
 pub fn walking_velocity(history: &VecDeque<(f64, DVec2)>) -> DVec2 {
-    match (history.front(), history.back()) {
+    let last = if history.len() > HISTORY_SKIP + 1 {
+        history.get(history.len() - 1 - HISTORY_SKIP)
+    } else {
+        history.back()
+    };
+    match (history.front(), last) {
         (Some(&(t0, p0)), Some(&(t1, p1))) if t1 > t0 => (p1 - p0) / (t1 - t0),
         _ => DVec2::ZERO,
     }
 }
 
 impl Tracker {
-    /// Notes and ends encounters, and swaps the identities of targets that came out of a
-    /// pass on each other's person (see the module's documentation). Returns the pairs of
-    /// IDs that were swapped.
+    /// Notes close passes, judges those that ended, and swaps the identities of targets
+    /// that came out of one on each other's person (see the module's documentation).
+    /// Returns the pairs of IDs that were swapped.
     pub(super) fn resolve_crossings(&mut self, now_s: f64) -> Vec<(u64, u64)> {
         let radius2 = self.config.interaction_radius_m.powi(2);
-        for t in &mut self.targets {
+        let near = neighbours(&self.targets, radius2);
+        let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
+        for (t, near) in self.targets.iter_mut().zip(&near) {
             t.history.push_back((now_s, t.position_m.truncate()));
             while t.history.len() > HISTORY_LEN {
                 t.history.pop_front();
             }
-        }
-        let neighbours = neighbours(&self.targets, radius2);
-        let index_of = |targets: &[Target], id: u64| targets.iter().position(|t| t.id == id);
-        let mut swaps = Vec::new();
-        for i in 0..self.targets.len() {
-            let Some(e) = self.targets[i].encounter else {
-                continue;
-            };
-            let Some(j) = index_of(&self.targets, e.partner).filter(|&j| {
-                self.targets[j]
-                    .encounter
-                    .is_some_and(|f| f.partner == self.targets[i].id)
-            }) else {
-                // The partner is gone: nothing to judge.
-                self.targets[i].encounter = None;
-                continue;
-            };
-            if j < i {
+            let position = t.position_m.truncate();
+            if near.is_empty() {
+                if let Some(e) = &mut t.encounter
+                    && e.parted.is_none()
+                {
+                    e.parted = Some((now_s, position));
+                }
                 continue;
             }
-            let crowded =
-                neighbours[i].iter().any(|&k| k != j) || neighbours[j].iter().any(|&k| k != i);
-            let positions = [i, j].map(|k| self.targets[k].position_m.truncate());
-            let long = now_s - e.start_s > self.config.max_interaction_s;
-            for (k, p) in [i, j].into_iter().zip(positions) {
-                let Some(e) = self.targets[k].encounter.as_mut() else {
+            let velocity = walking_velocity(&t.history);
+            let e = t.encounter.get_or_insert_with(|| Encounter {
+                start_s: now_s,
+                met: Vec::new(),
+                parted: None,
+            });
+            e.parted = None;
+            for &k in near {
+                if !e.met.iter().any(|(id, ..)| *id == ids[k]) {
+                    e.met.push((ids[k], now_s, velocity));
+                }
+            }
+        }
+        // Judge the pairs that met and have both been on their own long enough, most
+        // clearly crossed first.
+        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+        let mut done: Vec<(usize, usize)> = Vec::new();
+        for i in 0..self.targets.len() {
+            let Some(e) = &self.targets[i].encounter else {
+                continue;
+            };
+            let Some(out_i) = e.velocity_out(self.targets[i].position_m.truncate(), now_s) else {
+                continue;
+            };
+            for j in i + 1..self.targets.len() {
+                let Some(f) = &self.targets[j].encounter else {
                     continue;
                 };
-                e.expired |= long;
-                if crowded {
+                let met_j = e.met.iter().find(|(id, ..)| *id == self.targets[j].id);
+                let met_i = f.met.iter().find(|(id, ..)| *id == self.targets[i].id);
+                let (Some(&(_, since, v_i)), Some(&(_, _, v_j))) = (met_j, met_i) else {
+                    continue;
+                };
+                let Some(out_j) = f.velocity_out(self.targets[j].position_m.truncate(), now_s)
+                else {
+                    continue;
+                };
+                done.push((i, j));
+                // How long they were together: people who walk together are not judged.
+                let parted_s = [e.parted, f.parted].map(|p| p.map_or(now_s, |(t, _)| t));
+                if parted_s[0].max(parted_s[1]) - since > self.config.max_interaction_s {
                     continue;
                 }
-                if neighbours[i].contains(&j) {
-                    // Together (again).
-                    e.parted = None;
-                } else if e.parted.is_none() {
-                    e.parted = Some((now_s, p));
+                let (met, out) = ([v_i, v_j], [out_i, out_j]);
+                let (kept, crossed_error) = pairing_errors(met, out);
+                tracing::debug!(
+                    "targets {} and {} parted (met {:.2} s, judged {now_s:.2} s): velocities {met:?} then {out:?}, errors {kept:.3} kept, {crossed_error:.3} crossed",
+                    self.targets[i].id,
+                    self.targets[j].id,
+                    e.start_s,
+                );
+                if crossed(met, out, &self.config) {
+                    candidates.push((crossed_error / kept.max(1e-12), i, j));
                 }
             }
-            let (Some(e), Some(f)) = (self.targets[i].encounter, self.targets[j].encounter) else {
-                continue;
-            };
-            let parted = match (e.parted, f.parted) {
-                (Some((t0, p0)), Some((_, q0))) => Some((now_s - t0, p0, q0)),
-                _ => None,
-            };
-            let judge = match parted {
-                Some((since, ..)) => since >= PARTED_S || (crowded && since >= MIN_PARTED_S),
-                None => false,
-            };
-            if crowded && !judge {
-                // A third target came near: who is who is no longer a question of two.
-                tracing::debug!(
-                    "targets {} and {}: a third came near at {now_s:.2} s",
-                    self.targets[i].id,
-                    self.targets[j].id
-                );
-                self.targets[i].encounter = None;
-                self.targets[j].encounter = None;
-                continue;
-            }
-            let Some((since, p0, q0)) = parted.filter(|_| judge) else {
-                continue;
-            };
-            let out = [(positions[0] - p0) / since, (positions[1] - q0) / since];
-            let met = [e.velocity_m_s, f.velocity_m_s];
-            tracing::debug!(
-                "targets {} and {} parted (met {:.2} s, judged {now_s:.2} s): errors {:?}, expired {}",
-                self.targets[i].id,
-                self.targets[j].id,
-                e.start_s,
-                pairing_errors(met, out),
-                e.expired || f.expired
-            );
-            if !(e.expired || f.expired) && crossed(met, out, &self.config) {
-                swaps.push((self.targets[i].id, self.targets[j].id));
-                swap_identities(&mut self.targets, i, j);
-            }
-            self.targets[i].encounter = None;
-            self.targets[j].encounter = None;
         }
-        // New encounters: two targets near each other and no one else (a swap above moved
-        // targets: who is near whom is taken again).
-        let neighbours = if swaps.is_empty() {
-            neighbours
-        } else {
-            self::neighbours(&self.targets, radius2)
-        };
-        for i in 0..self.targets.len() {
-            let [j] = neighbours[i][..] else { continue };
-            if neighbours[j].len() != 1
-                || self.targets[i].encounter.is_some()
-                || self.targets[j].encounter.is_some()
-            {
+        candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        let mut swaps = Vec::new();
+        let mut judged = vec![false; self.targets.len()];
+        for (_, i, j) in candidates {
+            if judged[i] || judged[j] {
                 continue;
             }
-            let partner = self.targets[j].id;
-            for (k, partner) in [(i, partner), (j, self.targets[i].id)] {
-                let t = &mut self.targets[k];
-                t.encounter = Some(Encounter {
-                    partner,
-                    start_s: now_s,
-                    velocity_m_s: walking_velocity(&t.history),
-                    parted: None,
-                    expired: false,
-                });
+            judged[i] = true;
+            judged[j] = true;
+            swaps.push((self.targets[i].id, self.targets[j].id));
+            swap_identities(&mut self.targets, i, j);
+        }
+        // Judged pairs are not judged again.
+        for (i, j) in done {
+            let (a, b) = (self.targets[i].id, self.targets[j].id);
+            for (k, other) in [(i, b), (j, a)] {
+                if let Some(e) = &mut self.targets[k].encounter {
+                    e.met.retain(|(id, ..)| *id != other);
+                }
+            }
+        }
+        // A pass ends once its target has been on its own for `PARTED_S` and everyone it
+        // met and was not judged with is on their own too (or gone), or it waited
+        // `MAX_WAIT_S` for them.
+        let alone_long: Vec<(u64, bool)> = self
+            .targets
+            .iter()
+            .map(|t| {
+                let parted = t.encounter.as_ref().and_then(|e| e.parted);
+                (
+                    t.id,
+                    parted.is_some_and(|(t0, _)| now_s - t0 >= PARTED_S - 1e-9),
+                )
+            })
+            .collect();
+        for (k, t) in self.targets.iter_mut().enumerate() {
+            let Some(e) = &t.encounter else { continue };
+            let Some((t0, _)) = e.parted else { continue };
+            let others_done = e.met.iter().all(|(id, ..)| {
+                alone_long
+                    .iter()
+                    .find(|(other, _)| other == id)
+                    .is_none_or(|(_, done)| *done)
+            });
+            if judged[k] || now_s - t0 >= MAX_WAIT_S || (alone_long[k].1 && others_done) {
+                t.encounter = None;
             }
         }
         swaps
@@ -221,7 +244,6 @@ fn swap_identities(targets: &mut [Target], i: usize, j: usize) {
     std::mem::swap(&mut a.cue_models, &mut b.cue_models);
     std::mem::swap(&mut a.rng, &mut b.rng);
     std::mem::swap(&mut a.age_frames, &mut b.age_frames);
-    std::mem::swap(&mut a.encounter, &mut b.encounter);
 }
 
 #[cfg(test)]
@@ -259,6 +281,14 @@ mod tests {
             .map(|k| (k as f64 * 0.1, DVec2::new(k as f64 * 0.1, 0.0)))
             .collect();
         assert!((walking_velocity(&history) - DVec2::new(1.0, 0.0)).length() < 1e-12);
+        // A walker who stopped in the last few frame sets still walked.
+        let mut stopped: VecDeque<(f64, DVec2)> = (0..10)
+            .map(|k| (k as f64 * 0.1, DVec2::new(k as f64 * 0.1, 0.0)))
+            .collect();
+        for k in 10..10 + HISTORY_SKIP {
+            stopped.push_back((k as f64 * 0.1, DVec2::new(0.9, 0.0)));
+        }
+        assert!((walking_velocity(&stopped) - DVec2::new(1.0, 0.0)).length() < 1e-9);
         assert_eq!(walking_velocity(&VecDeque::new()), DVec2::ZERO);
     }
 }
