@@ -1,6 +1,6 @@
 //! `cuetrack demo`: the whole system on a synthetic scene, no cameras needed. The scene is
-//! rendered once into a cache folder (reused while its scenario, seed, length and the
-//! crate's version are the same; delete the folder to render again), then played through
+//! rendered once into a cache folder (reused while its scenario, seed, length, the
+//! crate's version and the generator's revision are the same; delete the folder to render again), then played through
 //! `serve`: in real time, looping, with the GUI and the robot
 //! link (interactive), or as fast as the tracker goes, once, ending with the tracking
 //! metrics against the scene's ground truth (headless, for CI).
@@ -74,6 +74,7 @@ pub fn scene(
         let mut h = std::collections::hash_map::DefaultHasher::new();
         toml::to_string(&resolved).unwrap_or_default().hash(&mut h);
         env!("CARGO_PKG_VERSION").hash(&mut h);
+        crate::synth::GENERATOR_REVISION.hash(&mut h);
         h.finish() as u32
     };
     let dir = cache.join(format!("{name}-seed{seed}-{frames}f-{key:08x}"));

@@ -43,6 +43,10 @@ pub const CEILING4_TOML: &str = include_str!("../../calibration/ceiling4.toml");
 
 pub const DEFAULT_SEED: u64 = 1;
 
+/// The generator's revision: raised whenever the same scenario and seed render a different
+/// scene, so that cached scenes (`cuetrack demo`) are rendered again.
+pub const GENERATOR_REVISION: u32 = 2;
+
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
     #[error("{path}: cannot read: {source}")]
