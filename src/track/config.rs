@@ -81,8 +81,10 @@ pub struct TrackerConfig {
     /// velocities after parting by those they met with with at most this fraction of the
     /// error of the pairing as they are (sums of squared differences)...
     pub swap_ratio: f64,
-    /// ...and with less by at least this speed, squared.
+    /// ...and with less by at least this speed, squared...
     pub swap_margin_m_s: f64,
+    /// ...and only where their estimates came within this distance of each other.
+    pub swap_within_m: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     pub detect: DetectParams,
@@ -113,6 +115,7 @@ impl Default for TrackerConfig {
             max_interaction_s: 1.5,
             swap_ratio: 0.6,
             swap_margin_m_s: 1.0,
+            swap_within_m: 0.4,
             min_support: 0.3,
             unsupported_frames: 25,
             min_models: 2,
@@ -177,6 +180,7 @@ impl TrackerConfig {
             ("max_interaction_s", self.max_interaction_s),
             ("swap_ratio", self.swap_ratio),
             ("swap_margin_m_s", self.swap_margin_m_s),
+            ("swap_within_m", self.swap_within_m),
             ("detect.cell_m", self.detect.cell_m),
             ("shape.size_x_m", self.shape.size_x_m),
             ("shape.size_y_m", self.shape.size_y_m),

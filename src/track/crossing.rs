@@ -14,7 +14,10 @@
 //! crossed pairing explains the motion clearly better (a bounce: both turned back, or the
 //! one who stood still walks on with the other's velocity), the two targets trade places:
 //! each identity, with its appearance models, goes on with the filter that followed its
-//! person. Groups of three or more are judged pair by pair.
+//! person. Groups of three or more are judged pair by pair. Only filters that came within
+//! [`TrackerConfig::swap_within_m`] of each other can have traded people: farther apart,
+//! each one's hypotheses stay on its own person (and people who only steer around each
+//! other, turning as they go, would otherwise look like a bounce).
 
 use std::collections::VecDeque;
 
@@ -40,11 +43,22 @@ pub const MAX_WAIT_S: f64 = 1.0;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Encounter {
     pub start_s: f64,
-    /// Everyone it came near during the pass and was not yet judged with: their ID, and
-    /// when it first came near them and its own walking velocity then.
-    pub met: Vec<(u64, f64, DVec2)>,
+    /// Everyone it came near during the pass and was not yet judged with.
+    pub met: Vec<Met>,
     /// When and where it was last on its own again, once it is.
     pub parted: Option<(f64, DVec2)>,
+}
+
+/// Another target a target came near during a close pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Met {
+    pub id: u64,
+    /// When it first came near them...
+    pub at_s: f64,
+    /// ...its own walking velocity then...
+    pub velocity_m_s: DVec2,
+    /// ...and how near they came.
+    pub closest_m: f64,
 }
 
 impl Encounter {
@@ -95,6 +109,11 @@ impl Tracker {
         let radius2 = self.config.interaction_radius_m.powi(2);
         let near = neighbours(&self.targets, radius2);
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
+        let positions: Vec<DVec2> = self
+            .targets
+            .iter()
+            .map(|t| t.position_m.truncate())
+            .collect();
         for (t, near) in self.targets.iter_mut().zip(&near) {
             t.history.push_back((now_s, t.position_m.truncate()));
             while t.history.len() > HISTORY_LEN {
@@ -117,8 +136,15 @@ impl Tracker {
             });
             e.parted = None;
             for &k in near {
-                if !e.met.iter().any(|(id, ..)| *id == ids[k]) {
-                    e.met.push((ids[k], now_s, velocity));
+                let d = positions[k].distance(position);
+                match e.met.iter_mut().find(|m| m.id == ids[k]) {
+                    Some(m) => m.closest_m = m.closest_m.min(d),
+                    None => e.met.push(Met {
+                        id: ids[k],
+                        at_s: now_s,
+                        velocity_m_s: velocity,
+                        closest_m: d,
+                    }),
                 }
             }
         }
@@ -137,11 +163,12 @@ impl Tracker {
                 let Some(f) = &self.targets[j].encounter else {
                     continue;
                 };
-                let met_j = e.met.iter().find(|(id, ..)| *id == self.targets[j].id);
-                let met_i = f.met.iter().find(|(id, ..)| *id == self.targets[i].id);
-                let (Some(&(_, since, v_i)), Some(&(_, _, v_j))) = (met_j, met_i) else {
+                let met_j = e.met.iter().find(|m| m.id == self.targets[j].id);
+                let met_i = f.met.iter().find(|m| m.id == self.targets[i].id);
+                let (Some(met_j), Some(met_i)) = (met_j, met_i) else {
                     continue;
                 };
+                let (since, v_i, v_j) = (met_j.at_s, met_j.velocity_m_s, met_i.velocity_m_s);
                 let Some(out_j) = f.velocity_out(self.targets[j].position_m.truncate(), now_s)
                 else {
                     continue;
@@ -150,6 +177,11 @@ impl Tracker {
                 // How long they were together: people who walk together are not judged.
                 let parted_s = [e.parted, f.parted].map(|p| p.map_or(now_s, |(t, _)| t));
                 if parted_s[0].max(parted_s[1]) - since > self.config.max_interaction_s {
+                    continue;
+                }
+                // Filters that stayed farther apart than this each kept to their own
+                // person: their hypotheses never covered both.
+                if met_j.closest_m > self.config.swap_within_m {
                     continue;
                 }
                 let (met, out) = ([v_i, v_j], [out_i, out_j]);
@@ -182,7 +214,7 @@ impl Tracker {
             let (a, b) = (self.targets[i].id, self.targets[j].id);
             for (k, other) in [(i, b), (j, a)] {
                 if let Some(e) = &mut self.targets[k].encounter {
-                    e.met.retain(|(id, ..)| *id != other);
+                    e.met.retain(|m| m.id != other);
                 }
             }
         }
@@ -203,10 +235,10 @@ impl Tracker {
         for (k, t) in self.targets.iter_mut().enumerate() {
             let Some(e) = &t.encounter else { continue };
             let Some((t0, _)) = e.parted else { continue };
-            let others_done = e.met.iter().all(|(id, ..)| {
+            let others_done = e.met.iter().all(|m| {
                 alone_long
                     .iter()
-                    .find(|(other, _)| other == id)
+                    .find(|(other, _)| *other == m.id)
                     .is_none_or(|(_, done)| *done)
             });
             if judged[k] || now_s - t0 >= MAX_WAIT_S || (alone_long[k].1 && others_done) {
