@@ -83,7 +83,8 @@ pub struct TrackerConfig {
     pub swap_ratio: f64,
     /// ...and with less by at least this speed, squared...
     pub swap_margin_m_s: f64,
-    /// ...and only where their estimates came within this distance of each other.
+    /// ...and only where their estimates came within this distance of each other (0: no
+    /// identities are swapped, the tracker of the paper).
     pub swap_within_m: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
@@ -180,7 +181,6 @@ impl TrackerConfig {
             ("max_interaction_s", self.max_interaction_s),
             ("swap_ratio", self.swap_ratio),
             ("swap_margin_m_s", self.swap_margin_m_s),
-            ("swap_within_m", self.swap_within_m),
             ("detect.cell_m", self.detect.cell_m),
             ("shape.size_x_m", self.shape.size_x_m),
             ("shape.size_y_m", self.shape.size_y_m),
@@ -193,6 +193,15 @@ impl TrackerConfig {
                     format!("must be positive, not {v}"),
                 ));
             }
+        }
+        if !(self.swap_within_m.is_finite() && self.swap_within_m >= 0.0) {
+            return Err(InvalidParameter::new(
+                "swap_within_m",
+                format!(
+                    "must be 0 (no close-pass judging) or positive, not {}",
+                    self.swap_within_m
+                ),
+            ));
         }
         if self.particles == 0 || self.min_particles_per_target == 0 {
             return Err(InvalidParameter::new(

@@ -181,7 +181,8 @@ impl Tracker {
                 }
                 // Filters that stayed farther apart than this each kept to their own
                 // person: their hypotheses never covered both.
-                if met_j.closest_m > self.config.swap_within_m {
+                let within = self.config.swap_within_m;
+                if within == 0.0 || met_j.closest_m > within {
                     continue;
                 }
                 let (met, out) = ([v_i, v_j], [out_i, out_j]);
