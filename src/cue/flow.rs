@@ -10,9 +10,15 @@
 //! hypothesis puts it. Only points whose tracked place is foreground now count (the
 //! background inside the box does not move with the person).
 //!
-//! Flow runs on the first [`LEVELS`] levels of the grey pyramids of [`crate::features`], windows of
-//! `(2 * WINDOW_RADIUS + 1)^2` pixels, bilinear interpolation, in f32 on the CPU.
-//! Positions and displacements in the reference are kept in 1/256 pixel.
+//! Flow runs on the first [`LEVELS`] levels of the grey pyramids of [`crate::features`],
+//! windows of `(2 * WINDOW_RADIUS + 1)^2` pixels, bilinear interpolation, and everything
+//! in integers, so that the GPU twin (`shaders/flow.wgsl`, `track`) tracks every point to
+//! the same 1/256 pixel:
+//! - positions and displacements in 1/256 pixel (`_q8`);
+//! - grey levels sampled in 1/16 level (`_q4`), bilinear weights in 1/256;
+//! - gradients as central differences of samples (1/32 level per pixel), the gradient
+//!   matrix and the mismatch vector as 32-bit sums (they cannot overflow: 49 products of
+//!   at most 4080^2), the 2x2 solve in 64 bits, truncated toward zero.
 
 use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
 use crate::features::{Grey, Pyramid};
@@ -22,19 +28,31 @@ use crate::segment::{Segmentation, is_foreground};
 /// Tracked points per region: columns and rows of the grid.
 pub const GRID_COLS: u32 = 3;
 pub const GRID_ROWS: u32 = 6;
+/// Points per region.
+pub const POINTS: u32 = GRID_COLS * GRID_ROWS;
 /// Pyramid levels the flow uses (full and half resolution: people move a few pixels per
 /// frame, well within what two levels of a 7x7 window follow).
 pub const LEVELS: usize = 2;
 /// Half size of the Lucas-Kanade window.
 pub const WINDOW_RADIUS: i32 = 3;
-const MAX_ITERATIONS: usize = 5;
-/// An update smaller than this (pixels) ends the iterations.
-const EPSILON_PX: f32 = 0.03;
+const SIDE: usize = (2 * WINDOW_RADIUS + 1) as usize;
+/// Pixels of a window.
+pub const WINDOW_PIXELS: usize = SIDE * SIDE;
+pub const MAX_ITERATIONS: u32 = 5;
+/// An update smaller than this along both axes (1/256 pixel, 0.03 px) ends the iterations.
+pub const EPSILON_Q8: i32 = 8;
+/// An update larger than this along either axis (1/256 pixel, 64 px) loses the point.
+pub const MAX_STEP_Q8: i64 = 64 * 256;
 /// A window whose gradient matrix has a smaller eigenvalue (per pixel, grey levels
-/// squared) has too little texture to track.
-const MIN_EIGENVALUE: f32 = 4.0;
+/// squared per pixel squared) has too little texture to track.
+pub const MIN_EIGENVALUE: i64 = 4;
+/// [`MIN_EIGENVALUE`] in the units of the integer gradient matrix (gradients in 1/32
+/// level per pixel, summed over the window).
+pub const MIN_EIGENVALUE_SUM: i64 = MIN_EIGENVALUE * 1024 * WINDOW_PIXELS as i64;
 /// Fixed point of positions and displacements: 1/256 pixel.
-const Q8: f32 = 256.0;
+pub const Q8: i32 = 256;
+/// A point the flow lost: its tracked place in the GPU's point buffer.
+pub const LOST: i32 = -1;
 /// The quality grid over the whole image: columns and rows.
 const QUALITY_COLS: u32 = 8;
 const QUALITY_ROWS: u32 = 6;
@@ -66,60 +84,93 @@ impl Default for FlowParams {
     }
 }
 
-/// Bilinear grey level at `(x, y)` (pixel centres at integers), clamped at the border.
+/// `sample_q4`: the bilinear grey level at `(x, y)` (1/256 pixel, pixel centres at
+/// integers) in 1/16 level; taps outside the image take the nearest border pixel.
 #[inline]
-fn sample(g: &Grey, x: f32, y: f32) -> f32 {
+pub fn sample_q4(g: &Grey, x: i32, y: i32) -> i32 {
     let (w, h) = (g.width_px as i32, g.height_px as i32);
-    let x = x.clamp(0.0, (w - 1) as f32);
-    let y = y.clamp(0.0, (h - 1) as f32);
-    let (x0, y0) = (x.floor() as i32, y.floor() as i32);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let p = |u: i32, v: i32| g.pixels[(v * w + u) as usize] as f32;
-    let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
-    let bottom = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
-    top * (1.0 - fy) + bottom * fy
+    let (x0, y0) = (x >> 8, y >> 8);
+    let (fx, fy) = (x & 255, y & 255);
+    let p = |u: i32, v: i32| g.pixels[(v.clamp(0, h - 1) * w + u.clamp(0, w - 1)) as usize] as i32;
+    let top = p(x0, y0) * (256 - fx) + p(x0 + 1, y0) * fx;
+    let bottom = p(x0, y0 + 1) * (256 - fx) + p(x0 + 1, y0 + 1) * fx;
+    (top * (256 - fy) + bottom * fy + 2048) >> 12
 }
 
-/// `track_point`: where the point `(x, y)` of `from` (full-resolution pixels) went in
-/// `to`, or `None` where its window lacks texture or it leaves the image.
-pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32, f32)> {
-    const SIDE: usize = (2 * WINDOW_RADIUS + 1) as usize;
-    const N: usize = SIDE * SIDE;
+/// Samples of `g` at `(x + dx, y + dy)` (1/256 pixel) for whole-pixel `dx, dy` in
+/// `-radius..=radius`, row by row into `out`: [`sample_q4`] at each, with the fractions
+/// shared; inside the image the taps need no clamping.
+fn sample_window(g: &Grey, x: i32, y: i32, radius: i32, out: &mut [i32]) {
+    let side = (2 * radius + 1) as usize;
+    let (x0, y0) = (x >> 8, y >> 8);
+    let (fx, fy) = (x & 255, y & 255);
+    let (w, h) = (g.width_px as i32, g.height_px as i32);
+    let (u0, v0) = (x0 - radius, y0 - radius);
+    let inside = u0 >= 0 && v0 >= 0 && u0 + (side as i32) < w && v0 + (side as i32) < h;
+    if !inside {
+        for r in 0..side {
+            for c in 0..side {
+                let (dx, dy) = (c as i32 - radius, r as i32 - radius);
+                out[r * side + c] = sample_q4(g, x + dx * Q8, y + dy * Q8);
+            }
+        }
+        return;
+    }
+    let wu = w as usize;
+    for r in 0..side {
+        let top = &g.pixels[(v0 as usize + r) * wu + u0 as usize..][..side + 1];
+        let bottom = &g.pixels[(v0 as usize + r + 1) * wu + u0 as usize..][..side + 1];
+        for k in 0..side {
+            let t = top[k] as i32 * (256 - fx) + top[k + 1] as i32 * fx;
+            let b = bottom[k] as i32 * (256 - fx) + bottom[k + 1] as i32 * fx;
+            out[r * side + k] = (t * (256 - fy) + b * fy + 2048) >> 12;
+        }
+    }
+}
+
+/// `track_point`: where the point `(x, y)` of `from` (full-resolution pixels, 1/256
+/// pixel) went in `to`, or `None` where its window lacks texture, an update runs away or
+/// it leaves the image.
+pub fn track_point(from: &Pyramid, to: &Pyramid, x: i32, y: i32) -> Option<(i32, i32)> {
     // The window with a one-pixel rim, for the central differences.
     const RIM_SIDE: usize = SIDE + 2;
-    let mut guess = (0.0f32, 0.0f32);
-    let mut rim = [0.0f32; RIM_SIDE * RIM_SIDE];
-    let mut moved = [0.0f32; N];
+    let mut guess = (0i32, 0i32);
+    let mut rim = [0i32; RIM_SIDE * RIM_SIDE];
+    let mut moved = [0i32; WINDOW_PIXELS];
     for level in (0..LEVELS).rev() {
         let (i, j) = (&from.levels[level], &to.levels[level]);
-        if i.width_px < 2 || i.height_px < 2 {
+        if i.width_px < 2
+            || i.height_px < 2
+            || (j.width_px, j.height_px) != (i.width_px, i.height_px)
+        {
             return None;
         }
-        let scale = (1u32 << level) as f32;
-        let (px, py) = (x / scale, y / scale);
+        let (px, py) = (x >> level, y >> level);
         // The window's levels and gradients in `from`, and its gradient matrix.
         sample_window(i, px, py, WINDOW_RADIUS + 1, &mut rim);
-        let mut patch = [(0.0f32, 0.0f32, 0.0f32); N];
-        let (mut gxx, mut gxy, mut gyy) = (0.0f32, 0.0f32, 0.0f32);
+        let mut patch = [(0i32, 0i32, 0i32); WINDOW_PIXELS];
+        let (mut gxx, mut gxy, mut gyy) = (0i32, 0i32, 0i32);
         for r in 0..SIDE {
             for c in 0..SIDE {
                 let at = (r + 1) * RIM_SIDE + c + 1;
-                let ix = (rim[at + 1] - rim[at - 1]) * 0.5;
-                let iy = (rim[at + RIM_SIDE] - rim[at - RIM_SIDE]) * 0.5;
+                let ix = rim[at + 1] - rim[at - 1];
+                let iy = rim[at + RIM_SIDE] - rim[at - RIM_SIDE];
                 patch[r * SIDE + c] = (rim[at], ix, iy);
                 gxx += ix * ix;
                 gxy += ix * iy;
                 gyy += iy * iy;
             }
         }
-        let det = gxx * gyy - gxy * gxy;
-        let min_eig =
-            (gxx + gyy - ((gxx - gyy).powi(2) + 4.0 * gxy * gxy).sqrt()) / (2.0 * N as f32);
-        if min_eig < MIN_EIGENVALUE || det.abs() < f32::EPSILON {
+        let (gxx, gxy, gyy) = (gxx as i64, gxy as i64, gyy as i64);
+        // Both eigenvalues at least the threshold: G - t I is positive semi-definite.
+        let t = MIN_EIGENVALUE_SUM;
+        if gxx < t || (gxx - t) * (gyy - t) < gxy * gxy {
             return None;
         }
-        let mut nu = (0.0f32, 0.0f32);
+        // eta = G^-1 b in 1/256 pixel is 512 (adj G) b / det (gradients in 1/32 level,
+        // differences in 1/16); det >= t^2, so det / 512 keeps 26 bits.
+        let det_9 = (gxx * gyy - gxy * gxy) >> 9;
+        let mut nu = (0i32, 0i32);
         for _ in 0..MAX_ITERATIONS {
             sample_window(
                 j,
@@ -128,121 +179,143 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: f32, y: f32) -> Option<(f32,
                 WINDOW_RADIUS,
                 &mut moved,
             );
-            let (mut bx, mut by) = (0.0f32, 0.0f32);
+            let (mut bx, mut by) = (0i32, 0i32);
             for (&(value, ix, iy), &m) in patch.iter().zip(&moved) {
                 let diff = value - m;
                 bx += diff * ix;
                 by += diff * iy;
             }
-            let eta = ((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
-            nu = (nu.0 + eta.0, nu.1 + eta.1);
-            if !(eta.0.is_finite() && eta.1.is_finite()) {
+            let (bx, by) = (bx as i64, by as i64);
+            let eta = ((gyy * bx - gxy * by) / det_9, (gxx * by - gxy * bx) / det_9);
+            if eta.0.abs() > MAX_STEP_Q8 || eta.1.abs() > MAX_STEP_Q8 {
                 return None;
             }
-            if eta.0.abs() < EPSILON_PX && eta.1.abs() < EPSILON_PX {
+            nu = (nu.0 + eta.0 as i32, nu.1 + eta.1 as i32);
+            if eta.0.abs() < EPSILON_Q8 as i64 && eta.1.abs() < EPSILON_Q8 as i64 {
                 break;
             }
         }
         guess = (guess.0 + nu.0, guess.1 + nu.1);
         if level > 0 {
-            guess = (guess.0 * 2.0, guess.1 * 2.0);
+            guess = (guess.0 * 2, guess.1 * 2);
         }
     }
     let (qx, qy) = (x + guess.0, y + guess.1);
     let g = &to.levels[0];
-    let inside =
-        qx >= 0.0 && qy >= 0.0 && qx <= (g.width_px - 1) as f32 && qy <= (g.height_px - 1) as f32;
-    (inside && qx.is_finite() && qy.is_finite()).then_some((qx, qy))
+    let inside = qx >= 0
+        && qy >= 0
+        && qx <= (g.width_px as i32 - 1) * Q8
+        && qy <= (g.height_px as i32 - 1) * Q8;
+    inside.then_some((qx, qy))
 }
 
-/// Bilinear samples of `g` at `(x + dx, y + dy)` for `dx, dy` in `-radius..=radius`, row by
-/// row into `out`. The fractions are the same for every sample of the window, so inside
-/// the image each sample is four loads; near the border it falls back to [`sample`].
-fn sample_window(g: &Grey, x: f32, y: f32, radius: i32, out: &mut [f32]) {
-    let side = (2 * radius + 1) as usize;
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (u0, v0) = (x0 as i64 - radius as i64, y0 as i64 - radius as i64);
-    let (w, h) = (g.width_px as i64, g.height_px as i64);
-    let inside = x.is_finite()
-        && y.is_finite()
-        && u0 >= 0
-        && v0 >= 0
-        && u0 + (side as i64) < w
-        && v0 + (side as i64) < h;
-    if !inside {
-        for r in 0..side {
-            for c in 0..side {
-                let (dx, dy) = (c as i32 - radius, r as i32 - radius);
-                out[r * side + c] = sample(g, x + dx as f32, y + dy as f32);
-            }
-        }
-        return;
-    }
-    let (a, b, c, d) = (
-        (1.0 - fx) * (1.0 - fy),
-        fx * (1.0 - fy),
-        (1.0 - fx) * fy,
-        fx * fy,
-    );
-    let wu = w as usize;
-    for r in 0..side {
-        let top = &g.pixels[(v0 as usize + r) * wu + u0 as usize..][..side + 1];
-        let bottom = &g.pixels[(v0 as usize + r + 1) * wu + u0 as usize..][..side + 1];
-        for k in 0..side {
-            out[r * side + k] = top[k] as f32 * a
-                + top[k + 1] as f32 * b
-                + bottom[k] as f32 * c
-                + bottom[k + 1] as f32 * d;
-        }
-    }
+/// `track_checked`: forward then backward; the tracked place where the backward track
+/// comes back within `max_fb_q8` (1/256 pixel) of the start, with the squared
+/// forward-backward error.
+pub fn track_checked(
+    previous: &Pyramid,
+    current: &Pyramid,
+    x: i32,
+    y: i32,
+    max_fb_q8: i64,
+) -> Option<((i32, i32), i64)> {
+    let (qx, qy) = track_point(previous, current, x, y)?;
+    let (bx, by) = track_point(current, previous, qx, qy)?;
+    let (ex, ey) = ((bx - x) as i64, (by - y) as i64);
+    let fb_sq = ex * ex + ey * ey;
+    (fb_sq <= max_fb_q8 * max_fb_q8).then_some(((qx, qy), fb_sq))
 }
 
-/// Forward then backward: the tracked place and the forward-backward error.
-fn track_checked(frames: &CameraFrames, x: f32, y: f32) -> Option<((f32, f32), f32)> {
-    let previous = frames.previous.as_ref()?;
-    let (qx, qy) = track_point(previous, &frames.current, x, y)?;
-    let (bx, by) = track_point(&frames.current, previous, qx, qy)?;
-    Some(((qx, qy), (bx - x).hypot(by - y)))
-}
-
-/// The grid point `(i, n)` of a span `a..b`: the centre of the `i`-th of `n` slices.
+/// The grid point `i` of `n` along a span `a..b`, 1/256 pixel: the centre of the `i`-th
+/// of `n` slices (floor).
 #[inline]
-fn grid(a: u32, b: u32, i: u32, n: u32) -> f32 {
-    a as f32 + (2 * i + 1) as f32 * (b - a) as f32 / (2 * n) as f32
+fn grid_q8(a: u32, b: u32, i: u32, n: u32) -> i32 {
+    (a as i64 * 256 + ((2 * i + 1) as i64 * (b as i64 - a as i64) * 256) / (2 * n) as i64) as i32
+}
+
+/// `start_points`: the grid of a region, per point its place relative to the span
+/// (16-bit fractions of width and height, rounded) and in the image (1/256 pixel), row by
+/// row, [`POINTS`] of them; empty for an empty span.
+pub fn start_points(region: &Region) -> Vec<i32> {
+    let span = &region.span;
+    if span.is_empty() {
+        return Vec::new();
+    }
+    let rel = |p: i32, a: u32, b: u32| -> i32 {
+        let len = (b - a) as i64 * 256;
+        (((p as i64 - a as i64 * 256) * 65536 + len / 2).div_euclid(len)) as i32
+    };
+    let mut out = Vec::with_capacity(4 * POINTS as usize);
+    for r in 0..GRID_ROWS {
+        let y = grid_q8(span.v0, span.v1, r, GRID_ROWS);
+        let band = crate::cue::colour::band_columns(region, (y >> 8) as u32);
+        for c in 0..GRID_COLS {
+            let x = grid_q8(band.0, band.1, c, GRID_COLS);
+            out.extend_from_slice(&[rel(x, span.u0, span.u1), rel(y, span.v0, span.v1), x, y]);
+        }
+    }
+    out
+}
+
+/// `track`: one start point of [`start_points`] (`[rel_x, rel_y, x, y]`) tracked from
+/// `previous` to `current`: where it went, where it passed the forward-backward check and
+/// its place is foreground now (on the person).
+pub fn track(
+    previous: &Pyramid,
+    current: &Pyramid,
+    seg: &Segmentation,
+    point: &[i32],
+    max_fb_q8: i64,
+) -> Option<(i32, i32)> {
+    let ((qx, qy), _) = track_checked(previous, current, point[2], point[3], max_fb_q8)?;
+    let (u, v) = (((qx + Q8 / 2) >> 8) as u32, ((qy + Q8 / 2) >> 8) as u32);
+    let on_person = u < seg.width_px
+        && v < seg.height_px
+        && seg
+            .labels
+            .get((v * seg.width_px + u) as usize)
+            .is_some_and(|&l| is_foreground(l));
+    on_person.then_some((qx, qy))
+}
+
+/// The largest forward-backward error in 1/256 pixel.
+pub fn max_fb_q8(params: &FlowParams) -> i64 {
+    (params.max_fb_error_px.max(0.0) * Q8 as f64) as i64
 }
 
 /// The quality features of one camera (see [`Cue::quality`]).
-fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
+fn quality_of(frames: Option<&CameraFrames>, max_fb: i64) -> Vec<f32> {
     // Quality: a coarse grid over the whole image: tracked fraction, mean
     // forward-backward error, and the flow magnitudes' histogram (< 0.5, < 2, < 8, >= 8 px).
     let mut q = vec![0.0f32; 6];
-    if let Some(f) = frames {
-        let g = &f.current.levels[0];
-        let (mut tracked, mut fb_sum) = (0u32, 0.0f32);
-        for r in 0..QUALITY_ROWS {
-            for c in 0..QUALITY_COLS {
-                let x = grid(0, g.width_px, c, QUALITY_COLS);
-                let y = grid(0, g.height_px, r, QUALITY_ROWS);
-                if let Some(((qx, qy), fb)) = track_checked(f, x, y) {
-                    tracked += 1;
-                    fb_sum += fb;
-                    let m = (qx - x).hypot(qy - y);
-                    let bin = [0.5, 2.0, 8.0].iter().filter(|&&t| m >= t).count();
-                    q[2 + bin] += 1.0;
-                }
+    let Some(f) = frames else { return q };
+    let Some(previous) = &f.previous else {
+        return q;
+    };
+    let g = &f.current.levels[0];
+    let (mut tracked, mut fb_sum) = (0u32, 0.0f32);
+    for r in 0..QUALITY_ROWS {
+        for c in 0..QUALITY_COLS {
+            let x = grid_q8(0, g.width_px, c, QUALITY_COLS);
+            let y = grid_q8(0, g.height_px, r, QUALITY_ROWS);
+            if let Some(((qx, qy), fb_sq)) = track_checked(previous, &f.current, x, y, max_fb) {
+                tracked += 1;
+                fb_sum += (fb_sq as f32).sqrt() / Q8 as f32;
+                let m = ((qx - x) as f32).hypot((qy - y) as f32) / Q8 as f32;
+                let bin = [0.5, 2.0, 8.0].iter().filter(|&&t| m >= t).count();
+                q[2 + bin] += 1.0;
             }
         }
-        let n = (QUALITY_COLS * QUALITY_ROWS) as f32;
-        q[0] = tracked as f32 / n;
-        q[1] = if tracked > 0 {
-            fb_sum / tracked as f32
-        } else {
-            0.0
-        };
-        for b in &mut q[2..] {
-            *b /= tracked.max(1) as f32;
-        }
+    }
+    let n = (QUALITY_COLS * QUALITY_ROWS) as f32;
+    q[0] = tracked as f32 / n;
+    q[1] = if tracked > 0 {
+        fb_sum / tracked as f32
+    } else {
+        0.0
+    };
+    for b in &mut q[2..] {
+        *b /= tracked.max(1) as f32;
     }
     q
 }
@@ -284,36 +357,12 @@ impl Cue for Flow {
         seg: &Segmentation,
         _model: Option<&Model>,
     ) -> Option<Reference> {
-        frames.previous.as_ref()?;
-        let span = &region.span;
-        if span.is_empty() {
-            return None;
-        }
+        let previous = frames.previous.as_ref()?;
+        let max_fb = max_fb_q8(&self.params);
         let mut data = Vec::new();
-        for r in 0..GRID_ROWS {
-            let y = grid(span.v0, span.v1, r, GRID_ROWS);
-            let band = crate::cue::colour::band_columns(region, y as u32);
-            for c in 0..GRID_COLS {
-                let x = grid(band.0, band.1, c, GRID_COLS);
-                let Some(((qx, qy), fb)) = track_checked(frames, x, y) else {
-                    continue;
-                };
-                let (u, v) = (qx.round() as u32, qy.round() as u32);
-                let on_person = u < seg.width_px
-                    && v < seg.height_px
-                    && is_foreground(seg.labels[(v * seg.width_px + u) as usize]);
-                if fb as f64 > self.params.max_fb_error_px || !on_person {
-                    continue;
-                }
-                let rel = |p: f32, a: u32, b: u32| {
-                    ((p - a as f32) / (b - a) as f32 * 65536.0).round() as i32
-                };
-                data.extend_from_slice(&[
-                    rel(x, span.u0, span.u1),
-                    rel(y, span.v0, span.v1),
-                    (qx * Q8).round() as i32,
-                    (qy * Q8).round() as i32,
-                ]);
+        for point in start_points(region).chunks_exact(4) {
+            if let Some((qx, qy)) = track(previous, &frames.current, seg, point, max_fb) {
+                data.extend_from_slice(&[point[0], point[1], qx, qy]);
             }
         }
         ((data.len() / 4) as u32 >= self.params.min_points).then_some(Reference {
@@ -333,7 +382,7 @@ impl Cue for Flow {
     /// Tracked fraction and mean forward-backward error of a grid over the image, then the
     /// flow-magnitude histogram (4 bins).
     fn quality(&self, _camera: usize, frames: &CameraFrames) -> Vec<f32> {
-        quality_of(Some(frames))
+        quality_of(Some(frames), max_fb_q8(&self.params))
     }
 }
 
@@ -378,23 +427,75 @@ mod tests {
         })
     }
 
-    #[test]
-    fn lucas_kanade_finds_a_known_shift_at_an_odd_size() {
-        let (w, h) = (157, 113);
+    /// Tracks `points` (pixels) across a known shift; how many were found, each within
+    /// 0.3 px of the truth and back within 0.3 px.
+    fn tracked_within(w: u32, h: u32, shift: (f32, f32), points: &[(f32, f32)]) -> usize {
         let mut frames = CameraFrames::first(&textured(w, h, 0.0, 0.0));
-        frames.advance(&textured(w, h, 3.4, -2.2));
+        frames.advance(&textured(w, h, shift.0, shift.1));
+        let previous = frames.previous.as_ref().unwrap();
+        let q8 = |p: f32| (p * Q8 as f32).round() as i32;
+        let px = |q: i32| q as f32 / Q8 as f32;
         let mut good = 0;
-        for (x, y) in [(40.0, 40.0), (80.0, 60.0), (110.0, 70.0), (60.5, 50.25)] {
-            if let Some(((qx, qy), fb)) = track_checked(&frames, x, y) {
+        for &(x, y) in points {
+            let found = track_checked(previous, &frames.current, q8(x), q8(y), q8(0.3) as i64);
+            if let Some(((qx, qy), _)) = found {
                 assert!(
-                    (qx - x - 3.4).abs() < 0.3 && (qy - y + 2.2).abs() < 0.3,
-                    "{x},{y} -> {qx},{qy}"
+                    (px(qx) - x - shift.0).abs() < 0.3 && (px(qy) - y - shift.1).abs() < 0.3,
+                    "{x},{y} -> {},{}",
+                    px(qx),
+                    px(qy)
                 );
-                assert!(fb < 0.3);
                 good += 1;
             }
         }
-        assert!(good >= 3);
+        good
+    }
+
+    #[test]
+    fn lucas_kanade_finds_a_known_shift_at_an_odd_size() {
+        let points = [(40.0, 40.0), (80.0, 60.0), (110.0, 70.0), (60.5, 50.25)];
+        assert!(tracked_within(157, 113, (3.4, -2.2), &points) >= 3);
+        // Larger than the window: the coarse level finds it.
+        assert!(tracked_within(157, 113, (-5.6, 4.1), &points) >= 3);
+        // Near the border (taps clamped) the answers stay within the image or are lost.
+        let border = [(1.0, 1.0), (155.5, 111.0), (0.0, 60.0)];
+        let _ = tracked_within(157, 113, (1.2, 0.7), &border);
+    }
+
+    #[test]
+    fn a_flat_window_is_not_tracked() {
+        let flat = image::RgbImage::from_pixel(64, 48, image::Rgb([90, 90, 90]));
+        let mut frames = CameraFrames::first(&flat);
+        frames.advance(&flat);
+        let previous = frames.previous.as_ref().unwrap();
+        assert_eq!(
+            track_point(previous, &frames.current, 32 * Q8, 24 * Q8),
+            None
+        );
+    }
+
+    #[test]
+    fn start_points_sit_inside_the_span() {
+        let span = Span {
+            u0: 100,
+            u1: 131,
+            v0: 50,
+            v1: 171,
+        };
+        let region = Region {
+            span,
+            bands: [Span::default(); BANDS],
+            depth_m: 1.0,
+        };
+        let points = start_points(&region);
+        assert_eq!(points.len(), 4 * POINTS as usize);
+        for p in points.chunks_exact(4) {
+            assert!((0..65536).contains(&p[0]) && (0..65536).contains(&p[1]));
+            assert!(p[2] >= 100 * Q8 && p[2] < 131 * Q8 && p[3] >= 50 * Q8 && p[3] < 171 * Q8);
+            // The relative place puts the point back where it was (agreement's rule).
+            let x = span.u0 as i64 * 256 + ((p[0] as i64 * 31) >> 8);
+            assert!((x - p[2] as i64).abs() <= 1, "{x} vs {}", p[2]);
+        }
     }
 
     #[test]
