@@ -118,9 +118,18 @@ struct GpuRig {
 /// The GPU context with f64, or `None` (said why on stderr: the GPU benches skip).
 fn gpu_context(what: &str) -> Option<std::sync::Arc<cuetrack::gpu::GpuContext>> {
     match cuetrack::gpu::shared_context() {
-        Ok(ctx) if ctx.features.contains(wgpu::Features::SHADER_F64) => Some(ctx),
+        Ok(ctx)
+            if ctx
+                .features
+                .contains(wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64) =>
+        {
+            Some(ctx)
+        }
         Ok(ctx) => {
-            eprintln!("{what} skipped: {} has no f64 in shaders", ctx.adapter);
+            eprintln!(
+                "{what} skipped: {} lacks f64 or 64-bit integers in shaders",
+                ctx.adapter
+            );
             None
         }
         Err(e) => {
@@ -170,8 +179,8 @@ impl GpuRig {
         let segment = SegmentKernel::new(&ctx, &[input], &params).expect("segment kernel");
         let score = cuetrack::gpu::score::ScoreKernel::new(&ctx, std::slice::from_ref(&camera))
             .expect("score kernel");
-        let features =
-            cuetrack::gpu::features::FeatureKernel::new(&ctx, &segment).expect("feature kernel");
+        let features = cuetrack::gpu::features::FeatureKernel::new(&ctx, &segment, true)
+            .expect("feature kernel");
         let layouts = CueLayouts::new(&ctx.device);
         let cues: Vec<Box<dyn cuetrack::gpu::cues::GpuCue>> = vec![
             Box::new(
@@ -188,9 +197,14 @@ impl GpuRig {
                 .expect("motion kernel"),
             ),
             Box::new(
-                cuetrack::gpu::flow::FlowKernel::new(&ctx, &layouts, &Default::default())
-                    .expect("flow kernel")
-                    .expect("the default tolerance fits"),
+                cuetrack::gpu::flow::FlowKernel::new(
+                    &ctx,
+                    &layouts,
+                    &features,
+                    &Default::default(),
+                )
+                .expect("flow kernel")
+                .expect("the device has 64-bit integers and the default tolerance fits"),
             ),
         ];
         GpuRig {
@@ -319,13 +333,8 @@ fn box_size_gpu(c: &mut Criterion) {
         });
         for (k, cue) in cpu_cues.iter_mut().enumerate() {
             cue.prepare(&frames);
-            let Some(f) = frames[0].as_ref() else {
-                continue;
-            };
             let model = cue.model(0, &region, &seg);
-            let reference = cue.reference(0, f, &region, &seg, model.as_ref());
-            let Some(data) = rig.cues[k].view_data(&region, model.as_ref(), reference.as_ref())
-            else {
+            let Some(data) = rig.cues[k].view_data(&region, model.as_ref()) else {
                 continue;
             };
             let job = vec![vec![Some(CueViewInput {

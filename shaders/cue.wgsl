@@ -21,9 +21,11 @@ struct FeatureCamera {
     integral_first: u32,
     // Bit 0: the camera delivered this frame set; bit 1: and the previous one.
     flags: u32,
+    // First word of the camera's level 0 in the full-resolution grey buffers (four pixels
+    // per word), where the frame state keeps level 0 (the flow cue's).
+    full_first: u32,
     _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
 // One target in one camera (index target * cameras + camera): mirrors `gpu::cues::CueView`.

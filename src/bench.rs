@@ -65,6 +65,9 @@ pub struct BenchResult {
     pub particles: usize,
     /// The cues in use.
     pub cues: Vec<String>,
+    /// GPU backend: the cues beyond colour whose kernels score on the GPU (the others
+    /// score on the CPU).
+    pub gpu_cues: Vec<String>,
     pub iterations: usize,
     pub threads: usize,
     pub frame_sets_per_s: f64,
@@ -315,6 +318,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         targets,
         particles: config.particles,
         cues: config.cues.iter().map(|c| c.to_string()).collect(),
+        gpu_cues: tracker.gpu_cues().iter().map(|c| c.to_string()).collect(),
         iterations: totals.len(),
         threads: rayon::current_num_threads(),
         frame_sets_per_s: if mean_ms > 0.0 { 1e3 / mean_ms } else { 0.0 },

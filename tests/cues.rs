@@ -159,7 +159,10 @@ fn all_cues_same_tracks_on_both_backends() {
             &gpu,
             &["--backend", "gpu", "--no-fallback", "--cues", ALL],
         );
-        if ctx.features.contains(wgpu::Features::SHADER_F64) {
+        if ctx
+            .features
+            .contains(wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64)
+        {
             assert!(
                 std::fs::read(&cpu).unwrap() == std::fs::read(&gpu).unwrap(),
                 "{scenario} seed {seed}: tracks differ between the backends with all cues"

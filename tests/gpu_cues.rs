@@ -2,21 +2,21 @@
 //! f64 holding integers): the level-1 grey levels of the frame state, the edge cue's
 //! gradient pixels and integral histogram, the motion history and its integral image over
 //! a run of frames (one with a camera missing), and every hypothesis's mean score per cue
-//! (edges, motion, flow), with the motion cue's evidence test deciding which views judge
-//! and the flow cue's points tracked on the CPU.
+//! (edges, motion, flow), with the motion cue's evidence test deciding which views judge,
+//! and every flow point the kernel tracked (Lucas-Kanade on the GPU) against the CPU's.
 //!
 //! Inputs: textured random frames at odd sizes (neither a multiple of 2, 4 nor 64), a
 //! moving blob so that motion has something to see, hypotheses around two targets, boxes
-//! cut by the border. The cue kernels need f64: on a device without it the test checks
-//! that the tracker's GPU path reports no GPU cues. Without a Vulkan adapter it skips
-//! outside CI and fails under `CI=true`.
+//! cut by the border. The cue kernels need f64 and the flow kernel 64-bit integers: on a
+//! device without them it skips outside CI and fails under `CI=true`, as it does without a
+//! Vulkan adapter.
 
 mod common;
 
 use cuetrack::background::CameraBackground;
 use cuetrack::cue::colour::Appearance;
 use cuetrack::cue::edges::{self, Edges, EdgesParams};
-use cuetrack::cue::flow::{Flow, FlowParams};
+use cuetrack::cue::flow::{self, Flow, FlowParams};
 use cuetrack::cue::motion::{Motion, MotionParams};
 use cuetrack::cue::score::{TargetJob, ViewJob};
 use cuetrack::cue::{Cue, Model, Reference};
@@ -88,8 +88,13 @@ fn same(gpu: &[u32], cpu: &[u32], what: String) {
 #[test]
 fn feature_images_and_hypothesis_scores_match_the_cpu() {
     let Some(ctx) = common::gpu() else { return };
-    if !ctx.features.contains(wgpu::Features::SHADER_F64) {
-        common::skip_or_fail("the cue kernels need SHADER_F64, which this device lacks");
+    if !ctx
+        .features
+        .contains(wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64)
+    {
+        common::skip_or_fail(
+            "the cue kernels need SHADER_F64 and SHADER_INT64, which this device lacks",
+        );
         return;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -141,14 +146,16 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
     let seg_params = SegmentParams::default();
     let mut segment = SegmentKernel::new(&ctx, &inputs, &seg_params).unwrap();
     let mut score = ScoreKernel::new(&ctx, &cameras).unwrap();
-    let mut features = FeatureKernel::new(&ctx, &segment).unwrap();
+    let mut features = FeatureKernel::new(&ctx, &segment, true).unwrap();
     let layouts = CueLayouts::new(&ctx.device);
     let motion_params = MotionParams::default();
     let mut edges_gpu = EdgesKernel::new(&ctx, &layouts, &features).unwrap();
     let mut motion_gpu = MotionKernel::new(&ctx, &layouts, &features, &motion_params).unwrap();
-    let mut flow_gpu = FlowKernel::new(&ctx, &layouts, &FlowParams::default())
+    let mut flow_gpu = FlowKernel::new(&ctx, &layouts, &features, &FlowParams::default())
         .unwrap()
         .expect("the default tolerance fits the flow kernel");
+    let mut compared_points = 0;
+    let mut kept_points = 0;
     let flow_cpu = Flow::new(FlowParams::default(), cameras.len());
     let mut judged_flow_views = 0;
     let mut edges_cpu = Edges::new(EdgesParams::default(), cameras.len());
@@ -205,9 +212,25 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
             read_u32(&ctx, history).unwrap(),
             read_u32(&ctx, motion_integral).unwrap(),
         );
+        let full = read_u32(&ctx, features.full_current()).unwrap();
         for (c, f) in features.cameras().iter().enumerate() {
             let Some(state) = &frames[c] else { continue };
             let n = (f.width * f.height) as usize;
+            let level0 = &state.current.levels[0];
+            let packed: Vec<u32> = level0
+                .pixels
+                .chunks(4)
+                .map(|b| {
+                    b.iter()
+                        .enumerate()
+                        .fold(0, |w, (k, &g)| w | (g as u32) << (8 * k))
+                })
+                .collect();
+            same(
+                split(&full, f.full_first, packed.len()),
+                &packed,
+                format!("step {step} camera {c}: level-0 grey"),
+            );
             let level = &state.current.levels[1];
             assert_eq!((level.width_px, level.height_px), (f.width, f.height));
             let cpu_grey: Vec<u32> = level.pixels.iter().map(|&g| g as u32).collect();
@@ -284,6 +307,9 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
         let mut motion_jobs = Vec::new();
         let mut flow_jobs = Vec::new();
         let mut cpu_means = Vec::new();
+        // Per view (target-major): the CPU's tracked place of each grid point.
+        let mut flow_expected: Vec<Option<Vec<[i32; 2]>>> = Vec::new();
+        let max_fb = flow::max_fb_q8(&FlowParams::default());
         for (t, e) in estimates.iter().enumerate() {
             let mut edge_refs = Vec::new();
             let mut motion_refs = Vec::new();
@@ -298,6 +324,7 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
                     edge_refs.push(None);
                     motion_refs.push(None);
                     flow_refs.push(None);
+                    flow_expected.push(None);
                     edge_job.push(None);
                     motion_job.push(None);
                     flow_job.push(None);
@@ -305,35 +332,44 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
                 };
                 let f: Option<Reference> = flow_cpu.reference(c, state, &region, seg, None);
                 judged_flow_views += f.is_some() as usize;
-                flow_job.push(f.as_ref().and_then(|r| {
-                    flow_gpu
-                        .view_data(&region, None, Some(r))
-                        .map(|data| CueViewInput {
-                            weight_q10: r.weight_q10,
-                            data,
+                let start = flow_gpu.view_data(&region, None);
+                // Where the CPU tracks each grid point (LOST: lost, or not on the person).
+                let lost = [flow::LOST, flow::LOST];
+                flow_expected.push(start.as_ref().map(|points| {
+                    points
+                        .chunks_exact(4)
+                        .map(|p| match &state.previous {
+                            Some(previous) => flow::track(previous, &state.current, seg, p, max_fb)
+                                .map_or(lost, |(x, y)| [x, y]),
+                            None => lost,
                         })
+                        .collect::<Vec<_>>()
+                }));
+                flow_job.push(start.map(|data| CueViewInput {
+                    weight_q10: 1024,
+                    data,
                 }));
                 flow_refs.push(f);
                 let model: Option<Model> = edges_cpu.model(c, &region, seg);
                 edge_refs.push(edges_cpu.reference(c, state, &region, seg, model.as_ref()));
-                edge_job.push(
-                    edges_gpu
-                        .view_data(&region, model.as_ref(), None)
-                        .map(|data| CueViewInput {
-                            weight_q10: 1024,
-                            data,
-                        }),
-                );
-                let r: Option<Reference> = motion_cpu.reference(c, state, &region, seg, None);
-                judged_motion_views += r.is_some() as usize;
-                silent_motion_views += r.is_none() as usize;
-                motion_refs.push(r);
-                motion_job.push(motion_gpu.view_data(&region, None, None).map(|data| {
+                edge_job.push(edges_gpu.view_data(&region, model.as_ref()).map(|data| {
                     CueViewInput {
                         weight_q10: 1024,
                         data,
                     }
                 }));
+                let r: Option<Reference> = motion_cpu.reference(c, state, &region, seg, None);
+                judged_motion_views += r.is_some() as usize;
+                silent_motion_views += r.is_none() as usize;
+                motion_refs.push(r);
+                motion_job.push(
+                    motion_gpu
+                        .view_data(&region, None)
+                        .map(|data| CueViewInput {
+                            weight_q10: 1024,
+                            data,
+                        }),
+                );
             }
             cpu_means.push((edge_refs, motion_refs, flow_refs));
             edge_jobs.push(edge_job);
@@ -367,6 +403,17 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
             score
                 .score_with_cues(&ctx, &target_jobs, &mut colour, &mut cues, &features)
                 .unwrap();
+        }
+        let tracked = read_u32(&ctx, flow_gpu.tracked()).unwrap();
+        for (v, expected) in flow_expected.iter().enumerate() {
+            let Some(expected) = expected else { continue };
+            for (k, want) in expected.iter().enumerate() {
+                let at = 4 * (v * flow::POINTS as usize + k);
+                let got = [tracked[at + 2] as i32, tracked[at + 3] as i32];
+                assert_eq!(got, *want, "step {step} view {v} point {k}: tracked place");
+                compared_points += 1;
+                kept_points += (want[0] != flow::LOST) as usize;
+            }
         }
         let mut at = 0;
         for (t, (edge_refs, motion_refs, flow_refs)) in cpu_means.iter().enumerate() {
@@ -413,6 +460,10 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
     assert!(
         judged_flow_views > 0,
         "no flow reference: the agreement was not compared"
+    );
+    assert!(
+        kept_points > 0 && kept_points < compared_points,
+        "flow points: {kept_points} of {compared_points} kept; both outcomes must occur"
     );
     assert!(
         judged_motion_views > 0 && silent_motion_views > 0,

@@ -118,6 +118,39 @@ fn gpu_bench_reports_the_kernels() {
             assert!(ms.is_some_and(|ms| ms > 0.0), "no {kernel} time in {v}");
         }
     }
+    // With every cue, each cue beyond colour scores on a device that has f64 and 64-bit
+    // integers (flow's Lucas-Kanade included), and the frames still go up once.
+    let json = ok(&[
+        "bench",
+        "--backend",
+        "gpu",
+        "--json",
+        "--cues",
+        "colour,edges,motion,flow",
+        "--targets",
+        "2",
+        "--particles",
+        "200",
+        "--iterations",
+        "3",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let on_gpu: Vec<&str> = v["gpu_cues"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    if ctx
+        .features
+        .contains(wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64)
+    {
+        assert_eq!(on_gpu, ["edges", "motion", "flow"], "{v}");
+    } else {
+        common::skip_or_fail("the cue kernels need SHADER_F64 and SHADER_INT64");
+    }
+    let frames_up = v["gpu_transfer_bytes_per_frame_set"]["frames_up"].as_f64();
+    assert_eq!(frames_up, Some((4 * 752 * 480 * 4) as f64), "{v}");
 }
 
 /// `--backend gpu` without a usable adapter is a clean error naming what was asked for and

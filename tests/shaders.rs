@@ -24,7 +24,7 @@ fn every_shader_validates() {
         // f64 is used only where the device has it (the scoring kernel's f64 variant).
         naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::FLOAT64,
+            naga::valid::Capabilities::FLOAT64 | naga::valid::Capabilities::SHADER_INT64,
         )
         .validate(&module)
         .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&source)));

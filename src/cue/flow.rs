@@ -49,6 +49,8 @@ pub const MIN_EIGENVALUE: i64 = 4;
 /// [`MIN_EIGENVALUE`] in the units of the integer gradient matrix (gradients in 1/32
 /// level per pixel, summed over the window).
 pub const MIN_EIGENVALUE_SUM: i64 = MIN_EIGENVALUE * 1024 * WINDOW_PIXELS as i64;
+// The GPU twin takes both through 32-bit uniforms, and reads exactly two levels.
+const _: () = assert!(MIN_EIGENVALUE_SUM < 1 << 31 && MAX_STEP_Q8 < 1 << 31 && LEVELS == 2);
 /// Fixed point of positions and displacements: 1/256 pixel.
 pub const Q8: i32 = 256;
 /// A point the flow lost: its tracked place in the GPU's point buffer.
@@ -279,8 +281,9 @@ pub fn track(
 }
 
 /// The largest forward-backward error in 1/256 pixel.
+/// The largest forward-backward error in 1/256 pixel (at most 2^24: 65536 px).
 pub fn max_fb_q8(params: &FlowParams) -> i64 {
-    (params.max_fb_error_px.max(0.0) * Q8 as f64) as i64
+    (params.max_fb_error_px.clamp(0.0, 65536.0) * Q8 as f64) as i64
 }
 
 /// The quality features of one camera (see [`Cue::quality`]).
@@ -359,8 +362,12 @@ impl Cue for Flow {
     ) -> Option<Reference> {
         let previous = frames.previous.as_ref()?;
         let max_fb = max_fb_q8(&self.params);
+        let points = start_points(region);
+        if points.is_empty() {
+            return None;
+        }
         let mut data = Vec::new();
-        for point in start_points(region).chunks_exact(4) {
+        for point in points.chunks_exact(4) {
             if let Some((qx, qy)) = track(previous, &frames.current, seg, point, max_fb) {
                 data.extend_from_slice(&[point[0], point[1], qx, qy]);
             }

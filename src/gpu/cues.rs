@@ -11,7 +11,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
-use crate::cue::{CueName, Model, Reference, edges, motion};
+use crate::cue::{CueName, Model, edges, motion};
 use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/cue.wgsl");
@@ -30,7 +30,10 @@ pub struct FeatureCamera {
     pub pixel_first: u32,
     pub integral_first: u32,
     pub flags: u32,
-    pub _pad: [u32; 3],
+    /// First word of the camera's level 0 in the full-resolution grey buffers (four
+    /// pixels per word), where the frame state keeps level 0.
+    pub full_first: u32,
+    pub _pad: [u32; 2],
 }
 
 pub const FLAG_DELIVERED: u32 = 1;
@@ -71,6 +74,8 @@ pub struct Hypotheses<'a> {
     pub cameras: &'a wgpu::Buffer,
     pub targets: &'a wgpu::Buffer,
     pub particles: &'a wgpu::Buffer,
+    /// Every camera's labels as the colour kernel scores on them (4 per word).
+    pub labels: &'a wgpu::Buffer,
     pub generation: u64,
     pub particle_count: u32,
     pub camera_count: u32,
@@ -445,21 +450,9 @@ pub trait GpuCue: Send + Sync {
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
     ) -> Result<(), GpuError>;
-    /// Whether the tracker computes the cue's references on the CPU ([`crate::cue::Cue::reference`])
-    /// for the kernel to score against (flow: its tracked points), rather than the kernel
-    /// working from the region and the model alone.
-    fn reference_on_cpu(&self) -> bool {
-        false
-    }
-    /// What a view of a target sends the kernel: from the target's region at its estimate,
-    /// its model (where the cue needs one) and, where [`Self::reference_on_cpu`], the CPU's
-    /// reference; `None` where the view cannot judge.
-    fn view_data(
-        &self,
-        region: &Region,
-        model: Option<&Model>,
-        reference: Option<&Reference>,
-    ) -> Option<Vec<i32>>;
+    /// What a view of a target sends the kernel, from the target's region at its estimate
+    /// and its model (where the cue needs one); `None` where the view cannot judge.
+    fn view_data(&self, region: &Region, model: Option<&Model>) -> Option<Vec<i32>>;
     /// Lays out the references of this submission's targets.
     fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
         self.scoring().stage(jobs, cameras)

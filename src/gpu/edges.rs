@@ -7,7 +7,7 @@
 use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry};
-use crate::cue::{CueName, Model, Reference, edges};
+use crate::cue::{CueName, Model, edges};
 use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/edges.wgsl");
@@ -120,12 +120,7 @@ impl GpuCue for EdgesKernel {
         )
     }
 
-    fn view_data(
-        &self,
-        _region: &Region,
-        model: Option<&Model>,
-        _reference: Option<&Reference>,
-    ) -> Option<Vec<i32>> {
+    fn view_data(&self, _region: &Region, model: Option<&Model>) -> Option<Vec<i32>> {
         Some(model?.to_vec())
     }
 

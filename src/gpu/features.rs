@@ -1,9 +1,10 @@
 //! The shared frame state on the GPU (`shaders/features.wgsl`): per camera the level-1 grey
-//! levels of the current and the previous frame, computed from the segmentation kernel's
-//! frame texture (the frame set's one upload), the GPU twin of [`crate::features`] at the
-//! level the cues read. Two grey buffers hold every camera's current and previous frame
-//! and swap roles each frame set ([`FeatureKernel::parity`]); the per-camera table
-//! ([`FeatureCamera`]) says which cameras delivered this frame set and the one before.
+//! levels of the current and the previous frame, and level 0 where a cue reads it (flow),
+//! computed from the segmentation kernel's frame texture (the frame set's one upload), the
+//! GPU twin of [`crate::features`] at the levels the cues read. Two buffers per level hold
+//! every camera's current and previous frame and swap roles each frame set
+//! ([`FeatureKernel::parity`]); the per-camera table ([`FeatureCamera`]) says which
+//! cameras delivered this frame set and the one before.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -25,7 +26,10 @@ pub struct GreyUniform {
     pub width: u32,
     pub height: u32,
     pub pixel_first: u32,
-    pub _pad: u32,
+    pub full_first: u32,
+    pub full_width: u32,
+    pub full_height: u32,
+    pub _pad: [u32; 2],
 }
 
 /// The kernel's source: the prelude, then features.wgsl.
@@ -35,6 +39,11 @@ pub fn shader_source() -> String {
 
 pub struct FeatureKernel {
     pipeline: wgpu::ComputePipeline,
+    /// Level 0, where kept.
+    full_pipeline: Option<wgpu::ComputePipeline>,
+    full: [wgpu::Buffer; 2],
+    /// Per camera: level-0 words.
+    full_words: Vec<u32>,
     /// Per camera, per parity: the bind group writing into `grey[parity]`.
     bind_groups: Vec<[wgpu::BindGroup; 2]>,
     grey: [wgpu::Buffer; 2],
@@ -47,13 +56,27 @@ pub struct FeatureKernel {
 }
 
 impl FeatureKernel {
-    pub fn new(ctx: &GpuContext, segment: &SegmentKernel) -> Result<FeatureKernel, GpuError> {
+    /// The frame state of `segment`'s cameras; with `full_resolution`, level 0 too.
+    pub fn new(
+        ctx: &GpuContext,
+        segment: &SegmentKernel,
+        full_resolution: bool,
+    ) -> Result<FeatureKernel, GpuError> {
         let device = &ctx.device;
         let mut cameras = Vec::new();
-        let (mut pixels, mut integral) = (0u64, 0u64);
+        let (mut pixels, mut integral, mut words) = (0u64, 0u64, 0u64);
+        let mut full_words = Vec::new();
         for c in 0..segment.cameras() {
-            let (w, h) = segment.size(c);
-            let (w, h) = (w / 2, h / 2);
+            let (w0, h0) = segment.size(c);
+            let (w, h) = (w0 / 2, h0 / 2);
+            let n0 = (w0 as u64 * h0 as u64).div_ceil(4);
+            if full_resolution && n0.div_ceil(WORKGROUP as u64) > 65535 {
+                return Err(GpuError::Input {
+                    what: "camera",
+                    got: format!("camera {c}: {w0}x{h0}"),
+                    why: "the full-resolution frame state takes images up to 16.7 megapixels",
+                });
+            }
             let n = w as u64 * h as u64;
             if n > MAX_PIXELS {
                 return Err(GpuError::Input {
@@ -68,8 +91,13 @@ impl FeatureKernel {
                 pixel_first: pixels as u32,
                 integral_first: integral as u32,
                 flags: 0,
-                _pad: [0; 3],
+                full_first: words as u32,
+                _pad: [0; 2],
             });
+            full_words.push(if full_resolution { n0 as u32 } else { 0 });
+            if full_resolution {
+                words += n0;
+            }
             pixels += n;
             integral += (w as u64 + 1) * (h as u64 + 1);
         }
@@ -99,6 +127,7 @@ impl FeatureKernel {
                 },
                 uniform_entry(1),
                 storage_entry(2, false),
+                storage_entry(3, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -106,18 +135,36 @@ impl FeatureKernel {
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("features"),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline_of = |entry: &'static str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let pipeline = pipeline_of("main");
+        let full_pipeline = full_resolution.then(|| pipeline_of("full"));
         let grey_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
         let grey = [
             create(device, "features: grey a", (pixels * 4).max(4), grey_usage),
             create(device, "features: grey b", (pixels * 4).max(4), grey_usage),
+        ];
+        let full = [
+            create(
+                device,
+                "features: full grey a",
+                (words * 4).max(4),
+                grey_usage,
+            ),
+            create(
+                device,
+                "features: full grey b",
+                (words * 4).max(4),
+                grey_usage,
+            ),
         ];
         let layout = create(
             device,
@@ -128,13 +175,17 @@ impl FeatureKernel {
         let mut bind_groups = Vec::new();
         for (c, f) in cameras.iter().enumerate() {
             use wgpu::util::DeviceExt;
+            let (full_width, full_height) = segment.size(c);
             let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("features: camera"),
                 contents: bytemuck::bytes_of(&GreyUniform {
                     width: f.width,
                     height: f.height,
                     pixel_first: f.pixel_first,
-                    _pad: 0,
+                    full_first: f.full_first,
+                    full_width,
+                    full_height,
+                    _pad: [0; 2],
                 }),
                 usage: wgpu::BufferUsages::UNIFORM,
             });
@@ -158,12 +209,19 @@ impl FeatureKernel {
                             binding: 2,
                             resource: grey[parity].as_entire_binding(),
                         },
+                        wgpu::BindGroupEntry {
+                            binding: 3,
+                            resource: full[parity].as_entire_binding(),
+                        },
                     ],
                 })
             }));
         }
         Ok(FeatureKernel {
             pipeline,
+            full_pipeline,
+            full,
+            full_words,
             bind_groups,
             grey,
             layout,
@@ -209,7 +267,37 @@ impl FeatureKernel {
             pass.set_bind_group(0, &groups[self.parity], &[]);
             pass.dispatch_workgroups((f.width * f.height).div_ceil(WORKGROUP), 1, 1);
         }
+        if let Some(full) = &self.full_pipeline {
+            pass.set_pipeline(full);
+            for ((f, groups), &words) in self
+                .cameras
+                .iter()
+                .zip(&self.bind_groups)
+                .zip(&self.full_words)
+            {
+                if f.flags & FLAG_DELIVERED == 0 {
+                    continue;
+                }
+                pass.set_bind_group(0, &groups[self.parity], &[]);
+                pass.dispatch_workgroups(words.div_ceil(WORKGROUP), 1, 1);
+            }
+        }
         Ok(())
+    }
+
+    /// Whether level 0 is kept ([`Self::full_current`]).
+    pub fn has_full_resolution(&self) -> bool {
+        self.full_pipeline.is_some()
+    }
+
+    /// Level 0 of the current frame, four pixels per word, every camera's from its
+    /// [`FeatureCamera::full_first`].
+    pub fn full_current(&self) -> &wgpu::Buffer {
+        &self.full[self.parity]
+    }
+
+    pub fn full_previous(&self) -> &wgpu::Buffer {
+        &self.full[self.parity ^ 1]
     }
 
     pub fn parity(&self) -> usize {

@@ -1,85 +1,193 @@
-//! The optical-flow cue's kernel (`shaders/flow.wgsl`), the GPU twin of
-//! [`crate::cue::flow::agreement`]: per hypothesis, how well the target's tracked points
-//! agree with the places its region puts them, in the colour kernel's submission. The
-//! points themselves (the cue's reference) are tracked on the CPU from the shared frame
-//! state, a few dozen Lucas-Kanade tracks per target and camera; the kernel scores every
-//! hypothesis against them. The same integers as the CPU's (`tests/gpu_cues.rs`).
+//! The optical-flow cue's kernel (`shaders/flow.wgsl`), the GPU twin of [`crate::cue::flow`]:
+//! in the colour kernel's submission, `track` follows every view's grid points from the
+//! previous frame to the current one on the frame state's two levels (pyramidal
+//! Lucas-Kanade, forward and backward, in integers), `gather` counts the points each view
+//! kept, and every hypothesis is scored against them. The CPU sends only the grid points
+//! ([`flow::start_points`]); the same points and integers as the CPU's
+//! (`tests/gpu_cues.rs`). Needs `SHADER_INT64` (the 2x2 solve) and the frame state's
+//! level 0.
 
 use bytemuck::{Pod, Zeroable};
 
-use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
+use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
 use super::features::FeatureKernel;
-use super::{GpuContext, GpuError, uniform_entry};
-use crate::cue::{CueName, Model, Reference, flow};
+use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
+use crate::cue::{CueName, Model, flow};
 use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/flow.wgsl");
 
 /// Mirrors `FlowParams` in flow.wgsl.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct FlowUniform {
     pub tolerance_q8: u32,
-    pub _pad: [u32; 3],
+    pub min_points: u32,
+    pub max_fb_q8: u32,
+    pub views: u32,
+    pub min_eigenvalue_sum: u32,
+    pub max_step_q8: u32,
+    pub _pad: [u32; 2],
+}
+
+/// The kernel's source (see [`shader_source`]).
+pub fn source() -> String {
+    shader_source(SHADER)
+}
+
+/// Why the flow kernel cannot run on this device with these parameters, if it cannot.
+pub fn unsupported(ctx: &GpuContext, params: &flow::FlowParams) -> Option<String> {
+    if !ctx.features.contains(wgpu::Features::SHADER_INT64) {
+        return Some(format!("{}: no 64-bit integers in shaders", ctx.adapter));
+    }
+    let tolerance_q8 = flow::tolerance_q8(params);
+    if tolerance_q8 <= 0 || tolerance_q8 * flow::POINTS as i64 >= i32::MAX as i64 {
+        return Some(format!(
+            "cue.flow.tolerance_px {}: too large for the kernel's 32-bit sums",
+            params.tolerance_px
+        ));
+    }
+    None
 }
 
 pub struct FlowKernel {
+    track: wgpu::ComputePipeline,
+    gather: wgpu::ComputePipeline,
     views: wgpu::ComputePipeline,
     combine: wgpu::ComputePipeline,
-    /// Group 2: the parameters.
-    own: wgpu::BindGroup,
+    own_layout: wgpu::BindGroupLayout,
+    uniform: wgpu::Buffer,
+    params: FlowUniform,
+    tracked: Growable,
+    /// Group 2 for each frame parity, and the (tracked generation, labels' hypotheses
+    /// generation) it was built for.
+    own: Option<([wgpu::BindGroup; 2], (u64, u64))>,
+    tracked_generation: u64,
     scoring: CueScoring,
 }
 
 impl FlowKernel {
-    /// The kernel, or `None` where the tolerance is too large for its 32-bit sums (the
-    /// cue then scores on the CPU).
+    /// The kernel, or `None` where [`unsupported`] says why not (the cue then scores on
+    /// the CPU). `features` must keep level 0.
     pub fn new(
         ctx: &GpuContext,
         layouts: &CueLayouts,
+        features: &FeatureKernel,
         params: &flow::FlowParams,
     ) -> Result<Option<FlowKernel>, GpuError> {
         use wgpu::util::DeviceExt;
-        let tolerance_q8 = flow::tolerance_q8(params);
-        let points = (flow::GRID_COLS * flow::GRID_ROWS) as i64;
-        if tolerance_q8 <= 0 || tolerance_q8 * points >= i32::MAX as i64 {
+        if unsupported(ctx, params).is_some() {
             return Ok(None);
+        }
+        if !features.has_full_resolution() {
+            return Err(GpuError::Input {
+                what: "frame state",
+                got: "level 1 only".into(),
+                why: "the flow kernel reads level 0 too",
+            });
         }
         let device = &ctx.device;
         let own_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("flow: params"),
-            entries: &[uniform_entry(0)],
+            label: Some("flow: params, full, full previous, labels, tracked"),
+            entries: &[
+                uniform_entry(0),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+                storage_entry(4, false),
+            ],
         });
-        let [views, combine] = super::cues::pipelines(
+        let [track, gather, views, combine] = super::cues::pipelines(
             device,
             "flow.wgsl",
-            &shader_source(SHADER),
+            &source(),
             layouts,
             &own_layout,
-            ["views", "combine"],
+            ["track", "gather", "views", "combine"],
         );
+        let params = FlowUniform {
+            tolerance_q8: flow::tolerance_q8(params) as u32,
+            min_points: params.min_points,
+            max_fb_q8: flow::max_fb_q8(params) as u32,
+            views: 0,
+            min_eigenvalue_sum: flow::MIN_EIGENVALUE_SUM as u32,
+            max_step_q8: flow::MAX_STEP_Q8 as u32,
+            _pad: [0; 2],
+        };
         let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("flow: params"),
-            contents: bytemuck::bytes_of(&FlowUniform {
-                tolerance_q8: tolerance_q8 as u32,
-                _pad: [0; 3],
-            }),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let own = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("flow"),
-            layout: &own_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: uniform.as_entire_binding(),
-            }],
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         });
         Ok(Some(FlowKernel {
+            track,
+            gather,
             views,
             combine,
-            own,
+            own_layout,
+            uniform,
+            params,
+            tracked: Growable::new(
+                device,
+                "flow: tracked points",
+                wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            ),
+            own: None,
+            tracked_generation: 0,
             scoring: CueScoring::new(device, CueName::Flow, layouts),
         }))
+    }
+
+    /// The tracked points of the last submission (per view and point: relative x, y,
+    /// tracked x, y; [`flow::LOST`] where lost), for tests.
+    pub fn tracked(&self) -> &wgpu::Buffer {
+        &self.tracked.buffer
+    }
+
+    /// Group 2 for this frame set's parity, built where the point buffer or the label
+    /// buffer changed.
+    fn own_group(
+        &mut self,
+        device: &wgpu::Device,
+        hypotheses: &Hypotheses<'_>,
+        features: &FeatureKernel,
+    ) -> &wgpu::BindGroup {
+        let key = (self.tracked_generation, hypotheses.generation);
+        if self.own.as_ref().map(|o| o.1) != Some(key) {
+            // Built for the parity now and the other; `full_current` swaps with parity.
+            let now = features.parity();
+            let make = |current: &wgpu::Buffer, previous: &wgpu::Buffer| {
+                let buffers = [
+                    &self.uniform,
+                    current,
+                    previous,
+                    hypotheses.labels,
+                    &self.tracked.buffer,
+                ];
+                let entries: Vec<wgpu::BindGroupEntry> = buffers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    })
+                    .collect();
+                device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("flow"),
+                    layout: &self.own_layout,
+                    entries: &entries,
+                })
+            };
+            let this = make(features.full_current(), features.full_previous());
+            let other = make(features.full_previous(), features.full_current());
+            let groups = if now == 0 {
+                [this, other]
+            } else {
+                [other, this]
+            };
+            self.own = Some((groups, key));
+        }
+        &self.own.as_ref().expect("built above").0[features.parity()]
     }
 }
 
@@ -88,7 +196,7 @@ impl GpuCue for FlowKernel {
         CueName::Flow
     }
 
-    /// Flow needs nothing beyond the frame state; its points are tracked on the CPU.
+    /// Flow needs nothing beyond the frame state (level 0 included).
     fn encode_features(
         &mut self,
         _ctx: &GpuContext,
@@ -99,18 +207,10 @@ impl GpuCue for FlowKernel {
         Ok(())
     }
 
-    fn reference_on_cpu(&self) -> bool {
-        true
-    }
-
-    /// The tracked points of the CPU's reference.
-    fn view_data(
-        &self,
-        _region: &Region,
-        _model: Option<&Model>,
-        reference: Option<&Reference>,
-    ) -> Option<Vec<i32>> {
-        Some(reference?.data.clone())
+    /// The region's grid points; the kernel tracks them.
+    fn view_data(&self, region: &Region, _model: Option<&Model>) -> Option<Vec<i32>> {
+        let points = flow::start_points(region);
+        (!points.is_empty()).then_some(points)
     }
 
     fn encode_scoring(
@@ -120,9 +220,28 @@ impl GpuCue for FlowKernel {
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
     ) -> Result<(), GpuError> {
+        let views = self.scoring.view_count();
+        let points = views as u64 * flow::POINTS as u64;
+        if self.tracked.reserve(&ctx.device, (points * 16).max(16)) {
+            self.tracked_generation += 1;
+        }
+        self.params.views = views;
+        ctx.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
         self.scoring.bind(ctx, hypotheses, features);
+        // Group 2 is ours; take it out to borrow the scoring beside it.
+        self.own_group(&ctx.device, hypotheses, features);
+        let own = &self.own.as_ref().expect("built above").0[features.parity()];
+        self.scoring.encode_passes(
+            encoder,
+            own,
+            &[
+                (&self.track, (points as u32).div_ceil(WORKGROUP), 1),
+                (&self.gather, views.div_ceil(WORKGROUP), 1),
+            ],
+        )?;
         self.scoring
-            .encode_views_and_combine(encoder, &self.own, &self.views, &self.combine)
+            .encode_views_and_combine(encoder, own, &self.views, &self.combine)
     }
 
     fn scoring(&mut self) -> &mut CueScoring {

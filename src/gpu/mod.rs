@@ -270,9 +270,12 @@ impl GpuContext {
                 .join(" "),
         };
         // Used where the adapter has them, never required: timestamps for the benches, f64
-        // for the scoring kernel's projection (the CPU's precision).
-        let features =
-            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F64);
+        // for the scoring kernel's projection (the CPU's precision), 64-bit integers for
+        // the flow kernel's solve.
+        let features = adapter.features()
+            & (wgpu::Features::TIMESTAMP_QUERY
+                | wgpu::Features::SHADER_F64
+                | wgpu::Features::SHADER_INT64);
         let (device, queue) = pollster::block_on(
             adapter.request_device(&wgpu::DeviceDescriptor {
                 label: Some("cuetrack"),
@@ -339,7 +342,7 @@ pub fn shader_variants() -> Vec<(String, String)> {
     out.push(("labels.wgsl".into(), labels::shader_source()));
     out.push(("edges.wgsl".into(), cues::shader_source(edges::SHADER)));
     out.push(("motion.wgsl".into(), cues::shader_source(motion::SHADER)));
-    out.push(("flow.wgsl".into(), cues::shader_source(flow::SHADER)));
+    out.push(("flow.wgsl".into(), flow::source()));
     out
 }
 

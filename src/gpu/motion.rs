@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
-use crate::cue::{CueName, Model, Reference, motion};
+use crate::cue::{CueName, Model, motion};
 use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/motion.wgsl");
@@ -161,12 +161,7 @@ impl GpuCue for MotionKernel {
     }
 
     /// The span at the estimate, whose window the evidence test reads.
-    fn view_data(
-        &self,
-        region: &Region,
-        _model: Option<&Model>,
-        _reference: Option<&Reference>,
-    ) -> Option<Vec<i32>> {
+    fn view_data(&self, region: &Region, _model: Option<&Model>) -> Option<Vec<i32>> {
         let s = region.span;
         Some([s.u0, s.u1, s.v0, s.v1].map(|x| x as i32).to_vec())
     }

@@ -358,6 +358,7 @@ impl ScoreKernel {
             cameras: &self.cameras,
             targets: &self.targets.buffer,
             particles: &self.particles.buffer,
+            labels: &self.labels,
             generation: self.generation,
             particle_count: self.particle_count as u32,
             camera_count: self.label_slots.len() as u32,

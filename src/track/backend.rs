@@ -144,7 +144,15 @@ impl GpuStages {
         let (mut features, mut cues) = (None, Vec::<Box<dyn GpuCue>>::new());
         if !wanted.is_empty() {
             if score.precision() == Precision::F64 {
-                let f = FeatureKernel::new(&ctx, &segment)?;
+                let flow_kernel = wanted.contains(&CueName::Flow)
+                    && match crate::gpu::flow::unsupported(&ctx, &cue.flow) {
+                        None => true,
+                        Some(why) => {
+                            tracing::info!("{why}: flow scores on the CPU");
+                            false
+                        }
+                    };
+                let f = FeatureKernel::new(&ctx, &segment, flow_kernel)?;
                 let layouts = CueLayouts::new(&ctx.device);
                 for name in &wanted {
                     match name {
@@ -157,14 +165,12 @@ impl GpuStages {
                             &f,
                             &cue.motion,
                         )?)),
-                        CueName::Flow => match FlowKernel::new(&ctx, &layouts, &cue.flow)? {
-                            Some(k) => cues.push(Box::new(k)),
-                            None => tracing::info!(
-                                "cue.flow.tolerance_px {}: too large for the flow kernel's \
-                                 sums; flow scores on the CPU",
-                                cue.flow.tolerance_px
-                            ),
-                        },
+                        CueName::Flow if flow_kernel => {
+                            if let Some(k) = FlowKernel::new(&ctx, &layouts, &f, &cue.flow)? {
+                                cues.push(Box::new(k));
+                            }
+                        }
+                        CueName::Flow => {}
                         CueName::Colour => {}
                     }
                 }
@@ -194,21 +200,14 @@ impl GpuStages {
         self.cues.iter().map(|c| c.name()).collect()
     }
 
-    /// Whether GPU cue `k` (of [`Self::cue_names`]) scores against references the CPU
-    /// computes (see [`GpuCue::reference_on_cpu`]).
-    pub fn cue_reference_on_cpu(&self, k: usize) -> bool {
-        self.cues[k].reference_on_cpu()
-    }
-
     /// What a target's view sends cue `k` (of [`Self::cue_names`]) as its reference.
     pub fn cue_view_data(
         &self,
         k: usize,
         region: &crate::occlusion::Region,
         model: Option<&crate::cue::Model>,
-        reference: Option<&crate::cue::Reference>,
     ) -> Option<Vec<i32>> {
-        self.cues[k].view_data(region, model, reference)
+        self.cues[k].view_data(region, model)
     }
 
     /// The frame state and the GPU cues' feature images of a frame set, from the frames

@@ -306,6 +306,12 @@ impl Tracker {
         }
     }
 
+    /// The cues beyond colour that the GPU scores (empty on the CPU path; a cue the device
+    /// cannot run, such as flow without 64-bit integers, scores on the CPU).
+    pub fn gpu_cues(&self) -> Vec<crate::cue::CueName> {
+        self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default()
+    }
+
     /// The GPU's own milliseconds per kernel pass in the last step (empty on the CPU path
     /// or without timestamp queries).
     pub fn gpu_kernel_ms(&self) -> Vec<(&'static str, f64)> {

@@ -72,18 +72,7 @@ impl Tracker {
                 && !self.cues.is_empty()
                 && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
             let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
-            // The GPU cues whose references come from the CPU all the same (flow's points).
-            let gpu_without_references: Vec<CueName> = on_gpu
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| {
-                    self.gpu
-                        .as_ref()
-                        .is_some_and(|g| !g.cue_reference_on_cpu(*k))
-                })
-                .map(|(_, n)| *n)
-                .collect();
-            let references = self.all_references(&indices, &picked, &gpu_without_references, times);
+            let references = self.all_references(&indices, &picked, &on_gpu, times);
             let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
                 jobs.par_iter()
                     .zip(&indices)
@@ -100,7 +89,7 @@ impl Tracker {
                     })
                     .unzip()
             } else {
-                let cue_jobs = self.gpu_cue_jobs(&indices, &picked, &on_gpu, &references);
+                let cue_jobs = self.gpu_cue_jobs(&indices, &picked, &on_gpu);
                 let (means, gpu_means) = match &mut self.gpu {
                     Some(gpu) if !jobs.is_empty() => {
                         gpu.score(&jobs, &cue_jobs).unwrap_or_else(|e| {
@@ -230,7 +219,6 @@ impl Tracker {
         indices: &[usize],
         picked: &[Option<Vec<Option<f32>>>],
         on_gpu: &[CueName],
-        references: &[Vec<Vec<Option<Reference>>>],
     ) -> Vec<Vec<CueJob>> {
         let Some(gpu) = &self.gpu else {
             return Vec::new();
@@ -242,22 +230,16 @@ impl Tracker {
                 let Some(q) = self.cues.iter().position(|c| c.name() == *name) else {
                     return vec![vec![None; self.rig.cameras().len()]; indices.len()];
                 };
-                let on_cpu = gpu.cue_reference_on_cpu(k);
                 indices
                     .iter()
-                    .zip(references)
-                    .map(|(&i, refs)| {
+                    .map(|&i| {
                         let weights = picked[i].as_deref().unwrap_or_default();
                         (0..self.rig.cameras().len())
                             .map(|c| {
                                 let (_, _, region, model) = self.judges(q, i, c, weights)?;
-                                let reference = refs[q][c].as_ref();
-                                if on_cpu && reference.is_none() {
-                                    return None;
-                                }
                                 Some(CueViewInput {
-                                    weight_q10: reference.map_or(1024, |r| r.weight_q10),
-                                    data: gpu.cue_view_data(k, region, model, reference)?,
+                                    weight_q10: 1024,
+                                    data: gpu.cue_view_data(k, region, model)?,
                                 })
                             })
                             .collect()
