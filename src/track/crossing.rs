@@ -1,4 +1,4 @@
-//! Step 4 of [`Tracker::step`], before the lifecycle: identities through close passes.
+//! A stage of [`Tracker::step`], just before the lifecycle: identities through close passes.
 //!
 //! Two people who pass within a few decimetres of each other look the same to the filters
 //! for a moment: their boxes cover each other's pixels, and with similar clothes the
