@@ -129,7 +129,7 @@ fn track_point(c: u32, from_previous: bool, x: i32, y: i32) -> vec3<i32> {
         let b = i64(gxy);
         let d = i64(gyy);
         let t = i64(flow.min_eigenvalue_sum);
-        if a < t || (a - t) * (d - t) < b * b {
+        if a < t || d < t || (a - t) * (d - t) < b * b {
             return lost;
         }
         let det_9 = (a * d - b * b) >> 9u;

@@ -166,7 +166,7 @@ pub fn track_point(from: &Pyramid, to: &Pyramid, x: i32, y: i32) -> Option<(i32,
         let (gxx, gxy, gyy) = (gxx as i64, gxy as i64, gyy as i64);
         // Both eigenvalues at least the threshold: G - t I is positive semi-definite.
         let t = MIN_EIGENVALUE_SUM;
-        if gxx < t || (gxx - t) * (gyy - t) < gxy * gxy {
+        if gxx < t || gyy < t || (gxx - t) * (gyy - t) < gxy * gxy {
             return None;
         }
         // eta = G^-1 b in 1/256 pixel is 512 (adj G) b / det (gradients in 1/32 level,
@@ -280,14 +280,16 @@ pub fn track(
     on_person.then_some((qx, qy))
 }
 
-/// The largest forward-backward error in 1/256 pixel.
-/// The largest forward-backward error in 1/256 pixel (at most 2^24: 65536 px).
+/// The largest forward-backward error in 1/256 pixel (at most [`MAX_FB_Q8`]).
 pub fn max_fb_q8(params: &FlowParams) -> i64 {
     (params.max_fb_error_px.clamp(0.0, 65536.0) * Q8 as f64) as i64
 }
 
+/// The largest forward-backward error [`max_fb_q8`] gives (65536 px: no limit).
+pub const MAX_FB_Q8: i64 = 65536 * Q8 as i64;
+
 /// The quality features of one camera (see [`Cue::quality`]).
-fn quality_of(frames: Option<&CameraFrames>, max_fb: i64) -> Vec<f32> {
+fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
     // Quality: a coarse grid over the whole image: tracked fraction, mean
     // forward-backward error, and the flow magnitudes' histogram (< 0.5, < 2, < 8, >= 8 px).
     let mut q = vec![0.0f32; 6];
@@ -301,7 +303,7 @@ fn quality_of(frames: Option<&CameraFrames>, max_fb: i64) -> Vec<f32> {
         for c in 0..QUALITY_COLS {
             let x = grid_q8(0, g.width_px, c, QUALITY_COLS);
             let y = grid_q8(0, g.height_px, r, QUALITY_ROWS);
-            if let Some(((qx, qy), fb_sq)) = track_checked(previous, &f.current, x, y, max_fb) {
+            if let Some(((qx, qy), fb_sq)) = track_checked(previous, &f.current, x, y, MAX_FB_Q8) {
                 tracked += 1;
                 fb_sum += (fb_sq as f32).sqrt() / Q8 as f32;
                 let m = ((qx - x) as f32).hypot((qy - y) as f32) / Q8 as f32;
@@ -389,7 +391,7 @@ impl Cue for Flow {
     /// Tracked fraction and mean forward-backward error of a grid over the image, then the
     /// flow-magnitude histogram (4 bins).
     fn quality(&self, _camera: usize, frames: &CameraFrames) -> Vec<f32> {
-        quality_of(Some(frames), max_fb_q8(&self.params))
+        quality_of(Some(frames))
     }
 }
 
@@ -479,6 +481,23 @@ mod tests {
             track_point(previous, &frames.current, 32 * Q8, 24 * Q8),
             None
         );
+    }
+
+    #[test]
+    fn a_ramp_along_one_axis_is_not_tracked() {
+        // 1 level per pixel across, nothing down: at half resolution 2 levels per pixel,
+        // where the gradient matrix's x entry is exactly the texture threshold and its y
+        // entry 0 (singular): lost, not a division by zero.
+        let ramp = image::RgbImage::from_fn(200, 40, |u, _| {
+            let g = u as u8;
+            image::Rgb([g, g, g])
+        });
+        let mut frames = CameraFrames::first(&ramp);
+        frames.advance(&ramp);
+        let previous = frames.previous.as_ref().unwrap();
+        for x in [40, 80, 120] {
+            assert_eq!(track_point(previous, &frames.current, x * Q8, 20 * Q8), None);
+        }
     }
 
     #[test]

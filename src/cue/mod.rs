@@ -245,6 +245,13 @@ impl CueConfig {
                 ));
             }
         }
+        // Beyond this the CPU's fixed-point sums could overflow; no image is this wide.
+        if self.flow.tolerance_px > 10_000.0 {
+            return Err(InvalidParameter::new(
+                "cue.flow.tolerance_px",
+                format!("must be at most 10000 px, not {}", self.flow.tolerance_px),
+            ));
+        }
         if self.motion.duration_frames == 0 {
             return Err(InvalidParameter::new(
                 "cue.motion.duration_frames",

@@ -19,6 +19,15 @@ pub const SHADER: &str = include_str!("../../shaders/features.wgsl");
 /// sums stay exact below it.
 pub const MAX_PIXELS: u64 = 65535 * 64;
 
+/// Whether a camera's level 0 fits the full-resolution pass (one dispatch of 64-word
+/// workgroups, four pixels per word).
+pub fn full_resolution_fits(width_px: u32, height_px: u32) -> bool {
+    (width_px as u64 * height_px as u64)
+        .div_ceil(4)
+        .div_ceil(WORKGROUP as u64)
+        <= 65535
+}
+
 /// Mirrors `GreyParams` in features.wgsl.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -70,7 +79,7 @@ impl FeatureKernel {
             let (w0, h0) = segment.size(c);
             let (w, h) = (w0 / 2, h0 / 2);
             let n0 = (w0 as u64 * h0 as u64).div_ceil(4);
-            if full_resolution && n0.div_ceil(WORKGROUP as u64) > 65535 {
+            if full_resolution && !full_resolution_fits(w0, h0) {
                 return Err(GpuError::Input {
                     what: "camera",
                     got: format!("camera {c}: {w0}x{h0}"),

@@ -35,10 +35,20 @@ pub fn source() -> String {
     shader_source(SHADER)
 }
 
+/// Storage buffers the kernel binds (groups 0, 1 and its own).
+pub const STORAGE_BUFFERS: u32 = 3 + 7 + 4;
+
 /// Why the flow kernel cannot run on this device with these parameters, if it cannot.
 pub fn unsupported(ctx: &GpuContext, params: &flow::FlowParams) -> Option<String> {
     if !ctx.features.contains(wgpu::Features::SHADER_INT64) {
         return Some(format!("{}: no 64-bit integers in shaders", ctx.adapter));
+    }
+    let limit = ctx.device.limits().max_storage_buffers_per_shader_stage;
+    if limit < STORAGE_BUFFERS {
+        return Some(format!(
+            "{}: {limit} storage buffers per shader stage, the flow kernel binds {STORAGE_BUFFERS}",
+            ctx.adapter
+        ));
     }
     let tolerance_q8 = flow::tolerance_q8(params);
     if tolerance_q8 <= 0 || tolerance_q8 * flow::POINTS as i64 >= i32::MAX as i64 {

@@ -281,7 +281,7 @@ impl GpuContext {
                 label: Some("cuetrack"),
                 required_features: features,
                 required_limits: wgpu::Limits {
-                    // The scoring kernel binds 11 storage buffers; every desktop Vulkan driver
+                    // The flow kernel binds 14 storage buffers; every desktop Vulkan driver
                     // (lavapipe included) allows far more than the default 8.
                     max_storage_buffers_per_shader_stage: adapter
                         .limits()

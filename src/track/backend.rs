@@ -144,8 +144,21 @@ impl GpuStages {
         let (mut features, mut cues) = (None, Vec::<Box<dyn GpuCue>>::new());
         if !wanted.is_empty() {
             if score.precision() == Precision::F64 {
+                let too_large = rig.cameras().iter().find(|c| {
+                    !crate::gpu::features::full_resolution_fits(c.width_px(), c.height_px())
+                });
+                let why_not = crate::gpu::flow::unsupported(&ctx, &cue.flow).or_else(|| {
+                    too_large.map(|c| {
+                        format!(
+                            "camera {}: {}x{} is past the flow kernel's 16.7 megapixels",
+                            c.name(),
+                            c.width_px(),
+                            c.height_px()
+                        )
+                    })
+                });
                 let flow_kernel = wanted.contains(&CueName::Flow)
-                    && match crate::gpu::flow::unsupported(&ctx, &cue.flow) {
+                    && match why_not {
                         None => true,
                         Some(why) => {
                             tracing::info!("{why}: flow scores on the CPU");
