@@ -115,3 +115,67 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
     }
     labels[id.x] = word;
 }
+
+// The cross-view shadow confirmation, the GPU twin of `FloorViews::confirm_shadows`: after
+// `main` has labelled every camera and the labels of all of them have been copied into
+// `raw` (one after the other), one invocation per word of this camera turns each shadow
+// label whose floor point another camera of this frame set sees as background into the
+// pixel's hue-saturation bin. Only shadow labels change and a background label never
+// does, so every camera reads the others' first-pass labels.
+
+// Mirrors `gpu::segment::ConfirmUniform`.
+struct ConfirmParams {
+    // This camera and the rig's camera count.
+    camera: u32,
+    cameras: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(1) @binding(0) var<uniform> confirm_params: ConfirmParams;
+// Every camera's first-pass labels, 4 per word, camera `o` from word `firsts[o]`.
+@group(1) @binding(1) var<storage, read> raw: array<u32>;
+@group(1) @binding(2) var<storage, read> firsts: array<u32>;
+// Per camera: nonzero where it delivered a frame in this frame set.
+@group(1) @binding(3) var<storage, read> delivered: array<u32>;
+// Per pixel of this camera and other camera (`FloorViews` links): the pixel showing the
+// same floor point there, NO_PIXEL where none does.
+@group(1) @binding(4) var<storage, read> links: array<u32>;
+
+fn seen_lit_elsewhere(p: u32) -> bool {
+    let c = confirm_params.camera;
+    let others = confirm_params.cameras - 1u;
+    for (var k = 0u; k < others; k = k + 1u) {
+        let o = select(k + 1u, k, k < c);
+        let link = links[p * others + k];
+        if (link == NO_PIXEL || delivered[o] == 0u) {
+            continue;
+        }
+        let l = (raw[firsts[o] + link / 4u] >> (8u * (link % 4u))) & 0xffu;
+        if (l == LABEL_BACKGROUND) {
+            return true;
+        }
+    }
+    return false;
+}
+
+@compute @workgroup_size(64)
+fn confirm(@builtin(global_invocation_id) id: vec3<u32>) {
+    let n = params.width * params.height;
+    let first = id.x * 4u;
+    if (first >= n) {
+        return;
+    }
+    var word = labels[id.x];
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        let p = first + k;
+        if (p >= n || ((word >> (8u * k)) & 0xffu) != LABEL_SHADOW) {
+            continue;
+        }
+        if (seen_lit_elsewhere(p)) {
+            let c = textureLoad(frame, vec2<u32>(p % params.width, p / params.width), 0);
+            word = (word & ~(0xffu << (8u * k))) | (hs_bin(c.rgb) << (8u * k));
+        }
+    }
+    labels[id.x] = word;
+}

@@ -138,3 +138,67 @@ fn synthetic_frames_label_for_label() {
     }
     assert_eq!(sets, 3);
 }
+
+/// With the cross-view shadow confirmation on the GPU, the labels are the CPU's after
+/// `FloorViews::confirm_shadows`, also in a frame set that misses a camera (which then
+/// gives no evidence); some shadow candidates must have been turned into foreground.
+#[test]
+fn shadows_confirmed_on_the_gpu_match_the_cpu() {
+    let Some(ctx) = common::gpu() else { return };
+    let (_dir, scene) = common::synth("similar-clothes", 7, 4);
+    let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
+    let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+    let params = SegmentParams::default();
+    let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
+    let rows = cuetrack::track::relevant_rows(&rig, &cuetrack::geometry::PersonBox::default());
+    let n = rig.cameras().len();
+    let inputs: Vec<CameraInput> = (0..n)
+        .map(|c| CameraInput {
+            background: &model.cameras[c],
+            shadow_floor: &floor.eligible[c],
+            rows: &rows[c],
+        })
+        .collect();
+    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).unwrap();
+    kernel.confirm_shadows(&ctx, &floor).unwrap();
+    assert!(kernel.confirms_shadows());
+    let mut source = cuetrack::source::open(&scene, &rig).unwrap();
+    let mut gpu = vec![Segmentation::default(); n];
+    let mut flipped = 0;
+    while let Some(mut set) = source.next_set().unwrap() {
+        // The third frame set misses camera 1.
+        if set.index == 2 {
+            set.images[1] = None;
+        }
+        let images: Vec<Option<&RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
+        kernel.label(&ctx, &images, &mut gpu).unwrap();
+        let mut cpu: Vec<Option<Segmentation>> = (0..n)
+            .map(|c| {
+                let image = set.images[c].as_ref()?;
+                let mut s = Segmentation::default();
+                label_pixels(
+                    image,
+                    &model.cameras[c],
+                    &floor.eligible[c],
+                    &rows[c],
+                    &params,
+                    &mut s,
+                );
+                Some(s)
+            })
+            .collect();
+        let changed = floor.confirm_shadows(&mut cpu, &set.images);
+        flipped += changed.iter().map(Vec::len).sum::<usize>();
+        for (c, cpu) in cpu.iter_mut().enumerate() {
+            let Some(cpu) = cpu else { continue };
+            // The CPU's list still names the pixels it flipped; the GPU's only those left.
+            cpu.shadow_px
+                .retain(|&p| cpu.labels[p as usize] == LABEL_SHADOW);
+            compare(&format!("frame {} camera {c}", set.index), cpu, &gpu[c]);
+        }
+    }
+    assert!(
+        flipped > 0,
+        "no shadow candidate was confirmed as foreground"
+    );
+}

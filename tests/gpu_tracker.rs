@@ -101,8 +101,8 @@ fn gpu_bench_reports_the_kernels() {
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert!(v["backend"].as_str().unwrap().starts_with("gpu"), "{v}");
     assert!(v["stages_ms"]["filters"].as_f64().is_some(), "{v}");
-    // The frames go up once and the labels come down once per frame set; for scoring the
-    // labels stay on the GPU, and only the words the shadow confirmation changed go up.
+    // The frames go up once and the labels come down once per frame set; the GPU confirms
+    // shadows itself and scores on its own labels, so no label goes back up.
     let bytes = &v["gpu_transfer_bytes_per_frame_set"];
     let (frames_up, labels_down, labels_up) = (
         bytes["frames_up"].as_f64().unwrap(),
@@ -111,7 +111,7 @@ fn gpu_bench_reports_the_kernels() {
     );
     assert_eq!(frames_up, (4 * 752 * 480 * 4) as f64, "{v}");
     assert_eq!(labels_down, (4 * 752 * 480) as f64, "{v}");
-    assert!(labels_up * 10.0 < labels_down, "{v}");
+    assert_eq!(labels_up, 0.0, "{v}");
     if ctx.features.contains(wgpu::Features::TIMESTAMP_QUERY) {
         for kernel in ["segment", "score/views", "score/combine"] {
             let ms = v["gpu_kernels_ms"][kernel].as_f64();

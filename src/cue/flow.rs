@@ -496,7 +496,10 @@ mod tests {
         frames.advance(&ramp);
         let previous = frames.previous.as_ref().unwrap();
         for x in [40, 80, 120] {
-            assert_eq!(track_point(previous, &frames.current, x * Q8, 20 * Q8), None);
+            assert_eq!(
+                track_point(previous, &frames.current, x * Q8, 20 * Q8),
+                None
+            );
         }
     }
 

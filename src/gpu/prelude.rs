@@ -82,6 +82,7 @@ pub fn constants() -> String {
         // cue::motion
         ("MOTION_TAU", motion::TAU as u64),
         ("MOTION_LEVEL", motion::LEVEL as u64),
+        ("NO_PIXEL", crate::segment::NO_PIXEL as u64),
         ("FLOW_POINTS", flow::POINTS as u64),
         ("FLOW_WINDOW_RADIUS", flow::WINDOW_RADIUS as u64),
         ("FLOW_WINDOW_PIXELS", flow::WINDOW_PIXELS as u64),

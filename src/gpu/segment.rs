@@ -13,7 +13,7 @@ use image::RgbImage;
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::background::CameraBackground;
-use crate::segment::{LABEL_SHADOW, SegmentParams, Segmentation};
+use crate::segment::{FloorViews, LABEL_SHADOW, SegmentParams, Segmentation};
 
 pub const SHADER: &str = include_str!("../../shaders/segment.wgsl");
 
@@ -40,6 +40,27 @@ pub struct SegmentUniform {
     pub _pad: u32,
 }
 
+/// Mirrors `ConfirmParams` in segment.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct ConfirmUniform {
+    pub camera: u32,
+    pub cameras: u32,
+    pub _pad: [u32; 2],
+}
+
+/// The cross-view shadow confirmation on the GPU (`confirm` in segment.wgsl).
+struct ConfirmStage {
+    pipeline: wgpu::ComputePipeline,
+    /// Every camera's first-pass labels, one after the other.
+    raw: wgpu::Buffer,
+    /// First word of each camera in `raw`.
+    firsts: Vec<u32>,
+    delivered: wgpu::Buffer,
+    /// Per camera: group 1 (its uniform and links, the shared buffers).
+    groups: Vec<wgpu::BindGroup>,
+}
+
 /// What one camera needs on the GPU.
 pub struct CameraInput<'a> {
     pub background: &'a CameraBackground,
@@ -63,6 +84,12 @@ struct CameraSlot {
 /// The pipeline and every camera's resources, built once.
 pub struct SegmentKernel {
     pipeline: wgpu::ComputePipeline,
+    module: wgpu::ShaderModule,
+    layout: wgpu::BindGroupLayout,
+    /// Whether the labels the kernel returns are confirmed across views (a rig of one
+    /// camera has nothing to confirm).
+    confirms: bool,
+    confirm: Option<ConfirmStage>,
     cameras: Vec<CameraSlot>,
     timer: Option<PassTimer>,
     /// Milliseconds of the last submission's pass, from the GPU's clock.
@@ -134,6 +161,10 @@ impl SegmentKernel {
         }
         Ok(SegmentKernel {
             pipeline,
+            module,
+            layout,
+            confirms: false,
+            confirm: None,
             cameras: slots,
             timer: PassTimer::new(ctx, &["segment"]),
             last_gpu_ms: Vec::new(),
@@ -302,6 +333,134 @@ impl SegmentKernel {
         })
     }
 
+    /// From now on [`Self::label`] also runs the cross-view shadow confirmation
+    /// ([`FloorViews::confirm_shadows`]) on the GPU, in the same submission: the labels it
+    /// returns are final. `floor` must be the views of the rig the kernel was built for.
+    pub fn confirm_shadows(
+        &mut self,
+        ctx: &GpuContext,
+        floor: &FloorViews,
+    ) -> Result<(), GpuError> {
+        use wgpu::util::DeviceExt;
+        let n = self.cameras.len();
+        if floor.cameras() != n {
+            return Err(GpuError::Input {
+                what: "floor views",
+                got: format!("{} cameras", floor.cameras()),
+                why: "one per camera the kernel was built for",
+            });
+        }
+        self.confirms = true;
+        if n < 2 {
+            return Ok(());
+        }
+        let device = &ctx.device;
+        let mut firsts = Vec::with_capacity(n);
+        let mut words = 0u64;
+        for (c, slot) in self.cameras.iter().enumerate() {
+            let pixels = slot.width as usize * slot.height as usize;
+            if floor.links(c).len() != pixels * (n - 1) {
+                return Err(GpuError::Input {
+                    what: "floor views",
+                    got: format!("camera {c}: {} links", floor.links(c).len()),
+                    why: "one per pixel and other camera",
+                });
+            }
+            firsts.push(words as u32);
+            words += label_words(slot.width, slot.height);
+        }
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("segment confirm: params, raw, firsts, delivered, links"),
+            entries: &[
+                uniform_entry(0),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+                storage_entry(4, true),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("segment confirm"),
+            bind_group_layouts: &[Some(&self.layout), Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("segment confirm"),
+            layout: Some(&pipeline_layout),
+            module: &self.module,
+            entry_point: Some("confirm"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        let raw = super::create(
+            device,
+            "segment: first-pass labels",
+            (words * 4).max(4),
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        );
+        let init = |label: &'static str, contents: &[u8], usage: wgpu::BufferUsages| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+        };
+        let firsts_buffer = init(
+            "segment: label firsts",
+            bytemuck::cast_slice(&firsts),
+            wgpu::BufferUsages::STORAGE,
+        );
+        let delivered = init(
+            "segment: delivered",
+            bytemuck::cast_slice(&vec![0u32; n]),
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        );
+        let mut groups = Vec::with_capacity(n);
+        for c in 0..n {
+            let uniform = init(
+                "segment: confirm params",
+                bytemuck::bytes_of(&ConfirmUniform {
+                    camera: c as u32,
+                    cameras: n as u32,
+                    _pad: [0; 2],
+                }),
+                wgpu::BufferUsages::UNIFORM,
+            );
+            let links = init(
+                "segment: floor links",
+                bytemuck::cast_slice(floor.links(c)),
+                wgpu::BufferUsages::STORAGE,
+            );
+            let buffers = [&uniform, &raw, &firsts_buffer, &delivered, &links];
+            let entries: Vec<wgpu::BindGroupEntry> = buffers
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: b.as_entire_binding(),
+                })
+                .collect();
+            groups.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("segment confirm"),
+                layout: &layout,
+                entries: &entries,
+            }));
+        }
+        self.confirm = Some(ConfirmStage {
+            pipeline,
+            raw,
+            firsts,
+            delivered,
+            groups,
+        });
+        Ok(())
+    }
+
+    /// Whether [`Self::label`] returns labels confirmed across views.
+    pub fn confirms_shadows(&self) -> bool {
+        self.confirms
+    }
+
     /// Cameras the kernel was built for.
     pub fn cameras(&self) -> usize {
         self.cameras.len()
@@ -325,7 +484,8 @@ impl SegmentKernel {
 
     /// Labels every camera's frame in one submission: `images[c]` (None: camera missing
     /// from this frame set, its `out[c]` left as it is). Fills labels and the shadow
-    /// pixel list, like [`crate::segment::label_pixels`].
+    /// pixel list, like [`crate::segment::label_pixels`], and after
+    /// [`Self::confirm_shadows`] like `FloorViews::confirm_shadows` after it.
     pub fn label(
         &mut self,
         ctx: &GpuContext,
@@ -371,6 +531,36 @@ impl SegmentKernel {
                     continue;
                 }
                 pass.set_bind_group(0, &slot.bind_group, &[]);
+                let invocations = label_words(slot.width, slot.height) as u32;
+                pass.dispatch_workgroups(invocations.div_ceil(WORKGROUP), 1, 1);
+            }
+        }
+        if let Some(stage) = &self.confirm {
+            let delivered: Vec<u32> = images.iter().map(|i| i.is_some() as u32).collect();
+            ctx.queue
+                .write_buffer(&stage.delivered, 0, bytemuck::cast_slice(&delivered));
+            for ((slot, image), &first) in self.cameras.iter().zip(images).zip(&stage.firsts) {
+                if image.is_some() {
+                    encoder.copy_buffer_to_buffer(
+                        &slot.labels,
+                        0,
+                        &stage.raw,
+                        first as u64 * 4,
+                        None,
+                    );
+                }
+            }
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("segment confirm"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&stage.pipeline);
+            for ((slot, image), group) in self.cameras.iter().zip(images).zip(&stage.groups) {
+                if image.is_none() {
+                    continue;
+                }
+                pass.set_bind_group(0, &slot.bind_group, &[]);
+                pass.set_bind_group(1, group, &[]);
                 let invocations = label_words(slot.width, slot.height) as u32;
                 pass.dispatch_workgroups(invocations.div_ceil(WORKGROUP), 1, 1);
             }

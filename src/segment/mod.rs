@@ -12,7 +12,7 @@
 pub mod hsv;
 mod shadow;
 
-pub use shadow::FloorViews;
+pub use shadow::{FloorViews, NO_PIXEL};
 
 use image::RgbImage;
 

@@ -12,7 +12,8 @@ use super::{LABEL_BACKGROUND, LABEL_SHADOW, Segmentation, hs_bin};
 use crate::rig::Rig;
 
 /// No pixel: the floor point is outside that camera's image or behind it.
-const NONE: u32 = u32::MAX;
+pub const NO_PIXEL: u32 = u32::MAX;
+const NONE: u32 = NO_PIXEL;
 
 /// Per camera and pixel: whether shadow may be there, and where the same floor point is
 /// in every other camera.
@@ -65,6 +66,18 @@ impl FloorViews {
             eligible,
             links,
         }
+    }
+
+    /// Cameras the views were built for.
+    pub fn cameras(&self) -> usize {
+        self.cameras
+    }
+
+    /// Camera `c`'s links: per pixel `p`, entry `p * (cameras - 1) + k` is the pixel of
+    /// the same floor point in the `k`-th other camera (cameras in order, `c` left out),
+    /// or [`NO_PIXEL`].
+    pub fn links(&self, c: usize) -> &[u32] {
+        &self.links[c]
     }
 
     /// Turns shadow candidates into foreground where another camera sees their floor point

@@ -26,7 +26,7 @@ use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};
 use crate::rig::Rig;
-use crate::segment::{SegmentParams, Segmentation};
+use crate::segment::{FloorViews, SegmentParams, Segmentation};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -87,7 +87,7 @@ impl GpuStages {
         backend: Backend,
         rig: &Rig,
         background: &BackgroundModel,
-        floor: &[Vec<bool>],
+        floor: &FloorViews,
         rows: &[Vec<(u32, u32)>],
         params: &SegmentParams,
         cue: &CueConfig,
@@ -121,7 +121,7 @@ impl GpuStages {
         ctx: Arc<GpuContext>,
         rig: &Rig,
         background: &BackgroundModel,
-        floor: &[Vec<bool>],
+        floor: &FloorViews,
         rows: &[Vec<(u32, u32)>],
         params: &SegmentParams,
         cue: &CueConfig,
@@ -129,11 +129,12 @@ impl GpuStages {
         let inputs: Vec<CameraInput> = (0..rig.cameras().len())
             .map(|c| CameraInput {
                 background: &background.cameras[c],
-                shadow_floor: &floor[c],
+                shadow_floor: &floor.eligible[c],
                 rows: &rows[c],
             })
             .collect();
-        let segment = SegmentKernel::new(&ctx, &inputs, params)?;
+        let mut segment = SegmentKernel::new(&ctx, &inputs, params)?;
+        segment.confirm_shadows(&ctx, floor)?;
         let score = ScoreKernel::new(&ctx, rig.cameras())?;
         let wanted: Vec<CueName> = cue
             .enabled
@@ -206,6 +207,12 @@ impl GpuStages {
             transfers: Transfers::default(),
             ctx,
         })
+    }
+
+    /// Whether the labels [`Self::label`] returns are final (confirmed across views on the
+    /// GPU), so that the CPU's shadow confirmation has nothing left to do.
+    pub fn confirms_shadows(&self) -> bool {
+        self.segment.confirms_shadows()
     }
 
     /// The cues beyond colour that this GPU scores.

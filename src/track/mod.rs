@@ -259,7 +259,7 @@ impl Tracker {
             backend,
             &tracker.rig,
             &tracker.background,
-            &tracker.floor_views.eligible,
+            &tracker.floor_views,
             &tracker.relevant_rows,
             &tracker.config.segment,
             &tracker.config.cue,
@@ -279,7 +279,7 @@ impl Tracker {
                 Backend::Gpu,
                 &self.rig,
                 &background,
-                &self.floor_views.eligible,
+                &self.floor_views,
                 &self.relevant_rows,
                 &self.config.segment,
                 &self.config.cue,
@@ -473,9 +473,13 @@ impl Tracker {
         if self.gpu.is_none() {
             self.label_cpu(set);
         }
-        let changed = self
-            .floor_views
-            .confirm_shadows(&mut self.segmentations, &set.images);
+        // The GPU confirms shadows in its segmentation's submission.
+        let changed = if self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
+            vec![Vec::new(); self.segmentations.len()]
+        } else {
+            self.floor_views
+                .confirm_shadows(&mut self.segmentations, &set.images)
+        };
         self.segmentations
             .par_iter_mut()
             .flatten()
