@@ -80,8 +80,7 @@ pub struct BenchResult {
     /// adapter has timestamp queries).
     pub gpu_kernels_ms: BTreeMap<String, f64>,
     /// GPU backend: bytes that crossed the bus per timed frame set (`frames_up`,
-    /// `labels_down`, `labels_up`: the labels stay on the GPU, only the words the shadow
-    /// confirmation changed go back up).
+    /// `labels_down`; the labels the GPU scores on stay there, none go back up).
     pub gpu_transfer_bytes_per_frame_set: BTreeMap<String, f64>,
     /// Targets still tracked after the timed run.
     pub targets_at_end: usize,
@@ -302,7 +301,6 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
                 "labels_down",
                 per(a.label_download_bytes, b.label_download_bytes),
             ),
-            ("labels_up", per(a.label_upload_bytes, b.label_upload_bytes)),
         ] {
             gpu_transfer_bytes_per_frame_set.insert(name.to_string(), bytes);
         }

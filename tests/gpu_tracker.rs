@@ -104,14 +104,13 @@ fn gpu_bench_reports_the_kernels() {
     // The frames go up once and the labels come down once per frame set; the GPU confirms
     // shadows itself and scores on its own labels, so no label goes back up.
     let bytes = &v["gpu_transfer_bytes_per_frame_set"];
-    let (frames_up, labels_down, labels_up) = (
+    let (frames_up, labels_down) = (
         bytes["frames_up"].as_f64().unwrap(),
         bytes["labels_down"].as_f64().unwrap(),
-        bytes["labels_up"].as_f64().unwrap(),
     );
     assert_eq!(frames_up, (4 * 752 * 480 * 4) as f64, "{v}");
     assert_eq!(labels_down, (4 * 752 * 480) as f64, "{v}");
-    assert_eq!(labels_up, 0.0, "{v}");
+    assert!(bytes.get("labels_up").is_none(), "{v}");
     if ctx.features.contains(wgpu::Features::TIMESTAMP_QUERY) {
         for kernel in ["segment", "score/views", "score/combine"] {
             let ms = v["gpu_kernels_ms"][kernel].as_f64();

@@ -128,9 +128,9 @@ fn mirrored_structs_have_the_wgsl_size() {
             "MotionParams",
         ),
         (
-            size_of::<cuetrack::gpu::labels::PatchUniform>(),
-            "labels.wgsl",
-            "PatchParams",
+            size_of::<cuetrack::gpu::segment::ConfirmUniform>(),
+            "segment.wgsl",
+            "ConfirmParams",
         ),
         (
             size_of::<cuetrack::gpu::flow::FlowUniform>(),

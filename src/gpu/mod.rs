@@ -12,7 +12,8 @@
 //! every scoring camera: projection, sampled histogram, Bhattacharyya), and for the cues
 //! beyond colour [`features::FeatureKernel`] (the frame state), [`edges::EdgesKernel`],
 //! [`motion::MotionKernel`] and [`flow::FlowKernel`], which share [`cues`];
-//! [`labels::LabelKernel`] keeps the labels on the GPU between segmentation and scoring. Every source starts with the prelude of
+//! [`labels`] keeps the labels on the GPU between segmentation and scoring. Every source
+//! starts with the prelude of
 //! [`prelude`]. The tracker drives them through `track::Backend`; `timestamps` times their
 //! passes on the GPU's own clock.
 
@@ -339,7 +340,6 @@ pub fn shader_variants() -> Vec<(String, String)> {
     }
     out.push(("segment.wgsl".into(), segment::shader_source()));
     out.push(("features.wgsl".into(), features::shader_source()));
-    out.push(("labels.wgsl".into(), labels::shader_source()));
     out.push(("edges.wgsl".into(), cues::shader_source(edges::SHADER)));
     out.push(("motion.wgsl".into(), cues::shader_source(motion::SHADER)));
     out.push(("flow.wgsl".into(), flow::source()));
@@ -354,7 +354,6 @@ pub const SHADERS: &[(&str, &str)] = &[
     ("project.wgsl", prelude::PROJECT),
     ("cue.wgsl", cues::SHADER),
     ("features.wgsl", features::SHADER),
-    ("labels.wgsl", labels::SHADER),
     ("edges.wgsl", edges::SHADER),
     ("motion.wgsl", motion::SHADER),
     ("flow.wgsl", flow::SHADER),

@@ -19,7 +19,7 @@ use crate::gpu::cues::{CueJob, CueLayouts, GpuCue};
 use crate::gpu::edges::EdgesKernel;
 use crate::gpu::features::FeatureKernel;
 use crate::gpu::flow::FlowKernel;
-use crate::gpu::labels::{LabelKernel, Transfers};
+use crate::gpu::labels::Transfers;
 use crate::gpu::motion::MotionKernel;
 use crate::gpu::score::Precision;
 use crate::gpu::score::ScoreKernel;
@@ -72,7 +72,6 @@ pub(crate) struct GpuStages {
     /// devices with f64), in `CueName` order.
     features: Option<FeatureKernel>,
     cues: Vec<Box<dyn GpuCue>>,
-    labels: LabelKernel,
     transfers: Transfers,
 }
 
@@ -203,7 +202,6 @@ impl GpuStages {
             flat: Vec::new(),
             features,
             cues,
-            labels: LabelKernel::new(&ctx),
             transfers: Transfers::default(),
             ctx,
         })
@@ -285,21 +283,13 @@ impl GpuStages {
         Ok(())
     }
 
-    /// The final labels (after shadow confirmation) for scoring, kept on the GPU: the
-    /// segmentation's labels copied there, and only the words holding the pixels the
-    /// confirmation changed (`changed[c]`) uploaded.
-    pub fn keep_labels(
-        &mut self,
-        segs: &[Option<Segmentation>],
-        changed: &[Vec<u32>],
-    ) -> Result<(), GpuError> {
-        let (ctx, labels) = (&self.ctx, &mut self.labels);
-        let (segment, score) = (&self.segment, &self.score);
-        let bytes = crate::gpu::scoped(ctx, "label upload", || {
-            labels.keep(ctx, segment, score, segs, changed)
-        })?;
-        self.transfers.label_upload_bytes += bytes;
-        Ok(())
+    /// The final labels (confirmed across views on the GPU) for scoring, kept on the
+    /// GPU: the segmentation's labels copied there.
+    pub fn keep_labels(&mut self, segs: &[Option<Segmentation>]) -> Result<(), GpuError> {
+        let (ctx, segment, score) = (&self.ctx, &self.segment, &self.score);
+        crate::gpu::scoped(ctx, "label copy", || {
+            crate::gpu::labels::keep(ctx, segment, score, segs)
+        })
     }
 
     /// Everything that crossed the bus since the stages were built.

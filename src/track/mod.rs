@@ -474,20 +474,18 @@ impl Tracker {
             self.label_cpu(set);
         }
         // The GPU confirms shadows in its segmentation's submission.
-        let changed = if self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
-            vec![Vec::new(); self.segmentations.len()]
-        } else {
+        if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
             self.floor_views
-                .confirm_shadows(&mut self.segmentations, &set.images)
-        };
+                .confirm_shadows(&mut self.segmentations, &set.images);
+        }
         self.segmentations
             .par_iter_mut()
             .flatten()
             .for_each(integrate);
         if let Some(gpu) = &mut self.gpu
-            && let Err(e) = gpu.keep_labels(&self.segmentations, &changed)
+            && let Err(e) = gpu.keep_labels(&self.segmentations)
         {
-            self.gpu_failed("label upload", e);
+            self.gpu_failed("label copy", e);
         }
     }
 
