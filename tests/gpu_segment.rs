@@ -189,12 +189,131 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
             .collect();
         let changed = floor.confirm_shadows(&mut cpu, &set.images);
         flipped += changed.iter().map(Vec::len).sum::<usize>();
-        for (c, cpu) in cpu.iter_mut().enumerate() {
+        for (c, cpu) in cpu.iter().enumerate() {
             let Some(cpu) = cpu else { continue };
-            // The CPU's list still names the pixels it flipped; the GPU's only those left.
-            cpu.shadow_px
-                .retain(|&p| cpu.labels[p as usize] == LABEL_SHADOW);
             compare(&format!("frame {} camera {c}", set.index), cpu, &gpu[c]);
+        }
+    }
+    assert!(
+        flipped > 0,
+        "no shadow candidate was confirmed as foreground"
+    );
+}
+
+/// The GPU's shadow confirmation on cameras of different, odd sizes (the links and the
+/// first-pass labels of each camera at their own offsets): shadow-like patches at random
+/// places in each camera, so that many floor points are shadow in one camera and plain
+/// background in another.
+#[test]
+fn shadows_confirmed_on_cameras_of_different_sizes() {
+    use cuetrack::geometry::{Camera, Distortion, Intrinsics};
+    use glam::{DVec2, DVec3};
+    let Some(ctx) = common::gpu() else { return };
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let centre = DVec3::new(3.0, 2.0, 0.0);
+    let camera = |name: &str, w: u32, h: u32, at: DVec3| {
+        let f = w as f64 * 0.8;
+        let intrinsics = Intrinsics {
+            fx_px: f,
+            fy_px: f,
+            cx_px: w as f64 / 2.0,
+            cy_px: h as f64 / 2.0,
+            skew_px: 0.0,
+        };
+        Camera::looking_at(name, w, h, intrinsics, Distortion::default(), at, centre)
+    };
+    let cameras = vec![
+        camera("a", 203, 131, DVec3::new(-2.0, -3.0, 3.5)),
+        camera("b", 151, 97, DVec3::new(8.0, 6.0, 3.0)),
+        camera("c", 97, 61, DVec3::new(8.0, -3.0, 4.0)),
+    ];
+    let area = cuetrack::rig::TrackingArea::rectangle(DVec2::new(1.0, 0.5), DVec2::new(5.0, 3.5));
+    let rig = cuetrack::rig::Rig::new(cameras, area);
+    let params = SegmentParams::default();
+    let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
+    let backgrounds: Vec<CameraBackground> = rig
+        .cameras()
+        .iter()
+        .map(|c| {
+            let n = (c.width_px() * c.height_px()) as usize;
+            CameraBackground {
+                camera: c.name().to_string(),
+                width_px: c.width_px(),
+                height_px: c.height_px(),
+                mean: (0..n * 3).map(|i| 120 + (i % 7) as u8 * 9).collect(),
+                spread: vec![5; n],
+            }
+        })
+        .collect();
+    let inputs: Vec<CameraInput> = backgrounds
+        .iter()
+        .enumerate()
+        .map(|(c, b)| CameraInput {
+            background: b,
+            shadow_floor: &floor.eligible[c],
+            rows: &[],
+        })
+        .collect();
+    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).unwrap();
+    kernel.confirm_shadows(&ctx, &floor).unwrap();
+    let n = rig.cameras().len();
+    let mut gpu = vec![Segmentation::default(); n];
+    let mut flipped = 0;
+    for step in 0..3 {
+        let mut images: Vec<Option<RgbImage>> = backgrounds
+            .iter()
+            .map(|b| {
+                let (w, h) = (b.width_px, b.height_px);
+                let patches: Vec<(u32, u32, u32, u32)> = (0..6)
+                    .map(|_| {
+                        let (u, v) = (rng.random_range(0..w), rng.random_range(0..h));
+                        (
+                            u,
+                            v,
+                            u + rng.random_range(4..w / 3),
+                            v + rng.random_range(4..h / 3),
+                        )
+                    })
+                    .collect();
+                Some(RgbImage::from_fn(w, h, |u, v| {
+                    let p = ((v * w + u) * 3) as usize;
+                    let dark = patches
+                        .iter()
+                        .any(|&(u0, v0, u1, v1)| u >= u0 && u < u1 && v >= v0 && v < v1);
+                    let m = &b.mean[p..p + 3];
+                    let scale = |x: u8| if dark { (x as f32 * 0.7) as u8 } else { x };
+                    image::Rgb([scale(m[0]), scale(m[1]), scale(m[2])])
+                }))
+            })
+            .collect();
+        if step == 1 {
+            images[2] = None;
+        }
+        let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
+        kernel.label(&ctx, &views, &mut gpu).unwrap();
+        let mut cpu: Vec<Option<Segmentation>> = (0..n)
+            .map(|c| {
+                let image = images[c].as_ref()?;
+                let mut s = Segmentation::default();
+                label_pixels(
+                    image,
+                    &backgrounds[c],
+                    &floor.eligible[c],
+                    &[],
+                    &params,
+                    &mut s,
+                );
+                Some(s)
+            })
+            .collect();
+        flipped += floor
+            .confirm_shadows(&mut cpu, &images)
+            .iter()
+            .map(Vec::len)
+            .sum::<usize>();
+        for (c, cpu) in cpu.iter().enumerate() {
+            let Some(cpu) = cpu else { continue };
+            compare(&format!("step {step} camera {c}"), cpu, &gpu[c]);
         }
     }
     assert!(

@@ -2,10 +2,11 @@
 //! [`crate::segment::label_pixels`]. Per camera, a frame texture (reused every frame set),
 //! the background model as one texture (mean in rgb, spread in alpha, uploaded once), the
 //! relevant columns per row and the shadow-floor mask (uploaded once), and a label buffer
-//! read back into a [`Segmentation`]. The cross-view shadow confirmation and the integral
-//! image stay on the CPU ([`crate::segment::FloorViews::confirm_shadows`],
-//! [`crate::segment::integrate`]); for scoring the labels stay on the GPU
-//! ([`super::labels`]).
+//! read back into a [`Segmentation`]. After [`SegmentKernel::confirm_shadows`] the
+//! cross-view shadow confirmation runs in the same submission (the per-pixel links to the
+//! other cameras uploaded when the kernel is built), so the labels read back are final.
+//! The integral image stays on the CPU ([`crate::segment::integrate`]); for scoring the
+//! labels stay on the GPU ([`super::labels`]).
 
 use bytemuck::{Pod, Zeroable};
 use image::RgbImage;
@@ -357,6 +358,8 @@ impl SegmentKernel {
         let device = &ctx.device;
         let mut firsts = Vec::with_capacity(n);
         let mut words = 0u64;
+        let limits = device.limits();
+        let max_bytes = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
         for (c, slot) in self.cameras.iter().enumerate() {
             let pixels = slot.width as usize * slot.height as usize;
             if floor.links(c).len() != pixels * (n - 1) {
@@ -364,6 +367,20 @@ impl SegmentKernel {
                     what: "floor views",
                     got: format!("camera {c}: {} links", floor.links(c).len()),
                     why: "one per pixel and other camera",
+                });
+            }
+            let bytes = pixels as u64 * (n as u64 - 1) * 4;
+            if bytes > max_bytes {
+                return Err(GpuError::Input {
+                    what: "rig",
+                    got: format!(
+                        "camera {c}: {}x{} and {} other cameras ({bytes} bytes of floor links; \
+                         the device binds at most {max_bytes})",
+                        slot.width,
+                        slot.height,
+                        n - 1
+                    ),
+                    why: "a camera's shadow-confirmation links must fit one storage buffer",
                 });
             }
             firsts.push(words as u32);
@@ -446,6 +463,7 @@ impl SegmentKernel {
                 entries: &entries,
             }));
         }
+        self.timer = PassTimer::new(ctx, &["segment", "segment/confirm"]);
         self.confirm = Some(ConfirmStage {
             pipeline,
             raw,
@@ -552,7 +570,7 @@ impl SegmentKernel {
             }
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("segment confirm"),
-                timestamp_writes: None,
+                timestamp_writes: self.timer.as_ref().map(|t| t.writes(1)),
             });
             pass.set_pipeline(&stage.pipeline);
             for ((slot, image), group) in self.cameras.iter().zip(images).zip(&stage.groups) {

@@ -82,8 +82,9 @@ impl FloorViews {
 
     /// Turns shadow candidates into foreground where another camera sees their floor point
     /// as background. `segs[c]` holds first-pass labels and the list of its shadow pixels
-    /// (from [`super::label_pixels`]); cameras missing from the frame set are `None` and
-    /// give no evidence. Returns, per camera, the pixels it turned into foreground.
+    /// (from [`super::label_pixels`]; afterwards it lists only the shadow left); cameras
+    /// missing from the frame set are `None` and give no evidence. Returns, per camera,
+    /// the pixels it turned into foreground.
     pub fn confirm_shadows(
         &self,
         segs: &mut [Option<Segmentation>],
@@ -128,6 +129,11 @@ impl FloorViews {
             for &p in &flips {
                 let q = p as usize * 3;
                 seg.labels[p as usize] = hs_bin(rgb[q], rgb[q + 1], rgb[q + 2]);
+            }
+            if !flips.is_empty() {
+                let labels = &seg.labels;
+                seg.shadow_px
+                    .retain(|&p| labels.get(p as usize) == Some(&LABEL_SHADOW));
             }
             *out = flips;
         }

@@ -1,8 +1,8 @@
 //! Which path runs the image work of a step: the CPU (the reference) or the GPU kernels
-//! (segmentation with HSV bins, particle scoring, and the cues beyond colour where the
-//! device has f64). Either way the CPU keeps the shadow
-//! confirmation, the integral image, the occlusion ordering, resampling, the lifecycle and
-//! the detection scan.
+//! (segmentation with HSV bins and the cross-view shadow confirmation, particle scoring,
+//! and the cues beyond colour where the device has f64). Either way the CPU keeps the
+//! integral image, the occlusion ordering, resampling, the lifecycle and the detection
+//! scan.
 //!
 //! `auto` takes the GPU where the adapter is a real GPU (discrete or integrated) and the
 //! CPU otherwise: lavapipe, a CPU rasteriser, is slower than the CPU path. `gpu` forces the
@@ -109,11 +109,17 @@ impl GpuStages {
                 }
             },
         };
-        crate::gpu::scoped(&ctx.clone(), "building the GPU stages", || {
+        let built = crate::gpu::scoped(&ctx.clone(), "building the GPU stages", || {
             Self::build(ctx, rig, background, floor, rows, params, cue)
-        })
-        .map(Some)
-        .map_err(BackendError::Kernel)
+        });
+        match (built, backend) {
+            (Ok(stages), _) => Ok(Some(stages)),
+            (Err(e), Backend::Auto) => {
+                tracing::info!("--backend auto: {e}; using the CPU path");
+                Ok(None)
+            }
+            (Err(e), _) => Err(BackendError::Kernel(e)),
+        }
     }
 
     fn build(
