@@ -359,7 +359,9 @@ impl SegmentKernel {
         let mut firsts = Vec::with_capacity(n);
         let mut words = 0u64;
         let limits = device.limits();
-        let max_bytes = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max_bytes = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
         for (c, slot) in self.cameras.iter().enumerate() {
             let pixels = slot.width as usize * slot.height as usize;
             if floor.links(c).len() != pixels * (n - 1) {
