@@ -94,23 +94,65 @@ fn random_inputs_label_for_label() {
     }
 }
 
-#[test]
-fn synthetic_frames_label_for_label() {
-    let Some(ctx) = common::gpu() else { return };
-    let (_dir, scene) = common::synth("four-people", 4, 3);
-    let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
-    let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
-    let params = SegmentParams::default();
-    let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
-    let rows = cuetrack::track::relevant_rows(&rig, &cuetrack::geometry::PersonBox::default());
-    let inputs: Vec<CameraInput> = (0..rig.cameras().len())
+/// A rendered scene and what segmenting it takes.
+struct Synthetic {
+    _dir: tempfile::TempDir,
+    scene: std::path::PathBuf,
+    rig: cuetrack::rig::Rig,
+    model: BackgroundModel,
+    params: SegmentParams,
+    floor: cuetrack::segment::FloorViews,
+    rows: Vec<Vec<(u32, u32)>>,
+}
+
+impl Synthetic {
+    fn new(scenario: &str, seed: u64, frames: u32) -> Synthetic {
+        let (_dir, scene) = common::synth(scenario, seed, frames);
+        let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
+        let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+        let params = SegmentParams::default();
+        let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
+        let rows = cuetrack::track::relevant_rows(&rig, &cuetrack::geometry::PersonBox::default());
+        Synthetic {
+            _dir,
+            scene,
+            rig,
+            model,
+            params,
+            floor,
+            rows,
+        }
+    }
+}
+
+/// The kernel's inputs for every camera of a model.
+fn inputs<'a>(
+    model: &'a BackgroundModel,
+    floor: &'a cuetrack::segment::FloorViews,
+    rows: &'a [Vec<(u32, u32)>],
+) -> Vec<CameraInput<'a>> {
+    (0..model.cameras.len())
         .map(|c| CameraInput {
             background: &model.cameras[c],
             shadow_floor: &floor.eligible[c],
             rows: &rows[c],
         })
-        .collect();
-    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).unwrap();
+        .collect()
+}
+
+#[test]
+fn synthetic_frames_label_for_label() {
+    let Some(ctx) = common::gpu() else { return };
+    let Synthetic {
+        _dir,
+        scene,
+        rig,
+        model,
+        params,
+        floor,
+        rows,
+    } = Synthetic::new("four-people", 4, 3);
+    let mut kernel = SegmentKernel::new(&ctx, &inputs(&model, &floor, &rows), &params).unwrap();
     let mut source = cuetrack::source::open(&scene, &rig).unwrap();
     let mut gpu = vec![Segmentation::default(); rig.cameras().len()];
     let mut sets = 0;
@@ -145,21 +187,17 @@ fn synthetic_frames_label_for_label() {
 #[test]
 fn shadows_confirmed_on_the_gpu_match_the_cpu() {
     let Some(ctx) = common::gpu() else { return };
-    let (_dir, scene) = common::synth("similar-clothes", 7, 4);
-    let rig = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
-    let model = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
-    let params = SegmentParams::default();
-    let floor = cuetrack::segment::FloorViews::new(&rig, params.shadow_margin_m);
-    let rows = cuetrack::track::relevant_rows(&rig, &cuetrack::geometry::PersonBox::default());
+    let Synthetic {
+        _dir,
+        scene,
+        rig,
+        model,
+        params,
+        floor,
+        rows,
+    } = Synthetic::new("similar-clothes", 7, 4);
     let n = rig.cameras().len();
-    let inputs: Vec<CameraInput> = (0..n)
-        .map(|c| CameraInput {
-            background: &model.cameras[c],
-            shadow_floor: &floor.eligible[c],
-            rows: &rows[c],
-        })
-        .collect();
-    let mut kernel = SegmentKernel::new(&ctx, &inputs, &params).unwrap();
+    let mut kernel = SegmentKernel::new(&ctx, &inputs(&model, &floor, &rows), &params).unwrap();
     kernel.confirm_shadows(&ctx, &floor).unwrap();
     assert!(kernel.confirms_shadows());
     let mut source = cuetrack::source::open(&scene, &rig).unwrap();

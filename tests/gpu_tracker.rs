@@ -83,10 +83,10 @@ fn auto_takes_the_cpu_on_a_cpu_adapter_and_gpu_forces_it() {
     assert!(forced.contains("backend: gpu"), "{forced}");
 }
 
-#[test]
-fn gpu_bench_reports_the_kernels() {
-    let Some(ctx) = common::gpu() else { return };
-    let json = ok(&[
+/// `cuetrack bench --backend gpu --json` on a small scene (2 targets, 200 particles, 3
+/// frame sets) with `extra` arguments, its JSON.
+fn small_gpu_bench(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
         "bench",
         "--backend",
         "gpu",
@@ -97,8 +97,15 @@ fn gpu_bench_reports_the_kernels() {
         "200",
         "--iterations",
         "3",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    ];
+    args.extend_from_slice(extra);
+    serde_json::from_str(&ok(&args)).unwrap()
+}
+
+#[test]
+fn gpu_bench_reports_the_kernels() {
+    let Some(ctx) = common::gpu() else { return };
+    let v = small_gpu_bench(&[]);
     assert!(v["backend"].as_str().unwrap().starts_with("gpu"), "{v}");
     assert!(v["stages_ms"]["filters"].as_f64().is_some(), "{v}");
     // The frames go up once and the labels come down once per frame set; the GPU confirms
@@ -112,28 +119,14 @@ fn gpu_bench_reports_the_kernels() {
     assert_eq!(labels_down, (4 * 752 * 480) as f64, "{v}");
     assert!(bytes.get("labels_up").is_none(), "{v}");
     if ctx.features.contains(wgpu::Features::TIMESTAMP_QUERY) {
-        for kernel in ["segment", "score/views", "score/combine"] {
+        for kernel in ["segment", "segment/confirm", "score/views", "score/combine"] {
             let ms = v["gpu_kernels_ms"][kernel].as_f64();
             assert!(ms.is_some_and(|ms| ms > 0.0), "no {kernel} time in {v}");
         }
     }
     // With every cue, each cue beyond colour scores on a device that has f64 and 64-bit
     // integers (flow's Lucas-Kanade included), and the frames still go up once.
-    let json = ok(&[
-        "bench",
-        "--backend",
-        "gpu",
-        "--json",
-        "--cues",
-        "colour,edges,motion,flow",
-        "--targets",
-        "2",
-        "--particles",
-        "200",
-        "--iterations",
-        "3",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let v = small_gpu_bench(&["--cues", "colour,edges,motion,flow"]);
     let on_gpu: Vec<&str> = v["gpu_cues"]
         .as_array()
         .unwrap()

@@ -136,16 +136,7 @@ pub(crate) fn pipelines<const N: usize>(
         bind_group_layouts: &[Some(&layouts.hypotheses), Some(&layouts.scoring), Some(own)],
         immediate_size: 0,
     });
-    entries.map(|entry| {
-        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(entry),
-            layout: Some(&layout),
-            module: &module,
-            entry_point: Some(entry),
-            compilation_options: Default::default(),
-            cache: None,
-        })
-    })
+    entries.map(|entry| super::compute_pipeline(device, entry, &layout, &module, entry))
 }
 
 /// The per-frame-set part of a cue kernel's scoring: its views and reference data, the
@@ -280,30 +271,22 @@ impl CueScoring {
         let layouts = &self.layouts;
         let key = (hypotheses.generation, self.generation, features.parity());
         if self.groups.as_ref().map(|g| g.2) != Some(key) {
-            fn entries<'a>(buffers: &[&'a wgpu::Buffer]) -> Vec<wgpu::BindGroupEntry<'a>> {
-                buffers
-                    .iter()
-                    .enumerate()
-                    .map(|(i, b)| wgpu::BindGroupEntry {
-                        binding: i as u32,
-                        resource: b.as_entire_binding(),
-                    })
-                    .collect()
-            }
-            let group0 = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("cue hypotheses"),
-                layout: &layouts.hypotheses,
-                entries: &entries(&[
+            let group0 = super::buffer_group(
+                device,
+                "cue hypotheses",
+                &layouts.hypotheses,
+                &[
                     hypotheses.params,
                     hypotheses.cameras,
                     hypotheses.targets,
                     hypotheses.particles,
-                ]),
-            });
-            let group1 = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("cue scoring"),
-                layout: &layouts.scoring,
-                entries: &entries(&[
+                ],
+            );
+            let group1 = super::buffer_group(
+                device,
+                "cue scoring",
+                &layouts.scoring,
+                &[
                     features.layout_buffer(),
                     features.current(),
                     features.previous(),
@@ -311,8 +294,8 @@ impl CueScoring {
                     &self.data.buffer,
                     &self.scores.buffer,
                     &self.means.buffer,
-                ]),
-            });
+                ],
+            );
             self.groups = Some((group0, group1, key));
         }
     }

@@ -145,14 +145,7 @@ impl FeatureKernel {
             immediate_size: 0,
         });
         let pipeline_of = |entry: &'static str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+            super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
         };
         let pipeline = pipeline_of("main");
         let full_pipeline = full_resolution.then(|| pipeline_of("full"));
@@ -302,11 +295,12 @@ impl FeatureKernel {
     /// Level 0 of the current frame, four pixels per word, every camera's from its
     /// [`FeatureCamera::full_first`].
     pub fn full_current(&self) -> &wgpu::Buffer {
-        &self.full[self.parity]
+        self.full_of(self.parity)
     }
 
-    pub fn full_previous(&self) -> &wgpu::Buffer {
-        &self.full[self.parity ^ 1]
+    /// The level-0 buffer that holds the current frame when [`Self::parity`] is `parity`.
+    pub fn full_of(&self, parity: usize) -> &wgpu::Buffer {
+        &self.full[parity]
     }
 
     pub fn parity(&self) -> usize {

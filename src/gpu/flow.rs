@@ -154,50 +154,32 @@ impl FlowKernel {
         &self.tracked.buffer
     }
 
-    /// Group 2 for this frame set's parity, built where the point buffer or the label
-    /// buffer changed.
-    fn own_group(
+    /// Builds group 2 for both frame parities where the point buffer or the label buffer
+    /// changed.
+    fn ensure_own_groups(
         &mut self,
         device: &wgpu::Device,
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
-    ) -> &wgpu::BindGroup {
+    ) {
         let key = (self.tracked_generation, hypotheses.generation);
         if self.own.as_ref().map(|o| o.1) != Some(key) {
-            // Built for the parity now and the other; `full_current` swaps with parity.
-            let now = features.parity();
-            let make = |current: &wgpu::Buffer, previous: &wgpu::Buffer| {
-                let buffers = [
-                    &self.uniform,
-                    current,
-                    previous,
-                    hypotheses.labels,
-                    &self.tracked.buffer,
-                ];
-                let entries: Vec<wgpu::BindGroupEntry> = buffers
-                    .iter()
-                    .enumerate()
-                    .map(|(i, b)| wgpu::BindGroupEntry {
-                        binding: i as u32,
-                        resource: b.as_entire_binding(),
-                    })
-                    .collect();
-                device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("flow"),
-                    layout: &self.own_layout,
-                    entries: &entries,
-                })
-            };
-            let this = make(features.full_current(), features.full_previous());
-            let other = make(features.full_previous(), features.full_current());
-            let groups = if now == 0 {
-                [this, other]
-            } else {
-                [other, this]
-            };
+            let groups = [0, 1].map(|parity| {
+                super::buffer_group(
+                    device,
+                    "flow",
+                    &self.own_layout,
+                    &[
+                        &self.uniform,
+                        features.full_of(parity),
+                        features.full_of(parity ^ 1),
+                        hypotheses.labels,
+                        &self.tracked.buffer,
+                    ],
+                )
+            });
             self.own = Some((groups, key));
         }
-        &self.own.as_ref().expect("built above").0[features.parity()]
     }
 }
 
@@ -239,8 +221,7 @@ impl GpuCue for FlowKernel {
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
         self.scoring.bind(ctx, hypotheses, features);
-        // Group 2 is ours; take it out to borrow the scoring beside it.
-        self.own_group(&ctx.device, hypotheses, features);
+        self.ensure_own_groups(&ctx.device, hypotheses, features);
         let own = &self.own.as_ref().expect("built above").0[features.parity()];
         self.scoring.encode_passes(
             encoder,

@@ -93,19 +93,12 @@ impl MotionKernel {
             std::mem::size_of::<MotionUniform>() as u64,
             wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         );
-        let entries = [&history_buffer, &integral, &uniform];
-        let own = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("motion"),
-            layout: &own_layout,
-            entries: &entries
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect::<Vec<_>>(),
-        });
+        let own = super::buffer_group(
+            device,
+            "motion",
+            &own_layout,
+            &[&history_buffer, &integral, &uniform],
+        );
         let params = MotionUniform {
             min_evidence: params.min_evidence,
             diff_levels: params.diff_levels as u32,

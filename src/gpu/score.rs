@@ -187,14 +187,7 @@ impl ScoreKernel {
             immediate_size: 0,
         });
         let pipeline = |entry: &'static str| {
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(entry),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+            super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
         };
         let views_pipeline = pipeline("views");
         let combine_pipeline = pipeline("combine");
@@ -655,19 +648,7 @@ impl ScoreKernel {
             &self.means.buffer,
             &self.regions.buffer,
         ];
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("score"),
-            layout: &self.layout,
-            entries: &entries,
-        })
+        super::buffer_group(device, "score", &self.layout, &buffers)
     }
 }
 

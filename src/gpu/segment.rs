@@ -139,14 +139,8 @@ impl SegmentKernel {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("segment"),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline =
+            super::compute_pipeline(device, "segment", &pipeline_layout, &module, "main");
         // The CPU's threshold table itself.
         let thresholds2 = crate::segment::thresholds2(params);
         let mut slots = Vec::with_capacity(cameras.len());
@@ -403,14 +397,13 @@ impl SegmentKernel {
             bind_group_layouts: &[Some(&self.layout), Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("segment confirm"),
-            layout: Some(&pipeline_layout),
-            module: &self.module,
-            entry_point: Some("confirm"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = super::compute_pipeline(
+            device,
+            "segment confirm",
+            &pipeline_layout,
+            &self.module,
+            "confirm",
+        );
         let raw = super::create(
             device,
             "segment: first-pass labels",
@@ -450,20 +443,12 @@ impl SegmentKernel {
                 bytemuck::cast_slice(floor.links(c)),
                 wgpu::BufferUsages::STORAGE,
             );
-            let buffers = [&uniform, &raw, &firsts_buffer, &delivered, &links];
-            let entries: Vec<wgpu::BindGroupEntry> = buffers
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect();
-            groups.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("segment confirm"),
-                layout: &layout,
-                entries: &entries,
-            }));
+            groups.push(super::buffer_group(
+                device,
+                "segment confirm",
+                &layout,
+                &[&uniform, &raw, &firsts_buffer, &delivered, &links],
+            ));
         }
         self.timer = PassTimer::new(ctx, &["segment", "segment/confirm"]);
         self.confirm = Some(ConfirmStage {
