@@ -70,12 +70,23 @@ pub fn gradients(grey: &[u8], w: u32, h: u32, out: &mut EdgeImage) {
     let (wu, hu) = (w as usize, h as usize);
     out.width_px = w;
     out.height_px = h;
-    out.orientation.clear();
     out.orientation.resize(wu * hu, 0);
-    out.magnitude.clear();
     out.magnitude.resize(wu * hu, 0);
     if w < 3 || h < 3 {
+        out.orientation.fill(0);
+        out.magnitude.fill(0);
         return;
+    }
+    // The border is zero; the interior is all written below.
+    for v in [0, hu - 1] {
+        out.orientation[v * wu..(v + 1) * wu].fill(0);
+        out.magnitude[v * wu..(v + 1) * wu].fill(0);
+    }
+    for v in 1..hu - 1 {
+        for u in [v * wu, v * wu + wu - 1] {
+            out.orientation[u] = 0;
+            out.magnitude[u] = 0;
+        }
     }
     for v in 1..hu - 1 {
         let (up, row, down) = (
@@ -110,14 +121,17 @@ pub fn orientation_bin(gx: i32, gy: i32) -> u8 {
 pub fn integrate(image: &mut EdgeImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
     let stride = (w + 1) * ORIENTATIONS;
-    image.integral.clear();
+    // Every entry is written below except row 0 and column 0, which are zeroed by hand:
+    // zeroing the whole table first cost as much as filling it.
     image.integral.resize(stride * (h + 1), 0);
+    image.integral[..stride].fill(0);
     for v in 0..h {
         // Row v + 1 is row v plus this row's running sums, 8 bins at a time (fixed-size
         // chunks, so that the additions vectorise).
         let (above, below) = image.integral.split_at_mut((v + 1) * stride);
         let above = &above[v * stride..];
         let below = &mut below[..stride];
+        below[..ORIENTATIONS].fill(0);
         let orientation = &image.orientation[v * w..(v + 1) * w];
         let magnitude = &image.magnitude[v * w..(v + 1) * w];
         let mut row = [0u32; ORIENTATIONS];

@@ -115,10 +115,12 @@ pub fn decay(params: &MotionParams) -> u8 {
 pub fn integrate(image: &mut MotionImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
     let stride = w + 1;
-    image.integral.clear();
+    // Row 0 and column 0 are zeroed by hand; everything else is written below.
     image.integral.resize(stride * (h + 1), 0);
+    image.integral[..stride].fill(0);
     for v in 0..h {
         let (above, below) = image.integral.split_at_mut((v + 1) * stride);
+        below[0] = 0;
         let above = &above[v * stride + 1..];
         let below = &mut below[1..stride];
         let mut row = 0u32;

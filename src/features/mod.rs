@@ -30,8 +30,12 @@ impl Grey {
     pub fn from_rgb(image: &RgbImage, out: &mut Grey) {
         out.width_px = image.width();
         out.height_px = image.height();
-        out.pixels.clear();
-        out.pixels.extend(image.as_raw().chunks_exact(3).map(luma));
+        let n = image.as_raw().len() / 3;
+        out.pixels.resize(n, 0);
+        // On a slice of known length, so that the loop vectorises.
+        for (o, rgb) in out.pixels.iter_mut().zip(image.as_raw().chunks_exact(3)) {
+            *o = luma(rgb);
+        }
     }
 
     /// Half the size: the rounded mean of each 2x2 block.

@@ -150,32 +150,53 @@ pub fn label_pixels(
         }
         row[..a].fill(LABEL_SKIPPED);
         row[b..].fill(LABEL_SKIPPED);
-        for (x, label) in row[a..b].iter_mut().enumerate() {
-            let p = y * w + a + x;
-            let (r, g, bl) = (rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]);
-            let m = [mean[p * 3], mean[p * 3 + 1], mean[p * 3 + 2]];
-            let d0 = r as i32 - m[0] as i32;
-            let d1 = g as i32 - m[1] as i32;
-            let d2 = bl as i32 - m[2] as i32;
-            let distance2 = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
-            if distance2 <= thresholds2[spread[p] as usize] {
-                *label = LABEL_BACKGROUND;
-                continue;
+        // In chunks of 64 pixels: first every pixel's squared distance (a loop that
+        // vectorises), then one bit per pixel that is not background. Only those few
+        // percent of pixels take the full classification.
+        let mut x0 = a;
+        while x0 < b {
+            let n = (b - x0).min(CHUNK);
+            let p0 = y * w + x0;
+            let mut distance2 = [0u32; CHUNK];
+            for ((d, px), m) in distance2
+                .iter_mut()
+                .zip(rgb[p0 * 3..(p0 + n) * 3].chunks_exact(3))
+                .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
+            {
+                let d0 = px[0] as i32 - m[0] as i32;
+                let d1 = px[1] as i32 - m[1] as i32;
+                let d2 = px[2] as i32 - m[2] as i32;
+                *d = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
             }
-            // A few percent of pixels: the full classification, inline (the pass is
-            // bound by memory traffic, not arithmetic).
-            let mut l = classify([r, g, bl], m, spread[p], params);
-            if l == LABEL_SHADOW {
-                if shadow_floor.get(p).copied().unwrap_or(true) {
-                    out.shadow_px.push(p as u32);
-                } else {
-                    l = hs_bin(r, g, bl);
+            let mut outside = 0u64;
+            for (i, (&d, &sp)) in distance2[..n].iter().zip(&spread[p0..p0 + n]).enumerate() {
+                outside |= ((d > thresholds2[sp as usize]) as u64) << i;
+            }
+            let labels = &mut row[x0..x0 + n];
+            labels.fill(LABEL_BACKGROUND);
+            while outside != 0 {
+                let i = outside.trailing_zeros() as usize;
+                outside &= outside - 1;
+                let p = p0 + i;
+                let (r, g, bl) = (rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]);
+                let m = [mean[p * 3], mean[p * 3 + 1], mean[p * 3 + 2]];
+                let mut l = classify([r, g, bl], m, spread[p], params);
+                if l == LABEL_SHADOW {
+                    if shadow_floor.get(p).copied().unwrap_or(true) {
+                        out.shadow_px.push(p as u32);
+                    } else {
+                        l = hs_bin(r, g, bl);
+                    }
                 }
+                labels[i] = l;
             }
-            *label = l;
+            x0 += n;
         }
     }
 }
+
+/// Pixels per chunk of [`label_pixels`]' background test (one bit each in a `u64`).
+const CHUNK: usize = 64;
 
 /// The squared foreground distance threshold for every spread value: a pixel whose
 /// squared RGB distance from the background mean is at most `thresholds2[spread]` is
@@ -233,13 +254,14 @@ pub fn integrate(out: &mut Segmentation) {
     out.integral[..stride].fill(0);
     for y in 0..h {
         let mut row_sum = 0u32;
-        out.integral[(y + 1) * stride] = 0;
         let labels = &out.labels[y * w..(y + 1) * w];
         let (above, below) = out.integral.split_at_mut((y + 1) * stride);
-        let above = &above[y * stride..];
-        for x in 0..w {
-            row_sum += is_foreground(labels[x]) as u32;
-            below[x + 1] = above[x + 1] + row_sum;
+        let above = &above[y * stride + 1..];
+        let below = &mut below[..stride];
+        below[0] = 0;
+        for ((out, &up), &label) in below[1..].iter_mut().zip(above).zip(labels) {
+            row_sum += is_foreground(label) as u32;
+            *out = up + row_sum;
         }
     }
 }
