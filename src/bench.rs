@@ -82,6 +82,10 @@ pub struct BenchResult {
     /// GPU backend: bytes that crossed the bus per timed frame set (`frames_up`,
     /// `labels_down`; the labels the GPU scores on stay there, none go back up).
     pub gpu_transfer_bytes_per_frame_set: BTreeMap<String, f64>,
+    /// GPU backend: how often per frame set the CPU waited for the GPU to hand results
+    /// back (labels and scores come back in one wait).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gpu_readbacks_per_frame_set: Option<f64>,
     /// Targets still tracked after the timed run.
     pub targets_at_end: usize,
 }
@@ -293,8 +297,10 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         })
         .collect();
     let mut gpu_transfer_bytes_per_frame_set = BTreeMap::new();
+    let mut gpu_readbacks_per_frame_set = None;
     if let (Some(a), Some(b)) = (transfers_before, tracker.gpu_transfers()) {
         let per = |x: u64, y: u64| (y - x) as f64 / config.iterations.max(1) as f64;
+        gpu_readbacks_per_frame_set = Some(per(a.readbacks, b.readbacks));
         for (name, bytes) in [
             ("frames_up", per(a.frame_upload_bytes, b.frame_upload_bytes)),
             (
@@ -308,6 +314,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
     let first = scene.rig.cameras().first();
     Ok(BenchResult {
         gpu_transfer_bytes_per_frame_set,
+        gpu_readbacks_per_frame_set,
         backend: tracker.backend_name(),
         gpu_kernels_ms,
         cameras: scene.rig.cameras().len(),
@@ -360,6 +367,9 @@ impl BenchResult {
             for (name, bytes) in &self.gpu_transfer_bytes_per_frame_set {
                 s += &format!("  {name:<14} {bytes:>12.0}\n");
             }
+        }
+        if let Some(n) = self.gpu_readbacks_per_frame_set {
+            s += &format!("GPU readbacks (waits) per frame set: {n:.2}\n");
         }
         s += &format!("targets tracked at the end: {}\n", self.targets_at_end);
         s

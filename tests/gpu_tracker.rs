@@ -108,8 +108,9 @@ fn gpu_bench_reports_the_kernels() {
     let v = small_gpu_bench(&[]);
     assert!(v["backend"].as_str().unwrap().starts_with("gpu"), "{v}");
     assert!(v["stages_ms"]["filters"].as_f64().is_some(), "{v}");
-    // The frames go up once and the labels come down once per frame set; the GPU confirms
-    // shadows itself and scores on its own labels, so no label goes back up.
+    // The frames go up once and the labels come down once per frame set, in the same
+    // wait as the scores; the GPU confirms shadows itself and scores on its own labels,
+    // so no label goes back up.
     let bytes = &v["gpu_transfer_bytes_per_frame_set"];
     let (frames_up, labels_down) = (
         bytes["frames_up"].as_f64().unwrap(),
@@ -118,6 +119,7 @@ fn gpu_bench_reports_the_kernels() {
     assert_eq!(frames_up, (4 * 752 * 480 * 4) as f64, "{v}");
     assert_eq!(labels_down, (4 * 752 * 480) as f64, "{v}");
     assert!(bytes.get("labels_up").is_none(), "{v}");
+    assert_eq!(v["gpu_readbacks_per_frame_set"].as_f64(), Some(1.0), "{v}");
     if ctx.features.contains(wgpu::Features::TIMESTAMP_QUERY) {
         for kernel in ["segment", "segment/confirm", "score/views", "score/combine"] {
             let ms = v["gpu_kernels_ms"][kernel].as_f64();

@@ -1,13 +1,13 @@
 //! Keeping the labels on the GPU between segmentation and scoring. The segmentation kernel
-//! confirms shadows across views itself, so its labels are final: they come back to the
-//! CPU once (the detection scan and the integral image run there) and, for scoring, are
-//! copied GPU to GPU into the scoring kernel's label buffer; no label goes back up.
-//! [`Transfers`] counts what crosses the bus.
+//! confirms shadows across views itself, so its labels are final: for scoring they are
+//! copied GPU to GPU into the scoring kernel's label buffer, and no label goes back up.
+//! They also come back to the CPU (the detection scan and the integral image run there),
+//! in the same wait as the scores: one readback per frame set. [`Transfers`] counts what
+//! crosses the bus.
 
 use super::score::ScoreKernel;
 use super::segment::SegmentKernel;
 use super::{GpuContext, GpuError};
-use crate::segment::Segmentation;
 
 /// What crossed the bus between the CPU and the GPU, in buffer writes and readbacks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -18,22 +18,24 @@ pub struct Transfers {
     /// Label readbacks (one per delivering camera and frame set) and their bytes.
     pub label_downloads: u64,
     pub label_download_bytes: u64,
+    /// Times the CPU waited for the GPU to hand results back (labels, scores or both).
+    pub readbacks: u64,
 }
 
-/// Gives the scoring kernel this frame set's labels: per delivering camera (`segs[c]` is
-/// `Some`, the CPU's copy of what the segmentation kernel returned) a GPU-to-GPU copy of
-/// the segmentation kernel's labels. Submitted without waiting.
+/// Gives the scoring kernel this frame set's labels: per delivering camera
+/// (`delivered[c]`) a GPU-to-GPU copy of the segmentation kernel's labels. Submitted
+/// without waiting, after the segmentation's submission.
 pub fn keep(
     ctx: &GpuContext,
     segment: &SegmentKernel,
     score: &ScoreKernel,
-    segs: &[Option<Segmentation>],
+    delivered: &[bool],
 ) -> Result<(), GpuError> {
     let slots = score.label_slots();
-    if segs.len() != slots.len() || segment.cameras() != slots.len() {
+    if delivered.len() != slots.len() || segment.cameras() != slots.len() {
         return Err(GpuError::Input {
-            what: "segmentations",
-            got: format!("{} cameras", segs.len()),
+            what: "frame set",
+            got: format!("{} cameras", delivered.len()),
             why: "one entry per camera the kernels were built for",
         });
     }
@@ -42,18 +44,16 @@ pub fn keep(
         .create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("labels"),
         });
-    for (c, seg) in segs.iter().enumerate() {
-        let Some(seg) = seg else { continue };
+    for (c, _) in delivered.iter().enumerate().filter(|(_, d)| **d) {
         let (first, w, h) = slots[c];
-        let n = w as usize * h as usize;
-        if seg.width_px != w || seg.height_px != h || seg.labels.len() != n {
+        if segment.size(c) != (w, h) {
             return Err(GpuError::Input {
                 what: "segmentation",
-                got: format!("camera {c}: {}x{}", seg.width_px, seg.height_px),
-                why: "not the camera's image size",
+                got: format!("camera {c}: {:?}", segment.size(c)),
+                why: "not the scoring kernel's image size",
             });
         }
-        let words = (n as u64).div_ceil(4);
+        let words = (w as u64 * h as u64).div_ceil(4);
         encoder.copy_buffer_to_buffer(
             segment.labels(c),
             0,

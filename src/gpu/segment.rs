@@ -93,6 +93,9 @@ pub struct SegmentKernel {
     confirm: Option<ConfirmStage>,
     cameras: Vec<CameraSlot>,
     timer: Option<PassTimer>,
+    /// Per camera, whether the last [`SegmentKernel::submit`] labelled it (its readback
+    /// is mapped); empty once [`SegmentKernel::collect`] has read them.
+    pending: Vec<bool>,
     /// Milliseconds of the last submission's pass, from the GPU's clock.
     pub last_gpu_ms: Vec<(&'static str, f64)>,
 }
@@ -162,6 +165,7 @@ impl SegmentKernel {
             confirm: None,
             cameras: slots,
             timer: PassTimer::new(ctx, &["segment"]),
+            pending: Vec::new(),
             last_gpu_ms: Vec::new(),
         })
     }
@@ -497,7 +501,39 @@ impl SegmentKernel {
         images: &[Option<&RgbImage>],
         out: &mut [Segmentation],
     ) -> Result<(), GpuError> {
-        if images.len() != self.cameras.len() || out.len() != self.cameras.len() {
+        if out.len() != self.cameras.len() {
+            return Err(GpuError::Input {
+                what: "segmentations",
+                got: format!("{} entries", out.len()),
+                why: "one entry per camera the kernel was built for",
+            });
+        }
+        self.submit(ctx, images)?;
+        ctx.wait()?;
+        self.collect(out)
+    }
+
+    /// The first half of [`Self::label`]: uploads the frames, submits the segmentation
+    /// (and the confirmation) and asks for the labels back, without waiting. Whatever
+    /// waits for the queue next (the scoring submission) also completes this readback;
+    /// [`Self::collect`] then reads it.
+    pub fn submit(
+        &mut self,
+        ctx: &GpuContext,
+        images: &[Option<&RgbImage>],
+    ) -> Result<(), GpuError> {
+        // A submission that was never collected (its frame set was abandoned) gives its
+        // mapped buffers back first: a mapped buffer cannot be copied into.
+        let abandoned = std::mem::take(&mut self.pending);
+        for (slot, &mapped) in self.cameras.iter().zip(&abandoned) {
+            if mapped {
+                slot.readback.unmap();
+            }
+        }
+        if let (Some(timer), false) = (&self.timer, abandoned.is_empty()) {
+            timer.abandon();
+        }
+        if images.len() != self.cameras.len() {
             return Err(GpuError::Input {
                 what: "frame set",
                 got: format!("{} images", images.len()),
@@ -589,12 +625,27 @@ impl SegmentKernel {
         if let Some(timer) = &self.timer {
             timer.map();
         }
-        ctx.wait()?;
+        self.pending = images.iter().map(Option::is_some).collect();
+        Ok(())
+    }
+
+    /// The second half of [`Self::label`], after the queue has been waited for: every
+    /// camera of the last [`Self::submit`] gets its labels and shadow pixel list (the
+    /// others' `out[c]` are left as they are).
+    pub fn collect(&mut self, out: &mut [Segmentation]) -> Result<(), GpuError> {
+        if self.pending.is_empty() {
+            return Err(GpuError::Input {
+                what: "segmentation readback",
+                got: "nothing submitted".into(),
+                why: "collect follows a submit",
+            });
+        }
+        let pending = std::mem::take(&mut self.pending);
         if let Some(timer) = &self.timer {
             self.last_gpu_ms = timer.read()?;
         }
-        for ((slot, image), seg) in self.cameras.iter().zip(images).zip(out.iter_mut()) {
-            if image.is_none() {
+        for ((slot, &delivered), seg) in self.cameras.iter().zip(&pending).zip(out.iter_mut()) {
+            if !delivered {
                 continue;
             }
             let n = slot.width as usize * slot.height as usize;

@@ -72,6 +72,11 @@ impl PassTimer {
     }
 
     /// Milliseconds per pass, by name, once the queue is done.
+    /// Gives back a readback [`Self::map`] asked for and nobody read.
+    pub fn abandon(&self) {
+        self.readback.unmap();
+    }
+
     pub fn read(&self) -> Result<Vec<(&'static str, f64)>, GpuError> {
         let times: Vec<u64> = {
             let view = self

@@ -2,7 +2,8 @@
 //! (segmentation with HSV bins and the cross-view shadow confirmation, particle scoring,
 //! and the cues beyond colour where the device has f64). Either way the CPU keeps the
 //! integral image, the occlusion ordering, resampling, the lifecycle and the detection
-//! scan.
+//! scan. On the GPU path a frame set's labels come back in the scoring's wait: the CPU
+//! waits for the GPU once per frame set.
 //!
 //! `auto` takes the GPU where the adapter is a real GPU (discrete or integrated) and the
 //! CPU otherwise: lavapipe, a CPU rasteriser, is slower than the CPU path. `gpu` forces the
@@ -73,6 +74,10 @@ pub(crate) struct GpuStages {
     features: Option<FeatureKernel>,
     cues: Vec<Box<dyn GpuCue>>,
     transfers: Transfers,
+    /// Which cameras the last [`GpuStages::submit_labels`] labelled, and whether its
+    /// readback still needs a wait (no scoring has waited since).
+    delivered: Vec<bool>,
+    unwaited: bool,
 }
 
 /// Per cue on the GPU (in [`GpuStages::cue_names`] order) and scored target, every
@@ -209,6 +214,8 @@ impl GpuStages {
             features,
             cues,
             transfers: Transfers::default(),
+            delivered: Vec::new(),
+            unwaited: false,
             ctx,
         })
     }
@@ -261,15 +268,18 @@ impl GpuStages {
         Ok(())
     }
 
-    /// Labels every camera's image into `segs` (a camera missing from the set: `None`).
-    pub fn label(
-        &mut self,
-        images: &[Option<RgbImage>],
-        segs: &mut [Option<Segmentation>],
-    ) -> Result<(), GpuError> {
+    /// Submits the segmentation of a frame set (a camera missing from the set: `None`)
+    /// and the copy of its labels into the scoring kernel, without waiting: the labels
+    /// come back in the scoring's wait, or in [`Self::collect_labels`]' own when nothing
+    /// is scored.
+    pub fn submit_labels(&mut self, images: &[Option<RgbImage>]) -> Result<(), GpuError> {
         let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
-        let (ctx, segment, scratch) = (&self.ctx, &mut self.segment, &mut self.scratch);
-        crate::gpu::scoped(ctx, "segmentation", || segment.label(ctx, &views, scratch))?;
+        let delivered: Vec<bool> = images.iter().map(Option::is_some).collect();
+        let (ctx, segment, score) = (&self.ctx, &mut self.segment, &self.score);
+        crate::gpu::scoped(ctx, "segmentation", || {
+            segment.submit(ctx, &views)?;
+            crate::gpu::labels::keep(ctx, segment, score, &delivered)
+        })?;
         for image in images.iter().flatten() {
             let pixels = image.width() as u64 * image.height() as u64;
             self.transfers.frame_uploads += 1;
@@ -277,8 +287,25 @@ impl GpuStages {
             self.transfers.label_downloads += 1;
             self.transfers.label_download_bytes += pixels.div_ceil(4) * 4;
         }
-        for ((slot, scratch), image) in segs.iter_mut().zip(&mut self.scratch).zip(images) {
-            if image.is_none() {
+        self.delivered = delivered;
+        self.unwaited = true;
+        Ok(())
+    }
+
+    /// The labels of the last [`Self::submit_labels`] into `segs` (cameras not in that
+    /// frame set: `None`), waiting for the GPU only if no scoring has waited since.
+    pub fn collect_labels(&mut self, segs: &mut [Option<Segmentation>]) -> Result<(), GpuError> {
+        if self.unwaited {
+            crate::gpu::scoped(&self.ctx.clone(), "segmentation", || self.ctx.wait())?;
+            self.transfers.readbacks += 1;
+            self.unwaited = false;
+        }
+        let (ctx, segment, scratch) = (&self.ctx, &mut self.segment, &mut self.scratch);
+        crate::gpu::scoped(ctx, "segmentation", || segment.collect(scratch))?;
+        for ((slot, scratch), &delivered) in
+            segs.iter_mut().zip(&mut self.scratch).zip(&self.delivered)
+        {
+            if !delivered {
                 *slot = None;
                 continue;
             }
@@ -287,15 +314,6 @@ impl GpuStages {
             *slot = Some(seg);
         }
         Ok(())
-    }
-
-    /// The final labels (confirmed across views on the GPU) for scoring, kept on the
-    /// GPU: the segmentation's labels copied there.
-    pub fn keep_labels(&mut self, segs: &[Option<Segmentation>]) -> Result<(), GpuError> {
-        let (ctx, segment, score) = (&self.ctx, &self.segment, &self.score);
-        crate::gpu::scoped(ctx, "label copy", || {
-            crate::gpu::labels::keep(ctx, segment, score, segs)
-        })
     }
 
     /// Everything that crossed the bus since the stages were built.
@@ -311,7 +329,13 @@ impl GpuStages {
         cue_jobs: &[Vec<CueJob>],
     ) -> Result<(Vec<Vec<u32>>, GpuCueMeans), GpuError> {
         let ctx = self.ctx.clone();
-        crate::gpu::scoped(&ctx, "scoring", || self.score_unscoped(jobs, cue_jobs))
+        let scored = crate::gpu::scoped(&ctx, "scoring", || self.score_unscoped(jobs, cue_jobs));
+        // The kernel waits only when it has particles to score.
+        if scored.is_ok() && jobs.iter().any(|j| !j.particles.is_empty()) {
+            self.transfers.readbacks += 1;
+            self.unwaited = false;
+        }
+        scored
     }
 
     fn score_unscoped(

@@ -161,6 +161,12 @@ pub struct Tracker {
     grid: DetectionGrid,
     seed: u64,
     segmentations: Vec<Option<Segmentation>>,
+    /// Per camera, whether it delivered a frame in this frame set (known before its labels
+    /// are, on the GPU path).
+    in_set: Vec<bool>,
+    /// The GPU's labels of this frame set have been submitted but not read back yet
+    /// ([`Tracker::await_labels`]).
+    labels_pending: bool,
     /// Per target (in `targets` order) and camera, the region at the current estimate,
     /// from this frame's occlusion test.
     regions: Vec<Vec<Option<Region>>>,
@@ -230,6 +236,8 @@ impl Tracker {
             grid,
             seed,
             segmentations: vec![None; cameras],
+            in_set: vec![false; cameras],
+            labels_pending: false,
             regions: Vec::new(),
             projected: Vec::new(),
             targets: Vec::new(),
@@ -392,9 +400,12 @@ impl Tracker {
 
         let t = Instant::now();
         let cues_before = times.edges + times.motion + times.flow;
-        self.weigh_filters(&mut times);
+        let segment_before = times.segment;
+        self.weigh_filters(set, &mut times);
         let references = times.edges + times.motion + times.flow - cues_before;
-        times.filters = ms(t) - references;
+        // Reading the GPU's labels back and integrating them counts as segmentation.
+        let late_labels = times.segment - segment_before;
+        times.filters = ms(t) - references - late_labels;
 
         let t = Instant::now();
         let smoothing = self.config.smoothing;
@@ -464,15 +475,48 @@ impl Tracker {
         }
     }
 
+    /// Labels the frame set. On the CPU path the segmentations are complete on return; on
+    /// the GPU path the labels are only submitted, and [`Tracker::await_labels`] reads
+    /// them back in the scoring's wait (one readback per frame set).
     fn segment(&mut self, set: &FrameSet) {
-        if let Some(gpu) = &mut self.gpu
-            && let Err(e) = gpu.label(&set.images, &mut self.segmentations)
-        {
-            self.gpu_failed("segmentation", e);
+        self.in_set = set.images.iter().map(Option::is_some).collect();
+        if let Some(gpu) = &mut self.gpu {
+            match gpu.submit_labels(&set.images) {
+                Ok(()) => {
+                    self.labels_pending = true;
+                    return;
+                }
+                Err(e) => self.gpu_failed("segmentation", e),
+            }
         }
-        if self.gpu.is_none() {
+        self.label_cpu(set);
+        self.finish_labels(set);
+    }
+
+    /// The GPU's labels of this frame set, when they are still on their way: after the
+    /// scoring's wait, or waiting for them here. A GPU that fails here is given up, and
+    /// the CPU labels the frame set.
+    pub(super) fn await_labels(&mut self, set: &FrameSet) {
+        if !std::mem::take(&mut self.labels_pending) {
+            return;
+        }
+        let collected = match &mut self.gpu {
+            Some(gpu) => gpu.collect_labels(&mut self.segmentations),
+            None => Err(crate::gpu::GpuError::Readback(
+                "the GPU path ended before its labels came back".into(),
+            )),
+        };
+        if let Err(e) = collected {
+            if self.gpu.is_some() {
+                self.gpu_failed("segmentation", e);
+            }
             self.label_cpu(set);
         }
+        self.finish_labels(set);
+    }
+
+    /// The shadow confirmation (where the GPU did not make it) and the integral images.
+    fn finish_labels(&mut self, set: &FrameSet) {
         // The GPU confirms shadows in its segmentation's submission.
         if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
             self.floor_views
@@ -482,11 +526,6 @@ impl Tracker {
             .par_iter_mut()
             .flatten()
             .for_each(integrate);
-        if let Some(gpu) = &mut self.gpu
-            && let Err(e) = gpu.keep_labels(&self.segmentations)
-        {
-            self.gpu_failed("label copy", e);
-        }
     }
 
     fn label_cpu(&mut self, set: &FrameSet) {
@@ -521,8 +560,8 @@ impl Tracker {
     pub(super) fn delivered(&self, regions: &[Option<Region>]) -> Vec<Option<Region>> {
         regions
             .iter()
-            .zip(&self.segmentations)
-            .map(|(r, s)| s.as_ref().and(*r))
+            .zip(&self.in_set)
+            .map(|(r, &delivered)| r.filter(|_| delivered))
             .collect()
     }
 
@@ -639,11 +678,13 @@ impl Tracker {
     /// calibration).
     pub fn prepare(&mut self, set: &FrameSet) {
         self.segment(set);
+        self.await_labels(set);
         self.prepare_cues(set, &mut StageTimes::default());
     }
 
     /// Segments a frame set without tracking (for `register_at` before the first step).
     pub fn segment_only(&mut self, set: &FrameSet) {
         self.segment(set);
+        self.await_labels(set);
     }
 }

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use std::time::Instant;
 
-use super::{StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
+use super::{FrameSet, StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
 use crate::cue::{
     Cue, CueConfig, CueName, Model, Reference, SCORE_SCALE, fusion, hypotheses, score,
 };
@@ -19,145 +19,136 @@ impl Tracker {
     /// Step 3 without the resampling: every filter moves its particles, every particle is
     /// scored (on the CPU per target, or in one GPU submission for all of them), and the
     /// weights are set.
-    pub(super) fn weigh_filters(&mut self, times: &mut StageTimes) {
+    pub(super) fn weigh_filters(&mut self, set: &FrameSet, times: &mut StageTimes) {
+        // Without the GPU (or after it failed this frame set) the CPU scores on its labels.
+        if self.gpu.is_none() {
+            self.await_labels_timed(set, times);
+        }
         let config = &self.config;
-        let segs = &self.segmentations;
+        let in_set = &self.in_set;
         let picked: Vec<Option<Vec<Option<f32>>>> = self
             .targets
             .par_iter_mut()
-            .map(|t| move_and_pick_views(t, segs, config))
+            .map(|t| move_and_pick_views(t, in_set, config))
             .collect();
         let excludes: Vec<Vec<Vec<Span>>> = (0..self.targets.len())
             .map(|i| nearer_spans(&self.regions, i))
             .collect();
-        let weighed: Vec<Option<Weighed>> = {
-            // The scoring targets (`indices[k]` is the target of `jobs[k]`).
-            let mut indices = Vec::new();
-            let mut jobs = Vec::new();
-            for (i, weights) in picked.iter().enumerate() {
-                let Some(weights) = weights else { continue };
-                let target = &self.targets[i];
-                let views = weights
-                    .iter()
-                    .enumerate()
-                    .map(|(c, w)| {
-                        Some(ViewJob {
-                            weight: (*w)?,
-                            model: target.models[c].as_ref()?,
-                            exclude: &excludes[i][c],
-                        })
-                    })
-                    .collect();
-                indices.push(i);
-                jobs.push(TargetJob {
-                    shape: target.shape,
-                    particles: &target.filter.particles,
-                    views,
-                });
+        // The scoring targets (`indices[k]` is the target of `jobs[k]`).
+        let indices: Vec<usize> = (0..picked.len()).filter(|&i| picked[i].is_some()).collect();
+        // On the CPU path with cues beyond colour, one pass scores them all, so that each
+        // hypothesis is projected once.
+        let one_pass = self.gpu.is_none()
+            && !self.cues.is_empty()
+            && self.rig.cameras().len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
+        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+        // A cue the CPU scores may read the labels for its references (flow picks its
+        // points on the foreground): they are needed before the scoring.
+        if self.cues.iter().any(|c| !on_gpu.contains(&c.name())) {
+            self.await_labels_timed(set, times);
+        }
+        let references = self.all_references(&indices, &picked, &on_gpu, times);
+
+        // The GPU scores everything it can in one submission; its wait also brings this
+        // frame set's labels back.
+        let mut gpu_scored = None;
+        if self.gpu.is_some() && !indices.is_empty() {
+            let cue_jobs = self.gpu_cue_jobs(&indices, &picked, &on_gpu);
+            let jobs = jobs_of(&self.targets, &indices, &picked, &excludes);
+            let scored = self.gpu.as_mut().map(|gpu| gpu.score(&jobs, &cue_jobs));
+            drop(jobs);
+            match scored {
+                Some(Ok(scored)) => gpu_scored = Some(scored),
+                // This frame set the GPU's cues stay silent; the CPU labels and scores
+                // colour, and the next frame set everything.
+                Some(Err(e)) => self.gpu_failed("scoring", e),
+                None => {}
             }
-            let cameras = self.rig.cameras();
-            let cpu = |jobs: &[TargetJob]| -> Vec<Vec<u32>> {
-                jobs.par_iter()
-                    .map(|job| {
-                        let mut out = Vec::new();
-                        score::score_cpu(cameras, segs, job, &mut out);
-                        out
+        }
+        self.await_labels_timed(set, times);
+
+        let segs = &self.segmentations;
+        let jobs = jobs_of(&self.targets, &indices, &picked, &excludes);
+        let cameras = self.rig.cameras();
+        let cpu = |jobs: &[TargetJob]| -> Vec<Vec<u32>> {
+            jobs.par_iter()
+                .map(|job| {
+                    let mut out = Vec::new();
+                    score::score_cpu(cameras, segs, job, &mut out);
+                    out
+                })
+                .collect()
+        };
+        let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
+            jobs.par_iter()
+                .zip(&indices)
+                .zip(&references)
+                .map(|((job, &i), refs)| {
+                    let mut out = Vec::new();
+                    let pass = hypotheses::ColourPass {
+                        job,
+                        segs,
+                        out: &mut out,
+                    };
+                    let cue_means = self.cue_means(i, refs, Some(pass));
+                    (out, cue_means)
+                })
+                .unzip()
+        } else {
+            let (means, gpu_means) = gpu_scored.unwrap_or_else(|| (cpu(&jobs), Vec::new()));
+            // The CPU scores the cues the GPU does not.
+            let cpu_only = |refs: &Vec<Vec<Option<Reference>>>| -> Vec<Vec<Option<Reference>>> {
+                refs.iter()
+                    .zip(&self.cues)
+                    .map(|(r, cue)| {
+                        if on_gpu.contains(&cue.name()) {
+                            vec![None; r.len()]
+                        } else {
+                            r.clone()
+                        }
                     })
                     .collect()
             };
-            let mut failure = None;
-            // On the CPU path with cues beyond colour, one pass scores them all, so that
-            // each hypothesis is projected once.
-            let one_pass = self.gpu.is_none()
-                && !self.cues.is_empty()
-                && cameras.len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
-            let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
-            let references = self.all_references(&indices, &picked, &on_gpu, times);
-            let (means, cue_means): (Vec<Vec<u32>>, Vec<CueMeans>) = if one_pass {
-                jobs.par_iter()
-                    .zip(&indices)
-                    .zip(&references)
-                    .map(|((job, &i), refs)| {
-                        let mut out = Vec::new();
-                        let pass = hypotheses::ColourPass {
-                            job,
-                            segs,
-                            out: &mut out,
-                        };
-                        let cue_means = self.cue_means(i, refs, Some(pass));
-                        (out, cue_means)
-                    })
-                    .unzip()
-            } else {
-                let cue_jobs = self.gpu_cue_jobs(&indices, &picked, &on_gpu);
-                let (means, gpu_means) = match &mut self.gpu {
-                    Some(gpu) if !jobs.is_empty() => {
-                        gpu.score(&jobs, &cue_jobs).unwrap_or_else(|e| {
-                            // This frame set the GPU's cues stay silent; the next one
-                            // scores everything on the CPU.
-                            failure = Some(e);
-                            (cpu(&jobs), Vec::new())
-                        })
-                    }
-                    _ => (cpu(&jobs), Vec::new()),
-                };
-                // The CPU scores the cues the GPU does not.
-                let cpu_only = |refs: &Vec<Vec<Option<Reference>>>| -> Vec<Vec<Option<Reference>>> {
-                    refs.iter()
-                        .zip(&self.cues)
-                        .map(|(r, cue)| {
-                            if on_gpu.contains(&cue.name()) {
-                                vec![None; r.len()]
-                            } else {
-                                r.clone()
-                            }
-                        })
-                        .collect()
-                };
-                let mut cue_means: Vec<CueMeans> = indices
-                    .par_iter()
-                    .zip(&references)
-                    .map(|(&i, refs)| self.cue_means(i, &cpu_only(refs), None))
-                    .collect();
-                for (name, per_job) in on_gpu.iter().zip(gpu_means) {
-                    let q = self.cues.iter().position(|c| c.name() == *name);
-                    for (m, gpu) in cue_means.iter_mut().zip(per_job) {
-                        if let Some(q) = q {
-                            m[q] = gpu;
-                        }
+            let mut cue_means: Vec<CueMeans> = indices
+                .par_iter()
+                .zip(&references)
+                .map(|(&i, refs)| self.cue_means(i, &cpu_only(refs), None))
+                .collect();
+            for (name, per_job) in on_gpu.iter().zip(gpu_means) {
+                let q = self.cues.iter().position(|c| c.name() == *name);
+                for (m, gpu) in cue_means.iter_mut().zip(per_job) {
+                    if let Some(q) = q {
+                        m[q] = gpu;
                     }
                 }
-                (means, cue_means)
-            };
-            let others: Vec<(u64, DVec2)> = self
-                .targets
-                .iter()
-                .map(|t| (t.id, t.position_m.truncate()))
-                .collect();
-            let cues = CueScoring {
-                cues: &self.cues,
-                config: &config.cue,
-            };
-            let results: Vec<Weighed> = jobs
-                .par_iter()
-                .zip(&indices)
-                .zip(means.par_iter().zip(&cue_means))
-                .map(|((job, &i), (means, cue_means))| {
-                    let target = &self.targets[i];
-                    let scored = Scored { means, cue_means };
-                    weights_of(target, job, scored, &cues, &others, cameras, segs, config)
-                })
-                .collect();
-            let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
-            for (i, w) in indices.into_iter().zip(results) {
-                weighed[i] = Some(w);
             }
-            if let Some(e) = failure {
-                drop(jobs);
-                self.gpu_failed("scoring", e);
-            }
-            weighed
+            (means, cue_means)
         };
+        let others: Vec<(u64, DVec2)> = self
+            .targets
+            .iter()
+            .map(|t| (t.id, t.position_m.truncate()))
+            .collect();
+        let config = &self.config;
+        let cues = CueScoring {
+            cues: &self.cues,
+            config: &config.cue,
+        };
+        let results: Vec<Weighed> = jobs
+            .par_iter()
+            .zip(&indices)
+            .zip(means.par_iter().zip(&cue_means))
+            .map(|((job, &i), (means, cue_means))| {
+                let target = &self.targets[i];
+                let scored = Scored { means, cue_means };
+                weights_of(target, job, scored, &cues, &others, cameras, segs, config)
+            })
+            .collect();
+        drop(jobs);
+        let mut weighed: Vec<Option<Weighed>> = (0..self.targets.len()).map(|_| None).collect();
+        for (i, w) in indices.into_iter().zip(results) {
+            weighed[i] = Some(w);
+        }
         let config = &self.config;
         self.targets
             .par_iter_mut()
@@ -170,7 +161,47 @@ impl Tracker {
     }
 }
 
+/// The scoring jobs of the targets `indices` (those `picked` has cameras for), each view
+/// with its model and the spans of nearer targets (`excludes`) it skips.
+fn jobs_of<'a>(
+    targets: &'a [Target],
+    indices: &[usize],
+    picked: &[Option<Vec<Option<f32>>>],
+    excludes: &'a [Vec<Vec<Span>>],
+) -> Vec<TargetJob<'a>> {
+    indices
+        .iter()
+        .filter_map(|&i| {
+            let weights = picked[i].as_ref()?;
+            let target = &targets[i];
+            let views = weights
+                .iter()
+                .enumerate()
+                .map(|(c, w)| {
+                    Some(ViewJob {
+                        weight: (*w)?,
+                        model: target.models[c].as_ref()?,
+                        exclude: &excludes[i][c],
+                    })
+                })
+                .collect();
+            Some(TargetJob {
+                shape: target.shape,
+                particles: &target.filter.particles,
+                views,
+            })
+        })
+        .collect()
+}
+
 impl Tracker {
+    /// [`Tracker::await_labels`], its time counted as segmentation's.
+    fn await_labels_timed(&mut self, set: &FrameSet, times: &mut StageTimes) {
+        let t = Instant::now();
+        self.await_labels(set);
+        times.segment += ms(t);
+    }
+
     /// Per cue beyond colour and camera, what target `i`'s hypotheses are compared with:
     /// in the cameras where it is visible, scores (`weights`) and the cue has a model if
     /// it needs one.
@@ -182,14 +213,16 @@ impl Tracker {
     ) -> Vec<Option<Reference>> {
         (0..self.rig.cameras().len())
             .map(|c| {
-                let (frames, seg, region, model) = self.judges(q, i, c, weights)?;
+                let (frames, region, model) = self.judges(q, i, c, weights)?;
+                // The labels are in (`weigh_filters` waits for them before the CPU's cues).
+                let seg = self.segmentations[c].as_ref()?;
                 self.cues[q].reference(c, frames, region, seg, model)
             })
             .collect()
     }
 
-    /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, has its
-    /// frame, segmentation and region, and the target has the cue's model where it needs
+    /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, is in the
+    /// frame set and has its frame state and region, and the target has the cue's model where it needs
     /// one (which it returns).
     fn judges(
         &self,
@@ -197,11 +230,11 @@ impl Tracker {
         i: usize,
         c: usize,
         weights: &[Option<f32>],
-    ) -> Option<(&CameraFrames, &Segmentation, &Region, Option<&Model>)> {
+    ) -> Option<(&CameraFrames, &Region, Option<&Model>)> {
         let (cue, target) = (&self.cues[q], &self.targets[i]);
         let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
-        let (Some(frames), Some(seg), Some(region)) =
-            (&self.frames[c], &self.segmentations[c], &self.regions[i][c])
+        let (Some(frames), Some(region), true) =
+            (&self.frames[c], &self.regions[i][c], self.in_set[c])
         else {
             return None;
         };
@@ -209,7 +242,7 @@ impl Tracker {
         if !scores || (cue.needs_model() && model.is_none()) {
             return None;
         }
-        Some((frames, seg, region, model))
+        Some((frames, region, model))
     }
 
     /// Per cue the GPU scores (`on_gpu`) and scoring target, what each camera's view
@@ -236,7 +269,7 @@ impl Tracker {
                         let weights = picked[i].as_deref().unwrap_or_default();
                         (0..self.rig.cameras().len())
                             .map(|c| {
-                                let (_, _, region, model) = self.judges(q, i, c, weights)?;
+                                let (_, region, model) = self.judges(q, i, c, weights)?;
                                 Some(CueViewInput {
                                     weight_q10: 1024,
                                     data: gpu.cue_view_data(k, region, model)?,
@@ -344,7 +377,7 @@ fn near_span(own: &Span, other: &Span) -> bool {
 /// does not score. With fewer than two the target coasts and `None` is returned.
 fn move_and_pick_views(
     target: &mut Target,
-    segs: &[Option<Segmentation>],
+    in_set: &[bool],
     config: &TrackerConfig,
 ) -> Option<Vec<Option<f32>>> {
     target.age_frames += 1;
@@ -354,10 +387,10 @@ fn move_and_pick_views(
         filter.propagate(sigma, config.z_range_m, rng);
     }
     let partial = config.partial_view_fraction.min(MIN_UNCOVERED_FRACTION);
-    let weights: Vec<Option<f32>> = (0..segs.len())
+    let weights: Vec<Option<f32>> = (0..in_set.len())
         .map(|c| {
             let scores = (target.visible[c] || target.uncovered[c] >= partial)
-                && segs[c].is_some()
+                && in_set[c]
                 && target.models[c].is_some();
             scores.then(|| {
                 if target.visible[c] {
