@@ -17,6 +17,7 @@
 use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
 use crate::occlusion::{BANDS, Region};
 use crate::segment::Segmentation;
+use multiversion::multiversion;
 
 /// Orientation bins over [0, 180) degrees.
 pub const ORIENTATIONS: usize = 8;
@@ -66,6 +67,7 @@ pub struct EdgeImage {
 }
 
 /// `gradients`: Sobel orientation bin and magnitude per pixel of `grey` (row-major, `w x h`).
+#[multiversion(targets("x86_64+avx2"))]
 pub fn gradients(grey: &[u8], w: u32, h: u32, out: &mut EdgeImage) {
     let (wu, hu) = (w as usize, h as usize);
     out.width_px = w;
@@ -118,6 +120,7 @@ pub fn orientation_bin(gx: i32, gy: i32) -> u8 {
 }
 
 /// `integrate`: the integral histogram of an [`EdgeImage`]'s orientations and magnitudes.
+#[multiversion(targets("x86_64+avx2"))]
 pub fn integrate(image: &mut EdgeImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
     let stride = (w + 1) * ORIENTATIONS;

@@ -17,6 +17,7 @@
 use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
 use crate::occlusion::{Region, Span};
 use crate::segment::Segmentation;
+use multiversion::multiversion;
 
 /// The history of a pixel that just moved.
 pub const TAU: u8 = 255;
@@ -66,6 +67,7 @@ pub struct MotionImage {
 
 /// `update_history`: one frame's step of the motion history from the previous and the
 /// current grey image (`previous: None`: the history is cleared).
+#[multiversion(targets("x86_64+avx2"))]
 pub fn update_history(
     previous: Option<&[u8]>,
     current: &[u8],
@@ -112,6 +114,7 @@ pub fn decay(params: &MotionParams) -> u8 {
 }
 
 /// `integrate`: the integral image of the history.
+#[multiversion(targets("x86_64+avx2"))]
 pub fn integrate(image: &mut MotionImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
     let stride = w + 1;

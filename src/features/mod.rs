@@ -8,6 +8,7 @@
 //! Everything here is integer: the same on every machine and on the GPU.
 
 use image::RgbImage;
+use multiversion::multiversion;
 
 /// Levels of each pyramid: full and half resolution (what the cues read).
 pub const LEVELS: usize = 2;
@@ -32,10 +33,7 @@ impl Grey {
         out.height_px = image.height();
         let n = image.as_raw().len() / 3;
         out.pixels.resize(n, 0);
-        // On a slice of known length, so that the loop vectorises.
-        for (o, rgb) in out.pixels.iter_mut().zip(image.as_raw().chunks_exact(3)) {
-            *o = luma(rgb);
-        }
+        luma_into(image.as_raw(), &mut out.pixels);
     }
 
     /// Half the size: the rounded mean of each 2x2 block.
@@ -43,19 +41,41 @@ impl Grey {
         let (w, h) = (self.width_px / 2, self.height_px / 2);
         out.width_px = w;
         out.height_px = h;
-        out.pixels.clear();
-        out.pixels.reserve((w * h) as usize);
-        let sw = self.width_px as usize;
-        for v in 0..h as usize {
-            let top = &self.pixels[2 * v * sw..2 * v * sw + sw];
-            let bottom = &self.pixels[(2 * v + 1) * sw..(2 * v + 1) * sw + sw];
-            out.pixels.extend((0..w as usize).map(|u| {
-                let s = top[2 * u] as u32
-                    + top[2 * u + 1] as u32
-                    + bottom[2 * u] as u32
-                    + bottom[2 * u + 1] as u32;
-                ((s + 2) >> 2) as u8
-            }));
+        out.pixels.resize((w * h) as usize, 0);
+        halve(
+            &self.pixels,
+            self.width_px as usize,
+            &mut out.pixels,
+            w as usize,
+        );
+    }
+}
+
+/// The luma of interleaved RGB, one grey level per pixel (a slice of known length, so
+/// that the loop vectorises).
+#[multiversion(targets("x86_64+avx2"))]
+fn luma_into(rgb: &[u8], out: &mut [u8]) {
+    for (o, rgb) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+        *o = luma(rgb);
+    }
+}
+
+/// [`Grey::downsample`]'s loop: `out` rows of `w` pixels, each the rounded mean of a 2x2
+/// block of `pixels` (rows of `sw`).
+#[multiversion(targets("x86_64+avx2"))]
+fn halve(pixels: &[u8], sw: usize, out: &mut [u8], w: usize) {
+    if w == 0 {
+        return;
+    }
+    for (v, row) in out.chunks_exact_mut(w).enumerate() {
+        let top = &pixels[2 * v * sw..2 * v * sw + sw];
+        let bottom = &pixels[(2 * v + 1) * sw..(2 * v + 1) * sw + sw];
+        for (u, o) in row.iter_mut().enumerate() {
+            let s = top[2 * u] as u32
+                + top[2 * u + 1] as u32
+                + bottom[2 * u] as u32
+                + bottom[2 * u + 1] as u32;
+            *o = ((s + 2) >> 2) as u8;
         }
     }
 }

@@ -15,6 +15,7 @@ mod shadow;
 pub use shadow::{FloorViews, NO_PIXEL};
 
 use image::RgbImage;
+use multiversion::multiversion;
 
 pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
 
@@ -120,6 +121,7 @@ pub fn segment(
 /// `rows[y]`, where given, is the column range of row `y` that any target's region can
 /// reach (see [`relevant_columns`]); the rest of the row is labelled [`LABEL_SKIPPED`]
 /// without being looked at. An empty `rows` labels everything.
+#[multiversion(targets("x86_64+avx2"))]
 pub fn label_pixels(
     image: &RgbImage,
     background: &CameraBackground,
@@ -158,16 +160,11 @@ pub fn label_pixels(
             let n = (b - x0).min(CHUNK);
             let p0 = y * w + x0;
             let mut distance2 = [0u32; CHUNK];
-            for ((d, px), m) in distance2
-                .iter_mut()
-                .zip(rgb[p0 * 3..(p0 + n) * 3].chunks_exact(3))
-                .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
-            {
-                let d0 = px[0] as i32 - m[0] as i32;
-                let d1 = px[1] as i32 - m[1] as i32;
-                let d2 = px[2] as i32 - m[2] as i32;
-                *d = (d0 * d0 + d1 * d1 + d2 * d2) as u32;
-            }
+            squared_distances(
+                &rgb[p0 * 3..(p0 + n) * 3],
+                &mean[p0 * 3..(p0 + n) * 3],
+                &mut distance2[..n],
+            );
             let mut outside = 0u64;
             for (i, (&d, &sp)) in distance2[..n].iter().zip(&spread[p0..p0 + n]).enumerate() {
                 outside |= ((d > thresholds2[sp as usize]) as u64) << i;
@@ -192,6 +189,22 @@ pub fn label_pixels(
             }
             x0 += n;
         }
+    }
+}
+
+/// Per pixel, the squared RGB distance of `rgb` from `mean` (both interleaved). Each
+/// channel's square is at most 255^2 and fits a u16, so the squares are taken in 16-bit
+/// lanes (which every x86-64 vector unit multiplies) and summed in 32 bits.
+#[inline]
+fn squared_distances(rgb: &[u8], mean: &[u8], out: &mut [u32]) {
+    let mut squares = [0u16; 3 * CHUNK];
+    let squares = &mut squares[..rgb.len()];
+    for ((s, &a), &b) in squares.iter_mut().zip(rgb).zip(mean) {
+        let d = a.abs_diff(b) as u16;
+        *s = d * d;
+    }
+    for (o, s) in out.iter_mut().zip(squares.chunks_exact(3)) {
+        *o = s[0] as u32 + s[1] as u32 + s[2] as u32;
     }
 }
 
@@ -247,6 +260,7 @@ pub fn relevant_columns(
 }
 
 /// The integral image of the foreground labels.
+#[multiversion(targets("x86_64+avx2"))]
 pub fn integrate(out: &mut Segmentation) {
     let (w, h) = (out.width_px as usize, out.height_px as usize);
     let stride = w + 1;
