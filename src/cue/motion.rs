@@ -117,25 +117,7 @@ pub fn decay(params: &MotionParams) -> u8 {
 #[multiversion(targets("x86_64+avx2"))]
 pub fn integrate(image: &mut MotionImage) {
     let (w, h) = (image.width_px as usize, image.height_px as usize);
-    let stride = w + 1;
-    // Row 0 and column 0 are zeroed by hand; everything else is written below.
-    image.integral.resize(stride * (h + 1), 0);
-    image.integral[..stride].fill(0);
-    for v in 0..h {
-        let (above, below) = image.integral.split_at_mut((v + 1) * stride);
-        below[0] = 0;
-        let above = &above[v * stride + 1..];
-        let below = &mut below[1..stride];
-        let mut row = 0u32;
-        for ((out, &up), &m) in below
-            .iter_mut()
-            .zip(above)
-            .zip(&image.history[v * w..(v + 1) * w])
-        {
-            row += m as u32;
-            *out = up + row;
-        }
-    }
+    crate::segment::integral_image(&image.history, w, h, u32::from, &mut image.integral);
 }
 
 impl MotionImage {

@@ -71,12 +71,12 @@ impl PassTimer {
             .map_async(wgpu::MapMode::Read, |_| {});
     }
 
-    /// Milliseconds per pass, by name, once the queue is done.
     /// Gives back a readback [`Self::map`] asked for and nobody read.
     pub fn abandon(&self) {
         self.readback.unmap();
     }
 
+    /// Milliseconds per pass, by name, once the queue is done.
     pub fn read(&self) -> Result<Vec<(&'static str, f64)>, GpuError> {
         let times: Vec<u64> = {
             let view = self

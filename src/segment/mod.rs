@@ -263,18 +263,43 @@ pub fn relevant_columns(
 #[multiversion(targets("x86_64+avx2"))]
 pub fn integrate(out: &mut Segmentation) {
     let (w, h) = (out.width_px as usize, out.height_px as usize);
+    integral_image(
+        &out.labels,
+        w,
+        h,
+        |l| is_foreground(l) as u32,
+        &mut out.integral,
+    );
+}
+
+/// The integral image of `weight` over a `w x h` row-major image of `values` into `out`,
+/// `(w + 1) x (h + 1)` entries: entry `(x, y)` sums the weights above and left of pixel
+/// `(x, y)`. `out`'s buffer is reused: row 0 and column 0 are zeroed, every other entry is
+/// written (zeroing the whole table first cost as much as filling it). Inlined into its
+/// callers, so that it is compiled for their targets.
+#[inline(always)]
+pub fn integral_image(
+    values: &[u8],
+    w: usize,
+    h: usize,
+    weight: impl Fn(u8) -> u32,
+    out: &mut Vec<u32>,
+) {
     let stride = w + 1;
-    out.integral.resize(stride * (h + 1), 0);
-    out.integral[..stride].fill(0);
+    out.resize(stride * (h + 1), 0);
+    out[..stride].fill(0);
     for y in 0..h {
         let mut row_sum = 0u32;
-        let labels = &out.labels[y * w..(y + 1) * w];
-        let (above, below) = out.integral.split_at_mut((y + 1) * stride);
+        let (above, below) = out.split_at_mut((y + 1) * stride);
         let above = &above[y * stride + 1..];
         let below = &mut below[..stride];
         below[0] = 0;
-        for ((out, &up), &label) in below[1..].iter_mut().zip(above).zip(labels) {
-            row_sum += is_foreground(label) as u32;
+        for ((out, &up), &value) in below[1..]
+            .iter_mut()
+            .zip(above)
+            .zip(&values[y * w..(y + 1) * w])
+        {
+            row_sum += weight(value);
             *out = up + row_sum;
         }
     }

@@ -220,8 +220,8 @@ impl GpuStages {
         })
     }
 
-    /// Whether the labels [`Self::label`] returns are final (confirmed across views on the
-    /// GPU), so that the CPU's shadow confirmation has nothing left to do.
+    /// Whether the labels [`Self::collect_labels`] returns are final (confirmed across
+    /// views on the GPU), so that the CPU's shadow confirmation has nothing left to do.
     pub fn confirms_shadows(&self) -> bool {
         self.segment.confirms_shadows()
     }

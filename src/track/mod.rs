@@ -500,17 +500,18 @@ impl Tracker {
         if !std::mem::take(&mut self.labels_pending) {
             return;
         }
-        let collected = match &mut self.gpu {
-            Some(gpu) => gpu.collect_labels(&mut self.segmentations),
-            None => Err(crate::gpu::GpuError::Readback(
-                "the GPU path ended before its labels came back".into(),
-            )),
-        };
-        if let Err(e) = collected {
-            if self.gpu.is_some() {
+        // Without the GPU (it failed since the labels were submitted) nothing comes back.
+        let collected = self
+            .gpu
+            .as_mut()
+            .map(|gpu| gpu.collect_labels(&mut self.segmentations));
+        match collected {
+            Some(Ok(())) => {}
+            Some(Err(e)) => {
                 self.gpu_failed("segmentation", e);
+                self.label_cpu(set);
             }
-            self.label_cpu(set);
+            None => self.label_cpu(set),
         }
         self.finish_labels(set);
     }

@@ -149,7 +149,6 @@ impl Tracker {
         for (i, w) in indices.into_iter().zip(results) {
             weighed[i] = Some(w);
         }
-        let config = &self.config;
         self.targets
             .par_iter_mut()
             .zip(weighed)
@@ -222,8 +221,8 @@ impl Tracker {
     }
 
     /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, is in the
-    /// frame set and has its frame state and region, and the target has the cue's model where it needs
-    /// one (which it returns).
+    /// frame set and has its frame state and region, and the target has the cue's model
+    /// where it needs one (which it returns).
     fn judges(
         &self,
         q: usize,
