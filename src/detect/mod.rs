@@ -40,6 +40,11 @@ pub struct DetectParams {
     pub exclusion_radius_m: f64,
     /// Passing cells within this radius of a peak refine its position.
     pub refine_radius_m: f64,
+    /// A tracked target explains the foreground of its silhouette widened by this fraction
+    /// of its width on each side: arms, a stride and loose clothes reach past the 0.2 x
+    /// 0.3 m box, and between two close companions that unexplained foreground would
+    /// otherwise fill a ghost's box.
+    pub cover_margin: f64,
 }
 
 impl Default for DetectParams {
@@ -52,6 +57,7 @@ impl Default for DetectParams {
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,
             refine_radius_m: 0.25,
+            cover_margin: 0.5,
         }
     }
 }
@@ -143,7 +149,7 @@ impl DetectionGrid {
         map.rows = self.rows;
         map.values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
         let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
-        let cover = cover(known, segmentations.len());
+        let cover = cover(known, segmentations.len(), params.cover_margin);
         map.values
             .par_iter_mut()
             .zip(self.cells.par_iter())
@@ -206,7 +212,7 @@ impl DetectionGrid {
                 position_m: cell.position_m,
                 regions: cell.regions.clone(),
             });
-            explained_cover = cover(&explained, segmentations.len());
+            explained_cover = cover(&explained, segmentations.len(), params.cover_margin);
             let (mut sum, mut weight) = (DVec2::ZERO, 0.0);
             for &j in &candidates {
                 let Some(other) = &self.cells[j] else {
@@ -293,10 +299,11 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
     inside as f64 / region.area_px().max(1) as f64
 }
 
-/// Per camera, the union of the known targets' regions (their silhouette bands) as
-/// disjoint spans, ordered by rows ([`occlusion::union_by_rows`]): computed once per scan,
-/// so that splitting a cell's region by it is a sum over pieces, not a union per cell.
-fn cover(known: &[Known], cameras: usize) -> Vec<Vec<Span>> {
+/// Per camera, the union of the known targets' regions (their silhouette bands, each
+/// widened by `margin` of its width on both sides) as disjoint spans, ordered by rows
+/// ([`occlusion::union_by_rows`]): computed once per scan, so that splitting a cell's
+/// region by it is a sum over pieces, not a union per cell.
+fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Vec<Span>> {
     (0..cameras)
         .map(|c| {
             let bands: Vec<Span> = known
@@ -304,10 +311,22 @@ fn cover(known: &[Known], cameras: usize) -> Vec<Vec<Span>> {
                 .filter_map(|k| k.regions.get(c).copied().flatten())
                 .flat_map(|r| r.bands)
                 .filter(|b| !b.is_empty())
+                .map(|b| widen(b, margin))
                 .collect();
             occlusion::union_by_rows(&bands)
         })
         .collect()
+}
+
+/// `band` widened by `margin` of its width on each side (the left edge clamped at 0; the
+/// cover is only ever intersected with regions inside the image).
+fn widen(band: Span, margin: f64) -> Span {
+    let grow = ((band.u1 - band.u0) as f64 * margin.max(0.0)).round() as u32;
+    Span {
+        u0: band.u0.saturating_sub(grow),
+        u1: band.u1.saturating_add(grow),
+        ..band
+    }
 }
 
 /// Occupancy of the part of `region` that no known target's region overlaps (`cover`, from
@@ -379,4 +398,106 @@ pub fn exclusive_foreground(seg: &Segmentation, region: &Region, others: &[Span]
         split.covered_px += covered_px;
     }
     split
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::segment::{self, LABEL_BACKGROUND};
+
+    /// A `w x h` segmentation whose foreground is the columns `fg` (all rows).
+    fn columns(w: u32, h: u32, fg: std::ops::Range<u32>) -> Segmentation {
+        let mut seg = Segmentation {
+            width_px: w,
+            height_px: h,
+            labels: (0..w * h)
+                .map(|i| {
+                    if fg.contains(&(i % w)) {
+                        0
+                    } else {
+                        LABEL_BACKGROUND
+                    }
+                })
+                .collect(),
+            ..Segmentation::default()
+        };
+        segment::integrate(&mut seg);
+        seg
+    }
+
+    fn region(u0: u32, u1: u32, h: u32) -> Region {
+        let band = |k: u32| Span {
+            u0,
+            u1,
+            v0: h - (k + 1) * h / 4,
+            v1: h - k * h / 4,
+        };
+        Region {
+            span: Span {
+                u0,
+                u1,
+                v0: 0,
+                v1: h,
+            },
+            bands: [band(0), band(1), band(2), band(3)],
+            depth_m: 5.0,
+        }
+    }
+
+    #[test]
+    fn widen_grows_both_sides_and_clamps_at_the_left_edge() {
+        let band = Span {
+            u0: 10,
+            u1: 30,
+            v0: 4,
+            v1: 8,
+        };
+        assert_eq!(
+            widen(band, 0.5),
+            Span {
+                u0: 0,
+                u1: 40,
+                v0: 4,
+                v1: 8
+            }
+        );
+        assert_eq!(
+            widen(band, 0.25),
+            Span {
+                u0: 5,
+                u1: 35,
+                v0: 4,
+                v1: 8
+            }
+        );
+        assert_eq!(widen(band, 0.0), band);
+        assert_eq!(widen(band, -1.0), band);
+        assert_eq!(widen(band, f64::NAN), band);
+    }
+
+    /// A tracked person at columns 40..60 whose arm (columns 60..68) reaches into the
+    /// region of a candidate at columns 60..80 beside them: without a margin the arm is
+    /// unexplained foreground of the candidate; with the default margin it is the person's.
+    #[test]
+    fn the_margin_explains_what_sticks_out_of_a_known_box() {
+        let (w, h) = (120, 40);
+        let seg = columns(w, h, 40..68);
+        let known = [Known {
+            position_m: DVec2::ZERO,
+            regions: vec![Some(region(40, 60, h))],
+        }];
+        let candidate = region(60, 80, h);
+        let bare = unexplained_occupancy(&seg, &candidate, &cover(&known, 1, 0.0)[0]);
+        assert_eq!(bare, Some(8.0 / 20.0));
+        let margin = DetectParams::default().cover_margin;
+        let widened = cover(&known, 1, margin);
+        // 10 of the candidate's 20 columns are now the person's; the other 10 are empty.
+        assert_eq!(unexplained_occupancy(&seg, &candidate, &widened[0]), None);
+        let farther = region(70, 90, h);
+        assert_eq!(
+            unexplained_occupancy(&seg, &farther, &widened[0]),
+            Some(0.0),
+            "a candidate past the margin keeps its own (empty) pixels"
+        );
+    }
 }
