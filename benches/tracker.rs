@@ -51,6 +51,7 @@ fn segmentations(scene: &BenchScene) -> Vec<Option<Segmentation>> {
             &views.eligible[c],
             &[],
             &SegmentParams::default(),
+            &cuetrack::segment::Light::UNCHANGED,
             seg,
         );
     }
@@ -76,6 +77,7 @@ fn stages(c: &mut Criterion) {
                 &views.eligible[0],
                 &[],
                 &params,
+                &cuetrack::segment::Light::UNCHANGED,
                 &mut seg,
             )
         })
@@ -97,6 +99,7 @@ fn stages(c: &mut Criterion) {
                 &views.eligible[0],
                 &rows,
                 &params,
+                &cuetrack::segment::Light::UNCHANGED,
                 &mut seg,
             )
         })
@@ -354,6 +357,7 @@ fn segment_backends(c: &mut Criterion) {
                     &views.eligible[i],
                     &rows[i],
                     &params,
+                    &cuetrack::segment::Light::UNCHANGED,
                     seg,
                 )
             })

@@ -18,6 +18,12 @@ struct Params {
     // max(sigmas, 1)
     sigmas_floor: f32,
     _pad: u32,
+    // The light's gains in units of 1/256 (`segment::Light`): the background mean is
+    // scaled by them before the comparison, min(255, (m * g + 128) / 256).
+    gain_r: u32,
+    gain_g: u32,
+    gain_b: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var frame: texture_2d<u32>;
@@ -82,7 +88,9 @@ fn label(p: u32) -> u32 {
         return LABEL_SKIPPED;
     }
     let c = textureLoad(frame, vec2<u32>(x, y), 0).rgb;
-    let bg = textureLoad(background, vec2<u32>(x, y), 0);
+    let raw = textureLoad(background, vec2<u32>(x, y), 0);
+    let gain = vec3<u32>(params.gain_r, params.gain_g, params.gain_b);
+    let bg = vec4<u32>(min((raw.rgb * gain + vec3<u32>(128u)) / 256u, vec3<u32>(255u)), raw.a);
     let d = vec3<i32>(c) - vec3<i32>(bg.rgb);
     let distance2 = u32(d.x * d.x + d.y * d.y + d.z * d.z);
     if (distance2 <= thresholds2[bg.a]) {

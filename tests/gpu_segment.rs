@@ -9,7 +9,7 @@ mod common;
 use cuetrack::background::{BackgroundModel, CameraBackground};
 use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
 use cuetrack::segment::{
-    LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, SegmentParams, Segmentation, label_pixels,
+    LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Light, SegmentParams, Segmentation, label_pixels,
 };
 use image::RgbImage;
 use rand::{Rng, SeedableRng};
@@ -69,17 +69,44 @@ fn random_inputs_label_for_label() {
                 _ => [rng.random(), rng.random(), rng.random()],
             };
         }
-        let mut cpu = Segmentation::default();
-        label_pixels(&image, &background, &floor, &rows, &params, &mut cpu);
         let input = CameraInput {
             background: &background,
             shadow_floor: &floor,
             rows: &rows,
         };
         let mut kernel = SegmentKernel::new(&ctx, &[input], &params).unwrap();
-        let mut gpu = vec![Segmentation::default()];
-        kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
-        compare(&format!("{w}x{h}"), &cpu, &gpu[0]);
+        // As trained, then under a light the background is scaled to per channel
+        // (dimmer, brighter, saturating), and back.
+        let gain = [
+            rng.random_range(40..256),
+            rng.random_range(256..900),
+            rng.random_range(100..400),
+        ];
+        let mut cpu = Segmentation::default();
+        for light in [Light::UNCHANGED, Light { gain }, Light::UNCHANGED] {
+            label_pixels(
+                &image,
+                &background,
+                &floor,
+                &rows,
+                &params,
+                &light,
+                &mut cpu,
+            );
+            let mut gpu = vec![Segmentation::default()];
+            kernel.set_lights(&ctx, &[light]);
+            kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
+            compare(&format!("{w}x{h} under {light:?}"), &cpu, &gpu[0]);
+        }
+        label_pixels(
+            &image,
+            &background,
+            &floor,
+            &rows,
+            &params,
+            &Light::UNCHANGED,
+            &mut cpu,
+        );
         // Every kind of label occurs, so the comparison covers each branch.
         for kind in [LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED] {
             assert!(
@@ -168,6 +195,7 @@ fn synthetic_frames_label_for_label() {
                 &floor.eligible[c],
                 &rows[c],
                 &params,
+                &Light::UNCHANGED,
                 &mut cpu,
             );
             assert!(
@@ -220,6 +248,7 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
                     &floor.eligible[c],
                     &rows[c],
                     &params,
+                    &Light::UNCHANGED,
                     &mut s,
                 );
                 Some(s)
@@ -339,6 +368,7 @@ fn shadows_confirmed_on_cameras_of_different_sizes() {
                     &floor.eligible[c],
                     &[],
                     &params,
+                    &Light::UNCHANGED,
                     &mut s,
                 );
                 Some(s)

@@ -14,7 +14,7 @@ use image::RgbImage;
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::background::CameraBackground;
-use crate::segment::{FloorViews, LABEL_SHADOW, SegmentParams, Segmentation};
+use crate::segment::{FloorViews, LABEL_SHADOW, Light, SegmentParams, Segmentation};
 
 pub const SHADER: &str = include_str!("../../shaders/segment.wgsl");
 
@@ -39,6 +39,9 @@ pub struct SegmentUniform {
     pub sigmas: f32,
     pub sigmas_floor: f32,
     pub _pad: u32,
+    /// The light's gains (`segment::Light`, units of 1/256) that scale the background.
+    pub gain: [u32; 3],
+    pub _pad2: u32,
 }
 
 /// Mirrors `ConfirmParams` in segment.wgsl.
@@ -80,6 +83,9 @@ struct CameraSlot {
     bind_group: wgpu::BindGroup,
     /// The frame as RGBA, reused.
     staging: Vec<u8>,
+    /// Its `Params`, as last written.
+    uniform: wgpu::Buffer,
+    params: SegmentUniform,
 }
 
 /// The pipeline and every camera's resources, built once.
@@ -228,6 +234,8 @@ impl SegmentKernel {
             sigmas: params.sigmas,
             sigmas_floor: params.sigmas.max(1.0),
             _pad: 0,
+            gain: Light::UNCHANGED.gain,
+            _pad2: 0,
         };
         let rows: Vec<[u32; 2]> = if input.rows.is_empty() {
             vec![[0, width]; height as usize]
@@ -251,10 +259,11 @@ impl SegmentKernel {
                 usage,
             })
         };
+        let params_uniform = uniform;
         let uniform = init(
             "segment: params",
             bytemuck::bytes_of(&uniform),
-            wgpu::BufferUsages::UNIFORM,
+            wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         );
         let thresholds = init(
             "segment: thresholds",
@@ -329,6 +338,8 @@ impl SegmentKernel {
             readback,
             bind_group,
             staging: Vec::with_capacity(n * 4),
+            uniform,
+            params: params_uniform,
         })
     }
 
@@ -511,6 +522,19 @@ impl SegmentKernel {
         self.submit(ctx, images)?;
         ctx.wait()?;
         self.collect(out)
+    }
+
+    /// From the next submission on, camera `c`'s background is scaled by `lights[c]`
+    /// before the comparison, as [`crate::segment::label_pixels`] scales it (only the
+    /// cameras whose light changed are written).
+    pub fn set_lights(&mut self, ctx: &GpuContext, lights: &[Light]) {
+        for (slot, light) in self.cameras.iter_mut().zip(lights) {
+            if slot.params.gain != light.gain {
+                slot.params.gain = light.gain;
+                ctx.queue
+                    .write_buffer(&slot.uniform, 0, bytemuck::bytes_of(&slot.params));
+            }
+        }
     }
 
     /// The first half of [`Self::label`]: uploads the frames, submits the segmentation

@@ -115,6 +115,9 @@ pub struct FrameRecord {
     /// Pairs of targets that traded identities after a close pass (their filters had come
     /// out on each other's person).
     pub swapped: Vec<[u64; 2]>,
+    /// Per camera of the rig: the R, G, B gains of its latest frame's light against its
+    /// background model (1 = as trained), by which the background is scaled.
+    pub light: BTreeMap<String, [f64; 3]>,
     pub stages_ms: StageTimes,
 }
 
@@ -139,6 +142,11 @@ impl FrameRecord {
             .map(|c| c.name().to_owned())
             .collect();
         FrameRecord {
+            light: names
+                .iter()
+                .zip(tracker.lights())
+                .map(|(n, l)| (n.clone(), l.factors()))
+                .collect(),
             frame: report.index,
             timestamp_s: report.timestamp_s,
             cameras: names

@@ -10,6 +10,7 @@
 //! [`SegmentParams::shadow_chroma`], in radians, beyond what the pixel's noise explains).
 
 pub mod hsv;
+pub mod light;
 mod shadow;
 
 pub use shadow::{FloorViews, NO_PIXEL};
@@ -18,6 +19,7 @@ use image::RgbImage;
 use multiversion::multiversion;
 
 pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
+pub use light::Light;
 
 use glam::DVec2;
 
@@ -45,6 +47,12 @@ pub struct SegmentParams {
     /// Shadow is looked for only where the floor within this distance of the tracking
     /// area is seen (see [`FloorViews`]).
     pub shadow_margin_m: f64,
+    /// Compare each frame with the background scaled to the light it was taken in
+    /// ([`light`]): a change of light level, white balance or camera gain then leaves the
+    /// room background.
+    pub follow_light: bool,
+    /// Light gains within this fraction of 1 count as unchanged.
+    pub light_deadband: f32,
 }
 
 impl Default for SegmentParams {
@@ -55,6 +63,8 @@ impl Default for SegmentParams {
             shadow_brightness: [0.5, 1.0],
             shadow_chroma: 0.04,
             shadow_margin_m: 1.2,
+            follow_light: true,
+            light_deadband: 0.03,
         }
     }
 }
@@ -113,14 +123,16 @@ pub fn segment(
     params: &SegmentParams,
     out: &mut Segmentation,
 ) {
-    label_pixels(image, background, shadow_floor, &[], params, out);
+    let light = Light::UNCHANGED;
+    label_pixels(image, background, shadow_floor, &[], params, &light, out);
     integrate(out);
 }
 
 /// The labels of every pixel (first pass; [`integrate`] completes a segmentation).
 /// `rows[y]`, where given, is the column range of row `y` that any target's region can
 /// reach (see [`relevant_columns`]); the rest of the row is labelled [`LABEL_SKIPPED`]
-/// without being looked at. An empty `rows` labels everything.
+/// without being looked at. An empty `rows` labels everything. Each pixel is compared
+/// with the background mean scaled by `light` ([`light::estimate`]).
 #[multiversion(targets("x86_64+avx2"))]
 pub fn label_pixels(
     image: &RgbImage,
@@ -128,6 +140,7 @@ pub fn label_pixels(
     shadow_floor: &[bool],
     rows: &[(u32, u32)],
     params: &SegmentParams,
+    light: &Light,
     out: &mut Segmentation,
 ) {
     let (w, h) = (image.width() as usize, image.height() as usize);
@@ -140,6 +153,8 @@ pub fn label_pixels(
     let spread = &background.spread;
     let n = out.labels.len();
     let (rgb, mean, spread) = (&rgb[..n * 3], &mean[..n * 3], &spread[..n]);
+    let tables = (!light.is_unchanged()).then(|| light.tables());
+    let mut scaled = [0u8; 3 * CHUNK];
     out.shadow_px.clear();
     for y in 0..h {
         let (a, b) = rows
@@ -159,12 +174,21 @@ pub fn label_pixels(
         while x0 < b {
             let n = (b - x0).min(CHUNK);
             let p0 = y * w + x0;
+            let mean = match &tables {
+                None => &mean[p0 * 3..(p0 + n) * 3],
+                Some([r, g, b]) => {
+                    let scaled = &mut scaled[..3 * n];
+                    for (s, m) in scaled
+                        .chunks_exact_mut(3)
+                        .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
+                    {
+                        s.copy_from_slice(&[r[m[0] as usize], g[m[1] as usize], b[m[2] as usize]]);
+                    }
+                    &*scaled
+                }
+            };
             let mut distance2 = [0u32; CHUNK];
-            squared_distances(
-                &rgb[p0 * 3..(p0 + n) * 3],
-                &mean[p0 * 3..(p0 + n) * 3],
-                &mut distance2[..n],
-            );
+            squared_distances(&rgb[p0 * 3..(p0 + n) * 3], mean, &mut distance2[..n]);
             let mut outside = 0u64;
             for (i, (&d, &sp)) in distance2[..n].iter().zip(&spread[p0..p0 + n]).enumerate() {
                 outside |= ((d > thresholds2[sp as usize]) as u64) << i;
@@ -176,7 +200,7 @@ pub fn label_pixels(
                 outside &= outside - 1;
                 let p = p0 + i;
                 let (r, g, bl) = (rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]);
-                let m = [mean[p * 3], mean[p * 3 + 1], mean[p * 3 + 2]];
+                let m = [mean[i * 3], mean[i * 3 + 1], mean[i * 3 + 2]];
                 let mut l = classify([r, g, bl], m, spread[p], params);
                 if l == LABEL_SHADOW {
                     if shadow_floor.get(p).copied().unwrap_or(true) {

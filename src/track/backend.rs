@@ -27,7 +27,7 @@ use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};
 use crate::rig::Rig;
-use crate::segment::{FloorViews, SegmentParams, Segmentation};
+use crate::segment::{FloorViews, Light, SegmentParams, Segmentation};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -272,11 +272,16 @@ impl GpuStages {
     /// and the copy of its labels into the scoring kernel, without waiting: the labels
     /// come back in the scoring's wait, or in [`Self::collect_labels`]' own when nothing
     /// is scored.
-    pub fn submit_labels(&mut self, images: &[Option<RgbImage>]) -> Result<(), GpuError> {
+    pub fn submit_labels(
+        &mut self,
+        images: &[Option<RgbImage>],
+        lights: &[Light],
+    ) -> Result<(), GpuError> {
         let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
         let delivered: Vec<bool> = images.iter().map(Option::is_some).collect();
         let (ctx, segment, score) = (&self.ctx, &mut self.segment, &self.score);
         crate::gpu::scoped(ctx, "segmentation", || {
+            segment.set_lights(ctx, lights);
             segment.submit(ctx, &views)?;
             crate::gpu::labels::keep(ctx, segment, score, &delivered)
         })?;

@@ -52,7 +52,7 @@ use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::rig::Rig;
-use crate::segment::{FloorViews, Segmentation, integrate, label_pixels};
+use crate::segment::{FloorViews, Light, Segmentation, integrate, label_pixels, light};
 use crate::source::FrameSet;
 use weigh::nearer_spans;
 
@@ -177,6 +177,8 @@ pub struct Tracker {
     projected: Vec<Vec<Option<Region>>>,
     /// Per camera and image row, the columns segmentation needs to look at.
     relevant_rows: Vec<Vec<(u32, u32)>>,
+    /// Per camera, the light of its latest frame against its background model.
+    lights: Vec<Light>,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
@@ -237,6 +239,7 @@ impl Tracker {
             seed,
             segmentations: vec![None; cameras],
             in_set: vec![false; cameras],
+            lights: vec![Light::UNCHANGED; cameras],
             labels_pending: false,
             regions: Vec::new(),
             projected: Vec::new(),
@@ -363,6 +366,12 @@ impl Tracker {
     pub fn targets(&self) -> &[Target] {
         &self.targets
     }
+
+    /// Per rig camera, the light of its latest frame against its background model.
+    pub fn lights(&self) -> &[Light] {
+        &self.lights
+    }
+
     pub fn segmentations(&self) -> &[Option<Segmentation>] {
         &self.segmentations
     }
@@ -480,8 +489,9 @@ impl Tracker {
     /// them back in the scoring's wait (one readback per frame set).
     fn segment(&mut self, set: &FrameSet) {
         self.in_set = set.images.iter().map(Option::is_some).collect();
+        self.measure_light(set);
         if let Some(gpu) = &mut self.gpu {
-            match gpu.submit_labels(&set.images) {
+            match gpu.submit_labels(&set.images, &self.lights) {
                 Ok(()) => {
                     self.labels_pending = true;
                     return;
@@ -529,6 +539,25 @@ impl Tracker {
             .for_each(integrate);
     }
 
+    /// Each delivered camera's light against its background model (kept as it was for a
+    /// camera missing from the set; unchanged throughout without `follow_light`).
+    fn measure_light(&mut self, set: &FrameSet) {
+        let params = self.config.segment;
+        if !params.follow_light {
+            return;
+        }
+        self.lights
+            .par_iter_mut()
+            .zip(set.images.par_iter())
+            .zip(self.background.cameras.par_iter())
+            .zip(self.relevant_rows.par_iter())
+            .for_each(|(((light, image), background), rows)| {
+                if let Some(image) = image {
+                    *light = light::estimate(image, background, rows, params.light_deadband);
+                }
+            });
+    }
+
     fn label_cpu(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         self.segmentations
@@ -536,15 +565,17 @@ impl Tracker {
             .zip(set.images.par_iter())
             .zip(self.background.cameras.par_iter())
             .zip(self.floor_views.eligible.par_iter())
-            .zip(self.relevant_rows.par_iter())
-            .for_each(|((((slot, image), background), floor), rows)| match image {
-                Some(image) => {
-                    let mut seg = slot.take().unwrap_or_default();
-                    label_pixels(image, background, floor, rows, &params, &mut seg);
-                    *slot = Some(seg);
-                }
-                None => *slot = None,
-            });
+            .zip(self.relevant_rows.par_iter().zip(self.lights.par_iter()))
+            .for_each(
+                |((((slot, image), background), floor), (rows, light))| match image {
+                    Some(image) => {
+                        let mut seg = slot.take().unwrap_or_default();
+                        label_pixels(image, background, floor, rows, &params, light, &mut seg);
+                        *slot = Some(seg);
+                    }
+                    None => *slot = None,
+                },
+            );
     }
 
     /// The region of `shape` at `position_m` in every rig camera, whether or not it

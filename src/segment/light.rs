@@ -1,0 +1,184 @@
+//! The light a camera sees now against the light its background model was trained in.
+//!
+//! A change of the room's light level, of the white balance or of a camera's gain scales
+//! every pixel's colour by about the same factor per channel (the gamma encoding keeps a
+//! product a product). The background test then compares each pixel against the
+//! background mean scaled by those factors, so that the room does not turn into
+//! foreground when the light changes. The factors are the median ratio of frame to
+//! background over a sparse grid of pixels: people and specular spots cover a minority of
+//! them and do not move the median.
+//!
+//! Everything here is integer arithmetic (gains in units of 1/256), so that the CPU path
+//! and the GPU kernel scale the background identically.
+
+use image::RgbImage;
+
+use crate::background::CameraBackground;
+
+/// Gains in units of 1/256: 256 is "as trained".
+pub const UNIT: u32 = 256;
+/// The largest gain measured (16 times brighter than trained).
+pub const MAX_GAIN: u32 = 16 * UNIT;
+/// Every `STRIDE`-th pixel of every `STRIDE`-th row is sampled.
+const STRIDE: usize = 8;
+/// Background levels too dark or too bright to measure a ratio on.
+const DARKEST: u8 = 16;
+const BRIGHTEST: u8 = 240;
+/// Fewer usable samples than this and the light is taken as unchanged.
+const MIN_SAMPLES: usize = 64;
+
+/// One camera's per-channel light gains against its background model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Light {
+    /// R, G and B gains in units of 1/256.
+    pub gain: [u32; 3],
+}
+
+impl Default for Light {
+    fn default() -> Self {
+        Light::UNCHANGED
+    }
+}
+
+impl Light {
+    pub const UNCHANGED: Light = Light { gain: [UNIT; 3] };
+
+    pub fn is_unchanged(&self) -> bool {
+        *self == Light::UNCHANGED
+    }
+
+    /// Per channel, the scaled value of every background level: `min(255, (m * g + 128)
+    /// / 256)` (the GPU kernel computes the same).
+    pub fn tables(&self) -> [[u8; 256]; 3] {
+        self.gain
+            .map(|g| std::array::from_fn(|m| ((m as u32 * g + UNIT / 2) / UNIT).min(255) as u8))
+    }
+
+    /// The gains as factors, for reports.
+    pub fn factors(&self) -> [f64; 3] {
+        self.gain.map(|g| g as f64 / UNIT as f64)
+    }
+}
+
+/// The light of `image` against `background`: per channel the median of frame over
+/// background on a sparse grid, within the columns `rows` allows (as in
+/// [`super::label_pixels`]). A gain within `deadband` (a fraction) of 1 is taken as 1, so
+/// that sensor noise does not rescale a steady scene.
+pub fn estimate(
+    image: &RgbImage,
+    background: &CameraBackground,
+    rows: &[(u32, u32)],
+    deadband: f32,
+) -> Light {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let (rgb, mean) = (image.as_raw(), &background.mean);
+    if mean.len() < w * h * 3 || rgb.len() < w * h * 3 {
+        return Light::UNCHANGED;
+    }
+    let bins = MAX_GAIN as usize + 1;
+    let mut histograms = vec![0u32; 3 * bins];
+    let mut samples = 0usize;
+    for y in (STRIDE / 2..h).step_by(STRIDE) {
+        let (a, b) = rows
+            .get(y)
+            .map_or((0, w), |&(a, b)| ((a as usize).min(w), (b as usize).min(w)));
+        let first = a.next_multiple_of(STRIDE);
+        for x in (first..b).step_by(STRIDE) {
+            let p = (y * w + x) * 3;
+            let (i, m) = (&rgb[p..p + 3], &mean[p..p + 3]);
+            if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
+                || i.iter().any(|&v| v == 0 || v == 255)
+            {
+                continue;
+            }
+            for c in 0..3 {
+                let ratio = (i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32;
+                histograms[c * bins + ratio.min(MAX_GAIN) as usize] += 1;
+            }
+            samples += 1;
+        }
+    }
+    if samples < MIN_SAMPLES {
+        return Light::UNCHANGED;
+    }
+    let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
+    let gain = std::array::from_fn(|c| {
+        let histogram = &histograms[c * bins..(c + 1) * bins];
+        let half = samples.div_ceil(2) as u32;
+        let mut seen = 0;
+        let median = histogram
+            .iter()
+            .position(|&n| {
+                seen += n;
+                seen >= half
+            })
+            .unwrap_or(UNIT as usize) as u32;
+        if median.abs_diff(UNIT) <= band {
+            UNIT
+        } else {
+            median.max(1)
+        }
+    });
+    Light { gain }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn background(w: u32, h: u32) -> CameraBackground {
+        let mean = (0..w * h)
+            .flat_map(|p| {
+                let v = 40 + (p * 7 % 160) as u8;
+                [v, v / 2 + 30, 200 - v / 2]
+            })
+            .collect();
+        CameraBackground {
+            camera: "c".into(),
+            width_px: w,
+            height_px: h,
+            mean,
+            spread: vec![2; (w * h) as usize],
+        }
+    }
+
+    /// The background scaled by `gain` per channel, with a block of "people" in it.
+    fn lit(bg: &CameraBackground, gain: [f64; 3]) -> RgbImage {
+        let mut image = RgbImage::new(bg.width_px, bg.height_px);
+        for (p, px) in image.pixels_mut().enumerate() {
+            let m = &bg.mean[p * 3..p * 3 + 3];
+            px.0 = std::array::from_fn(|c| (m[c] as f64 * gain[c]).round().min(255.0) as u8);
+            if p % bg.width_px as usize > 100 && p % bg.width_px as usize <= 140 {
+                px.0 = [200, 20, 20];
+            }
+        }
+        image
+    }
+
+    #[test]
+    fn the_median_ratio_finds_the_gain_past_people() {
+        let bg = background(320, 240);
+        let light = estimate(&lit(&bg, [0.5, 0.6, 0.8]), &bg, &[], 0.03);
+        for (got, want) in light.factors().iter().zip([0.5, 0.6, 0.8]) {
+            assert!((got - want).abs() < 0.02, "{got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn a_steady_scene_is_unchanged() {
+        let bg = background(320, 240);
+        assert!(estimate(&lit(&bg, [1.0, 1.01, 0.99]), &bg, &[], 0.03).is_unchanged());
+        assert!(!estimate(&lit(&bg, [1.0, 1.1, 1.0]), &bg, &[], 0.03).is_unchanged());
+    }
+
+    #[test]
+    fn tables_scale_and_saturate() {
+        let t = Light {
+            gain: [128, 256, 512],
+        }
+        .tables();
+        assert_eq!((t[0][100], t[1][100], t[2][100]), (50, 100, 200));
+        assert_eq!(t[2][200], 255);
+        assert_eq!(t[0][1], 1, "rounds half up, as the kernel does");
+    }
+}

@@ -1,0 +1,54 @@
+//! Light changes through the command line: under flicker the tracker measures each
+//! camera's light, reports it in `--json-out`, and holds its targets without ghosts; with
+//! `follow_light = false` the same scene fills with ghosts (so the comparison against the
+//! scaled background is what holds it).
+
+mod common;
+
+use common::{metrics, run, synth};
+
+#[test]
+fn flicker_leaves_the_room_background_only_when_the_light_is_followed() {
+    let (dir, scene) = synth("flicker", 4, 90);
+    let followed = scene.join("followed.csv");
+    let json = scene.join("run.jsonl");
+    run(&scene, &followed, &["--json-out", json.to_str().unwrap()]);
+    let m = metrics(&scene, &followed);
+    assert!(
+        m["mota"].as_f64().unwrap() >= 0.85 && m["false_positives"].as_u64().unwrap() <= 10,
+        "light followed: {m}"
+    );
+
+    let text = std::fs::read_to_string(&json).unwrap();
+    let gains: Vec<f64> = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .flat_map(|r| {
+            let light = r["light"].as_object().unwrap().clone();
+            assert_eq!(light.len(), 4, "one entry per camera: {light:?}");
+            light
+                .values()
+                .flat_map(|g| g.as_array().unwrap().clone())
+                .map(|g| g.as_f64().unwrap())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(
+        gains.contains(&1.0),
+        "before the flicker the light is as trained"
+    );
+    assert!(
+        gains.iter().any(|&g| g < 0.9),
+        "the flicker's dips are measured"
+    );
+
+    let config = dir.path().join("off.toml");
+    std::fs::write(&config, "[segment]\nfollow_light = false\n").unwrap();
+    let fixed = scene.join("fixed.csv");
+    run(&scene, &fixed, &["--config", config.to_str().unwrap()]);
+    let m = metrics(&scene, &fixed);
+    assert!(
+        m["false_positives"].as_u64().unwrap() > 100,
+        "against the fixed background the dips fill the scan with ghosts: {m}"
+    );
+}
