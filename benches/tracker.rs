@@ -55,7 +55,7 @@ fn segmentations(scene: &BenchScene) -> Vec<Option<Segmentation>> {
             seg,
         );
     }
-    views.confirm_shadows(&mut segs, &set.images);
+    views.confirm_shadows(&mut segs, &set.images, &[]);
     segs.iter_mut().flatten().for_each(integrate);
     segs
 }
@@ -110,7 +110,7 @@ fn stages(c: &mut Criterion) {
     let mut segs = segmentations(&scene);
     group.throughput(Throughput::Elements(4 * pixels));
     group.bench_function("segment/shadows/4cams", |b| {
-        b.iter(|| views.confirm_shadows(&mut segs, &set.images))
+        b.iter(|| views.confirm_shadows(&mut segs, &set.images, &[]))
     });
     let segs = segmentations(&scene);
     let grid = DetectionGrid::new(&scene.rig, &PersonBox::default(), 0.1);

@@ -63,6 +63,13 @@ fn hs_bin(c: vec3<u32>) -> u32 {
     return h_bin * SATURATION_BINS + s_bin;
 }
 
+// The pixel in the background's light: each channel divided by its gain, as
+// `Light::unlit` (a gain of 256 gives the pixel back).
+fn unlit(c: vec3<u32>) -> vec3<u32> {
+    let gain = max(vec3<u32>(params.gain_r, params.gain_g, params.gain_b), vec3<u32>(1u));
+    return min((c * 256u + gain / 2u) / gain, vec3<u32>(255u));
+}
+
 fn is_shadow(c: vec3<u32>, m: vec3<u32>, noise: f32) -> bool {
     let i = vec3<f32>(c);
     let mf = vec3<f32>(m);
@@ -103,7 +110,7 @@ fn label(p: u32) -> u32 {
             return LABEL_SHADOW;
         }
     }
-    return hs_bin(c);
+    return hs_bin(unlit(c));
 }
 
 @compute @workgroup_size(64)
@@ -182,7 +189,7 @@ fn confirm(@builtin(global_invocation_id) id: vec3<u32>) {
         }
         if (seen_lit_elsewhere(p)) {
             let c = textureLoad(frame, vec2<u32>(p % params.width, p / params.width), 0);
-            word = (word & ~(0xffu << (8u * k))) | (hs_bin(c.rgb) << (8u * k));
+            word = (word & ~(0xffu << (8u * k))) | (hs_bin(unlit(c.rgb)) << (8u * k));
         }
     }
     labels[id.x] = word;

@@ -254,7 +254,7 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
                 Some(s)
             })
             .collect();
-        let changed = floor.confirm_shadows(&mut cpu, &set.images);
+        let changed = floor.confirm_shadows(&mut cpu, &set.images, &[]);
         flipped += changed.iter().map(Vec::len).sum::<usize>();
         for (c, cpu) in cpu.iter().enumerate() {
             let Some(cpu) = cpu else { continue };
@@ -375,7 +375,7 @@ fn shadows_confirmed_on_cameras_of_different_sizes() {
             })
             .collect();
         flipped += floor
-            .confirm_shadows(&mut cpu, &images)
+            .confirm_shadows(&mut cpu, &images, &[])
             .iter()
             .map(Vec::len)
             .sum::<usize>();

@@ -3,7 +3,7 @@
 //! (then the kernel's regions are the CPU's, and its integer scores and means are the CPU's
 //! to the bit, so the filters get identical weights); without f64 the projection is f32,
 //! a region now and then is one pixel off, and the check is the same MOTA and IDF1 to
-//! 0.01. The GPU's tracks meet the accuracy bar either way, under flicker too. Also `--backend auto` on a CPU
+//! 0.01. The GPU's tracks meet the accuracy bar either way, under a white-balance drift too. Also `--backend auto` on a CPU
 //! adapter and the GPU bench's output. Without a Vulkan adapter these skip outside CI and
 //! fail under `CI=true`.
 
@@ -49,12 +49,12 @@ fn four_people_same_tracks_on_both_backends() {
     tracks_by_backend(&ctx, "four-people", 21, 150);
 }
 
-/// The flicker starts at frame 45: both backends scale the background by the same
-/// measured light.
+/// The white balance drifts from frame 50 on: both backends scale the background by the
+/// same measured light, per channel, and bin the foreground in the background's light.
 #[test]
-fn flicker_same_tracks_on_both_backends() {
+fn warm_light_same_tracks_on_both_backends() {
     let Some(ctx) = common::gpu() else { return };
-    tracks_by_backend(&ctx, "flicker", 4, 90);
+    tracks_by_backend(&ctx, "warm-light", 4, 90);
 }
 
 #[test]

@@ -54,6 +54,29 @@ impl Light {
             .map(|g| std::array::from_fn(|m| ((m as u32 * g + UNIT / 2) / UNIT).min(255) as u8))
     }
 
+    /// `pixel` as it would look in the background's light: each channel divided by its
+    /// gain, `min(255, (c * 256 + g / 2) / g)` (the GPU kernel computes the same; a gain
+    /// of 256 gives the pixel back).
+    #[inline]
+    pub fn unlit(&self, pixel: [u8; 3]) -> [u8; 3] {
+        std::array::from_fn(|k| {
+            let g = self.gain[k].max(1);
+            ((pixel[k] as u32 * UNIT + g / 2) / g).min(255) as u8
+        })
+    }
+
+    /// The hue-saturation bin of `pixel` in the background's light, so that a colour
+    /// model built before a white-balance change still matches its person after it.
+    #[inline]
+    pub fn hs_bin(&self, pixel: [u8; 3]) -> u8 {
+        let [r, g, b] = if self.is_unchanged() {
+            pixel
+        } else {
+            self.unlit(pixel)
+        };
+        super::hs_bin(r, g, b)
+    }
+
     /// The gains as factors, for reports.
     pub fn factors(&self) -> [f64; 3] {
         self.gain.map(|g| g as f64 / UNIT as f64)
@@ -169,6 +192,27 @@ mod tests {
         let bg = background(320, 240);
         assert!(estimate(&lit(&bg, [1.0, 1.01, 0.99]), &bg, &[], 0.03).is_unchanged());
         assert!(!estimate(&lit(&bg, [1.0, 1.1, 1.0]), &bg, &[], 0.03).is_unchanged());
+    }
+
+    #[test]
+    fn unlit_undoes_the_gain_and_keeps_the_hue() {
+        let light = Light {
+            gain: [320, 256, 192],
+        };
+        assert_eq!(light.unlit([125, 100, 75]), [100, 100, 100]);
+        assert_eq!(Light::UNCHANGED.unlit([7, 200, 255]), [7, 200, 255]);
+        assert_eq!(light.unlit([255, 0, 255]), [204, 0, 255], "saturates");
+        // A warm cast on a grey shirt: its bin is the grey's again.
+        let grey = [120u8, 120, 120];
+        let warm = [150u8, 120, 90];
+        assert_ne!(
+            super::super::hs_bin(150, 120, 90),
+            super::super::hs_bin(120, 120, 120)
+        );
+        assert_eq!(
+            light.hs_bin(warm),
+            super::super::hs_bin(grey[0], grey[1], grey[2])
+        );
     }
 
     #[test]

@@ -132,7 +132,8 @@ pub fn segment(
 /// `rows[y]`, where given, is the column range of row `y` that any target's region can
 /// reach (see [`relevant_columns`]); the rest of the row is labelled [`LABEL_SKIPPED`]
 /// without being looked at. An empty `rows` labels everything. Each pixel is compared
-/// with the background mean scaled by `light` ([`light::estimate`]).
+/// with the background mean scaled by `light` ([`light::estimate`]), and a foreground
+/// pixel's hue-saturation bin is taken in the background's light ([`Light::hs_bin`]).
 #[multiversion(targets("x86_64+avx2"))]
 pub fn label_pixels(
     image: &RgbImage,
@@ -206,8 +207,10 @@ pub fn label_pixels(
                     if shadow_floor.get(p).copied().unwrap_or(true) {
                         out.shadow_px.push(p as u32);
                     } else {
-                        l = hs_bin(r, g, bl);
+                        l = light.hs_bin([r, g, bl]);
                     }
+                } else if tables.is_some() && is_foreground(l) {
+                    l = light.hs_bin([r, g, bl]);
                 }
                 labels[i] = l;
             }

@@ -8,7 +8,7 @@ use glam::{DVec2, DVec3};
 use image::RgbImage;
 use rayon::prelude::*;
 
-use super::{LABEL_BACKGROUND, LABEL_SHADOW, Segmentation, hs_bin};
+use super::{LABEL_BACKGROUND, LABEL_SHADOW, Light, Segmentation};
 use crate::rig::Rig;
 
 /// No pixel: the floor point is outside that camera's image or behind it.
@@ -83,12 +83,14 @@ impl FloorViews {
     /// Turns shadow candidates into foreground where another camera sees their floor point
     /// as background. `segs[c]` holds first-pass labels and the list of its shadow pixels
     /// (from [`super::label_pixels`]; afterwards it lists only the shadow left); cameras
-    /// missing from the frame set are `None` and give no evidence. Returns, per camera,
-    /// the pixels it turned into foreground.
+    /// missing from the frame set are `None` and give no evidence. A pixel turned into
+    /// foreground gets its bin in the background's light (`lights[c]`, unchanged where
+    /// missing). Returns, per camera, the pixels it turned into foreground.
     pub fn confirm_shadows(
         &self,
         segs: &mut [Option<Segmentation>],
         images: &[Option<RgbImage>],
+        lights: &[Light],
     ) -> Vec<Vec<u32>> {
         let n = self.cameras;
         let flips: Vec<Vec<u32>> = (0..n)
@@ -120,15 +122,21 @@ impl FloorViews {
             })
             .collect();
         let mut applied = vec![Vec::new(); n];
-        for (((seg, image), flips), out) in segs.iter_mut().zip(images).zip(flips).zip(&mut applied)
+        for (c, (((seg, image), flips), out)) in segs
+            .iter_mut()
+            .zip(images)
+            .zip(flips)
+            .zip(&mut applied)
+            .enumerate()
         {
             let (Some(seg), Some(image)) = (seg.as_mut(), image.as_ref()) else {
                 continue;
             };
+            let light = lights.get(c).copied().unwrap_or_default();
             let rgb = image.as_raw();
             for &p in &flips {
                 let q = p as usize * 3;
-                seg.labels[p as usize] = hs_bin(rgb[q], rgb[q + 1], rgb[q + 2]);
+                seg.labels[p as usize] = light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]]);
             }
             if !flips.is_empty() {
                 let labels = &seg.labels;

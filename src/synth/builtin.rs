@@ -10,7 +10,7 @@ use super::scenario::{
 };
 
 /// Name and one-line description of each built-in scenario.
-pub const BUILTIN: [(&str, &str); 9] = [
+pub const BUILTIN: [(&str, &str); 13] = [
     (
         "single",
         "one person walking between waypoints, pausing and turning",
@@ -43,6 +43,22 @@ pub const BUILTIN: [(&str, &str); 9] = [
     (
         "flicker",
         "four people under flickering light with bright specular spots",
+    ),
+    (
+        "exposure-jump",
+        "four people; one camera's auto-exposure jumps to 1.8x and back, the others stay",
+    ),
+    (
+        "warm-light",
+        "four people; the colour temperature drifts to 2900 K, the level stays",
+    ),
+    (
+        "dim-for-good",
+        "four people; the light dims to 30% and stays there",
+    ),
+    (
+        "blackout",
+        "four people; a short blackout, then half the light with the auto-gain reacting",
     ),
 ];
 
@@ -169,6 +185,71 @@ impl Scenario {
                     depth: 0.45,
                     rate_hz: 8.0,
                 }];
+                s
+            }
+            // The timelines below fall within the first 8 s (200 frame sets at 25 fps).
+            "exposure-jump" => {
+                let mut s = base(four());
+                let (up, down) = (2.5, 5.5);
+                s.lighting.events = vec![
+                    LightEvent::Gain {
+                        start_s: up,
+                        end_s: up + 0.12,
+                        from: 1.0,
+                        to: 1.8,
+                        camera: Some("north-west".into()),
+                    },
+                    LightEvent::Gain {
+                        start_s: down,
+                        end_s: down + 0.12,
+                        from: 1.8,
+                        to: 1.0,
+                        camera: Some("north-west".into()),
+                    },
+                ];
+                s
+            }
+            "warm-light" => {
+                let mut s = base(four());
+                s.lighting.events = vec![LightEvent::WhiteBalance {
+                    start_s: 2.0,
+                    end_s: 4.5,
+                    to_k: 2900.0,
+                }];
+                s
+            }
+            "dim-for-good" => {
+                let mut s = base(four());
+                s.lighting.events = vec![LightEvent::Ramp {
+                    start_s: 2.0,
+                    end_s: 3.5,
+                    from: 1.0,
+                    to: 0.3,
+                }];
+                s
+            }
+            "blackout" => {
+                let mut s = base(four());
+                let (off, on) = (3.0, 3.5);
+                s.lighting.events = vec![
+                    LightEvent::Step {
+                        start_s: off,
+                        end_s: on,
+                        level: 0.03,
+                    },
+                    LightEvent::Step {
+                        start_s: on,
+                        end_s: 1e6,
+                        level: 0.5,
+                    },
+                    LightEvent::Gain {
+                        start_s: on + 0.3,
+                        end_s: on + 1.5,
+                        from: 1.0,
+                        to: 1.8,
+                        camera: None,
+                    },
+                ];
                 s
             }
             _ => return None,

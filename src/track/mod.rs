@@ -531,7 +531,7 @@ impl Tracker {
         // The GPU confirms shadows in its segmentation's submission.
         if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
             self.floor_views
-                .confirm_shadows(&mut self.segmentations, &set.images);
+                .confirm_shadows(&mut self.segmentations, &set.images, &self.lights);
         }
         self.segmentations
             .par_iter_mut()
