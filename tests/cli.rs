@@ -133,6 +133,10 @@ fn synth_lists_scenarios_and_rejects_unknown_ones() {
         "lights-dim",
         "lights-out",
         "flicker",
+        "exposure-jump",
+        "warm-light",
+        "dim-for-good",
+        "blackout",
     ] {
         assert!(
             list.lines().any(|l| l.starts_with(name)),
