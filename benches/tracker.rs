@@ -104,6 +104,34 @@ fn stages(c: &mut Criterion) {
             )
         })
     });
+    // The light's estimate (every frame set), and labelling under a changed light (the
+    // background scaled, the foreground binned in the background's light).
+    group.bench_function("segment/light-estimate/752x480", |b| {
+        b.iter(|| {
+            cuetrack::segment::light::estimate(
+                set.images[0].as_ref().unwrap(),
+                &scene.background.cameras[0],
+                &rows,
+                params.light_deadband,
+            )
+        })
+    });
+    let dimmer = cuetrack::segment::Light {
+        gain: [180, 170, 150],
+    };
+    group.bench_function("segment/label-relevant-lit/752x480", |b| {
+        b.iter(|| {
+            label_pixels(
+                set.images[0].as_ref().unwrap(),
+                &scene.background.cameras[0],
+                &views.eligible[0],
+                &rows,
+                &params,
+                &dimmer,
+                &mut seg,
+            )
+        })
+    });
     group.bench_function("segment/integral/752x480", |b| {
         b.iter(|| integrate(&mut seg))
     });
