@@ -236,7 +236,18 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
         if set.index == 2 {
             set.images[1] = None;
         }
+        // Odd frame sets under a slightly warmer light, a different one per camera: the
+        // flipped shadows are binned in the background's light on both sides.
+        let lights: Vec<Light> = (0..n as u32)
+            .map(|c| match set.index % 2 {
+                0 => Light::UNCHANGED,
+                _ => Light {
+                    gain: [266 + c, 256, 246 - c],
+                },
+            })
+            .collect();
         let images: Vec<Option<&RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
+        kernel.set_lights(&ctx, &lights);
         kernel.label(&ctx, &images, &mut gpu).unwrap();
         let mut cpu: Vec<Option<Segmentation>> = (0..n)
             .map(|c| {
@@ -248,13 +259,13 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
                     &floor.eligible[c],
                     &rows[c],
                     &params,
-                    &Light::UNCHANGED,
+                    &lights[c],
                     &mut s,
                 );
                 Some(s)
             })
             .collect();
-        let changed = floor.confirm_shadows(&mut cpu, &set.images, &[]);
+        let changed = floor.confirm_shadows(&mut cpu, &set.images, &lights);
         flipped += changed.iter().map(Vec::len).sum::<usize>();
         for (c, cpu) in cpu.iter().enumerate() {
             let Some(cpu) = cpu else { continue };

@@ -527,10 +527,13 @@ impl SegmentKernel {
     /// From the next submission on, camera `c`'s background is scaled by `lights[c]`
     /// before the comparison, as [`crate::segment::label_pixels`] scales it (only the
     /// cameras whose light changed are written).
+    /// A camera past the end of `lights` is taken as unchanged, as in
+    /// [`FloorViews::confirm_shadows`].
     pub fn set_lights(&mut self, ctx: &GpuContext, lights: &[Light]) {
-        for (slot, light) in self.cameras.iter_mut().zip(lights) {
-            if slot.params.gain != light.gain {
-                slot.params.gain = light.gain;
+        for (c, slot) in self.cameras.iter_mut().enumerate() {
+            let gain = lights.get(c).copied().unwrap_or_default().clamped().gain;
+            if slot.params.gain != gain {
+                slot.params.gain = gain;
                 ctx.queue
                     .write_buffer(&slot.uniform, 0, bytemuck::bytes_of(&slot.params));
             }

@@ -115,9 +115,10 @@ pub struct FrameRecord {
     /// Pairs of targets that traded identities after a close pass (their filters had come
     /// out on each other's person).
     pub swapped: Vec<[u64; 2]>,
-    /// Per camera of the rig: the R, G, B gains of its latest frame's light against its
-    /// background model (1 = as trained), by which the background is scaled.
-    pub light: BTreeMap<String, [f64; 3]>,
+    /// Per camera of the rig: the R, G, B gains of its frame's light against its
+    /// background model (1 = as trained), by which the background is scaled; `null` for
+    /// a camera that delivered no frame in this set.
+    pub light: BTreeMap<String, Option<[f64; 3]>>,
     pub stages_ms: StageTimes,
 }
 
@@ -144,8 +145,8 @@ impl FrameRecord {
         FrameRecord {
             light: names
                 .iter()
-                .zip(tracker.lights())
-                .map(|(n, l)| (n.clone(), l.factors()))
+                .zip(tracker.lights().iter().zip(tracker.segmentations()))
+                .map(|(n, (l, s))| (n.clone(), s.as_ref().map(|_| l.factors())))
                 .collect(),
             frame: report.index,
             timestamp_s: report.timestamp_s,

@@ -24,7 +24,7 @@ const STRIDE: usize = 8;
 /// Background levels too dark or too bright to measure a ratio on.
 const DARKEST: u8 = 16;
 const BRIGHTEST: u8 = 240;
-/// Fewer usable samples than this and the light is taken as unchanged.
+/// Fewer usable samples than this and the frame cannot say what its light is.
 const MIN_SAMPLES: usize = 64;
 
 /// One camera's per-channel light gains against its background model.
@@ -47,6 +47,14 @@ impl Light {
         *self == Light::UNCHANGED
     }
 
+    /// The gains within 1..=[`MAX_GAIN`] (what [`estimate`] gives; a hand-made `Light`
+    /// past them is clamped wherever it is applied, so no product overflows).
+    pub fn clamped(&self) -> Light {
+        Light {
+            gain: self.gain.map(|g| g.clamp(1, MAX_GAIN)),
+        }
+    }
+
     /// Per channel, the scaled value of every background level: `min(255, (m * g + 128)
     /// / 256)` (the GPU kernel computes the same).
     pub fn tables(&self) -> [[u8; 256]; 3] {
@@ -60,7 +68,7 @@ impl Light {
     #[inline]
     pub fn unlit(&self, pixel: [u8; 3]) -> [u8; 3] {
         std::array::from_fn(|k| {
-            let g = self.gain[k].max(1);
+            let g = self.gain[k].clamp(1, MAX_GAIN);
             ((pixel[k] as u32 * UNIT + g / 2) / g).min(255) as u8
         })
     }
@@ -86,17 +94,22 @@ impl Light {
 /// The light of `image` against `background`: per channel the median of frame over
 /// background on a sparse grid, within the columns `rows` allows (as in
 /// [`super::label_pixels`]). A gain within `deadband` (a fraction) of 1 is taken as 1, so
-/// that sensor noise does not rescale a steady scene.
+/// that sensor noise does not rescale a steady scene. `None` where the frame cannot say:
+/// it is not the background's size, or too few of its samples are neither black nor
+/// clipped (a blackout, a blinding flash); the caller keeps the light it had.
 pub fn estimate(
     image: &RgbImage,
     background: &CameraBackground,
     rows: &[(u32, u32)],
     deadband: f32,
-) -> Light {
+) -> Option<Light> {
     let (w, h) = (image.width() as usize, image.height() as usize);
     let (rgb, mean) = (image.as_raw(), &background.mean);
-    if mean.len() < w * h * 3 || rgb.len() < w * h * 3 {
-        return Light::UNCHANGED;
+    if (background.width_px, background.height_px) != (image.width(), image.height())
+        || mean.len() < w * h * 3
+        || rgb.len() < w * h * 3
+    {
+        return None;
     }
     let bins = MAX_GAIN as usize + 1;
     let mut histograms = vec![0u32; 3 * bins];
@@ -122,7 +135,7 @@ pub fn estimate(
         }
     }
     if samples < MIN_SAMPLES {
-        return Light::UNCHANGED;
+        return None;
     }
     let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let gain = std::array::from_fn(|c| {
@@ -142,7 +155,7 @@ pub fn estimate(
             median.max(1)
         }
     });
-    Light { gain }
+    Some(Light { gain })
 }
 
 #[cfg(test)]
@@ -181,7 +194,7 @@ mod tests {
     #[test]
     fn the_median_ratio_finds_the_gain_past_people() {
         let bg = background(320, 240);
-        let light = estimate(&lit(&bg, [0.5, 0.6, 0.8]), &bg, &[], 0.03);
+        let light = estimate(&lit(&bg, [0.5, 0.6, 0.8]), &bg, &[], 0.03).unwrap();
         for (got, want) in light.factors().iter().zip([0.5, 0.6, 0.8]) {
             assert!((got - want).abs() < 0.02, "{got} vs {want}");
         }
@@ -190,8 +203,34 @@ mod tests {
     #[test]
     fn a_steady_scene_is_unchanged() {
         let bg = background(320, 240);
-        assert!(estimate(&lit(&bg, [1.0, 1.01, 0.99]), &bg, &[], 0.03).is_unchanged());
-        assert!(!estimate(&lit(&bg, [1.0, 1.1, 1.0]), &bg, &[], 0.03).is_unchanged());
+        assert!(
+            estimate(&lit(&bg, [1.0, 1.01, 0.99]), &bg, &[], 0.03)
+                .unwrap()
+                .is_unchanged()
+        );
+        assert!(
+            !estimate(&lit(&bg, [1.0, 1.1, 1.0]), &bg, &[], 0.03)
+                .unwrap()
+                .is_unchanged()
+        );
+    }
+
+    #[test]
+    fn a_blackout_or_a_frame_of_another_size_says_nothing() {
+        let bg = background(320, 240);
+        assert_eq!(estimate(&RgbImage::new(320, 240), &bg, &[], 0.03), None);
+        assert_eq!(estimate(&RgbImage::new(160, 240), &bg, &[], 0.03), None);
+        assert_eq!(estimate(&RgbImage::new(0, 0), &bg, &[], 0.03), None);
+    }
+
+    #[test]
+    fn gains_past_the_range_are_clamped_not_overflowed() {
+        let wild = Light {
+            gain: [0, u32::MAX, 256],
+        };
+        assert_eq!(wild.clamped().gain, [1, MAX_GAIN, 256]);
+        assert_eq!(wild.tables()[1][255], 255);
+        assert_eq!(wild.unlit([10, 200, 30]), [255, 13, 30]);
     }
 
     #[test]

@@ -177,13 +177,17 @@ pub fn label_pixels(
             let p0 = y * w + x0;
             let mean = match &tables {
                 None => &mean[p0 * 3..(p0 + n) * 3],
-                Some([r, g, b]) => {
+                Some([red, green, blue]) => {
                     let scaled = &mut scaled[..3 * n];
                     for (s, m) in scaled
                         .chunks_exact_mut(3)
                         .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
                     {
-                        s.copy_from_slice(&[r[m[0] as usize], g[m[1] as usize], b[m[2] as usize]]);
+                        s.copy_from_slice(&[
+                            red[m[0] as usize],
+                            green[m[1] as usize],
+                            blue[m[2] as usize],
+                        ]);
                     }
                     &*scaled
                 }

@@ -540,7 +540,8 @@ impl Tracker {
     }
 
     /// Each delivered camera's light against its background model (kept as it was for a
-    /// camera missing from the set; unchanged throughout without `follow_light`).
+    /// camera missing from the set or a frame that cannot say, such as a blackout;
+    /// unchanged throughout without `follow_light`).
     fn measure_light(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         if !params.follow_light {
@@ -552,8 +553,11 @@ impl Tracker {
             .zip(self.background.cameras.par_iter())
             .zip(self.relevant_rows.par_iter())
             .for_each(|(((light, image), background), rows)| {
-                if let Some(image) = image {
-                    *light = light::estimate(image, background, rows, params.light_deadband);
+                if let Some(image) = image
+                    && let Some(measured) =
+                        light::estimate(image, background, rows, params.light_deadband)
+                {
+                    *light = measured;
                 }
             });
     }
