@@ -42,8 +42,9 @@ pub struct DetectParams {
     pub refine_radius_m: f64,
     /// A tracked target explains the foreground of its silhouette widened by this fraction
     /// of its width on each side: arms, a stride and loose clothes reach past the 0.2 x
-    /// 0.3 m box, and between two close companions that unexplained foreground would
-    /// otherwise fill a ghost's box.
+    /// 0.3 m box, and between two close companions that unexplained foreground can fill a
+    /// ghost's box. Off by default: 0.5 removes such ghosts on `crowd-8` but costs a
+    /// `four-people` scene an identity (see the README).
     pub cover_margin: f64,
 }
 
@@ -57,7 +58,7 @@ impl Default for DetectParams {
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,
             refine_radius_m: 0.25,
-            cover_margin: 0.5,
+            cover_margin: 0.0,
         }
     }
 }
@@ -476,8 +477,9 @@ mod tests {
     }
 
     /// A tracked person at columns 40..60 whose arm (columns 60..68) reaches into the
-    /// region of a candidate at columns 60..80 beside them: without a margin the arm is
-    /// unexplained foreground of the candidate; with the default margin it is the person's.
+    /// region of a candidate at columns 60..80 beside them: without a margin (the
+    /// default) the arm is unexplained foreground of the candidate; with a margin of 0.5
+    /// it is the person's.
     #[test]
     fn the_margin_explains_what_sticks_out_of_a_known_box() {
         let (w, h) = (120, 40);
@@ -489,8 +491,11 @@ mod tests {
         let candidate = region(60, 80, h);
         let bare = unexplained_occupancy(&seg, &candidate, &cover(&known, 1, 0.0)[0]);
         assert_eq!(bare, Some(8.0 / 20.0));
-        let margin = DetectParams::default().cover_margin;
-        let widened = cover(&known, 1, margin);
+        assert_eq!(
+            cover(&known, 1, DetectParams::default().cover_margin),
+            cover(&known, 1, 0.0)
+        );
+        let widened = cover(&known, 1, 0.5);
         // 10 of the candidate's 20 columns are now the person's; the other 10 are empty.
         assert_eq!(unexplained_occupancy(&seg, &candidate, &widened[0]), None);
         let farther = region(70, 90, h);
