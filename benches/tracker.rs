@@ -91,21 +91,33 @@ fn stages(c: &mut Criterion) {
         0.1,
         12,
     );
-    group.bench_function("segment/label-relevant/752x480", |b| {
-        b.iter(|| {
-            label_pixels(
-                set.images[0].as_ref().unwrap(),
-                &scene.background.cameras[0],
-                &views.eligible[0],
-                &rows,
-                &params,
-                &cuetrack::segment::Light::UNCHANGED,
-                &mut seg,
-            )
-        })
-    });
-    // The light's estimate (every frame set), and labelling under a changed light (the
-    // background scaled, the foreground binned in the background's light).
+    // As trained, and under a changed light (the background scaled, the foreground binned
+    // in the background's light).
+    let dimmer = cuetrack::segment::Light {
+        gain: [180, 170, 150],
+    };
+    for (name, light) in [
+        (
+            "segment/label-relevant/752x480",
+            cuetrack::segment::Light::UNCHANGED,
+        ),
+        ("segment/label-relevant-lit/752x480", dimmer),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                label_pixels(
+                    set.images[0].as_ref().unwrap(),
+                    &scene.background.cameras[0],
+                    &views.eligible[0],
+                    &rows,
+                    &params,
+                    &light,
+                    &mut seg,
+                )
+            })
+        });
+    }
+    // The light's estimate, taken every frame set.
     group.bench_function("segment/light-estimate/752x480", |b| {
         b.iter(|| {
             cuetrack::segment::light::estimate(
@@ -113,22 +125,6 @@ fn stages(c: &mut Criterion) {
                 &scene.background.cameras[0],
                 &rows,
                 params.light_deadband,
-            )
-        })
-    });
-    let dimmer = cuetrack::segment::Light {
-        gain: [180, 170, 150],
-    };
-    group.bench_function("segment/label-relevant-lit/752x480", |b| {
-        b.iter(|| {
-            label_pixels(
-                set.images[0].as_ref().unwrap(),
-                &scene.background.cameras[0],
-                &views.eligible[0],
-                &rows,
-                &params,
-                &dimmer,
-                &mut seg,
             )
         })
     });

@@ -63,10 +63,19 @@ fn hs_bin(c: vec3<u32>) -> u32 {
     return h_bin * SATURATION_BINS + s_bin;
 }
 
+fn light_gain() -> vec3<u32> {
+    return vec3<u32>(params.gain_r, params.gain_g, params.gain_b);
+}
+
+// The background mean in this frame's light, as `Light::tables`.
+fn lit(m: vec3<u32>) -> vec3<u32> {
+    return min((m * light_gain() + vec3<u32>(128u)) / 256u, vec3<u32>(255u));
+}
+
 // The pixel in the background's light: each channel divided by its gain, as
 // `Light::unlit` (a gain of 256 gives the pixel back).
 fn unlit(c: vec3<u32>) -> vec3<u32> {
-    let gain = max(vec3<u32>(params.gain_r, params.gain_g, params.gain_b), vec3<u32>(1u));
+    let gain = max(light_gain(), vec3<u32>(1u));
     return min((c * 256u + gain / 2u) / gain, vec3<u32>(255u));
 }
 
@@ -96,8 +105,7 @@ fn label(p: u32) -> u32 {
     }
     let c = textureLoad(frame, vec2<u32>(x, y), 0).rgb;
     let raw = textureLoad(background, vec2<u32>(x, y), 0);
-    let gain = vec3<u32>(params.gain_r, params.gain_g, params.gain_b);
-    let bg = vec4<u32>(min((raw.rgb * gain + vec3<u32>(128u)) / 256u, vec3<u32>(255u)), raw.a);
+    let bg = vec4<u32>(lit(raw.rgb), raw.a);
     let d = vec3<i32>(c) - vec3<i32>(bg.rgb);
     let distance2 = u32(d.x * d.x + d.y * d.y + d.z * d.z);
     if (distance2 <= thresholds2[bg.a]) {

@@ -98,16 +98,7 @@ fn random_inputs_label_for_label() {
             kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
             compare(&format!("{w}x{h} under {light:?}"), &cpu, &gpu[0]);
         }
-        label_pixels(
-            &image,
-            &background,
-            &floor,
-            &rows,
-            &params,
-            &Light::UNCHANGED,
-            &mut cpu,
-        );
-        // Every kind of label occurs, so the comparison covers each branch.
+        // `cpu` holds the labels as trained (the last light). Every kind of label occurs, so the comparison covers each branch.
         for kind in [LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED] {
             assert!(
                 w * h < 100 || cpu.labels.contains(&kind),

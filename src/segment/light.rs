@@ -58,7 +58,8 @@ impl Light {
     /// Per channel, the scaled value of every background level: `min(255, (m * g + 128)
     /// / 256)` (the GPU kernel computes the same).
     pub fn tables(&self) -> [[u8; 256]; 3] {
-        self.gain
+        self.clamped()
+            .gain
             .map(|g| std::array::from_fn(|m| ((m as u32 * g + UNIT / 2) / UNIT).min(255) as u8))
     }
 

@@ -123,8 +123,15 @@ pub fn segment(
     params: &SegmentParams,
     out: &mut Segmentation,
 ) {
-    let light = Light::UNCHANGED;
-    label_pixels(image, background, shadow_floor, &[], params, &light, out);
+    label_pixels(
+        image,
+        background,
+        shadow_floor,
+        &[],
+        params,
+        &Light::UNCHANGED,
+        out,
+    );
     integrate(out);
 }
 
