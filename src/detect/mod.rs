@@ -40,11 +40,12 @@ pub struct DetectParams {
     pub exclusion_radius_m: f64,
     /// Passing cells within this radius of a peak refine its position.
     pub refine_radius_m: f64,
-    /// A tracked target explains the foreground of its silhouette widened by this fraction
-    /// of its width on each side: arms, a stride and loose clothes reach past the 0.2 x
-    /// 0.3 m box, and between two close companions that unexplained foreground can fill a
-    /// ghost's box. Off by default: 0.5 removes such ghosts on `crowd-8` but costs a
-    /// `four-people` scene an identity (see the README).
+    /// A tracked target explains the foreground within its silhouette widened by this
+    /// fraction of its width on each side: arms, a stride and loose clothes reach past the
+    /// 0.2 x 0.3 m box, and between two close companions that unexplained foreground can
+    /// fill a ghost's box. Only the foreground is explained: which cameras can judge a
+    /// cell (at most 30% of it under known silhouettes) does not change, so the margin can
+    /// only remove detections, never let one through. 0 turns it off.
     pub cover_margin: f64,
 }
 
@@ -58,7 +59,7 @@ impl Default for DetectParams {
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,
             refine_radius_m: 0.25,
-            cover_margin: 0.0,
+            cover_margin: 0.5,
         }
     }
 }
@@ -239,7 +240,7 @@ impl DetectionGrid {
 fn score_cell(
     cell: &Cell,
     segmentations: &[Option<Segmentation>],
-    cover: &[Vec<Span>],
+    cover: &[Cover],
     params: &DetectParams,
 ) -> f32 {
     if !can_pass(cell, segmentations, params) {
@@ -300,11 +301,21 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
     inside as f64 / region.area_px().max(1) as f64
 }
 
-/// Per camera, the union of the known targets' regions (their silhouette bands, each
-/// widened by `margin` of its width on both sides) as disjoint spans, ordered by rows
+/// Per camera, what the known targets cover, as disjoint spans ordered by rows
 /// ([`occlusion::union_by_rows`]): computed once per scan, so that splitting a cell's
 /// region by it is a sum over pieces, not a union per cell.
-fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Vec<Span>> {
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Cover {
+    /// The union of their silhouettes' bands: a cell's region mostly under it cannot be
+    /// judged in this camera.
+    silhouettes: Vec<Span>,
+    /// The union of those bands, each widened by the margin on both sides: the
+    /// foreground the targets explain (empty when the margin is 0: then it is
+    /// `silhouettes`).
+    reach: Vec<Span>,
+}
+
+fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Cover> {
     (0..cameras)
         .map(|c| {
             let bands: Vec<Span> = known
@@ -312,9 +323,17 @@ fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Vec<Span>> {
                 .filter_map(|k| k.regions.get(c).copied().flatten())
                 .flat_map(|r| r.bands)
                 .filter(|b| !b.is_empty())
-                .map(|b| widen(b, margin))
                 .collect();
-            occlusion::union_by_rows(&bands)
+            let reach = if margin > 0.0 {
+                let widened: Vec<Span> = bands.iter().map(|&b| widen(b, margin)).collect();
+                occlusion::union_by_rows(&widened)
+            } else {
+                Vec::new()
+            };
+            Cover {
+                silhouettes: occlusion::union_by_rows(&bands),
+                reach,
+            }
         })
         .collect()
 }
@@ -330,31 +349,27 @@ fn widen(band: Span, margin: f64) -> Span {
     }
 }
 
-/// Occupancy of the part of `region` that no known target's region overlaps (`cover`, from
-/// [`cover`]): foreground there is already explained by a tracked person, so it neither
-/// creates nor hides a new one. `None` when known targets overlap more than
-/// `1 - MIN_UNCOVERED_FRACTION` of the region (occluded, or occluding a tracked person):
-/// the camera cannot judge this cell.
-fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &[Span]) -> Option<f64> {
+/// Occupancy of the part of `region` that no known target's silhouette overlaps, with
+/// the foreground within the targets' reach (`cover.reach`) explained: foreground there
+/// belongs to a tracked person, so it neither creates nor hides a new one. `None` when
+/// the silhouettes overlap more than `1 - MIN_UNCOVERED_FRACTION` of the region
+/// (occluded, or occluding a tracked person): the camera cannot judge this cell. The
+/// reach only ever lowers the occupancy; which cameras judge a cell does not depend on it.
+fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &Cover) -> Option<f64> {
     let mut split = Exclusive::default();
     let mut touched = false;
     for band in &region.bands {
         if band.is_empty() {
             continue;
         }
-        let (mut covered_fg, mut covered_px) = (0u64, 0u64);
-        // `cover` is ordered by rows (one row interval after another): only a run of it
-        // can meet this band's rows.
-        let first = cover.partition_point(|s| s.v1 <= band.v0);
-        let last = first + cover[first..].partition_point(|s| s.v0 < band.v1);
-        for piece in cover[first..last].iter().map(|s| s.intersect(band)) {
-            if !piece.is_empty() {
-                covered_fg += seg.count(piece.u0, piece.u1, piece.v0, piece.v1) as u64;
-                covered_px += piece.area_px();
-            }
-        }
-        touched |= covered_px > 0;
-        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
+        let (covered_fg, covered_px) = covered(seg, band, &cover.silhouettes);
+        let explained_fg = if cover.reach.is_empty() {
+            covered_fg
+        } else {
+            covered(seg, band, &cover.reach).0
+        };
+        touched |= covered_px > 0 || explained_fg > 0;
+        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - explained_fg;
         split.area_px += band.area_px() - covered_px;
         split.covered_px += covered_px;
     }
@@ -367,6 +382,21 @@ fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &[Span]) ->
         return None;
     }
     Some(split.foreground_px as f64 / split.area_px.max(1) as f64)
+}
+
+/// Foreground and pixels of `band` under `spans` (disjoint, ordered by rows: only a run
+/// of them can meet the band's rows).
+fn covered(seg: &Segmentation, band: &Span, spans: &[Span]) -> (u64, u64) {
+    let (mut fg, mut px) = (0u64, 0u64);
+    let first = spans.partition_point(|s| s.v1 <= band.v0);
+    let last = first + spans[first..].partition_point(|s| s.v0 < band.v1);
+    for piece in spans[first..last].iter().map(|s| s.intersect(band)) {
+        if !piece.is_empty() {
+            fg += seg.count(piece.u0, piece.u1, piece.v0, piece.v1) as u64;
+            px += piece.area_px();
+        }
+    }
+    (fg, px)
 }
 
 /// A region split by other regions into the part they overlap and the rest.
@@ -477,9 +507,8 @@ mod tests {
     }
 
     /// A tracked person at columns 40..60 whose arm (columns 60..68) reaches into the
-    /// region of a candidate at columns 60..80 beside them: without a margin (the
-    /// default) the arm is unexplained foreground of the candidate; with a margin of 0.5
-    /// it is the person's.
+    /// region of a candidate at columns 60..80 beside them: without a margin the arm is unexplained foreground of the candidate; with a margin of 0.5
+    /// it is the person's, and the candidate's camera still judges it.
     #[test]
     fn the_margin_explains_what_sticks_out_of_a_known_box() {
         let (w, h) = (120, 40);
@@ -491,18 +520,20 @@ mod tests {
         let candidate = region(60, 80, h);
         let bare = unexplained_occupancy(&seg, &candidate, &cover(&known, 1, 0.0)[0]);
         assert_eq!(bare, Some(8.0 / 20.0));
-        assert_eq!(
-            cover(&known, 1, DetectParams::default().cover_margin),
-            cover(&known, 1, 0.0)
-        );
         let widened = cover(&known, 1, 0.5);
-        // 10 of the candidate's 20 columns are now the person's; the other 10 are empty.
-        assert_eq!(unexplained_occupancy(&seg, &candidate, &widened[0]), None);
-        let farther = region(70, 90, h);
+        assert_eq!(widened[0].silhouettes, cover(&known, 1, 0.0)[0].silhouettes);
+        assert_eq!(unexplained_occupancy(&seg, &candidate, &widened[0]), Some(0.0));
+        let overlapping = region(45, 65, h);
         assert_eq!(
-            unexplained_occupancy(&seg, &farther, &widened[0]),
-            Some(0.0),
-            "a candidate past the margin keeps its own (empty) pixels"
+            unexplained_occupancy(&seg, &overlapping, &widened[0]),
+            None,
+            "three quarters under the silhouette: not judged, margin or not"
+        );
+        let farther = region(68, 88, h);
+        assert_eq!(
+            unexplained_occupancy(&columns(w, h, 40..92), &farther, &widened[0]),
+            Some(18.0 / 20.0),
+            "past the reach (columns 30..70) a candidate keeps its own foreground"
         );
     }
 }
