@@ -41,6 +41,7 @@ fn snapshot(frame: u64) -> Snapshot {
                 visible_cameras: vec![0, 1, 2, 3],
             })
             .collect(),
+        cues: Default::default(),
     }
 }
 

@@ -30,6 +30,8 @@ pub struct BenchConfig {
     pub particles: usize,
     /// The cues in use.
     pub cues: Vec<crate::cue::CueName>,
+    /// Adaptive fusion (the cues rated online) or the fixed weights.
+    pub adaptive: bool,
     /// Timed frame sets.
     pub iterations: usize,
     /// Untimed frame sets before them.
@@ -46,6 +48,7 @@ impl Default for BenchConfig {
             cameras: 4,
             targets: 8,
             cues: crate::track::TrackerConfig::default().cue.enabled,
+            adaptive: crate::track::TrackerConfig::default().rating.adaptive,
             particles: crate::track::DEFAULT_PARTICLES,
             iterations: 300,
             warmup: 20,
@@ -234,6 +237,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         ..TrackerConfig::default()
     };
     tracker_config.cue.enabled = config.cues.clone();
+    tracker_config.rating.adaptive = config.adaptive;
     let mut tracker = Tracker::with_backend(
         scene.rig.clone(),
         scene.background.clone(),

@@ -26,6 +26,7 @@ pub mod link;
 pub mod occlusion;
 pub mod output;
 pub mod params;
+pub mod rating;
 pub mod rig;
 pub mod segment;
 pub mod serve;

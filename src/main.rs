@@ -101,6 +101,10 @@ struct DemoArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
+    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
+    /// config's weights). Overrides `[rating] adaptive`.
+    #[arg(long, value_enum)]
+    fusion: Option<Fusion>,
 }
 
 #[derive(clap::Args)]
@@ -152,6 +156,22 @@ struct ServeArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
+    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
+    /// config's weights). Overrides `[rating] adaptive`.
+    #[arg(long, value_enum)]
+    fusion: Option<Fusion>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Fusion {
+    Adaptive,
+    Fixed,
+}
+
+impl Fusion {
+    fn adaptive(self) -> bool {
+        matches!(self, Fusion::Adaptive)
+    }
 }
 
 /// `--cues`: a comma-separated cue list.
@@ -239,6 +259,9 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     if let Some(cues) = args.cues {
         config.tracker.cue.enabled = cues.0;
     }
+    if let Some(f) = args.fusion {
+        config.tracker.rating.adaptive = f.adaptive();
+    }
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("serve: {e}"))?;
@@ -271,6 +294,9 @@ fn demo_command(args: DemoArgs) -> Result<()> {
     config.backend = args.backend.into();
     if let Some(cues) = args.cues.clone() {
         config.tracker.cue.enabled = cues.0;
+    }
+    if let Some(f) = args.fusion {
+        config.tracker.rating.adaptive = f.adaptive();
     }
     config.token = args.token.clone();
     // Headless runs serve on free ports unless told otherwise, so that it never collides
@@ -400,6 +426,10 @@ struct RunArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
+    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
+    /// config's weights). Overrides `[rating] adaptive`.
+    #[arg(long, value_enum)]
+    fusion: Option<Fusion>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
     /// With --backend gpu: a GPU failure mid-run ends the run with an error instead of
@@ -433,6 +463,10 @@ struct BenchArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
+    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
+    /// config's weights). Overrides `[rating] adaptive`.
+    #[arg(long, value_enum)]
+    fusion: Option<Fusion>,
     /// Timed frame sets (after warm-up).
     #[arg(long, default_value_t = 300)]
     iterations: usize,
@@ -445,6 +479,70 @@ struct BenchArgs {
 
 #[derive(Subcommand)]
 enum CuesCommand {
+    /// Labels a scene with ground truth for the rating classifiers: per window of
+    /// `[rating] every_frames` frame sets, camera and cue, how well the cue alone tells
+    /// every visible person's true box from displaced ones, its class, and the features
+    /// at the window's start (CSV).
+    ///
+    /// With --steady-twin, the grades are against the same scene without its lighting
+    /// events: the share of its steady-light power each cue retains (see the README).
+    Label {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// The scene's steady twin: a synth output or its `cues label` CSV. INPUT may
+        /// then be a `cues label` CSV too.
+        #[arg(long)]
+        steady_twin: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Trains a cue's five-class SVM (RBF; C and gamma by 5-fold cross-validation) and
+    /// writes it in LIBSVM's model format.
+    Train {
+        #[arg(long)]
+        cue: CueName,
+        /// Labelled samples (`cues label` CSV), synth outputs (labelled on the fly), or
+        /// hand-tagged folders (images and a classes.csv of image,class).
+        #[arg(long, num_args = 1.., required = true)]
+        data: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A model against labelled samples it was not trained on: accuracy and the
+    /// confusion matrix.
+    Test {
+        #[arg(long)]
+        cue: CueName,
+        /// A LIBSVM model file (default: the built-in one).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, num_args = 1.., required = true)]
+        data: Vec<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rates every cue in every camera of an input every K frame sets (and at once when
+    /// a camera's V histogram jumps) and prints the classes.
+    Rate {
+        #[arg(long)]
+        input: PathBuf,
+        /// Default: INPUT/rig.toml.
+        #[arg(long)]
+        rig: Option<PathBuf>,
+        #[arg(long)]
+        frames: Option<u64>,
+        /// Rate every this many frame sets (default: the config's, 10).
+        #[arg(long)]
+        every: Option<u32>,
+        /// A folder of NAME.model files replacing the built-in models.
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// One JSON object per rating.
+        #[arg(long)]
+        json: bool,
+    },
     /// Scores every person's true box and boxes displaced from it with each cue, and
     /// prints the likelihood variance lambda that fits (the mean disagreement at the true
     /// box over 2).
@@ -465,6 +563,23 @@ enum CuesCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// A synth output (frames, rig.toml, background/, gt.csv), or any input with --rig,
+/// --background and --gt.
+#[derive(clap::Args, Clone)]
+struct SceneArgs {
+    #[arg(long)]
+    input: PathBuf,
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    #[arg(long)]
+    background: Option<PathBuf>,
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Only the first this many frame sets.
+    #[arg(long)]
+    frames: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -664,6 +779,106 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Cues(CuesCommand::Label {
+            scene,
+            steady_twin,
+            out,
+        }) => {
+            use cuetrack::rating::samples;
+            let labelled = |path: &Path| -> Result<Vec<samples::Sample>> {
+                if path.is_file() {
+                    Ok(samples::read_csv(path)?)
+                } else {
+                    label_scene(&SceneArgs {
+                        input: path.to_owned(),
+                        ..scene.clone()
+                    })
+                }
+            };
+            let mut samples = labelled(&scene.input)?;
+            if let Some(twin) = &steady_twin {
+                let steady = labelled(twin)?;
+                samples = samples::relative_to(&samples, &steady);
+            }
+            let file = std::fs::File::create(&out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            let mut w = std::io::BufWriter::new(file);
+            cuetrack::rating::samples::write_csv(&samples, &mut w)
+                .and_then(|_| w.flush())
+                .with_context(|| format!("writing {}", out.display()))?;
+            eprintln!("{} samples in {}", samples.len(), out.display());
+            Ok(())
+        }
+        Command::Cues(CuesCommand::Train {
+            cue,
+            data,
+            out,
+            json,
+        }) => {
+            let samples = load_samples(&data, cue)?;
+            let pairs: Vec<(Vec<f32>, cuetrack::rating::Class)> =
+                samples.into_iter().map(|s| (s.features, s.class)).collect();
+            let (model, report) = cuetrack::rating::Classifier::train(&pairs)
+                .with_context(|| format!("training the {cue} classifier"))?;
+            model.save(&out)?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}; cross-validated accuracy {:.3}; model in {}",
+                    report.samples,
+                    report.per_class,
+                    report.c,
+                    report.gamma,
+                    report.cv_accuracy,
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Command::Cues(CuesCommand::Test {
+            cue,
+            model,
+            data,
+            json,
+        }) => {
+            use cuetrack::rating::{self, samples::Confusion};
+            let n = rating::features::len(cue);
+            let classifier = match &model {
+                Some(path) => rating::Classifier::load(path, n)?,
+                None => rating::Classifier::read(
+                    rating::builtin_model(cue).as_bytes(),
+                    &format!("built-in {cue}"),
+                    n,
+                )?,
+            };
+            let mut confusion = Confusion::default();
+            for s in load_samples(&data, cue)? {
+                confusion.add(s.class, classifier.classify(&s.features));
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"cue": cue, "samples": confusion.total(), "accuracy": confusion.accuracy(), "confusion": confusion.counts})
+                );
+            } else {
+                println!(
+                    "{cue}: {} samples, accuracy {:.3}\n{}",
+                    confusion.total(),
+                    confusion.accuracy(),
+                    confusion.to_markdown()
+                );
+            }
+            Ok(())
+        }
+        Command::Cues(CuesCommand::Rate {
+            input,
+            rig,
+            frames,
+            every,
+            models,
+            json,
+        }) => rate_command(&input, rig, frames, every, models, json),
         Command::Serve(args) => serve_command(args),
         Command::Demo(args) => demo_command(args),
         Command::Eval(args) => {
@@ -678,6 +893,124 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Labels a scene (see `cues label`) with every cue.
+fn label_scene(scene: &SceneArgs) -> Result<Vec<cuetrack::rating::samples::Sample>> {
+    let input = &scene.input;
+    let rig_path = scene.rig.clone().unwrap_or_else(|| input.join("rig.toml"));
+    let rig = Rig::load(&rig_path)?;
+    let background_path = scene
+        .background
+        .clone()
+        .unwrap_or_else(|| input.join("background"));
+    let background = BackgroundModel::open(&background_path, &rig)
+        .with_context(|| format!("background {}", background_path.display()))?;
+    let truth = TrackTable::read(&scene.gt.clone().unwrap_or_else(|| input.join("gt.csv")))?;
+    let mut source = cuetrack::source::open(input, &rig)
+        .with_context(|| format!("input {}", input.display()))?;
+    let mut config = TrackerConfig::default();
+    config.cue.enabled = CueName::ALL.to_vec();
+    let params = config.rating.clone();
+    let mut tracker = Tracker::new(rig, background, config, 1);
+    Ok(track::labels::label(
+        &mut tracker,
+        source.as_mut(),
+        &truth,
+        &params,
+        scene.frames,
+    )?)
+}
+
+/// The samples of `cue` in every one of `data`: a `cues label` CSV, a hand-tagged folder
+/// (with classes.csv) or a synth output (labelled now).
+fn load_samples(data: &[PathBuf], cue: CueName) -> Result<Vec<cuetrack::rating::samples::Sample>> {
+    use cuetrack::rating::samples;
+    let mut out = Vec::new();
+    for path in data {
+        let found = if path.is_file() {
+            samples::read_csv(path)?
+        } else if path.join("classes.csv").is_file() {
+            samples::hand_tagged(path, cue)?
+        } else if path.join("gt.csv").is_file() {
+            label_scene(&SceneArgs {
+                input: path.clone(),
+                rig: None,
+                background: None,
+                gt: None,
+                frames: None,
+            })?
+        } else {
+            bail!(
+                "{}: expected a samples CSV, a folder with classes.csv, or a synth output with gt.csv",
+                path.display()
+            );
+        };
+        out.extend(found.into_iter().filter(|s| s.cue == cue));
+    }
+    if out.is_empty() {
+        bail!("no {cue} samples in {data:?}");
+    }
+    Ok(out)
+}
+
+fn rate_command(
+    input: &Path,
+    rig: Option<PathBuf>,
+    frames: Option<u64>,
+    every: Option<u32>,
+    models: Option<PathBuf>,
+    json: bool,
+) -> Result<()> {
+    use cuetrack::rating::{self, Rater, RatingParams};
+    let rig_path = rig.unwrap_or_else(|| input.join("rig.toml"));
+    let rig = Rig::load(&rig_path)?;
+    let mut source = cuetrack::source::open(input, &rig)
+        .with_context(|| format!("input {}", input.display()))?;
+    let mut params = RatingParams::default();
+    if let Some(k) = every {
+        params.every_frames = k;
+    }
+    params.models = models;
+    params.validate()?;
+    let cues = CueName::ALL.to_vec();
+    let classifiers = rating::load_models(&cues, params.models.as_deref())?;
+    let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
+    let mut rater = Rater::new(params, cues, classifiers, names.len());
+    let mut state: Vec<Option<cuetrack::features::CameraFrames>> = vec![None; names.len()];
+    let mut done = 0u64;
+    while let Some(set) = source.next_set()? {
+        if frames.is_some_and(|n| done >= n) {
+            break;
+        }
+        done += 1;
+        cuetrack::features::advance_all(&mut state, &set.images);
+        let rated = rater.observe(set.index, &set.images, &state);
+        let ratings = rater.ratings();
+        for (c, _) in rated {
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"frame": set.index, "camera": names[c], "cues": ratings[c]})
+                );
+            } else {
+                let cells: Vec<String> = ratings[c]
+                    .iter()
+                    .map(|r| {
+                        let class = r.class.map(|c| c.as_str()).unwrap_or("-");
+                        format!("{}={class} ({:.2})", r.cue, r.weight)
+                    })
+                    .collect();
+                println!(
+                    "frame {:>5}  {:<14} {}",
+                    set.index,
+                    names[c],
+                    cells.join("  ")
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 fn synth_command(args: SynthArgs) -> Result<()> {
@@ -757,9 +1090,13 @@ fn run_command(args: RunArgs) -> Result<()> {
     if let Some(cues) = args.cues {
         config.cue.enabled = cues.0;
     }
+    if let Some(f) = args.fusion {
+        config.rating.adaptive = f.adaptive();
+    }
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
+    track::check_models(&config)?;
     let mut tracker = Tracker::with_backend(
         rig,
         background,
@@ -848,6 +1185,10 @@ fn bench_command(args: BenchArgs) -> Result<()> {
             .cues
             .map(|c| c.0)
             .unwrap_or_else(|| TrackerConfig::default().cue.enabled),
+        adaptive: args
+            .fusion
+            .map(Fusion::adaptive)
+            .unwrap_or(TrackerConfig::default().rating.adaptive),
         iterations: args.iterations.max(1),
         seed: args.seed,
         ..Default::default()

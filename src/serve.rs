@@ -208,7 +208,8 @@ impl ServeConfig {
         if !r.position_m.iter().all(|x| x.is_finite()) {
             return Err("robot.position_m: must be finite".into());
         }
-        self.tracker.validate().map_err(|e| e.to_string())
+        self.tracker.validate().map_err(|e| e.to_string())?;
+        crate::track::check_models(&self.tracker).map_err(|e| e.to_string())
     }
 }
 
@@ -258,6 +259,25 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
                 position_m: t.position_m.to_array(),
                 velocity_m_s: t.velocity_m_s.to_array(),
                 visible_cameras: (0..t.visible.len()).filter(|&c| t.visible[c]).collect(),
+            })
+            .collect(),
+        cues: tracker
+            .rig()
+            .cameras()
+            .iter()
+            .zip(tracker.ratings())
+            .map(|(camera, ratings)| {
+                let cues = ratings
+                    .into_iter()
+                    .map(|r| {
+                        let weight = crate::link::protocol::CueWeight {
+                            class: r.class,
+                            weight: r.weight,
+                        };
+                        (r.cue.to_string(), weight)
+                    })
+                    .collect();
+                (camera.name().to_string(), cues)
             })
             .collect(),
     }

@@ -12,13 +12,25 @@ mod common;
 use common::{assert_bar, metrics, ok, run, synth};
 
 fn tracks_by_backend(ctx: &cuetrack::gpu::GpuContext, scenario: &str, seed: u64, frames: u32) {
+    tracks_by_backend_with(ctx, scenario, seed, frames, &[]);
+}
+
+/// [`tracks_by_backend`] with more arguments to both runs.
+fn tracks_by_backend_with(
+    ctx: &cuetrack::gpu::GpuContext,
+    scenario: &str,
+    seed: u64,
+    frames: u32,
+    extra: &[&str],
+) {
     let (_dir, scene) = synth(scenario, seed, frames);
     let cpu = scene.join("cpu.csv");
     let gpu = scene.join("gpu.csv");
-    run(&scene, &cpu, &["--backend", "cpu"]);
+    let with = |args: &[&'static str]| -> Vec<&str> { args.iter().chain(extra).copied().collect() };
+    run(&scene, &cpu, &with(&["--backend", "cpu"]));
     // --no-fallback: a GPU failure mid-run fails the run, so that this never compares the
     // CPU path with itself.
-    run(&scene, &gpu, &["--backend", "gpu", "--no-fallback"]);
+    run(&scene, &gpu, &with(&["--backend", "gpu", "--no-fallback"]));
     let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
     assert_bar(&format!("{scenario} seed {seed} on the GPU"), &g);
     if ctx.features.contains(wgpu::Features::SHADER_F64) {
@@ -55,6 +67,16 @@ fn four_people_same_tracks_on_both_backends() {
 fn warm_light_same_tracks_on_both_backends() {
     let Some(ctx) = common::gpu() else { return };
     tracks_by_backend(&ctx, "warm-light", 4, 90);
+}
+
+/// Adaptive fusion with every cue: both backends rate the cues from the same frames, so
+/// the weights, and the tracks, are the same; through a light outage and in steady light.
+#[test]
+fn adaptive_fusion_same_tracks_on_both_backends() {
+    let Some(ctx) = common::gpu() else { return };
+    let adaptive = ["--cues", "colour,edges,motion,flow", "--fusion", "adaptive"];
+    tracks_by_backend_with(&ctx, "lights-out", 5, 150, &adaptive);
+    tracks_by_backend_with(&ctx, "four-people", 21, 90, &adaptive);
 }
 
 #[test]

@@ -7,8 +7,10 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
+use cuetrack::link::protocol::CueWeight;
 use cuetrack::link::safety::SafetyConfig;
 use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
+use cuetrack::rating::Class;
 use glam::DVec2;
 use serde_json::Value;
 
@@ -42,6 +44,18 @@ fn snapshot(frame: u64, people: &[(u64, f64)]) -> Snapshot {
                 visible_cameras: vec![0, 1, 3],
             })
             .collect(),
+        cues: [(
+            "north-west".to_string(),
+            [(
+                "motion".to_string(),
+                CueWeight {
+                    class: Some(Class::Bad),
+                    weight: 0.0,
+                },
+            )]
+            .into(),
+        )]
+        .into(),
     }
 }
 
@@ -106,6 +120,9 @@ fn polls_selection_and_subscriptions() {
     assert_eq!(v["targets"][0]["position_m"][0], 4.0);
     assert_eq!(v["targets"][0]["visible_cameras"][2], 3);
     assert_eq!(v["targets"][1]["selected"], true);
+    // The cues' ratings per camera: a dropped cue has weight 0.
+    assert_eq!(v["cues"]["north-west"]["motion"]["class"], "bad");
+    assert_eq!(v["cues"]["north-west"]["motion"]["weight"], 0.0);
     // Selection is shared: another connection sees it.
     let mut b = Client::connect(&s);
     b.ask(r#"{"request":"select","ids":[2]}"#, "selected");

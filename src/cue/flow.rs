@@ -289,7 +289,7 @@ pub fn max_fb_q8(params: &FlowParams) -> i64 {
 pub const MAX_FB_Q8: i64 = 65536 * Q8 as i64;
 
 /// The quality features of one camera (see [`Cue::quality`]).
-fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
+pub fn quality_of(frames: Option<&CameraFrames>) -> Vec<f32> {
     // Quality: a coarse grid over the whole image: tracked fraction, mean
     // forward-backward error, and the flow magnitudes' histogram (< 0.5, < 2, < 8, >= 8 px).
     let mut q = vec![0.0f32; 6];

@@ -522,7 +522,10 @@ mod tests {
         assert_eq!(bare, Some(8.0 / 20.0));
         let widened = cover(&known, 1, 0.5);
         assert_eq!(widened[0].silhouettes, cover(&known, 1, 0.0)[0].silhouettes);
-        assert_eq!(unexplained_occupancy(&seg, &candidate, &widened[0]), Some(0.0));
+        assert_eq!(
+            unexplained_occupancy(&seg, &candidate, &widened[0]),
+            Some(0.0)
+        );
         let overlapping = region(45, 65, h);
         assert_eq!(
             unexplained_occupancy(&seg, &overlapping, &widened[0]),

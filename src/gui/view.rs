@@ -112,8 +112,13 @@ pub struct FrameView {
     /// Frame sets per second over the last second or so (wall clock).
     pub fps: f64,
     pub stage_ms: BTreeMap<&'static str, f64>,
-    /// The cues in use and their fusion weights.
+    /// The cues in use and their configured fusion weights.
     pub cue_weights: BTreeMap<&'static str, f64>,
+    /// With adaptive fusion, per rig camera (in rig order) and cue: the class of its
+    /// latest rating and the weight it has now (0: dropped there). Empty without.
+    pub cue_ratings: Vec<BTreeMap<&'static str, crate::link::protocol::CueWeight>>,
+    /// Every cue is dropped in every camera: the targets coast.
+    pub all_cues_dropped: bool,
     /// Per rig camera: whether it delivered a frame to this set.
     pub cameras_live: Vec<bool>,
     pub targets: Vec<TargetView>,
@@ -226,8 +231,9 @@ impl ViewBuilder {
         self.trails.retain(|id, _| alive.contains(id));
         let mut stage = BTreeMap::new();
         for (name, ms) in StageTimes::NAMES.into_iter().zip(report.stage_ms.values()) {
-            // The cues' stages only where cues beyond colour are in use.
-            if !StageTimes::CUE_STAGES.contains(&name) || ms > 0.0 {
+            // The cues' stages only where cues beyond colour are in use, the rating only
+            // with adaptive fusion.
+            if !(StageTimes::CUE_STAGES.contains(&name) || name == "rating") || ms > 0.0 {
                 stage.insert(name, ms);
             }
         }
@@ -242,6 +248,22 @@ impl ViewBuilder {
                 .into_iter()
                 .map(|(c, w)| (c.as_str(), w))
                 .collect(),
+            cue_ratings: tracker
+                .ratings()
+                .into_iter()
+                .map(|cues| {
+                    cues.into_iter()
+                        .map(|r| {
+                            let weight = crate::link::protocol::CueWeight {
+                                class: r.class,
+                                weight: r.weight,
+                            };
+                            (r.cue.as_str(), weight)
+                        })
+                        .collect()
+                })
+                .collect(),
+            all_cues_dropped: tracker.all_cues_dropped(),
             cameras_live: set.images.iter().map(Option::is_some).collect(),
             targets,
             detections_m: report

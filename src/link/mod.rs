@@ -53,6 +53,8 @@ pub struct Snapshot {
     /// Names of the rig cameras that delivered no frame to this set, in rig order.
     pub cameras_lost: Vec<String>,
     pub targets: Vec<TargetSnapshot>,
+    /// The cues' ratings per camera (empty without adaptive fusion).
+    pub cues: protocol::CueWeights,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -144,6 +146,7 @@ impl Shared {
             cameras_lost: snapshot.cameras_lost,
             targets,
             safety: lock(&self.safety).state(),
+            cues: snapshot.cues,
         }
     }
 

@@ -105,6 +105,18 @@ pub fn parse_request(line: &str) -> Result<Request, String> {
     Ok(request)
 }
 
+/// Per camera name and cue name, a cue's rating there.
+pub type CueWeights =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<String, CueWeight>>;
+
+/// A cue's rating in a camera, as the link reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CueWeight {
+    /// `null` before the first rating.
+    pub class: Option<crate::rating::Class>,
+    pub weight: f32,
+}
+
 /// One target in a `targets` reply.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TargetState {
@@ -142,6 +154,10 @@ pub enum Reply {
         cameras_lost: Vec<String>,
         targets: Vec<TargetState>,
         safety: SafetyState,
+        /// With adaptive fusion, per camera name and cue: the class of its latest rating
+        /// and the weight it has now (0: dropped there); empty without.
+        #[serde(default)]
+        cues: CueWeights,
     },
     Selected {
         #[serde(skip_serializing_if = "Option::is_none", default)]

@@ -119,7 +119,16 @@ pub struct FrameRecord {
     /// background model (1 = as trained), by which the background is scaled; `null` for
     /// a camera that delivered no frame in this set.
     pub light: BTreeMap<String, Option<[f64; 3]>>,
+    /// With adaptive fusion, per camera and cue: the class of its latest rating (`null`
+    /// before the first) and the weight it has now (0: dropped there). Empty without.
+    pub ratings: BTreeMap<String, BTreeMap<String, RatingRecord>>,
     pub stages_ms: StageTimes,
+}
+
+#[derive(Debug, Serialize)]
+pub struct RatingRecord {
+    pub class: Option<crate::rating::Class>,
+    pub weight: f32,
 }
 
 #[derive(Debug, Serialize)]
@@ -143,6 +152,23 @@ impl FrameRecord {
             .map(|c| c.name().to_owned())
             .collect();
         FrameRecord {
+            ratings: names
+                .iter()
+                .zip(tracker.ratings())
+                .map(|(n, cues)| {
+                    let cues = cues
+                        .into_iter()
+                        .map(|r| {
+                            let record = RatingRecord {
+                                class: r.class,
+                                weight: r.weight,
+                            };
+                            (r.cue.to_string(), record)
+                        })
+                        .collect();
+                    (n.clone(), cues)
+                })
+                .collect(),
             light: names
                 .iter()
                 .zip(tracker.lights().iter().zip(tracker.segmentations()))

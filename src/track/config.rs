@@ -7,6 +7,7 @@ use crate::cue::CueConfig;
 use crate::detect::DetectParams;
 use crate::geometry::PersonBox;
 pub use crate::params::InvalidParameter;
+use crate::rating::RatingParams;
 use crate::segment::SegmentParams;
 
 /// Paper default for the global particle budget N_p.
@@ -91,6 +92,8 @@ pub struct TrackerConfig {
     pub detect: DetectParams,
     /// The cues and their fusion (`[cue]`, `[cue.NAME]`).
     pub cue: CueConfig,
+    /// The online rating of the cues (`[rating]`): adaptive fusion.
+    pub rating: RatingParams,
 }
 
 impl Default for TrackerConfig {
@@ -127,6 +130,7 @@ impl Default for TrackerConfig {
             segment: SegmentParams::default(),
             detect: DetectParams::default(),
             cue: CueConfig::default(),
+            rating: RatingParams::default(),
         }
     }
 }
@@ -168,6 +172,15 @@ pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError>
         .validate()
         .map_err(|source| ConfigError::Invalid { path: name, source })?;
     Ok(config)
+}
+
+/// With adaptive fusion and `[rating] models`, loads the models there, so that a bad
+/// model file is reported before tracking starts (the built-in ones are tested).
+pub fn check_models(config: &TrackerConfig) -> Result<(), crate::rating::ModelError> {
+    if config.rating.adaptive && config.rating.models.is_some() {
+        crate::rating::load_models(&crate::cue::CueName::ALL, config.rating.models.as_deref())?;
+    }
+    Ok(())
 }
 
 impl TrackerConfig {
@@ -243,7 +256,8 @@ impl TrackerConfig {
                 "below 0.01 m would make a huge grid",
             ));
         }
-        self.cue.validate()
+        self.cue.validate()?;
+        self.rating.validate()
     }
 }
 

@@ -25,6 +25,7 @@ pub mod calibrate;
 mod config;
 pub mod crossing;
 pub mod filter;
+pub mod labels;
 mod lifecycle;
 mod register;
 mod target;
@@ -39,7 +40,9 @@ use serde::Serialize;
 pub use crate::cue::colour::Appearance;
 pub use crate::cue::score::{TargetJob, ViewJob};
 pub use backend::{Backend, BackendError};
-pub use config::{ConfigError, DEFAULT_PARTICLES, InvalidParameter, TrackerConfig, load_config};
+pub use config::{
+    ConfigError, DEFAULT_PARTICLES, InvalidParameter, TrackerConfig, check_models, load_config,
+};
 pub use filter::ParticleFilter;
 pub use lifecycle::Removal;
 pub use target::Target;
@@ -51,6 +54,7 @@ use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
 use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::rating::Rater;
 use crate::rig::Rig;
 use crate::segment::{FloorViews, Light, Segmentation, integrate, label_pixels, light};
 use crate::source::FrameSet;
@@ -79,10 +83,12 @@ pub struct StageTimes {
     pub edges: f64,
     pub motion: f64,
     pub flow: f64,
+    /// The online rating of the cues (adaptive fusion).
+    pub rating: f64,
 }
 
 impl StageTimes {
-    pub const NAMES: [&'static str; 10] = [
+    pub const NAMES: [&'static str; 11] = [
         "segment",
         "occlusion",
         "filters",
@@ -93,13 +99,14 @@ impl StageTimes {
         "edges",
         "motion",
         "flow",
+        "rating",
     ];
 
     /// The stages that only cues beyond colour have: the shared frame state and each cue's
     /// own stage.
     pub const CUE_STAGES: [&'static str; 4] = ["features", "edges", "motion", "flow"];
 
-    pub fn values(&self) -> [f64; 10] {
+    pub fn values(&self) -> [f64; 11] {
         [
             self.segment,
             self.occlusion,
@@ -111,6 +118,7 @@ impl StageTimes {
             self.edges,
             self.motion,
             self.flow,
+            self.rating,
         ]
     }
 
@@ -196,6 +204,32 @@ pub struct Tracker {
     gpu_failure: Option<String>,
     /// Per cue: its CPU features are not this frame set's (the GPU prepared its own).
     cpu_cues_stale: Vec<bool>,
+    /// The online rating of the cues, with adaptive fusion.
+    rater: Option<Rater>,
+    /// Per camera and cue (indexed by [`CueName`]), the weight the rating gives it (1
+    /// without a rating).
+    cue_weights: Vec<[f32; 4]>,
+    /// Every cue is dropped in every camera: the targets coast.
+    all_dropped: bool,
+}
+
+/// The rater of a tracker's cues (colour where enabled, and the cues beyond colour): the
+/// models of `[rating] models` where it has them, else the built-in ones. A folder whose
+/// models do not load is reported and the built-in models are used (the command line
+/// checks them before it builds a tracker: [`crate::rating::load_models`]).
+fn rater_for(config: &TrackerConfig, cameras: usize) -> Option<Rater> {
+    let cues: Vec<CueName> = CueName::ALL
+        .into_iter()
+        .filter(|c| config.cue.enabled.contains(c))
+        .collect();
+    let models = crate::rating::load_models(&cues, config.rating.models.as_deref())
+        .or_else(|e| {
+            tracing::error!("{e}; the built-in models rate the cues");
+            crate::rating::load_models(&cues, None)
+        })
+        .map_err(|e| tracing::error!("{e}; the cues are not rated"))
+        .ok()?;
+    Some(Rater::new(config.rating.clone(), cues, models, cameras))
 }
 
 fn ms(since: Instant) -> f64 {
@@ -229,6 +263,11 @@ impl Tracker {
         let relevant_rows = relevant_rows(&rig, &config.shape);
         let cues = config.cue.build(cameras);
         let cues_len = cues.len();
+        let rater = config
+            .rating
+            .adaptive
+            .then(|| rater_for(&config, cameras))
+            .flatten();
         Tracker {
             floor_views,
             relevant_rows,
@@ -253,6 +292,9 @@ impl Tracker {
             cues,
             gpu_failure: None,
             cpu_cues_stale: vec![false; cues_len],
+            rater,
+            cue_weights: vec![[1.0; 4]; cameras],
+            all_dropped: false,
         }
     }
 
@@ -402,6 +444,9 @@ impl Tracker {
         self.segment(set);
         times.segment = ms(t);
         self.prepare_cues(set, &mut times);
+        let t = Instant::now();
+        self.rate_cues(set);
+        times.rating = ms(t);
 
         let t = Instant::now();
         self.occlusion_test();
@@ -440,12 +485,17 @@ impl Tracker {
 
         let t = Instant::now();
         let known = self.known_targets();
-        let detections = self.grid.scan(
-            &self.segmentations,
-            &known,
-            &self.config.detect,
-            &mut self.occupancy,
-        );
+        // With every cue dropped the frames say nothing to trust: no one is detected.
+        let detections = if self.all_dropped {
+            Vec::new()
+        } else {
+            self.grid.scan(
+                &self.segmentations,
+                &known,
+                &self.config.detect,
+                &mut self.occupancy,
+            )
+        };
         // A detection becomes a target once it has been seen in
         // `confirm_frames` consecutive frame sets at nearly the same place.
         let radius2 = self.config.confirm_radius_m * self.config.confirm_radius_m;
@@ -697,6 +747,32 @@ impl Tracker {
             cue.prepare(&self.frames);
             times.add_cue(cue.name(), ms(t));
         }
+    }
+
+    /// Rates the cues in the cameras that are due ([`Rater::observe`]) and sets the
+    /// weights the scoring uses.
+    fn rate_cues(&mut self, set: &FrameSet) {
+        let Some(rater) = &mut self.rater else {
+            return;
+        };
+        rater.observe(set.index, &set.images, &self.frames);
+        for (c, weights) in self.cue_weights.iter_mut().enumerate() {
+            for cue in CueName::ALL {
+                weights[cue as usize] = rater.weight(c, cue);
+            }
+        }
+        self.all_dropped = rater.all_dropped();
+    }
+
+    /// Per camera, the class and weight of every rated cue (empty without adaptive
+    /// fusion).
+    pub fn ratings(&self) -> Vec<Vec<crate::rating::Rating>> {
+        self.rater.as_ref().map(Rater::ratings).unwrap_or_default()
+    }
+
+    /// Whether every cue is dropped in every camera, so that the targets coast.
+    pub fn all_cues_dropped(&self) -> bool {
+        self.all_dropped
     }
 
     /// Prepares on the CPU, for this frame set, the cues whose models a registration is

@@ -26,10 +26,11 @@ impl Tracker {
         }
         let config = &self.config;
         let in_set = &self.in_set;
+        let coast = self.all_dropped;
         let picked: Vec<Option<Vec<Option<f32>>>> = self
             .targets
             .par_iter_mut()
-            .map(|t| move_and_pick_views(t, in_set, config))
+            .map(|t| move_and_pick_views(t, in_set, config, coast))
             .collect();
         let excludes: Vec<Vec<Vec<Span>>> = (0..self.targets.len())
             .map(|i| nearer_spans(&self.regions, i))
@@ -133,6 +134,7 @@ impl Tracker {
         let cues = CueScoring {
             cues: &self.cues,
             config: &config.cue,
+            ratings: &self.cue_weights,
         };
         let results: Vec<Weighed> = jobs
             .par_iter()
@@ -215,7 +217,8 @@ impl Tracker {
                 let (frames, region, model) = self.judges(q, i, c, weights)?;
                 // The labels are in (`weigh_filters` waits for them before the CPU's cues).
                 let seg = self.segmentations[c].as_ref()?;
-                self.cues[q].reference(c, frames, region, seg, model)
+                let reference = self.cues[q].reference(c, frames, region, seg, model)?;
+                rated(reference, self.cue_weights[c][self.cues[q].name() as usize])
             })
             .collect()
     }
@@ -269,8 +272,10 @@ impl Tracker {
                         (0..self.rig.cameras().len())
                             .map(|c| {
                                 let (_, region, model) = self.judges(q, i, c, weights)?;
+                                let rating = self.cue_weights[c][*name as usize];
+                                let weight_q10 = rated_q10(1024, rating)?;
                                 Some(CueViewInput {
-                                    weight_q10: 1024,
+                                    weight_q10,
                                     data: gpu.cue_view_data(k, region, model)?,
                                 })
                             })
@@ -330,6 +335,23 @@ impl Tracker {
     }
 }
 
+/// A reference weighed by the rating of its cue in its camera (`None`: dropped there).
+fn rated(reference: Reference, rating: f32) -> Option<Reference> {
+    Some(Reference {
+        weight_q10: rated_q10(reference.weight_q10, rating)?,
+        ..reference
+    })
+}
+
+/// A view weight in 1/1024 times a rating weight in [0, 1], `None` where that is 0.
+fn rated_q10(weight_q10: u32, rating: f32) -> Option<u32> {
+    if rating >= 1.0 {
+        return Some(weight_q10);
+    }
+    let w = (weight_q10 as f32 * rating.max(0.0)).round() as u32;
+    (w > 0).then_some(w)
+}
+
 /// Per camera, the regions of targets nearer than target `i` (from an occlusion test's
 /// `regions`) that its hypotheses can meet: their pixels hide it.
 pub(super) fn nearer_spans(regions: &[Vec<Option<Region>>], i: usize) -> Vec<Vec<Span>> {
@@ -373,17 +395,29 @@ fn near_span(own: &Span, other: &Span) -> bool {
 
 /// Moves a target's particles (Brownian) and picks the cameras that score it: per camera
 /// its weight (1 where visible, the uncovered fraction for a partial view), `None` where it
-/// does not score. With fewer than two the target coasts and `None` is returned.
+/// does not score. With fewer than two, or with every cue dropped (`coast`: the particles
+/// then move with [`crate::rating::RatingParams::coast_noise`] times the noise), the
+/// target coasts and `None` is returned.
 fn move_and_pick_views(
     target: &mut Target,
     in_set: &[bool],
     config: &TrackerConfig,
+    coast: bool,
 ) -> Option<Vec<Option<f32>>> {
     target.age_frames += 1;
-    let sigma = DVec3::from(config.motion_sigma_m);
+    let mut sigma = DVec3::from(config.motion_sigma_m);
+    if coast {
+        sigma *= config.rating.coast_noise;
+    }
     {
         let (filter, rng) = (&mut target.filter, &mut target.rng);
         filter.propagate(sigma, config.z_range_m, rng);
+    }
+    if coast {
+        target.scored_cameras = 0;
+        target.coast_frames += 1;
+        target.likelihood = 0.0;
+        return None;
     }
     let partial = config.partial_view_fraction.min(MIN_UNCOVERED_FRACTION);
     let weights: Vec<Option<f32>> = (0..in_set.len())
@@ -417,6 +451,9 @@ pub(super) struct Weighed {
     hypothesis: score::Hypothesis,
     /// Per cue in use, the best particle's mean score in [0, 1].
     cue_scores: Vec<(CueName, f32)>,
+    /// Whether colour had weight in this target's fusion (a colour rated out of every
+    /// camera that scores the target does not count towards losing it).
+    colour_live: bool,
 }
 
 /// Per cue beyond colour, every particle's mean score (`None`: the cue had no reference).
@@ -434,6 +471,28 @@ struct Scored<'a> {
 struct CueScoring<'a> {
     cues: &'a [Box<dyn Cue>],
     config: &'a CueConfig,
+    /// Per camera and cue (by [`CueName`]), the rating's weight.
+    ratings: &'a [[f32; 4]],
+}
+
+impl CueScoring<'_> {
+    /// A cue's fusion weight for a target scored in `job`'s cameras: its configured
+    /// weight times the mean of its rating weights over those cameras.
+    fn weight(&self, cue: CueName, job: &TargetJob<'_>) -> f64 {
+        let configured = self.config.weight(cue);
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for (c, view) in job.views.iter().enumerate() {
+            if view.is_some() {
+                sum += self.ratings.get(c).map(|r| r[cue as usize]).unwrap_or(1.0) as f64;
+                n += 1;
+            }
+        }
+        if n == 0 || sum == n as f64 {
+            configured
+        } else {
+            configured * sum / n as f64
+        }
+    }
 }
 
 /// Weights from the cues' likelihoods, fused ([`fusion::fuse`]; colour alone: the colour
@@ -466,20 +525,22 @@ fn weights_of(
         .map(|&m| score::Means::unpack(m).likelihood(config.lambda, config.lambda_fill) as f64)
         .collect();
     let with_colour = cues.config.enabled.contains(&CueName::Colour);
-    let likelihood = if cues.cues.is_empty() && with_colour {
+    let colour_weight = cues.weight(CueName::Colour, job);
+    let colour_rated_out = with_colour && colour_weight == 0.0;
+    let likelihood = if cues.cues.is_empty() && with_colour && !colour_rated_out {
         colour
     } else {
         // Without colour among the cues its scores still judge whether a target is lost
         // (`apply_weights`), but do not weigh its particles.
         let mut likelihoods = vec![with_colour.then_some(colour)];
-        let mut weights = vec![cues.config.weight(CueName::Colour)];
+        let mut weights = vec![colour_weight];
         for (cue, means) in cues.cues.iter().zip(scored.cue_means) {
             likelihoods.push(
                 means
                     .as_ref()
                     .map(|m| m.iter().map(|&q| cue.likelihood(q)).collect()),
             );
-            weights.push(cues.config.weight(cue.name()));
+            weights.push(cues.weight(cue.name(), job));
         }
         let mut fused = Vec::new();
         fusion::fuse(
@@ -526,6 +587,7 @@ fn weights_of(
         best,
         hypothesis,
         cue_scores,
+        colour_live: !colour_rated_out,
     }
 }
 
@@ -539,7 +601,7 @@ fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) 
     target.bhattacharyya = bc;
     target.fill = fill;
     target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
-    if bc < config.lost_bhattacharyya
+    if (weighed.colour_live && bc < config.lost_bhattacharyya)
         || fill < config.lost_fill
         || min_fill < config.lost_camera_fill
     {

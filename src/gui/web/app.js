@@ -373,6 +373,22 @@ function updateStatus(s) {
   $('timings').tBodies[0].innerHTML = rows.join('');
   const cues = Object.entries(v.cue_weights || {}).map(([k, w]) => `<tr><td>${k}</td><td>${w.toFixed(2)}</td></tr>`);
   $('cue-weights').tBodies[0].innerHTML = cues.join('');
+  // Adaptive fusion: per camera, each cue's class and weight; a dropped cue is struck out.
+  const ratings = v.cue_ratings || [];
+  const names = ratings.length ? Object.keys(ratings[0]) : [];
+  $('cue-ratings').tHead.innerHTML = ratings.length
+    ? `<tr><th>camera</th>${names.map((n) => `<th>${n}</th>`).join('')}</tr>` : '';
+  $('cue-ratings').tBodies[0].innerHTML = ratings.length
+    ? ratings.map((cues, i) => {
+      const camera = (scene && scene.cameras[i]) ? scene.cameras[i].name : `camera ${i}`;
+      const cells = names.map((n) => {
+        const r = cues[n];
+        const cls = r.weight > 0 ? 'live' : 'dropped';
+        return `<td class="${cls}" title="weight ${r.weight.toFixed(2)}">${r.class || '-'}</td>`;
+      });
+      return `<tr><td>${camera}</td>${cells.join('')}</tr>`;
+    }).join('') + (v.all_cues_dropped ? '<tr><td colspan="5">every cue dropped: targets coast</td></tr>' : '')
+    : '<tr><td>fixed weights (adaptive fusion off)</td></tr>';
 }
 
 async function poll() {

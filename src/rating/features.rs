@@ -1,0 +1,260 @@
+//! What the rating classifiers see of a camera: per cue, a short feature vector in
+//! [0, 1] computed from the camera's latest frame (and the one before), never from a
+//! cue's own scores or from the fusion, so that no cue is rated by its agreement with
+//! a fusion that includes it. Both backends compute them here, on the CPU, from the same
+//! frames: the ratings, and so the weights, are the same on either.
+//!
+//! The frame is first subsampled every [`THUMB_STEP`] pixels ([`Thumb`]). The features:
+//!
+//! | cue | features |
+//! |---|---|
+//! | colour | the V-channel histogram ([`V_BINS`] bins, the paper's lighting feature), mean saturation, the fraction of nearly grey pixels, the V histogram's jump since the last rating |
+//! | edges | mean gradient magnitude, its square root, the fractions above 0.1 and 0.25, mean V, the dark fraction, the jump |
+//! | motion | the changed fraction (frame difference > 15 of 255) and above 40, the mean absolute difference, the global brightness change, mean V, the jump |
+//! | flow | the flow cue's own grid: tracked fraction, forward-backward error (px / 4, at most 1), the flow-magnitude histogram (4 bins); the mean absolute difference, mean V, the jump |
+
+use image::RgbImage;
+
+use crate::cue::{CueName, flow};
+use crate::features::CameraFrames;
+
+/// Every this many pixels, in both directions, a frame is sampled for the features.
+pub const THUMB_STEP: u32 = 4;
+/// Bins of the V (value) histogram.
+pub const V_BINS: usize = 8;
+
+/// A camera frame subsampled every [`THUMB_STEP`] pixels.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Thumb {
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Grey (Rec. 601 luma), 0..=255.
+    pub grey: Vec<u8>,
+    /// V = max(R, G, B).
+    pub value: Vec<u8>,
+    /// S = (max - min) / max, in 0..=255.
+    pub saturation: Vec<u8>,
+}
+
+impl Thumb {
+    pub fn of(image: &RgbImage) -> Thumb {
+        let (w, h) = (
+            image.width().div_ceil(THUMB_STEP),
+            image.height().div_ceil(THUMB_STEP),
+        );
+        let n = (w * h) as usize;
+        let mut t = Thumb {
+            width_px: w,
+            height_px: h,
+            grey: Vec::with_capacity(n),
+            value: Vec::with_capacity(n),
+            saturation: Vec::with_capacity(n),
+        };
+        for y in 0..h {
+            for x in 0..w {
+                let [r, g, b] = image.get_pixel(x * THUMB_STEP, y * THUMB_STEP).0;
+                let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+                let grey = (77 * r as u32 + 150 * g as u32 + 29 * b as u32 + 128) >> 8;
+                t.grey.push(grey as u8);
+                t.value.push(max);
+                t.saturation.push(if max == 0 {
+                    0
+                } else {
+                    ((max - min) as u32 * 255 / max as u32) as u8
+                });
+            }
+        }
+        t
+    }
+
+    /// The V histogram, as fractions.
+    pub fn v_histogram(&self) -> [f32; V_BINS] {
+        let mut h = [0f32; V_BINS];
+        for &v in &self.value {
+            h[v as usize * V_BINS / 256] += 1.0;
+        }
+        let n = self.value.len().max(1) as f32;
+        h.iter_mut().for_each(|b| *b /= n);
+        h
+    }
+
+    fn mean_value(&self) -> f32 {
+        mean(self.value.iter().map(|&v| v as f32 / 255.0))
+    }
+
+    fn dark_fraction(&self) -> f32 {
+        mean(self.value.iter().map(|&v| (v < 26) as u8 as f32))
+    }
+}
+
+/// Half the L1 distance of two histograms of fractions, in [0, 1]: how much of the mass
+/// moved.
+pub fn histogram_jump(a: &[f32; V_BINS], b: &[f32; V_BINS]) -> f32 {
+    (a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / 2.0).min(1.0)
+}
+
+fn mean(values: impl Iterator<Item = f32>) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for v in values {
+        sum += v as f64;
+        n += 1;
+    }
+    if n == 0 { 0.0 } else { (sum / n as f64) as f32 }
+}
+
+/// How many features a cue's classifier takes.
+pub fn len(cue: CueName) -> usize {
+    match cue {
+        CueName::Colour => V_BINS + 3,
+        CueName::Edges => 7,
+        CueName::Motion => 6,
+        CueName::Flow => 9,
+    }
+}
+
+/// What a camera shows the classifiers now.
+pub struct View<'a> {
+    pub thumb: &'a Thumb,
+    /// The camera's previous thumb (`None` at its first frame or after a gap).
+    pub previous: Option<&'a Thumb>,
+    /// The V histogram's jump since the camera was last rated.
+    pub jump: f32,
+    /// The tracker's frame state of the camera (kept when a cue beyond colour is in use).
+    pub frames: Option<&'a CameraFrames>,
+}
+
+/// The features of `cue` in a camera ([`len`] of them, each in [0, 1]).
+pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
+    let t = view.thumb;
+    let out = match cue {
+        CueName::Colour => {
+            let mut f = view.thumb.v_histogram().to_vec();
+            f.push(mean(t.saturation.iter().map(|&s| s as f32 / 255.0)));
+            f.push(mean(t.saturation.iter().map(|&s| (s < 26) as u8 as f32)));
+            f.push(view.jump);
+            f
+        }
+        CueName::Edges => {
+            let g = gradients(t);
+            let m = mean(g.iter().copied());
+            vec![
+                m,
+                m.sqrt(),
+                mean(g.iter().map(|&x| (x > 0.1) as u8 as f32)),
+                mean(g.iter().map(|&x| (x > 0.25) as u8 as f32)),
+                t.mean_value(),
+                t.dark_fraction(),
+                view.jump,
+            ]
+        }
+        CueName::Motion => {
+            let d = differences(t, view.previous);
+            vec![
+                d.changed,
+                d.strongly_changed,
+                d.mean_abs,
+                d.global,
+                t.mean_value(),
+                view.jump,
+            ]
+        }
+        CueName::Flow => {
+            let mut f = flow::quality_of(view.frames);
+            f[1] = (f[1] / 4.0).min(1.0);
+            let d = differences(t, view.previous);
+            f.extend([d.mean_abs, t.mean_value(), view.jump]);
+            f
+        }
+    };
+    debug_assert_eq!(out.len(), len(cue));
+    out.into_iter()
+        .map(|x| {
+            if x.is_finite() {
+                x.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// Gradient magnitudes (|dx| + |dy| of central differences, over 2 x 255) inside the
+/// thumb.
+fn gradients(t: &Thumb) -> Vec<f32> {
+    let (w, h) = (t.width_px as usize, t.height_px as usize);
+    if w < 3 || h < 3 {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity((w - 2) * (h - 2));
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let at = |x: usize, y: usize| t.grey[y * w + x] as i32;
+            let dx = (at(x + 1, y) - at(x - 1, y)).abs();
+            let dy = (at(x, y + 1) - at(x, y - 1)).abs();
+            out.push((dx + dy) as f32 / 510.0);
+        }
+    }
+    out
+}
+
+#[derive(Default)]
+struct Differences {
+    changed: f32,
+    strongly_changed: f32,
+    mean_abs: f32,
+    global: f32,
+}
+
+/// Frame-difference statistics against the previous thumb (zero without one).
+fn differences(t: &Thumb, previous: Option<&Thumb>) -> Differences {
+    let Some(p) = previous.filter(|p| p.grey.len() == t.grey.len()) else {
+        return Differences::default();
+    };
+    let n = t.grey.len().max(1) as f32;
+    let (mut changed, mut strong, mut abs, mut signed) = (0u32, 0u32, 0u64, 0i64);
+    for (&a, &b) in t.grey.iter().zip(&p.grey) {
+        let d = a as i32 - b as i32;
+        changed += (d.abs() > 15) as u32;
+        strong += (d.abs() > 40) as u32;
+        abs += d.unsigned_abs() as u64;
+        signed += d as i64;
+    }
+    Differences {
+        changed: changed as f32 / n,
+        strongly_changed: strong as f32 / n,
+        mean_abs: abs as f32 / n / 255.0,
+        global: (signed as f32 / n).abs() / 255.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn features_have_their_length_and_stay_in_range() {
+        let image = RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, 90])
+        });
+        let dark = RgbImage::from_pixel(64, 48, image::Rgb([3, 3, 3]));
+        let (a, b) = (Thumb::of(&image), Thumb::of(&dark));
+        assert_eq!((a.width_px, a.height_px), (16, 12));
+        for cue in CueName::ALL {
+            for previous in [None, Some(&b)] {
+                let f = of(
+                    cue,
+                    &View {
+                        thumb: &a,
+                        previous,
+                        jump: histogram_jump(&a.v_histogram(), &b.v_histogram()),
+                        frames: None,
+                    },
+                );
+                assert_eq!(f.len(), len(cue), "{cue}");
+                assert!(f.iter().all(|x| (0.0..=1.0).contains(x)), "{cue}: {f:?}");
+            }
+        }
+        assert_eq!(histogram_jump(&b.v_histogram(), &b.v_histogram()), 0.0);
+        assert_eq!(b.v_histogram()[0], 1.0);
+    }
+}

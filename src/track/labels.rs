@@ -1,0 +1,278 @@
+//! Labels for the rating classifiers from a scene's ground truth. The paper tags scenes
+//! by hand; here, over each window of [`RatingParams::every_frames`] frame sets and per
+//! camera, every cue *alone* is asked to tell every visible person's true box from boxes
+//! displaced from it ([`DISPLACEMENTS_M`], in eight directions). Its grade is the fraction of those comparisons in which the true box
+//! scores higher (ties count half): 0.5 is chance, 1 never wrong. [`class_of`] quantises it
+//! into the five classes. The features are the rater's at the window's first frame set,
+//! the moment the rating that governs the window is taken.
+//!
+//! Each cue scores as the tracker scores it: colour by its likelihood (the histogram's
+//! Bhattacharyya coefficient and the fill) against the model taken where the person was
+//! first seen at least 70% uncovered in that camera; the cues beyond colour against their
+//! references at the person's previous true position.
+
+use std::collections::BTreeMap;
+
+use glam::{DVec2, DVec3};
+
+use super::Tracker;
+use crate::cue::colour::{self, Appearance};
+use crate::cue::score::{self, ViewJob};
+use crate::cue::{CueName, Model, hypotheses};
+use crate::eval::TrackTable;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::rating::samples::Sample;
+use crate::rating::{Class, Rater, RatingParams};
+use crate::source::FrameSource;
+
+/// How far the displaced boxes are moved (eight directions each): far enough that in
+/// good light every cue tells them from the true box nearly always.
+pub const DISPLACEMENTS_M: [f64; 2] = [0.25, 0.4];
+
+/// The grades that separate the classes: below the first Very Bad, then Bad, OK, Good;
+/// at or above the last Very Good.
+pub const CLASS_EDGES: [f64; 4] = [0.6, 0.75, 0.85, 0.95];
+
+/// A window needs this many comparisons in a camera (one person-frame gives 16) to be
+/// labelled.
+pub const MIN_COMPARISONS: u64 = 48;
+
+/// The class of a grade.
+pub fn class_of(grade: f64) -> Class {
+    Class::ALL[CLASS_EDGES.iter().filter(|&&e| grade >= e).count()]
+}
+
+/// Runs the scene through the tracker's preparation stages (no tracking) and labels every
+/// window of every camera for colour and the cues beyond colour in `tracker`.
+pub fn label(
+    tracker: &mut Tracker,
+    source: &mut dyn FrameSource,
+    truth: &TrackTable,
+    params: &RatingParams,
+    frames: Option<u64>,
+) -> Result<Vec<Sample>, crate::source::SourceError> {
+    let cameras = tracker.rig.cameras().len();
+    let mut names = vec![CueName::Colour];
+    names.extend(tracker.cues.iter().map(|c| c.name()));
+    let mut rater = Rater::new(
+        params.clone(),
+        names.clone(),
+        vec![None; names.len()],
+        cameras,
+    );
+    let mut colour_models: BTreeMap<(u64, usize), Appearance> = BTreeMap::new();
+    let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
+    let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
+    // Per camera: the open window's first frame set and features; per cue, (wins x 2,
+    // comparisons).
+    let mut open: Vec<Option<(u64, Vec<Vec<f32>>)>> = vec![None; cameras];
+    let mut tally = vec![vec![(0u64, 0u64); names.len()]; cameras];
+    let mut out = Vec::new();
+    let close =
+        |out: &mut Vec<Sample>, c: usize, window: (u64, Vec<Vec<f32>>), tally: &[(u64, u64)]| {
+            for ((&cue, features), &(wins2, n)) in names.iter().zip(window.1).zip(tally) {
+                if n < MIN_COMPARISONS {
+                    continue;
+                }
+                let grade = wins2 as f64 / (2 * n) as f64;
+                out.push(Sample {
+                    cue,
+                    camera: c,
+                    frame: window.0,
+                    grade,
+                    comparisons: n,
+                    class: class_of(grade),
+                    features,
+                });
+            }
+        };
+    let mut done = 0u64;
+    while let Some(set) = source.next_set()? {
+        if frames.is_some_and(|n| done >= n) {
+            break;
+        }
+        done += 1;
+        tracker.prepare(&set);
+        let due = set.index.is_multiple_of(params.every_frames as u64);
+        let rated = rater.observe(set.index, &set.images, &tracker.frames);
+        if due {
+            for c in 0..cameras {
+                if let Some(window) = open[c].take() {
+                    close(&mut out, c, window, &tally[c]);
+                }
+                tally[c].iter_mut().for_each(|t| *t = (0, 0));
+            }
+            for (c, features) in rated {
+                open[c] = Some((set.index, features));
+            }
+        }
+        let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
+        let shape = tracker.config.shape;
+        let regions: Vec<Vec<Option<Region>>> = people
+            .iter()
+            .map(|p| tracker.delivered(&tracker.project(&shape, p.position_m)))
+            .collect();
+        let mut visible = vec![vec![false; cameras]; people.len()];
+        for c in 0..cameras {
+            let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
+            for (i, f) in occlusion::uncovered_fractions(&in_camera)
+                .into_iter()
+                .enumerate()
+            {
+                visible[i][c] = f >= MIN_UNCOVERED_FRACTION;
+            }
+        }
+        for (i, person) in people.iter().enumerate() {
+            for c in 0..cameras {
+                let (Some(seg), Some(region), true) =
+                    (&tracker.segmentations[c], &regions[i][c], visible[i][c])
+                else {
+                    continue;
+                };
+                if !colour_models.contains_key(&(person.id, c))
+                    && let Some(m) = Appearance::from_region(seg, region)
+                {
+                    colour_models.insert((person.id, c), m);
+                }
+                for (q, cue) in tracker.cues.iter().enumerate() {
+                    if cue.needs_model()
+                        && !models.contains_key(&(person.id, c, q))
+                        && let Some(m) = cue.model(c, region, seg)
+                    {
+                        models.insert((person.id, c, q), m);
+                    }
+                }
+            }
+            let Some(before) = previous.get(&person.id).copied() else {
+                continue;
+            };
+            let mut positions = vec![person.position_m];
+            for &d in &DISPLACEMENTS_M {
+                for j in 0..8 {
+                    let a = j as f64 * std::f64::consts::FRAC_PI_4;
+                    positions.push(person.position_m + (DVec2::from_angle(a) * d).extend(0.0));
+                }
+            }
+            let reference_regions = tracker.delivered(&tracker.project(&shape, before));
+            for c in 0..cameras {
+                if open[c].is_none() || !visible[i][c] {
+                    continue;
+                }
+                let Some(seg) = &tracker.segmentations[c] else {
+                    continue;
+                };
+                if let Some(model) = colour_models.get(&(person.id, c)) {
+                    let scores = colour_scores(tracker, c, seg, model, &positions);
+                    add(&mut tally[c][0], &scores);
+                }
+                let (Some(frames), Some(region)) = (&tracker.frames[c], &reference_regions[c])
+                else {
+                    continue;
+                };
+                let references: Vec<Vec<_>> = tracker
+                    .cues
+                    .iter()
+                    .enumerate()
+                    .map(|(q, cue)| {
+                        (0..cameras)
+                            .map(|k| {
+                                if k != c {
+                                    return None;
+                                }
+                                let model = models.get(&(person.id, c, q));
+                                if cue.needs_model() && model.is_none() {
+                                    return None;
+                                }
+                                cue.reference(c, frames, region, seg, model)
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let means = hypotheses::cue_means(
+                    tracker.rig.cameras(),
+                    &tracker.cues,
+                    &shape,
+                    &positions,
+                    &references,
+                    None,
+                );
+                for (q, means) in means.iter().enumerate() {
+                    if let Some(means) = means {
+                        let scores: Vec<f64> = means.iter().map(|&m| m as f64).collect();
+                        add(&mut tally[c][q + 1], &scores);
+                    }
+                }
+            }
+        }
+        previous = people.iter().map(|p| (p.id, p.position_m)).collect();
+    }
+    for c in 0..cameras {
+        if let Some(window) = open[c].take() {
+            close(&mut out, c, window, &tally[c]);
+        }
+    }
+    Ok(out)
+}
+
+/// The colour cue's likelihood of each position in camera `c` against `model`.
+fn colour_scores(
+    tracker: &Tracker,
+    c: usize,
+    seg: &crate::segment::Segmentation,
+    model: &Appearance,
+    positions: &[DVec3],
+) -> Vec<f64> {
+    let view = ViewJob {
+        weight: 1.0,
+        model,
+        exclude: &[],
+    };
+    let config = &tracker.config;
+    positions
+        .iter()
+        .map(|&p| {
+            let s = score::view(&tracker.rig.cameras()[c], seg, &config.shape, p, &view);
+            colour::likelihood(
+                1.0 - s.bc(),
+                1.0 - s.fill(),
+                config.lambda,
+                config.lambda_fill,
+            ) as f64
+        })
+        .collect()
+}
+
+/// Adds the comparisons of the true box (`scores[0]`) with the displaced ones.
+fn add(tally: &mut (u64, u64), scores: &[f64]) {
+    let Some((&truth, displaced)) = scores.split_first() else {
+        return;
+    };
+    for &d in displaced {
+        tally.0 += if truth > d {
+            2
+        } else if truth == d {
+            1
+        } else {
+            0
+        };
+        tally.1 += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grades_quantise_into_the_five_classes() {
+        assert_eq!(class_of(0.5), Class::VeryBad);
+        assert_eq!(class_of(0.6), Class::Bad);
+        assert_eq!(class_of(0.8), Class::Ok);
+        assert_eq!(class_of(0.9), Class::Good);
+        assert_eq!(class_of(0.95), Class::VeryGood);
+        assert_eq!(class_of(1.0), Class::VeryGood);
+        let mut t = (0, 0);
+        add(&mut t, &[0.5, 0.4, 0.5, 0.6]);
+        assert_eq!(t, (3, 3), "one win, one tie, one loss");
+    }
+}
