@@ -362,5 +362,43 @@ fn box_size_gpu(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, prepare, prepare_gpu, box_size, box_size_gpu);
+/// The online rating of all four cues on four 752x480 cameras: one camera's thumbnail, the
+/// flow cue's quality grid, a frame set between ratings (the thumbnails and V histograms
+/// every frame set pays) and a rating frame set (features and the four built-in SVMs per
+/// camera as well).
+fn rating(c: &mut Criterion) {
+    use cuetrack::rating::{Rater, RatingParams, load_models};
+    let images: Vec<Option<RgbImage>> = (0..4).map(|k| Some(frame(k * 3))).collect();
+    let state: Vec<Option<CameraFrames>> = (0..4).flat_map(|_| frames()).collect();
+    let mut group = c.benchmark_group("rating");
+    let rater = || {
+        let models = load_models(&CueName::ALL, None).expect("the built-in models load");
+        Rater::new(RatingParams::default(), CueName::ALL.to_vec(), models, 4)
+    };
+    group.bench_function("cpu/thumb/752x480", |b| {
+        b.iter(|| cuetrack::rating::features::Thumb::of(black_box(images[0].as_ref().unwrap())))
+    });
+    group.bench_function("cpu/flow-grid/752x480", |b| {
+        b.iter(|| cuetrack::cue::flow::quality_of(black_box(state[0].as_ref())))
+    });
+    let mut between = rater();
+    between.observe(0, &images, &state);
+    group.bench_function("cpu/between-ratings/4x752x480", |b| {
+        b.iter(|| between.observe(black_box(1), &images, &state))
+    });
+    let mut rating = rater();
+    group.bench_function("cpu/rating/4x752x480", |b| {
+        b.iter(|| rating.observe(black_box(0), &images, &state))
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    prepare,
+    prepare_gpu,
+    box_size,
+    box_size_gpu,
+    rating
+);
 criterion_main!(benches);

@@ -52,3 +52,57 @@ fn flicker_leaves_the_room_background_only_when_the_light_is_followed() {
         "against the fixed background the dips fill the scan with ghosts: {m}"
     );
 }
+
+/// Adaptive fusion with every cue under flicker: the motion cue, whose frame differences
+/// the flicker floods, is rated out in the cameras while the light flickers, the other
+/// cues carry the targets, and the scene meets the lighting bar (MOTA >= 0.85, IDF1 >=
+/// 0.80).
+#[test]
+fn adaptive_fusion_drops_motion_under_flicker_and_holds_the_targets() {
+    let (_dir, scene) = synth("flicker", 6, 90);
+    let tracks = scene.join("adaptive.csv");
+    let json = scene.join("adaptive.jsonl");
+    run(
+        &scene,
+        &tracks,
+        &[
+            "--cues",
+            "colour,edges,motion,flow",
+            "--fusion",
+            "adaptive",
+            "--json-out",
+            json.to_str().unwrap(),
+        ],
+    );
+    let m = metrics(&scene, &tracks);
+    assert!(
+        m["mota"].as_f64().unwrap() >= 0.85 && m["idf1"].as_f64().unwrap() >= 0.80,
+        "adaptive fusion under flicker: {m}"
+    );
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(&json)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let weight = |r: &serde_json::Value, cue: &str| -> Vec<f64> {
+        let cameras = r["ratings"].as_object().unwrap();
+        assert_eq!(cameras.len(), 4, "every camera rated: {cameras:?}");
+        cameras
+            .values()
+            .map(|c| c[cue]["weight"].as_f64().unwrap())
+            .collect()
+    };
+    // Before the flicker (frame 30 on) every cue is live everywhere.
+    assert!(weight(&records[20], "motion").iter().all(|&w| w > 0.0));
+    let dropped = records[30..]
+        .iter()
+        .filter(|r| weight(r, "motion").contains(&0.0))
+        .count();
+    assert!(dropped >= 10, "motion dropped in {dropped} frame sets");
+    assert!(
+        records
+            .iter()
+            .all(|r| weight(r, "edges").iter().all(|&w| w > 0.0)),
+        "gradient orientation does not mind the flicker"
+    );
+}

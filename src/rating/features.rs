@@ -23,17 +23,17 @@ pub const THUMB_STEP: u32 = 4;
 /// Bins of the V (value) histogram.
 pub const V_BINS: usize = 8;
 
-/// A camera frame subsampled every [`THUMB_STEP`] pixels.
+/// A camera frame subsampled every [`THUMB_STEP`] pixels: what every frame set pays is a
+/// copy of those pixels and their V; grey and saturation are derived when a rating needs
+/// them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Thumb {
     pub width_px: u32,
     pub height_px: u32,
-    /// Grey (Rec. 601 luma), 0..=255.
-    pub grey: Vec<u8>,
+    /// R, G, B per sample.
+    pub rgb: Vec<u8>,
     /// V = max(R, G, B).
     pub value: Vec<u8>,
-    /// S = (max - min) / max, in 0..=255.
-    pub saturation: Vec<u8>,
 }
 
 impl Thumb {
@@ -43,39 +43,60 @@ impl Thumb {
             image.height().div_ceil(THUMB_STEP),
         );
         let n = (w * h) as usize;
-        let mut t = Thumb {
+        let (mut rgb, mut value) = (vec![0u8; 3 * n], vec![0u8; n]);
+        let (raw, stride) = (image.as_raw(), image.width() as usize * 3);
+        let step = THUMB_STEP as usize;
+        for (y, (rgb_row, value_row)) in rgb
+            .chunks_exact_mut(3 * w as usize)
+            .zip(value.chunks_exact_mut(w as usize))
+            .enumerate()
+        {
+            let row = &raw[y * step * stride..][..stride];
+            for (x, (out, v)) in rgb_row.chunks_exact_mut(3).zip(value_row).enumerate() {
+                let px = &row[x * step * 3..x * step * 3 + 3];
+                out.copy_from_slice(px);
+                *v = px[0].max(px[1]).max(px[2]);
+            }
+        }
+        Thumb {
             width_px: w,
             height_px: h,
-            grey: Vec::with_capacity(n),
-            value: Vec::with_capacity(n),
-            saturation: Vec::with_capacity(n),
-        };
-        for y in 0..h {
-            for x in 0..w {
-                let [r, g, b] = image.get_pixel(x * THUMB_STEP, y * THUMB_STEP).0;
-                let (max, min) = (r.max(g).max(b), r.min(g).min(b));
-                let grey = (77 * r as u32 + 150 * g as u32 + 29 * b as u32 + 128) >> 8;
-                t.grey.push(grey as u8);
-                t.value.push(max);
-                t.saturation.push(if max == 0 {
+            rgb,
+            value,
+        }
+    }
+
+    /// Grey (Rec. 601 luma), 0..=255, per sample.
+    pub fn grey(&self) -> Vec<u8> {
+        self.rgb
+            .chunks_exact(3)
+            .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8)
+            .collect()
+    }
+
+    /// S = (max - min) / max, in 0..=255, per sample.
+    pub fn saturation(&self) -> Vec<u8> {
+        self.rgb
+            .chunks_exact(3)
+            .map(|p| {
+                let (max, min) = (p[0].max(p[1]).max(p[2]), p[0].min(p[1]).min(p[2]));
+                if max == 0 {
                     0
                 } else {
                     ((max - min) as u32 * 255 / max as u32) as u8
-                });
-            }
-        }
-        t
+                }
+            })
+            .collect()
     }
 
     /// The V histogram, as fractions.
     pub fn v_histogram(&self) -> [f32; V_BINS] {
-        let mut h = [0f32; V_BINS];
+        let mut counts = [0u32; V_BINS];
         for &v in &self.value {
-            h[v as usize * V_BINS / 256] += 1.0;
+            counts[(v as usize * V_BINS) >> 8] += 1;
         }
         let n = self.value.len().max(1) as f32;
-        h.iter_mut().for_each(|b| *b /= n);
-        h
+        counts.map(|c| c as f32 / n)
     }
 
     fn mean_value(&self) -> f32 {
@@ -129,8 +150,9 @@ pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
     let out = match cue {
         CueName::Colour => {
             let mut f = view.thumb.v_histogram().to_vec();
-            f.push(mean(t.saturation.iter().map(|&s| s as f32 / 255.0)));
-            f.push(mean(t.saturation.iter().map(|&s| (s < 26) as u8 as f32)));
+            let saturation = t.saturation();
+            f.push(mean(saturation.iter().map(|&s| s as f32 / 255.0)));
+            f.push(mean(saturation.iter().map(|&s| (s < 26) as u8 as f32)));
             f.push(view.jump);
             f
         }
@@ -185,10 +207,11 @@ fn gradients(t: &Thumb) -> Vec<f32> {
     if w < 3 || h < 3 {
         return Vec::new();
     }
+    let grey = t.grey();
     let mut out = Vec::with_capacity((w - 2) * (h - 2));
     for y in 1..h - 1 {
         for x in 1..w - 1 {
-            let at = |x: usize, y: usize| t.grey[y * w + x] as i32;
+            let at = |x: usize, y: usize| grey[y * w + x] as i32;
             let dx = (at(x + 1, y) - at(x - 1, y)).abs();
             let dy = (at(x, y + 1) - at(x, y - 1)).abs();
             out.push((dx + dy) as f32 / 510.0);
@@ -207,12 +230,13 @@ struct Differences {
 
 /// Frame-difference statistics against the previous thumb (zero without one).
 fn differences(t: &Thumb, previous: Option<&Thumb>) -> Differences {
-    let Some(p) = previous.filter(|p| p.grey.len() == t.grey.len()) else {
+    let Some(p) = previous.filter(|p| p.rgb.len() == t.rgb.len()) else {
         return Differences::default();
     };
-    let n = t.grey.len().max(1) as f32;
+    let (now, before) = (t.grey(), p.grey());
+    let n = now.len().max(1) as f32;
     let (mut changed, mut strong, mut abs, mut signed) = (0u32, 0u32, 0u64, 0i64);
-    for (&a, &b) in t.grey.iter().zip(&p.grey) {
+    for (&a, &b) in now.iter().zip(&before) {
         let d = a as i32 - b as i32;
         changed += (d.abs() > 15) as u32;
         strong += (d.abs() > 40) as u32;

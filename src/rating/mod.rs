@@ -305,46 +305,47 @@ impl Rater {
         images: &[Option<RgbImage>],
         frames: &[Option<CameraFrames>],
     ) -> Vec<(usize, Vec<Vec<f32>>)> {
+        use rayon::prelude::*;
         let due = index.is_multiple_of(self.params.every_frames as u64);
-        let mut rated = Vec::new();
-        for (c, camera) in self.cameras.iter_mut().enumerate() {
-            let Some(image) = images.get(c).and_then(Option::as_ref) else {
-                // No frame: nothing to compare the next one with.
-                camera.previous = None;
-                camera.thumb = None;
-                continue;
-            };
-            let thumb = Thumb::of(image);
-            camera.previous = camera.thumb.take();
-            let v = thumb.v_histogram();
-            let jump = camera
-                .rated_v
-                .map(|r| features::histogram_jump(&r, &v))
-                .unwrap_or(0.0);
-            camera.thumb = Some(thumb);
-            if !(due || jump > self.params.jump || camera.rated_v.is_none()) {
-                continue;
-            }
-            let Some(thumb) = camera.thumb.as_ref() else {
-                continue;
-            };
-            let view = features::View {
-                thumb,
-                previous: camera.previous.as_ref(),
-                jump,
-                frames: frames.get(c).and_then(Option::as_ref),
-            };
-            let features: Vec<Vec<f32>> =
-                self.cues.iter().map(|&q| features::of(q, &view)).collect();
-            for ((x, model), state) in features.iter().zip(&self.models).zip(&mut camera.cues) {
-                if let Some(model) = model {
-                    state.rate(model.classify(x));
+        let (cues, models, threshold) = (&self.cues, &self.models, self.params.jump);
+        // Cameras in parallel: each one's thumb, and its rating where it is due.
+        self.cameras
+            .par_iter_mut()
+            .enumerate()
+            .filter_map(|(c, camera)| {
+                let Some(image) = images.get(c).and_then(Option::as_ref) else {
+                    // No frame: nothing to compare the next one with.
+                    camera.previous = None;
+                    camera.thumb = None;
+                    return None;
+                };
+                let thumb = Thumb::of(image);
+                let v = thumb.v_histogram();
+                camera.previous = camera.thumb.replace(thumb);
+                let jump = camera
+                    .rated_v
+                    .map(|r| features::histogram_jump(&r, &v))
+                    .unwrap_or(0.0);
+                if !(due || jump > threshold || camera.rated_v.is_none()) {
+                    return None;
                 }
-            }
-            camera.rated_v = Some(v);
-            rated.push((c, features));
-        }
-        rated
+                let view = features::View {
+                    thumb: camera.thumb.as_ref()?,
+                    previous: camera.previous.as_ref(),
+                    jump,
+                    frames: frames.get(c).and_then(Option::as_ref),
+                };
+                let features: Vec<Vec<f32>> =
+                    cues.iter().map(|&q| features::of(q, &view)).collect();
+                for ((x, model), state) in features.iter().zip(models).zip(&mut camera.cues) {
+                    if let Some(model) = model {
+                        state.rate(model.classify(x));
+                    }
+                }
+                camera.rated_v = Some(v);
+                Some((c, features))
+            })
+            .collect()
     }
 
     /// The weight of `cue` in camera `camera` (1 for a cue not rated).
