@@ -5,7 +5,8 @@
 //! [`eval`] (CLEAR-MOT and IDF1). Per frame set: [`source`] delivers the images;
 //! [`background`] and [`segment`] label foreground (with HSV bins); [`features`] keeps
 //! each camera's frame state; [`occlusion`] orders targets far to near; [`cue`] holds the
-//! visual cues, their scoring contract and their fusion; [`detect`] scans the floor;
+//! visual cues, their scoring contract and their fusion; [`rating`] rates the cues per
+//! camera with SVMs and turns the classes into fusion weights; [`detect`] scans the floor;
 //! [`track`] runs the particle filters and the target lifecycle on top of them. [`gpu`]
 //! runs segmentation, the colour scoring and the cues beyond colour as WGSL kernels,
 //! implementing the contracts of `segment`, `features`, `cue::score`, `cue::edges`,

@@ -496,8 +496,8 @@ enum CuesCommand {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Trains a cue's five-class SVM (RBF; C and gamma by 5-fold cross-validation) and
-    /// writes it in LIBSVM's model format.
+    /// Trains a cue's five-class SVM (RBF; C, gamma and the class weighting by 5-fold
+    /// cross-validation) and writes it in LIBSVM's model format.
     Train {
         #[arg(long)]
         cue: CueName,
@@ -825,11 +825,16 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 println!(
-                    "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}; cross-validated accuracy {:.3}; model in {}",
+                    "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}, classes {}; cross-validated accuracy {:.3}; model in {}",
                     report.samples,
                     report.per_class,
                     report.c,
                     report.gamma,
+                    if report.balanced {
+                        "weighted by frequency"
+                    } else {
+                        "unweighted"
+                    },
                     report.cv_accuracy,
                     out.display()
                 );

@@ -1,6 +1,6 @@
 //! One cue's five-class classifier: a C-SVC with an RBF kernel (`libsvm-rs`, a pure-Rust
-//! port of LIBSVM), C and gamma chosen by stratified cross-validation on a grid, classes
-//! weighted inversely to their frequency. Models are LIBSVM's own text format, so LIBSVM
+//! port of LIBSVM), C, gamma and the class weighting (every sample alike, or classes
+//! weighted inversely to their frequency) chosen by stratified cross-validation on a grid. Models are LIBSVM's own text format, so LIBSVM
 //! and scikit-learn users can read them; the labels are the class numbers 1..=5
 //! ([`Class::label`]).
 
@@ -42,6 +42,9 @@ pub struct TrainReport {
     pub per_class: [usize; 5],
     pub c: f64,
     pub gamma: f64,
+    /// Whether the classes were weighted inversely to their frequency (else every sample
+    /// weighs the same).
+    pub balanced: bool,
     /// Fraction of samples the cross-validation classified exactly.
     pub cv_accuracy: f64,
 }
@@ -57,8 +60,9 @@ fn nodes(x: &[f32]) -> Vec<SvmNode> {
 }
 
 impl Classifier {
-    /// Trains on `(features, class)` samples, all of one length. Needs at least two
-    /// classes among them.
+    /// Trains on `(features, class)` samples, all of one length: the grid's C, gamma and
+    /// weighting with the best cross-validated accuracy. Needs at least two classes among
+    /// them.
     pub fn train(samples: &[(Vec<f32>, Class)]) -> Result<(Classifier, TrainReport), ModelError> {
         let invalid = |message: String| ModelError::Invalid {
             what: "training".into(),
@@ -84,46 +88,52 @@ impl Classifier {
             instances: samples.iter().map(|(x, _)| nodes(x)).collect(),
         };
         let present = per_class.iter().filter(|&&n| n > 0).count() as f64;
-        let weights: Vec<(i32, f64)> = Class::ALL
+        let balanced: Vec<(i32, f64)> = Class::ALL
             .iter()
             .zip(per_class)
             .filter(|(_, n)| *n > 0)
             .map(|(c, n)| (*c as i32, samples.len() as f64 / (present * n as f64)))
             .collect();
-        let param = |c: f64, gamma: f64| SvmParameter {
+        let param = |c: f64, gamma: f64, balance: bool| SvmParameter {
             svm_type: SvmType::CSvc,
             kernel_type: KernelType::Rbf,
             c,
             gamma,
-            weight: weights.clone(),
+            weight: if balance {
+                balanced.clone()
+            } else {
+                Vec::new()
+            },
             ..SvmParameter::default()
         };
         libsvm_rs::set_quiet(true);
         let folds = FOLDS.min(samples.len());
-        let mut best = (f64::NEG_INFINITY, 0.0, 0.0);
-        for &ce in &C_EXPONENTS {
-            for &ge in &GAMMA_EXPONENTS {
-                let (c, gamma) = (2f64.powi(ce), 2f64.powi(ge));
-                let p = param(c, gamma);
-                p.validate().map_err(|source| ModelError::Svm {
-                    what: "parameters".into(),
-                    source,
-                })?;
-                let predicted =
-                    libsvm_rs::cross_validation::svm_cross_validation(&problem, &p, folds);
-                let right = predicted
-                    .iter()
-                    .zip(&problem.labels)
-                    .filter(|(a, b)| a == b)
-                    .count();
-                let accuracy = right as f64 / samples.len() as f64;
-                if accuracy > best.0 {
-                    best = (accuracy, c, gamma);
+        let mut best = (f64::NEG_INFINITY, 0.0, 0.0, false);
+        for balance in [false, true] {
+            for &ce in &C_EXPONENTS {
+                for &ge in &GAMMA_EXPONENTS {
+                    let (c, gamma) = (2f64.powi(ce), 2f64.powi(ge));
+                    let p = param(c, gamma, balance);
+                    p.validate().map_err(|source| ModelError::Svm {
+                        what: "parameters".into(),
+                        source,
+                    })?;
+                    let predicted =
+                        libsvm_rs::cross_validation::svm_cross_validation(&problem, &p, folds);
+                    let right = predicted
+                        .iter()
+                        .zip(&problem.labels)
+                        .filter(|(a, b)| a == b)
+                        .count();
+                    let accuracy = right as f64 / samples.len() as f64;
+                    if accuracy > best.0 {
+                        best = (accuracy, c, gamma, balance);
+                    }
                 }
             }
         }
-        let (cv_accuracy, c, gamma) = best;
-        let model = libsvm_rs::train::svm_train(&problem, &param(c, gamma));
+        let (cv_accuracy, c, gamma, balanced) = best;
+        let model = libsvm_rs::train::svm_train(&problem, &param(c, gamma, balanced));
         Ok((
             Classifier { model },
             TrainReport {
@@ -131,6 +141,7 @@ impl Classifier {
                 per_class,
                 c,
                 gamma,
+                balanced,
                 cv_accuracy,
             },
         ))
