@@ -252,7 +252,9 @@ fn score_cell(
         let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
             continue;
         };
-        let Some(occupancy) = unexplained_occupancy(seg, region, &cover[c]) else {
+        let Some(occupancy) =
+            unexplained_occupancy(seg, region, &cover[c], params.min_camera_occupancy)
+        else {
             continue;
         };
         if occupancy < params.min_camera_occupancy {
@@ -355,7 +357,15 @@ fn widen(band: Span, margin: f64) -> Span {
 /// the silhouettes overlap more than `1 - MIN_UNCOVERED_FRACTION` of the region
 /// (occluded, or occluding a tracked person): the camera cannot judge this cell. The
 /// reach only ever lowers the occupancy; which cameras judge a cell does not depend on it.
-fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &Cover) -> Option<f64> {
+///
+/// An occupancy below `floor` fails its cell whatever its exact value, and the reach only
+/// lowers it: below `floor` without the reach, it is returned without the reach's lookups.
+fn unexplained_occupancy(
+    seg: &Segmentation,
+    region: &Region,
+    cover: &Cover,
+    floor: f64,
+) -> Option<f64> {
     let mut split = Exclusive::default();
     let mut touched = false;
     for band in &region.bands {
@@ -363,25 +373,27 @@ fn unexplained_occupancy(seg: &Segmentation, region: &Region, cover: &Cover) -> 
             continue;
         }
         let (covered_fg, covered_px) = covered(seg, band, &cover.silhouettes);
-        let explained_fg = if cover.reach.is_empty() {
-            covered_fg
-        } else {
-            covered(seg, band, &cover.reach).0
-        };
-        touched |= covered_px > 0 || explained_fg > 0;
-        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - explained_fg;
+        touched |= covered_px > 0;
+        split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
         split.area_px += band.area_px() - covered_px;
         split.covered_px += covered_px;
     }
-    if !touched {
-        // Nothing explained: the plain occupancy, from the counts already taken.
-        return Some(split.foreground_px as f64 / split.area_px.max(1) as f64);
-    }
     let total = split.area_px + split.covered_px;
-    if total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64 {
+    if touched && (total == 0 || (split.area_px as f64) < MIN_UNCOVERED_FRACTION * total as f64) {
         return None;
     }
-    Some(split.foreground_px as f64 / split.area_px.max(1) as f64)
+    let occupancy = |foreground_px: u64| foreground_px as f64 / split.area_px.max(1) as f64;
+    if cover.reach.is_empty() || occupancy(split.foreground_px) < floor {
+        return Some(occupancy(split.foreground_px));
+    }
+    // The foreground within the targets' reach but outside their silhouettes.
+    let mut beside = 0u64;
+    for band in &region.bands {
+        if !band.is_empty() {
+            beside += covered(seg, band, &cover.reach).0 - covered(seg, band, &cover.silhouettes).0;
+        }
+    }
+    Some(occupancy(split.foreground_px - beside))
 }
 
 /// Foreground and pixels of `band` under `spans` (disjoint, ordered by rows: only a run
@@ -518,23 +530,23 @@ mod tests {
             regions: vec![Some(region(40, 60, h))],
         }];
         let candidate = region(60, 80, h);
-        let bare = unexplained_occupancy(&seg, &candidate, &cover(&known, 1, 0.0)[0]);
+        let bare = unexplained_occupancy(&seg, &candidate, &cover(&known, 1, 0.0)[0], 0.0);
         assert_eq!(bare, Some(8.0 / 20.0));
         let widened = cover(&known, 1, 0.5);
         assert_eq!(widened[0].silhouettes, cover(&known, 1, 0.0)[0].silhouettes);
         assert_eq!(
-            unexplained_occupancy(&seg, &candidate, &widened[0]),
+            unexplained_occupancy(&seg, &candidate, &widened[0], 0.0),
             Some(0.0)
         );
         let overlapping = region(45, 65, h);
         assert_eq!(
-            unexplained_occupancy(&seg, &overlapping, &widened[0]),
+            unexplained_occupancy(&seg, &overlapping, &widened[0], 0.0),
             None,
             "three quarters under the silhouette: not judged, margin or not"
         );
         let farther = region(68, 88, h);
         assert_eq!(
-            unexplained_occupancy(&columns(w, h, 40..92), &farther, &widened[0]),
+            unexplained_occupancy(&columns(w, h, 40..92), &farther, &widened[0], 0.0),
             Some(18.0 / 20.0),
             "past the reach (columns 30..70) a candidate keeps its own foreground"
         );
