@@ -477,9 +477,19 @@ struct CueScoring<'a> {
 
 impl CueScoring<'_> {
     /// A cue's fusion weight for a target scored in `job`'s cameras: its configured
-    /// weight times the mean of its rating weights over those cameras.
+    /// weight times [`CueScoring::rating`].
     fn weight(&self, cue: CueName, job: &TargetJob<'_>) -> f64 {
-        let configured = self.config.weight(cue);
+        let (configured, rating) = (self.config.weight(cue), self.rating(cue, job));
+        if rating == 1.0 {
+            configured
+        } else {
+            configured * rating
+        }
+    }
+
+    /// The mean of a cue's rating weights over the cameras that score a target (1
+    /// without adaptive fusion).
+    fn rating(&self, cue: CueName, job: &TargetJob<'_>) -> f64 {
         let (mut sum, mut n) = (0.0f64, 0usize);
         for (c, view) in job.views.iter().enumerate() {
             if view.is_some() {
@@ -487,11 +497,7 @@ impl CueScoring<'_> {
                 n += 1;
             }
         }
-        if n == 0 || sum == n as f64 {
-            configured
-        } else {
-            configured * sum / n as f64
-        }
+        if n == 0 { 1.0 } else { sum / n as f64 }
     }
 }
 
@@ -526,7 +532,8 @@ fn weights_of(
         .collect();
     let with_colour = cues.config.enabled.contains(&CueName::Colour);
     let colour_weight = cues.weight(CueName::Colour, job);
-    let colour_rated_out = with_colour && colour_weight == 0.0;
+    // Rated out, not configured out: a colour weight of 0 in the config still judges losses.
+    let colour_rated_out = with_colour && cues.rating(CueName::Colour, job) == 0.0;
     let likelihood = if cues.cues.is_empty() && with_colour && !colour_rated_out {
         colour
     } else {
