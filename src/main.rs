@@ -547,18 +547,8 @@ enum CuesCommand {
     /// prints the likelihood variance lambda that fits (the mean disagreement at the true
     /// box over 2).
     Calibrate {
-        /// A synth output (frames, rig.toml, background/, gt.csv) or any input with --rig,
-        /// --background and --gt.
-        #[arg(long)]
-        input: PathBuf,
-        #[arg(long)]
-        rig: Option<PathBuf>,
-        #[arg(long)]
-        background: Option<PathBuf>,
-        #[arg(long)]
-        gt: Option<PathBuf>,
-        #[arg(long)]
-        frames: Option<u64>,
+        #[command(flatten)]
+        scene: SceneArgs,
         /// One JSON object.
         #[arg(long)]
         json: bool,
@@ -738,27 +728,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Background(args) => background_command(args),
         Command::Run(args) => run_command(args),
         Command::Bench(args) => bench_command(args),
-        Command::Cues(CuesCommand::Calibrate {
-            input,
-            rig,
-            background,
-            gt,
-            frames,
-            json,
-        }) => {
-            let rig_path = rig.unwrap_or_else(|| input.join("rig.toml"));
-            let rig = Rig::load(&rig_path)?;
-            let background_path = background.unwrap_or_else(|| input.join("background"));
-            let background = BackgroundModel::open(&background_path, &rig)
-                .with_context(|| format!("background {}", background_path.display()))?;
-            let truth = TrackTable::read(&gt.unwrap_or_else(|| input.join("gt.csv")))?;
-            let mut source = cuetrack::source::open(&input, &rig)
-                .with_context(|| format!("input {}", input.display()))?;
-            let mut config = TrackerConfig::default();
-            config.cue.enabled = CueName::ALL.to_vec();
-            let mut tracker = Tracker::new(rig, background, config, 1);
+        Command::Cues(CuesCommand::Calibrate { scene, json }) => {
+            let (mut tracker, mut source, truth) = open_scene(&scene)?;
             let report =
-                track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, frames)?;
+                track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, scene.frames)?;
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
@@ -900,8 +873,11 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// Labels a scene (see `cues label`) with every cue.
-fn label_scene(scene: &SceneArgs) -> Result<Vec<cuetrack::rating::samples::Sample>> {
+/// A scene with ground truth opened for the cue commands: a CPU tracker with every cue,
+/// its frame source and its truth.
+fn open_scene(
+    scene: &SceneArgs,
+) -> Result<(Tracker, Box<dyn cuetrack::source::FrameSource>, TrackTable)> {
     let input = &scene.input;
     let rig_path = scene.rig.clone().unwrap_or_else(|| input.join("rig.toml"));
     let rig = Rig::load(&rig_path)?;
@@ -912,12 +888,17 @@ fn label_scene(scene: &SceneArgs) -> Result<Vec<cuetrack::rating::samples::Sampl
     let background = BackgroundModel::open(&background_path, &rig)
         .with_context(|| format!("background {}", background_path.display()))?;
     let truth = TrackTable::read(&scene.gt.clone().unwrap_or_else(|| input.join("gt.csv")))?;
-    let mut source = cuetrack::source::open(input, &rig)
+    let source = cuetrack::source::open(input, &rig)
         .with_context(|| format!("input {}", input.display()))?;
     let mut config = TrackerConfig::default();
     config.cue.enabled = CueName::ALL.to_vec();
-    let params = config.rating.clone();
-    let mut tracker = Tracker::new(rig, background, config, 1);
+    Ok((Tracker::new(rig, background, config, 1), source, truth))
+}
+
+/// Labels a scene (see `cues label`) with every cue.
+fn label_scene(scene: &SceneArgs) -> Result<Vec<cuetrack::rating::samples::Sample>> {
+    let (mut tracker, mut source, truth) = open_scene(scene)?;
+    let params = tracker.config().rating.clone();
     Ok(track::labels::label(
         &mut tracker,
         source.as_mut(),

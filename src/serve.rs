@@ -261,25 +261,7 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
                 visible_cameras: (0..t.visible.len()).filter(|&c| t.visible[c]).collect(),
             })
             .collect(),
-        cues: tracker
-            .rig()
-            .cameras()
-            .iter()
-            .zip(tracker.ratings())
-            .map(|(camera, ratings)| {
-                let cues = ratings
-                    .into_iter()
-                    .map(|r| {
-                        let weight = crate::link::protocol::CueWeight {
-                            class: r.class,
-                            weight: r.weight,
-                        };
-                        (r.cue.to_string(), weight)
-                    })
-                    .collect();
-                (camera.name().to_string(), cues)
-            })
-            .collect(),
+        cues: tracker.ratings_by_camera(),
     }
 }
 

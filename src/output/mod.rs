@@ -121,14 +121,8 @@ pub struct FrameRecord {
     pub light: BTreeMap<String, Option<[f64; 3]>>,
     /// With adaptive fusion, per camera and cue: the class of its latest rating (`null`
     /// before the first) and the weight it has now (0: dropped there). Empty without.
-    pub ratings: BTreeMap<String, BTreeMap<String, RatingRecord>>,
+    pub ratings: crate::link::protocol::CueWeights,
     pub stages_ms: StageTimes,
-}
-
-#[derive(Debug, Serialize)]
-pub struct RatingRecord {
-    pub class: Option<crate::rating::Class>,
-    pub weight: f32,
 }
 
 #[derive(Debug, Serialize)]
@@ -152,23 +146,7 @@ impl FrameRecord {
             .map(|c| c.name().to_owned())
             .collect();
         FrameRecord {
-            ratings: names
-                .iter()
-                .zip(tracker.ratings())
-                .map(|(n, cues)| {
-                    let cues = cues
-                        .into_iter()
-                        .map(|r| {
-                            let record = RatingRecord {
-                                class: r.class,
-                                weight: r.weight,
-                            };
-                            (r.cue.to_string(), record)
-                        })
-                        .collect();
-                    (n.clone(), cues)
-                })
-                .collect(),
+            ratings: tracker.ratings_by_camera(),
             light: names
                 .iter()
                 .zip(tracker.lights().iter().zip(tracker.segmentations()))

@@ -69,24 +69,7 @@ pub fn calibrate(
         let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
         let shape = tracker.config.shape;
         let rig = &tracker.rig;
-        // Regions of everyone now, for the visibility test.
-        let regions: Vec<Vec<Option<Region>>> = people
-            .iter()
-            .map(|p| tracker.delivered(&tracker.project(&shape, p.position_m)))
-            .collect();
-        let visible: Vec<Vec<bool>> = {
-            let mut v = vec![vec![false; cameras]; people.len()];
-            for c in 0..cameras {
-                let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
-                for (i, f) in occlusion::uncovered_fractions(&in_camera)
-                    .into_iter()
-                    .enumerate()
-                {
-                    v[i][c] = f >= MIN_UNCOVERED_FRACTION;
-                }
-            }
-            v
-        };
+        let (regions, visible) = truth_views(tracker, &people);
         for (i, person) in people.iter().enumerate() {
             let before = previous.get(&person.id).copied();
             for c in 0..cameras {
@@ -95,15 +78,7 @@ pub fn calibrate(
                 else {
                     continue;
                 };
-                for q in 0..cues {
-                    let cue = &tracker.cues[q];
-                    if cue.needs_model()
-                        && !models.contains_key(&(person.id, c, q))
-                        && let Some(m) = cue.model(c, region, seg)
-                    {
-                        models.insert((person.id, c, q), m);
-                    }
-                }
+                take_models(tracker, person.id, c, region, seg, &mut models);
             }
             let Some(before) = before else { continue };
             let reference_regions = tracker.delivered(&tracker.project(&shape, before));
@@ -131,14 +106,7 @@ pub fn calibrate(
                         .collect()
                 })
                 .collect();
-            // The true box first, then eight directions per displacement.
-            let mut positions = vec![person.position_m];
-            for &d in &DISPLACEMENTS_M {
-                for j in 0..8 {
-                    let a = j as f64 * std::f64::consts::FRAC_PI_4;
-                    positions.push(person.position_m + (DVec2::from_angle(a) * d).extend(0.0));
-                }
-            }
+            let positions = displaced(person.position_m, &DISPLACEMENTS_M);
             let means = hypotheses::cue_means(
                 rig.cameras(),
                 &tracker.cues,
@@ -179,4 +147,61 @@ pub fn calibrate(
             }
         })
         .collect())
+}
+
+/// Every person's region per camera now (where the camera delivered a frame), and whether
+/// it is visible there: at least 70% uncovered by the others.
+pub(super) fn truth_views(
+    tracker: &Tracker,
+    people: &[crate::eval::TrackPoint],
+) -> (Vec<Vec<Option<Region>>>, Vec<Vec<bool>>) {
+    let shape = tracker.config.shape;
+    let cameras = tracker.rig.cameras().len();
+    let regions: Vec<Vec<Option<Region>>> = people
+        .iter()
+        .map(|p| tracker.delivered(&tracker.project(&shape, p.position_m)))
+        .collect();
+    let mut visible = vec![vec![false; cameras]; people.len()];
+    for c in 0..cameras {
+        let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
+        for (i, f) in occlusion::uncovered_fractions(&in_camera)
+            .into_iter()
+            .enumerate()
+        {
+            visible[i][c] = f >= MIN_UNCOVERED_FRACTION;
+        }
+    }
+    (regions, visible)
+}
+
+/// Takes the models of the cues beyond colour that need one and have none yet for
+/// `person` in camera `c`, from its region there (`models[(person, camera, cue)]`).
+pub(super) fn take_models(
+    tracker: &Tracker,
+    person: u64,
+    c: usize,
+    region: &Region,
+    seg: &crate::segment::Segmentation,
+    models: &mut BTreeMap<(u64, usize, usize), Model>,
+) {
+    for (q, cue) in tracker.cues.iter().enumerate() {
+        if cue.needs_model()
+            && !models.contains_key(&(person, c, q))
+            && let Some(m) = cue.model(c, region, seg)
+        {
+            models.insert((person, c, q), m);
+        }
+    }
+}
+
+/// The true position first, then eight directions (every 45 degrees) per distance.
+pub(super) fn displaced(position_m: DVec3, distances_m: &[f64]) -> Vec<DVec3> {
+    let mut positions = vec![position_m];
+    for &d in distances_m {
+        for j in 0..8 {
+            let a = j as f64 * std::f64::consts::FRAC_PI_4;
+            positions.push(position_m + (DVec2::from_angle(a) * d).extend(0.0));
+        }
+    }
+    positions
 }

@@ -13,14 +13,14 @@
 
 use std::collections::BTreeMap;
 
-use glam::{DVec2, DVec3};
+use glam::DVec3;
 
 use super::Tracker;
+use super::calibrate::{displaced, take_models, truth_views};
 use crate::cue::colour::{self, Appearance};
 use crate::cue::score::{self, ViewJob};
 use crate::cue::{CueName, Model, hypotheses};
 use crate::eval::TrackTable;
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::rating::samples::Sample;
 use crate::rating::{Class, Rater, RatingParams};
 use crate::source::FrameSource;
@@ -108,20 +108,7 @@ pub fn label(
         }
         let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
         let shape = tracker.config.shape;
-        let regions: Vec<Vec<Option<Region>>> = people
-            .iter()
-            .map(|p| tracker.delivered(&tracker.project(&shape, p.position_m)))
-            .collect();
-        let mut visible = vec![vec![false; cameras]; people.len()];
-        for c in 0..cameras {
-            let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
-            for (i, f) in occlusion::uncovered_fractions(&in_camera)
-                .into_iter()
-                .enumerate()
-            {
-                visible[i][c] = f >= MIN_UNCOVERED_FRACTION;
-            }
-        }
+        let (regions, visible) = truth_views(tracker, &people);
         for (i, person) in people.iter().enumerate() {
             for c in 0..cameras {
                 let (Some(seg), Some(region), true) =
@@ -134,25 +121,12 @@ pub fn label(
                 {
                     colour_models.insert((person.id, c), m);
                 }
-                for (q, cue) in tracker.cues.iter().enumerate() {
-                    if cue.needs_model()
-                        && !models.contains_key(&(person.id, c, q))
-                        && let Some(m) = cue.model(c, region, seg)
-                    {
-                        models.insert((person.id, c, q), m);
-                    }
-                }
+                take_models(tracker, person.id, c, region, seg, &mut models);
             }
             let Some(before) = previous.get(&person.id).copied() else {
                 continue;
             };
-            let mut positions = vec![person.position_m];
-            for &d in &DISPLACEMENTS_M {
-                for j in 0..8 {
-                    let a = j as f64 * std::f64::consts::FRAC_PI_4;
-                    positions.push(person.position_m + (DVec2::from_angle(a) * d).extend(0.0));
-                }
-            }
+            let positions = displaced(person.position_m, &DISPLACEMENTS_M);
             let reference_regions = tracker.delivered(&tracker.project(&shape, before));
             for c in 0..cameras {
                 if open[c].is_none() || !visible[i][c] {

@@ -770,6 +770,29 @@ impl Tracker {
         self.rater.as_ref().map(Rater::ratings).unwrap_or_default()
     }
 
+    /// [`Tracker::ratings`] by camera name and cue name, as `--json-out` and the link
+    /// report them (empty without adaptive fusion).
+    pub fn ratings_by_camera(&self) -> crate::link::protocol::CueWeights {
+        self.rig
+            .cameras()
+            .iter()
+            .zip(self.ratings())
+            .map(|(camera, ratings)| {
+                let cues = ratings
+                    .into_iter()
+                    .map(|r| {
+                        let weight = crate::link::protocol::CueWeight {
+                            class: r.class,
+                            weight: r.weight,
+                        };
+                        (r.cue.to_string(), weight)
+                    })
+                    .collect();
+                (camera.name().to_string(), cues)
+            })
+            .collect()
+    }
+
     /// Whether every cue is dropped in every camera, so that the targets coast.
     pub fn all_cues_dropped(&self) -> bool {
         self.all_dropped
