@@ -451,9 +451,10 @@ pub(super) struct Weighed {
     hypothesis: score::Hypothesis,
     /// Per cue in use, the best particle's mean score in [0, 1].
     cue_scores: Vec<(CueName, f32)>,
-    /// Whether colour had weight in this target's fusion (a colour rated out of every
-    /// camera that scores the target does not count towards losing it).
-    colour_live: bool,
+    /// Colour's mean rating weight over the cameras that score this target (1 without
+    /// adaptive fusion): the loss test's Bhattacharyya threshold is scaled by it, so a
+    /// colour rated down counts less towards losing a target and one rated out not at all.
+    colour_trust: f32,
 }
 
 /// Per cue beyond colour, every particle's mean score (`None`: the cue had no reference).
@@ -532,8 +533,13 @@ fn weights_of(
         .collect();
     let with_colour = cues.config.enabled.contains(&CueName::Colour);
     let colour_weight = cues.weight(CueName::Colour, job);
-    // Rated out, not configured out: a colour weight of 0 in the config still judges losses.
-    let colour_rated_out = with_colour && cues.rating(CueName::Colour, job) == 0.0;
+    // Rated, not configured: a colour weight of 0 in the config still judges losses.
+    let colour_trust = if with_colour {
+        cues.rating(CueName::Colour, job) as f32
+    } else {
+        1.0
+    };
+    let colour_rated_out = colour_trust == 0.0;
     let likelihood = if cues.cues.is_empty() && with_colour && !colour_rated_out {
         colour
     } else {
@@ -594,7 +600,7 @@ fn weights_of(
         best,
         hypothesis,
         cue_scores,
-        colour_live: !colour_rated_out,
+        colour_trust,
     }
 }
 
@@ -608,7 +614,7 @@ fn apply_weights(target: &mut Target, weighed: Weighed, config: &TrackerConfig) 
     target.bhattacharyya = bc;
     target.fill = fill;
     target.quality += ((bc * fill) as f64 - target.quality) * 0.2;
-    if (weighed.colour_live && bc < config.lost_bhattacharyya)
+    if bc < config.lost_bhattacharyya * weighed.colour_trust
         || fill < config.lost_fill
         || min_fill < config.lost_camera_fill
     {
