@@ -101,8 +101,8 @@ struct DemoArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
-    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
-    /// config's weights). Overrides `[rating] adaptive`.
+    /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
+    /// fixed (the config's weights). Overrides `[rating] adaptive`.
     #[arg(long, value_enum)]
     fusion: Option<Fusion>,
 }
@@ -156,8 +156,8 @@ struct ServeArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
-    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
-    /// config's weights). Overrides `[rating] adaptive`.
+    /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
+    /// fixed (the config's weights). Overrides `[rating] adaptive`.
     #[arg(long, value_enum)]
     fusion: Option<Fusion>,
 }
@@ -426,8 +426,8 @@ struct RunArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
-    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
-    /// config's weights). Overrides `[rating] adaptive`.
+    /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
+    /// fixed (the config's weights). Overrides `[rating] adaptive`.
     #[arg(long, value_enum)]
     fusion: Option<Fusion>,
     #[arg(long, value_enum, default_value = "cpu")]
@@ -463,8 +463,8 @@ struct BenchArgs {
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
-    /// How the cues are weighed: adaptive (rated online by the SVMs) or fixed (the
-    /// config's weights). Overrides `[rating] adaptive`.
+    /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
+    /// fixed (the config's weights). Overrides `[rating] adaptive`.
     #[arg(long, value_enum)]
     fusion: Option<Fusion>,
     /// Timed frame sets (after warm-up).

@@ -106,8 +106,8 @@ impl std::str::FromStr for Class {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RatingParams {
-    /// Adaptive fusion: rate the cues and weigh them by their classes. Off: the fixed
-    /// weights of `[cue.NAME]`.
+    /// Adaptive fusion (the default): rate the cues and weigh them by their classes.
+    /// Off: the fixed weights of `[cue.NAME]`.
     pub adaptive: bool,
     /// Every camera is rated every this many frame sets...
     pub every_frames: u32,
@@ -125,7 +125,7 @@ pub struct RatingParams {
 impl Default for RatingParams {
     fn default() -> Self {
         RatingParams {
-            adaptive: false,
+            adaptive: true,
             every_frames: 10,
             jump: 0.15,
             models: None,
