@@ -9,6 +9,8 @@ running `cuetrack serve`, and checks it with the robot link:
 4. a control with a wrong token is refused and changes nothing;
 5. Start resumes the tracker;
 6. Train retrains the background from the next 5 frame sets and the page says so;
+7. the cue-ratings table shows, per camera, the class of every cue that the link reports
+   for the same frame set, and strikes out exactly the cues whose weight is 0;
 a screenshot is saved.
 
 Run by tests/gui_browser.rs; prints one JSON line with what it saw.
@@ -127,6 +129,24 @@ def main():
         seen["frame"] = frame
         seen["targets_shown"] = shown
         seen["targets_tracked"] = tracked
+
+        # 7. The cue ratings (adaptive fusion is the default): page and link agree.
+        table = driver.find_element(By.ID, "cue-ratings")
+        heads = [h.text for h in table.find_elements(By.CSS_SELECTOR, "thead th")]
+        rated = {}
+        for row in table.find_elements(By.CSS_SELECTOR, "tbody tr"):
+            cells = row.find_elements(By.TAG_NAME, "td")
+            rated[cells[0].text] = {
+                name: (cell.text, "dropped" in cell.get_attribute("class"))
+                for name, cell in zip(heads[1:], cells[1:])
+            }
+        linked = {
+            camera: {name: (r["class"], r["weight"] == 0) for name, r in cues.items()}
+            for camera, cues in reply["cues"].items()
+        }
+        assert linked, "adaptive fusion is the default: the link must report cue ratings"
+        assert rated == linked, f"page rates the cues {rated}, link {linked}"
+        seen["cue_ratings"] = rated
 
         # 3. Switch the first target off; the link reports it unselected.
         off = shown[0]
