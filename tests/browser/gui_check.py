@@ -131,15 +131,20 @@ def main():
         seen["targets_tracked"] = tracked
 
         # 7. The cue ratings (adaptive fusion is the default): page and link agree.
-        table = driver.find_element(By.ID, "cue-ratings")
-        heads = [h.text for h in table.find_elements(By.CSS_SELECTOR, "thead th")]
-        rated = {}
-        for row in table.find_elements(By.CSS_SELECTOR, "tbody tr"):
-            cells = row.find_elements(By.TAG_NAME, "td")
-            rated[cells[0].text] = {
-                name: (cell.text, "dropped" in cell.get_attribute("class"))
-                for name, cell in zip(heads[1:], cells[1:])
-            }
+        # One snapshot in the page: the poll rewrites the table a few times a second.
+        heads, rows = driver.execute_script(
+            """
+            const t = document.getElementById('cue-ratings');
+            const heads = [...t.tHead.querySelectorAll('th')].map((h) => h.textContent);
+            const rows = [...t.tBodies[0].rows].map((r) => [...r.cells].map(
+              (c) => [c.textContent, c.classList.contains('dropped')]));
+            return [heads, rows];
+            """
+        )
+        rated = {
+            row[0][0]: {name: (text, dropped) for name, (text, dropped) in zip(heads[1:], row[1:])}
+            for row in rows
+        }
         linked = {
             camera: {name: (r["class"], r["weight"] == 0) for name, r in cues.items()}
             for camera, cues in reply["cues"].items()
