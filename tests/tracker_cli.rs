@@ -21,6 +21,47 @@ fn accuracy_bar_on_pair_crossing_and_enter_leave() {
 
 /// Same input and seed, byte-identical tracks, on two threads or one; the JSON and image
 /// outputs are complete.
+/// The swaps `--json-out` reports over a run.
+fn swaps_of(json: &Path) -> Vec<(u64, u64)> {
+    let text = std::fs::read_to_string(json).unwrap();
+    text.lines()
+        .flat_map(|line| {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            v["swapped"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| (p[0].as_u64().unwrap(), p[1].as_u64().unwrap()))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// A person who stops beside another just as that one walks off looks like a swap by
+/// motion alone (`crowd-8` seed 7001, frame set 108: targets 1 and 5, 1.2 m apart by
+/// then). They wear different clothes, and colour rules the swap out; with colour's say
+/// turned off (`swap_appearance_margin = inf`) the swap comes back.
+#[test]
+fn colour_rules_out_a_swap_that_motion_alone_would_make() {
+    let (dir, scene) = synth("crowd-8", 7001, 112);
+    let json = scene.join("run.jsonl");
+    run(&scene, &scene.join("t.csv"), &["--json-out", s(&json)]);
+    assert_eq!(swaps_of(&json), vec![], "colour should rule the swap out");
+    let config = dir.path().join("motion-only.toml");
+    std::fs::write(&config, "swap_appearance_margin = inf\n").unwrap();
+    let motion_only = scene.join("motion-only.jsonl");
+    run(
+        &scene,
+        &scene.join("m.csv"),
+        &["--config", s(&config), "--json-out", s(&motion_only)],
+    );
+    assert_eq!(
+        swaps_of(&motion_only),
+        vec![(1, 5)],
+        "by motion alone: a swap"
+    );
+}
+
 #[test]
 fn deterministic_with_complete_outputs() {
     let (dir, scene) = synth("four-people", 4, 30);

@@ -87,6 +87,10 @@ pub struct TrackerConfig {
     /// ...and only where their estimates came within this distance of each other (0: no
     /// identities are swapped, the tracker of the paper).
     pub swap_within_m: f64,
+    /// ...and unless colour rules it out: each filter's box matching its own target's
+    /// models better than the other's by more than this (the sum of the two mean
+    /// Bhattacharyya coefficients; `inf`: colour never rules a trade out).
+    pub swap_appearance_margin: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     pub detect: DetectParams,
@@ -120,6 +124,7 @@ impl Default for TrackerConfig {
             swap_ratio: 0.6,
             swap_margin_m_s: 1.0,
             swap_within_m: 0.4,
+            swap_appearance_margin: 0.1,
             min_support: 0.3,
             unsupported_frames: 25,
             min_models: 2,
@@ -213,6 +218,15 @@ impl TrackerConfig {
                 format!(
                     "must be 0 (no close-pass judging) or positive, not {}",
                     self.swap_within_m
+                ),
+            ));
+        }
+        if self.swap_appearance_margin.is_nan() || self.swap_appearance_margin < 0.0 {
+            return Err(InvalidParameter::new(
+                "swap_appearance_margin",
+                format!(
+                    "must be 0 or more (inf: colour never rules a trade out), not {}",
+                    self.swap_appearance_margin
                 ),
             ));
         }
