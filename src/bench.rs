@@ -162,6 +162,13 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
             "needs at least one target and one particle".into(),
         ));
     }
+    if config.particles > crate::track::MAX_PARTICLES {
+        return Err(BenchError::Setup(format!(
+            "particles {}: at most {}",
+            config.particles,
+            crate::track::MAX_PARTICLES
+        )));
+    }
     let dir = TempDir(std::env::temp_dir().join(format!(
         "cuetrack-bench-{}-{}",
         std::process::id(),

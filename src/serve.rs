@@ -208,8 +208,33 @@ impl ServeConfig {
         if !r.position_m.iter().all(|x| x.is_finite()) {
             return Err("robot.position_m: must be finite".into());
         }
+        if self.token.as_deref().is_some_and(|t| t.trim().is_empty()) {
+            return Err(
+                "token: empty, which would let anyone control the tracker; leave it out for a \
+                 random one"
+                    .into(),
+            );
+        }
         self.tracker.validate().map_err(|e| e.to_string())?;
         crate::track::check_models(&self.tracker).map_err(|e| e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_token_is_refused() {
+        let mut config = ServeConfig::new("rig.toml".into(), "in".into(), "bg".into());
+        assert!(config.validate().is_ok());
+        for empty in ["", "  "] {
+            config.token = Some(empty.into());
+            let e = config.validate().unwrap_err();
+            assert!(e.contains("token"), "{e}");
+        }
+        config.token = Some("secret".into());
+        assert!(config.validate().is_ok());
     }
 }
 

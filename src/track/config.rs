@@ -13,6 +13,9 @@ use crate::segment::SegmentParams;
 /// Paper default for the global particle budget N_p.
 pub const DEFAULT_PARTICLES: usize = 2000;
 
+/// The most particles a tracker accepts, in total and per target (24 MB of positions).
+pub const MAX_PARTICLES: usize = 1_000_000;
+
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
@@ -230,6 +233,15 @@ impl TrackerConfig {
                 ),
             ));
         }
+        if self.particles > MAX_PARTICLES || self.min_particles_per_target > MAX_PARTICLES {
+            return Err(InvalidParameter::new(
+                "particles and min_particles_per_target",
+                format!(
+                    "must be at most {MAX_PARTICLES}, not {} and {}",
+                    self.particles, self.min_particles_per_target
+                ),
+            ));
+        }
         if self.particles == 0 || self.min_particles_per_target == 0 {
             return Err(InvalidParameter::new(
                 "particles and min_particles_per_target",
@@ -318,6 +330,18 @@ mod tests {
             },
             TrackerConfig {
                 partial_view_fraction: 0.0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                particles: 4_000_000_000,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                min_particles_per_target: MAX_PARTICLES + 1,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                swap_appearance_margin: f64::NAN,
                 ..TrackerConfig::default()
             },
         ];
