@@ -162,13 +162,10 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
             "needs at least one target and one particle".into(),
         ));
     }
-    if config.particles > crate::track::MAX_PARTICLES {
-        return Err(BenchError::Setup(format!(
-            "particles {}: at most {}",
-            config.particles,
-            crate::track::MAX_PARTICLES
-        )));
-    }
+    // Before the scene is rendered, what the tracker would refuse.
+    tracker_config(config)
+        .validate()
+        .map_err(|e| BenchError::Setup(format!("tracker config: {e}")))?;
     let dir = TempDir(std::env::temp_dir().join(format!(
         "cuetrack-bench-{}-{}",
         std::process::id(),
@@ -237,18 +234,24 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.min(sorted.len() - 1)]
 }
 
-/// Runs the timed loop on a prepared scene.
-pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, BenchError> {
-    let mut tracker_config = TrackerConfig {
+/// The tracker parameters a bench runs with: the defaults, with its particles, cues and
+/// fusion.
+fn tracker_config(config: &BenchConfig) -> TrackerConfig {
+    let mut tracker = TrackerConfig {
         particles: config.particles,
         ..TrackerConfig::default()
     };
-    tracker_config.cue.enabled = config.cues.clone();
-    tracker_config.rating.adaptive = config.adaptive;
+    tracker.cue.enabled = config.cues.clone();
+    tracker.rating.adaptive = config.adaptive;
+    tracker
+}
+
+/// Runs the timed loop on a prepared scene.
+pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, BenchError> {
     let mut tracker = Tracker::with_backend(
         scene.rig.clone(),
         scene.background.clone(),
-        tracker_config,
+        tracker_config(config),
         config.seed,
         config.backend,
     )?;

@@ -19,8 +19,6 @@ fn accuracy_bar_on_pair_crossing_and_enter_leave() {
     }
 }
 
-/// Same input and seed, byte-identical tracks, on two threads or one; the JSON and image
-/// outputs are complete.
 /// The swaps `--json-out` reports over a run.
 fn swaps_of(json: &Path) -> Vec<(u64, u64)> {
     let text = std::fs::read_to_string(json).unwrap();
@@ -62,6 +60,8 @@ fn colour_rules_out_a_swap_that_motion_alone_would_make() {
     );
 }
 
+/// Same input and seed, byte-identical tracks, on two threads or one; the JSON and image
+/// outputs are complete.
 #[test]
 fn deterministic_with_complete_outputs() {
     let (dir, scene) = synth("four-people", 4, 30);

@@ -23,7 +23,7 @@ use std::collections::VecDeque;
 
 use glam::DVec2;
 
-use super::{Target, Tracker, TrackerConfig};
+use super::{Appearance, Target, Tracker, TrackerConfig};
 use crate::cue::score::{self, TargetJob};
 
 /// How many past estimates each target keeps for its walking velocity...
@@ -249,6 +249,47 @@ impl Tracker {
         }
         swaps
     }
+
+    /// Whether colour rules a trade of identities out: each filter's box now, in the
+    /// cameras where both targets have a model, matches its own target's models better
+    /// than the other's, by more than [`TrackerConfig::swap_appearance_margin`] (the sum
+    /// of the two mean Bhattacharyya coefficients). People in similar clothes match both
+    /// alike, so motion decides for them; people in different clothes whose filters kept
+    /// to their own person are not traded on a look-alike motion.
+    fn appearance_forbids(&self, i: usize, j: usize) -> bool {
+        let margin = self.config.swap_appearance_margin;
+        if !margin.is_finite() {
+            return false;
+        }
+        let (a, b) = (&self.targets[i], &self.targets[j]);
+        let (models_a, models_b) = (shared_models(a, b), shared_models(b, a));
+        let cameras = self.rig.cameras();
+        let bc = |t: &Target, models: &[Option<Appearance>]| {
+            let at = [t.position_m];
+            let job = TargetJob::unoccluded(t.shape, &at, models);
+            score::hypothesis(cameras, &self.segmentations, &job, t.position_m)
+                .means
+                .bc() as f64
+        };
+        let kept = bc(a, &models_a) + bc(b, &models_b);
+        let crossed = bc(a, &models_b) + bc(b, &models_a);
+        tracing::debug!(
+            "targets {} and {}: appearance {kept:.3} kept, {crossed:.3} crossed",
+            a.id,
+            b.id
+        );
+        kept - crossed > margin
+    }
+}
+
+/// `target`'s appearance models in the cameras where `other` has one too.
+fn shared_models(target: &Target, other: &Target) -> Vec<Option<Appearance>> {
+    target
+        .models
+        .iter()
+        .zip(&other.models)
+        .map(|(m, o)| m.as_ref().filter(|_| o.is_some()).cloned())
+        .collect()
 }
 
 /// Per target, the indices of the targets within the interaction radius (`radius2`
@@ -268,49 +309,6 @@ fn neighbours(targets: &[Target], radius2: f64) -> Vec<Vec<usize>> {
 
 /// Targets `i` and `j` trade identities: each keeps its filter, place and scores, and takes
 /// the other's ID, appearance models, RNG and age. The list stays sorted by ID.
-impl Tracker {
-    /// Whether colour rules a trade of identities out: each filter's box now, in the
-    /// cameras where both targets have a model, matches its own target's models better
-    /// than the other's, by more than [`TrackerConfig::swap_appearance_margin`] (the sum
-    /// of the two mean Bhattacharyya coefficients). People in similar clothes match both
-    /// alike, so motion decides for them; people in different clothes whose filters kept
-    /// to their own person are not traded on a look-alike motion.
-    fn appearance_forbids(&self, i: usize, j: usize) -> bool {
-        let margin = self.config.swap_appearance_margin;
-        if !margin.is_finite() {
-            return false;
-        }
-        let (a, b) = (&self.targets[i], &self.targets[j]);
-        let both = |m: &[Option<crate::cue::colour::Appearance>], other: &[Option<_>]| {
-            m.iter()
-                .zip(other)
-                .map(
-                    |(m, o): (&Option<_>, &Option<crate::cue::colour::Appearance>)| {
-                        o.as_ref().and(m.clone())
-                    },
-                )
-                .collect::<Vec<_>>()
-        };
-        let (models_a, models_b) = (both(&a.models, &b.models), both(&b.models, &a.models));
-        let cameras = self.rig.cameras();
-        let bc = |t: &Target, models: &[Option<crate::cue::colour::Appearance>]| {
-            let at = [t.position_m];
-            let job = TargetJob::unoccluded(t.shape, &at, models);
-            score::hypothesis(cameras, &self.segmentations, &job, t.position_m)
-                .means
-                .bc() as f64
-        };
-        let kept = bc(a, &models_a) + bc(b, &models_b);
-        let crossed = bc(a, &models_b) + bc(b, &models_a);
-        tracing::debug!(
-            "targets {} and {}: appearance {kept:.3} kept, {crossed:.3} crossed",
-            a.id,
-            b.id
-        );
-        kept - crossed > margin
-    }
-}
-
 fn swap_identities(targets: &mut [Target], i: usize, j: usize) {
     targets.swap(i, j);
     let (lo, hi) = (i.min(j), i.max(j));
