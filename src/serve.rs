@@ -38,6 +38,7 @@ use crate::track::{Backend, Tracker, TrackerConfig};
 #[serde(default, deny_unknown_fields)]
 pub struct RobotConfig {
     /// The robot's position on the floor, world metres.
+    #[serde(deserialize_with = "crate::params::exact")]
     pub position_m: [f64; 2],
     pub radius_m: f64,
     pub watchdog_ms: f64,

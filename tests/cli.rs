@@ -351,3 +351,26 @@ fn scenario_file_with_its_own_rig() {
         "{resolved}"
     );
 }
+
+#[test]
+fn a_tracking_area_too_large_for_the_scan_grid_is_refused() {
+    let (_dir, scene) = common::synth("pair-crossing", 3, 2);
+    let rig = std::fs::read_to_string(scene.join("rig.toml")).unwrap();
+    let start = rig.find("polygon_m = [").unwrap();
+    let end = start + rig[start..].find('\n').unwrap();
+    let huge = format!(
+        "{}polygon_m = [[-1e7, -1e7], [1e7, -1e7], [1e7, 1e7], [-1e7, 1e7]]{}",
+        &rig[..start],
+        &rig[end..]
+    );
+    let huge_rig = scene.join("huge.toml");
+    std::fs::write(&huge_rig, huge).unwrap();
+    let out = scene.join("tracks.csv");
+    let mut args = common::run_args(&scene, &huge_rig, &scene.join("background"), &out);
+    args.extend(["--frames", "1"].map(String::from));
+    let err = fails(&common::strs(&args));
+    assert!(
+        err.contains("detect.max_cells") && err.contains("cells"),
+        "{err}"
+    );
+}

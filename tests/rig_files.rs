@@ -79,3 +79,44 @@ fn missing_file_is_a_read_error_naming_it() {
     assert!(matches!(err, RigError::Read { .. }));
     assert!(err.to_string().contains("/nonexistent/rig.toml"));
 }
+
+#[test]
+fn deeply_nested_calibration_xml_is_an_error_not_a_stack_overflow() {
+    // Run on a thread with a small stack, as a test harness or a server thread has.
+    let outcome = std::thread::Builder::new()
+        .stack_size(256 * 1024)
+        .spawn(|| {
+            let depth = 200_000;
+            let text = format!("{}{}", "<a>".repeat(depth), "</a>".repeat(depth));
+            let qualisys = cuetrack::rig::qualisys::parse(&text, Path::new("deep.qca.xml"));
+            qualisys.map(|_| ()).map_err(|e| e.to_string())
+        })
+        .unwrap()
+        .join()
+        .expect("the parser must not overflow its stack");
+    let err = outcome.unwrap_err();
+    assert!(err.contains("deep.qca.xml"), "{err}");
+}
+
+#[test]
+fn extra_array_elements_in_a_rig_file_are_refused() {
+    let good = cuetrack::rig::rig_to_toml(&ceiling4());
+    for (from, to, field) in [
+        ("distortion = [", "distortion = [0.0, 0.0, ", "distortion"),
+        (
+            "translation_m = [",
+            "translation_m = [1.0, ",
+            "translation_m",
+        ),
+    ] {
+        let bad = good.replacen(from, to, 1);
+        assert_ne!(bad, good, "{from}");
+        let err = cuetrack::rig::parse_rig(&bad, Path::new("rig.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("rig.toml") && err.contains("invalid length") && err.contains(field),
+            "{err}"
+        );
+    }
+}

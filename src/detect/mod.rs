@@ -47,7 +47,13 @@ pub struct DetectParams {
     /// cell (at most 30% of it under known silhouettes) does not change, so the margin can
     /// only remove detections, never let one through. 0 turns it off.
     pub cover_margin: f64,
+    /// The most floor cells the scan grid may have (each holds its box's region in every
+    /// camera): a tracking area too large for the cell size is refused, not allocated.
+    pub max_cells: u64,
 }
+
+/// The default cap on the scan grid: a 100 x 100 m hall at 0.1 m cells.
+pub const DEFAULT_MAX_CELLS: u64 = 1_000_000;
 
 impl Default for DetectParams {
     fn default() -> Self {
@@ -60,6 +66,7 @@ impl Default for DetectParams {
             exclusion_radius_m: 0.5,
             refine_radius_m: 0.25,
             cover_margin: 0.5,
+            max_cells: DEFAULT_MAX_CELLS,
         }
     }
 }
@@ -111,6 +118,14 @@ pub struct Known {
 }
 
 impl DetectionGrid {
+    /// The cells of `rig`'s tracking area at `cell_m` (a float: a huge area would overflow
+    /// any integer count).
+    pub fn cell_count(rig: &Rig, cell_m: f64) -> f64 {
+        let (min, max) = rig.area().bounds_m();
+        let side = |extent: f64| (extent / cell_m).ceil().max(1.0);
+        side(max.x - min.x) * side(max.y - min.y)
+    }
+
     pub fn new(rig: &Rig, shape: &PersonBox, cell_m: f64) -> DetectionGrid {
         let (min, max) = rig.area().bounds_m();
         let cols = (((max.x - min.x) / cell_m).ceil() as usize).max(1);

@@ -133,10 +133,16 @@ pub struct TargetState {
 pub struct SafetyState {
     /// True while the robot must stand still.
     pub stop: bool,
-    /// Why (empty when clear).
+    /// The hazard that latched the stop (empty when clear); it may have gone since.
     pub reason: String,
     /// The stop holds until a `reset`, even if its cause has gone.
     pub latched: bool,
+    /// The hazards present now (nearest target first), whether stopped or not.
+    #[serde(default)]
+    pub hazards: Vec<String>,
+    /// What clearing the stop needs now, in words (empty when clear).
+    #[serde(default)]
+    pub reset_needs: String,
 }
 
 /// Everything the server sends: replies to requests and pushed events.
@@ -255,6 +261,8 @@ mod tests {
                 stop: true,
                 reason: "target 3 at 1.50 m".into(),
                 latched: true,
+                hazards: vec!["target 3 at 1.50 m".into()],
+                reset_needs: "the hazards to clear".into(),
             },
         }
         .to_line();

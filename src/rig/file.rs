@@ -51,6 +51,7 @@ struct RawRig {
 #[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct RawArea {
+    #[serde(deserialize_with = "crate::params::exact_each")]
     polygon_m: Vec<[f64; 2]>,
 }
 
@@ -66,9 +67,11 @@ struct RawCamera {
     cy_px: f64,
     #[serde(default)]
     skew_px: f64,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::params::exact")]
     distortion: [f64; 5],
+    #[serde(deserialize_with = "crate::params::exact_rows")]
     rotation: [[f64; 3]; 3],
+    #[serde(deserialize_with = "crate::params::exact")]
     translation_m: [f64; 3],
 }
 

@@ -150,12 +150,21 @@ fn numbers(
             })
         })
         .collect::<Result<Vec<f64>, _>>()?;
-    if values.len() != count || values.iter().any(|v| !v.is_finite()) {
+    if values.len() != count {
         return Err(import_error(
             path,
             format!(
-                "line {line}: <{node}> needs {count} finite numbers, found {}",
+                "line {line}: <{node}> needs {count} numbers, found {}",
                 values.len()
+            ),
+        ));
+    }
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(import_error(
+            path,
+            format!(
+                "line {line}: <{node}> number {} is {v}; all {count} must be finite",
+                i + 1
             ),
         ));
     }
@@ -190,6 +199,28 @@ mod tests {
         assert!(
             err.contains("intr_CVLab1.xml") && err.contains("\"x\""),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn a_number_that_is_not_finite_is_named_as_such() {
+        let storage = |data: &str| {
+            let text =
+                format!("<opencv_storage><tvec>\n<data>{data}</data></tvec></opencv_storage>");
+            (PathBuf::from("extr_CVLab1.xml"), text)
+        };
+        let path = Path::new("extr_CVLab1.xml");
+        let err = numbers(&storage("1 nan 3"), path, "tvec", 3)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("<tvec> number 2 is NaN"), "{err}");
+        let err = numbers(&storage("1 2"), path, "tvec", 3)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("needs 3 numbers, found 2"), "{err}");
+        assert_eq!(
+            numbers(&storage("1 2 3"), path, "tvec", 3).unwrap(),
+            [1.0, 2.0, 3.0]
         );
     }
 }

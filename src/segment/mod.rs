@@ -41,6 +41,7 @@ pub struct SegmentParams {
     /// Foreground distance threshold floor, Euclidean in 8-bit RGB levels.
     pub min_distance_levels: f32,
     /// Brightness ratio (pixel over background) that a shadow may have.
+    #[serde(deserialize_with = "crate::params::exact")]
     pub shadow_brightness: [f32; 2],
     /// Largest change of colour direction (radians) that still counts as shadow.
     pub shadow_chroma: f32,

@@ -61,13 +61,16 @@ pub struct People {
     #[serde(default)]
     pub camouflage: bool,
     #[serde(default = "default_speed")]
+    #[serde(deserialize_with = "crate::params::exact")]
     pub speed_m_s: [f64; 2],
     #[serde(default = "default_height")]
+    #[serde(deserialize_with = "crate::params::exact")]
     pub height_m: [f64; 2],
     /// Probability of pausing at a waypoint, and the pause length range.
     #[serde(default = "default_pause_probability")]
     pub pause_probability: f64,
     #[serde(default = "default_pause")]
+    #[serde(deserialize_with = "crate::params::exact")]
     pub pause_s: [f64; 2],
 }
 
@@ -77,7 +80,9 @@ pub struct Scene {
     /// Floor tile edge, metres.
     pub tile_m: f64,
     /// Base floor and wall colours, linear RGB in [0, 1].
+    #[serde(deserialize_with = "crate::params::exact")]
     pub floor_rgb: [f64; 3],
+    #[serde(deserialize_with = "crate::params::exact")]
     pub wall_rgb: [f64; 3],
     /// Distance from the tracking area's bounds to the walls, metres.
     pub wall_margin_m: f64,

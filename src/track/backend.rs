@@ -57,6 +57,9 @@ pub enum BackendError {
     NoGpu(GpuError),
     #[error("--backend gpu: {0}")]
     Kernel(#[from] GpuError),
+    /// The rig and the config do not fit together (an area too large for the scan grid).
+    #[error("tracker config: {0}")]
+    Rig(crate::params::InvalidParameter),
 }
 
 /// The GPU kernels a tracker uses, built once for its rig.

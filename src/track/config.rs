@@ -24,8 +24,10 @@ pub struct TrackerConfig {
     /// A filter never gets fewer particles than this.
     pub min_particles_per_target: usize,
     /// Brownian motion: standard deviation per frame on x, y, z.
+    #[serde(deserialize_with = "crate::params::exact")]
     pub motion_sigma_m: [f64; 3],
     /// The box's ground point may move this far from the floor (z).
+    #[serde(deserialize_with = "crate::params::exact")]
     pub z_range_m: [f64; 2],
     /// Variance lambda of the Gaussian in the squared Bhattacharyya distance.
     pub lambda: f32,
@@ -284,6 +286,26 @@ impl TrackerConfig {
         }
         self.cue.validate()?;
         self.rating.validate()
+    }
+
+    /// Checks what depends on the rig: the scan grid over its tracking area must stay
+    /// within `detect.max_cells`.
+    pub fn validate_for(&self, rig: &crate::rig::Rig) -> Result<(), InvalidParameter> {
+        let cells = crate::detect::DetectionGrid::cell_count(rig, self.detect.cell_m);
+        if cells.is_nan() || cells > self.detect.max_cells as f64 {
+            let (min, max) = rig.area().bounds_m();
+            return Err(InvalidParameter::new(
+                "detect.max_cells",
+                format!(
+                    "is {}, but the tracking area ({:.1} x {:.1} m) at detect.cell_m {} m needs {cells:.3e} cells",
+                    self.detect.max_cells,
+                    max.x - min.x,
+                    max.y - min.y,
+                    self.detect.cell_m
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 

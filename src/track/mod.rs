@@ -307,6 +307,7 @@ impl Tracker {
         seed: u64,
         backend: Backend,
     ) -> Result<Tracker, BackendError> {
+        config.validate_for(&rig).map_err(BackendError::Rig)?;
         let mut tracker = Tracker::new(rig, background, config, seed);
         tracker.gpu = backend::GpuStages::for_backend(
             backend,

@@ -12,10 +12,14 @@ let tableIds = '';
 
 const colour = (id) => `hsl(${(id * 67) % 360}, 85%, 45%)`;
 
-// The token may come in the address: http://host:port/#token=...
+// The token may come in the address (http://host:port/#token=...); it is taken out of it
+// at once, so that it stays in neither the address bar nor the browser's history.
 (function tokenFromHash() {
   const m = /token=([^&]+)/.exec(location.hash);
-  if (m) $('token').value = decodeURIComponent(m[1]);
+  if (m) {
+    $('token').value = decodeURIComponent(m[1]);
+    history.replaceState(null, '', location.pathname + location.search);
+  }
 })();
 
 async function control(action, body) {
@@ -339,6 +343,14 @@ function updateTargets(view, selected) {
   });
 }
 
+// The hazards present now and the one that latched the stop are told apart: the latch's
+// cause may have gone long ago while another hazard is present.
+function safetyText(safety) {
+  if (!safety.stop) return 'CLEAR: no one within the safety radius';
+  const now = safety.hazards.length ? safety.hazards.join('; ') : 'no hazard';
+  return `ROBOT STOP: now ${now} | latched by: ${safety.reason} | reset needs ${safety.reset_needs}`;
+}
+
 function updateStatus(s) {
   const v = s.view;
   $('frame').textContent = String(v.frame);
@@ -347,9 +359,7 @@ function updateStatus(s) {
   $('backend').textContent = s.backend;
   const banner = $('safety');
   banner.className = 'banner ' + (s.safety.stop ? 'stop' : 'clear');
-  banner.textContent = s.safety.stop
-    ? `ROBOT STOP: ${s.safety.reason}${s.safety.latched ? ' (latched: reset when clear)' : ''}`
-    : 'CLEAR: no one within the safety radius';
+  banner.textContent = safetyText(s.safety);
   const notice = $('notice');
   notice.hidden = !s.notice;
   notice.textContent = s.notice || '';
