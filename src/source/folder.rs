@@ -1,5 +1,12 @@
-//! Per-camera image folders (`<root>/<camera>/*.png|jpg`, sorted by file name); a synth
-//! output is this layout under `frames/`.
+//! Per-camera image folders (`<root>/<camera>/*.png|jpg`); a synth output is this layout
+//! under `frames/`.
+//!
+//! Frames are paired across cameras by the frame number in their file names (the last run
+//! of digits: `000123.png`, `cam1_0042.jpg`), so that a file missing from one folder drops
+//! that camera from that one frame set instead of shifting it out of step for the rest of
+//! the run. Frame set `i` holds the frames numbered `first + i`. Only where some file
+//! name carries no number are the folders paired by position in name order (with a
+//! warning).
 
 use std::path::{Path, PathBuf};
 
@@ -14,9 +21,68 @@ const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 pub struct ImageFolders {
     cameras: Vec<String>,
     sizes_px: Vec<(u32, u32)>,
-    files: Vec<Vec<PathBuf>>,
+    /// Per frame set, in order: its index and each camera's file (`None`: missing).
+    sets: Vec<(u64, Vec<Option<PathBuf>>)>,
     fps: f64,
-    next: u64,
+    next: usize,
+}
+
+/// The frame number in a file name: its stem's last run of ASCII digits.
+pub fn frame_number(path: &Path) -> Option<u64> {
+    let stem = path.file_stem()?.to_str()?;
+    let end = stem.rfind(|c: char| c.is_ascii_digit())? + 1;
+    let start = stem[..end]
+        .rfind(|c: char| !c.is_ascii_digit())
+        .map_or(0, |i| i + 1);
+    stem[start..end].parse().ok()
+}
+
+/// Pairs the cameras' file lists into frame sets: by frame number where every file has
+/// one, by position otherwise. Two files of one camera with the same number are an error.
+fn pair(
+    root: &Path,
+    names: &[String],
+    files: Vec<Vec<PathBuf>>,
+) -> Result<Vec<(u64, Vec<Option<PathBuf>>)>, SourceError> {
+    let numbered: Option<Vec<Vec<u64>>> = files
+        .iter()
+        .map(|list| list.iter().map(|p| frame_number(p)).collect())
+        .collect();
+    let Some(numbers) = numbered else {
+        tracing::warn!(
+            "{}: some image names carry no frame number; pairing the cameras' frames by their position in name order",
+            root.display()
+        );
+        let len = files.iter().map(Vec::len).max().unwrap_or(0);
+        return Ok((0..len)
+            .map(|i| (i as u64, files.iter().map(|f| f.get(i).cloned()).collect()))
+            .collect());
+    };
+    let mut by_number = std::collections::BTreeMap::<u64, Vec<Option<PathBuf>>>::new();
+    for (c, (list, numbers)) in files.into_iter().zip(&numbers).enumerate() {
+        for (path, &n) in list.into_iter().zip(numbers) {
+            let slot = &mut by_number
+                .entry(n)
+                .or_insert_with(|| vec![None; names.len()])[c];
+            if let Some(first) = slot {
+                return Err(SourceError::Camera {
+                    path: path.clone(),
+                    camera: names[c].clone(),
+                    message: format!(
+                        "frame number {n} twice: {} and {}",
+                        first.display(),
+                        path.display()
+                    ),
+                });
+            }
+            *slot = Some(path);
+        }
+    }
+    let first = by_number.keys().next().copied().unwrap_or(0);
+    Ok(by_number
+        .into_iter()
+        .map(|(n, paths)| (n - first, paths))
+        .collect())
 }
 
 /// The image files of one folder, sorted by name.
@@ -83,10 +149,11 @@ impl ImageFolders {
             files.push(list);
             sizes_px.push(size);
         }
+        let sets = pair(root, &names, files)?;
         Ok(ImageFolders {
             cameras: names,
             sizes_px,
-            files,
+            sets,
             fps,
             next: 0,
         })
@@ -138,25 +205,40 @@ impl FrameSource for ImageFolders {
     }
 
     fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
-        let index = self.next;
-        let i = index as usize;
-        if self.files.iter().all(|f| i >= f.len()) {
+        let Some((index, paths)) = self.sets.get(self.next) else {
             return Ok(None);
-        }
+        };
         self.next += 1;
-        let images: Vec<Result<RgbImage, String>> = self
-            .files
+        let index = *index;
+        let images: Vec<Result<RgbImage, String>> = paths
             .par_iter()
             .zip(&self.sizes_px)
-            .map(|(files, size)| match files.get(i) {
+            .map(|(path, size)| match path {
                 Some(path) => load(path, *size),
-                None => Err(format!("ran out after {} frames", files.len())),
+                None => Err(format!("no image for frame set {index} in its folder")),
             })
             .collect();
         assemble(index, index as f64 / self.fps, &self.cameras, images).map(Some)
     }
 
     fn len_hint(&self) -> Option<u64> {
-        self.files.iter().map(|f| f.len() as u64).max()
+        Some(self.sets.len() as u64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_numbers_are_the_last_digits_of_the_stem() {
+        for (name, n) in [
+            ("000123.png", Some(123)),
+            ("cam1_0042.jpg", Some(42)),
+            ("frame12-a.png", Some(12)),
+            ("still.png", None),
+        ] {
+            assert_eq!(frame_number(Path::new(name)), n, "{name}");
+        }
     }
 }
