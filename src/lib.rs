@@ -23,6 +23,7 @@ pub mod features;
 pub mod geometry;
 pub mod gpu;
 pub mod gui;
+pub mod limits;
 pub mod link;
 pub mod occlusion;
 pub mod output;

@@ -93,9 +93,13 @@ struct DemoArgs {
     /// The robot link's address (default 127.0.0.1:7700; --headless: a free port).
     #[arg(long)]
     link: Option<String>,
-    /// The control token (default: a random one, printed).
-    #[arg(long)]
+    /// The control token (default: a random one, printed). On the command line it shows in
+    /// `ps` to every user of the machine: prefer --token-file or CUETRACK_TOKEN.
+    #[arg(long, env = "CUETRACK_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// A file whose first line is the control token.
+    #[arg(long, conflicts_with = "token")]
+    token_file: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
@@ -139,9 +143,14 @@ struct ServeArgs {
     /// Stop after this many frame sets.
     #[arg(long)]
     frames: Option<u64>,
-    /// The control token for `reset` (default: a random one, printed at start).
-    #[arg(long)]
+    /// The control token for `reset`, `select` and the GUI's controls (default: the
+    /// config's, else a random one, printed at start). On the command line it shows in `ps`
+    /// to every user of the machine: prefer --token-file or CUETRACK_TOKEN.
+    #[arg(long, env = "CUETRACK_TOKEN", hide_env_values = true)]
     token: Option<String>,
+    /// A file whose first line is the control token.
+    #[arg(long, conflicts_with = "token")]
+    token_file: Option<PathBuf>,
     /// The robot's floor position, "x,y" in metres.
     #[arg(long, value_parser = parse_xy)]
     robot: Option<[f64; 2]>,
@@ -243,6 +252,11 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     }
     if let Some(t) = args.token {
         config.token = Some(t);
+        config.token_file = None;
+    }
+    if let Some(f) = args.token_file {
+        config.token_file = Some(f);
+        config.token = None;
     }
     if let Some(r) = args.robot {
         config.robot.position_m = r;
@@ -299,6 +313,7 @@ fn demo_command(args: DemoArgs) -> Result<()> {
         config.tracker.rating.adaptive = f.adaptive();
     }
     config.token = args.token.clone();
+    config.token_file = args.token_file.clone();
     // Headless runs serve on free ports unless told otherwise, so that it never collides
     // with a running demo or serve.
     let any_port = || "127.0.0.1:0".to_string();

@@ -90,6 +90,17 @@ pub struct ServeConfig {
     /// absent.
     #[serde(default)]
     pub token: Option<String>,
+    /// A file holding the control token (its first line), instead of `token`: keeps the
+    /// token out of the config and out of `ps`.
+    #[serde(default)]
+    pub token_file: Option<PathBuf>,
+    /// Host names the GUI may be reached by besides IP addresses and `localhost` (the
+    /// `Host` header is checked against them, against DNS rebinding).
+    #[serde(default)]
+    pub gui_hosts: Vec<String>,
+    /// The resource budget of the link and the GUI.
+    #[serde(default)]
+    pub limits: crate::limits::Limits,
     /// Tracks CSV, written as the run goes.
     #[serde(default)]
     pub out: Option<PathBuf>,
@@ -136,6 +147,9 @@ impl ServeConfig {
             frames: None,
             realtime: true,
             token: None,
+            token_file: None,
+            gui_hosts: Vec::new(),
+            limits: crate::limits::Limits::default(),
             out: None,
             backend: Backend::default(),
             seed: default_seed(),
@@ -183,10 +197,10 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
-        if let Some(out) = &mut config.out
-            && out.is_relative()
-        {
-            *out = base.join(&*out);
+        for p in [&mut config.out, &mut config.token_file].into_iter().flatten() {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
         }
         config.validate().map_err(|message| ServeError::Config {
             path: path.to_owned(),
@@ -216,8 +230,33 @@ impl ServeConfig {
                     .into(),
             );
         }
+        if self.token.is_some() && self.token_file.is_some() {
+            return Err("token and token_file: give one of them".into());
+        }
+        self.limits.validate().map_err(|e| e.to_string())?;
         self.tracker.validate().map_err(|e| e.to_string())?;
         crate::track::check_models(&self.tracker).map_err(|e| e.to_string())
+    }
+
+    /// The control token: `token`, or the first line of `token_file`; `None` when neither
+    /// is given (a random one is made).
+    pub fn control_token(&self) -> Result<Option<String>, ServeError> {
+        let Some(path) = &self.token_file else {
+            return Ok(self.token.clone());
+        };
+        let text = std::fs::read_to_string(path).map_err(|source| ServeError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let token = text.lines().next().unwrap_or("").trim().to_string();
+        if token.is_empty() {
+            return Err(ServeError::Config {
+                path: path.clone(),
+                message: "token_file: the first line is empty; it must hold the control token"
+                    .into(),
+            });
+        }
+        Ok(Some(token))
     }
 }
 
@@ -423,8 +462,8 @@ pub fn run(
         config.seed,
         config.backend,
     )?;
-    let token = config.token.clone().unwrap_or_else(random_token);
-    let link = LinkServer::start(
+    let token = config.control_token()?.unwrap_or_else(random_token);
+    let link = LinkServer::start_with(
         &config.link,
         SafetyConfig {
             robot_m: glam::DVec2::from(config.robot.position_m),
@@ -432,6 +471,7 @@ pub fn run(
             watchdog_s: config.robot.watchdog_ms / 1e3,
             token: token.clone(),
         },
+        config.limits.clone(),
     )?;
     let controls = Arc::new(Controls::default());
     let shape = &config.tracker.shape;
@@ -448,6 +488,10 @@ pub fn run(
         controls.clone(),
         link.handle(),
         tracker.backend_name(),
+        crate::gui::GuiOptions {
+            limits: config.limits.clone(),
+            hosts: config.gui_hosts.clone(),
+        },
     )?;
     on_ready(&Ready {
         link: link.local_addr(),

@@ -273,7 +273,10 @@ fn the_gui_serves_views_and_guards_its_controls() {
             .contains(&json!(id))
     );
     // ... and the link's select is the GUI's.
-    link_request(run.link, json!({"request": "select", "ids": "all"}));
+    link_request(
+        run.link,
+        json!({"request": "select", "ids": "all", "token": TOKEN}),
+    );
     assert!(
         get_json(gui, "/api/state")["selected"]
             .as_array()

@@ -125,7 +125,16 @@ fn polls_selection_and_subscriptions() {
     assert_eq!(v["cues"]["north-west"]["motion"]["weight"], 0.0);
     // Selection is shared: another connection sees it.
     let mut b = Client::connect(&s);
-    b.ask(r#"{"request":"select","ids":[2]}"#, "selected");
+    // Changing the selection changes the system: it needs the token.
+    let refused = b.ask(r#"{"request":"select","ids":[1]}"#, "error");
+    assert!(refused["message"].as_str().unwrap().contains("token"), "{refused}");
+    let refused = b.ask(r#"{"request":"select","ids":[1],"token":"guess"}"#, "error");
+    assert!(refused["message"].as_str().unwrap().contains("wrong control token"), "{refused}");
+    assert_eq!(s.selection(), cuetrack::link::protocol::Selection::all());
+    b.ask(
+        &format!(r#"{{"request":"select","ids":[2],"token":"{TOKEN}"}}"#),
+        "selected",
+    );
     let v = a.ask(r#"{"request":"targets","selected_only":true}"#, "targets");
     let ids: Vec<u64> = v["targets"]
         .as_array()

@@ -8,6 +8,8 @@
 //! Viewing needs nothing; every request that changes the system needs the control token
 //! (header `X-Cuetrack-Token`), the same one the robot link's `reset` takes.
 //!
+//! The server is [`http`]'s; the resource budget it enforces is [`crate::limits`].
+//!
 //! Endpoints: `GET /` (the page), `GET /api/scene` (fixed: cameras, area, robot),
 //! `GET /api/state` (the latest frame set, the controls' state, the safety state and the
 //! selection), `GET /api/camera/<index>.jpg[?frame=N]` (that camera's image of frame set
@@ -15,15 +17,13 @@
 //! `POST /api/{start,stop,train,reset,select}` (JSON bodies, see [`handle_control`]).
 
 pub mod controls;
+pub mod http;
 pub mod view;
 
 use std::collections::VecDeque;
-use std::io::Read;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
-use std::time::Duration;
 
 use image::RgbImage;
 use serde::Deserialize;
@@ -31,6 +31,7 @@ use serde_json::json;
 
 use crate::background::Method;
 use crate::link::LinkHandle;
+use crate::limits::Limits;
 use crate::link::protocol::Selection;
 use crate::sync::lock;
 pub use controls::{Controls, TrainRefusal, TrainRequest, Training};
@@ -38,14 +39,8 @@ pub use view::{FrameView, SceneView, ViewBuilder};
 
 /// The GUI's default address: this machine only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
-/// Threads answering HTTP requests.
-const WORKERS: usize = 4;
-/// Largest request body read.
-const MAX_BODY_BYTES: usize = 64 * 1024;
 /// JPEG quality of the camera views.
 const JPEG_QUALITY: u8 = 80;
-/// How often idle workers look for shutdown.
-const POLL: Duration = Duration::from_millis(50);
 /// The header that carries the control token.
 pub const TOKEN_HEADER: &str = "X-Cuetrack-Token";
 
@@ -111,14 +106,25 @@ struct Shared {
     link: LinkHandle,
     backend: String,
     shutdown: AtomicBool,
+    /// Host names besides IP addresses and `localhost` that requests may name.
+    allowed_hosts: Vec<String>,
+    http_hits: http::HttpHits,
 }
 
-/// The running GUI server. Dropping it (or [`GuiServer::shutdown`]) stops its threads.
+/// The running GUI server. Dropping it (or [`GuiServer::shutdown`]) stops its thread, at
+/// once, whatever its clients are doing.
 pub struct GuiServer {
     shared: Arc<Shared>,
-    server: Arc<tiny_http::Server>,
+    http: http::Http,
     addr: SocketAddr,
-    threads: Vec<JoinHandle<()>>,
+}
+
+/// How the GUI server is reached and what it allows.
+#[derive(Debug, Clone, Default)]
+pub struct GuiOptions {
+    pub limits: Limits,
+    /// Host names (besides IP addresses and `localhost`) that the `Host` header may carry.
+    pub hosts: Vec<String>,
 }
 
 impl GuiServer {
@@ -128,16 +134,12 @@ impl GuiServer {
         controls: Arc<Controls>,
         link: LinkHandle,
         backend: String,
+        options: GuiOptions,
     ) -> Result<GuiServer, GuiError> {
-        let server = tiny_http::Server::http(addr).map_err(|e| GuiError::Bind {
+        options.limits.validate().map_err(|e| GuiError::Bind {
             addr: addr.to_string(),
             message: e.to_string(),
         })?;
-        let local = server.server_addr().to_ip().ok_or_else(|| GuiError::Bind {
-            addr: addr.to_string(),
-            message: "not an IP address".into(),
-        })?;
-        let server = Arc::new(server);
         let shared = Arc::new(Shared {
             scene_json: serde_json::to_string(scene).unwrap_or_else(|_| "{}".into()),
             cameras: scene.cameras.len(),
@@ -148,30 +150,15 @@ impl GuiServer {
             link,
             backend,
             shutdown: AtomicBool::new(false),
+            allowed_hosts: options.hosts,
+            http_hits: http::HttpHits::new(),
         });
-        let threads = (0..WORKERS)
-            .map(|_| {
-                let (server, shared) = (server.clone(), shared.clone());
-                std::thread::spawn(move || {
-                    while !shared.shutdown.load(Ordering::Relaxed) {
-                        match server.recv_timeout(POLL) {
-                            Ok(Some(request)) => answer(&shared, request),
-                            Ok(None) => {}
-                            Err(e) => {
-                                tracing::warn!("GUI: {e}");
-                                std::thread::sleep(POLL);
-                            }
-                        }
-                    }
-                })
-            })
-            .collect();
+        let (http, local) = http::Http::start(addr, shared.clone(), options.limits)?;
         tracing::info!("GUI on http://{local}/");
         Ok(GuiServer {
             shared,
-            server,
+            http,
             addr: local,
-            threads,
         })
     }
 
@@ -205,10 +192,7 @@ impl GuiServer {
 
     fn stop(&mut self) {
         self.shared.shutdown.store(true, Ordering::Relaxed);
-        self.server.unblock();
-        for t in self.threads.drain(..) {
-            let _ = t.join();
-        }
+        self.http.stop();
     }
 }
 
@@ -218,26 +202,34 @@ impl Drop for GuiServer {
     }
 }
 
-type Reply = tiny_http::Response<std::io::Cursor<Vec<u8>>>;
-
-/// Adds a header (names and values here are ASCII constants or numbers, always valid).
-fn with_header(reply: Reply, name: &str, value: &str) -> Reply {
-    match tiny_http::Header::from_bytes(name.as_bytes(), value.as_bytes()) {
-        Ok(h) => reply.with_header(h),
-        Err(()) => reply,
-    }
+/// One request as the routes see it: the server has checked its `Host`, read its body
+/// (within the limits) and, for a control, its token.
+#[derive(Debug, Clone, Default)]
+pub struct Request {
+    pub method: String,
+    pub path: String,
+    /// The query string, without the `?`.
+    pub query: String,
+    pub token: Option<String>,
+    pub body: String,
 }
 
-fn body(status: u16, content_type: &str, data: Vec<u8>) -> Reply {
-    // Whole bodies with a Content-Length (tiny_http would chunk those over 32 KiB).
-    let reply = tiny_http::Response::from_data(data)
-        .with_status_code(status)
-        .with_chunked_threshold(usize::MAX);
-    with_header(
-        with_header(reply, "Content-Type", content_type),
-        "Cache-Control",
-        "no-store",
-    )
+/// A reply: always a whole body with its length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reply {
+    pub status: u16,
+    pub content_type: &'static str,
+    pub headers: Vec<(&'static str, String)>,
+    pub body: Vec<u8>,
+}
+
+fn body(status: u16, content_type: &'static str, data: Vec<u8>) -> Reply {
+    Reply {
+        status,
+        content_type,
+        headers: Vec::new(),
+        body: data,
+    }
 }
 
 fn json_reply(status: u16, value: &serde_json::Value) -> Reply {
@@ -248,61 +240,59 @@ fn error(status: u16, message: impl Into<String>) -> Reply {
     json_reply(status, &json!({ "error": message.into() }))
 }
 
-fn answer(shared: &Shared, mut request: tiny_http::Request) {
-    let url = request.url().to_string();
-    let path = url.split('?').next().unwrap_or("").to_string();
-    let reply = match (request.method(), path.as_str()) {
-        (tiny_http::Method::Get, "/" | "/index.html") => {
-            body(200, "text/html; charset=utf-8", INDEX_HTML.into())
+/// A control needs the token; `Err` is the refusal.
+fn check_token(shared: &Shared, path: &str, token: Option<&str>) -> Result<(), Reply> {
+    match token {
+        None => Err(error(
+            403,
+            format!("{path}: changing the system needs the control token (header {TOKEN_HEADER})"),
+        )),
+        Some(t) if !shared.link.token_matches(t) => {
+            Err(error(403, format!("{path}: wrong control token")))
         }
-        (tiny_http::Method::Get, "/app.js") => {
-            body(200, "text/javascript; charset=utf-8", APP_JS.into())
-        }
-        (tiny_http::Method::Get, "/style.css") => {
-            body(200, "text/css; charset=utf-8", STYLE_CSS.into())
-        }
-        (tiny_http::Method::Get, "/api/scene") => body(
+        Some(_) => Ok(()),
+    }
+}
+
+fn answer(shared: &Shared, request: &Request) -> Reply {
+    let path = request.path.as_str();
+    match (request.method.as_str(), path) {
+        ("GET", "/" | "/index.html") => body(200, "text/html; charset=utf-8", INDEX_HTML.into()),
+        ("GET", "/app.js") => body(200, "text/javascript; charset=utf-8", APP_JS.into()),
+        ("GET", "/style.css") => body(200, "text/css; charset=utf-8", STYLE_CSS.into()),
+        ("GET", "/api/scene") => body(
             200,
             "application/json",
             shared.scene_json.clone().into_bytes(),
         ),
-        (tiny_http::Method::Get, "/api/state") => state(shared),
-        (tiny_http::Method::Get, p) if p.starts_with("/api/camera/") => {
-            camera(shared, p, query_u64(&url, "frame"))
+        ("GET", "/api/state") => state(shared),
+        ("GET", p) if p.starts_with("/api/camera/") => {
+            camera(shared, p, query_u64(&request.query, "frame"))
         }
-        (tiny_http::Method::Post, p) if p.starts_with("/api/") => {
-            let token = request
-                .headers()
-                .iter()
-                .find(|h| h.field.equiv(TOKEN_HEADER))
-                .map(|h| h.value.as_str().to_string());
-            let mut text = String::new();
-            let read = request
-                .as_reader()
-                .take(MAX_BODY_BYTES as u64 + 1)
-                .read_to_string(&mut text);
-            match (read, token) {
-                (Err(e), _) => error(400, format!("{path}: cannot read the body: {e}")),
-                _ if text.len() > MAX_BODY_BYTES => {
-                    error(413, format!("{path}: body over {MAX_BODY_BYTES} bytes"))
-                }
-                (_, None) => error(
-                    403,
-                    format!(
-                        "{path}: changing the system needs the control token (header {TOKEN_HEADER})"
-                    ),
+        ("POST", p) if p.starts_with("/api/") => {
+            match check_token(shared, p, request.token.as_deref()) {
+                Err(refusal) => refusal,
+                Ok(()) => handle_control(
+                    shared,
+                    &p["/api/".len()..],
+                    &request.body,
+                    request.token.as_deref().unwrap_or(""),
                 ),
-                (_, Some(t)) if !shared.link.token_matches(&t) => {
-                    error(403, format!("{path}: wrong control token"))
-                }
-                (Ok(_), Some(t)) => handle_control(shared, &p["/api/".len()..], &text, &t),
             }
         }
-        (tiny_http::Method::Get, _) => error(404, format!("{path}: no such page")),
+        ("GET", _) => error(404, format!("{path}: no such page")),
         (method, _) => error(405, format!("{method} {path}: not allowed")),
-    };
-    if let Err(e) = request.respond(reply) {
-        tracing::debug!("GUI: {path}: reply not sent: {e}");
+    }
+}
+
+impl Shared {
+    /// Per limit of the budget, how often it was hit (the link's and the GUI's).
+    fn limit_counts(&self) -> std::collections::BTreeMap<&'static str, u64> {
+        self.http_hits
+            .counts()
+            .into_iter()
+            .chain(self.link.limit_counts())
+            .collect()
     }
 }
 
@@ -324,13 +314,13 @@ fn state(shared: &Shared) -> Reply {
         "selection": selection,
         "selected": selected,
         "backend": shared.backend,
+        "limits_hit": shared.limit_counts(),
     });
     json_reply(200, &value)
 }
 
-/// The value of `key=<u64>` in the URL's query, if present and a number.
-fn query_u64(url: &str, key: &str) -> Option<u64> {
-    let (_, query) = url.split_once('?')?;
+/// The value of `key=<u64>` in a query string, if present and a number.
+fn query_u64(query: &str, key: &str) -> Option<u64> {
     query
         .split('&')
         .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
@@ -399,11 +389,9 @@ fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
             );
         }
     };
-    with_header(
-        body(200, "image/jpeg", jpeg.as_ref().clone()),
-        "X-Cuetrack-Frame",
-        &frame.to_string(),
-    )
+    let mut reply = body(200, "image/jpeg", jpeg.as_ref().clone());
+    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
+    reply
 }
 
 #[derive(Deserialize)]

@@ -4,10 +4,17 @@
 //! [`safety`].
 //!
 //! Threads: one accepts; per connection one reads requests and one writes (replies,
-//! subscription pushes, safety events) from a bounded queue that drops its oldest line when
-//! a client stops reading, so that a slow client never slows the tracker or the others
-//! (drops are counted). One watchdog thread checks the tracker's liveness. The tracker
-//! calls [`LinkServer::publish`] once per frame set; it never blocks on a socket.
+//! subscription pushes, safety events) from a bounded queue that drops its oldest line
+//! other than a safety event when a client stops reading, so that a slow client never slows
+//! the tracker or the others; the client is told how many lines it lost. One watchdog
+//! thread checks the tracker's liveness. The tracker calls [`LinkServer::publish`] once per
+//! frame set; it never blocks on a socket.
+//!
+//! The resource budget ([`crate::limits::Limits`]): at most `link_connections` at once, a
+//! connection idle for `idle_timeout_s` is closed, request lines are at most
+//! `max_line_bytes`, and a small kernel send buffer, so that a client that stops reading
+//! has at most a few kilobytes of stale lines in flight ahead of a safety event and is
+//! disconnected once its socket has accepted nothing for [`WRITE_TIMEOUT`].
 
 pub mod protocol;
 pub mod safety;
@@ -15,14 +22,15 @@ pub mod safety;
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use protocol::{MAX_LINE_BYTES, Reply, Request, Selection, TargetState};
+use protocol::{Reply, Request, Selection, TargetState};
 use safety::{Observation, SafetyConfig, SafetyMonitor};
 
+use crate::limits::{LimitHits, Limits};
 use crate::sync::lock;
 
 /// Lines a connection may have waiting before the oldest is dropped.
@@ -33,6 +41,9 @@ const WATCHDOG_TICK: Duration = Duration::from_millis(5);
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 /// How often idle threads look for shutdown.
 const POLL: Duration = Duration::from_millis(20);
+/// The kernel's send buffer per connection (Linux doubles it): small, so that what a
+/// client that stopped reading has in flight is a few lines, not megabytes.
+const SEND_BUFFER_BYTES: usize = 16 * 1024;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -72,9 +83,20 @@ struct Outbox {
 }
 
 struct OutboxState {
-    queue: VecDeque<String>,
+    /// Lines to write, each marked whether it is a safety event (never dropped).
+    queue: VecDeque<(String, bool)>,
     closed: bool,
     subscription: Option<(Duration, bool, Instant)>,
+    /// Lines dropped since the client was last told.
+    dropped: u64,
+}
+
+struct LinkHits {
+    connections: LimitHits,
+    idle: LimitHits,
+    dropped: LimitHits,
+    slow: LimitHits,
+    line: LimitHits,
 }
 
 struct Shared {
@@ -85,6 +107,9 @@ struct Shared {
     dropped: AtomicU64,
     shutdown: AtomicBool,
     clock: Instant,
+    limits: Limits,
+    connections: AtomicUsize,
+    hits: LinkHits,
 }
 
 impl Shared {
@@ -93,15 +118,29 @@ impl Shared {
     }
 
     fn push(&self, outbox: &Outbox, line: String) {
+        self.queue(outbox, line, false);
+    }
+
+    /// Queues a line; when the queue is full the oldest line that is not a safety event
+    /// makes room (safety events are few: one per change of the state).
+    fn queue(&self, outbox: &Outbox, line: String, event: bool) {
         let mut state = lock(&outbox.lines);
         if state.closed {
             return;
         }
         if state.queue.len() >= QUEUE_LINES {
-            state.queue.pop_front();
+            if let Some(i) = state.queue.iter().position(|(_, e)| !e) {
+                state.queue.remove(i);
+            } else {
+                state.queue.pop_front();
+            }
+            state.dropped += 1;
             self.dropped.fetch_add(1, Ordering::Relaxed);
+            if state.dropped == 1 {
+                self.hits.dropped.hit("a client is not reading");
+            }
         }
-        state.queue.push_back(line);
+        state.queue.push_back((line, event));
         outbox.ready.notify_one();
     }
 
@@ -113,7 +152,7 @@ impl Shared {
     fn broadcast(&self, line: &str) {
         let outboxes = lock(&self.outboxes).clone();
         for outbox in outboxes {
-            self.push(&outbox, line.to_string());
+            self.queue(&outbox, line.to_string(), true);
         }
     }
 
@@ -153,7 +192,13 @@ impl Shared {
     fn handle(&self, request: Request, outbox: &Outbox) -> Reply {
         match request {
             Request::Targets { seq, selected_only } => self.targets_reply(seq, selected_only),
-            Request::Select { seq, ids } => {
+            Request::Select { seq, ids, token } => {
+                if !lock(&self.safety).token_matches(&token) {
+                    return Reply::Error {
+                        seq,
+                        message: "select refused: wrong control token".into(),
+                    };
+                }
                 *lock(&self.selection) = ids.clone();
                 Reply::Selected { seq, ids }
             }
@@ -215,6 +260,15 @@ impl LinkHandle {
     pub fn token_matches(&self, token: &str) -> bool {
         lock(&self.shared.safety).token_matches(token)
     }
+
+    /// Per limit of the link's budget, how often it was hit.
+    pub fn limit_counts(&self) -> Vec<(&'static str, u64)> {
+        let h = &self.shared.hits;
+        [&h.connections, &h.idle, &h.dropped, &h.slow, &h.line]
+            .iter()
+            .map(|h| (h.what(), h.count()))
+            .collect()
+    }
 }
 
 /// The running server. Dropping it (or [`LinkServer::shutdown`]) stops every thread.
@@ -225,8 +279,18 @@ pub struct LinkServer {
 }
 
 impl LinkServer {
-    /// Listens on `addr` (such as `127.0.0.1:7700`; port 0 picks a free one).
+    /// Listens on `addr` (such as `127.0.0.1:7700`; port 0 picks a free one), with the
+    /// default limits.
     pub fn start(addr: &str, safety: SafetyConfig) -> Result<LinkServer, LinkError> {
+        LinkServer::start_with(addr, safety, Limits::default())
+    }
+
+    /// [`LinkServer::start`] within `limits`.
+    pub fn start_with(
+        addr: &str,
+        safety: SafetyConfig,
+        limits: Limits,
+    ) -> Result<LinkServer, LinkError> {
         let listener = TcpListener::bind(addr).map_err(|source| LinkError::Bind {
             addr: addr.to_string(),
             source,
@@ -245,6 +309,15 @@ impl LinkServer {
             dropped: AtomicU64::new(0),
             shutdown: AtomicBool::new(false),
             clock: Instant::now(),
+            limits,
+            connections: AtomicUsize::new(0),
+            hits: LinkHits {
+                connections: LimitHits::new("robot link connections (limits.link_connections)"),
+                idle: LimitHits::new("robot link idle connection (limits.idle_timeout_s)"),
+                dropped: LimitHits::new("robot link lines dropped for a client not reading"),
+                slow: LimitHits::new("robot link client not reading, disconnected"),
+                line: LimitHits::new("robot link request line (limits.max_line_bytes)"),
+            },
         });
         let accept = {
             let shared = shared.clone();
@@ -345,8 +418,16 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     while !shared.shutdown.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, peer)) => {
-                let shared = shared.clone();
-                connections.push(std::thread::spawn(move || serve(stream, peer, shared)));
+                if shared.connections.load(Ordering::Relaxed) >= shared.limits.link_connections {
+                    refuse(stream, peer, &shared);
+                } else {
+                    shared.connections.fetch_add(1, Ordering::Relaxed);
+                    let shared = shared.clone();
+                    connections.push(std::thread::spawn(move || {
+                        serve(stream, peer, &shared);
+                        shared.connections.fetch_sub(1, Ordering::Relaxed);
+                    }));
+                }
             }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::sleep(POLL / 10),
             Err(e) => {
@@ -361,11 +442,26 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     }
 }
 
+/// One connection too many: told so and closed, from the accepting thread, without
+/// waiting on it.
+fn refuse(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
+    let limit = shared.limits.link_connections;
+    shared
+        .hits
+        .connections
+        .hit(&format!("{peer}: {limit} connections held"));
+    let message = format!("connection limit ({limit}) reached; closing");
+    let _ = stream.set_nonblocking(true);
+    let _ = (&stream).write_all(Reply::Error { seq: None, message }.to_line().as_bytes());
+    let _ = stream.shutdown(std::net::Shutdown::Both);
+}
+
 /// One connection: this thread reads requests, a second one writes.
-fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
+fn serve(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
     let _ = stream.set_nodelay(true);
     let _ = stream.set_nonblocking(false);
     let _ = stream.set_read_timeout(Some(POLL));
+    let _ = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER_BYTES);
     let Ok(write_half) = stream.try_clone() else {
         return;
     };
@@ -377,6 +473,7 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
             queue: VecDeque::new(),
             closed: false,
             subscription: None,
+            dropped: 0,
         }),
         ready: Condvar::new(),
     });
@@ -386,13 +483,29 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     shared.push(&outbox, shared.event(state));
     let writer = {
         let (shared, outbox) = (shared.clone(), outbox.clone());
-        std::thread::spawn(move || write_loop(write_half, &shared, &outbox))
+        std::thread::spawn(move || write_loop(write_half, &shared, &outbox, peer))
     };
     let mut reader = BufReader::new(stream);
     let mut line = Vec::new();
+    let max_line = shared.limits.max_line_bytes;
+    let idle = shared.limits.idle_timeout();
+    let mut last_request = Instant::now();
     while !shared.shutdown.load(Ordering::Relaxed) && !lock(&outbox.lines).closed {
-        match read_line(&mut reader, &mut line) {
+        match read_line(&mut reader, &mut line, max_line) {
+            Ok(LineRead::Pending) => {
+                let subscribed = lock(&outbox.lines).subscription.is_some();
+                if !subscribed && last_request.elapsed() >= idle {
+                    shared.hits.idle.hit(&format!("{peer}"));
+                    let message = format!(
+                        "no request and no subscription for {:.0} s; closing",
+                        idle.as_secs_f64()
+                    );
+                    shared.push(&outbox, Reply::Error { seq: None, message }.to_line());
+                    break;
+                }
+            }
             Ok(LineRead::Line) => {
+                last_request = Instant::now();
                 let reply = match std::str::from_utf8(&line) {
                     Ok(text) if text.trim().is_empty() => None,
                     Ok(text) => Some(match protocol::parse_request(text) {
@@ -409,12 +522,9 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
                 }
                 line.clear();
             }
-            Ok(LineRead::Pending) => {}
             Ok(LineRead::TooLong) => {
-                tracing::warn!(
-                    "robot link: {peer} sent a line over {MAX_LINE_BYTES} bytes; closing"
-                );
-                let message = format!("line over {MAX_LINE_BYTES} bytes; closing");
+                shared.hits.line.hit(&format!("{peer}"));
+                let message = format!("line over {max_line} bytes; closing");
                 shared.push(&outbox, Reply::Error { seq: None, message }.to_line());
                 // Read past the rest of the line (for at most a second) so that closing
                 // does not reset the connection before the client has read the error.
@@ -441,9 +551,12 @@ enum LineRead {
     Closed,
 }
 
-/// Reads up to a newline into `line` (without it), never holding more than
-/// [`MAX_LINE_BYTES`].
-fn read_line(reader: &mut BufReader<TcpStream>, line: &mut Vec<u8>) -> std::io::Result<LineRead> {
+/// Reads up to a newline into `line` (without it), never holding more than `max_bytes`.
+fn read_line(
+    reader: &mut BufReader<TcpStream>,
+    line: &mut Vec<u8>,
+    max_bytes: usize,
+) -> std::io::Result<LineRead> {
     loop {
         let available = match reader.fill_buf() {
             Ok(b) => b,
@@ -465,7 +578,7 @@ fn read_line(reader: &mut BufReader<TcpStream>, line: &mut Vec<u8>) -> std::io::
             Some(i) => (&available[..i], Some(i + 1)),
             None => (available, None),
         };
-        if line.len() + chunk.len() > MAX_LINE_BYTES {
+        if line.len() + chunk.len() > max_bytes {
             return Ok(LineRead::TooLong);
         }
         line.extend_from_slice(chunk);
@@ -508,14 +621,22 @@ fn discard_line(reader: &mut BufReader<TcpStream>, until: Instant) {
 }
 
 /// Writes the outbox's lines, and the subscription's pushes when they are due; once the
-/// connection is closing, what is queued still goes out.
-fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox) {
+/// connection is closing, what is queued still goes out. Lines dropped since the last write
+/// are announced first, with their count.
+fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox, peer: SocketAddr) {
+    let dropped_line = |state: &mut OutboxState| {
+        let lines = std::mem::take(&mut state.dropped);
+        (lines > 0)
+            .then(|| Reply::Dropped { lines }.to_line())
+            .unwrap_or_default()
+    };
     loop {
         let (lines, due) = {
             let mut state = lock(&outbox.lines);
             loop {
                 if state.closed {
-                    let rest: String = state.queue.drain(..).collect();
+                    let mut rest = dropped_line(&mut state);
+                    rest.extend(state.queue.drain(..).map(|(l, _)| l));
                     drop(state);
                     let _ = stream.write_all(rest.as_bytes());
                     let _ = stream.shutdown(std::net::Shutdown::Write);
@@ -533,7 +654,9 @@ fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox) {
                     _ => None,
                 };
                 if !state.queue.is_empty() || due.is_some() {
-                    break (state.queue.drain(..).collect::<Vec<_>>(), due);
+                    let mut lines = vec![dropped_line(&mut state)];
+                    lines.extend(state.queue.drain(..).map(|(l, _)| l));
+                    break (lines, due);
                 }
                 let wait = state.subscription.map_or(POLL, |(_, _, next)| {
                     next.saturating_duration_since(now).min(POLL)
@@ -549,7 +672,13 @@ fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox) {
         if let Some(selected_only) = due {
             text.push_str(&shared.targets_reply(None, selected_only).to_line());
         }
-        if stream.write_all(text.as_bytes()).is_err() {
+        if let Err(e) = stream.write_all(text.as_bytes()) {
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ) {
+                shared.hits.slow.hit(&format!("{peer}"));
+            }
             let mut state = lock(&outbox.lines);
             state.closed = true;
             return;

@@ -6,9 +6,6 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Longest request line accepted; a longer one closes the connection.
-pub const MAX_LINE_BYTES: usize = 64 * 1024;
-
 /// Which targets a connection is served: every one, or these IDs.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(untagged)]
@@ -48,11 +45,13 @@ pub enum Request {
         #[serde(default)]
         selected_only: bool,
     },
-    /// Which targets are selected for the robot (shared by every connection and the GUI).
+    /// Which targets are selected for the robot (shared by every connection and the GUI);
+    /// a change of the system, so it needs the control token.
     Select {
         #[serde(default)]
         seq: Option<u64>,
         ids: Selection,
+        token: String,
     },
     /// Push a `targets` reply every `interval_ms` (0 stops).
     Subscribe {
@@ -199,6 +198,9 @@ pub enum Reply {
         seq: Option<u64>,
         message: String,
     },
+    /// Sent ahead of the next line once lines were dropped because the client did not read
+    /// them (never a safety event): how many since the last such notice.
+    Dropped { lines: u64 },
 }
 
 impl Reply {
@@ -225,17 +227,19 @@ mod tests {
             })
         );
         assert_eq!(
-            parse_request(r#"{"request":"select","ids":"all","seq":4}"#),
+            parse_request(r#"{"request":"select","ids":"all","seq":4,"token":"t"}"#),
             Ok(Request::Select {
                 seq: Some(4),
-                ids: Selection::all()
+                ids: Selection::all(),
+                token: "t".into()
             })
         );
         assert_eq!(
-            parse_request(r#" {"request":"select","ids":[3,1]} "#),
+            parse_request(r#" {"request":"select","ids":[3,1],"token":"t"} "#),
             Ok(Request::Select {
                 seq: None,
-                ids: Selection::Ids(vec![3, 1])
+                ids: Selection::Ids(vec![3, 1]),
+                token: "t".into()
             })
         );
         for (line, why) in [
@@ -243,7 +247,8 @@ mod tests {
             ("{", "EOF"),
             (r#"{"request":"fly"}"#, "unknown variant"),
             (r#"{"request":"select"}"#, "missing field `ids`"),
-            (r#"{"request":"select","ids":"some"}"#, "did not match"),
+            (r#"{"request":"select","ids":"some","token":"t"}"#, "did not match"),
+            (r#"{"request":"select","ids":"all"}"#, "missing field `token`"),
             (r#"{"request":"targets","colour":1}"#, "unknown field"),
             (r#"{"request":"subscribe","interval_ms":1}"#, "at least 10"),
             (r#"{"request":"reset"}"#, "missing field `token`"),
