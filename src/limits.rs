@@ -162,7 +162,10 @@ mod tests {
         };
         assert_eq!(bad(|l| l.link_connections = 0), "limits.link_connections");
         assert_eq!(bad(|l| l.max_header_bytes = 100), "limits.max_header_bytes");
-        assert_eq!(bad(|l| l.idle_timeout_s = f64::NAN), "limits.idle_timeout_s");
+        assert_eq!(
+            bad(|l| l.idle_timeout_s = f64::NAN),
+            "limits.idle_timeout_s"
+        );
         assert_eq!(
             bad(|l| l.slow_client_timeout_s = 1e300),
             "limits.slow_client_timeout_s"

@@ -197,7 +197,10 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
-        for p in [&mut config.out, &mut config.token_file].into_iter().flatten() {
+        for p in [&mut config.out, &mut config.token_file]
+            .into_iter()
+            .flatten()
+        {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
@@ -443,7 +446,7 @@ pub fn run(
     let background = BackgroundModel::open(&config.background, &rig).map_err(|e| {
         ServeError::Setup(format!("background {}: {e}", config.background.display()))
     })?;
-    let mut source = match source {
+    let source = match source {
         Some(s) => s,
         None if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
         None => {
@@ -513,6 +516,7 @@ pub fn run(
     let mut training: Option<TrainingRun> = None;
     let mut noticed = false;
     let clock = Instant::now();
+    let feed = Feed::start(source);
     while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
         if !controls.running() {
             std::thread::sleep(Duration::from_millis(20));
@@ -527,12 +531,13 @@ pub fn run(
             );
             training = Some(TrainingRun::start(request, &rig));
         }
-        let set = match source.next_set() {
-            Ok(Some(set)) => set,
-            Ok(None) => break,
+        let set = match feed.next(FEED_POLL) {
+            Next::Waiting => continue,
+            Next::Set(Ok(Some(set))) => set,
+            Next::Set(Ok(None)) | Next::Ended => break,
             // Too few cameras: the link's watchdog asserts the stop; keep trying.
             // Logged once per spell (the GUI shows the latest reason throughout).
-            Err(e @ crate::source::SourceError::TooFewCameras { .. }) => {
+            Next::Set(Err(e @ crate::source::SourceError::TooFewCameras { .. })) => {
                 if !noticed {
                     tracing::warn!("{e}");
                 }
@@ -540,7 +545,7 @@ pub fn run(
                 noticed = true;
                 continue;
             }
-            Err(e) => return Err(e.into()),
+            Next::Set(Err(e)) => return Err(e.into()),
         };
         if std::mem::take(&mut noticed) {
             tracing::info!("frame set {}: enough cameras again", set.index);
@@ -569,6 +574,58 @@ pub fn run(
     gui.shutdown();
     link.shutdown();
     Ok(summary)
+}
+
+/// How often the loop looks at the stop flag while the source has nothing.
+const FEED_POLL: Duration = Duration::from_millis(20);
+
+/// The source read on a thread of its own, one frame set ahead, so that a source stuck in
+/// a read (a stalled decoder, a camera that hangs) never keeps `serve` from stopping: the
+/// loop waits for the next set with a timeout and looks at its stop flag in between. A
+/// thread stuck for good is left behind when `serve` ends.
+struct Feed {
+    sets: mpsc::Receiver<Result<Option<FrameSet>, crate::source::SourceError>>,
+}
+
+enum Next {
+    Set(Result<Option<FrameSet>, crate::source::SourceError>),
+    /// Nothing within the wait.
+    Waiting,
+    /// The source has ended (or its thread is gone).
+    Ended,
+}
+
+impl Feed {
+    fn start(mut source: Box<dyn FrameSource>) -> Feed {
+        let (tx, sets) = mpsc::sync_channel(1);
+        std::thread::Builder::new()
+            .name("source".into())
+            .spawn(move || {
+                loop {
+                    let next = source.next_set();
+                    // Too few cameras passes; the end or any other error ends the feed.
+                    let last = match &next {
+                        Ok(Some(_)) | Err(crate::source::SourceError::TooFewCameras { .. }) => {
+                            false
+                        }
+                        Ok(None) | Err(_) => true,
+                    };
+                    if tx.send(next).is_err() || last {
+                        return;
+                    }
+                }
+            })
+            .ok();
+        Feed { sets }
+    }
+
+    fn next(&self, wait: Duration) -> Next {
+        match self.sets.recv_timeout(wait) {
+            Ok(set) => Next::Set(set),
+            Err(mpsc::RecvTimeoutError::Timeout) => Next::Waiting,
+            Err(mpsc::RecvTimeoutError::Disconnected) => Next::Ended,
+        }
+    }
 }
 
 /// Swaps a finished training's model into the tracker.

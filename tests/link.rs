@@ -127,9 +127,18 @@ fn polls_selection_and_subscriptions() {
     let mut b = Client::connect(&s);
     // Changing the selection changes the system: it needs the token.
     let refused = b.ask(r#"{"request":"select","ids":[1]}"#, "error");
-    assert!(refused["message"].as_str().unwrap().contains("token"), "{refused}");
+    assert!(
+        refused["message"].as_str().unwrap().contains("token"),
+        "{refused}"
+    );
     let refused = b.ask(r#"{"request":"select","ids":[1],"token":"guess"}"#, "error");
-    assert!(refused["message"].as_str().unwrap().contains("wrong control token"), "{refused}");
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("wrong control token"),
+        "{refused}"
+    );
     assert_eq!(s.selection(), cuetrack::link::protocol::Selection::all());
     b.ask(
         &format!(r#"{{"request":"select","ids":[2],"token":"{TOKEN}"}}"#),

@@ -30,8 +30,8 @@ use serde::Deserialize;
 use serde_json::json;
 
 use crate::background::Method;
-use crate::link::LinkHandle;
 use crate::limits::Limits;
+use crate::link::LinkHandle;
 use crate::link::protocol::Selection;
 use crate::sync::lock;
 pub use controls::{Controls, TrainRefusal, TrainRequest, Training};

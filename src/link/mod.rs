@@ -626,9 +626,11 @@ fn discard_line(reader: &mut BufReader<TcpStream>, until: Instant) {
 fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox, peer: SocketAddr) {
     let dropped_line = |state: &mut OutboxState| {
         let lines = std::mem::take(&mut state.dropped);
-        (lines > 0)
-            .then(|| Reply::Dropped { lines }.to_line())
-            .unwrap_or_default()
+        if lines > 0 {
+            Reply::Dropped { lines }.to_line()
+        } else {
+            String::new()
+        }
     };
     loop {
         let (lines, due) = {
@@ -643,16 +645,24 @@ fn write_loop(mut stream: TcpStream, shared: &Shared, outbox: &Outbox, peer: Soc
                     return;
                 }
                 let now = Instant::now();
+                let mut missed = 0;
                 let due = match &mut state.subscription {
                     Some((every, selected_only, next)) if *next <= now => {
                         *next += *every;
                         if *next < now {
+                            // Pushes that fell due while the client was not taking lines
+                            // are skipped, and counted as lost.
+                            missed = ((now - *next).as_secs_f64() / every.as_secs_f64()) as u64 + 1;
                             *next = now + *every;
                         }
                         Some(*selected_only)
                     }
                     _ => None,
                 };
+                if missed > 0 {
+                    state.dropped += missed;
+                    shared.dropped.fetch_add(missed, Ordering::Relaxed);
+                }
                 if !state.queue.is_empty() || due.is_some() {
                     let mut lines = vec![dropped_line(&mut state)];
                     lines.extend(state.queue.drain(..).map(|(l, _)| l));

@@ -247,8 +247,14 @@ mod tests {
             ("{", "EOF"),
             (r#"{"request":"fly"}"#, "unknown variant"),
             (r#"{"request":"select"}"#, "missing field `ids`"),
-            (r#"{"request":"select","ids":"some","token":"t"}"#, "did not match"),
-            (r#"{"request":"select","ids":"all"}"#, "missing field `token`"),
+            (
+                r#"{"request":"select","ids":"some","token":"t"}"#,
+                "did not match",
+            ),
+            (
+                r#"{"request":"select","ids":"all"}"#,
+                "missing field `token`",
+            ),
             (r#"{"request":"targets","colour":1}"#, "unknown field"),
             (r#"{"request":"subscribe","interval_ms":1}"#, "at least 10"),
             (r#"{"request":"reset"}"#, "missing field `token`"),

@@ -21,11 +21,13 @@ const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 pub struct ImageFolders {
     cameras: Vec<String>,
     sizes_px: Vec<(u32, u32)>,
-    /// Per frame set, in order: its index and each camera's file (`None`: missing).
-    sets: Vec<(u64, Vec<Option<PathBuf>>)>,
+    sets: Vec<PairedFiles>,
     fps: f64,
     next: usize,
 }
+
+/// One frame set's files: its index and each camera's file (`None`: missing).
+type PairedFiles = (u64, Vec<Option<PathBuf>>);
 
 /// The frame number in a file name: its stem's last run of ASCII digits.
 pub fn frame_number(path: &Path) -> Option<u64> {
@@ -43,7 +45,7 @@ fn pair(
     root: &Path,
     names: &[String],
     files: Vec<Vec<PathBuf>>,
-) -> Result<Vec<(u64, Vec<Option<PathBuf>>)>, SourceError> {
+) -> Result<Vec<PairedFiles>, SourceError> {
     let numbered: Option<Vec<Vec<u64>>> = files
         .iter()
         .map(|list| list.iter().map(|p| frame_number(p)).collect())

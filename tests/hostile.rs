@@ -1,0 +1,425 @@
+//! `serve` against hostile and broken clients, over real sockets: slow request bodies,
+//! endless headers, bodies sent without the token, a foreign `Host`, too many or idle link
+//! connections, a subscriber that never reads, and a source stuck for good. Whatever they
+//! do, the GUI keeps answering, the link keeps its safety events first, and `serve` stops
+//! when told.
+
+mod common;
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use common::{Served, serve_config, synth};
+use cuetrack::link::safety::SafetyConfig;
+use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
+use cuetrack::source::{FrameSet, FrameSource, SourceError};
+use serde_json::Value;
+
+const TOKEN: &str = "h0stile";
+
+fn serve(scene: &std::path::Path, edit: impl FnOnce(&mut cuetrack::serve::ServeConfig)) -> Served {
+    let mut config = serve_config(scene, TOKEN);
+    config.r#loop = true;
+    config.robot.position_m = [100.0, 100.0];
+    edit(&mut config);
+    Served::start(config, None, Arc::new(AtomicBool::new(false)))
+}
+
+/// The status of one GET, or `None` when no reply came within `within`.
+fn get_status(addr: SocketAddr, path: &str, host: &str, within: Duration) -> Option<u16> {
+    let mut stream = TcpStream::connect(addr).ok()?;
+    stream.set_read_timeout(Some(within)).ok()?;
+    let head = format!("GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n");
+    stream.write_all(head.as_bytes()).ok()?;
+    let mut reply = Vec::new();
+    let _ = stream.read_to_end(&mut reply);
+    let text = String::from_utf8_lossy(&reply);
+    text.split(' ').nth(1)?.parse().ok()
+}
+
+/// Opens a POST that announces `length` bytes of body and sends only a few of them.
+fn slow_post(addr: SocketAddr, token: Option<&str>, length: usize) -> TcpStream {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    let mut head = format!(
+        "POST /api/select HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n"
+    );
+    if let Some(t) = token {
+        head.push_str(&format!("X-Cuetrack-Token: {t}\r\n"));
+    }
+    head.push_str("\r\n{\"ids\"");
+    stream.write_all(head.as_bytes()).unwrap();
+    stream
+}
+
+#[test]
+fn slow_bodies_neither_freeze_the_gui_nor_keep_serve_from_stopping() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let served = serve(&scene, |_| {});
+    let gui = served.gui;
+    let held: Vec<TcpStream> = (0..16).map(|_| slow_post(gui, Some(TOKEN), 1000)).collect();
+    let host = gui.to_string();
+    for _ in 0..3 {
+        let asked = Instant::now();
+        assert_eq!(
+            get_status(gui, "/api/state", &host, Duration::from_secs(5)),
+            Some(200)
+        );
+        assert!(
+            asked.elapsed() < Duration::from_secs(2),
+            "{:?}",
+            asked.elapsed()
+        );
+    }
+    let stopping = Instant::now();
+    served.finish();
+    assert!(
+        stopping.elapsed() < Duration::from_secs(3),
+        "serve took {:?} to stop with slow clients held",
+        stopping.elapsed()
+    );
+    drop(held);
+}
+
+#[test]
+fn a_body_without_the_token_is_refused_before_it_is_read() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let served = serve(&scene, |_| {});
+    for token in [None, Some("wrong")] {
+        // 10 MB announced, a few bytes sent: the refusal must come without the rest.
+        let mut stream = slow_post(served.gui, token, 10_000_000);
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let mut reply = String::new();
+        let _ = stream.read_to_string(&mut reply);
+        assert!(reply.starts_with("HTTP/1.1 403"), "{token:?}: {reply:?}");
+        assert!(reply.contains("token"), "{reply}");
+    }
+    // With the token, a body over the limit is refused from its announced length.
+    let mut stream = slow_post(served.gui, Some(TOKEN), 10_000_000);
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut reply = String::new();
+    let _ = stream.read_to_string(&mut reply);
+    assert!(reply.starts_with("HTTP/1.1 413"), "{reply:?}");
+    served.finish();
+}
+
+#[test]
+fn an_endless_header_is_cut_off_at_the_limit() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let served = serve(&scene, |_| {});
+    let mut stream = TcpStream::connect(served.gui).unwrap();
+    stream
+        .set_write_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    stream
+        .write_all(b"GET /api/state HTTP/1.1\r\nX-Filler: ")
+        .unwrap();
+    let chunk = vec![b'a'; 64 * 1024];
+    let mut sent = 0usize;
+    let cut = loop {
+        if stream.write_all(&chunk).is_err() {
+            break true;
+        }
+        sent += chunk.len();
+        if sent >= 64 << 20 {
+            break false;
+        }
+    };
+    // Kernel buffers take a few megabytes at most; the server must not take 64 MB.
+    assert!(cut, "the server read {sent} bytes of one header line");
+    let host = served.gui.to_string();
+    assert_eq!(
+        get_status(served.gui, "/api/state", &host, Duration::from_secs(5)),
+        Some(200)
+    );
+    served.finish();
+}
+
+#[test]
+fn a_host_that_is_not_this_machine_is_refused() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let served = serve(&scene, |c| c.gui_hosts = vec!["tracker.lab".into()]);
+    let within = Duration::from_secs(5);
+    let port = served.gui.port();
+    for (host, status) in [
+        (format!("127.0.0.1:{port}"), 200),
+        (format!("localhost:{port}"), 200),
+        (format!("tracker.lab:{port}"), 200),
+        (format!("rebound.example:{port}"), 421),
+        (format!("127.0.0.1.rebound.example:{port}"), 421),
+    ] {
+        assert_eq!(
+            get_status(served.gui, "/api/state", &host, within),
+            Some(status),
+            "{host}"
+        );
+    }
+    served.finish();
+}
+
+fn link(limits: cuetrack::limits::Limits) -> LinkServer {
+    LinkServer::start_with(
+        "127.0.0.1:0",
+        SafetyConfig {
+            robot_m: glam::DVec2::ZERO,
+            radius_m: 2.0,
+            watchdog_s: 10.0,
+            token: TOKEN.into(),
+        },
+        limits,
+    )
+    .unwrap()
+}
+
+fn lines(stream: &TcpStream) -> BufReader<TcpStream> {
+    let stream = stream.try_clone().unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    BufReader::new(stream)
+}
+
+/// The next line that is not a safety event; `None` at the end of the stream.
+fn next_reply(reader: &mut BufReader<TcpStream>) -> Option<Value> {
+    loop {
+        let mut line = String::new();
+        match reader.read_line(&mut line) {
+            Ok(0) | Err(_) => return None,
+            Ok(_) => {}
+        }
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["reply"] != "safety_event" {
+            return Some(v);
+        }
+    }
+}
+
+#[test]
+fn link_connections_beyond_the_limit_are_told_and_closed() {
+    let limits = cuetrack::limits::Limits {
+        link_connections: 3,
+        ..Default::default()
+    };
+    let server = link(limits);
+    let held: Vec<TcpStream> = (0..3)
+        .map(|_| TcpStream::connect(server.local_addr()).unwrap())
+        .collect();
+    // Each held connection has been greeted, so the server counts it.
+    for c in &held {
+        let mut r = lines(c);
+        let mut line = String::new();
+        r.read_line(&mut line).unwrap();
+    }
+    let extra = TcpStream::connect(server.local_addr()).unwrap();
+    let reply = next_reply(&mut lines(&extra)).expect("a refusal");
+    assert!(
+        reply["message"]
+            .as_str()
+            .unwrap()
+            .contains("connection limit (3)"),
+        "{reply}"
+    );
+    assert!(next_reply(&mut lines(&extra)).is_none(), "then closed");
+    drop(held);
+    // Freed slots are given again.
+    std::thread::sleep(Duration::from_millis(300));
+    let again = TcpStream::connect(server.local_addr()).unwrap();
+    (&again).write_all(b"{\"request\":\"safety\"}\n").unwrap();
+    assert_eq!(next_reply(&mut lines(&again)).unwrap()["reply"], "safety");
+    let counts = server.handle().limit_counts();
+    assert!(
+        counts
+            .iter()
+            .any(|(what, n)| what.contains("connections") && *n >= 1),
+        "{counts:?}"
+    );
+}
+
+#[test]
+fn an_idle_link_connection_is_closed_and_a_subscriber_is_not() {
+    let limits = cuetrack::limits::Limits {
+        idle_timeout_s: 0.5,
+        ..Default::default()
+    };
+    let server = link(limits);
+    let idle = TcpStream::connect(server.local_addr()).unwrap();
+    let subscriber = TcpStream::connect(server.local_addr()).unwrap();
+    (&subscriber)
+        .write_all(b"{\"request\":\"subscribe\",\"interval_ms\":100}\n")
+        .unwrap();
+    let started = Instant::now();
+    let reply = next_reply(&mut lines(&idle)).expect("told why");
+    assert!(
+        reply["message"].as_str().unwrap().contains("no request"),
+        "{reply}"
+    );
+    assert!(next_reply(&mut lines(&idle)).is_none(), "then closed");
+    assert!(started.elapsed() < Duration::from_secs(3));
+    std::thread::sleep(Duration::from_millis(1000));
+    let mut sub = lines(&subscriber);
+    assert_eq!(next_reply(&mut sub).unwrap()["reply"], "subscribed");
+    for _ in 0..3 {
+        assert_eq!(next_reply(&mut sub).unwrap()["reply"], "targets");
+    }
+}
+
+fn crowd(frame: u64, near: bool) -> Snapshot {
+    Snapshot {
+        frame,
+        timestamp_s: frame as f64 / 25.0,
+        cameras_live: 4,
+        cameras_lost: Vec::new(),
+        targets: (0..60)
+            .map(|id| TargetSnapshot {
+                id,
+                position_m: [if near && id == 0 { 1.0 } else { 50.0 }, id as f64, 0.0],
+                velocity_m_s: [0.0; 3],
+                visible_cameras: vec![0, 1, 2, 3],
+            })
+            .collect(),
+        cues: Default::default(),
+    }
+}
+
+#[test]
+fn a_subscriber_that_stops_reading_gets_the_stop_first_and_hears_what_it_lost() {
+    let server = link(cuetrack::limits::Limits::default());
+    server.publish(crowd(0, false));
+    server.handle().reset(TOKEN).unwrap();
+    let client = TcpStream::connect(server.local_addr()).unwrap();
+    (&client)
+        .write_all(b"{\"request\":\"subscribe\",\"interval_ms\":10}\n")
+        .unwrap();
+    // The client reads nothing for a second while frame sets come...
+    for frame in 1..=40 {
+        server.publish(crowd(frame, false));
+        std::thread::sleep(Duration::from_millis(25));
+    }
+    // ... then someone steps within the radius.
+    server.publish(crowd(41, true));
+    let mut reader = lines(&client);
+    let (mut bytes, mut dropped) = (0usize, 0u64);
+    let stop_after = loop {
+        let mut line = String::new();
+        assert!(
+            reader.read_line(&mut line).unwrap() > 0,
+            "closed before the stop"
+        );
+        bytes += line.len();
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["reply"] == "dropped" {
+            dropped += v["lines"].as_u64().unwrap();
+        }
+        if v["reply"] == "safety_event" && v["stop"] == true {
+            break bytes;
+        }
+    };
+    assert!(
+        stop_after < 1 << 20,
+        "{stop_after} bytes of stale lines came ahead of the stop"
+    );
+    assert!(dropped > 0, "the client is told how many lines it lost");
+    assert!(server.dropped_lines() >= dropped);
+    // A subscriber that never reads at all is disconnected.
+    let deaf = TcpStream::connect(server.local_addr()).unwrap();
+    (&deaf)
+        .write_all(b"{\"request\":\"subscribe\",\"interval_ms\":10}\n")
+        .unwrap();
+    let slow_hits = |server: &LinkServer| {
+        let counts = server.handle().limit_counts();
+        counts
+            .iter()
+            .find(|(what, _)| what.contains("not reading, disconnected"))
+            .map_or(0, |(_, n)| *n)
+    };
+    let before = slow_hits(&server);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let mut frame = 42;
+    while slow_hits(&server) == before {
+        assert!(
+            Instant::now() < deadline,
+            "a deaf subscriber is never dropped"
+        );
+        server.publish(crowd(frame, true));
+        frame += 1;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(deaf);
+}
+
+/// A source that delivers `left` frame sets, then blocks in its read for good, as a
+/// stalled decoder does.
+struct StuckForGood {
+    inner: cuetrack::source::Replay,
+    left: u32,
+}
+
+impl FrameSource for StuckForGood {
+    fn cameras(&self) -> &[String] {
+        self.inner.cameras()
+    }
+    fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
+        if self.left == 0 {
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
+        }
+        self.left -= 1;
+        self.inner.next_set()
+    }
+    fn len_hint(&self) -> Option<u64> {
+        None
+    }
+}
+
+#[test]
+fn a_source_stuck_for_good_asserts_the_stop_and_does_not_keep_serve_from_stopping() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let mut config = serve_config(&scene, TOKEN);
+    config.robot.position_m = [100.0, 100.0];
+    let rig = cuetrack::rig::Rig::load(&config.rig).unwrap();
+    let source = StuckForGood {
+        inner: cuetrack::source::Replay::open(&scene, &rig, false).unwrap(),
+        left: 10,
+    };
+    let served = Served::start(
+        config,
+        Some(Box::new(source)),
+        Arc::new(AtomicBool::new(false)),
+    );
+    let stream = TcpStream::connect(served.link).unwrap();
+    let mut reader = lines(&stream);
+    let mut hazard = None;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while hazard.is_none() && Instant::now() < deadline {
+        let mut line = String::new();
+        if reader.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["reply"] == "safety_event"
+            && v["hazards"].as_array().is_some_and(|h| {
+                h.iter()
+                    .any(|h| h.as_str().unwrap().contains("no frame set for"))
+            })
+        {
+            hazard = Some(v);
+        }
+    }
+    let event = hazard.expect("the watchdog names the stall");
+    assert_eq!(event["stop"], true, "{event}");
+    let stopping = Instant::now();
+    let summary = served.finish();
+    assert_eq!(summary.frame_sets, 10);
+    assert!(
+        stopping.elapsed() < Duration::from_secs(2),
+        "{:?}",
+        stopping.elapsed()
+    );
+}
