@@ -267,6 +267,7 @@ fn the_example_config_parses_and_bad_ones_name_the_file() {
     assert_eq!(config.link, "127.0.0.1:7700");
     assert_eq!(config.robot.radius_m, 2.0);
     assert!(config.rig.ends_with("target/demo/rig.toml"));
+    assert_eq!(config.limits, cuetrack::limits::Limits::default(), "lists the defaults");
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
     std::fs::write(
@@ -287,6 +288,24 @@ fn the_example_config_parses_and_bad_ones_name_the_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("bad.toml") && e.contains("colour"), "{e}");
+    std::fs::write(
+        &bad,
+        "rig = \"r\"\ninput = \"i\"\nbackground = \"b\"\n[limits]\nmax_header_bytes = 10\n",
+    )
+    .unwrap();
+    let e = cuetrack::serve::ServeConfig::load(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.toml") && e.contains("limits.max_header_bytes"), "{e}");
+    // A token file: its first line; an empty one is refused.
+    let token = dir.path().join("token");
+    std::fs::write(&token, "s3cret\n").unwrap();
+    let mut config = config;
+    config.token_file = Some(token.clone());
+    assert_eq!(config.control_token().unwrap().as_deref(), Some("s3cret"));
+    std::fs::write(&token, "\n").unwrap();
+    let e = config.control_token().unwrap_err().to_string();
+    assert!(e.contains("token") && e.contains("empty"), "{e}");
 }
 
 /// SIGTERM (as Ctrl-C) stops a looping replay cleanly: exit status 0, tracks flushed.
