@@ -72,3 +72,34 @@ fn scenario_parser_survives_corruption() {
         }
     }
 }
+
+/// The fuzzers start from these seeds: each must be a valid input, so that mutations begin
+/// deep inside each parser rather than at its first error.
+#[test]
+fn the_fuzz_seeds_are_valid_inputs() {
+    let seeds = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds");
+    let read = |p: &str| std::fs::read_to_string(seeds.join(p)).unwrap();
+    let at = Path::new("seed");
+    parse_rig(&read("rig_toml/ceiling4.toml"), at).unwrap();
+    cuetrack::track::parse_config(&read("tracker_config/tracker.toml"), "seed").unwrap();
+    Scenario::parse(
+        &read("scenario_toml/scenario-example.toml"),
+        &seeds.join("scenario_toml/x.toml"),
+    )
+    .unwrap();
+    let rig = qualisys::parse(&read("qualisys_xml/calib.qca.txt"), at).unwrap();
+    assert_eq!(rig.cameras().len(), 2);
+    let wildtrack = cuetrack::rig::wildtrack::parse_numbers;
+    assert_eq!(wildtrack(&read("wildtrack_xml/intr.xml"), at, "camera_matrix", 9).unwrap().len(), 9);
+    wildtrack(&read("wildtrack_xml/intr.xml"), at, "distortion_coefficients", 5).unwrap();
+    wildtrack(&read("wildtrack_xml/extr.xml"), at, "rvec", 3).unwrap();
+    wildtrack(&read("wildtrack_xml/extr.xml"), at, "tvec", 3).unwrap();
+    TrackTable::from_reader(read("tracks_csv/tracks.csv").as_bytes(), at).unwrap();
+    for p in ["points_csv/header.csv", "points_csv/plain.csv"] {
+        cuetrack::rig::points::parse_points(&read(p), at).unwrap();
+    }
+    for entry in std::fs::read_dir(seeds.join("link_request")).unwrap() {
+        let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        cuetrack::link::protocol::parse_request(&text).unwrap();
+    }
+}

@@ -494,3 +494,57 @@ fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Rep
         other => error(404, format!("/api/{other}: no such control")),
     }
 }
+
+/// The GUI's request handling without its server: the `Host` check, the token check and
+/// the routes, on an empty scene of `cameras` cameras, with a link of its own on a free
+/// loopback port. For fuzzing the handling of whatever a client may send.
+#[doc(hidden)]
+pub struct Routes {
+    shared: Arc<Shared>,
+    _link: crate::link::LinkServer,
+}
+
+impl Routes {
+    pub fn new(token: &str, cameras: usize) -> Result<Routes, crate::link::LinkError> {
+        let link = crate::link::LinkServer::start(
+            "127.0.0.1:0",
+            crate::link::safety::SafetyConfig {
+                robot_m: glam::DVec2::ZERO,
+                radius_m: crate::link::safety::DEFAULT_RADIUS_M,
+                watchdog_s: crate::link::safety::DEFAULT_WATCHDOG_S,
+                token: token.into(),
+            },
+        )?;
+        let shared = Arc::new(Shared {
+            scene_json: "{}".into(),
+            cameras,
+            view: Mutex::new(Arc::new(FrameView::default())),
+            images: Mutex::new(VecDeque::new()),
+            notice: Mutex::new(None),
+            controls: Arc::new(Controls::default()),
+            link: link.handle(),
+            backend: "cpu".into(),
+            shutdown: AtomicBool::new(false),
+            allowed_hosts: Vec::new(),
+            http_hits: http::HttpHits::new(),
+        });
+        Ok(Routes {
+            shared,
+            _link: link,
+        })
+    }
+
+    /// What the server answers to `request` arriving with `host`.
+    pub fn answer(&self, host: Option<&str>, request: &Request) -> Reply {
+        if !host.is_some_and(|h| http::host_allowed(h, &self.shared.allowed_hosts)) {
+            return error(421, "Host does not name this machine");
+        }
+        if request.method == "POST"
+            && let Err(refusal) =
+                check_token(&self.shared, &request.path, request.token.as_deref())
+        {
+            return refusal;
+        }
+        answer(&self.shared, request)
+    }
+}

@@ -6,6 +6,7 @@
 
 mod area;
 mod file;
+pub mod points;
 pub mod qualisys;
 pub mod wildtrack;
 

@@ -115,14 +115,24 @@ fn read_storage(path: &Path) -> Result<(PathBuf, String), RigError> {
     Ok((path.to_owned(), text))
 }
 
-/// The numbers of an OpenCV storage node: either its `<data>` child or its own text.
 fn numbers(
     storage: &(PathBuf, String),
     path: &Path,
     node: &str,
     count: usize,
 ) -> Result<Vec<f64>, RigError> {
-    let doc = roxmltree::Document::parse(&storage.1)
+    parse_numbers(&storage.1, path, node, count)
+}
+
+/// The `count` numbers of node `node` in the text of an OpenCV storage file: its `<data>`
+/// child's text or its own; `path` is only used in error messages.
+pub fn parse_numbers(
+    text: &str,
+    path: &Path,
+    node: &str,
+    count: usize,
+) -> Result<Vec<f64>, RigError> {
+    let doc = roxmltree::Document::parse(text)
         .map_err(|e| import_error(path, format!("not valid XML: {e}")))?;
     let element = doc
         .descendants()

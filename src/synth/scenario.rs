@@ -213,7 +213,12 @@ impl Scenario {
             path: path.to_owned(),
             source,
         })?;
-        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| SynthError::Scenario {
+        Scenario::parse(&text, path)
+    }
+
+    /// [`Scenario::load`] on the text of the file at `path` (which resolves its rig).
+    pub fn parse(text: &str, path: &Path) -> Result<Scenario, SynthError> {
+        let mut scenario: Scenario = toml::from_str(text).map_err(|e| SynthError::Scenario {
             path: path.to_owned(),
             message: e.to_string(),
         })?;

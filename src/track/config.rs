@@ -174,7 +174,13 @@ pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError>
         path: name.clone(),
         source,
     })?;
-    let config: TrackerConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+    parse_config(&text, &name)
+}
+
+/// [`load_config`] on the text of a file; `name` is only used in error messages.
+pub fn parse_config(text: &str, name: &str) -> Result<TrackerConfig, ConfigError> {
+    let name = name.to_string();
+    let config: TrackerConfig = toml::from_str(text).map_err(|source| ConfigError::Parse {
         path: name.clone(),
         source,
     })?;

@@ -41,7 +41,8 @@ pub use crate::cue::colour::Appearance;
 pub use crate::cue::score::{TargetJob, ViewJob};
 pub use backend::{Backend, BackendError};
 pub use config::{
-    ConfigError, DEFAULT_PARTICLES, InvalidParameter, TrackerConfig, check_models, load_config,
+    ConfigError, DEFAULT_PARTICLES, InvalidParameter, MAX_PARTICLES, TrackerConfig, check_models,
+    load_config, parse_config,
 };
 pub use filter::ParticleFilter;
 pub use lifecycle::Removal;

@@ -1,0 +1,9 @@
+//! A tracker config (`fixtures/tracker.toml`): parsed and validated, never a panic.
+#![no_main]
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = cuetrack::track::parse_config(text, "fuzz.toml");
+    }
+});
