@@ -160,6 +160,10 @@ struct ServeArgs {
     /// Tracks CSV, written as the run goes.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Record the run into this new folder: every frame set the tracker takes, with its
+    /// capture time, and the tracker's output. `cuetrack run --input DIR` replays it.
+    #[arg(long)]
+    record: Option<PathBuf>,
     #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
@@ -263,6 +267,9 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     }
     if let Some(r) = args.radius_m {
         config.robot.radius_m = r;
+    }
+    if let Some(r) = args.record {
+        config.record = Some(r);
     }
     if let Some(o) = args.out {
         config.out = Some(o);
@@ -416,23 +423,25 @@ impl From<Backend> for track::Backend {
 
 #[derive(clap::Args)]
 struct RunArgs {
-    /// Input: a synth output, a folder of per-camera image folders, or of per-camera videos.
+    /// Input: a synth output, a recording (`serve --record`), a folder of per-camera
+    /// image folders, or of per-camera videos.
     #[arg(long)]
     input: PathBuf,
-    /// Rig file (TOML).
+    /// Rig file (TOML; default: the input's rig.toml).
     #[arg(long)]
-    rig: PathBuf,
+    rig: Option<PathBuf>,
     /// Background: a model from `cuetrack background`, or a folder of per-camera
-    /// empty-scene frames (such as a synth output's background/).
+    /// empty-scene frames (default: the input's background/).
     #[arg(long)]
-    background: PathBuf,
+    background: Option<PathBuf>,
     /// Output CSV frame,id,x,y,z.
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// The tracker's seed (default 1; a recording's own).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Tracker parameters (TOML, any fields of `TrackerConfig`; the rest keep their
-    /// defaults). fixtures/tracker.toml lists them all with their defaults.
+    /// defaults; a recording's own by default). fixtures/tracker.toml lists them all.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Global particle budget N_p (overrides the config file).
@@ -1076,12 +1085,45 @@ fn background_command(args: BackgroundArgs) -> Result<()> {
 }
 
 fn run_command(args: RunArgs) -> Result<()> {
-    let rig = Rig::load(&args.rig)?;
-    let background = BackgroundModel::open(&args.background, &rig)
-        .with_context(|| format!("background {}", args.background.display()))?;
+    let in_input = |given: &Option<PathBuf>, name: &str| {
+        given.clone().unwrap_or_else(|| args.input.join(name))
+    };
+    let (rig_path, background_path) = (
+        in_input(&args.rig, "rig.toml"),
+        in_input(&args.background, "background"),
+    );
+    let rig = Rig::load(&rig_path)?;
+    let background = BackgroundModel::open(&background_path, &rig)
+        .with_context(|| format!("background {}", background_path.display()))?;
     let mut source = cuetrack::source::open(&args.input, &rig)
         .with_context(|| format!("input {}", args.input.display()))?;
-    let mut config = match &args.config {
+    // A recording brings its own seed and tracker config, so that it replays as it ran.
+    let recording = cuetrack::output::recording::RecordingManifest::load(&args.input)
+        .map_err(anyhow::Error::msg)?;
+    let config_path = match (&args.config, &recording) {
+        (Some(path), _) => Some(path.clone()),
+        (None, Some(_)) => Some(args.input.join("tracker.toml")),
+        (None, None) => None,
+    };
+    let seed = args
+        .seed
+        .or(recording.as_ref().map(|r| r.seed))
+        .unwrap_or(1);
+    if let Some(r) = &recording {
+        tracing::info!(
+            "replaying a recording: seed {seed}, {} (recorded on the {} backend)",
+            config_path
+                .as_ref()
+                .map_or("default".into(), |p| p.display().to_string()),
+            r.backend
+        );
+        if let Some(first) = r.retrained_at.first() {
+            tracing::warn!(
+                "the recorded run swapped in a background trained from the GUI at frame set {first}; this replay keeps the first background, so its tracks may differ from there on"
+            );
+        }
+    }
+    let mut config = match &config_path {
         Some(path) => track::load_config(path)?,
         None => TrackerConfig::default(),
     };
@@ -1098,13 +1140,8 @@ fn run_command(args: RunArgs) -> Result<()> {
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
     track::check_models(&config)?;
-    let mut tracker = Tracker::with_backend(
-        rig,
-        background,
-        config.clone(),
-        args.seed,
-        args.backend.into(),
-    )?;
+    let mut tracker =
+        Tracker::with_backend(rig, background, config.clone(), seed, args.backend.into())?;
     tracing::info!("backend: {}", tracker.backend_name());
     let mut tracks = TracksWriter::create(&args.out)?;
     let mut json = args

@@ -22,6 +22,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use image::RgbImage;
 use serde::Deserialize;
 
 use crate::background::{BackgroundError, BackgroundModel};
@@ -104,6 +105,10 @@ pub struct ServeConfig {
     /// Tracks CSV, written as the run goes.
     #[serde(default)]
     pub out: Option<PathBuf>,
+    /// Record the run here (a new or empty folder): every frame set the tracker takes,
+    /// with its capture time, and the tracker's output; `run --input` replays it.
+    #[serde(default)]
+    pub record: Option<PathBuf>,
     /// cpu (default), gpu or auto.
     #[serde(default)]
     pub backend: Backend,
@@ -151,6 +156,7 @@ impl ServeConfig {
             gui_hosts: Vec::new(),
             limits: crate::limits::Limits::default(),
             out: None,
+            record: None,
             backend: Backend::default(),
             seed: default_seed(),
             robot: RobotConfig::default(),
@@ -197,7 +203,7 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
-        for p in [&mut config.out, &mut config.token_file]
+        for p in [&mut config.out, &mut config.token_file, &mut config.record]
             .into_iter()
             .flatten()
         {
@@ -465,6 +471,22 @@ pub fn run(
         config.seed,
         config.backend,
     )?;
+    let mut recorder = match &config.record {
+        Some(dir) => {
+            let recorder = crate::output::recording::Recorder::create(
+                dir,
+                &rig,
+                tracker.background(),
+                &config.tracker,
+                config.seed,
+                &tracker.backend_name(),
+            )
+            .map_err(|e| ServeError::Setup(format!("--record: {e}")))?;
+            tracing::info!("recording to {}", dir.display());
+            Some(recorder)
+        }
+        None => None,
+    };
     let token = config.control_token()?.unwrap_or_else(random_token);
     let link = LinkServer::start_with(
         &config.link,
@@ -555,7 +577,15 @@ pub fn run(
             run.feed(&set, &controls);
         }
         if let Some(run) = training.take_if(|r| r.trainer.is_finished()) {
-            controls.set_training(finish_training(run, &mut tracker));
+            let outcome = finish_training(run, &mut tracker);
+            if matches!(outcome, Training::Done { .. })
+                && let Some(r) = recorder.as_mut()
+                && let Err(e) = r.retrained(set.index)
+            {
+                tracing::error!("recording: {e}; recording stops, tracking goes on");
+                recorder = None;
+            }
+            controls.set_training(outcome);
         }
         let report = tracker.step(&set);
         if let Some(tracks) = tracks.as_mut() {
@@ -565,14 +595,26 @@ pub fn run(
         }
         link.publish(snapshot(&tracker, &set));
         let view = views.build(&tracker, &set, &report, clock.elapsed().as_secs_f64());
-        gui.publish(
-            view,
-            set.images.into_iter().map(|i| i.map(Arc::new)).collect(),
-        );
+        let images: Vec<Option<Arc<RgbImage>>> =
+            set.images.into_iter().map(|i| i.map(Arc::new)).collect();
+        if let Some(r) = recorder.as_mut()
+            && let Err(e) = r.record(set.index, set.timestamp_s, &images, &tracker)
+        {
+            // The robot's safety does not depend on the recording: tracking goes on.
+            tracing::error!("recording: {e}; recording stops, tracking goes on");
+            recorder = None;
+        }
+        gui.publish(view, images);
         summary.frame_sets += 1;
     }
     gui.shutdown();
     link.shutdown();
+    if let Some(r) = recorder {
+        match r.finish() {
+            Ok(n) => tracing::info!("recorded {n} frame sets"),
+            Err(e) => tracing::error!("recording: {e}"),
+        }
+    }
     Ok(summary)
 }
 

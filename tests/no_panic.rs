@@ -90,8 +90,19 @@ fn the_fuzz_seeds_are_valid_inputs() {
     let rig = qualisys::parse(&read("qualisys_xml/calib.qca.txt"), at).unwrap();
     assert_eq!(rig.cameras().len(), 2);
     let wildtrack = cuetrack::rig::wildtrack::parse_numbers;
-    assert_eq!(wildtrack(&read("wildtrack_xml/intr.xml"), at, "camera_matrix", 9).unwrap().len(), 9);
-    wildtrack(&read("wildtrack_xml/intr.xml"), at, "distortion_coefficients", 5).unwrap();
+    assert_eq!(
+        wildtrack(&read("wildtrack_xml/intr.xml"), at, "camera_matrix", 9)
+            .unwrap()
+            .len(),
+        9
+    );
+    wildtrack(
+        &read("wildtrack_xml/intr.xml"),
+        at,
+        "distortion_coefficients",
+        5,
+    )
+    .unwrap();
     wildtrack(&read("wildtrack_xml/extr.xml"), at, "rvec", 3).unwrap();
     wildtrack(&read("wildtrack_xml/extr.xml"), at, "tvec", 3).unwrap();
     TrackTable::from_reader(read("tracks_csv/tracks.csv").as_bytes(), at).unwrap();

@@ -267,7 +267,11 @@ fn the_example_config_parses_and_bad_ones_name_the_file() {
     assert_eq!(config.link, "127.0.0.1:7700");
     assert_eq!(config.robot.radius_m, 2.0);
     assert!(config.rig.ends_with("target/demo/rig.toml"));
-    assert_eq!(config.limits, cuetrack::limits::Limits::default(), "lists the defaults");
+    assert_eq!(
+        config.limits,
+        cuetrack::limits::Limits::default(),
+        "lists the defaults"
+    );
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
     std::fs::write(
@@ -296,7 +300,10 @@ fn the_example_config_parses_and_bad_ones_name_the_file() {
     let e = cuetrack::serve::ServeConfig::load(&bad)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("bad.toml") && e.contains("limits.max_header_bytes"), "{e}");
+    assert!(
+        e.contains("bad.toml") && e.contains("limits.max_header_bytes"),
+        "{e}"
+    );
     // A token file: its first line; an empty one is refused.
     let token = dir.path().join("token");
     std::fs::write(&token, "s3cret\n").unwrap();

@@ -540,8 +540,7 @@ impl Routes {
             return error(421, "Host does not name this machine");
         }
         if request.method == "POST"
-            && let Err(refusal) =
-                check_token(&self.shared, &request.path, request.token.as_deref())
+            && let Err(refusal) = check_token(&self.shared, &request.path, request.token.as_deref())
         {
             return refusal;
         }

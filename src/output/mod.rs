@@ -5,6 +5,7 @@
 
 mod font;
 mod overlay;
+pub mod recording;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -23,6 +23,9 @@ pub struct ImageFolders {
     sizes_px: Vec<(u32, u32)>,
     sets: Vec<PairedFiles>,
     fps: f64,
+    /// A recording's capture times per frame set index (then indices are the file
+    /// numbers, not counted from the first).
+    timestamps: Option<std::collections::BTreeMap<u64, f64>>,
     next: usize,
 }
 
@@ -80,11 +83,43 @@ fn pair(
             *slot = Some(path);
         }
     }
-    let first = by_number.keys().next().copied().unwrap_or(0);
-    Ok(by_number
-        .into_iter()
-        .map(|(n, paths)| (n - first, paths))
-        .collect())
+    Ok(by_number.into_iter().collect())
+}
+
+/// A recording's `timestamps.csv` (`frame,timestamp_s`): the frame sets it holds and their
+/// capture times.
+pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f64>, SourceError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SourceError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut stamps = std::collections::BTreeMap::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let bad = |why: &str| SourceError::Layout {
+            path: path.to_owned(),
+            message: format!("line {}: {why}: {line:?}", i + 1),
+        };
+        if line.trim().is_empty() {
+            continue;
+        }
+        let (frame, t) = line
+            .split_once(',')
+            .ok_or_else(|| bad("expected frame,timestamp_s"))?;
+        let frame: u64 = frame
+            .trim()
+            .parse()
+            .map_err(|_| bad("not a frame number"))?;
+        let t: f64 = t
+            .trim()
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite())
+            .ok_or_else(|| bad("not a finite time"))?;
+        if stamps.insert(frame, t).is_some() {
+            return Err(bad("frame listed twice"));
+        }
+    }
+    Ok(stamps)
 }
 
 /// The image files of one folder, sorted by name.
@@ -112,6 +147,25 @@ impl ImageFolders {
     /// when a camera has no folder or no images, when a folder names no rig camera, or when
     /// the first image's size differs from the calibration.
     pub fn open(root: &Path, rig: &Rig, fps: f64) -> Result<ImageFolders, SourceError> {
+        ImageFolders::open_with(root, rig, fps, None)
+    }
+
+    /// A recording's frames (`serve --record`): the frame sets its `timestamps` list, with
+    /// their recorded indices and capture times.
+    pub fn open_recording(
+        root: &Path,
+        rig: &Rig,
+        timestamps: std::collections::BTreeMap<u64, f64>,
+    ) -> Result<ImageFolders, SourceError> {
+        ImageFolders::open_with(root, rig, super::DEFAULT_FPS, Some(timestamps))
+    }
+
+    fn open_with(
+        root: &Path,
+        rig: &Rig,
+        fps: f64,
+        timestamps: Option<std::collections::BTreeMap<u64, f64>>,
+    ) -> Result<ImageFolders, SourceError> {
         let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
         check_no_extra_folders(root, &names)?;
         let mut files = Vec::new();
@@ -151,12 +205,23 @@ impl ImageFolders {
             files.push(list);
             sizes_px.push(size);
         }
-        let sets = pair(root, &names, files)?;
+        let mut sets = pair(root, &names, files)?;
+        match &timestamps {
+            // A set whose time was never written was cut short.
+            Some(stamps) => sets.retain(|(n, _)| stamps.contains_key(n)),
+            None => {
+                let first = sets.first().map_or(0, |(n, _)| *n);
+                for (n, _) in &mut sets {
+                    *n -= first;
+                }
+            }
+        }
         Ok(ImageFolders {
             cameras: names,
             sizes_px,
             sets,
             fps,
+            timestamps,
             next: 0,
         })
     }
@@ -220,7 +285,11 @@ impl FrameSource for ImageFolders {
                 None => Err(format!("no image for frame set {index} in its folder")),
             })
             .collect();
-        assemble(index, index as f64 / self.fps, &self.cameras, images).map(Some)
+        let timestamp_s = match &self.timestamps {
+            Some(stamps) => stamps.get(&index).copied().unwrap_or(0.0),
+            None => index as f64 / self.fps,
+        };
+        assemble(index, timestamp_s, &self.cameras, images).map(Some)
     }
 
     fn len_hint(&self) -> Option<u64> {

@@ -86,10 +86,14 @@ pub trait FrameSource: Send {
     fn len_hint(&self) -> Option<u64>;
 }
 
+/// A recording's (`serve --record`) capture times, next to its `frames/`.
+pub const RECORDING_TIMESTAMPS: &str = "timestamps.csv";
+
 /// What kind of input a path is, decided from its layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SourceKind {
-    /// A `cuetrack synth` output folder: `frames/<camera>/*.png`.
+    /// A `cuetrack synth` output folder, or a recording: `frames/<camera>/*.png` (with
+    /// `timestamps.csv` in a recording).
     Synth,
     /// A folder with one image folder per camera: `<camera>/*.png|jpg`.
     ImageFolders,
@@ -102,6 +106,14 @@ pub const VIDEO_EXTENSIONS: [&str; 5] = ["mp4", "avi", "mkv", "mov", "webm"];
 /// Opens `path` as a frame source for `rig`, recognising its layout (see [`SourceKind`]).
 pub fn open(path: &Path, rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError> {
     Ok(match detect_kind(path)? {
+        SourceKind::Synth if path.join(RECORDING_TIMESTAMPS).is_file() => {
+            let stamps = folder::read_timestamps(&path.join(RECORDING_TIMESTAMPS))?;
+            Box::new(ImageFolders::open_recording(
+                &path.join("frames"),
+                rig,
+                stamps,
+            )?)
+        }
         SourceKind::Synth => {
             let fps = synth_fps(path).unwrap_or(DEFAULT_FPS);
             Box::new(ImageFolders::open(&path.join("frames"), rig, fps)?)

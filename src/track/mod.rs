@@ -322,6 +322,11 @@ impl Tracker {
         Ok(tracker)
     }
 
+    /// The background model in use.
+    pub fn background(&self) -> &BackgroundModel {
+        &self.background
+    }
+
     /// Swaps in a new background model (one trained while running, from the GUI); the
     /// targets and their IDs stay. On the GPU path the model is uploaded again (the GPU
     /// stages are rebuilt). On either path the frame state starts afresh, as after a

@@ -220,6 +220,12 @@ impl Served {
         }
     }
 
+    /// Waits for the run to end by itself (its input ran out).
+    #[allow(dead_code)]
+    pub fn join(self) -> cuetrack::serve::ServeSummary {
+        self.thread.join().expect("serve thread").expect("serve")
+    }
+
     /// Raises the stop flag and waits for the run's end.
     pub fn finish(self) -> cuetrack::serve::ServeSummary {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -1,0 +1,66 @@
+//! `serve --record DIR` and its replay: the recording holds every frame set the tracker
+//! took and the tracks it wrote, and `run --input DIR` writes the same tracks, byte for
+//! byte, with nothing else given.
+
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use common::{Served, ok, s, serve_config, synth};
+
+#[test]
+fn a_recording_replays_through_run_with_identical_tracks() {
+    let (dir, scene) = synth("pair-crossing", 11, 40);
+    let record = dir.path().join("recording");
+    let mut config = serve_config(&scene, "rec0rd");
+    config.realtime = false;
+    config.record = Some(record.clone());
+    config.seed = 5;
+    config.tracker.particles = 600;
+    let served = Served::start(config, None, Arc::new(AtomicBool::new(false)));
+    // The replay ends by itself: wait for it through the summary.
+    let summary = served.join();
+    assert_eq!(summary.frame_sets, 40);
+    let recorded = std::fs::read_to_string(record.join("tracks.csv")).unwrap();
+    assert!(recorded.lines().count() > 40, "{recorded}");
+    let stamps = std::fs::read_to_string(record.join("timestamps.csv")).unwrap();
+    assert_eq!(
+        stamps.lines().count(),
+        41,
+        "a header and one line per frame set"
+    );
+    let replay = dir.path().join("replay.csv");
+    ok(&["run", "--input", s(&record), "--out", s(&replay)]);
+    assert_eq!(
+        std::fs::read_to_string(&replay).unwrap(),
+        recorded,
+        "the replay writes the recorded tracks"
+    );
+    // A different seed is a different run: the comparison above can fail.
+    let other = dir.path().join("other.csv");
+    ok(&[
+        "run",
+        "--input",
+        s(&record),
+        "--out",
+        s(&other),
+        "--seed",
+        "6",
+    ]);
+    assert_ne!(std::fs::read_to_string(&other).unwrap(), recorded);
+    // A recording never overwrites one.
+    let mut again = serve_config(&scene, "rec0rd");
+    again.record = Some(record.clone());
+    let rig = cuetrack::rig::Rig::load(&again.rig).unwrap();
+    let source = cuetrack::source::Replay::open(&scene, &rig, false).unwrap();
+    let e = cuetrack::serve::run(
+        &again,
+        Some(Box::new(source)),
+        Arc::new(AtomicBool::new(false)),
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not empty"), "{e}");
+}
