@@ -5,6 +5,14 @@
 //!     cargo bench --bench link_load                 # 100 clients, 60 s
 //!     cargo bench --bench link_load -- --tracker    # the same against `serve` tracking
 //!     cargo bench --bench link_load -- --test       # CI smoke: 20 clients, 2 s
+//!     cargo bench --bench link_load -- --soak       # 30 min against a `serve` process
+//!     cargo bench --bench link_load -- --soak --test  # CI's short soak: 20 s
+//!
+//! `--soak` runs the `cuetrack serve` binary as a process of its own (the demo scene,
+//! looped in real time, the robot link's 100 pollers and a browser's share of GUI polls)
+//! and samples that process: its resident memory, threads and open descriptors after a
+//! warm-up, every minute, and at the end, and the replies missed. `LINK_LOAD_SECS` sets the
+//! duration.
 //!
 //! With `--tracker` the frame sets come from the real system instead of a publisher:
 //! `serve` tracks the demo scene (`four-people`, rendered once into the demo cache) in real
@@ -97,7 +105,7 @@ fn gui_poller(gui: std::net::SocketAddr, cameras: usize, until: Instant) -> u64 
         use std::io::Read;
         let mut s = TcpStream::connect(gui).ok()?;
         s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-        let request = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+        let request = format!("GET {path} HTTP/1.1\r\nHost: {gui}\r\nConnection: close\r\n\r\n");
         s.write_all(request.as_bytes()).ok()?;
         let mut reply = Vec::new();
         s.read_to_end(&mut reply).ok()?;
@@ -206,8 +214,138 @@ fn with_tracker(clients: usize, secs: u64) {
     assert_eq!(missed, 0, "missed replies");
 }
 
+/// A process's resident memory (MiB), threads and open descriptors, from /proc.
+fn sample(pid: u32) -> (f64, u64, usize) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
+    (field("VmRSS:") as f64 / 1024.0, field("Threads:"), fds)
+}
+
+/// `cuetrack serve` as its own process under the link's and the GUI's load for `secs`.
+fn soak(clients: usize, secs: u64) {
+    use std::process::{Command, Stdio};
+    let cache = cuetrack::demo::cache_dir();
+    let (scene, _) = cuetrack::demo::scene(
+        &cache,
+        cuetrack::demo::DEFAULT_SCENARIO,
+        cuetrack::synth::DEFAULT_SEED,
+        cuetrack::demo::DEFAULT_FRAMES,
+        &|_| {},
+    )
+    .expect("demo scene");
+    let config = cuetrack::demo::serve_config(&scene).expect("serve config");
+    let robot = format!(
+        "{},{}",
+        config.robot.position_m[0], config.robot.position_m[1]
+    );
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+        .args([
+            "serve",
+            "--loop",
+            "--link",
+            "127.0.0.1:0",
+            "--gui",
+            "127.0.0.1:0",
+        ])
+        .arg("--input")
+        .arg(&scene)
+        .arg("--rig")
+        .arg(scene.join("rig.toml"))
+        .arg("--background")
+        .arg(scene.join("background"))
+        .args(["--robot", &robot])
+        .env("CUETRACK_TOKEN", "soak")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("cuetrack serve");
+    let pid = child.id();
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut field = |prefix: &str| {
+        let mut line = String::new();
+        stdout
+            .read_line(&mut line)
+            .expect("serve prints its addresses");
+        line.trim()
+            .strip_prefix(prefix)
+            .unwrap_or_else(|| panic!("expected {prefix:?}, got {line:?}"))
+            .to_string()
+    };
+    let gui: std::net::SocketAddr = field("GUI: http://")
+        .split('/')
+        .next()
+        .and_then(|a| a.parse().ok())
+        .expect("GUI address");
+    let link: std::net::SocketAddr = field("robot link: ").parse().expect("link address");
+    let until = Instant::now() + Duration::from_secs(secs);
+    let browser = std::thread::spawn(move || gui_poller(gui, 4, until));
+    let pollers = std::thread::spawn(move || measure(link, clients, secs));
+    let warm_up = Duration::from_secs((secs / 10).clamp(5, 60));
+    std::thread::sleep(warm_up);
+    let start = sample(pid);
+    let mut peak = start;
+    let started = Instant::now();
+    println!(
+        "soak start (after {} s): RSS {:.1} MiB, {} threads, {} descriptors",
+        warm_up.as_secs(),
+        start.0,
+        start.1,
+        start.2
+    );
+    // The last sample is taken 2 s before the end, with every client still connected.
+    let last = until - Duration::from_secs(2);
+    let mut end = start;
+    while Instant::now() < last {
+        std::thread::sleep(
+            Duration::from_secs(60).min(last.saturating_duration_since(Instant::now())),
+        );
+        let now = sample(pid);
+        end = now;
+        peak = (peak.0.max(now.0), peak.1.max(now.1), peak.2.max(now.2));
+        println!(
+            "soak at {:>5.0} s: RSS {:.1} MiB, {} threads, {} descriptors",
+            warm_up.as_secs_f64() + started.elapsed().as_secs_f64(),
+            now.0,
+            now.1,
+            now.2
+        );
+    }
+    let (latencies, missed) = pollers.join().expect("pollers");
+    let gui_requests = browser.join().expect("GUI poller");
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let exited = child.wait().expect("serve exits");
+    println!(
+        "soak: {secs} s, {clients} link clients polling every 100 ms, GUI polled ({gui_requests} requests); serve exited on SIGTERM with {exited}"
+    );
+    println!(
+        "soak end: RSS {:.1} MiB (start {:.1}, peak {:.1}), {} threads (start {}, peak {}), {} descriptors (start {}, peak {})",
+        end.0, start.0, peak.0, end.1, start.1, peak.1, end.2, start.2, peak.2
+    );
+    println!("{}", report(&latencies, missed));
+    assert!(exited.success(), "serve must exit cleanly on SIGTERM");
+    assert_eq!(missed, 0, "missed replies");
+}
+
 fn main() {
     let smoke = std::env::args().any(|a| a == "--test");
+    if std::env::args().any(|a| a == "--soak") {
+        let clients = env_or("LINK_LOAD_CLIENTS", 100) as usize;
+        soak(
+            clients,
+            env_or("LINK_LOAD_SECS", if smoke { 20 } else { 1800 }),
+        );
+        return;
+    }
     let clients = env_or("LINK_LOAD_CLIENTS", if smoke { 20 } else { 100 }) as usize;
     let secs = env_or("LINK_LOAD_SECS", if smoke { 2 } else { 60 });
     if std::env::args().any(|a| a == "--tracker") {

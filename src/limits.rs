@@ -44,7 +44,7 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         Limits {
-            link_connections: 64,
+            link_connections: 128,
             gui_connections: 64,
             idle_timeout_s: 60.0,
             slow_client_timeout_s: 10.0,
