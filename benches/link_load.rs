@@ -41,6 +41,7 @@ fn snapshot(frame: u64) -> Snapshot {
         timestamp_s: frame as f64 / 25.0,
         cameras_live: 4,
         cameras_lost: Vec::new(),
+        camera_faults: Vec::new(),
         targets: (1..=8)
             .map(|id| TargetSnapshot {
                 id,

@@ -326,6 +326,13 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
             .filter(|(_, image)| image.is_none())
             .map(|(c, _)| c.name().to_string())
             .collect(),
+        camera_faults: tracker
+            .rig()
+            .cameras()
+            .iter()
+            .zip(&set.missing)
+            .filter_map(|(c, why)| why.as_ref().map(|w| format!("{}: {w}", c.name())))
+            .collect(),
         targets: tracker
             .reported_targets()
             .map(|t| TargetSnapshot {
@@ -356,7 +363,14 @@ fn live_source(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, Serv
                 .map_err(|e| ServeError::Setup(format!("camera {}: {e}", camera.name())))?;
         devices.push(Box::new(device));
     }
-    Ok(Box::new(crate::source::live::LiveSource::start(devices)))
+    let sizes = rig
+        .cameras()
+        .iter()
+        .map(|c| (c.width_px(), c.height_px()))
+        .collect();
+    Ok(Box::new(
+        crate::source::live::LiveSource::start(devices).expect_sizes(sizes),
+    ))
 }
 
 #[cfg(not(feature = "v4l"))]

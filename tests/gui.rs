@@ -136,6 +136,7 @@ impl FrameSource for LosingCamera {
             }
             if set.index >= self.from {
                 set.images[self.lost] = None;
+                set.missing[self.lost] = Some("stalled: no new frame for 0.6 s".into());
             }
         }
         Ok(set)
@@ -354,10 +355,19 @@ fn a_lost_camera_is_named_in_the_link_and_marked_in_the_gui() {
     let targets = link_request(run.link, json!({"request": "targets"}));
     assert_eq!(targets["cameras_live"], 3, "{targets}");
     assert_eq!(targets["cameras_lost"], json!([lost_name]), "{targets}");
+    assert_eq!(
+        targets["camera_faults"],
+        json!([format!("{lost_name}: stalled: no new frame for 0.6 s")]),
+        "the link says why"
+    );
     let state = get_json(run.gui, "/api/state");
     assert_eq!(
         state["view"]["cameras_live"],
         json!([true, true, false, true])
+    );
+    assert_eq!(
+        state["view"]["cameras_missing"][2], "stalled: no new frame for 0.6 s",
+        "the GUI says why"
     );
     let (status, _, body) = http(run.gui, "GET", "/api/camera/2.jpg", None, b"");
     assert_eq!(status, 503, "{}", String::from_utf8_lossy(&body));

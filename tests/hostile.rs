@@ -275,6 +275,7 @@ fn crowd(frame: u64, near: bool) -> Snapshot {
         timestamp_s: frame as f64 / 25.0,
         cameras_live: 4,
         cameras_lost: Vec::new(),
+        camera_faults: Vec::new(),
         targets: (0..60)
             .map(|id| TargetSnapshot {
                 id,

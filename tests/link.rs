@@ -35,6 +35,7 @@ fn snapshot(frame: u64, people: &[(u64, f64)]) -> Snapshot {
         timestamp_s: frame as f64 / 25.0,
         cameras_live: 4,
         cameras_lost: Vec::new(),
+        camera_faults: Vec::new(),
         targets: people
             .iter()
             .map(|&(id, x)| TargetSnapshot {

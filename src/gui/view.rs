@@ -121,6 +121,8 @@ pub struct FrameView {
     pub all_cues_dropped: bool,
     /// Per rig camera: whether it delivered a frame to this set.
     pub cameras_live: Vec<bool>,
+    /// Per rig camera without a frame in this set: why, where the source said.
+    pub cameras_missing: Vec<Option<String>>,
     pub targets: Vec<TargetView>,
     /// Where new people were registered this frame set.
     pub detections_m: Vec<[f64; 2]>,
@@ -265,6 +267,7 @@ impl ViewBuilder {
                 .collect(),
             all_cues_dropped: tracker.all_cues_dropped(),
             cameras_live: set.images.iter().map(Option::is_some).collect(),
+            cameras_missing: set.missing.clone(),
             targets,
             detections_m: report
                 .detections

@@ -63,6 +63,8 @@ pub struct Snapshot {
     pub cameras_live: usize,
     /// Names of the rig cameras that delivered no frame to this set, in rig order.
     pub cameras_lost: Vec<String>,
+    /// For each of them whose source said why, "name: why".
+    pub camera_faults: Vec<String>,
     pub targets: Vec<TargetSnapshot>,
     /// The cues' ratings per camera (empty without adaptive fusion).
     pub cues: protocol::CueWeights,
@@ -183,6 +185,7 @@ impl Shared {
             timestamp_s: snapshot.timestamp_s,
             cameras_live: snapshot.cameras_live,
             cameras_lost: snapshot.cameras_lost,
+            camera_faults: snapshot.camera_faults,
             targets,
             safety: lock(&self.safety).state(),
             cues: snapshot.cues,

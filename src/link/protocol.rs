@@ -157,6 +157,10 @@ pub enum Reply {
         /// Rig cameras that delivered no frame to this set (device gone, decode errors).
         #[serde(default)]
         cameras_lost: Vec<String>,
+        /// Why, where the source said: "name: why" (stalled, a frame that did not
+        /// decode, the wrong size, out-of-order timestamps, the device gone).
+        #[serde(default)]
+        camera_faults: Vec<String>,
         targets: Vec<TargetState>,
         safety: SafetyState,
         /// With adaptive fusion, per camera name and cue: the class of its latest rating

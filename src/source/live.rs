@@ -4,10 +4,21 @@
 //! device (`v4l` feature), or a fake one in tests.
 //!
 //! Frames keep the driver's capture timestamp, not their arrival time, so that a user can
-//! judge the cameras' synchronisation. A camera that fails (device gone, decode errors)
-//! drops out of the frame sets (`None`), the others go on; with fewer than
-//! [`super::MIN_CAMERAS`] the source returns [`SourceError::TooFewCameras`] and the caller
-//! (the robot link's watchdog) asserts the safety stop.
+//! judge the cameras' synchronisation. A camera that fails drops out of the frame sets
+//! (`None`, with the reason in [`FrameSet::missing`]) and the others go on:
+//!
+//! - gone (the device errs): out for good;
+//! - a frame that does not decode: skipped; [`MAX_DECODE_ERRORS`] in a row, out for good;
+//! - a frame whose capture time repeats or goes back: skipped as a duplicate or out of
+//!   order (set timestamps never go back);
+//! - a frame of another size than the rig calibrates: skipped while the size is wrong;
+//! - stalled (no new frame within `frame_timeout`): left out, and not waited for again
+//!   until it delivers, so that the rest keep their rate. The wait itself stalls the frame
+//!   sets for `frame_timeout`, so the robot link's watchdog asserts the stop.
+//!
+//! With fewer than [`super::MIN_CAMERAS`] the source returns
+//! [`SourceError::TooFewCameras`] and the caller (the robot link's watchdog) asserts the
+//! safety stop.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -117,6 +128,8 @@ struct SlotState<T> {
     overwritten: u64,
     /// Set when the producer has stopped for good.
     ended: Option<String>,
+    /// Why the producer's latest frame was not put (cleared by the next one put).
+    skipped: Option<String>,
     taken: bool,
 }
 
@@ -128,6 +141,7 @@ impl<T: Clone> Default for LatestSlot<T> {
                 sequence: 0,
                 overwritten: 0,
                 ended: None,
+                skipped: None,
                 taken: true,
             }),
             changed: Condvar::new(),
@@ -155,7 +169,18 @@ impl<T: Clone> LatestSlot<T> {
         s.value = Some(value);
         s.sequence += 1;
         s.taken = false;
+        s.skipped = None;
         self.changed.notify_all();
+    }
+
+    /// The producer dropped a value, and why (shown until it puts one).
+    pub fn skip(&self, why: String) {
+        lock(&self.state).skipped = Some(why);
+    }
+
+    /// Why the producer's latest value was dropped, if it was.
+    pub fn skipped(&self) -> Option<String> {
+        lock(&self.state).skipped.clone()
     }
 
     pub fn end(&self, why: String) {
@@ -217,6 +242,12 @@ pub struct LiveSource {
     pub frame_timeout: Duration,
     index: u64,
     first_capture_s: Option<f64>,
+    /// The last set's timestamp: set timestamps never go back.
+    last_timestamp_s: f64,
+    /// Per camera: left out of the last set for want of a new frame (not waited for).
+    stalled: Vec<Option<Instant>>,
+    /// Per camera: the image size the rig calibrates (`None`: not checked).
+    sizes_px: Vec<Option<(u32, u32)>>,
 }
 
 impl LiveSource {
@@ -232,11 +263,25 @@ impl LiveSource {
             let (slot2, stop2) = (slot.clone(), stop.clone());
             threads.push(std::thread::spawn(move || {
                 let mut errors = 0;
+                let mut last_capture_s = f64::NEG_INFINITY;
+                let mut out_of_order = 0u64;
                 while !stop2.load(Ordering::Relaxed) {
                     match device.capture() {
+                        Ok(raw) if !(raw.capture_s > last_capture_s) => {
+                            out_of_order += 1;
+                            let why = format!(
+                                "frame captured at {:.3} s, not after the previous one ({:.3} s): skipped as a duplicate or out of order ({out_of_order} so far)",
+                                raw.capture_s, last_capture_s
+                            );
+                            if out_of_order == 1 || out_of_order.is_power_of_two() {
+                                tracing::warn!("camera {}: {why}", device.name());
+                            }
+                            slot2.skip(why);
+                        }
                         Ok(raw) => match decode(&raw) {
                             Ok(image) => {
                                 errors = 0;
+                                last_capture_s = raw.capture_s;
                                 slot2.put(Captured {
                                     image: Arc::new(image),
                                     capture_s: raw.capture_s,
@@ -245,6 +290,7 @@ impl LiveSource {
                             Err(e) => {
                                 errors += 1;
                                 tracing::warn!("camera {}: {e}", device.name());
+                                slot2.skip(format!("its last frame did not decode: {e}"));
                                 if errors >= MAX_DECODE_ERRORS {
                                     slot2.end(format!(
                                         "{errors} frames in a row failed to decode ({e})"
@@ -267,6 +313,9 @@ impl LiveSource {
         LiveSource {
             seen: vec![0; names.len()],
             lost: vec![None; names.len()],
+            stalled: vec![None; names.len()],
+            sizes_px: vec![None; names.len()],
+            last_timestamp_s: 0.0,
             names,
             slots,
             stop,
@@ -275,6 +324,15 @@ impl LiveSource {
             index: 0,
             first_capture_s: None,
         }
+    }
+
+    /// Checks every frame against its rig camera's image size (in rig order): a frame of
+    /// another size is left out of its set, saying so.
+    pub fn expect_sizes(mut self, sizes_px: Vec<(u32, u32)>) -> LiveSource {
+        for (slot, size) in self.sizes_px.iter_mut().zip(sizes_px) {
+            *slot = Some(size);
+        }
+        self
     }
 
     /// Per camera, why it dropped out for good (`None`: live).
@@ -297,32 +355,77 @@ impl FrameSource for LiveSource {
     /// `frame_timeout` for it); the set's timestamp is the latest capture time in it.
     fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
         let mut images = Vec::with_capacity(self.slots.len());
-        let mut reasons = Vec::new();
+        let mut missing = Vec::with_capacity(self.slots.len());
         let mut capture_s = f64::NEG_INFINITY;
         for c in 0..self.slots.len() {
             if let Some(why) = &self.lost[c] {
                 images.push(None);
-                reasons.push(format!("{}: {why}", self.names[c]));
+                missing.push(Some(why.clone()));
                 continue;
             }
-            match self.slots[c].newer_than(self.seen[c], self.frame_timeout) {
+            // A camera that stalled is not waited for again until it delivers.
+            let wait = match self.stalled[c] {
+                Some(_) => Duration::ZERO,
+                None => self.frame_timeout,
+            };
+            match self.slots[c].newer_than(self.seen[c], wait) {
                 Latest::New(sequence, frame) => {
                     self.seen[c] = sequence;
-                    capture_s = capture_s.max(frame.capture_s);
-                    images.push(Some(RgbImage::clone(&frame.image)));
+                    if let Some(since) = self.stalled[c].take() {
+                        tracing::info!(
+                            "camera {} delivers again after {:.1} s",
+                            self.names[c],
+                            since.elapsed().as_secs_f64()
+                        );
+                    }
+                    let found = frame.image.dimensions();
+                    match self.sizes_px[c] {
+                        Some(size) if size != found => {
+                            images.push(None);
+                            missing.push(Some(format!(
+                                "frame is {}x{}, the rig calibrates this camera at {}x{}",
+                                found.0, found.1, size.0, size.1
+                            )));
+                        }
+                        _ => {
+                            capture_s = capture_s.max(frame.capture_s);
+                            images.push(Some(RgbImage::clone(&frame.image)));
+                            missing.push(None);
+                        }
+                    }
                 }
                 Latest::Stale => {
+                    let since = *self.stalled[c].get_or_insert_with(|| {
+                        tracing::warn!(
+                            "camera {}: no new frame within {} ms: stalled",
+                            self.names[c],
+                            self.frame_timeout.as_millis()
+                        );
+                        Instant::now()
+                    });
+                    let why = self.slots[c].skipped().unwrap_or_else(|| {
+                        format!(
+                            "stalled: no new frame for {:.1} s",
+                            (since.elapsed() + self.frame_timeout).as_secs_f64()
+                        )
+                    });
                     images.push(None);
-                    reasons.push(format!("{}: no new frame", self.names[c]));
+                    missing.push(Some(why));
                 }
                 Latest::Ended(why) => {
                     tracing::warn!("camera {} lost: {why}", self.names[c]);
-                    reasons.push(format!("{}: {why}", self.names[c]));
-                    self.lost[c] = Some(why);
+                    self.lost[c] = Some(why.clone());
                     images.push(None);
+                    missing.push(Some(why));
                 }
             }
         }
+        let reasons: Vec<String> = self
+            .names
+            .iter()
+            .zip(&missing)
+            .filter_map(|(name, why)| why.as_ref().map(|w| format!("{name}: {w}")))
+            .collect();
         let index = self.index;
         self.index += 1;
         let available = images.iter().filter(|i| i.is_some()).count();
@@ -335,10 +438,13 @@ impl FrameSource for LiveSource {
             });
         }
         let first = *self.first_capture_s.get_or_insert(capture_s);
+        let timestamp_s = (capture_s - first).max(self.last_timestamp_s);
+        self.last_timestamp_s = timestamp_s;
         Ok(Some(FrameSet {
             index,
-            timestamp_s: capture_s - first,
+            timestamp_s,
             images,
+            missing,
         }))
     }
 
@@ -536,6 +642,139 @@ mod tests {
         assert!(
             err.contains("only 1 of 3") && err.contains("b: device gone"),
             "{err}"
+        );
+    }
+
+    /// What a faulty camera does next.
+    #[derive(Clone, Copy)]
+    enum Fault {
+        Good,
+        RepeatTime,
+        Corrupt,
+        WrongSize,
+        Stall,
+    }
+
+    /// A camera that runs through `script` (each entry: what, how many frames, ms apart),
+    /// then delivers good frames for ever.
+    struct FaultyCamera {
+        script: Vec<(Fault, u32, u64)>,
+        step: usize,
+        done: u32,
+        t: f64,
+    }
+
+    impl CameraDevice for FaultyCamera {
+        fn name(&self) -> &str {
+            "faulty"
+        }
+        fn capture(&mut self) -> Result<RawFrame, DeviceError> {
+            let (fault, count, ms) =
+                self.script
+                    .get(self.step)
+                    .copied()
+                    .unwrap_or((Fault::Good, 1, 2));
+            self.done += 1;
+            if self.done >= count {
+                (self.step, self.done) = (self.step + 1, 0);
+            }
+            std::thread::sleep(Duration::from_millis(ms));
+            let good = |t: f64| RawFrame {
+                format: PixelFormat::Yuyv,
+                width: 8,
+                height: 4,
+                data: yuyv(8, 4, 90, 128, 128),
+                capture_s: t,
+            };
+            Ok(match fault {
+                Fault::Good | Fault::Stall => {
+                    self.t += ms as f64 / 1e3;
+                    good(self.t)
+                }
+                Fault::RepeatTime => good(self.t),
+                Fault::Corrupt => {
+                    self.t += ms as f64 / 1e3;
+                    RawFrame {
+                        format: PixelFormat::Mjpeg,
+                        data: b"\xff\xd8 not a JPEG".to_vec(),
+                        ..good(self.t)
+                    }
+                }
+                Fault::WrongSize => {
+                    self.t += ms as f64 / 1e3;
+                    RawFrame {
+                        width: 16,
+                        data: yuyv(16, 4, 90, 128, 128),
+                        ..good(self.t)
+                    }
+                }
+            })
+        }
+    }
+
+    #[test]
+    fn a_faulty_camera_is_left_out_saying_why_and_the_others_go_on() {
+        let faulty = FaultyCamera {
+            script: vec![
+                (Fault::Good, 10, 10),
+                (Fault::RepeatTime, 20, 10),
+                (Fault::Good, 10, 10),
+                (Fault::Corrupt, 5, 40),
+                (Fault::Good, 10, 10),
+                (Fault::WrongSize, 20, 10),
+                (Fault::Good, 10, 10),
+                // One frame 1.5 s late: the camera stalls.
+                (Fault::Stall, 1, 1500),
+            ],
+            step: 0,
+            done: 0,
+            t: 50.0,
+        };
+        let mut source =
+            LiveSource::start(vec![fake("a", None), Box::new(faulty), fake("c", None)])
+                .expect_sizes(vec![(8, 4); 3]);
+        source.frame_timeout = Duration::from_millis(100);
+        let (mut reasons, mut last_t, mut stalled_sets) = (Vec::<String>::new(), 0.0, 0);
+        let started = Instant::now();
+        let mut back_after_stall = false;
+        while !back_after_stall {
+            assert!(started.elapsed() < Duration::from_secs(30), "{reasons:?}");
+            let set = source
+                .next_set()
+                .expect("two good cameras are enough")
+                .unwrap();
+            assert!(
+                set.images[0].is_some() && set.images[2].is_some(),
+                "the others go on"
+            );
+            assert!(set.timestamp_s >= last_t, "set timestamps never go back");
+            last_t = set.timestamp_s;
+            match &set.missing[1] {
+                Some(why) => {
+                    assert!(set.images[1].is_none());
+                    if why.starts_with("stalled") {
+                        stalled_sets += 1;
+                    }
+                    if !reasons.contains(why) {
+                        reasons.push(why.clone());
+                    }
+                }
+                None => back_after_stall = stalled_sets > 0,
+            }
+        }
+        let saw = |what: &str| reasons.iter().any(|r| r.contains(what));
+        assert!(saw("not after the previous one"), "{reasons:?}");
+        assert!(saw("did not decode"), "{reasons:?}");
+        assert!(
+            saw("frame is 16x4, the rig calibrates this camera at 8x4"),
+            "{reasons:?}"
+        );
+        assert!(saw("stalled: no new frame"), "{reasons:?}");
+        // While it is stalled, the sets come at the other cameras' rate, not one per wait.
+        assert!(stalled_sets > 20, "{stalled_sets} sets while stalled");
+        assert!(
+            source.lost()[1].is_none(),
+            "a fault that passes is not a loss"
         );
     }
 }

@@ -66,6 +66,9 @@ pub struct FrameSet {
     pub timestamp_s: f64,
     /// One entry per rig camera, in rig order; `None` where the camera was dropped.
     pub images: Vec<Option<RgbImage>>,
+    /// Per rig camera: why it has no image in this set (`None` where it has one, or where
+    /// the source does not say).
+    pub missing: Vec<Option<String>>,
 }
 
 impl FrameSet {
@@ -187,14 +190,19 @@ pub(crate) fn assemble(
     images: Vec<Result<RgbImage, String>>,
 ) -> Result<FrameSet, SourceError> {
     let mut reasons = Vec::new();
+    let mut missing = Vec::with_capacity(images.len());
     let images: Vec<Option<RgbImage>> = images
         .into_iter()
         .zip(cameras)
         .map(|(r, name)| match r {
-            Ok(image) => Some(image),
+            Ok(image) => {
+                missing.push(None);
+                Some(image)
+            }
             Err(why) => {
                 tracing::warn!("frame set {index}: camera \"{name}\" dropped: {why}");
                 reasons.push(format!("{name}: {why}"));
+                missing.push(Some(why));
                 None
             }
         })
@@ -203,6 +211,7 @@ pub(crate) fn assemble(
         index,
         timestamp_s,
         images,
+        missing,
     };
     if set.available() < MIN_CAMERAS {
         return Err(SourceError::TooFewCameras {

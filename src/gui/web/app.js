@@ -99,7 +99,14 @@ function updateCameras(view) {
   cams.forEach((cam, i) => {
     const live = view.cameras_live[i] !== false;
     const name = scene.cameras[i].name;
-    cam.caption.innerHTML = live ? name : `${name} <span class="lost">LOST</span>`;
+    const why = (view.cameras_missing || [])[i];
+    cam.caption.textContent = name;
+    if (!live) {
+      const lost = document.createElement('span');
+      lost.className = 'lost';
+      lost.textContent = why ? `LOST: ${why}` : 'LOST';
+      cam.caption.append(' ', lost);
+    }
     if (cam.drawn === view.frame || cam.loading) return;
     if (!live) {
       drawCamera(i, null, view);
