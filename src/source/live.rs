@@ -267,7 +267,7 @@ impl LiveSource {
                 let mut out_of_order = 0u64;
                 while !stop2.load(Ordering::Relaxed) {
                     match device.capture() {
-                        Ok(raw) if !(raw.capture_s > last_capture_s) => {
+                        Ok(raw) if raw.capture_s.is_nan() || raw.capture_s <= last_capture_s => {
                             out_of_order += 1;
                             let why = format!(
                                 "frame captured at {:.3} s, not after the previous one ({:.3} s): skipped as a duplicate or out of order ({out_of_order} so far)",
