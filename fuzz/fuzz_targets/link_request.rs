@@ -12,6 +12,9 @@ fuzz_target!(|data: &[u8]| {
             Err(message) => cuetrack::link::protocol::Reply::Error { seq: None, message },
         };
         let line = reply.to_line();
-        assert!(line.ends_with('\n') && line.matches('\n').count() == 1, "{line:?}");
+        assert!(
+            line.ends_with('\n') && line.matches('\n').count() == 1,
+            "{line:?}"
+        );
     }
 });
