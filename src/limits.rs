@@ -5,8 +5,8 @@
 //! with a count, never once per event (a flood of refused connections must not become a
 //! flood of log lines).
 //!
-//! The tracker's own limits live with its config: `particles` is capped at
-//! [`crate::track::MAX_PARTICLES`] and the scan grid at `detect.max_cells`.
+//! The tracker's own limits live with its config: `max_particles` caps the particle
+//! counts and `detect.max_cells` the scan grid.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -377,7 +377,8 @@ fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
 }
 
 fn print_ready(ready: &cuetrack::serve::Ready) {
-    println!("GUI: http://{}/#token={}", ready.gui, ready.token);
+    // The token is not put in the address: a browser would keep it in its history.
+    println!("GUI: http://{}/", ready.gui);
     println!("robot link: {}", ready.link);
     println!("control token: {}", ready.token);
 }

@@ -324,7 +324,10 @@ fn sigterm_is_a_clean_shutdown() {
     let (mut child, mut stdout) = spawn_serve(&scene, &tracks, &["--loop"]);
     let (gui, _link, token) = read_ready(&mut stdout);
     assert!(gui.starts_with("http://127.0.0.1:"), "{gui}");
-    assert!(gui.ends_with(&format!("/#token={token}")), "{gui}");
+    assert!(
+        gui.ends_with('/') && !gui.contains(&token),
+        "no token in the address: {gui}"
+    );
     assert_eq!(token.len(), 24, "a random token");
     // Past one loop of the 10 frame sets (0.4 s at 25 fps).
     std::thread::sleep(Duration::from_millis(900));

@@ -13,8 +13,10 @@ use crate::segment::SegmentParams;
 /// Paper default for the global particle budget N_p.
 pub const DEFAULT_PARTICLES: usize = 2000;
 
-/// The most particles a tracker accepts, in total and per target (24 MB of positions).
+/// The default cap on particles, in total and per target (24 MB of positions).
 pub const MAX_PARTICLES: usize = 1_000_000;
+/// The highest `max_particles` may be set (480 MB of positions).
+pub const PARTICLE_CEILING: usize = 20_000_000;
 
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -23,6 +25,9 @@ pub struct TrackerConfig {
     pub particles: usize,
     /// A filter never gets fewer particles than this.
     pub min_particles_per_target: usize,
+    /// The resource budget's cap on `particles` and `min_particles_per_target` (at most
+    /// 20,000,000): a larger count is refused, not allocated.
+    pub max_particles: usize,
     /// Brownian motion: standard deviation per frame on x, y, z.
     #[serde(deserialize_with = "crate::params::exact")]
     pub motion_sigma_m: [f64; 3],
@@ -110,6 +115,7 @@ impl Default for TrackerConfig {
         TrackerConfig {
             particles: DEFAULT_PARTICLES,
             min_particles_per_target: 50,
+            max_particles: MAX_PARTICLES,
             motion_sigma_m: [0.11, 0.11, 0.01],
             z_range_m: [-0.2, 0.2],
             lambda: 0.01,
@@ -241,11 +247,21 @@ impl TrackerConfig {
                 ),
             ));
         }
-        if self.particles > MAX_PARTICLES || self.min_particles_per_target > MAX_PARTICLES {
+        if self.max_particles > PARTICLE_CEILING {
+            return Err(InvalidParameter::new(
+                "max_particles",
+                format!(
+                    "must be at most {PARTICLE_CEILING}, not {}",
+                    self.max_particles
+                ),
+            ));
+        }
+        let cap = self.max_particles;
+        if self.particles > cap || self.min_particles_per_target > cap {
             return Err(InvalidParameter::new(
                 "particles and min_particles_per_target",
                 format!(
-                    "must be at most {MAX_PARTICLES}, not {} and {}",
+                    "must be at most max_particles ({cap}), not {} and {}",
                     self.particles, self.min_particles_per_target
                 ),
             ));
@@ -372,10 +388,28 @@ mod tests {
                 swap_appearance_margin: f64::NAN,
                 ..TrackerConfig::default()
             },
+            TrackerConfig {
+                max_particles: 1000,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                max_particles: usize::MAX,
+                particles: 4_000_000_000,
+                ..TrackerConfig::default()
+            },
         ];
         for config in bad {
             assert!(config.validate().is_err(), "{config:?}");
         }
         assert!(TrackerConfig::default().validate().is_ok());
+        let raised = TrackerConfig {
+            max_particles: 5_000_000,
+            particles: 3_000_000,
+            ..TrackerConfig::default()
+        };
+        assert!(
+            raised.validate().is_ok(),
+            "the cap is the config's to raise"
+        );
     }
 }
