@@ -1,12 +1,15 @@
-//! cuetrack's evaluation against the reference implementation, py-motmetrics 1.4.0.
+//! cuetrack's evaluation against the reference implementations: CLEAR-MOT and identity
+//! metrics against py-motmetrics 1.4.0, HOTA (with DetA, AssA, LocA and their recall and
+//! precision parts) against TrackEval 1.3.0, the TrackEval authors' `trackeval` package.
 //!
 //! Inputs: WILDTRACK's annotated ground-plane positions (real trajectories) against
 //! themselves and against corrupted copies (noise, dropped and false detections, identity
 //! swaps and fragmented identities), several seeds, plus hand-made edge cases. Counts
-//! must agree exactly, ratios and MOTP to 1e-6.
+//! must agree exactly, ratios, MOTP and the HOTA family to 1e-6.
 //!
-//! Needs `python3` with `motmetrics==1.4.0` (`.ci/run` installs it). Outside CI a missing
-//! interpreter or package skips with a printed reason; under `CI=true` it fails.
+//! Needs `python3` with `motmetrics==1.4.0` and `trackeval==1.3.0` (`.ci/run` installs
+//! them). Outside CI a missing interpreter or package skips with a printed reason; under
+//! `CI=true` it fails.
 
 mod common;
 
@@ -30,6 +33,17 @@ fn motmetrics_available() -> bool {
         .is_ok_and(|o| o.status.success());
     if !ok {
         common::skip_or_fail("python3 with motmetrics==1.4.0 is not installed");
+        return false;
+    }
+    let ok = Command::new("python3")
+        .args([
+            "-c",
+            "import importlib.metadata as m; assert m.version('trackeval') == '1.3.0'",
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        common::skip_or_fail("python3 with trackeval==1.3.0 is not installed");
     }
     ok
 }
@@ -129,10 +143,12 @@ fn write(table: &TrackTable, path: &Path) {
     std::fs::write(path, bytes).unwrap();
 }
 
-fn reference(gt: &Path, tracks: &Path, threshold_m: f64) -> serde_json::Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/motmetrics_eval.py");
+fn reference(script: &str, gt: &Path, tracks: &Path, threshold_m: f64) -> serde_json::Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/reference")
+        .join(script);
     let out = Command::new("python3")
-        .arg(script)
+        .arg(&script)
         .arg(gt)
         .arg(tracks)
         .arg(threshold_m.to_string())
@@ -140,7 +156,8 @@ fn reference(gt: &Path, tracks: &Path, threshold_m: f64) -> serde_json::Value {
         .unwrap();
     assert!(
         out.status.success(),
-        "motmetrics failed: {}",
+        "{} failed: {}",
+        script.display(),
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()
@@ -196,6 +213,25 @@ fn compare(label: &str, ours: &Metrics, theirs: &serde_json::Value) {
     }
 }
 
+fn compare_hota(label: &str, ours: &Metrics, theirs: &serde_json::Value) {
+    let h = &ours.hota;
+    for (k, a) in [
+        ("hota", h.hota),
+        ("deta", h.deta),
+        ("assa", h.assa),
+        ("loca", h.loca),
+        ("detre", h.detre),
+        ("detpr", h.detpr),
+        ("assre", h.assre),
+        ("asspr", h.asspr),
+    ] {
+        let b = theirs[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{label}: TrackEval gave no {k}: {theirs}"));
+        assert!((a - b).abs() <= 1e-6, "{label}: {k} {a} vs TrackEval {b}");
+    }
+}
+
 fn check(
     label: &str,
     gt: &TrackTable,
@@ -216,7 +252,16 @@ fn check(
         threshold_m,
     )
     .unwrap();
-    compare(label, &ours, &reference(&gt_path, &tr_path, threshold_m));
+    compare(
+        label,
+        &ours,
+        &reference("motmetrics_eval.py", &gt_path, &tr_path, threshold_m),
+    );
+    compare_hota(
+        label,
+        &ours,
+        &reference("trackeval_hota.py", &gt_path, &tr_path, threshold_m),
+    );
     ours
 }
 
@@ -231,6 +276,7 @@ fn agrees_with_motmetrics_on_wildtrack_trajectories() {
     let dir = tempfile::tempdir().unwrap();
     let perfect = check("self", &truth, &truth, 1.0, dir.path());
     assert_eq!((perfect.mota, perfect.idf1), (Some(1.0), Some(1.0)));
+    assert_eq!((perfect.hota.hota, perfect.hota.loca), (1.0, 1.0));
     for seed in [1u64, 2, 3, 4, 5, 6] {
         let tracks = corrupt(&truth, seed);
         let threshold = [1.0, 0.5, 0.3][seed as usize % 3];
@@ -245,10 +291,12 @@ fn agrees_with_motmetrics_on_wildtrack_trajectories() {
             m.id_switches > 0 && m.false_positives > 0 && m.misses > 0,
             "seed {seed}: the corruption must exercise every count"
         );
+        assert!(m.hota.hota > 0.0 && m.hota.hota < 1.0 && m.hota.assa < 1.0);
         eprintln!(
-            "seed {seed}: MOTA {:.4} IDF1 {:.4} switches {} frag {}",
+            "seed {seed}: MOTA {:.4} IDF1 {:.4} HOTA {:.4} switches {} frag {}",
             m.mota.unwrap(),
             m.idf1.unwrap(),
+            m.hota.hota,
             m.id_switches,
             m.fragmentations
         );

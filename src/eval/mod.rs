@@ -3,10 +3,12 @@
 //! Both inputs are `frame,id,x,y,z` tables ([`TrackTable`]); matching uses the ground-plane
 //! distance (x, y) in metres with a threshold (default 1 m, the usual choice for
 //! multi-camera pedestrian tracking on the ground plane). The numbers agree with
-//! py-motmetrics 1.4.0 given the same distances (`tests/motmetrics_crosscheck.rs`).
+//! py-motmetrics 1.4.0 given the same distances, and HOTA agrees with TrackEval 1.3.0
+//! (`tests/motmetrics_crosscheck.rs`).
 
 mod assignment;
 mod clear_mot;
+mod hota;
 mod identity;
 mod tracks_csv;
 
@@ -16,6 +18,7 @@ use serde::Serialize;
 
 pub use assignment::min_cost_assignment;
 pub use clear_mot::Accumulator;
+pub use hota::{ALPHA_LEVELS, Hota, alphas, hota};
 pub use tracks_csv::{COLUMNS, TrackPoint, TrackTable};
 
 /// A pair further apart than this on the floor is never matched (metres).
@@ -70,6 +73,10 @@ pub struct Metrics {
     pub idfn: u64,
     pub frames: u64,
     pub threshold_m: f64,
+    /// HOTA, DetA, AssA, LocA and their recall and precision parts (TrackEval's
+    /// definitions), at the top level of the JSON.
+    #[serde(flatten)]
+    pub hota: Hota,
 }
 
 fn ratio(num: f64, den: f64) -> Option<f64> {
@@ -131,6 +138,7 @@ pub fn evaluate(
         idtp,
         idfp,
         idfn,
+        hota: hota::hota(truth, tracks, &frames, threshold_m),
         frames: frames.len() as u64,
         threshold_m,
     })
@@ -180,6 +188,14 @@ impl Metrics {
         s.push_str(&format!(
             "{:<16}{:>10}    {:<16}{:>10}\n",
             "misses", self.misses, "matches", self.matches
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10.4}    {:<16}{:>10.4}\n",
+            "HOTA", self.hota.hota, "LocA", self.hota.loca
+        ));
+        s.push_str(&format!(
+            "{:<16}{:>10.4}    {:<16}{:>10.4}\n",
+            "DetA", self.hota.deta, "AssA", self.hota.assa
         ));
         s.push_str(&format!(
             "{:<16}{:>10}    {:<16}{:>10}\n",
