@@ -38,7 +38,7 @@ fn batch_commands(readme: &str) -> Vec<String> {
         }
         match trimmed.strip_suffix('\\') {
             Some(head) => {
-                pending.push_str(head);
+                pending.push_str(head.trim_end());
                 pending.push(' ');
             }
             None => {
