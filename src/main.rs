@@ -19,12 +19,21 @@ use cuetrack::track::{self, Tracker, TrackerConfig};
 #[command(
     name = "cuetrack",
     version,
-    about = "Multi-camera 3D people tracking: rigs, a synthetic world with ground truth, and evaluation"
+    about = "Tracks people in 3D from several calibrated cameras, live (GUI, robot link) or in batch"
 )]
 #[command(
-    long_about = "cuetrack finds and tracks people in 3D from several calibrated, overlapping cameras.\n\n\
-Quick start:\n  cuetrack synth --scenario four-people --seed 3 --frames 120 --out target/s\n  \
-cuetrack eval --gt target/s/gt.csv --tracks target/s/gt.csv\n\n\
+    long_about = "cuetrack finds and tracks people in 3D from several calibrated, overlapping cameras.\n\
+It segments each camera's frames against a trained background, detects people by scanning\n\
+the floor with a 3D person box, and follows each with a particle filter that fuses colour,\n\
+edges, motion and optical flow, weighted online by how well each cue suits the scene.\n\n\
+Quick start:\n  \
+cuetrack demo                         the whole system on a synthetic scene: open the GUI\n  \
+cuetrack demo --headless              the same, once through, printing MOTA, IDF1, HOTA\n\n\
+The batch path:\n  \
+cuetrack synth --scenario four-people --seed 3 --frames 120 --out s\n  \
+cuetrack run --input s --out s/tracks.csv\n  \
+cuetrack eval --gt s/gt.csv --tracks s/tracks.csv\n\n\
+Live: cuetrack serve --config serve.toml (fixtures/serve.toml lists every field).\n\
 Set RUST_LOG=debug for more detail."
 )]
 struct Cli {
@@ -46,7 +55,7 @@ area), lighting.csv (per-frame lighting) and scenario.toml (regenerates the outp
 Same scenario and seed give byte-identical output."
     )]
     Synth(SynthArgs),
-    /// Score tracks against ground truth (CLEAR-MOT, IDF1).
+    /// Score tracks against ground truth: CLEAR-MOT, IDF1 and HOTA.
     Eval(EvalArgs),
     /// Train a background model from empty-scene frames (or by a temporal median).
     Background(BackgroundArgs),
@@ -70,6 +79,7 @@ struct DemoArgs {
     /// A builtin scenario (cuetrack synth --list) or a scenario file.
     #[arg(long, default_value = cuetrack::demo::DEFAULT_SCENARIO)]
     scenario: String,
+    /// The scene's random seed.
     #[arg(long, default_value_t = cuetrack::synth::DEFAULT_SEED)]
     seed: u64,
     /// Frame sets in the scene (rendered once per scenario, seed and length).
@@ -97,12 +107,16 @@ struct DemoArgs {
     /// `ps` to every user of the machine: prefer --token-file or CUETRACK_TOKEN.
     #[arg(long, env = "CUETRACK_TOKEN", hide_env_values = true)]
     token: Option<String>,
-    /// A file whose first line is the control token.
+    /// A file whose first line is the control token (default: none).
     #[arg(long, conflicts_with = "token")]
     token_file: Option<PathBuf>,
+    /// Where the image work runs (segmentation, HSV, particle scoring): cpu, gpu (any
+    /// adapter, lavapipe included) or auto (the GPU when the adapter is a real GPU, else
+    /// the CPU).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
-    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    /// The cues, comma-separated: colour, edges, motion, flow (default: the config's
+    /// `[cue] enabled`).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
     /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
@@ -117,15 +131,19 @@ struct ServeArgs {
     /// override it; without it --rig, --input and --background are needed.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Rig file (TOML; default: the config's `rig`; needed without --config).
     #[arg(long)]
     rig: Option<PathBuf>,
-    /// An offline input (synth output, image folders, videos), replayed at its frame rate.
+    /// An offline input (synth output, image folders, videos), replayed at its frame rate
+    /// (default: the config's `input`, unless cameras are given).
     #[arg(long)]
     input: Option<PathBuf>,
+    /// Background: a model from `cuetrack background` or a folder of per-camera
+    /// empty-scene frames (default: the config's `background`; needed without --config).
     #[arg(long)]
     background: Option<PathBuf>,
     /// A live V4L2 camera (repeat, in rig order) instead of --input; needs the `v4l`
-    /// feature.
+    /// feature (default: the config's `cameras`, if any).
     #[arg(long = "camera")]
     cameras: Vec<String>,
     /// Replay the input again and again.
@@ -140,7 +158,7 @@ struct ServeArgs {
     /// Allow the link and the GUI to listen on addresses other machines can reach.
     #[arg(long)]
     allow_remote: bool,
-    /// Stop after this many frame sets.
+    /// Stop after this many frame sets (default: no limit).
     #[arg(long)]
     frames: Option<u64>,
     /// The control token for `reset`, `select` and the GUI's controls (default: the
@@ -148,25 +166,31 @@ struct ServeArgs {
     /// to every user of the machine: prefer --token-file or CUETRACK_TOKEN.
     #[arg(long, env = "CUETRACK_TOKEN", hide_env_values = true)]
     token: Option<String>,
-    /// A file whose first line is the control token.
+    /// A file whose first line is the control token (default: none).
     #[arg(long, conflicts_with = "token")]
     token_file: Option<PathBuf>,
-    /// The robot's floor position, "x,y" in metres.
+    /// The robot's floor position, "x,y" in metres (default: the config's `[robot]`).
     #[arg(long, value_parser = parse_xy)]
     robot: Option<[f64; 2]>,
     /// Safety radius around the robot, metres (default 2).
     #[arg(long)]
     radius_m: Option<f64>,
-    /// Tracks CSV, written as the run goes.
+    /// Tracks CSV, written as the run goes (default: none written).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Record the run into this new folder: every frame set the tracker takes, with its
     /// capture time, and the tracker's output. `cuetrack run --input DIR` replays it.
+    /// Default: no recording.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Where the image work runs (segmentation, HSV, particle scoring): cpu, gpu (any
+    /// adapter, lavapipe included) or auto (the GPU when the adapter is a real GPU, else
+    /// the CPU). Default: the
+    /// config's `backend`, else cpu.
     #[arg(long, value_enum)]
     backend: Option<Backend>,
-    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    /// The cues, comma-separated: colour, edges, motion, flow (default: the config's
+    /// `[cue] enabled`).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
     /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
@@ -397,7 +421,7 @@ struct BackgroundArgs {
     /// mean-spread needs empty frames; median tolerates people passing through.
     #[arg(long, value_enum, default_value = "mean-spread")]
     method: background::Method,
-    /// Use at most this many frame sets.
+    /// Use at most this many frame sets (default: all).
     #[arg(long)]
     frames: Option<usize>,
 }
@@ -425,9 +449,9 @@ impl From<Backend> for track::Backend {
 #[derive(clap::Args)]
 struct RunArgs {
     /// Input: a synth output, a recording (`serve --record`), a folder of per-camera
-    /// image folders, or of per-camera videos.
-    #[arg(long)]
-    input: PathBuf,
+    /// image folders, or of per-camera videos. Required unless --print-config.
+    #[arg(long, required_unless_present = "print_config")]
+    input: Option<PathBuf>,
     /// Rig file (TOML; default: the input's rig.toml).
     #[arg(long)]
     rig: Option<PathBuf>,
@@ -435,9 +459,17 @@ struct RunArgs {
     /// empty-scene frames (default: the input's background/).
     #[arg(long)]
     background: Option<PathBuf>,
-    /// Output CSV frame,id,x,y,z.
+    /// Where the tracks go: one row per reported target per frame set (see --out-format); required unless --print-config.
+    #[arg(long, required_unless_present = "print_config")]
+    out: Option<PathBuf>,
+    /// The tracks' form: csv (frame,id,x,y,z with a header, frames from 0) or mot
+    /// (MOTChallenge 3D rows frame,id,-1,-1,-1,-1,1,x,y,z, no header, frames from 1).
+    #[arg(long, value_enum, default_value = "csv")]
+    out_format: eval::TrackFormat,
+    /// Print the effective tracker config (defaults, the config file, a recording's own
+    /// and the flags, merged) as TOML and exit. The output is a valid --config file.
     #[arg(long)]
-    out: PathBuf,
+    print_config: bool,
     /// The tracker's seed (default 1; a recording's own).
     #[arg(long)]
     seed: Option<u64>,
@@ -445,47 +477,59 @@ struct RunArgs {
     /// defaults; a recording's own by default). fixtures/tracker.toml lists them all.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Global particle budget N_p (overrides the config file).
+    /// Global particle budget N_p (default: the config's `particles`).
     #[arg(long)]
     particles: Option<usize>,
-    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    /// The cues, comma-separated: colour, edges, motion, flow (default: the config's
+    /// `[cue] enabled`).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
     /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
     /// fixed (the config's weights). Overrides `[rating] adaptive`.
     #[arg(long, value_enum)]
     fusion: Option<Fusion>,
+    /// Where the image work runs (segmentation, HSV, particle scoring): cpu, gpu (any
+    /// adapter, lavapipe included) or auto (the GPU when the adapter is a real GPU, else
+    /// the CPU).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
     /// With --backend gpu: a GPU failure mid-run ends the run with an error instead of
     /// carrying on on the CPU path (for tests and benchmarks that must run on the GPU).
     #[arg(long)]
     no_fallback: bool,
-    /// Write one overlay PNG per frame set here.
+    /// Write one overlay PNG per frame set into this folder (default: none written).
     #[arg(long)]
     overlay: Option<PathBuf>,
-    /// Write one occupancy heat map PNG per frame set here.
+    /// Write one occupancy heat map PNG per frame set into this folder (default: none
+    /// written).
     #[arg(long)]
     occupancy_out: Option<PathBuf>,
-    /// Write one JSON object per frame set here.
+    /// Write one JSON object per frame set into this file (default: none written).
     #[arg(long)]
     json_out: Option<PathBuf>,
-    /// Stop after this many frame sets.
+    /// Stop after this many frame sets (default: no limit).
     #[arg(long)]
     frames: Option<u64>,
 }
 
 #[derive(clap::Args)]
 struct BenchArgs {
+    /// Where the image work runs (segmentation, HSV, particle scoring): cpu, gpu (any
+    /// adapter, lavapipe included) or auto (the GPU when the adapter is a real GPU, else
+    /// the CPU).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
+    /// Cameras in the synthetic rig, on a circle around the area.
     #[arg(long, default_value_t = 4)]
     cameras: usize,
+    /// People walking in the synthetic scene.
     #[arg(long, default_value_t = 8)]
     targets: usize,
+    /// Global particle budget N_p, shared by the targets.
     #[arg(long, default_value_t = track::DEFAULT_PARTICLES)]
     particles: usize,
-    /// The cues, comma-separated: colour, edges, motion, flow (overrides the config).
+    /// The cues, comma-separated: colour, edges, motion, flow (default: the config's
+    /// `[cue] enabled`).
     #[arg(long, value_parser = parse_cues)]
     cues: Option<CueList>,
     /// How the cues are weighed: adaptive (rated online by the SVMs; the default) or
@@ -495,6 +539,7 @@ struct BenchArgs {
     /// Timed frame sets (after warm-up).
     #[arg(long, default_value_t = 300)]
     iterations: usize,
+    /// Seed of the scene and of the tracker.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Print one JSON object.
@@ -515,53 +560,65 @@ enum CuesCommand {
         #[command(flatten)]
         scene: SceneArgs,
         /// The scene's steady twin: a synth output or its `cues label` CSV. INPUT may
-        /// then be a `cues label` CSV too.
+        /// then be a `cues label` CSV too. Default: none, the grades are absolute.
         #[arg(long)]
         steady_twin: Option<PathBuf>,
+        /// Where the labelled samples go (CSV).
         #[arg(long)]
         out: PathBuf,
     },
     /// Trains a cue's five-class SVM (RBF; C, gamma and the class weighting by 5-fold
     /// cross-validation) and writes it in LIBSVM's model format.
     Train {
+        /// The cue whose classifier is trained: colour, edges, motion or flow.
         #[arg(long)]
         cue: CueName,
         /// Labelled samples (`cues label` CSV), synth outputs (labelled on the fly), or
         /// hand-tagged folders (images and a classes.csv of image,class).
         #[arg(long, num_args = 1.., required = true)]
         data: Vec<PathBuf>,
+        /// The model file to write (LIBSVM's format).
         #[arg(long)]
         out: PathBuf,
+        /// Print the training report as one JSON object.
         #[arg(long)]
         json: bool,
     },
     /// A model against labelled samples it was not trained on: accuracy and the
     /// confusion matrix.
     Test {
+        /// The cue whose classifier is tested: colour, edges, motion or flow.
         #[arg(long)]
         cue: CueName,
         /// A LIBSVM model file (default: the built-in one).
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Labelled samples, as for `cues train`: `cues label` CSVs, synth outputs or
+        /// hand-tagged folders.
         #[arg(long, num_args = 1.., required = true)]
         data: Vec<PathBuf>,
+        /// Print one JSON object: accuracy and the confusion matrix.
         #[arg(long)]
         json: bool,
     },
     /// Rates every cue in every camera of an input every K frame sets (and at once when
     /// a camera's V histogram jumps) and prints the classes.
     Rate {
+        /// Input: a synth output, a recording, or a folder of per-camera image folders
+        /// or videos.
         #[arg(long)]
         input: PathBuf,
         /// Default: INPUT/rig.toml.
         #[arg(long)]
         rig: Option<PathBuf>,
+        /// Stop after this many frame sets (default: all of them).
         #[arg(long)]
         frames: Option<u64>,
         /// Rate every this many frame sets (default: the config's, 10).
         #[arg(long)]
         every: Option<u32>,
-        /// A folder of NAME.model files replacing the built-in models.
+        /// A folder of NAME.model files replacing the built-in models (default: the
+        /// built-in ones).
         #[arg(long)]
         models: Option<PathBuf>,
         /// One JSON object per rating.
@@ -584,15 +641,19 @@ enum CuesCommand {
 /// --background and --gt.
 #[derive(clap::Args, Clone)]
 struct SceneArgs {
+    /// A synth output, or any input with --rig, --background and --gt.
     #[arg(long)]
     input: PathBuf,
+    /// Rig file (TOML; default: INPUT/rig.toml).
     #[arg(long)]
     rig: Option<PathBuf>,
+    /// Background model or empty-scene frames (default: INPUT/background).
     #[arg(long)]
     background: Option<PathBuf>,
+    /// Ground truth, frame,id,x,y,z CSV or MOTChallenge 3D rows (default: INPUT/gt.csv).
     #[arg(long)]
     gt: Option<PathBuf>,
-    /// Only the first this many frame sets.
+    /// Only the first this many frame sets (default: all).
     #[arg(long)]
     frames: Option<u64>,
 }
@@ -601,11 +662,13 @@ struct SceneArgs {
 enum RigCommand {
     /// Convert another calibration format into a cuetrack rig file.
     Import {
+        /// The calibration's format.
         #[arg(long, value_enum)]
         format: ImportFormat,
         /// WILDTRACK: the calibrations folder; Qualisys: the Calib.qca.txt file.
         #[arg(long)]
         from: PathBuf,
+        /// The rig file to write (TOML).
         #[arg(long)]
         out: PathBuf,
         /// WILDTRACK only: which intrinsics to use.
@@ -649,7 +712,8 @@ enum WildtrackIntrinsics {
 
 #[derive(clap::Args)]
 struct SynthArgs {
-    /// A built-in scenario name (see --list) or a scenario TOML file.
+    /// A built-in scenario name (see --list) or a scenario TOML file; required unless
+    /// --list.
     #[arg(long, required_unless_present = "list")]
     scenario: Option<String>,
     /// Random seed (default: the scenario file's, else 1).
@@ -658,7 +722,7 @@ struct SynthArgs {
     /// Frames to render (default: the scenario's).
     #[arg(long)]
     frames: Option<u32>,
-    /// Output folder.
+    /// Output folder; required unless --list.
     #[arg(long, required_unless_present = "list")]
     out: Option<PathBuf>,
     /// List the built-in scenarios and exit.
@@ -1085,10 +1149,56 @@ fn background_command(args: BackgroundArgs) -> Result<()> {
     Ok(())
 }
 
-fn run_command(args: RunArgs) -> Result<()> {
-    let in_input = |given: &Option<PathBuf>, name: &str| {
-        given.clone().unwrap_or_else(|| args.input.join(name))
+/// The tracker config `run` uses: defaults, then the config file (or a recording's own),
+/// then the flags.
+fn run_config(
+    args: &RunArgs,
+    recording: Option<&cuetrack::output::recording::RecordingManifest>,
+) -> Result<TrackerConfig> {
+    let config_path = match (&args.config, recording, &args.input) {
+        (Some(path), _, _) => Some(path.clone()),
+        (None, Some(_), Some(input)) => Some(input.join("tracker.toml")),
+        _ => None,
     };
+    let mut config = match &config_path {
+        Some(path) => track::load_config(path)?,
+        None => TrackerConfig::default(),
+    };
+    if let Some(particles) = args.particles {
+        config.particles = particles;
+    }
+    if let Some(cues) = &args.cues {
+        config.cue.enabled = cues.0.clone();
+    }
+    if let Some(f) = args.fusion {
+        config.rating.adaptive = f.adaptive();
+    }
+    Ok(config)
+}
+
+fn run_command(args: RunArgs) -> Result<()> {
+    // A recording brings its own seed and tracker config, so that it replays as it ran.
+    let recording = match &args.input {
+        Some(input) => cuetrack::output::recording::RecordingManifest::load(input)
+            .map_err(anyhow::Error::msg)?,
+        None => None,
+    };
+    if args.print_config {
+        let config = run_config(&args, recording.as_ref())?;
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
+        print!(
+            "{}",
+            track::config_to_toml(&config).context("writing the tracker config as TOML")?
+        );
+        return Ok(());
+    }
+    let (Some(input), Some(out)) = (args.input.clone(), args.out.clone()) else {
+        bail!("--input and --out are needed (unless --print-config)");
+    };
+    let in_input =
+        |given: &Option<PathBuf>, name: &str| given.clone().unwrap_or_else(|| input.join(name));
     let (rig_path, background_path) = (
         in_input(&args.rig, "rig.toml"),
         in_input(&args.background, "background"),
@@ -1096,14 +1206,11 @@ fn run_command(args: RunArgs) -> Result<()> {
     let rig = Rig::load(&rig_path)?;
     let background = BackgroundModel::open(&background_path, &rig)
         .with_context(|| format!("background {}", background_path.display()))?;
-    let mut source = cuetrack::source::open(&args.input, &rig)
-        .with_context(|| format!("input {}", args.input.display()))?;
-    // A recording brings its own seed and tracker config, so that it replays as it ran.
-    let recording = cuetrack::output::recording::RecordingManifest::load(&args.input)
-        .map_err(anyhow::Error::msg)?;
+    let mut source = cuetrack::source::open(&input, &rig)
+        .with_context(|| format!("input {}", input.display()))?;
     let config_path = match (&args.config, &recording) {
         (Some(path), _) => Some(path.clone()),
-        (None, Some(_)) => Some(args.input.join("tracker.toml")),
+        (None, Some(_)) => Some(input.join("tracker.toml")),
         (None, None) => None,
     };
     let seed = args
@@ -1124,19 +1231,7 @@ fn run_command(args: RunArgs) -> Result<()> {
             );
         }
     }
-    let mut config = match &config_path {
-        Some(path) => track::load_config(path)?,
-        None => TrackerConfig::default(),
-    };
-    if let Some(particles) = args.particles {
-        config.particles = particles;
-    }
-    if let Some(cues) = args.cues {
-        config.cue.enabled = cues.0;
-    }
-    if let Some(f) = args.fusion {
-        config.rating.adaptive = f.adaptive();
-    }
+    let config = run_config(&args, recording.as_ref())?;
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
@@ -1144,7 +1239,7 @@ fn run_command(args: RunArgs) -> Result<()> {
     let mut tracker =
         Tracker::with_backend(rig, background, config.clone(), seed, args.backend.into())?;
     tracing::info!("backend: {}", tracker.backend_name());
-    let mut tracks = TracksWriter::create(&args.out)?;
+    let mut tracks = TracksWriter::create_as(&out, args.out_format)?;
     let mut json = args
         .json_out
         .as_deref()
@@ -1176,7 +1271,7 @@ fn run_command(args: RunArgs) -> Result<()> {
             anyhow::bail!(
                 "frame set {}: {why}; --no-fallback ends the run ({} has the frame sets before it)",
                 set.index,
-                args.out.display()
+                out.display()
             );
         }
         tracks.write(set.index, &tracker)?;
@@ -1209,7 +1304,7 @@ fn run_command(args: RunArgs) -> Result<()> {
         "{sets} frame sets in {:.1} s, {} targets at the end -> {}",
         started.elapsed().as_secs_f64(),
         tracker.reported_targets().count(),
-        args.out.display()
+        out.display()
     );
     Ok(())
 }
@@ -1287,4 +1382,61 @@ fn read_points(path: &Path) -> Result<Vec<DVec3>> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{}: cannot read", path.display()))?;
     rig::points::parse_points(&text, path).map_err(anyhow::Error::msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Every option of every subcommand, with the path of subcommands that leads to it.
+    fn options() -> Vec<(String, clap::Arg)> {
+        fn walk(prefix: &str, cmd: &clap::Command, out: &mut Vec<(String, clap::Arg)>) {
+            let name = format!("{prefix} {}", cmd.get_name()).trim().to_owned();
+            for arg in cmd.get_arguments() {
+                if !matches!(arg.get_id().as_str(), "help" | "version") {
+                    out.push((name.clone(), arg.clone()));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                walk(&name, sub, out);
+            }
+        }
+        let mut out = Vec::new();
+        walk("", &Cli::command(), &mut out);
+        out
+    }
+
+    #[test]
+    fn every_option_is_described_and_names_its_default() {
+        let mut missing = Vec::new();
+        for (cmd, arg) in options() {
+            let help = arg
+                .get_long_help()
+                .or(arg.get_help())
+                .map(|h| h.to_string())
+                .unwrap_or_default();
+            let id = arg.get_id().to_string();
+            if help.trim().is_empty() {
+                missing.push(format!("{cmd} --{id}: no description"));
+                continue;
+            }
+            let takes_value = arg.get_action().takes_values();
+            let optional = !arg.is_required_set();
+            let has_default = !arg.get_default_values().is_empty();
+            if takes_value
+                && optional
+                && !has_default
+                && !arg.is_positional()
+                && !help.to_lowercase().contains("default")
+                && !help.contains("unless")
+                && !help.contains("without it")
+            {
+                missing.push(format!(
+                    "{cmd} --{id}: optional, but its help names no default"
+                ));
+            }
+        }
+        assert!(missing.is_empty(), "{}", missing.join("\n"));
+    }
 }

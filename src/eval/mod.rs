@@ -19,7 +19,7 @@ use serde::Serialize;
 pub use assignment::min_cost_assignment;
 pub use clear_mot::Accumulator;
 pub use hota::{ALPHA_LEVELS, Hota, alphas, hota};
-pub use tracks_csv::{COLUMNS, TrackPoint, TrackTable};
+pub use tracks_csv::{COLUMNS, TrackFormat, TrackPoint, TrackTable};
 
 /// A pair further apart than this on the floor is never matched (metres).
 pub const DEFAULT_THRESHOLD_M: f64 = 1.0;

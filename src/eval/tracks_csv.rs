@@ -1,8 +1,15 @@
-//! The `frame,id,x,y,z` CSV that ground truth and tracker output share.
+//! The tables that ground truth and tracker output share, in two forms.
 //!
-//! One row per person per frame: frame index, track or person id (non-negative integers),
-//! and the ground point in world metres. Rows may come in any order; an id may appear at
-//! most once per frame.
+//! - **cuetrack's CSV**: a header naming `frame,id,x,y,z` (any column order), then one row
+//!   per person per frame: frame index counted from 0, track or person id (non-negative
+//!   integers), and the ground point in world metres.
+//! - **MOTChallenge 3D rows** (as in MOT15's 3D ground truth): no header, ten columns
+//!   `frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z`, frames counted from 1 (so MOT
+//!   frame n is cuetrack frame n - 1), x, y, z in world metres. The box and flag columns
+//!   are read as numbers but not used; cuetrack writes them as `-1,-1,-1,-1,1`.
+//!
+//! A file whose first line starts with a number is read as MOT rows. Rows may come in any
+//! order; an id may appear at most once per frame.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -14,6 +21,54 @@ use super::EvalError;
 
 /// The column names, in the order cuetrack writes them.
 pub const COLUMNS: [&str; 5] = ["frame", "id", "x", "y", "z"];
+
+/// Columns of a MOTChallenge 3D row.
+const MOT_FIELDS: usize = 10;
+
+/// How a tracks table is written.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Deserialize,
+    serde::Serialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackFormat {
+    /// `frame,id,x,y,z` with a header, frames from 0.
+    #[default]
+    Csv,
+    /// MOTChallenge 3D rows without a header, frames from 1.
+    Mot,
+}
+
+impl TrackFormat {
+    /// The header line, if the format has one.
+    pub fn header(self) -> Option<String> {
+        match self {
+            TrackFormat::Csv => Some(COLUMNS.join(",")),
+            TrackFormat::Mot => None,
+        }
+    }
+
+    /// One row, without its line end.
+    pub fn row(self, frame: u64, id: u64, p: DVec3) -> String {
+        match self {
+            TrackFormat::Csv => format!("{frame},{id},{:.4},{:.4},{:.4}", p.x, p.y, p.z),
+            TrackFormat::Mot => format!(
+                "{},{id},-1,-1,-1,-1,1,{:.4},{:.4},{:.4}",
+                frame + 1,
+                p.x,
+                p.y,
+                p.z
+            ),
+        }
+    }
+}
 
 /// One tracked or true position.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,35 +106,58 @@ impl TrackTable {
     }
 
     pub fn read(path: &Path) -> Result<TrackTable, EvalError> {
-        let file = std::fs::File::open(path).map_err(|source| EvalError::Read {
+        let bytes = std::fs::read(path).map_err(|source| EvalError::Read {
             path: path.to_owned(),
             source,
         })?;
-        Self::from_reader(file, path)
+        Self::from_reader(bytes.as_slice(), path)
     }
 
-    /// Parses CSV text; `path` names the source in errors.
-    pub fn from_reader(reader: impl std::io::Read, path: &Path) -> Result<TrackTable, EvalError> {
+    /// Parses either form (see the module docs); `path` names the source in errors.
+    pub fn from_reader(
+        mut reader: impl std::io::Read,
+        path: &Path,
+    ) -> Result<TrackTable, EvalError> {
         let bad = |line: u64, message: String| EvalError::Format {
             path: PathBuf::from(path),
             line,
             message,
         };
+        let mut text = Vec::new();
+        reader
+            .read_to_end(&mut text)
+            .map_err(|source| EvalError::Read {
+                path: path.to_owned(),
+                source,
+            })?;
+        let first = text
+            .iter()
+            .copied()
+            .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
+        let mot = first.is_some_and(|b| b.is_ascii_digit() || b == b'-' || b == b'+');
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
-            .from_reader(reader);
-        let headers = csv.headers().map_err(|e| bad(1, e.to_string()))?.clone();
-        let mut index = [0usize; 5];
-        for (slot, name) in index.iter_mut().zip(COLUMNS) {
-            *slot = headers
-                .iter()
-                .position(|h| h.eq_ignore_ascii_case(name))
-                .ok_or_else(|| {
-                    bad(
-                        1,
-                        format!("missing column \"{name}\" (header must name frame,id,x,y,z)"),
-                    )
-                })?;
+            .has_headers(!mot)
+            .flexible(mot)
+            .from_reader(text.as_slice());
+        // Where frame, id, x, y, z are in a row.
+        let mut index = [0usize, 1, 7, 8, 9];
+        if !mot {
+            let headers = csv.headers().map_err(|e| bad(1, e.to_string()))?.clone();
+            for (slot, name) in index.iter_mut().zip(COLUMNS) {
+                *slot = headers
+                    .iter()
+                    .position(|h| h.eq_ignore_ascii_case(name))
+                    .ok_or_else(|| {
+                        bad(
+                            1,
+                            format!(
+                                "missing column \"{name}\" (the header must name frame,id,x,y,z, \
+                                 or the file must be MOTChallenge 3D rows without a header)"
+                            ),
+                        )
+                    })?;
+            }
         }
         let mut table = TrackTable::default();
         let mut first_line: BTreeMap<(u64, u64), u64> = BTreeMap::new();
@@ -89,6 +167,16 @@ impl TrackTable {
                 bad(line, e.to_string())
             })?;
             let line = record.position().map(|p| p.line()).unwrap_or(0);
+            if mot && record.len() != MOT_FIELDS {
+                return Err(bad(
+                    line,
+                    format!(
+                        "{} fields; a MOTChallenge 3D row has {MOT_FIELDS}: \
+                         frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z",
+                        record.len()
+                    ),
+                ));
+            }
             let field = |i: usize| record.get(index[i]).unwrap_or("");
             let integer = |i: usize| {
                 field(i).parse::<u64>().map_err(|_| {
@@ -114,7 +202,13 @@ impl TrackTable {
                         )
                     })
             };
-            let frame = integer(0)?;
+            let frame = if mot {
+                integer(0)?
+                    .checked_sub(1)
+                    .ok_or_else(|| bad(line, "frame 0: MOTChallenge frames count from 1".into()))?
+            } else {
+                integer(0)?
+            };
             let id = integer(1)?;
             let position_m = DVec3::new(real(2)?, real(3)?, real(4)?);
             if !table.insert(frame, TrackPoint { id, position_m }) {
@@ -132,13 +226,19 @@ impl TrackTable {
         Ok(table)
     }
 
-    /// Writes the table with a header, frames ascending, ids ascending.
-    pub fn write(&self, mut out: impl Write) -> std::io::Result<()> {
-        writeln!(out, "{}", COLUMNS.join(","))?;
+    /// Writes the table as cuetrack's CSV, frames ascending, ids ascending.
+    pub fn write(&self, out: impl Write) -> std::io::Result<()> {
+        self.write_as(TrackFormat::Csv, out)
+    }
+
+    /// Writes the table in `format`, frames ascending, ids ascending.
+    pub fn write_as(&self, format: TrackFormat, mut out: impl Write) -> std::io::Result<()> {
+        if let Some(header) = format.header() {
+            writeln!(out, "{header}")?;
+        }
         for (frame, rows) in &self.frames {
             for p in rows {
-                let v = p.position_m;
-                writeln!(out, "{frame},{},{:.4},{:.4},{:.4}", p.id, v.x, v.y, v.z)?;
+                writeln!(out, "{}", format.row(*frame, p.id, p.position_m))?;
             }
         }
         Ok(())
@@ -161,6 +261,35 @@ mod tests {
         let mut out = Vec::new();
         t.write(&mut out).unwrap();
         assert_eq!(parse(std::str::from_utf8(&out).unwrap()).unwrap(), t);
+    }
+
+    #[test]
+    fn mot_rows_read_one_based_and_round_trip() {
+        // Two rows of MOT15's 3D ground truth for PETS09-S2L1, with CRLF line ends.
+        let text =
+            "1,1,517,122,26,66,1,-2.4473,-1.7924,0\r\n1,2,432,94,24,62,1,-4.8157,-2.6913,0\r\n";
+        let t = parse(text).unwrap();
+        assert_eq!(t.frames.keys().copied().collect::<Vec<_>>(), vec![0]);
+        assert_eq!(
+            t.frames[&0][1].position_m,
+            DVec3::new(-4.8157, -2.6913, 0.0)
+        );
+        let mut out = Vec::new();
+        t.write_as(TrackFormat::Mot, &mut out).unwrap();
+        let written = std::str::from_utf8(&out).unwrap();
+        assert!(written.starts_with("1,1,-1,-1,-1,-1,1,-2.4473,-1.7924,0.0000\n"));
+        assert_eq!(parse(written).unwrap(), t);
+        for (bad, word) in [
+            ("0,1,0,0,0,0,1,0,0,0\n", "count from 1"),
+            ("1,1,0,0,0,0,1,0,0\n", "9 fields"),
+            ("1,1,0,0,0,0,1,0,x,0\n", "\"x\""),
+        ] {
+            let err = parse(bad).unwrap_err().to_string();
+            assert!(
+                err.contains("line 1") && err.contains(word),
+                "{bad:?}: {err}"
+            );
+        }
     }
 
     #[test]

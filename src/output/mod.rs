@@ -17,6 +17,7 @@ use serde::Serialize;
 
 pub use overlay::render_overlay;
 
+use crate::eval::TrackFormat;
 use crate::track::{Removal, StageTimes, StepReport, Tracker};
 
 #[derive(Debug, thiserror::Error)]
@@ -45,18 +46,27 @@ fn create(path: &Path) -> Result<BufWriter<File>, OutputError> {
 pub struct TracksWriter {
     path: PathBuf,
     out: BufWriter<File>,
+    format: TrackFormat,
 }
 
 impl TracksWriter {
+    /// A `frame,id,x,y,z` CSV.
     pub fn create(path: &Path) -> Result<TracksWriter, OutputError> {
+        Self::create_as(path, TrackFormat::Csv)
+    }
+
+    pub fn create_as(path: &Path, format: TrackFormat) -> Result<TracksWriter, OutputError> {
         let mut out = create(path)?;
-        writeln!(out, "frame,id,x,y,z").map_err(|source| OutputError {
-            path: path.to_owned(),
-            source,
-        })?;
+        if let Some(header) = format.header() {
+            writeln!(out, "{header}").map_err(|source| OutputError {
+                path: path.to_owned(),
+                source,
+            })?;
+        }
         Ok(TracksWriter {
             path: path.to_owned(),
             out,
+            format,
         })
     }
 
@@ -64,12 +74,7 @@ impl TracksWriter {
     pub fn write(&mut self, index: u64, tracker: &Tracker) -> Result<(), OutputError> {
         let result = (|| {
             for t in tracker.reported_targets() {
-                let p = t.position_m;
-                writeln!(
-                    self.out,
-                    "{index},{},{:.4},{:.4},{:.4}",
-                    t.id, p.x, p.y, p.z
-                )?;
+                writeln!(self.out, "{}", self.format.row(index, t.id, t.position_m))?;
             }
             self.out.flush()
         })();

@@ -196,6 +196,29 @@ pub fn parse_config(text: &str, name: &str) -> Result<TrackerConfig, ConfigError
     Ok(config)
 }
 
+/// The config as TOML that [`parse_config`] reads back to the same config. Single-precision
+/// fields are written in their shortest form (`0.01`, not `0.009999999776482582`).
+pub fn config_to_toml(config: &TrackerConfig) -> Result<String, toml::ser::Error> {
+    fn shorten(value: &mut toml::Value) {
+        match value {
+            toml::Value::Float(f) => {
+                let single = *f as f32;
+                if single as f64 == *f {
+                    if let Ok(short) = single.to_string().parse::<f64>() {
+                        *f = short;
+                    }
+                }
+            }
+            toml::Value::Array(items) => items.iter_mut().for_each(shorten),
+            toml::Value::Table(table) => table.iter_mut().for_each(|(_, v)| shorten(v)),
+            _ => {}
+        }
+    }
+    let mut value = toml::Value::try_from(config)?;
+    shorten(&mut value);
+    toml::to_string(&value)
+}
+
 /// With adaptive fusion and `[rating] models`, loads the models there, so that a bad
 /// model file is reported before tracking starts (the built-in ones are tested).
 pub fn check_models(config: &TrackerConfig) -> Result<(), crate::rating::ModelError> {
@@ -334,6 +357,18 @@ impl TrackerConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn printed_config_reads_back_the_same() {
+        let mut config = TrackerConfig {
+            particles: 1234,
+            ..TrackerConfig::default()
+        };
+        config.detect.min_occupancy = 0.45;
+        let text = config_to_toml(&config).unwrap();
+        assert!(text.contains("lambda = 0.01\n"), "{text}");
+        assert_eq!(parse_config(&text, "printed").unwrap(), config);
+    }
 
     #[test]
     fn the_fixture_lists_every_default() {

@@ -42,7 +42,7 @@ pub use crate::cue::score::{TargetJob, ViewJob};
 pub use backend::{Backend, BackendError};
 pub use config::{
     ConfigError, DEFAULT_PARTICLES, InvalidParameter, MAX_PARTICLES, TrackerConfig, check_models,
-    load_config, parse_config,
+    config_to_toml, load_config, parse_config,
 };
 pub use filter::ParticleFilter;
 pub use lifecycle::Removal;
