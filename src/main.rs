@@ -542,9 +542,21 @@ struct BenchArgs {
     /// Seed of the scene and of the tracker.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Print one JSON object.
+    /// Print one JSON object (with --sweep, one array of them).
     #[arg(long)]
     json: bool,
+    /// Run the bench at several values of one quantity, the rest as given, and print one
+    /// line per point. Default: one point.
+    #[arg(long, value_enum)]
+    sweep: Option<cuetrack::bench::Sweep>,
+    /// With --sweep: the values, comma-separated (default: targets 2,4,8,16,32; particles
+    /// 500,1000,2000,4000,8000; cameras 2,3,4,6,8).
+    #[arg(long, value_delimiter = ',', requires = "sweep")]
+    values: Vec<usize>,
+    /// With --sweep: draw the cost per frame set and per stage against the swept quantity
+    /// into this PNG file. Default: no plot.
+    #[arg(long, requires = "sweep")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -731,19 +743,35 @@ struct SynthArgs {
 }
 
 #[derive(clap::Args)]
+#[command(
+    long_about = "Score tracks against ground truth: CLEAR-MOT (MOTA, MOTP), identity \
+(IDF1, IDP, IDR) and HOTA (HOTA, DetA, AssA, LocA).\n\n\
+Both files are frame,id,x,y,z CSVs (a header naming the columns, frames from 0) or\n\
+MOTChallenge 3D rows (frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z, no header,\n\
+frames from 1). Matching uses the ground-plane distance d between a true and a tracked\n\
+position: CLEAR-MOT and IDF1 match pairs with d <= --threshold-m (as py-motmetrics does);\n\
+HOTA uses the similarity max(0, 1 - d / threshold) and averages over the localisation\n\
+levels 0.05..0.95, as TrackEval does."
+)]
 struct EvalArgs {
-    /// Ground truth, CSV frame,id,x,y,z.
+    /// Ground truth: frame,id,x,y,z CSV or MOTChallenge 3D rows.
     #[arg(long)]
     gt: PathBuf,
-    /// Tracker output, CSV frame,id,x,y,z.
+    /// Tracker output: frame,id,x,y,z CSV or MOTChallenge 3D rows.
     #[arg(long)]
     tracks: PathBuf,
-    /// Largest ground-plane distance for a match, metres.
+    /// Largest ground-plane distance for a match, metres; HOTA's similarity falls to 0
+    /// there.
     #[arg(long, default_value_t = eval::DEFAULT_THRESHOLD_M)]
     threshold_m: f64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
+    /// Also draw plots into this folder: trajectories.png (the truth's and the tracks'
+    /// paths on the floor) and metrics.png (the scores over time, and each frame's
+    /// misses, false positives and switches). Default: no plots.
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
 
 fn main() {
@@ -956,6 +984,33 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&metrics)?);
             } else {
                 print!("{}", metrics.to_table());
+            }
+            if let Some(dir) = &args.plot {
+                use cuetrack::output::plot;
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("{}: cannot create", dir.display()))?;
+                let name = args.tracks.display().to_string();
+                plot::trajectories(
+                    &dir.join("trajectories.png"),
+                    &gt,
+                    &tracks,
+                    &format!(
+                        "{name}: MOTA {} IDF1 {} HOTA {:.3}",
+                        metrics.mota.map_or("n/a".into(), |v| format!("{v:.3}")),
+                        metrics.idf1.map_or("n/a".into(), |v| format!("{v:.3}")),
+                        metrics.hota.hota
+                    ),
+                )?;
+                plot::metrics_over_time(
+                    &dir.join("metrics.png"),
+                    &gt,
+                    &tracks,
+                    args.threshold_m,
+                    &name,
+                )?;
+                if !args.json {
+                    println!("plots in {}", dir.display());
+                }
             }
             Ok(())
         }
@@ -1327,6 +1382,57 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         seed: args.seed,
         ..Default::default()
     };
+    if let Some(what) = args.sweep {
+        let values = if args.values.is_empty() {
+            what.default_values()
+        } else {
+            args.values.clone()
+        };
+        let results = cuetrack::bench::sweep(&config, what, &values, |r| {
+            tracing::info!(
+                "{} {}: {:.1} frame sets/s",
+                what.name(),
+                what.value(r),
+                r.frame_sets_per_s
+            )
+        })?;
+        if args.json {
+            println!("{}", serde_json::to_string(&results)?);
+        } else {
+            print!("{}", cuetrack::bench::sweep_table(what, &results));
+        }
+        if let Some(path) = &args.plot {
+            let Some(first) = results.first() else {
+                bail!("--values names no point to plot");
+            };
+            let title = format!(
+                "cost per frame set against {} ({} backend, {} cues, {} threads; {})",
+                what.name(),
+                first.backend,
+                first.cues.join("+"),
+                first.threads,
+                match what {
+                    cuetrack::bench::Sweep::Targets =>
+                        format!("{} cameras, {} particles", first.cameras, first.particles),
+                    cuetrack::bench::Sweep::Particles =>
+                        format!("{} cameras, {} targets", first.cameras, first.targets),
+                    cuetrack::bench::Sweep::Cameras =>
+                        format!("{} targets, {} particles", first.targets, first.particles),
+                }
+            );
+            cuetrack::output::plot::sweep(
+                path,
+                &title,
+                what.name(),
+                "milliseconds",
+                &cuetrack::bench::sweep_series(what, &results),
+            )?;
+            if !args.json {
+                println!("plot in {}", path.display());
+            }
+        }
+        return Ok(());
+    }
     tracing::info!(
         "rendering the bench scene ({} cameras, {} people)",
         config.cameras,

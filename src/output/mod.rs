@@ -5,6 +5,7 @@
 
 mod font;
 mod overlay;
+pub mod plot;
 pub mod recording;
 
 use std::fs::File;

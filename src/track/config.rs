@@ -203,10 +203,10 @@ pub fn config_to_toml(config: &TrackerConfig) -> Result<String, toml::ser::Error
         match value {
             toml::Value::Float(f) => {
                 let single = *f as f32;
-                if single as f64 == *f {
-                    if let Ok(short) = single.to_string().parse::<f64>() {
-                        *f = short;
-                    }
+                if single as f64 == *f
+                    && let Ok(short) = single.to_string().parse::<f64>()
+                {
+                    *f = short;
                 }
             }
             toml::Value::Array(items) => items.iter_mut().for_each(shorten),
