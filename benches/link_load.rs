@@ -47,7 +47,7 @@ fn snapshot(frame: u64) -> Snapshot {
                 id,
                 position_m: [3.0 + id as f64 * 0.4, (frame as f64 * 0.01).sin(), 0.0],
                 velocity_m_s: [0.1, 0.2, 0.0],
-                visible_cameras: vec![0, 1, 2, 3],
+                visible_cameras: ["a", "b", "c", "d"].map(String::from).to_vec(),
             })
             .collect(),
         cues: Default::default(),

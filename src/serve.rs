@@ -339,7 +339,14 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
                 id: t.id,
                 position_m: t.position_m.to_array(),
                 velocity_m_s: t.velocity_m_s.to_array(),
-                visible_cameras: (0..t.visible.len()).filter(|&c| t.visible[c]).collect(),
+                visible_cameras: tracker
+                    .rig()
+                    .cameras()
+                    .iter()
+                    .zip(&t.visible)
+                    .filter(|(_, v)| **v)
+                    .map(|(c, _)| c.name().to_owned())
+                    .collect(),
             })
             .collect(),
         cues: tracker.ratings_by_camera(),
@@ -512,6 +519,23 @@ pub fn run(
         },
         config.limits.clone(),
     )?;
+    link.set_scene(crate::link::protocol::SceneInfo {
+        cameras: tracker
+            .rig()
+            .cameras()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect(),
+        area_m: tracker
+            .rig()
+            .area()
+            .vertices_m()
+            .iter()
+            .map(|v| v.to_array())
+            .collect(),
+        robot_m: config.robot.position_m,
+        radius_m: config.robot.radius_m,
+    });
     let controls = Arc::new(Controls::default());
     let shape = &config.tracker.shape;
     let scene = SceneView::new(

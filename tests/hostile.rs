@@ -281,7 +281,7 @@ fn crowd(frame: u64, near: bool) -> Snapshot {
                 id,
                 position_m: [if near && id == 0 { 1.0 } else { 50.0 }, id as f64, 0.0],
                 velocity_m_s: [0.0; 3],
-                visible_cameras: vec![0, 1, 2, 3],
+                visible_cameras: vec!["a".into(), "b".into()],
             })
             .collect(),
         cues: Default::default(),

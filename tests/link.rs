@@ -7,7 +7,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use cuetrack::link::protocol::CueWeight;
+use cuetrack::link::protocol::{CueWeight, SceneInfo};
 use cuetrack::link::safety::SafetyConfig;
 use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
 use cuetrack::rating::Class;
@@ -42,7 +42,9 @@ fn snapshot(frame: u64, people: &[(u64, f64)]) -> Snapshot {
                 id,
                 position_m: [x, 0.5, 0.0],
                 velocity_m_s: [0.1, 0.0, 0.0],
-                visible_cameras: vec![0, 1, 3],
+                visible_cameras: ["north-west", "north-east", "south-east"]
+                    .map(String::from)
+                    .to_vec(),
             })
             .collect(),
         cues: [(
@@ -119,7 +121,8 @@ fn polls_selection_and_subscriptions() {
     assert_eq!(v["frame"], 1);
     assert_eq!(v["targets"].as_array().unwrap().len(), 2);
     assert_eq!(v["targets"][0]["position_m"][0], 4.0);
-    assert_eq!(v["targets"][0]["visible_cameras"][2], 3);
+    assert_eq!(v["targets"][0]["visible_cameras"][2], "south-east");
+    assert_eq!(v["timestamp_s"], 0.04, "capture times to the microsecond");
     assert_eq!(v["targets"][1]["selected"], true);
     // The cues' ratings per camera: a dropped cue has weight 0.
     assert_eq!(v["cues"]["north-west"]["motion"]["class"], "bad");
@@ -373,4 +376,27 @@ proptest::proptest! {
             Err(e) => proptest::prop_assert!(!e.is_empty()),
         }
     }
+}
+
+#[test]
+fn scene_names_the_cameras_the_area_and_the_robot() {
+    let s = server();
+    let mut c = Client::connect(&s);
+    let v = c.ask(r#"{"request":"scene","seq":1}"#, "error");
+    assert!(
+        v["message"].as_str().unwrap().contains("not known yet"),
+        "{v}"
+    );
+    s.set_scene(SceneInfo {
+        cameras: vec!["north-west".into(), "north-east".into()],
+        area_m: vec![[-3.0, -3.0], [3.0, -3.0], [3.0, 3.0], [-3.0, 3.0]],
+        robot_m: [0.5, 0.0],
+        radius_m: 2.0,
+    });
+    let v = c.ask(r#"{"request":"scene","seq":2}"#, "scene");
+    assert_eq!(v["seq"], 2);
+    assert_eq!(v["cameras"][1], "north-east");
+    assert_eq!(v["area_m"][2][0], 3.0);
+    assert_eq!(v["robot_m"][0], 0.5);
+    assert_eq!(v["radius_m"], 2.0);
 }

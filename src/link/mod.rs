@@ -75,7 +75,8 @@ pub struct TargetSnapshot {
     pub id: u64,
     pub position_m: [f64; 3],
     pub velocity_m_s: [f64; 3],
-    pub visible_cameras: Vec<usize>,
+    /// Names of the rig cameras where the target is visible.
+    pub visible_cameras: Vec<String>,
 }
 
 /// A connection's outgoing lines.
@@ -103,6 +104,7 @@ struct LinkHits {
 
 struct Shared {
     snapshot: Mutex<Snapshot>,
+    scene: Mutex<Option<protocol::SceneInfo>>,
     selection: Mutex<Selection>,
     safety: Mutex<SafetyMonitor>,
     outboxes: Mutex<Vec<Arc<Outbox>>>,
@@ -222,6 +224,13 @@ impl Shared {
                 seq,
                 state: lock(&self.safety).state(),
             },
+            Request::Scene { seq } => match lock(&self.scene).clone() {
+                Some(scene) => Reply::Scene { seq, scene },
+                None => Reply::Error {
+                    seq,
+                    message: "scene: not known yet (the tracker is starting)".into(),
+                },
+            },
             Request::Reset { seq, token } => match self.reset(&token) {
                 Ok(state) => Reply::Reset { seq, state },
                 Err(e) => Reply::Error {
@@ -306,6 +315,7 @@ impl LinkServer {
         listener.set_nonblocking(true).map_err(bind_error)?;
         let shared = Arc::new(Shared {
             snapshot: Mutex::new(Snapshot::default()),
+            scene: Mutex::new(None),
             selection: Mutex::new(Selection::all()),
             safety: Mutex::new(SafetyMonitor::new(safety)),
             outboxes: Mutex::new(Vec::new()),
@@ -353,6 +363,11 @@ impl LinkServer {
 
     /// A new frame set: served to polls and subscriptions from now on, and checked by the
     /// safety monitor; a stop it asserts is pushed to every connection before this returns.
+    /// What `scene` replies: set once the tracker knows its rig.
+    pub fn set_scene(&self, scene: protocol::SceneInfo) {
+        *lock(&self.shared.scene) = Some(scene);
+    }
+
     pub fn publish(&self, snapshot: Snapshot) {
         let observation = Observation {
             targets_m: snapshot

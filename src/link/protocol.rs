@@ -72,6 +72,23 @@ pub enum Request {
         seq: Option<u64>,
         token: String,
     },
+    /// What the tracker watches: camera names, the tracking area, the robot.
+    Scene {
+        #[serde(default)]
+        seq: Option<u64>,
+    },
+}
+
+/// The `scene` reply's content.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SceneInfo {
+    /// The rig's cameras in rig order: the names `visible_cameras` and `cameras_lost` use.
+    pub cameras: Vec<String>,
+    /// The tracking area's corners on the floor, world metres, in order.
+    pub area_m: Vec<[f64; 2]>,
+    /// The robot's floor position, world metres, and the safety radius around it.
+    pub robot_m: [f64; 2],
+    pub radius_m: f64,
 }
 
 impl Request {
@@ -81,6 +98,7 @@ impl Request {
             | Request::Select { seq, .. }
             | Request::Subscribe { seq, .. }
             | Request::Safety { seq }
+            | Request::Scene { seq }
             | Request::Reset { seq, .. } => *seq,
         }
     }
@@ -122,8 +140,8 @@ pub struct TargetState {
     pub id: u64,
     pub position_m: [f64; 3],
     pub velocity_m_s: [f64; 3],
-    /// Rig camera indices where the target is visible.
-    pub visible_cameras: Vec<usize>,
+    /// Names of the rig cameras where the target is visible (unoccluded), in rig order.
+    pub visible_cameras: Vec<String>,
     pub selected: bool,
 }
 
@@ -152,6 +170,7 @@ pub enum Reply {
         #[serde(skip_serializing_if = "Option::is_none", default)]
         seq: Option<u64>,
         frame: u64,
+        #[serde(serialize_with = "crate::output::microseconds")]
         timestamp_s: f64,
         cameras_live: usize,
         /// Rig cameras that delivered no frame to this set (device gone, decode errors).
@@ -189,6 +208,12 @@ pub enum Reply {
         seq: Option<u64>,
         #[serde(flatten)]
         state: SafetyState,
+    },
+    Scene {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
+        #[serde(flatten)]
+        scene: SceneInfo,
     },
     /// Pushed to every connection the moment the safety state changes: `frame` is the
     /// frame set that changed it (for the watchdog, the last one seen).
