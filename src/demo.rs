@@ -108,7 +108,8 @@ pub fn scene(
 }
 
 /// `serve`'s config for a rendered scene: the robot stands just outside the tracking area,
-/// beside its middle, so that people walking by trip the safety stop now and then.
+/// beside its middle, so that people walking by trip the safety stop now and then; the
+/// scene's ground truth goes to the GUI (the true positions and live metrics).
 pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
     let rig = Rig::load(&scene.join("rig.toml"))?;
     let (min, max) = rig.area().bounds_m();
@@ -118,5 +119,6 @@ pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
         scene.join("background"),
     );
     config.robot.position_m = [max.x + 0.5, (min.y + max.y) / 2.0];
+    config.ground_truth = Some(scene.join("gt.csv"));
     Ok(config)
 }

@@ -131,6 +131,10 @@ struct ServeArgs {
     /// Replay the input again and again.
     #[arg(long = "loop")]
     looping: bool,
+    /// The input's ground truth (frame,id,x,y,z CSV, such as a synth output's gt.csv):
+    /// the GUI shows the true positions and live MOTA and IDF1.
+    #[arg(long)]
+    ground_truth: Option<PathBuf>,
     /// The robot link's address (default 127.0.0.1:7700).
     #[arg(long)]
     link: Option<String>,
@@ -270,6 +274,9 @@ fn serve_command(args: ServeArgs) -> Result<()> {
     }
     if let Some(r) = args.record {
         config.record = Some(r);
+    }
+    if let Some(g) = args.ground_truth {
+        config.ground_truth = Some(g);
     }
     if let Some(o) = args.out {
         config.out = Some(o);

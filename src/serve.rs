@@ -8,7 +8,10 @@
 //! The GUI's controls act here, between frame sets: Stop pauses the tracker (no frame set
 //! is taken, so the link's watchdog asserts the safety stop), Start resumes it, Train
 //! collects the next N frame sets into a background trainer on its own thread while
-//! tracking goes on with the old model, then swaps the new model in (targets kept).
+//! tracking goes on with the old model, then swaps the new model in (targets kept); pixels
+//! the targets covered meanwhile keep the old model ([`crate::gui::retrain`]), and the old
+//! model is kept for the GUI's revert. With `ground_truth`, every frame set is scored
+//! against it for the GUI ([`crate::gui::truth`]).
 //!
 //! The config file (TOML; `fixtures/serve.toml` is an example with every field) names the
 //! rig, the input, the background, the link's and the GUI's addresses and control token,
@@ -19,14 +22,15 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use image::RgbImage;
 use serde::Deserialize;
 
-use crate::background::{BackgroundError, BackgroundModel};
-use crate::gui::{Controls, GuiServer, SceneView, TrainRequest, Training, ViewBuilder};
+use crate::background::BackgroundModel;
+use crate::gui::retrain::{BackgroundState, TrainingRun, fingerprint};
+use crate::gui::truth::LiveScore;
+use crate::gui::{Controls, ForegroundMask, GuiServer, SceneView, Training, ViewBuilder};
 use crate::link::safety::{DEFAULT_RADIUS_M, DEFAULT_WATCHDOG_S, SafetyConfig};
 use crate::link::{LinkServer, Snapshot, TargetSnapshot};
 use crate::output::TracksWriter;
@@ -71,6 +75,10 @@ pub struct ServeConfig {
     /// Replay the input again and again.
     #[serde(default)]
     pub r#loop: bool,
+    /// The input's ground truth (a `frame,id,x,y,z` CSV such as a synth output's
+    /// `gt.csv`): the GUI shows it on the floor map with live MOTA and IDF1.
+    #[serde(default)]
+    pub ground_truth: Option<PathBuf>,
     /// The robot link's address.
     #[serde(default = "default_link")]
     pub link: String,
@@ -146,6 +154,7 @@ impl ServeConfig {
             cameras: Vec::new(),
             background,
             r#loop: false,
+            ground_truth: None,
             link: default_link(),
             gui: default_gui(),
             allow_remote: false,
@@ -203,7 +212,12 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
-        for p in [&mut config.out, &mut config.token_file, &mut config.record]
+        for p in [
+            &mut config.out,
+            &mut config.token_file,
+            &mut config.record,
+            &mut config.ground_truth,
+        ]
             .into_iter()
             .flatten()
         {
@@ -380,78 +394,6 @@ fn live_source(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, Se
     ))
 }
 
-/// Feeds frame sets to a background trainer running on its own thread.
-struct TrainingRun {
-    frames: Option<mpsc::SyncSender<FrameSet>>,
-    trainer: JoinHandle<Result<BackgroundModel, BackgroundError>>,
-    sent: usize,
-    total: usize,
-}
-
-/// The trainer's view of the frame sets sent to it.
-struct Fed {
-    cameras: Vec<String>,
-    frames: mpsc::Receiver<FrameSet>,
-    total: usize,
-}
-
-impl FrameSource for Fed {
-    fn cameras(&self) -> &[String] {
-        &self.cameras
-    }
-    fn next_set(&mut self) -> Result<Option<FrameSet>, crate::source::SourceError> {
-        Ok(self.frames.recv().ok())
-    }
-    fn len_hint(&self) -> Option<u64> {
-        Some(self.total as u64)
-    }
-}
-
-impl TrainingRun {
-    fn start(request: TrainRequest, rig: &Rig) -> TrainingRun {
-        let (tx, rx) = mpsc::sync_channel(2);
-        let rig = rig.clone();
-        let total = request.frames;
-        let trainer = std::thread::spawn(move || {
-            let mut fed = Fed {
-                cameras: rig.cameras().iter().map(|c| c.name().to_string()).collect(),
-                frames: rx,
-                total,
-            };
-            crate::background::train(&mut fed, &rig, request.method, Some(total))
-        });
-        TrainingRun {
-            frames: Some(tx),
-            trainer,
-            sent: 0,
-            total,
-        }
-    }
-
-    /// Hands a frame set over; once `total` have gone, the trainer fits the model.
-    fn feed(&mut self, set: &FrameSet, controls: &Controls) {
-        let Some(tx) = &self.frames else { return };
-        if set.available() < set.images.len() {
-            // The trainer needs every camera; a set with one missing is skipped.
-            return;
-        }
-        if tx.send(set.clone()).is_err() {
-            self.frames = None;
-            return;
-        }
-        self.sent += 1;
-        if self.sent >= self.total {
-            self.frames = None;
-            controls.set_training(Training::Fitting { total: self.total });
-        } else {
-            controls.set_training(Training::Collecting {
-                done: self.sent,
-                total: self.total,
-            });
-        }
-    }
-}
-
 /// Runs until the source ends, `config.frames` frame sets are done, or `stop` is raised.
 /// `on_ready` is called once the link and the GUI listen, before the first frame set.
 pub fn run(
@@ -550,10 +492,36 @@ pub fn run(
     };
     let mut views = ViewBuilder::default();
     let mut training: Option<TrainingRun> = None;
+    // The model the last training replaced, for the GUI's revert.
+    let mut previous: Option<BackgroundModel> = None;
+    controls.set_background(BackgroundState::initial(tracker.background()));
+    let mut score = match &config.ground_truth {
+        Some(path) => Some(live_score(path, config, &rig)?),
+        None => None,
+    };
     let mut noticed = false;
     let clock = Instant::now();
     let feed = Feed::start(source);
     while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
+        if controls.take_revert_request()
+            && let Some(model) = previous.take()
+        {
+            let frames = model.frames;
+            let fingerprint = fingerprint(&model);
+            match tracker.set_background(model) {
+                Ok(()) => {
+                    tracing::info!("background reverted to the previous model");
+                    controls.set_background(BackgroundState {
+                        source: "reverted",
+                        frames,
+                        kept_percent: Vec::new(),
+                        fingerprint,
+                        can_revert: false,
+                    });
+                }
+                Err(e) => tracing::error!("background revert failed: {e}"),
+            }
+        }
         if !controls.running() {
             std::thread::sleep(Duration::from_millis(20));
             continue;
@@ -588,10 +556,39 @@ pub fn run(
             gui.set_notice(None);
         }
         if let Some(run) = training.as_mut() {
-            run.feed(&set, &controls);
+            run.feed(&set, &tracker, &controls);
         }
-        if let Some(run) = training.take_if(|r| r.trainer.is_finished()) {
-            let outcome = finish_training(run, &mut tracker);
+        if let Some(run) = training.take_if(|r| r.is_finished()) {
+            let outcome = match run.finish(tracker.background()) {
+                Ok(trained) => {
+                    let state = BackgroundState {
+                        source: "trained",
+                        frames: trained.frames,
+                        kept_percent: trained.kept_percent,
+                        fingerprint: fingerprint(&trained.model),
+                        can_revert: true,
+                    };
+                    let old = tracker.background().clone();
+                    match tracker.set_background(trained.model) {
+                        Ok(()) => {
+                            tracing::info!(
+                                "background trained from {} frame sets and in use (pixels covered by targets kept the previous model: {:.1?} %)",
+                                trained.frames,
+                                state.kept_percent
+                            );
+                            previous = Some(old);
+                            controls.set_background(state);
+                            Training::Done {
+                                frames: trained.frames,
+                            }
+                        }
+                        Err(e) => Training::Failed {
+                            message: e.to_string(),
+                        },
+                    }
+                }
+                Err(message) => Training::Failed { message },
+            };
             if matches!(outcome, Training::Done { .. })
                 && let Some(r) = recorder.as_mut()
                 && let Err(e) = r.retrained(set.index)
@@ -608,7 +605,9 @@ pub fn run(
                 .map_err(|e| ServeError::Setup(e.to_string()))?;
         }
         link.publish(snapshot(&tracker, &set));
-        let view = views.build(&tracker, &set, &report, clock.elapsed().as_secs_f64());
+        let mut view = views.build(&tracker, &set, &report, clock.elapsed().as_secs_f64());
+        view.truth = score.as_mut().map(|s| s.update(set.index, &tracker));
+        let masks = foreground_masks(&tracker);
         let images: Vec<Option<Arc<RgbImage>>> =
             set.images.into_iter().map(|i| i.map(Arc::new)).collect();
         if let Some(r) = recorder.as_mut()
@@ -618,7 +617,7 @@ pub fn run(
             tracing::error!("recording: {e}; recording stops, tracking goes on");
             recorder = None;
         }
-        gui.publish(view, images);
+        gui.publish(view, images, masks);
         summary.frame_sets += 1;
     }
     gui.shutdown();
@@ -684,24 +683,39 @@ impl Feed {
     }
 }
 
-/// Swaps a finished training's model into the tracker.
-fn finish_training(run: TrainingRun, tracker: &mut Tracker) -> Training {
-    let frames = run.sent;
-    match run.trainer.join() {
-        Ok(Ok(model)) => match tracker.set_background(model) {
-            Ok(()) => {
-                tracing::info!("background trained from {frames} frame sets and in use");
-                Training::Done { frames }
-            }
-            Err(e) => Training::Failed {
-                message: e.to_string(),
-            },
-        },
-        Ok(Err(e)) => Training::Failed {
-            message: e.to_string(),
-        },
-        Err(_) => Training::Failed {
-            message: "the trainer thread panicked".into(),
-        },
-    }
+/// The ground truth at `path` and the scene's length (its frame sets per pass: the input's
+/// own count where it says, else one past the truth's last frame).
+fn live_score(path: &Path, config: &ServeConfig, rig: &Rig) -> Result<LiveScore, ServeError> {
+    let truth = crate::eval::TrackTable::read(path)
+        .map_err(|e| ServeError::Setup(format!("ground truth: {e}")))?;
+    let from_truth = truth.frames.keys().next_back().map_or(1, |f| f + 1);
+    let frames = if config.cameras.is_empty() {
+        crate::source::open(&config.input, rig)
+            .ok()
+            .and_then(|s| s.len_hint())
+            .unwrap_or(from_truth)
+    } else {
+        from_truth
+    };
+    Ok(LiveScore::new(truth, frames))
+}
+
+/// The latest segmentation of every camera, for the GUI's mask layer (`None` where the
+/// camera was lost or the labels stayed on the GPU).
+fn foreground_masks(tracker: &Tracker) -> Vec<Option<Arc<ForegroundMask>>> {
+    let mut masks: Vec<Option<Arc<ForegroundMask>>> = tracker
+        .segmentations()
+        .iter()
+        .map(|s| {
+            s.as_ref().map(|s| {
+                Arc::new(ForegroundMask {
+                    width_px: s.width_px,
+                    height_px: s.height_px,
+                    labels: s.labels.clone(),
+                })
+            })
+        })
+        .collect();
+    masks.resize(tracker.rig().cameras().len(), None);
+    masks
 }

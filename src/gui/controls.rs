@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
+use super::retrain::BackgroundState;
 use crate::background::Method;
 use crate::sync::lock;
 
@@ -40,11 +41,22 @@ pub enum TrainRefusal {
     Busy,
 }
 
+/// Why a revert of the background was not started.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RevertRefusal {
+    #[error("no previous background is kept (nothing has been trained since the start or the last revert)")]
+    NothingKept,
+    #[error("a background training is under way; revert once it has ended")]
+    Training,
+}
+
 #[derive(Debug)]
 pub struct Controls {
     running: AtomicBool,
     train_request: Mutex<Option<TrainRequest>>,
     training: Mutex<Training>,
+    revert_request: AtomicBool,
+    background: Mutex<Option<BackgroundState>>,
 }
 
 impl Default for Controls {
@@ -53,6 +65,8 @@ impl Default for Controls {
             running: AtomicBool::new(true),
             train_request: Mutex::new(None),
             training: Mutex::new(Training::Idle),
+            revert_request: AtomicBool::new(false),
+            background: Mutex::new(None),
         }
     }
 }
@@ -101,5 +115,39 @@ impl Controls {
 
     pub fn set_training(&self, training: Training) {
         *lock(&self.training) = training;
+    }
+
+    /// Asks for the previous background back; refused when none is kept or while a
+    /// training is under way (its result would replace the reverted model).
+    pub fn request_revert(&self) -> Result<(), RevertRefusal> {
+        let busy = matches!(
+            *lock(&self.training),
+            Training::Collecting { .. } | Training::Fitting { .. }
+        );
+        if busy || lock(&self.train_request).is_some() {
+            return Err(RevertRefusal::Training);
+        }
+        if !lock(&self.background)
+            .as_ref()
+            .is_some_and(|b| b.can_revert)
+        {
+            return Err(RevertRefusal::NothingKept);
+        }
+        self.revert_request.store(true, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Whether a revert was asked for (and clears the request).
+    pub fn take_revert_request(&self) -> bool {
+        self.revert_request.swap(false, Ordering::Relaxed)
+    }
+
+    /// The background in use (`None` before `serve` has said).
+    pub fn background(&self) -> Option<BackgroundState> {
+        lock(&self.background).clone()
+    }
+
+    pub fn set_background(&self, state: BackgroundState) {
+        *lock(&self.background) = Some(state);
     }
 }

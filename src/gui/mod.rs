@@ -11,13 +11,19 @@
 //! The server is [`http`]'s; the resource budget it enforces is [`crate::limits`].
 //!
 //! Endpoints: `GET /` (the page), `GET /api/scene` (fixed: cameras, area, robot),
-//! `GET /api/state` (the latest frame set, the controls' state, the safety state and the
-//! selection), `GET /api/camera/<index>.jpg[?frame=N]` (that camera's image of frame set
-//! N, one of the last few, or of the latest),
-//! `POST /api/{start,stop,train,reset,select}` (JSON bodies, see [`handle_control`]).
+//! `GET /api/state` (the latest frame set, the controls' state, the safety state, the
+//! selection, the background in use and, for a replay with ground truth, the truth and the
+//! live metrics), `GET /api/camera/<index>.jpg[?frame=N]` (that camera's image of frame set
+//! N, one of the last few, or of the latest), `GET /api/mask/<index>.png[?frame=N]` (the
+//! foreground mask of the same: magenta foreground, blue shadow, transparent background),
+//! `GET /favicon.svg`,
+//! `POST /api/{start,stop,train,revert-background,reset,select}` (JSON bodies, see
+//! [`handle_control`]).
 
 pub mod controls;
 pub mod http;
+pub mod retrain;
+pub mod truth;
 pub mod view;
 
 use std::collections::VecDeque;
@@ -34,7 +40,7 @@ use crate::limits::Limits;
 use crate::link::LinkHandle;
 use crate::link::protocol::Selection;
 use crate::sync::lock;
-pub use controls::{Controls, TrainRefusal, TrainRequest, Training};
+pub use controls::{Controls, RevertRefusal, TrainRefusal, TrainRequest, Training};
 pub use view::{FrameView, SceneView, ViewBuilder};
 
 /// The GUI's default address: this machine only.
@@ -47,6 +53,7 @@ pub const TOKEN_HEADER: &str = "X-Cuetrack-Token";
 const INDEX_HTML: &str = include_str!("web/index.html");
 const APP_JS: &str = include_str!("web/app.js");
 const STYLE_CSS: &str = include_str!("web/style.css");
+const FAVICON_SVG: &str = include_str!("web/favicon.svg");
 
 #[derive(Debug, thiserror::Error)]
 pub enum GuiError {
@@ -87,12 +94,28 @@ pub fn check_bind(what: &str, addr: &str, allow_remote: bool) -> Result<(), GuiE
 /// named gets that one, boxes and image alike, though newer ones came meanwhile.
 const KEPT_FRAME_SETS: usize = 4;
 
-/// One frame set's images and their JPEG encodings (made on first request).
+/// One frame set's images and their JPEG encodings (made on first request), and its
+/// foreground masks.
 struct Images {
     frame: u64,
     images: Vec<Option<Arc<RgbImage>>>,
     jpegs: Vec<Option<Arc<Vec<u8>>>>,
+    masks: Vec<Option<Arc<ForegroundMask>>>,
 }
+
+/// One camera's segmentation as the mask layer shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForegroundMask {
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Per pixel, row-major: the segmentation's label (a hue-saturation bin for
+    /// foreground, [`crate::segment::LABEL_SHADOW`] or [`crate::segment::LABEL_BACKGROUND`]).
+    pub labels: Vec<u8>,
+}
+
+/// The mask layer's colours (RGBA): foreground and shadow; background is transparent.
+const MASK_FOREGROUND_RGBA: [u8; 4] = [255, 0, 255, 150];
+const MASK_SHADOW_RGBA: [u8; 4] = [0, 150, 255, 110];
 
 struct Shared {
     scene_json: String,
@@ -166,8 +189,14 @@ impl GuiServer {
         self.addr
     }
 
-    /// A new frame set: its view and its images (one per rig camera, `None` where lost).
-    pub fn publish(&self, view: FrameView, images: Vec<Option<Arc<RgbImage>>>) {
+    /// A new frame set: its view, its images and its foreground masks (one per rig camera,
+    /// `None` where lost or not segmented on the CPU).
+    pub fn publish(
+        &self,
+        view: FrameView,
+        images: Vec<Option<Arc<RgbImage>>>,
+        masks: Vec<Option<Arc<ForegroundMask>>>,
+    ) {
         let frame = view.frame;
         *lock(&self.shared.view) = Arc::new(view);
         let mut kept = lock(&self.shared.images);
@@ -178,6 +207,7 @@ impl GuiServer {
             frame,
             jpegs: vec![None; images.len()],
             images,
+            masks,
         });
     }
 
@@ -260,6 +290,7 @@ fn answer(shared: &Shared, request: &Request) -> Reply {
         ("GET", "/" | "/index.html") => body(200, "text/html; charset=utf-8", INDEX_HTML.into()),
         ("GET", "/app.js") => body(200, "text/javascript; charset=utf-8", APP_JS.into()),
         ("GET", "/style.css") => body(200, "text/css; charset=utf-8", STYLE_CSS.into()),
+        ("GET", "/favicon.svg" | "/favicon.ico") => body(200, "image/svg+xml", FAVICON_SVG.into()),
         ("GET", "/api/scene") => body(
             200,
             "application/json",
@@ -268,6 +299,9 @@ fn answer(shared: &Shared, request: &Request) -> Reply {
         ("GET", "/api/state") => state(shared),
         ("GET", p) if p.starts_with("/api/camera/") => {
             camera(shared, p, query_u64(&request.query, "frame"))
+        }
+        ("GET", p) if p.starts_with("/api/mask/") => {
+            mask(shared, p, query_u64(&request.query, "frame"))
         }
         ("POST", p) if p.starts_with("/api/") => {
             match check_token(shared, p, request.token.as_deref()) {
@@ -309,6 +343,7 @@ fn state(shared: &Shared) -> Reply {
         "view": &*view,
         "running": shared.controls.running(),
         "training": shared.controls.training(),
+        "background": shared.controls.background(),
         "notice": *lock(&shared.notice),
         "safety": shared.link.safety(),
         "selection": selection,
@@ -327,21 +362,92 @@ fn query_u64(query: &str, key: &str) -> Option<u64> {
         .and_then(|v| v.parse().ok())
 }
 
-/// Camera `index`'s image of frame set `frame` (default: the latest).
-fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
-    let name = &path["/api/camera/".len()..];
-    let Some(index) = name
-        .strip_suffix(".jpg")
+/// The camera index of `/api/<kind>/<index>.<ext>`; `Err` is the 404.
+fn camera_index(shared: &Shared, path: &str, kind: &str, ext: &str) -> Result<usize, Reply> {
+    let prefix = format!("/api/{kind}/");
+    let Some(index) = path
+        .strip_prefix(&prefix)
+        .and_then(|name| name.strip_suffix(ext))
         .and_then(|i| i.parse::<usize>().ok())
     else {
-        return error(404, format!("{path}: expected /api/camera/<index>.jpg"));
+        return Err(error(404, format!("{path}: expected {prefix}<index>{ext}")));
     };
     if index >= shared.cameras {
-        return error(
+        return Err(error(
             404,
             format!("{path}: no camera {index} (the rig has {})", shared.cameras),
-        );
+        ));
     }
+    Ok(index)
+}
+
+/// Camera `index`'s foreground mask of frame set `frame` (default: the latest), as a PNG.
+fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
+    let index = match camera_index(shared, path, "mask", ".png") {
+        Ok(i) => i,
+        Err(reply) => return reply,
+    };
+    let found = {
+        let kept = lock(&shared.images);
+        let set = match frame {
+            Some(f) => kept.iter().find(|s| s.frame == f),
+            None => kept.back(),
+        };
+        set.map(|s| (s.masks.get(index).cloned().flatten(), s.frame))
+    };
+    let (mask, frame) = match found {
+        Some((Some(mask), frame)) => (mask, frame),
+        Some((None, frame)) => {
+            return error(
+                503,
+                format!(
+                    "camera {index}: no foreground mask in frame set {frame} (camera lost, or segmented on the GPU)"
+                ),
+            );
+        }
+        None => {
+            return match frame {
+                Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
+                None => error(503, format!("camera {index}: no frame set yet")),
+            };
+        }
+    };
+    let rgba: Vec<u8> = mask
+        .labels
+        .iter()
+        .flat_map(|&l| {
+            if crate::segment::is_foreground(l) {
+                MASK_FOREGROUND_RGBA
+            } else if l == crate::segment::LABEL_SHADOW {
+                MASK_SHADOW_RGBA
+            } else {
+                [0; 4]
+            }
+        })
+        .collect();
+    let Some(image) = image::RgbaImage::from_raw(mask.width_px, mask.height_px, rgba) else {
+        return error(500, format!("{path}: the mask does not match its size"));
+    };
+    let mut data = Vec::new();
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut data,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::NoFilter,
+    );
+    if let Err(e) = image.write_with_encoder(encoder) {
+        return error(500, format!("{path}: cannot encode: {e}"));
+    }
+    let mut reply = body(200, "image/png", data);
+    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
+    reply
+}
+
+/// Camera `index`'s image of frame set `frame` (default: the latest).
+fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
+    let index = match camera_index(shared, path, "camera", ".jpg") {
+        Ok(i) => i,
+        Err(reply) => return reply,
+    };
     let found = {
         let kept = lock(&shared.images);
         let set = match frame {
@@ -418,7 +524,9 @@ struct SelectBody {
 
 /// The controls. `start`, `stop`, `reset`: no body needed. `train`:
 /// `{"frames": N, "method": "median"|"mean-spread"}` (median by default: people may pass
-/// through). `select`: `{"id": 3, "selected": false}` or `{"ids": "all"}` /
+/// through; pixels a target covers meanwhile keep the previous model, see [`retrain`]).
+/// `revert-background`: no body; brings back the model the last training replaced (409
+/// when none is kept or a training is under way). `select`: `{"id": 3, "selected": false}` or `{"ids": "all"}` /
 /// `{"ids": [1, 4]}`; switching one target off while all are selected selects every
 /// other current target explicitly (new targets are then not selected until chosen).
 fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Reply {
@@ -460,6 +568,10 @@ fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Rep
                 Err(e @ TrainRefusal::Busy) => error(409, format!("train: {e}")),
             }
         }
+        "revert-background" => match shared.controls.request_revert() {
+            Ok(()) => json_reply(200, &json!({ "reverting": true })),
+            Err(e) => error(409, format!("revert-background: {e}")),
+        },
         "select" => {
             let select: SelectBody = match serde_json::from_value(value) {
                 Ok(s) => s,

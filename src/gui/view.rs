@@ -127,6 +127,8 @@ pub struct FrameView {
     /// Where new people were registered this frame set.
     pub detections_m: Vec<[f64; 2]>,
     pub occupancy: OccupancyView,
+    /// The scene's ground truth and the live metrics, where `serve` was given the truth.
+    pub truth: Option<super::truth::TruthView>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -141,6 +143,18 @@ pub struct TargetView {
     pub visible: Vec<bool>,
     /// Recent floor positions, oldest first.
     pub trail_m: Vec<[f32; 2]>,
+    /// Best particle likelihood this frame set (0 while coasting).
+    pub likelihood: f64,
+    /// The best particle's mean Bhattacharyya coefficient (colour) in [0, 1] and the
+    /// fraction of its boxes that is foreground in [0, 1].
+    pub bhattacharyya: f32,
+    pub fill: f32,
+    /// Foreground only this target explains, in its best visible camera, in [0, 1].
+    pub support: f64,
+    pub coasting: bool,
+    /// Per cue in use, the best particle's mean score over its cameras in [0, 1]; a cue that
+    /// could not judge the target this frame set is left out.
+    pub cue_scores: BTreeMap<&'static str, f32>,
 }
 
 /// The occupancy map in percent (0-100) per grid cell, row-major; -1 where the cell was
@@ -228,6 +242,12 @@ impl ViewBuilder {
                 boxes_px,
                 visible: t.visible.clone(),
                 trail_m: trail.iter().copied().collect(),
+                likelihood: t.likelihood,
+                bhattacharyya: t.bhattacharyya,
+                fill: t.fill,
+                support: t.support,
+                coasting: t.is_coasting(),
+                cue_scores: t.cue_scores.iter().map(|(c, s)| (c.as_str(), *s)).collect(),
             });
         }
         self.trails.retain(|id, _| alive.contains(id));
@@ -275,6 +295,7 @@ impl ViewBuilder {
                 .map(|d| d.position_m.to_array())
                 .collect(),
             occupancy: OccupancyView::from(tracker.occupancy()),
+            truth: None,
         }
     }
 }
