@@ -1,13 +1,14 @@
-// cuetrack's GUI: polls /api/state, loads each camera's latest frame when the frame set
-// changes, and draws the camera views, the floor and the 3D scene. Controls POST to
-// /api/<action> with the control token in the X-Cuetrack-Token header.
+// cuetrack's GUI: polls /api/state, loads each camera's latest frame (and, with the mask
+// layer on, its foreground mask) when the frame set changes, and draws the camera views,
+// the floor and the 3D scene. Controls POST to /api/<action> with the control token in the
+// X-Cuetrack-Token header.
 'use strict';
 
 const $ = (id) => document.getElementById(id);
 const POLL_MS = 150;
 let scene = null;
 let state = null;
-const cams = []; // per camera: {canvas, ctx, caption, drawn, loading}
+const cams = []; // per camera: {canvas, ctx, caption, drawn, loading, labels}
 let tableIds = '';
 
 const colour = (id) => `hsl(${(id * 67) % 360}, 85%, 45%)`;
@@ -42,8 +43,50 @@ async function control(action, body) {
 $('start').onclick = () => control('start');
 $('stop').onclick = () => control('stop');
 $('reset').onclick = () => control('reset');
-$('select-all').onclick = () => control('select', { ids: 'all' });
 $('train').onclick = () => control('train', { frames: Number($('train-frames').value) });
+$('revert').onclick = () => control('revert-background');
+$('mode-all').onchange = () => control('select', { ids: 'all' });
+$('mode-these').onchange = () => {
+  if (state) control('select', { ids: state.view.targets.map((t) => t.id) });
+};
+$('help-toggle').onclick = () => {
+  const help = $('help');
+  help.hidden = !help.hidden;
+  $('help-toggle').setAttribute('aria-expanded', String(!help.hidden));
+};
+
+const layer = (name) => $('layer-' + name).checked;
+for (const name of ['mask', 'occupancy', 'trails', 'truth']) {
+  $('layer-' + name).onchange = () => {
+    document.body.dataset['layer' + name[0].toUpperCase() + name.slice(1)] = layer(name) ? '1' : '0';
+    if (name === 'mask') cams.forEach((c) => { c.drawn = -1; });
+    if (state) { drawFloor(state.view, state.safety); draw3d(state.view); }
+  };
+  document.body.dataset['layer' + name[0].toUpperCase() + name.slice(1)] = layer(name) ? '1' : '0';
+}
+
+// ---- a camera view, large ------------------------------------------------------------
+
+let zoomed = null; // the camera index shown large, or null
+function openZoom(i) {
+  zoomed = i;
+  const big = $('zoom-canvas');
+  big.width = cams[i].canvas.width;
+  big.height = cams[i].canvas.height;
+  $('zoom').hidden = false;
+  copyZoom();
+}
+function closeZoom() {
+  zoomed = null;
+  $('zoom').hidden = true;
+}
+function copyZoom() {
+  if (zoomed === null) return;
+  $('zoom-canvas').getContext('2d').drawImage(cams[zoomed].canvas, 0, 0);
+  $('zoom-caption').textContent = cams[zoomed].caption.textContent + ' (click or Escape to close)';
+}
+$('zoom').onclick = closeZoom;
+window.addEventListener('keydown', (e) => { if (e.key === 'Escape') closeZoom(); });
 
 function buildCameras() {
   const box = $('cameras');
@@ -54,6 +97,8 @@ function buildCameras() {
     canvas.width = c.width_px;
     canvas.height = c.height_px;
     canvas.dataset.camera = String(i);
+    canvas.title = 'click to open large';
+    canvas.onclick = () => openZoom(i);
     const caption = document.createElement('figcaption');
     fig.append(canvas, caption);
     box.append(fig);
@@ -61,7 +106,24 @@ function buildCameras() {
   });
 }
 
-function drawCamera(i, img, view) {
+// Labels go above their box, or below the labels already placed where they would overlap
+// (people side by side, or one behind another, have boxes that start at the same height).
+function placeLabels(ctx, items, height) {
+  const placed = [];
+  const overlaps = (a, b) => a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h;
+  for (const it of items) {
+    const r = { x: it.x, y: Math.max(0, it.y - 22), w: ctx.measureText(it.label).width + 8, h: 22 };
+    for (let tries = 0; tries < 20 && placed.some((p) => overlaps(p, r)); tries++) {
+      r.y += 23;
+    }
+    r.y = Math.min(r.y, height - 22);
+    placed.push(r);
+    it.rect = r;
+  }
+  return placed;
+}
+
+function drawCamera(i, img, view, mask) {
   const cam = cams[i];
   const ctx = cam.ctx;
   const { width, height } = cam.canvas;
@@ -74,8 +136,10 @@ function drawCamera(i, img, view) {
     ctx.font = 'bold 28px sans-serif';
     ctx.fillText('camera lost', 20, 50);
   }
+  if (mask) ctx.drawImage(mask, 0, 0, width, height);
   ctx.lineWidth = 3;
   ctx.font = 'bold 18px sans-serif';
+  const labels = [];
   for (const t of view.targets) {
     const b = t.boxes_px[i];
     if (!b) continue;
@@ -84,15 +148,25 @@ function drawCamera(i, img, view) {
     ctx.setLineDash(visible ? [] : [8, 6]);
     ctx.strokeRect(b[0], b[1], b[2] - b[0], b[3] - b[1]);
     ctx.setLineDash([]);
-    const label = visible ? `${t.id}` : `${t.id} occluded`;
-    ctx.fillStyle = 'rgba(0,0,0,0.6)';
-    ctx.fillRect(b[0], b[1] - 22, ctx.measureText(label).width + 8, 22);
-    ctx.fillStyle = visible ? '#fff' : '#ddd';
-    ctx.fillText(label, b[0] + 4, b[1] - 5);
+    labels.push({ id: t.id, visible, x: b[0], y: b[1], label: visible ? `${t.id}` : `${t.id} occluded` });
   }
+  // Unoccluded targets' labels first: they keep their place above the box.
+  labels.sort((a, b) => (b.visible - a.visible) || (a.y - b.y) || (a.x - b.x));
+  placeLabels(ctx, labels, height);
+  for (const it of labels) {
+    const r = it.rect;
+    ctx.fillStyle = it.visible ? 'rgba(0,0,0,0.6)' : 'rgba(0,0,0,0.45)';
+    ctx.fillRect(r.x, r.y, r.w, r.h);
+    ctx.fillStyle = it.visible ? '#fff' : '#ddd';
+    ctx.fillText(it.label, r.x + 4, r.y + 17);
+  }
+  cam.labels = labels.map((it) => it.rect);
   cam.drawn = view.frame;
   cam.canvas.dataset.drawnFrame = String(view.frame);
   cam.canvas.dataset.hasImage = img ? '1' : '0';
+  cam.canvas.dataset.hasMask = mask ? '1' : '0';
+  cam.canvas.dataset.labels = JSON.stringify(cam.labels);
+  if (zoomed === i) copyZoom();
 }
 
 function updateCameras(view) {
@@ -113,11 +187,21 @@ function updateCameras(view) {
       return;
     }
     cam.loading = true;
-    const img = new Image();
-    img.onload = () => { cam.loading = false; drawCamera(i, img, view); };
-    // Gone already (a newer frame set came first) or not there: the next poll asks again.
-    img.onerror = () => { cam.loading = false; };
-    img.src = `/api/camera/${i}.jpg?frame=${view.frame}`;
+    const load = (src) => new Promise((resolve) => {
+      const im = new Image();
+      im.onload = () => resolve(im);
+      im.onerror = () => resolve(null);
+      im.src = src;
+    });
+    const wantMask = layer('mask');
+    Promise.all([
+      load(`/api/camera/${i}.jpg?frame=${view.frame}`),
+      wantMask ? load(`/api/mask/${i}.png?frame=${view.frame}`) : Promise.resolve(null),
+    ]).then(([img, mask]) => {
+      cam.loading = false;
+      // Gone already (a newer frame set came first) or not there: the next poll asks again.
+      if (img) drawCamera(i, img, view, mask);
+    });
   });
 }
 
@@ -140,17 +224,64 @@ function floorBounds() {
   return [Math.min(...xs) - pad, Math.min(...ys) - pad, Math.max(...xs) + pad, Math.max(...ys) + pad];
 }
 
+// A round step for grid lines and ticks: the smallest of 0.5, 1, 2, 5, 10 m that leaves
+// at least `min_px` pixels between lines.
+function niceStep(scale, minPx) {
+  for (const step of [0.5, 1, 2, 5, 10, 20]) if (step * scale >= minPx) return step;
+  return 50;
+}
+
+// Margins of the floor map for its axes' labels, pixels.
+const AXIS_PX = { left: 34, bottom: 24 };
+
 function drawFloor(view, safety) {
   const canvas = $('floor');
   const ctx = canvas.getContext('2d');
   const [x0, y0, x1, y1] = floorBounds();
-  const s = Math.min(canvas.width / (x1 - x0), canvas.height / (y1 - y0));
+  const plotW = canvas.width - AXIS_PX.left, plotH = canvas.height - AXIS_PX.bottom;
+  const s = Math.min(plotW / (x1 - x0), plotH / (y1 - y0));
   // World y points up on screen.
-  const px = (x, y) => [(x - x0) * s, canvas.height - (y - y0) * s];
-  ctx.fillStyle = '#fafafa';
+  const px = (x, y) => [AXIS_PX.left + (x - x0) * s, plotH - (y - y0) * s];
+  ctx.fillStyle = '#fff';
   ctx.fillRect(0, 0, canvas.width, canvas.height);
+  ctx.fillStyle = '#fafafa';
+  ctx.fillRect(AXIS_PX.left, 0, plotW, plotH);
+  // Grid and axes, metres.
+  const step = niceStep(s, 40);
+  const xEnd = x0 + plotW / s, yEnd = y0 + plotH / s;
+  ctx.lineWidth = 1;
+  ctx.font = '11px sans-serif';
+  ctx.fillStyle = '#555';
+  for (let x = Math.ceil(x0 / step) * step; x <= xEnd + 1e-9; x += step) {
+    const [u] = px(x, 0);
+    ctx.strokeStyle = Math.abs(x) < 1e-9 ? '#9aa' : '#e4e6ea';
+    ctx.beginPath(); ctx.moveTo(u, 0); ctx.lineTo(u, plotH); ctx.stroke();
+    ctx.textAlign = 'center';
+    ctx.fillText(`${+x.toFixed(1)}`, u, plotH + 13);
+  }
+  for (let y = Math.ceil(y0 / step) * step; y <= yEnd + 1e-9; y += step) {
+    const [, v] = px(0, y);
+    ctx.strokeStyle = Math.abs(y) < 1e-9 ? '#9aa' : '#e4e6ea';
+    ctx.beginPath(); ctx.moveTo(AXIS_PX.left, v); ctx.lineTo(canvas.width, v); ctx.stroke();
+    ctx.textAlign = 'right';
+    ctx.fillText(`${+y.toFixed(1)}`, AXIS_PX.left - 4, v + 4);
+  }
+  ctx.textAlign = 'center';
+  ctx.fillText('x m', AXIS_PX.left + plotW / 2, canvas.height - 1);
+  ctx.save();
+  ctx.translate(10, plotH / 2);
+  ctx.rotate(-Math.PI / 2);
+  ctx.fillText('y m', 0, 0);
+  ctx.restore();
+  ctx.textAlign = 'left';
+  ctx.strokeStyle = '#888';
+  ctx.strokeRect(AXIS_PX.left + 0.5, 0.5, plotW - 1, plotH - 1);
+  ctx.save();
+  ctx.beginPath();
+  ctx.rect(AXIS_PX.left, 0, plotW, plotH);
+  ctx.clip();
   const g = scene.grid, occ = view.occupancy;
-  if (occ && occ.cols === g.cols) {
+  if (layer('occupancy') && occ && occ.cols === g.cols) {
     for (let r = 0; r < occ.rows; r++) {
       for (let c = 0; c < occ.cols; c++) {
         const p = occ.percent[r * occ.cols + c];
@@ -167,6 +298,19 @@ function drawFloor(view, safety) {
   scene.area_m.forEach((v, k) => { const [u, w] = px(v[0], v[1]); k ? ctx.lineTo(u, w) : ctx.moveTo(u, w); });
   ctx.closePath();
   ctx.stroke();
+  // The origin: a cross with the axes' directions.
+  const [ou, ov] = px(0, 0);
+  ctx.strokeStyle = '#37474f';
+  ctx.lineWidth = 1.5;
+  ctx.beginPath();
+  ctx.moveTo(ou, ov); ctx.lineTo(ou + 22, ov);
+  ctx.moveTo(ou, ov); ctx.lineTo(ou, ov - 22);
+  ctx.stroke();
+  ctx.beginPath(); ctx.arc(ou, ov, 3, 0, 2 * Math.PI); ctx.fillStyle = '#37474f'; ctx.fill();
+  ctx.font = '11px sans-serif';
+  ctx.fillText('x', ou + 24, ov + 4);
+  ctx.fillText('y', ou - 3, ov - 25);
+  ctx.fillText('(0, 0)', ou + 4, ov + 13);
   const [ru, rv] = px(scene.robot_m[0], scene.robot_m[1]);
   ctx.beginPath();
   ctx.arc(ru, rv, scene.radius_m * s, 0, 2 * Math.PI);
@@ -176,11 +320,11 @@ function drawFloor(view, safety) {
   ctx.stroke();
   ctx.fillStyle = '#1d1f23';
   ctx.font = '12px sans-serif';
-  if (ru >= 0 && ru <= canvas.width && rv >= 0 && rv <= canvas.height) {
+  if (ru >= AXIS_PX.left && ru <= canvas.width && rv >= 0 && rv <= plotH) {
     ctx.fillRect(ru - 7, rv - 7, 14, 14);
     ctx.fillText('robot', ru + 9, rv + 4);
   } else {
-    ctx.fillText(`robot off the map at (${scene.robot_m[0].toFixed(1)}, ${scene.robot_m[1].toFixed(1)}) m`, 8, 16);
+    ctx.fillText(`robot off the map at (${scene.robot_m[0].toFixed(1)}, ${scene.robot_m[1].toFixed(1)}) m`, AXIS_PX.left + 8, 16);
   }
   ctx.fillStyle = '#1565c0';
   for (const c of scene.cameras) {
@@ -188,12 +332,26 @@ function drawFloor(view, safety) {
     ctx.fillRect(u - 4, v - 4, 8, 8);
     ctx.fillText(c.name, u + 6, v + 12);
   }
+  const truth = view.truth;
+  if (truth && layer('truth')) {
+    ctx.lineWidth = 2;
+    ctx.font = '11px sans-serif';
+    for (const p of truth.people) {
+      const [u, v] = px(p.position_m[0], p.position_m[1]);
+      ctx.strokeStyle = '#546e7a';
+      ctx.strokeRect(u - 9, v - 9, 18, 18);
+      ctx.fillStyle = '#546e7a';
+      ctx.fillText(`gt ${p.id}`, u - 9, v + 21);
+    }
+  }
   for (const t of view.targets) {
     ctx.strokeStyle = colour(t.id);
     ctx.lineWidth = 2;
-    ctx.beginPath();
-    t.trail_m.forEach((p, k) => { const [u, v] = px(p[0], p[1]); k ? ctx.lineTo(u, v) : ctx.moveTo(u, v); });
-    ctx.stroke();
+    if (layer('trails')) {
+      ctx.beginPath();
+      t.trail_m.forEach((p, k) => { const [u, v] = px(p[0], p[1]); k ? ctx.lineTo(u, v) : ctx.moveTo(u, v); });
+      ctx.stroke();
+    }
     const [u, v] = px(t.position_m[0], t.position_m[1]);
     const [vu, vv] = px(t.position_m[0] + t.velocity_m_s[0], t.position_m[1] + t.velocity_m_s[1]);
     ctx.beginPath();
@@ -208,6 +366,23 @@ function drawFloor(view, safety) {
     ctx.font = 'bold 13px sans-serif';
     ctx.fillText(String(t.id), u + 9, v - 6);
   }
+  ctx.restore();
+  // Scale bar, bottom right of the plot.
+  const bar = niceStep(s, 60);
+  const bx = canvas.width - 12 - bar * s, by = plotH - 14;
+  ctx.fillStyle = 'rgba(255,255,255,0.85)';
+  ctx.fillRect(bx - 6, by - 16, bar * s + 12, 24);
+  ctx.strokeStyle = '#1d1f23';
+  ctx.lineWidth = 2;
+  ctx.beginPath();
+  ctx.moveTo(bx, by - 4); ctx.lineTo(bx, by); ctx.lineTo(bx + bar * s, by); ctx.lineTo(bx + bar * s, by - 4);
+  ctx.stroke();
+  ctx.fillStyle = '#1d1f23';
+  ctx.font = '11px sans-serif';
+  ctx.textAlign = 'center';
+  ctx.fillText(`${bar} m`, bx + (bar * s) / 2, by - 6);
+  ctx.textAlign = 'left';
+  canvas.dataset.truthDrawn = String(truth && layer('truth') ? truth.people.length : 0);
 }
 
 // ---- 3D view: a wireframe under a perspective camera orbiting the area ---------------
@@ -318,7 +493,9 @@ function draw3d(view) {
 
 // ---- tables and status --------------------------------------------------------------
 
-function updateTargets(view, selected) {
+const fixed = (x, n) => (typeof x === 'number' ? x.toFixed(n) : '-');
+
+function updateTargets(view, selected, selection) {
   const body = $('targets').tBodies[0];
   const ids = view.targets.map((t) => t.id).join(',');
   if (ids !== tableIds) {
@@ -327,7 +504,7 @@ function updateTargets(view, selected) {
       const row = body.insertRow();
       row.className = 'target';
       row.dataset.id = String(t.id);
-      for (let k = 0; k < 5; k++) row.insertCell();
+      for (let k = 0; k < 9; k++) row.insertCell();
       const box = document.createElement('input');
       box.type = 'checkbox';
       box.className = 'select';
@@ -345,9 +522,58 @@ function updateTargets(view, selected) {
     cells[2].textContent = t.position_m[1].toFixed(2);
     cells[3].textContent = Math.hypot(t.velocity_m_s[0], t.velocity_m_s[1]).toFixed(2);
     cells[4].textContent = scene.cameras.filter((_, i) => t.visible[i]).map((c) => c.name).join(' ');
-    const box = cells[5].firstChild;
+    cells[5].textContent = t.coasting ? 'coasting' : fixed(t.likelihood, 3);
+    cells[5].className = 'likelihood';
+    cells[6].textContent = fixed(t.bhattacharyya, 2);
+    cells[6].className = 'bhattacharyya';
+    cells[7].textContent = fixed(t.fill, 2);
+    cells[7].className = 'fill';
+    cells[8].textContent = Object.entries(t.cue_scores || {}).map(([c, v]) => `${c} ${v.toFixed(2)}`).join(' · ');
+    cells[8].className = 'cues';
+    const box = cells[9].firstChild;
     if (document.activeElement !== box) box.checked = selected.includes(t.id);
   });
+  // The selection's mode: all targets (new ones included), or the listed ones only.
+  const all = selection === 'all';
+  if (document.activeElement !== $('mode-all') && document.activeElement !== $('mode-these')) {
+    $('mode-all').checked = all;
+    $('mode-these').checked = !all;
+  }
+  const label = $('selection-label');
+  label.dataset.mode = all ? 'all' : 'these';
+  label.className = all ? 'mode-all' : 'mode-these';
+  label.textContent = all
+    ? 'the robot considers every target, including those registered from now on'
+    : `the robot considers only the ticked targets (${Array.isArray(selection) ? selection.length : 0}); a newly registered target is NOT selected until ticked`;
+}
+
+function updateTruth(truth) {
+  const box = $('truth');
+  box.hidden = !truth;
+  if (!truth) return;
+  $('truth-position').textContent = `frame ${truth.frame_in_loop + 1} / ${truth.frames_per_loop}, pass ${truth.pass}`;
+  const pct = (x) => (typeof x === 'number' ? x.toFixed(3) : '-');
+  $('mota').textContent = pct(truth.score.mota);
+  $('idf1').textContent = pct(truth.score.idf1);
+  $('truth-counts').textContent = `${truth.people.length} people, ${truth.score.misses} misses, ${truth.score.false_positives} false positives, ${truth.score.id_switches} ID switches this pass`;
+  const last = truth.last_pass;
+  $('last-pass').textContent = last ? `last pass: MOTA ${pct(last.mota)}, IDF1 ${pct(last.idf1)}` : '';
+}
+
+function updateBackground(bg) {
+  const text = $('background-state');
+  $('revert').disabled = !(bg && bg.can_revert);
+  if (!bg) { text.textContent = ''; return; }
+  text.dataset.fingerprint = bg.fingerprint;
+  text.dataset.source = bg.source;
+  if (bg.source === 'trained') {
+    const kept = bg.kept_percent.map((p) => `${p.toFixed(0)}%`).join(' / ');
+    text.textContent = `background: trained from ${bg.frames} frame sets; kept from the previous model where targets stood: ${kept}`;
+  } else if (bg.source === 'reverted') {
+    text.textContent = 'background: the previous model restored';
+  } else {
+    text.textContent = 'background: the one the tracker started with';
+  }
 }
 
 // The hazards present now and the one that latched the stop are told apart: the latch's
@@ -414,7 +640,9 @@ async function poll() {
     state = await r.json();
     $('connection').textContent = 'connected';
     updateStatus(state);
-    updateTargets(state.view, state.selected);
+    updateTargets(state.view, state.selected, state.selection);
+    updateTruth(state.view.truth);
+    updateBackground(state.background);
     updateCameras(state.view);
     drawFloor(state.view, state.safety);
     draw3d(state.view);
