@@ -455,6 +455,7 @@ pub fn run(
         config.limits.clone(),
     )?;
     let controls = Arc::new(Controls::default());
+    controls.set_background(BackgroundState::initial(tracker.background()));
     let shape = &config.tracker.shape;
     let scene = SceneView::new(
         &rig,
@@ -494,7 +495,6 @@ pub fn run(
     let mut training: Option<TrainingRun> = None;
     // The model the last training replaced, for the GUI's revert.
     let mut previous: Option<BackgroundModel> = None;
-    controls.set_background(BackgroundState::initial(tracker.background()));
     let mut score = match &config.ground_truth {
         Some(path) => Some(live_score(path, config, &rig)?),
         None => None,

@@ -3,8 +3,11 @@
 //! needs the token and bad requests get clear errors; the per-target switch is the robot
 //! link's selection; Stop pauses the tracker (and the watchdog stops the robot); training
 //! the background from the GUI runs to the end and the tracker keeps its targets; a camera
-//! that delivers nothing is named in the link's replies and marked in the GUI. The page in
-//! a real browser: tests/gui_browser.rs.
+//! that delivers nothing is named in the link's replies and marked in the GUI; training
+//! with a person in view keeps them tracked (their pixels keep the previous model) and
+//! revert brings the previous model back; the foreground masks, the per-target scores and
+//! the ground truth with live metrics are served. The page in a real browser:
+//! tests/gui_browser.rs.
 
 mod common;
 
@@ -167,6 +170,10 @@ fn the_gui_serves_views_and_guards_its_controls() {
     for asset in ["/app.js", "/style.css"] {
         assert_eq!(http(gui, "GET", asset, None, b"").0, 200, "{asset}");
     }
+    let (status, headers, icon) = http(gui, "GET", "/favicon.svg", None, b"");
+    assert_eq!(status, 200);
+    assert!(headers.contains(&("content-type".into(), "image/svg+xml".into())));
+    assert!(String::from_utf8_lossy(&icon).starts_with("<svg"));
     let scene_json = get_json(gui, "/api/scene");
     let cameras = scene_json["cameras"].as_array().unwrap().clone();
     assert_eq!(cameras.len(), 4);
@@ -211,6 +218,23 @@ fn the_gui_serves_views_and_guards_its_controls() {
     );
     let (status, _, body) = http(gui, "GET", "/api/camera/4.jpg", None, b"");
     assert_eq!(status, 404, "{}", String::from_utf8_lossy(&body));
+    // The foreground mask layer: a PNG of the camera's size with some foreground.
+    for (i, camera) in cameras.iter().enumerate() {
+        let (status, headers, png) = http(gui, "GET", &format!("/api/mask/{i}.png"), None, b"");
+        assert_eq!(status, 200, "{}", String::from_utf8_lossy(&png));
+        assert!(headers.contains(&("content-type".into(), "image/png".into())));
+        let mask = image::load_from_memory_with_format(&png, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgba8();
+        assert_eq!(mask.width() as u64, camera["width_px"].as_u64().unwrap());
+        assert_eq!(mask.height() as u64, camera["height_px"].as_u64().unwrap());
+        assert!(mask.pixels().any(|p| p.0[3] > 0), "camera {i}: empty mask");
+    }
+    assert_eq!(http(gui, "GET", "/api/mask/4.png", None, b"").0, 404);
+    assert_eq!(
+        http(gui, "GET", "/api/mask/1.png?frame=0", None, b"").0,
+        410
+    );
     assert_eq!(http(gui, "GET", "/api/camera/x.png", None, b"").0, 404);
     assert_eq!(http(gui, "GET", "/nothing", None, b"").0, 404);
     assert_eq!(http(gui, "DELETE", "/api/state", None, b"").0, 405);
@@ -425,6 +449,10 @@ fn random_requests_get_clear_replies_and_change_nothing_without_the_token() {
         "/api/train",
         "/api/reset",
         "/api/select",
+        "/api/revert-background",
+        "/api/mask/0.png",
+        "/api/mask/7.png",
+        "/favicon.svg",
         "/api/../etc/passwd",
         "/api/state?x=%00",
         "/app.js",
@@ -475,5 +503,127 @@ fn random_requests_get_clear_replies_and_change_nothing_without_the_token() {
     );
     assert_eq!(state["selection"], "all");
     assert_eq!(state["training"]["state"], "idle");
+    assert_eq!(state["background"]["source"], "initial");
+    run.finish();
+}
+
+/// A scene of one person who stands (nearly) still: the case in which a background trained
+/// from the frames absorbs the person, unless their pixels are masked.
+/// Returns the scenario's folder, the render's folder and the rendered scene.
+fn standing_scene(frames: u32) -> (tempfile::TempDir, tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("standing.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"standing\"\n[people]\nstart_inside = 1\nspeed_m_s = [0.05, 0.05]\npause_probability = 1.0\npause_s = [60.0, 60.0]\n",
+    )
+    .unwrap();
+    let (render_dir, scene) = synth(scenario.to_str().unwrap(), 5, frames);
+    (dir, render_dir, scene)
+}
+
+fn background(state: &Value) -> Value {
+    state["background"].clone()
+}
+
+/// Training from the GUI while a person stands in view: the pixels the person covers keep
+/// the previous model, so the person stays tracked under the same ID and no ghost appears;
+/// revert brings back the previous model (same fingerprint) and is refused when there is
+/// nothing to revert. With the scene's ground truth, the state carries the truth and the
+/// live metrics.
+#[test]
+fn training_with_a_person_in_view_keeps_them_tracked_and_revert_restores_the_model() {
+    let (_scenario, _render, scene) = standing_scene(60);
+    let mut config = serve_config(&scene, TOKEN);
+    config.r#loop = true;
+    config.robot.position_m = [100.0, 100.0];
+    config.ground_truth = Some(scene.join("gt.csv"));
+    let run = Served::start(config, None, Arc::new(AtomicBool::new(false)));
+    let gui = run.gui;
+
+    let initial = background(&get_json(gui, "/api/state"));
+    assert_eq!(initial["source"], "initial", "{initial}");
+    assert_eq!(initial["can_revert"], false);
+    // Nothing to revert yet; and revert is a control like any other.
+    let (status, reply) = post(gui, "revert-background", Some(TOKEN), json!({}));
+    assert_eq!(status, 409, "{reply}");
+    assert!(
+        reply["error"].as_str().unwrap().contains("no previous background"),
+        "{reply}"
+    );
+    assert_eq!(post(gui, "revert-background", None, json!({})).0, 403);
+    assert_eq!(post(gui, "revert-background", Some("guess"), json!({})).0, 403);
+
+    wait_for("the person tracked for a while", Duration::from_secs(30), || {
+        let state = get_json(gui, "/api/state");
+        ids(&state).len() == 1 && state["view"]["frame"].as_u64() >= Some(20)
+    });
+    let state = get_json(gui, "/api/state");
+    let id = ids(&state)[0];
+    // The truth and the live metrics.
+    let truth = &state["view"]["truth"];
+    assert_eq!(truth["frames_per_loop"], 60, "{truth}");
+    assert_eq!(
+        truth["frame_in_loop"].as_u64().unwrap(),
+        state["view"]["frame"].as_u64().unwrap() % 60
+    );
+    assert_eq!(truth["people"].as_array().unwrap().len(), 1, "{truth}");
+    assert!(truth["score"]["mota"].as_f64().unwrap() > 0.5, "{truth}");
+    assert!(truth["score"]["idf1"].as_f64().unwrap() > 0.5, "{truth}");
+    // The per-target scores of `run --json-out`.
+    let target = &state["view"]["targets"][0];
+    for key in ["likelihood", "bhattacharyya", "fill", "support"] {
+        assert!(target[key].as_f64().is_some(), "{key}: {target}");
+    }
+    assert!(target["cue_scores"]["colour"].as_f64().unwrap() > 0.5, "{target}");
+
+    // Train from 20 frame sets with the person standing there.
+    let (status, reply) = post(gui, "train", Some(TOKEN), json!({"frames": 20}));
+    assert_eq!(status, 200, "{reply}");
+    let (status, reply) = post(gui, "revert-background", Some(TOKEN), json!({}));
+    assert_eq!(status, 409, "no revert while training: {reply}");
+    wait_for("the training to finish", Duration::from_secs(60), || {
+        let t = &get_json(gui, "/api/state")["training"];
+        assert_ne!(t["state"], "failed", "{t}");
+        t["state"] == "done"
+    });
+    let trained = background(&get_json(gui, "/api/state"));
+    assert_eq!(trained["source"], "trained", "{trained}");
+    assert_eq!(trained["frames"], 20);
+    assert_eq!(trained["can_revert"], true);
+    assert_ne!(trained["fingerprint"], initial["fingerprint"]);
+    // The person is in every camera's view: each kept part of the previous model.
+    let kept = trained["kept_percent"].as_array().unwrap();
+    assert_eq!(kept.len(), 4);
+    for k in kept {
+        let k = k.as_f64().unwrap();
+        assert!(k > 0.5 && k < 50.0, "kept {kept:?}");
+    }
+    // 50 frame sets (2 s) on: the same person, the same ID, nobody else.
+    let done_at = get_json(gui, "/api/state")["view"]["frame"]
+        .as_u64()
+        .unwrap();
+    wait_for("50 frame sets", Duration::from_secs(30), || {
+        let state = get_json(gui, "/api/state");
+        assert_eq!(ids(&state), vec![id], "after training: {}", state["view"]);
+        state["view"]["frame"].as_u64().unwrap() > done_at + 50
+    });
+
+    // Revert: the previous model is back.
+    let (status, reply) = post(gui, "revert-background", Some(TOKEN), json!({}));
+    assert_eq!(status, 200, "{reply}");
+    wait_for("the revert", Duration::from_secs(10), || {
+        background(&get_json(gui, "/api/state"))["source"] == "reverted"
+    });
+    let reverted = background(&get_json(gui, "/api/state"));
+    assert_eq!(reverted["fingerprint"], initial["fingerprint"], "{reverted}");
+    assert_eq!(reverted["frames"], initial["frames"]);
+    assert_eq!(reverted["can_revert"], false);
+    assert_eq!(
+        post(gui, "revert-background", Some(TOKEN), json!({})).0,
+        409,
+        "one level of revert"
+    );
+    assert_eq!(ids(&get_json(gui, "/api/state")), vec![id]);
     run.finish();
 }

@@ -232,7 +232,7 @@ function niceStep(scale, minPx) {
 }
 
 // Margins of the floor map for its axes' labels, pixels.
-const AXIS_PX = { left: 34, bottom: 24 };
+const AXIS_PX = { left: 34, bottom: 40 };
 
 function drawFloor(view, safety) {
   const canvas = $('floor');
@@ -267,7 +267,7 @@ function drawFloor(view, safety) {
     ctx.fillText(`${+y.toFixed(1)}`, AXIS_PX.left - 4, v + 4);
   }
   ctx.textAlign = 'center';
-  ctx.fillText('x m', AXIS_PX.left + plotW / 2, canvas.height - 1);
+  ctx.fillText('x m', AXIS_PX.left + plotW / 2, plotH + 27);
   ctx.save();
   ctx.translate(10, plotH / 2);
   ctx.rotate(-Math.PI / 2);
@@ -367,11 +367,9 @@ function drawFloor(view, safety) {
     ctx.fillText(String(t.id), u + 9, v - 6);
   }
   ctx.restore();
-  // Scale bar, bottom right of the plot.
+  // Scale bar, under the plot's right end.
   const bar = niceStep(s, 60);
-  const bx = canvas.width - 12 - bar * s, by = plotH - 14;
-  ctx.fillStyle = 'rgba(255,255,255,0.85)';
-  ctx.fillRect(bx - 6, by - 16, bar * s + 12, 24);
+  const bx = canvas.width - 8 - bar * s, by = canvas.height - 3;
   ctx.strokeStyle = '#1d1f23';
   ctx.lineWidth = 2;
   ctx.beginPath();
