@@ -1,8 +1,11 @@
 //! The GUI in a real browser: `serve` runs a replayed synthetic scene and
 //! tests/browser/gui_check.py drives the page in headless Chromium (Selenium with Debian's
 //! chromedriver): camera views render, the targets shown equal the tracker's, switching one
-//! off reaches the robot link, a wrong token is refused, Train retrains the background
-//! with its progress shown, and a screenshot is saved
+//! off reaches the robot link and shows as the "only the ticked targets" mode, a wrong token
+//! is refused, the ground truth and live metrics show (serve runs with the scene's truth),
+//! the layer toggles work, a camera view opens large, Train retrains the background with
+//! its progress shown and every target kept, Revert restores the previous model, and a
+//! screenshot is saved
 //! (target/gui-browser.png). Needs `chromium`, `chromium-driver` and Python's `selenium`
 //! (bash .ci/run installs them): skipped with a reason without them, failed under CI=true.
 
@@ -40,9 +43,11 @@ fn the_page_works_in_headless_chromium() {
         return;
     }
 
-    let (_dir, scene) = synth("pair-crossing", 7, 60);
+    let frames_per_loop = 120;
+    let (_dir, scene) = synth("pair-crossing", 7, frames_per_loop);
     let mut config = serve_config(&scene, TOKEN);
     config.r#loop = true;
+    config.ground_truth = Some(scene.join("gt.csv"));
     // Out of everyone's way, so that the reset after Start clears the stop.
     config.robot.position_m = [30.0, 30.0];
     let served = Served::start(config, None, Arc::new(AtomicBool::new(false)));
@@ -65,6 +70,7 @@ fn the_page_works_in_headless_chromium() {
         ])
         .arg("--screenshot")
         .arg(&screenshot)
+        .args(["--frames-per-loop", &frames_per_loop.to_string()])
         .output()
         .unwrap();
     let summary = served.finish();
@@ -80,6 +86,13 @@ fn the_page_works_in_headless_chromium() {
     assert!(!seen["targets_shown"].as_array().unwrap().is_empty());
     assert_eq!(seen["targets_shown"], seen["targets_tracked"]);
     assert_eq!(seen["training"], "trained from 5 frame sets");
+    assert!(seen["truth"]["people"].as_u64() > Some(0), "{seen}");
+    for layer in ["mask", "trails", "truth", "occupancy"] {
+        assert!(!seen["layers"][layer].is_null(), "layer {layer}: {seen}");
+    }
+    assert_eq!(seen["selection_modes"].as_array().map(Vec::len), Some(2));
+    assert!(!seen["kept_ids"]["before"].as_array().unwrap().is_empty());
+    assert!(seen["reverted"].as_str().unwrap().contains("restored"));
     let png = image::open(&screenshot).unwrap();
     assert!(
         png.width() >= 1000,

@@ -11,6 +11,19 @@ running `cuetrack serve`, and checks it with the robot link:
 6. Train retrains the background from the next 5 frame sets and the page says so;
 7. the cue-ratings table shows, per camera, the class of every cue that the link reports
    for the same frame set, and strikes out exactly the cues whose weight is 0;
+8. the ground truth (serve runs with the scene's gt.csv): the position in the loop, live
+   MOTA and IDF1, the note that IDs start afresh when the scene loops, and the true people
+   drawn on the floor map;
+9. the layer toggles: the foreground mask on the camera views, and occupancy, trails and
+   ground truth on the floor map, each on and off;
+10. the selection mode: "all targets" at first; switching a target off turns it to "only
+   the ticked targets", visibly; choosing "all targets" again selects every target on the
+   link;
+11. a camera view opens large on click and closes on Escape and on click; the labels in
+   the camera views do not overlap;
+12. training the background with people in view keeps every target tracked under its ID,
+   with no more targets than true people (no ghosts), and Revert brings back the previous
+   model (the same fingerprint);
 a screenshot is saved.
 
 Run by tests/gui_browser.rs; prints one JSON line with what it saw.
@@ -18,6 +31,7 @@ Run by tests/gui_browser.rs; prints one JSON line with what it saw.
 
 import argparse
 import json
+import re
 import socket
 import sys
 import time
@@ -26,6 +40,7 @@ from selenium import webdriver
 from selenium.webdriver.chrome.options import Options
 from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
+from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.support.ui import WebDriverWait
 
 TIMEOUT_S = 60
@@ -71,6 +86,8 @@ def main():
     p.add_argument("--screenshot", required=True)
     p.add_argument("--chromium", default="/usr/bin/chromium")
     p.add_argument("--driver", default="/usr/bin/chromedriver")
+    p.add_argument("--frames-per-loop", type=int, required=True,
+                   help="the scene's length: serve runs it looping, with its ground truth")
     args = p.parse_args()
 
     options = Options()
@@ -130,6 +147,76 @@ def main():
         seen["targets_shown"] = shown
         seen["targets_tracked"] = tracked
 
+        # 8. The ground truth and the live metrics.
+        truth = driver.find_element(By.ID, "truth")
+        assert truth.is_displayed(), "serve has the ground truth: the page must show it"
+        position = driver.find_element(By.ID, "truth-position").text
+        m = re.fullmatch(r"frame (\d+) / (\d+), pass (\d+)", position)
+        assert m, f"position in the loop: {position!r}"
+        page_truth = driver.execute_script("return state.view.truth")
+        assert int(m.group(1)) == frame % args.frames_per_loop + 1, (position, frame)
+        assert int(m.group(2)) == args.frames_per_loop, position
+        assert int(m.group(3)) == frame // args.frames_per_loop + 1, (position, frame)
+        mota = float(driver.find_element(By.ID, "mota").text)
+        idf1 = float(driver.find_element(By.ID, "idf1").text)
+        assert 0 < idf1 <= 1 and mota <= 1, (mota, idf1)
+        assert "IDs" in truth.text and "loop" in truth.text, truth.text
+        floor = driver.find_element(By.ID, "floor")
+        people = len(page_truth["people"])
+        assert people > 0 and int(floor.get_attribute("data-truth-drawn")) == people
+        seen["truth"] = {"position": position, "mota": mota, "idf1": idf1, "people": people}
+
+        # 9. The layer toggles, on the frame set the stopped tracker left.
+        def toggle(name):
+            driver.find_element(By.ID, f"layer-{name}").click()
+            time.sleep(0.4)
+
+        def floor_image():
+            return driver.execute_script("return document.getElementById('floor').toDataURL()")
+
+        def has_masks(value):
+            return lambda d: all(c.get_attribute("data-has-mask") == value
+                                 for c in d.find_elements(By.CSS_SELECTOR, "canvas.camera"))
+        toggle("mask")
+        wait.until(has_masks("1"))
+        toggle("mask")
+        wait.until(has_masks("0"))
+        layers = {"mask": "on and off"}
+        for name, attr in (("trails", "data-trails-drawn"), ("truth", "data-truth-drawn"),
+                           ("occupancy", "data-occupancy-cells")):
+            before_image, before = floor_image(), int(floor.get_attribute(attr))
+            toggle(name)
+            assert int(floor.get_attribute(attr)) == 0, f"{name} off: {attr}"
+            if before > 0:
+                assert floor_image() != before_image, f"{name} off changes nothing on the map"
+            toggle(name)
+            assert int(floor.get_attribute(attr)) == before, f"{name} on again: {attr}"
+            assert floor_image() == before_image, f"{name} on again: not the same map"
+            layers[name] = before
+        seen["layers"] = layers
+
+        # 11. A camera view opens large and closes again; labels do not overlap.
+        first_camera = driver.find_element(By.CSS_SELECTOR, "canvas.camera")
+        first_camera.click()
+        zoom = driver.find_element(By.ID, "zoom")
+        wait.until(lambda d: zoom.is_displayed())
+        big = driver.find_element(By.ID, "zoom-canvas")
+        assert big.size["width"] > first_camera.size["width"] * 1.5, (big.size, first_camera.size)
+        driver.find_element(By.TAG_NAME, "body").send_keys(Keys.ESCAPE)
+        wait.until(lambda d: not zoom.is_displayed())
+        first_camera.click()
+        wait.until(lambda d: zoom.is_displayed())
+        zoom.click()
+        wait.until(lambda d: not zoom.is_displayed())
+        for c in driver.find_elements(By.CSS_SELECTOR, "canvas.camera"):
+            rects = json.loads(c.get_attribute("data-labels") or "[]")
+            for i, a in enumerate(rects):
+                for b in rects[i + 1:]:
+                    apart = (a["x"] + a["w"] <= b["x"] or b["x"] + b["w"] <= a["x"] or
+                             a["y"] + a["h"] <= b["y"] or b["y"] + b["h"] <= a["y"])
+                    assert apart, f"camera {c.get_attribute('data-camera')}: labels {a} and {b} overlap"
+        seen["zoom"] = "opens on click, closes on Escape and on click"
+
         # 7. The cue ratings (adaptive fusion is the default): page and link agree.
         # One snapshot in the page: the poll rewrites the table a few times a second.
         heads, rows = driver.execute_script(
@@ -153,6 +240,16 @@ def main():
         assert rated == linked, f"page rates the cues {rated}, link {linked}"
         seen["cue_ratings"] = rated
 
+        # 10. The selection mode, before and after a switch.
+        def mode():
+            label = driver.find_element(By.ID, "selection-label")
+            checked = [r.get_attribute("value")
+                       for r in driver.find_elements(By.CSS_SELECTOR, "input[name=selection-mode]")
+                       if r.is_selected()]
+            return checked, label.get_attribute("data-mode"), label.text
+        assert mode()[:2] == (["all"], "all"), mode()
+        modes = [mode()[2]]
+
         # 3. Switch the first target off; the link reports it unselected.
         off = shown[0]
         driver.find_element(By.CSS_SELECTOR, f"input.select[data-id='{off}']").click()
@@ -167,17 +264,69 @@ def main():
         assert all(states[i] for i in states if i != off), states
         seen["deselected"] = off
         seen["link_selected"] = states
+        wait.until(lambda d: mode()[:2] == (["these"], "these"))
+        assert "NOT selected" in mode()[2], mode()
+        modes.append(mode()[2])
+        # Back to all targets: the link selects every one again.
+        driver.find_element(By.ID, "mode-all").click()
+        deadline = time.time() + 10
+        while True:
+            reply = link_request(args.link, {"request": "targets"})
+            if all(t["selected"] for t in reply["targets"]):
+                break
+            assert time.time() < deadline, f"'all targets' not on the link: {reply['targets']}"
+            time.sleep(0.1)
+        wait.until(lambda d: mode()[:2] == (["all"], "all"))
+        seen["selection_modes"] = modes
 
         # 5. Start again: frame sets flow; the screenshot shows the running system.
         driver.find_element(By.ID, "start").click()
         wait.until(lambda d: int(d.find_element(By.TAG_NAME, "body").get_attribute("data-frame")) > frame + 5)
         # 6. Train the background from the next 5 frame sets: progress, then done.
+        # 12. ... with people in view, once this pass's people are tracked (the start of a
+        # pass has the last pass's targets still coasting), ending well within the pass.
+        def page_state():
+            return driver.execute_script(
+                "return [state.view.frame, state.view.truth, state.view.targets.map((t) => t.id)]")
+        settled = args.frames_per_loop // 5
+        wait.until(lambda d: settled <= page_state()[1]["frame_in_loop"] <= settled + 15)
+        start_frame, truth_before, ids_before = page_state()
+        pass_before = truth_before["pass"]
+        assert ids_before and len(ids_before) == len(truth_before["people"]), (ids_before, truth_before)
+        background = driver.find_element(By.ID, "background-state")
+        initial_fingerprint = background.get_attribute("data-fingerprint")
+        assert background.get_attribute("data-source") == "initial"
+        assert not driver.find_element(By.ID, "revert").is_enabled(), "nothing to revert yet"
         frames = driver.find_element(By.ID, "train-frames")
         frames.clear()
         frames.send_keys("5")
         driver.find_element(By.ID, "train").click()
         wait.until(lambda d: d.find_element(By.ID, "train-state").text.startswith("trained from 5"))
         seen["training"] = driver.find_element(By.ID, "train-state").text
+        wait.until(lambda d: background.get_attribute("data-source") == "trained")
+        trained_fingerprint = background.get_attribute("data-fingerprint")
+        assert trained_fingerprint != initial_fingerprint
+        done_frame = page_state()[0]
+        wait.until(lambda d: page_state()[0] >= done_frame + 10)
+        frame_after, truth_after, ids_after = page_state()
+        assert truth_after["pass"] == pass_before, \
+            f"the scene looped during the check (frame sets {start_frame} to {frame_after})"
+        assert set(ids_before) <= set(ids_after), \
+            f"targets before training {ids_before}, after {ids_after}"
+        assert len(ids_after) <= len(truth_after["people"]), \
+            f"ghosts: {ids_after} tracked, {len(truth_after['people'])} people there"
+        seen["kept_ids"] = {"before": ids_before, "after": ids_after,
+                            "frames": [start_frame, frame_after],
+                            "background": background.text}
+        # Revert: the previous model is back.
+        revert = driver.find_element(By.ID, "revert")
+        assert revert.is_enabled()
+        revert.click()
+        wait.until(lambda d: background.get_attribute("data-source") == "reverted")
+        assert background.get_attribute("data-fingerprint") == initial_fingerprint
+        assert "previous model restored" in background.text, background.text
+        wait.until(lambda d: not revert.is_enabled())
+        seen["reverted"] = background.text
         driver.find_element(By.ID, "reset").click()
         time.sleep(1.0)
         driver.save_screenshot(args.screenshot)

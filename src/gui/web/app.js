@@ -281,11 +281,13 @@ function drawFloor(view, safety) {
   ctx.rect(AXIS_PX.left, 0, plotW, plotH);
   ctx.clip();
   const g = scene.grid, occ = view.occupancy;
+  let occupied = 0;
   if (layer('occupancy') && occ && occ.cols === g.cols) {
     for (let r = 0; r < occ.rows; r++) {
       for (let c = 0; c < occ.cols; c++) {
         const p = occ.percent[r * occ.cols + c];
         if (p <= 0) continue;
+        occupied++;
         const [u, v] = px(g.origin_m[0] + c * g.cell_m, g.origin_m[1] + (r + 1) * g.cell_m);
         ctx.fillStyle = `rgba(46,125,50,${Math.min(1, p / 100)})`;
         ctx.fillRect(u, v, g.cell_m * s + 0.5, g.cell_m * s + 0.5);
@@ -380,6 +382,8 @@ function drawFloor(view, safety) {
   ctx.textAlign = 'center';
   ctx.fillText(`${bar} m`, bx + (bar * s) / 2, by - 6);
   ctx.textAlign = 'left';
+  canvas.dataset.occupancyCells = String(occupied);
+  canvas.dataset.trailsDrawn = String(layer('trails') ? view.targets.length : 0);
   canvas.dataset.truthDrawn = String(truth && layer('truth') ? truth.people.length : 0);
 }
 
