@@ -218,8 +218,8 @@ impl ServeConfig {
             &mut config.record,
             &mut config.ground_truth,
         ]
-            .into_iter()
-            .flatten()
+        .into_iter()
+        .flatten()
         {
             if p.is_relative() {
                 *p = base.join(&*p);

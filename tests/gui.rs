@@ -548,16 +548,26 @@ fn training_with_a_person_in_view_keeps_them_tracked_and_revert_restores_the_mod
     let (status, reply) = post(gui, "revert-background", Some(TOKEN), json!({}));
     assert_eq!(status, 409, "{reply}");
     assert!(
-        reply["error"].as_str().unwrap().contains("no previous background"),
+        reply["error"]
+            .as_str()
+            .unwrap()
+            .contains("no previous background"),
         "{reply}"
     );
     assert_eq!(post(gui, "revert-background", None, json!({})).0, 403);
-    assert_eq!(post(gui, "revert-background", Some("guess"), json!({})).0, 403);
+    assert_eq!(
+        post(gui, "revert-background", Some("guess"), json!({})).0,
+        403
+    );
 
-    wait_for("the person tracked for a while", Duration::from_secs(30), || {
-        let state = get_json(gui, "/api/state");
-        ids(&state).len() == 1 && state["view"]["frame"].as_u64() >= Some(20)
-    });
+    wait_for(
+        "the person tracked for a while",
+        Duration::from_secs(30),
+        || {
+            let state = get_json(gui, "/api/state");
+            ids(&state).len() == 1 && state["view"]["frame"].as_u64() >= Some(20)
+        },
+    );
     let state = get_json(gui, "/api/state");
     let id = ids(&state)[0];
     // The truth and the live metrics.
@@ -575,7 +585,10 @@ fn training_with_a_person_in_view_keeps_them_tracked_and_revert_restores_the_mod
     for key in ["likelihood", "bhattacharyya", "fill", "support"] {
         assert!(target[key].as_f64().is_some(), "{key}: {target}");
     }
-    assert!(target["cue_scores"]["colour"].as_f64().unwrap() > 0.5, "{target}");
+    assert!(
+        target["cue_scores"]["colour"].as_f64().unwrap() > 0.5,
+        "{target}"
+    );
 
     // Train from 20 frame sets with the person standing there.
     let (status, reply) = post(gui, "train", Some(TOKEN), json!({"frames": 20}));
@@ -616,7 +629,10 @@ fn training_with_a_person_in_view_keeps_them_tracked_and_revert_restores_the_mod
         background(&get_json(gui, "/api/state"))["source"] == "reverted"
     });
     let reverted = background(&get_json(gui, "/api/state"));
-    assert_eq!(reverted["fingerprint"], initial["fingerprint"], "{reverted}");
+    assert_eq!(
+        reverted["fingerprint"], initial["fingerprint"],
+        "{reverted}"
+    );
     assert_eq!(reverted["frames"], initial["frames"]);
     assert_eq!(reverted["can_revert"], false);
     assert_eq!(

@@ -44,7 +44,9 @@ pub enum TrainRefusal {
 /// Why a revert of the background was not started.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RevertRefusal {
-    #[error("no previous background is kept (nothing has been trained since the start or the last revert)")]
+    #[error(
+        "no previous background is kept (nothing has been trained since the start or the last revert)"
+    )]
     NothingKept,
     #[error("a background training is under way; revert once it has ended")]
     Training,

@@ -93,12 +93,7 @@ pub fn merge_masked(
     previous: &BackgroundModel,
     masks: &[CoverMask],
 ) -> BackgroundModel {
-    for ((new, old), mask) in trained
-        .cameras
-        .iter_mut()
-        .zip(&previous.cameras)
-        .zip(masks)
-    {
+    for ((new, old), mask) in trained.cameras.iter_mut().zip(&previous.cameras).zip(masks) {
         let pixels = new.spread.len();
         if old.spread.len() != pixels || mask.covered.len() != pixels {
             continue;
@@ -287,7 +282,11 @@ mod tests {
         let merged = merge_masked(model(200, 9), &model(50, 4), &[mask]);
         let c = &merged.cameras[0];
         for p in 0..15 {
-            let (mean, spread) = if covered.contains(&p) { (50, 4) } else { (200, 9) };
+            let (mean, spread) = if covered.contains(&p) {
+                (50, 4)
+            } else {
+                (200, 9)
+            };
             assert_eq!(&c.mean[p * 3..p * 3 + 3], &[mean; 3], "pixel {p}");
             assert_eq!(c.spread[p], spread, "pixel {p}");
         }
