@@ -15,6 +15,11 @@ use serde::Serialize;
 use crate::eval::{DEFAULT_THRESHOLD_M, Metrics, TrackPoint, TrackTable, evaluate};
 use crate::track::Tracker;
 
+/// Scoring a pass goes over all of its frame sets; beyond this many, the score is renewed
+/// every `frames / RESCORE_FRAMES` frame sets instead of every one, so that its cost per
+/// frame set stays bounded on a long input.
+const RESCORE_FRAMES: u64 = 250;
+
 /// The scene's truth and the running score of the current pass.
 #[derive(Debug)]
 pub struct LiveScore {
@@ -24,6 +29,9 @@ pub struct LiveScore {
     pass: u64,
     truth_pass: TrackTable,
     tracks_pass: TrackTable,
+    /// Frame sets in the pass so far, and the latest score of the pass.
+    frames_in_pass: u64,
+    score: PassScore,
     last_pass: Option<PassScore>,
 }
 
@@ -37,6 +45,17 @@ pub struct PassScore {
     pub misses: u64,
     /// Frame sets scored.
     pub frames: u64,
+}
+
+impl PassScore {
+    const NONE: PassScore = PassScore {
+        mota: None,
+        idf1: None,
+        id_switches: 0,
+        false_positives: 0,
+        misses: 0,
+        frames: 0,
+    };
 }
 
 impl From<&Metrics> for PassScore {
@@ -86,6 +105,8 @@ impl LiveScore {
             pass: 0,
             truth_pass: TrackTable::default(),
             tracks_pass: TrackTable::default(),
+            frames_in_pass: 0,
+            score: PassScore::NONE,
             last_pass: None,
         }
     }
@@ -100,8 +121,10 @@ impl LiveScore {
             }
             self.truth_pass = TrackTable::default();
             self.tracks_pass = TrackTable::default();
+            self.frames_in_pass = 0;
             self.pass = pass;
         }
+        self.frames_in_pass += 1;
         let people: Vec<TrackPoint> = self.truth.frames.get(&frame).cloned().unwrap_or_default();
         for p in &people {
             self.truth_pass.insert(frame, *p);
@@ -117,6 +140,9 @@ impl LiveScore {
                 },
             );
         }
+        if (self.frames_in_pass - 1).is_multiple_of(self.frames_in_pass / RESCORE_FRAMES + 1) {
+            self.score = self.score();
+        }
         TruthView {
             frame_in_loop: frame,
             frames_per_loop: self.frames_per_loop,
@@ -128,7 +154,7 @@ impl LiveScore {
                     position_m: [p.position_m.x, p.position_m.y],
                 })
                 .collect(),
-            score: self.score(),
+            score: self.score,
             last_pass: self.last_pass,
             threshold_m: DEFAULT_THRESHOLD_M,
         }
@@ -138,14 +164,7 @@ impl LiveScore {
         match evaluate(&self.truth_pass, &self.tracks_pass, DEFAULT_THRESHOLD_M) {
             Ok(m) => PassScore::from(&m),
             // The threshold is a positive constant: evaluate cannot refuse it.
-            Err(_) => PassScore {
-                mota: None,
-                idf1: None,
-                id_switches: 0,
-                false_positives: 0,
-                misses: 0,
-                frames: 0,
-            },
+            Err(_) => PassScore::NONE,
         }
     }
 }

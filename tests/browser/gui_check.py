@@ -151,7 +151,7 @@ def main():
         truth = driver.find_element(By.ID, "truth")
         assert truth.is_displayed(), "serve has the ground truth: the page must show it"
         position = driver.find_element(By.ID, "truth-position").text
-        m = re.fullmatch(r"frame (\d+) / (\d+), pass (\d+)", position)
+        m = re.fullmatch(r"frame (\d+) / (\d+), loop (\d+)", position)
         assert m, f"position in the loop: {position!r}"
         page_truth = driver.execute_script("return state.view.truth")
         assert int(m.group(1)) == frame % args.frames_per_loop + 1, (position, frame)

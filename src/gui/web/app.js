@@ -553,13 +553,13 @@ function updateTruth(truth) {
   const box = $('truth');
   box.hidden = !truth;
   if (!truth) return;
-  $('truth-position').textContent = `frame ${truth.frame_in_loop + 1} / ${truth.frames_per_loop}, pass ${truth.pass}`;
+  $('truth-position').textContent = `frame ${truth.frame_in_loop + 1} / ${truth.frames_per_loop}, loop ${truth.pass}`;
   const pct = (x) => (typeof x === 'number' ? x.toFixed(3) : '-');
   $('mota').textContent = pct(truth.score.mota);
   $('idf1').textContent = pct(truth.score.idf1);
-  $('truth-counts').textContent = `${truth.people.length} people, ${truth.score.misses} misses, ${truth.score.false_positives} false positives, ${truth.score.id_switches} ID switches this pass`;
+  $('truth-counts').textContent = `${truth.people.length} people, ${truth.score.misses} misses, ${truth.score.false_positives} false positives, ${truth.score.id_switches} ID switches this loop`;
   const last = truth.last_pass;
-  $('last-pass').textContent = last ? `last pass: MOTA ${pct(last.mota)}, IDF1 ${pct(last.idf1)}` : '';
+  $('last-pass').textContent = last ? `last loop: MOTA ${pct(last.mota)}, IDF1 ${pct(last.idf1)}` : '';
 }
 
 function updateBackground(bg) {
