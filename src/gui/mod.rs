@@ -2,8 +2,9 @@
 //! its page embedded in the binary. It shows every camera with the targets' projected
 //! boxes, the floor from above (area, targets, trails, occupancy map), a 3D view of the
 //! scene, the frame rate and stage timings and the safety state; its controls start and
-//! stop the tracker, train the background, reset a latched safety stop and select targets
-//! for the robot (the link's selection).
+//! stop the tracker, train the background (where no target stands) and revert it, reset a
+//! latched safety stop and select targets for the robot (the link's selection). With the
+//! scene's ground truth it also shows the true people and live tracking metrics.
 //!
 //! Viewing needs nothing; every request that changes the system needs the control token
 //! (header `X-Cuetrack-Token`), the same one the robot link's `reset` takes.
