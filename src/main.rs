@@ -574,7 +574,8 @@ enum CuesCommand {
     /// at the window's start (CSV).
     ///
     /// With --steady-twin, the grades are against the same scene without its lighting
-    /// events: the share of its steady-light power each cue retains (see the README).
+    /// events: the share of its steady-light power each cue retains (see docs/DESIGN.md,
+    /// "Adaptive fusion").
     Label {
         #[command(flatten)]
         scene: SceneArgs,

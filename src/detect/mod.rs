@@ -28,7 +28,8 @@ pub struct DetectParams {
     /// Floor grid spacing.
     pub cell_m: f64,
     /// Mean occupancy over the unoccluded cameras that a detection needs (the paper asks
-    /// 70% of its projected box in each; see the README for why this is lower here).
+    /// 70% of its projected box in each; docs/DESIGN.md, "Why 0.4", says why this is lower
+    /// here).
     pub min_occupancy: f64,
     /// Occupancy that each unoccluded camera must reach on its own.
     pub min_camera_occupancy: f64,

@@ -1,6 +1,6 @@
 //! The camera rig: calibrated cameras sharing one world frame, plus the tracking area.
 //!
-//! The native format is a TOML file, described in [`file`] and in the README. Importers
+//! The native format is a TOML file, described in [`file`] and in docs/CALIBRATION.md. Importers
 //! turn other calibration formats into a [`Rig`]: [`wildtrack`] (OpenCV XML) and
 //! [`qualisys`] (`Calib.qca.txt`).
 

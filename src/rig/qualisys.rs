@@ -1,7 +1,7 @@
 //! Importer for Qualisys calibration exports (`Calib.qca.txt`, XML).
 //!
 //! Conventions, worked out from the file and checked against the Pose2Sim demo videos (see
-//! the README and `tests/real_data.rs`):
+//! docs/CALIBRATION.md and `tests/real_data.rs`):
 //! - `transform`: `x y z` is the camera centre in the world, millimetres; the matrix
 //!   `[r11 r12 r13; r21 r22 r23; r31 r32 r33]` (row-major) rotates world to a camera frame
 //!   whose y and z axes point opposite to OpenCV's, so `R_opencv = diag(1, -1, -1) * M`.
