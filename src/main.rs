@@ -150,7 +150,8 @@ struct ServeArgs {
     #[arg(long = "loop")]
     looping: bool,
     /// The input's ground truth (frame,id,x,y,z CSV, such as a synth output's gt.csv):
-    /// the GUI shows the true positions and live MOTA and IDF1.
+    /// the GUI shows the true positions and live MOTA and IDF1. Default: the config's
+    /// `ground_truth`, else none.
     #[arg(long)]
     ground_truth: Option<PathBuf>,
     /// The robot link's address (default 127.0.0.1:7700).
