@@ -224,6 +224,13 @@ fn parse_cues(s: &str) -> Result<CueList, String> {
     cuetrack::cue::parse_list(s).map(CueList)
 }
 
+fn parse_scale(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("{s:?}: expected a number in (0, 1]")),
+    }
+}
+
 fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     let parts: Vec<&str> = s.split(',').collect();
     let [x, y] = parts.as_slice() else {
@@ -505,11 +512,22 @@ struct RunArgs {
     /// carrying on on the CPU path (for tests and benchmarks that must run on the GPU).
     #[arg(long)]
     no_fallback: bool,
-    /// Write one overlay PNG per frame set into this folder (default: none written).
+    /// Write one overlay image per frame set into this folder: every camera's view with
+    /// the foreground tinted, each target's box and ID, the frame set and a legend
+    /// (default: none written).
     #[arg(long)]
     overlay: Option<PathBuf>,
-    /// Write one occupancy heat map PNG per frame set into this folder (default: none
-    /// written).
+    /// The overlay's size: each camera's view at this fraction of its size, in (0, 1]
+    /// (views are also kept at most 800 px wide).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_scale)]
+    overlay_scale: f64,
+    /// The overlay's encoding: png (lossless) or jpeg (quality 85, about a tenth of the
+    /// size).
+    #[arg(long, value_enum, default_value = "png")]
+    overlay_format: cuetrack::output::ImageFormat,
+    /// Write one occupancy map PNG per frame set into this folder: the detection scan's
+    /// unexplained foreground per floor cell, with the area, metre axes, a colour bar and
+    /// the detections (default: none written).
     #[arg(long)]
     occupancy_out: Option<PathBuf>,
     /// Write one JSON object per frame set into this file (default: none written).
@@ -1343,21 +1361,25 @@ fn run_command(args: RunArgs) -> Result<()> {
             json.write(&FrameRecord::new(&report, &tracker))?;
         }
         if let Some(dir) = &args.overlay {
-            let path = dir.join(format!("{:06}.png", set.index));
-            cuetrack::output::render_overlay(&set, &tracker)
-                .save(&path)
-                .with_context(|| format!("{}: cannot write", path.display()))?;
+            let path = dir.join(format!(
+                "{:06}.{}",
+                set.index,
+                args.overlay_format.extension()
+            ));
+            let image = cuetrack::output::render_overlay(&set, &tracker, args.overlay_scale);
+            args.overlay_format.save(&image, &path)?;
         }
         if let Some(dir) = &args.occupancy_out {
             let path = dir.join(format!("{:06}.png", set.index));
-            cuetrack::detect::write_occupancy_png(
+            cuetrack::output::write_occupancy_png(
                 &path,
                 tracker.grid(),
                 tracker.occupancy(),
                 &report.detections,
                 config.detect.min_occupancy,
-            )
-            .with_context(|| format!("{}: cannot write", path.display()))?;
+                tracker.rig().area(),
+                set.index,
+            )?;
         }
         sets += 1;
         bar.set_message(format!("{} targets", tracker.reported_targets().count()));

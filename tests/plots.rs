@@ -114,3 +114,51 @@ fn bench_sweep_writes_a_table_and_a_plot() {
     assert_eq!(rows.len(), 2, "{out}");
     assert_drawn(&png);
 }
+
+#[test]
+fn overlays_scale_and_encode_as_asked_and_occupancy_maps_are_drawn() {
+    let (dir, scene) = common::synth("pair-crossing", 5, 6);
+    let (overlay, occupancy) = (dir.path().join("overlay"), dir.path().join("occupancy"));
+    let mut args = common::run_args(
+        &scene,
+        &scene.join("rig.toml"),
+        &scene.join("background"),
+        &dir.path().join("tracks.csv"),
+    );
+    args.extend(
+        [
+            "--overlay",
+            s(&overlay),
+            "--overlay-scale",
+            "0.5",
+            "--overlay-format",
+            "jpeg",
+            "--occupancy-out",
+            s(&occupancy),
+        ]
+        .map(String::from),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    ok(&refs);
+    let jpeg = image::open(overlay.join("000005.jpg")).unwrap();
+    // Four 752x480 views at half size, two by two, under a header strip.
+    assert_eq!(jpeg.width(), 2 * 376);
+    assert!(jpeg.height() > 2 * 240 && jpeg.height() < 2 * 240 + 60);
+    assert_drawn(&occupancy.join("000005.png"));
+    let bad = common::cuetrack(&[
+        "run",
+        "--input",
+        s(&scene),
+        "--out",
+        s(&dir.path().join("t.csv")),
+        "--overlay",
+        s(&overlay),
+        "--overlay-scale",
+        "2",
+    ]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        !bad.status.success() && stderr.contains("(0, 1]"),
+        "{stderr}"
+    );
+}

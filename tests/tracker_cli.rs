@@ -131,7 +131,13 @@ fn deterministic_with_complete_outputs() {
     assert_eq!(std::fs::read_dir(&overlay).unwrap().count(), 30);
     assert_eq!(std::fs::read_dir(&occupancy).unwrap().count(), 30);
     let png = image::open(overlay.join("000029.png")).unwrap();
-    assert_eq!((png.width(), png.height()), (2 * 752, 2 * 480));
+    // Four 752x480 views, two by two, under the header strip.
+    assert_eq!(png.width(), 2 * 752);
+    assert!(
+        (2 * 480 + 20..2 * 480 + 60).contains(&png.height()),
+        "{}",
+        png.height()
+    );
 }
 
 /// A rig that does not match the input, a missing background, a camera folder that runs

@@ -10,12 +10,8 @@
 //! The regions of every cell in every camera are static, so they are projected once, when
 //! the grid is built, not per frame.
 
-mod occupancy_png;
-
 use glam::DVec2;
 use rayon::prelude::*;
-
-pub use occupancy_png::write_occupancy_png;
 
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Span};

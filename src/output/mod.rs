@@ -3,7 +3,7 @@
 //! Every writer flushes after each frame set, so a run that stops early keeps everything
 //! up to its last complete frame set.
 
-mod font;
+mod occupancy;
 mod overlay;
 pub mod plot;
 pub mod recording;
@@ -16,7 +16,48 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
+pub use occupancy::write_occupancy_png;
 pub use overlay::render_overlay;
+
+/// How overlay frames are encoded.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ImageFormat {
+    /// Lossless PNG.
+    #[default]
+    Png,
+    /// JPEG at quality 85: about a tenth of the PNG's size.
+    Jpeg,
+}
+
+impl ImageFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            ImageFormat::Png => "png",
+            ImageFormat::Jpeg => "jpg",
+        }
+    }
+
+    /// Writes `image` to `path` in this format.
+    pub fn save(self, image: &image::RgbImage, path: &Path) -> Result<(), OutputError> {
+        let io = |e: image::ImageError| OutputError {
+            path: path.to_owned(),
+            source: std::io::Error::other(e),
+        };
+        match self {
+            ImageFormat::Png => image.save(path).map_err(io),
+            ImageFormat::Jpeg => {
+                let mut out = create(path)?;
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85)
+                    .encode_image(image)
+                    .map_err(io)?;
+                out.flush().map_err(|source| OutputError {
+                    path: path.to_owned(),
+                    source,
+                })
+            }
+        }
+    }
+}
 
 use crate::eval::TrackFormat;
 use crate::track::{Removal, StageTimes, StepReport, Tracker};

@@ -1,18 +1,28 @@
 //! Overlay frames: every camera's view tiled into one image, foreground tinted, each
 //! target's projected box drawn in its own colour with its ID; a box drawn dashed with
 //! `?` after the ID where the target is occluded in that view, a tile marked `NO FRAME`
-//! where the camera was dropped from the frame set.
+//! where the camera was dropped from the frame set. A header strip gives the frame set,
+//! its capture time and a legend.
+//!
+//! Pixels and boxes are drawn straight into the image; text goes through `plotters` with
+//! the embedded DejaVu Sans (see [`super::plot`]).
 
 use image::{Rgb, RgbImage};
+use plotters::prelude::*;
 
-use super::font::draw_text;
 use crate::geometry::BoxRegion;
 use crate::segment::{LABEL_SHADOW, is_foreground};
 use crate::source::FrameSet;
 use crate::track::Tracker;
 
-/// Tiles are shrunk by an integer factor until they are at most this wide.
+/// Tiles are shrunk until they are at most this wide.
 pub const MAX_TILE_WIDTH_PX: u32 = 800;
+
+/// Height of the header strip at scale 1.
+const HEADER_PX: f64 = 30.0;
+
+const FOREGROUND_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2 + 100, p[2] / 2]);
+const SHADOW_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2, p[2] / 2 + 90]);
 
 fn colour_of(id: u64) -> Rgb<u8> {
     const PALETTE: [[u8; 3]; 8] = [
@@ -28,54 +38,85 @@ fn colour_of(id: u64) -> Rgb<u8> {
     Rgb(PALETTE[(id as usize) % PALETTE.len()])
 }
 
-/// The overlay of `set` after `tracker` has stepped on it.
-pub fn render_overlay(set: &FrameSet, tracker: &Tracker) -> RgbImage {
+/// A piece of text to draw once the pixels are done.
+struct Label {
+    at: (i32, i32),
+    text: String,
+    size_px: f64,
+    colour: Rgb<u8>,
+}
+
+/// The overlay of `set` after `tracker` has stepped on it, each camera's view at `scale`
+/// times its size (at most [`MAX_TILE_WIDTH_PX`] wide; scale in (0, 1]).
+pub fn render_overlay(set: &FrameSet, tracker: &Tracker, scale: f64) -> RgbImage {
     let cameras = tracker.rig().cameras();
     let n = cameras.len().max(1);
     let cols = (n as f64).sqrt().ceil() as u32;
     let rows = (n as u32).div_ceil(cols);
     let max_w = cameras.iter().map(|c| c.width_px()).max().unwrap_or(1);
     let max_h = cameras.iter().map(|c| c.height_px()).max().unwrap_or(1);
-    let shrink = max_w.div_ceil(MAX_TILE_WIDTH_PX).max(1);
-    let (tile_w, tile_h) = (max_w.div_ceil(shrink), max_h.div_ceil(shrink));
-    let mut out = RgbImage::from_pixel(cols * tile_w, rows * tile_h, Rgb([20, 20, 20]));
-    let text_scale = 2;
+    let scale = scale
+        .clamp(0.01, 1.0)
+        .min(MAX_TILE_WIDTH_PX as f64 / max_w as f64);
+    let (tile_w, tile_h) = (
+        ((max_w as f64 * scale).round() as u32).max(1),
+        ((max_h as f64 * scale).round() as u32).max(1),
+    );
+    // Text sizes follow the tiles, within readable bounds.
+    let text_px = (tile_w as f64 / 40.0).clamp(10.0, 18.0);
+    let header = (HEADER_PX * text_px / 16.0).round() as u32;
+    let mut out = RgbImage::from_pixel(cols * tile_w, rows * tile_h + header, Rgb([20, 20, 20]));
+    let mut labels = vec![Label {
+        at: (8, (header as f64 * 0.2) as i32),
+        text: format!(
+            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   dashed box, id?: occluded in that view",
+            set.index,
+            set.timestamp_s,
+            tracker.reported_targets().count()
+        ),
+        size_px: text_px,
+        colour: Rgb([255, 255, 255]),
+    }];
     for (c, camera) in cameras.iter().enumerate() {
-        let (ox, oy) = ((c as u32 % cols) * tile_w, (c as u32 / cols) * tile_h);
+        let (ox, oy) = (
+            (c as u32 % cols) * tile_w,
+            (c as u32 / cols) * tile_h + header,
+        );
         let seg = tracker.segmentations().get(c).and_then(|s| s.as_ref());
         match (set.images.get(c).and_then(|i| i.as_ref()), seg) {
             (Some(image), Some(seg)) => {
-                for y in 0..image.height() / shrink {
-                    for x in 0..image.width() / shrink {
-                        let (sx, sy) = (x * shrink, y * shrink);
+                let (w, h) = (
+                    (image.width() as f64 * scale) as u32,
+                    (image.height() as f64 * scale) as u32,
+                );
+                for y in 0..h.min(tile_h) {
+                    for x in 0..w.min(tile_w) {
+                        let sx = ((x as f64 / scale) as u32).min(image.width() - 1);
+                        let sy = ((y as f64 / scale) as u32).min(image.height() - 1);
                         let mut p = *image.get_pixel(sx, sy);
                         let label = seg.labels[(sy * seg.width_px + sx) as usize];
                         if is_foreground(label) {
-                            p = Rgb([p[0] / 2, p[1] / 2 + 100, p[2] / 2]);
+                            p = FOREGROUND_TINT(p);
                         } else if label == LABEL_SHADOW {
-                            p = Rgb([p[0] / 2, p[1] / 2, p[2] / 2 + 90]);
+                            p = SHADOW_TINT(p);
                         }
                         out.put_pixel(ox + x, oy + y, p);
                     }
                 }
             }
-            _ => draw_text(
-                &mut out,
-                (ox + tile_w / 3) as i64,
-                (oy + tile_h / 2) as i64,
-                "NO FRAME",
-                4,
-                Rgb([255, 80, 80]),
-            ),
+            _ => labels.push(Label {
+                at: ((ox + tile_w / 3) as i32, (oy + tile_h / 2) as i32),
+                text: "NO FRAME".into(),
+                size_px: text_px * 2.0,
+                colour: Rgb([255, 80, 80]),
+            }),
         }
-        draw_text(
-            &mut out,
-            ox as i64 + 6,
-            oy as i64 + 6,
-            camera.name(),
-            text_scale,
-            Rgb([255, 255, 255]),
-        );
+        labels.push(Label {
+            at: (ox as i32 + 6, oy as i32 + 4),
+            text: camera.name().to_owned(),
+            size_px: text_px,
+            colour: Rgb([255, 255, 255]),
+        });
         for target in tracker.reported_targets() {
             let BoxRegion::InImage { clipped, .. } =
                 target.shape.project(camera, target.position_m)
@@ -84,14 +125,13 @@ pub fn render_overlay(set: &FrameSet, tracker: &Tracker) -> RgbImage {
             };
             let visible = target.visible.get(c).copied().unwrap_or(false);
             let colour = colour_of(target.id);
-            let s = shrink as f64;
             let (x0, y0) = (
-                (clipped.u0 / s) as i64 + ox as i64,
-                (clipped.v0 / s) as i64 + oy as i64,
+                (clipped.u0 * scale) as i64 + ox as i64,
+                (clipped.v0 * scale) as i64 + oy as i64,
             );
             let (x1, y1) = (
-                (clipped.u1 / s) as i64 + ox as i64,
-                (clipped.v1 / s) as i64 + oy as i64,
+                (clipped.u1 * scale) as i64 + ox as i64,
+                (clipped.v1 * scale) as i64 + oy as i64,
             );
             let bounds = (
                 ox as i64,
@@ -100,22 +140,44 @@ pub fn render_overlay(set: &FrameSet, tracker: &Tracker) -> RgbImage {
                 (oy + tile_h) as i64,
             );
             draw_rect(&mut out, [x0, y0, x1, y1], bounds, colour, !visible);
-            let label = if visible {
-                format!("{}", target.id)
-            } else {
-                format!("{}?", target.id)
-            };
-            draw_text(
-                &mut out,
-                x0,
-                (y0 - 14).max(oy as i64 + 2),
-                &label,
-                text_scale,
+            labels.push(Label {
+                at: (
+                    x0 as i32,
+                    (y0 - text_px as i64 - 2).max(oy as i64 + 2) as i32,
+                ),
+                text: if visible {
+                    format!("{}", target.id)
+                } else {
+                    format!("{}?", target.id)
+                },
+                size_px: text_px,
                 colour,
-            );
+            });
         }
     }
-    out
+    draw_labels(out, &labels)
+}
+
+/// Draws `labels` on `image` in the embedded font; the image comes back unchanged where
+/// text cannot be drawn.
+fn draw_labels(image: RgbImage, labels: &[Label]) -> RgbImage {
+    super::plot::register_font();
+    let (w, h) = image.dimensions();
+    let mut raw = image.into_raw();
+    {
+        let root = BitMapBackend::with_buffer(&mut raw, (w, h)).into_drawing_area();
+        for l in labels {
+            let style = (super::plot::FONT, l.size_px).into_font().color(&RGBColor(
+                l.colour[0],
+                l.colour[1],
+                l.colour[2],
+            ));
+            // A failed label loses only its text.
+            let _ = root.draw(&Text::new(l.text.as_str(), l.at, style));
+        }
+        let _ = root.present();
+    }
+    RgbImage::from_raw(w, h, raw).unwrap_or_else(|| RgbImage::new(w, h))
 }
 
 fn draw_rect(

@@ -29,9 +29,11 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const FONT: &str = "sans-serif";
+/// The family name the embedded font is registered under.
+pub(crate) const FONT: &str = "sans-serif";
 
-fn register_font() {
+/// Registers the embedded font with plotters (once).
+pub(crate) fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The embedded font is a valid TrueType file; a failure would only lose the text.
@@ -40,7 +42,7 @@ fn register_font() {
 }
 
 /// Draws with `draw` on a `width` x `height` canvas and writes it to `path` as PNG.
-fn render(
+pub(crate) fn render(
     path: &Path,
     (width, height): (u32, u32),
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>,
