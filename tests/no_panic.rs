@@ -106,6 +106,7 @@ fn the_fuzz_seeds_are_valid_inputs() {
     wildtrack(&read("wildtrack_xml/extr.xml"), at, "rvec", 3).unwrap();
     wildtrack(&read("wildtrack_xml/extr.xml"), at, "tvec", 3).unwrap();
     TrackTable::from_reader(read("tracks_csv/tracks.csv").as_bytes(), at).unwrap();
+    TrackTable::from_reader(read("tracks_csv/mot.txt").as_bytes(), at).unwrap();
     for p in ["points_csv/header.csv", "points_csv/plain.csv"] {
         cuetrack::rig::points::parse_points(&read(p), at).unwrap();
     }
