@@ -108,6 +108,7 @@ impl SceneView {
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct FrameView {
     pub frame: u64,
+    #[serde(serialize_with = "crate::output::microseconds")]
     pub timestamp_s: f64,
     /// Frame sets per second over the last second or so (wall clock).
     pub fps: f64,
