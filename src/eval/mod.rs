@@ -83,6 +83,19 @@ fn ratio(num: f64, den: f64) -> Option<f64> {
     (den != 0.0).then(|| num / den)
 }
 
+/// Every frame that `truth` or `tracks` names, ascending.
+pub fn frames_of(truth: &TrackTable, tracks: &TrackTable) -> Vec<u64> {
+    let mut frames: Vec<u64> = truth
+        .frames
+        .keys()
+        .chain(tracks.frames.keys())
+        .copied()
+        .collect();
+    frames.sort_unstable();
+    frames.dedup();
+    frames
+}
+
 /// Scores `tracks` against `truth`, frame by frame over every frame either names.
 pub fn evaluate(
     truth: &TrackTable,
@@ -93,14 +106,7 @@ pub fn evaluate(
         return Err(EvalError::Threshold(threshold_m));
     }
     let mut acc = Accumulator::new(threshold_m);
-    let mut frames: Vec<u64> = truth
-        .frames
-        .keys()
-        .chain(tracks.frames.keys())
-        .copied()
-        .collect();
-    frames.sort_unstable();
-    frames.dedup();
+    let frames = frames_of(truth, tracks);
     for frame in &frames {
         let objects = truth.frames.get(frame).map_or(&[][..], Vec::as_slice);
         let hypotheses = tracks.frames.get(frame).map_or(&[][..], Vec::as_slice);

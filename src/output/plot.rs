@@ -204,14 +204,7 @@ pub fn metrics_over_time(
         path: path.to_owned(),
         message,
     };
-    let mut frames: Vec<u64> = truth
-        .frames
-        .keys()
-        .chain(tracks.frames.keys())
-        .copied()
-        .collect();
-    frames.sort_unstable();
-    frames.dedup();
+    let frames = eval::frames_of(truth, tracks);
     let (Some(&first), Some(&last)) = (frames.first(), frames.last()) else {
         return Err(fail("no frames to plot".into()));
     };
