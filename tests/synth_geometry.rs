@@ -120,3 +120,52 @@ fn people_are_drawn_where_the_rig_projects_them() {
         "the person must be wholly in view of at least two cameras"
     );
 }
+
+/// hall16's promise: every floor point of its 20 x 20 m area, edges and corners included,
+/// is seen whole (the paper's 0.2 x 0.3 x 1.8 m person box, all eight corners inside the
+/// image, in either orientation) by at least 3 cameras; in fact by at least 8.
+#[test]
+fn every_hall16_floor_point_is_seen_whole_by_at_least_three_cameras() {
+    let rig = synth::hall16_rig();
+    assert_eq!(rig.cameras().len(), 16);
+    let (min, max) = rig.area().bounds_m();
+    assert_eq!((max - min).to_array(), [20.0, 20.0]);
+    let boxes = [
+        PersonBox {
+            size_x_m: 0.2,
+            size_y_m: 0.3,
+            height_m: 1.8,
+        },
+        PersonBox {
+            size_x_m: 0.3,
+            size_y_m: 0.2,
+            height_m: 1.8,
+        },
+    ];
+    let step = 0.2;
+    let n = ((max.x - min.x) / step).round() as usize;
+    let mut fewest = (usize::MAX, DVec2::ZERO);
+    for i in 0..=n {
+        for j in 0..=n {
+            let p = min + DVec2::new(i as f64, j as f64) * step;
+            let seen = rig
+                .cameras()
+                .iter()
+                .filter(|c| boxes.iter().all(|b| synth::sees_whole(c, b, p.extend(0.0))))
+                .count();
+            if seen < fewest.0 {
+                fewest = (seen, p);
+            }
+        }
+    }
+    println!(
+        "fewest cameras seeing a floor point whole: {} at {:?}",
+        fewest.0, fewest.1
+    );
+    assert!(
+        fewest.0 >= 8,
+        "only {} cameras see {:?} whole",
+        fewest.0,
+        fewest.1
+    );
+}

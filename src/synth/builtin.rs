@@ -6,11 +6,11 @@
 use super::scenario::{
     LightEvent, Lighting, People, Scenario, Scene, default_background_frames, default_fps,
     default_frames, default_height, default_pause, default_pause_probability, default_rig,
-    default_speed, default_visitor_interval,
+    default_speed, default_stand, default_visitor_interval,
 };
 
 /// Name and one-line description of each built-in scenario.
-pub const BUILTIN: [(&str, &str); 13] = [
+pub const BUILTIN: [(&str, &str); 16] = [
     (
         "single",
         "one person walking between waypoints, pausing and turning",
@@ -60,6 +60,18 @@ pub const BUILTIN: [(&str, &str); 13] = [
         "blackout",
         "four people; a short blackout, then half the light with the auto-gain reacting",
     ),
+    (
+        "hall-crowd-25",
+        "hall16: 25 people, doors, pairs and threes, crossings, people standing",
+    ),
+    (
+        "hall-crowd-50",
+        "hall16: 50 people, doors, pairs and threes, crossings, people standing",
+    ),
+    (
+        "hall-crowd-100",
+        "hall16: 100 people, doors, pairs and threes, crossings, people standing",
+    ),
 ];
 
 impl People {
@@ -77,9 +89,49 @@ impl People {
             height_m: default_height(),
             pause_probability: default_pause_probability(),
             pause_s: default_pause(),
+            doors: 0,
+            groups_of_three: 0,
+            crossing_pairs: 0,
+            standers: 0,
+            stand_s: default_stand(),
         }
     }
 }
+
+/// A hall crowd of `n` people on the hall16 rig: a fifth of them come in through the four
+/// doors over the first six seconds, and people leave through them; a fifth walk in pairs
+/// and some in threes, some pairs cross, a tenth stand still for long spells.
+fn hall_crowd(name: &str, n: u32) -> Scenario {
+    let visitors = n / 5;
+    Scenario {
+        name: name.to_owned(),
+        seed: None,
+        rig: "builtin:hall16".into(),
+        fps: default_fps(),
+        frames: HALL_FRAMES,
+        background_frames: 20,
+        people: People {
+            visitors,
+            visitor_interval_s: 6.0 / visitors.max(1) as f64,
+            residents_leave: true,
+            side_by_side_pairs: n / 10,
+            groups_of_three: n / 25,
+            crossing_pairs: n / 25,
+            standers: n / 10,
+            doors: 4,
+            ..People::residents(n - visitors)
+        },
+        scene: Scene {
+            wall_height_m: 5.0,
+            clutter_objects: 12,
+            ..Scene::default()
+        },
+        lighting: Lighting::default(),
+    }
+}
+
+/// Frame sets in a hall scenario: 8 s at 25 fps.
+const HALL_FRAMES: u32 = 200;
 
 impl Scenario {
     /// A built-in scenario by name.
@@ -102,6 +154,9 @@ impl Scenario {
         };
         let seconds = default_frames() as f64 / default_fps();
         let scenario = match name {
+            "hall-crowd-25" => hall_crowd(name, 25),
+            "hall-crowd-50" => hall_crowd(name, 50),
+            "hall-crowd-100" => hall_crowd(name, 100),
             "single" => base(People::residents(1)),
             "pair-crossing" => base(People {
                 crossing: true,

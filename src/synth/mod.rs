@@ -20,6 +20,7 @@ mod lighting;
 mod noise;
 mod people;
 mod render;
+mod rigs;
 mod scenario;
 mod scene;
 
@@ -33,13 +34,14 @@ use serde::Serialize;
 pub use builtin::BUILTIN;
 pub use lighting::{LightingFrame, lighting_at, sun_direction};
 pub use people::{Appearance, Pose};
+pub use rigs::{
+    BUILTIN_RIGS, CEILING4_TOML, HALL_HALF_M, HALL16_TOML, builtin_rig, ceiling4_rig, hall16_file,
+    hall16_layout, hall16_rig, sees_whole,
+};
 pub use scenario::{LightEvent, Lighting, People, Scenario, Scene};
 
 use crate::eval::{TrackPoint, TrackTable};
-use crate::rig::{Rig, RigError, parse_rig};
-
-/// The shipped four-camera ceiling rig, also at `calibration/ceiling4.toml`.
-pub const CEILING4_TOML: &str = include_str!("../../calibration/ceiling4.toml");
+use crate::rig::{Rig, RigError};
 
 pub const DEFAULT_SEED: u64 = 1;
 
@@ -69,14 +71,6 @@ pub enum SynthError {
     Encode { path: PathBuf, message: String },
 }
 
-/// The built-in ceiling rig.
-pub fn ceiling4_rig() -> Rig {
-    // The file is part of the binary and covered by a test, so parsing cannot fail here
-    // unless the build itself is broken.
-    parse_rig(CEILING4_TOML, Path::new("calibration/ceiling4.toml"))
-        .expect("shipped calibration/ceiling4.toml is valid")
-}
-
 /// Resolves `--scenario`: a built-in name or a TOML file.
 pub fn resolve_scenario(name_or_path: &str) -> Result<Scenario, SynthError> {
     if let Some(s) = Scenario::builtin(name_or_path) {
@@ -91,11 +85,15 @@ pub fn resolve_scenario(name_or_path: &str) -> Result<Scenario, SynthError> {
 
 fn load_rig(scenario: &Scenario) -> Result<Rig, SynthError> {
     match scenario.rig.as_str() {
-        "builtin:ceiling4" => Ok(ceiling4_rig()),
-        other if other.starts_with("builtin:") => Err(SynthError::Scenario {
-            path: PathBuf::from(&scenario.name),
-            message: format!("rig \"{other}\": the only built-in rig is \"builtin:ceiling4\""),
-        }),
+        name if name.starts_with("builtin:") => {
+            rigs::builtin_rig(name).ok_or_else(|| SynthError::Scenario {
+                path: PathBuf::from(&scenario.name),
+                message: format!(
+                    "rig \"{name}\": the built-in rigs are {}",
+                    rigs::BUILTIN_RIGS.join(", ")
+                ),
+            })
+        }
         path => Ok(Rig::load(Path::new(path))?),
     }
 }
@@ -345,11 +343,6 @@ pub fn generate(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn shipped_rig_parses() {
-        assert_eq!(ceiling4_rig().cameras().len(), 4);
-    }
 
     #[test]
     fn unknown_builtin_rig_is_named() {

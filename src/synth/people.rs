@@ -98,6 +98,8 @@ struct Walker {
     gone: bool,
     /// Walk beside this walker (index), on the given side (metres, + is left).
     companion_of: Option<(usize, f64)>,
+    /// Stands still for `stand_s` at the start and at every waypoint.
+    stands: bool,
 }
 
 /// The cast and their motion over time.
@@ -185,11 +187,12 @@ impl Crowd {
                 )
             } else {
                 let k = (i - config.start_inside as usize) as f64;
-                (
-                    random_outside(&mut rng, min, max),
-                    Some(1.0 + k * config.visitor_interval_s),
-                    true,
-                )
+                let start = if config.doors > 0 {
+                    door_point(&mut rng, config.doors, min, max, EXIT_MARGIN_M * 0.8)
+                } else {
+                    random_outside(&mut rng, min, max)
+                };
+                (start, Some(1.0 + k * config.visitor_interval_s), true)
             };
             walkers.push(Walker {
                 id: i as u64 + 1,
@@ -210,6 +213,7 @@ impl Crowd {
                 leaves,
                 gone: false,
                 companion_of: None,
+                stands: false,
             });
         }
         // Side-by-side pairs: residents 2k+1 follow 2k, starting beside them.
@@ -223,6 +227,51 @@ impl Crowd {
                 walkers[follower].position_m = walkers[leader].position_m + beside;
                 walkers[follower].heading_rad = walkers[leader].heading_rad;
             }
+        }
+        // Groups of three after the pairs: two companions, one on each side of the leader.
+        let trio_start = pair_start + 2 * config.side_by_side_pairs as usize;
+        for g in 0..config.groups_of_three as usize {
+            let leader = trio_start + 3 * g;
+            for (follower, side_m) in [(leader + 1, 0.65), (leader + 2, -0.65)] {
+                if follower < config.start_inside as usize {
+                    let beside = DVec2::from_angle(walkers[leader].heading_rad).perp() * side_m;
+                    walkers[follower].companion_of = Some((leader, side_m));
+                    walkers[follower].speed_m_s = walkers[leader].speed_m_s;
+                    walkers[follower].position_m = walkers[leader].position_m + beside;
+                    walkers[follower].heading_rad = walkers[leader].heading_rad;
+                }
+            }
+        }
+        // Crossing pairs after the groups: opposite ends of a 6 m path through a random
+        // point, heading through it at the same speed.
+        let cross_start = trio_start + 3 * config.groups_of_three as usize;
+        for k in 0..config.crossing_pairs as usize {
+            let (a, b) = (cross_start + 2 * k, cross_start + 2 * k + 1);
+            if b >= config.start_inside as usize {
+                break;
+            }
+            let c = random_inside(&mut rng, area, 3.5);
+            let angle = rng.random_range(0.0..std::f64::consts::PI);
+            let d = DVec2::from_angle(angle) * 3.0;
+            let normal = d.perp().normalize() * 0.1;
+            let speed = walkers[a].speed_m_s.min(walkers[b].speed_m_s);
+            for (w, start, end) in [(a, c - d + normal, c + d), (b, c + d - normal, c - d)] {
+                walkers[w].position_m = start;
+                walkers[w].speed_m_s = speed;
+                walkers[w].waypoints = vec![end];
+                walkers[w].heading_rad = (end - start).to_angle();
+            }
+        }
+        // People who stand, after the crossing pairs: they start standing.
+        let stand_start = cross_start + 2 * config.crossing_pairs as usize;
+        for w in walkers
+            .iter_mut()
+            .take(config.start_inside as usize)
+            .skip(stand_start)
+            .take(config.standers as usize)
+        {
+            w.stands = true;
+            w.pause_left_s = rng.random_range(config.stand_s[0]..=config.stand_s[1]);
         }
         if config.crossing && config.start_inside >= 2 {
             // Two people on opposite sides of the centre, heading through it, so that their
@@ -328,7 +377,11 @@ impl Crowd {
             // Next waypoint, drawn when needed.
             if self.walkers[i].waypoints.is_empty() {
                 let next = if self.walkers[i].leaves && self.rng.random_bool(0.35) {
-                    exit_point(&mut self.rng, min, max)
+                    if self.config.doors > 0 {
+                        door_point(&mut self.rng, self.config.doors, min, max, EXIT_MARGIN_M)
+                    } else {
+                        exit_point(&mut self.rng, min, max)
+                    }
                 } else {
                     random_inside(&mut self.rng, &self.area, 0.5)
                 };
@@ -347,6 +400,10 @@ impl Crowd {
                 let outside = !self.area.contains(target);
                 if outside && w.leaves {
                     w.gone = true;
+                } else if w.stands {
+                    w.pause_left_s = self
+                        .rng
+                        .random_range(self.config.stand_s[0]..=self.config.stand_s[1]);
                 } else if self.rng.random_bool(self.config.pause_probability) {
                     w.pause_left_s = self
                         .rng
@@ -498,6 +555,30 @@ fn random_outside(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
 
 fn exit_point(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
     edge_point(rng, min, max, EXIT_MARGIN_M)
+}
+
+/// A point `out_m` outside one of `doors` doorways, spread evenly around the bounding
+/// rectangle's perimeter (four doors on a square: the middle of each wall), within half a
+/// metre of the doorway's centre.
+fn door_point(rng: &mut ChaCha8Rng, doors: u32, min: DVec2, max: DVec2, out_m: f64) -> DVec2 {
+    let size = max - min;
+    let perimeter = 2.0 * (size.x + size.y);
+    let door = rng.random_range(0..doors.max(1));
+    let mut t = perimeter * (door as f64 + 0.5) / doors.max(1) as f64 + rng.random_range(-0.5..0.5);
+    t = t.rem_euclid(perimeter);
+    if t < size.x {
+        return DVec2::new(min.x + t, min.y - out_m);
+    }
+    t -= size.x;
+    if t < size.y {
+        return DVec2::new(max.x + out_m, min.y + t);
+    }
+    t -= size.y;
+    if t < size.x {
+        return DVec2::new(max.x - t, max.y + out_m);
+    }
+    t -= size.x;
+    DVec2::new(min.x - out_m, max.y - t)
 }
 
 fn edge_point(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2, out_m: f64) -> DVec2 {

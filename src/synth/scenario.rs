@@ -72,6 +72,24 @@ pub struct People {
     #[serde(default = "default_pause")]
     #[serde(deserialize_with = "crate::params::exact")]
     pub pause_s: [f64; 2],
+    /// Doorways spread evenly around the area's edges: with any, visitors come in and
+    /// leavers go out through them (within half a metre), not anywhere along an edge.
+    #[serde(default)]
+    pub doors: u32,
+    /// Groups of three (of the people starting inside, after the pairs) that walk abreast.
+    #[serde(default)]
+    pub groups_of_three: u32,
+    /// Pairs (of the people starting inside, after the groups) set on paths that cross
+    /// at a random point at about the same time.
+    #[serde(default)]
+    pub crossing_pairs: u32,
+    /// People (starting inside, after the crossing pairs) who stand still for long
+    /// spells: at the start and at every waypoint, for `stand_s`.
+    #[serde(default)]
+    pub standers: u32,
+    #[serde(default = "default_stand")]
+    #[serde(deserialize_with = "crate::params::exact")]
+    pub stand_s: [f64; 2],
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -176,6 +194,11 @@ pub(super) fn default_pause_probability() -> f64 {
 pub(super) fn default_pause() -> [f64; 2] {
     [0.8, 2.5]
 }
+pub(super) fn default_stand() -> [f64; 2] {
+    [6.0, 15.0]
+}
+/// The most people a scenario may hold.
+pub const MAX_PEOPLE: u32 = 128;
 
 impl Default for Scene {
     fn default() -> Self {
@@ -250,13 +273,32 @@ impl Scenario {
         if p.start_inside + p.visitors == 0 {
             return Err("people: at least one person is needed (start_inside + visitors)".into());
         }
-        if p.start_inside + p.visitors > 64 {
-            return Err("people: at most 64 people".into());
+        if p.start_inside.saturating_add(p.visitors) > MAX_PEOPLE {
+            return Err(format!("people: at most {MAX_PEOPLE} people"));
         }
         if 2 * p.side_by_side_pairs > p.start_inside {
             return Err(
                 "people.side_by_side_pairs needs two people starting inside per pair".into(),
             );
+        }
+        let crossing = if p.crossing { 2u64 } else { 0 };
+        let roles = crossing
+            + 2 * p.side_by_side_pairs as u64
+            + 3 * p.groups_of_three as u64
+            + 2 * p.crossing_pairs as u64
+            + p.standers as u64;
+        if roles > p.start_inside as u64 {
+            return Err(format!(
+                "people: crossing ({crossing}) + 2 x side_by_side_pairs + 3 x groups_of_three \
+                 + 2 x crossing_pairs + standers = {roles} people, more than start_inside ({})",
+                p.start_inside
+            ));
+        }
+        if !range_ok(p.stand_s, 0.0, 600.0) {
+            return Err("people.stand_s must be [min, max] within [0, 600] s".into());
+        }
+        if p.doors > 64 {
+            return Err("people.doors must be at most 64".into());
         }
         if !range_ok(p.speed_m_s, 0.05, 5.0) {
             return Err("people.speed_m_s must be [min, max] within [0.05, 5] m/s".into());
