@@ -22,9 +22,38 @@ use crate::source::{FrameSet, FrameSource, ImageFolders};
 use crate::synth;
 use crate::track::{StageTimes, Tracker, TrackerConfig};
 
+/// The synthetic rig a bench renders.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BenchRig {
+    /// Cameras on a ring around ceiling4's 6 x 6 m room (4 cameras: ceiling4 itself).
+    #[default]
+    Ring,
+    /// The 20 x 20 m hall: the first `cameras` of hall16 in [`hall16_subset`]'s order.
+    Hall16,
+}
+
+impl BenchRig {
+    pub fn name(self) -> &'static str {
+        match self {
+            BenchRig::Ring => "ring",
+            BenchRig::Hall16 => "hall16",
+        }
+    }
+
+    /// Cameras when none are asked for.
+    pub fn default_cameras(self) -> usize {
+        match self {
+            BenchRig::Ring => 4,
+            BenchRig::Hall16 => 16,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct BenchConfig {
     pub backend: crate::track::Backend,
+    pub rig: BenchRig,
     pub cameras: usize,
     pub targets: usize,
     pub particles: usize,
@@ -45,6 +74,7 @@ impl Default for BenchConfig {
     fn default() -> Self {
         BenchConfig {
             backend: crate::track::Backend::Cpu,
+            rig: BenchRig::Ring,
             cameras: 4,
             targets: 8,
             cues: crate::track::TrackerConfig::default().cue.enabled,
@@ -61,6 +91,7 @@ impl Default for BenchConfig {
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchResult {
     pub backend: String,
+    pub rig: BenchRig,
     pub cameras: usize,
     pub width: u32,
     pub height: u32,
@@ -145,6 +176,56 @@ pub fn ring_rig(n: usize) -> Rig {
     Rig::new(cameras, TrackingArea::clone(base.area()))
 }
 
+/// The first `n` cameras of hall16 (2 to 16), in an order that keeps the whole hall in
+/// view: the four corners, then the middle of each wall, then the others a wall at a time.
+pub fn hall16_subset(n: usize) -> Result<Rig, BenchError> {
+    let hall = synth::hall16_rig();
+    if !(2..=hall.cameras().len()).contains(&n) {
+        return Err(BenchError::Setup(format!(
+            "hall16 has 16 cameras: --cameras must be 2 to 16, not {n}"
+        )));
+    }
+    // hall16 lists the corners, then (south, east, north, west) at -5, 0 and 5 m.
+    let order = (0..4).chain(8..12).chain(4..8).chain(12..16);
+    let cameras = order.take(n).map(|i| hall.cameras()[i].clone()).collect();
+    Ok(Rig::new(cameras, TrackingArea::clone(hall.area())))
+}
+
+/// The people of a bench scene: `targets` walking in the room, or on the hall the mix of
+/// the hall scenarios (pairs, threes, crossings, people standing), everyone inside from
+/// the first frame set and staying.
+fn bench_scenario(
+    config: &BenchConfig,
+    rig_path: &std::path::Path,
+) -> Result<synth::Scenario, BenchError> {
+    let n = config.targets as u32;
+    let mut scenario = match config.rig {
+        BenchRig::Ring => {
+            let mut s = synth::resolve_scenario("four-people")?;
+            s.people.start_inside = n;
+            // A single person cannot stand side by side with anyone.
+            s.people.side_by_side_pairs = s.people.side_by_side_pairs.min(n / 2);
+            s
+        }
+        BenchRig::Hall16 => {
+            let mut s = synth::resolve_scenario("hall-crowd-25")?;
+            let p = &mut s.people;
+            p.start_inside = n;
+            p.visitors = 0;
+            p.residents_leave = false;
+            p.side_by_side_pairs = n / 10;
+            p.groups_of_three = n / 25;
+            p.crossing_pairs = n / 25;
+            p.standers = n / 10;
+            s
+        }
+    };
+    scenario.name = "bench".into();
+    scenario.rig = rig_path.to_string_lossy().into_owned();
+    scenario.background_frames = 10;
+    Ok(scenario)
+}
+
 struct TempDir(PathBuf);
 impl Drop for TempDir {
     fn drop(&mut self) {
@@ -152,7 +233,8 @@ impl Drop for TempDir {
     }
 }
 
-/// Renders the bench scene: `config.targets` people walking in the ceiling4 room.
+/// Renders the bench scene: `config.targets` people walking in the ceiling4 room or the
+/// hall.
 pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
     if config.cameras < 2 {
         return Err(BenchError::Setup("needs at least 2 cameras".into()));
@@ -171,21 +253,15 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
         std::process::id(),
         config.seed
     )));
-    let rig = ring_rig(config.cameras);
+    let rig = match config.rig {
+        BenchRig::Ring => ring_rig(config.cameras),
+        BenchRig::Hall16 => hall16_subset(config.cameras)?,
+    };
     std::fs::create_dir_all(&dir.0)
         .map_err(|e| BenchError::Setup(format!("{}: {e}", dir.0.display())))?;
     let rig_path = dir.0.join("bench-rig.toml");
     rig.save(&rig_path).map_err(synth::SynthError::from)?;
-    let mut scenario = synth::resolve_scenario("four-people")?;
-    scenario.name = "bench".into();
-    scenario.rig = rig_path.to_string_lossy().into_owned();
-    scenario.people.start_inside = config.targets as u32;
-    // A single person cannot stand side by side with anyone.
-    scenario.people.side_by_side_pairs = scenario
-        .people
-        .side_by_side_pairs
-        .min(config.targets as u32 / 2);
-    scenario.background_frames = 10;
+    let scenario = bench_scenario(config, &rig_path)?;
     let out = dir.0.join("scene");
     synth::generate(
         &scenario,
@@ -330,6 +406,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         gpu_transfer_bytes_per_frame_set,
         gpu_readbacks_per_frame_set,
         backend: tracker.backend_name(),
+        rig: config.rig,
         gpu_kernels_ms,
         cameras: scene.rig.cameras().len(),
         width: first.map_or(0, |c| c.width_px()),
@@ -352,8 +429,9 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
 impl BenchResult {
     pub fn to_table(&self) -> String {
         let mut s = format!(
-            "backend {}  cues {}  {} cameras {}x{}  {} targets  {} particles  {} threads  {} frame sets\n",
+            "backend {}  rig {}  cues {}  {} cameras {}x{}  {} targets  {} particles  {} threads  {} frame sets\n",
             self.backend,
+            self.rig.name(),
             self.cues.join(","),
             self.cameras,
             self.width,
@@ -398,17 +476,19 @@ pub enum Sweep {
     Targets,
     /// The global particle budget N_p.
     Particles,
-    /// Cameras in the ring rig.
+    /// Cameras in the rig (on the ring, or the first of hall16).
     Cameras,
 }
 
 impl Sweep {
     /// The points swept when none are given.
-    pub fn default_values(self) -> Vec<usize> {
-        match self {
-            Sweep::Targets => vec![2, 4, 8, 16, 32],
-            Sweep::Particles => vec![500, 1000, 2000, 4000, 8000],
-            Sweep::Cameras => vec![2, 3, 4, 6, 8],
+    pub fn default_values(self, rig: BenchRig) -> Vec<usize> {
+        match (self, rig) {
+            (Sweep::Targets, BenchRig::Ring) => vec![2, 4, 8, 16, 32],
+            (Sweep::Targets, BenchRig::Hall16) => vec![8, 16, 25, 50, 75, 100],
+            (Sweep::Particles, _) => vec![500, 1000, 2000, 4000, 8000],
+            (Sweep::Cameras, BenchRig::Ring) => vec![2, 3, 4, 6, 8],
+            (Sweep::Cameras, BenchRig::Hall16) => vec![4, 8, 12, 16],
         }
     }
 

@@ -178,44 +178,31 @@ pub fn covered_spans(span: &Span, occluders: &[Span]) -> Vec<Span> {
 
 /// The union of `rects` as disjoint spans in row order: one row interval after another
 /// (ascending, so both `v0` and `v1` never decrease along the list), each interval's runs
-/// left to right, by coordinate compression.
+/// left to right. The row intervals are those between consecutive distinct row bounds; in
+/// each, the rectangles spanning it are merged into maximal runs (touching runs join).
 pub fn union_by_rows(rects: &[Span]) -> Vec<Span> {
-    let clipped: Vec<Span> = rects.iter().copied().filter(|r| !r.is_empty()).collect();
-    let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
+    let mut clipped: Vec<Span> = rects.iter().copied().filter(|r| !r.is_empty()).collect();
+    clipped.sort_unstable_by_key(|s| (s.u0, s.u1));
     let mut vs: Vec<u32> = clipped.iter().flat_map(|s| [s.v0, s.v1]).collect();
-    us.sort_unstable();
-    us.dedup();
     vs.sort_unstable();
     vs.dedup();
     let mut out: Vec<Span> = Vec::new();
-    let mut active: Vec<(u32, u32)> = Vec::with_capacity(clipped.len());
     for v in vs.windows(2) {
-        // The occluders spanning this row interval, by columns.
-        active.clear();
-        active.extend(
-            clipped
-                .iter()
-                .filter(|s| s.v0 <= v[0] && v[1] <= s.v1)
-                .map(|s| (s.u0, s.u1)),
-        );
-        if active.is_empty() {
-            continue;
-        }
+        let (v0, v1) = (v[0], v[1]);
+        // The rectangles spanning this row interval, by their left edges.
         let mut run: Option<Span> = None;
-        for u in us.windows(2) {
-            let covered = active.iter().any(|&(a, b)| a <= u[0] && u[1] <= b);
-            match (&mut run, covered) {
-                (Some(r), true) => r.u1 = u[1],
-                (None, true) => {
+        for s in clipped.iter().filter(|s| s.v0 <= v0 && v1 <= s.v1) {
+            match &mut run {
+                Some(r) if s.u0 <= r.u1 => r.u1 = r.u1.max(s.u1),
+                _ => {
+                    out.extend(run.take());
                     run = Some(Span {
-                        u0: u[0],
-                        u1: u[1],
-                        v0: v[0],
-                        v1: v[1],
-                    })
+                        u0: s.u0,
+                        u1: s.u1,
+                        v0,
+                        v1,
+                    });
                 }
-                (Some(_), false) => out.extend(run.take()),
-                (None, false) => {}
             }
         }
         out.extend(run);
@@ -286,6 +273,53 @@ pub fn uncovered_fractions(regions: &[Option<Region>]) -> Vec<f64> {
 mod tests {
     use super::*;
 
+    /// The reference: coordinate compression. The union of `rects` as disjoint spans in row order: one row interval after another
+    /// (ascending, so both `v0` and `v1` never decrease along the list), each interval's runs
+    /// left to right, by coordinate compression.
+    fn union_by_rows_compressed(rects: &[Span]) -> Vec<Span> {
+        let clipped: Vec<Span> = rects.iter().copied().filter(|r| !r.is_empty()).collect();
+        let mut us: Vec<u32> = clipped.iter().flat_map(|s| [s.u0, s.u1]).collect();
+        let mut vs: Vec<u32> = clipped.iter().flat_map(|s| [s.v0, s.v1]).collect();
+        us.sort_unstable();
+        us.dedup();
+        vs.sort_unstable();
+        vs.dedup();
+        let mut out: Vec<Span> = Vec::new();
+        let mut active: Vec<(u32, u32)> = Vec::with_capacity(clipped.len());
+        for v in vs.windows(2) {
+            // The occluders spanning this row interval, by columns.
+            active.clear();
+            active.extend(
+                clipped
+                    .iter()
+                    .filter(|s| s.v0 <= v[0] && v[1] <= s.v1)
+                    .map(|s| (s.u0, s.u1)),
+            );
+            if active.is_empty() {
+                continue;
+            }
+            let mut run: Option<Span> = None;
+            for u in us.windows(2) {
+                let covered = active.iter().any(|&(a, b)| a <= u[0] && u[1] <= b);
+                match (&mut run, covered) {
+                    (Some(r), true) => r.u1 = u[1],
+                    (None, true) => {
+                        run = Some(Span {
+                            u0: u[0],
+                            u1: u[1],
+                            v0: v[0],
+                            v1: v[1],
+                        })
+                    }
+                    (Some(_), false) => out.extend(run.take()),
+                    (None, false) => {}
+                }
+            }
+            out.extend(run);
+        }
+        out
+    }
+
     fn span(u0: u32, u1: u32, v0: u32, v1: u32) -> Span {
         Span { u0, u1, v0, v1 }
     }
@@ -346,6 +380,7 @@ mod tests {
                     .windows(2)
                     .all(|w| w[0].v0 <= w[1].v0 && w[0].v1 <= w[1].v1)
             );
+            assert_eq!(union, union_by_rows_compressed(&rects), "{rects:?}");
         }
     }
 

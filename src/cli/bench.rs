@@ -15,9 +15,14 @@ pub(crate) struct BenchArgs {
     /// the CPU).
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
-    /// Cameras in the synthetic rig, on a circle around the area.
-    #[arg(long, default_value_t = 4)]
-    cameras: usize,
+    /// The synthetic rig: ring (cameras on a circle around ceiling4's 6 x 6 m room) or
+    /// hall16 (the 20 x 20 m hall; fewer cameras take the corners first, then the middle
+    /// of each wall).
+    #[arg(long, value_enum, default_value = "ring")]
+    rig: cuetrack::bench::BenchRig,
+    /// Cameras in the synthetic rig (default: 4 on the ring, 16 on hall16).
+    #[arg(long)]
+    cameras: Option<usize>,
     /// People walking in the synthetic scene.
     #[arg(long, default_value_t = 8)]
     targets: usize,
@@ -45,8 +50,9 @@ pub(crate) struct BenchArgs {
     /// line per point. Default: one point.
     #[arg(long, value_enum)]
     sweep: Option<cuetrack::bench::Sweep>,
-    /// With --sweep: the values, comma-separated (default: targets 2,4,8,16,32; particles
-    /// 500,1000,2000,4000,8000; cameras 2,3,4,6,8).
+    /// With --sweep: the values, comma-separated (default: targets 2,4,8,16,32, on hall16
+    /// 8,16,25,50,75,100; particles 500,1000,2000,4000,8000; cameras 2,3,4,6,8, on hall16
+    /// 4,8,12,16).
     #[arg(long, value_delimiter = ',', requires = "sweep")]
     values: Vec<usize>,
     /// With --sweep: draw the cost per frame set and per stage against the swept quantity
@@ -58,7 +64,8 @@ pub(crate) struct BenchArgs {
 pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
     let config = cuetrack::bench::BenchConfig {
         backend: args.backend.into(),
-        cameras: args.cameras,
+        rig: args.rig,
+        cameras: args.cameras.unwrap_or(args.rig.default_cameras()),
         targets: args.targets,
         particles: args.particles,
         cues: args
@@ -75,7 +82,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
     };
     if let Some(what) = args.sweep {
         let values = if args.values.is_empty() {
-            what.default_values()
+            what.default_values(args.rig)
         } else {
             args.values.clone()
         };
@@ -97,8 +104,9 @@ pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
                 bail!("--values names no point to plot");
             };
             let title = format!(
-                "cost per frame set against {} ({} backend, {} cues, {} threads; {})",
+                "cost per frame set against {} ({}, {} backend, {} cues, {} threads; {})",
                 what.name(),
+                first.rig.name(),
                 first.backend,
                 first.cues.join("+"),
                 first.threads,

@@ -47,6 +47,14 @@ pub struct DetectParams {
     /// The most floor cells the scan grid may have (each holds its box's region in every
     /// camera): a tracking area too large for the cell size is refused, not allocated.
     pub max_cells: u64,
+    /// A grid of more cells than this is scanned coarse to fine: first on cells twice
+    /// the size with both occupancy thresholds lowered to `coarse_fraction` of theirs,
+    /// then at `cell_m` only within one coarse cell of a coarse cell that passed; the
+    /// other cells are not scored (0).
+    /// The default, 10,000, is a 10 x 10 m area at 0.1 m: rooms are scanned whole.
+    pub coarse_above_cells: u64,
+    /// See `coarse_above_cells`.
+    pub coarse_fraction: f64,
 }
 
 /// The default cap on the scan grid: a 100 x 100 m hall at 0.1 m cells.
@@ -64,6 +72,8 @@ impl Default for DetectParams {
             refine_radius_m: 0.25,
             cover_margin: 0.5,
             max_cells: DEFAULT_MAX_CELLS,
+            coarse_above_cells: 10_000,
+            coarse_fraction: 0.6,
         }
     }
 }
@@ -71,6 +81,9 @@ impl Default for DetectParams {
 struct Cell {
     position_m: DVec2,
     regions: Vec<Option<Region>>,
+    /// Per camera, the pixels the region's bands share (they may overlap by a row at their
+    /// boundaries): the bands' foreground is at most their span's plus this.
+    overlap_px: Vec<u32>,
 }
 
 /// The floor grid over the tracking area, with every cell's region per camera.
@@ -81,6 +94,8 @@ pub struct DetectionGrid {
     pub cell_m: f64,
     /// Row-major, `rows x cols`; `None` for cells outside the tracking area.
     cells: Vec<Option<Cell>>,
+    /// The coarse grid of a coarse-to-fine scan (see [`DetectParams::coarse_above_cells`]).
+    coarse: Option<Box<DetectionGrid>>,
 }
 
 /// Occupancy per grid cell (row-major): the mean occupancy, over the cameras that can
@@ -127,18 +142,26 @@ impl DetectionGrid {
         let (min, max) = rig.area().bounds_m();
         let cols = (((max.x - min.x) / cell_m).ceil() as usize).max(1);
         let rows = (((max.y - min.y) / cell_m).ceil() as usize).max(1);
-        let cells = (0..rows * cols)
+        let cells: Vec<Option<Cell>> = (0..rows * cols)
             .into_par_iter()
             .map(|i| {
                 let position_m =
                     min + DVec2::new((i % cols) as f64 + 0.5, (i / cols) as f64 + 0.5) * cell_m;
-                rig.area().contains(position_m).then(|| Cell {
-                    position_m,
-                    regions: rig
+                rig.area().contains(position_m).then(|| {
+                    let regions: Vec<Option<Region>> = rig
                         .cameras()
                         .iter()
                         .map(|c| occlusion::region(c, shape, position_m.extend(0.0)))
-                        .collect(),
+                        .collect();
+                    let overlap_px = regions
+                        .iter()
+                        .map(|r| r.as_ref().map_or(0, band_overlap_px))
+                        .collect();
+                    Cell {
+                        position_m,
+                        regions,
+                        overlap_px,
+                    }
                 })
             })
             .collect();
@@ -148,7 +171,92 @@ impl DetectionGrid {
             rows,
             cell_m,
             cells,
+            coarse: None,
         }
+    }
+
+    /// The grid `params` ask for: at `params.cell_m`, with a coarse grid at twice the cell
+    /// size where it has more than `params.coarse_above_cells` cells.
+    pub fn for_params(rig: &Rig, shape: &PersonBox, params: &DetectParams) -> DetectionGrid {
+        let mut grid = DetectionGrid::new(rig, shape, params.cell_m);
+        if (grid.cols * grid.rows) as u64 > params.coarse_above_cells {
+            grid.coarse = Some(Box::new(DetectionGrid::new(
+                rig,
+                shape,
+                2.0 * params.cell_m,
+            )));
+        }
+        grid
+    }
+
+    /// Whether the scan goes coarse to fine.
+    pub fn is_coarse_to_fine(&self) -> bool {
+        self.coarse.is_some()
+    }
+
+    /// The value of every cell: the outside and near-target codes, else the cell's score
+    /// where `live` (by index) allows, else 0.
+    fn score_cells(
+        &self,
+        segmentations: &[Option<Segmentation>],
+        known: &[Known],
+        cover: &[Cover],
+        params: &DetectParams,
+        live: Option<&[bool]>,
+        values: &mut Vec<f32>,
+    ) {
+        values.clear();
+        values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
+        let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
+        values
+            .par_iter_mut()
+            .zip(self.cells.par_iter())
+            .enumerate()
+            .for_each(|(i, (value, cell))| {
+                let Some(cell) = cell else {
+                    *value = OCCUPANCY_OUTSIDE;
+                    return;
+                };
+                if known
+                    .iter()
+                    .any(|k| k.position_m.distance_squared(cell.position_m) < exclusion2)
+                {
+                    *value = OCCUPANCY_NEAR_TARGET;
+                    return;
+                }
+                *value = if live.is_none_or(|live| live[i]) {
+                    score_cell(cell, segmentations, cover, params)
+                } else {
+                    0.0
+                };
+            });
+    }
+
+    /// Which of this (fine) grid's cells a coarse scan leaves to score: those within one
+    /// coarse cell of a coarse cell at `coarse_fraction` of the threshold or above.
+    fn live_cells(
+        &self,
+        coarse: &DetectionGrid,
+        values: &[f32],
+        params: &DetectParams,
+    ) -> Vec<bool> {
+        let bar = (params.coarse_fraction * params.min_occupancy) as f32;
+        let (cols, rows) = (coarse.cols as i64, coarse.rows as i64);
+        let hot = |c: i64, r: i64| {
+            (0..cols).contains(&c)
+                && (0..rows).contains(&r)
+                && values[(r * cols + c) as usize] >= bar
+        };
+        (0..self.cells.len())
+            .map(|i| {
+                let p = self.origin_m
+                    + DVec2::new((i % self.cols) as f64 + 0.5, (i / self.cols) as f64 + 0.5)
+                        * self.cell_m;
+                let q = (p - coarse.origin_m) / coarse.cell_m;
+                let (c, r) = (q.x.floor() as i64, q.y.floor() as i64);
+                (-1..=1).any(|dr| (-1..=1).any(|dc| hot(c + dc, r + dr)))
+            })
+            .collect()
     }
 
     /// Scans one frame set. `segmentations[c]` is `None` for a camera missing from it.
@@ -161,26 +269,30 @@ impl DetectionGrid {
     ) -> Vec<Detection> {
         map.cols = self.cols;
         map.rows = self.rows;
-        map.values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
-        let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
         let cover = cover(known, segmentations.len(), params.cover_margin);
-        map.values
-            .par_iter_mut()
-            .zip(self.cells.par_iter())
-            .for_each(|(value, cell)| {
-                let Some(cell) = cell else {
-                    *value = OCCUPANCY_OUTSIDE;
-                    return;
-                };
-                if known
-                    .iter()
-                    .any(|k| k.position_m.distance_squared(cell.position_m) < exclusion2)
-                {
-                    *value = OCCUPANCY_NEAR_TARGET;
-                    return;
-                }
-                *value = score_cell(cell, segmentations, &cover, params);
-            });
+        let live = self.coarse.as_ref().map(|coarse| {
+            let mut values = Vec::new();
+            // A coarse cell is off centre by up to half a fine cell or so: both thresholds
+            // are lowered by `coarse_fraction`. No coarse cell is passed over for being
+            // near a target: a fine cell just outside the exclusion radius may have only
+            // such coarse neighbours.
+            let everywhere = DetectParams {
+                exclusion_radius_m: 0.0,
+                min_occupancy: params.min_occupancy * params.coarse_fraction,
+                min_camera_occupancy: params.min_camera_occupancy * params.coarse_fraction,
+                ..*params
+            };
+            coarse.score_cells(segmentations, known, &cover, &everywhere, None, &mut values);
+            self.live_cells(coarse, &values, params)
+        });
+        self.score_cells(
+            segmentations,
+            known,
+            &cover,
+            params,
+            live.as_deref(),
+            &mut map.values,
+        );
         self.peaks(segmentations, known, params, map)
     }
 
@@ -255,8 +367,45 @@ fn score_cell(
     cover: &[Cover],
     params: &DetectParams,
 ) -> f32 {
-    if !can_pass(cell, segmentations, params) {
+    let Some(pass) = can_pass(cell, segmentations, params) else {
         return 0.0;
+    };
+    // Any judging camera below the floor fails the cell, whichever is found first, so
+    // the likeliest to fail are tried first; the mean is then summed in camera order.
+    // A weak camera that can judge the cell fails it (its unexplained occupancy is at
+    // most its bound): which of them judge needs only the silhouettes' pixel counts.
+    let mut known = [Judged::Unknown; MAX_ORDERED_CAMERAS];
+    for (c, region) in cell.regions.iter().enumerate().take(MAX_ORDERED_CAMERAS) {
+        if pass.weak & (1 << c) != 0
+            && let Some(region) = region
+        {
+            if judges(region, &cover[c]) {
+                return 0.0;
+            }
+            known[c] = Judged::No;
+        }
+    }
+    let mut strong: [(f32, u8); MAX_ORDERED_CAMERAS] = [(0.0, 0); MAX_ORDERED_CAMERAS];
+    let mut n = 0;
+    for (c, &bound) in pass.bound.iter().enumerate() {
+        if pass.weak & (1 << c) == 0 && bound >= 0.0 {
+            strong[n] = (bound, c as u8);
+            n += 1;
+        }
+    }
+    let strong = &mut strong[..n];
+    strong.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    for &(_, c) in strong.iter() {
+        let c = c as usize;
+        let (Some(region), Some(Some(seg))) = (&cell.regions[c], segmentations.get(c)) else {
+            continue;
+        };
+        known[c] = match unexplained_occupancy(seg, region, &cover[c], params.min_camera_occupancy)
+        {
+            None => Judged::No,
+            Some(o) if o < params.min_camera_occupancy => return 0.0,
+            Some(o) => Judged::Occupancy(o),
+        };
     }
     let mut cameras = 0;
     let mut sum = 0.0;
@@ -264,9 +413,12 @@ fn score_cell(
         let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
             continue;
         };
-        let Some(occupancy) =
-            unexplained_occupancy(seg, region, &cover[c], params.min_camera_occupancy)
-        else {
+        let judged = match known.get(c) {
+            Some(Judged::No) => None,
+            Some(Judged::Occupancy(o)) => Some(*o),
+            _ => unexplained_occupancy(seg, region, &cover[c], params.min_camera_occupancy),
+        };
+        let Some(occupancy) = judged else {
             continue;
         };
         if occupancy < params.min_camera_occupancy {
@@ -290,19 +442,99 @@ fn score_cell(
 /// the per-camera floor and one whose bound reaches the mean threshold; the rest (most
 /// cells near people, along their lines of sight) cannot pass and are not split by the
 /// known targets' regions, which is the scan's expensive part.
-fn can_pass(cell: &Cell, segmentations: &[Option<Segmentation>], params: &DetectParams) -> bool {
-    let (mut strong, mut best) = (0, 0.0f64);
+///
+/// A camera whose span (four lookups, not four per band) cannot bring its bound up to
+/// either threshold is passed over: it would count neither as strong nor as the best.
+///
+/// Returns `None` when the cell cannot pass, else which cameras are weak and the bounds.
+fn can_pass(
+    cell: &Cell,
+    segmentations: &[Option<Segmentation>],
+    params: &DetectParams,
+) -> Option<Pass> {
+    let (mut strong, mut best, mut weak) = (0, 0.0f64, 0u64);
+    let mut bounds = [-1.0f32; MAX_ORDERED_CAMERAS];
+    let pass_over_below = params.min_camera_occupancy.min(params.min_occupancy);
     for (c, region) in cell.regions.iter().enumerate() {
         let (Some(region), Some(Some(seg))) = (region, segmentations.get(c)) else {
             continue;
         };
-        let bound = occupancy(seg, region) / MIN_UNCOVERED_FRACTION;
-        if bound >= params.min_camera_occupancy {
-            strong += 1;
+        let area = region.area_px().max(1) as f64;
+        let s = &region.span;
+        let most = seg.count(s.u0, s.u1, s.v0, s.v1) as u64 + cell.overlap_px[c] as u64;
+        let bound = if most as f64 / area / MIN_UNCOVERED_FRACTION < pass_over_below {
+            // Below both thresholds whatever its bands hold: weak, and not the best.
+            None
+        } else {
+            Some(occupancy(seg, region) / MIN_UNCOVERED_FRACTION)
+        };
+        match bound {
+            Some(b) if b >= params.min_camera_occupancy => strong += 1,
+            _ if c < MAX_ORDERED_CAMERAS => weak |= 1 << c,
+            _ => {}
         }
-        best = best.max(bound);
+        if let Some(b) = bound {
+            best = best.max(b);
+            if let Some(slot) = bounds.get_mut(c) {
+                *slot = b as f32;
+            }
+        }
     }
-    strong >= params.min_cameras && best >= params.min_occupancy
+    (strong >= params.min_cameras && best >= params.min_occupancy).then_some(Pass {
+        weak,
+        bound: bounds,
+    })
+}
+
+/// The cameras whose checks [`score_cell`] orders (the rest follow in camera order).
+const MAX_ORDERED_CAMERAS: usize = 64;
+
+/// What [`can_pass`] found out about a cell that may pass.
+struct Pass {
+    /// Bit `c`: camera `c`'s bound is below the per-camera floor (a weak camera fails the
+    /// cell if it can judge it).
+    weak: u64,
+    /// Camera `c`'s bound, or a negative value where it has none.
+    bound: [f32; MAX_ORDERED_CAMERAS],
+}
+
+/// A camera's verdict on a cell, once known.
+#[derive(Clone, Copy)]
+enum Judged {
+    Unknown,
+    /// It cannot judge the cell.
+    No,
+    /// Its unexplained occupancy, at or above the floor.
+    Occupancy(f64),
+}
+
+/// Whether a camera can judge `region`: the known silhouettes leave at least
+/// [`MIN_UNCOVERED_FRACTION`] of it uncovered (the test of [`unexplained_occupancy`],
+/// on pixel counts alone).
+fn judges(region: &Region, cover: &Cover) -> bool {
+    let (mut covered_px, mut total_px) = (0u64, 0u64);
+    for band in region.bands.iter().filter(|b| !b.is_empty()) {
+        cover.silhouettes.meeting(band, |s| {
+            let piece = s.intersect(band);
+            if !piece.is_empty() {
+                covered_px += piece.area_px();
+            }
+        });
+        total_px += band.area_px();
+    }
+    let uncovered_px = total_px - covered_px;
+    covered_px == 0
+        || (total_px > 0 && uncovered_px as f64 >= MIN_UNCOVERED_FRACTION * total_px as f64)
+}
+
+/// The pixels that a region's bands count twice or more: their total area less the area
+/// of their union.
+fn band_overlap_px(region: &Region) -> u32 {
+    let union: u64 = occlusion::union_by_rows(&region.bands)
+        .iter()
+        .map(Span::area_px)
+        .sum();
+    (region.area_px() - union) as u32
 }
 
 /// Foreground fraction of a region: four integral-image lookups per band.
@@ -322,11 +554,56 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
 struct Cover {
     /// The union of their silhouettes' bands: a cell's region mostly under it cannot be
     /// judged in this camera.
-    silhouettes: Vec<Span>,
+    silhouettes: Rows,
     /// The union of those bands, each widened by the margin on both sides: the
     /// foreground the targets explain (empty when the margin is 0: then it is
     /// `silhouettes`).
-    reach: Vec<Span>,
+    reach: Rows,
+}
+
+/// Disjoint spans in [`occlusion::union_by_rows`] order, indexed by row interval: a band
+/// meets only the runs of the intervals it crosses, and of those only the runs between
+/// its columns, found by binary search on both.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Rows {
+    spans: Vec<Span>,
+    /// `(v0, v1, first, end)`: the runs `spans[first..end]` of one row interval.
+    intervals: Vec<(u32, u32, usize, usize)>,
+}
+
+impl Rows {
+    fn new(spans: Vec<Span>) -> Rows {
+        let mut intervals: Vec<(u32, u32, usize, usize)> = Vec::new();
+        for (i, s) in spans.iter().enumerate() {
+            match intervals.last_mut() {
+                Some(last) if (last.0, last.1) == (s.v0, s.v1) => last.3 = i + 1,
+                _ => intervals.push((s.v0, s.v1, i, i + 1)),
+            }
+        }
+        Rows { spans, intervals }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.spans.is_empty()
+    }
+
+    /// Calls `each` on every run that meets `band`, in list order.
+    fn meeting(&self, band: &Span, mut each: impl FnMut(&Span)) {
+        let first = self.intervals.partition_point(|r| r.1 <= band.v0);
+        for &(v0, _, start, end) in &self.intervals[first..] {
+            if v0 >= band.v1 {
+                break;
+            }
+            let runs = &self.spans[start..end];
+            let from = runs.partition_point(|s| s.u1 <= band.u0);
+            for run in &runs[from..] {
+                if run.u0 >= band.u1 {
+                    break;
+                }
+                each(run);
+            }
+        }
+    }
 }
 
 fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Cover> {
@@ -345,8 +622,8 @@ fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Cover> {
                 Vec::new()
             };
             Cover {
-                silhouettes: occlusion::union_by_rows(&bands),
-                reach,
+                silhouettes: Rows::new(occlusion::union_by_rows(&bands)),
+                reach: Rows::new(reach),
             }
         })
         .collect()
@@ -380,11 +657,13 @@ fn unexplained_occupancy(
 ) -> Option<f64> {
     let mut split = Exclusive::default();
     let mut touched = false;
-    for band in &region.bands {
+    let mut under_silhouettes = [0u64; occlusion::BANDS];
+    for (k, band) in region.bands.iter().enumerate() {
         if band.is_empty() {
             continue;
         }
         let (covered_fg, covered_px) = covered(seg, band, &cover.silhouettes);
+        under_silhouettes[k] = covered_fg;
         touched |= covered_px > 0;
         split.foreground_px += seg.count(band.u0, band.u1, band.v0, band.v1) as u64 - covered_fg;
         split.area_px += band.area_px() - covered_px;
@@ -400,26 +679,24 @@ fn unexplained_occupancy(
     }
     // The foreground within the targets' reach but outside their silhouettes.
     let mut beside = 0u64;
-    for band in &region.bands {
+    for (k, band) in region.bands.iter().enumerate() {
         if !band.is_empty() {
-            beside += covered(seg, band, &cover.reach).0 - covered(seg, band, &cover.silhouettes).0;
+            beside += covered(seg, band, &cover.reach).0 - under_silhouettes[k];
         }
     }
     Some(occupancy(split.foreground_px - beside))
 }
 
-/// Foreground and pixels of `band` under `spans` (disjoint, ordered by rows: only a run
-/// of them can meet the band's rows).
-fn covered(seg: &Segmentation, band: &Span, spans: &[Span]) -> (u64, u64) {
+/// Foreground and pixels of `band` under `rows` (disjoint spans).
+fn covered(seg: &Segmentation, band: &Span, rows: &Rows) -> (u64, u64) {
     let (mut fg, mut px) = (0u64, 0u64);
-    let first = spans.partition_point(|s| s.v1 <= band.v0);
-    let last = first + spans[first..].partition_point(|s| s.v0 < band.v1);
-    for piece in spans[first..last].iter().map(|s| s.intersect(band)) {
+    rows.meeting(band, |s| {
+        let piece = s.intersect(band);
         if !piece.is_empty() {
             fg += seg.count(piece.u0, piece.u1, piece.v0, piece.v1) as u64;
             px += piece.area_px();
         }
-    }
+    });
     (fg, px)
 }
 
@@ -528,6 +805,71 @@ mod tests {
         assert_eq!(widen(band, 0.0), band);
         assert_eq!(widen(band, -1.0), band);
         assert_eq!(widen(band, f64::NAN), band);
+    }
+
+    /// People painted as their boxes' regions in every hall16 camera: the coarse-to-fine
+    /// scan finds each of them where the full scan does, and nothing else.
+    #[test]
+    fn coarse_to_fine_finds_what_the_full_scan_finds() {
+        let rig = crate::synth::hall16_rig();
+        let shape = PersonBox::default();
+        let people = [
+            DVec2::new(-7.3, 4.45),
+            DVec2::new(0.12, 0.07),
+            DVec2::new(1.0, 0.2),
+            DVec2::new(6.66, -8.9),
+            DVec2::new(-9.5, -9.5),
+            DVec2::new(3.3, 7.77),
+        ];
+        let segmentations: Vec<Option<Segmentation>> = rig
+            .cameras()
+            .iter()
+            .map(|camera| {
+                let (w, h) = (camera.width_px(), camera.height_px());
+                let mut labels = vec![LABEL_BACKGROUND; (w * h) as usize];
+                for p in &people {
+                    if let Some(region) = occlusion::region(camera, &shape, p.extend(0.0)) {
+                        for b in &region.bands {
+                            for v in b.v0..b.v1 {
+                                for u in b.u0..b.u1 {
+                                    labels[(v * w + u) as usize] = 0;
+                                }
+                            }
+                        }
+                    }
+                }
+                let mut seg = Segmentation {
+                    width_px: w,
+                    height_px: h,
+                    labels,
+                    ..Segmentation::default()
+                };
+                segment::integrate(&mut seg);
+                Some(seg)
+            })
+            .collect();
+        let params = DetectParams::default();
+        let full = DetectionGrid::new(&rig, &shape, params.cell_m);
+        let fine = DetectionGrid::for_params(&rig, &shape, &params);
+        assert!(!full.is_coarse_to_fine() && fine.is_coarse_to_fine());
+        let mut map = OccupancyMap::default();
+        let sorted = |mut d: Vec<Detection>| {
+            d.sort_by(|a, b| a.position_m.x.total_cmp(&b.position_m.x));
+            d
+        };
+        let everywhere = sorted(full.scan(&segmentations, &[], &params, &mut map));
+        let coarse_first = sorted(fine.scan(&segmentations, &[], &params, &mut map));
+        assert_eq!(everywhere.len(), people.len(), "{everywhere:?}");
+        assert_eq!(everywhere, coarse_first);
+        for p in people {
+            assert!(
+                everywhere.iter().any(|d| d.position_m.distance(p) < 0.15),
+                "{p:?} not found: {everywhere:?}"
+            );
+        }
+        // A room is scanned whole.
+        let room = DetectionGrid::for_params(&crate::synth::ceiling4_rig(), &shape, &params);
+        assert!(!room.is_coarse_to_fine());
     }
 
     /// A tracked person at columns 40..60 whose arm (columns 60..68) reaches into the

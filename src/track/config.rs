@@ -21,10 +21,16 @@ pub const PARTICLE_CEILING: usize = 20_000_000;
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Global particle budget N_p, split N_p / N among the N targets.
+    /// Global particle budget N_p, split N_p / N among the N targets: each filter gets
+    /// N_p / N, raised to `min_particles_per_target` and capped at
+    /// `max_particles_per_target` (docs/DESIGN.md, "The particle budget").
     pub particles: usize,
-    /// A filter never gets fewer particles than this.
+    /// A filter never gets fewer particles than this (so past N_p / min targets the
+    /// total grows with N).
     pub min_particles_per_target: usize,
+    /// A filter never gets more particles than this (default: no cap below
+    /// `max_particles`).
+    pub max_particles_per_target: usize,
     /// The resource budget's cap on `particles` and `min_particles_per_target` (at most
     /// 20,000,000): a larger count is refused, not allocated.
     pub max_particles: usize,
@@ -115,6 +121,7 @@ impl Default for TrackerConfig {
         TrackerConfig {
             particles: DEFAULT_PARTICLES,
             min_particles_per_target: 50,
+            max_particles_per_target: PARTICLE_CEILING,
             max_particles: MAX_PARTICLES,
             motion_sigma_m: [0.11, 0.11, 0.01],
             z_range_m: [-0.2, 0.2],
@@ -287,6 +294,21 @@ impl TrackerConfig {
                     "must be at most max_particles ({cap}), not {} and {}",
                     self.particles, self.min_particles_per_target
                 ),
+            ));
+        }
+        if self.max_particles_per_target < self.min_particles_per_target {
+            return Err(InvalidParameter::new(
+                "max_particles_per_target",
+                format!(
+                    "must be at least min_particles_per_target ({}), not {}",
+                    self.min_particles_per_target, self.max_particles_per_target
+                ),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.detect.coarse_fraction) {
+            return Err(InvalidParameter::new(
+                "detect.coarse_fraction",
+                format!("must be in [0, 1], not {}", self.detect.coarse_fraction),
             ));
         }
         if self.particles == 0 || self.min_particles_per_target == 0 {

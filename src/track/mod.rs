@@ -28,6 +28,7 @@ pub mod filter;
 pub mod labels;
 mod lifecycle;
 mod register;
+pub use register::particle_share;
 mod target;
 mod weigh;
 
@@ -258,7 +259,7 @@ pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
 impl Tracker {
     /// A tracker for `rig` with a trained `background` (one model per rig camera).
     pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
-        let grid = DetectionGrid::new(&rig, &config.shape, config.detect.cell_m);
+        let grid = DetectionGrid::for_params(&rig, &config.shape, &config.detect);
         let cameras = rig.cameras().len();
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
         let relevant_rows = relevant_rows(&rig, &config.shape);

@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::weigh::overlap_free;
-use super::{ParticleFilter, Target, Tracker};
+use super::{ParticleFilter, Target, Tracker, TrackerConfig};
 use crate::cue::colour::Appearance;
 use crate::detect::{Detection, Known};
 
@@ -113,8 +113,7 @@ impl Tracker {
         if self.targets.is_empty() {
             return;
         }
-        let share =
-            (self.config.particles / self.targets.len()).max(self.config.min_particles_per_target);
+        let share = particle_share(&self.config, self.targets.len());
         for target in &mut self.targets {
             if target.filter.particles.len() != share {
                 let (filter, rng) = (&mut target.filter, &mut target.rng);
@@ -135,5 +134,43 @@ impl Tracker {
         let id = self.register(&[detection], known, false).first().copied();
         self.split_budget();
         id
+    }
+}
+
+/// The particles each of `targets` filters gets: N_p / N, raised to the per-target
+/// minimum, capped at the per-target maximum.
+pub fn particle_share(config: &TrackerConfig, targets: usize) -> usize {
+    (config.particles / targets.max(1))
+        .max(config.min_particles_per_target)
+        .min(config.max_particles_per_target)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_budget_splits_with_a_floor_and_a_cap() {
+        let config = TrackerConfig {
+            particles: 2000,
+            min_particles_per_target: 20,
+            max_particles_per_target: 500,
+            ..TrackerConfig::default()
+        };
+        assert_eq!(particle_share(&config, 1), 500, "capped");
+        assert_eq!(particle_share(&config, 8), 250, "N_p / N");
+        assert_eq!(particle_share(&config, 100), 20, "N_p / N at the floor");
+        assert_eq!(
+            particle_share(&config, 400),
+            20,
+            "the floor: the total grows"
+        );
+        assert_eq!(particle_share(&TrackerConfig::default(), 1), 2000);
+        assert_eq!(particle_share(&TrackerConfig::default(), 100), 50);
+        let inverted = TrackerConfig {
+            max_particles_per_target: 10,
+            ..config
+        };
+        assert!(inverted.validate().is_err());
     }
 }
