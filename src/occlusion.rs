@@ -253,25 +253,123 @@ pub fn uncovered_fractions(regions: &[Option<Region>]) -> Vec<f64> {
             .unwrap_or(std::cmp::Ordering::Equal)
             .then(a.cmp(&b))
     });
+    // Only targets whose spans share a column bucket can overlap: each target is listed
+    // in the buckets its span's columns fall in, so a crowd spread across the image
+    // costs about linear time, not a pass over every pair.
+    let rank: Vec<usize> = {
+        let mut rank = vec![0; regions.len()];
+        for (k, &i) in order.iter().enumerate() {
+            rank[i] = k;
+        }
+        rank
+    };
+    let bucket = |u: u32| (u / OCCLUSION_BUCKET_PX) as usize;
+    let buckets = order
+        .iter()
+        .filter_map(|&i| regions[i].map(|r| bucket(r.span.u1.saturating_sub(1)) + 1))
+        .max()
+        .unwrap_or(0);
+    let mut in_bucket: Vec<Vec<usize>> = vec![Vec::new(); buckets];
+    for &i in &order {
+        if let Some(r) = regions[i] {
+            for list in &mut in_bucket[bucket(r.span.u0)..bucket(r.span.u1.saturating_sub(1)) + 1] {
+                list.push(i);
+            }
+        }
+    }
     let mut uncovered = vec![0.0; regions.len()];
+    let mut seen = vec![usize::MAX; regions.len()];
+    let mut nearer: Vec<Span> = Vec::new();
     for (k, &i) in order.iter().enumerate() {
         let Some(region) = regions[i] else { continue };
         // Everything later in the far-to-near order is painted over this target.
-        let nearer: Vec<Span> = order[k + 1..]
-            .iter()
-            .filter_map(|&j| regions[j])
-            .filter(|r| !r.span.intersect(&region.span).is_empty())
-            .flat_map(|r| r.bands)
-            .filter(|b| !b.is_empty())
-            .collect();
+        nearer.clear();
+        let (first, last) = (
+            bucket(region.span.u0),
+            bucket(region.span.u1.saturating_sub(1)),
+        );
+        for list in &in_bucket[first..=last] {
+            for &j in list {
+                if rank[j] <= k || seen[j] == i {
+                    continue;
+                }
+                seen[j] = i;
+                if let Some(r) = regions[j]
+                    && !r.span.intersect(&region.span).is_empty()
+                {
+                    nearer.extend(r.bands.iter().filter(|b| !b.is_empty()));
+                }
+            }
+        }
         uncovered[i] = uncovered_bands(&region, &nearer);
     }
     uncovered
 }
 
+/// Columns per bucket of the occlusion test's index.
+const OCCLUSION_BUCKET_PX: u32 = 32;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reference: every pair tested.
+    fn uncovered_fractions_pairwise(regions: &[Option<Region>]) -> Vec<f64> {
+        let mut order: Vec<usize> = (0..regions.len())
+            .filter(|&i| regions[i].is_some())
+            .collect();
+        order.sort_by(|&a, &b| {
+            let (da, db) = (regions[a].map(|r| r.depth_m), regions[b].map(|r| r.depth_m));
+            db.partial_cmp(&da)
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(a.cmp(&b))
+        });
+        let mut uncovered = vec![0.0; regions.len()];
+        for (k, &i) in order.iter().enumerate() {
+            let Some(region) = regions[i] else { continue };
+            let nearer: Vec<Span> = order[k + 1..]
+                .iter()
+                .filter_map(|&j| regions[j])
+                .filter(|r| !r.span.intersect(&region.span).is_empty())
+                .flat_map(|r| r.bands)
+                .filter(|b| !b.is_empty())
+                .collect();
+            uncovered[i] = uncovered_bands(&region, &nearer);
+        }
+        uncovered
+    }
+
+    #[test]
+    fn the_bucketed_occlusion_test_equals_every_pair_tested() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for round in 0..40 {
+            let n = rng.random_range(0..120);
+            let regions: Vec<Option<Region>> = (0..n)
+                .map(|_| {
+                    if rng.random_bool(0.1) {
+                        return None;
+                    }
+                    let (u0, v0) = (rng.random_range(0..740), rng.random_range(0..400));
+                    let (w, h) = (rng.random_range(1..90), rng.random_range(4..80));
+                    let bands = std::array::from_fn(|k| {
+                        let k = k as u32;
+                        span(u0 + k, u0 + k + w, v0 + k * h / 4, v0 + (k + 1) * h / 4 + 1)
+                    });
+                    Some(Region {
+                        span: span(u0, u0 + w + 3, v0, v0 + h + 1),
+                        bands,
+                        depth_m: rng.random_range(1.0..30.0),
+                    })
+                })
+                .collect();
+            assert_eq!(
+                uncovered_fractions(&regions),
+                uncovered_fractions_pairwise(&regions),
+                "round {round}"
+            );
+        }
+    }
 
     /// The reference: coordinate compression. The union of `rects` as disjoint spans in row order: one row interval after another
     /// (ascending, so both `v0` and `v1` never decrease along the list), each interval's runs

@@ -207,29 +207,53 @@ impl DetectionGrid {
     ) {
         values.clear();
         values.resize(self.cells.len(), OCCUPANCY_OUTSIDE);
-        let exclusion2 = params.exclusion_radius_m * params.exclusion_radius_m;
+        let near = self.near_known(known, params.exclusion_radius_m);
         values
             .par_iter_mut()
             .zip(self.cells.par_iter())
             .enumerate()
             .for_each(|(i, (value, cell))| {
-                let Some(cell) = cell else {
+                let Some(_) = cell else {
                     *value = OCCUPANCY_OUTSIDE;
                     return;
                 };
-                if known
-                    .iter()
-                    .any(|k| k.position_m.distance_squared(cell.position_m) < exclusion2)
-                {
+                if near[i] {
                     *value = OCCUPANCY_NEAR_TARGET;
                     return;
                 }
+                let Some(cell) = cell else { return };
                 *value = if live.is_none_or(|live| live[i]) {
                     score_cell(cell, segmentations, cover, params)
                 } else {
                     0.0
                 };
             });
+    }
+
+    /// Per cell, whether it lies within `radius_m` of a known target: each target marks
+    /// the cells of its neighbourhood, rather than every cell testing every target.
+    fn near_known(&self, known: &[Known], radius_m: f64) -> Vec<bool> {
+        let mut near = vec![false; self.cells.len()];
+        let radius2 = radius_m * radius_m;
+        if radius_m <= 0.0 {
+            return near;
+        }
+        let index = |x: f64, extent: usize| (x.floor().max(0.0) as usize).min(extent);
+        for k in known {
+            let lo = (k.position_m - DVec2::splat(radius_m) - self.origin_m) / self.cell_m;
+            let hi = (k.position_m + DVec2::splat(radius_m) - self.origin_m) / self.cell_m;
+            for r in index(lo.y, self.rows)..(index(hi.y, self.rows - 1) + 1).min(self.rows) {
+                for c in index(lo.x, self.cols)..(index(hi.x, self.cols - 1) + 1).min(self.cols) {
+                    let i = r * self.cols + c;
+                    if let Some(cell) = &self.cells[i]
+                        && k.position_m.distance_squared(cell.position_m) < radius2
+                    {
+                        near[i] = true;
+                    }
+                }
+            }
+        }
+        near
     }
 
     /// Which of this (fine) grid's cells a coarse scan leaves to score: those within one
