@@ -321,3 +321,26 @@ fn a_camera_past_the_device_limits_is_an_error_not_a_panic() {
         }
     }
 }
+
+/// The hall: 16 cameras, a crowd, the coarse-to-fine scan; the same tracks on both
+/// backends.
+#[test]
+fn hall_crowd_same_tracks_on_both_backends() {
+    let Some(ctx) = common::gpu() else { return };
+    let (_dir, scene) = synth("hall-crowd-25", 31, 20);
+    let cpu = scene.join("cpu.csv");
+    let gpu = scene.join("gpu.csv");
+    run(&scene, &cpu, &["--backend", "cpu"]);
+    run(&scene, &gpu, &["--backend", "gpu", "--no-fallback"]);
+    let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
+    if ctx.features.contains(wgpu::Features::SHADER_F64) {
+        assert!(
+            std::fs::read(&cpu).unwrap() == std::fs::read(&gpu).unwrap(),
+            "hall-crowd-25: tracks differ between the backends"
+        );
+    }
+    for key in ["mota", "idf1"] {
+        let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
+        assert!((a - b).abs() <= 0.01, "hall-crowd-25: {key} cpu {a:.4} gpu {b:.4}");
+    }
+}

@@ -19,6 +19,20 @@ fn accuracy_bar_on_pair_crossing_and_enter_leave() {
     }
 }
 
+/// The hall: 16 cameras and 25 people, from the first frame set (the scores count the
+/// frames before each person is confirmed, so the floor is below the bar).
+#[test]
+fn hall_crowd_is_tracked() {
+    let (_dir, scene) = synth("hall-crowd-25", 32, 40);
+    let tracks = scene.join("tracks.csv");
+    run(&scene, &tracks, &[]);
+    let m = metrics(&scene, &tracks);
+    for (key, floor) in [("mota", 0.8), ("idf1", 0.85)] {
+        let value = m[key].as_f64().unwrap();
+        assert!(value >= floor, "hall-crowd-25: {key} {value:.3} below {floor}");
+    }
+}
+
 /// The swaps `--json-out` reports over a run.
 fn swaps_of(json: &Path) -> Vec<(u64, u64)> {
     let text = std::fs::read_to_string(json).unwrap();
@@ -337,4 +351,27 @@ fn bench_json_has_the_documented_keys() {
     assert_eq!(v["targets"], 2);
     assert_eq!(v["cameras"], 4);
     assert!(v["stages_ms"]["filters"].as_f64().is_some());
+}
+
+/// `bench --rig hall16` runs the hall's cameras (the first four: its corners).
+#[test]
+fn bench_runs_the_hall() {
+    let json = ok(&[
+        "bench",
+        "--json",
+        "--rig",
+        "hall16",
+        "--cameras",
+        "4",
+        "--targets",
+        "6",
+        "--iterations",
+        "3",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["rig"], "hall16");
+    assert_eq!(v["cameras"], 4);
+    assert_eq!(v["targets"], 6);
+    let err = fails(&["bench", "--rig", "hall16", "--cameras", "17"]);
+    assert!(err.contains("2 to 16"), "{err}");
 }
