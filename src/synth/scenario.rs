@@ -287,7 +287,10 @@ impl Scenario {
             + 3 * p.groups_of_three as u64
             + 2 * p.crossing_pairs as u64
             + p.standers as u64;
-        if roles > p.start_inside as u64 {
+        // Files from before the groups, crossing pairs and standers may name a pair the
+        // crossing leaves no one for (it is skipped); the newer roles must fit.
+        let newer = p.groups_of_three + p.crossing_pairs + p.standers;
+        if newer > 0 && roles > p.start_inside as u64 {
             return Err(format!(
                 "people: crossing ({crossing}) + 2 x side_by_side_pairs + 3 x groups_of_three \
                  + 2 x crossing_pairs + standers = {roles} people, more than start_inside ({})",
