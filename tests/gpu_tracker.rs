@@ -341,6 +341,9 @@ fn hall_crowd_same_tracks_on_both_backends() {
     }
     for key in ["mota", "idf1"] {
         let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
-        assert!((a - b).abs() <= 0.01, "hall-crowd-25: {key} cpu {a:.4} gpu {b:.4}");
+        assert!(
+            (a - b).abs() <= 0.01,
+            "hall-crowd-25: {key} cpu {a:.4} gpu {b:.4}"
+        );
     }
 }

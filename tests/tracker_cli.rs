@@ -29,7 +29,10 @@ fn hall_crowd_is_tracked() {
     let m = metrics(&scene, &tracks);
     for (key, floor) in [("mota", 0.8), ("idf1", 0.85)] {
         let value = m[key].as_f64().unwrap();
-        assert!(value >= floor, "hall-crowd-25: {key} {value:.3} below {floor}");
+        assert!(
+            value >= floor,
+            "hall-crowd-25: {key} {value:.3} below {floor}"
+        );
     }
 }
 

@@ -213,7 +213,7 @@ impl DetectionGrid {
             .zip(self.cells.par_iter())
             .enumerate()
             .for_each(|(i, (value, cell))| {
-                let Some(_) = cell else {
+                let Some(cell) = cell else {
                     *value = OCCUPANCY_OUTSIDE;
                     return;
                 };
@@ -221,7 +221,6 @@ impl DetectionGrid {
                     *value = OCCUPANCY_NEAR_TARGET;
                     return;
                 }
-                let Some(cell) = cell else { return };
                 *value = if live.is_none_or(|live| live[i]) {
                     score_cell(cell, segmentations, cover, params)
                 } else {
