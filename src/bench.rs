@@ -208,15 +208,11 @@ fn bench_scenario(
             s
         }
         BenchRig::Hall16 => {
-            let mut s = synth::resolve_scenario("hall-crowd-25")?;
+            let mut s = synth::hall_crowd("bench", n);
             let p = &mut s.people;
             p.start_inside = n;
             p.visitors = 0;
             p.residents_leave = false;
-            p.side_by_side_pairs = n / 10;
-            p.groups_of_three = n / 25;
-            p.crossing_pairs = n / 25;
-            p.standers = n / 10;
             s
         }
     };

@@ -244,15 +244,7 @@ pub fn visibility(regions: &[Option<Region>]) -> Vec<bool> {
 /// The fraction of every target's region in one camera that nearer targets leave
 /// uncovered, rendering far to near (0 where the target has no region there).
 pub fn uncovered_fractions(regions: &[Option<Region>]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..regions.len())
-        .filter(|&i| regions[i].is_some())
-        .collect();
-    order.sort_by(|&a, &b| {
-        let (da, db) = (regions[a].map(|r| r.depth_m), regions[b].map(|r| r.depth_m));
-        db.partial_cmp(&da)
-            .unwrap_or(std::cmp::Ordering::Equal)
-            .then(a.cmp(&b))
-    });
+    let order = far_to_near(regions);
     // Only targets whose spans share a column bucket can overlap: each target is listed
     // in the buckets its span's columns fall in, so a crowd spread across the image
     // costs about linear time, not a pass over every pair.
@@ -306,6 +298,20 @@ pub fn uncovered_fractions(regions: &[Option<Region>]) -> Vec<f64> {
     uncovered
 }
 
+/// The indices of the targets with a region, farthest first; ties in depth by index.
+fn far_to_near(regions: &[Option<Region>]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..regions.len())
+        .filter(|&i| regions[i].is_some())
+        .collect();
+    order.sort_by(|&a, &b| {
+        let (da, db) = (regions[a].map(|r| r.depth_m), regions[b].map(|r| r.depth_m));
+        db.partial_cmp(&da)
+            .unwrap_or(std::cmp::Ordering::Equal)
+            .then(a.cmp(&b))
+    });
+    order
+}
+
 /// Columns per bucket of the occlusion test's index.
 const OCCLUSION_BUCKET_PX: u32 = 32;
 
@@ -315,15 +321,7 @@ mod tests {
 
     /// The reference: every pair tested.
     fn uncovered_fractions_pairwise(regions: &[Option<Region>]) -> Vec<f64> {
-        let mut order: Vec<usize> = (0..regions.len())
-            .filter(|&i| regions[i].is_some())
-            .collect();
-        order.sort_by(|&a, &b| {
-            let (da, db) = (regions[a].map(|r| r.depth_m), regions[b].map(|r| r.depth_m));
-            db.partial_cmp(&da)
-                .unwrap_or(std::cmp::Ordering::Equal)
-                .then(a.cmp(&b))
-        });
+        let order = far_to_near(regions);
         let mut uncovered = vec![0.0; regions.len()];
         for (k, &i) in order.iter().enumerate() {
             let Some(region) = regions[i] else { continue };

@@ -24,29 +24,39 @@ fn tracks_by_backend_with(
     extra: &[&str],
 ) {
     let (_dir, scene) = synth(scenario, seed, frames);
+    let gpu = same_on_both_backends(ctx, &format!("{scenario} seed {seed}"), &scene, extra);
+    assert_bar(&format!("{scenario} seed {seed} on the GPU"), &gpu);
+}
+
+/// Runs `scene` on both backends (with `extra` arguments) and checks that they agree:
+/// byte for byte where the device has f64, and MOTA and IDF1 to 0.01 either way. Returns
+/// the GPU run's metrics.
+fn same_on_both_backends(
+    ctx: &cuetrack::gpu::GpuContext,
+    label: &str,
+    scene: &std::path::Path,
+    extra: &[&str],
+) -> serde_json::Value {
     let cpu = scene.join("cpu.csv");
     let gpu = scene.join("gpu.csv");
     let with = |args: &[&'static str]| -> Vec<&str> { args.iter().chain(extra).copied().collect() };
-    run(&scene, &cpu, &with(&["--backend", "cpu"]));
+    run(scene, &cpu, &with(&["--backend", "cpu"]));
     // --no-fallback: a GPU failure mid-run fails the run, so that this never compares the
     // CPU path with itself.
-    run(&scene, &gpu, &with(&["--backend", "gpu", "--no-fallback"]));
-    let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
-    assert_bar(&format!("{scenario} seed {seed} on the GPU"), &g);
+    run(scene, &gpu, &with(&["--backend", "gpu", "--no-fallback"]));
+    let (c, g) = (metrics(scene, &cpu), metrics(scene, &gpu));
     if ctx.features.contains(wgpu::Features::SHADER_F64) {
         let (a, b) = (std::fs::read(&cpu).unwrap(), std::fs::read(&gpu).unwrap());
-        assert!(
-            a == b,
-            "{scenario} seed {seed}: tracks differ between the backends"
-        );
+        assert!(a == b, "{label}: tracks differ between the backends");
     }
     for key in ["mota", "idf1"] {
         let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
         assert!(
             (a - b).abs() <= 0.01,
-            "{scenario} seed {seed}: {key} cpu {a:.4} gpu {b:.4}"
+            "{label}: {key} cpu {a:.4} gpu {b:.4}"
         );
     }
+    g
 }
 
 #[test]
@@ -328,22 +338,5 @@ fn a_camera_past_the_device_limits_is_an_error_not_a_panic() {
 fn hall_crowd_same_tracks_on_both_backends() {
     let Some(ctx) = common::gpu() else { return };
     let (_dir, scene) = synth("hall-crowd-25", 31, 20);
-    let cpu = scene.join("cpu.csv");
-    let gpu = scene.join("gpu.csv");
-    run(&scene, &cpu, &["--backend", "cpu"]);
-    run(&scene, &gpu, &["--backend", "gpu", "--no-fallback"]);
-    let (c, g) = (metrics(&scene, &cpu), metrics(&scene, &gpu));
-    if ctx.features.contains(wgpu::Features::SHADER_F64) {
-        assert!(
-            std::fs::read(&cpu).unwrap() == std::fs::read(&gpu).unwrap(),
-            "hall-crowd-25: tracks differ between the backends"
-        );
-    }
-    for key in ["mota", "idf1"] {
-        let (a, b) = (c[key].as_f64().unwrap(), g[key].as_f64().unwrap());
-        assert!(
-            (a - b).abs() <= 0.01,
-            "hall-crowd-25: {key} cpu {a:.4} gpu {b:.4}"
-        );
-    }
+    same_on_both_backends(&ctx, "hall-crowd-25 seed 31", &scene, &[]);
 }

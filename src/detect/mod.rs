@@ -270,14 +270,15 @@ impl DetectionGrid {
                 && (0..rows).contains(&r)
                 && values[(r * cols + c) as usize] >= bar
         };
-        (0..self.cells.len())
-            .map(|i| {
-                let p = self.origin_m
-                    + DVec2::new((i % self.cols) as f64 + 0.5, (i / self.cols) as f64 + 0.5)
-                        * self.cell_m;
-                let q = (p - coarse.origin_m) / coarse.cell_m;
-                let (c, r) = (q.x.floor() as i64, q.y.floor() as i64);
-                (-1..=1).any(|dr| (-1..=1).any(|dc| hot(c + dc, r + dr)))
+        // Cells outside the area are never scored: their entry does not matter.
+        self.cells
+            .iter()
+            .map(|cell| {
+                cell.as_ref().is_some_and(|cell| {
+                    let q = (cell.position_m - coarse.origin_m) / coarse.cell_m;
+                    let (c, r) = (q.x.floor() as i64, q.y.floor() as i64);
+                    (-1..=1).any(|dr| (-1..=1).any(|dc| hot(c + dc, r + dr)))
+                })
             })
             .collect()
     }

@@ -101,7 +101,7 @@ impl People {
 /// A hall crowd of `n` people on the hall16 rig: a fifth of them come in through the four
 /// doors over the first six seconds, and people leave through them; a fifth walk in pairs
 /// and some in threes, some pairs cross, a tenth stand still for long spells.
-fn hall_crowd(name: &str, n: u32) -> Scenario {
+pub fn hall_crowd(name: &str, n: u32) -> Scenario {
     let visitors = n / 5;
     Scenario {
         name: name.to_owned(),

@@ -31,7 +31,7 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use rayon::prelude::*;
 use serde::Serialize;
 
-pub use builtin::BUILTIN;
+pub use builtin::{BUILTIN, hall_crowd};
 pub use lighting::{LightingFrame, lighting_at, sun_direction};
 pub use people::{Appearance, Pose};
 pub use rigs::{

@@ -187,11 +187,7 @@ impl Crowd {
                 )
             } else {
                 let k = (i - config.start_inside as usize) as f64;
-                let start = if config.doors > 0 {
-                    door_point(&mut rng, config.doors, min, max, EXIT_MARGIN_M * 0.8)
-                } else {
-                    random_outside(&mut rng, min, max)
-                };
+                let start = edge_or_door(&mut rng, config.doors, min, max, EXIT_MARGIN_M * 0.8);
                 (start, Some(1.0 + k * config.visitor_interval_s), true)
             };
             walkers.push(Walker {
@@ -221,11 +217,7 @@ impl Crowd {
         for p in 0..config.side_by_side_pairs as usize {
             let (leader, follower) = (pair_start + 2 * p, pair_start + 2 * p + 1);
             if follower < config.start_inside as usize {
-                let beside = DVec2::from_angle(walkers[leader].heading_rad).perp() * 0.65;
-                walkers[follower].companion_of = Some((leader, 0.65));
-                walkers[follower].speed_m_s = walkers[leader].speed_m_s;
-                walkers[follower].position_m = walkers[leader].position_m + beside;
-                walkers[follower].heading_rad = walkers[leader].heading_rad;
+                walk_beside(&mut walkers, follower, leader, 0.65);
             }
         }
         // Groups of three after the pairs: two companions, one on each side of the leader.
@@ -234,11 +226,7 @@ impl Crowd {
             let leader = trio_start + 3 * g;
             for (follower, side_m) in [(leader + 1, 0.65), (leader + 2, -0.65)] {
                 if follower < config.start_inside as usize {
-                    let beside = DVec2::from_angle(walkers[leader].heading_rad).perp() * side_m;
-                    walkers[follower].companion_of = Some((leader, side_m));
-                    walkers[follower].speed_m_s = walkers[leader].speed_m_s;
-                    walkers[follower].position_m = walkers[leader].position_m + beside;
-                    walkers[follower].heading_rad = walkers[leader].heading_rad;
+                    walk_beside(&mut walkers, follower, leader, side_m);
                 }
             }
         }
@@ -252,15 +240,7 @@ impl Crowd {
             }
             let c = random_inside(&mut rng, area, 3.5);
             let angle = rng.random_range(0.0..std::f64::consts::PI);
-            let d = DVec2::from_angle(angle) * 3.0;
-            let normal = d.perp().normalize() * 0.1;
-            let speed = walkers[a].speed_m_s.min(walkers[b].speed_m_s);
-            for (w, start, end) in [(a, c - d + normal, c + d), (b, c + d - normal, c - d)] {
-                walkers[w].position_m = start;
-                walkers[w].speed_m_s = speed;
-                walkers[w].waypoints = vec![end];
-                walkers[w].heading_rad = (end - start).to_angle();
-            }
+            cross_through(&mut walkers, (a, b), c, DVec2::from_angle(angle) * 3.0);
         }
         // People who stand, after the crossing pairs: they start standing.
         let stand_start = cross_start + 2 * config.crossing_pairs as usize;
@@ -279,15 +259,7 @@ impl Crowd {
             let c = area.centre_m();
             let half = (max - min).min_element() * 0.35;
             let angle = rng.random_range(0.0..std::f64::consts::PI);
-            let d = DVec2::from_angle(angle) * half;
-            let normal = d.perp().normalize() * 0.1;
-            let speed = walkers[0].speed_m_s.min(walkers[1].speed_m_s);
-            for (w, start, end) in [(0usize, c - d + normal, c + d), (1, c + d - normal, c - d)] {
-                walkers[w].position_m = start;
-                walkers[w].speed_m_s = speed;
-                walkers[w].waypoints = vec![end];
-                walkers[w].heading_rad = (end - start).to_angle();
-            }
+            cross_through(&mut walkers, (0, 1), c, DVec2::from_angle(angle) * half);
         }
         Crowd {
             walkers,
@@ -377,11 +349,7 @@ impl Crowd {
             // Next waypoint, drawn when needed.
             if self.walkers[i].waypoints.is_empty() {
                 let next = if self.walkers[i].leaves && self.rng.random_bool(0.35) {
-                    if self.config.doors > 0 {
-                        door_point(&mut self.rng, self.config.doors, min, max, EXIT_MARGIN_M)
-                    } else {
-                        exit_point(&mut self.rng, min, max)
-                    }
+                    edge_or_door(&mut self.rng, self.config.doors, min, max, EXIT_MARGIN_M)
                 } else {
                     random_inside(&mut self.rng, &self.area, 0.5)
                 };
@@ -548,13 +516,41 @@ fn random_inside(rng: &mut ChaCha8Rng, area: &TrackingArea, margin_m: f64) -> DV
     area.centre_m()
 }
 
-/// A point just outside one of the bounding rectangle's edges, where visitors appear.
-fn random_outside(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
-    edge_point(rng, min, max, EXIT_MARGIN_M * 0.8)
+/// Where people come in and go out: `out_m` outside one of the `doors` doorways, or,
+/// without doors, anywhere along an edge of the bounding rectangle.
+fn edge_or_door(rng: &mut ChaCha8Rng, doors: u32, min: DVec2, max: DVec2, out_m: f64) -> DVec2 {
+    if doors > 0 {
+        door_point(rng, doors, min, max, out_m)
+    } else {
+        edge_point(rng, min, max, out_m)
+    }
 }
 
-fn exit_point(rng: &mut ChaCha8Rng, min: DVec2, max: DVec2) -> DVec2 {
-    edge_point(rng, min, max, EXIT_MARGIN_M)
+/// `follower` walks beside `leader`, `side_m` to its left (negative: right), starting
+/// there at its speed and heading.
+fn walk_beside(walkers: &mut [Walker], follower: usize, leader: usize, side_m: f64) {
+    let beside = DVec2::from_angle(walkers[leader].heading_rad).perp() * side_m;
+    walkers[follower].companion_of = Some((leader, side_m));
+    walkers[follower].speed_m_s = walkers[leader].speed_m_s;
+    walkers[follower].position_m = walkers[leader].position_m + beside;
+    walkers[follower].heading_rad = walkers[leader].heading_rad;
+}
+
+/// Two walkers at opposite ends of the path `centre - half .. centre + half` (0.1 m to
+/// either side of it), each heading for the other's end at the slower one's speed, so
+/// that they cross at `centre` at about the same time.
+fn cross_through(walkers: &mut [Walker], (a, b): (usize, usize), centre: DVec2, half: DVec2) {
+    let normal = half.perp().normalize() * 0.1;
+    let speed = walkers[a].speed_m_s.min(walkers[b].speed_m_s);
+    for (w, start, end) in [
+        (a, centre - half + normal, centre + half),
+        (b, centre + half - normal, centre - half),
+    ] {
+        walkers[w].position_m = start;
+        walkers[w].speed_m_s = speed;
+        walkers[w].waypoints = vec![end];
+        walkers[w].heading_rad = (end - start).to_angle();
+    }
 }
 
 /// A point `out_m` outside one of `doors` doorways, spread evenly around the bounding
