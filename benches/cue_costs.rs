@@ -90,7 +90,7 @@ fn box_size(c: &mut Criterion) {
         for (w, h) in [(20u32, 80u32), (60, 240), (120, 400)] {
             let r = region(w, h);
             let model = cue.model(0, &r, &seg);
-            let Some(reference) = cue.reference(0, f, &r, &seg, model.as_ref()) else {
+            let Some(reference) = cue.reference(0, Some(f), &r, &seg, model.as_ref()) else {
                 continue;
             };
             let shifted = region(w, h);

@@ -11,7 +11,8 @@
 //! runs segmentation, the colour scoring and the cues beyond colour as WGSL kernels,
 //! implementing the contracts of `segment`, `features`, `cue::score`, `cue::edges`,
 //! `cue::motion` and `cue::flow`. Around it: [`output`], [`bench`], the robot [`link`], the
-//! [`gui`], [`serve`] and [`demo`].
+//! [`gui`], [`serve`] and [`demo`]; [`node`] runs the per-camera half on camera nodes
+//! that publish to the tracker over Zenoh.
 
 pub mod background;
 pub mod bench;
@@ -25,6 +26,7 @@ pub mod gpu;
 pub mod gui;
 pub mod limits;
 pub mod link;
+pub mod node;
 pub mod occlusion;
 pub mod output;
 pub mod params;

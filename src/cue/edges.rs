@@ -21,6 +21,7 @@ use multiversion::multiversion;
 
 /// Orientation bins over [0, 180) degrees.
 pub const ORIENTATIONS: usize = 8;
+
 const _: () = assert!(ORIENTATIONS.is_power_of_two());
 /// Bins of a region's histogram.
 pub const BINS: usize = BANDS * ORIENTATIONS;
@@ -271,6 +272,64 @@ impl Cue for Edges {
         sqrt_q14(&image.histogram(region)).map(|m| Model::from(&m[..]))
     }
 
+    fn export(&self, camera: usize) -> Option<Vec<u8>> {
+        let image = self.image(camera)?;
+        let wire = (
+            image.width_px,
+            image.height_px,
+            &image.orientation,
+            &image.magnitude,
+        );
+        postcard::to_stdvec(&wire).ok()
+    }
+
+    fn import(
+        &mut self,
+        camera: usize,
+        data: Option<&[u8]>,
+        image_px: (u32, u32),
+    ) -> Result<(), String> {
+        let slot = self
+            .cameras
+            .get_mut(camera)
+            .ok_or_else(|| format!("edges: no camera {camera}"))?;
+        *slot = None;
+        let Some(data) = data else {
+            return Ok(());
+        };
+        let (width_px, height_px, orientation, magnitude): (u32, u32, Vec<u8>, Vec<u16>) =
+            postcard::from_bytes(data).map_err(|e| format!("edges: {e}"))?;
+        if width_px > image_px.0 || height_px > image_px.1 {
+            return Err(format!(
+                "edges: a {width_px}x{height_px} image for a {}x{} camera",
+                image_px.0, image_px.1
+            ));
+        }
+        let n = width_px as u64 * height_px as u64;
+        if orientation.len() as u64 != n || magnitude.len() as u64 != n {
+            return Err(format!(
+                "edges: {} orientations and {} magnitudes for {width_px}x{height_px}",
+                orientation.len(),
+                magnitude.len()
+            ));
+        }
+        if orientation.iter().any(|&o| o as usize >= ORIENTATIONS)
+            || magnitude.iter().any(|&m| m as u32 > MAX_MAGNITUDE)
+        {
+            return Err("edges: an orientation bin or a magnitude out of range".into());
+        }
+        let mut image = EdgeImage {
+            width_px,
+            height_px,
+            orientation,
+            magnitude,
+            integral: Vec::new(),
+        };
+        integrate(&mut image);
+        *slot = Some(image);
+        Ok(())
+    }
+
     fn needs_model(&self) -> bool {
         true
     }
@@ -278,7 +337,7 @@ impl Cue for Edges {
     fn reference(
         &self,
         camera: usize,
-        _frames: &CameraFrames,
+        _frames: Option<&CameraFrames>,
         _region: &Region,
         _seg: &Segmentation,
         model: Option<&Model>,

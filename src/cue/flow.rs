@@ -344,6 +344,23 @@ impl Cue for Flow {
     /// Flow needs nothing beyond the shared frame state.
     fn prepare(&mut self, _frames: &[Option<CameraFrames>]) {}
 
+    /// Flow has no feature images: it tracks points between the frames themselves.
+    fn export(&self, _camera: usize) -> Option<Vec<u8>> {
+        None
+    }
+
+    fn import(
+        &mut self,
+        _camera: usize,
+        data: Option<&[u8]>,
+        _image_px: (u32, u32),
+    ) -> Result<(), String> {
+        match data {
+            None => Ok(()),
+            Some(_) => Err("flow takes no feature images: it needs the frames".into()),
+        }
+    }
+
     fn model(&self, _camera: usize, _region: &Region, _seg: &Segmentation) -> Option<Model> {
         None
     }
@@ -357,11 +374,12 @@ impl Cue for Flow {
     fn reference(
         &self,
         _camera: usize,
-        frames: &CameraFrames,
+        frames: Option<&CameraFrames>,
         region: &Region,
         seg: &Segmentation,
         _model: Option<&Model>,
     ) -> Option<Reference> {
+        let frames = frames?;
         let previous = frames.previous.as_ref()?;
         let max_fb = max_fb_q8(&self.params);
         let points = start_points(region);

@@ -123,16 +123,33 @@ pub trait Cue: Send + Sync {
     /// region holds too little to build one.
     fn model(&self, camera: usize, region: &Region, seg: &Segmentation) -> Option<Model>;
 
+    /// Camera `camera`'s feature images from the last [`Cue::prepare`], encoded for a
+    /// camera node to send (`None`: there are none, or the cue keeps none).
+    fn export(&self, camera: usize) -> Option<Vec<u8>>;
+
+    /// Installs feature images a camera node prepared ([`Cue::export`]'s encoding) in
+    /// place of [`Cue::prepare`]'s; `None` clears the camera's. An encoding that does not
+    /// fit (or is larger than the camera's `image_px`) is refused and leaves the camera
+    /// without features.
+    fn import(
+        &mut self,
+        camera: usize,
+        data: Option<&[u8]>,
+        image_px: (u32, u32),
+    ) -> Result<(), String>;
+
     /// Whether [`Cue::reference`] needs a model from [`Cue::model`].
     fn needs_model(&self) -> bool;
 
     /// The reference this frame set's hypotheses of a target are compared with in camera
     /// `camera`, given its region at the current estimate (where it was in the previous
-    /// frame), or `None` where the cue cannot say anything there now.
+    /// frame), or `None` where the cue cannot say anything there now. `frames` is `None`
+    /// where the tracker has no frame state of the camera (its features came from a
+    /// camera node).
     fn reference(
         &self,
         camera: usize,
-        frames: &CameraFrames,
+        frames: Option<&CameraFrames>,
         region: &Region,
         seg: &Segmentation,
         model: Option<&Model>,

@@ -232,6 +232,64 @@ impl Cue for Motion {
         None
     }
 
+    fn export(&self, camera: usize) -> Option<Vec<u8>> {
+        let image = self.image(camera)?;
+        let wire = (
+            image.width_px,
+            image.height_px,
+            &image.history,
+            image.changed_fraction,
+            image.mean_change,
+        );
+        postcard::to_stdvec(&wire).ok()
+    }
+
+    fn import(
+        &mut self,
+        camera: usize,
+        data: Option<&[u8]>,
+        image_px: (u32, u32),
+    ) -> Result<(), String> {
+        let slot = self
+            .cameras
+            .get_mut(camera)
+            .ok_or_else(|| format!("motion: no camera {camera}"))?;
+        *slot = None;
+        let Some(data) = data else {
+            return Ok(());
+        };
+        let (width_px, height_px, history, changed_fraction, mean_change): (
+            u32,
+            u32,
+            Vec<u8>,
+            f32,
+            f32,
+        ) = postcard::from_bytes(data).map_err(|e| format!("motion: {e}"))?;
+        if width_px > image_px.0 || height_px > image_px.1 {
+            return Err(format!(
+                "motion: a {width_px}x{height_px} image for a {}x{} camera",
+                image_px.0, image_px.1
+            ));
+        }
+        if history.len() as u64 != width_px as u64 * height_px as u64 {
+            return Err(format!(
+                "motion: {} history pixels for {width_px}x{height_px}",
+                history.len()
+            ));
+        }
+        let mut image = MotionImage {
+            width_px,
+            height_px,
+            history,
+            integral: Vec::new(),
+            changed_fraction,
+            mean_change,
+        };
+        integrate(&mut image);
+        *slot = Some(image);
+        Ok(())
+    }
+
     fn needs_model(&self) -> bool {
         false
     }
@@ -239,7 +297,7 @@ impl Cue for Motion {
     fn reference(
         &self,
         camera: usize,
-        _frames: &CameraFrames,
+        _frames: Option<&CameraFrames>,
         region: &Region,
         _seg: &Segmentation,
         _model: Option<&Model>,
@@ -327,7 +385,7 @@ mod tests {
         cue.prepare(&[Some(frames.clone())]);
         let seg = Segmentation::default();
         assert!(
-            cue.reference(0, &frames, &region(10, 30, 4, 30), &seg, None)
+            cue.reference(0, Some(&frames), &region(10, 30, 4, 30), &seg, None)
                 .is_none()
         );
 

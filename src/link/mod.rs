@@ -249,6 +249,11 @@ pub struct LinkHandle {
 }
 
 impl LinkHandle {
+    /// What a `targets` request (all targets) would get now, safety state included.
+    pub fn targets_reply(&self) -> Reply {
+        self.shared.targets_reply(None, false)
+    }
+
     pub fn selection(&self) -> Selection {
         lock(&self.shared.selection).clone()
     }

@@ -66,6 +66,20 @@ impl Thumb {
         }
     }
 
+    /// A thumb from its samples (as a camera node sends them); V is derived.
+    pub fn from_rgb(width_px: u32, height_px: u32, rgb: Vec<u8>) -> Thumb {
+        let value = rgb
+            .chunks_exact(3)
+            .map(|p| p[0].max(p[1]).max(p[2]))
+            .collect();
+        Thumb {
+            width_px,
+            height_px,
+            rgb,
+            value,
+        }
+    }
+
     /// Grey (Rec. 601 luma), 0..=255, per sample.
     pub fn grey(&self) -> Vec<u8> {
         self.rgb

@@ -21,7 +21,8 @@ use image::RgbImage;
 use crate::cue::CueName;
 use crate::features::CameraFrames;
 use crate::params::InvalidParameter;
-use features::{Thumb, V_BINS};
+pub use features::Thumb;
+use features::V_BINS;
 pub use svm::{Classifier, ModelError};
 
 /// The paper's five classes; the discriminants are the LIBSVM labels.
@@ -306,20 +307,37 @@ impl Rater {
         frames: &[Option<CameraFrames>],
     ) -> Vec<(usize, Vec<Vec<f32>>)> {
         use rayon::prelude::*;
+        let thumbs: Vec<Option<Thumb>> = images
+            .par_iter()
+            .map(|image| image.as_ref().map(Thumb::of))
+            .collect();
+        self.observe_thumbs(index, thumbs, frames)
+    }
+
+    /// [`Rater::observe`] on the cameras' thumbs (as camera nodes send them).
+    pub fn observe_thumbs(
+        &mut self,
+        index: u64,
+        thumbs: Vec<Option<Thumb>>,
+        frames: &[Option<CameraFrames>],
+    ) -> Vec<(usize, Vec<Vec<f32>>)> {
+        use rayon::prelude::*;
         let due = index.is_multiple_of(self.params.every_frames as u64);
         let (cues, models, threshold) = (&self.cues, &self.models, self.params.jump);
         // Cameras in parallel: each one's thumb, and its rating where it is due.
+        let mut thumbs = thumbs;
+        thumbs.resize(self.cameras.len(), None);
         self.cameras
             .par_iter_mut()
+            .zip(thumbs)
             .enumerate()
-            .filter_map(|(c, camera)| {
-                let Some(image) = images.get(c).and_then(Option::as_ref) else {
+            .filter_map(|(c, (camera, thumb))| {
+                let Some(thumb) = thumb else {
                     // No frame: nothing to compare the next one with.
                     camera.previous = None;
                     camera.thumb = None;
                     return None;
                 };
-                let thumb = Thumb::of(image);
                 let v = thumb.v_histogram();
                 camera.previous = camera.thumb.replace(thumb);
                 let jump = camera

@@ -13,7 +13,7 @@ pub mod hsv;
 pub mod light;
 mod shadow;
 
-pub use shadow::{FloorViews, NO_PIXEL};
+pub use shadow::{FloorViews, NO_PIXEL, ShadowColours};
 
 use image::RgbImage;
 use multiversion::multiversion;

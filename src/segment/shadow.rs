@@ -15,6 +15,16 @@ use crate::rig::Rig;
 pub const NO_PIXEL: u32 = u32::MAX;
 const NONE: u32 = NO_PIXEL;
 
+/// Where the bin of a shadow candidate that turns into foreground comes from.
+#[derive(Clone, Copy)]
+pub enum ShadowColours<'a> {
+    /// Each camera's frame, binned in its light.
+    Images(&'a [Option<RgbImage>], &'a [Light]),
+    /// Per camera, the bin of every shadow candidate, in the order of its segmentation's
+    /// `shadow_px` (as a camera node sends them).
+    Bins(&'a [Option<&'a [u8]>]),
+}
+
 /// Per camera and pixel: whether shadow may be there, and where the same floor point is
 /// in every other camera.
 pub struct FloorViews {
@@ -92,6 +102,16 @@ impl FloorViews {
         images: &[Option<RgbImage>],
         lights: &[Light],
     ) -> Vec<Vec<u32>> {
+        self.confirm_shadows_with(segs, ShadowColours::Images(images, lights))
+    }
+
+    /// [`FloorViews::confirm_shadows`], the bins of the pixels it turns into foreground
+    /// taken from `colours`.
+    pub fn confirm_shadows_with(
+        &self,
+        segs: &mut [Option<Segmentation>],
+        colours: ShadowColours<'_>,
+    ) -> Vec<Vec<u32>> {
         let n = self.cameras;
         let flips: Vec<Vec<u32>> = (0..n)
             .into_par_iter()
@@ -122,21 +142,41 @@ impl FloorViews {
             })
             .collect();
         let mut applied = vec![Vec::new(); n];
-        for (c, (((seg, image), flips), out)) in segs
+        for (c, ((seg, flips), out)) in segs
             .iter_mut()
-            .zip(images)
             .zip(flips)
             .zip(&mut applied)
             .enumerate()
         {
-            let (Some(seg), Some(image)) = (seg.as_mut(), image.as_ref()) else {
+            let Some(seg) = seg.as_mut() else {
                 continue;
             };
-            let light = lights.get(c).copied().unwrap_or_default();
-            let rgb = image.as_raw();
-            for &p in &flips {
-                let q = p as usize * 3;
-                seg.labels[p as usize] = light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]]);
+            match colours {
+                ShadowColours::Images(images, lights) => {
+                    let Some(image) = images.get(c).and_then(Option::as_ref) else {
+                        continue;
+                    };
+                    let light = lights.get(c).copied().unwrap_or_default();
+                    let rgb = image.as_raw();
+                    for &p in &flips {
+                        let q = p as usize * 3;
+                        seg.labels[p as usize] = light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]]);
+                    }
+                }
+                ShadowColours::Bins(bins) => {
+                    let Some(bins) = bins.get(c).copied().flatten() else {
+                        continue;
+                    };
+                    // The flips are shadow candidates, so each is found in the (ascending)
+                    // list the bins follow.
+                    for &p in &flips {
+                        if let Ok(j) = seg.shadow_px.binary_search(&p)
+                            && let Some(&bin) = bins.get(j)
+                        {
+                            seg.labels[p as usize] = bin;
+                        }
+                    }
+                }
             }
             if !flips.is_empty() {
                 let labels = &seg.labels;

@@ -429,7 +429,7 @@ impl FrameSource for LiveSource {
         let index = self.index;
         self.index += 1;
         let available = images.iter().filter(|i| i.is_some()).count();
-        if available < super::MIN_CAMERAS {
+        if available < super::min_cameras(self.slots.len()) {
             return Err(SourceError::TooFewCameras {
                 index,
                 available,
@@ -445,6 +445,7 @@ impl FrameSource for LiveSource {
             timestamp_s,
             images,
             missing,
+            feeds: Vec::new(),
         }))
     }
 

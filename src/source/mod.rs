@@ -16,6 +16,7 @@ pub mod v4l_camera;
 mod video;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use image::RgbImage;
 
@@ -23,10 +24,18 @@ pub use folder::{ImageFolders, list_images};
 pub use replay::Replay;
 pub use video::VideoFiles;
 
+use crate::node::CameraFeed;
 use crate::rig::Rig;
 
-/// A frame set needs at least this many cameras to localise anyone in 3D.
+/// A frame set needs at least this many cameras to localise anyone in 3D (or every camera
+/// of a smaller rig, such as a camera node's).
 pub const MIN_CAMERAS: usize = 2;
+
+/// How many cameras a frame set of a rig of `cameras` needs: [`MIN_CAMERAS`], or all of a
+/// smaller rig.
+pub fn min_cameras(cameras: usize) -> usize {
+    MIN_CAMERAS.min(cameras).max(1)
+}
 
 /// Frame rate assumed when a source does not say (the paper's cameras ran at 25-35 fps).
 pub const DEFAULT_FPS: f64 = 25.0;
@@ -47,7 +56,7 @@ pub enum SourceError {
         message: String,
     },
     #[error(
-        "frame set {index}: only {available} of {cameras} cameras delivered a frame ({reasons}); at least {MIN_CAMERAS} are needed"
+        "frame set {index}: only {available} of {cameras} cameras delivered a frame ({reasons}); at least {} are needed", min_cameras(*cameras)
     )]
     TooFewCameras {
         index: u64,
@@ -69,11 +78,39 @@ pub struct FrameSet {
     /// Per rig camera: why it has no image in this set (`None` where it has one, or where
     /// the source does not say).
     pub missing: Vec<Option<String>>,
+    /// Per rig camera, what a camera node sent in place of the image (`serve --nodes`):
+    /// empty where the images are here.
+    pub feeds: Vec<Option<Arc<CameraFeed>>>,
 }
 
 impl FrameSet {
+    /// A set of images, without feeds.
+    pub fn of_images(
+        index: u64,
+        timestamp_s: f64,
+        images: Vec<Option<RgbImage>>,
+        missing: Vec<Option<String>>,
+    ) -> FrameSet {
+        FrameSet {
+            index,
+            timestamp_s,
+            images,
+            missing,
+            feeds: Vec::new(),
+        }
+    }
+
+    /// Per rig camera, whether it delivered an image or a feed.
+    pub fn delivered(&self) -> Vec<bool> {
+        if self.feeds.is_empty() {
+            self.images.iter().map(Option::is_some).collect()
+        } else {
+            self.feeds.iter().map(Option::is_some).collect()
+        }
+    }
+
     pub fn available(&self) -> usize {
-        self.images.iter().filter(|i| i.is_some()).count()
+        self.delivered().into_iter().filter(|&d| d).count()
     }
 }
 
@@ -181,7 +218,7 @@ fn synth_fps(path: &Path) -> Option<f64> {
     value.get("fps")?.as_float().filter(|f| *f > 0.0)
 }
 
-/// Combines per-camera results into a frame set, applying the [`MIN_CAMERAS`] rule.
+/// Combines per-camera results into a frame set, applying the [`min_cameras`] rule.
 /// `reasons` holds, per dropped camera, why it was dropped.
 pub(crate) fn assemble(
     index: u64,
@@ -207,13 +244,8 @@ pub(crate) fn assemble(
             }
         })
         .collect();
-    let set = FrameSet {
-        index,
-        timestamp_s,
-        images,
-        missing,
-    };
-    if set.available() < MIN_CAMERAS {
+    let set = FrameSet::of_images(index, timestamp_s, images, missing);
+    if set.available() < min_cameras(cameras.len()) {
         return Err(SourceError::TooFewCameras {
             index,
             available: set.available(),

@@ -101,7 +101,7 @@ pub fn calibrate(
                             if cue.needs_model() && model.is_none() {
                                 return None;
                             }
-                            cue.reference(c, frames, region, seg, model)
+                            cue.reference(c, Some(frames), region, seg, model)
                         })
                         .collect()
                 })

@@ -56,9 +56,12 @@ use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
 use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::node::CameraFeed;
 use crate::rating::Rater;
 use crate::rig::Rig;
-use crate::segment::{FloorViews, Light, Segmentation, integrate, label_pixels, light};
+use crate::segment::{
+    FloorViews, Light, Segmentation, ShadowColours, integrate, label_pixels, light,
+};
 use crate::source::FrameSet;
 use weigh::nearer_spans;
 
@@ -448,10 +451,14 @@ impl Tracker {
             .unwrap_or(1.0 / crate::source::DEFAULT_FPS);
         self.last_timestamp_s = Some(set.timestamp_s);
 
-        let t = Instant::now();
-        self.segment(set);
-        times.segment = ms(t);
-        self.prepare_cues(set, &mut times);
+        if set.feeds.is_empty() {
+            let t = Instant::now();
+            self.segment(set);
+            times.segment = ms(t);
+            self.prepare_cues(set, &mut times);
+        } else {
+            self.take_feeds(set, &mut times);
+        }
         let t = Instant::now();
         self.rate_cues(set);
         times.rating = ms(t);
@@ -539,6 +546,132 @@ impl Tracker {
             removed,
             swapped,
             stage_ms: times,
+        }
+    }
+
+    /// The per-camera half of a step, as a camera node runs it on its cameras' frames
+    /// (the other cameras `None` in `set`), on the CPU: each camera's light, first-pass
+    /// labels, frame state, cue features and thumb, as [`CameraFeed`]s. A tracker given
+    /// these in a frame set's `feeds` steps exactly as on the images.
+    pub fn front(&mut self, set: &FrameSet) -> Vec<Option<CameraFeed>> {
+        self.in_set = set.images.iter().map(Option::is_some).collect();
+        self.measure_light(set);
+        self.label_cpu(set);
+        if !self.cues.is_empty() {
+            features::advance_all(&mut self.frames, &set.images);
+            for cue in &mut self.cues {
+                cue.prepare(&self.frames);
+            }
+        }
+        let (cameras, segs, lights, cues) = (
+            self.rig.cameras(),
+            &self.segmentations,
+            &self.lights,
+            &self.cues,
+        );
+        (0..cameras.len())
+            .into_par_iter()
+            .map(|c| {
+                let image = set.images.get(c)?.as_ref()?;
+                let seg = segs.get(c)?.as_ref()?;
+                let light = lights.get(c).copied().unwrap_or_default();
+                let rgb = image.as_raw();
+                let shadow_bins = seg
+                    .shadow_px
+                    .iter()
+                    .map(|&p| {
+                        let q = p as usize * 3;
+                        light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]])
+                    })
+                    .collect();
+                let thumb = crate::rating::Thumb::of(image);
+                Some(CameraFeed {
+                    version: crate::node::FEED_VERSION,
+                    camera: cameras[c].name().to_string(),
+                    frame: set.index,
+                    capture_s: set.timestamp_s,
+                    light: light.gain,
+                    width_px: seg.width_px,
+                    height_px: seg.height_px,
+                    labels: seg.labels.clone(),
+                    shadow_px: seg.shadow_px.clone(),
+                    shadow_bins,
+                    cues: cues
+                        .iter()
+                        .filter_map(|q| Some((q.name(), q.export(c)?)))
+                        .collect(),
+                    thumb_width_px: thumb.width_px,
+                    thumb_height_px: thumb.height_px,
+                    thumb_rgb: thumb.rgb,
+                })
+            })
+            .collect()
+    }
+
+    /// The per-camera half of a step from camera nodes' feeds ([`Tracker::front`]): their
+    /// lights, labels and cue features are installed, and the cross-view shadow test and
+    /// the integral images are made here, as [`Tracker::segment`] does on the images.
+    fn take_feeds(&mut self, set: &FrameSet, times: &mut StageTimes) {
+        if self.gpu.take().is_some() {
+            let why = "camera nodes send labels, which the GPU path does not take";
+            tracing::warn!("{why}; the CPU tracks");
+            self.gpu_failure = Some(why.into());
+        }
+        let t = Instant::now();
+        let n = self.rig.cameras().len();
+        let cameras = self.rig.cameras();
+        // A feed that does not fit its camera is that camera lost (the node side checks
+        // this too: `node::NodeSource`).
+        let feeds: Vec<Option<&CameraFeed>> = (0..n)
+            .map(|c| {
+                let feed = set.feeds.get(c).and_then(|f| f.as_deref())?;
+                let camera = &cameras[c];
+                match feed.check_camera(camera.width_px(), camera.height_px()) {
+                    Ok(()) => Some(feed),
+                    Err(e) => {
+                        tracing::warn!("frame set {}: {e}; camera left out", set.index);
+                        None
+                    }
+                }
+            })
+            .collect();
+        self.in_set = feeds.iter().map(Option::is_some).collect();
+        for (c, feed) in feeds.iter().enumerate() {
+            if let Some(feed) = feed {
+                self.lights[c] = feed.light();
+            }
+            self.segmentations[c] = feed.map(CameraFeed::segmentation);
+        }
+        let bins: Vec<Option<&[u8]>> = feeds
+            .iter()
+            .map(|f| f.map(|f| &f.shadow_bins[..]))
+            .collect();
+        self.floor_views
+            .confirm_shadows_with(&mut self.segmentations, ShadowColours::Bins(&bins));
+        self.segmentations
+            .par_iter_mut()
+            .flatten()
+            .for_each(integrate);
+        times.segment = ms(t);
+        for cue in &mut self.cues {
+            let t = Instant::now();
+            for (c, feed) in feeds.iter().enumerate() {
+                let data = feed.and_then(|f| {
+                    f.cues
+                        .iter()
+                        .find(|(name, _)| *name == cue.name())
+                        .map(|(_, d)| &d[..])
+                });
+                let size = (cameras[c].width_px(), cameras[c].height_px());
+                if let Err(e) = cue.import(c, data, size) {
+                    tracing::warn!(
+                        "frame set {}, camera {}: {e}; the cue does not judge there",
+                        set.index,
+                        cameras[c].name()
+                    );
+                }
+            }
+            times.add_cue(cue.name(), ms(t));
         }
     }
 
@@ -763,7 +896,14 @@ impl Tracker {
         let Some(rater) = &mut self.rater else {
             return;
         };
-        rater.observe(set.index, &set.images, &self.frames);
+        if set.feeds.is_empty() {
+            rater.observe(set.index, &set.images, &self.frames);
+        } else {
+            let thumbs = (0..self.cue_weights.len())
+                .map(|c| set.feeds.get(c).and_then(|f| f.as_ref()).map(|f| f.thumb()))
+                .collect();
+            rater.observe_thumbs(set.index, thumbs, &self.frames);
+        }
         for (c, weights) in self.cue_weights.iter_mut().enumerate() {
             for cue in CueName::ALL {
                 weights[cue as usize] = rater.weight(c, cue);

@@ -224,7 +224,7 @@ impl Tracker {
     }
 
     /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, is in the
-    /// frame set and has its frame state and region, and the target has the cue's model
+    /// frame set and has its region, and the target has the cue's model
     /// where it needs one (which it returns).
     fn judges(
         &self,
@@ -232,14 +232,15 @@ impl Tracker {
         i: usize,
         c: usize,
         weights: &[Option<f32>],
-    ) -> Option<(&CameraFrames, &Region, Option<&Model>)> {
+    ) -> Option<(Option<&CameraFrames>, &Region, Option<&Model>)> {
         let (cue, target) = (&self.cues[q], &self.targets[i]);
         let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
-        let (Some(frames), Some(region), true) =
-            (&self.frames[c], &self.regions[i][c], self.in_set[c])
-        else {
+        // A camera in the set has its frame state here, unless its features came from a
+        // camera node.
+        let (Some(region), true) = (&self.regions[i][c], self.in_set[c]) else {
             return None;
         };
+        let frames = self.frames[c].as_ref();
         let model = target.cue_models[q][c].as_ref();
         if !scores || (cue.needs_model() && model.is_none()) {
             return None;

@@ -1,0 +1,212 @@
+//! Camera nodes: the tracker split into per-camera fronts (`Tracker::front`, as
+//! `cuetrack node` runs it) and a tracker stepping on their feeds gives the tracks of one
+//! tracker on the images, bit for bit; and the same through processes over Zenoh on
+//! loopback: two `cuetrack node`s and `cuetrack serve --nodes` write the tracks file
+//! `cuetrack run` writes.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+
+use common::{run, s, synth};
+use cuetrack::background::BackgroundModel;
+use cuetrack::node::{CameraFeed, node_cameras, node_rig, part_of};
+use cuetrack::rig::Rig;
+use cuetrack::source::{FrameSet, FrameSource, Replay};
+use cuetrack::track::{Tracker, TrackerConfig};
+
+/// Steps a tracker on the images of `scene` and another on feeds from one node per group
+/// of `groups` (camera names), every feed encoded and decoded on the way; checks that
+/// every step leaves both with the same targets, to the bit.
+fn split_matches_whole(scene: &Path, groups: &[&[&str]], config: TrackerConfig) {
+    let rig = Rig::load(&scene.join("rig.toml")).unwrap();
+    let background = BackgroundModel::open(&scene.join("background"), &rig).unwrap();
+    let mut whole = Tracker::new(rig.clone(), background.clone(), config.clone(), 5);
+    let mut split = Tracker::new(rig.clone(), background.clone(), config.clone(), 5);
+    let mut nodes: Vec<(Vec<usize>, Tracker)> = groups
+        .iter()
+        .map(|names| {
+            let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+            let sub = node_rig(&rig, &names).unwrap();
+            let at = node_cameras(&rig, &sub);
+            let bg = BackgroundModel {
+                cameras: at.iter().map(|&c| background.cameras[c].clone()).collect(),
+                ..background.clone()
+            };
+            (at, Tracker::new(sub, bg, config.clone(), 0))
+        })
+        .collect();
+    let mut source = Replay::open(scene, &rig, false).unwrap().unpaced();
+    let (mut steps, mut registered, mut bytes, mut raw) = (0, 0, 0usize, 0usize);
+    while let Some(set) = source.next_set().unwrap() {
+        let mut feeds: Vec<Option<Arc<CameraFeed>>> = vec![None; rig.cameras().len()];
+        for (at, node) in &mut nodes {
+            for (&c, feed) in at.iter().zip(node.front(&part_of(&set, at))) {
+                let feed = feed.expect("every camera delivers");
+                let wire = feed.encode();
+                bytes += wire.len();
+                raw += feed.labels.len();
+                feeds[c] = Some(Arc::new(CameraFeed::decode(&wire).unwrap()));
+            }
+        }
+        let fed = FrameSet {
+            images: vec![None; rig.cameras().len()],
+            feeds,
+            ..set.clone()
+        };
+        let a = whole.step(&set);
+        let b = split.step(&fed);
+        registered += a.registered.len();
+        assert_eq!(a.registered, b.registered, "frame set {}", set.index);
+        let state = |t: &Tracker| -> Vec<(u64, [u64; 3])> {
+            t.targets()
+                .iter()
+                .map(|t| (t.id, t.position_m.to_array().map(f64::to_bits)))
+                .collect()
+        };
+        assert_eq!(state(&whole), state(&split), "frame set {}", set.index);
+        assert_eq!(whole.cue_weights(), split.cue_weights());
+        steps += 1;
+    }
+    assert!(steps > 0 && registered > 0, "the scene tracks someone");
+    eprintln!(
+        "{}: {steps} frame sets identical; feeds {:.1} kB a camera and frame ({:.0}x smaller than the labels)",
+        scene.display(),
+        bytes as f64 / (steps * rig.cameras().len()) as f64 / 1e3,
+        raw as f64 / bytes as f64
+    );
+}
+
+fn config(cues: &str) -> TrackerConfig {
+    let mut config = TrackerConfig::default();
+    config.cue.enabled = cuetrack::cue::parse_list(cues).unwrap();
+    config
+}
+
+#[test]
+fn nodes_in_process_give_the_tracks_of_one_tracker() {
+    // A light that changes (gains measured at the nodes) and the default cues.
+    let (_dir, scene) = synth("lights-out", 7, 40);
+    split_matches_whole(
+        &scene,
+        &[&["north-east", "north-west"], &["south-west", "south-east"]],
+        config("colour,edges"),
+    );
+    // Motion history (state kept at the node), three nodes of unequal size.
+    let (_dir, scene) = synth("crowd-8", 3, 30);
+    split_matches_whole(
+        &scene,
+        &[&["north-east"], &["north-west", "south-west"], &["south-east"]],
+        config("colour,edges,motion"),
+    );
+}
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_cuetrack")
+}
+
+fn spawn(args: &[&str]) -> Child {
+    Command::new(bin())
+        .args(args)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cuetrack starts")
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Waits for `child`, failing with its log when it fails or takes past `limit_s`.
+fn finish(mut child: Child, what: &str, limit_s: u64) -> String {
+    let started = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut log = String::new();
+            use std::io::Read;
+            if let Some(mut e) = child.stderr.take() {
+                e.read_to_string(&mut log).ok();
+            }
+            assert!(status.success(), "{what} failed ({status}):\n{log}");
+            return log;
+        }
+        if started.elapsed().as_secs() > limit_s {
+            child.kill().ok();
+            let mut log = String::new();
+            use std::io::Read;
+            if let Some(mut e) = child.stderr.take() {
+                e.read_to_string(&mut log).ok();
+            }
+            panic!("{what} still running after {limit_s} s:\n{log}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
+    let frames = 40;
+    let (_dir, scene) = synth("four-people", 11, frames);
+    let single = scene.join("single.csv");
+    run(&scene, &single, &[]);
+    let split = scene.join("split.csv");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (rig, background) = (scene.join("rig.toml"), scene.join("background"));
+    let frames_s = frames.to_string();
+    let tracker = spawn(&[
+        "serve",
+        "--rig",
+        s(&rig),
+        "--background",
+        s(&background),
+        "--nodes",
+        &endpoint,
+        "--out",
+        s(&split),
+        "--frames",
+        &frames_s,
+        "--link",
+        "127.0.0.1:0",
+        "--gui",
+        "127.0.0.1:0",
+        "--token",
+        "test-token",
+    ]);
+    let node = |cameras: &str| {
+        spawn(&[
+            "node",
+            "--rig",
+            s(&rig),
+            "--background",
+            s(&background),
+            "--input",
+            s(&scene),
+            "--cameras",
+            cameras,
+            "--connect",
+            &endpoint,
+        ])
+    };
+    let a = node("north-east,north-west");
+    let b = node("south-west,south-east");
+    let log = finish(tracker, "serve --nodes", 300);
+    finish(a, "node north-east,north-west", 60);
+    finish(b, "node south-west,south-east", 60);
+    let (x, y) = (
+        std::fs::read_to_string(&single).unwrap(),
+        std::fs::read_to_string(&split).unwrap(),
+    );
+    assert!(
+        x == y,
+        "the split run's tracks differ from run's\nserve log:\n{log}"
+    );
+    assert!(x.lines().count() > frames as usize, "someone is tracked");
+}
