@@ -5,7 +5,7 @@ mod cli;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
-use cli::{bench, cues, eval, rig, run, serve, synth};
+use cli::{bench, cues, eval, node, rig, run, serve, synth};
 
 #[derive(Parser)]
 #[command(
@@ -61,6 +61,9 @@ Same scenario and seed give byte-identical output."
     /// Run the tracker live (cameras or a replayed input), serving the GUI and the robot
     /// link until stopped.
     Serve(serve::ServeArgs),
+    /// A camera node: runs segmentation and the cues' feature images for its cameras and
+    /// publishes them over Zenoh to a tracker (`serve --nodes`).
+    Node(node::NodeArgs),
     /// The whole system on a synthetic scene (rendered once, then cached): GUI, robot link,
     /// real-time replay. --headless runs it once without waiting and prints the metrics.
     Demo(serve::DemoArgs),
@@ -89,6 +92,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::bench_command(args),
         Command::Cues(command) => cues::cues_command(command),
         Command::Serve(args) => serve::serve_command(args),
+        Command::Node(args) => node::node_command(args),
         Command::Demo(args) => serve::demo_command(args),
         Command::Eval(args) => eval::eval_command(args),
     }

@@ -127,6 +127,67 @@ pub struct ServeConfig {
     pub robot: RobotConfig,
     #[serde(default)]
     pub tracker: TrackerConfig,
+    /// Camera nodes instead of an input: `cuetrack node` processes publish their cameras'
+    /// feeds over Zenoh to this endpoint (docs/NODES.md).
+    #[serde(default)]
+    pub nodes: Option<NodesConfig>,
+}
+
+/// Where the camera nodes publish and how their feeds become frame sets.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodesConfig {
+    /// The Zenoh endpoint the tracker listens on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: String,
+    /// The site, the second chunk of every key expression.
+    #[serde(default = "default_site")]
+    pub site: String,
+    /// Feeds captured within this many milliseconds form one frame set.
+    #[serde(default = "default_tolerance_ms")]
+    pub tolerance_ms: f64,
+    /// A camera whose node has sent nothing for this long is lost.
+    #[serde(default = "default_silent_ms")]
+    pub silent_ms: f64,
+    /// How long the first frame set waits for cameras never heard from.
+    #[serde(default = "default_startup_ms")]
+    pub startup_ms: f64,
+}
+
+fn default_site() -> String {
+    crate::node::DEFAULT_SITE.into()
+}
+
+fn default_tolerance_ms() -> f64 {
+    crate::node::AssemblyParams::default().tolerance_s * 1e3
+}
+
+fn default_silent_ms() -> f64 {
+    crate::node::AssemblyParams::default().silent_s * 1e3
+}
+
+fn default_startup_ms() -> f64 {
+    crate::node::AssemblyParams::default().startup_s * 1e3
+}
+
+impl NodesConfig {
+    pub fn new(listen: String) -> NodesConfig {
+        NodesConfig {
+            listen,
+            site: default_site(),
+            tolerance_ms: default_tolerance_ms(),
+            silent_ms: default_silent_ms(),
+            startup_ms: default_startup_ms(),
+        }
+    }
+
+    pub fn params(&self) -> crate::node::AssemblyParams {
+        crate::node::AssemblyParams {
+            tolerance_s: self.tolerance_ms / 1e3,
+            silent_s: self.silent_ms / 1e3,
+            startup_s: self.startup_ms / 1e3,
+            ..crate::node::AssemblyParams::default()
+        }
+    }
 }
 
 fn default_seed() -> u64 {
@@ -170,6 +231,7 @@ impl ServeConfig {
             seed: default_seed(),
             robot: RobotConfig::default(),
             tracker: TrackerConfig::default(),
+            nodes: None,
         }
     }
 }
@@ -256,9 +318,48 @@ impl ServeConfig {
         if self.token.is_some() && self.token_file.is_some() {
             return Err("token and token_file: give one of them".into());
         }
+        if let Some(nodes) = &self.nodes {
+            self.validate_nodes(nodes)?;
+        }
         self.limits.validate().map_err(|e| e.to_string())?;
         self.tracker.validate().map_err(|e| e.to_string())?;
         crate::track::check_models(&self.tracker).map_err(|e| e.to_string())
+    }
+
+    fn validate_nodes(&self, nodes: &NodesConfig) -> Result<(), String> {
+        for (key, v) in [
+            ("tolerance_ms", nodes.tolerance_ms),
+            ("silent_ms", nodes.silent_ms),
+            ("startup_ms", nodes.startup_ms),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("nodes.{key} {v}: must be positive"));
+            }
+        }
+        crate::node::check_chunk("nodes.site", &nodes.site).map_err(|e| e.to_string())?;
+        if !self.cameras.is_empty() {
+            return Err("nodes and cameras: the cameras are the nodes'; give one of them".into());
+        }
+        if self.record.is_some() {
+            return Err(
+                "nodes and record: a recording keeps frames, which nodes do not send".into(),
+            );
+        }
+        if self.backend != Backend::Cpu {
+            return Err(
+                "nodes: the tracker runs on the CPU with camera nodes (the GPU path takes images)"
+                    .into(),
+            );
+        }
+        if self
+            .tracker
+            .cue
+            .enabled
+            .contains(&crate::cue::CueName::Flow)
+        {
+            return Err("nodes: the flow cue needs the frames, which nodes do not send".into());
+        }
+        Ok(())
     }
 
     /// The control token: `token`, or the first line of `token_file`; `None` when neither
@@ -336,8 +437,8 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
             .rig()
             .cameras()
             .iter()
-            .zip(&set.images)
-            .filter(|(_, image)| image.is_none())
+            .zip(set.delivered())
+            .filter(|(_, delivered)| !delivered)
             .map(|(c, _)| c.name().to_string())
             .collect(),
         camera_faults: tracker
@@ -369,7 +470,7 @@ pub fn snapshot(tracker: &Tracker, set: &FrameSet) -> Snapshot {
 
 /// The rig's cameras as V4L2 devices, streaming into latest-frame slots.
 #[cfg(feature = "v4l")]
-fn live_source(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
+pub fn live_source(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
     if paths.len() != rig.cameras().len() {
         return Err(ServeError::Setup(format!(
             "{} camera devices for a rig of {} cameras",
@@ -395,7 +496,7 @@ fn live_source(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, Serv
 }
 
 #[cfg(not(feature = "v4l"))]
-fn live_source(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
+pub fn live_source(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, ServeError> {
     Err(ServeError::Setup(
         "live cameras need the `v4l` feature (cargo build --release --features v4l)".into(),
     ))
@@ -415,10 +516,18 @@ pub fn run(
     let background = BackgroundModel::open(&config.background, &rig).map_err(|e| {
         ServeError::Setup(format!("background {}: {e}", config.background.display()))
     })?;
-    let source = match source {
-        Some(s) => s,
-        None if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
-        None => {
+    let mut targets_out = None;
+    let source = match (source, &config.nodes) {
+        (Some(s), _) => s,
+        (None, Some(nodes)) => {
+            let (source, publisher) =
+                crate::node::NodeSource::open(&rig, &nodes.listen, &nodes.site, nodes.params())
+                    .map_err(|e| ServeError::Setup(format!("nodes: {e}")))?;
+            targets_out = Some(publisher);
+            Box::new(source)
+        }
+        (None, None) if !config.cameras.is_empty() => live_source(&config.cameras, &rig)?,
+        (None, None) => {
             let replay = Replay::open(&config.input, &rig, config.r#loop)?;
             Box::new(if config.realtime {
                 replay
@@ -550,6 +659,11 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(20));
             continue;
         }
+        if config.nodes.is_some() && controls.take_training_request().is_some() {
+            controls.set_training(Training::Failed {
+                message: "with camera nodes the background is trained at the nodes".into(),
+            });
+        }
         if training.is_none()
             && let Some(request) = controls.take_training_request()
         {
@@ -629,6 +743,9 @@ pub fn run(
                 .map_err(|e| ServeError::Setup(e.to_string()))?;
         }
         link.publish(snapshot(&tracker, &set));
+        if let Some(out) = &targets_out {
+            out.publish(&link.handle().targets_reply());
+        }
         let mut view = views.build(&tracker, &set, &report, clock.elapsed().as_secs_f64());
         view.truth = score.as_mut().map(|s| s.update(set.index, &tracker));
         let masks = foreground_masks(&tracker);

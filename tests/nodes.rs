@@ -98,7 +98,11 @@ fn nodes_in_process_give_the_tracks_of_one_tracker() {
     let (_dir, scene) = synth("crowd-8", 3, 30);
     split_matches_whole(
         &scene,
-        &[&["north-east"], &["north-west", "south-west"], &["south-east"]],
+        &[
+            &["north-east"],
+            &["north-west", "south-west"],
+            &["south-east"],
+        ],
         config("colour,edges,motion"),
     );
 }

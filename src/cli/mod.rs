@@ -4,6 +4,7 @@ pub(crate) mod bench;
 pub(crate) mod common;
 pub(crate) mod cues;
 pub(crate) mod eval;
+pub(crate) mod node;
 pub(crate) mod rig;
 pub(crate) mod run;
 pub(crate) mod serve;

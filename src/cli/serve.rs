@@ -80,6 +80,13 @@ pub(crate) struct ServeArgs {
     /// feature (default: the config's `cameras`, if any).
     #[arg(long = "camera")]
     cameras: Vec<String>,
+    /// Take the cameras from camera nodes (`cuetrack node`) instead of --input: listen on
+    /// this Zenoh endpoint, e.g. tcp/0.0.0.0:7447 (default: the config's `[nodes]`).
+    #[arg(long, value_name = "ENDPOINT")]
+    nodes: Option<String>,
+    /// With --nodes: the site in the key expressions (default "default").
+    #[arg(long)]
+    site: Option<String>,
     /// Replay the input again and again.
     #[arg(long = "loop")]
     looping: bool,
@@ -147,7 +154,7 @@ pub(crate) fn serve_command(args: ServeArgs) -> Result<()> {
                 p.clone()
                     .ok_or_else(|| anyhow::anyhow!("serve: --{flag} is needed without --config"))
             };
-            let input = if args.cameras.is_empty() {
+            let input = if args.cameras.is_empty() && args.nodes.is_none() {
                 need(&args.input, "input")?
             } else {
                 PathBuf::new()
@@ -170,6 +177,15 @@ pub(crate) fn serve_command(args: ServeArgs) -> Result<()> {
     }
     if !args.cameras.is_empty() {
         config.cameras = args.cameras;
+    }
+    if let Some(listen) = args.nodes {
+        config.nodes = Some(cuetrack::serve::NodesConfig::new(listen));
+    }
+    if let Some(site) = args.site {
+        match config.nodes.as_mut() {
+            Some(nodes) => nodes.site = site,
+            None => anyhow::bail!("serve: --site needs --nodes (or a [nodes] table)"),
+        }
     }
     config.r#loop |= args.looping;
     if let Some(l) = args.link {

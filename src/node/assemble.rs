@@ -240,7 +240,10 @@ mod tests {
         a.push(1, feed(1, 2), t0);
         let set = a.pop(t0).expect("camera 1 moved on");
         assert_eq!((set.index, set.delivered()), (1, vec![true, false]));
-        assert_eq!(set.missing[1].as_deref(), Some("no frame at this capture time"));
+        assert_eq!(
+            set.missing[1].as_deref(),
+            Some("no frame at this capture time")
+        );
         // Camera 1 falls silent: after a second, sets go on with camera 0 alone.
         a.push(0, feed(0, 2), t0);
         assert_eq!(a.pop(t0).map(|s| s.available()), Some(2));

@@ -79,7 +79,11 @@ impl CameraFeed {
     }
 
     pub fn thumb(&self) -> Thumb {
-        Thumb::from_rgb(self.thumb_width_px, self.thumb_height_px, self.thumb_rgb.clone())
+        Thumb::from_rgb(
+            self.thumb_width_px,
+            self.thumb_height_px,
+            self.thumb_rgb.clone(),
+        )
     }
 
     pub fn encode(&self) -> Vec<u8> {

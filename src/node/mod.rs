@@ -91,6 +91,8 @@ pub struct NodeOptions {
     pub rig: PathBuf,
     /// The node's cameras, by name (empty: every camera of the rig).
     pub cameras: Vec<String>,
+    /// Live V4L2 devices of `cameras`, in the same order, instead of `input`.
+    pub devices: Vec<String>,
     pub background: PathBuf,
     pub tracker: crate::track::TrackerConfig,
     pub input: PathBuf,
@@ -176,8 +178,8 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
     // The input and the background are the whole rig's (a replay of every camera); the
     // node keeps its own cameras' (so a replayed node decodes every camera's frames, a
     // live one opens only its devices).
-    let background = crate::background::BackgroundModel::open(&options.background, &full)
-        .map_err(|e| {
+    let background =
+        crate::background::BackgroundModel::open(&options.background, &full).map_err(|e| {
             NodeError::Setup(format!("background {}: {e}", options.background.display()))
         })?;
     let at = node_cameras(&full, &rig);
@@ -185,8 +187,28 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
         cameras: at.iter().map(|&c| background.cameras[c].clone()).collect(),
         ..background
     };
-    let mut source = crate::source::open(&options.input, &full)
-        .map_err(|e| NodeError::Setup(format!("input: {e}")))?;
+    // A live node's source is its own cameras', in the order of its devices.
+    let (mut source, at_source) = if options.devices.is_empty() {
+        let source = crate::source::open(&options.input, &full)
+            .map_err(|e| NodeError::Setup(format!("input: {e}")))?;
+        (source, at.clone())
+    } else {
+        let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
+        let ordered: Vec<String> = names
+            .iter()
+            .map(|n| {
+                options
+                    .cameras
+                    .iter()
+                    .position(|c| c == n)
+                    .and_then(|i| options.devices.get(i).cloned())
+                    .unwrap_or_default()
+            })
+            .collect();
+        let source = crate::serve::live_source(&ordered, &rig)
+            .map_err(|e| NodeError::Setup(e.to_string()))?;
+        (source, (0..names.len()).collect())
+    };
     let mut tracker =
         crate::track::Tracker::new(rig.clone(), background, options.tracker.clone(), 0);
     let session = open_session(&[], &options.connect)?;
@@ -246,7 +268,7 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                 std::thread::sleep(Duration::from_secs_f64(ahead));
             }
         }
-        let feeds = tracker.front(&part_of(&set, &at));
+        let feeds = tracker.front(&part_of(&set, &at_source));
         for (feed, publisher) in feeds.iter().zip(&publishers) {
             let Some(feed) = feed else { continue };
             let bytes = feed.encode();
@@ -281,17 +303,21 @@ struct Traffic {
 pub struct NodeSource {
     cameras: Vec<String>,
     sizes: Vec<(u32, u32)>,
-    subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    subscriber:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     assembler: Assembler,
     prefix: String,
     traffic: Vec<Traffic>,
     reported: Instant,
     lost: Vec<bool>,
+    /// The session lives as long as its subscriber (dropping it closes both).
+    _session: zenoh::Session,
 }
 
 /// Publishes the tracked targets on [`targets_key`].
 pub struct TargetsPublisher {
     publisher: zenoh::pubsub::Publisher<'static>,
+    _session: zenoh::Session,
 }
 
 impl TargetsPublisher {
@@ -347,8 +373,12 @@ impl NodeSource {
                 traffic: vec![Traffic::default(); n],
                 reported: Instant::now(),
                 lost: vec![false; n],
+                _session: session.clone(),
             },
-            TargetsPublisher { publisher },
+            TargetsPublisher {
+                publisher,
+                _session: session,
+            },
         ))
     }
 
@@ -370,7 +400,9 @@ impl NodeSource {
             .attachment()
             .and_then(|a| <[u8; 8]>::try_from(&a.to_bytes()[..]).ok())
         {
-            traffic.latency_s.push(unix_now_s() - f64::from_le_bytes(sent));
+            traffic
+                .latency_s
+                .push(unix_now_s() - f64::from_le_bytes(sent));
         }
         let (w, h) = self.sizes[c];
         let feed = CameraFeed::decode(&payload).and_then(|f| f.check_camera(w, h).map(|()| f));

@@ -142,12 +142,7 @@ impl FloorViews {
             })
             .collect();
         let mut applied = vec![Vec::new(); n];
-        for (c, ((seg, flips), out)) in segs
-            .iter_mut()
-            .zip(flips)
-            .zip(&mut applied)
-            .enumerate()
-        {
+        for (c, ((seg, flips), out)) in segs.iter_mut().zip(flips).zip(&mut applied).enumerate() {
             let Some(seg) = seg.as_mut() else {
                 continue;
             };

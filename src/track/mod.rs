@@ -55,8 +55,8 @@ use crate::cue::{Cue, CueName};
 use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
 use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::node::CameraFeed;
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::rating::Rater;
 use crate::rig::Rig;
 use crate::segment::{
