@@ -16,6 +16,9 @@ use std::time::{Duration, Instant};
 use super::CameraFeed;
 use crate::source::FrameSet;
 
+/// Why a camera is missing from a set when it delivered a later frame instead.
+pub const SKIPPED: &str = "no frame at this capture time";
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AssemblyParams {
     /// Feeds within this many seconds of a set's capture time join it.
@@ -136,7 +139,7 @@ impl Assembler {
                 now.duration_since(when).as_secs_f64()
             )),
             Some((_, latest)) if latest > capture_s + self.params.tolerance_s => {
-                Some("no frame at this capture time".into())
+                Some(SKIPPED.into())
             }
             Some(_) => None,
         }

@@ -189,9 +189,16 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
     };
     // A live node's source is its own cameras', in the order of its devices.
     let (mut source, at_source) = if options.devices.is_empty() {
-        let source = crate::source::open(&options.input, &full)
+        let mut source = crate::source::open(&options.input, &full)
             .map_err(|e| NodeError::Setup(format!("input: {e}")))?;
-        (source, at.clone())
+        let names: Vec<String> = rig.cameras().iter().map(|c| c.name().into()).collect();
+        // Image folders decode only this node's cameras; other sources decode them all.
+        let at_source = if source.keep_only(&names) {
+            (0..names.len()).collect()
+        } else {
+            at.clone()
+        };
+        (source, at_source)
     } else {
         let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
         let ordered: Vec<String> = names
@@ -247,6 +254,10 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
     }
     let mut summary = NodeSummary::default();
     while !stop.load(Ordering::Relaxed) && options.frames.is_none_or(|n| summary.frames < n) {
+        // A node started late (or restarted) joins at the frame due now.
+        if let Some(epoch) = options.epoch_unix_s {
+            summary.skipped += source.skip_until(unix_now_s() - epoch - 0.04);
+        }
         let set = match source.next_set() {
             Ok(Some(set)) => set,
             Ok(None) => break,
@@ -296,6 +307,8 @@ struct Traffic {
     bytes: u64,
     late: u64,
     bad: u64,
+    /// Frame sets the camera missed while it delivered later frames.
+    skipped: u64,
     latency_s: Vec<f64>,
 }
 
@@ -439,11 +452,12 @@ impl NodeSource {
                     .map_or(f64::NAN, |s| s * 1e3)
             };
             tracing::info!(
-                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, latency median {:.1} ms, p95 {:.1} ms, {} late, {} bad",
+                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, latency median {:.1} ms, p95 {:.1} ms; {} sets skipped, {} late, {} bad",
                 t.feeds as f64 / seconds,
                 t.bytes as f64 / seconds / 1e3,
                 at(0.5),
                 at(0.95),
+                t.skipped,
                 t.late,
                 t.bad
             );
@@ -463,6 +477,12 @@ impl FrameSource for NodeSource {
             let now = Instant::now();
             if let Some(set) = self.assembler.pop(now) {
                 for (c, why) in set.missing.iter().enumerate() {
+                    // A skipped frame is counted, not reported: only a node going silent
+                    // and coming back is.
+                    if why.as_deref() == Some(assemble::SKIPPED) {
+                        self.traffic[c].skipped += 1;
+                        continue;
+                    }
                     let lost = why.is_some();
                     if lost != self.lost[c] {
                         match why {

@@ -277,6 +277,7 @@ impl FrameSource for ImageFolders {
         };
         self.next += 1;
         let index = *index;
+        let timestamp_s = self.timestamp_of(index);
         let images: Vec<Result<RgbImage, String>> = paths
             .par_iter()
             .zip(&self.sizes_px)
@@ -285,15 +286,46 @@ impl FrameSource for ImageFolders {
                 None => Err(format!("no image for frame set {index} in its folder")),
             })
             .collect();
-        let timestamp_s = match &self.timestamps {
-            Some(stamps) => stamps.get(&index).copied().unwrap_or(0.0),
-            None => index as f64 / self.fps,
-        };
         assemble(index, timestamp_s, &self.cameras, images).map(Some)
     }
 
     fn len_hint(&self) -> Option<u64> {
         Some(self.sets.len() as u64)
+    }
+
+    fn skip_until(&mut self, timestamp_s: f64) -> u64 {
+        let start = self.next;
+        while let Some(&(index, _)) = self.sets.get(self.next)
+            && self.timestamp_of(index) < timestamp_s
+        {
+            self.next += 1;
+        }
+        (self.next - start) as u64
+    }
+
+    fn keep_only(&mut self, keep: &[String]) -> bool {
+        let kept: Vec<bool> = self.cameras.iter().map(|c| keep.contains(c)).collect();
+        for (_, paths) in &mut self.sets {
+            retain_kept(paths, &kept);
+        }
+        retain_kept(&mut self.sizes_px, &kept);
+        retain_kept(&mut self.cameras, &kept);
+        true
+    }
+}
+
+/// Keeps the entries of `v` whose `kept` flag is set.
+fn retain_kept<T>(v: &mut Vec<T>, kept: &[bool]) {
+    let mut k = kept.iter();
+    v.retain(|_| k.next().copied().unwrap_or(false));
+}
+
+impl ImageFolders {
+    fn timestamp_of(&self, index: u64) -> f64 {
+        match &self.timestamps {
+            Some(stamps) => stamps.get(&index).copied().unwrap_or(0.0),
+            None => index as f64 / self.fps,
+        }
     }
 }
 

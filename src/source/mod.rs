@@ -124,6 +124,16 @@ pub trait FrameSource: Send {
     fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError>;
     /// How many frame sets an offline source holds, for progress reporting.
     fn len_hint(&self) -> Option<u64>;
+    /// Skips, without decoding them where the source can, the frame sets before
+    /// `timestamp_s`; returns how many. A live source has nothing to skip.
+    fn skip_until(&mut self, _timestamp_s: f64) -> u64 {
+        0
+    }
+    /// Keeps only the cameras named in `keep` (in the source's order), so that the others
+    /// are not decoded; `false` where the source cannot (it then yields every camera).
+    fn keep_only(&mut self, _keep: &[String]) -> bool {
+        false
+    }
 }
 
 /// A recording's (`serve --record`) capture times, next to its `frames/`.
