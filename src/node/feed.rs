@@ -208,6 +208,11 @@ mod tests {
     fn a_feed_comes_back_as_it_went() {
         let f = feed();
         assert_eq!(CameraFeed::decode(&f.encode()), Ok(f.clone()));
+        // The fuzz target's seed: CUETRACK_WRITE_FEED_SEED=1 cargo test a_feed_comes_back.
+        if std::env::var_os("CUETRACK_WRITE_FEED_SEED").is_some() {
+            let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/seeds/camera_feed/small");
+            std::fs::write(path, f.encode()).expect("writing the seed");
+        }
         assert!(f.check_camera(8, 4).is_ok());
         assert!(f.check_camera(8, 5).is_err());
     }
