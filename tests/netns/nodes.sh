@@ -19,6 +19,7 @@ work=${1:-$(mktemp -d /tmp/cuetrack-netns.XXXX)}
 delay=${DELAY:-20ms} jitter=${JITTER:-5ms} loss=${LOSS:-1%} rate=${RATE:-100mbit}
 frames=${FRAMES:-250} kill_at=${KILL_AT_S:-4} down=${DOWN_S:-2} seed=${SEED:-101}
 mkdir -p "$work"
+here=$(cd "$(dirname "$0")" && pwd)
 cd "$work"
 [ -x "$bin" ] || { echo "no $bin: cargo build --release first" >&2; exit 1; }
 
@@ -32,7 +33,9 @@ trap cleanup EXIT
 cleanup
 
 # netem where the kernel has it; else (a kernel built without CONFIG_NET_SCH_NETEM) a
-# token bucket for the bandwidth and iptables' random drop for the loss, without delay.
+# token bucket for the bandwidth, iptables' random drop for the loss, and a relay in front
+# of the tracker (tests/netns/delay_relay.py) for the delay and jitter, each way.
+port=7447
 impair() { # namespace device
     if ip netns exec "$1" tc qdisc add dev "$2" root netem delay "$delay" "$jitter" loss "$loss" rate "$rate" 2>/dev/null; then
         echo "$1/$2: netem delay $delay jitter $jitter loss $loss rate $rate"
@@ -40,7 +43,8 @@ impair() { # namespace device
         ip netns exec "$1" tc qdisc add dev "$2" root tbf rate "$rate" burst 64kb latency 100ms
         ip netns exec "$1" iptables -A OUTPUT -o "$2" -m statistic --mode random \
             --probability "$(python3 -c "print(float('${loss%\%}') / 100)")" -j DROP
-        echo "$1/$2: no netem in this kernel; tbf rate $rate, iptables random drop $loss, no added delay"
+        echo "$1/$2: no netem in this kernel; tbf rate $rate, iptables random drop $loss"
+        port=7448
     fi
 }
 
@@ -71,11 +75,18 @@ RUST_LOG=info ip netns exec ct-tracker "$bin" serve --rig scene/rig.toml --backg
     --nodes tcp/0.0.0.0:7447 --out split.csv \
     --link 127.0.0.1:0 --gui 127.0.0.1:0 --token netns-test 2> tracker.log &
 tracker=$!
+if [ "$port" = 7448 ]; then
+    for net in 1 2; do
+        ip netns exec ct-tracker python3 "$here/delay_relay.py" "10.77.$net.1" 7448 \
+            127.0.0.1 7447 "${delay%ms}" "${jitter%ms}" &
+    done
+    echo "relays in front of the tracker: delay $delay, jitter up to $jitter, each way"
+fi
 sleep 2
 epoch=$(($(date +%s) + 4))
 node() { # name address cameras log
     RUST_LOG=info ip netns exec "ct-node-$1" "$bin" node --rig scene/rig.toml --background bg \
-        --input scene --cameras "$3" --connect "tcp/$2:7447" --epoch "$epoch" 2>> "$4" &
+        --input scene --cameras "$3" --connect "tcp/$2:$port" --epoch "$epoch" 2>> "$4" &
 }
 node a 10.77.1.1 north-east,north-west node-a.log
 node b 10.77.2.1 south-west,south-east node-b.log
