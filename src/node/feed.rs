@@ -34,8 +34,8 @@ pub struct CameraFeed {
     pub camera: String,
     /// The frame's index at its node (a replay's frame number).
     pub frame: u64,
-    /// Capture time, seconds on the node's sequence clock (a replay's timestamp; a live
-    /// camera's capture time since the node's epoch, [`crate::node::NodeOptions`]).
+    /// Capture time, seconds: a replay's timestamp, or a live camera's capture time on the
+    /// wall clock (Unix seconds), which the nodes are taken to share.
     pub capture_s: f64,
     pub light: [u32; 3],
     pub width_px: u32,

@@ -253,6 +253,8 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut summary = NodeSummary::default();
+    let live = !options.devices.is_empty();
+    let mut wall_offset: Option<f64> = None;
     while !stop.load(Ordering::Relaxed) && options.frames.is_none_or(|n| summary.frames < n) {
         // A node started late (or restarted) joins at the frame due now.
         if let Some(epoch) = options.epoch_unix_s {
@@ -279,7 +281,15 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                 std::thread::sleep(Duration::from_secs_f64(ahead));
             }
         }
-        let feeds = tracker.front(&part_of(&set, &at_source));
+        let mut feeds = tracker.front(&part_of(&set, &at_source));
+        // Live cameras' times count from the node's first capture: put them on the wall
+        // clock, which the nodes share (NTP or PTP), so that the tracker can match them.
+        if live {
+            let offset = *wall_offset.get_or_insert_with(|| unix_now_s() - set.timestamp_s);
+            for feed in feeds.iter_mut().flatten() {
+                feed.capture_s += offset;
+            }
+        }
         for (feed, publisher) in feeds.iter().zip(&publishers) {
             let Some(feed) = feed else { continue };
             let bytes = feed.encode();
