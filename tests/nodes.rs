@@ -165,14 +165,22 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let (rig, background) = (scene.join("rig.toml"), scene.join("background"));
     let frames_s = frames.to_string();
+    // A node stalled by a loaded machine must not count as down here: with a generous
+    // silence the check is about the data, not the timing.
+    let config = scene.join("serve.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\n",
+            s(&rig),
+            s(&background)
+        ),
+    )
+    .unwrap();
     let tracker = spawn(&[
         "serve",
-        "--rig",
-        s(&rig),
-        "--background",
-        s(&background),
-        "--nodes",
-        &endpoint,
+        "--config",
+        s(&config),
         "--out",
         s(&split),
         "--frames",
