@@ -31,10 +31,7 @@ fn split_matches_whole(scene: &Path, groups: &[&[&str]], config: TrackerConfig) 
             let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
             let sub = node_rig(&rig, &names).unwrap();
             let at = node_cameras(&rig, &sub);
-            let bg = BackgroundModel {
-                cameras: at.iter().map(|&c| background.cameras[c].clone()).collect(),
-                ..background.clone()
-            };
+            let bg = background.of_cameras(&at);
             (at, Tracker::new(sub, bg, config.clone(), 0))
         })
         .collect();
@@ -129,27 +126,31 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// What `child` wrote to its (piped) standard error.
+fn log_of(child: &mut Child) -> String {
+    use std::io::Read;
+    let mut log = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        e.read_to_string(&mut log).ok();
+    }
+    log
+}
+
 /// Waits for `child`, failing with its log when it fails or takes past `limit_s`.
 fn finish(mut child: Child, what: &str, limit_s: u64) -> String {
     let started = std::time::Instant::now();
     loop {
         if let Some(status) = child.try_wait().unwrap() {
-            let mut log = String::new();
-            use std::io::Read;
-            if let Some(mut e) = child.stderr.take() {
-                e.read_to_string(&mut log).ok();
-            }
+            let log = log_of(&mut child);
             assert!(status.success(), "{what} failed ({status}):\n{log}");
             return log;
         }
         if started.elapsed().as_secs() > limit_s {
             child.kill().ok();
-            let mut log = String::new();
-            use std::io::Read;
-            if let Some(mut e) = child.stderr.take() {
-                e.read_to_string(&mut log).ok();
-            }
-            panic!("{what} still running after {limit_s} s:\n{log}");
+            panic!(
+                "{what} still running after {limit_s} s:\n{}",
+                log_of(&mut child)
+            );
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }

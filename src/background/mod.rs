@@ -99,6 +99,16 @@ struct ManifestCamera {
 }
 
 impl BackgroundModel {
+    /// The model of the cameras at `at` (indices into this model's cameras, such as a
+    /// camera node's: `node::node_cameras`).
+    pub fn of_cameras(&self, at: &[usize]) -> BackgroundModel {
+        BackgroundModel {
+            method: self.method,
+            frames: self.frames,
+            cameras: at.iter().map(|&c| self.cameras[c].clone()).collect(),
+        }
+    }
+
     pub fn save(&self, dir: &Path) -> Result<(), BackgroundError> {
         let write_error = |path: &Path, source| BackgroundError::Write {
             path: path.to_owned(),

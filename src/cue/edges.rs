@@ -14,7 +14,10 @@
 //! the Bhattacharyya coefficient of the normalised histograms; the model holds
 //! `round(sqrt(q_i) * 16384)`.
 
-use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
+use super::{
+    CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
+    gaussian_likelihood, import_into,
+};
 use crate::occlusion::{BANDS, Region};
 use crate::segment::Segmentation;
 use multiversion::multiversion;
@@ -289,45 +292,33 @@ impl Cue for Edges {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        let slot = self
-            .cameras
-            .get_mut(camera)
-            .ok_or_else(|| format!("edges: no camera {camera}"))?;
-        *slot = None;
-        let Some(data) = data else {
-            return Ok(());
-        };
-        let (width_px, height_px, orientation, magnitude): (u32, u32, Vec<u8>, Vec<u16>) =
-            postcard::from_bytes(data).map_err(|e| format!("edges: {e}"))?;
-        if width_px > image_px.0 || height_px > image_px.1 {
-            return Err(format!(
-                "edges: a {width_px}x{height_px} image for a {}x{} camera",
-                image_px.0, image_px.1
-            ));
-        }
-        let n = width_px as u64 * height_px as u64;
-        if orientation.len() as u64 != n || magnitude.len() as u64 != n {
-            return Err(format!(
-                "edges: {} orientations and {} magnitudes for {width_px}x{height_px}",
-                orientation.len(),
-                magnitude.len()
-            ));
-        }
-        if orientation.iter().any(|&o| o as usize >= ORIENTATIONS)
-            || magnitude.iter().any(|&m| m as u32 > MAX_MAGNITUDE)
-        {
-            return Err("edges: an orientation bin or a magnitude out of range".into());
-        }
-        let mut image = EdgeImage {
-            width_px,
-            height_px,
-            orientation,
-            magnitude,
-            integral: Vec::new(),
-        };
-        integrate(&mut image);
-        *slot = Some(image);
-        Ok(())
+        import_into(&mut self.cameras, camera, data, CueName::Edges, |data| {
+            let (width_px, height_px, orientation, magnitude): (u32, u32, Vec<u8>, Vec<u16>) =
+                postcard::from_bytes(data).map_err(|e| e.to_string())?;
+            check_image_size(width_px, height_px, image_px)?;
+            let n = width_px as u64 * height_px as u64;
+            if orientation.len() as u64 != n || magnitude.len() as u64 != n {
+                return Err(format!(
+                    "{} orientations and {} magnitudes for {width_px}x{height_px}",
+                    orientation.len(),
+                    magnitude.len()
+                ));
+            }
+            if orientation.iter().any(|&o| o as usize >= ORIENTATIONS)
+                || magnitude.iter().any(|&m| m as u32 > MAX_MAGNITUDE)
+            {
+                return Err("an orientation bin or a magnitude out of range".into());
+            }
+            let mut image = EdgeImage {
+                width_px,
+                height_px,
+                orientation,
+                magnitude,
+                integral: Vec::new(),
+            };
+            integrate(&mut image);
+            Ok(image)
+        })
     }
 
     fn needs_model(&self) -> bool {

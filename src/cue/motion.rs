@@ -14,7 +14,10 @@
 //! largest history, the cue makes no reference there, and that camera does not weigh its
 //! hypotheses (a neutral likelihood, not a low one).
 
-use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
+use super::{
+    CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
+    gaussian_likelihood, import_into,
+};
 use crate::occlusion::{Region, Span};
 use crate::segment::Segmentation;
 use multiversion::multiversion;
@@ -250,44 +253,32 @@ impl Cue for Motion {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        let slot = self
-            .cameras
-            .get_mut(camera)
-            .ok_or_else(|| format!("motion: no camera {camera}"))?;
-        *slot = None;
-        let Some(data) = data else {
-            return Ok(());
-        };
-        let (width_px, height_px, history, changed_fraction, mean_change): (
-            u32,
-            u32,
-            Vec<u8>,
-            f32,
-            f32,
-        ) = postcard::from_bytes(data).map_err(|e| format!("motion: {e}"))?;
-        if width_px > image_px.0 || height_px > image_px.1 {
-            return Err(format!(
-                "motion: a {width_px}x{height_px} image for a {}x{} camera",
-                image_px.0, image_px.1
-            ));
-        }
-        if history.len() as u64 != width_px as u64 * height_px as u64 {
-            return Err(format!(
-                "motion: {} history pixels for {width_px}x{height_px}",
-                history.len()
-            ));
-        }
-        let mut image = MotionImage {
-            width_px,
-            height_px,
-            history,
-            integral: Vec::new(),
-            changed_fraction,
-            mean_change,
-        };
-        integrate(&mut image);
-        *slot = Some(image);
-        Ok(())
+        import_into(&mut self.cameras, camera, data, CueName::Motion, |data| {
+            let (width_px, height_px, history, changed_fraction, mean_change): (
+                u32,
+                u32,
+                Vec<u8>,
+                f32,
+                f32,
+            ) = postcard::from_bytes(data).map_err(|e| e.to_string())?;
+            check_image_size(width_px, height_px, image_px)?;
+            if history.len() as u64 != width_px as u64 * height_px as u64 {
+                return Err(format!(
+                    "{} history pixels for {width_px}x{height_px}",
+                    history.len()
+                ));
+            }
+            let mut image = MotionImage {
+                width_px,
+                height_px,
+                history,
+                integral: Vec::new(),
+                changed_fraction,
+                mean_change,
+            };
+            integrate(&mut image);
+            Ok(image)
+        })
     }
 
     fn needs_model(&self) -> bool {

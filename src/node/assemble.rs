@@ -175,19 +175,6 @@ impl Assembler {
             feeds: set.feeds,
         })
     }
-
-    /// How long until [`Assembler::pop`] may change its answer without a new feed (a
-    /// camera going silent), for the receiving loop's wait.
-    pub fn next_deadline(&self, now: Instant) -> Duration {
-        let silent = Duration::from_secs_f64(self.params.silent_s);
-        self.heard
-            .iter()
-            .filter_map(|h| h.map(|(when, _)| (when + silent).saturating_duration_since(now)))
-            .filter(|d| !d.is_zero())
-            .min()
-            .unwrap_or(Duration::from_millis(50))
-            .min(Duration::from_millis(50))
-    }
 }
 
 #[cfg(test)]

@@ -183,10 +183,7 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
             NodeError::Setup(format!("background {}: {e}", options.background.display()))
         })?;
     let at = node_cameras(&full, &rig);
-    let background = crate::background::BackgroundModel {
-        cameras: at.iter().map(|&c| background.cameras[c].clone()).collect(),
-        ..background
-    };
+    let background = background.of_cameras(&at);
     // A live node's source is its own cameras', in the order of its devices.
     let (mut source, at_source) = if options.devices.is_empty() {
         let mut source = crate::source::open(&options.input, &full)
@@ -354,6 +351,10 @@ impl TargetsPublisher {
         }
     }
 }
+
+/// How long the tracker waits for a feed before it looks again whether a camera has gone
+/// silent (so silence is noticed within this of `silent_ms`).
+const POLL: Duration = Duration::from_millis(20);
 
 /// How often the tracker logs each node camera's traffic.
 const REPORT_EVERY: Duration = Duration::from_secs(5);
@@ -528,8 +529,7 @@ impl FrameSource for NodeSource {
                 return Ok(Some(set));
             }
             self.report();
-            let wait = self.assembler.next_deadline(now);
-            match self.subscriber.recv_timeout(wait) {
+            match self.subscriber.recv_timeout(POLL) {
                 Ok(Some(sample)) => {
                     self.take(sample);
                     // Drain what else is there before assembling.

@@ -74,6 +74,13 @@ impl Light {
         })
     }
 
+    /// The bin of pixel `p` of an interleaved RGB image (see [`Light::hs_bin`]).
+    #[inline]
+    pub fn pixel_bin(&self, rgb: &[u8], p: u32) -> u8 {
+        let q = p as usize * 3;
+        self.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]])
+    }
+
     /// The hue-saturation bin of `pixel` in the background's light, so that a colour
     /// model built before a white-balance change still matches its person after it.
     #[inline]

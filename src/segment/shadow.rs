@@ -154,8 +154,7 @@ impl FloorViews {
                     let light = lights.get(c).copied().unwrap_or_default();
                     let rgb = image.as_raw();
                     for &p in &flips {
-                        let q = p as usize * 3;
-                        seg.labels[p as usize] = light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]]);
+                        seg.labels[p as usize] = light.pixel_bin(rgb, p);
                     }
                 }
                 ShadowColours::Bins(bins) => {

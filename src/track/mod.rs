@@ -554,7 +554,6 @@ impl Tracker {
     /// labels, frame state, cue features and thumb, as [`CameraFeed`]s. A tracker given
     /// these in a frame set's `feeds` steps exactly as on the images.
     pub fn front(&mut self, set: &FrameSet) -> Vec<Option<CameraFeed>> {
-        self.in_set = set.images.iter().map(Option::is_some).collect();
         self.measure_light(set);
         self.label_cpu(set);
         if !self.cues.is_empty() {
@@ -579,10 +578,7 @@ impl Tracker {
                 let shadow_bins = seg
                     .shadow_px
                     .iter()
-                    .map(|&p| {
-                        let q = p as usize * 3;
-                        light.hs_bin([rgb[q], rgb[q + 1], rgb[q + 2]])
-                    })
+                    .map(|&p| light.pixel_bin(rgb, p))
                     .collect();
                 let thumb = crate::rating::Thumb::of(image);
                 Some(CameraFeed {
@@ -642,17 +638,9 @@ impl Tracker {
             }
             self.segmentations[c] = feed.map(CameraFeed::segmentation);
         }
-        let bins: Vec<Option<&[u8]>> = feeds
-            .iter()
-            .map(|f| f.map(|f| &f.shadow_bins[..]))
-            .collect();
-        self.floor_views
-            .confirm_shadows_with(&mut self.segmentations, ShadowColours::Bins(&bins));
-        self.segmentations
-            .par_iter_mut()
-            .flatten()
-            .for_each(integrate);
+        self.finish_labels(set);
         times.segment = ms(t);
+        let cameras = self.rig.cameras();
         for cue in &mut self.cues {
             let t = Instant::now();
             for (c, feed) in feeds.iter().enumerate() {
@@ -718,11 +706,22 @@ impl Tracker {
     }
 
     /// The shadow confirmation (where the GPU did not make it) and the integral images.
+    /// A turned shadow pixel's bin comes from the image, or from its camera node's feed.
     fn finish_labels(&mut self, set: &FrameSet) {
         // The GPU confirms shadows in its segmentation's submission.
         if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
+            let bins: Vec<Option<&[u8]>> = set
+                .feeds
+                .iter()
+                .map(|f| f.as_deref().map(|f| &f.shadow_bins[..]))
+                .collect();
+            let colours = if set.feeds.is_empty() {
+                ShadowColours::Images(&set.images, &self.lights)
+            } else {
+                ShadowColours::Bins(&bins)
+            };
             self.floor_views
-                .confirm_shadows(&mut self.segmentations, &set.images, &self.lights);
+                .confirm_shadows_with(&mut self.segmentations, colours);
         }
         self.segmentations
             .par_iter_mut()
