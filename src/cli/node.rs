@@ -18,11 +18,12 @@ pub(crate) struct NodeArgs {
     /// empty-scene frames, of the whole rig (the node takes its cameras').
     #[arg(long)]
     background: PathBuf,
-    /// A replayed input of the whole rig (synth output, image folders, videos).
+    /// A replayed input of the whole rig (synth output, image folders, videos); required
+    /// unless --camera is given.
     #[arg(long, required_unless_present = "devices")]
     input: Option<PathBuf>,
     /// A live V4L2 camera, NAME=DEVICE (repeat), instead of --input; needs the `v4l`
-    /// feature.
+    /// feature (default: none, --input is replayed).
     #[arg(long = "camera", value_name = "NAME=DEVICE", conflicts_with = "input")]
     devices: Vec<String>,
     /// With --input: the rig cameras this node runs, comma-separated (default: all).
