@@ -16,7 +16,16 @@ pub(crate) fn rig_command(command: RigCommand) -> Result<()> {
             from,
             out,
             intrinsics,
+            image_size,
+            area,
+            area_from_truth,
+            area_margin_m,
         } => {
+            if image_size.is_some() && !matches!(format, ImportFormat::Tsai) {
+                anyhow::bail!("--image-size applies to --format tsai only");
+            }
+            let given_area =
+                tracking_area(area.as_deref(), area_from_truth.as_deref(), area_margin_m)?;
             let rig = match format {
                 ImportFormat::Wildtrack => {
                     let which = match intrinsics {
@@ -26,6 +35,31 @@ pub(crate) fn rig_command(command: RigCommand) -> Result<()> {
                     rig::wildtrack::import(&from, which)?
                 }
                 ImportFormat::Qualisys => rig::qualisys::import(&from)?,
+                ImportFormat::Tsai => {
+                    let size = image_size.as_deref().map(parse_image_size).transpose()?;
+                    let imported = rig::tsai::import(&from, size)?;
+                    for i in &imported {
+                        tracing::info!(
+                            "{}: Tsai's radial distortion as OpenCV's k1..k3 within {:.4} px",
+                            i.camera.name(),
+                            i.fit.max_error_px
+                        );
+                    }
+                    let cameras: Vec<_> = imported.into_iter().map(|i| i.camera).collect();
+                    let area = rig::tsai::seen_area(&cameras);
+                    if given_area.is_none() {
+                        tracing::warn!(
+                            "a Tsai file names no tracking area: using the floor the cameras see \
+                             ({:.0} m^2); --area or --area-from-truth gives a tighter one",
+                            area.area_m2()
+                        );
+                    }
+                    Rig::new(cameras, area)
+                }
+            };
+            let rig = match given_area {
+                Some(area) => Rig::new(rig.cameras().to_vec(), area),
+                None => rig,
             };
             rig.save(&out)?;
             tracing::info!("wrote {} cameras to {}", rig.cameras().len(), out.display());
@@ -72,7 +106,8 @@ pub(crate) enum RigCommand {
         /// The calibration's format.
         #[arg(long, value_enum)]
         format: ImportFormat,
-        /// WILDTRACK: the calibrations folder; Qualisys: the Calib.qca.txt file.
+        /// WILDTRACK: the calibrations folder; Qualisys: the Calib.qca.txt file; Tsai: one
+        /// XML file or a folder of them.
         #[arg(long)]
         from: PathBuf,
         /// The rig file to write (TOML).
@@ -81,6 +116,28 @@ pub(crate) enum RigCommand {
         /// WILDTRACK only: which intrinsics to use.
         #[arg(long, value_enum, default_value = "zero")]
         intrinsics: WildtrackIntrinsics,
+        /// Tsai only: the frames' size, WIDTHxHEIGHT, where it differs from the file's (the
+        /// intrinsics are scaled to it). Without it, the file's size.
+        #[arg(long, value_name = "WxH")]
+        image_size: Option<String>,
+        /// The tracking area as a floor polygon, x1,y1,x2,y2,... in metres (at least 3
+        /// vertices). Without it (and without --area-from-truth), the format's area:
+        /// WILDTRACK's grid, the floor that the cameras see for the others.
+        #[arg(
+            long,
+            value_name = "X,Y,...",
+            allow_hyphen_values = true,
+            conflicts_with = "area_from_truth"
+        )]
+        area: Option<String>,
+        /// The tracking area as the bounding rectangle of a ground truth's positions
+        /// (frame,id,x,y,z CSV or MOTChallenge 3D rows), grown by --area-margin-m.
+        /// Without it (and without --area), the format's area.
+        #[arg(long, value_name = "GT")]
+        area_from_truth: Option<PathBuf>,
+        /// How far --area-from-truth grows the truth's rectangle on each side, metres.
+        #[arg(long, default_value_t = 0.5)]
+        area_margin_m: f64,
     },
     /// Print one line per camera: resolution, focal length, position, where it looks.
     Show {
@@ -107,6 +164,76 @@ point is in front of the camera and inside its image.")]
 pub(crate) enum ImportFormat {
     Wildtrack,
     Qualisys,
+    /// Tsai XML (PETS 2009, EPFL): one file, or a folder of one file per camera.
+    Tsai,
+}
+
+/// `WIDTHxHEIGHT` in pixels.
+fn parse_image_size(text: &str) -> Result<(u32, u32)> {
+    let parsed = text
+        .split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse().ok()?, h.trim().parse().ok()?)))
+        .filter(|&(w, h): &(u32, u32)| w > 0 && h > 0);
+    parsed.with_context(|| {
+        format!("--image-size \"{text}\": expected WIDTHxHEIGHT in pixels, e.g. 768x576")
+    })
+}
+
+/// The tracking area the user gave: a polygon, or a ground truth's extent.
+fn tracking_area(
+    polygon: Option<&str>,
+    truth: Option<&Path>,
+    margin_m: f64,
+) -> Result<Option<rig::TrackingArea>> {
+    if let Some(text) = polygon {
+        let numbers = text
+            .split(',')
+            .map(|t| t.trim().parse::<f64>())
+            .collect::<Result<Vec<f64>, _>>()
+            .ok()
+            .filter(|n| n.len() % 2 == 0)
+            .with_context(|| format!("--area \"{text}\": expected x1,y1,x2,y2,... in metres"))?;
+        let vertices = numbers
+            .chunks_exact(2)
+            .map(|p| glam::DVec2::new(p[0], p[1]))
+            .collect();
+        let area = rig::TrackingArea::polygon(vertices)
+            .map_err(|m| anyhow::anyhow!("--area \"{text}\": the polygon {m}"))?;
+        return Ok(Some(area));
+    }
+    let Some(path) = truth else {
+        return Ok(None);
+    };
+    if !(margin_m.is_finite() && margin_m >= 0.0) {
+        anyhow::bail!("--area-margin-m must be a non-negative number of metres, not {margin_m}");
+    }
+    let table = cuetrack::eval::TrackTable::read(path)?;
+    let (mut lo, mut hi) = (
+        glam::DVec2::splat(f64::INFINITY),
+        glam::DVec2::splat(f64::NEG_INFINITY),
+    );
+    for p in table
+        .frames
+        .values()
+        .chain(table.ignored.values())
+        .flatten()
+    {
+        lo = lo.min(p.position_m.truncate());
+        hi = hi.max(p.position_m.truncate());
+    }
+    let (lo, hi) = (lo - margin_m, hi + margin_m);
+    if !(lo.x < hi.x && lo.y < hi.y) {
+        anyhow::bail!("{}: the positions span no area", path.display());
+    }
+    tracing::info!(
+        "tracking area from {}: ({:.2}, {:.2}) to ({:.2}, {:.2})",
+        path.display(),
+        lo.x,
+        lo.y,
+        hi.x,
+        hi.y
+    );
+    Ok(Some(rig::TrackingArea::rectangle(lo, hi)))
 }
 
 #[derive(Clone, Copy, ValueEnum)]

@@ -97,6 +97,13 @@ pub fn frames_of(truth: &TrackTable, tracks: &TrackTable) -> Vec<u64> {
 }
 
 /// Scores `tracks` against `truth`, frame by frame over every frame either names.
+///
+/// The truth's ignored rows (MOT flag 0) are honoured as MOTChallenge's devkit does: per
+/// frame, the tracks are assigned to all true rows, scored and ignored alike (minimum
+/// total ground-plane distance within the threshold, as the matching itself); a track
+/// assigned to an ignored row is taken out, and so are the ignored rows. An ignored
+/// person thus counts neither as a miss nor, where a track sits on them, as a false
+/// positive. A tracks file's own flagged rows count as tracks.
 pub fn evaluate(
     truth: &TrackTable,
     tracks: &TrackTable,
@@ -105,6 +112,8 @@ pub fn evaluate(
     if !(threshold_m.is_finite() && threshold_m > 0.0) {
         return Err(EvalError::Threshold(threshold_m));
     }
+    let (truth, tracks) = without_ignored(truth, tracks, threshold_m);
+    let (truth, tracks) = (&truth, &tracks);
     let mut acc = Accumulator::new(threshold_m);
     let frames = frames_of(truth, tracks);
     for frame in &frames {
@@ -148,6 +157,65 @@ pub fn evaluate(
         frames: frames.len() as u64,
         threshold_m,
     })
+}
+
+/// The truth without its ignored rows and the tracks without those that sit on them
+/// (see [`evaluate`]); the tracks' own flagged rows join their frames.
+fn without_ignored(
+    truth: &TrackTable,
+    tracks: &TrackTable,
+    threshold_m: f64,
+) -> (TrackTable, TrackTable) {
+    let mut kept = TrackTable {
+        frames: tracks.frames.clone(),
+        ignored: Default::default(),
+    };
+    for (frame, rows) in &tracks.ignored {
+        for p in rows {
+            kept.insert(*frame, *p);
+        }
+    }
+    let scored = TrackTable {
+        frames: truth.frames.clone(),
+        ignored: Default::default(),
+    };
+    let threshold2 = threshold_m * threshold_m;
+    for (frame, ignored) in &truth.ignored {
+        let Some(hypotheses) = kept.frames.get_mut(frame) else {
+            continue;
+        };
+        let objects: Vec<&TrackPoint> = scored
+            .frames
+            .get(frame)
+            .into_iter()
+            .flatten()
+            .chain(ignored)
+            .collect();
+        let costs: Vec<Vec<Option<f64>>> = objects
+            .iter()
+            .map(|o| {
+                hypotheses
+                    .iter()
+                    .map(|h| {
+                        let d2 =
+                            (o.position_m.truncate() - h.position_m.truncate()).length_squared();
+                        (d2 <= threshold2).then(|| d2.sqrt())
+                    })
+                    .collect()
+            })
+            .collect();
+        let first_ignored = objects.len() - ignored.len();
+        let mut drop: Vec<usize> = assignment::min_cost_assignment(&costs)
+            .into_iter()
+            .filter(|&(o, _)| o >= first_ignored)
+            .map(|(_, h)| h)
+            .collect();
+        drop.sort_unstable();
+        for h in drop.into_iter().rev() {
+            hypotheses.remove(h);
+        }
+    }
+    (scored, kept)
 }
 
 impl Metrics {
@@ -221,6 +289,30 @@ impl Metrics {
 mod tests {
     use super::*;
     use glam::DVec3;
+
+    #[test]
+    fn ignored_truth_is_neither_a_miss_nor_under_a_false_positive() {
+        // Frame 1: person 1 scored at x = 0, person 2 ignored at x = 3. Track 7 sits on
+        // 1, track 8 on 2, track 9 is far from both. Frame 2: 2 alone, no track.
+        let text = "1,1,0,0,1,1,1,0,0,0\n1,2,0,0,1,1,0,3,0,0\n2,2,0,0,1,1,0,3,0,0\n";
+        let truth = TrackTable::from_reader(text.as_bytes(), std::path::Path::new("gt")).unwrap();
+        assert_eq!((truth.len(), truth.ignored.len()), (1, 2));
+        let tracks = table(&[(0, 7, 0.1, 0.0), (0, 8, 3.2, 0.0), (0, 9, 10.0, 0.0)]);
+        let m = evaluate(&truth, &tracks, 1.0).unwrap();
+        assert_eq!((m.objects, m.misses, m.false_positives), (1, 0, 1));
+        assert_eq!((m.matches, m.predictions), (1, 2));
+        // A track between a scored and an ignored person goes to the scored one.
+        let tracks = table(&[(0, 7, 1.4, 0.0)]);
+        let m = evaluate(&truth, &tracks, 1.5).unwrap();
+        assert_eq!((m.matches, m.false_positives, m.misses), (1, 0, 0));
+        // Without the flag the same rows are scored: a miss in each frame and a false
+        // positive beside.
+        let plain = text.replace(",0,3,0,0", ",1,3,0,0");
+        let truth = TrackTable::from_reader(plain.as_bytes(), std::path::Path::new("gt")).unwrap();
+        let tracks = table(&[(0, 7, 0.1, 0.0), (0, 9, 10.0, 0.0)]);
+        let m = evaluate(&truth, &tracks, 1.0).unwrap();
+        assert_eq!((m.objects, m.misses, m.false_positives), (3, 2, 1));
+    }
 
     fn table(rows: &[(u64, u64, f64, f64)]) -> TrackTable {
         let mut t = TrackTable::default();

@@ -5,8 +5,10 @@
 //!   integers), and the ground point in world metres.
 //! - **MOTChallenge 3D rows** (as in MOT15's 3D ground truth): no header, ten columns
 //!   `frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z`, frames counted from 1 (so MOT
-//!   frame n is cuetrack frame n - 1), x, y, z in world metres. The box and flag columns
-//!   are read as numbers but not used; cuetrack writes them as `-1,-1,-1,-1,1`.
+//!   frame n is cuetrack frame n - 1), x, y, z in world metres. The box columns are read
+//!   as numbers but not used; cuetrack writes them as `-1,-1,-1,-1,1`. A row whose flag is
+//!   0 is MOT's "ignore": it goes to [`TrackTable::ignored`], not to the frames (in ground
+//!   truth, a person not to be scored; [`crate::eval::evaluate`] says how it is honoured).
 //!
 //! A file whose first line starts with a number is read as MOT rows. Rows may come in any
 //! order; an id may appear at most once per frame.
@@ -81,6 +83,8 @@ pub struct TrackPoint {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrackTable {
     pub frames: BTreeMap<u64, Vec<TrackPoint>>,
+    /// MOT rows flagged 0 (ignore), by frame, sorted by id.
+    pub ignored: BTreeMap<u64, Vec<TrackPoint>>,
 }
 
 impl TrackTable {
@@ -211,7 +215,37 @@ impl TrackTable {
             };
             let id = integer(1)?;
             let position_m = DVec3::new(real(2)?, real(3)?, real(4)?);
-            if !table.insert(frame, TrackPoint { id, position_m }) {
+            let point = TrackPoint { id, position_m };
+            let ignore = mot && {
+                let flag = record.get(6).unwrap_or("");
+                let value = flag.parse::<f64>().ok().filter(|v| v.is_finite());
+                match value {
+                    Some(v) => v == 0.0,
+                    None => {
+                        return Err(bad(line, format!("flag \"{flag}\" is not a number")));
+                    }
+                }
+            };
+            let fresh = if ignore {
+                let rows = table.ignored.entry(frame).or_default();
+                match rows.binary_search_by_key(&id, |p| p.id) {
+                    Ok(_) => false,
+                    Err(at) => {
+                        rows.insert(at, point);
+                        !table
+                            .frames
+                            .get(&frame)
+                            .is_some_and(|r| r.iter().any(|p| p.id == id))
+                    }
+                }
+            } else {
+                !table
+                    .ignored
+                    .get(&frame)
+                    .is_some_and(|r| r.iter().any(|p| p.id == id))
+                    && table.insert(frame, point)
+            };
+            if !fresh {
                 let first = first_line.get(&(frame, id)).copied().unwrap_or(0);
                 return Err(bad(
                     line,
@@ -220,7 +254,7 @@ impl TrackTable {
             }
             first_line.insert((frame, id), line);
         }
-        if table.is_empty() {
+        if table.is_empty() && table.ignored.is_empty() {
             return Err(bad(1, "no rows: the file is empty".into()));
         }
         Ok(table)

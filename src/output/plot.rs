@@ -218,6 +218,11 @@ pub fn metrics_over_time(
             .range(..=end)
             .map(|(k, v)| (*k, v.clone()))
             .collect(),
+        ignored: table
+            .ignored
+            .range(..=end)
+            .map(|(k, v)| (*k, v.clone()))
+            .collect(),
     };
     let mut cumulative: Vec<(u64, Metrics)> = Vec::new();
     for (i, &frame) in frames.iter().enumerate() {

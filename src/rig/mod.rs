@@ -2,12 +2,13 @@
 //!
 //! The native format is a TOML file, described in [`file`] and in docs/CALIBRATION.md. Importers
 //! turn other calibration formats into a [`Rig`]: [`wildtrack`] (OpenCV XML) and
-//! [`qualisys`] (`Calib.qca.txt`).
+//! [`qualisys`] (`Calib.qca.txt`) and [`tsai`] (PETS's and EPFL's Tsai XML).
 
 mod area;
 mod file;
 pub mod points;
 pub mod qualisys;
+pub mod tsai;
 pub mod wildtrack;
 
 use std::path::{Path, PathBuf};

@@ -183,7 +183,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
             path: path.to_owned(),
         });
     }
-    let area = covered_area(&cameras);
+    let area = covered_area(&cameras, 0.0);
     Ok(Rig::new(cameras, area))
 }
 
@@ -195,7 +195,10 @@ const COVERAGE_HEAD_M: f64 = 1.8;
 /// The file names no tracking area, so take the bounding rectangle of the floor points
 /// where a standing person's feet and head are both seen by all cameras but one (all, for
 /// two cameras); the user can edit it.
-fn covered_area(cameras: &[Camera]) -> TrackingArea {
+///
+/// The floor is searched over the cameras' centres' bounding rectangle grown by `margin_m`
+/// (0 for rigs that surround their area), at 0.1 m, at most 2000 steps a side.
+pub(super) fn covered_area(cameras: &[Camera], margin_m: f64) -> TrackingArea {
     let needed = if cameras.len() > 2 {
         cameras.len() - 1
     } else {
@@ -206,6 +209,7 @@ fn covered_area(cameras: &[Camera]) -> TrackingArea {
         lo = lo.min(c.centre_m().truncate());
         hi = hi.max(c.centre_m().truncate());
     }
+    let (lo, hi) = (lo - DVec2::splat(margin_m), hi + DVec2::splat(margin_m));
     let (mut min, mut max) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
     let steps = |a: f64, b: f64| ((b - a) / COVERAGE_STEP_M).ceil().clamp(0.0, 2000.0) as usize;
     for i in 0..=steps(lo.x, hi.x) {
