@@ -29,7 +29,9 @@ pub struct DetectParams {
     pub min_occupancy: f64,
     /// Occupancy that each unoccluded camera must reach on its own.
     pub min_camera_occupancy: f64,
-    /// Paper: a target must be seen by at least 2 cameras.
+    /// Paper: a target must be seen by at least 2 cameras. Not read from the config file:
+    /// the tracker sets it to [`crate::track::TrackerConfig::min_views`].
+    #[serde(skip)]
     pub min_cameras: usize,
     /// Detections closer than this to a stronger one are suppressed.
     pub nms_radius_m: f64,

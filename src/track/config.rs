@@ -70,8 +70,14 @@ pub struct TrackerConfig {
     pub min_support: f64,
     /// Long enough that people walking close together for a while keep their targets.
     pub unsupported_frames: u32,
+    /// A target is detected, and scored in a frame set, only where at least this many
+    /// cameras see it unoccluded (the paper's 2). With 1, a person seen by one camera is
+    /// detected and tracked there: the feet on the floor (`z_range_m`) fix the depth along
+    /// the camera's ray. docs/DESIGN.md, "One view", says what else changes.
+    pub min_views: usize,
     /// A new target needs appearance models from at least this many cameras where it
-    /// overlaps no other target; models for the others follow as it becomes visible there.
+    /// overlaps no other target (at most `min_views`); models for the others follow as it
+    /// becomes visible there.
     pub min_models: usize,
     /// A detection is registered once seen in this many consecutive frame sets...
     pub confirm_frames: u32,
@@ -145,6 +151,7 @@ impl Default for TrackerConfig {
             swap_appearance_margin: 0.1,
             min_support: 0.3,
             unsupported_frames: 25,
+            min_views: 2,
             min_models: 2,
             confirm_frames: 3,
             confirm_radius_m: 0.25,
@@ -275,6 +282,12 @@ impl TrackerConfig {
                     "must be 0 or more (inf: colour never rules a trade out), not {}",
                     self.swap_appearance_margin
                 ),
+            ));
+        }
+        if self.min_views == 0 {
+            return Err(InvalidParameter::new(
+                "min_views",
+                "must be at least 1 (the paper's is 2)".to_owned(),
             ));
         }
         if self.max_particles > PARTICLE_CEILING {

@@ -71,7 +71,7 @@ impl Tracker {
         // filter that has settled beside a person another target already explains has
         // almost none in every view; a real neighbour has some in at least one.
         for (i, target) in self.targets.iter_mut().enumerate() {
-            if target.scored_cameras < 2 {
+            if target.scored_cameras < self.config.min_views {
                 continue;
             }
             let mut support: f64 = 0.0;

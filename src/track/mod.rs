@@ -261,7 +261,13 @@ pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
 
 impl Tracker {
     /// A tracker for `rig` with a trained `background` (one model per rig camera).
-    pub fn new(rig: Rig, background: BackgroundModel, config: TrackerConfig, seed: u64) -> Tracker {
+    pub fn new(
+        rig: Rig,
+        background: BackgroundModel,
+        mut config: TrackerConfig,
+        seed: u64,
+    ) -> Tracker {
+        config.detect.min_cameras = config.min_views;
         let grid = DetectionGrid::for_params(&rig, &config.shape, &config.detect);
         let cameras = rig.cameras().len();
         let floor_views = FloorViews::new(&rig, config.segment.shadow_margin_m);
@@ -477,9 +483,9 @@ impl Tracker {
         times.filters = ms(t) - references - late_labels;
 
         let t = Instant::now();
-        let smoothing = self.config.smoothing;
+        let (smoothing, min_views) = (self.config.smoothing, self.config.min_views);
         self.targets.par_iter_mut().for_each(|target| {
-            if target.scored_cameras < 2 {
+            if target.scored_cameras < min_views {
                 return;
             }
             let count = target.filter.particles.len();

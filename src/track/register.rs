@@ -58,7 +58,7 @@ impl Tracker {
                 }
                 with_model += models[c].is_some() as usize;
             }
-            if with_model < self.config.min_models {
+            if with_model < self.config.min_models.min(self.config.min_views) {
                 continue;
             }
             let id = self.next_id;

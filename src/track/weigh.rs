@@ -396,7 +396,7 @@ fn near_span(own: &Span, other: &Span) -> bool {
 
 /// Moves a target's particles (Brownian) and picks the cameras that score it: per camera
 /// its weight (1 where visible, the uncovered fraction for a partial view), `None` where it
-/// does not score. With fewer than two, or with every cue dropped (`coast`: the particles
+/// does not score. With fewer than [`TrackerConfig::min_views`], or with every cue dropped (`coast`: the particles
 /// then move with [`crate::rating::RatingParams::coast_noise`] times the noise), the
 /// target coasts and `None` is returned.
 fn move_and_pick_views(
@@ -436,7 +436,7 @@ fn move_and_pick_views(
         })
         .collect();
     target.scored_cameras = weights.iter().flatten().count();
-    if target.scored_cameras < 2 {
+    if target.scored_cameras < config.min_views {
         target.coast_frames += 1;
         target.likelihood = 0.0;
         return None;
