@@ -7,8 +7,14 @@ use anyhow::{Context, Result};
 use cuetrack::eval::{self, TrackTable};
 
 pub(crate) fn eval_command(args: EvalArgs) -> Result<()> {
-    let gt = TrackTable::read(&args.gt)?;
-    let tracks = TrackTable::read(&args.tracks)?;
+    let mut gt = TrackTable::read(&args.gt)?;
+    let mut tracks = TrackTable::read(&args.tracks)?;
+    if let Some(n) = args.frames {
+        for table in [&mut gt, &mut tracks] {
+            table.frames.retain(|f, _| *f < n);
+            table.ignored.retain(|f, _| *f < n);
+        }
+    }
     let metrics = eval::evaluate(&gt, &tracks, args.threshold_m)?;
     if args.json {
         println!("{}", serde_json::to_string(&metrics)?);
@@ -67,6 +73,10 @@ pub(crate) struct EvalArgs {
     /// there.
     #[arg(long, default_value_t = eval::DEFAULT_THRESHOLD_M)]
     threshold_m: f64,
+    /// Score only the first N frames (cuetrack frames 0..N, MOT frames 1..=N), of both
+    /// files. Default: every frame either names.
+    #[arg(long)]
+    frames: Option<u64>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,

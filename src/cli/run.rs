@@ -68,6 +68,10 @@ pub(crate) struct RunArgs {
     /// (default: none written).
     #[arg(long)]
     overlay: Option<PathBuf>,
+    /// Draw this ground truth on the overlay (frame,id,x,y,z CSV or MOTChallenge 3D rows;
+    /// a cross at each person's feet). Without it, no truth is drawn.
+    #[arg(long, value_name = "GT", requires = "overlay")]
+    overlay_truth: Option<PathBuf>,
     /// The overlay's size: each camera's view at this fraction of its size, in (0, 1]
     /// (views are also kept at most 800 px wide).
     #[arg(long, default_value_t = 1.0, value_parser = parse_scale)]
@@ -185,6 +189,11 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
         .as_deref()
         .map(JsonWriter::create)
         .transpose()?;
+    let truth = args
+        .overlay_truth
+        .as_deref()
+        .map(cuetrack::eval::TrackTable::read)
+        .transpose()?;
     for dir in [&args.overlay, &args.occupancy_out].into_iter().flatten() {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -224,7 +233,27 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
                 set.index,
                 args.overlay_format.extension()
             ));
-            let image = cuetrack::output::render_overlay(&set, &tracker, args.overlay_scale);
+            let marks: Vec<cuetrack::output::TruthMark> = truth
+                .iter()
+                .flat_map(|t| {
+                    let rows = |m: &std::collections::BTreeMap<u64, Vec<_>>, ignored| {
+                        m.get(&set.index)
+                            .into_iter()
+                            .flatten()
+                            .map(move |p| (*p, ignored))
+                            .collect::<Vec<_>>()
+                    };
+                    let mut all = rows(&t.frames, false);
+                    all.extend(rows(&t.ignored, true));
+                    all
+                })
+                .collect();
+            let image = cuetrack::output::render_overlay_with_truth(
+                &set,
+                &tracker,
+                args.overlay_scale,
+                &marks,
+            );
             args.overlay_format.save(&image, &path)?;
         }
         if let Some(dir) = &args.occupancy_out {

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 pub use occupancy::write_occupancy_png;
-pub use overlay::render_overlay;
+pub use overlay::{TruthMark, render_overlay, render_overlay_with_truth};
 
 /// How overlay frames are encoded.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]

@@ -2,7 +2,8 @@
 //! target's projected box drawn in its own colour with its ID; a box drawn dashed with
 //! `?` after the ID where the target is occluded in that view, a tile marked `NO FRAME`
 //! where the camera was dropped from the frame set. A header strip gives the frame set,
-//! its capture time and a legend.
+//! its capture time and a legend. [`render_overlay_with_truth`] also draws the ground
+//! truth: a cross at each person's feet, labelled `gt ID`, grey where the row is ignored.
 //!
 //! Pixels and boxes are drawn straight into the image; text goes through `plotters` with
 //! the embedded DejaVu Sans (see [`super::plot`]).
@@ -49,6 +50,19 @@ struct Label {
 /// The overlay of `set` after `tracker` has stepped on it, each camera's view at `scale`
 /// times its size (at most [`MAX_TILE_WIDTH_PX`] wide; scale in (0, 1]).
 pub fn render_overlay(set: &FrameSet, tracker: &Tracker, scale: f64) -> RgbImage {
+    render_overlay_with_truth(set, tracker, scale, &[])
+}
+
+/// A ground-truth person to draw: the row, and whether it is ignored (MOT flag 0).
+pub type TruthMark = (crate::eval::TrackPoint, bool);
+
+/// [`render_overlay`] with the ground truth of the frame set drawn on top.
+pub fn render_overlay_with_truth(
+    set: &FrameSet,
+    tracker: &Tracker,
+    scale: f64,
+    truth: &[TruthMark],
+) -> RgbImage {
     let cameras = tracker.rig().cameras();
     let n = cameras.len().max(1);
     let cols = (n as f64).sqrt().ceil() as u32;
@@ -69,10 +83,15 @@ pub fn render_overlay(set: &FrameSet, tracker: &Tracker, scale: f64) -> RgbImage
     let mut labels = vec![Label {
         at: (8, (header as f64 * 0.2) as i32),
         text: format!(
-            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   dashed box, id?: occluded in that view",
+            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   dashed box, id?: occluded in that view{}",
             set.index,
             set.timestamp_s,
-            tracker.reported_targets().count()
+            tracker.reported_targets().count(),
+            if truth.is_empty() {
+                ""
+            } else {
+                "   white cross: ground truth (grey: ignored)"
+            }
         ),
         size_px: text_px,
         colour: Rgb([255, 255, 255]),
@@ -151,6 +170,41 @@ pub fn render_overlay(set: &FrameSet, tracker: &Tracker, scale: f64) -> RgbImage
                     format!("{}?", target.id)
                 },
                 size_px: text_px,
+                colour,
+            });
+        }
+        for (point, ignored) in truth {
+            let Some(feet) = camera.project(point.position_m) else {
+                continue;
+            };
+            if !camera.contains_pixel(feet) {
+                continue;
+            }
+            let colour = if *ignored {
+                Rgb([150, 150, 150])
+            } else {
+                Rgb([255, 255, 255])
+            };
+            let (x, y) = (
+                (feet.x * scale) as i64 + ox as i64,
+                (feet.y * scale) as i64 + oy as i64,
+            );
+            let arm = (text_px * 0.5) as i64;
+            for k in -arm..=arm {
+                for (px, py) in [(x + k, y + k), (x + k, y - k)] {
+                    if px >= ox as i64
+                        && py >= oy as i64
+                        && px < (ox + tile_w) as i64
+                        && py < (oy + tile_h) as i64
+                    {
+                        out.put_pixel(px as u32, py as u32, colour);
+                    }
+                }
+            }
+            labels.push(Label {
+                at: ((x - arm) as i32, (y + arm + 1) as i32),
+                text: format!("gt {}", point.id),
+                size_px: text_px * 0.8,
                 colour,
             });
         }

@@ -75,6 +75,13 @@ pub struct TrackerConfig {
     /// detected and tracked there: the feet on the floor (`z_range_m`) fix the depth along
     /// the camera's ray. docs/DESIGN.md, "One view", says what else changes.
     pub min_views: usize,
+    /// The bands just outside a box's ends, `end_band` times its height tall, should hold
+    /// no foreground: their foreground fraction `e` multiplies a particle's weight by
+    /// `exp(-e / (2 lambda_fill))`. It pins the box's bottom and top to the silhouette's,
+    /// which in a single view is what fixes the depth along the ray; with two or more
+    /// views the triangulation does that. 0 (the default) leaves the term out; 0.1 suits
+    /// `min_views = 1`.
+    pub end_band: f64,
     /// A new target needs appearance models from at least this many cameras where it
     /// overlaps no other target (at most `min_views`); models for the others follow as it
     /// becomes visible there.
@@ -152,6 +159,7 @@ impl Default for TrackerConfig {
             min_support: 0.3,
             unsupported_frames: 25,
             min_views: 2,
+            end_band: 0.0,
             min_models: 2,
             confirm_frames: 3,
             confirm_radius_m: 0.25,
@@ -243,6 +251,18 @@ pub fn check_models(config: &TrackerConfig) -> Result<(), crate::rating::ModelEr
 }
 
 impl TrackerConfig {
+    /// The range of a particle's ground point height. A single view cannot tell the
+    /// height of the feet from the distance along its ray, so with `min_views = 1` the
+    /// feet stand on the floor (z = 0) and the box's bottom edge fixes the depth;
+    /// otherwise `z_range_m`.
+    pub fn ground_range_m(&self) -> [f64; 2] {
+        if self.min_views < 2 {
+            [0.0, 0.0]
+        } else {
+            self.z_range_m
+        }
+    }
+
     /// Checks the values a tracker cannot run with.
     pub fn validate(&self) -> Result<(), InvalidParameter> {
         let positive = [
@@ -282,6 +302,12 @@ impl TrackerConfig {
                     "must be 0 or more (inf: colour never rules a trade out), not {}",
                     self.swap_appearance_margin
                 ),
+            ));
+        }
+        if !(self.end_band.is_finite() && (0.0..=1.0).contains(&self.end_band)) {
+            return Err(InvalidParameter::new(
+                "end_band",
+                format!("must be in [0, 1] (0: no end bands), not {}", self.end_band),
             ));
         }
         if self.min_views == 0 {

@@ -412,7 +412,7 @@ fn move_and_pick_views(
     }
     {
         let (filter, rng) = (&mut target.filter, &mut target.rng);
-        filter.propagate(sigma, config.z_range_m, rng);
+        filter.propagate(sigma, config.ground_range_m(), rng);
     }
     if coast {
         target.scored_cameras = 0;
@@ -577,7 +577,13 @@ fn weights_of(
                 .iter()
                 .map(|q| 1.0 - (p.truncate().distance_squared(*q) * repulsion).exp())
                 .product();
-            l * apart
+            let ends = if config.end_band > 0.0 {
+                let fill = end_band_fill(job, *p, cameras, segs, config.end_band);
+                (-fill / (2.0 * config.lambda_fill as f64)).exp()
+            } else {
+                1.0
+            };
+            l * apart * ends
         })
         .collect();
     let (best, best_index) =
@@ -603,6 +609,40 @@ fn weights_of(
         cue_scores,
         colour_trust,
     }
+}
+
+/// The foreground fraction, over a target's scoring cameras (weighted as they score), of
+/// the two bands just outside its box's ends: as wide as the box's image and `band` times
+/// its height tall, one under the bottom edge and one over the top. A box that sits on
+/// its person's silhouette has little there; one slid along a camera's ray has the
+/// person's feet or head in a band (see [`TrackerConfig::end_band`]).
+fn end_band_fill(
+    job: &TargetJob<'_>,
+    base_m: DVec3,
+    cameras: &[crate::geometry::Camera],
+    segs: &[Option<Segmentation>],
+    band: f64,
+) -> f64 {
+    let (mut sum, mut total) = (0.0, 0.0);
+    for ((view, camera), seg) in job.views.iter().zip(cameras).zip(segs) {
+        let (Some(view), Some(seg)) = (view, seg) else {
+            continue;
+        };
+        let crate::geometry::BoxRegion::InImage { full, .. } = job.shape.project(camera, base_m)
+        else {
+            continue;
+        };
+        let tall = ((full.v1 - full.v0) * band).max(1.0);
+        let at = |x: f64| x.round().max(0.0) as u32;
+        let (u0, u1) = (at(full.u0), at(full.u1));
+        let below = seg.count(u0, u1, at(full.v1), at(full.v1 + tall));
+        let above = seg.count(u0, u1, at(full.v0 - tall), at(full.v0));
+        let area = (u1.saturating_sub(u0) as f64 * tall * 2.0).max(1.0);
+        let w = view.weight as f64;
+        sum += w * ((below + above) as f64 / area).min(1.0);
+        total += w;
+    }
+    if total > 0.0 { sum / total } else { 0.0 }
 }
 
 /// Sets a filter's weights and its target's scores (step 3, without the resampling).
