@@ -147,7 +147,7 @@ fn a_hundred_frames_of_pets_keep_their_floor_of_accuracy() {
         "PETS frames 1-100 at 1 m: MOTA {mota:.3} IDF1 {idf1:.3} MOTP {:.3} m, {} FP, {} misses, {} switches",
         m["motp_m"], m["false_positives"], m["misses"], m["id_switches"]
     );
-    // Measured on frames 1-100: MOTA 0.698, IDF1 0.733 (the run is deterministic; the
+    // Measured on frames 1-100: MOTA 0.945, IDF1 0.972 (the run is deterministic; the
     // floor leaves room for changes that move a few boxes).
-    assert!(mota > 0.60 && idf1 > 0.65, "MOTA {mota} IDF1 {idf1}");
+    assert!(mota > 0.85 && idf1 > 0.85, "MOTA {mota} IDF1 {idf1}");
 }

@@ -22,6 +22,10 @@ pub enum Removal {
     Duplicate,
 }
 
+/// With `min_views = 1`, two targets whose boxes overlap by at least this fraction of the
+/// smaller one in every camera that sees both are on one silhouette.
+const SAME_SILHOUETTE_OVERLAP: f64 = 0.7;
+
 impl Tracker {
     pub(super) fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
         // Regions at the new estimates, for the models and the support below.
@@ -151,6 +155,31 @@ impl Tracker {
         // pull two filters together for a moment; they part again when the people do).
         let merge2 = config.merge_distance_m * config.merge_distance_m;
         let mut merging = vec![false; self.targets.len()];
+        // With a single view the depth along a ray is the least certain coordinate, and
+        // two filters on one silhouette can sit metres apart on the floor: there they are
+        // duplicates where their boxes overlap in every camera that sees both.
+        let region_of = |id: u64| ids.iter().position(|&k| k == id).map(|i| &regions[i]);
+        let one_silhouette = |a: u64, b: u64| {
+            if config.min_views >= 2 {
+                return false;
+            }
+            let (Some(ra), Some(rb)) = (region_of(a), region_of(b)) else {
+                return false;
+            };
+            let mut shared = 0;
+            for (x, y) in ra.iter().zip(rb) {
+                let (Some(x), Some(y)) = (x, y) else {
+                    continue;
+                };
+                let smaller = x.span.area_px().min(y.span.area_px()).max(1);
+                let overlap = x.span.intersect(&y.span).area_px();
+                if (overlap as f64) < SAME_SILHOUETTE_OVERLAP * smaller as f64 {
+                    return false;
+                }
+                shared += 1;
+            }
+            shared > 0
+        };
         for i in 0..self.targets.len() {
             for j in i + 1..self.targets.len() {
                 let (a, b) = (&self.targets[i], &self.targets[j]);
@@ -158,6 +187,7 @@ impl Tracker {
                     .truncate()
                     .distance_squared(b.position_m.truncate())
                     < merge2
+                    || one_silhouette(a.id, b.id)
                 {
                     // Ties go to the older target (lower ID, earlier in the list).
                     let weaker = if b.quality > a.quality { i } else { j };
