@@ -117,12 +117,12 @@ pub(crate) enum RigCommand {
         #[arg(long, value_enum, default_value = "zero")]
         intrinsics: WildtrackIntrinsics,
         /// Tsai only: the frames' size, WIDTHxHEIGHT, where it differs from the file's (the
-        /// intrinsics are scaled to it). Without it, the file's size.
+        /// intrinsics are scaled to it). Default: the file's size.
         #[arg(long, value_name = "WxH")]
         image_size: Option<String>,
         /// The tracking area as a floor polygon, x1,y1,x2,y2,... in metres (at least 3
-        /// vertices). Without it (and without --area-from-truth), the format's area:
-        /// WILDTRACK's grid, the floor that the cameras see for the others.
+        /// vertices). Default (and without --area-from-truth): the format's area, WILDTRACK's
+        /// grid, the floor that the cameras see for the others.
         #[arg(
             long,
             value_name = "X,Y,...",
@@ -132,7 +132,7 @@ pub(crate) enum RigCommand {
         area: Option<String>,
         /// The tracking area as the bounding rectangle of a ground truth's positions
         /// (frame,id,x,y,z CSV or MOTChallenge 3D rows), grown by --area-margin-m.
-        /// Without it (and without --area), the format's area.
+        /// Default (and without --area): the format's area.
         #[arg(long, value_name = "GT")]
         area_from_truth: Option<PathBuf>,
         /// How far --area-from-truth grows the truth's rectangle on each side, metres.

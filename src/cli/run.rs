@@ -69,7 +69,7 @@ pub(crate) struct RunArgs {
     #[arg(long)]
     overlay: Option<PathBuf>,
     /// Draw this ground truth on the overlay (frame,id,x,y,z CSV or MOTChallenge 3D rows;
-    /// a cross at each person's feet). Without it, no truth is drawn.
+    /// a cross at each person's feet). Default: no truth is drawn.
     #[arg(long, value_name = "GT", requires = "overlay")]
     overlay_truth: Option<PathBuf>,
     /// The overlay's size: each camera's view at this fraction of its size, in (0, 1]

@@ -469,6 +469,14 @@ mod tests {
                 ..TrackerConfig::default()
             },
             TrackerConfig {
+                min_views: 0,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
+                end_band: 1.5,
+                ..TrackerConfig::default()
+            },
+            TrackerConfig {
                 partial_view_fraction: 0.0,
                 ..TrackerConfig::default()
             },
