@@ -412,6 +412,26 @@ mod tests {
     }
 
     #[test]
+    fn a_folder_gives_one_camera_per_file_in_name_order() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("b.xml"), VIEW_001.replace("View_001", "B")).unwrap();
+        std::fs::write(dir.path().join("a.xml"), VIEW_001.replace("View_001", "A")).unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "not a calibration").unwrap();
+        let cameras = import(dir.path(), None).unwrap();
+        let names: Vec<&str> = cameras.iter().map(|c| c.camera.name()).collect();
+        assert_eq!(names, ["A", "B"]);
+        std::fs::write(dir.path().join("c.xml"), VIEW_001.replace("View_001", "A")).unwrap();
+        let err = import(dir.path(), None).unwrap_err().to_string();
+        assert!(
+            err.contains("c.xml") && err.contains("also that of"),
+            "{err}"
+        );
+        let empty = tempfile::tempdir().unwrap();
+        let err = import(empty.path(), None).unwrap_err().to_string();
+        assert!(err.contains("no .xml calibration file"), "{err}");
+    }
+
+    #[test]
     fn bad_files_say_what_and_where() {
         let path = Path::new("cam.xml");
         let err = |text: &str| parse(text, path, None).unwrap_err().to_string();
