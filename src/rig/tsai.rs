@@ -343,6 +343,8 @@ mod tests {
     use super::*;
     use glam::DVec2;
 
+    /// PETS 2009's `View_001.xml`, verbatim (PETS 2009 data: free for research use; cite
+    /// Ferryman and Shahrokni, PETS 2009).
     const VIEW_001: &str = r#"<?xml version="1.0" encoding="UTF-8"?>
 <Camera name="View_001">
 	<Geometry width="768" height="576" ncx="7.9500000000e+02" nfx="7.5200000000e+02" dx="4.8500000000e-03" dy="4.6500000000e-03" dpx="5.1273271277e-03" dpy="4.6500000000e-03"/>
