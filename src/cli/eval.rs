@@ -9,6 +9,9 @@ use cuetrack::eval::{self, TrackTable};
 pub(crate) fn eval_command(args: EvalArgs) -> Result<()> {
     let mut gt = TrackTable::read(&args.gt)?;
     let mut tracks = TrackTable::read(&args.tracks)?;
+    if args.frames == Some(0) {
+        anyhow::bail!("--frames 0 scores nothing: give at least 1");
+    }
     if let Some(n) = args.frames {
         for table in [&mut gt, &mut tracks] {
             table.frames.retain(|f, _| *f < n);

@@ -175,7 +175,9 @@ fn parse_image_size(text: &str) -> Result<(u32, u32)> {
         .and_then(|(w, h)| Some((w.trim().parse().ok()?, h.trim().parse().ok()?)))
         .filter(|&(w, h): &(u32, u32)| w > 0 && h > 0);
     parsed.with_context(|| {
-        format!("--image-size \"{text}\": expected WIDTHxHEIGHT in pixels, e.g. 768x576")
+        format!(
+            "--image-size \"{text}\": expected WIDTHxHEIGHT in whole pixels above 0, e.g. 768x576"
+        )
     })
 }
 
@@ -191,8 +193,13 @@ fn tracking_area(
             .map(|t| t.trim().parse::<f64>())
             .collect::<Result<Vec<f64>, _>>()
             .ok()
-            .filter(|n| n.len() % 2 == 0)
             .with_context(|| format!("--area \"{text}\": expected x1,y1,x2,y2,... in metres"))?;
+        if numbers.len() % 2 != 0 {
+            anyhow::bail!(
+                "--area \"{text}\": {} numbers; vertices need an x and a y each",
+                numbers.len()
+            );
+        }
         let vertices = numbers
             .chunks_exact(2)
             .map(|p| glam::DVec2::new(p[0], p[1]))

@@ -34,6 +34,9 @@ const MILLIMETRES_PER_METRE: f64 = 1000.0;
 const FIT_SAMPLES: usize = 400;
 /// The fit covers radii up to this multiple of the farthest corner's.
 const FIT_REACH: f64 = 1.1;
+/// A file whose distortion OpenCV's polynomial cannot follow this closely inside the
+/// image is refused.
+pub const MAX_FIT_ERROR_PX: f64 = 0.5;
 
 /// One imported camera and how well OpenCV's polynomial reproduces its Tsai distortion.
 #[derive(Clone, Debug)]
@@ -282,7 +285,9 @@ fn fit_distortion(a: f64, corner: f64, focal_px: f64) -> Result<(Distortion, Fit
     for i in 1..=FIT_SAMPLES {
         let rd = reach * i as f64 / FIT_SAMPLES as f64;
         let ru = rd * (1.0 + a * rd * rd);
-        if ru <= 0.0 {
+        // d r_u / d r_d = 1 + 3 a r_d²: where it is not positive, two distorted radii
+        // share one undistorted radius.
+        if rd <= corner && 1.0 + 3.0 * a * rd * rd <= 0.0 {
             return Err(format!(
                 "Tsai's mapping folds back inside the image (at normalised radius {rd:.3})"
             ));
@@ -324,6 +329,12 @@ fn fit_distortion(a: f64, corner: f64, focal_px: f64) -> Result<(Distortion, Fit
         .fold(0.0, f64::max);
     if !max_error_px.is_finite() {
         return Err("the distortion fit failed".into());
+    }
+    if max_error_px > MAX_FIT_ERROR_PX {
+        return Err(format!(
+            "OpenCV's k1..k3 follow Tsai's distortion only within {max_error_px:.1} px inside \
+             the image (at most {MAX_FIT_ERROR_PX} px is accepted)"
+        ));
     }
     Ok((distortion, Fit { max_error_px }))
 }
@@ -450,6 +461,11 @@ mod tests {
         assert!(e.contains("width must be positive"), "{e}");
         let e = err(&VIEW_001.replace("kappa1=\"5.1113043639e-03\"", "kappa1=\"-5\""));
         assert!(e.contains("folds back"), "{e}");
+        // Folds back between the image's edge and its corner.
+        let e = err(&VIEW_001.replace("kappa1=\"5.1113043639e-03\"", "kappa1=\"-0.1\""));
+        assert!(e.contains("folds back"), "{e}");
+        let e = err(&VIEW_001.replace("kappa1=\"5.1113043639e-03\"", "kappa1=\"0.5\""));
+        assert!(e.contains("only within"), "{e}");
         assert!(err("<Camera").contains("not valid XML"));
     }
 }
