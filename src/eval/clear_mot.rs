@@ -6,6 +6,27 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use super::assignment::min_cost_assignment;
 use super::tracks_csv::TrackPoint;
 
+/// Ground-plane distances, one row per object and a column per hypothesis; `None` for
+/// pairs farther apart than the threshold (given squared), which cannot be matched.
+pub fn ground_distances<'a>(
+    objects: impl IntoIterator<Item = &'a TrackPoint>,
+    hypotheses: &[TrackPoint],
+    threshold2_m2: f64,
+) -> Vec<Vec<Option<f64>>> {
+    objects
+        .into_iter()
+        .map(|o| {
+            hypotheses
+                .iter()
+                .map(|h| {
+                    let d2 = (o.position_m.truncate() - h.position_m.truncate()).length_squared();
+                    (d2 <= threshold2_m2).then(|| d2.sqrt())
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Counts gathered over a sequence; [`super::Metrics`] derives the ratios.
 #[derive(Debug, Default)]
 pub struct Accumulator {
@@ -35,20 +56,7 @@ impl Accumulator {
 
     /// Adds one frame: `objects` (ground truth) and `hypotheses`, each sorted by id.
     pub fn update(&mut self, objects: &[TrackPoint], hypotheses: &[TrackPoint]) {
-        // Ground-plane distances; pairs beyond the threshold cannot be matched.
-        let mut dist: Vec<Vec<Option<f64>>> = objects
-            .iter()
-            .map(|o| {
-                hypotheses
-                    .iter()
-                    .map(|h| {
-                        let d2 =
-                            (o.position_m.truncate() - h.position_m.truncate()).length_squared();
-                        (d2 <= self.threshold2_m2).then(|| d2.sqrt())
-                    })
-                    .collect()
-            })
-            .collect();
+        let mut dist = ground_distances(objects, hypotheses, self.threshold2_m2);
         for (o, row) in objects.iter().zip(&dist) {
             for (h, d) in hypotheses.iter().zip(row) {
                 if d.is_some() {

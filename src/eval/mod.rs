@@ -191,19 +191,7 @@ fn without_ignored(
             .flatten()
             .chain(ignored)
             .collect();
-        let costs: Vec<Vec<Option<f64>>> = objects
-            .iter()
-            .map(|o| {
-                hypotheses
-                    .iter()
-                    .map(|h| {
-                        let d2 =
-                            (o.position_m.truncate() - h.position_m.truncate()).length_squared();
-                        (d2 <= threshold2).then(|| d2.sqrt())
-                    })
-                    .collect()
-            })
-            .collect();
+        let costs = clear_mot::ground_distances(objects.iter().copied(), hypotheses, threshold2);
         let first_ignored = objects.len() - ignored.len();
         let mut drop: Vec<usize> = assignment::min_cost_assignment(&costs)
             .into_iter()

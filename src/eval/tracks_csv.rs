@@ -79,6 +79,19 @@ pub struct TrackPoint {
     pub position_m: DVec3,
 }
 
+/// Adds a row to `rows` keeping each frame sorted by id; false (and no change) if the id
+/// is already in that frame.
+fn insert_row(rows: &mut BTreeMap<u64, Vec<TrackPoint>>, frame: u64, point: TrackPoint) -> bool {
+    let rows = rows.entry(frame).or_default();
+    match rows.binary_search_by_key(&point.id, |p| p.id) {
+        Ok(_) => false,
+        Err(at) => {
+            rows.insert(at, point);
+            true
+        }
+    }
+}
+
 /// All rows of a tracks file, by frame; within a frame sorted by id.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrackTable {
@@ -99,14 +112,7 @@ impl TrackTable {
 
     /// Adds a row; returns false (and changes nothing) if the id is already in that frame.
     pub fn insert(&mut self, frame: u64, point: TrackPoint) -> bool {
-        let rows = self.frames.entry(frame).or_default();
-        match rows.binary_search_by_key(&point.id, |p| p.id) {
-            Ok(_) => false,
-            Err(at) => {
-                rows.insert(at, point);
-                true
-            }
-        }
+        insert_row(&mut self.frames, frame, point)
     }
 
     pub fn read(path: &Path) -> Result<TrackTable, EvalError> {
@@ -226,32 +232,19 @@ impl TrackTable {
                     }
                 }
             };
-            let fresh = if ignore {
-                let rows = table.ignored.entry(frame).or_default();
-                match rows.binary_search_by_key(&id, |p| p.id) {
-                    Ok(_) => false,
-                    Err(at) => {
-                        rows.insert(at, point);
-                        !table
-                            .frames
-                            .get(&frame)
-                            .is_some_and(|r| r.iter().any(|p| p.id == id))
-                    }
-                }
-            } else {
-                !table
-                    .ignored
-                    .get(&frame)
-                    .is_some_and(|r| r.iter().any(|p| p.id == id))
-                    && table.insert(frame, point)
-            };
-            if !fresh {
-                let first = first_line.get(&(frame, id)).copied().unwrap_or(0);
+            // `first_line` holds every (frame, id) read so far, scored or ignored.
+            if let Some(&first) = first_line.get(&(frame, id)) {
                 return Err(bad(
                     line,
                     format!("id {id} appears twice in frame {frame} (first on line {first})"),
                 ));
             }
+            let rows = if ignore {
+                &mut table.ignored
+            } else {
+                &mut table.frames
+            };
+            insert_row(rows, frame, point);
             first_line.insert((frame, id), line);
         }
         if table.is_empty() && table.ignored.is_empty() {

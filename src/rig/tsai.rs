@@ -223,9 +223,9 @@ pub fn parse(
     // On normalised coordinates (sensor mm over f) Tsai's model is
     // x_u = x_d (1 + a r_d²) with a = kappa1 f².
     let a = kappa1 * focal * focal;
-    let corners = [(0.0, 0.0), (width as f64, 0.0), (0.0, height as f64)]
+    let (w, h) = (width as f64, height as f64);
+    let corners = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
         .into_iter()
-        .chain([(width as f64, height as f64)])
         .map(|(u, v)| {
             let x = (u - 0.5 - cx) / intrinsics.fx_px;
             let y = (v - 0.5 - cy) / intrinsics.fy_px;
