@@ -14,8 +14,8 @@ use common::{run, s, synth};
 use cuetrack::background::BackgroundModel;
 use cuetrack::node::{CameraFeed, node_cameras, node_rig, part_of};
 use cuetrack::rig::Rig;
-use cuetrack::source::{FrameSet, FrameSource, Replay};
-use cuetrack::track::{Tracker, TrackerConfig};
+use cuetrack::source::{FrameSource, Replay};
+use cuetrack::track::{FeedSet, Tracker, TrackerConfig};
 
 /// Steps a tracker on the images of `scene` and another on feeds from one node per group
 /// of `groups` (camera names), every feed encoded and decoded on the way; checks that
@@ -48,10 +48,11 @@ fn split_matches_whole(scene: &Path, groups: &[&[&str]], config: TrackerConfig) 
                 feeds[c] = Some(Arc::new(CameraFeed::decode(&wire).unwrap()));
             }
         }
-        let fed = FrameSet {
-            images: vec![None; rig.cameras().len()],
+        let fed = FeedSet {
+            index: set.index,
+            timestamp_s: set.timestamp_s,
             feeds,
-            ..set.clone()
+            missing: set.missing.clone(),
         };
         let a = whole.step(&set);
         let b = split.step(&fed);

@@ -13,8 +13,7 @@ use serde::Serialize;
 use crate::detect::{DetectionGrid, OccupancyMap};
 use crate::geometry::BoxRegion;
 use crate::rig::Rig;
-use crate::source::FrameSet;
-use crate::track::{StageTimes, StepReport, Tracker};
+use crate::track::{Input, StageTimes, StepReport, Tracker};
 
 /// Positions kept per target for its trail (6 s at 25 fps).
 pub const TRAIL_POINTS: usize = 150;
@@ -108,7 +107,7 @@ impl SceneView {
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct FrameView {
     pub frame: u64,
-    #[serde(serialize_with = "crate::output::microseconds")]
+    #[serde(serialize_with = "crate::link::protocol::microseconds")]
     pub timestamp_s: f64,
     /// Frame sets per second over the last second or so (wall clock).
     pub fps: f64,
@@ -117,7 +116,7 @@ pub struct FrameView {
     pub cue_weights: BTreeMap<&'static str, f64>,
     /// With adaptive fusion, per rig camera (in rig order) and cue: the class of its
     /// latest rating and the weight it has now (0: dropped there). Empty without.
-    pub cue_ratings: Vec<BTreeMap<&'static str, crate::link::protocol::CueWeight>>,
+    pub cue_ratings: Vec<BTreeMap<&'static str, crate::rating::CueWeight>>,
     /// Every cue is dropped in every camera: the targets coast.
     pub all_cues_dropped: bool,
     /// Per rig camera: whether it delivered a frame to this set.
@@ -201,7 +200,7 @@ impl ViewBuilder {
     pub fn build(
         &mut self,
         tracker: &Tracker,
-        set: &FrameSet,
+        set: &Input,
         report: &StepReport,
         now_s: f64,
     ) -> FrameView {
@@ -262,8 +261,8 @@ impl ViewBuilder {
         }
         stage.insert("total", report.stage_ms.total());
         FrameView {
-            frame: set.index,
-            timestamp_s: set.timestamp_s,
+            frame: set.index(),
+            timestamp_s: set.timestamp_s(),
             fps,
             stage_ms: stage,
             cue_weights: tracker
@@ -277,7 +276,7 @@ impl ViewBuilder {
                 .map(|cues| {
                     cues.into_iter()
                         .map(|r| {
-                            let weight = crate::link::protocol::CueWeight {
+                            let weight = crate::rating::CueWeight {
                                 class: r.class,
                                 weight: r.weight,
                             };
@@ -287,8 +286,8 @@ impl ViewBuilder {
                 })
                 .collect(),
             all_cues_dropped: tracker.all_cues_dropped(),
-            cameras_live: set.images.iter().map(Option::is_some).collect(),
-            cameras_missing: set.missing.clone(),
+            cameras_live: set.delivered(),
+            cameras_missing: set.missing().to_vec(),
             targets,
             detections_m: report
                 .detections

@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::rating::{CueWeight, CueWeights};
+
 /// Which targets a connection is served: every one, or these IDs.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(untagged)]
@@ -122,16 +124,10 @@ pub fn parse_request(line: &str) -> Result<Request, String> {
     Ok(request)
 }
 
-/// Per camera name and cue name, a cue's rating there.
-pub type CueWeights =
-    std::collections::BTreeMap<String, std::collections::BTreeMap<String, CueWeight>>;
-
-/// A cue's rating in a camera, as the link reports it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct CueWeight {
-    /// `null` before the first rating.
-    pub class: Option<crate::rating::Class>,
-    pub weight: f32,
+/// Serialises seconds rounded to the microsecond, so that a capture time of 104.72 s is
+/// written `104.72`, not `104.72000000000001`.
+pub fn microseconds<S: serde::Serializer>(seconds: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64((seconds * 1e6).round() / 1e6)
 }
 
 /// One target in a `targets` reply.
@@ -170,7 +166,7 @@ pub enum Reply {
         #[serde(skip_serializing_if = "Option::is_none", default)]
         seq: Option<u64>,
         frame: u64,
-        #[serde(serialize_with = "crate::output::microseconds")]
+        #[serde(serialize_with = "microseconds")]
         timestamp_s: f64,
         cameras_live: usize,
         /// Rig cameras that delivered no frame to this set (device gone, decode errors).

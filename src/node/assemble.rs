@@ -13,8 +13,7 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::CameraFeed;
-use crate::source::FrameSet;
+use crate::track::{CameraFeed, FeedSet};
 
 /// Why a camera is missing from a set when it delivered a later frame instead.
 pub const SKIPPED: &str = "no frame at this capture time";
@@ -145,9 +144,9 @@ impl Assembler {
         }
     }
 
-    /// The oldest set, once it is complete (see the module's rule), as a frame set of
-    /// feeds; `None` while it waits.
-    pub fn pop(&mut self, now: Instant) -> Option<FrameSet> {
+    /// The oldest set, once it is complete (see the module's rule); `None` while it
+    /// waits.
+    pub fn pop(&mut self, now: Instant) -> Option<FeedSet> {
         let first = self.pending.first()?;
         let overflow = self.pending.len() > self.params.max_pending;
         let mut missing = vec![None; self.cameras];
@@ -167,12 +166,11 @@ impl Assembler {
             None => set.frame,
         };
         self.last = Some((index, set.capture_s));
-        Some(FrameSet {
+        Some(FeedSet {
             index,
             timestamp_s: set.capture_s,
-            images: vec![None; self.cameras],
-            missing,
             feeds: set.feeds,
+            missing,
         })
     }
 }
@@ -180,7 +178,7 @@ impl Assembler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::node::FEED_VERSION;
+    use crate::track::FEED_VERSION;
 
     fn feed(camera: usize, frame: u64) -> CameraFeed {
         CameraFeed {

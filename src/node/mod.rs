@@ -8,7 +8,7 @@
 //! publishes the tracked targets on [`targets_key`] as JSON, the snapshot the robot link
 //! serves. Key expressions:
 //!
-//! - `cuetrack/<site>/cameras/<camera>`: a camera's feeds (postcard + LZ4, see [`feed`]);
+//! - `cuetrack/<site>/cameras/<camera>`: a camera's feeds (postcard + LZ4, see [`crate::track::feed`]);
 //! - `cuetrack/<site>/targets`: the targets of every frame set, as the robot link's
 //!   `targets` reply (JSON, safety state included).
 //!
@@ -17,7 +17,6 @@
 //! congestion control `Block`: a slow tracker slows its nodes rather than losing frames.
 
 pub mod assemble;
-pub mod feed;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -26,11 +25,12 @@ use std::time::{Duration, Instant};
 
 use zenoh::Wait;
 
+pub use crate::track::feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use assemble::{Assembler, AssemblyParams, Pushed};
-pub use feed::{CameraFeed, FEED_VERSION, FeedError};
 
 use crate::rig::Rig;
-use crate::source::{FrameSet, FrameSource, SourceError};
+use crate::source::{FrameSet, SourceError};
+use crate::track::{Input, InputSource};
 
 /// The site a key expression names when none is given.
 pub const DEFAULT_SITE: &str = "default";
@@ -209,7 +209,7 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                     .unwrap_or_default()
             })
             .collect();
-        let source = crate::serve::live_source(&ordered, &rig)
+        let source = crate::source::open_cameras(&ordered, &rig)
             .map_err(|e| NodeError::Setup(e.to_string()))?;
         (source, (0..names.len()).collect())
     };
@@ -478,12 +478,8 @@ impl NodeSource {
     }
 }
 
-impl FrameSource for NodeSource {
-    fn cameras(&self) -> &[String] {
-        &self.cameras
-    }
-
-    fn next_set(&mut self) -> Result<Option<FrameSet>, SourceError> {
+impl InputSource for NodeSource {
+    fn next_input(&mut self) -> Result<Option<Input>, SourceError> {
         loop {
             let now = Instant::now();
             if let Some(set) = self.assembler.pop(now) {
@@ -526,7 +522,7 @@ impl FrameSource for NodeSource {
                             .join("; "),
                     });
                 }
-                return Ok(Some(set));
+                return Ok(Some(Input::Feeds(set)));
             }
             self.report();
             match self.subscriber.recv_timeout(POLL) {
@@ -546,9 +542,5 @@ impl FrameSource for NodeSource {
                 }
             }
         }
-    }
-
-    fn len_hint(&self) -> Option<u64> {
-        None
     }
 }

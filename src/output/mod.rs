@@ -149,17 +149,11 @@ pub struct TargetRecord {
     pub cues: BTreeMap<String, f32>,
 }
 
-/// Serialises seconds rounded to the microsecond, so that a capture time of 104.72 s is
-/// written `104.72`, not `104.72000000000001`.
-pub fn microseconds<S: serde::Serializer>(seconds: &f64, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_f64((seconds * 1e6).round() / 1e6)
-}
-
 /// One frame set's JSON record.
 #[derive(Debug, Serialize)]
 pub struct FrameRecord {
     pub frame: u64,
-    #[serde(serialize_with = "microseconds")]
+    #[serde(serialize_with = "crate::link::protocol::microseconds")]
     pub timestamp_s: f64,
     pub cameras: Vec<String>,
     pub targets: Vec<TargetRecord>,
@@ -176,7 +170,7 @@ pub struct FrameRecord {
     pub light: BTreeMap<String, Option<[f64; 3]>>,
     /// With adaptive fusion, per camera and cue: the class of its latest rating (`null`
     /// before the first) and the weight it has now (0: dropped there). Empty without.
-    pub ratings: crate::link::protocol::CueWeights,
+    pub ratings: crate::rating::CueWeights,
     pub stages_ms: StageTimes,
 }
 

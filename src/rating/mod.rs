@@ -103,6 +103,18 @@ impl std::str::FromStr for Class {
     }
 }
 
+/// Per camera name and cue name, a cue's rating there.
+pub type CueWeights =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<String, CueWeight>>;
+
+/// A cue's rating in a camera, as the link reports it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CueWeight {
+    /// `null` before the first rating.
+    pub class: Option<Class>,
+    pub weight: f32,
+}
+
 /// `[rating]`: whether the cues are rated online, and how.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -445,7 +445,6 @@ impl FrameSource for LiveSource {
             timestamp_s,
             images,
             missing,
-            feeds: Vec::new(),
         }))
     }
 

@@ -16,7 +16,6 @@ pub mod v4l_camera;
 mod video;
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use image::RgbImage;
 
@@ -24,7 +23,6 @@ pub use folder::{ImageFolders, list_images};
 pub use replay::Replay;
 pub use video::VideoFiles;
 
-use crate::node::CameraFeed;
 use crate::rig::Rig;
 
 /// A frame set needs at least this many cameras to localise anyone in 3D (or every camera
@@ -55,6 +53,16 @@ pub enum SourceError {
         camera: String,
         message: String,
     },
+    #[error("{devices} camera devices for a rig of {cameras} cameras")]
+    DeviceCount { devices: usize, cameras: usize },
+    #[error("camera {camera} ({device}): {message}")]
+    Device {
+        device: String,
+        camera: String,
+        message: String,
+    },
+    #[error("live cameras need the `v4l` feature (cargo build --release --features v4l)")]
+    NoLiveCameras,
     #[error(
         "frame set {index}: only {available} of {cameras} cameras delivered a frame ({reasons}); at least {} are needed", min_cameras(*cameras)
     )]
@@ -78,13 +86,9 @@ pub struct FrameSet {
     /// Per rig camera: why it has no image in this set (`None` where it has one, or where
     /// the source does not say).
     pub missing: Vec<Option<String>>,
-    /// Per rig camera, what a camera node sent in place of the image (`serve --nodes`):
-    /// empty where the images are here.
-    pub feeds: Vec<Option<Arc<CameraFeed>>>,
 }
 
 impl FrameSet {
-    /// A set of images, without feeds.
     pub fn of_images(
         index: u64,
         timestamp_s: f64,
@@ -96,17 +100,12 @@ impl FrameSet {
             timestamp_s,
             images,
             missing,
-            feeds: Vec::new(),
         }
     }
 
-    /// Per rig camera, whether it delivered an image or a feed.
+    /// Per rig camera, whether it delivered an image.
     pub fn delivered(&self) -> Vec<bool> {
-        if self.feeds.is_empty() {
-            self.images.iter().map(Option::is_some).collect()
-        } else {
-            self.feeds.iter().map(Option::is_some).collect()
-        }
+        self.images.iter().map(Option::is_some).collect()
     }
 
     pub fn available(&self) -> usize {
@@ -264,4 +263,40 @@ pub(crate) fn assemble(
         });
     }
     Ok(set)
+}
+
+/// The rig's cameras as V4L2 devices (`paths` in rig order), streaming into latest-frame
+/// slots.
+#[cfg(feature = "v4l")]
+pub fn open_cameras(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError> {
+    if paths.len() != rig.cameras().len() {
+        return Err(SourceError::DeviceCount {
+            devices: paths.len(),
+            cameras: rig.cameras().len(),
+        });
+    }
+    let mut devices: Vec<Box<dyn live::CameraDevice>> = Vec::new();
+    for (path, camera) in paths.iter().zip(rig.cameras()) {
+        let device = v4l_camera::V4lCamera::open(path, camera.width_px(), camera.height_px())
+            .map_err(|e| SourceError::Device {
+                device: path.clone(),
+                camera: camera.name().to_string(),
+                message: e.to_string(),
+            })?;
+        devices.push(Box::new(device));
+    }
+    let sizes = rig
+        .cameras()
+        .iter()
+        .map(|c| (c.width_px(), c.height_px()))
+        .collect();
+    Ok(Box::new(
+        live::LiveSource::start(devices).expect_sizes(sizes),
+    ))
+}
+
+/// Live cameras need the `v4l` feature.
+#[cfg(not(feature = "v4l"))]
+pub fn open_cameras(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError> {
+    Err(SourceError::NoLiveCameras)
 }

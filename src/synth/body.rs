@@ -6,7 +6,7 @@
 
 use glam::{DVec2, DVec3};
 
-use super::people::{Appearance, Pose};
+use super::people::{Appearance, Pose, Stripes};
 
 /// A capsule: the points within `radius_m` of the segment `a`..`b`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -19,13 +19,6 @@ pub struct Capsule {
     pub stripes: Option<Stripes>,
     /// Cloth gets a woven, folded texture; skin and hair stay smooth.
     pub cloth: bool,
-}
-
-/// Horizontal stripes: every other band of `period_m` height is `rgb`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Stripes {
-    pub rgb: [f64; 3],
-    pub period_m: f64,
 }
 
 impl Capsule {

@@ -10,7 +10,6 @@ use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::body::Stripes;
 use super::scenario::People;
 use crate::rig::TrackingArea;
 
@@ -51,6 +50,13 @@ const HAIR: [[f64; 3]; 5] = [
     [0.45, 0.44, 0.42],
     [0.30, 0.12, 0.05],
 ];
+
+/// Horizontal stripes: every other band of `period_m` height is `rgb`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stripes {
+    pub rgb: [f64; 3],
+    pub period_m: f64,
+}
 
 /// How a person looks.
 #[derive(Clone, Debug, PartialEq)]

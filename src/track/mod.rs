@@ -24,7 +24,9 @@ mod backend;
 pub mod calibrate;
 mod config;
 pub mod crossing;
+pub mod feed;
 pub mod filter;
+mod input;
 pub mod labels;
 mod lifecycle;
 mod register;
@@ -45,7 +47,9 @@ pub use config::{
     ConfigError, DEFAULT_PARTICLES, InvalidParameter, MAX_PARTICLES, TrackerConfig, check_models,
     config_to_toml, load_config, parse_config,
 };
+pub use feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use filter::ParticleFilter;
+pub use input::{FeedSet, ImageInput, Input, InputRef, InputSource};
 pub use lifecycle::Removal;
 pub use target::Target;
 
@@ -55,7 +59,6 @@ use crate::cue::{Cue, CueName};
 use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
 use crate::features::{self, CameraFrames};
 use crate::geometry::PersonBox;
-use crate::node::CameraFeed;
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
 use crate::rating::Rater;
 use crate::rig::Rig;
@@ -448,25 +451,29 @@ impl Tracker {
             .filter(|t| self.rig.area().contains(t.position_m.truncate()))
     }
 
-    /// Processes one frame set.
-    pub fn step(&mut self, set: &FrameSet) -> StepReport {
+    /// Processes one frame set: of images ([`FrameSet`]), or of camera nodes' feeds
+    /// ([`FeedSet`]).
+    pub fn step<'a>(&mut self, input: impl Into<InputRef<'a>>) -> StepReport {
+        let input = input.into();
+        let (index, timestamp_s) = (input.index(), input.timestamp_s());
         let mut times = StageTimes::default();
         let dt_s = self
             .last_timestamp_s
-            .map(|t| (set.timestamp_s - t).max(1e-3))
+            .map(|t| (timestamp_s - t).max(1e-3))
             .unwrap_or(1.0 / crate::source::DEFAULT_FPS);
-        self.last_timestamp_s = Some(set.timestamp_s);
+        self.last_timestamp_s = Some(timestamp_s);
 
-        if set.feeds.is_empty() {
-            let t = Instant::now();
-            self.segment(set);
-            times.segment = ms(t);
-            self.prepare_cues(set, &mut times);
-        } else {
-            self.take_feeds(set, &mut times);
+        match input {
+            InputRef::Images(set) => {
+                let t = Instant::now();
+                self.segment(set);
+                times.segment = ms(t);
+                self.prepare_cues(set, &mut times);
+            }
+            InputRef::Feeds(set) => self.take_feeds(set, &mut times),
         }
         let t = Instant::now();
-        self.rate_cues(set);
+        self.rate_cues(input);
         times.rating = ms(t);
 
         let t = Instant::now();
@@ -476,7 +483,7 @@ impl Tracker {
         let t = Instant::now();
         let cues_before = times.edges + times.motion + times.flow;
         let segment_before = times.segment;
-        self.weigh_filters(set, &mut times);
+        self.weigh_filters(input, &mut times);
         let references = times.edges + times.motion + times.flow - cues_before;
         // Reading the GPU's labels back and integrating them counts as segmentation.
         let late_labels = times.segment - segment_before;
@@ -500,7 +507,7 @@ impl Tracker {
         times.resample = ms(t);
 
         let t = Instant::now();
-        let swapped = self.resolve_crossings(set.timestamp_s);
+        let swapped = self.resolve_crossings(timestamp_s);
         let removed = self.lifecycle();
         times.lifecycle = ms(t);
 
@@ -545,8 +552,8 @@ impl Tracker {
         times.detect = ms(t);
 
         StepReport {
-            index: set.index,
-            timestamp_s: set.timestamp_s,
+            index,
+            timestamp_s,
             detections,
             registered,
             removed,
@@ -558,7 +565,7 @@ impl Tracker {
     /// The per-camera half of a step, as a camera node runs it on its cameras' frames
     /// (the other cameras `None` in `set`), on the CPU: each camera's light, first-pass
     /// labels, frame state, cue features and thumb, as [`CameraFeed`]s. A tracker given
-    /// these in a frame set's `feeds` steps exactly as on the images.
+    /// these in a [`FeedSet`] steps exactly as on the images.
     pub fn front(&mut self, set: &FrameSet) -> Vec<Option<CameraFeed>> {
         self.measure_light(set);
         self.label_cpu(set);
@@ -588,7 +595,7 @@ impl Tracker {
                     .collect();
                 let thumb = crate::rating::Thumb::of(image);
                 Some(CameraFeed {
-                    version: crate::node::FEED_VERSION,
+                    version: FEED_VERSION,
                     camera: cameras[c].name().to_string(),
                     frame: set.index,
                     capture_s: set.timestamp_s,
@@ -613,7 +620,7 @@ impl Tracker {
     /// The per-camera half of a step from camera nodes' feeds ([`Tracker::front`]): their
     /// lights, labels and cue features are installed, and the cross-view shadow test and
     /// the integral images are made here, as [`Tracker::segment`] does on the images.
-    fn take_feeds(&mut self, set: &FrameSet, times: &mut StageTimes) {
+    fn take_feeds(&mut self, set: &FeedSet, times: &mut StageTimes) {
         if self.gpu.take().is_some() {
             let why = "camera nodes send labels, which the GPU path does not take";
             tracing::warn!("{why}; the CPU tracks");
@@ -644,7 +651,7 @@ impl Tracker {
             }
             self.segmentations[c] = feed.map(CameraFeed::segmentation);
         }
-        self.finish_labels(set);
+        self.finish_labels(InputRef::Feeds(set));
         times.segment = ms(t);
         let cameras = self.rig.cameras();
         for cue in &mut self.cues {
@@ -685,7 +692,7 @@ impl Tracker {
             }
         }
         self.label_cpu(set);
-        self.finish_labels(set);
+        self.finish_labels(InputRef::Images(set));
     }
 
     /// The GPU's labels of this frame set, when they are still on their way: after the
@@ -708,23 +715,25 @@ impl Tracker {
             }
             None => self.label_cpu(set),
         }
-        self.finish_labels(set);
+        self.finish_labels(InputRef::Images(set));
     }
 
     /// The shadow confirmation (where the GPU did not make it) and the integral images.
     /// A turned shadow pixel's bin comes from the image, or from its camera node's feed.
-    fn finish_labels(&mut self, set: &FrameSet) {
+    fn finish_labels(&mut self, input: InputRef<'_>) {
         // The GPU confirms shadows in its segmentation's submission.
         if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
-            let bins: Vec<Option<&[u8]>> = set
-                .feeds
-                .iter()
-                .map(|f| f.as_deref().map(|f| &f.shadow_bins[..]))
-                .collect();
-            let colours = if set.feeds.is_empty() {
-                ShadowColours::Images(&set.images, &self.lights)
-            } else {
-                ShadowColours::Bins(&bins)
+            let bins: Vec<Option<&[u8]>> = match input {
+                InputRef::Images(_) => Vec::new(),
+                InputRef::Feeds(set) => set
+                    .feeds
+                    .iter()
+                    .map(|f| f.as_deref().map(|f| &f.shadow_bins[..]))
+                    .collect(),
+            };
+            let colours = match input {
+                InputRef::Images(set) => ShadowColours::Images(&set.images, &self.lights),
+                InputRef::Feeds(_) => ShadowColours::Bins(&bins),
             };
             self.floor_views
                 .confirm_shadows_with(&mut self.segmentations, colours);
@@ -897,17 +906,20 @@ impl Tracker {
 
     /// Rates the cues in the cameras that are due ([`Rater::observe`]) and sets the
     /// weights the scoring uses.
-    fn rate_cues(&mut self, set: &FrameSet) {
+    fn rate_cues(&mut self, input: InputRef<'_>) {
         let Some(rater) = &mut self.rater else {
             return;
         };
-        if set.feeds.is_empty() {
-            rater.observe(set.index, &set.images, &self.frames);
-        } else {
-            let thumbs = (0..self.cue_weights.len())
-                .map(|c| set.feeds.get(c).and_then(|f| f.as_ref()).map(|f| f.thumb()))
-                .collect();
-            rater.observe_thumbs(set.index, thumbs, &self.frames);
+        match input {
+            InputRef::Images(set) => {
+                rater.observe(set.index, &set.images, &self.frames);
+            }
+            InputRef::Feeds(set) => {
+                let thumbs = (0..self.cue_weights.len())
+                    .map(|c| set.feeds.get(c).and_then(|f| f.as_ref()).map(|f| f.thumb()))
+                    .collect();
+                rater.observe_thumbs(set.index, thumbs, &self.frames);
+            }
         }
         for (c, weights) in self.cue_weights.iter_mut().enumerate() {
             for cue in CueName::ALL {
@@ -925,7 +937,7 @@ impl Tracker {
 
     /// [`Tracker::ratings`] by camera name and cue name, as `--json-out` and the link
     /// report them (empty without adaptive fusion).
-    pub fn ratings_by_camera(&self) -> crate::link::protocol::CueWeights {
+    pub fn ratings_by_camera(&self) -> crate::rating::CueWeights {
         self.rig
             .cameras()
             .iter()
@@ -934,7 +946,7 @@ impl Tracker {
                 let cues = ratings
                     .into_iter()
                     .map(|r| {
-                        let weight = crate::link::protocol::CueWeight {
+                        let weight = crate::rating::CueWeight {
                             class: r.class,
                             weight: r.weight,
                         };

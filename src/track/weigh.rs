@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use std::time::Instant;
 
-use super::{FrameSet, StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
+use super::{InputRef, StageTimes, Target, TargetJob, Tracker, TrackerConfig, ViewJob, ms};
 use crate::cue::{
     Cue, CueConfig, CueName, Model, Reference, SCORE_SCALE, fusion, hypotheses, score,
 };
@@ -19,10 +19,10 @@ impl Tracker {
     /// Step 3 without the resampling: every filter moves its particles, every particle is
     /// scored (on the CPU per target, or in one GPU submission for all of them), and the
     /// weights are set.
-    pub(super) fn weigh_filters(&mut self, set: &FrameSet, times: &mut StageTimes) {
+    pub(super) fn weigh_filters(&mut self, input: InputRef<'_>, times: &mut StageTimes) {
         // Without the GPU (or after it failed this frame set) the CPU scores on its labels.
         if self.gpu.is_none() {
-            self.await_labels_timed(set, times);
+            self.await_labels_timed(input, times);
         }
         let config = &self.config;
         let in_set = &self.in_set;
@@ -46,7 +46,7 @@ impl Tracker {
         // A cue the CPU scores may read the labels for its references (flow picks its
         // points on the foreground): they are needed before the scoring.
         if self.cues.iter().any(|c| !on_gpu.contains(&c.name())) {
-            self.await_labels_timed(set, times);
+            self.await_labels_timed(input, times);
         }
         let references = self.all_references(&indices, &picked, &on_gpu, times);
 
@@ -66,7 +66,7 @@ impl Tracker {
                 None => {}
             }
         }
-        self.await_labels_timed(set, times);
+        self.await_labels_timed(input, times);
 
         let segs = &self.segmentations;
         let jobs = jobs_of(&self.targets, &indices, &picked, &excludes);
@@ -197,9 +197,12 @@ fn jobs_of<'a>(
 
 impl Tracker {
     /// [`Tracker::await_labels`], its time counted as segmentation's.
-    fn await_labels_timed(&mut self, set: &FrameSet, times: &mut StageTimes) {
+    fn await_labels_timed(&mut self, input: InputRef<'_>, times: &mut StageTimes) {
         let t = Instant::now();
-        self.await_labels(set);
+        // Feeds come labelled: nothing is on its way.
+        if let InputRef::Images(set) = input {
+            self.await_labels(set);
+        }
         times.segment += ms(t);
     }
 

@@ -1,0 +1,176 @@
+//! `cuetrack serve`: the tracker as a running system. A source (live cameras, camera
+//! nodes, or the replay of an offline input at its real frame rate) feeds the tracker;
+//! every frame set is published to the robot link, whose safety stop watches it, and to the
+//! web GUI; tracks are written as they come. Runs until the source ends (a replay that does
+//! not loop), the frame limit is reached or the stop flag is raised (Ctrl-C or SIGTERM in
+//! the binary), then flushes its outputs.
+//!
+//! The GUI's controls act here, between frame sets: Stop pauses the tracker (no frame set
+//! is taken, so the link's watchdog asserts the safety stop), Start resumes it, Train and
+//! Revert swap the background model ([`background`]). With `ground_truth`, every frame set
+//! is scored against it for the GUI ([`crate::gui::truth`]).
+//!
+//! - [`config`]: the config file;
+//! - [`input`]: choosing and opening the source, read on a thread of its own;
+//! - [`sinks`]: the outputs of every step;
+//! - [`background`]: the background swap.
+
+pub mod background;
+pub mod config;
+pub mod input;
+pub mod sinks;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+pub use config::{NodesConfig, RobotConfig, ServeConfig, random_token};
+pub use sinks::snapshot;
+
+use crate::background::BackgroundModel;
+use crate::gui::Controls;
+use crate::gui::retrain::BackgroundState;
+use crate::rig::Rig;
+use crate::source::{FrameSource, SourceError};
+use crate::track::Tracker;
+use background::BackgroundSwap;
+use input::{FEED_POLL, Feed, Next};
+use sinks::Sinks;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Config { path: PathBuf, message: String },
+    #[error("serve: {0}")]
+    Rig(crate::rig::RigError),
+    #[error("serve: background {}: {error}", path.display())]
+    Background {
+        path: PathBuf,
+        error: crate::background::BackgroundError,
+    },
+    #[error("serve: nodes: {0}")]
+    Nodes(crate::node::NodeError),
+    #[error("serve: --record: {0}")]
+    Record(crate::output::OutputError),
+    #[error("serve: writing the tracks: {0}")]
+    Tracks(crate::output::OutputError),
+    #[error("serve: ground truth: {0}")]
+    Truth(crate::eval::EvalError),
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+    #[error(transparent)]
+    Backend(#[from] crate::track::BackendError),
+    #[error(transparent)]
+    Gui(#[from] crate::gui::GuiError),
+}
+
+impl From<crate::node::NodeError> for ServeError {
+    fn from(e: crate::node::NodeError) -> Self {
+        ServeError::Nodes(e)
+    }
+}
+
+/// What a finished run did.
+#[derive(Debug, Clone, Default)]
+pub struct ServeSummary {
+    pub frame_sets: u64,
+    pub link: Option<std::net::SocketAddr>,
+    pub gui: Option<std::net::SocketAddr>,
+}
+
+/// Where a starting run listens, handed to `run`'s `on_ready`.
+#[derive(Debug, Clone)]
+pub struct Ready {
+    pub link: std::net::SocketAddr,
+    pub gui: std::net::SocketAddr,
+    pub token: String,
+}
+
+/// Runs until the source ends, `config.frames` frame sets are done, or `stop` is raised.
+/// `on_ready` is called once the link and the GUI listen, before the first frame set.
+/// `source` replaces the one the config names.
+pub fn run(
+    config: &ServeConfig,
+    source: Option<Box<dyn FrameSource>>,
+    stop: Arc<AtomicBool>,
+    on_ready: impl FnOnce(&Ready),
+) -> Result<ServeSummary, ServeError> {
+    crate::gui::check_bind("robot link", &config.link, config.allow_remote)?;
+    crate::gui::check_bind("GUI", &config.gui, config.allow_remote)?;
+    let rig = Rig::load(&config.rig).map_err(ServeError::Rig)?;
+    let background = BackgroundModel::open(&config.background, &rig).map_err(|error| {
+        ServeError::Background {
+            path: config.background.clone(),
+            error,
+        }
+    })?;
+    let (source, targets_out) = input::open(config, &rig, source)?;
+    let mut tracker = Tracker::with_backend(
+        rig.clone(),
+        background,
+        config.tracker.clone(),
+        config.seed,
+        config.backend,
+    )?;
+    let controls = Arc::new(Controls::default());
+    controls.set_background(BackgroundState::initial(tracker.background()));
+    let mut sinks = Sinks::open(config, &tracker, targets_out, controls.clone())?;
+    let ready = sinks.ready();
+    on_ready(&ready);
+    let mut summary = ServeSummary {
+        frame_sets: 0,
+        link: Some(ready.link),
+        gui: Some(ready.gui),
+    };
+    let mut swap = BackgroundSwap::new(config.nodes.is_some());
+    let mut noticed = false;
+    let clock = Instant::now();
+    let feed = Feed::start(source);
+    while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
+        swap.revert_if_asked(&mut tracker, &controls);
+        if !controls.running() {
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        }
+        swap.start_if_asked(&controls, &rig);
+        let set = match feed.next(FEED_POLL) {
+            Next::Waiting => continue,
+            Next::Set(Ok(Some(set))) => set,
+            Next::Set(Ok(None)) | Next::Ended => break,
+            // Too few cameras: the link's watchdog asserts the stop; keep trying.
+            // Logged once per spell (the GUI shows the latest reason throughout).
+            Next::Set(Err(e @ SourceError::TooFewCameras { .. })) => {
+                if !noticed {
+                    tracing::warn!("{e}");
+                }
+                sinks.set_notice(Some(e.to_string()));
+                noticed = true;
+                continue;
+            }
+            Next::Set(Err(e)) => return Err(e.into()),
+        };
+        if std::mem::take(&mut noticed) {
+            tracing::info!("frame set {}: enough cameras again", set.index());
+            sinks.set_notice(None);
+        }
+        if let Some(outcome) = swap.take(&set, &mut tracker, &controls) {
+            if matches!(outcome, crate::gui::Training::Done { .. }) {
+                sinks.retrained(set.index());
+            }
+            controls.set_training(outcome);
+        }
+        let report = tracker.step(&set);
+        sinks.publish(&tracker, set, &report, clock.elapsed().as_secs_f64())?;
+        summary.frame_sets += 1;
+    }
+    sinks.shutdown();
+    Ok(summary)
+}
