@@ -8,9 +8,11 @@
 //! is dropped from that frame set with a warning (`None` in [`FrameSet::images`]); a set
 //! with fewer than [`MIN_CAMERAS`] images ends the run with [`SourceError::TooFewCameras`].
 
+mod device;
 mod folder;
 pub mod live;
 mod replay;
+mod slot;
 #[cfg(feature = "v4l")]
 pub mod v4l_camera;
 mod video;

@@ -107,6 +107,35 @@ impl Tracker {
     /// that came out of one on each other's person (see the module's documentation).
     /// Returns the pairs of IDs that were swapped.
     pub(super) fn resolve_crossings(&mut self, now_s: f64) -> Vec<(u64, u64)> {
+        self.note_encounters(now_s);
+        let (candidates, done) = self.judge_parted(now_s);
+        let mut swaps = Vec::new();
+        let mut judged = vec![false; self.targets.len()];
+        for (_, i, j) in candidates {
+            if judged[i] || judged[j] {
+                continue;
+            }
+            judged[i] = true;
+            judged[j] = true;
+            swaps.push((self.targets[i].id, self.targets[j].id));
+            swap_identities(&mut self.targets, i, j);
+        }
+        // Judged pairs are not judged again.
+        for (i, j) in done {
+            let (a, b) = (self.targets[i].id, self.targets[j].id);
+            for (k, other) in [(i, b), (j, a)] {
+                if let Some(e) = &mut self.targets[k].encounter {
+                    e.met.retain(|m| m.id != other);
+                }
+            }
+        }
+        self.end_passes(now_s, &judged);
+        swaps
+    }
+
+    /// Extends each target's history and notes whom it is passing close to (or that it
+    /// has parted from everyone).
+    fn note_encounters(&mut self, now_s: f64) {
         let radius2 = self.config.interaction_radius_m.powi(2);
         let near = neighbours(&self.targets, radius2);
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
@@ -149,8 +178,12 @@ impl Tracker {
                 }
             }
         }
-        // Judge the pairs that met and have both been on their own long enough, most
-        // clearly crossed first.
+    }
+
+    /// The pairs that met and have both been on their own long enough, judged: those that
+    /// crossed, with how clearly (the crossed pairing's error over the kept one's, most
+    /// clearly crossed first), and every pair judged.
+    fn judge_parted(&self, now_s: f64) -> (Vec<(f64, usize, usize)>, Vec<(usize, usize)>) {
         let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
         let mut done: Vec<(usize, usize)> = Vec::new();
         for i in 0..self.targets.len() {
@@ -200,29 +233,13 @@ impl Tracker {
             }
         }
         candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-        let mut swaps = Vec::new();
-        let mut judged = vec![false; self.targets.len()];
-        for (_, i, j) in candidates {
-            if judged[i] || judged[j] {
-                continue;
-            }
-            judged[i] = true;
-            judged[j] = true;
-            swaps.push((self.targets[i].id, self.targets[j].id));
-            swap_identities(&mut self.targets, i, j);
-        }
-        // Judged pairs are not judged again.
-        for (i, j) in done {
-            let (a, b) = (self.targets[i].id, self.targets[j].id);
-            for (k, other) in [(i, b), (j, a)] {
-                if let Some(e) = &mut self.targets[k].encounter {
-                    e.met.retain(|m| m.id != other);
-                }
-            }
-        }
-        // A pass ends once its target has been on its own for `PARTED_S` and everyone it
-        // met and was not judged with is on their own too (or gone), or it waited
-        // `MAX_WAIT_S` for them.
+        (candidates, done)
+    }
+
+    /// A pass ends once its target has been on its own for `PARTED_S` and everyone it met
+    /// and was not judged with is on their own too (or gone), or it waited `MAX_WAIT_S`
+    /// for them; or once it was `judged`.
+    fn end_passes(&mut self, now_s: f64, judged: &[bool]) {
         let alone_long: Vec<(u64, bool)> = self
             .targets
             .iter()
@@ -247,7 +264,6 @@ impl Tracker {
                 t.encounter = None;
             }
         }
-        swaps
     }
 
     /// Whether colour rules a trade of identities out: each filter's box now, in the

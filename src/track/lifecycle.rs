@@ -6,7 +6,7 @@ use serde::Serialize;
 use super::Tracker;
 use super::weigh::overlap_free;
 use crate::cue::colour::Appearance;
-use crate::occlusion::Span;
+use crate::occlusion::{Region, Span};
 
 /// Unsupported targets closer than this take each other's support away: only the weakest
 /// of them is removed at a time.
@@ -32,6 +32,23 @@ impl Tracker {
         self.project_targets();
         let regions = self.target_regions();
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
+        self.take_models(&regions);
+        self.update_support(&regions);
+        let mut removed = self.remove_expired();
+        self.remove_merged(&ids, &regions, &mut removed);
+        let projected = std::mem::take(&mut self.projected);
+        self.projected = ids
+            .into_iter()
+            .zip(projected)
+            .filter(|(id, _)| !removed.iter().any(|(r, _)| r == id))
+            .map(|(_, p)| p)
+            .collect();
+        removed
+    }
+
+    /// Models for the cameras where a target is visible, overlaps no other target and has
+    /// none yet (colour, and each cue beyond colour that needs one).
+    fn take_models(&mut self, regions: &[Vec<Option<Region>>]) {
         // Which models to take: (target, camera, colour's missing, cues missing).
         let mut wanted: Vec<(usize, usize, bool, Vec<usize>)> = Vec::new();
         for i in 0..self.targets.len() {
@@ -71,9 +88,12 @@ impl Tracker {
                 self.targets[i].cue_models[q][c] = self.cues[q].model(c, region, seg);
             }
         }
-        // Support: the foreground that only this target explains, in its best camera. A
-        // filter that has settled beside a person another target already explains has
-        // almost none in every view; a real neighbour has some in at least one.
+    }
+
+    /// Support: the foreground that only this target explains, in its best camera. A
+    /// filter that has settled beside a person another target already explains has almost
+    /// none in every view; a real neighbour has some in at least one.
+    fn update_support(&mut self, regions: &[Vec<Option<Region>>]) {
         for (i, target) in self.targets.iter_mut().enumerate() {
             if target.scored_cameras < self.config.min_views {
                 continue;
@@ -103,6 +123,11 @@ impl Tracker {
                 target.unsupported_frames = 0;
             }
         }
+    }
+
+    /// Removes the targets that left the area, were lost, coasted too long or stayed
+    /// unsupported.
+    fn remove_expired(&mut self) -> Vec<(u64, Removal)> {
         let mut removed = Vec::new();
         let area = self.rig.area().clone();
         for target in &mut self.targets {
@@ -150,9 +175,20 @@ impl Tracker {
             }
             why.is_none()
         });
-        // Duplicates: the weaker of two targets closer than the merge distance for
-        // `merge_frames` frame sets in a row goes (people brushing past each other can
-        // pull two filters together for a moment; they part again when the people do).
+        removed
+    }
+
+    /// Duplicates: the weaker of two targets closer than the merge distance for
+    /// `merge_frames` frame sets in a row goes (people brushing past each other can pull
+    /// two filters together for a moment; they part again when the people do). `ids` and
+    /// `regions` are of the targets before [`Tracker::remove_expired`].
+    fn remove_merged(
+        &mut self,
+        ids: &[u64],
+        regions: &[Vec<Option<Region>>],
+        removed: &mut Vec<(u64, Removal)>,
+    ) {
+        let config = &self.config;
         let merge2 = config.merge_distance_m * config.merge_distance_m;
         let mut merging = vec![false; self.targets.len()];
         // With a single view the depth along a ray is the least certain coordinate, and
@@ -212,13 +248,5 @@ impl Tracker {
             k += 1;
             !gone[k - 1]
         });
-        let projected = std::mem::take(&mut self.projected);
-        self.projected = ids
-            .into_iter()
-            .zip(projected)
-            .filter(|(id, _)| !removed.iter().any(|(r, _)| r == id))
-            .map(|(_, p)| p)
-            .collect();
-        removed
     }
 }

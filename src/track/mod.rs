@@ -24,21 +24,25 @@ mod backend;
 pub mod calibrate;
 mod config;
 pub mod crossing;
+mod cues;
 pub mod feed;
 pub mod filter;
+mod front;
 mod input;
+mod labelling;
 pub mod labels;
 mod lifecycle;
+mod regions;
 mod register;
-pub use register::particle_share;
+mod score;
 mod target;
+mod times;
 mod weigh;
 
 use std::time::Instant;
 
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 use rayon::prelude::*;
-use serde::Serialize;
 
 pub use crate::cue::colour::Appearance;
 pub use crate::cue::score::{TargetJob, ViewJob};
@@ -47,115 +51,25 @@ pub use config::{
     ConfigError, DEFAULT_PARTICLES, InvalidParameter, MAX_PARTICLES, TrackerConfig, check_models,
     config_to_toml, load_config, parse_config,
 };
+use cues::rater_for;
 pub use feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use filter::ParticleFilter;
 pub use input::{FeedSet, ImageInput, Input, InputRef, InputSource};
+pub use labelling::relevant_rows;
 pub use lifecycle::Removal;
+pub use register::particle_share;
 pub use target::Target;
+pub use times::StageTimes;
+use times::ms;
 
 use crate::background::BackgroundModel;
-use crate::cue::colour;
 use crate::cue::{Cue, CueName};
-use crate::detect::{Detection, DetectionGrid, Known, OccupancyMap};
-use crate::features::{self, CameraFrames};
-use crate::geometry::PersonBox;
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::detect::{Detection, DetectionGrid, OccupancyMap};
+use crate::features::CameraFrames;
+use crate::occlusion::Region;
 use crate::rating::Rater;
 use crate::rig::Rig;
-use crate::segment::{
-    FloorViews, Light, Segmentation, ShadowColours, integrate, label_pixels, light,
-};
-use crate::source::FrameSet;
-use weigh::nearer_spans;
-
-/// Segmentation looks only where a box within this distance of the tracking area can
-/// project (targets are kept until 3 frame sets outside, particles spread beyond them).
-const RELEVANT_MARGIN_M: f64 = 1.0;
-/// ...widened by this many pixels (the z range of particles, rounding).
-const RELEVANT_PAD_PX: u32 = 12;
-
-/// Milliseconds per stage of one step. A cue's stage is its feature images (after
-/// segmentation) and its references (per target and camera, before scoring); the scoring
-/// of the hypotheses, all cues in one pass, is part of `filters`, and the time `filters`
-/// reports excludes the cues' references.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct StageTimes {
-    pub segment: f64,
-    pub occlusion: f64,
-    pub filters: f64,
-    pub resample: f64,
-    pub lifecycle: f64,
-    pub detect: f64,
-    /// The shared frame state (grey pyramids), when a cue beyond colour is in use.
-    pub features: f64,
-    pub edges: f64,
-    pub motion: f64,
-    pub flow: f64,
-    /// The online rating of the cues (adaptive fusion).
-    pub rating: f64,
-}
-
-impl StageTimes {
-    pub const NAMES: [&'static str; 11] = [
-        "segment",
-        "occlusion",
-        "filters",
-        "resample",
-        "lifecycle",
-        "detect",
-        "features",
-        "edges",
-        "motion",
-        "flow",
-        "rating",
-    ];
-
-    /// The stages that only cues beyond colour have: the shared frame state and each cue's
-    /// own stage.
-    pub const CUE_STAGES: [&'static str; 4] = ["features", "edges", "motion", "flow"];
-
-    pub fn values(&self) -> [f64; 11] {
-        [
-            self.segment,
-            self.occlusion,
-            self.filters,
-            self.resample,
-            self.lifecycle,
-            self.detect,
-            self.features,
-            self.edges,
-            self.motion,
-            self.flow,
-            self.rating,
-        ]
-    }
-
-    pub fn total(&self) -> f64 {
-        self.values().iter().sum()
-    }
-
-    /// Adds to a cue's own stage: its feature images and its references (colour's is
-    /// `segment`).
-    fn add_cue(&mut self, cue: CueName, ms: f64) {
-        match cue {
-            CueName::Colour => self.segment += ms,
-            CueName::Edges => self.edges += ms,
-            CueName::Motion => self.motion += ms,
-            CueName::Flow => self.flow += ms,
-        }
-    }
-}
-
-impl Serialize for StageTimes {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        use serde::ser::SerializeMap;
-        let mut map = serializer.serialize_map(Some(Self::NAMES.len()))?;
-        for (name, value) in Self::NAMES.iter().zip(self.values()) {
-            map.serialize_entry(name, &value)?;
-        }
-        map.end()
-    }
-}
+use crate::segment::{FloorViews, Light, Segmentation};
 
 /// What one step produced.
 #[derive(Debug, Clone, Default)]
@@ -219,47 +133,6 @@ pub struct Tracker {
     cue_weights: Vec<[f32; 4]>,
     /// Every cue is dropped in every camera: the targets coast.
     all_dropped: bool,
-}
-
-/// The rater of a tracker's cues (colour where enabled, and the cues beyond colour): the
-/// models of `[rating] models` where it has them, else the built-in ones. A folder whose
-/// models do not load is reported and the built-in models are used (the command line
-/// checks them before it builds a tracker: [`crate::rating::load_models`]).
-fn rater_for(config: &TrackerConfig, cameras: usize) -> Option<Rater> {
-    let cues: Vec<CueName> = CueName::ALL
-        .into_iter()
-        .filter(|c| config.cue.enabled.contains(c))
-        .collect();
-    let models = crate::rating::load_models(&cues, config.rating.models.as_deref())
-        .or_else(|e| {
-            tracing::error!("{e}; the built-in models rate the cues");
-            crate::rating::load_models(&cues, None)
-        })
-        .map_err(|e| tracing::error!("{e}; the cues are not rated"))
-        .ok()?;
-    Some(Rater::new(config.rating.clone(), cues, models, cameras))
-}
-
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
-}
-
-/// Per camera and image row, the columns the tracker's segmentation looks at: where the
-/// region of a `shape` standing within [`RELEVANT_MARGIN_M`] of the area can reach.
-pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
-    rig.cameras()
-        .par_iter()
-        .map(|c| {
-            crate::segment::relevant_columns(
-                c,
-                rig.area(),
-                shape,
-                RELEVANT_MARGIN_M,
-                0.1,
-                RELEVANT_PAD_PX,
-            )
-        })
-        .collect()
 }
 
 impl Tracker {
@@ -490,6 +363,32 @@ impl Tracker {
         times.filters = ms(t) - references - late_labels;
 
         let t = Instant::now();
+        self.resample(dt_s);
+        times.resample = ms(t);
+
+        let t = Instant::now();
+        let swapped = self.resolve_crossings(timestamp_s);
+        let removed = self.lifecycle();
+        times.lifecycle = ms(t);
+
+        let t = Instant::now();
+        let (detections, registered) = self.detect_new();
+        times.detect = ms(t);
+
+        StepReport {
+            index,
+            timestamp_s,
+            detections,
+            registered,
+            removed,
+            swapped,
+            stage_ms: times,
+        }
+    }
+
+    /// Each scored filter's weighted mean, smoothed exponentially into its target's
+    /// estimate and velocity (`dt_s` since the last frame set), then resampled.
+    fn resample(&mut self, dt_s: f64) {
         let (smoothing, min_views) = (self.config.smoothing, self.config.min_views);
         self.targets.par_iter_mut().for_each(|target| {
             if target.scored_cameras < min_views {
@@ -504,14 +403,12 @@ impl Tracker {
             let (filter, rng) = (&mut target.filter, &mut target.rng);
             filter.resample(count, rng);
         });
-        times.resample = ms(t);
+    }
 
-        let t = Instant::now();
-        let swapped = self.resolve_crossings(timestamp_s);
-        let removed = self.lifecycle();
-        times.lifecycle = ms(t);
-
-        let t = Instant::now();
+    /// Step 5: the detection scan, and the registration of the detections seen in
+    /// `confirm_frames` consecutive frame sets; the particle budget is re-split. Returns
+    /// this frame set's detections and the IDs registered.
+    fn detect_new(&mut self) -> (Vec<Detection>, Vec<u64>) {
         let known = self.known_targets();
         // With every cue dropped the frames say nothing to trust: no one is detected.
         let detections = if self.all_dropped {
@@ -549,442 +446,6 @@ impl Tracker {
         self.pending = streaks;
         let registered = self.register(&confirmed, known, true);
         self.split_budget();
-        times.detect = ms(t);
-
-        StepReport {
-            index,
-            timestamp_s,
-            detections,
-            registered,
-            removed,
-            swapped,
-            stage_ms: times,
-        }
-    }
-
-    /// The per-camera half of a step, as a camera node runs it on its cameras' frames
-    /// (the other cameras `None` in `set`), on the CPU: each camera's light, first-pass
-    /// labels, frame state, cue features and thumb, as [`CameraFeed`]s. A tracker given
-    /// these in a [`FeedSet`] steps exactly as on the images.
-    pub fn front(&mut self, set: &FrameSet) -> Vec<Option<CameraFeed>> {
-        self.measure_light(set);
-        self.label_cpu(set);
-        if !self.cues.is_empty() {
-            features::advance_all(&mut self.frames, &set.images);
-            for cue in &mut self.cues {
-                cue.prepare(&self.frames);
-            }
-        }
-        let (cameras, segs, lights, cues) = (
-            self.rig.cameras(),
-            &self.segmentations,
-            &self.lights,
-            &self.cues,
-        );
-        (0..cameras.len())
-            .into_par_iter()
-            .map(|c| {
-                let image = set.images.get(c)?.as_ref()?;
-                let seg = segs.get(c)?.as_ref()?;
-                let light = lights.get(c).copied().unwrap_or_default();
-                let rgb = image.as_raw();
-                let shadow_bins = seg
-                    .shadow_px
-                    .iter()
-                    .map(|&p| light.pixel_bin(rgb, p))
-                    .collect();
-                let thumb = crate::rating::Thumb::of(image);
-                Some(CameraFeed {
-                    version: FEED_VERSION,
-                    camera: cameras[c].name().to_string(),
-                    frame: set.index,
-                    capture_s: set.timestamp_s,
-                    light: light.gain,
-                    width_px: seg.width_px,
-                    height_px: seg.height_px,
-                    labels: seg.labels.clone(),
-                    shadow_px: seg.shadow_px.clone(),
-                    shadow_bins,
-                    cues: cues
-                        .iter()
-                        .filter_map(|q| Some((q.name(), q.export(c)?)))
-                        .collect(),
-                    thumb_width_px: thumb.width_px,
-                    thumb_height_px: thumb.height_px,
-                    thumb_rgb: thumb.rgb,
-                })
-            })
-            .collect()
-    }
-
-    /// The per-camera half of a step from camera nodes' feeds ([`Tracker::front`]): their
-    /// lights, labels and cue features are installed, and the cross-view shadow test and
-    /// the integral images are made here, as [`Tracker::segment`] does on the images.
-    fn take_feeds(&mut self, set: &FeedSet, times: &mut StageTimes) {
-        if self.gpu.take().is_some() {
-            let why = "camera nodes send labels, which the GPU path does not take";
-            tracing::warn!("{why}; the CPU tracks");
-            self.gpu_failure = Some(why.into());
-        }
-        let t = Instant::now();
-        let n = self.rig.cameras().len();
-        let cameras = self.rig.cameras();
-        // A feed that does not fit its camera is that camera lost (the node side checks
-        // this too: `node::NodeSource`).
-        let feeds: Vec<Option<&CameraFeed>> = (0..n)
-            .map(|c| {
-                let feed = set.feeds.get(c).and_then(|f| f.as_deref())?;
-                let camera = &cameras[c];
-                match feed.check_camera(camera.width_px(), camera.height_px()) {
-                    Ok(()) => Some(feed),
-                    Err(e) => {
-                        tracing::warn!("frame set {}: {e}; camera left out", set.index);
-                        None
-                    }
-                }
-            })
-            .collect();
-        self.in_set = feeds.iter().map(Option::is_some).collect();
-        for (c, feed) in feeds.iter().enumerate() {
-            if let Some(feed) = feed {
-                self.lights[c] = feed.light();
-            }
-            self.segmentations[c] = feed.map(CameraFeed::segmentation);
-        }
-        self.finish_labels(InputRef::Feeds(set));
-        times.segment = ms(t);
-        let cameras = self.rig.cameras();
-        for cue in &mut self.cues {
-            let t = Instant::now();
-            for (c, feed) in feeds.iter().enumerate() {
-                let data = feed.and_then(|f| {
-                    f.cues
-                        .iter()
-                        .find(|(name, _)| *name == cue.name())
-                        .map(|(_, d)| &d[..])
-                });
-                let size = (cameras[c].width_px(), cameras[c].height_px());
-                if let Err(e) = cue.import(c, data, size) {
-                    tracing::warn!(
-                        "frame set {}, camera {}: {e}; the cue does not judge there",
-                        set.index,
-                        cameras[c].name()
-                    );
-                }
-            }
-            times.add_cue(cue.name(), ms(t));
-        }
-    }
-
-    /// Labels the frame set. On the CPU path the segmentations are complete on return; on
-    /// the GPU path the labels are only submitted, and [`Tracker::await_labels`] reads
-    /// them back in the scoring's wait (one readback per frame set).
-    fn segment(&mut self, set: &FrameSet) {
-        self.in_set = set.images.iter().map(Option::is_some).collect();
-        self.measure_light(set);
-        if let Some(gpu) = &mut self.gpu {
-            match gpu.submit_labels(&set.images, &self.lights) {
-                Ok(()) => {
-                    self.labels_pending = true;
-                    return;
-                }
-                Err(e) => self.gpu_failed("segmentation", e),
-            }
-        }
-        self.label_cpu(set);
-        self.finish_labels(InputRef::Images(set));
-    }
-
-    /// The GPU's labels of this frame set, when they are still on their way: after the
-    /// scoring's wait, or waiting for them here. A GPU that fails here is given up, and
-    /// the CPU labels the frame set.
-    pub(super) fn await_labels(&mut self, set: &FrameSet) {
-        if !std::mem::take(&mut self.labels_pending) {
-            return;
-        }
-        // Without the GPU (it failed since the labels were submitted) nothing comes back.
-        let collected = self
-            .gpu
-            .as_mut()
-            .map(|gpu| gpu.collect_labels(&mut self.segmentations));
-        match collected {
-            Some(Ok(())) => {}
-            Some(Err(e)) => {
-                self.gpu_failed("segmentation", e);
-                self.label_cpu(set);
-            }
-            None => self.label_cpu(set),
-        }
-        self.finish_labels(InputRef::Images(set));
-    }
-
-    /// The shadow confirmation (where the GPU did not make it) and the integral images.
-    /// A turned shadow pixel's bin comes from the image, or from its camera node's feed.
-    fn finish_labels(&mut self, input: InputRef<'_>) {
-        // The GPU confirms shadows in its segmentation's submission.
-        if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
-            let bins: Vec<Option<&[u8]>> = match input {
-                InputRef::Images(_) => Vec::new(),
-                InputRef::Feeds(set) => set
-                    .feeds
-                    .iter()
-                    .map(|f| f.as_deref().map(|f| &f.shadow_bins[..]))
-                    .collect(),
-            };
-            let colours = match input {
-                InputRef::Images(set) => ShadowColours::Images(&set.images, &self.lights),
-                InputRef::Feeds(_) => ShadowColours::Bins(&bins),
-            };
-            self.floor_views
-                .confirm_shadows_with(&mut self.segmentations, colours);
-        }
-        self.segmentations
-            .par_iter_mut()
-            .flatten()
-            .for_each(integrate);
-    }
-
-    /// Each delivered camera's light against its background model (kept as it was for a
-    /// camera missing from the set or a frame that cannot say, such as a blackout;
-    /// unchanged throughout without `follow_light`).
-    fn measure_light(&mut self, set: &FrameSet) {
-        let params = self.config.segment;
-        if !params.follow_light {
-            return;
-        }
-        self.lights
-            .par_iter_mut()
-            .zip(set.images.par_iter())
-            .zip(self.background.cameras.par_iter())
-            .zip(self.relevant_rows.par_iter())
-            .for_each(|(((light, image), background), rows)| {
-                if let Some(image) = image
-                    && let Some(measured) =
-                        light::estimate(image, background, rows, params.light_deadband)
-                {
-                    *light = measured;
-                }
-            });
-    }
-
-    fn label_cpu(&mut self, set: &FrameSet) {
-        let params = self.config.segment;
-        self.segmentations
-            .par_iter_mut()
-            .zip(set.images.par_iter())
-            .zip(self.background.cameras.par_iter())
-            .zip(self.floor_views.eligible.par_iter())
-            .zip(self.relevant_rows.par_iter().zip(self.lights.par_iter()))
-            .for_each(
-                |((((slot, image), background), floor), (rows, light))| match image {
-                    Some(image) => {
-                        let mut seg = slot.take().unwrap_or_default();
-                        label_pixels(image, background, floor, rows, &params, light, &mut seg);
-                        *slot = Some(seg);
-                    }
-                    None => *slot = None,
-                },
-            );
-    }
-
-    /// The region of `shape` at `position_m` in every rig camera, whether or not it
-    /// delivered a frame in this set (see [`Tracker::delivered`]).
-    pub(super) fn project(&self, shape: &PersonBox, position_m: DVec3) -> Vec<Option<Region>> {
-        self.rig
-            .cameras()
-            .iter()
-            .map(|c| occlusion::region(c, shape, position_m))
-            .collect()
-    }
-
-    /// `regions` without the cameras that delivered no frame in this set.
-    pub(super) fn delivered(&self, regions: &[Option<Region>]) -> Vec<Option<Region>> {
-        regions
-            .iter()
-            .zip(&self.in_set)
-            .map(|(r, &delivered)| r.filter(|_| delivered))
-            .collect()
-    }
-
-    /// Projects every target at its current estimate, once per step (after the filters
-    /// moved them); the occlusion test of the next step, the lifecycle and the detection
-    /// scan all read these.
-    pub(super) fn project_targets(&mut self) {
-        let projected = self
-            .targets
-            .par_iter()
-            .map(|t| self.project(&t.shape, t.position_m))
-            .collect();
-        self.projected = projected;
-    }
-
-    /// Every target's region per camera at its current estimate (in `targets` order), in
-    /// the cameras that delivered.
-    pub(super) fn target_regions(&self) -> Vec<Vec<Option<Region>>> {
-        debug_assert_eq!(self.projected.len(), self.targets.len());
-        self.projected.iter().map(|r| self.delivered(r)).collect()
-    }
-
-    /// The targets as the detection scan and registration see them.
-    pub(super) fn known_targets(&self) -> Vec<Known> {
-        self.targets
-            .iter()
-            .zip(self.target_regions())
-            .map(|(t, regions)| Known {
-                position_m: t.position_m.truncate(),
-                regions,
-            })
-            .collect()
-    }
-
-    fn occlusion_test(&mut self) {
-        self.regions = self.target_regions();
-        for c in 0..self.rig.cameras().len() {
-            let in_camera: Vec<Option<Region>> = self.regions.iter().map(|r| r[c]).collect();
-            let uncovered = occlusion::uncovered_fractions(&in_camera);
-            for (target, f) in self.targets.iter_mut().zip(uncovered) {
-                target.visible[c] = f >= MIN_UNCOVERED_FRACTION;
-                target.uncovered[c] = f;
-            }
-        }
-    }
-
-    /// Diagnostics: what a hypothesis at `position_m` for target `id` scores in each camera
-    /// against the last step's segmentation and occlusion test: `(camera, visible, score)`
-    /// for every camera where the target has a model and the box projects.
-    pub fn probe(&self, id: u64, position_m: DVec3) -> Vec<(usize, bool, colour::Score)> {
-        let Some(i) = self.targets.iter().position(|t| t.id == id) else {
-            return Vec::new();
-        };
-        if self.regions.len() != self.targets.len() {
-            return Vec::new();
-        }
-        let target = &self.targets[i];
-        let exclude = nearer_spans(&self.regions, i);
-        (0..self.rig.cameras().len())
-            .filter_map(|c| {
-                let seg = self.segmentations[c].as_ref()?;
-                let model = target.models[c].as_ref()?;
-                let region = occlusion::region(&self.rig.cameras()[c], &target.shape, position_m)?;
-                let score = colour::bhattacharyya(seg, &region, model, &exclude[c]);
-                Some((c, target.visible[c], score))
-            })
-            .collect()
-    }
-
-    /// The frame state and every cue's feature images of a frame set (when a cue beyond
-    /// colour is in use).
-    fn prepare_cues(&mut self, set: &FrameSet, times: &mut StageTimes) {
-        if self.cues.is_empty() {
-            return;
-        }
-        let t = Instant::now();
-        features::advance_all(&mut self.frames, &set.images);
-        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
-        if !on_gpu.is_empty() {
-            let delivered: Vec<bool> = set.images.iter().map(Option::is_some).collect();
-            if let Some(gpu) = &mut self.gpu
-                && let Err(e) = gpu.prepare_features(&delivered)
-            {
-                self.gpu_failed("cue features", e);
-            }
-        }
-        times.features = ms(t);
-        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
-        for (q, cue) in self.cues.iter_mut().enumerate() {
-            // A cue the GPU scores prepares its CPU features only when a registration
-            // needs a model from them (`register`).
-            self.cpu_cues_stale[q] = on_gpu.contains(&cue.name());
-            if self.cpu_cues_stale[q] {
-                continue;
-            }
-            let t = Instant::now();
-            cue.prepare(&self.frames);
-            times.add_cue(cue.name(), ms(t));
-        }
-    }
-
-    /// Rates the cues in the cameras that are due ([`Rater::observe`]) and sets the
-    /// weights the scoring uses.
-    fn rate_cues(&mut self, input: InputRef<'_>) {
-        let Some(rater) = &mut self.rater else {
-            return;
-        };
-        match input {
-            InputRef::Images(set) => {
-                rater.observe(set.index, &set.images, &self.frames);
-            }
-            InputRef::Feeds(set) => {
-                let thumbs = (0..self.cue_weights.len())
-                    .map(|c| set.feeds.get(c).and_then(|f| f.as_ref()).map(|f| f.thumb()))
-                    .collect();
-                rater.observe_thumbs(set.index, thumbs, &self.frames);
-            }
-        }
-        for (c, weights) in self.cue_weights.iter_mut().enumerate() {
-            for cue in CueName::ALL {
-                weights[cue as usize] = rater.weight(c, cue);
-            }
-        }
-        self.all_dropped = rater.all_dropped();
-    }
-
-    /// Per camera, the class and weight of every rated cue (empty without adaptive
-    /// fusion).
-    pub fn ratings(&self) -> Vec<Vec<crate::rating::Rating>> {
-        self.rater.as_ref().map(Rater::ratings).unwrap_or_default()
-    }
-
-    /// [`Tracker::ratings`] by camera name and cue name, as `--json-out` and the link
-    /// report them (empty without adaptive fusion).
-    pub fn ratings_by_camera(&self) -> crate::rating::CueWeights {
-        self.rig
-            .cameras()
-            .iter()
-            .zip(self.ratings())
-            .map(|(camera, ratings)| {
-                let cues = ratings
-                    .into_iter()
-                    .map(|r| {
-                        let weight = crate::rating::CueWeight {
-                            class: r.class,
-                            weight: r.weight,
-                        };
-                        (r.cue.to_string(), weight)
-                    })
-                    .collect();
-                (camera.name().to_string(), cues)
-            })
-            .collect()
-    }
-
-    /// Whether every cue is dropped in every camera, so that the targets coast.
-    pub fn all_cues_dropped(&self) -> bool {
-        self.all_dropped
-    }
-
-    /// Prepares on the CPU, for this frame set, the cues whose models a registration is
-    /// about to take and whose features only the GPU has.
-    pub(super) fn refresh_cpu_cues(&mut self) {
-        for (q, cue) in self.cues.iter_mut().enumerate() {
-            if self.cpu_cues_stale[q] && cue.needs_model() {
-                cue.prepare(&self.frames);
-                self.cpu_cues_stale[q] = false;
-            }
-        }
-    }
-
-    /// Segmentation, frame state and cue features of a frame set, without tracking (for
-    /// calibration).
-    pub fn prepare(&mut self, set: &FrameSet) {
-        self.segment(set);
-        self.await_labels(set);
-        self.prepare_cues(set, &mut StageTimes::default());
-    }
-
-    /// Segments a frame set without tracking (for `register_at` before the first step).
-    pub fn segment_only(&mut self, set: &FrameSet) {
-        self.segment(set);
-        self.await_labels(set);
+        (detections, registered)
     }
 }

@@ -1,0 +1,63 @@
+//! The detection scan's parameters (`[detect]` of a tracker config).
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectParams {
+    /// Floor grid spacing.
+    pub cell_m: f64,
+    /// Mean occupancy over the unoccluded cameras that a detection needs (the paper asks
+    /// 70% of its projected box in each; docs/DESIGN.md, "Why 0.4", says why this is lower
+    /// here).
+    pub min_occupancy: f64,
+    /// Occupancy that each unoccluded camera must reach on its own.
+    pub min_camera_occupancy: f64,
+    /// Paper: a target must be seen by at least 2 cameras. Not read from the config file:
+    /// the tracker sets it to [`crate::track::TrackerConfig::min_views`].
+    #[serde(skip)]
+    pub min_cameras: usize,
+    /// Detections closer than this to a stronger one are suppressed.
+    pub nms_radius_m: f64,
+    /// Cells closer than this to an existing target are not scanned.
+    pub exclusion_radius_m: f64,
+    /// Passing cells within this radius of a peak refine its position.
+    pub refine_radius_m: f64,
+    /// A tracked target explains the foreground within its silhouette widened by this
+    /// fraction of its width on each side: arms, a stride and loose clothes reach past the
+    /// 0.2 x 0.3 m box, and between two close companions that unexplained foreground can
+    /// fill a ghost's box. Only the foreground is explained: which cameras can judge a
+    /// cell (at most 30% of it under known silhouettes) does not change, so the margin can
+    /// only remove detections, never let one through. 0 turns it off.
+    pub cover_margin: f64,
+    /// The most floor cells the scan grid may have (each holds its box's region in every
+    /// camera): a tracking area too large for the cell size is refused, not allocated.
+    pub max_cells: u64,
+    /// A grid of more cells than this is scanned coarse to fine: first on cells twice
+    /// the size with both occupancy thresholds lowered to `coarse_fraction` of theirs,
+    /// then at `cell_m` only within one coarse cell of a coarse cell that passed; the
+    /// other cells are not scored (0).
+    /// The default, 10,000, is a 10 x 10 m area at 0.1 m: rooms are scanned whole.
+    pub coarse_above_cells: u64,
+    /// See `coarse_above_cells`.
+    pub coarse_fraction: f64,
+}
+
+/// The default cap on the scan grid: a 100 x 100 m hall at 0.1 m cells.
+pub const DEFAULT_MAX_CELLS: u64 = 1_000_000;
+
+impl Default for DetectParams {
+    fn default() -> Self {
+        DetectParams {
+            cell_m: 0.1,
+            min_occupancy: 0.4,
+            min_camera_occupancy: 0.25,
+            min_cameras: 2,
+            nms_radius_m: 0.4,
+            exclusion_radius_m: 0.5,
+            refine_radius_m: 0.25,
+            cover_margin: 0.5,
+            max_cells: DEFAULT_MAX_CELLS,
+            coarse_above_cells: 10_000,
+            coarse_fraction: 0.6,
+        }
+    }
+}
