@@ -102,6 +102,10 @@ pub fn walking_velocity(history: &VecDeque<(f64, DVec2)>) -> DVec2 {
     }
 }
 
+/// A pair of targets (by index) that crossed, with how clearly: the crossed pairing's
+/// error over the kept one's (smaller is clearer).
+type Candidate = (f64, usize, usize);
+
 impl Tracker {
     /// Notes close passes, judges those that ended, and swaps the identities of targets
     /// that came out of one on each other's person (see the module's documentation).
@@ -183,8 +187,8 @@ impl Tracker {
     /// The pairs that met and have both been on their own long enough, judged: those that
     /// crossed, with how clearly (the crossed pairing's error over the kept one's, most
     /// clearly crossed first), and every pair judged.
-    fn judge_parted(&self, now_s: f64) -> (Vec<(f64, usize, usize)>, Vec<(usize, usize)>) {
-        let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+    fn judge_parted(&self, now_s: f64) -> (Vec<Candidate>, Vec<(usize, usize)>) {
+        let mut candidates: Vec<Candidate> = Vec::new();
         let mut done: Vec<(usize, usize)> = Vec::new();
         for i in 0..self.targets.len() {
             let Some(e) = &self.targets[i].encounter else {
