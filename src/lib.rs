@@ -10,7 +10,7 @@
 //! [`track`] runs the particle filters and the target lifecycle on top of them. [`gpu`]
 //! runs segmentation, the colour scoring and the cues beyond colour as WGSL kernels,
 //! implementing the contracts of `segment`, `features`, `cue::score`, `cue::edges`,
-//! `cue::motion` and `cue::flow`. Around it: [`output`], [`bench`], the robot [`link`], the
+//! `cue::motion` and `cue::flow`. Around it: [`output`], [`bench`](mod@bench), the robot [`link`], the
 //! [`gui`], [`serve`] and [`demo`]; [`node`] runs the per-camera half on camera nodes
 //! that publish to the tracker over Zenoh.
 
@@ -21,6 +21,7 @@ pub mod demo;
 pub mod detect;
 pub mod eval;
 pub mod features;
+pub mod files;
 pub mod geometry;
 pub mod gpu;
 pub mod gui;

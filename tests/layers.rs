@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 /// Bottom to top.
 const LAYERS: &[&[&str]] = &[
-    &["params", "geometry", "eval", "sync", "limits"],
+    &["params", "geometry", "files", "eval", "sync", "limits"],
     &["rig", "synth"],
     &["source"],
     &["background", "segment", "features", "occlusion"],

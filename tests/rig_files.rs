@@ -76,7 +76,7 @@ fn saved_rig_loads_back_identically() {
 #[test]
 fn missing_file_is_a_read_error_naming_it() {
     let err = Rig::load(Path::new("/nonexistent/rig.toml")).unwrap_err();
-    assert!(matches!(err, RigError::Read { .. }));
+    assert!(matches!(err, RigError::File(_)));
     assert!(err.to_string().contains("/nonexistent/rig.toml"));
 }
 

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 pub use train::{MEDIAN_MAX_FRAMES, train};
 
+use crate::files::FileError;
 use crate::rig::Rig;
 use crate::source::{ImageFolders, SourceError};
 
@@ -40,16 +41,8 @@ pub enum Method {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BackgroundError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path}: {message}")]
     Invalid { path: PathBuf, message: String },
     #[error("{path} (camera \"{camera}\"): {message}")]
@@ -110,10 +103,8 @@ impl BackgroundModel {
     }
 
     pub fn save(&self, dir: &Path) -> Result<(), BackgroundError> {
-        let write_error = |path: &Path, source| BackgroundError::Write {
-            path: path.to_owned(),
-            source,
-        };
+        let write_error =
+            |path: &Path, source| BackgroundError::File(FileError::write(path)(source));
         for camera in &self.cameras {
             let sub = dir.join(&camera.camera);
             std::fs::create_dir_all(&sub).map_err(|e| write_error(&sub, e))?;
@@ -164,10 +155,7 @@ impl BackgroundModel {
     /// order) with the same image sizes.
     pub fn load(dir: &Path, rig: &Rig) -> Result<BackgroundModel, BackgroundError> {
         let path = dir.join(MANIFEST);
-        let text = std::fs::read_to_string(&path).map_err(|source| BackgroundError::Read {
-            path: path.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(&path).map_err(FileError::read(&path))?;
         let manifest: Manifest = toml::from_str(&text).map_err(|e| BackgroundError::Invalid {
             path: path.clone(),
             message: e.to_string(),

@@ -26,11 +26,8 @@ pub const DEFAULT_THRESHOLD_M: f64 = 1.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path} line {line}: {message}")]
     Format {
         path: PathBuf,

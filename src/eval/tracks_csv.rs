@@ -21,6 +21,8 @@ use glam::DVec3;
 
 use super::EvalError;
 
+use crate::files::FileError;
+
 /// The column names, in the order cuetrack writes them.
 pub const COLUMNS: [&str; 5] = ["frame", "id", "x", "y", "z"];
 
@@ -116,10 +118,7 @@ impl TrackTable {
     }
 
     pub fn read(path: &Path) -> Result<TrackTable, EvalError> {
-        let bytes = std::fs::read(path).map_err(|source| EvalError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let bytes = std::fs::read(path).map_err(FileError::read(path))?;
         Self::from_reader(bytes.as_slice(), path)
     }
 
@@ -136,10 +135,7 @@ impl TrackTable {
         let mut text = Vec::new();
         reader
             .read_to_end(&mut text)
-            .map_err(|source| EvalError::Read {
-                path: path.to_owned(),
-                source,
-            })?;
+            .map_err(FileError::read(path))?;
         let first = text
             .iter()
             .copied()

@@ -1,5 +1,5 @@
 //! The particle-scoring kernel (`shaders/score.wgsl`): every hypothesis of every target in
-//! every scoring camera in one submission, the GPU twin of [`crate::track::score`]. One
+//! every scoring camera in one submission, the GPU twin of [`crate::cue::score`]. One
 //! u32 per particle comes back: its weighted mean coefficient and fill as 16-bit fractions
 //! ([`crate::cue::score::Means`]); the CPU turns it into the likelihood and multiplies in
 //! the repulsion between targets, for either backend alike.

@@ -19,7 +19,7 @@
 //! foreground mask of the same: magenta foreground, blue shadow, transparent background),
 //! `GET /favicon.svg`,
 //! `POST /api/{start,stop,train,revert-background,reset,select}` (JSON bodies, see
-//! [`handle_control`]).
+//! `handle_control`).
 
 pub mod controls;
 pub mod http;

@@ -39,7 +39,7 @@ pub struct CameraView {
     pub height_px: u32,
     pub centre_m: [f64; 3],
     /// The image corners (top-left, top-right, bottom-right, bottom-left) pushed out to
-    /// [`FRUSTUM_DEPTH_M`] along their rays.
+    /// `FRUSTUM_DEPTH_M` along their rays.
     pub frustum_m: [[f64; 3]; 4],
 }
 

@@ -39,10 +39,7 @@ impl ImageFormat {
 
     /// Writes `image` to `path` in this format.
     pub fn save(self, image: &image::RgbImage, path: &Path) -> Result<(), OutputError> {
-        let io = |e: image::ImageError| OutputError {
-            path: path.to_owned(),
-            source: std::io::Error::other(e),
-        };
+        let io = |e: image::ImageError| FileError::write_other(path, e);
         match self {
             ImageFormat::Png => image.save(path).map_err(io),
             ImageFormat::Jpeg => {
@@ -50,38 +47,26 @@ impl ImageFormat {
                 image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85)
                     .encode_image(image)
                     .map_err(io)?;
-                out.flush().map_err(|source| OutputError {
-                    path: path.to_owned(),
-                    source,
-                })
+                out.flush().map_err(FileError::write(path))
             }
         }
     }
 }
 
 use crate::eval::TrackFormat;
+use crate::files::FileError;
 use crate::track::{Removal, StageTimes, StepReport, Tracker};
 
-#[derive(Debug, thiserror::Error)]
-#[error("{path}: cannot write: {source}")]
-pub struct OutputError {
-    pub path: PathBuf,
-    pub source: std::io::Error,
-}
+/// What output returns when a file cannot be written.
+pub type OutputError = crate::files::FileError;
 
 fn create(path: &Path) -> Result<BufWriter<File>, OutputError> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| OutputError {
-            path: parent.to_owned(),
-            source,
-        })?;
+        std::fs::create_dir_all(parent).map_err(FileError::write(parent))?;
     }
     File::create(path)
         .map(BufWriter::new)
-        .map_err(|source| OutputError {
-            path: path.to_owned(),
-            source,
-        })
+        .map_err(FileError::write(path))
 }
 
 /// Streams `tracks.csv`.
@@ -100,10 +85,7 @@ impl TracksWriter {
     pub fn create_as(path: &Path, format: TrackFormat) -> Result<TracksWriter, OutputError> {
         let mut out = create(path)?;
         if let Some(header) = format.header() {
-            writeln!(out, "{header}").map_err(|source| OutputError {
-                path: path.to_owned(),
-                source,
-            })?;
+            writeln!(out, "{header}").map_err(FileError::write(path))?;
         }
         Ok(TracksWriter {
             path: path.to_owned(),
@@ -120,10 +102,7 @@ impl TracksWriter {
             }
             self.out.flush()
         })();
-        result.map_err(|source| OutputError {
-            path: self.path.clone(),
-            source,
-        })
+        result.map_err(FileError::write(&self.path))
     }
 }
 
@@ -274,9 +253,6 @@ impl JsonWriter {
             writeln!(self.out)?;
             self.out.flush()
         })();
-        result.map_err(|source| OutputError {
-            path: self.path.clone(),
-            source,
-        })
+        result.map_err(FileError::write(&self.path))
     }
 }

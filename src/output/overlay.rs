@@ -48,7 +48,7 @@ struct Label {
 }
 
 /// The overlay of `set` after `tracker` has stepped on it, each camera's view at `scale`
-/// times its size (at most [`MAX_TILE_WIDTH_PX`] wide; scale in (0, 1]).
+/// times its size (at most `MAX_TILE_WIDTH_PX` wide; scale in (0, 1]).
 pub fn render_overlay(set: &FrameSet, tracker: &Tracker, scale: f64) -> RgbImage {
     render_overlay_with_truth(set, tracker, scale, &[])
 }

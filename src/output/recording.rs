@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{OutputError, TracksWriter};
 use crate::background::BackgroundModel;
+use crate::files::FileError;
 use crate::rig::Rig;
 use crate::track::{Tracker, TrackerConfig};
 
@@ -77,17 +78,11 @@ pub struct Recorder {
 }
 
 fn io_error(path: &Path) -> impl Fn(std::io::Error) -> OutputError + '_ {
-    move |source| OutputError {
-        path: path.to_owned(),
-        source,
-    }
+    move |source| FileError::write(path)(source)
 }
 
 fn other(path: &Path, message: String) -> OutputError {
-    OutputError {
-        path: path.to_owned(),
-        source: std::io::Error::other(message),
-    }
+    FileError::write_other(path, message)
 }
 
 impl Recorder {

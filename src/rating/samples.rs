@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::{Class, Rater, RatingParams, features};
 use crate::cue::CueName;
+use crate::files::FileError;
 
 /// One labelled sample: a cue in a camera over one window of frame sets.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -25,11 +26,8 @@ pub struct Sample {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SamplesError {
-    #[error("{path}: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error("{path}, line {line}: {message}")]
     Parse {
         path: PathBuf,
@@ -64,10 +62,7 @@ pub fn write_csv(samples: &[Sample], mut w: impl std::io::Write) -> std::io::Res
 
 /// Reads what [`write_csv`] wrote.
 pub fn read_csv(path: &Path) -> Result<Vec<Sample>, SamplesError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SamplesError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     let parse = |line: usize, message: String| SamplesError::Parse {
         path: path.to_owned(),
         line,
@@ -178,10 +173,7 @@ pub fn hand_tagged(dir: &Path, cue: CueName) -> Result<Vec<Sample>, SamplesError
             message: format!("hand-tagged stills rate colour and edges only, not {cue}"),
         });
     }
-    let text = std::fs::read_to_string(&list).map_err(|source| SamplesError::Read {
-        path: list.clone(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(&list).map_err(FileError::read(&list))?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();

@@ -16,21 +16,14 @@ use std::path::{Path, PathBuf};
 pub use area::TrackingArea;
 pub use file::{RIG_FILE_HEADER, parse_rig, rig_to_toml};
 
+use crate::files::FileError;
 use crate::geometry::Camera;
 
 /// Everything that can go wrong reading, validating or importing a rig.
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}{}: {}{field}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default(), camera.as_ref().map(|c| format!("camera \"{c}\", ")).unwrap_or_default())]
@@ -71,19 +64,13 @@ impl Rig {
 
     /// Reads and validates a rig file.
     pub fn load(path: &Path) -> Result<Rig, RigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
         parse_rig(&text, path)
     }
 
     /// Writes the rig in the native TOML format.
     pub fn save(&self, path: &Path) -> Result<(), RigError> {
-        std::fs::write(path, rig_to_toml(self)).map_err(|source| RigError::Write {
-            path: path.to_owned(),
-            source,
-        })
+        Ok(std::fs::write(path, rig_to_toml(self)).map_err(FileError::write(path))?)
     }
 
     pub fn cameras(&self) -> &[Camera] {

@@ -13,7 +13,7 @@
 //!   is pixel (0, 0) of the exported video.
 //! - The tracking area is not in the file: the importer takes the bounding rectangle of
 //!   the floor where a standing person is seen by all cameras but one (see
-//!   [`covered_area`]); the user can edit it.
+//!   `covered_area`); the user can edit it.
 
 use std::path::Path;
 
@@ -21,15 +21,13 @@ use glam::{DMat3, DVec2, DVec3};
 
 use super::file::{MAX_IMAGE_SIDE_PX, check_camera_name, check_rotation};
 use super::{Rig, RigError, TrackingArea};
+use crate::files::FileError;
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
 const MILLIMETRES_PER_METRE: f64 = 1000.0;
 
 pub fn import(path: &Path) -> Result<Rig, RigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     parse(&text, path)
 }
 

@@ -26,6 +26,7 @@ use glam::{DMat3, DVec3};
 
 use super::file::{MAX_IMAGE_SIDE_PX, check_camera_name, check_rotation};
 use super::{RigError, TrackingArea};
+use crate::files::FileError;
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
 const MILLIMETRES_PER_METRE: f64 = 1000.0;
@@ -57,10 +58,7 @@ pub struct Fit {
 /// order). `image_size` rescales the intrinsics to frames of another size than the file's.
 pub fn import(from: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Imported>, RigError> {
     let files = if from.is_dir() {
-        let entries = std::fs::read_dir(from).map_err(|source| RigError::Read {
-            path: from.to_owned(),
-            source,
-        })?;
+        let entries = std::fs::read_dir(from).map_err(FileError::read(from))?;
         let mut files: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")))
@@ -78,10 +76,7 @@ pub fn import(from: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Importe
     };
     let mut cameras: Vec<Imported> = Vec::with_capacity(files.len());
     for file in &files {
-        let text = std::fs::read_to_string(file).map_err(|source| RigError::Read {
-            path: file.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(file).map_err(FileError::read(&file))?;
         let imported = parse(&text, file, image_size)?;
         if let Some(first) = cameras
             .iter()

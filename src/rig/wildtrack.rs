@@ -11,6 +11,7 @@ use glam::{DMat3, DVec2, DVec3};
 
 use super::file::check_rotation;
 use super::{Rig, RigError, TrackingArea};
+use crate::files::FileError;
 use crate::geometry::{Camera, Distortion, Intrinsics, rodrigues};
 
 /// The seven views in WILDTRACK's view order 0..6.
@@ -108,10 +109,7 @@ fn import_error(path: &Path, message: String) -> RigError {
 }
 
 fn read_storage(path: &Path) -> Result<(PathBuf, String), RigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RigError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     Ok((path.to_owned(), text))
 }
 

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::ServeError;
+use crate::files::FileError;
 use crate::link::safety::{DEFAULT_RADIUS_M, DEFAULT_WATCHDOG_S};
 use crate::track::{Backend, TrackerConfig};
 
@@ -212,10 +213,7 @@ impl ServeConfig {
 impl ServeConfig {
     /// Reads a config file; relative paths in it become relative to its folder.
     pub fn load(path: &Path) -> Result<ServeConfig, ServeError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ServeError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
         let mut config: ServeConfig = toml::from_str(&text).map_err(|e| ServeError::Config {
             path: path.to_owned(),
             message: e.to_string(),
@@ -320,10 +318,7 @@ impl ServeConfig {
         let Some(path) = &self.token_file else {
             return Ok(self.token.clone());
         };
-        let text = std::fs::read_to_string(path).map_err(|source| ServeError::Read {
-            path: path.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(FileError::read(&path))?;
         let token = text.lines().next().unwrap_or("").trim().to_string();
         if token.is_empty() {
             return Err(ServeError::Config {

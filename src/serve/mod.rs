@@ -40,11 +40,8 @@ use sinks::Sinks;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path}: {message}")]
     Config { path: PathBuf, message: String },
     #[error("serve: {0}")]

@@ -14,6 +14,7 @@ use image::RgbImage;
 use rayon::prelude::*;
 
 use super::{FrameSet, FrameSource, SourceError, assemble};
+use crate::files::FileError;
 use crate::rig::Rig;
 
 const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
@@ -89,10 +90,7 @@ fn pair(
 /// A recording's `timestamps.csv` (`frame,timestamp_s`): the frame sets it holds and their
 /// capture times.
 pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f64>, SourceError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SourceError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     let mut stamps = std::collections::BTreeMap::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let bad = |why: &str| SourceError::Layout {
@@ -124,10 +122,7 @@ pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f6
 
 /// The image files of one folder, sorted by name.
 pub fn list_images(dir: &Path) -> Result<Vec<PathBuf>, SourceError> {
-    let entries = std::fs::read_dir(dir).map_err(|source| SourceError::Read {
-        path: dir.to_owned(),
-        source,
-    })?;
+    let entries = std::fs::read_dir(dir).map_err(FileError::read(dir))?;
     let mut files: Vec<PathBuf> = entries
         .flatten()
         .map(|e| e.path())
@@ -228,10 +223,7 @@ impl ImageFolders {
 }
 
 fn check_no_extra_folders(root: &Path, names: &[String]) -> Result<(), SourceError> {
-    let entries = std::fs::read_dir(root).map_err(|source| SourceError::Read {
-        path: root.to_owned(),
-        source,
-    })?;
+    let entries = std::fs::read_dir(root).map_err(FileError::read(root))?;
     let mut extra: Vec<String> = entries
         .flatten()
         .filter(|e| e.path().is_dir())

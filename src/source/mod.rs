@@ -25,6 +25,7 @@ pub use folder::{ImageFolders, list_images};
 pub use replay::Replay;
 pub use video::VideoFiles;
 
+use crate::files::FileError;
 use crate::rig::Rig;
 
 /// A frame set needs at least this many cameras to localise anyone in 3D (or every camera
@@ -42,11 +43,8 @@ pub const DEFAULT_FPS: f64 = 25.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path}: {message}")]
     Layout { path: PathBuf, message: String },
     #[error("{path} (camera \"{camera}\"): {message}")]
@@ -175,10 +173,7 @@ pub fn open(path: &Path, rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError>
 }
 
 pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
-    let meta = std::fs::metadata(path).map_err(|source| SourceError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let meta = std::fs::metadata(path).map_err(FileError::read(path))?;
     if !meta.is_dir() {
         return Err(SourceError::Layout {
             path: path.to_owned(),
@@ -188,10 +183,7 @@ pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
     if path.join("frames").is_dir() {
         return Ok(SourceKind::Synth);
     }
-    let entries = std::fs::read_dir(path).map_err(|source| SourceError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let entries = std::fs::read_dir(path).map_err(FileError::read(path))?;
     let mut dirs = 0;
     let mut videos = 0;
     for entry in entries.flatten() {

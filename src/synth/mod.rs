@@ -41,6 +41,7 @@ pub use rigs::{
 pub use scenario::{LightEvent, Lighting, People, Scenario, Scene};
 
 use crate::eval::{TrackPoint, TrackTable};
+use crate::files::FileError;
 use crate::rig::{Rig, RigError};
 
 pub const DEFAULT_SEED: u64 = 1;
@@ -51,16 +52,8 @@ pub const GENERATOR_REVISION: u32 = 2;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
-    #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("{path}: {message}")]
     Scenario { path: PathBuf, message: String },
     #[error("unknown scenario \"{0}\" (see `cuetrack synth --list`)")]
@@ -109,10 +102,7 @@ pub struct Summary {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
-    std::fs::write(path, bytes).map_err(|source| SynthError::Write {
-        path: path.to_owned(),
-        source,
-    })
+    Ok(std::fs::write(path, bytes).map_err(FileError::write(path))?)
 }
 
 /// Per-camera buffers, reused from frame to frame.
@@ -145,10 +135,7 @@ fn write_png(
 }
 
 fn create_dir(path: &Path) -> Result<(), SynthError> {
-    std::fs::create_dir_all(path).map_err(|source| SynthError::Write {
-        path: path.to_owned(),
-        source,
-    })
+    Ok(std::fs::create_dir_all(path).map_err(FileError::write(path))?)
 }
 
 /// One frame set to render: which folder, which frame, who is in it, under what light.
@@ -246,10 +233,7 @@ pub fn generate(
         let dir = out.join(kind);
         if dir.exists() {
             tracing::info!("replacing {}", dir.display());
-            std::fs::remove_dir_all(&dir).map_err(|source| SynthError::Write {
-                path: dir.clone(),
-                source,
-            })?;
+            std::fs::remove_dir_all(&dir).map_err(FileError::write(&dir))?;
         }
         for name in &names {
             create_dir(&out.join(kind).join(name))?;
@@ -325,10 +309,7 @@ pub fn generate(
     }
     let mut gt_bytes = Vec::new();
     gt.write(&mut gt_bytes)
-        .map_err(|source| SynthError::Write {
-            path: out.join("gt.csv"),
-            source,
-        })?;
+        .map_err(FileError::write(out.join("gt.csv")))?;
     write_file(&out.join("gt.csv"), &gt_bytes)?;
     write_file(&out.join("lighting.csv"), lighting_csv.as_bytes())?;
     Ok(Summary {

@@ -9,6 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use super::SynthError;
 
+use crate::files::FileError;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
@@ -232,10 +234,7 @@ impl Default for Lighting {
 impl Scenario {
     /// A scenario file; `rig` paths inside it are resolved against the file's folder.
     pub fn load(path: &Path) -> Result<Scenario, SynthError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SynthError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
         Scenario::parse(&text, path)
     }
 

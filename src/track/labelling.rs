@@ -18,7 +18,7 @@ const RELEVANT_MARGIN_M: f64 = 1.0;
 const RELEVANT_PAD_PX: u32 = 12;
 
 /// Per camera and image row, the columns the tracker's segmentation looks at: where the
-/// region of a `shape` standing within [`RELEVANT_MARGIN_M`] of the area can reach.
+/// region of a `shape` standing within `RELEVANT_MARGIN_M` of the area can reach.
 pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
     rig.cameras()
         .par_iter()

@@ -324,7 +324,7 @@ impl Tracker {
             .filter(|t| self.rig.area().contains(t.position_m.truncate()))
     }
 
-    /// Processes one frame set: of images ([`FrameSet`]), or of camera nodes' feeds
+    /// Processes one frame set: of images ([`crate::source::FrameSet`]), or of camera nodes' feeds
     /// ([`FeedSet`]).
     pub fn step<'a>(&mut self, input: impl Into<InputRef<'a>>) -> StepReport {
         let input = input.into();
