@@ -1,8 +1,8 @@
 // The shared frame state on the GPU: the GPU twin of `features::Pyramid::build` for the
-// levels the cues read. `main`: level 1 (half resolution), one invocation per level-1
+// levels the cues read. `downsample` (`Grey::from_rgb` and `Grey::downsample` in one pass): level 1 (half resolution), one invocation per level-1
 // pixel of one camera (one dispatch per camera, its own bind group): the BT.601 luma of
 // each of the 2x2 full-resolution pixels it covers, `(77 R + 150 G + 29 B + 128) >> 8`,
-// and their rounded mean, `(sum + 2) >> 2`. `full`: level 0 where a cue reads it (flow),
+// and their rounded mean, `(sum + 2) >> 2`. `from_rgb`: level 0 where a cue reads it (flow),
 // one invocation per four pixels, packed four to a word. Integer arithmetic: the CPU's
 // grey levels exactly.
 //
@@ -35,7 +35,7 @@ fn luma(u: u32, v: u32) -> u32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn downsample(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x >= camera.width * camera.height {
         return;
     }
@@ -46,7 +46,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 @compute @workgroup_size(64)
-fn full(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn from_rgb(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n = camera.full_width * camera.full_height;
     if 4u * gid.x >= n {
         return;

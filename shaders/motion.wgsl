@@ -5,7 +5,7 @@
 //                        threshold, else decayed; cleared without a previous frame
 //                        (`motion::update_history`);
 //   `integrate_rows`, `integrate_columns`: its integral image (`motion::integrate`);
-//   `evidence`:          one per (target, camera) that may judge: a view whose window
+//   `reference`:         one per (target, camera) that may judge: a view whose window
 //                        around the target's estimate holds too little motion stops
 //                        judging (its weight set to 0: `Motion::reference`);
 //   `views`, `combine`:  cue.wgsl's, with `view_score` below: the region's motion density
@@ -103,7 +103,7 @@ fn window(s: vec4<u32>) -> vec4<u32> {
 // One invocation per (target, camera); the view's data is the target's span at its
 // estimate.
 @compute @workgroup_size(64)
-fn evidence(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn reference(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= motion.views {
         return;

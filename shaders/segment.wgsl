@@ -122,7 +122,7 @@ fn label(p: u32) -> u32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+fn label_pixels(@builtin(global_invocation_id) id: vec3<u32>) {
     let n = params.width * params.height;
     let first = id.x * 4u;
     if (first >= n) {
@@ -140,7 +140,7 @@ fn main(@builtin(global_invocation_id) id: vec3<u32>) {
 }
 
 // The cross-view shadow confirmation, the GPU twin of `FloorViews::confirm_shadows`: after
-// `main` has labelled every camera and the labels of all of them have been copied into
+// `label_pixels` has labelled every camera and the labels of all of them have been copied into
 // `raw` (one after the other), one invocation per word of this camera turns each shadow
 // label whose floor point another camera of this frame set sees as background into the
 // pixel's hue-saturation bin. Only shadow labels change and a background label never
@@ -183,7 +183,7 @@ fn seen_lit_elsewhere(p: u32) -> bool {
 }
 
 @compute @workgroup_size(64)
-fn confirm(@builtin(global_invocation_id) id: vec3<u32>) {
+fn confirm_shadows(@builtin(global_invocation_id) id: vec3<u32>) {
     let n = params.width * params.height;
     let first = id.x * 4u;
     if (first >= n) {

@@ -147,8 +147,8 @@ impl FeatureKernel {
         let pipeline_of = |entry: &'static str| {
             super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
         };
-        let pipeline = pipeline_of("main");
-        let full_pipeline = full_resolution.then(|| pipeline_of("full"));
+        let pipeline = pipeline_of("downsample");
+        let full_pipeline = full_resolution.then(|| pipeline_of("from_rgb"));
         let grey_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
         let grey = [
             create(device, "features: grey a", (pixels * 4).max(4), grey_usage),

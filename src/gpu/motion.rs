@@ -67,7 +67,7 @@ impl MotionKernel {
                 "update_history",
                 "integrate_rows",
                 "integrate_columns",
-                "evidence",
+                "reference",
                 "views",
                 "combine",
             ],

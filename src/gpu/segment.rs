@@ -53,7 +53,7 @@ pub struct ConfirmUniform {
     pub _pad: [u32; 2],
 }
 
-/// The cross-view shadow confirmation on the GPU (`confirm` in segment.wgsl).
+/// The cross-view shadow confirmation on the GPU (`confirm_shadows` in segment.wgsl).
 struct ConfirmStage {
     pipeline: wgpu::ComputePipeline,
     /// Every camera's first-pass labels, one after the other.
@@ -149,7 +149,7 @@ impl SegmentKernel {
             immediate_size: 0,
         });
         let pipeline =
-            super::compute_pipeline(device, "segment", &pipeline_layout, &module, "main");
+            super::compute_pipeline(device, "segment", &pipeline_layout, &module, "label_pixels");
         // The CPU's threshold table itself.
         let thresholds2 = crate::segment::thresholds2(params);
         let mut slots = Vec::with_capacity(cameras.len());
@@ -417,7 +417,7 @@ impl SegmentKernel {
             "segment confirm",
             &pipeline_layout,
             &self.module,
-            "confirm",
+            "confirm_shadows",
         );
         let raw = super::create(
             device,
