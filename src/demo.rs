@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::rig::Rig;
+use crate::scene::ScenePaths;
 use crate::serve::ServeConfig;
 
 /// The demo's default scene: four people with different clothes crossing paths.
@@ -111,14 +112,12 @@ pub fn scene(
 /// beside its middle, so that people walking by trip the safety stop now and then; the
 /// scene's ground truth goes to the GUI (the true positions and live metrics).
 pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
-    let rig = Rig::load(&scene.join("rig.toml"))?;
+    let paths = ScenePaths::of(scene, None, None);
+    let rig = Rig::load(&paths.rig)?;
     let (min, max) = rig.area().bounds_m();
-    let mut config = ServeConfig::new(
-        scene.join("rig.toml"),
-        scene.to_path_buf(),
-        scene.join("background"),
-    );
+    let truth = paths.truth(None);
+    let mut config = ServeConfig::new(paths.rig, paths.input, paths.background);
     config.robot.position_m = [max.x + 0.5, (min.y + max.y) / 2.0];
-    config.ground_truth = Some(scene.join("gt.csv"));
+    config.ground_truth = Some(truth);
     Ok(config)
 }

@@ -33,6 +33,7 @@ pub mod output;
 pub mod params;
 pub mod rating;
 pub mod rig;
+pub mod scene;
 pub mod segment;
 pub mod serve;
 pub mod source;

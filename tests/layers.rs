@@ -11,7 +11,7 @@ const LAYERS: &[&[&str]] = &[
     &["params", "geometry", "files", "eval", "sync", "limits"],
     &["rig", "synth"],
     &["source"],
-    &["background", "segment", "features", "occlusion"],
+    &["background", "segment", "features", "occlusion", "scene"],
     &["cue", "rating", "detect"],
     &["gpu"],
     &["track"],

@@ -6,10 +6,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 
-use cuetrack::background::BackgroundModel;
 use cuetrack::cue::CueName;
 use cuetrack::eval::TrackTable;
-use cuetrack::rig::Rig;
+use cuetrack::scene::ScenePaths;
 use cuetrack::track::{self, Tracker, TrackerConfig};
 
 pub(crate) fn cues_command(command: CuesCommand) -> Result<()> {
@@ -263,21 +262,18 @@ pub(crate) struct SceneArgs {
 pub(crate) fn open_scene(
     scene: &SceneArgs,
 ) -> Result<(Tracker, Box<dyn cuetrack::source::FrameSource>, TrackTable)> {
-    let input = &scene.input;
-    let rig_path = scene.rig.clone().unwrap_or_else(|| input.join("rig.toml"));
-    let rig = Rig::load(&rig_path)?;
-    let background_path = scene
-        .background
-        .clone()
-        .unwrap_or_else(|| input.join("background"));
-    let background = BackgroundModel::open(&background_path, &rig)
-        .with_context(|| format!("background {}", background_path.display()))?;
-    let truth = TrackTable::read(&scene.gt.clone().unwrap_or_else(|| input.join("gt.csv")))?;
-    let source = cuetrack::source::open(input, &rig)
-        .with_context(|| format!("input {}", input.display()))?;
+    let opened = ScenePaths::of(
+        &scene.input,
+        scene.rig.as_deref(),
+        scene.background.as_deref(),
+    )
+    .open()?;
+    let truth = opened.truth(scene.gt.as_deref())?;
+    let source = opened.source()?;
     let mut config = TrackerConfig::default();
     config.cue.enabled = CueName::ALL.to_vec();
-    Ok((Tracker::new(rig, background, config, 1), source, truth))
+    let tracker = Tracker::new(opened.rig, opened.background, config, 1);
+    Ok((tracker, source, truth))
 }
 
 /// Labels a scene (see `cues label`) with every cue.
@@ -337,10 +333,9 @@ pub(crate) fn rate_command(
     json: bool,
 ) -> Result<()> {
     use cuetrack::rating::{self, Rater, RatingParams};
-    let rig_path = rig.unwrap_or_else(|| input.join("rig.toml"));
-    let rig = Rig::load(&rig_path)?;
-    let mut source = cuetrack::source::open(input, &rig)
-        .with_context(|| format!("input {}", input.display()))?;
+    let paths = ScenePaths::of(input, rig.as_deref(), None);
+    let rig = paths.load_rig()?;
+    let mut source = paths.open_source(&rig)?;
     let mut params = RatingParams::default();
     if let Some(k) = every {
         params.every_frames = k;

@@ -4,10 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use cuetrack::background::BackgroundModel;
 use cuetrack::eval;
 use cuetrack::output::{FrameRecord, JsonWriter, TracksWriter};
-use cuetrack::rig::Rig;
+use cuetrack::scene::{Scene, ScenePaths};
 use cuetrack::track::{self, Tracker, TrackerConfig};
 
 use super::common::*;
@@ -141,17 +140,8 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
     let (Some(input), Some(out)) = (args.input.clone(), args.out.clone()) else {
         bail!("--input and --out are needed (unless --print-config)");
     };
-    let in_input =
-        |given: &Option<PathBuf>, name: &str| given.clone().unwrap_or_else(|| input.join(name));
-    let (rig_path, background_path) = (
-        in_input(&args.rig, "rig.toml"),
-        in_input(&args.background, "background"),
-    );
-    let rig = Rig::load(&rig_path)?;
-    let background = BackgroundModel::open(&background_path, &rig)
-        .with_context(|| format!("background {}", background_path.display()))?;
-    let mut source = cuetrack::source::open(&input, &rig)
-        .with_context(|| format!("input {}", input.display()))?;
+    let scene = ScenePaths::of(&input, args.rig.as_deref(), args.background.as_deref()).open()?;
+    let mut source = scene.source()?;
     let config_path = match (&args.config, &recording) {
         (Some(path), _) => Some(path.clone()),
         (None, Some(_)) => Some(input.join("tracker.toml")),
@@ -180,6 +170,9 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
     track::check_models(&config)?;
+    let Scene {
+        rig, background, ..
+    } = scene;
     let mut tracker =
         Tracker::with_backend(rig, background, config.clone(), seed, args.backend.into())?;
     tracing::info!("backend: {}", tracker.backend_name());

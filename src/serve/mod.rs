@@ -28,10 +28,9 @@ use std::time::{Duration, Instant};
 pub use config::{NodesConfig, RobotConfig, ServeConfig, random_token};
 pub use sinks::snapshot;
 
-use crate::background::BackgroundModel;
 use crate::gui::Controls;
 use crate::gui::retrain::BackgroundState;
-use crate::rig::Rig;
+use crate::scene::ScenePaths;
 use crate::source::{FrameSource, SourceError};
 use crate::track::Tracker;
 use background::BackgroundSwap;
@@ -45,12 +44,7 @@ pub enum ServeError {
     #[error("{path}: {message}")]
     Config { path: PathBuf, message: String },
     #[error("serve: {0}")]
-    Rig(crate::rig::RigError),
-    #[error("serve: background {}: {error}", path.display())]
-    Background {
-        path: PathBuf,
-        error: crate::background::BackgroundError,
-    },
+    Scene(#[from] crate::scene::SceneError),
     #[error("serve: nodes: {0}")]
     Nodes(crate::node::NodeError),
     #[error("serve: --record: {0}")]
@@ -102,13 +96,13 @@ pub fn run(
 ) -> Result<ServeSummary, ServeError> {
     crate::gui::check_bind("robot link", &config.link, config.allow_remote)?;
     crate::gui::check_bind("GUI", &config.gui, config.allow_remote)?;
-    let rig = Rig::load(&config.rig).map_err(ServeError::Rig)?;
-    let background = BackgroundModel::open(&config.background, &rig).map_err(|error| {
-        ServeError::Background {
-            path: config.background.clone(),
-            error,
-        }
-    })?;
+    let paths = ScenePaths {
+        input: config.input.clone(),
+        rig: config.rig.clone(),
+        background: config.background.clone(),
+    };
+    let rig = paths.load_rig()?;
+    let background = paths.load_background(&rig)?;
     let (source, targets_out) = input::open(config, &rig, source)?;
     let mut tracker = Tracker::with_backend(
         rig.clone(),
