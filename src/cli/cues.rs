@@ -13,127 +13,24 @@ use cuetrack::track::{self, Tracker, TrackerConfig};
 
 pub(crate) fn cues_command(command: CuesCommand) -> Result<()> {
     match command {
-        CuesCommand::Calibrate { scene, json } => {
-            let (mut tracker, mut source, truth) = open_scene(&scene)?;
-            let report =
-                track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, scene.frames)?;
-            if json {
-                println!("{}", serde_json::to_string(&report)?);
-            } else {
-                println!("cue      samples  1-g true  1-g @0.1m  @0.2m  @0.3m  lambda");
-                for c in &report {
-                    let d = &c.displaced_disagreement;
-                    println!(
-                        "{:<8} {:>7}  {:>8.4}  {:>9.4}  {:>5.4}  {:>5.4}  {:.4}",
-                        c.cue.as_str(),
-                        c.samples,
-                        c.true_disagreement,
-                        d[0],
-                        d[1],
-                        d[2],
-                        c.lambda
-                    );
-                }
-            }
-            Ok(())
-        }
+        CuesCommand::Calibrate { scene, json } => calibrate_command(&scene, json),
         CuesCommand::Label {
             scene,
             steady_twin,
             out,
-        } => {
-            use cuetrack::rating::samples;
-            let labelled = |path: &Path| -> Result<Vec<samples::Sample>> {
-                if path.is_file() {
-                    Ok(samples::read_csv(path)?)
-                } else {
-                    label_scene(&SceneArgs {
-                        input: path.to_owned(),
-                        ..scene.clone()
-                    })
-                }
-            };
-            let mut samples = labelled(&scene.input)?;
-            if let Some(twin) = &steady_twin {
-                let steady = labelled(twin)?;
-                samples = samples::relative_to(&samples, &steady);
-            }
-            let file = std::fs::File::create(&out)
-                .with_context(|| format!("creating {}", out.display()))?;
-            let mut w = std::io::BufWriter::new(file);
-            cuetrack::rating::samples::write_csv(&samples, &mut w)
-                .and_then(|_| w.flush())
-                .with_context(|| format!("writing {}", out.display()))?;
-            eprintln!("{} samples in {}", samples.len(), out.display());
-            Ok(())
-        }
+        } => label_command(&scene, steady_twin.as_deref(), &out),
         CuesCommand::Train {
             cue,
             data,
             out,
             json,
-        } => {
-            let samples = load_samples(&data, cue)?;
-            let pairs: Vec<(Vec<f32>, cuetrack::rating::Class)> =
-                samples.into_iter().map(|s| (s.features, s.class)).collect();
-            let (model, report) = cuetrack::rating::Classifier::train(&pairs)
-                .with_context(|| format!("training the {cue} classifier"))?;
-            model.save(&out)?;
-            if json {
-                println!("{}", serde_json::to_string(&report)?);
-            } else {
-                println!(
-                    "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}, classes {}; cross-validated accuracy {:.3}; model in {}",
-                    report.samples,
-                    report.per_class,
-                    report.c,
-                    report.gamma,
-                    if report.balanced {
-                        "weighted by frequency"
-                    } else {
-                        "unweighted"
-                    },
-                    report.cv_accuracy,
-                    out.display()
-                );
-            }
-            Ok(())
-        }
+        } => train_command(cue, &data, &out, json),
         CuesCommand::Test {
             cue,
             model,
             data,
             json,
-        } => {
-            use cuetrack::rating::{self, samples::Confusion};
-            let n = rating::features::len(cue);
-            let classifier = match &model {
-                Some(path) => rating::Classifier::load(path, n)?,
-                None => rating::Classifier::read(
-                    rating::builtin_model(cue).as_bytes(),
-                    &format!("built-in {cue}"),
-                    n,
-                )?,
-            };
-            let mut confusion = Confusion::default();
-            for s in load_samples(&data, cue)? {
-                confusion.add(s.class, classifier.classify(&s.features));
-            }
-            if json {
-                println!(
-                    "{}",
-                    serde_json::json!({"cue": cue, "samples": confusion.total(), "accuracy": confusion.accuracy(), "confusion": confusion.counts})
-                );
-            } else {
-                println!(
-                    "{cue}: {} samples, accuracy {:.3}\n{}",
-                    confusion.total(),
-                    confusion.accuracy(),
-                    confusion.to_markdown()
-                );
-            }
-            Ok(())
-        }
+        } => test_command(cue, model.as_deref(), &data, json),
         CuesCommand::Rate {
             input,
             rig,
@@ -143,6 +40,120 @@ pub(crate) fn cues_command(command: CuesCommand) -> Result<()> {
             json,
         } => rate_command(&input, rig, frames, every, models, json),
     }
+}
+
+/// `cues calibrate`: each cue's scores at the true and at displaced positions.
+fn calibrate_command(scene: &SceneArgs, json: bool) -> Result<()> {
+    let (mut tracker, mut source, truth) = open_scene(scene)?;
+    let report = track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, scene.frames)?;
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("cue      samples  1-g true  1-g @0.1m  @0.2m  @0.3m  lambda");
+        for c in &report {
+            let d = &c.displaced_disagreement;
+            println!(
+                "{:<8} {:>7}  {:>8.4}  {:>9.4}  {:>5.4}  {:>5.4}  {:.4}",
+                c.cue.as_str(),
+                c.samples,
+                c.true_disagreement,
+                d[0],
+                d[1],
+                d[2],
+                c.lambda
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `cues label`: labels for the rating classifiers, from a scene (or a labels CSV), made
+/// relative to a steady twin where one is given.
+fn label_command(scene: &SceneArgs, steady_twin: Option<&Path>, out: &Path) -> Result<()> {
+    use cuetrack::rating::samples;
+    let labelled = |path: &Path| -> Result<Vec<samples::Sample>> {
+        if path.is_file() {
+            Ok(samples::read_csv(path)?)
+        } else {
+            label_scene(&SceneArgs {
+                input: path.to_owned(),
+                ..scene.clone()
+            })
+        }
+    };
+    let mut samples = labelled(&scene.input)?;
+    if let Some(twin) = steady_twin {
+        let steady = labelled(twin)?;
+        samples = samples::relative_to(&samples, &steady);
+    }
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    cuetrack::rating::samples::write_csv(&samples, &mut w)
+        .and_then(|_| w.flush())
+        .with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("{} samples in {}", samples.len(), out.display());
+    Ok(())
+}
+
+/// `cues train`: a cue's rating classifier from labelled samples.
+fn train_command(cue: CueName, data: &[PathBuf], out: &Path, json: bool) -> Result<()> {
+    let samples = load_samples(data, cue)?;
+    let pairs: Vec<(Vec<f32>, cuetrack::rating::Class)> =
+        samples.into_iter().map(|s| (s.features, s.class)).collect();
+    let (model, report) = cuetrack::rating::Classifier::train(&pairs)
+        .with_context(|| format!("training the {cue} classifier"))?;
+    model.save(out)?;
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}, classes {}; cross-validated accuracy {:.3}; model in {}",
+            report.samples,
+            report.per_class,
+            report.c,
+            report.gamma,
+            if report.balanced {
+                "weighted by frequency"
+            } else {
+                "unweighted"
+            },
+            report.cv_accuracy,
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// `cues test`: a classifier's accuracy and confusion on labelled samples.
+fn test_command(cue: CueName, model: Option<&Path>, data: &[PathBuf], json: bool) -> Result<()> {
+    use cuetrack::rating::{self, samples::Confusion};
+    let n = rating::features::len(cue);
+    let classifier = match model {
+        Some(path) => rating::Classifier::load(path, n)?,
+        None => rating::Classifier::read(
+            rating::builtin_model(cue).as_bytes(),
+            &format!("built-in {cue}"),
+            n,
+        )?,
+    };
+    let mut confusion = Confusion::default();
+    for s in load_samples(data, cue)? {
+        confusion.add(s.class, classifier.classify(&s.features));
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"cue": cue, "samples": confusion.total(), "accuracy": confusion.accuracy(), "confusion": confusion.counts})
+        );
+    } else {
+        println!(
+            "{cue}: {} samples, accuracy {:.3}\n{}",
+            confusion.total(),
+            confusion.accuracy(),
+            confusion.to_markdown()
+        );
+    }
+    Ok(())
 }
 
 #[derive(Subcommand)]

@@ -142,28 +142,12 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
     };
     let scene = ScenePaths::of(&input, args.rig.as_deref(), args.background.as_deref()).open()?;
     let mut source = scene.source()?;
-    let config_path = match (&args.config, &recording) {
-        (Some(path), _) => Some(path.clone()),
-        (None, Some(_)) => Some(input.join("tracker.toml")),
-        (None, None) => None,
-    };
     let seed = args
         .seed
         .or(recording.as_ref().map(|r| r.seed))
         .unwrap_or(1);
     if let Some(r) = &recording {
-        tracing::info!(
-            "replaying a recording: seed {seed}, {} (recorded on the {} backend)",
-            config_path
-                .as_ref()
-                .map_or("default".into(), |p| p.display().to_string()),
-            r.backend
-        );
-        if let Some(first) = r.retrained_at.first() {
-            tracing::warn!(
-                "the recorded run swapped in a background trained from the GUI at frame set {first}; this replay keeps the first background, so its tracks may differ from there on"
-            );
-        }
+        log_replay(r, &args, &input, seed);
     }
     let config = run_config(&args, recording.as_ref())?;
     config
@@ -176,33 +160,11 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
     let mut tracker =
         Tracker::with_backend(rig, background, config.clone(), seed, args.backend.into())?;
     tracing::info!("backend: {}", tracker.backend_name());
-    let mut tracks = TracksWriter::create_as(&out, args.out_format)?;
-    let mut json = args
-        .json_out
-        .as_deref()
-        .map(JsonWriter::create)
-        .transpose()?;
-    let truth = args
-        .overlay_truth
-        .as_deref()
-        .map(cuetrack::eval::TrackTable::read)
-        .transpose()?;
-    for dir in [&args.overlay, &args.occupancy_out].into_iter().flatten() {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
-    let total = source
-        .len_hint()
-        .map(|n| args.frames.map_or(n, |m| m.min(n)));
-    let bar = match total {
-        Some(n) => indicatif::ProgressBar::new(n),
-        None => indicatif::ProgressBar::new_spinner(),
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} tracking [{bar:30}] {pos}/{len} frame sets, {per_sec}, {eta} left {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    let mut outputs = RunOutputs::create(&args, &out)?;
+    let bar = progress_bar(
+        source
+            .len_hint()
+            .map(|n| args.frames.map_or(n, |m| m.min(n))),
     );
     let started = std::time::Instant::now();
     let mut sets = 0u64;
@@ -216,51 +178,7 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
                 out.display()
             );
         }
-        tracks.write(set.index, &tracker)?;
-        if let Some(json) = json.as_mut() {
-            json.write(&FrameRecord::new(&report, &tracker))?;
-        }
-        if let Some(dir) = &args.overlay {
-            let path = dir.join(format!(
-                "{:06}.{}",
-                set.index,
-                args.overlay_format.extension()
-            ));
-            let marks: Vec<cuetrack::output::TruthMark> = truth
-                .iter()
-                .flat_map(|t| {
-                    let rows = |m: &std::collections::BTreeMap<u64, Vec<_>>, ignored| {
-                        m.get(&set.index)
-                            .into_iter()
-                            .flatten()
-                            .map(move |p| (*p, ignored))
-                            .collect::<Vec<_>>()
-                    };
-                    let mut all = rows(&t.frames, false);
-                    all.extend(rows(&t.ignored, true));
-                    all
-                })
-                .collect();
-            let image = cuetrack::output::render_overlay_with_truth(
-                &set,
-                &tracker,
-                args.overlay_scale,
-                &marks,
-            );
-            args.overlay_format.save(&image, &path)?;
-        }
-        if let Some(dir) = &args.occupancy_out {
-            let path = dir.join(format!("{:06}.png", set.index));
-            cuetrack::output::write_occupancy_png(
-                &path,
-                tracker.grid(),
-                tracker.occupancy(),
-                &report.detections,
-                config.detect.min_occupancy,
-                tracker.rig().area(),
-                set.index,
-            )?;
-        }
+        outputs.write(&args, &set, &report, &tracker)?;
         sets += 1;
         bar.set_message(format!("{} targets", tracker.reported_targets().count()));
         bar.inc(1);
@@ -273,4 +191,136 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+/// Says what a replayed recording brings, and warns where its replay may part from the
+/// recorded run.
+fn log_replay(
+    r: &cuetrack::output::recording::RecordingManifest,
+    args: &RunArgs,
+    input: &std::path::Path,
+    seed: u64,
+) {
+    let config_path = match &args.config {
+        Some(path) => path.clone(),
+        None => input.join("tracker.toml"),
+    };
+    tracing::info!(
+        "replaying a recording: seed {seed}, {} (recorded on the {} backend)",
+        config_path.display(),
+        r.backend
+    );
+    if let Some(first) = r.retrained_at.first() {
+        tracing::warn!(
+            "the recorded run swapped in a background trained from the GUI at frame set {first}; this replay keeps the first background, so its tracks may differ from there on"
+        );
+    }
+}
+
+/// The progress of a run of `total` frame sets (a spinner where the source does not say).
+fn progress_bar(total: Option<u64>) -> indicatif::ProgressBar {
+    let bar = match total {
+        Some(n) => indicatif::ProgressBar::new(n),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} tracking [{bar:30}] {pos}/{len} frame sets, {per_sec}, {eta} left {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// What a run writes per frame set: the tracks, and where asked the JSON records, the
+/// overlays (with the truth's marks) and the occupancy maps.
+struct RunOutputs {
+    tracks: TracksWriter,
+    json: Option<JsonWriter>,
+    truth: Option<eval::TrackTable>,
+}
+
+impl RunOutputs {
+    fn create(args: &RunArgs, out: &std::path::Path) -> Result<RunOutputs> {
+        let tracks = TracksWriter::create_as(out, args.out_format)?;
+        let json = args
+            .json_out
+            .as_deref()
+            .map(JsonWriter::create)
+            .transpose()?;
+        let truth = args
+            .overlay_truth
+            .as_deref()
+            .map(cuetrack::eval::TrackTable::read)
+            .transpose()?;
+        for dir in [&args.overlay, &args.occupancy_out].into_iter().flatten() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{}: cannot create", dir.display()))?;
+        }
+        Ok(RunOutputs {
+            tracks,
+            json,
+            truth,
+        })
+    }
+
+    fn write(
+        &mut self,
+        args: &RunArgs,
+        set: &cuetrack::source::FrameSet,
+        report: &track::StepReport,
+        tracker: &Tracker,
+    ) -> Result<()> {
+        self.tracks.write(set.index, tracker)?;
+        if let Some(json) = self.json.as_mut() {
+            json.write(&FrameRecord::new(report, tracker))?;
+        }
+        if let Some(dir) = &args.overlay {
+            let path = dir.join(format!(
+                "{:06}.{}",
+                set.index,
+                args.overlay_format.extension()
+            ));
+            let marks = self.truth_marks(set.index);
+            let image = cuetrack::output::render_overlay_with_truth(
+                set,
+                tracker,
+                args.overlay_scale,
+                &marks,
+            );
+            args.overlay_format.save(&image, &path)?;
+        }
+        if let Some(dir) = &args.occupancy_out {
+            let path = dir.join(format!("{:06}.png", set.index));
+            cuetrack::output::write_occupancy_png(
+                &path,
+                tracker.grid(),
+                tracker.occupancy(),
+                &report.detections,
+                tracker.config().detect.min_occupancy,
+                tracker.rig().area(),
+                set.index,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The truth's people in frame set `index`, scored and ignored, for the overlay.
+    fn truth_marks(&self, index: u64) -> Vec<cuetrack::output::TruthMark> {
+        self.truth
+            .iter()
+            .flat_map(|t| {
+                let rows = |m: &std::collections::BTreeMap<u64, Vec<_>>, ignored| {
+                    m.get(&index)
+                        .into_iter()
+                        .flatten()
+                        .map(move |p| (*p, ignored))
+                        .collect::<Vec<_>>()
+                };
+                let mut all = rows(&t.frames, false);
+                all.extend(rows(&t.ignored, true));
+                all
+            })
+            .collect()
+    }
 }

@@ -86,22 +86,15 @@ pub fn calibrate(
                 .cues
                 .iter()
                 .enumerate()
-                .map(|(q, cue)| {
+                .map(|(q, _)| {
                     (0..cameras)
                         .map(|c| {
-                            let (Some(frames), Some(seg), Some(region), true) = (
-                                &tracker.frames[c],
-                                &tracker.segmentations[c],
-                                &reference_regions[c],
-                                visible[i][c],
-                            ) else {
+                            let (Some(_), Some(region), true) =
+                                (&tracker.frames[c], &reference_regions[c], visible[i][c])
+                            else {
                                 return None;
                             };
-                            let model = models.get(&(person.id, c, q));
-                            if cue.needs_model() && model.is_none() {
-                                return None;
-                            }
-                            cue.reference(c, Some(frames), region, seg, model)
+                            tracker.cue_reference(q, c, region, models.get(&(person.id, c, q)))
                         })
                         .collect()
                 })

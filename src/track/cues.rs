@@ -5,8 +5,9 @@ use std::time::Instant;
 
 use super::times::{StageTimes, ms};
 use super::{InputRef, Tracker, TrackerConfig};
-use crate::cue::CueName;
+use crate::cue::{CueName, Model, Reference};
 use crate::features;
+use crate::occlusion::Region;
 use crate::rating::Rater;
 use crate::source::FrameSet;
 
@@ -144,5 +145,25 @@ impl Tracker {
     pub fn segment_only(&mut self, set: &FrameSet) {
         self.segment(set);
         self.await_labels(set);
+    }
+
+    /// Cue `q`'s reference in camera `c` at `region`, what its hypotheses there are
+    /// compared with: `None` where the cue needs a model and `model` is none, where the
+    /// camera has no labels in this frame set, or where the cue cannot judge there. The
+    /// tracker's scoring, the likelihood calibration and the rating labels all build their
+    /// references here.
+    pub fn cue_reference(
+        &self,
+        q: usize,
+        c: usize,
+        region: &Region,
+        model: Option<&Model>,
+    ) -> Option<Reference> {
+        let cue = &self.cues[q];
+        if cue.needs_model() && model.is_none() {
+            return None;
+        }
+        let seg = self.segmentations[c].as_ref()?;
+        cue.reference(c, self.frames[c].as_ref(), region, seg, model)
     }
 }

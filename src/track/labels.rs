@@ -139,25 +139,20 @@ pub fn label(
                     let scores = colour_scores(tracker, c, seg, model, &positions);
                     add(&mut tally[c][0], &scores);
                 }
-                let (Some(frames), Some(region)) = (&tracker.frames[c], &reference_regions[c])
-                else {
+                let (Some(_), Some(region)) = (&tracker.frames[c], &reference_regions[c]) else {
                     continue;
                 };
                 let references: Vec<Vec<_>> = tracker
                     .cues
                     .iter()
                     .enumerate()
-                    .map(|(q, cue)| {
+                    .map(|(q, _)| {
                         (0..cameras)
                             .map(|k| {
                                 if k != c {
                                     return None;
                                 }
-                                let model = models.get(&(person.id, c, q));
-                                if cue.needs_model() && model.is_none() {
-                                    return None;
-                                }
-                                cue.reference(c, Some(frames), region, seg, model)
+                                tracker.cue_reference(q, c, region, models.get(&(person.id, c, q)))
                             })
                             .collect()
                     })

@@ -10,7 +10,6 @@ use std::time::Instant;
 use super::backend::GpuCueMeans;
 use super::{InputRef, StageTimes, Target, TargetJob, Tracker, ViewJob, ms};
 use crate::cue::{CueName, Model, Reference, hypotheses, score};
-use crate::features::CameraFrames;
 use crate::gpu::cues::{CueJob, CueViewInput};
 use crate::occlusion::{Region, Span};
 
@@ -252,10 +251,9 @@ impl Tracker {
     ) -> Vec<Option<Reference>> {
         (0..self.rig.cameras().len())
             .map(|c| {
-                let (frames, region, model) = self.judges(q, i, c, weights)?;
+                let (region, model) = self.judges(q, i, c, weights)?;
                 // The labels are in (`weigh_filters` waits for them before the CPU's cues).
-                let seg = self.segmentations[c].as_ref()?;
-                let reference = self.cues[q].reference(c, frames, region, seg, model)?;
+                let reference = self.cue_reference(q, c, region, model)?;
                 rated(reference, self.cue_weights[c][self.cues[q].name() as usize])
             })
             .collect()
@@ -263,14 +261,14 @@ impl Tracker {
 
     /// Whether cue `q` judges target `i` in camera `c`: the camera scores it, is in the
     /// frame set and has its region, and the target has the cue's model
-    /// where it needs one (which it returns).
+    /// where it needs one (the region and the model are returned).
     fn judges(
         &self,
         q: usize,
         i: usize,
         c: usize,
         weights: &[Option<f32>],
-    ) -> Option<(Option<&CameraFrames>, &Region, Option<&Model>)> {
+    ) -> Option<(&Region, Option<&Model>)> {
         let (cue, target) = (&self.cues[q], &self.targets[i]);
         let scores = target.visible[c] && weights.get(c).copied().flatten().is_some();
         // A camera in the set has its frame state here, unless its features came from a
@@ -278,12 +276,11 @@ impl Tracker {
         let (Some(region), true) = (&self.regions[i][c], self.in_set[c]) else {
             return None;
         };
-        let frames = self.frames[c].as_ref();
         let model = target.cue_models[q][c].as_ref();
         if !scores || (cue.needs_model() && model.is_none()) {
             return None;
         }
-        Some((frames, region, model))
+        Some((region, model))
     }
 
     /// Per cue the GPU scores (`on_gpu`) and scoring target, what each camera's view
@@ -310,7 +307,7 @@ impl Tracker {
                         let weights = picked[i].as_deref().unwrap_or_default();
                         (0..self.rig.cameras().len())
                             .map(|c| {
-                                let (_, region, model) = self.judges(q, i, c, weights)?;
+                                let (region, model) = self.judges(q, i, c, weights)?;
                                 let rating = self.cue_weights[c][*name as usize];
                                 let weight_q10 = rated_q10(1024, rating)?;
                                 Some(CueViewInput {
