@@ -19,10 +19,12 @@
 //! foreground mask of the same: magenta foreground, blue shadow, transparent background),
 //! `GET /favicon.svg`,
 //! `POST /api/{start,stop,train,revert-background,reset,select}` (JSON bodies, see
-//! `handle_control`).
+//! `actions::handle_control`).
 
+mod actions;
 pub mod controls;
 pub mod http;
+mod images;
 pub mod retrain;
 pub mod truth;
 pub mod view;
@@ -33,16 +35,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use image::RgbImage;
-use serde::Deserialize;
 use serde_json::json;
 
-use crate::background::Method;
 use crate::limits::Limits;
 use crate::link::LinkHandle;
-use crate::link::protocol::Selection;
 use crate::sync::lock;
 pub use controls::{Controls, RevertRefusal, TrainRefusal, TrainRequest, Training};
 pub use view::{FrameView, SceneView, ViewBuilder};
+
+use actions::handle_control;
+use images::{camera, mask, query_u64};
 
 /// The GUI's default address: this machine only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -353,259 +355,6 @@ fn state(shared: &Shared) -> Reply {
         "limits_hit": shared.limit_counts(),
     });
     json_reply(200, &value)
-}
-
-/// The value of `key=<u64>` in a query string, if present and a number.
-fn query_u64(query: &str, key: &str) -> Option<u64> {
-    query
-        .split('&')
-        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
-        .and_then(|v| v.parse().ok())
-}
-
-/// The camera index of `/api/<kind>/<index>.<ext>`; `Err` is the 404.
-fn camera_index(shared: &Shared, path: &str, kind: &str, ext: &str) -> Result<usize, Reply> {
-    let prefix = format!("/api/{kind}/");
-    let Some(index) = path
-        .strip_prefix(&prefix)
-        .and_then(|name| name.strip_suffix(ext))
-        .and_then(|i| i.parse::<usize>().ok())
-    else {
-        return Err(error(404, format!("{path}: expected {prefix}<index>{ext}")));
-    };
-    if index >= shared.cameras {
-        return Err(error(
-            404,
-            format!("{path}: no camera {index} (the rig has {})", shared.cameras),
-        ));
-    }
-    Ok(index)
-}
-
-/// Camera `index`'s foreground mask of frame set `frame` (default: the latest), as a PNG.
-fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
-    let index = match camera_index(shared, path, "mask", ".png") {
-        Ok(i) => i,
-        Err(reply) => return reply,
-    };
-    let found = {
-        let kept = lock(&shared.images);
-        let set = match frame {
-            Some(f) => kept.iter().find(|s| s.frame == f),
-            None => kept.back(),
-        };
-        set.map(|s| (s.masks.get(index).cloned().flatten(), s.frame))
-    };
-    let (mask, frame) = match found {
-        Some((Some(mask), frame)) => (mask, frame),
-        Some((None, frame)) => {
-            return error(
-                503,
-                format!(
-                    "camera {index}: no foreground mask in frame set {frame} (camera lost, or segmented on the GPU)"
-                ),
-            );
-        }
-        None => {
-            return match frame {
-                Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
-                None => error(503, format!("camera {index}: no frame set yet")),
-            };
-        }
-    };
-    let rgba: Vec<u8> = mask
-        .labels
-        .iter()
-        .flat_map(|&l| {
-            if crate::segment::is_foreground(l) {
-                MASK_FOREGROUND_RGBA
-            } else if l == crate::segment::LABEL_SHADOW {
-                MASK_SHADOW_RGBA
-            } else {
-                [0; 4]
-            }
-        })
-        .collect();
-    let Some(image) = image::RgbaImage::from_raw(mask.width_px, mask.height_px, rgba) else {
-        return error(500, format!("{path}: the mask does not match its size"));
-    };
-    let mut data = Vec::new();
-    let encoder = image::codecs::png::PngEncoder::new_with_quality(
-        &mut data,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::NoFilter,
-    );
-    if let Err(e) = image.write_with_encoder(encoder) {
-        return error(500, format!("{path}: cannot encode: {e}"));
-    }
-    let mut reply = body(200, "image/png", data);
-    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
-    reply
-}
-
-/// Camera `index`'s image of frame set `frame` (default: the latest).
-fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
-    let index = match camera_index(shared, path, "camera", ".jpg") {
-        Ok(i) => i,
-        Err(reply) => return reply,
-    };
-    let found = {
-        let kept = lock(&shared.images);
-        let set = match frame {
-            Some(f) => kept.iter().find(|s| s.frame == f),
-            None => kept.back(),
-        };
-        set.map(|s| {
-            (
-                s.images.get(index).cloned().flatten(),
-                s.jpegs.get(index).cloned().flatten(),
-                s.frame,
-            )
-        })
-    };
-    let Some((image, cached, frame)) = found else {
-        return match frame {
-            Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
-            None => error(503, format!("camera {index}: no frame set yet")),
-        };
-    };
-    let jpeg = match (cached, image) {
-        (Some(jpeg), _) => jpeg,
-        (None, Some(image)) => {
-            let mut data = Vec::new();
-            let encoder =
-                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, JPEG_QUALITY);
-            if let Err(e) = image.write_with_encoder(encoder) {
-                return error(500, format!("{path}: cannot encode: {e}"));
-            }
-            let data = Arc::new(data);
-            let mut kept = lock(&shared.images);
-            if let Some(entry) = kept
-                .iter_mut()
-                .find(|s| s.frame == frame)
-                .and_then(|s| s.jpegs.get_mut(index))
-            {
-                *entry = Some(data.clone());
-            }
-            data
-        }
-        (None, None) => {
-            return error(
-                503,
-                format!("camera {index}: no frame in frame set {frame} (camera lost)"),
-            );
-        }
-    };
-    let mut reply = body(200, "image/jpeg", jpeg.as_ref().clone());
-    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
-    reply
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrainBody {
-    frames: usize,
-    /// "median" (default: people may pass through) or "mean-spread".
-    #[serde(default)]
-    method: Option<Method>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SelectBody {
-    /// Select or deselect one target...
-    #[serde(default)]
-    id: Option<u64>,
-    #[serde(default)]
-    selected: Option<bool>,
-    /// ...or set the whole selection ("all" or a list of IDs).
-    #[serde(default)]
-    ids: Option<Selection>,
-}
-
-/// The controls. `start`, `stop`, `reset`: no body needed. `train`:
-/// `{"frames": N, "method": "median"|"mean-spread"}` (median by default: people may pass
-/// through; pixels a target covers meanwhile keep the previous model, see [`retrain`]).
-/// `revert-background`: no body; brings back the model the last training replaced (409
-/// when none is kept or a training is under way). `select`: `{"id": 3, "selected": false}` or `{"ids": "all"}` /
-/// `{"ids": [1, 4]}`; switching one target off while all are selected selects every
-/// other current target explicitly (new targets are then not selected until chosen).
-fn handle_control(shared: &Shared, action: &str, text: &str, token: &str) -> Reply {
-    let parse = |text: &str| -> Result<serde_json::Value, String> {
-        if text.trim().is_empty() {
-            Ok(json!({}))
-        } else {
-            serde_json::from_str(text).map_err(|e| format!("{action}: bad JSON body: {e}"))
-        }
-    };
-    let value = match parse(text) {
-        Ok(v) => v,
-        Err(e) => return error(400, e),
-    };
-    match action {
-        "start" => {
-            shared.controls.set_running(true);
-            json_reply(200, &json!({ "running": true }))
-        }
-        "stop" => {
-            shared.controls.set_running(false);
-            json_reply(200, &json!({ "running": false }))
-        }
-        "reset" => match shared.link.reset(token) {
-            Ok(state) => json_reply(200, &json!({ "safety": state })),
-            Err(e) => error(409, e.to_string()),
-        },
-        "train" => {
-            let train: TrainBody = match serde_json::from_value(value) {
-                Ok(t) => t,
-                Err(e) => return error(400, format!("train: {e}")),
-            };
-            match shared.controls.request_training(TrainRequest {
-                frames: train.frames,
-                method: train.method.unwrap_or(Method::Median),
-            }) {
-                Ok(()) => json_reply(200, &json!({ "training": shared.controls.training() })),
-                Err(e @ TrainRefusal::Frames(_)) => error(400, format!("train: {e}")),
-                Err(e @ TrainRefusal::Busy) => error(409, format!("train: {e}")),
-            }
-        }
-        "revert-background" => match shared.controls.request_revert() {
-            Ok(()) => json_reply(200, &json!({ "reverting": true })),
-            Err(e) => error(409, format!("revert-background: {e}")),
-        },
-        "select" => {
-            let select: SelectBody = match serde_json::from_value(value) {
-                Ok(s) => s,
-                Err(e) => return error(400, format!("select: {e}")),
-            };
-            let selection = match (select.id, select.selected, select.ids) {
-                (None, None, Some(ids)) => ids,
-                (Some(id), Some(on), None) => {
-                    let current: Vec<u64> =
-                        lock(&shared.view).targets.iter().map(|t| t.id).collect();
-                    let mut ids: Vec<u64> = match shared.link.selection() {
-                        Selection::All(_) => current,
-                        Selection::Ids(ids) => ids,
-                    };
-                    ids.retain(|&i| i != id);
-                    if on {
-                        ids.push(id);
-                    }
-                    ids.sort_unstable();
-                    Selection::Ids(ids)
-                }
-                _ => {
-                    return error(
-                        400,
-                        "select: give {\"id\": N, \"selected\": true|false} or {\"ids\": \"all\"|[...]}",
-                    );
-                }
-            };
-            shared.link.set_selection(selection.clone());
-            json_reply(200, &json!({ "selection": selection }))
-        }
-        other => error(404, format!("/api/{other}: no such control")),
-    }
 }
 
 /// The GUI's request handling without its server: the `Host` check, the token check and

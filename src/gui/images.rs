@@ -1,0 +1,158 @@
+//! The GUI's image endpoints: a camera's frame (JPEG) and its foreground mask (PNG) of one
+//! of the last few frame sets, or of the latest.
+
+use std::sync::Arc;
+
+use super::*;
+use crate::sync::lock;
+
+/// The value of `key=<u64>` in a query string, if present and a number.
+pub(super) fn query_u64(query: &str, key: &str) -> Option<u64> {
+    query
+        .split('&')
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+        .and_then(|v| v.parse().ok())
+}
+
+/// The camera index of `/api/<kind>/<index>.<ext>`; `Err` is the 404.
+pub(super) fn camera_index(
+    shared: &Shared,
+    path: &str,
+    kind: &str,
+    ext: &str,
+) -> Result<usize, Reply> {
+    let prefix = format!("/api/{kind}/");
+    let Some(index) = path
+        .strip_prefix(&prefix)
+        .and_then(|name| name.strip_suffix(ext))
+        .and_then(|i| i.parse::<usize>().ok())
+    else {
+        return Err(error(404, format!("{path}: expected {prefix}<index>{ext}")));
+    };
+    if index >= shared.cameras {
+        return Err(error(
+            404,
+            format!("{path}: no camera {index} (the rig has {})", shared.cameras),
+        ));
+    }
+    Ok(index)
+}
+
+/// Camera `index`'s foreground mask of frame set `frame` (default: the latest), as a PNG.
+pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
+    let index = match camera_index(shared, path, "mask", ".png") {
+        Ok(i) => i,
+        Err(reply) => return reply,
+    };
+    let found = {
+        let kept = lock(&shared.images);
+        let set = match frame {
+            Some(f) => kept.iter().find(|s| s.frame == f),
+            None => kept.back(),
+        };
+        set.map(|s| (s.masks.get(index).cloned().flatten(), s.frame))
+    };
+    let (mask, frame) = match found {
+        Some((Some(mask), frame)) => (mask, frame),
+        Some((None, frame)) => {
+            return error(
+                503,
+                format!(
+                    "camera {index}: no foreground mask in frame set {frame} (camera lost, or segmented on the GPU)"
+                ),
+            );
+        }
+        None => {
+            return match frame {
+                Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
+                None => error(503, format!("camera {index}: no frame set yet")),
+            };
+        }
+    };
+    let rgba: Vec<u8> = mask
+        .labels
+        .iter()
+        .flat_map(|&l| {
+            if crate::segment::is_foreground(l) {
+                MASK_FOREGROUND_RGBA
+            } else if l == crate::segment::LABEL_SHADOW {
+                MASK_SHADOW_RGBA
+            } else {
+                [0; 4]
+            }
+        })
+        .collect();
+    let Some(image) = image::RgbaImage::from_raw(mask.width_px, mask.height_px, rgba) else {
+        return error(500, format!("{path}: the mask does not match its size"));
+    };
+    let mut data = Vec::new();
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut data,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::NoFilter,
+    );
+    if let Err(e) = image.write_with_encoder(encoder) {
+        return error(500, format!("{path}: cannot encode: {e}"));
+    }
+    let mut reply = body(200, "image/png", data);
+    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
+    reply
+}
+
+/// Camera `index`'s image of frame set `frame` (default: the latest).
+pub(super) fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
+    let index = match camera_index(shared, path, "camera", ".jpg") {
+        Ok(i) => i,
+        Err(reply) => return reply,
+    };
+    let found = {
+        let kept = lock(&shared.images);
+        let set = match frame {
+            Some(f) => kept.iter().find(|s| s.frame == f),
+            None => kept.back(),
+        };
+        set.map(|s| {
+            (
+                s.images.get(index).cloned().flatten(),
+                s.jpegs.get(index).cloned().flatten(),
+                s.frame,
+            )
+        })
+    };
+    let Some((image, cached, frame)) = found else {
+        return match frame {
+            Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
+            None => error(503, format!("camera {index}: no frame set yet")),
+        };
+    };
+    let jpeg = match (cached, image) {
+        (Some(jpeg), _) => jpeg,
+        (None, Some(image)) => {
+            let mut data = Vec::new();
+            let encoder =
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, JPEG_QUALITY);
+            if let Err(e) = image.write_with_encoder(encoder) {
+                return error(500, format!("{path}: cannot encode: {e}"));
+            }
+            let data = Arc::new(data);
+            let mut kept = lock(&shared.images);
+            if let Some(entry) = kept
+                .iter_mut()
+                .find(|s| s.frame == frame)
+                .and_then(|s| s.jpegs.get_mut(index))
+            {
+                *entry = Some(data.clone());
+            }
+            data
+        }
+        (None, None) => {
+            return error(
+                503,
+                format!("camera {index}: no frame in frame set {frame} (camera lost)"),
+            );
+        }
+    };
+    let mut reply = body(200, "image/jpeg", jpeg.as_ref().clone());
+    reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
+    reply
+}
