@@ -50,15 +50,7 @@ pub fn calibrate(
     let cameras = tracker.rig.cameras().len();
     let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
     let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
-    // Per cue: (sum of true disagreement, count), and per displacement the same.
-    let mut sums = vec![
-        (
-            0.0f64,
-            0usize,
-            vec![(0.0f64, 0usize); DISPLACEMENTS_M.len()]
-        );
-        cues
-    ];
+    let mut sums: Sums = vec![(0.0, 0, vec![(0.0, 0); DISPLACEMENTS_M.len()]); cues];
     let mut done = 0u64;
     while let Some(set) = source.next_set()? {
         if frames.is_some_and(|n| done >= n) {
@@ -67,8 +59,6 @@ pub fn calibrate(
         done += 1;
         tracker.prepare(&set);
         let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
-        let shape = tracker.config.shape;
-        let rig = &tracker.rig;
         let (regions, visible) = truth_views(tracker, &people);
         for (i, person) in people.iter().enumerate() {
             let before = previous.get(&person.id).copied();
@@ -81,33 +71,7 @@ pub fn calibrate(
                 take_models(tracker, person.id, c, region, seg, &mut models);
             }
             let Some(before) = before else { continue };
-            let reference_regions = tracker.delivered(&tracker.project(&shape, before));
-            let references: Vec<Vec<_>> = tracker
-                .cues
-                .iter()
-                .enumerate()
-                .map(|(q, _)| {
-                    (0..cameras)
-                        .map(|c| {
-                            let (Some(_), Some(region), true) =
-                                (&tracker.frames[c], &reference_regions[c], visible[i][c])
-                            else {
-                                return None;
-                            };
-                            tracker.cue_reference(q, c, region, models.get(&(person.id, c, q)))
-                        })
-                        .collect()
-                })
-                .collect();
-            let positions = displaced(person.position_m, &DISPLACEMENTS_M);
-            let means = hypotheses::cue_means(
-                rig.cameras(),
-                &tracker.cues,
-                &shape,
-                &positions,
-                &references,
-                None,
-            );
+            let means = displaced_means(tracker, &models, person, before, &visible[i]);
             let disagreement = |g: u32| 1.0 - g as f64 / SCORE_SCALE as f64;
             for (means, sums) in means.iter().zip(sums.iter_mut()) {
                 // `None`: the cue could judge this person in no camera.
@@ -124,7 +88,52 @@ pub fn calibrate(
         }
         previous = people.iter().map(|p| (p.id, p.position_m)).collect();
     }
-    Ok(tracker
+    Ok(summarise(tracker, sums))
+}
+
+/// Per cue beyond colour, its weighted means at `person`'s true box and at the displaced
+/// ones (`None` where it could judge in no camera), against references at the person's
+/// previous true position `before`, in the cameras where it is `visible`.
+fn displaced_means(
+    tracker: &Tracker,
+    models: &BTreeMap<(u64, usize, usize), Model>,
+    person: &crate::eval::TrackPoint,
+    before: DVec3,
+    visible: &[bool],
+) -> Vec<Option<Vec<u32>>> {
+    let (shape, cameras) = (tracker.config.shape, tracker.rig.cameras().len());
+    let reference_regions = tracker.delivered(&tracker.project(&shape, before));
+    let references: Vec<Vec<_>> = (0..tracker.cues.len())
+        .map(|q| {
+            (0..cameras)
+                .map(|c| {
+                    let (Some(_), Some(region), true) =
+                        (&tracker.frames[c], &reference_regions[c], visible[c])
+                    else {
+                        return None;
+                    };
+                    tracker.cue_reference(q, c, region, models.get(&(person.id, c, q)))
+                })
+                .collect()
+        })
+        .collect();
+    let positions = displaced(person.position_m, &DISPLACEMENTS_M);
+    hypotheses::cue_means(
+        tracker.rig.cameras(),
+        &tracker.cues,
+        &shape,
+        &positions,
+        &references,
+        None,
+    )
+}
+
+/// Per cue, (sum of true disagreement, count), and per displacement the same.
+type Sums = Vec<(f64, usize, Vec<(f64, usize)>)>;
+
+/// Each cue's mean disagreements and the lambda that fits them.
+fn summarise(tracker: &Tracker, sums: Sums) -> Vec<CueCalibration> {
+    tracker
         .cues
         .iter()
         .zip(sums)
@@ -139,7 +148,7 @@ pub fn calibrate(
                 lambda: true_disagreement / 2.0,
             }
         })
-        .collect())
+        .collect()
 }
 
 /// Every person's region per camera now (where the camera delivered a frame), and whether

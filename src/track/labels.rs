@@ -51,41 +51,7 @@ pub fn label(
     params: &RatingParams,
     frames: Option<u64>,
 ) -> Result<Vec<Sample>, crate::source::SourceError> {
-    let cameras = tracker.rig.cameras().len();
-    let mut names = vec![CueName::Colour];
-    names.extend(tracker.cues.iter().map(|c| c.name()));
-    let mut rater = Rater::new(
-        params.clone(),
-        names.clone(),
-        vec![None; names.len()],
-        cameras,
-    );
-    let mut colour_models: BTreeMap<(u64, usize), Appearance> = BTreeMap::new();
-    let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
-    let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
-    // Per camera: the open window's first frame set and features; per cue, (wins x 2,
-    // comparisons).
-    let mut open: Vec<Option<(u64, Vec<Vec<f32>>)>> = vec![None; cameras];
-    let mut tally = vec![vec![(0u64, 0u64); names.len()]; cameras];
-    let mut out = Vec::new();
-    let close =
-        |out: &mut Vec<Sample>, c: usize, window: (u64, Vec<Vec<f32>>), tally: &[(u64, u64)]| {
-            for ((&cue, features), &(wins2, n)) in names.iter().zip(window.1).zip(tally) {
-                if n < MIN_COMPARISONS {
-                    continue;
-                }
-                let grade = wins2 as f64 / (2 * n) as f64;
-                out.push(Sample {
-                    cue,
-                    camera: c,
-                    frame: window.0,
-                    grade,
-                    comparisons: n,
-                    class: class_of(grade),
-                    features,
-                });
-            }
-        };
+    let mut labels = Labels::new(tracker, params);
     let mut done = 0u64;
     while let Some(set) = source.next_set()? {
         if frames.is_some_and(|n| done >= n) {
@@ -93,22 +59,99 @@ pub fn label(
         }
         done += 1;
         tracker.prepare(&set);
-        let due = set.index.is_multiple_of(params.every_frames as u64);
-        let rated = rater.observe(set.index, &set.images, &tracker.frames);
-        if due {
-            for c in 0..cameras {
-                if let Some(window) = open[c].take() {
-                    close(&mut out, c, window, &tally[c]);
-                }
-                tally[c].iter_mut().for_each(|t| *t = (0, 0));
-            }
-            for (c, features) in rated {
-                open[c] = Some((set.index, features));
-            }
-        }
+        labels.open_windows(tracker, &set);
         let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
+        labels.tally(tracker, &people);
+        labels.previous = people.iter().map(|p| (p.id, p.position_m)).collect();
+    }
+    Ok(labels.finish())
+}
+
+/// The labelling under way: the rater whose features the windows take, the people's
+/// models, and per camera the open window and its tally.
+struct Labels {
+    names: Vec<CueName>,
+    every_frames: u32,
+    rater: Rater,
+    colour_models: BTreeMap<(u64, usize), Appearance>,
+    models: BTreeMap<(u64, usize, usize), Model>,
+    /// Each person's true position in the frame set before.
+    previous: BTreeMap<u64, DVec3>,
+    /// Per camera: the open window's first frame set and features.
+    open: Vec<Option<(u64, Vec<Vec<f32>>)>>,
+    /// Per camera and cue: (wins x 2, comparisons).
+    tally: Vec<Vec<(u64, u64)>>,
+    out: Vec<Sample>,
+}
+
+impl Labels {
+    fn new(tracker: &Tracker, params: &RatingParams) -> Labels {
+        let cameras = tracker.rig.cameras().len();
+        let mut names = vec![CueName::Colour];
+        names.extend(tracker.cues.iter().map(|c| c.name()));
+        let rater = Rater::new(
+            params.clone(),
+            names.clone(),
+            vec![None; names.len()],
+            cameras,
+        );
+        Labels {
+            tally: vec![vec![(0u64, 0u64); names.len()]; cameras],
+            names,
+            every_frames: params.every_frames,
+            rater,
+            colour_models: BTreeMap::new(),
+            models: BTreeMap::new(),
+            previous: BTreeMap::new(),
+            open: vec![None; cameras],
+            out: Vec::new(),
+        }
+    }
+
+    /// Rates the frame set; where a window is due, closes every camera's open one and
+    /// opens the next with the rater's features.
+    fn open_windows(&mut self, tracker: &Tracker, set: &crate::source::FrameSet) {
+        let due = set.index.is_multiple_of(self.every_frames as u64);
+        let rated = self.rater.observe(set.index, &set.images, &tracker.frames);
+        if !due {
+            return;
+        }
+        for c in 0..self.open.len() {
+            if let Some(window) = self.open[c].take() {
+                self.close(c, window);
+            }
+            self.tally[c].iter_mut().for_each(|t| *t = (0, 0));
+        }
+        for (c, features) in rated {
+            self.open[c] = Some((set.index, features));
+        }
+    }
+
+    /// A window's samples: per cue with enough comparisons, its grade and class.
+    fn close(&mut self, c: usize, window: (u64, Vec<Vec<f32>>)) {
+        for ((&cue, features), &(wins2, n)) in self.names.iter().zip(window.1).zip(&self.tally[c]) {
+            if n < MIN_COMPARISONS {
+                continue;
+            }
+            let grade = wins2 as f64 / (2 * n) as f64;
+            self.out.push(Sample {
+                cue,
+                camera: c,
+                frame: window.0,
+                grade,
+                comparisons: n,
+                class: class_of(grade),
+                features,
+            });
+        }
+    }
+
+    /// Every visible person's models where it has none yet, then every cue's comparisons
+    /// of its true box with the displaced ones, in the cameras with an open window.
+    fn tally(&mut self, tracker: &Tracker, people: &[crate::eval::TrackPoint]) {
+        let cameras = tracker.rig.cameras().len();
         let shape = tracker.config.shape;
-        let (regions, visible) = truth_views(tracker, &people);
+        let (regions, visible) = truth_views(tracker, people);
         for (i, person) in people.iter().enumerate() {
             for c in 0..cameras {
                 let (Some(seg), Some(region), true) =
@@ -116,71 +159,85 @@ pub fn label(
                 else {
                     continue;
                 };
-                if !colour_models.contains_key(&(person.id, c))
+                if !self.colour_models.contains_key(&(person.id, c))
                     && let Some(m) = Appearance::from_region(seg, region)
                 {
-                    colour_models.insert((person.id, c), m);
+                    self.colour_models.insert((person.id, c), m);
                 }
-                take_models(tracker, person.id, c, region, seg, &mut models);
+                take_models(tracker, person.id, c, region, seg, &mut self.models);
             }
-            let Some(before) = previous.get(&person.id).copied() else {
+            let Some(before) = self.previous.get(&person.id).copied() else {
                 continue;
             };
             let positions = displaced(person.position_m, &DISPLACEMENTS_M);
             let reference_regions = tracker.delivered(&tracker.project(&shape, before));
             for c in 0..cameras {
-                if open[c].is_none() || !visible[i][c] {
+                if self.open[c].is_none() || !visible[i][c] {
                     continue;
                 }
                 let Some(seg) = &tracker.segmentations[c] else {
                     continue;
                 };
-                if let Some(model) = colour_models.get(&(person.id, c)) {
+                if let Some(model) = self.colour_models.get(&(person.id, c)) {
                     let scores = colour_scores(tracker, c, seg, model, &positions);
-                    add(&mut tally[c][0], &scores);
+                    add(&mut self.tally[c][0], &scores);
                 }
                 let (Some(_), Some(region)) = (&tracker.frames[c], &reference_regions[c]) else {
                     continue;
                 };
-                let references: Vec<Vec<_>> = tracker
-                    .cues
-                    .iter()
-                    .enumerate()
-                    .map(|(q, _)| {
-                        (0..cameras)
-                            .map(|k| {
-                                if k != c {
-                                    return None;
-                                }
-                                tracker.cue_reference(q, c, region, models.get(&(person.id, c, q)))
-                            })
-                            .collect()
-                    })
-                    .collect();
-                let means = hypotheses::cue_means(
-                    tracker.rig.cameras(),
-                    &tracker.cues,
-                    &shape,
-                    &positions,
-                    &references,
-                    None,
-                );
-                for (q, means) in means.iter().enumerate() {
-                    if let Some(means) = means {
-                        let scores: Vec<f64> = means.iter().map(|&m| m as f64).collect();
-                        add(&mut tally[c][q + 1], &scores);
-                    }
-                }
+                self.tally_cues(tracker, person.id, c, region, &positions);
             }
         }
-        previous = people.iter().map(|p| (p.id, p.position_m)).collect();
     }
-    for c in 0..cameras {
-        if let Some(window) = open[c].take() {
-            close(&mut out, c, window, &tally[c]);
+
+    /// The cues beyond colour's comparisons for one person in camera `c`, against their
+    /// references at the person's previous true position (`region`).
+    fn tally_cues(
+        &mut self,
+        tracker: &Tracker,
+        id: u64,
+        c: usize,
+        region: &crate::occlusion::Region,
+        positions: &[DVec3],
+    ) {
+        let cameras = tracker.rig.cameras().len();
+        let references: Vec<Vec<_>> = (0..tracker.cues.len())
+            .map(|q| {
+                (0..cameras)
+                    .map(|k| {
+                        if k != c {
+                            return None;
+                        }
+                        tracker.cue_reference(q, c, region, self.models.get(&(id, c, q)))
+                    })
+                    .collect()
+            })
+            .collect();
+        let means = hypotheses::cue_means(
+            tracker.rig.cameras(),
+            &tracker.cues,
+            &tracker.config.shape,
+            positions,
+            &references,
+            None,
+        );
+        for (q, means) in means.iter().enumerate() {
+            if let Some(means) = means {
+                let scores: Vec<f64> = means.iter().map(|&m| m as f64).collect();
+                add(&mut self.tally[c][q + 1], &scores);
+            }
         }
     }
-    Ok(out)
+
+    /// Closes the windows still open and returns every sample.
+    fn finish(mut self) -> Vec<Sample> {
+        for c in 0..self.open.len() {
+            if let Some(window) = self.open[c].take() {
+                self.close(c, window);
+            }
+        }
+        self.out
+    }
 }
 
 /// The colour cue's likelihood of each position in camera `c` against `model`.
