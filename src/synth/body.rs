@@ -38,15 +38,47 @@ const ARM_SWING_RAD: f64 = 0.35;
 /// The capsules of one person in one frame.
 pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
     let h = a.height_m;
-    let s = h / 1.75;
-    let forward = DVec2::from_angle(pose.heading_rad).extend(0.0);
-    let left = DVec2::from_angle(pose.heading_rad).perp().extend(0.0);
-    let base = pose.position_m.extend(0.0);
-    let at = |fwd: f64, side: f64, up: f64| base + forward * fwd + left * side + DVec3::Z * up;
+    let body = BodyFrame {
+        base: pose.position_m.extend(0.0),
+        forward: DVec2::from_angle(pose.heading_rad).extend(0.0),
+        left: DVec2::from_angle(pose.heading_rad).perp().extend(0.0),
+        s: h / 1.75,
+    };
+    let shoulder_z = h - 0.23 * body.s;
+    let hip_z = 0.50 * h;
     let mut parts = Vec::with_capacity(14);
+    head_and_neck(&mut parts, &body, a, shoulder_z);
+    torso(&mut parts, &body, a, hip_z, shoulder_z);
+    let swing = pose.gait_phase.sin() * pose.stride;
+    legs(&mut parts, &body, a, pose, swing, hip_z);
+    arms(&mut parts, &body, a, swing, shoulder_z);
+    parts
+}
 
+/// Where a person stands and faces, and the scale of their proportions.
+struct BodyFrame {
+    /// The ground point, metres.
+    base: DVec3,
+    /// Unit vector the person faces.
+    forward: DVec3,
+    /// Unit vector to the person's left.
+    left: DVec3,
+    /// Height relative to a nominal 1.75 m.
+    s: f64,
+}
+
+impl BodyFrame {
+    /// The point `fwd` ahead, `side` to the left and `up` above the ground point, metres.
+    fn at(&self, fwd: f64, side: f64, up: f64) -> DVec3 {
+        self.base + self.forward * fwd + self.left * side + DVec3::Z * up
+    }
+}
+
+/// Head, hair and neck.
+fn head_and_neck(parts: &mut Vec<Capsule>, body: &BodyFrame, a: &Appearance, shoulder_z: f64) {
+    let (s, forward) = (body.s, body.forward);
     let head_r = 0.105 * s;
-    let head_c = at(0.0, 0.0, h - head_r);
+    let head_c = body.at(0.0, 0.0, a.height_m - head_r);
     parts.push(Capsule {
         a: head_c,
         b: head_c,
@@ -64,30 +96,42 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
         cloth: false,
     });
     let neck_top = head_c - DVec3::Z * head_r * 0.8;
-    let shoulder_z = h - 0.23 * s;
     parts.push(Capsule {
         a: neck_top,
-        b: at(0.0, 0.0, shoulder_z),
+        b: body.at(0.0, 0.0, shoulder_z),
         radius_m: 0.05 * s,
         rgb: a.skin,
         stripes: None,
         cloth: false,
     });
+}
 
-    let hip_z = 0.50 * h;
+/// The torso: two upright capsules side by side, so that it is wider than deep.
+fn torso(parts: &mut Vec<Capsule>, body: &BodyFrame, a: &Appearance, hip_z: f64, shoulder_z: f64) {
+    let s = body.s;
     let torso_half = 0.075 * s * a.build;
     for side in [-1.0, 1.0] {
         parts.push(Capsule {
-            a: at(0.0, side * torso_half, hip_z + 0.05 * s),
-            b: at(0.0, side * torso_half, shoulder_z - 0.05 * s),
+            a: body.at(0.0, side * torso_half, hip_z + 0.05 * s),
+            b: body.at(0.0, side * torso_half, shoulder_z - 0.05 * s),
             radius_m: 0.115 * s * a.build,
             rgb: a.shirt,
             stripes: a.shirt_stripes,
             cloth: true,
         });
     }
+}
 
-    let swing = pose.gait_phase.sin() * pose.stride;
+/// Thighs, shins and shoes, swinging in opposite phase with the gait.
+fn legs(
+    parts: &mut Vec<Capsule>,
+    body: &BodyFrame,
+    a: &Appearance,
+    pose: &Pose,
+    swing: f64,
+    hip_z: f64,
+) {
+    let (s, forward) = (body.s, body.forward);
     let leg_len = hip_z - 0.04 * s;
     for (side, phase_sign) in [(-1.0, 1.0), (1.0, -1.0)] {
         let angle = LEG_SWING_RAD * swing * phase_sign;
@@ -96,7 +140,7 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             * pose.stride
             * (pose.gait_phase * phase_sign).cos().max(0.0)
             * (angle < 0.3) as u8 as f64;
-        let hip = at(0.0, side * 0.085 * s, hip_z);
+        let hip = body.at(0.0, side * 0.085 * s, hip_z);
         let thigh_dir = forward * angle.sin() - DVec3::Z * angle.cos();
         let knee = hip + thigh_dir * (leg_len * 0.5);
         let shin_angle = angle - bend;
@@ -127,10 +171,14 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             cloth: true,
         });
     }
+}
 
+/// Upper arms and forearms, swinging against the legs; bare forearms with short sleeves.
+fn arms(parts: &mut Vec<Capsule>, body: &BodyFrame, a: &Appearance, swing: f64, shoulder_z: f64) {
+    let (s, forward, left) = (body.s, body.forward, body.left);
     for (side, phase_sign) in [(-1.0, -1.0), (1.0, 1.0)] {
         let angle = ARM_SWING_RAD * swing * phase_sign;
-        let shoulder = at(0.0, side * (0.18 * s * a.build), shoulder_z - 0.02 * s);
+        let shoulder = body.at(0.0, side * (0.18 * s * a.build), shoulder_z - 0.02 * s);
         let out = left * side * 0.06;
         let upper_dir = (forward * angle.sin() - DVec3::Z * angle.cos() + out).normalize();
         let elbow = shoulder + upper_dir * 0.29 * s;
@@ -160,7 +208,6 @@ pub fn body_capsules(a: &Appearance, pose: &Pose) -> Vec<Capsule> {
             cloth: !a.short_sleeves,
         });
     }
-    parts
 }
 
 /// The nearest hit of a ray with a capsule: distance along the (unit) ray and the

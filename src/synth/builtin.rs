@@ -147,67 +147,107 @@ impl Scenario {
             scene: Scene::default(),
             lighting: Lighting::default(),
         };
-        let four = || People {
+        if let Some(n) = hall_crowd_size(name) {
+            return Some(hall_crowd(name, n));
+        }
+        if let Some(people) = people_scenario(name) {
+            return Some(base(people));
+        }
+        let lighting = lighting_scenario(name)?;
+        Some(Scenario {
+            lighting,
+            ..base(four_people())
+        })
+    }
+}
+
+/// The number of people in a built-in hall crowd.
+fn hall_crowd_size(name: &str) -> Option<u32> {
+    match name {
+        "hall-crowd-25" => Some(25),
+        "hall-crowd-50" => Some(50),
+        "hall-crowd-100" => Some(100),
+        _ => None,
+    }
+}
+
+/// The four people of the lighting scenarios: a side-by-side pair, one person dressed in
+/// the room's colours.
+fn four_people() -> People {
+    People {
+        side_by_side_pairs: 1,
+        camouflage: true,
+        ..People::residents(4)
+    }
+}
+
+/// The people of a built-in people scenario (steady light).
+fn people_scenario(name: &str) -> Option<People> {
+    let people = match name {
+        "single" => People::residents(1),
+        "pair-crossing" => People {
+            crossing: true,
+            ..People::residents(2)
+        },
+        "four-people" => four_people(),
+        "crowd-8" => People {
+            visitors: 2,
+            visitor_interval_s: 4.0,
             side_by_side_pairs: 1,
+            ..People::residents(6)
+        },
+        "similar-clothes" => People {
+            similar_clothes: true,
             camouflage: true,
+            crossing: true,
             ..People::residents(4)
-        };
-        let seconds = default_frames() as f64 / default_fps();
-        let scenario = match name {
-            "hall-crowd-25" => hall_crowd(name, 25),
-            "hall-crowd-50" => hall_crowd(name, 50),
-            "hall-crowd-100" => hall_crowd(name, 100),
-            "single" => base(People::residents(1)),
-            "pair-crossing" => base(People {
-                crossing: true,
-                ..People::residents(2)
-            }),
-            "four-people" => base(four()),
-            "crowd-8" => base(People {
-                visitors: 2,
-                visitor_interval_s: 4.0,
-                side_by_side_pairs: 1,
-                ..People::residents(6)
-            }),
-            "similar-clothes" => base(People {
-                similar_clothes: true,
-                camouflage: true,
-                crossing: true,
-                ..People::residents(4)
-            }),
-            "enter-leave" => base(People {
-                visitors: 4,
-                visitor_interval_s: 2.5,
-                residents_leave: true,
-                ..People::residents(1)
-            }),
-            "lights-dim" => {
-                let mut s = base(four());
-                s.lighting.events = vec![
-                    LightEvent::Ramp {
-                        start_s: 0.2 * seconds,
-                        end_s: 0.5 * seconds,
-                        from: 1.0,
-                        to: 0.35,
-                    },
-                    LightEvent::WhiteBalance {
-                        start_s: 0.3 * seconds,
-                        end_s: 0.6 * seconds,
-                        to_k: 3200.0,
-                    },
-                    LightEvent::Ramp {
-                        start_s: 0.65 * seconds,
-                        end_s: 0.9 * seconds,
-                        from: 0.35,
-                        to: 1.0,
-                    },
-                ];
-                s
-            }
-            "lights-out" => {
-                let mut s = base(four());
-                let (off, on) = (0.4 * seconds, 0.7 * seconds);
-                s.lighting.events = vec![
+        },
+        "enter-leave" => People {
+            visitors: 4,
+            visitor_interval_s: 2.5,
+            residents_leave: true,
+            ..People::residents(1)
+        },
+        _ => return None,
+    };
+    Some(people)
+}
+
+/// The lighting of a built-in lighting scenario.
+fn lighting_scenario(name: &str) -> Option<Lighting> {
+    lighting_over_the_sequence(name).or_else(|| lighting_in_seconds(name))
+}
+
+/// Lighting timelines placed as fractions of the default sequence length.
+fn lighting_over_the_sequence(name: &str) -> Option<Lighting> {
+    let seconds = default_frames() as f64 / default_fps();
+    let lighting = match name {
+        "lights-dim" => Lighting {
+            events: vec![
+                LightEvent::Ramp {
+                    start_s: 0.2 * seconds,
+                    end_s: 0.5 * seconds,
+                    from: 1.0,
+                    to: 0.35,
+                },
+                LightEvent::WhiteBalance {
+                    start_s: 0.3 * seconds,
+                    end_s: 0.6 * seconds,
+                    to_k: 3200.0,
+                },
+                LightEvent::Ramp {
+                    start_s: 0.65 * seconds,
+                    end_s: 0.9 * seconds,
+                    from: 0.35,
+                    to: 1.0,
+                },
+            ],
+            ..Lighting::default()
+        },
+        "lights-out" => {
+            let (off, on) = (0.4 * seconds, 0.7 * seconds);
+            Lighting {
+                events: vec![
                     LightEvent::Step {
                         start_s: off,
                         end_s: on,
@@ -227,26 +267,33 @@ impl Scenario {
                         to: 1.0,
                         camera: None,
                     },
-                ];
-                s
+                ],
+                ..Lighting::default()
             }
-            "flicker" => {
-                let mut s = base(four());
-                s.lighting.specular_spots = 5;
-                s.lighting.specular_strength = 0.6;
-                s.lighting.events = vec![LightEvent::Flicker {
-                    start_s: 0.15 * seconds,
-                    end_s: 0.85 * seconds,
-                    depth: 0.45,
-                    rate_hz: 8.0,
-                }];
-                s
-            }
-            // The timelines below fall within the first 8 s (200 frame sets at 25 fps).
-            "exposure-jump" => {
-                let mut s = base(four());
-                let (up, down) = (2.5, 5.5);
-                s.lighting.events = vec![
+        }
+        "flicker" => Lighting {
+            specular_spots: 5,
+            specular_strength: 0.6,
+            events: vec![LightEvent::Flicker {
+                start_s: 0.15 * seconds,
+                end_s: 0.85 * seconds,
+                depth: 0.45,
+                rate_hz: 8.0,
+            }],
+            ..Lighting::default()
+        },
+        _ => return None,
+    };
+    Some(lighting)
+}
+
+/// Lighting timelines at fixed times, within the first 8 s (200 frame sets at 25 fps).
+fn lighting_in_seconds(name: &str) -> Option<Lighting> {
+    let lighting = match name {
+        "exposure-jump" => {
+            let (up, down) = (2.5, 5.5);
+            Lighting {
+                events: vec![
                     LightEvent::Gain {
                         start_s: up,
                         end_s: up + 0.12,
@@ -261,32 +308,31 @@ impl Scenario {
                         to: 1.0,
                         camera: Some("north-west".into()),
                     },
-                ];
-                s
+                ],
+                ..Lighting::default()
             }
-            "warm-light" => {
-                let mut s = base(four());
-                s.lighting.events = vec![LightEvent::WhiteBalance {
-                    start_s: 2.0,
-                    end_s: 4.5,
-                    to_k: 2900.0,
-                }];
-                s
-            }
-            "dim-for-good" => {
-                let mut s = base(four());
-                s.lighting.events = vec![LightEvent::Ramp {
-                    start_s: 2.0,
-                    end_s: 3.5,
-                    from: 1.0,
-                    to: 0.3,
-                }];
-                s
-            }
-            "blackout" => {
-                let mut s = base(four());
-                let (off, on) = (3.0, 3.5);
-                s.lighting.events = vec![
+        }
+        "warm-light" => Lighting {
+            events: vec![LightEvent::WhiteBalance {
+                start_s: 2.0,
+                end_s: 4.5,
+                to_k: 2900.0,
+            }],
+            ..Lighting::default()
+        },
+        "dim-for-good" => Lighting {
+            events: vec![LightEvent::Ramp {
+                start_s: 2.0,
+                end_s: 3.5,
+                from: 1.0,
+                to: 0.3,
+            }],
+            ..Lighting::default()
+        },
+        "blackout" => {
+            let (off, on) = (3.0, 3.5);
+            Lighting {
+                events: vec![
                     LightEvent::Step {
                         start_s: off,
                         end_s: on,
@@ -304,13 +350,13 @@ impl Scenario {
                         to: 1.8,
                         camera: None,
                     },
-                ];
-                s
+                ],
+                ..Lighting::default()
             }
-            _ => return None,
-        };
-        Some(scenario)
-    }
+        }
+        _ => return None,
+    };
+    Some(lighting)
 }
 
 #[cfg(test)]

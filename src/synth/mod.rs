@@ -204,55 +204,11 @@ pub fn generate(
     let rig = load_rig(scenario)?;
     let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
     let to_sun = sun_direction(&scenario.lighting);
-    let room = scene::Room::new(
-        &scenario.scene,
-        &rig,
-        scenario.lighting.specular_spots,
-        seed,
-    );
-    let views: Vec<render::CameraView> = rig
-        .cameras()
-        .par_iter()
-        .map(|c| render::CameraView::new(c, &room, to_sun))
-        .collect();
-
-    create_dir(out)?;
-    rig.save(&out.join("rig.toml"))?;
-    // The resolved scenario regenerates this output: seed and frame count filled in, and
-    // a file rig replaced by its copy beside it.
-    let mut resolved = scenario.clone();
-    resolved.seed = Some(seed);
-    resolved.frames = frames;
-    if !resolved.rig.starts_with("builtin:") {
-        resolved.rig = "rig.toml".into();
-    }
-    let resolved_text = toml::to_string(&resolved).unwrap_or_default();
-    write_file(&out.join("scenario.toml"), resolved_text.as_bytes())?;
-    for kind in ["background", "frames"] {
-        // A previous, longer run into the same folder would leave stale frames behind.
-        let dir = out.join(kind);
-        if dir.exists() {
-            tracing::info!("replacing {}", dir.display());
-            std::fs::remove_dir_all(&dir).map_err(FileError::write(&dir))?;
-        }
-        for name in &names {
-            create_dir(&out.join(kind).join(name))?;
-        }
-    }
+    let views = camera_views(scenario, &rig, seed, to_sun);
+    prepare_output(scenario, &rig, seed, frames, out, &names)?;
 
     let mut scratch: Vec<Scratch> = rig.cameras().iter().map(|_| Scratch::default()).collect();
-    // Background: the empty room under the first frame's light, fresh noise each frame.
-    let steady = lighting_at(&scenario.lighting, &names, seed, 0, scenario.fps);
-    for b in 0..scenario.background_frames {
-        let set = FrameSet {
-            kind: "background",
-            index: b,
-            people: &[],
-            light: &steady,
-            noise_key: noise::hash4(seed, 0xBAC6, 0, 0),
-        };
-        write_frame_set(&rig, &views, &mut scratch, out, &set)?;
-    }
+    write_background(scenario, seed, &names, (&rig, &views), &mut scratch, out)?;
 
     let mut crowd = people::Crowd::new(
         &scenario.people,
@@ -271,31 +227,8 @@ pub fn generate(
         lighting_csv.push_str(&light.csv_row());
         lighting_csv.push('\n');
         let poses = crowd.poses();
-        let people: Vec<render::PersonRender> = poses
-            .iter()
-            .filter_map(|(id, pose)| {
-                let (_, appearance) = appearances.iter().find(|(i, _)| i == id)?;
-                Some(render::PersonRender::new(
-                    pose.position_m,
-                    appearance.height_m,
-                    pose.heading_rad,
-                    noise::hash4(seed, *id, 0xC107, 0),
-                    body::body_capsules(appearance, pose),
-                    to_sun,
-                ))
-            })
-            .collect();
-        for (id, pose) in &poses {
-            if rig.area().contains(pose.position_m) {
-                gt.insert(
-                    f as u64,
-                    TrackPoint {
-                        id: *id,
-                        position_m: pose.position_m.extend(0.0),
-                    },
-                );
-            }
-        }
+        let people = people_to_render(&poses, &appearances, seed, to_sun);
+        record_truth(&mut gt, rig.area(), f, &poses);
         let set = FrameSet {
             kind: "frames",
             index: f,
@@ -319,6 +252,124 @@ pub fn generate(
         gt_rows: gt.len(),
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The room built for `rig`, and each camera's view of it (rays, surfaces, sunlight).
+fn camera_views(
+    scenario: &Scenario,
+    rig: &Rig,
+    seed: u64,
+    to_sun: glam::DVec3,
+) -> Vec<render::CameraView> {
+    let room = scene::Room::new(&scenario.scene, rig, scenario.lighting.specular_spots, seed);
+    rig.cameras()
+        .par_iter()
+        .map(|c| render::CameraView::new(c, &room, to_sun))
+        .collect()
+}
+
+/// Writes the rig and the resolved scenario into `out`, and empty `background` and
+/// `frames` folders for the cameras `names`.
+fn prepare_output(
+    scenario: &Scenario,
+    rig: &Rig,
+    seed: u64,
+    frames: u32,
+    out: &Path,
+    names: &[&str],
+) -> Result<(), SynthError> {
+    create_dir(out)?;
+    rig.save(&out.join("rig.toml"))?;
+    // The resolved scenario regenerates this output: seed and frame count filled in, and
+    // a file rig replaced by its copy beside it.
+    let mut resolved = scenario.clone();
+    resolved.seed = Some(seed);
+    resolved.frames = frames;
+    if !resolved.rig.starts_with("builtin:") {
+        resolved.rig = "rig.toml".into();
+    }
+    let resolved_text = toml::to_string(&resolved).unwrap_or_default();
+    write_file(&out.join("scenario.toml"), resolved_text.as_bytes())?;
+    for kind in ["background", "frames"] {
+        // A previous, longer run into the same folder would leave stale frames behind.
+        let dir = out.join(kind);
+        if dir.exists() {
+            tracing::info!("replacing {}", dir.display());
+            std::fs::remove_dir_all(&dir).map_err(FileError::write(&dir))?;
+        }
+        for name in names {
+            create_dir(&out.join(kind).join(name))?;
+        }
+    }
+    Ok(())
+}
+
+/// The background frames: the empty room under the first frame's light, fresh noise each
+/// frame.
+fn write_background(
+    scenario: &Scenario,
+    seed: u64,
+    names: &[&str],
+    (rig, views): (&Rig, &[render::CameraView]),
+    scratch: &mut [Scratch],
+    out: &Path,
+) -> Result<(), SynthError> {
+    let steady = lighting_at(&scenario.lighting, names, seed, 0, scenario.fps);
+    for b in 0..scenario.background_frames {
+        let set = FrameSet {
+            kind: "background",
+            index: b,
+            people: &[],
+            light: &steady,
+            noise_key: noise::hash4(seed, 0xBAC6, 0, 0),
+        };
+        write_frame_set(rig, views, scratch, out, &set)?;
+    }
+    Ok(())
+}
+
+/// The people of `poses` as the renderer draws them: body capsules in their pose, each
+/// with its own cloth texture seed.
+fn people_to_render(
+    poses: &[(u64, Pose)],
+    appearances: &[(u64, Appearance)],
+    seed: u64,
+    to_sun: glam::DVec3,
+) -> Vec<render::PersonRender> {
+    poses
+        .iter()
+        .filter_map(|(id, pose)| {
+            let (_, appearance) = appearances.iter().find(|(i, _)| i == id)?;
+            Some(render::PersonRender::new(
+                pose.position_m,
+                appearance.height_m,
+                pose.heading_rad,
+                noise::hash4(seed, *id, 0xC107, 0),
+                body::body_capsules(appearance, pose),
+                to_sun,
+            ))
+        })
+        .collect()
+}
+
+/// Adds frame `f`'s ground truth to `gt`: the ground point of everyone inside `area`.
+fn record_truth(
+    gt: &mut TrackTable,
+    area: &crate::rig::TrackingArea,
+    f: u32,
+    poses: &[(u64, Pose)],
+) {
+    for (id, pose) in poses {
+        if area.contains(pose.position_m) {
+            gt.insert(
+                f as u64,
+                TrackPoint {
+                    id: *id,
+                    position_m: pose.position_m.extend(0.0),
+                },
+            );
+        }
+    }
 }
 
 #[cfg(test)]

@@ -197,102 +197,145 @@ impl CameraView {
     ) {
         rgb.clear();
         rgb.resize(self.width * self.height * 3, 0);
-        // Each person's screen rectangle, from a generous box around the body.
-        let body_box = |h: f64| PersonBox {
-            size_x_m: 1.3,
-            size_y_m: 1.3,
-            height_m: h + 0.05,
-        };
-        let rects: Vec<Option<(u32, u32, u32, u32)>> = people
-            .iter()
-            .map(
-                |p| match body_box(p.height_m).project(camera, p.position_m.extend(0.0)) {
-                    BoxRegion::InImage { clipped, .. } => {
-                        let (cols, rows) = clipped.pixel_ranges();
-                        let pad = 3;
-                        Some((
-                            cols.start.saturating_sub(pad),
-                            rows.start.saturating_sub(pad),
-                            cols.end + pad,
-                            rows.end + pad,
-                        ))
-                    }
-                    _ => None,
-                },
-            )
-            .collect();
-        let to_sun = self.to_sun;
-        let lut = gamma_lut();
-        let wb = light.rgb_gain;
+        let rects = person_rects(camera, people);
         // Gain amplifies the sensor's noise along with its signal.
         let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
         for j in 0..self.height {
             for i in 0..self.width {
                 let idx = j * self.width + i;
-                let albedo = self.albedo[idx];
-                let mut ambient = light.ambient;
-                let mut direct = light.directional * self.sun[idx] as f64;
-                let mut specular = light.specular * self.specular[idx] as f64;
-                if let Some(p) = self.floor[idx] {
-                    let (mut shade, mut contact): (f64, f64) = (0.0, 0.0);
-                    for person in people {
-                        let (s, c) = person.shadow_at(p);
-                        shade = shade.max(s);
-                        contact = contact.max(c);
-                    }
-                    direct *= 1.0 - SHADOW_STRENGTH * shade;
-                    ambient *= 1.0 - contact;
-                    specular *= 1.0 - shade;
-                }
-                let mut colour = [0.0f64; 3];
-                for c in 0..3 {
-                    colour[c] = albedo[c] as f64 * (ambient + direct) * wb[c] + specular;
-                }
-                // People in front of the room.
-                let mut nearest = self.depth_m[idx] as f64;
-                for (person, rect) in people.iter().zip(&rects) {
-                    let Some((u0, v0, u1, v1)) = *rect else {
-                        continue;
-                    };
-                    let (iu, jv) = (i as u32, j as u32);
-                    if iu < u0 || iu >= u1 || jv < v0 || jv >= v1 {
-                        continue;
-                    }
-                    for capsule in &person.capsules {
-                        if let Some((t, normal)) =
-                            intersect_capsule(self.centre_m, self.dirs[idx], capsule)
-                            && t < nearest
-                        {
-                            nearest = t;
-                            let lambert = normal.dot(to_sun).max(0.0);
-                            // A little light from below and behind (wrap) keeps bodies from going flat.
-                            let wrap = 0.25 * (1.0 - normal.dot(-self.dirs[idx]).abs());
-                            let shading = light.ambient * (0.85 + 0.15 * normal.z)
-                                + light.directional * (lambert + wrap);
-                            let hit = self.centre_m + self.dirs[idx] * t;
-                            let base = capsule.albedo_at(hit.z);
-                            let weave = if capsule.cloth {
-                                cloth_texture(person, normal, hit.z)
-                            } else {
-                                1.0
-                            };
-                            for c in 0..3 {
-                                colour[c] = base[c] * weave * shading * wb[c];
-                            }
-                        }
-                    }
-                }
+                let mut colour = self.room_colour(idx, people, light);
+                self.shade_people(
+                    (i as u32, j as u32),
+                    idx,
+                    people,
+                    &rects,
+                    light,
+                    &mut colour,
+                );
                 let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
-                for c in 0..3 {
-                    let linear = (colour[c] * camera_gain).clamp(0.0, 1.0);
-                    let encoded = lut[(linear * (GAMMA_LUT_SIZE - 1) as f64 + 0.5) as usize];
-                    // Shot noise grows with the signal, read noise does not.
-                    let s = sigma * (0.6 + 0.4 * (encoded / 128.0).sqrt());
-                    // Non-negative after the clamp, so adding 0.5 and truncating rounds.
-                    rgb[idx * 3 + c] = ((encoded + s * noise[c]).clamp(0.0, 255.0) + 0.5) as u8;
+                encode(
+                    colour,
+                    camera_gain,
+                    sigma,
+                    noise,
+                    &mut rgb[idx * 3..idx * 3 + 3],
+                );
+            }
+        }
+    }
+
+    /// The room's linear colour at pixel `idx`: ambient, sun and lamp highlights, the
+    /// floor darkened by the people's shadows.
+    fn room_colour(&self, idx: usize, people: &[PersonRender], light: &LightingFrame) -> [f64; 3] {
+        let albedo = self.albedo[idx];
+        let wb = light.rgb_gain;
+        let mut ambient = light.ambient;
+        let mut direct = light.directional * self.sun[idx] as f64;
+        let mut specular = light.specular * self.specular[idx] as f64;
+        if let Some(p) = self.floor[idx] {
+            let (mut shade, mut contact): (f64, f64) = (0.0, 0.0);
+            for person in people {
+                let (s, c) = person.shadow_at(p);
+                shade = shade.max(s);
+                contact = contact.max(c);
+            }
+            direct *= 1.0 - SHADOW_STRENGTH * shade;
+            ambient *= 1.0 - contact;
+            specular *= 1.0 - shade;
+        }
+        let mut colour = [0.0f64; 3];
+        for c in 0..3 {
+            colour[c] = albedo[c] as f64 * (ambient + direct) * wb[c] + specular;
+        }
+        colour
+    }
+
+    /// Replaces `colour` at pixel `(iu, jv)` (index `idx`) with the nearest body part in
+    /// front of the room, if any: people whose screen rectangle misses the pixel are
+    /// skipped.
+    fn shade_people(
+        &self,
+        (iu, jv): (u32, u32),
+        idx: usize,
+        people: &[PersonRender],
+        rects: &[Option<(u32, u32, u32, u32)>],
+        light: &LightingFrame,
+        colour: &mut [f64; 3],
+    ) {
+        let (to_sun, wb) = (self.to_sun, light.rgb_gain);
+        let mut nearest = self.depth_m[idx] as f64;
+        for (person, rect) in people.iter().zip(rects) {
+            let Some((u0, v0, u1, v1)) = *rect else {
+                continue;
+            };
+            if iu < u0 || iu >= u1 || jv < v0 || jv >= v1 {
+                continue;
+            }
+            for capsule in &person.capsules {
+                if let Some((t, normal)) = intersect_capsule(self.centre_m, self.dirs[idx], capsule)
+                    && t < nearest
+                {
+                    nearest = t;
+                    let lambert = normal.dot(to_sun).max(0.0);
+                    // A little light from below and behind (wrap) keeps bodies from going flat.
+                    let wrap = 0.25 * (1.0 - normal.dot(-self.dirs[idx]).abs());
+                    let shading = light.ambient * (0.85 + 0.15 * normal.z)
+                        + light.directional * (lambert + wrap);
+                    let hit = self.centre_m + self.dirs[idx] * t;
+                    let base = capsule.albedo_at(hit.z);
+                    let weave = if capsule.cloth {
+                        cloth_texture(person, normal, hit.z)
+                    } else {
+                        1.0
+                    };
+                    for c in 0..3 {
+                        colour[c] = base[c] * weave * shading * wb[c];
+                    }
                 }
             }
         }
+    }
+}
+
+/// Each person's screen rectangle (columns and rows, start inclusive, end exclusive),
+/// from a generous box around the body; `None` where it is out of view.
+fn person_rects(camera: &Camera, people: &[PersonRender]) -> Vec<Option<(u32, u32, u32, u32)>> {
+    let body_box = |h: f64| PersonBox {
+        size_x_m: 1.3,
+        size_y_m: 1.3,
+        height_m: h + 0.05,
+    };
+    people
+        .iter()
+        .map(
+            |p| match body_box(p.height_m).project(camera, p.position_m.extend(0.0)) {
+                BoxRegion::InImage { clipped, .. } => {
+                    let (cols, rows) = clipped.pixel_ranges();
+                    let pad = 3;
+                    Some((
+                        cols.start.saturating_sub(pad),
+                        rows.start.saturating_sub(pad),
+                        cols.end + pad,
+                        rows.end + pad,
+                    ))
+                }
+                _ => None,
+            },
+        )
+        .collect()
+}
+
+/// One pixel's linear `colour` through the camera's gain, gamma and sensor noise (`noise`
+/// standard normal, scaled by `sigma` grey levels) into 8-bit sRGB.
+fn encode(colour: [f64; 3], camera_gain: f64, sigma: f32, noise: [f32; 3], out: &mut [u8]) {
+    let lut = gamma_lut();
+    for c in 0..3 {
+        let linear = (colour[c] * camera_gain).clamp(0.0, 1.0);
+        let encoded = lut[(linear * (GAMMA_LUT_SIZE - 1) as f64 + 0.5) as usize];
+        // Shot noise grows with the signal, read noise does not.
+        let s = sigma * (0.6 + 0.4 * (encoded / 128.0).sqrt());
+        // Non-negative after the clamp, so adding 0.5 and truncating rounds.
+        out[c] = ((encoded + s * noise[c]).clamp(0.0, 255.0) + 0.5) as u8;
     }
 }
 
