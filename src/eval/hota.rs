@@ -68,10 +68,6 @@ fn similarity(truth: &[TrackPoint], tracks: &[TrackPoint], threshold_m: f64) -> 
 
 /// HOTA of `tracks` against `truth` over the given frames.
 pub fn hota(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m: f64) -> Hota {
-    fn rows<'a>(table: &'a TrackTable, frame: &u64) -> &'a [TrackPoint] {
-        table.frames.get(frame).map_or(&[], Vec::as_slice)
-    }
-    let alphas = alphas();
     let mut levels = [Level::default(); ALPHA_LEVELS];
     let gt_dets: usize = frames.iter().map(|f| rows(truth, f).len()).sum();
     let tr_dets: usize = frames.iter().map(|f| rows(tracks, f).len()).sum();
@@ -83,46 +79,87 @@ pub fn hota(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m
         }
         return summarise(&levels, true);
     }
+    let overlap = Overlap::new(truth, tracks, frames, threshold_m);
+    let matches = match_frames(truth, tracks, frames, threshold_m, &overlap, &mut levels);
+    associate(&mut levels, &matches, &overlap);
+    summarise(&levels, false)
+}
 
-    // Pass 1: per identity pair, the similarity-weighted Jaccard overlap over the sequence.
-    let mut potential: HashMap<(u64, u64), f64> = HashMap::new();
-    let mut gt_count: HashMap<u64, f64> = HashMap::new();
-    let mut tr_count: HashMap<u64, f64> = HashMap::new();
-    for f in frames {
-        let (g, t) = (rows(truth, f), rows(tracks, f));
-        let sim = similarity(g, t, threshold_m);
-        let col_sum: Vec<f64> = (0..t.len())
-            .map(|j| (0..g.len()).map(|i| sim[i * t.len() + j]).sum())
-            .collect();
-        for (i, gp) in g.iter().enumerate() {
-            let row = &sim[i * t.len()..(i + 1) * t.len()];
-            let row_sum: f64 = row.iter().sum();
-            for (j, tp) in t.iter().enumerate() {
-                let denom = col_sum[j] + row_sum - row[j];
-                if denom > EPS && row[j] > 0.0 {
-                    *potential.entry((gp.id, tp.id)).or_default() += row[j] / denom;
+/// The rows of `frame` in `table` (none where it has no such frame).
+fn rows<'a>(table: &'a TrackTable, frame: &u64) -> &'a [TrackPoint] {
+    table.frames.get(frame).map_or(&[], Vec::as_slice)
+}
+
+/// Pass 1: per identity pair, the similarity-weighted Jaccard overlap over the sequence.
+struct Overlap {
+    potential: HashMap<(u64, u64), f64>,
+    /// Detections per truth identity.
+    gt_count: HashMap<u64, f64>,
+    /// Detections per track identity.
+    tr_count: HashMap<u64, f64>,
+}
+
+impl Overlap {
+    /// Sums the overlaps over `frames`.
+    fn new(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m: f64) -> Overlap {
+        let mut potential: HashMap<(u64, u64), f64> = HashMap::new();
+        let mut gt_count: HashMap<u64, f64> = HashMap::new();
+        let mut tr_count: HashMap<u64, f64> = HashMap::new();
+        for f in frames {
+            let (g, t) = (rows(truth, f), rows(tracks, f));
+            let sim = similarity(g, t, threshold_m);
+            let col_sum: Vec<f64> = (0..t.len())
+                .map(|j| (0..g.len()).map(|i| sim[i * t.len() + j]).sum())
+                .collect();
+            for (i, gp) in g.iter().enumerate() {
+                let row = &sim[i * t.len()..(i + 1) * t.len()];
+                let row_sum: f64 = row.iter().sum();
+                for (j, tp) in t.iter().enumerate() {
+                    let denom = col_sum[j] + row_sum - row[j];
+                    if denom > EPS && row[j] > 0.0 {
+                        *potential.entry((gp.id, tp.id)).or_default() += row[j] / denom;
+                    }
                 }
+                *gt_count.entry(gp.id).or_default() += 1.0;
             }
-            *gt_count.entry(gp.id).or_default() += 1.0;
+            for tp in t {
+                *tr_count.entry(tp.id).or_default() += 1.0;
+            }
         }
-        for tp in t {
-            *tr_count.entry(tp.id).or_default() += 1.0;
+        Overlap {
+            potential,
+            gt_count,
+            tr_count,
         }
     }
-    let alignment = |g: u64, t: u64| {
-        potential.get(&(g, t)).map_or(0.0, |p| {
-            p / (gt_count.get(&g).copied().unwrap_or(0.0)
-                + tr_count.get(&t).copied().unwrap_or(0.0)
+
+    /// The whole-sequence alignment of truth identity `g` and track identity `t`.
+    fn alignment(&self, g: u64, t: u64) -> f64 {
+        self.potential.get(&(g, t)).map_or(0.0, |p| {
+            p / (self.gt_count.get(&g).copied().unwrap_or(0.0)
+                + self.tr_count.get(&t).copied().unwrap_or(0.0)
                 - p)
         })
-    };
+    }
+}
 
-    // Pass 2: per frame, the assignment that maximises alignment * similarity.
+/// Pass 2: per frame, the assignment that maximises alignment * similarity; adds each
+/// level's detection counts to `levels` and returns, per identity pair, its matches at
+/// each level.
+fn match_frames(
+    truth: &TrackTable,
+    tracks: &TrackTable,
+    frames: &[u64],
+    threshold_m: f64,
+    overlap: &Overlap,
+    levels: &mut [Level; ALPHA_LEVELS],
+) -> HashMap<(u64, u64), [f64; ALPHA_LEVELS]> {
+    let alphas = alphas();
     let mut matches: HashMap<(u64, u64), [f64; ALPHA_LEVELS]> = HashMap::new();
     for f in frames {
         let (g, t) = (rows(truth, f), rows(tracks, f));
         if g.is_empty() || t.is_empty() {
-            for l in &mut levels {
+            for l in levels.iter_mut() {
                 l.fp += t.len() as f64;
                 l.fn_ += g.len() as f64;
             }
@@ -135,7 +172,7 @@ pub fn hota(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m
             .map(|(i, gp)| {
                 t.iter()
                     .enumerate()
-                    .map(|(j, tp)| Some(-(alignment(gp.id, tp.id) * sim[i * t.len() + j])))
+                    .map(|(j, tp)| Some(-(overlap.alignment(gp.id, tp.id) * sim[i * t.len() + j])))
                     .collect()
             })
             .collect();
@@ -155,16 +192,23 @@ pub fn hota(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m
             l.fp += (t.len() - n) as f64;
         }
     }
+    matches
+}
 
-    // Association: per matched identity pair, its Jaccard, recall and precision, weighted
-    // by the number of its matches.
+/// Association: per matched identity pair, its Jaccard, recall and precision, weighted
+/// by the number of its matches.
+fn associate(
+    levels: &mut [Level; ALPHA_LEVELS],
+    matches: &HashMap<(u64, u64), [f64; ALPHA_LEVELS]>,
+    overlap: &Overlap,
+) {
     let mut pairs: Vec<(&(u64, u64), &[f64; ALPHA_LEVELS])> = matches.iter().collect();
     pairs.sort_unstable_by_key(|(k, _)| **k);
     for (a, l) in levels.iter_mut().enumerate() {
         let (mut assa, mut assre, mut asspr) = (0.0, 0.0, 0.0);
         for ((gid, tid), counts) in &pairs {
             let m = counts[a];
-            let (gc, tc) = (gt_count[gid], tr_count[tid]);
+            let (gc, tc) = (overlap.gt_count[gid], overlap.tr_count[tid]);
             assa += m * (m / (gc + tc - m).max(1.0));
             assre += m * (m / gc.max(1.0));
             asspr += m * (m / tc.max(1.0));
@@ -173,7 +217,6 @@ pub fn hota(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m
         l.assre = assre / l.tp.max(1.0);
         l.asspr = asspr / l.tp.max(1.0);
     }
-    summarise(&levels, false)
 }
 
 fn summarise(levels: &[Level; ALPHA_LEVELS], loca_is_one: bool) -> Hota {

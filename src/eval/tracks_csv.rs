@@ -102,6 +102,92 @@ pub struct TrackTable {
     pub ignored: BTreeMap<u64, Vec<TrackPoint>>,
 }
 
+/// A format error at `line` of `path`.
+fn format_error(path: &Path, line: u64, message: String) -> EvalError {
+    EvalError::Format {
+        path: PathBuf::from(path),
+        line,
+        message,
+    }
+}
+
+/// Whether `text` is MOTChallenge rows without a header: its first character (after
+/// whitespace and a byte-order mark) starts a number.
+fn looks_like_mot(text: &[u8]) -> bool {
+    let first = text
+        .iter()
+        .copied()
+        .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
+    first.is_some_and(|b| b.is_ascii_digit() || b == b'-' || b == b'+')
+}
+
+/// Where frame, id, x, y, z are among the header's columns (any case, any order).
+fn header_columns(headers: &csv::StringRecord) -> Result<[usize; 5], String> {
+    let mut index = [0usize; 5];
+    for (slot, name) in index.iter_mut().zip(COLUMNS) {
+        *slot = headers
+            .iter()
+            .position(|h| h.eq_ignore_ascii_case(name))
+            .ok_or_else(|| {
+                format!(
+                    "missing column \"{name}\" (the header must name frame,id,x,y,z, \
+                     or the file must be MOTChallenge 3D rows without a header)"
+                )
+            })?;
+    }
+    Ok(index)
+}
+
+/// One row: its frame (zero-based), its point, and whether it is ignored (MOTChallenge
+/// flag 0). `index` says where frame, id, x, y, z are.
+fn parse_row(
+    record: &csv::StringRecord,
+    mot: bool,
+    index: &[usize; 5],
+) -> Result<(u64, TrackPoint, bool), String> {
+    if mot && record.len() != MOT_FIELDS {
+        return Err(format!(
+            "{} fields; a MOTChallenge 3D row has {MOT_FIELDS}: \
+             frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z",
+            record.len()
+        ));
+    }
+    let field = |i: usize| record.get(index[i]).unwrap_or("");
+    let integer = |i: usize| {
+        field(i).parse::<u64>().map_err(|_| {
+            format!(
+                "{} \"{}\" is not a non-negative integer",
+                COLUMNS[i],
+                field(i)
+            )
+        })
+    };
+    let real = |i: usize| {
+        field(i)
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{} \"{}\" is not a finite number", COLUMNS[i], field(i)))
+    };
+    let frame = if mot {
+        integer(0)?
+            .checked_sub(1)
+            .ok_or_else(|| "frame 0: MOTChallenge frames count from 1".to_owned())?
+    } else {
+        integer(0)?
+    };
+    let id = integer(1)?;
+    let position_m = DVec3::new(real(2)?, real(3)?, real(4)?);
+    let ignore = mot && {
+        let flag = record.get(6).unwrap_or("");
+        match flag.parse::<f64>().ok().filter(|v| v.is_finite()) {
+            Some(v) => v == 0.0,
+            None => return Err(format!("flag \"{flag}\" is not a number")),
+        }
+    };
+    Ok((frame, TrackPoint { id, position_m }, ignore))
+}
+
 impl TrackTable {
     /// Number of rows.
     pub fn len(&self) -> usize {
@@ -127,44 +213,24 @@ impl TrackTable {
         mut reader: impl std::io::Read,
         path: &Path,
     ) -> Result<TrackTable, EvalError> {
-        let bad = |line: u64, message: String| EvalError::Format {
-            path: PathBuf::from(path),
-            line,
-            message,
-        };
+        let bad = |line: u64, message: String| format_error(path, line, message);
         let mut text = Vec::new();
         reader
             .read_to_end(&mut text)
             .map_err(FileError::read(path))?;
-        let first = text
-            .iter()
-            .copied()
-            .find(|b| !b.is_ascii_whitespace() && *b != 0xEF && *b != 0xBB && *b != 0xBF);
-        let mot = first.is_some_and(|b| b.is_ascii_digit() || b == b'-' || b == b'+');
+        let mot = looks_like_mot(&text);
         let mut csv = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .has_headers(!mot)
             .flexible(mot)
             .from_reader(text.as_slice());
         // Where frame, id, x, y, z are in a row.
-        let mut index = [0usize, 1, 7, 8, 9];
-        if !mot {
+        let index = if mot {
+            [0usize, 1, 7, 8, 9]
+        } else {
             let headers = csv.headers().map_err(|e| bad(1, e.to_string()))?.clone();
-            for (slot, name) in index.iter_mut().zip(COLUMNS) {
-                *slot = headers
-                    .iter()
-                    .position(|h| h.eq_ignore_ascii_case(name))
-                    .ok_or_else(|| {
-                        bad(
-                            1,
-                            format!(
-                                "missing column \"{name}\" (the header must name frame,id,x,y,z, \
-                                 or the file must be MOTChallenge 3D rows without a header)"
-                            ),
-                        )
-                    })?;
-            }
-        }
+            header_columns(&headers).map_err(|m| bad(1, m))?
+        };
         let mut table = TrackTable::default();
         let mut first_line: BTreeMap<(u64, u64), u64> = BTreeMap::new();
         for record in csv.records() {
@@ -173,61 +239,9 @@ impl TrackTable {
                 bad(line, e.to_string())
             })?;
             let line = record.position().map(|p| p.line()).unwrap_or(0);
-            if mot && record.len() != MOT_FIELDS {
-                return Err(bad(
-                    line,
-                    format!(
-                        "{} fields; a MOTChallenge 3D row has {MOT_FIELDS}: \
-                         frame,id,bb_left,bb_top,bb_width,bb_height,flag,x,y,z",
-                        record.len()
-                    ),
-                ));
-            }
-            let field = |i: usize| record.get(index[i]).unwrap_or("");
-            let integer = |i: usize| {
-                field(i).parse::<u64>().map_err(|_| {
-                    bad(
-                        line,
-                        format!(
-                            "{} \"{}\" is not a non-negative integer",
-                            COLUMNS[i],
-                            field(i)
-                        ),
-                    )
-                })
-            };
-            let real = |i: usize| {
-                field(i)
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| {
-                        bad(
-                            line,
-                            format!("{} \"{}\" is not a finite number", COLUMNS[i], field(i)),
-                        )
-                    })
-            };
-            let frame = if mot {
-                integer(0)?
-                    .checked_sub(1)
-                    .ok_or_else(|| bad(line, "frame 0: MOTChallenge frames count from 1".into()))?
-            } else {
-                integer(0)?
-            };
-            let id = integer(1)?;
-            let position_m = DVec3::new(real(2)?, real(3)?, real(4)?);
-            let point = TrackPoint { id, position_m };
-            let ignore = mot && {
-                let flag = record.get(6).unwrap_or("");
-                let value = flag.parse::<f64>().ok().filter(|v| v.is_finite());
-                match value {
-                    Some(v) => v == 0.0,
-                    None => {
-                        return Err(bad(line, format!("flag \"{flag}\" is not a number")));
-                    }
-                }
-            };
+            let (frame, point, ignore) =
+                parse_row(&record, mot, &index).map_err(|m| bad(line, m))?;
+            let id = point.id;
             // `first_line` holds every (frame, id) read so far, scored or ignored.
             if let Some(&first) = first_line.get(&(frame, id)) {
                 return Err(bad(

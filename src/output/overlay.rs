@@ -11,8 +11,8 @@
 use image::{Rgb, RgbImage};
 use plotters::prelude::*;
 
-use crate::geometry::BoxRegion;
-use crate::segment::{LABEL_SHADOW, is_foreground};
+use crate::geometry::{BoxRegion, Camera};
+use crate::segment::{LABEL_SHADOW, Segmentation, is_foreground};
 use crate::source::FrameSet;
 use crate::track::Tracker;
 
@@ -64,24 +64,103 @@ pub fn render_overlay_with_truth(
     truth: &[TruthMark],
 ) -> RgbImage {
     let cameras = tracker.rig().cameras();
-    let n = cameras.len().max(1);
-    let cols = (n as f64).sqrt().ceil() as u32;
-    let rows = (n as u32).div_ceil(cols);
-    let max_w = cameras.iter().map(|c| c.width_px()).max().unwrap_or(1);
-    let max_h = cameras.iter().map(|c| c.height_px()).max().unwrap_or(1);
-    let scale = scale
-        .clamp(0.01, 1.0)
-        .min(MAX_TILE_WIDTH_PX as f64 / max_w as f64);
-    let (tile_w, tile_h) = (
-        ((max_w as f64 * scale).round() as u32).max(1),
-        ((max_h as f64 * scale).round() as u32).max(1),
+    let grid = Grid::new(cameras, scale);
+    let mut out = RgbImage::from_pixel(
+        grid.cols * grid.tile_w_px,
+        grid.rows * grid.tile_h_px + grid.header_px,
+        Rgb([20, 20, 20]),
     );
-    // Text sizes follow the tiles, within readable bounds.
-    let text_px = (tile_w as f64 / 40.0).clamp(10.0, 18.0);
-    let header = (HEADER_PX * text_px / 16.0).round() as u32;
-    let mut out = RgbImage::from_pixel(cols * tile_w, rows * tile_h + header, Rgb([20, 20, 20]));
-    let mut labels = vec![Label {
-        at: (8, (header as f64 * 0.2) as i32),
+    let mut labels = vec![header_label(set, tracker, truth, &grid)];
+    for (c, camera) in cameras.iter().enumerate() {
+        let tile = grid.tile(c);
+        let seg = tracker.segmentations().get(c).and_then(|s| s.as_ref());
+        match (set.images.get(c).and_then(|i| i.as_ref()), seg) {
+            (Some(image), Some(seg)) => draw_view(&mut out, &grid, tile, image, seg),
+            _ => labels.push(Label {
+                at: (
+                    (tile.0 + grid.tile_w_px / 3) as i32,
+                    (tile.1 + grid.tile_h_px / 2) as i32,
+                ),
+                text: "NO FRAME".into(),
+                size_px: grid.text_px * 2.0,
+                colour: Rgb([255, 80, 80]),
+            }),
+        }
+        labels.push(Label {
+            at: (tile.0 as i32 + 6, tile.1 as i32 + 4),
+            text: camera.name().to_owned(),
+            size_px: grid.text_px,
+            colour: Rgb([255, 255, 255]),
+        });
+        draw_targets(&mut out, &mut labels, &grid, tile, tracker, c);
+        draw_truth(&mut out, &mut labels, &grid, tile, camera, truth);
+    }
+    draw_labels(out, &labels)
+}
+
+/// How the overlay is laid out: tiles in a near-square grid below the header strip.
+struct Grid {
+    cols: u32,
+    rows: u32,
+    /// Image pixels per camera pixel.
+    scale: f64,
+    tile_w_px: u32,
+    tile_h_px: u32,
+    header_px: u32,
+    /// Text size, following the tiles within readable bounds.
+    text_px: f64,
+}
+
+impl Grid {
+    /// The layout for `cameras` at `scale` (clamped to (0, 1] and to tiles at most
+    /// [`MAX_TILE_WIDTH_PX`] wide).
+    fn new(cameras: &[Camera], scale: f64) -> Grid {
+        let n = cameras.len().max(1);
+        let cols = (n as f64).sqrt().ceil() as u32;
+        let rows = (n as u32).div_ceil(cols);
+        let max_w = cameras.iter().map(|c| c.width_px()).max().unwrap_or(1);
+        let max_h = cameras.iter().map(|c| c.height_px()).max().unwrap_or(1);
+        let scale = scale
+            .clamp(0.01, 1.0)
+            .min(MAX_TILE_WIDTH_PX as f64 / max_w as f64);
+        let (tile_w_px, tile_h_px) = (
+            ((max_w as f64 * scale).round() as u32).max(1),
+            ((max_h as f64 * scale).round() as u32).max(1),
+        );
+        let text_px = (tile_w_px as f64 / 40.0).clamp(10.0, 18.0);
+        let header_px = (HEADER_PX * text_px / 16.0).round() as u32;
+        Grid {
+            cols,
+            rows,
+            scale,
+            tile_w_px,
+            tile_h_px,
+            header_px,
+            text_px,
+        }
+    }
+
+    /// The top-left corner of camera `c`'s tile, pixels.
+    fn tile(&self, c: usize) -> (u32, u32) {
+        (
+            (c as u32 % self.cols) * self.tile_w_px,
+            (c as u32 / self.cols) * self.tile_h_px + self.header_px,
+        )
+    }
+
+    /// Whether `(x, y)` lies in the tile at `(ox, oy)`.
+    fn in_tile(&self, (ox, oy): (u32, u32), (x, y): (i64, i64)) -> bool {
+        x >= ox as i64
+            && y >= oy as i64
+            && x < (ox + self.tile_w_px) as i64
+            && y < (oy + self.tile_h_px) as i64
+    }
+}
+
+/// The header line: frame set, time, number of targets and the legend.
+fn header_label(set: &FrameSet, tracker: &Tracker, truth: &[TruthMark], grid: &Grid) -> Label {
+    Label {
+        at: (8, (grid.header_px as f64 * 0.2) as i32),
         text: format!(
             "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   dashed box, id?: occluded in that view{}",
             set.index,
@@ -93,123 +172,132 @@ pub fn render_overlay_with_truth(
                 "   white cross: ground truth (grey: ignored)"
             }
         ),
-        size_px: text_px,
+        size_px: grid.text_px,
         colour: Rgb([255, 255, 255]),
-    }];
-    for (c, camera) in cameras.iter().enumerate() {
-        let (ox, oy) = (
-            (c as u32 % cols) * tile_w,
-            (c as u32 / cols) * tile_h + header,
-        );
-        let seg = tracker.segmentations().get(c).and_then(|s| s.as_ref());
-        match (set.images.get(c).and_then(|i| i.as_ref()), seg) {
-            (Some(image), Some(seg)) => {
-                let (w, h) = (
-                    (image.width() as f64 * scale) as u32,
-                    (image.height() as f64 * scale) as u32,
-                );
-                for y in 0..h.min(tile_h) {
-                    for x in 0..w.min(tile_w) {
-                        let sx = ((x as f64 / scale) as u32).min(image.width() - 1);
-                        let sy = ((y as f64 / scale) as u32).min(image.height() - 1);
-                        let mut p = *image.get_pixel(sx, sy);
-                        let label = seg.labels[(sy * seg.width_px + sx) as usize];
-                        if is_foreground(label) {
-                            p = FOREGROUND_TINT(p);
-                        } else if label == LABEL_SHADOW {
-                            p = SHADOW_TINT(p);
-                        }
-                        out.put_pixel(ox + x, oy + y, p);
-                    }
-                }
+    }
+}
+
+/// One camera's image, scaled into its tile at `(ox, oy)`, foreground and shadow tinted.
+fn draw_view(
+    out: &mut RgbImage,
+    grid: &Grid,
+    (ox, oy): (u32, u32),
+    image: &RgbImage,
+    seg: &Segmentation,
+) {
+    let scale = grid.scale;
+    let (w, h) = (
+        (image.width() as f64 * scale) as u32,
+        (image.height() as f64 * scale) as u32,
+    );
+    for y in 0..h.min(grid.tile_h_px) {
+        for x in 0..w.min(grid.tile_w_px) {
+            let sx = ((x as f64 / scale) as u32).min(image.width() - 1);
+            let sy = ((y as f64 / scale) as u32).min(image.height() - 1);
+            let mut p = *image.get_pixel(sx, sy);
+            let label = seg.labels[(sy * seg.width_px + sx) as usize];
+            if is_foreground(label) {
+                p = FOREGROUND_TINT(p);
+            } else if label == LABEL_SHADOW {
+                p = SHADOW_TINT(p);
             }
-            _ => labels.push(Label {
-                at: ((ox + tile_w / 3) as i32, (oy + tile_h / 2) as i32),
-                text: "NO FRAME".into(),
-                size_px: text_px * 2.0,
-                colour: Rgb([255, 80, 80]),
-            }),
-        }
-        labels.push(Label {
-            at: (ox as i32 + 6, oy as i32 + 4),
-            text: camera.name().to_owned(),
-            size_px: text_px,
-            colour: Rgb([255, 255, 255]),
-        });
-        for target in tracker.reported_targets() {
-            let BoxRegion::InImage { clipped, .. } =
-                target.shape.project(camera, target.position_m)
-            else {
-                continue;
-            };
-            let visible = target.visible.get(c).copied().unwrap_or(false);
-            let colour = colour_of(target.id);
-            let (x0, y0) = (
-                (clipped.u0 * scale) as i64 + ox as i64,
-                (clipped.v0 * scale) as i64 + oy as i64,
-            );
-            let (x1, y1) = (
-                (clipped.u1 * scale) as i64 + ox as i64,
-                (clipped.v1 * scale) as i64 + oy as i64,
-            );
-            let bounds = (
-                ox as i64,
-                oy as i64,
-                (ox + tile_w) as i64,
-                (oy + tile_h) as i64,
-            );
-            draw_rect(&mut out, [x0, y0, x1, y1], bounds, colour, !visible);
-            labels.push(Label {
-                at: (
-                    x0 as i32,
-                    (y0 - text_px as i64 - 2).max(oy as i64 + 2) as i32,
-                ),
-                text: if visible {
-                    format!("{}", target.id)
-                } else {
-                    format!("{}?", target.id)
-                },
-                size_px: text_px,
-                colour,
-            });
-        }
-        for (point, ignored) in truth {
-            let Some(feet) = camera.project(point.position_m) else {
-                continue;
-            };
-            if !camera.contains_pixel(feet) {
-                continue;
-            }
-            let colour = if *ignored {
-                Rgb([150, 150, 150])
-            } else {
-                Rgb([255, 255, 255])
-            };
-            let (x, y) = (
-                (feet.x * scale) as i64 + ox as i64,
-                (feet.y * scale) as i64 + oy as i64,
-            );
-            let arm = (text_px * 0.5) as i64;
-            for k in -arm..=arm {
-                for (px, py) in [(x + k, y + k), (x + k, y - k)] {
-                    if px >= ox as i64
-                        && py >= oy as i64
-                        && px < (ox + tile_w) as i64
-                        && py < (oy + tile_h) as i64
-                    {
-                        out.put_pixel(px as u32, py as u32, colour);
-                    }
-                }
-            }
-            labels.push(Label {
-                at: ((x - arm) as i32, (y + arm + 1) as i32),
-                text: format!("gt {}", point.id),
-                size_px: text_px * 0.8,
-                colour,
-            });
+            out.put_pixel(ox + x, oy + y, p);
         }
     }
-    draw_labels(out, &labels)
+}
+
+/// Each reported target's box in camera `c`'s tile, dashed where it is occluded there,
+/// with its ID above.
+fn draw_targets(
+    out: &mut RgbImage,
+    labels: &mut Vec<Label>,
+    grid: &Grid,
+    (ox, oy): (u32, u32),
+    tracker: &Tracker,
+    c: usize,
+) {
+    let camera = &tracker.rig().cameras()[c];
+    let (scale, text_px) = (grid.scale, grid.text_px);
+    for target in tracker.reported_targets() {
+        let BoxRegion::InImage { clipped, .. } = target.shape.project(camera, target.position_m)
+        else {
+            continue;
+        };
+        let visible = target.visible.get(c).copied().unwrap_or(false);
+        let colour = colour_of(target.id);
+        let (x0, y0) = (
+            (clipped.u0 * scale) as i64 + ox as i64,
+            (clipped.v0 * scale) as i64 + oy as i64,
+        );
+        let (x1, y1) = (
+            (clipped.u1 * scale) as i64 + ox as i64,
+            (clipped.v1 * scale) as i64 + oy as i64,
+        );
+        let bounds = (
+            ox as i64,
+            oy as i64,
+            (ox + grid.tile_w_px) as i64,
+            (oy + grid.tile_h_px) as i64,
+        );
+        draw_rect(out, [x0, y0, x1, y1], bounds, colour, !visible);
+        labels.push(Label {
+            at: (
+                x0 as i32,
+                (y0 - text_px as i64 - 2).max(oy as i64 + 2) as i32,
+            ),
+            text: if visible {
+                format!("{}", target.id)
+            } else {
+                format!("{}?", target.id)
+            },
+            size_px: text_px,
+            colour,
+        });
+    }
+}
+
+/// A cross at the feet of each ground-truth person `camera` sees, labelled `gt ID`, grey
+/// where the row is ignored.
+fn draw_truth(
+    out: &mut RgbImage,
+    labels: &mut Vec<Label>,
+    grid: &Grid,
+    tile: (u32, u32),
+    camera: &Camera,
+    truth: &[TruthMark],
+) {
+    let (ox, oy) = tile;
+    for (point, ignored) in truth {
+        let Some(feet) = camera.project(point.position_m) else {
+            continue;
+        };
+        if !camera.contains_pixel(feet) {
+            continue;
+        }
+        let colour = if *ignored {
+            Rgb([150, 150, 150])
+        } else {
+            Rgb([255, 255, 255])
+        };
+        let (x, y) = (
+            (feet.x * grid.scale) as i64 + ox as i64,
+            (feet.y * grid.scale) as i64 + oy as i64,
+        );
+        let arm = (grid.text_px * 0.5) as i64;
+        for k in -arm..=arm {
+            for (px, py) in [(x + k, y + k), (x + k, y - k)] {
+                if grid.in_tile(tile, (px, py)) {
+                    out.put_pixel(px as u32, py as u32, colour);
+                }
+            }
+        }
+        labels.push(Label {
+            at: ((x - arm) as i32, (y + arm + 1) as i32),
+            text: format!("gt {}", point.id),
+            size_px: grid.text_px * 0.8,
+            colour,
+        });
+    }
 }
 
 /// Draws `labels` on `image` in the embedded font; the image comes back unchanged where

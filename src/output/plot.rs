@@ -208,8 +208,29 @@ pub fn metrics_over_time(
     let (Some(&first), Some(&last)) = (frames.first(), frames.last()) else {
         return Err(fail("no frames to plot".into()));
     };
+    let cumulative = cumulative_metrics(truth, tracks, &frames, threshold_m).map_err(fail)?;
+    let scores = score_lines(&cumulative);
+    let events = event_lines(truth, tracks, &frames, threshold_m);
 
-    // Cumulative scores at up to 100 evenly spaced frames.
+    let x_range = first as f64..(last as f64).max(first as f64 + 1.0);
+    render(path, (1000, 800), |root| {
+        let root = root.titled(title, (FONT, 22)).map_err(err)?;
+        let (top, bottom) = root.split_vertically(460);
+        draw_scores(&top, scores, x_range.clone(), threshold_m)?;
+        draw_events(&bottom, events, x_range)
+    })
+}
+
+/// Named, coloured lines of (frame, value) points.
+type Lines = [(&'static str, Vec<(f64, f64)>, RGBColor); 3];
+
+/// Cumulative scores at up to 100 evenly spaced frames (and the last).
+fn cumulative_metrics(
+    truth: &TrackTable,
+    tracks: &TrackTable,
+    frames: &[u64],
+    threshold_m: f64,
+) -> Result<Vec<(u64, Metrics)>, String> {
     const POINTS: usize = 100;
     let step = frames.len().div_ceil(POINTS).max(1);
     let prefix = |table: &TrackTable, end: u64| TrackTable {
@@ -228,32 +249,35 @@ pub fn metrics_over_time(
     for (i, &frame) in frames.iter().enumerate() {
         if (i + 1) % step == 0 || i + 1 == frames.len() {
             let m = eval::evaluate(&prefix(truth, frame), &prefix(tracks, frame), threshold_m)
-                .map_err(|e| fail(e.to_string()))?;
+                .map_err(|e| e.to_string())?;
             cumulative.push((frame, m));
         }
     }
+    Ok(cumulative)
+}
+
+/// MOTA, IDF1 and HOTA as lines over the frames (frames without a score left out).
+fn score_lines(cumulative: &[(u64, Metrics)]) -> Lines {
     let line = |f: &dyn Fn(&Metrics) -> Option<f64>| -> Vec<(f64, f64)> {
         cumulative
             .iter()
             .filter_map(|(frame, m)| f(m).map(|v| (*frame as f64, v)))
             .collect()
     };
-    let scores = [
+    [
         ("MOTA", line(&|m| m.mota), RGBColor(31, 119, 180)),
         ("IDF1", line(&|m| m.idf1), RGBColor(255, 127, 14)),
         ("HOTA", line(&|m| Some(m.hota.hota)), RGBColor(44, 160, 44)),
-    ];
-    let lowest = scores
-        .iter()
-        .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
-        .fold(0.0f64, f64::min)
-        .max(-1.0);
+    ]
+}
 
-    // Per-frame events from one pass of the CLEAR-MOT accumulator.
+/// Misses, false positives and ID switches in each frame, from one pass of the
+/// CLEAR-MOT accumulator.
+fn event_lines(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshold_m: f64) -> Lines {
     let mut acc = eval::Accumulator::new(threshold_m);
     let (mut misses, mut false_pos, mut switches) = (Vec::new(), Vec::new(), Vec::new());
     let empty = Vec::new();
-    for &frame in &frames {
+    for &frame in frames {
         let before = (acc.misses, acc.false_positives, acc.switches);
         acc.update(
             truth.frames.get(&frame).unwrap_or(&empty),
@@ -264,90 +288,104 @@ pub fn metrics_over_time(
         false_pos.push((x, (acc.false_positives - before.1) as f64));
         switches.push((x, (acc.switches - before.2) as f64));
     }
-    let most = misses
+    [
+        ("misses", misses, RGBColor(214, 39, 40)),
+        ("false positives", false_pos, RGBColor(148, 103, 189)),
+        ("ID switches", switches, RGBColor(0, 0, 0)),
+    ]
+}
+
+/// The upper chart: the scores so far, from the lowest (but not below -1) to 1.
+fn draw_scores(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    scores: Lines,
+    x_range: std::ops::Range<f64>,
+    threshold_m: f64,
+) -> Result<(), String> {
+    let lowest = scores
         .iter()
-        .chain(&false_pos)
-        .chain(&switches)
-        .map(|(_, v)| *v)
+        .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
+        .fold(0.0f64, f64::min)
+        .max(-1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            format!("scores over the frames so far (match within {threshold_m} m)"),
+            (FONT, 16),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x_range, lowest..1.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("frame")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc("score")
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(err)?;
+    for (name, points, colour) in scores {
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
+            .map_err(err)?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 14))
+        .draw()
+        .map_err(err)
+}
+
+/// The lower chart: the events per frame, from 0 to the most in any frame (at least 1).
+fn draw_events(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    events: Lines,
+    x_range: std::ops::Range<f64>,
+) -> Result<(), String> {
+    let most = events
+        .iter()
+        .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
         .fold(1.0f64, f64::max);
-
-    let x_range = first as f64..(last as f64).max(first as f64 + 1.0);
-    render(path, (1000, 800), |root| {
-        let root = root.titled(title, (FONT, 22)).map_err(err)?;
-        let (top, bottom) = root.split_vertically(460);
-        let mut chart = ChartBuilder::on(&top)
-            .caption(
-                format!("scores over the frames so far (match within {threshold_m} m)"),
-                (FONT, 16),
-            )
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x_range.clone(), lowest..1.0)
-            .map_err(err)?;
+    let mut chart = ChartBuilder::on(area)
+        .caption("events per frame", (FONT, 16))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x_range, 0.0..most + 0.5)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("frame")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_desc("count")
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(err)?;
+    for (name, points, colour) in events {
         chart
-            .configure_mesh()
-            .x_desc("frame")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_desc("score")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(err)?;
-        for (name, points, colour) in scores {
-            chart
-                .draw_series(LineSeries::new(points, colour.stroke_width(2)))
-                .map_err(err)?
-                .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()
-            .map_err(err)?;
-
-        let mut chart = ChartBuilder::on(&bottom)
-            .caption("events per frame", (FONT, 16))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x_range, 0.0..most + 0.5)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("frame")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_desc("count")
-            .y_label_formatter(&|y| format!("{y:.0}"))
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(err)?;
-        for (name, points, colour) in [
-            ("misses", misses, RGBColor(214, 39, 40)),
-            ("false positives", false_pos, RGBColor(148, 103, 189)),
-            ("ID switches", switches, RGBColor(0, 0, 0)),
-        ] {
-            chart
-                .draw_series(LineSeries::new(points, colour.stroke_width(1)))
-                .map_err(err)?
-                .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()
-            .map_err(err)
-    })
+            .draw_series(LineSeries::new(points, colour.stroke_width(1)))
+            .map_err(err)?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 14))
+        .draw()
+        .map_err(err)
 }
 
 /// Lines of `series` against a swept quantity, each point marked.
