@@ -128,65 +128,67 @@ pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
             });
         }
         seen.push((name.to_owned(), line));
-        if c.width_px == 0 || c.height_px == 0 {
-            return Err(fail(
-                "width_px/height_px",
-                format!("image size {}x{} is empty", c.width_px, c.height_px),
-            ));
-        }
-        if c.width_px > MAX_IMAGE_SIDE_PX || c.height_px > MAX_IMAGE_SIDE_PX {
-            return Err(fail(
-                "width_px/height_px",
-                format!(
-                    "image size {}x{} exceeds {MAX_IMAGE_SIDE_PX} pixels a side",
-                    c.width_px, c.height_px
-                ),
-            ));
-        }
-        for (field, value) in [("fx_px", c.fx_px), ("fy_px", c.fy_px)] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(fail(
-                    field,
-                    format!("focal length must be positive, got {value}"),
-                ));
-            }
-        }
-        for (field, value) in [
-            ("cx_px", c.cx_px),
-            ("cy_px", c.cy_px),
-            ("skew_px", c.skew_px),
-        ] {
-            if !value.is_finite() {
-                return Err(fail(field, format!("must be a finite number, got {value}")));
-            }
-        }
-        if c.distortion.iter().any(|d| !d.is_finite()) {
-            return Err(fail("distortion", "coefficients must be finite".into()));
-        }
-        if c.translation_m.iter().any(|d| !d.is_finite()) {
-            return Err(fail("translation_m", "must be finite".into()));
-        }
-        let r = &c.rotation;
-        let rotation = DMat3::from_cols_array_2d(r).transpose();
-        check_rotation(rotation).map_err(|m| fail("rotation", m))?;
-        let [k1, k2, p1, p2, k3] = c.distortion;
-        cameras.push(Camera::new(
-            name,
-            c.width_px,
-            c.height_px,
-            Intrinsics {
-                fx_px: c.fx_px,
-                fy_px: c.fy_px,
-                cx_px: c.cx_px,
-                cy_px: c.cy_px,
-                skew_px: c.skew_px,
-            },
-            Distortion { k1, k2, p1, p2, k3 },
-            rotation,
-            DVec3::from_array(c.translation_m),
-        ));
+        cameras.push(camera_from_raw(c).map_err(|(field, m)| fail(field, m))?);
     }
     Ok(Rig::new(cameras, area))
+}
+
+/// One camera table checked and converted: image size, focal lengths, finite numbers, a
+/// rotation. An error names the field.
+fn camera_from_raw(c: &RawCamera) -> Result<Camera, (&'static str, String)> {
+    if c.width_px == 0 || c.height_px == 0 {
+        return Err((
+            "width_px/height_px",
+            format!("image size {}x{} is empty", c.width_px, c.height_px),
+        ));
+    }
+    if c.width_px > MAX_IMAGE_SIDE_PX || c.height_px > MAX_IMAGE_SIDE_PX {
+        return Err((
+            "width_px/height_px",
+            format!(
+                "image size {}x{} exceeds {MAX_IMAGE_SIDE_PX} pixels a side",
+                c.width_px, c.height_px
+            ),
+        ));
+    }
+    for (field, value) in [("fx_px", c.fx_px), ("fy_px", c.fy_px)] {
+        if !(value.is_finite() && value > 0.0) {
+            return Err((field, format!("focal length must be positive, got {value}")));
+        }
+    }
+    for (field, value) in [
+        ("cx_px", c.cx_px),
+        ("cy_px", c.cy_px),
+        ("skew_px", c.skew_px),
+    ] {
+        if !value.is_finite() {
+            return Err((field, format!("must be a finite number, got {value}")));
+        }
+    }
+    if c.distortion.iter().any(|d| !d.is_finite()) {
+        return Err(("distortion", "coefficients must be finite".into()));
+    }
+    if c.translation_m.iter().any(|d| !d.is_finite()) {
+        return Err(("translation_m", "must be finite".into()));
+    }
+    let rotation = DMat3::from_cols_array_2d(&c.rotation).transpose();
+    check_rotation(rotation).map_err(|m| ("rotation", m))?;
+    let [k1, k2, p1, p2, k3] = c.distortion;
+    Ok(Camera::new(
+        c.name.as_str(),
+        c.width_px,
+        c.height_px,
+        Intrinsics {
+            fx_px: c.fx_px,
+            fy_px: c.fy_px,
+            cx_px: c.cx_px,
+            cy_px: c.cy_px,
+            skew_px: c.skew_px,
+        },
+        Distortion { k1, k2, p1, p2, k3 },
+        rotation,
+        DVec3::from_array(c.translation_m),
+    ))
 }
 
 /// Camera names become folder names (`frames/<camera>/`), so they must be plain: letters,

@@ -41,140 +41,21 @@ fn error(path: &Path, message: String) -> RigError {
 pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
     let doc =
         roxmltree::Document::parse(text).map_err(|e| error(path, format!("not valid XML: {e}")))?;
-    let mut cameras = Vec::new();
+    let mut cameras: Vec<Camera> = Vec::new();
     for node in doc.descendants().filter(|n| n.has_tag_name("camera")) {
-        let line = doc.text_pos_at(node.range().start).row;
-        let name = node.attribute("serial").unwrap_or("").to_owned();
-        let at = |what: &str| format!("line {line}, camera \"{name}\": {what}");
-        if node.attribute("active") == Some("0") {
+        let element = CameraElement {
+            node,
+            path,
+            line: doc.text_pos_at(node.range().start).row,
+            name: node.attribute("serial").unwrap_or("").to_owned(),
+        };
+        let Some(camera) = element.camera()? else {
             continue;
-        }
-        if name.is_empty() {
-            return Err(error(path, at("no serial attribute to name the camera")));
-        }
-        check_camera_name(&name).map_err(|m| error(path, at(&format!("serial {m}"))))?;
-        if let Some(rotation) = node.attribute("viewrotation")
-            && rotation != "0"
-        {
-            return Err(error(
-                path,
-                at(&format!(
-                    "viewrotation=\"{rotation}\" (rotated video) is not supported"
-                )),
-            ));
-        }
-        let child = |tag: &str| {
-            node.children()
-                .find(|n| n.has_tag_name(tag))
-                .ok_or_else(|| error(path, at(&format!("no <{tag}> element"))))
         };
-        let number = |element: roxmltree::Node, key: &str| -> Result<f64, RigError> {
-            let raw = element.attribute(key).ok_or_else(|| {
-                error(
-                    path,
-                    at(&format!("<{}> has no {key}", element.tag_name().name())),
-                )
-            })?;
-            raw.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| error(path, at(&format!("{key}=\"{raw}\" is not a finite number"))))
-        };
-        let transform = child("transform")?;
-        let intrinsic = child("intrinsic")?;
-        let fov = child("fov_video")?;
-        let fov_max = node
-            .children()
-            .find(|n| n.has_tag_name("fov_video_max"))
-            .unwrap_or(fov);
-
-        let mut m = [[0.0; 3]; 3];
-        for (i, row) in m.iter_mut().enumerate() {
-            for (j, value) in row.iter_mut().enumerate() {
-                *value = number(transform, &format!("r{}{}", i + 1, j + 1))?;
-            }
+        if cameras.iter().any(|c| c.name() == camera.name()) {
+            return Err(element.error("the serial is used by an earlier camera too"));
         }
-        let qualisys = DMat3::from_cols_array_2d(&m).transpose();
-        let rotation = DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0)) * qualisys;
-        check_rotation(rotation).map_err(|msg| error(path, at(&format!("transform {msg}"))))?;
-        let centre_m = DVec3::new(
-            number(transform, "x")?,
-            number(transform, "y")?,
-            number(transform, "z")?,
-        ) / MILLIMETRES_PER_METRE;
-
-        let (left, right) = (number(fov, "left")?, number(fov, "right")?);
-        let (top, bottom) = (number(fov, "top")?, number(fov, "bottom")?);
-        let (max_left, max_right) = (number(fov_max, "left")?, number(fov_max, "right")?);
-        let width = right - left + 1.0;
-        let height = bottom - top + 1.0;
-        if !(width >= 1.0
-            && height >= 1.0
-            && width <= MAX_IMAGE_SIDE_PX as f64
-            && height <= MAX_IMAGE_SIDE_PX as f64
-            && max_right > max_left)
-        {
-            return Err(error(
-                path,
-                at(&format!(
-                    "fov_video gives an image of {width}x{height} pixels"
-                )),
-            ));
-        }
-        let sensor_span =
-            number(intrinsic, "sensorMaxU")? - number(intrinsic, "sensorMinU").unwrap_or(0.0);
-        let scale = sensor_span / (max_right - max_left);
-        if scale.is_nan() || scale <= 0.0 {
-            return Err(error(
-                path,
-                at("sensorMaxU/sensorMinU give no positive scale to pixels"),
-            ));
-        }
-        let fx = number(intrinsic, "focalLengthU")? / scale;
-        let fy = number(intrinsic, "focalLengthV")? / scale;
-        if !(fx > 0.0 && fy > 0.0) {
-            return Err(error(
-                path,
-                at(&format!(
-                    "focal lengths must be positive, got {fx} and {fy} px"
-                )),
-            ));
-        }
-        let intrinsics = Intrinsics {
-            fx_px: fx,
-            fy_px: fy,
-            cx_px: number(intrinsic, "centerPointU")? / scale - left,
-            cy_px: number(intrinsic, "centerPointV")? / scale - top,
-            skew_px: intrinsic
-                .attribute("skew")
-                .map(|_| number(intrinsic, "skew"))
-                .transpose()?
-                .unwrap_or(0.0)
-                / scale,
-        };
-        let distortion = Distortion {
-            k1: number(intrinsic, "radialDistortion1")?,
-            k2: number(intrinsic, "radialDistortion2")?,
-            k3: number(intrinsic, "radialDistortion3")?,
-            p1: number(intrinsic, "tangentalDistortion1")?,
-            p2: number(intrinsic, "tangentalDistortion2")?,
-        };
-        if cameras.iter().any(|c: &Camera| c.name() == name) {
-            return Err(error(
-                path,
-                at("the serial is used by an earlier camera too"),
-            ));
-        }
-        cameras.push(Camera::new(
-            name,
-            width as u32,
-            height as u32,
-            intrinsics,
-            distortion,
-            rotation,
-            -(rotation * centre_m),
-        ));
+        cameras.push(camera);
     }
     if cameras.is_empty() {
         return Err(RigError::NoCameras {
@@ -183,6 +64,186 @@ pub fn parse(text: &str, path: &Path) -> Result<Rig, RigError> {
     }
     let area = covered_area(&cameras, 0.0);
     Ok(Rig::new(cameras, area))
+}
+
+/// One `<camera>` element, with what its errors name: the file, the line, the serial.
+struct CameraElement<'a, 'input> {
+    node: roxmltree::Node<'a, 'input>,
+    path: &'a Path,
+    line: u32,
+    name: String,
+}
+
+/// The video's image rectangle in pixels, and the widest one's horizontal bounds.
+struct VideoRect {
+    left: f64,
+    top: f64,
+    width: f64,
+    height: f64,
+    max_left: f64,
+    max_right: f64,
+}
+
+impl<'a, 'input> CameraElement<'a, 'input> {
+    /// An import error about this camera.
+    fn error(&self, what: &str) -> RigError {
+        error(
+            self.path,
+            format!("line {}, camera \"{}\": {what}", self.line, self.name),
+        )
+    }
+
+    /// The camera, or `None` for an inactive one.
+    fn camera(&self) -> Result<Option<Camera>, RigError> {
+        let node = self.node;
+        if node.attribute("active") == Some("0") {
+            return Ok(None);
+        }
+        if self.name.is_empty() {
+            return Err(self.error("no serial attribute to name the camera"));
+        }
+        check_camera_name(&self.name).map_err(|m| self.error(&format!("serial {m}")))?;
+        if let Some(rotation) = node.attribute("viewrotation")
+            && rotation != "0"
+        {
+            return Err(self.error(&format!(
+                "viewrotation=\"{rotation}\" (rotated video) is not supported"
+            )));
+        }
+        let transform = self.child("transform")?;
+        let intrinsic = self.child("intrinsic")?;
+        let fov = self.child("fov_video")?;
+        let fov_max = node
+            .children()
+            .find(|n| n.has_tag_name("fov_video_max"))
+            .unwrap_or(fov);
+        let (rotation, centre_m) = self.pose(transform)?;
+        let rect = self.video_rect(fov, fov_max)?;
+        let (intrinsics, distortion) = self.lens(intrinsic, &rect)?;
+        Ok(Some(Camera::new(
+            self.name.clone(),
+            rect.width as u32,
+            rect.height as u32,
+            intrinsics,
+            distortion,
+            rotation,
+            -(rotation * centre_m),
+        )))
+    }
+
+    /// The child element `tag`.
+    fn child(&self, tag: &str) -> Result<roxmltree::Node<'a, 'input>, RigError> {
+        self.node
+            .children()
+            .find(|n| n.has_tag_name(tag))
+            .ok_or_else(|| self.error(&format!("no <{tag}> element")))
+    }
+
+    /// Attribute `key` of `element`, a finite number.
+    fn number(&self, element: roxmltree::Node, key: &str) -> Result<f64, RigError> {
+        let raw = element
+            .attribute(key)
+            .ok_or_else(|| self.error(&format!("<{}> has no {key}", element.tag_name().name())))?;
+        raw.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| self.error(&format!("{key}=\"{raw}\" is not a finite number")))
+    }
+
+    /// The world-to-camera rotation (OpenCV's axes) and the camera centre, metres.
+    fn pose(&self, transform: roxmltree::Node) -> Result<(DMat3, DVec3), RigError> {
+        let mut m = [[0.0; 3]; 3];
+        for (i, row) in m.iter_mut().enumerate() {
+            for (j, value) in row.iter_mut().enumerate() {
+                *value = self.number(transform, &format!("r{}{}", i + 1, j + 1))?;
+            }
+        }
+        let qualisys = DMat3::from_cols_array_2d(&m).transpose();
+        let rotation = DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0)) * qualisys;
+        check_rotation(rotation).map_err(|msg| self.error(&format!("transform {msg}")))?;
+        let centre_m = DVec3::new(
+            self.number(transform, "x")?,
+            self.number(transform, "y")?,
+            self.number(transform, "z")?,
+        ) / MILLIMETRES_PER_METRE;
+        Ok((rotation, centre_m))
+    }
+
+    /// The image rectangle from `fov_video` (inclusive bounds) and `fov_video_max`.
+    fn video_rect(
+        &self,
+        fov: roxmltree::Node,
+        fov_max: roxmltree::Node,
+    ) -> Result<VideoRect, RigError> {
+        let (left, right) = (self.number(fov, "left")?, self.number(fov, "right")?);
+        let (top, bottom) = (self.number(fov, "top")?, self.number(fov, "bottom")?);
+        let (max_left, max_right) = (
+            self.number(fov_max, "left")?,
+            self.number(fov_max, "right")?,
+        );
+        let width = right - left + 1.0;
+        let height = bottom - top + 1.0;
+        if !(width >= 1.0
+            && height >= 1.0
+            && width <= MAX_IMAGE_SIDE_PX as f64
+            && height <= MAX_IMAGE_SIDE_PX as f64
+            && max_right > max_left)
+        {
+            return Err(self.error(&format!(
+                "fov_video gives an image of {width}x{height} pixels"
+            )));
+        }
+        Ok(VideoRect {
+            left,
+            top,
+            width,
+            height,
+            max_left,
+            max_right,
+        })
+    }
+
+    /// The intrinsics in pixels of the video `rect`, and the lens distortion.
+    fn lens(
+        &self,
+        intrinsic: roxmltree::Node,
+        rect: &VideoRect,
+    ) -> Result<(Intrinsics, Distortion), RigError> {
+        let number = |key: &str| self.number(intrinsic, key);
+        let sensor_span = number("sensorMaxU")? - number("sensorMinU").unwrap_or(0.0);
+        let scale = sensor_span / (rect.max_right - rect.max_left);
+        if scale.is_nan() || scale <= 0.0 {
+            return Err(self.error("sensorMaxU/sensorMinU give no positive scale to pixels"));
+        }
+        let fx = number("focalLengthU")? / scale;
+        let fy = number("focalLengthV")? / scale;
+        if !(fx > 0.0 && fy > 0.0) {
+            return Err(self.error(&format!(
+                "focal lengths must be positive, got {fx} and {fy} px"
+            )));
+        }
+        let intrinsics = Intrinsics {
+            fx_px: fx,
+            fy_px: fy,
+            cx_px: number("centerPointU")? / scale - rect.left,
+            cy_px: number("centerPointV")? / scale - rect.top,
+            skew_px: intrinsic
+                .attribute("skew")
+                .map(|_| number("skew"))
+                .transpose()?
+                .unwrap_or(0.0)
+                / scale,
+        };
+        let distortion = Distortion {
+            k1: number("radialDistortion1")?,
+            k2: number("radialDistortion2")?,
+            k3: number("radialDistortion3")?,
+            p1: number("tangentalDistortion1")?,
+            p2: number("tangentalDistortion2")?,
+        };
+        Ok((intrinsics, distortion))
+    }
 }
 
 /// Floor grid step for estimating the covered area, metres.

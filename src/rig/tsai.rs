@@ -112,6 +112,44 @@ pub fn parse(
 ) -> Result<Imported, RigError> {
     let doc =
         roxmltree::Document::parse(text).map_err(|e| error(path, format!("not valid XML: {e}")))?;
+    let (root, name) = camera_element(&doc, path)?;
+    let element = |tag: &str| {
+        root.children()
+            .find(|n| n.has_tag_name(tag))
+            .ok_or_else(|| error(path, format!("no <{tag}> element in <Camera>")))
+    };
+    let geometry = element("Geometry")?;
+    let intrinsic = element("Intrinsic")?;
+    let extrinsic = element("Extrinsic")?;
+    let fields = Fields { doc: &doc, path };
+    let sensor = read_geometry(&fields, geometry)?;
+    let (intrinsics, focal, kappa1) = read_intrinsics(&fields, intrinsic, &sensor)?;
+    let (rotation, t) = read_extrinsics(&fields, extrinsic)?;
+    let (distortion, fit) = fit_lens(&intrinsics, focal, kappa1, &sensor)
+        .map_err(|m| error(path, format!("kappa1 = {kappa1}: {m}")))?;
+    let (out_w, out_h) = image_size.unwrap_or((sensor.width, sensor.height));
+    let (intrinsics, fit) =
+        rescale(intrinsics, fit, (out_w, out_h), &sensor).map_err(|m| error(path, m))?;
+    Ok(Imported {
+        camera: Camera::new(
+            name,
+            out_w,
+            out_h,
+            intrinsics,
+            distortion,
+            rotation,
+            t / MILLIMETRES_PER_METRE,
+        ),
+        fit,
+    })
+}
+
+/// The file's `<Camera>` element and the camera's name (its `name` attribute, else the
+/// file's stem).
+fn camera_element<'a, 'input>(
+    doc: &'a roxmltree::Document<'input>,
+    path: &Path,
+) -> Result<(roxmltree::Node<'a, 'input>, String), RigError> {
     let root = doc
         .descendants()
         .find(|n| n.has_tag_name("Camera"))
@@ -124,13 +162,20 @@ pub fn parse(
             .unwrap_or_default(),
     };
     check_camera_name(&name).map_err(|m| error(path, format!("camera name {m}")))?;
-    let element = |tag: &str| {
-        root.children()
-            .find(|n| n.has_tag_name(tag))
-            .ok_or_else(|| error(path, format!("no <{tag}> element in <Camera>")))
-    };
-    let attribute = |node: roxmltree::Node, tag: &str, key: &str| -> Result<f64, RigError> {
-        let line = doc.text_pos_at(node.range().start).row;
+    Ok((root, name))
+}
+
+/// Reads numeric attributes, with errors that name the file, the line and the attribute.
+struct Fields<'a, 'input> {
+    doc: &'a roxmltree::Document<'input>,
+    path: &'a Path,
+}
+
+impl Fields<'_, '_> {
+    /// Attribute `key` of `node` (tag `tag`), a finite number.
+    fn number(&self, node: roxmltree::Node, tag: &str, key: &str) -> Result<f64, RigError> {
+        let path = self.path;
+        let line = self.doc.text_pos_at(node.range().start).row;
         let raw = node
             .attribute(key)
             .ok_or_else(|| error(path, format!("line {line}: <{tag}> has no {key} attribute")))?;
@@ -147,27 +192,37 @@ pub fn parse(
             ));
         }
         Ok(value)
-    };
-    let positive = |node: roxmltree::Node, tag: &str, key: &str| -> Result<f64, RigError> {
-        let value = attribute(node, tag, key)?;
+    }
+
+    /// Attribute `key` of `node` (tag `tag`), a positive number.
+    fn positive(&self, node: roxmltree::Node, tag: &str, key: &str) -> Result<f64, RigError> {
+        let value = self.number(node, tag, key)?;
         if value <= 0.0 {
-            let line = doc.text_pos_at(node.range().start).row;
+            let line = self.doc.text_pos_at(node.range().start).row;
             return Err(error(
-                path,
+                self.path,
                 format!("line {line}: <{tag}> {key} must be positive, got {value}"),
             ));
         }
         Ok(value)
-    };
-    let geometry = element("Geometry")?;
-    let intrinsic = element("Intrinsic")?;
-    let extrinsic = element("Extrinsic")?;
+    }
+}
 
+/// The sensor as `<Geometry>` gives it: image size, pixels, and effective pixel size, mm.
+struct Sensor {
+    width: u32,
+    height: u32,
+    dpx: f64,
+    dpy: f64,
+}
+
+/// Reads `<Geometry>`: the image size and the effective pixel size.
+fn read_geometry(fields: &Fields, geometry: roxmltree::Node) -> Result<Sensor, RigError> {
     let side = |key: &str| -> Result<u32, RigError> {
-        let value = positive(geometry, "Geometry", key)?;
+        let value = fields.positive(geometry, "Geometry", key)?;
         if value.fract() != 0.0 || value > MAX_IMAGE_SIDE_PX as f64 {
             return Err(error(
-                path,
+                fields.path,
                 format!(
                     "<Geometry> {key} must be a whole number of pixels up to \
                      {MAX_IMAGE_SIDE_PX}, got {value}"
@@ -177,48 +232,72 @@ pub fn parse(
         Ok(value as u32)
     };
     let (width, height) = (side("width")?, side("height")?);
+    let positive = |key: &str| fields.positive(geometry, "Geometry", key);
     // The effective pixel size; Willson's code derives it when the file leaves it out.
     let dpx = match geometry.attribute("dpx") {
-        Some(_) => positive(geometry, "Geometry", "dpx")?,
-        None => {
-            positive(geometry, "Geometry", "dx")? * positive(geometry, "Geometry", "ncx")?
-                / positive(geometry, "Geometry", "nfx")?
-        }
+        Some(_) => positive("dpx")?,
+        None => positive("dx")? * positive("ncx")? / positive("nfx")?,
     };
     let dpy = match geometry.attribute("dpy") {
-        Some(_) => positive(geometry, "Geometry", "dpy")?,
-        None => positive(geometry, "Geometry", "dy")?,
+        Some(_) => positive("dpy")?,
+        None => positive("dy")?,
     };
-    let focal = positive(intrinsic, "Intrinsic", "focal")?;
-    let kappa1 = attribute(intrinsic, "Intrinsic", "kappa1")?;
-    let sx = positive(intrinsic, "Intrinsic", "sx")?;
-    let (cx, cy) = (
-        attribute(intrinsic, "Intrinsic", "cx")?,
-        attribute(intrinsic, "Intrinsic", "cy")?,
-    );
-    let t = DVec3::new(
-        attribute(extrinsic, "Extrinsic", "tx")?,
-        attribute(extrinsic, "Extrinsic", "ty")?,
-        attribute(extrinsic, "Extrinsic", "tz")?,
-    );
-    let rotation = tsai_rotation(
-        attribute(extrinsic, "Extrinsic", "rx")?,
-        attribute(extrinsic, "Extrinsic", "ry")?,
-        attribute(extrinsic, "Extrinsic", "rz")?,
-    );
-    check_rotation(rotation).map_err(|m| error(path, format!("the rotation {m}")))?;
+    Ok(Sensor {
+        width,
+        height,
+        dpx,
+        dpy,
+    })
+}
 
-    let mut intrinsics = Intrinsics {
-        fx_px: focal * sx / dpx,
-        fy_px: focal / dpy,
+/// Reads `<Intrinsic>`: the intrinsics in pixels, and the focal length (mm) and kappa1
+/// the lens fit needs.
+fn read_intrinsics(
+    fields: &Fields,
+    intrinsic: roxmltree::Node,
+    sensor: &Sensor,
+) -> Result<(Intrinsics, f64, f64), RigError> {
+    let focal = fields.positive(intrinsic, "Intrinsic", "focal")?;
+    let kappa1 = fields.number(intrinsic, "Intrinsic", "kappa1")?;
+    let sx = fields.positive(intrinsic, "Intrinsic", "sx")?;
+    let (cx, cy) = (
+        fields.number(intrinsic, "Intrinsic", "cx")?,
+        fields.number(intrinsic, "Intrinsic", "cy")?,
+    );
+    let intrinsics = Intrinsics {
+        fx_px: focal * sx / sensor.dpx,
+        fy_px: focal / sensor.dpy,
         cx_px: cx,
         cy_px: cy,
         skew_px: 0.0,
     };
+    Ok((intrinsics, focal, kappa1))
+}
+
+/// Reads `<Extrinsic>`: the rotation (checked) and the translation, mm.
+fn read_extrinsics(
+    fields: &Fields,
+    extrinsic: roxmltree::Node,
+) -> Result<(DMat3, DVec3), RigError> {
+    let number = |key: &str| fields.number(extrinsic, "Extrinsic", key);
+    let t = DVec3::new(number("tx")?, number("ty")?, number("tz")?);
+    let rotation = tsai_rotation(number("rx")?, number("ry")?, number("rz")?);
+    check_rotation(rotation).map_err(|m| error(fields.path, format!("the rotation {m}")))?;
+    Ok((rotation, t))
+}
+
+/// Tsai's one-coefficient radial model fitted out to the image's farthest corner.
+fn fit_lens(
+    intrinsics: &Intrinsics,
+    focal: f64,
+    kappa1: f64,
+    sensor: &Sensor,
+) -> Result<(Distortion, Fit), String> {
     // On normalised coordinates (sensor mm over f) Tsai's model is
     // x_u = x_d (1 + a r_d²) with a = kappa1 f².
     let a = kappa1 * focal * focal;
-    let (w, h) = (width as f64, height as f64);
+    let (w, h) = (sensor.width as f64, sensor.height as f64);
+    let (cx, cy) = (intrinsics.cx_px, intrinsics.cy_px);
     let corners = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
         .into_iter()
         .map(|(u, v)| {
@@ -227,14 +306,20 @@ pub fn parse(
             (x * x + y * y).sqrt()
         })
         .fold(0.0, f64::max);
-    let (distortion, fit) = fit_distortion(a, corners, intrinsics.fx_px.max(intrinsics.fy_px))
-        .map_err(|m| error(path, format!("kappa1 = {kappa1}: {m}")))?;
+    fit_distortion(a, corners, intrinsics.fx_px.max(intrinsics.fy_px))
+}
 
-    let (out_w, out_h) = image_size.unwrap_or((width, height));
+/// The intrinsics and fit error scaled from the file's image size to `out_w` x `out_h`.
+fn rescale(
+    mut intrinsics: Intrinsics,
+    fit: Fit,
+    (out_w, out_h): (u32, u32),
+    sensor: &Sensor,
+) -> Result<(Intrinsics, Fit), String> {
+    let (width, height) = (sensor.width, sensor.height);
     if out_w == 0 || out_h == 0 || out_w > MAX_IMAGE_SIDE_PX || out_h > MAX_IMAGE_SIDE_PX {
-        return Err(error(
-            path,
-            format!("image size {out_w}x{out_h} must be 1 to {MAX_IMAGE_SIDE_PX} pixels a side"),
+        return Err(format!(
+            "image size {out_w}x{out_h} must be 1 to {MAX_IMAGE_SIDE_PX} pixels a side"
         ));
     }
     if (out_w, out_h) != (width, height) {
@@ -248,18 +333,7 @@ pub fn parse(
     let fit = Fit {
         max_error_px: fit.max_error_px * out_w as f64 / width as f64,
     };
-    Ok(Imported {
-        camera: Camera::new(
-            name,
-            out_w,
-            out_h,
-            intrinsics,
-            distortion,
-            rotation,
-            t / MILLIMETRES_PER_METRE,
-        ),
-        fit,
-    })
+    Ok((intrinsics, fit))
 }
 
 /// Tsai's `R = Rz(rz) Ry(ry) Rx(rx)` (world to camera).
