@@ -358,23 +358,7 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
     let mean_ms = totals.iter().sum::<f64>() / totals.len().max(1) as f64;
     let mut sorted = totals.clone();
     sorted.sort_by(f64::total_cmp);
-    let mut stages_ms = BTreeMap::new();
-    for (k, name) in StageTimes::NAMES.iter().enumerate() {
-        let mut values: Vec<f64> = stages.iter().map(|s| s.values()[k]).collect();
-        values.sort_by(f64::total_cmp);
-        // A cue's stage only where it is in use (colour's is `segment`); `features` where
-        // any cue beyond colour is.
-        let in_use = match name.parse::<crate::cue::CueName>() {
-            Ok(cue) => config.cues.contains(&cue),
-            Err(_) => config
-                .cues
-                .iter()
-                .any(|&c| c != crate::cue::CueName::Colour),
-        };
-        if !StageTimes::CUE_STAGES.contains(name) || in_use {
-            stages_ms.insert(name.to_string(), percentile(&values, 0.5));
-        }
-    }
+    let stages_ms = stage_medians(&stages, config);
     let gpu_kernels_ms = kernels
         .into_iter()
         .map(|(name, mut values)| {
@@ -382,21 +366,8 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
             (name, percentile(&values, 0.5))
         })
         .collect();
-    let mut gpu_transfer_bytes_per_frame_set = BTreeMap::new();
-    let mut gpu_readbacks_per_frame_set = None;
-    if let (Some(a), Some(b)) = (transfers_before, tracker.gpu_transfers()) {
-        let per = |x: u64, y: u64| (y - x) as f64 / config.iterations.max(1) as f64;
-        gpu_readbacks_per_frame_set = Some(per(a.readbacks, b.readbacks));
-        for (name, bytes) in [
-            ("frames_up", per(a.frame_upload_bytes, b.frame_upload_bytes)),
-            (
-                "labels_down",
-                per(a.label_download_bytes, b.label_download_bytes),
-            ),
-        ] {
-            gpu_transfer_bytes_per_frame_set.insert(name.to_string(), bytes);
-        }
-    }
+    let (gpu_transfer_bytes_per_frame_set, gpu_readbacks_per_frame_set) =
+        transfers_per_frame_set(transfers_before, tracker.gpu_transfers(), config.iterations);
     let first = scene.rig.cameras().first();
     Ok(BenchResult {
         gpu_transfer_bytes_per_frame_set,
@@ -420,6 +391,57 @@ pub fn run(scene: &BenchScene, config: &BenchConfig) -> Result<BenchResult, Benc
         stages_ms,
         targets_at_end: tracker.targets().len(),
     })
+}
+
+/// Each stage's median over the timed steps; a cue's stage only where the cue is in use.
+fn stage_medians(stages: &[StageTimes], config: &BenchConfig) -> BTreeMap<String, f64> {
+    let mut stages_ms = BTreeMap::new();
+    for (k, name) in StageTimes::NAMES.iter().enumerate() {
+        let mut values: Vec<f64> = stages.iter().map(|s| s.values()[k]).collect();
+        values.sort_by(f64::total_cmp);
+        // A cue's stage only where it is in use (colour's is `segment`); `features` where
+        // any cue beyond colour is.
+        let in_use = match name.parse::<crate::cue::CueName>() {
+            Ok(cue) => config.cues.contains(&cue),
+            Err(_) => config
+                .cues
+                .iter()
+                .any(|&c| c != crate::cue::CueName::Colour),
+        };
+        if !StageTimes::CUE_STAGES.contains(name) || in_use {
+            stages_ms.insert(name.to_string(), percentile(&values, 0.5));
+        }
+    }
+    stages_ms
+}
+
+/// What crossed the bus per timed frame set, between the GPU's counts `before` and
+/// `after` the `iterations` timed steps (empty on the CPU path): bytes up and down, and
+/// readbacks.
+fn transfers_per_frame_set(
+    before: Option<crate::gpu::labels::Transfers>,
+    after: Option<crate::gpu::labels::Transfers>,
+    iterations: usize,
+) -> (BTreeMap<String, f64>, Option<f64>) {
+    let mut gpu_transfer_bytes_per_frame_set = BTreeMap::new();
+    let mut gpu_readbacks_per_frame_set = None;
+    if let (Some(a), Some(b)) = (before, after) {
+        let per = |x: u64, y: u64| (y - x) as f64 / iterations.max(1) as f64;
+        gpu_readbacks_per_frame_set = Some(per(a.readbacks, b.readbacks));
+        for (name, bytes) in [
+            ("frames_up", per(a.frame_upload_bytes, b.frame_upload_bytes)),
+            (
+                "labels_down",
+                per(a.label_download_bytes, b.label_download_bytes),
+            ),
+        ] {
+            gpu_transfer_bytes_per_frame_set.insert(name.to_string(), bytes);
+        }
+    }
+    (
+        gpu_transfer_bytes_per_frame_set,
+        gpu_readbacks_per_frame_set,
+    )
 }
 
 impl BenchResult {

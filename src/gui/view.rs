@@ -194,6 +194,23 @@ pub struct ViewBuilder {
     recent_s: VecDeque<f64>,
 }
 
+/// A target's box in every camera of `rig`, clipped to the image, in pixels (`None` where
+/// it does not project into the image).
+fn boxes_px(rig: &crate::rig::Rig, t: &crate::track::Target) -> Vec<Option<[f32; 4]>> {
+    rig.cameras()
+        .iter()
+        .map(|c| match t.shape.project(c, t.position_m) {
+            BoxRegion::InImage { clipped, .. } => Some([
+                clipped.u0 as f32,
+                clipped.v0 as f32,
+                clipped.u1 as f32,
+                clipped.v1 as f32,
+            ]),
+            _ => None,
+        })
+        .collect()
+}
+
 impl ViewBuilder {
     /// The view of the frame set `set` that `tracker` has just stepped through (`report`
     /// is what the step returned); `now_s` is the wall clock, seconds.
@@ -222,19 +239,7 @@ impl ViewBuilder {
             if trail.len() > TRAIL_POINTS {
                 trail.pop_front();
             }
-            let boxes_px = rig
-                .cameras()
-                .iter()
-                .map(|c| match t.shape.project(c, t.position_m) {
-                    BoxRegion::InImage { clipped, .. } => Some([
-                        clipped.u0 as f32,
-                        clipped.v0 as f32,
-                        clipped.u1 as f32,
-                        clipped.v1 as f32,
-                    ]),
-                    _ => None,
-                })
-                .collect();
+            let boxes_px = boxes_px(rig, t);
             targets.push(TargetView {
                 id: t.id,
                 position_m: t.position_m.to_array(),

@@ -265,6 +265,16 @@ impl TrackerConfig {
 
     /// Checks the values a tracker cannot run with.
     pub fn validate(&self) -> Result<(), InvalidParameter> {
+        self.check_positive()?;
+        self.check_passes_and_views()?;
+        self.check_particles()?;
+        self.check_motion()?;
+        self.cue.validate()?;
+        self.rating.validate()
+    }
+
+    /// The lengths, radii and variances that must be positive.
+    fn check_positive(&self) -> Result<(), InvalidParameter> {
         let positive = [
             ("lambda", self.lambda as f64),
             ("lambda_fill", self.lambda_fill as f64),
@@ -286,6 +296,11 @@ impl TrackerConfig {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// The close-pass judging, the end bands and the views a target needs.
+    fn check_passes_and_views(&self) -> Result<(), InvalidParameter> {
         if !(self.swap_within_m.is_finite() && self.swap_within_m >= 0.0) {
             return Err(InvalidParameter::new(
                 "swap_within_m",
@@ -316,6 +331,11 @@ impl TrackerConfig {
                 "must be at least 1 (the paper's is 2)".to_owned(),
             ));
         }
+        Ok(())
+    }
+
+    /// The particle budget and its split (and the coarse scan's fraction).
+    fn check_particles(&self) -> Result<(), InvalidParameter> {
         if self.max_particles > PARTICLE_CEILING {
             return Err(InvalidParameter::new(
                 "max_particles",
@@ -356,6 +376,11 @@ impl TrackerConfig {
                 "must be at least 1",
             ));
         }
+        Ok(())
+    }
+
+    /// The motion model, the smoothing, the particles' height range and the scan's cell.
+    fn check_motion(&self) -> Result<(), InvalidParameter> {
         if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
             return Err(InvalidParameter::new(
                 "smoothing",
@@ -390,8 +415,7 @@ impl TrackerConfig {
                 "below 0.01 m would make a huge grid",
             ));
         }
-        self.cue.validate()?;
-        self.rating.validate()
+        Ok(())
     }
 
     /// Checks what depends on the rig: the scan grid over its tracking area must stay

@@ -183,45 +183,7 @@ pub(super) fn weights_of(
         .map(|(_, p)| *p)
         .collect();
     let repulsion = -0.5 / (config.repulsion_radius_m * config.repulsion_radius_m);
-    let colour: Vec<f64> = scored
-        .means
-        .iter()
-        .map(|&m| score::Means::unpack(m).likelihood(config.lambda, config.lambda_fill) as f64)
-        .collect();
-    let with_colour = cues.config.enabled.contains(&CueName::Colour);
-    let colour_weight = cues.weight(CueName::Colour, job);
-    // Rated, not configured: a colour weight of 0 in the config still judges losses.
-    let colour_trust = if with_colour {
-        cues.rating(CueName::Colour, job) as f32
-    } else {
-        1.0
-    };
-    let colour_rated_out = colour_trust == 0.0;
-    let likelihood = if cues.cues.is_empty() && with_colour && !colour_rated_out {
-        colour
-    } else {
-        // Without colour among the cues its scores still judge whether a target is lost
-        // (`apply_weights`), but do not weigh its particles.
-        let mut likelihoods = vec![with_colour.then_some(colour)];
-        let mut weights = vec![colour_weight];
-        for (cue, means) in cues.cues.iter().zip(scored.cue_means) {
-            likelihoods.push(
-                means
-                    .as_ref()
-                    .map(|m| m.iter().map(|&q| cue.likelihood(q)).collect()),
-            );
-            weights.push(cues.weight(cue.name(), job));
-        }
-        let mut fused = Vec::new();
-        fusion::fuse(
-            job.particles.len(),
-            &likelihoods,
-            &weights,
-            cues.config.floor,
-            &mut fused,
-        );
-        fused
-    };
+    let (likelihood, colour_trust) = fused_likelihood(job, &scored, cues, config);
     let weights: Vec<f64> = job
         .particles
         .iter()
@@ -265,6 +227,56 @@ pub(super) fn weights_of(
         cue_scores,
         colour_trust,
     }
+}
+
+/// Every particle's likelihood, the cues' fused by their weights (colour's alone where it
+/// is the only cue), and colour's rating weight (1 where colour is not in use).
+fn fused_likelihood(
+    job: &TargetJob<'_>,
+    scored: &Scored<'_>,
+    cues: &CueScoring<'_>,
+    config: &TrackerConfig,
+) -> (Vec<f64>, f32) {
+    let colour: Vec<f64> = scored
+        .means
+        .iter()
+        .map(|&m| score::Means::unpack(m).likelihood(config.lambda, config.lambda_fill) as f64)
+        .collect();
+    let with_colour = cues.config.enabled.contains(&CueName::Colour);
+    let colour_weight = cues.weight(CueName::Colour, job);
+    // Rated, not configured: a colour weight of 0 in the config still judges losses.
+    let colour_trust = if with_colour {
+        cues.rating(CueName::Colour, job) as f32
+    } else {
+        1.0
+    };
+    let colour_rated_out = colour_trust == 0.0;
+    let likelihood = if cues.cues.is_empty() && with_colour && !colour_rated_out {
+        colour
+    } else {
+        // Without colour among the cues its scores still judge whether a target is lost
+        // (`apply_weights`), but do not weigh its particles.
+        let mut likelihoods = vec![with_colour.then_some(colour)];
+        let mut weights = vec![colour_weight];
+        for (cue, means) in cues.cues.iter().zip(scored.cue_means) {
+            likelihoods.push(
+                means
+                    .as_ref()
+                    .map(|m| m.iter().map(|&q| cue.likelihood(q)).collect()),
+            );
+            weights.push(cues.weight(cue.name(), job));
+        }
+        let mut fused = Vec::new();
+        fusion::fuse(
+            job.particles.len(),
+            &likelihoods,
+            &weights,
+            cues.config.floor,
+            &mut fused,
+        );
+        fused
+    };
+    (likelihood, colour_trust)
 }
 
 /// The foreground fraction, over a target's scoring cameras (weighted as they score), of
