@@ -14,9 +14,10 @@
 //! the Bhattacharyya coefficient of the normalised histograms; the model holds
 //! `round(sqrt(q_i) * 16384)`.
 
+use super::images::CameraImages;
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
-    gaussian_likelihood, import_into,
+    gaussian_likelihood,
 };
 use crate::occlusion::{BANDS, Region};
 use crate::segment::Segmentation;
@@ -219,40 +220,30 @@ pub fn bhattacharyya(histogram: &[u32; BINS], model: &[i32]) -> u32 {
     ((sum.max(0) as u64 * SCORE_SCALE as u64) >> 28).min(SCORE_SCALE as u64) as u32
 }
 
-/// One camera's step of [`Cue::prepare`].
-fn prepare_camera(
-    slot: &mut Option<EdgeImage>,
-    frames: Option<&CameraFrames>,
-    _params: &EdgesParams,
-) {
-    let Some(frames) = frames else {
-        *slot = None;
-        return;
-    };
+/// One camera's step of [`Cue::prepare`]: `image` rewritten from its frame state.
+fn prepare_camera(image: &mut EdgeImage, frames: &CameraFrames) {
     let grey = &frames.current.levels[LEVEL];
-    let mut image = slot.take().unwrap_or_default();
-    gradients(&grey.pixels, grey.width_px, grey.height_px, &mut image);
-    integrate(&mut image);
-    *slot = Some(image);
+    gradients(&grey.pixels, grey.width_px, grey.height_px, image);
+    integrate(image);
 }
 
 /// The edge cue of a rig.
 pub struct Edges {
     params: EdgesParams,
-    cameras: Vec<Option<EdgeImage>>,
+    cameras: CameraImages<EdgeImage>,
 }
 
 impl Edges {
     pub fn new(params: EdgesParams, cameras: usize) -> Edges {
         Edges {
             params,
-            cameras: vec![None; cameras],
+            cameras: CameraImages::new(cameras),
         }
     }
 
     /// Camera `camera`'s gradient features from the last [`Cue::prepare`].
     pub fn image(&self, camera: usize) -> Option<&EdgeImage> {
-        self.cameras.get(camera)?.as_ref()
+        self.cameras.get(camera)
     }
 }
 
@@ -262,12 +253,7 @@ impl Cue for Edges {
     }
 
     fn prepare(&mut self, frames: &[Option<CameraFrames>]) {
-        use rayon::prelude::*;
-        let params = &self.params;
-        self.cameras
-            .par_iter_mut()
-            .zip(frames)
-            .for_each(|(slot, frames)| prepare_camera(slot, frames.as_ref(), params));
+        self.cameras.prepare(frames, prepare_camera);
     }
 
     fn model(&self, camera: usize, region: &Region, _seg: &Segmentation) -> Option<Model> {
@@ -292,7 +278,7 @@ impl Cue for Edges {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        import_into(&mut self.cameras, camera, data, CueName::Edges, |data| {
+        self.cameras.import(camera, data, CueName::Edges, |data| {
             let (width_px, height_px, orientation, magnitude): (u32, u32, Vec<u8>, Vec<u16>) =
                 postcard::from_bytes(data).map_err(|e| e.to_string())?;
             check_image_size(width_px, height_px, image_px)?;

@@ -19,6 +19,7 @@ pub mod edges;
 pub mod flow;
 pub mod fusion;
 pub mod hypotheses;
+pub mod images;
 pub mod motion;
 pub mod score;
 

@@ -14,9 +14,10 @@
 //! largest history, the cue makes no reference there, and that camera does not weigh its
 //! hypotheses (a neutral likelihood, not a low one).
 
+use super::images::CameraImages;
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
-    gaussian_likelihood, import_into,
+    gaussian_likelihood,
 };
 use crate::occlusion::{Region, Span};
 use crate::segment::Segmentation;
@@ -170,50 +171,40 @@ pub fn contrast(image: &MotionImage, region: &Region) -> u32 {
     ((num as u128 * SCORE_SCALE as u128) / (num + other) as u128) as u32
 }
 
-/// One camera's step of [`Cue::prepare`].
-fn prepare_camera(
-    slot: &mut Option<MotionImage>,
-    frames: Option<&CameraFrames>,
-    params: &MotionParams,
-) {
-    let Some(frames) = frames else {
-        *slot = None;
-        return;
-    };
+/// One camera's step of [`Cue::prepare`]: `image` rewritten from its frame state.
+fn prepare_camera(image: &mut MotionImage, frames: &CameraFrames, params: &MotionParams) {
     let grey = &frames.current.levels[LEVEL];
     let previous = frames
         .previous
         .as_ref()
         .map(|p| &p.levels[LEVEL].pixels[..]);
-    let mut image = slot.take().unwrap_or_default();
     update_history(
         previous,
         &grey.pixels,
         grey.width_px,
         grey.height_px,
         params,
-        &mut image,
+        image,
     );
-    integrate(&mut image);
-    *slot = Some(image);
+    integrate(image);
 }
 
 /// The motion-history cue of a rig.
 pub struct Motion {
     params: MotionParams,
-    cameras: Vec<Option<MotionImage>>,
+    cameras: CameraImages<MotionImage>,
 }
 
 impl Motion {
     pub fn new(params: MotionParams, cameras: usize) -> Motion {
         Motion {
             params,
-            cameras: vec![None; cameras],
+            cameras: CameraImages::new(cameras),
         }
     }
 
     pub fn image(&self, camera: usize) -> Option<&MotionImage> {
-        self.cameras.get(camera)?.as_ref()
+        self.cameras.get(camera)
     }
 }
 
@@ -223,12 +214,10 @@ impl Cue for Motion {
     }
 
     fn prepare(&mut self, frames: &[Option<CameraFrames>]) {
-        use rayon::prelude::*;
         let params = &self.params;
-        self.cameras
-            .par_iter_mut()
-            .zip(frames)
-            .for_each(|(slot, frames)| prepare_camera(slot, frames.as_ref(), params));
+        self.cameras.prepare(frames, |image, frames| {
+            prepare_camera(image, frames, params)
+        });
     }
 
     fn model(&self, _camera: usize, _region: &Region, _seg: &Segmentation) -> Option<Model> {
@@ -253,7 +242,7 @@ impl Cue for Motion {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        import_into(&mut self.cameras, camera, data, CueName::Motion, |data| {
+        self.cameras.import(camera, data, CueName::Motion, |data| {
             let (width_px, height_px, history, changed_fraction, mean_change): (
                 u32,
                 u32,
