@@ -38,20 +38,25 @@ pub(super) fn camera_index(
     Ok(index)
 }
 
+/// What `pick` takes of frame set `frame` (default: the latest), if it is still kept.
+fn kept<R>(shared: &Shared, frame: Option<u64>, pick: impl FnOnce(&Images) -> R) -> Option<R> {
+    let kept = lock(&shared.images);
+    let set = match frame {
+        Some(f) => kept.iter().find(|s| s.frame == f),
+        None => kept.back(),
+    };
+    set.map(pick)
+}
+
 /// Camera `index`'s foreground mask of frame set `frame` (default: the latest), as a PNG.
 pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
     let index = match camera_index(shared, path, "mask", ".png") {
         Ok(i) => i,
         Err(reply) => return reply,
     };
-    let found = {
-        let kept = lock(&shared.images);
-        let set = match frame {
-            Some(f) => kept.iter().find(|s| s.frame == f),
-            None => kept.back(),
-        };
-        set.map(|s| (s.masks.get(index).cloned().flatten(), s.frame))
-    };
+    let found = kept(shared, frame, |s| {
+        (s.masks.get(index).cloned().flatten(), s.frame)
+    });
     let (mask, frame) = match found {
         Some((Some(mask), frame)) => (mask, frame),
         Some((None, frame)) => {
@@ -105,20 +110,13 @@ pub(super) fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
         Ok(i) => i,
         Err(reply) => return reply,
     };
-    let found = {
-        let kept = lock(&shared.images);
-        let set = match frame {
-            Some(f) => kept.iter().find(|s| s.frame == f),
-            None => kept.back(),
-        };
-        set.map(|s| {
-            (
-                s.images.get(index).cloned().flatten(),
-                s.jpegs.get(index).cloned().flatten(),
-                s.frame,
-            )
-        })
-    };
+    let found = kept(shared, frame, |s| {
+        (
+            s.images.get(index).cloned().flatten(),
+            s.jpegs.get(index).cloned().flatten(),
+            s.frame,
+        )
+    });
     let Some((image, cached, frame)) = found else {
         return match frame {
             Some(f) => error(410, format!("{path}: frame set {f} is no longer kept")),
