@@ -72,165 +72,38 @@ impl FeatureKernel {
         full_resolution: bool,
     ) -> Result<FeatureKernel, GpuError> {
         let device = &ctx.device;
-        let mut cameras = Vec::new();
-        let (mut pixels, mut integral, mut words) = (0u64, 0u64, 0u64);
-        let mut full_words = Vec::new();
-        for c in 0..segment.cameras() {
-            let (w0, h0) = segment.size(c);
-            let (w, h) = (w0 / 2, h0 / 2);
-            let n0 = (w0 as u64 * h0 as u64).div_ceil(4);
-            if full_resolution && !full_resolution_fits(w0, h0) {
-                return Err(GpuError::Input {
-                    what: "camera",
-                    got: format!("camera {c}: {w0}x{h0}"),
-                    why: "the full-resolution frame state takes images up to 16.7 megapixels",
-                });
-            }
-            let n = w as u64 * h as u64;
-            if n > MAX_PIXELS {
-                return Err(GpuError::Input {
-                    what: "camera",
-                    got: format!("camera {c}: {}x{}", 2 * w, 2 * h),
-                    why: "the cue kernels take images up to 16.7 megapixels (4 x 65535 x 64 pixels)",
-                });
-            }
-            cameras.push(FeatureCamera {
-                width: w,
-                height: h,
-                pixel_first: pixels as u32,
-                integral_first: integral as u32,
-                flags: 0,
-                full_first: words as u32,
-                _pad: [0; 2],
-            });
-            full_words.push(if full_resolution { n0 as u32 } else { 0 });
-            if full_resolution {
-                words += n0;
-            }
-            pixels += n;
-            integral += (w as u64 + 1) * (h as u64 + 1);
-        }
-        if integral * crate::cue::edges::ORIENTATIONS as u64 >= u32::MAX as u64 / 4 {
-            return Err(GpuError::Input {
-                what: "rig",
-                got: format!("{} cameras, {pixels} level-1 pixels", cameras.len()),
-                why: "the cue kernels' feature buffers are indexed by u32",
-            });
-        }
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("features.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(shader_source().into()),
-        });
-        let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("features: frame, camera, grey"),
-            entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Uint,
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-                uniform_entry(1),
-                storage_entry(2, false),
-                storage_entry(3, false),
-            ],
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("features"),
-            bind_group_layouts: &[Some(&bind_layout)],
-            immediate_size: 0,
-        });
-        let pipeline_of = |entry: &'static str| {
-            super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
-        };
-        let pipeline = pipeline_of("downsample");
-        let full_pipeline = full_resolution.then(|| pipeline_of("from_rgb"));
+        let table = FrameTable::new(segment, full_resolution)?;
+        let (bind_layout, pipeline, full_pipeline) = build_pipelines(device, full_resolution);
         let grey_usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        let grey_bytes = (table.pixels * 4).max(4);
         let grey = [
-            create(device, "features: grey a", (pixels * 4).max(4), grey_usage),
-            create(device, "features: grey b", (pixels * 4).max(4), grey_usage),
+            create(device, "features: grey a", grey_bytes, grey_usage),
+            create(device, "features: grey b", grey_bytes, grey_usage),
         ];
+        let full_bytes = (table.words * 4).max(4);
         let full = [
-            create(
-                device,
-                "features: full grey a",
-                (words * 4).max(4),
-                grey_usage,
-            ),
-            create(
-                device,
-                "features: full grey b",
-                (words * 4).max(4),
-                grey_usage,
-            ),
+            create(device, "features: full grey a", full_bytes, grey_usage),
+            create(device, "features: full grey b", full_bytes, grey_usage),
         ];
         let layout = create(
             device,
             "features: cameras",
-            std::mem::size_of_val(&cameras[..]).max(32) as u64,
+            std::mem::size_of_val(&table.cameras[..]).max(32) as u64,
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
-        let mut bind_groups = Vec::new();
-        for (c, f) in cameras.iter().enumerate() {
-            use wgpu::util::DeviceExt;
-            let (full_width, full_height) = segment.size(c);
-            let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("features: camera"),
-                contents: bytemuck::bytes_of(&GreyUniform {
-                    width: f.width,
-                    height: f.height,
-                    pixel_first: f.pixel_first,
-                    full_first: f.full_first,
-                    full_width,
-                    full_height,
-                    _pad: [0; 2],
-                }),
-                usage: wgpu::BufferUsages::UNIFORM,
-            });
-            let view = segment
-                .frame(c)
-                .create_view(&wgpu::TextureViewDescriptor::default());
-            bind_groups.push([0, 1].map(|parity| {
-                device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("features"),
-                    layout: &bind_layout,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::TextureView(&view),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: uniform.as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 2,
-                            resource: grey[parity].as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 3,
-                            resource: full[parity].as_entire_binding(),
-                        },
-                    ],
-                })
-            }));
-        }
+        let bind_groups = bind_groups(device, segment, &bind_layout, &table.cameras, &grey, &full);
         Ok(FeatureKernel {
             pipeline,
             full_pipeline,
             full,
-            full_words,
+            full_words: table.full_words,
             bind_groups,
             grey,
             layout,
-            cameras,
+            cameras: table.cameras,
             parity: 0,
-            pixels,
-            integral_entries: integral,
+            pixels: table.pixels,
+            integral_entries: table.integral,
         })
     }
 
@@ -342,4 +215,177 @@ impl FeatureKernel {
             .max()
             .unwrap_or(0)
     }
+}
+
+/// Where every camera's frame state lies in the shared buffers.
+struct FrameTable {
+    cameras: Vec<FeatureCamera>,
+    /// Per camera: level-0 words (0 where level 0 is not kept).
+    full_words: Vec<u32>,
+    /// Level-1 pixels, integral-image entries and level-0 words of all cameras.
+    pixels: u64,
+    integral: u64,
+    words: u64,
+}
+
+impl FrameTable {
+    /// Lays `segment`'s cameras out one after the other, refusing a camera or a rig too
+    /// large for one dispatch or for u32 indices.
+    fn new(segment: &SegmentKernel, full_resolution: bool) -> Result<FrameTable, GpuError> {
+        let mut cameras = Vec::new();
+        let (mut pixels, mut integral, mut words) = (0u64, 0u64, 0u64);
+        let mut full_words = Vec::new();
+        for c in 0..segment.cameras() {
+            let (w0, h0) = segment.size(c);
+            let (w, h) = (w0 / 2, h0 / 2);
+            let n0 = (w0 as u64 * h0 as u64).div_ceil(4);
+            if full_resolution && !full_resolution_fits(w0, h0) {
+                return Err(GpuError::Input {
+                    what: "camera",
+                    got: format!("camera {c}: {w0}x{h0}"),
+                    why: "the full-resolution frame state takes images up to 16.7 megapixels",
+                });
+            }
+            let n = w as u64 * h as u64;
+            if n > MAX_PIXELS {
+                return Err(GpuError::Input {
+                    what: "camera",
+                    got: format!("camera {c}: {}x{}", 2 * w, 2 * h),
+                    why: "the cue kernels take images up to 16.7 megapixels (4 x 65535 x 64 pixels)",
+                });
+            }
+            cameras.push(FeatureCamera {
+                width: w,
+                height: h,
+                pixel_first: pixels as u32,
+                integral_first: integral as u32,
+                flags: 0,
+                full_first: words as u32,
+                _pad: [0; 2],
+            });
+            full_words.push(if full_resolution { n0 as u32 } else { 0 });
+            if full_resolution {
+                words += n0;
+            }
+            pixels += n;
+            integral += (w as u64 + 1) * (h as u64 + 1);
+        }
+        if integral * crate::cue::edges::ORIENTATIONS as u64 >= u32::MAX as u64 / 4 {
+            return Err(GpuError::Input {
+                what: "rig",
+                got: format!("{} cameras, {pixels} level-1 pixels", cameras.len()),
+                why: "the cue kernels' feature buffers are indexed by u32",
+            });
+        }
+        Ok(FrameTable {
+            cameras,
+            full_words,
+            pixels,
+            integral,
+            words,
+        })
+    }
+}
+
+/// The bind group layout, the level-1 pipeline (`downsample`) and, with
+/// `full_resolution`, the level-0 one (`from_rgb`).
+fn build_pipelines(
+    device: &wgpu::Device,
+    full_resolution: bool,
+) -> (
+    wgpu::BindGroupLayout,
+    wgpu::ComputePipeline,
+    Option<wgpu::ComputePipeline>,
+) {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("features.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(shader_source().into()),
+    });
+    let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("features: frame, camera, grey"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Uint,
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            uniform_entry(1),
+            storage_entry(2, false),
+            storage_entry(3, false),
+        ],
+    });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("features"),
+        bind_group_layouts: &[Some(&bind_layout)],
+        immediate_size: 0,
+    });
+    let pipeline_of = |entry: &'static str| {
+        super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
+    };
+    let pipeline = pipeline_of("downsample");
+    let full_pipeline = full_resolution.then(|| pipeline_of("from_rgb"));
+    (bind_layout, pipeline, full_pipeline)
+}
+
+/// Per camera and parity, the bind group that reads its frame texture and writes into
+/// `grey[parity]` and `full[parity]`, with the camera's uniform (uploaded once).
+fn bind_groups(
+    device: &wgpu::Device,
+    segment: &SegmentKernel,
+    bind_layout: &wgpu::BindGroupLayout,
+    cameras: &[FeatureCamera],
+    grey: &[wgpu::Buffer; 2],
+    full: &[wgpu::Buffer; 2],
+) -> Vec<[wgpu::BindGroup; 2]> {
+    use wgpu::util::DeviceExt;
+    let mut bind_groups = Vec::new();
+    for (c, f) in cameras.iter().enumerate() {
+        let (full_width, full_height) = segment.size(c);
+        let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("features: camera"),
+            contents: bytemuck::bytes_of(&GreyUniform {
+                width: f.width,
+                height: f.height,
+                pixel_first: f.pixel_first,
+                full_first: f.full_first,
+                full_width,
+                full_height,
+                _pad: [0; 2],
+            }),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let view = segment
+            .frame(c)
+            .create_view(&wgpu::TextureViewDescriptor::default());
+        bind_groups.push([0, 1].map(|parity| {
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("features"),
+                layout: bind_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::TextureView(&view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: uniform.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: grey[parity].as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: full[parity].as_entire_binding(),
+                    },
+                ],
+            })
+        }));
+    }
+    bind_groups
 }
