@@ -422,9 +422,58 @@ impl CueScoring {
     }
 }
 
-/// A cue's GPU twin as the scoring submission drives it.
+/// A cue's own part of its feature passes ([`CueScoring::encode_feature_passes`]),
+/// borrowed beside its shared scoring state.
+pub struct FeaturePasses<'a> {
+    pub scoring: &'a CueScoring,
+    /// Group 2.
+    pub own: &'a wgpu::BindGroup,
+    /// Per pixel, per integral row and per integral column.
+    pub pipelines: [&'a wgpu::ComputePipeline; 3],
+    /// Channels of the integral image.
+    pub channels: u32,
+}
+
+/// A cue's own part of its scoring passes, borrowed beside its shared scoring state.
+pub struct ScoringPasses<'a> {
+    pub scoring: &'a CueScoring,
+    /// Group 2.
+    pub own: &'a wgpu::BindGroup,
+    /// Passes before `views` (pipeline, workgroups along x and y).
+    pub before_views: Vec<(&'a wgpu::ComputePipeline, u32, u32)>,
+    pub views: &'a wgpu::ComputePipeline,
+    pub combine: &'a wgpu::ComputePipeline,
+}
+
+/// A cue's GPU twin as the scoring submission drives it. The submission's glue (binding,
+/// then the passes) is written once here; a cue supplies its passes and what it writes
+/// before them.
 pub trait GpuCue: Send + Sync {
     fn name(&self) -> CueName;
+    /// What a view of a target sends the kernel, from the target's region at its estimate
+    /// and its model (where the cue needs one); `None` where the view cannot judge.
+    fn view_data(&self, region: &Region, model: Option<&Model>) -> Option<Vec<i32>>;
+    fn scoring(&mut self) -> &mut CueScoring;
+    /// Its feature passes; `None` for a cue that needs nothing beyond the frame state.
+    fn feature_passes(&self) -> Option<FeaturePasses<'_>> {
+        None
+    }
+    /// What it writes before its feature passes (its parameters).
+    fn prepare_features(&mut self, _ctx: &GpuContext) {}
+    /// Its scoring passes, after [`Self::prepare_scoring`] and the binding.
+    fn scoring_passes(&self, features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError>;
+    /// What it writes or grows before its scoring passes.
+    fn prepare_scoring(
+        &mut self,
+        _ctx: &GpuContext,
+        _hypotheses: &Hypotheses<'_>,
+        _features: &FeatureKernel,
+    ) {
+    }
+    /// Lays out the references of this submission's targets.
+    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
+        self.scoring().stage(jobs, cameras)
+    }
     /// Its feature passes for the frame set, after the frame state's.
     fn encode_features(
         &mut self,
@@ -432,13 +481,20 @@ pub trait GpuCue: Send + Sync {
         encoder: &mut wgpu::CommandEncoder,
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
-    ) -> Result<(), GpuError>;
-    /// What a view of a target sends the kernel, from the target's region at its estimate
-    /// and its model (where the cue needs one); `None` where the view cannot judge.
-    fn view_data(&self, region: &Region, model: Option<&Model>) -> Option<Vec<i32>>;
-    /// Lays out the references of this submission's targets.
-    fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
-        self.scoring().stage(jobs, cameras)
+    ) -> Result<(), GpuError> {
+        if self.feature_passes().is_none() {
+            return Ok(());
+        }
+        self.scoring()
+            .ensure_groups(&ctx.device, hypotheses, features);
+        self.prepare_features(ctx);
+        match self.feature_passes() {
+            Some(p) => {
+                p.scoring
+                    .encode_feature_passes(encoder, p.own, features, p.pipelines, p.channels)
+            }
+            None => Ok(()),
+        }
     }
     /// Its scoring passes, in the colour kernel's encoder.
     fn encode_scoring(
@@ -447,6 +503,14 @@ pub trait GpuCue: Send + Sync {
         encoder: &mut wgpu::CommandEncoder,
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
-    ) -> Result<(), GpuError>;
-    fn scoring(&mut self) -> &mut CueScoring;
+    ) -> Result<(), GpuError> {
+        self.prepare_scoring(ctx, hypotheses, features);
+        self.scoring().bind(ctx, hypotheses, features);
+        let p = self.scoring_passes(features)?;
+        if !p.before_views.is_empty() {
+            p.scoring.encode_passes(encoder, p.own, &p.before_views)?;
+        }
+        p.scoring
+            .encode_views_and_combine(encoder, p.own, p.views, p.combine)
+    }
 }

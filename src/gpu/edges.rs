@@ -4,7 +4,7 @@
 //! coefficient with the target's model in the scoring submission. The same integers as
 //! the CPU's (`tests/gpu_cues.rs`).
 
-use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, shader_source};
+use super::cues::{CueLayouts, CueScoring, FeaturePasses, GpuCue, ScoringPasses, shader_source};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry};
 use crate::cue::{CueName, Model, edges};
@@ -102,41 +102,31 @@ impl GpuCue for EdgesKernel {
         CueName::Edges
     }
 
-    fn encode_features(
-        &mut self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
-        self.scoring
-            .ensure_groups(&ctx.device, hypotheses, features);
-        self.scoring.encode_feature_passes(
-            encoder,
-            &self.own,
-            features,
-            [&self.gradients, &self.rows, &self.columns],
-            edges::ORIENTATIONS as u32,
-        )
-    }
-
     fn view_data(&self, _region: &Region, model: Option<&Model>) -> Option<Vec<i32>> {
         Some(model?.to_vec())
     }
 
-    fn encode_scoring(
-        &mut self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
-        self.scoring.bind(ctx, hypotheses, features);
-        self.scoring
-            .encode_views_and_combine(encoder, &self.own, &self.views, &self.combine)
-    }
-
     fn scoring(&mut self) -> &mut CueScoring {
         &mut self.scoring
+    }
+
+    /// Gradients, then the integral histogram's rows and columns, per orientation.
+    fn feature_passes(&self) -> Option<FeaturePasses<'_>> {
+        Some(FeaturePasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            pipelines: [&self.gradients, &self.rows, &self.columns],
+            channels: edges::ORIENTATIONS as u32,
+        })
+    }
+
+    fn scoring_passes(&self, _features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError> {
+        Ok(ScoringPasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            before_views: Vec::new(),
+            views: &self.views,
+            combine: &self.combine,
+        })
     }
 }

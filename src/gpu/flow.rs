@@ -9,7 +9,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::cues::{
+    CueLayouts, CueScoring, GpuCue, Hypotheses, ScoringPasses, WORKGROUP, shader_source,
+};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
 use crate::cue::{CueName, Model, flow};
@@ -188,30 +190,24 @@ impl GpuCue for FlowKernel {
         CueName::Flow
     }
 
-    /// Flow needs nothing beyond the frame state (level 0 included).
-    fn encode_features(
-        &mut self,
-        _ctx: &GpuContext,
-        _encoder: &mut wgpu::CommandEncoder,
-        _hypotheses: &Hypotheses<'_>,
-        _features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
-        Ok(())
-    }
-
     /// The region's grid points; the kernel tracks them.
     fn view_data(&self, region: &Region, _model: Option<&Model>) -> Option<Vec<i32>> {
         let points = flow::start_points(region);
         (!points.is_empty()).then_some(points)
     }
 
-    fn encode_scoring(
+    fn scoring(&mut self) -> &mut CueScoring {
+        &mut self.scoring
+    }
+
+    /// Room for this submission's tracked points, the parameters with its view count, and
+    /// group 2 where a buffer it holds changed.
+    fn prepare_scoring(
         &mut self,
         ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
         hypotheses: &Hypotheses<'_>,
         features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
+    ) {
         let views = self.scoring.view_count();
         let points = views as u64 * flow::POINTS as u64;
         if self.tracked.reserve(&ctx.device, (points * 16).max(16)) {
@@ -220,22 +216,27 @@ impl GpuCue for FlowKernel {
         self.params.views = views;
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-        self.scoring.bind(ctx, hypotheses, features);
         self.ensure_own_groups(&ctx.device, hypotheses, features);
-        let own = &self.own.as_ref().expect("built above").0[features.parity()];
-        self.scoring.encode_passes(
-            encoder,
+    }
+
+    /// Tracking every view's points, then gathering each view's, then every hypothesis.
+    fn scoring_passes(&self, features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError> {
+        let views = self.scoring.view_count();
+        let points = views as u64 * flow::POINTS as u64;
+        let own = &self
+            .own
+            .as_ref()
+            .ok_or(GpuError::Unbound { kernel: "flow" })?
+            .0[features.parity()];
+        Ok(ScoringPasses {
+            scoring: &self.scoring,
             own,
-            &[
+            before_views: vec![
                 (&self.track, (points as u32).div_ceil(WORKGROUP), 1),
                 (&self.gather, views.div_ceil(WORKGROUP), 1),
             ],
-        )?;
-        self.scoring
-            .encode_views_and_combine(encoder, own, &self.views, &self.combine)
-    }
-
-    fn scoring(&mut self) -> &mut CueScoring {
-        &mut self.scoring
+            views: &self.views,
+            combine: &self.combine,
+        })
     }
 }

@@ -6,7 +6,10 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::cues::{CueLayouts, CueScoring, GpuCue, Hypotheses, WORKGROUP, shader_source};
+use super::cues::{
+    CueLayouts, CueScoring, FeaturePasses, GpuCue, Hypotheses, ScoringPasses, WORKGROUP,
+    shader_source,
+};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
 use crate::cue::{CueName, Model, motion};
@@ -133,54 +136,52 @@ impl GpuCue for MotionKernel {
         CueName::Motion
     }
 
-    fn encode_features(
-        &mut self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
-        self.scoring
-            .ensure_groups(&ctx.device, hypotheses, features);
-        ctx.queue
-            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-        self.scoring.encode_feature_passes(
-            encoder,
-            &self.own,
-            features,
-            [&self.history, &self.rows, &self.columns],
-            1,
-        )
-    }
-
     /// The span at the estimate, whose window the evidence test reads.
     fn view_data(&self, region: &Region, _model: Option<&Model>) -> Option<Vec<i32>> {
         let s = region.span;
         Some([s.u0, s.u1, s.v0, s.v1].map(|x| x as i32).to_vec())
     }
 
-    fn encode_scoring(
-        &mut self,
-        ctx: &GpuContext,
-        encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
-    ) -> Result<(), GpuError> {
-        self.scoring.bind(ctx, hypotheses, features);
-        let views = self.scoring.view_count();
-        self.params.views = views;
-        ctx.queue
-            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-        self.scoring.encode_passes(
-            encoder,
-            &self.own,
-            &[(&self.evidence, views.div_ceil(WORKGROUP), 1)],
-        )?;
-        self.scoring
-            .encode_views_and_combine(encoder, &self.own, &self.views, &self.combine)
-    }
-
     fn scoring(&mut self) -> &mut CueScoring {
         &mut self.scoring
+    }
+
+    /// The history's update, then its integral image's rows and columns.
+    fn feature_passes(&self) -> Option<FeaturePasses<'_>> {
+        Some(FeaturePasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            pipelines: [&self.history, &self.rows, &self.columns],
+            channels: 1,
+        })
+    }
+
+    fn prepare_features(&mut self, ctx: &GpuContext) {
+        ctx.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
+    }
+
+    /// The parameters with this submission's view count, which the evidence test reads.
+    fn prepare_scoring(
+        &mut self,
+        ctx: &GpuContext,
+        _hypotheses: &Hypotheses<'_>,
+        _features: &FeatureKernel,
+    ) {
+        self.params.views = self.scoring.view_count();
+        ctx.queue
+            .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
+    }
+
+    /// The evidence test per target and camera, then every hypothesis.
+    fn scoring_passes(&self, _features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError> {
+        let views = self.scoring.view_count();
+        Ok(ScoringPasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            before_views: vec![(&self.evidence, views.div_ceil(WORKGROUP), 1)],
+            views: &self.views,
+            combine: &self.combine,
+        })
     }
 }
