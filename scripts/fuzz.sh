@@ -5,11 +5,9 @@
 # targets look for panics, aborts, stack overflows and runaway allocations, which safe
 # Rust turns into crashes anyway).
 #
-#   bash scripts/fuzz.sh 15                  every target for 15 s
+#   bash scripts/fuzz.sh 15                  every target for 15 s (CI's smoke run)
 #   bash scripts/fuzz.sh --runs 10000000     every target for 10 million executions
 #   bash scripts/fuzz.sh 60 rig_toml         one target
-#   FUZZ_BUILD=--dev bash scripts/fuzz.sh 10 an unoptimised build (CI's smoke run: quicker
-#                                            to build, fewer executions a second)
 #
 # Needs cargo-fuzz (cargo install cargo-fuzz). The corpus grows in fuzz/corpus/<target>
 # (ignored by git) from the seeds in fuzz/seeds/<target>; a crash is saved under
@@ -30,13 +28,12 @@ if [ ${#targets[@]} -eq 0 ]; then
 fi
 
 export RUSTC_BOOTSTRAP=1
-build="${FUZZ_BUILD:--O}"
-cargo fuzz build -s none $build
+cargo fuzz build -s none -O
 for t in "${targets[@]}"; do
   mkdir -p "corpus/$t"
   log="$(mktemp)"
   # -rss_limit_mb: an input that makes a parser allocate more than this is a crash.
-  if ! cargo fuzz run -s none $build "$t" "corpus/$t" "seeds/$t" -- "${limit[@]}" \
+  if ! cargo fuzz run -s none -O "$t" "corpus/$t" "seeds/$t" -- "${limit[@]}" \
       -rss_limit_mb=2048 -max_len=65536 -print_final_stats=1 >"$log" 2>&1; then
     tail -40 "$log"
     echo "fuzz $t: FAILED (crash saved under fuzz/artifacts/$t/)"
