@@ -13,9 +13,8 @@ use std::sync::Arc;
 
 use image::RgbImage;
 
-use crate::background::BackgroundModel;
+use crate::cue::CueName;
 use crate::cue::score::TargetJob;
-use crate::cue::{CueConfig, CueName};
 use crate::gpu::cues::{CueJob, CueLayouts, GpuCue};
 use crate::gpu::edges::EdgesKernel;
 use crate::gpu::features::FeatureKernel;
@@ -26,8 +25,9 @@ use crate::gpu::score::Precision;
 use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};
-use crate::rig::Rig;
-use crate::segment::{FloorViews, Light, SegmentParams, Segmentation};
+use crate::segment::{Light, Segmentation};
+
+use super::scorer::{CpuScorer, PlanScores, Scorer, ScorerSetup, ScoringWork, cpu_cue_means};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -77,30 +77,25 @@ pub(crate) struct GpuStages {
     features: Option<FeatureKernel>,
     cues: Vec<Box<dyn GpuCue>>,
     transfers: Transfers,
-    /// Which cameras the last [`GpuStages::submit_labels`] labelled, and whether its
+    /// Which cameras the last [`Scorer::submit_labels`] labelled, and whether its
     /// readback still needs a wait (no scoring has waited since).
     delivered: Vec<bool>,
     unwaited: bool,
 }
 
-/// Per cue on the GPU (in [`GpuStages::cue_names`] order) and scored target, every
+/// Per cue on the GPU (in [`Scorer::cue_names`] order) and scored target, every
 /// particle's mean score (`None`: no camera judged the target).
 pub(crate) type GpuCueMeans = Vec<Vec<Option<Vec<u32>>>>;
 
 impl GpuStages {
-    /// The GPU stages for `backend`, or `None` for the CPU path (`auto` on a CPU adapter,
-    /// or without one: logged).
+    /// The scorer for `backend`: the GPU stages, or the CPU (`cpu`, and `auto` on a CPU
+    /// adapter or without one: logged).
     pub fn for_backend(
         backend: Backend,
-        rig: &Rig,
-        background: &BackgroundModel,
-        floor: &FloorViews,
-        rows: &[Vec<(u32, u32)>],
-        params: &SegmentParams,
-        cue: &CueConfig,
-    ) -> Result<Option<GpuStages>, BackendError> {
+        stages: ScorerSetup<'_>,
+    ) -> Result<Box<dyn Scorer>, BackendError> {
         let ctx = match backend {
-            Backend::Cpu => return Ok(None),
+            Backend::Cpu => return Ok(Box::new(CpuScorer)),
             Backend::Gpu => crate::gpu::shared_context().map_err(BackendError::NoGpu)?,
             Backend::Auto => match crate::gpu::shared_context() {
                 Ok(ctx) if ctx.is_real_gpu() => ctx,
@@ -109,36 +104,36 @@ impl GpuStages {
                         "--backend auto: {} is not a real GPU; using the CPU path",
                         ctx.adapter
                     );
-                    return Ok(None);
+                    return Ok(Box::new(CpuScorer));
                 }
                 Err(e) => {
                     tracing::info!("--backend auto: {e}; using the CPU path");
-                    return Ok(None);
+                    return Ok(Box::new(CpuScorer));
                 }
             },
         };
         let built = crate::gpu::scoped(&ctx.clone(), "building the GPU stages", || {
-            Self::build(ctx, rig, background, floor, rows, params, cue)
+            Self::build(ctx, &stages)
         });
         match (built, backend) {
-            (Ok(stages), _) => Ok(Some(stages)),
+            (Ok(stages), _) => Ok(Box::new(stages)),
             (Err(e), Backend::Auto) => {
                 tracing::info!("--backend auto: {e}; using the CPU path");
-                Ok(None)
+                Ok(Box::new(CpuScorer))
             }
             (Err(e), _) => Err(BackendError::Kernel(e)),
         }
     }
 
-    fn build(
-        ctx: Arc<GpuContext>,
-        rig: &Rig,
-        background: &BackgroundModel,
-        floor: &FloorViews,
-        rows: &[Vec<(u32, u32)>],
-        params: &SegmentParams,
-        cue: &CueConfig,
-    ) -> Result<GpuStages, GpuError> {
+    fn build(ctx: Arc<GpuContext>, stages: &ScorerSetup<'_>) -> Result<GpuStages, GpuError> {
+        let ScorerSetup {
+            rig,
+            background,
+            floor,
+            rows,
+            params,
+            cue,
+        } = *stages;
         let inputs: Vec<CameraInput> = (0..rig.cameras().len())
             .map(|c| CameraInput {
                 background: &background.cameras[c],
@@ -223,35 +218,6 @@ impl GpuStages {
         })
     }
 
-    /// Whether the labels [`Self::collect_labels`] returns are final (confirmed across
-    /// views on the GPU), so that the CPU's shadow confirmation has nothing left to do.
-    pub fn confirms_shadows(&self) -> bool {
-        self.segment.confirms_shadows()
-    }
-
-    /// The cues beyond colour that this GPU scores.
-    pub fn cue_names(&self) -> Vec<CueName> {
-        self.cues.iter().map(|c| c.name()).collect()
-    }
-
-    /// What a target's view sends cue `k` (of [`Self::cue_names`]) as its reference.
-    pub fn cue_view_data(
-        &self,
-        k: usize,
-        region: &crate::occlusion::Region,
-        model: Option<&crate::cue::Model>,
-    ) -> Option<Vec<i32>> {
-        self.cues[k].view_data(region, model)
-    }
-
-    /// The frame state and the GPU cues' feature images of a frame set, from the frames
-    /// the segmentation uploaded (`delivered[c]`: camera `c` is in the set). Submitted
-    /// without waiting: the scoring submission comes after it in the queue.
-    pub fn prepare_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
-        let ctx = self.ctx.clone();
-        crate::gpu::scoped(&ctx, "cue features", || self.encode_features(delivered))
-    }
-
     fn encode_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
         let Some(features) = &mut self.features else {
             return Ok(());
@@ -271,67 +237,9 @@ impl GpuStages {
         Ok(())
     }
 
-    /// Submits the segmentation of a frame set (a camera missing from the set: `None`)
-    /// and the copy of its labels into the scoring kernel, without waiting: the labels
-    /// come back in the scoring's wait, or in [`Self::collect_labels`]' own when nothing
-    /// is scored.
-    pub fn submit_labels(
-        &mut self,
-        images: &[Option<RgbImage>],
-        lights: &[Light],
-    ) -> Result<(), GpuError> {
-        let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
-        let delivered: Vec<bool> = images.iter().map(Option::is_some).collect();
-        let (ctx, segment, score) = (&self.ctx, &mut self.segment, &self.score);
-        crate::gpu::scoped(ctx, "segmentation", || {
-            segment.set_lights(ctx, lights);
-            segment.submit(ctx, &views)?;
-            crate::gpu::labels::keep(ctx, segment, score, &delivered)
-        })?;
-        for image in images.iter().flatten() {
-            let pixels = image.width() as u64 * image.height() as u64;
-            self.transfers.frame_uploads += 1;
-            self.transfers.frame_upload_bytes += pixels * 4;
-            self.transfers.label_downloads += 1;
-            self.transfers.label_download_bytes += pixels.div_ceil(4) * 4;
-        }
-        self.delivered = delivered;
-        self.unwaited = true;
-        Ok(())
-    }
-
-    /// The labels of the last [`Self::submit_labels`] into `segs` (cameras not in that
-    /// frame set: `None`), waiting for the GPU only if no scoring has waited since.
-    pub fn collect_labels(&mut self, segs: &mut [Option<Segmentation>]) -> Result<(), GpuError> {
-        if self.unwaited {
-            crate::gpu::scoped(&self.ctx.clone(), "segmentation", || self.ctx.wait())?;
-            self.transfers.readbacks += 1;
-            self.unwaited = false;
-        }
-        let (ctx, segment, scratch) = (&self.ctx, &mut self.segment, &mut self.scratch);
-        crate::gpu::scoped(ctx, "segmentation", || segment.collect(scratch))?;
-        for ((slot, scratch), &delivered) in
-            segs.iter_mut().zip(&mut self.scratch).zip(&self.delivered)
-        {
-            if !delivered {
-                *slot = None;
-                continue;
-            }
-            let mut seg = slot.take().unwrap_or_default();
-            std::mem::swap(&mut seg, scratch);
-            *slot = Some(seg);
-        }
-        Ok(())
-    }
-
-    /// Everything that crossed the bus since the stages were built.
-    pub fn transfers(&self) -> Transfers {
-        self.transfers
-    }
-
     /// Every job's packed means (`track::score::Means`), and per GPU cue every job's
     /// means given its references (`cue_jobs[k][job]`), one submission for all of them.
-    pub fn score(
+    fn score_jobs(
         &mut self,
         jobs: &[TargetJob<'_>],
         cue_jobs: &[Vec<CueJob>],
@@ -407,10 +315,139 @@ impl GpuStages {
         }
         Ok((out, cue_means))
     }
+}
+
+impl Scorer for GpuStages {
+    fn name(&self) -> String {
+        format!("gpu: {}", self.ctx.adapter)
+    }
+
+    /// The cues beyond colour that this GPU scores.
+    fn cue_names(&self) -> Vec<CueName> {
+        self.cues.iter().map(|c| c.name()).collect()
+    }
+
+    /// The scoring's wait brings the labels back: one readback per frame set.
+    fn labels_with_scores(&self) -> bool {
+        true
+    }
+
+    /// Whether the labels [`Scorer::collect_labels`] returns are final (confirmed across
+    /// views on the GPU), so that the CPU's shadow confirmation has nothing left to do.
+    fn confirms_shadows(&self) -> bool {
+        self.segment.confirms_shadows()
+    }
+
+    /// Camera nodes send labels, which the GPU stages do not take.
+    fn takes_feeds(&self) -> bool {
+        false
+    }
+
+    /// Submits the segmentation of a frame set (a camera missing from the set: `None`)
+    /// and the copy of its labels into the scoring kernel, without waiting: the labels
+    /// come back in the scoring's wait, or in [`Scorer::collect_labels`]' own when nothing
+    /// is scored.
+    fn submit_labels(
+        &mut self,
+        images: &[Option<RgbImage>],
+        lights: &[Light],
+    ) -> Result<bool, GpuError> {
+        let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
+        let delivered: Vec<bool> = images.iter().map(Option::is_some).collect();
+        let (ctx, segment, score) = (&self.ctx, &mut self.segment, &self.score);
+        crate::gpu::scoped(ctx, "segmentation", || {
+            segment.set_lights(ctx, lights);
+            segment.submit(ctx, &views)?;
+            crate::gpu::labels::keep(ctx, segment, score, &delivered)
+        })?;
+        for image in images.iter().flatten() {
+            let pixels = image.width() as u64 * image.height() as u64;
+            self.transfers.frame_uploads += 1;
+            self.transfers.frame_upload_bytes += pixels * 4;
+            self.transfers.label_downloads += 1;
+            self.transfers.label_download_bytes += pixels.div_ceil(4) * 4;
+        }
+        self.delivered = delivered;
+        self.unwaited = true;
+        Ok(true)
+    }
+
+    /// The labels of the last [`Scorer::submit_labels`] into `segs` (cameras not in that
+    /// frame set: `None`), waiting for the GPU only if no scoring has waited since.
+    fn collect_labels(&mut self, segs: &mut [Option<Segmentation>]) -> Result<bool, GpuError> {
+        if self.unwaited {
+            crate::gpu::scoped(&self.ctx.clone(), "segmentation", || self.ctx.wait())?;
+            self.transfers.readbacks += 1;
+            self.unwaited = false;
+        }
+        let (ctx, segment, scratch) = (&self.ctx, &mut self.segment, &mut self.scratch);
+        crate::gpu::scoped(ctx, "segmentation", || segment.collect(scratch))?;
+        for ((slot, scratch), &delivered) in
+            segs.iter_mut().zip(&mut self.scratch).zip(&self.delivered)
+        {
+            if !delivered {
+                *slot = None;
+                continue;
+            }
+            let mut seg = slot.take().unwrap_or_default();
+            std::mem::swap(&mut seg, scratch);
+            *slot = Some(seg);
+        }
+        Ok(true)
+    }
+
+    /// The frame state and the GPU cues' feature images of a frame set, from the frames
+    /// the segmentation uploaded (`delivered[c]`: camera `c` is in the set). Submitted
+    /// without waiting: the scoring submission comes after it in the queue.
+    fn prepare_features(&mut self, delivered: &[bool]) -> Result<(), GpuError> {
+        let ctx = self.ctx.clone();
+        crate::gpu::scoped(&ctx, "cue features", || self.encode_features(delivered))
+    }
+
+    /// What a target's view sends cue `k` (of [`Scorer::cue_names`]) as its reference.
+    fn cue_view_data(
+        &self,
+        k: usize,
+        region: &crate::occlusion::Region,
+        model: Option<&crate::cue::Model>,
+    ) -> Option<Vec<i32>> {
+        self.cues[k].view_data(region, model)
+    }
+
+    /// Colour and the cues [`Scorer::cue_names`] in one submission for every job; the
+    /// other cues on the CPU, from their references.
+    fn score(&mut self, work: &ScoringWork<'_>) -> Result<PlanScores, GpuError> {
+        if work.jobs.is_empty() {
+            return Ok((Vec::new(), Vec::new()));
+        }
+        let (means, gpu_means) = self.score_jobs(work.jobs, work.cue_jobs)?;
+        let mut cue_means = cpu_cue_means(work);
+        for (name, per_job) in self.cue_names().iter().zip(gpu_means) {
+            let q = work.cues.iter().position(|c| c.name() == *name);
+            for (m, gpu) in cue_means.iter_mut().zip(per_job) {
+                if let Some(q) = q {
+                    m[q] = gpu;
+                }
+            }
+        }
+        Ok((means, cue_means))
+    }
+
+    /// Everything that crossed the bus since the stages were built.
+    fn transfers(&self) -> Option<Transfers> {
+        Some(self.transfers)
+    }
 
     /// The GPU's own time per kernel pass of the last scoring submission (empty without
     /// timestamp queries).
-    pub fn last_gpu_ms(&self) -> Vec<(&'static str, f64)> {
+    fn rebuilt(&self, stages: ScorerSetup<'_>) -> Result<Box<dyn Scorer>, BackendError> {
+        let label = self.name();
+        let scorer = GpuStages::for_backend(Backend::Gpu, stages)?;
+        tracing::info!("background replaced ({label})");
+        Ok(scorer)
+    }
+
+    fn kernel_ms(&self) -> Vec<(&'static str, f64)> {
         let mut times = self.segment.last_gpu_ms.clone();
         times.extend_from_slice(&self.score.last_gpu_ms);
         times

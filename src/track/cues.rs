@@ -39,21 +39,18 @@ impl Tracker {
         }
         let t = Instant::now();
         features::advance_all(&mut self.frames, &set.images);
-        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
-        if !on_gpu.is_empty() {
+        if !self.scorer.cue_names().is_empty() {
             let delivered: Vec<bool> = set.images.iter().map(Option::is_some).collect();
-            if let Some(gpu) = &mut self.gpu
-                && let Err(e) = gpu.prepare_features(&delivered)
-            {
+            if let Err(e) = self.scorer.prepare_features(&delivered) {
                 self.gpu_failed("cue features", e);
             }
         }
         times.features = ms(t);
-        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+        let on_device = self.scorer.cue_names();
         for (q, cue) in self.cues.iter_mut().enumerate() {
             // A cue the GPU scores prepares its CPU features only when a registration
             // needs a model from them (`register`).
-            self.cpu_cues_stale[q] = on_gpu.contains(&cue.name());
+            self.cpu_cues_stale[q] = on_device.contains(&cue.name());
             if self.cpu_cues_stale[q] {
                 continue;
             }

@@ -71,9 +71,10 @@ impl Tracker {
     /// lights, labels and cue features are installed, and the cross-view shadow test and
     /// the integral images are made here, as [`Tracker::segment`] does on the images.
     pub(super) fn take_feeds(&mut self, set: &FeedSet, times: &mut StageTimes) {
-        if self.gpu.take().is_some() {
+        if !self.scorer.takes_feeds() {
             let why = "camera nodes send labels, which the GPU path does not take";
             tracing::warn!("{why}; the CPU tracks");
+            self.scorer = Box::new(super::scorer::CpuScorer);
             self.gpu_failure = Some(why.into());
         }
         let t = Instant::now();

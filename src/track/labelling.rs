@@ -42,14 +42,13 @@ impl Tracker {
     pub(super) fn segment(&mut self, set: &FrameSet) {
         self.in_set = set.images.iter().map(Option::is_some).collect();
         self.measure_light(set);
-        if let Some(gpu) = &mut self.gpu {
-            match gpu.submit_labels(&set.images, &self.lights) {
-                Ok(()) => {
-                    self.labels_pending = true;
-                    return;
-                }
-                Err(e) => self.gpu_failed("segmentation", e),
+        match self.scorer.submit_labels(&set.images, &self.lights) {
+            Ok(true) => {
+                self.labels_pending = true;
+                return;
             }
+            Ok(false) => {}
+            Err(e) => self.gpu_failed("segmentation", e),
         }
         self.label_cpu(set);
         self.finish_labels(InputRef::Images(set));
@@ -63,17 +62,13 @@ impl Tracker {
             return;
         }
         // Without the GPU (it failed since the labels were submitted) nothing comes back.
-        let collected = self
-            .gpu
-            .as_mut()
-            .map(|gpu| gpu.collect_labels(&mut self.segmentations));
-        match collected {
-            Some(Ok(())) => {}
-            Some(Err(e)) => {
+        match self.scorer.collect_labels(&mut self.segmentations) {
+            Ok(true) => {}
+            Ok(false) => self.label_cpu(set),
+            Err(e) => {
                 self.gpu_failed("segmentation", e);
                 self.label_cpu(set);
             }
-            None => self.label_cpu(set),
         }
         self.finish_labels(InputRef::Images(set));
     }
@@ -82,7 +77,7 @@ impl Tracker {
     /// A turned shadow pixel's bin comes from the image, or from its camera node's feed.
     pub(super) fn finish_labels(&mut self, input: InputRef<'_>) {
         // The GPU confirms shadows in its segmentation's submission.
-        if !self.gpu.as_ref().is_some_and(|g| g.confirms_shadows()) {
+        if !self.scorer.confirms_shadows() {
             let bins: Vec<Option<&[u8]>> = match input {
                 InputRef::Images(_) => Vec::new(),
                 InputRef::Feeds(set) => set

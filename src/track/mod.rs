@@ -35,6 +35,7 @@ mod lifecycle;
 mod regions;
 mod register;
 mod score;
+mod scorer;
 mod target;
 mod times;
 mod weigh;
@@ -115,8 +116,9 @@ pub struct Tracker {
     /// Detections of the last frame set and for how many frame sets each has been seen.
     pending: Vec<(DVec2, u32)>,
     last_timestamp_s: Option<f64>,
-    /// The GPU kernels, when the GPU path runs the image work.
-    gpu: Option<backend::GpuStages>,
+    /// Where the image work runs (the CPU, or the GPU kernels): chosen once, and replaced
+    /// by the CPU when the GPU fails mid-run.
+    scorer: Box<dyn scorer::Scorer>,
     /// Per camera, the current and previous frame (kept only when a cue beyond colour
     /// is in use).
     frames: Vec<Option<CameraFrames>>,
@@ -174,7 +176,7 @@ impl Tracker {
             occupancy: OccupancyMap::default(),
             pending: Vec::new(),
             last_timestamp_s: None,
-            gpu: None,
+            scorer: Box::new(scorer::CpuScorer),
             frames: vec![None; cameras],
             cues,
             gpu_failure: None,
@@ -196,16 +198,20 @@ impl Tracker {
     ) -> Result<Tracker, BackendError> {
         config.validate_for(&rig).map_err(BackendError::Rig)?;
         let mut tracker = Tracker::new(rig, background, config, seed);
-        tracker.gpu = backend::GpuStages::for_backend(
-            backend,
-            &tracker.rig,
-            &tracker.background,
-            &tracker.floor_views,
-            &tracker.relevant_rows,
-            &tracker.config.segment,
-            &tracker.config.cue,
-        )?;
+        tracker.scorer = backend::GpuStages::for_backend(backend, tracker.scorer_setup())?;
         Ok(tracker)
+    }
+
+    /// What this tracker's scorer is built from.
+    fn scorer_setup(&self) -> scorer::ScorerSetup<'_> {
+        scorer::ScorerSetup {
+            rig: &self.rig,
+            background: &self.background,
+            floor: &self.floor_views,
+            rows: &self.relevant_rows,
+            params: &self.config.segment,
+            cue: &self.config.cue,
+        }
     }
 
     /// The background model in use.
@@ -219,20 +225,11 @@ impl Tracker {
     /// missed frame set: the motion cues see no previous frame in the next frame set, so
     /// both paths keep writing the same tracks.
     pub fn set_background(&mut self, background: BackgroundModel) -> Result<(), BackendError> {
-        if let Some(gpu) = &self.gpu {
-            let label = format!("gpu: {}", gpu.ctx.adapter);
-            let stages = backend::GpuStages::for_backend(
-                Backend::Gpu,
-                &self.rig,
-                &background,
-                &self.floor_views,
-                &self.relevant_rows,
-                &self.config.segment,
-                &self.config.cue,
-            )?;
-            tracing::info!("background replaced ({label})");
-            self.gpu = stages;
-        }
+        let setup = scorer::ScorerSetup {
+            background: &background,
+            ..self.scorer_setup()
+        };
+        self.scorer = self.scorer.rebuilt(setup)?;
         self.background = background;
         self.frames.iter_mut().for_each(|f| *f = None);
         Ok(())
@@ -241,37 +238,31 @@ impl Tracker {
     /// On the GPU path, what crossed the bus between the CPU and the GPU so far (frames,
     /// labels); `None` on the CPU path.
     pub fn gpu_transfers(&self) -> Option<crate::gpu::labels::Transfers> {
-        self.gpu.as_ref().map(|g| g.transfers())
+        self.scorer.transfers()
     }
 
     /// "cpu", or "gpu" with the adapter.
     pub fn backend_name(&self) -> String {
-        match &self.gpu {
-            Some(g) => format!("gpu: {}", g.ctx.adapter),
-            None => "cpu".into(),
-        }
+        self.scorer.name()
     }
 
     /// The cues beyond colour that the GPU scores (empty on the CPU path; a cue the device
     /// cannot run, such as flow without 64-bit integers, scores on the CPU).
     pub fn gpu_cues(&self) -> Vec<crate::cue::CueName> {
-        self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default()
+        self.scorer.cue_names()
     }
 
     /// The GPU's own milliseconds per kernel pass in the last step (empty on the CPU path
     /// or without timestamp queries).
     pub fn gpu_kernel_ms(&self) -> Vec<(&'static str, f64)> {
-        self.gpu
-            .as_ref()
-            .map(|g| g.last_gpu_ms())
-            .unwrap_or_default()
+        self.scorer.kernel_ms()
     }
 
     /// A GPU failure mid-run (device lost, readback failed): logged once, and the tracker
     /// carries on with the CPU path.
     pub(super) fn gpu_failed(&mut self, stage: &str, e: crate::gpu::GpuError) {
         tracing::error!("GPU {stage} failed ({e}); continuing on the CPU path");
-        self.gpu = None;
+        self.scorer = Box::new(scorer::CpuScorer);
         self.gpu_failure = Some(format!("GPU {stage} failed: {e}"));
     }
 

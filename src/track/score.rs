@@ -1,22 +1,23 @@
 //! Step 3's scoring, planned once per frame set: which targets score and in which
-//! cameras, the cues' references, the GPU's one submission where it runs, and the CPU's
-//! share; [`super::weigh`] turns the scores into particle weights.
+//! cameras, the cues' references, and the work handed to the tracker's [`super::scorer::Scorer`] (the
+//! CPU, or the GPU's one submission); [`super::weigh`] turns the scores into particle
+//! weights.
 
 use glam::DVec2;
 use rayon::prelude::*;
 
 use std::time::Instant;
 
-use super::backend::GpuCueMeans;
-use super::{InputRef, StageTimes, Target, TargetJob, Tracker, ViewJob, ms};
-use crate::cue::{CueName, Model, Reference, hypotheses, score};
-use crate::gpu::cues::{CueJob, CueViewInput};
-use crate::occlusion::{Region, Span};
-
+use super::scorer::{PlanScores, ScoringWork, cpu_scores};
 use super::weigh::{
     CueMeans, CueScoring, Scored, Weighed, apply_weights, move_and_pick_views, nearer_spans,
     weights_of,
 };
+use super::{InputRef, StageTimes, Target, TargetJob, Tracker, ViewJob, ms};
+use crate::cue::{CueName, Model, Reference};
+use crate::gpu::cues::{CueJob, CueViewInput};
+use crate::occlusion::{Region, Span};
+
 /// Which targets score this frame set and how: per target, the weight of each camera that
 /// scores it (`None`: the target coasts); per target and camera, the spans of the nearer
 /// targets its views skip; and the scoring targets, in order (`indices[k]` is the target of
@@ -27,16 +28,14 @@ struct ScoringPlan {
     indices: Vec<usize>,
 }
 
-/// Per scoring target, the colour cue's packed means and each cue's means.
-type PlanScores = (Vec<Vec<u32>>, Vec<CueMeans>);
-
 impl Tracker {
     /// Step 3 without the resampling: every filter moves its particles, every particle is
-    /// scored (on the CPU per target, or in one GPU submission for all of them), and the
-    /// weights are set.
+    /// scored (by the tracker's [`super::scorer::Scorer`]: on the CPU per target, or in one GPU
+    /// submission for all of them), and the weights are set.
     pub(super) fn weigh_filters(&mut self, input: InputRef<'_>, times: &mut StageTimes) {
-        // Without the GPU (or after it failed this frame set) the CPU scores on its labels.
-        if self.gpu.is_none() {
+        // A scorer that does not bring the labels back with its scores (the CPU, or the
+        // CPU after the GPU failed this frame set) scores on labels that are in.
+        if !self.scorer.labels_with_scores() {
             self.await_labels_timed(input, times);
         }
         let plan = self.plan_scoring();
@@ -65,134 +64,54 @@ impl Tracker {
         }
     }
 
-    /// Scores the planned hypotheses: the cues' references, then the GPU's one submission
-    /// (where it runs), then the CPU's share.
+    /// Scores the planned hypotheses: the cues' references on the CPU, then the scorer's
+    /// work (whose wait, on the GPU, also brings this frame set's labels back). A GPU that
+    /// fails here is given up: this frame set its cues stay silent, the CPU labels and
+    /// scores colour and the other cues, and the next frame set everything.
     fn score_plan(
         &mut self,
         plan: &ScoringPlan,
         input: InputRef<'_>,
         times: &mut StageTimes,
     ) -> PlanScores {
-        // On the CPU path with cues beyond colour, one pass scores them all, so that each
-        // hypothesis is projected once.
-        let one_pass = self.gpu.is_none()
-            && !self.cues.is_empty()
-            && self.rig.cameras().len() <= hypotheses::MAX_ONE_PASS_CAMERAS;
-        let on_gpu = self.gpu.as_ref().map(|g| g.cue_names()).unwrap_or_default();
+        let on_device = self.scorer.cue_names();
         // A cue the CPU scores may read the labels for its references (flow picks its
         // points on the foreground): they are needed before the scoring.
-        if self.cues.iter().any(|c| !on_gpu.contains(&c.name())) {
+        if self.cues.iter().any(|c| !on_device.contains(&c.name())) {
             self.await_labels_timed(input, times);
         }
-        let references = self.all_references(&plan.indices, &plan.picked, &on_gpu, times);
-        let gpu_scored = self.score_on_gpu(plan, &on_gpu);
-        self.await_labels_timed(input, times);
-        if one_pass {
-            self.score_one_pass(plan, &references)
-        } else {
-            self.merge_scores(plan, &references, gpu_scored, &on_gpu)
-        }
-    }
-
-    /// The GPU scores everything it can in one submission; its wait also brings this frame
-    /// set's labels back. `None` on the CPU path, or where the GPU failed (this frame set
-    /// the GPU's cues stay silent; the CPU labels and scores colour, and the next frame set
-    /// everything).
-    fn score_on_gpu(
-        &mut self,
-        plan: &ScoringPlan,
-        on_gpu: &[CueName],
-    ) -> Option<(Vec<Vec<u32>>, GpuCueMeans)> {
-        if self.gpu.is_none() || plan.indices.is_empty() {
-            return None;
-        }
-        let cue_jobs = self.gpu_cue_jobs(&plan.indices, &plan.picked, on_gpu);
+        let references = self.all_references(&plan.indices, &plan.picked, &on_device, times);
+        let cue_jobs = self.device_cue_jobs(&plan.indices, &plan.picked, &on_device);
         let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
-        let scored = self.gpu.as_mut().map(|gpu| gpu.score(&jobs, &cue_jobs));
+        let work = ScoringWork {
+            cameras: self.rig.cameras(),
+            segs: &self.segmentations,
+            cues: &self.cues,
+            jobs: &jobs,
+            references: &references,
+            cue_jobs: &cue_jobs,
+        };
+        let scored = self.scorer.score(&work);
         drop(jobs);
-        match scored {
-            Some(Ok(scored)) => Some(scored),
-            Some(Err(e)) => {
-                self.gpu_failed("scoring", e);
-                None
+        let failed = match scored {
+            Ok(scores) => {
+                self.await_labels_timed(input, times);
+                return scores;
             }
-            None => None,
-        }
-    }
-
-    /// The CPU's one pass over every cue, each hypothesis projected once.
-    fn score_one_pass(
-        &self,
-        plan: &ScoringPlan,
-        references: &[Vec<Vec<Option<Reference>>>],
-    ) -> PlanScores {
-        let segs = &self.segmentations;
+            Err(e) => e,
+        };
+        self.gpu_failed("scoring", failed);
+        self.await_labels_timed(input, times);
         let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
-        jobs.par_iter()
-            .zip(&plan.indices)
-            .zip(references)
-            .map(|((job, &i), refs)| {
-                let mut out = Vec::new();
-                let pass = hypotheses::ColourPass {
-                    job,
-                    segs,
-                    out: &mut out,
-                };
-                let cue_means = self.cue_means(i, refs, Some(pass));
-                (out, cue_means)
-            })
-            .unzip()
-    }
-
-    /// Colour's means from the GPU (or the CPU where the GPU did not score), the cues the
-    /// GPU scores from it, the others from the CPU.
-    fn merge_scores(
-        &self,
-        plan: &ScoringPlan,
-        references: &[Vec<Vec<Option<Reference>>>],
-        gpu_scored: Option<(Vec<Vec<u32>>, GpuCueMeans)>,
-        on_gpu: &[CueName],
-    ) -> PlanScores {
-        let (segs, cameras) = (&self.segmentations, self.rig.cameras());
-        let cpu = || -> Vec<Vec<u32>> {
-            let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
-            jobs.par_iter()
-                .map(|job| {
-                    let mut out = Vec::new();
-                    score::score_cpu(cameras, segs, job, &mut out);
-                    out
-                })
-                .collect()
+        let work = ScoringWork {
+            cameras: self.rig.cameras(),
+            segs: &self.segmentations,
+            cues: &self.cues,
+            jobs: &jobs,
+            references: &references,
+            cue_jobs: &[],
         };
-        let (means, gpu_means) = gpu_scored.unwrap_or_else(|| (cpu(), Vec::new()));
-        // The CPU scores the cues the GPU does not.
-        let cpu_only = |refs: &Vec<Vec<Option<Reference>>>| -> Vec<Vec<Option<Reference>>> {
-            refs.iter()
-                .zip(&self.cues)
-                .map(|(r, cue)| {
-                    if on_gpu.contains(&cue.name()) {
-                        vec![None; r.len()]
-                    } else {
-                        r.clone()
-                    }
-                })
-                .collect()
-        };
-        let mut cue_means: Vec<CueMeans> = plan
-            .indices
-            .par_iter()
-            .zip(references)
-            .map(|(&i, refs)| self.cue_means(i, &cpu_only(refs), None))
-            .collect();
-        for (name, per_job) in on_gpu.iter().zip(gpu_means) {
-            let q = self.cues.iter().position(|c| c.name() == *name);
-            for (m, gpu) in cue_means.iter_mut().zip(per_job) {
-                if let Some(q) = q {
-                    m[q] = gpu;
-                }
-            }
-        }
-        (means, cue_means)
+        cpu_scores(&work, false)
     }
 }
 
@@ -283,18 +202,15 @@ impl Tracker {
         Some((region, model))
     }
 
-    /// Per cue the GPU scores (`on_gpu`) and scoring target, what each camera's view
-    /// sends the kernel.
-    fn gpu_cue_jobs(
+    /// Per cue the scorer runs itself (`on_device`) and scoring target, what each camera's
+    /// view sends it.
+    fn device_cue_jobs(
         &self,
         indices: &[usize],
         picked: &[Option<Vec<Option<f32>>>],
-        on_gpu: &[CueName],
+        on_device: &[CueName],
     ) -> Vec<Vec<CueJob>> {
-        let Some(gpu) = &self.gpu else {
-            return Vec::new();
-        };
-        on_gpu
+        on_device
             .iter()
             .enumerate()
             .map(|(k, name)| {
@@ -312,7 +228,7 @@ impl Tracker {
                                 let weight_q10 = rated_q10(1024, rating)?;
                                 Some(CueViewInput {
                                     weight_q10,
-                                    data: gpu.cue_view_data(k, region, model)?,
+                                    data: self.scorer.cue_view_data(k, region, model)?,
                                 })
                             })
                             .collect()
@@ -328,12 +244,12 @@ impl Tracker {
         &self,
         indices: &[usize],
         picked: &[Option<Vec<Option<f32>>>],
-        on_gpu: &[CueName],
+        on_device: &[CueName],
         times: &mut StageTimes,
     ) -> Vec<Vec<Vec<Option<Reference>>>> {
         let mut out: Vec<Vec<Vec<Option<Reference>>>> = vec![Vec::new(); indices.len()];
         for q in 0..self.cues.len() {
-            if on_gpu.contains(&self.cues[q].name()) {
+            if on_device.contains(&self.cues[q].name()) {
                 for o in &mut out {
                     o.push(vec![None; self.rig.cameras().len()]);
                 }
@@ -350,24 +266,6 @@ impl Tracker {
             times.add_cue(self.cues[q].name(), ms(t));
         }
         out
-    }
-
-    /// Per cue beyond colour, every particle of target `i` scored against `references`.
-    fn cue_means(
-        &self,
-        i: usize,
-        references: &[Vec<Option<Reference>>],
-        colour: Option<hypotheses::ColourPass<'_, '_>>,
-    ) -> Vec<Option<Vec<u32>>> {
-        let target = &self.targets[i];
-        hypotheses::cue_means(
-            self.rig.cameras(),
-            &self.cues,
-            &target.shape,
-            &target.filter.particles,
-            references,
-            colour,
-        )
     }
 }
 
