@@ -1,6 +1,10 @@
 //! The renderer and the camera model agree: people appear in the images exactly where
 //! projecting their ground truth through the rig says, lens distortion included.
 
+mod common;
+
+use std::path::Path;
+
 use cuetrack::eval::TrackTable;
 use cuetrack::geometry::{BoxRegion, PersonBox};
 use cuetrack::rig::Rig;
@@ -168,4 +172,49 @@ fn every_hall16_floor_point_is_seen_whole_by_at_least_three_cameras() {
         fewest.0,
         fewest.1
     );
+}
+
+/// The test scene cache (`common::synth` under `CUETRACK_SCENE_CACHE`) serves a shorter
+/// scene cut from a longer render: the cut must be the shorter render, byte for byte,
+/// with people walking and with the light changing.
+#[test]
+fn a_cut_scene_is_a_shorter_render() {
+    let dir = tempfile::tempdir().unwrap();
+    for (scenario, seed) in [("pair-crossing", 3), ("lights-out", 2)] {
+        let (long, short, cut) = (
+            dir.path().join(format!("{scenario}-long")),
+            dir.path().join(format!("{scenario}-short")),
+            dir.path().join(format!("{scenario}-cut")),
+        );
+        common::render(scenario, seed, 6, &long);
+        common::render(scenario, seed, 4, &short);
+        common::cut_scene(&long, 4, &cut);
+        let (a, b) = (files_of(&short), files_of(&cut));
+        assert_eq!(
+            a.keys().collect::<Vec<_>>(),
+            b.keys().collect::<Vec<_>>(),
+            "{scenario}: the same files"
+        );
+        for (name, bytes) in &a {
+            assert!(bytes == &b[name], "{scenario}: {name} differs");
+        }
+    }
+}
+
+/// Every file below `root` by its path relative to `root`, with its bytes.
+fn files_of(root: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                let name = path.strip_prefix(root).unwrap().display().to_string();
+                out.insert(name, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    out
 }

@@ -93,10 +93,28 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// Renders a scenario into a fresh folder.
+/// Renders a scenario into a fresh folder. Under `CUETRACK_SCENE_CACHE=<folder>` (CI sets
+/// it, one per run) a built-in scenario is rendered once per seed, for the longest run
+/// asked so far, and each test gets its own copy: a shorter scene is the longer one's
+/// prefix (a render is causal), cut to its first frames, truth and lighting rows, with
+/// its frame count in `scenario.toml`. `synth_geometry::a_cut_scene_is_a_shorter_render`
+/// checks that a cut is byte for byte the shorter render.
 pub fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("scene");
+    let builtin = !scenario.contains('/') && !scenario.ends_with(".toml");
+    match std::env::var_os("CUETRACK_SCENE_CACHE") {
+        Some(cache) if builtin => {
+            let full = cached_scene(Path::new(&cache), scenario, seed, frames);
+            cut_scene(&full, frames, &out);
+        }
+        _ => render(scenario, seed, frames, &out),
+    }
+    (dir, out)
+}
+
+/// `cuetrack synth` of `frames` frames into `out`.
+pub fn render(scenario: &str, seed: u64, frames: u32, out: &Path) {
     ok(&[
         "synth",
         "--scenario",
@@ -106,9 +124,94 @@ pub fn synth(scenario: &str, seed: u64, frames: u32) -> (tempfile::TempDir, Path
         "--frames",
         &frames.to_string(),
         "--out",
-        s(&out),
+        s(out),
     ]);
-    (dir, out)
+}
+
+/// The cache's render of `scenario` with `seed` of at least `frames` frames
+/// (`<cache>/<scenario>-<seed>/<frames>`), rendered now if there is none. A render goes
+/// to a private folder first and is renamed into place, so that tests (and test binaries)
+/// asking at once never see half a scene.
+fn cached_scene(cache: &Path, scenario: &str, seed: u64, frames: u32) -> PathBuf {
+    let root = cache.join(format!("{scenario}-{seed}"));
+    let longest = || -> Option<(u32, PathBuf)> {
+        std::fs::read_dir(&root)
+            .ok()?
+            .flatten()
+            .filter_map(|e| Some((e.file_name().to_str()?.parse::<u32>().ok()?, e.path())))
+            .max_by_key(|(n, _)| *n)
+    };
+    if let Some((n, path)) = longest()
+        && n >= frames
+    {
+        return path;
+    }
+    std::fs::create_dir_all(&root).unwrap();
+    let private = tempfile::tempdir_in(&root).unwrap();
+    let rendered = private.path().join("scene");
+    render(scenario, seed, frames, &rendered);
+    let target = root.join(frames.to_string());
+    // Another test may have put the same render there first: theirs is as good.
+    let _ = std::fs::rename(&rendered, &target);
+    target
+}
+
+/// Copies the first `frames` frames of the scene `full` to `out`, as a render of
+/// `frames` frames would have written them.
+pub fn cut_scene(full: &Path, frames: u32, out: &Path) {
+    copy_tree(&full.join("background"), &out.join("background"), u32::MAX);
+    copy_tree(&full.join("frames"), &out.join("frames"), frames);
+    std::fs::copy(full.join("rig.toml"), out.join("rig.toml")).unwrap();
+    for table in ["gt.csv", "lighting.csv"] {
+        let text = std::fs::read_to_string(full.join(table)).unwrap();
+        let kept: String = text
+            .split_inclusive('\n')
+            .enumerate()
+            .filter(|(i, line)| {
+                *i == 0
+                    || line
+                        .split(',')
+                        .next()
+                        .and_then(|f| f.parse::<u32>().ok())
+                        .is_some_and(|f| f < frames)
+            })
+            .map(|(_, line)| line)
+            .collect();
+        std::fs::write(out.join(table), kept).unwrap();
+    }
+    let scenario = std::fs::read_to_string(full.join("scenario.toml")).unwrap();
+    let mut top_level = true;
+    let cut: String = scenario
+        .split_inclusive('\n')
+        .map(|line| {
+            top_level &= !line.starts_with('[');
+            if top_level && line.starts_with("frames = ") {
+                format!("frames = {frames}\n")
+            } else {
+                line.to_string()
+            }
+        })
+        .collect();
+    std::fs::write(out.join("scenario.toml"), cut).unwrap();
+}
+
+/// Copies the camera folders of `from` (each of `NNNNNN.png` frames) into `to`, the
+/// frames numbered below `frames`.
+fn copy_tree(from: &Path, to: &Path, frames: u32) {
+    for camera in std::fs::read_dir(from).unwrap().flatten() {
+        let dest = to.join(camera.file_name());
+        std::fs::create_dir_all(&dest).unwrap();
+        for frame in std::fs::read_dir(camera.path()).unwrap().flatten() {
+            let name = frame.file_name();
+            let index = name
+                .to_str()
+                .and_then(|n| n.strip_suffix(".png"))
+                .and_then(|n| n.parse::<u32>().ok());
+            if index.is_some_and(|i| i < frames) {
+                std::fs::copy(frame.path(), dest.join(&name)).unwrap();
+            }
+        }
+    }
 }
 
 /// `cuetrack run` with the given input, rig, background and output.
