@@ -1,5 +1,6 @@
-//! The one error for a file or folder that could not be read or written: the path and the
-//! operating system's reason. Every library area's error wraps it (`File` variants).
+//! The one error for a file or folder: it could not be read or written (the path and the
+//! operating system's reason), or what it holds is wrong (the path, where in it, and
+//! why). Every library area's error wraps it (`File` variants).
 
 use std::path::PathBuf;
 
@@ -20,18 +21,47 @@ impl std::fmt::Display for Access {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("{path}: cannot {access}: {source}")]
-pub struct FileError {
+pub enum FileError {
+    /// Reading or writing it failed.
+    #[error("{path}: cannot {access}: {source}")]
+    Io {
+        path: PathBuf,
+        access: Access,
+        source: std::io::Error,
+    },
+    /// What it holds is wrong.
+    #[error("{0}")]
+    Content(Box<BadContent>),
+}
+
+/// What is wrong with what a file holds: on `line`, or in camera `camera`'s part, where
+/// that is known.
+#[derive(Debug)]
+pub struct BadContent {
     pub path: PathBuf,
-    pub access: Access,
-    pub source: std::io::Error,
+    pub line: Option<u64>,
+    pub camera: Option<String>,
+    pub message: String,
+}
+
+impl std::fmt::Display for BadContent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(line) = self.line {
+            write!(f, " line {line}")?;
+        }
+        if let Some(camera) = &self.camera {
+            write!(f, " (camera \"{camera}\")")?;
+        }
+        write!(f, ": {}", self.message)
+    }
 }
 
 impl FileError {
     /// For `map_err`: reading `path` failed.
     pub fn read(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> FileError {
         let path = path.into();
-        move |source| FileError {
+        move |source| FileError::Io {
             path,
             access: Access::Read,
             source,
@@ -41,7 +71,7 @@ impl FileError {
     /// For `map_err`: writing `path` (or making it) failed.
     pub fn write(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> FileError {
         let path = path.into();
-        move |source| FileError {
+        move |source| FileError::Io {
             path,
             access: Access::Write,
             source,
@@ -51,5 +81,42 @@ impl FileError {
     /// Writing `path` failed for a reason that is not the operating system's (an encoder's).
     pub fn write_other(path: impl Into<PathBuf>, reason: impl std::fmt::Display) -> FileError {
         FileError::write(path)(std::io::Error::other(reason.to_string()))
+    }
+
+    /// What `path` holds is wrong.
+    pub fn content(path: impl Into<PathBuf>, message: String) -> FileError {
+        FileError::content_at(path.into(), None, None, message)
+    }
+
+    /// What `path` holds on `line` is wrong.
+    pub fn at_line(path: impl Into<PathBuf>, line: u64, message: String) -> FileError {
+        FileError::content_at(path.into(), Some(line), None, message)
+    }
+
+    /// What `path` holds for camera `camera` is wrong.
+    pub fn camera(path: impl Into<PathBuf>, camera: String, message: String) -> FileError {
+        FileError::content_at(path.into(), None, Some(camera), message)
+    }
+
+    fn content_at(
+        path: PathBuf,
+        line: Option<u64>,
+        camera: Option<String>,
+        message: String,
+    ) -> FileError {
+        FileError::Content(Box::new(BadContent {
+            path,
+            line,
+            camera,
+            message,
+        }))
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &std::path::Path {
+        match self {
+            FileError::Io { path, .. } => path,
+            FileError::Content(bad) => &bad.path,
+        }
     }
 }

@@ -43,14 +43,6 @@ pub enum Method {
 pub enum BackgroundError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
-    #[error("{path}: {message}")]
-    Invalid { path: PathBuf, message: String },
-    #[error("{path} (camera \"{camera}\"): {message}")]
-    Camera {
-        path: PathBuf,
-        camera: String,
-        message: String,
-    },
     #[error(transparent)]
     Source(#[from] SourceError),
 }
@@ -109,23 +101,25 @@ impl BackgroundModel {
             let sub = dir.join(&camera.camera);
             std::fs::create_dir_all(&sub).map_err(|e| write_error(&sub, e))?;
             let encode = |path: PathBuf, result: image::ImageResult<()>| {
-                result.map_err(|e| BackgroundError::Invalid {
-                    path,
-                    message: format!("cannot write PNG: {e}"),
+                result.map_err(|e| {
+                    BackgroundError::File(FileError::content(
+                        path,
+                        format!("cannot write PNG: {e}"),
+                    ))
                 })
             };
             let (w, h) = (camera.width_px, camera.height_px);
             let mean = RgbImage::from_raw(w, h, camera.mean.clone()).ok_or_else(|| {
-                BackgroundError::Invalid {
-                    path: sub.clone(),
-                    message: "mean buffer has the wrong size".into(),
-                }
+                BackgroundError::File(FileError::content(
+                    sub.clone(),
+                    "mean buffer has the wrong size".into(),
+                ))
             })?;
             let spread = GrayImage::from_raw(w, h, camera.spread.clone()).ok_or_else(|| {
-                BackgroundError::Invalid {
-                    path: sub.clone(),
-                    message: "spread buffer has the wrong size".into(),
-                }
+                BackgroundError::File(FileError::content(
+                    sub.clone(),
+                    "spread buffer has the wrong size".into(),
+                ))
             })?;
             encode(sub.join("mean.png"), mean.save(sub.join("mean.png")))?;
             encode(sub.join("spread.png"), spread.save(sub.join("spread.png")))?;
@@ -143,9 +137,8 @@ impl BackgroundModel {
                 })
                 .collect(),
         };
-        let text = toml::to_string(&manifest).map_err(|e| BackgroundError::Invalid {
-            path: dir.join(MANIFEST),
-            message: e.to_string(),
+        let text = toml::to_string(&manifest).map_err(|e| {
+            BackgroundError::File(FileError::content(dir.join(MANIFEST), e.to_string()))
         })?;
         let path = dir.join(MANIFEST);
         std::fs::write(&path, text).map_err(|e| write_error(&path, e))
@@ -156,17 +149,13 @@ impl BackgroundModel {
     pub fn load(dir: &Path, rig: &Rig) -> Result<BackgroundModel, BackgroundError> {
         let path = dir.join(MANIFEST);
         let text = std::fs::read_to_string(&path).map_err(FileError::read(&path))?;
-        let manifest: Manifest = toml::from_str(&text).map_err(|e| BackgroundError::Invalid {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let manifest: Manifest = toml::from_str(&text)
+            .map_err(|e| BackgroundError::File(FileError::content(path.clone(), e.to_string())))?;
         let mut cameras = Vec::new();
         for camera in rig.cameras() {
             let name = camera.name();
-            let camera_error = |path: PathBuf, message: String| BackgroundError::Camera {
-                path,
-                camera: name.to_owned(),
-                message,
+            let camera_error = |path: PathBuf, message: String| {
+                BackgroundError::File(FileError::camera(path, name.to_owned(), message))
             };
             let Some(entry) = manifest.camera.iter().find(|c| c.name == name) else {
                 return Err(camera_error(
@@ -219,14 +208,14 @@ impl BackgroundModel {
             });
         }
         if manifest.camera.len() != rig.cameras().len() {
-            return Err(BackgroundError::Invalid {
+            return Err(BackgroundError::File(FileError::content(
                 path,
-                message: format!(
+                format!(
                     "model has {} cameras, the rig {}",
                     manifest.camera.len(),
                     rig.cameras().len()
                 ),
-            });
+            )));
         }
         Ok(BackgroundModel {
             method: manifest.method,
@@ -243,10 +232,7 @@ impl BackgroundModel {
             return BackgroundModel::load(path, rig);
         }
         if !path.is_dir() {
-            return Err(BackgroundError::Invalid {
-                path: path.to_owned(),
-                message: "no such background: give a folder trained by `cuetrack background`, or one with an image folder per camera".into(),
-            });
+            return Err(BackgroundError::File(FileError::content(path.to_owned(), "no such background: give a folder trained by `cuetrack background`, or one with an image folder per camera".into())));
         }
         tracing::info!(
             "training the background from the frames in {}",

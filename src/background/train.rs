@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::{BackgroundError, BackgroundModel, CameraBackground, MIN_SPREAD_LEVELS, Method};
+use crate::files::FileError;
 use crate::rig::Rig;
 use crate::source::FrameSource;
 
@@ -29,11 +30,11 @@ pub fn train(
     let mut out = Vec::new();
     for (ci, camera) in cameras.iter().enumerate() {
         if seen.counts[ci] == 0 {
-            return Err(BackgroundError::Camera {
-                path: camera.name().into(),
-                camera: camera.name().to_owned(),
-                message: "no frames to train the background from".into(),
-            });
+            return Err(BackgroundError::File(FileError::camera(
+                camera.name(),
+                camera.name().to_owned(),
+                "no frames to train the background from".into(),
+            )));
         }
         let (mean, spread) = match method {
             Method::MeanSpread => mean_and_spread(&seen.sums[ci], seen.counts[ci]),

@@ -132,6 +132,10 @@ pub struct BenchResult {
 pub enum BenchError {
     #[error("bench: {0}")]
     Setup(String),
+    #[error("bench: tracker config: {0}")]
+    Config(crate::params::InvalidParameter),
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error(transparent)]
     Synth(#[from] synth::SynthError),
     #[error(transparent)]
@@ -247,7 +251,7 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
     // Before the scene is rendered, what the tracker would refuse.
     tracker_config(config)
         .validate()
-        .map_err(|e| BenchError::Setup(format!("tracker config: {e}")))?;
+        .map_err(BenchError::Config)?;
     let dir = TempDir(std::env::temp_dir().join(format!(
         "cuetrack-bench-{}-{}",
         std::process::id(),
@@ -257,8 +261,7 @@ pub fn prepare(config: &BenchConfig) -> Result<BenchScene, BenchError> {
         BenchRig::Ring => ring_rig(config.cameras),
         BenchRig::Hall16 => hall16_subset(config.cameras)?,
     };
-    std::fs::create_dir_all(&dir.0)
-        .map_err(|e| BenchError::Setup(format!("{}: {e}", dir.0.display())))?;
+    std::fs::create_dir_all(&dir.0).map_err(crate::files::FileError::write(&dir.0))?;
     let rig_path = dir.0.join("bench-rig.toml");
     rig.save(&rig_path).map_err(synth::SynthError::from)?;
     let scenario = bench_scenario(config, &rig_path)?;

@@ -14,7 +14,7 @@
 //! the Bhattacharyya coefficient of the normalised histograms; the model holds
 //! `round(sqrt(q_i) * 16384)`.
 
-use super::images::CameraImages;
+use super::images::{CameraImages, FeedImage};
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
@@ -59,7 +59,7 @@ impl Default for EdgesParams {
 }
 
 /// One camera's gradient features.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct EdgeImage {
     pub width_px: u32,
     pub height_px: u32,
@@ -68,7 +68,33 @@ pub struct EdgeImage {
     pub magnitude: Vec<u16>,
     /// Integral histogram, `(width + 1) x (height + 1)` entries of [`ORIENTATIONS`] sums:
     /// entry `(x, y)` holds, per bin, the magnitudes above and left of pixel `(x, y)`.
+    #[serde(skip)]
     pub integral: Vec<u32>,
+}
+
+impl FeedImage for EdgeImage {
+    fn check(&self, image_px: (u32, u32)) -> Result<(), String> {
+        let (width_px, height_px) = (self.width_px, self.height_px);
+        check_image_size(width_px, height_px, image_px)?;
+        let n = width_px as u64 * height_px as u64;
+        if self.orientation.len() as u64 != n || self.magnitude.len() as u64 != n {
+            return Err(format!(
+                "{} orientations and {} magnitudes for {width_px}x{height_px}",
+                self.orientation.len(),
+                self.magnitude.len()
+            ));
+        }
+        if self.orientation.iter().any(|&o| o as usize >= ORIENTATIONS)
+            || self.magnitude.iter().any(|&m| m as u32 > MAX_MAGNITUDE)
+        {
+            return Err("an orientation bin or a magnitude out of range".into());
+        }
+        Ok(())
+    }
+
+    fn complete(&mut self) {
+        integrate(self);
+    }
 }
 
 /// `gradients`: Sobel orientation bin and magnitude per pixel of `grey` (row-major, `w x h`).
@@ -262,14 +288,7 @@ impl Cue for Edges {
     }
 
     fn export(&self, camera: usize) -> Option<Vec<u8>> {
-        let image = self.image(camera)?;
-        let wire = (
-            image.width_px,
-            image.height_px,
-            &image.orientation,
-            &image.magnitude,
-        );
-        postcard::to_stdvec(&wire).ok()
+        self.cameras.export(camera)
     }
 
     fn import(
@@ -278,33 +297,8 @@ impl Cue for Edges {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        self.cameras.import(camera, data, CueName::Edges, |data| {
-            let (width_px, height_px, orientation, magnitude): (u32, u32, Vec<u8>, Vec<u16>) =
-                postcard::from_bytes(data).map_err(|e| e.to_string())?;
-            check_image_size(width_px, height_px, image_px)?;
-            let n = width_px as u64 * height_px as u64;
-            if orientation.len() as u64 != n || magnitude.len() as u64 != n {
-                return Err(format!(
-                    "{} orientations and {} magnitudes for {width_px}x{height_px}",
-                    orientation.len(),
-                    magnitude.len()
-                ));
-            }
-            if orientation.iter().any(|&o| o as usize >= ORIENTATIONS)
-                || magnitude.iter().any(|&m| m as u32 > MAX_MAGNITUDE)
-            {
-                return Err("an orientation bin or a magnitude out of range".into());
-            }
-            let mut image = EdgeImage {
-                width_px,
-                height_px,
-                orientation,
-                magnitude,
-                integral: Vec::new(),
-            };
-            integrate(&mut image);
-            Ok(image)
-        })
+        self.cameras
+            .import_feed(camera, data, CueName::Edges, image_px)
     }
 
     fn needs_model(&self) -> bool {

@@ -3,6 +3,8 @@
 //! place, or installed from a camera node's feed.
 
 use rayon::prelude::*;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 
 use super::{CueName, import_into};
 use crate::features::CameraFrames;
@@ -57,5 +59,38 @@ impl<T: Default + Send> CameraImages<T> {
         decode: impl FnOnce(&[u8]) -> Result<T, String>,
     ) -> Result<(), String> {
         import_into(&mut self.images, camera, data, cue, decode)
+    }
+}
+
+/// A feature image that travels in a camera node's feed. Its wire form is the image less
+/// what the tracker derives from it (`#[serde(skip)]`: the integral image), in postcard.
+pub trait FeedImage: Serialize + DeserializeOwned {
+    /// Checks a received image (its size against the camera's `image_px`, its values).
+    fn check(&self, image_px: (u32, u32)) -> Result<(), String>;
+    /// Derives what the wire form leaves out.
+    fn complete(&mut self);
+}
+
+impl<T: FeedImage + Default + Send> CameraImages<T> {
+    /// Camera `camera`'s image in its wire form (`None`: the camera has none).
+    pub fn export(&self, camera: usize) -> Option<Vec<u8>> {
+        postcard::to_stdvec(self.get(camera)?).ok()
+    }
+
+    /// Installs camera `camera`'s image from its wire form in a feed (`None`: the camera
+    /// has none), checked against the camera's `image_px` and completed.
+    pub fn import_feed(
+        &mut self,
+        camera: usize,
+        data: Option<&[u8]>,
+        cue: CueName,
+        image_px: (u32, u32),
+    ) -> Result<(), String> {
+        self.import(camera, data, cue, |data| {
+            let mut image: T = postcard::from_bytes(data).map_err(|e| e.to_string())?;
+            image.check(image_px)?;
+            image.complete();
+            Ok(image)
+        })
     }
 }

@@ -14,7 +14,7 @@
 //! largest history, the cue makes no reference there, and that camera does not weigh its
 //! hypotheses (a neutral likelihood, not a low one).
 
-use super::images::CameraImages;
+use super::images::{CameraImages, FeedImage};
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
@@ -56,17 +56,36 @@ impl Default for MotionParams {
 }
 
 /// One camera's motion history.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct MotionImage {
     pub width_px: u32,
     pub height_px: u32,
     pub history: Vec<u8>,
     /// Integral image of `history`, `(width + 1) x (height + 1)`.
+    #[serde(skip)]
     pub integral: Vec<u32>,
     /// Pixels whose level changed by more than the threshold in the last frame, and the
     /// mean absolute change (of 255): the quality features.
     pub changed_fraction: f32,
     pub mean_change: f32,
+}
+
+impl FeedImage for MotionImage {
+    fn check(&self, image_px: (u32, u32)) -> Result<(), String> {
+        let (width_px, height_px) = (self.width_px, self.height_px);
+        check_image_size(width_px, height_px, image_px)?;
+        if self.history.len() as u64 != width_px as u64 * height_px as u64 {
+            return Err(format!(
+                "{} history pixels for {width_px}x{height_px}",
+                self.history.len()
+            ));
+        }
+        Ok(())
+    }
+
+    fn complete(&mut self) {
+        integrate(self);
+    }
 }
 
 /// `update_history`: one frame's step of the motion history from the previous and the
@@ -225,15 +244,7 @@ impl Cue for Motion {
     }
 
     fn export(&self, camera: usize) -> Option<Vec<u8>> {
-        let image = self.image(camera)?;
-        let wire = (
-            image.width_px,
-            image.height_px,
-            &image.history,
-            image.changed_fraction,
-            image.mean_change,
-        );
-        postcard::to_stdvec(&wire).ok()
+        self.cameras.export(camera)
     }
 
     fn import(
@@ -242,32 +253,8 @@ impl Cue for Motion {
         data: Option<&[u8]>,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        self.cameras.import(camera, data, CueName::Motion, |data| {
-            let (width_px, height_px, history, changed_fraction, mean_change): (
-                u32,
-                u32,
-                Vec<u8>,
-                f32,
-                f32,
-            ) = postcard::from_bytes(data).map_err(|e| e.to_string())?;
-            check_image_size(width_px, height_px, image_px)?;
-            if history.len() as u64 != width_px as u64 * height_px as u64 {
-                return Err(format!(
-                    "{} history pixels for {width_px}x{height_px}",
-                    history.len()
-                ));
-            }
-            let mut image = MotionImage {
-                width_px,
-                height_px,
-                history,
-                integral: Vec::new(),
-                changed_fraction,
-                mean_change,
-            };
-            integrate(&mut image);
-            Ok(image)
-        })
+        self.cameras
+            .import_feed(camera, data, CueName::Motion, image_px)
     }
 
     fn needs_model(&self) -> bool {

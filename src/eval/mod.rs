@@ -12,8 +12,6 @@ mod hota;
 mod identity;
 mod tracks_csv;
 
-use std::path::PathBuf;
-
 use serde::Serialize;
 
 pub use assignment::min_cost_assignment;
@@ -28,12 +26,6 @@ pub const DEFAULT_THRESHOLD_M: f64 = 1.0;
 pub enum EvalError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
-    #[error("{path} line {line}: {message}")]
-    Format {
-        path: PathBuf,
-        line: u64,
-        message: String,
-    },
     #[error("threshold must be a positive number of metres, got {0}")]
     Threshold(f64),
 }

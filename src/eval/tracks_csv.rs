@@ -104,11 +104,7 @@ pub struct TrackTable {
 
 /// A format error at `line` of `path`.
 fn format_error(path: &Path, line: u64, message: String) -> EvalError {
-    EvalError::Format {
-        path: PathBuf::from(path),
-        line,
-        message,
-    }
+    EvalError::File(FileError::at_line(PathBuf::from(path), line, message))
 }
 
 /// Whether `text` is MOTChallenge rows without a header: its first character (after

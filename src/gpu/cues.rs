@@ -131,11 +131,8 @@ pub(crate) fn pipelines<const N: usize>(
         label: Some(label),
         source: wgpu::ShaderSource::Wgsl(source.into()),
     });
-    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(label),
-        bind_group_layouts: &[Some(&layouts.hypotheses), Some(&layouts.scoring), Some(own)],
-        immediate_size: 0,
-    });
+    let layout =
+        crate::gpu::pipeline_layout(device, label, &[&layouts.hypotheses, &layouts.scoring, own]);
     entries.map(|entry| super::compute_pipeline(device, entry, &layout, &module, entry))
 }
 

@@ -319,11 +319,7 @@ fn build_pipelines(
             storage_entry(3, false),
         ],
     });
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("features"),
-        bind_group_layouts: &[Some(&bind_layout)],
-        immediate_size: 0,
-    });
+    let pipeline_layout = crate::gpu::pipeline_layout(device, "features", &[&bind_layout]);
     let pipeline_of = |entry: &'static str| {
         super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
     };

@@ -39,11 +39,7 @@ pub fn keep(
             why: "one entry per camera the kernels were built for",
         });
     }
-    let mut encoder = ctx
-        .device
-        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("labels"),
-        });
+    let mut encoder = super::encoder(&ctx.device, "labels");
     for (c, _) in delivered.iter().enumerate().filter(|(_, d)| **d) {
         let (first, w, h) = slots[c];
         if segment.size(c) != (w, h) {

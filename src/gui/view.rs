@@ -84,12 +84,7 @@ impl SceneView {
             .collect();
         SceneView {
             cameras,
-            area_m: rig
-                .area()
-                .vertices_m()
-                .iter()
-                .map(|v| v.to_array())
-                .collect(),
+            area_m: rig.area().vertex_pairs_m(),
             robot_m: robot_m.to_array(),
             radius_m,
             shape_m,

@@ -50,11 +50,10 @@ pub fn node_rig(rig: &Rig, cameras: &[String]) -> Result<Rig, NodeError> {
     }
     for name in cameras {
         if rig.camera(name).is_none() {
-            let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
-            return Err(NodeError::Setup(format!(
-                "the rig has no camera \"{name}\" (it has {})",
-                names.join(", ")
-            )));
+            return Err(NodeError::NoCamera {
+                name: name.clone(),
+                names: rig.cameras().iter().map(|c| c.name().to_string()).collect(),
+            });
         }
     }
     let picked = rig
@@ -141,7 +140,7 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                 tracing::warn!("{e}");
                 continue;
             }
-            Err(e) => return Err(NodeError::Setup(e.to_string())),
+            Err(e) => return Err(e.into()),
         };
         if let Some(epoch) = options.epoch_unix_s {
             let due = epoch + set.timestamp_s;

@@ -39,8 +39,16 @@ pub const DEFAULT_SITE: &str = "default";
 pub enum NodeError {
     #[error("zenoh: {0}")]
     Zenoh(String),
-    #[error("{0}")]
-    Setup(String),
+    #[error("the rig has no camera \"{name}\" (it has {})", .names.join(", "))]
+    NoCamera { name: String, names: Vec<String> },
+    #[error("{what} \"{name}\" cannot be part of a key expression (empty, or has / * $ ? #)")]
+    KeyChunk { what: String, name: String },
+    #[error("zenoh config {key} = {value}: {message}")]
+    ZenohConfig {
+        key: String,
+        value: String,
+        message: String,
+    },
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
     #[error(transparent)]
@@ -54,9 +62,10 @@ pub(super) fn zenoh_error(e: impl std::fmt::Display) -> NodeError {
 /// Site and camera names become chunks of key expressions: no `/`, `*`, `$`, `?` or `#`.
 pub fn check_chunk(what: &str, name: &str) -> Result<(), NodeError> {
     if name.is_empty() || name.contains(['/', '*', '$', '?', '#']) {
-        return Err(NodeError::Setup(format!(
-            "{what} \"{name}\" cannot be part of a key expression (empty, or has / * $ ? #)"
-        )));
+        return Err(NodeError::KeyChunk {
+            what: what.into(),
+            name: name.into(),
+        });
     }
     Ok(())
 }
@@ -83,7 +92,11 @@ pub fn open_session(listen: &[String], connect: &[String]) -> Result<zenoh::Sess
     for (key, value) in settings {
         config
             .insert_json5(key, &value)
-            .map_err(|e| NodeError::Setup(format!("zenoh config {key} = {value}: {e}")))?;
+            .map_err(|e| NodeError::ZenohConfig {
+                key: key.into(),
+                value: value.clone(),
+                message: e.to_string(),
+            })?;
     }
     zenoh::open(config).wait().map_err(zenoh_error)
 }

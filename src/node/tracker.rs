@@ -10,6 +10,7 @@ use super::assemble::{self, Assembler, AssemblyParams, Pushed};
 use super::{
     CameraFeed, NodeError, check_chunk, open_session, targets_key, unix_now_s, zenoh_error,
 };
+use crate::files::FileError;
 use crate::rig::Rig;
 use crate::source::SourceError;
 use crate::track::{Input, InputSource};
@@ -242,10 +243,10 @@ impl InputSource for NodeSource {
                 }
                 Ok(None) => {}
                 Err(e) => {
-                    return Err(SourceError::Layout {
-                        path: PathBuf::from("zenoh"),
-                        message: format!("the subscription ended: {e}"),
-                    });
+                    return Err(SourceError::File(FileError::content(
+                        PathBuf::from("zenoh"),
+                        format!("the subscription ended: {e}"),
+                    )));
                 }
             }
         }

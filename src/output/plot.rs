@@ -181,13 +181,7 @@ pub fn trajectories(
                 }
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()
-            .map_err(err)
+        draw_legend(&mut chart, None)
     })
 }
 
@@ -307,41 +301,15 @@ fn draw_scores(
         .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
         .fold(0.0f64, f64::min)
         .max(-1.0);
-    let mut chart = ChartBuilder::on(area)
-        .caption(
-            format!("scores over the frames so far (match within {threshold_m} m)"),
-            (FONT, 16),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(50)
-        .build_cartesian_2d(x_range, lowest..1.0)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("frame")
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_desc("score")
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(err)?;
-    for (name, points, colour) in scores {
-        chart
-            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
-            .map_err(err)?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 14))
-        .draw()
-        .map_err(err)
+    let chart = FrameChart {
+        caption: format!("scores over the frames so far (match within {threshold_m} m)"),
+        y_range: lowest..1.0,
+        y_desc: "score",
+        counts: false,
+        stroke: 2,
+        legend: Some(SeriesLabelPosition::LowerRight),
+    };
+    draw_frame_chart(area, scores, x_range, chart)
 }
 
 /// The lower chart: the events per frame, from 0 to the most in any frame (at least 1).
@@ -354,33 +322,77 @@ fn draw_events(
         .iter()
         .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
         .fold(1.0f64, f64::max);
-    let mut chart = ChartBuilder::on(area)
-        .caption("events per frame", (FONT, 16))
+    let chart = FrameChart {
+        caption: "events per frame".into(),
+        y_range: 0.0..most + 0.5,
+        y_desc: "count",
+        counts: true,
+        stroke: 1,
+        legend: None,
+    };
+    draw_frame_chart(area, events, x_range, chart)
+}
+
+/// One chart of lines over the frames.
+struct FrameChart {
+    caption: String,
+    y_range: std::ops::Range<f64>,
+    y_desc: &'static str,
+    /// Whole numbers on the y axis.
+    counts: bool,
+    /// The lines' width in pixels.
+    stroke: u32,
+    /// Where the legend goes (`None`: plotters' default, the upper right).
+    legend: Option<SeriesLabelPosition>,
+}
+
+/// Draws `lines` against the frames `x_range` as `chart` says, with a legend.
+fn draw_frame_chart(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    lines: Lines,
+    x_range: std::ops::Range<f64>,
+    chart: FrameChart,
+) -> Result<(), String> {
+    fn frame_number(x: &f64) -> String {
+        format!("{x:.0}")
+    }
+    let mut plot = ChartBuilder::on(area)
+        .caption(chart.caption, (FONT, 16))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(50)
-        .build_cartesian_2d(x_range, 0.0..most + 0.5)
+        .build_cartesian_2d(x_range, chart.y_range)
         .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("frame")
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_desc("count")
-        .y_label_formatter(&|y| format!("{y:.0}"))
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(err)?;
-    for (name, points, colour) in events {
-        chart
-            .draw_series(LineSeries::new(points, colour.stroke_width(1)))
+    let mut mesh = plot.configure_mesh();
+    mesh.x_desc("frame")
+        .x_label_formatter(&frame_number)
+        .y_desc(chart.y_desc);
+    if chart.counts {
+        mesh.y_label_formatter(&frame_number);
+    }
+    mesh.label_style((FONT, 14)).draw().map_err(err)?;
+    for (name, points, colour) in lines {
+        plot.draw_series(LineSeries::new(points, colour.stroke_width(chart.stroke)))
             .map_err(err)?
             .label(name)
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
+    draw_legend(&mut plot, chart.legend)
+}
+
+/// Draws `chart`'s legend in the style of every chart here, at `position` (`None`:
+/// plotters' default, the upper right).
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: Option<SeriesLabelPosition>,
+) -> Result<(), String> {
+    let mut legend = chart.configure_series_labels();
+    if let Some(position) = position {
+        legend.position(position);
+    }
+    legend
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font((FONT, 14))
@@ -448,14 +460,7 @@ pub fn sweep(
                 .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, colour.filled())))
                 .map_err(err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()
-            .map_err(err)
+        draw_legend(&mut chart, Some(SeriesLabelPosition::UpperLeft))
     })
 }
 

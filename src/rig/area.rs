@@ -47,6 +47,11 @@ impl TrackingArea {
         &self.vertices_m
     }
 
+    /// The vertices as `[x, y]` pairs, as the link and the GUI send them.
+    pub fn vertex_pairs_m(&self) -> Vec<[f64; 2]> {
+        self.vertices_m.iter().map(|v| v.to_array()).collect()
+    }
+
     /// Floor area in square metres.
     pub fn area_m2(&self) -> f64 {
         signed_area(&self.vertices_m)

@@ -24,6 +24,7 @@ use glam::{DMat3, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
 use super::{Rig, RigError, TrackingArea};
+use crate::files::FileError;
 use crate::geometry::{Camera, Distortion, Intrinsics};
 
 /// Largest image side accepted, pixels; larger is surely a typo and would exhaust memory.
@@ -85,10 +86,8 @@ fn line_of(text: &str, byte: usize) -> usize {
 
 /// Parses and validates the text of a rig file; `path` is only used in error messages.
 pub fn parse_rig(text: &str, path: &Path) -> Result<Rig, RigError> {
-    let raw: RawRig = toml::from_str(text).map_err(|e| RigError::Parse {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })?;
+    let raw: RawRig = toml::from_str(text)
+        .map_err(|e| RigError::File(FileError::content(path.to_owned(), e.to_string())))?;
     let invalid = |line: Option<usize>, camera: Option<&str>, field: &str, message: String| {
         RigError::Invalid {
             path: path.to_owned(),

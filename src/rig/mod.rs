@@ -24,8 +24,6 @@ use crate::geometry::Camera;
 pub enum RigError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
-    #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
     #[error("{path}{}: {}{field}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default(), camera.as_ref().map(|c| format!("camera \"{c}\", ")).unwrap_or_default())]
     Invalid {
         path: PathBuf,

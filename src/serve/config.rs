@@ -10,6 +10,7 @@ use serde::Deserialize;
 use super::ServeError;
 use crate::files::FileError;
 use crate::link::safety::{DEFAULT_RADIUS_M, DEFAULT_WATCHDOG_S};
+use crate::params::InvalidParameter;
 use crate::track::{Backend, TrackerConfig};
 
 /// The robot's side of the link.
@@ -180,6 +181,22 @@ fn default_realtime() -> bool {
     true
 }
 
+/// A serve config that cannot run: a setting out of range, or settings that do not go
+/// together.
+#[derive(Debug, thiserror::Error)]
+pub enum InvalidServeConfig {
+    #[error("{0}")]
+    Setting(String),
+    #[error("{0}")]
+    Limits(InvalidParameter),
+    #[error("{0}")]
+    Tracker(InvalidParameter),
+    #[error(transparent)]
+    Models(#[from] crate::rating::ModelError),
+    #[error(transparent)]
+    Site(#[from] crate::node::NodeError),
+}
+
 impl ServeConfig {
     /// A config for `rig`, `input` and `background` with every other field at its default.
     pub fn new(rig: PathBuf, input: PathBuf, background: PathBuf) -> ServeConfig {
@@ -214,10 +231,11 @@ impl ServeConfig {
     /// Reads a config file; relative paths in it become relative to its folder.
     pub fn load(path: &Path) -> Result<ServeConfig, ServeError> {
         let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
-        let mut config: ServeConfig = toml::from_str(&text).map_err(|e| ServeError::Config {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+        let mut config: ServeConfig =
+            toml::from_str(&text).map_err(|source| ServeError::Parse {
+                path: path.to_owned(),
+                source: Box::new(source),
+            })?;
         let base = path.parent().unwrap_or(Path::new("."));
         for p in [&mut config.rig, &mut config.input, &mut config.background] {
             if p.is_relative() {
@@ -237,69 +255,84 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
-        config.validate().map_err(|message| ServeError::Config {
+        config.validate().map_err(|source| ServeError::Invalid {
             path: path.to_owned(),
-            message,
+            source: Box::new(source),
         })?;
         Ok(config)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Every setting in range, and the settings consistent with each other.
+    pub fn validate(&self) -> Result<(), InvalidServeConfig> {
         let r = &self.robot;
         if !(r.radius_m.is_finite() && r.radius_m > 0.0) {
-            return Err(format!("robot.radius_m {}: must be positive", r.radius_m));
+            return Err(InvalidServeConfig::Setting(format!(
+                "robot.radius_m {}: must be positive",
+                r.radius_m
+            )));
         }
         if !(r.watchdog_ms.is_finite() && r.watchdog_ms > 0.0) {
-            return Err(format!(
+            return Err(InvalidServeConfig::Setting(format!(
                 "robot.watchdog_ms {}: must be positive",
                 r.watchdog_ms
-            ));
+            )));
         }
         if !r.position_m.iter().all(|x| x.is_finite()) {
-            return Err("robot.position_m: must be finite".into());
+            return Err(InvalidServeConfig::Setting(
+                "robot.position_m: must be finite".into(),
+            ));
         }
         if self.token.as_deref().is_some_and(|t| t.trim().is_empty()) {
-            return Err(
+            return Err(InvalidServeConfig::Setting(
                 "token: empty, which would let anyone control the tracker; leave it out for a \
                  random one"
                     .into(),
-            );
+            ));
         }
         if self.token.is_some() && self.token_file.is_some() {
-            return Err("token and token_file: give one of them".into());
+            return Err(InvalidServeConfig::Setting(
+                "token and token_file: give one of them".into(),
+            ));
         }
         if let Some(nodes) = &self.nodes {
             self.validate_nodes(nodes)?;
         }
-        self.limits.validate().map_err(|e| e.to_string())?;
-        self.tracker.validate().map_err(|e| e.to_string())?;
-        crate::track::check_models(&self.tracker).map_err(|e| e.to_string())
+        self.limits.validate().map_err(InvalidServeConfig::Limits)?;
+        self.tracker
+            .validate()
+            .map_err(InvalidServeConfig::Tracker)?;
+        crate::track::check_models(&self.tracker)?;
+        Ok(())
     }
 
-    fn validate_nodes(&self, nodes: &NodesConfig) -> Result<(), String> {
+    fn validate_nodes(&self, nodes: &NodesConfig) -> Result<(), InvalidServeConfig> {
         for (key, v) in [
             ("tolerance_ms", nodes.tolerance_ms),
             ("silent_ms", nodes.silent_ms),
             ("startup_ms", nodes.startup_ms),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("nodes.{key} {v}: must be positive"));
+                return Err(InvalidServeConfig::Setting(format!(
+                    "nodes.{key} {v}: must be positive"
+                )));
             }
         }
-        crate::node::check_chunk("nodes.site", &nodes.site).map_err(|e| e.to_string())?;
+        crate::node::check_chunk("nodes.site", &nodes.site)?;
         if !self.cameras.is_empty() {
-            return Err("nodes and cameras: the cameras are the nodes'; give one of them".into());
+            return Err(InvalidServeConfig::Setting(
+                "nodes and cameras: the cameras are the nodes'; give one of them".into(),
+            ));
         }
         if self.record.is_some() {
-            return Err(
+            return Err(InvalidServeConfig::Setting(
                 "nodes and record: a recording keeps frames, which nodes do not send".into(),
-            );
+            ));
         }
         if self.backend != Backend::Cpu {
-            return Err(
+            return Err(InvalidServeConfig::Setting(
                 "nodes: the tracker runs on the CPU with camera nodes (the GPU path takes images)"
                     .into(),
-            );
+            ));
         }
         if self
             .tracker
@@ -307,7 +340,9 @@ impl ServeConfig {
             .enabled
             .contains(&crate::cue::CueName::Flow)
         {
-            return Err("nodes: the flow cue needs the frames, which nodes do not send".into());
+            return Err(InvalidServeConfig::Setting(
+                "nodes: the flow cue needs the frames, which nodes do not send".into(),
+            ));
         }
         Ok(())
     }
@@ -351,7 +386,7 @@ mod tests {
         for empty in ["", "  "] {
             config.token = Some(empty.into());
             let e = config.validate().unwrap_err();
-            assert!(e.contains("token"), "{e}");
+            assert!(e.to_string().contains("token"), "{e}");
         }
         config.token = Some("secret".into());
         assert!(config.validate().is_ok());

@@ -25,7 +25,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-pub use config::{NodesConfig, RobotConfig, ServeConfig, random_token};
+pub use config::{InvalidServeConfig, NodesConfig, RobotConfig, ServeConfig, random_token};
 pub use sinks::snapshot;
 
 use crate::gui::Controls;
@@ -41,6 +41,16 @@ use sinks::Sinks;
 pub enum ServeError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
+    #[error("{path}: {source}")]
+    Parse {
+        path: PathBuf,
+        source: Box<toml::de::Error>,
+    },
+    #[error("{path}: {source}")]
+    Invalid {
+        path: PathBuf,
+        source: Box<config::InvalidServeConfig>,
+    },
     #[error("{path}: {message}")]
     Config { path: PathBuf, message: String },
     #[error("serve: {0}")]

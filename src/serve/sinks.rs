@@ -185,12 +185,7 @@ fn start_link(config: &ServeConfig, rig: &Rig, token: &str) -> Result<LinkServer
     )?;
     link.set_scene(crate::link::protocol::SceneInfo {
         cameras: rig.cameras().iter().map(|c| c.name().to_owned()).collect(),
-        area_m: rig
-            .area()
-            .vertices_m()
-            .iter()
-            .map(|v| v.to_array())
-            .collect(),
+        area_m: rig.area().vertex_pairs_m(),
         robot_m: config.robot.position_m,
         radius_m: config.robot.radius_m,
     });

@@ -71,15 +71,15 @@ fn pair(
                 .entry(n)
                 .or_insert_with(|| vec![None; names.len()])[c];
             if let Some(first) = slot {
-                return Err(SourceError::Camera {
-                    path: path.clone(),
-                    camera: names[c].clone(),
-                    message: format!(
+                return Err(SourceError::File(FileError::camera(
+                    path.clone(),
+                    names[c].clone(),
+                    format!(
                         "frame number {n} twice: {} and {}",
                         first.display(),
                         path.display()
                     ),
-                });
+                )));
             }
             *slot = Some(path);
         }
@@ -93,9 +93,11 @@ pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f6
     let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     let mut stamps = std::collections::BTreeMap::new();
     for (i, line) in text.lines().enumerate().skip(1) {
-        let bad = |why: &str| SourceError::Layout {
-            path: path.to_owned(),
-            message: format!("line {}: {why}: {line:?}", i + 1),
+        let bad = |why: &str| {
+            SourceError::File(FileError::content(
+                path.to_owned(),
+                format!("line {}: {why}: {line:?}", i + 1),
+            ))
         };
         if line.trim().is_empty() {
             continue;
@@ -167,10 +169,12 @@ impl ImageFolders {
         let mut sizes_px = Vec::new();
         for camera in rig.cameras() {
             let dir = root.join(camera.name());
-            let camera_error = |message: String| SourceError::Camera {
-                path: dir.clone(),
-                camera: camera.name().to_owned(),
-                message,
+            let camera_error = |message: String| {
+                SourceError::File(FileError::camera(
+                    dir.clone(),
+                    camera.name().to_owned(),
+                    message,
+                ))
             };
             if !dir.is_dir() {
                 return Err(camera_error(
@@ -182,20 +186,22 @@ impl ImageFolders {
                 return Err(camera_error("holds no .png or .jpg images".into()));
             };
             let size = (camera.width_px(), camera.height_px());
-            let found = image::image_dimensions(first).map_err(|e| SourceError::Camera {
-                path: first.clone(),
-                camera: camera.name().to_owned(),
-                message: format!("cannot read image: {e}"),
+            let found = image::image_dimensions(first).map_err(|e| {
+                SourceError::File(FileError::camera(
+                    first.clone(),
+                    camera.name().to_owned(),
+                    format!("cannot read image: {e}"),
+                ))
             })?;
             if found != size {
-                return Err(SourceError::Camera {
-                    path: first.clone(),
-                    camera: camera.name().to_owned(),
-                    message: format!(
+                return Err(SourceError::File(FileError::camera(
+                    first.clone(),
+                    camera.name().to_owned(),
+                    format!(
                         "image is {}x{} but the rig calibrates this camera at {}x{}",
                         found.0, found.1, size.0, size.1
                     ),
-                });
+                )));
             }
             files.push(list);
             sizes_px.push(size);
@@ -232,12 +238,12 @@ fn check_no_extra_folders(root: &Path, names: &[String]) -> Result<(), SourceErr
         .collect();
     extra.sort();
     if !extra.is_empty() {
-        return Err(SourceError::Layout {
-            path: root.to_owned(),
-            message: format!(
+        return Err(SourceError::File(FileError::content(
+            root.to_owned(),
+            format!(
                 "has camera folders {extra:?} that the rig does not have (rig cameras: {names:?})"
             ),
-        });
+        )));
     }
     Ok(())
 }

@@ -17,7 +17,7 @@ mod slot;
 pub mod v4l_camera;
 mod video;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use image::RgbImage;
 
@@ -45,14 +45,6 @@ pub const DEFAULT_FPS: f64 = 25.0;
 pub enum SourceError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
-    #[error("{path}: {message}")]
-    Layout { path: PathBuf, message: String },
-    #[error("{path} (camera \"{camera}\"): {message}")]
-    Camera {
-        path: PathBuf,
-        camera: String,
-        message: String,
-    },
     #[error("{devices} camera devices for a rig of {cameras} cameras")]
     DeviceCount { devices: usize, cameras: usize },
     #[error("camera {camera} ({device}): {message}")]
@@ -175,10 +167,7 @@ pub fn open(path: &Path, rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError>
 pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
     let meta = std::fs::metadata(path).map_err(FileError::read(path))?;
     if !meta.is_dir() {
-        return Err(SourceError::Layout {
-            path: path.to_owned(),
-            message: "an input is a folder (a synth output, one image folder per camera, or one video per camera)".into(),
-        });
+        return Err(SourceError::File(FileError::content(path.to_owned(), "an input is a folder (a synth output, one image folder per camera, or one video per camera)".into())));
     }
     if path.join("frames").is_dir() {
         return Ok(SourceKind::Synth);
@@ -197,14 +186,14 @@ pub fn detect_kind(path: &Path) -> Result<SourceKind, SourceError> {
     match (dirs > 0, videos > 0) {
         (false, true) => Ok(SourceKind::VideoFiles),
         (true, false) => Ok(SourceKind::ImageFolders),
-        (true, true) => Err(SourceError::Layout {
-            path: path.to_owned(),
-            message: "holds both camera folders and video files; keep one kind per input".into(),
-        }),
-        (false, false) => Err(SourceError::Layout {
-            path: path.to_owned(),
-            message: "holds neither frames/, camera folders, nor video files".into(),
-        }),
+        (true, true) => Err(SourceError::File(FileError::content(
+            path.to_owned(),
+            "holds both camera folders and video files; keep one kind per input".into(),
+        ))),
+        (false, false) => Err(SourceError::File(FileError::content(
+            path.to_owned(),
+            "holds neither frames/, camera folders, nor video files".into(),
+        ))),
     }
 }
 

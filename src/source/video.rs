@@ -8,6 +8,7 @@ use std::process::{Child, ChildStdout, Command, Stdio};
 use image::RgbImage;
 
 use super::{DEFAULT_FPS, FrameSet, FrameSource, SourceError, VIDEO_EXTENSIONS, assemble};
+use crate::files::FileError;
 use crate::rig::Rig;
 
 pub struct VideoFiles {
@@ -36,10 +37,12 @@ struct Probe {
 }
 
 fn probe(path: &Path, camera: &str) -> Result<Probe, SourceError> {
-    let error = |message: String| SourceError::Camera {
-        path: path.to_owned(),
-        camera: camera.to_owned(),
-        message,
+    let error = |message: String| {
+        SourceError::File(FileError::camera(
+            path.to_owned(),
+            camera.to_owned(),
+            message,
+        ))
     };
     let output = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
@@ -97,24 +100,26 @@ impl VideoFiles {
                 .iter()
                 .map(|e| root.join(format!("{name}.{e}")))
                 .find(|p| p.is_file())
-                .ok_or_else(|| SourceError::Camera {
-                    path: root.join(format!("{name}.mp4")),
-                    camera: name.to_owned(),
-                    message: "no video for this rig camera".into(),
+                .ok_or_else(|| {
+                    SourceError::File(FileError::camera(
+                        root.join(format!("{name}.mp4")),
+                        name.to_owned(),
+                        "no video for this rig camera".into(),
+                    ))
                 })?;
             let info = probe(&path, name)?;
             if (info.width_px, info.height_px) != (camera.width_px(), camera.height_px()) {
-                return Err(SourceError::Camera {
+                return Err(SourceError::File(FileError::camera(
                     path,
-                    camera: name.to_owned(),
-                    message: format!(
+                    name.to_owned(),
+                    format!(
                         "video is {}x{} but the rig calibrates this camera at {}x{}",
                         info.width_px,
                         info.height_px,
                         camera.width_px(),
                         camera.height_px()
                     ),
-                });
+                )));
             }
             fps = fps.or(info.fps);
             frames_hint = match (frames_hint, info.frames) {
@@ -129,10 +134,12 @@ impl VideoFiles {
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .spawn()
-                .map_err(|e| SourceError::Camera {
-                    path: path.clone(),
-                    camera: name.to_owned(),
-                    message: format!("cannot start ffmpeg (install the ffmpeg package): {e}"),
+                .map_err(|e| {
+                    SourceError::File(FileError::camera(
+                        path.clone(),
+                        name.to_owned(),
+                        format!("cannot start ffmpeg (install the ffmpeg package): {e}"),
+                    ))
                 })?;
             let stdout = child.stdout.take();
             streams.push(Stream {

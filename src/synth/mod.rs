@@ -54,8 +54,6 @@ pub const GENERATOR_REVISION: u32 = 2;
 pub enum SynthError {
     #[error(transparent)]
     File(#[from] crate::files::FileError),
-    #[error("{path}: {message}")]
-    Scenario { path: PathBuf, message: String },
     #[error("unknown scenario \"{0}\" (see `cuetrack synth --list`)")]
     UnknownScenario(String),
     #[error(transparent)]
@@ -78,15 +76,15 @@ pub fn resolve_scenario(name_or_path: &str) -> Result<Scenario, SynthError> {
 
 fn load_rig(scenario: &Scenario) -> Result<Rig, SynthError> {
     match scenario.rig.as_str() {
-        name if name.starts_with("builtin:") => {
-            rigs::builtin_rig(name).ok_or_else(|| SynthError::Scenario {
-                path: PathBuf::from(&scenario.name),
-                message: format!(
+        name if name.starts_with("builtin:") => rigs::builtin_rig(name).ok_or_else(|| {
+            SynthError::File(FileError::content(
+                PathBuf::from(&scenario.name),
+                format!(
                     "rig \"{name}\": the built-in rigs are {}",
                     rigs::BUILTIN_RIGS.join(", ")
                 ),
-            })
-        }
+            ))
+        }),
         path => Ok(Rig::load(Path::new(path))?),
     }
 }
@@ -195,12 +193,9 @@ pub fn generate(
     on_frame: &(dyn Fn(u32) + Sync),
 ) -> Result<Summary, SynthError> {
     let started = std::time::Instant::now();
-    scenario
-        .validate()
-        .map_err(|message| SynthError::Scenario {
-            path: PathBuf::from(&scenario.name),
-            message,
-        })?;
+    scenario.validate().map_err(|message| {
+        SynthError::File(FileError::content(PathBuf::from(&scenario.name), message))
+    })?;
     let rig = load_rig(scenario)?;
     let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
     let to_sun = sun_direction(&scenario.lighting);

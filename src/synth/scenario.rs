@@ -240,10 +240,8 @@ impl Scenario {
 
     /// [`Scenario::load`] on the text of the file at `path` (which resolves its rig).
     pub fn parse(text: &str, path: &Path) -> Result<Scenario, SynthError> {
-        let mut scenario: Scenario = toml::from_str(text).map_err(|e| SynthError::Scenario {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+        let mut scenario: Scenario = toml::from_str(text)
+            .map_err(|e| SynthError::File(FileError::content(path.to_owned(), e.to_string())))?;
         if !scenario.rig.starts_with("builtin:") {
             let rig = PathBuf::from(&scenario.rig);
             if rig.is_relative() {
@@ -253,10 +251,7 @@ impl Scenario {
         }
         scenario
             .validate()
-            .map_err(|message| SynthError::Scenario {
-                path: path.to_owned(),
-                message,
-            })?;
+            .map_err(|message| SynthError::File(FileError::content(path.to_owned(), message)))?;
         Ok(scenario)
     }
 

@@ -222,12 +222,7 @@ impl GpuStages {
         let Some(features) = &mut self.features else {
             return Ok(());
         };
-        let mut encoder = self
-            .ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("features"),
-            });
+        let mut encoder = crate::gpu::encoder(&self.ctx.device, "features");
         features.encode(&self.ctx, &mut encoder, delivered)?;
         let hypotheses = self.score.hypotheses();
         for cue in &mut self.cues {
@@ -239,22 +234,7 @@ impl GpuStages {
 
     /// Every job's packed means (`track::score::Means`), and per GPU cue every job's
     /// means given its references (`cue_jobs[k][job]`), one submission for all of them.
-    fn score_jobs(
-        &mut self,
-        jobs: &[TargetJob<'_>],
-        cue_jobs: &[Vec<CueJob>],
-    ) -> Result<(Vec<Vec<u32>>, GpuCueMeans), GpuError> {
-        let ctx = self.ctx.clone();
-        let scored = crate::gpu::scoped(&ctx, "scoring", || self.score_unscoped(jobs, cue_jobs));
-        // The kernel waits only when it has particles to score.
-        if scored.is_ok() && jobs.iter().any(|j| !j.particles.is_empty()) {
-            self.transfers.readbacks += 1;
-            self.unwaited = false;
-        }
-        scored
-    }
-
-    fn score_unscoped(
+    fn submit_scoring(
         &mut self,
         jobs: &[TargetJob<'_>],
         cue_jobs: &[Vec<CueJob>],
@@ -420,7 +400,16 @@ impl Scorer for GpuStages {
         if work.jobs.is_empty() {
             return Ok((Vec::new(), Vec::new()));
         }
-        let (means, gpu_means) = self.score_jobs(work.jobs, work.cue_jobs)?;
+        let ctx = self.ctx.clone();
+        let scored = crate::gpu::scoped(&ctx, "scoring", || {
+            self.submit_scoring(work.jobs, work.cue_jobs)
+        });
+        // The kernel waits only when it has particles to score.
+        if scored.is_ok() && work.jobs.iter().any(|j| !j.particles.is_empty()) {
+            self.transfers.readbacks += 1;
+            self.unwaited = false;
+        }
+        let (means, gpu_means) = scored?;
         let mut cue_means = cpu_cue_means(work);
         for (name, per_job) in self.cue_names().iter().zip(gpu_means) {
             let q = work.cues.iter().position(|c| c.name() == *name);

@@ -17,9 +17,9 @@ use glam::{DVec2, DVec3};
 
 use super::Tracker;
 use crate::cue::{CueName, Model, SCORE_SCALE, hypotheses};
-use crate::eval::TrackTable;
+use crate::eval::{TrackPoint, TrackTable};
 use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
-use crate::source::FrameSource;
+use crate::source::{FrameSet, FrameSource};
 
 /// How far the displaced boxes are moved (eight directions each).
 pub const DISPLACEMENTS_M: [f64; 3] = [0.1, 0.2, 0.3];
@@ -51,15 +51,8 @@ pub fn calibrate(
     let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
     let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
     let mut sums: Sums = vec![(0.0, 0, vec![(0.0, 0); DISPLACEMENTS_M.len()]); cues];
-    let mut done = 0u64;
-    while let Some(set) = source.next_set()? {
-        if frames.is_some_and(|n| done >= n) {
-            break;
-        }
-        done += 1;
-        tracker.prepare(&set);
-        let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
-        let (regions, visible) = truth_views(tracker, &people);
+    prepare_with_truth(tracker, source, truth, frames, |tracker, _, people| {
+        let (regions, visible) = truth_views(tracker, people);
         for (i, person) in people.iter().enumerate() {
             let before = previous.get(&person.id).copied();
             for c in 0..cameras {
@@ -87,8 +80,30 @@ pub fn calibrate(
             }
         }
         previous = people.iter().map(|p| (p.id, p.position_m)).collect();
-    }
+    })?;
     Ok(summarise(tracker, sums))
+}
+
+/// Runs up to `frames` frame sets of `source` through the tracker's preparation stages
+/// (no tracking), each then handed to `f` with the people `truth` has in it.
+pub(super) fn prepare_with_truth(
+    tracker: &mut Tracker,
+    source: &mut dyn FrameSource,
+    truth: &TrackTable,
+    frames: Option<u64>,
+    mut f: impl FnMut(&mut Tracker, &FrameSet, &[TrackPoint]),
+) -> Result<(), crate::source::SourceError> {
+    let mut done = 0u64;
+    while let Some(set) = source.next_set()? {
+        if frames.is_some_and(|n| done >= n) {
+            break;
+        }
+        done += 1;
+        tracker.prepare(&set);
+        let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
+        f(tracker, &set, &people);
+    }
+    Ok(())
 }
 
 /// Per cue beyond colour, its weighted means at `person`'s true box and at the displaced
@@ -97,7 +112,7 @@ pub fn calibrate(
 fn displaced_means(
     tracker: &Tracker,
     models: &BTreeMap<(u64, usize, usize), Model>,
-    person: &crate::eval::TrackPoint,
+    person: &TrackPoint,
     before: DVec3,
     visible: &[bool],
 ) -> Vec<Option<Vec<u32>>> {

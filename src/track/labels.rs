@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use glam::DVec3;
 
 use super::Tracker;
-use super::calibrate::{displaced, take_models, truth_views};
+use super::calibrate::{displaced, prepare_with_truth, take_models, truth_views};
 use crate::cue::colour::{self, Appearance};
 use crate::cue::score::{self, ViewJob};
 use crate::cue::{CueName, Model, hypotheses};
@@ -52,18 +52,11 @@ pub fn label(
     frames: Option<u64>,
 ) -> Result<Vec<Sample>, crate::source::SourceError> {
     let mut labels = Labels::new(tracker, params);
-    let mut done = 0u64;
-    while let Some(set) = source.next_set()? {
-        if frames.is_some_and(|n| done >= n) {
-            break;
-        }
-        done += 1;
-        tracker.prepare(&set);
-        labels.open_windows(tracker, &set);
-        let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
-        labels.tally(tracker, &people);
+    prepare_with_truth(tracker, source, truth, frames, |tracker, set, people| {
+        labels.open_windows(tracker, set);
+        labels.tally(tracker, people);
         labels.previous = people.iter().map(|p| (p.id, p.position_m)).collect();
-    }
+    })?;
     Ok(labels.finish())
 }
 

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use std::time::Instant;
 
-use super::scorer::{PlanScores, ScoringWork, cpu_scores};
+use super::scorer::{PlanScores, Scorer, ScoringWork, cpu_scores};
 use super::weigh::{
     CueMeans, CueScoring, Scored, Weighed, apply_weights, move_and_pick_views, nearer_spans,
     weights_of,
@@ -82,17 +82,9 @@ impl Tracker {
         }
         let references = self.all_references(&plan.indices, &plan.picked, &on_device, times);
         let cue_jobs = self.device_cue_jobs(&plan.indices, &plan.picked, &on_device);
-        let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
-        let work = ScoringWork {
-            cameras: self.rig.cameras(),
-            segs: &self.segmentations,
-            cues: &self.cues,
-            jobs: &jobs,
-            references: &references,
-            cue_jobs: &cue_jobs,
-        };
-        let scored = self.scorer.score(&work);
-        drop(jobs);
+        let scored = self.with_work(plan, &references, &cue_jobs, |scorer, work| {
+            scorer.score(work)
+        });
         let failed = match scored {
             Ok(scores) => {
                 self.await_labels_timed(input, times);
@@ -102,16 +94,28 @@ impl Tracker {
         };
         self.gpu_failed("scoring", failed);
         self.await_labels_timed(input, times);
+        self.with_work(plan, &references, &[], |_, work| cpu_scores(work, false))
+    }
+
+    /// Calls `f` with the scorer and the work of `plan`: its jobs, the CPU's `references`
+    /// and the scorer's own `cue_jobs`.
+    fn with_work<T>(
+        &mut self,
+        plan: &ScoringPlan,
+        references: &[Vec<Vec<Option<Reference>>>],
+        cue_jobs: &[Vec<CueJob>],
+        f: impl FnOnce(&mut dyn Scorer, &ScoringWork<'_>) -> T,
+    ) -> T {
         let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
         let work = ScoringWork {
             cameras: self.rig.cameras(),
             segs: &self.segmentations,
             cues: &self.cues,
             jobs: &jobs,
-            references: &references,
-            cue_jobs: &[],
+            references,
+            cue_jobs,
         };
-        cpu_scores(&work, false)
+        f(&mut *self.scorer, &work)
     }
 }
 

@@ -278,9 +278,7 @@ impl ScoreKernel {
         }
         self.reserve(device, views_n, debug.is_some());
         self.write_inputs(&ctx.queue, debug.is_some());
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("score"),
-        });
+        let mut encoder = crate::gpu::encoder(device, "score");
         self.encode_passes(&mut encoder, views_n)?;
         if let Some(features) = features {
             let hypotheses = self.hypotheses();
@@ -526,11 +524,7 @@ fn build_pipelines(
         ),
         entries: &entries,
     });
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("score"),
-        bind_group_layouts: &[Some(&layout)],
-        immediate_size: 0,
-    });
+    let pipeline_layout = crate::gpu::pipeline_layout(device, "score", &[&layout]);
     let pipeline = |entry: &'static str| {
         super::compute_pipeline(device, entry, &pipeline_layout, &module, entry)
     };

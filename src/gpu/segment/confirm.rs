@@ -198,11 +198,8 @@ fn build_pipeline(
             storage_entry(4, true),
         ],
     });
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("segment confirm"),
-        bind_group_layouts: &[Some(segment_layout), Some(&layout)],
-        immediate_size: 0,
-    });
+    let pipeline_layout =
+        crate::gpu::pipeline_layout(device, "segment confirm", &[segment_layout, &layout]);
     let pipeline = super::super::compute_pipeline(
         device,
         "segment confirm",

@@ -105,11 +105,7 @@ impl SegmentKernel {
                 storage_entry(6, false),
             ],
         });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("segment"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        let pipeline_layout = crate::gpu::pipeline_layout(device, "segment", &[&layout]);
         let pipeline =
             super::compute_pipeline(device, "segment", &pipeline_layout, &module, "label_pixels");
         // The CPU's threshold table itself.
@@ -245,11 +241,7 @@ impl SegmentKernel {
                 why: "one entry per camera the kernel was built for",
             });
         }
-        let mut encoder = ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("segment"),
-            });
+        let mut encoder = crate::gpu::encoder(&ctx.device, "segment");
         for (c, (slot, image)) in self.cameras.iter_mut().zip(images).enumerate() {
             if let Some(image) = image {
                 slot.upload(ctx, c, image)?;
