@@ -151,6 +151,17 @@ pub fn region(camera: &Camera, shape: &PersonBox, base_m: DVec3) -> Option<Regio
 }
 
 impl Region {
+    /// A region whose bands are all `span`, at 1 m: the unit tests' regions.
+    #[cfg(test)]
+    pub(crate) fn of_span(u0: u32, u1: u32, v0: u32, v1: u32) -> Region {
+        let span = Span { u0, u1, v0, v1 };
+        Region {
+            span,
+            bands: [span; BANDS],
+            depth_m: 1.0,
+        }
+    }
+
     /// Pixels in the bands (bands overlap by at most a row at their boundaries).
     pub fn area_px(&self) -> u64 {
         self.bands.iter().map(Span::area_px).sum()

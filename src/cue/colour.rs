@@ -259,16 +259,10 @@ pub fn likelihood(d2: f32, emptiness: f32, lambda: f32, lambda_fill: f32) -> f32
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::occlusion::BANDS;
     use crate::segment::LABEL_BACKGROUND;
 
     fn region(u0: u32, u1: u32, v0: u32, v1: u32) -> Region {
-        let span = Span { u0, u1, v0, v1 };
-        Region {
-            span,
-            bands: [span; BANDS],
-            depth_m: 1.0,
-        }
+        Region::of_span(u0, u1, v0, v1)
     }
 
     fn seg_with(w: u32, h: u32, fill: impl Fn(u32, u32) -> u8) -> Segmentation {

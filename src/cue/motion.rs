@@ -297,15 +297,9 @@ impl Cue for Motion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::occlusion::BANDS;
 
     fn region(u0: u32, u1: u32, v0: u32, v1: u32) -> Region {
-        let span = Span { u0, u1, v0, v1 };
-        Region {
-            span,
-            bands: [span; BANDS],
-            depth_m: 1.0,
-        }
+        Region::of_span(u0, u1, v0, v1)
     }
 
     fn frame(w: u32, h: u32, x: u32) -> Vec<u8> {
