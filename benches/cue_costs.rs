@@ -90,7 +90,13 @@ fn box_size(c: &mut Criterion) {
         for (w, h) in [(20u32, 80u32), (60, 240), (120, 400)] {
             let r = region(w, h);
             let model = cue.model(0, &r, &seg);
-            let Some(reference) = cue.reference(0, Some(f), &r, &seg, model.as_ref()) else {
+            let Some(reference) = cue.reference(&cuetrack::cue::ReferenceAt {
+                camera: 0,
+                frames: Some(f),
+                region: &r,
+                seg: &seg,
+                model: model.as_ref(),
+            }) else {
                 continue;
             };
             let shifted = region(w, h);

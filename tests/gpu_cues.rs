@@ -330,7 +330,7 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
                     flow_job.push(None);
                     continue;
                 };
-                let f: Option<Reference> = flow_cpu.reference(c, Some(state), &region, seg, None);
+                let f: Option<Reference> = flow_cpu.reference(&at(c, state, &region, seg, None));
                 judged_flow_views += f.is_some() as usize;
                 let start = flow_gpu.view_data(&region, None);
                 // Where the CPU tracks each grid point (LOST: lost, or not on the person).
@@ -351,14 +351,14 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
                 }));
                 flow_refs.push(f);
                 let model: Option<Model> = edges_cpu.model(c, &region, seg);
-                edge_refs.push(edges_cpu.reference(c, Some(state), &region, seg, model.as_ref()));
+                edge_refs.push(edges_cpu.reference(&at(c, state, &region, seg, model.as_ref())));
                 edge_job.push(edges_gpu.view_data(&region, model.as_ref()).map(|data| {
                     CueViewInput {
                         weight_q10: 1024,
                         data,
                     }
                 }));
-                let r: Option<Reference> = motion_cpu.reference(c, Some(state), &region, seg, None);
+                let r: Option<Reference> = motion_cpu.reference(&at(c, state, &region, seg, None));
                 judged_motion_views += r.is_some() as usize;
                 silent_motion_views += r.is_none() as usize;
                 motion_refs.push(r);
@@ -470,4 +470,21 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
         "the evidence test decided both ways: {judged_motion_views} judged, \
          {silent_motion_views} silent"
     );
+}
+
+/// Where a CPU cue takes its reference: camera `c` with its frame state.
+fn at<'a>(
+    c: usize,
+    state: &'a cuetrack::features::CameraFrames,
+    region: &'a cuetrack::occlusion::Region,
+    seg: &'a cuetrack::segment::Segmentation,
+    model: Option<&'a cuetrack::cue::Model>,
+) -> cuetrack::cue::ReferenceAt<'a> {
+    cuetrack::cue::ReferenceAt {
+        camera: c,
+        frames: Some(state),
+        region,
+        seg,
+        model,
+    }
 }

@@ -16,7 +16,7 @@
 
 use super::images::{CameraImages, FeedImage};
 use super::{
-    CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
+    CameraFrames, Cue, CueName, Model, Reference, ReferenceAt, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
 };
 use crate::occlusion::{BANDS, Region};
@@ -305,14 +305,8 @@ impl Cue for Edges {
         true
     }
 
-    fn reference(
-        &self,
-        camera: usize,
-        _frames: Option<&CameraFrames>,
-        _region: &Region,
-        _seg: &Segmentation,
-        model: Option<&Model>,
-    ) -> Option<Reference> {
+    fn reference(&self, at: &ReferenceAt<'_>) -> Option<Reference> {
+        let ReferenceAt { camera, model, .. } = *at;
         self.image(camera)?;
         Some(Reference {
             data: model?.to_vec(),

@@ -20,7 +20,9 @@
 //!   matrix and the mismatch vector as 32-bit sums (they cannot overflow: 49 products of
 //!   at most 4080^2), the 2x2 solve in 64 bits, truncated toward zero.
 
-use super::{CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, gaussian_likelihood};
+use super::{
+    CameraFrames, Cue, CueName, Model, Reference, ReferenceAt, SCORE_SCALE, gaussian_likelihood,
+};
 use crate::features::{Grey, Pyramid};
 use crate::occlusion::Region;
 use crate::segment::{Segmentation, is_foreground};
@@ -371,14 +373,13 @@ impl Cue for Flow {
 
     /// The tracked points of the region: per point its place relative to the span (16-bit
     /// fractions of width and height) and where it went (1/256 pixel).
-    fn reference(
-        &self,
-        _camera: usize,
-        frames: Option<&CameraFrames>,
-        region: &Region,
-        seg: &Segmentation,
-        _model: Option<&Model>,
-    ) -> Option<Reference> {
+    fn reference(&self, at: &ReferenceAt<'_>) -> Option<Reference> {
+        let ReferenceAt {
+            frames,
+            region,
+            seg,
+            ..
+        } = *at;
         let frames = frames?;
         let previous = frames.previous.as_ref()?;
         let max_fb = max_fb_q8(&self.params);

@@ -110,6 +110,19 @@ pub struct Reference {
     pub weight_q10: u32,
 }
 
+/// Where a cue's reference for a target is taken: camera `camera`, with its frame state
+/// (`None` where the tracker has none: the camera's features came from a camera node), the
+/// target's region at its current estimate (where it was in the previous frame), the
+/// camera's labels, and the target's model there where the cue keeps one.
+#[derive(Clone, Copy)]
+pub struct ReferenceAt<'a> {
+    pub camera: usize,
+    pub frames: Option<&'a CameraFrames>,
+    pub region: &'a Region,
+    pub seg: &'a Segmentation,
+    pub model: Option<&'a Model>,
+}
+
 /// A cue beyond colour: per-camera feature images, a model at registration, a reference
 /// per frame set, an integer score per hypothesis and view, a likelihood, and features
 /// describing how well it can work in the current scene.
@@ -142,19 +155,9 @@ pub trait Cue: Send + Sync {
     /// Whether [`Cue::reference`] needs a model from [`Cue::model`].
     fn needs_model(&self) -> bool;
 
-    /// The reference this frame set's hypotheses of a target are compared with in camera
-    /// `camera`, given its region at the current estimate (where it was in the previous
-    /// frame), or `None` where the cue cannot say anything there now. `frames` is `None`
-    /// where the tracker has no frame state of the camera (its features came from a
-    /// camera node).
-    fn reference(
-        &self,
-        camera: usize,
-        frames: Option<&CameraFrames>,
-        region: &Region,
-        seg: &Segmentation,
-        model: Option<&Model>,
-    ) -> Option<Reference>;
+    /// The reference this frame set's hypotheses of a target are compared with in one
+    /// camera (`at`), or `None` where the cue cannot say anything there now.
+    fn reference(&self, at: &ReferenceAt<'_>) -> Option<Reference>;
 
     /// One hypothesis's region in one camera against the reference, in [0, 65535].
     fn score(&self, camera: usize, region: &Region, reference: &Reference) -> u32;

@@ -16,7 +16,7 @@
 
 use super::images::{CameraImages, FeedImage};
 use super::{
-    CameraFrames, Cue, CueName, Model, Reference, SCORE_SCALE, check_image_size,
+    CameraFrames, Cue, CueName, Model, Reference, ReferenceAt, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
 };
 use crate::occlusion::{Region, Span};
@@ -261,14 +261,8 @@ impl Cue for Motion {
         false
     }
 
-    fn reference(
-        &self,
-        camera: usize,
-        _frames: Option<&CameraFrames>,
-        region: &Region,
-        _seg: &Segmentation,
-        _model: Option<&Model>,
-    ) -> Option<Reference> {
+    fn reference(&self, at: &ReferenceAt<'_>) -> Option<Reference> {
+        let ReferenceAt { camera, region, .. } = *at;
         let image = self.image(camera)?;
         let (sum, area) = image.sum(&window(&region.span));
         let evidence = sum as f64 / (area.max(1) as f64 * TAU as f64);
@@ -346,8 +340,14 @@ mod tests {
         cue.prepare(&[Some(frames.clone())]);
         let seg = Segmentation::default();
         assert!(
-            cue.reference(0, Some(&frames), &region(10, 30, 4, 30), &seg, None)
-                .is_none()
+            cue.reference(&ReferenceAt {
+                camera: 0,
+                frames: Some(&frames),
+                region: &region(10, 30, 4, 30),
+                seg: &seg,
+                model: None,
+            })
+            .is_none()
         );
 
         let mut image = MotionImage::default();

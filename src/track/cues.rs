@@ -161,6 +161,12 @@ impl Tracker {
             return None;
         }
         let seg = self.segmentations[c].as_ref()?;
-        cue.reference(c, self.frames[c].as_ref(), region, seg, model)
+        cue.reference(&crate::cue::ReferenceAt {
+            camera: c,
+            frames: self.frames[c].as_ref(),
+            region,
+            seg,
+            model,
+        })
     }
 }
