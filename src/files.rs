@@ -60,20 +60,18 @@ impl std::fmt::Display for BadContent {
 impl FileError {
     /// For `map_err`: reading `path` failed.
     pub fn read(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> FileError {
-        let path = path.into();
-        move |source| FileError::Io {
-            path,
-            access: Access::Read,
-            source,
-        }
+        FileError::io(path.into(), Access::Read)
     }
 
     /// For `map_err`: writing `path` (or making it) failed.
     pub fn write(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> FileError {
-        let path = path.into();
+        FileError::io(path.into(), Access::Write)
+    }
+
+    fn io(path: PathBuf, access: Access) -> impl FnOnce(std::io::Error) -> FileError {
         move |source| FileError::Io {
             path,
-            access: Access::Write,
+            access,
             source,
         }
     }
