@@ -431,6 +431,53 @@ pub struct FeaturePasses<'a> {
     pub channels: u32,
 }
 
+/// The kernel of an image cue (edges, motion): per camera a feature image and its
+/// integral, made by three feature passes (the image, the integral's rows, its columns),
+/// and per hypothesis the `views` and `combine` passes, all binding the cue's own group 2.
+pub struct ImageCueKernel {
+    /// Per pixel, per integral row and per integral column.
+    pub features: [wgpu::ComputePipeline; 3],
+    pub views: wgpu::ComputePipeline,
+    pub combine: wgpu::ComputePipeline,
+    pub own: wgpu::BindGroup,
+    pub image: wgpu::Buffer,
+    pub integral: wgpu::Buffer,
+    /// Channels of the integral image.
+    pub channels: u32,
+    pub scoring: CueScoring,
+}
+
+impl ImageCueKernel {
+    /// The feature image and the integral of every camera, for the parity tests.
+    pub fn buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
+        (&self.image, &self.integral)
+    }
+
+    pub fn feature_passes(&self) -> FeaturePasses<'_> {
+        let [image, rows, columns] = &self.features;
+        FeaturePasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            pipelines: [image, rows, columns],
+            channels: self.channels,
+        }
+    }
+
+    /// The scoring passes: `before_views`, then every hypothesis.
+    pub fn scoring_passes<'a>(
+        &'a self,
+        before_views: Vec<(&'a wgpu::ComputePipeline, u32, u32)>,
+    ) -> ScoringPasses<'a> {
+        ScoringPasses {
+            scoring: &self.scoring,
+            own: &self.own,
+            before_views,
+            views: &self.views,
+            combine: &self.combine,
+        }
+    }
+}
+
 /// A cue's own part of its scoring passes, borrowed beside its shared scoring state.
 pub struct ScoringPasses<'a> {
     pub scoring: &'a CueScoring,

@@ -4,7 +4,9 @@
 //! coefficient with the target's model in the scoring submission. The same integers as
 //! the CPU's (`tests/gpu_cues.rs`).
 
-use super::cues::{CueLayouts, CueScoring, FeaturePasses, GpuCue, ScoringPasses, shader_source};
+use super::cues::{
+    CueLayouts, CueScoring, FeaturePasses, GpuCue, ImageCueKernel, ScoringPasses, shader_source,
+};
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry};
 use crate::cue::{CueName, Model, edges};
@@ -12,17 +14,9 @@ use crate::occlusion::Region;
 
 pub const SHADER: &str = include_str!("../../shaders/edges.wgsl");
 
+/// Group 2: the gradient pixels (the feature image) and the integral histogram.
 pub struct EdgesKernel {
-    gradients: wgpu::ComputePipeline,
-    rows: wgpu::ComputePipeline,
-    columns: wgpu::ComputePipeline,
-    views: wgpu::ComputePipeline,
-    combine: wgpu::ComputePipeline,
-    /// Group 2: the gradient pixels and the integral histogram.
-    own: wgpu::BindGroup,
-    pixels: wgpu::Buffer,
-    integral: wgpu::Buffer,
-    scoring: CueScoring,
+    kernel: ImageCueKernel,
 }
 
 impl EdgesKernel {
@@ -63,37 +57,25 @@ impl EdgesKernel {
             (features.integral_entries() * edges::ORIENTATIONS as u64 * 4).max(4),
             usage,
         );
-        let own = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("edges"),
-            layout: &own_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: pixels.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: integral.as_entire_binding(),
-                },
-            ],
-        });
+        let own = super::buffer_group(device, "edges", &own_layout, &[&pixels, &integral]);
         Ok(EdgesKernel {
-            gradients,
-            rows,
-            columns,
-            views,
-            combine,
-            own,
-            pixels,
-            integral,
-            scoring: CueScoring::new(device, CueName::Edges, layouts),
+            kernel: ImageCueKernel {
+                features: [gradients, rows, columns],
+                views,
+                combine,
+                own,
+                image: pixels,
+                integral,
+                channels: edges::ORIENTATIONS as u32,
+                scoring: CueScoring::new(device, CueName::Edges, layouts),
+            },
         })
     }
 
     /// The gradient pixels (`orientation << 16 | magnitude`) and the integral histogram
     /// of every camera, for the parity tests.
     pub fn buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
-        (&self.pixels, &self.integral)
+        self.kernel.buffers()
     }
 }
 
@@ -107,26 +89,15 @@ impl GpuCue for EdgesKernel {
     }
 
     fn scoring(&mut self) -> &mut CueScoring {
-        &mut self.scoring
+        &mut self.kernel.scoring
     }
 
     /// Gradients, then the integral histogram's rows and columns, per orientation.
     fn feature_passes(&self) -> Option<FeaturePasses<'_>> {
-        Some(FeaturePasses {
-            scoring: &self.scoring,
-            own: &self.own,
-            pipelines: [&self.gradients, &self.rows, &self.columns],
-            channels: edges::ORIENTATIONS as u32,
-        })
+        Some(self.kernel.feature_passes())
     }
 
     fn scoring_passes(&self, _features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError> {
-        Ok(ScoringPasses {
-            scoring: &self.scoring,
-            own: &self.own,
-            before_views: Vec::new(),
-            views: &self.views,
-            combine: &self.combine,
-        })
+        Ok(self.kernel.scoring_passes(Vec::new()))
     }
 }

@@ -7,8 +7,8 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::cues::{
-    CueLayouts, CueScoring, FeaturePasses, GpuCue, Hypotheses, ScoringPasses, WORKGROUP,
-    shader_source,
+    CueLayouts, CueScoring, FeaturePasses, GpuCue, Hypotheses, ImageCueKernel, ScoringPasses,
+    WORKGROUP, shader_source,
 };
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, create, storage_entry, uniform_entry};
@@ -28,20 +28,13 @@ pub struct MotionUniform {
     pub _pad: [u32; 3],
 }
 
+/// Group 2: the history (the feature image), its integral image and the parameters.
 pub struct MotionKernel {
-    history: wgpu::ComputePipeline,
-    rows: wgpu::ComputePipeline,
-    columns: wgpu::ComputePipeline,
+    kernel: ImageCueKernel,
+    /// The evidence test per target and camera, before the hypotheses.
     evidence: wgpu::ComputePipeline,
-    views: wgpu::ComputePipeline,
-    combine: wgpu::ComputePipeline,
-    /// Group 2: the history, its integral image and the parameters.
-    own: wgpu::BindGroup,
-    history_buffer: wgpu::Buffer,
-    integral: wgpu::Buffer,
     uniform: wgpu::Buffer,
     params: MotionUniform,
-    scoring: CueScoring,
 }
 
 impl MotionKernel {
@@ -110,24 +103,25 @@ impl MotionKernel {
             _pad: [0; 3],
         };
         Ok(MotionKernel {
-            history,
-            rows,
-            columns,
+            kernel: ImageCueKernel {
+                features: [history, rows, columns],
+                views,
+                combine,
+                own,
+                image: history_buffer,
+                integral,
+                channels: 1,
+                scoring: CueScoring::new(device, CueName::Motion, layouts),
+            },
             evidence,
-            views,
-            combine,
-            own,
-            history_buffer,
-            integral,
             uniform,
             params,
-            scoring: CueScoring::new(device, CueName::Motion, layouts),
         })
     }
 
     /// The history and the integral image of every camera, for the parity tests.
     pub fn buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
-        (&self.history_buffer, &self.integral)
+        self.kernel.buffers()
     }
 }
 
@@ -143,17 +137,12 @@ impl GpuCue for MotionKernel {
     }
 
     fn scoring(&mut self) -> &mut CueScoring {
-        &mut self.scoring
+        &mut self.kernel.scoring
     }
 
     /// The history's update, then its integral image's rows and columns.
     fn feature_passes(&self) -> Option<FeaturePasses<'_>> {
-        Some(FeaturePasses {
-            scoring: &self.scoring,
-            own: &self.own,
-            pipelines: [&self.history, &self.rows, &self.columns],
-            channels: 1,
-        })
+        Some(self.kernel.feature_passes())
     }
 
     fn prepare_features(&mut self, ctx: &GpuContext) {
@@ -168,20 +157,15 @@ impl GpuCue for MotionKernel {
         _hypotheses: &Hypotheses<'_>,
         _features: &FeatureKernel,
     ) {
-        self.params.views = self.scoring.view_count();
+        self.params.views = self.kernel.scoring.view_count();
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
     }
 
     /// The evidence test per target and camera, then every hypothesis.
     fn scoring_passes(&self, _features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError> {
-        let views = self.scoring.view_count();
-        Ok(ScoringPasses {
-            scoring: &self.scoring,
-            own: &self.own,
-            before_views: vec![(&self.evidence, views.div_ceil(WORKGROUP), 1)],
-            views: &self.views,
-            combine: &self.combine,
-        })
+        let views = self.kernel.scoring.view_count();
+        let evidence = (&self.evidence, views.div_ceil(WORKGROUP), 1);
+        Ok(self.kernel.scoring_passes(vec![evidence]))
     }
 }
