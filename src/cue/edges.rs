@@ -14,7 +14,7 @@
 //! the Bhattacharyya coefficient of the normalised histograms; the model holds
 //! `round(sqrt(q_i) * 16384)`.
 
-use super::images::{CameraImages, FeedImage};
+use super::images::{CameraImages, FeedImage, FeedStore};
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, ReferenceAt, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
@@ -287,18 +287,12 @@ impl Cue for Edges {
         sqrt_q14(&image.histogram(region)).map(|m| Model::from(&m[..]))
     }
 
-    fn export(&self, camera: usize) -> Option<Vec<u8>> {
-        self.cameras.export(camera)
+    fn feed_images(&self) -> Option<&dyn FeedStore> {
+        Some(&self.cameras)
     }
 
-    fn import(
-        &mut self,
-        camera: usize,
-        data: Option<&[u8]>,
-        image_px: (u32, u32),
-    ) -> Result<(), String> {
-        self.cameras
-            .import_feed(camera, data, CueName::Edges, image_px)
+    fn feed_images_mut(&mut self) -> Option<&mut dyn FeedStore> {
+        Some(&mut self.cameras)
     }
 
     fn needs_model(&self) -> bool {

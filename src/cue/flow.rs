@@ -347,22 +347,6 @@ impl Cue for Flow {
     fn prepare(&mut self, _frames: &[Option<CameraFrames>]) {}
 
     /// Flow has no feature images: it tracks points between the frames themselves.
-    fn export(&self, _camera: usize) -> Option<Vec<u8>> {
-        None
-    }
-
-    fn import(
-        &mut self,
-        _camera: usize,
-        data: Option<&[u8]>,
-        _image_px: (u32, u32),
-    ) -> Result<(), String> {
-        match data {
-            None => Ok(()),
-            Some(_) => Err("flow takes no feature images: it needs the frames".into()),
-        }
-    }
-
     fn model(&self, _camera: usize, _region: &Region, _seg: &Segmentation) -> Option<Model> {
         None
     }

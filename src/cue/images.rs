@@ -71,15 +71,29 @@ pub trait FeedImage: Serialize + DeserializeOwned {
     fn complete(&mut self);
 }
 
-impl<T: FeedImage + Default + Send> CameraImages<T> {
+/// A cue's per-camera images as a camera node's feed carries them (what [`super::Cue`]'s
+/// `export` and `import` go through).
+pub trait FeedStore {
     /// Camera `camera`'s image in its wire form (`None`: the camera has none).
-    pub fn export(&self, camera: usize) -> Option<Vec<u8>> {
-        postcard::to_stdvec(self.get(camera)?).ok()
-    }
+    fn export(&self, camera: usize) -> Option<Vec<u8>>;
 
     /// Installs camera `camera`'s image from its wire form in a feed (`None`: the camera
     /// has none), checked against the camera's `image_px` and completed.
-    pub fn import_feed(
+    fn import_feed(
+        &mut self,
+        camera: usize,
+        data: Option<&[u8]>,
+        cue: CueName,
+        image_px: (u32, u32),
+    ) -> Result<(), String>;
+}
+
+impl<T: FeedImage + Default + Send> FeedStore for CameraImages<T> {
+    fn export(&self, camera: usize) -> Option<Vec<u8>> {
+        postcard::to_stdvec(self.get(camera)?).ok()
+    }
+
+    fn import_feed(
         &mut self,
         camera: usize,
         data: Option<&[u8]>,

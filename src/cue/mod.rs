@@ -29,6 +29,7 @@ use crate::features::CameraFrames;
 use crate::occlusion::Region;
 use crate::params::InvalidParameter;
 use crate::segment::Segmentation;
+use images::FeedStore;
 
 /// 16-bit fractions: `score_q16 / 65535`.
 pub const SCORE_SCALE: u32 = 65535;
@@ -137,9 +138,22 @@ pub trait Cue: Send + Sync {
     /// region holds too little to build one.
     fn model(&self, camera: usize, region: &Region, seg: &Segmentation) -> Option<Model>;
 
+    /// The store of the feature images a camera node sends of this cue (`None`: the cue
+    /// takes none, it needs the frames).
+    fn feed_images(&self) -> Option<&dyn FeedStore> {
+        None
+    }
+
+    /// [`Cue::feed_images`], to install a node's.
+    fn feed_images_mut(&mut self) -> Option<&mut dyn FeedStore> {
+        None
+    }
+
     /// Camera `camera`'s feature images from the last [`Cue::prepare`], encoded for a
     /// camera node to send (`None`: there are none, or the cue keeps none).
-    fn export(&self, camera: usize) -> Option<Vec<u8>>;
+    fn export(&self, camera: usize) -> Option<Vec<u8>> {
+        self.feed_images()?.export(camera)
+    }
 
     /// Installs feature images a camera node prepared ([`Cue::export`]'s encoding) in
     /// place of [`Cue::prepare`]'s; `None` clears the camera's. An encoding that does not
@@ -150,7 +164,16 @@ pub trait Cue: Send + Sync {
         camera: usize,
         data: Option<&[u8]>,
         image_px: (u32, u32),
-    ) -> Result<(), String>;
+    ) -> Result<(), String> {
+        let name = self.name();
+        match (self.feed_images_mut(), data) {
+            (Some(store), _) => store.import_feed(camera, data, name, image_px),
+            (None, None) => Ok(()),
+            (None, Some(_)) => Err(format!(
+                "{name} takes no feature images: it needs the frames"
+            )),
+        }
+    }
 
     /// Whether [`Cue::reference`] needs a model from [`Cue::model`].
     fn needs_model(&self) -> bool;

@@ -14,7 +14,7 @@
 //! largest history, the cue makes no reference there, and that camera does not weigh its
 //! hypotheses (a neutral likelihood, not a low one).
 
-use super::images::{CameraImages, FeedImage};
+use super::images::{CameraImages, FeedImage, FeedStore};
 use super::{
     CameraFrames, Cue, CueName, Model, Reference, ReferenceAt, SCORE_SCALE, check_image_size,
     gaussian_likelihood,
@@ -243,18 +243,12 @@ impl Cue for Motion {
         None
     }
 
-    fn export(&self, camera: usize) -> Option<Vec<u8>> {
-        self.cameras.export(camera)
+    fn feed_images(&self) -> Option<&dyn FeedStore> {
+        Some(&self.cameras)
     }
 
-    fn import(
-        &mut self,
-        camera: usize,
-        data: Option<&[u8]>,
-        image_px: (u32, u32),
-    ) -> Result<(), String> {
-        self.cameras
-            .import_feed(camera, data, CueName::Motion, image_px)
+    fn feed_images_mut(&mut self) -> Option<&mut dyn FeedStore> {
+        Some(&mut self.cameras)
     }
 
     fn needs_model(&self) -> bool {
