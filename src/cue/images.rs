@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use super::{CueName, import_into};
+use super::CueName;
 use crate::features::CameraFrames;
 
 /// Per camera, a cue's feature image.
@@ -48,18 +48,6 @@ impl<T: Default + Send> CameraImages<T> {
                 *slot = Some(image);
             });
     }
-
-    /// Installs camera `camera`'s image from a feed's `data` (`None`: the camera has none);
-    /// see [`import_into`].
-    pub fn import(
-        &mut self,
-        camera: usize,
-        data: Option<&[u8]>,
-        cue: CueName,
-        decode: impl FnOnce(&[u8]) -> Result<T, String>,
-    ) -> Result<(), String> {
-        import_into(&mut self.images, camera, data, cue, decode)
-    }
 }
 
 /// A feature image that travels in a camera node's feed. Its wire form is the image less
@@ -78,7 +66,9 @@ pub trait FeedStore {
     fn export(&self, camera: usize) -> Option<Vec<u8>>;
 
     /// Installs camera `camera`'s image from its wire form in a feed (`None`: the camera
-    /// has none), checked against the camera's `image_px` and completed.
+    /// has none), checked against the camera's `image_px` and completed; the camera's
+    /// image is cleared first, so that a refused one leaves it without. Every error names
+    /// `cue`.
     fn import_feed(
         &mut self,
         camera: usize,
@@ -100,11 +90,18 @@ impl<T: FeedImage + Default + Send> FeedStore for CameraImages<T> {
         cue: CueName,
         image_px: (u32, u32),
     ) -> Result<(), String> {
-        self.import(camera, data, cue, |data| {
-            let mut image: T = postcard::from_bytes(data).map_err(|e| e.to_string())?;
-            image.check(image_px)?;
-            image.complete();
-            Ok(image)
-        })
+        let slot = self
+            .images
+            .get_mut(camera)
+            .ok_or_else(|| format!("{cue}: no camera {camera}"))?;
+        *slot = None;
+        let Some(data) = data else {
+            return Ok(());
+        };
+        let mut image: T = postcard::from_bytes(data).map_err(|e| format!("{cue}: {e}"))?;
+        image.check(image_px).map_err(|e| format!("{cue}: {e}"))?;
+        image.complete();
+        *slot = Some(image);
+        Ok(())
     }
 }

@@ -323,26 +323,6 @@ impl CueConfig {
     }
 }
 
-/// The part of [`Cue::import`] every cue shares: clears camera `camera`'s slot, then
-/// fills it with what `decode` makes of `data`; every error names `cue`.
-pub fn import_into<T>(
-    slots: &mut [Option<T>],
-    camera: usize,
-    data: Option<&[u8]>,
-    cue: CueName,
-    decode: impl FnOnce(&[u8]) -> Result<T, String>,
-) -> Result<(), String> {
-    let slot = slots
-        .get_mut(camera)
-        .ok_or_else(|| format!("{cue}: no camera {camera}"))?;
-    *slot = None;
-    let Some(data) = data else {
-        return Ok(());
-    };
-    *slot = Some(decode(data).map_err(|e| format!("{cue}: {e}"))?);
-    Ok(())
-}
-
 /// Whether a feature image of `width_px` x `height_px` fits a camera of `image_px`.
 pub fn check_image_size(width_px: u32, height_px: u32, image_px: (u32, u32)) -> Result<(), String> {
     if width_px > image_px.0 || height_px > image_px.1 {

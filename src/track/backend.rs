@@ -64,7 +64,7 @@ pub enum BackendError {
 
 /// The GPU kernels a tracker uses, built once for its rig.
 pub(crate) struct GpuStages {
-    pub ctx: Arc<GpuContext>,
+    ctx: Arc<GpuContext>,
     segment: SegmentKernel,
     score: ScoreKernel,
     /// Segmentations the kernel writes into, swapped with the tracker's (no allocation
@@ -85,14 +85,14 @@ pub(crate) struct GpuStages {
 
 /// Per cue on the GPU (in [`Scorer::cue_names`] order) and scored target, every
 /// particle's mean score (`None`: no camera judged the target).
-pub(crate) type GpuCueMeans = Vec<Vec<Option<Vec<u32>>>>;
+type GpuCueMeans = Vec<Vec<Option<Vec<u32>>>>;
 
 impl GpuStages {
     /// The scorer for `backend`: the GPU stages, or the CPU (`cpu`, and `auto` on a CPU
     /// adapter or without one: logged).
     pub fn for_backend(
         backend: Backend,
-        stages: ScorerSetup<'_>,
+        setup: ScorerSetup<'_>,
     ) -> Result<Box<dyn Scorer>, BackendError> {
         let ctx = match backend {
             Backend::Cpu => return Ok(Box::new(CpuScorer)),
@@ -113,7 +113,7 @@ impl GpuStages {
             },
         };
         let built = crate::gpu::scoped(&ctx.clone(), "building the GPU stages", || {
-            Self::build(ctx, &stages)
+            Self::build(ctx, &setup)
         });
         match (built, backend) {
             (Ok(stages), _) => Ok(Box::new(stages)),
@@ -125,7 +125,7 @@ impl GpuStages {
         }
     }
 
-    fn build(ctx: Arc<GpuContext>, stages: &ScorerSetup<'_>) -> Result<GpuStages, GpuError> {
+    fn build(ctx: Arc<GpuContext>, setup: &ScorerSetup<'_>) -> Result<GpuStages, GpuError> {
         let ScorerSetup {
             rig,
             background,
@@ -133,7 +133,7 @@ impl GpuStages {
             rows,
             params,
             cue,
-        } = *stages;
+        } = *setup;
         let inputs: Vec<CameraInput> = (0..rig.cameras().len())
             .map(|c| CameraInput {
                 background: &background.cameras[c],
@@ -429,9 +429,9 @@ impl Scorer for GpuStages {
 
     /// The GPU's own time per kernel pass of the last scoring submission (empty without
     /// timestamp queries).
-    fn rebuilt(&self, stages: ScorerSetup<'_>) -> Result<Box<dyn Scorer>, BackendError> {
+    fn rebuilt(&self, setup: ScorerSetup<'_>) -> Result<Box<dyn Scorer>, BackendError> {
         let label = self.name();
-        let scorer = GpuStages::for_backend(Backend::Gpu, stages)?;
+        let scorer = GpuStages::for_backend(Backend::Gpu, setup)?;
         tracing::info!("background replaced ({label})");
         Ok(scorer)
     }

@@ -1,7 +1,7 @@
 //! Step 3's scoring, planned once per frame set: which targets score and in which
-//! cameras, the cues' references, and the work handed to the tracker's [`super::scorer::Scorer`] (the
-//! CPU, or the GPU's one submission); [`super::weigh`] turns the scores into particle
-//! weights.
+//! cameras, the cues' references, and the work handed to the tracker's
+//! [`super::scorer::Scorer`] (the CPU, or the GPU's one submission); [`super::weigh`]
+//! turns the scores into particle weights.
 
 use glam::DVec2;
 use rayon::prelude::*;
@@ -30,8 +30,8 @@ struct ScoringPlan {
 
 impl Tracker {
     /// Step 3 without the resampling: every filter moves its particles, every particle is
-    /// scored (by the tracker's [`super::scorer::Scorer`]: on the CPU per target, or in one GPU
-    /// submission for all of them), and the weights are set.
+    /// scored (by the tracker's [`super::scorer::Scorer`]: on the CPU per target, or in one
+    /// GPU submission for all of them), and the weights are set.
     pub(super) fn weigh_filters(&mut self, input: InputRef<'_>, times: &mut StageTimes) {
         // A scorer that does not bring the labels back with its scores (the CPU, or the
         // CPU after the GPU failed this frame set) scores on labels that are in.

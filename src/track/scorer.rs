@@ -8,6 +8,7 @@
 
 use rayon::prelude::*;
 
+use super::weigh::CueMeans;
 use super::{BackendError, TargetJob};
 use crate::cue::{Cue, CueName, Model, Reference, hypotheses, score};
 use crate::geometry::Camera;
@@ -22,9 +23,6 @@ use image::RgbImage;
 /// Per scoring target, the colour cue's packed means, and per cue beyond colour (in the
 /// tracker's cue order) every particle's mean (`None`: no camera judged the target).
 pub(super) type PlanScores = (Vec<Vec<u32>>, Vec<CueMeans>);
-
-/// Per cue beyond colour, every particle's mean score (`None`: no camera judged).
-pub(super) type CueMeans = Vec<Option<Vec<u32>>>;
 
 /// A frame set's scoring as the tracker planned it, handed to a [`Scorer`].
 pub(super) struct ScoringWork<'a> {
