@@ -127,10 +127,7 @@ pub(crate) fn pipelines<const N: usize>(
     own: &wgpu::BindGroupLayout,
     entries: [&'static str; N],
 ) -> [wgpu::ComputePipeline; N] {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(label),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
+    let module = crate::gpu::wgsl_module(device, label, source);
     let layout =
         crate::gpu::pipeline_layout(device, label, &[&layouts.hypotheses, &layouts.scoring, own]);
     entries.map(|entry| super::compute_pipeline(device, entry, &layout, &module, entry))

@@ -297,23 +297,11 @@ fn build_pipelines(
     wgpu::ComputePipeline,
     Option<wgpu::ComputePipeline>,
 ) {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("features.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shader_source().into()),
-    });
+    let module = crate::gpu::wgsl_module(device, "features.wgsl", &shader_source());
     let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("features: frame, camera, grey"),
         entries: &[
-            wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Uint,
-                    view_dimension: wgpu::TextureViewDimension::D2,
-                    multisampled: false,
-                },
-                count: None,
-            },
+            crate::gpu::texture_entry(0),
             uniform_entry(1),
             storage_entry(2, false),
             storage_entry(3, false),

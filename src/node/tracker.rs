@@ -1,7 +1,6 @@
 //! The tracker's side: the nodes' feeds assembled into frame sets by capture time, as the
 //! tracker's input, and the tracked targets published back.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use zenoh::Wait;
@@ -10,7 +9,6 @@ use super::assemble::{self, Assembler, AssemblyParams, Pushed};
 use super::{
     CameraFeed, NodeError, check_chunk, open_session, targets_key, unix_now_s, zenoh_error,
 };
-use crate::files::FileError;
 use crate::rig::Rig;
 use crate::source::SourceError;
 use crate::track::{Input, InputSource};
@@ -243,10 +241,7 @@ impl InputSource for NodeSource {
                 }
                 Ok(None) => {}
                 Err(e) => {
-                    return Err(SourceError::File(FileError::content(
-                        PathBuf::from("zenoh"),
-                        format!("the subscription ended: {e}"),
-                    )));
+                    return Err(SourceError::SubscriptionEnded(e.to_string()));
                 }
             }
         }

@@ -55,6 +55,9 @@ pub enum SourceError {
     },
     #[error("live cameras need the `v4l` feature (cargo build --release --features v4l)")]
     NoLiveCameras,
+    /// The camera nodes' subscription ended (the Zenoh session closed).
+    #[error("zenoh: the subscription ended: {0}")]
+    SubscriptionEnded(String),
     #[error(
         "frame set {index}: only {available} of {cameras} cameras delivered a frame ({reasons}); at least {} are needed", min_cameras(*cameras)
     )]

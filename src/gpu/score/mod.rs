@@ -510,10 +510,7 @@ fn build_pipelines(
     wgpu::ComputePipeline,
     wgpu::ComputePipeline,
 ) {
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("score.wgsl"),
-        source: wgpu::ShaderSource::Wgsl(shader_source(precision).into()),
-    });
+    let module = crate::gpu::wgsl_module(device, "score.wgsl", &shader_source(precision));
     let mut entries = vec![uniform_entry(0)];
     entries.extend((1..=8).map(|b| storage_entry(b, true)));
     entries.extend((9..=11).map(|b| storage_entry(b, false)));

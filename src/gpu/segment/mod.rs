@@ -79,25 +79,12 @@ impl SegmentKernel {
         params: &SegmentParams,
     ) -> Result<SegmentKernel, GpuError> {
         let device = &ctx.device;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("segment.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(shader_source().into()),
-        });
-        let texture = |binding: u32| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Texture {
-                sample_type: wgpu::TextureSampleType::Uint,
-                view_dimension: wgpu::TextureViewDimension::D2,
-                multisampled: false,
-            },
-            count: None,
-        };
+        let module = crate::gpu::wgsl_module(device, "segment.wgsl", &shader_source());
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("segment: frame, background, params, thresholds, rows, floor, labels"),
             entries: &[
-                texture(0),
-                texture(1),
+                super::texture_entry(0),
+                super::texture_entry(1),
                 uniform_entry(2),
                 storage_entry(3, true),
                 storage_entry(4, true),
