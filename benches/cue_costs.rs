@@ -237,9 +237,14 @@ impl GpuRig {
             .encode(ctx, &mut encoder, &[true])
             .expect("frame state");
         let hypotheses = self.score.hypotheses();
+        let at = cuetrack::gpu::cues::Submission {
+            ctx,
+            hypotheses: &hypotheses,
+            features: &self.features,
+        };
         for (q, cue) in self.cues.iter_mut().enumerate() {
             if k.is_none_or(|k| k == q) {
-                cue.encode_features(ctx, &mut encoder, &hypotheses, &self.features)
+                cue.encode_features(&at, &mut encoder)
                     .expect("feature passes");
             }
         }

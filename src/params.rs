@@ -18,6 +18,33 @@ impl InvalidParameter {
     }
 }
 
+/// Refuses the first `(field, value)` whose value is not a finite positive number.
+pub fn positive(values: &[(&str, f64)]) -> Result<(), InvalidParameter> {
+    match values.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some((field, v)) => Err(InvalidParameter::new(
+            *field,
+            format!("must be positive, not {v}"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Refuses a fraction outside (0, 1].
+pub fn fraction<T: Into<f64> + std::fmt::Display + Copy>(
+    field: &str,
+    value: T,
+) -> Result<(), InvalidParameter> {
+    let v: f64 = value.into();
+    if v > 0.0 && v <= 1.0 {
+        Ok(())
+    } else {
+        Err(InvalidParameter::new(
+            field,
+            format!("must be in (0, 1], not {value}"),
+        ))
+    }
+}
+
 /// `#[serde(deserialize_with = "exact")]` for a fixed-length array: one of any other
 /// length is refused, where serde's own arrays (through toml) drop extra elements without
 /// a word, so that a 7-coefficient distortion would be read as its first 5.

@@ -189,11 +189,16 @@ fn feature_images_and_hypothesis_scores_match_the_cpu() {
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
         features.encode(&ctx, &mut encoder, &delivered).unwrap();
         let hyp = score.hypotheses();
+        let submission = cuetrack::gpu::cues::Submission {
+            ctx: &ctx,
+            hypotheses: &hyp,
+            features: &features,
+        };
         edges_gpu
-            .encode_features(&ctx, &mut encoder, &hyp, &features)
+            .encode_features(&submission, &mut encoder)
             .unwrap();
         motion_gpu
-            .encode_features(&ctx, &mut encoder, &hyp, &features)
+            .encode_features(&submission, &mut encoder)
             .unwrap();
         ctx.queue.submit([encoder.finish()]);
 

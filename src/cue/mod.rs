@@ -275,20 +275,12 @@ impl CueConfig {
                 ));
             }
         }
-        let lambdas = [
+        crate::params::positive(&[
             ("cue.edges.lambda", self.edges.lambda),
             ("cue.motion.lambda", self.motion.lambda),
             ("cue.flow.lambda", self.flow.lambda),
             ("cue.flow.tolerance_px", self.flow.tolerance_px),
-        ];
-        for (name, v) in lambdas {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidParameter::new(
-                    name,
-                    format!("must be positive, not {v}"),
-                ));
-            }
-        }
+        ])?;
         // Beyond this the CPU's fixed-point sums could overflow; no image is this wide.
         if self.flow.tolerance_px > 10_000.0 {
             return Err(InvalidParameter::new(

@@ -188,11 +188,10 @@ impl CueScoring {
         self.data_data.clear();
         for (t, job) in jobs.iter().enumerate() {
             if job.len() != cameras {
-                return Err(GpuError::Input {
-                    what: "cue job",
-                    got: format!("{}: target {t}: {} cameras", self.name, job.len()),
-                    why: "one entry per camera the kernel was built for",
-                });
+                return Err(GpuError::not_per_camera(
+                    "cue job",
+                    format!("{}: target {t}: {} cameras", self.name, job.len()),
+                ));
             }
             for view in job {
                 self.view_data.push(match view {
@@ -486,6 +485,15 @@ pub struct ScoringPasses<'a> {
     pub combine: &'a wgpu::ComputePipeline,
 }
 
+/// What a cue's passes read in one submission: the device, the hypotheses being scored
+/// and the frame state's feature images.
+#[derive(Clone, Copy)]
+pub struct Submission<'a> {
+    pub ctx: &'a GpuContext,
+    pub hypotheses: &'a Hypotheses<'a>,
+    pub features: &'a FeatureKernel,
+}
+
 /// A cue's GPU twin as the scoring submission drives it. The submission's glue (binding,
 /// then the passes) is written once here; a cue supplies its passes and what it writes
 /// before them.
@@ -504,13 +512,7 @@ pub trait GpuCue: Send + Sync {
     /// Its scoring passes, after [`Self::prepare_scoring`] and the binding.
     fn scoring_passes(&self, features: &FeatureKernel) -> Result<ScoringPasses<'_>, GpuError>;
     /// What it writes or grows before its scoring passes.
-    fn prepare_scoring(
-        &mut self,
-        _ctx: &GpuContext,
-        _hypotheses: &Hypotheses<'_>,
-        _features: &FeatureKernel,
-    ) {
-    }
+    fn prepare_scoring(&mut self, _at: &Submission<'_>) {}
     /// Lays out the references of this submission's targets.
     fn stage(&mut self, jobs: &[CueJob], cameras: usize) -> Result<(), GpuError> {
         self.scoring().stage(jobs, cameras)
@@ -518,14 +520,17 @@ pub trait GpuCue: Send + Sync {
     /// Its feature passes for the frame set, after the frame state's.
     fn encode_features(
         &mut self,
-        ctx: &GpuContext,
+        at: &Submission<'_>,
         encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
     ) -> Result<(), GpuError> {
         if self.feature_passes().is_none() {
             return Ok(());
         }
+        let Submission {
+            ctx,
+            hypotheses,
+            features,
+        } = *at;
         self.scoring()
             .ensure_groups(&ctx.device, hypotheses, features);
         self.prepare_features(ctx);
@@ -540,14 +545,12 @@ pub trait GpuCue: Send + Sync {
     /// Its scoring passes, in the colour kernel's encoder.
     fn encode_scoring(
         &mut self,
-        ctx: &GpuContext,
+        at: &Submission<'_>,
         encoder: &mut wgpu::CommandEncoder,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
     ) -> Result<(), GpuError> {
-        self.prepare_scoring(ctx, hypotheses, features);
-        self.scoring().bind(ctx, hypotheses, features);
-        let p = self.scoring_passes(features)?;
+        self.prepare_scoring(at);
+        self.scoring().bind(at.ctx, at.hypotheses, at.features);
+        let p = self.scoring_passes(at.features)?;
         if !p.before_views.is_empty() {
             p.scoring.encode_passes(encoder, p.own, &p.before_views)?;
         }

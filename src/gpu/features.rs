@@ -116,11 +116,10 @@ impl FeatureKernel {
         delivered: &[bool],
     ) -> Result<(), GpuError> {
         if delivered.len() != self.cameras.len() {
-            return Err(GpuError::Input {
-                what: "frame set",
-                got: format!("{} cameras", delivered.len()),
-                why: "one entry per camera the kernel was built for",
-            });
+            return Err(GpuError::not_per_camera(
+                "frame set",
+                format!("{} cameras", delivered.len()),
+            ));
         }
         self.parity ^= 1;
         for (f, &now) in self.cameras.iter_mut().zip(delivered) {

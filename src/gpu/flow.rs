@@ -10,7 +10,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::cues::{
-    CueLayouts, CueScoring, GpuCue, Hypotheses, ScoringPasses, WORKGROUP, shader_source,
+    CueLayouts, CueScoring, GpuCue, Hypotheses, ScoringPasses, Submission, WORKGROUP, shader_source,
 };
 use super::features::FeatureKernel;
 use super::{GpuContext, GpuError, Growable, storage_entry, uniform_entry};
@@ -202,12 +202,12 @@ impl GpuCue for FlowKernel {
 
     /// Room for this submission's tracked points, the parameters with its view count, and
     /// group 2 where a buffer it holds changed.
-    fn prepare_scoring(
-        &mut self,
-        ctx: &GpuContext,
-        hypotheses: &Hypotheses<'_>,
-        features: &FeatureKernel,
-    ) {
+    fn prepare_scoring(&mut self, at: &Submission<'_>) {
+        let Submission {
+            ctx,
+            hypotheses,
+            features,
+        } = *at;
         let views = self.scoring.view_count();
         let points = views as u64 * flow::POINTS as u64;
         if self.tracked.reserve(&ctx.device, (points * 16).max(16)) {

@@ -269,6 +269,17 @@ pub enum GpuError {
     },
 }
 
+impl GpuError {
+    /// A per-camera input whose length is not the kernel's camera count.
+    pub(crate) fn not_per_camera(what: &'static str, got: String) -> GpuError {
+        GpuError::Input {
+            what,
+            got,
+            why: "one entry per camera the kernel was built for",
+        }
+    }
+}
+
 /// The adapter in words: what the log line and the benches report.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct AdapterSummary {

@@ -7,7 +7,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::cues::{
-    CueLayouts, CueScoring, FeaturePasses, GpuCue, Hypotheses, ImageCueKernel, ScoringPasses,
+    CueLayouts, CueScoring, FeaturePasses, GpuCue, ImageCueKernel, ScoringPasses, Submission,
     WORKGROUP, shader_source,
 };
 use super::features::FeatureKernel;
@@ -151,14 +151,10 @@ impl GpuCue for MotionKernel {
     }
 
     /// The parameters with this submission's view count, which the evidence test reads.
-    fn prepare_scoring(
-        &mut self,
-        ctx: &GpuContext,
-        _hypotheses: &Hypotheses<'_>,
-        _features: &FeatureKernel,
-    ) {
+    fn prepare_scoring(&mut self, at: &Submission<'_>) {
         self.params.views = self.kernel.scoring.view_count();
-        ctx.queue
+        at.ctx
+            .queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
     }
 

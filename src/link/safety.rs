@@ -226,6 +226,14 @@ mod tests {
         })
     }
 
+    /// A monitor whose start stop has been reset, with nobody near.
+    fn clear_monitor() -> SafetyMonitor {
+        let mut m = monitor();
+        m.observe(&at(5.0), 0.0);
+        m.reset("secret").unwrap();
+        m
+    }
+
     fn at(x: f64) -> Observation {
         Observation {
             targets_m: vec![(7, DVec2::new(x, 0.0))],
@@ -249,9 +257,7 @@ mod tests {
 
     #[test]
     fn a_person_within_the_radius_stops_and_the_stop_latches() {
-        let mut m = monitor();
-        m.observe(&at(5.0), 0.0);
-        m.reset("secret").unwrap();
+        let mut m = clear_monitor();
         assert_eq!(m.observe(&at(2.5), 0.04), None);
         let stop = m.observe(&at(1.9), 0.08).expect("pushed at once");
         assert!(
@@ -267,9 +273,7 @@ mod tests {
 
     #[test]
     fn a_silent_tracker_or_too_few_cameras_assert_the_stop() {
-        let mut m = monitor();
-        m.observe(&at(5.0), 0.0);
-        m.reset("secret").unwrap();
+        let mut m = clear_monitor();
         assert_eq!(m.check_watchdog(0.19), None);
         let stop = m.check_watchdog(0.25).expect("watchdog");
         assert!(stop.reason.contains("no frame set for 250 ms"), "{stop:?}");

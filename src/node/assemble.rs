@@ -180,6 +180,14 @@ mod tests {
     use super::*;
     use crate::track::FEED_VERSION;
 
+    /// An assembler for `cameras` cameras that cameras 0 and 1 gave their frame 0 at `t0`.
+    fn first_frames(cameras: usize, t0: Instant) -> Assembler {
+        let mut a = Assembler::new(cameras, AssemblyParams::default(), t0);
+        a.push(0, feed(0, 0), t0);
+        a.push(1, feed(1, 0), t0);
+        a
+    }
+
     fn feed(camera: usize, frame: u64) -> CameraFeed {
         CameraFeed {
             version: FEED_VERSION,
@@ -219,9 +227,7 @@ mod tests {
     #[test]
     fn a_silent_node_loses_its_cameras_and_a_skipped_frame_holds_nothing_up() {
         let t0 = Instant::now();
-        let mut a = Assembler::new(2, AssemblyParams::default(), t0);
-        a.push(0, feed(0, 0), t0);
-        a.push(1, feed(1, 0), t0);
+        let mut a = first_frames(2, t0);
         assert_eq!(a.pop(t0).map(|s| s.available()), Some(2));
         // Camera 1 skips frame 1 and delivers frame 2: set 1 goes on without it.
         a.push(0, feed(0, 1), t0);
@@ -246,9 +252,7 @@ mod tests {
     #[test]
     fn at_the_start_every_camera_is_waited_for() {
         let t0 = Instant::now();
-        let mut a = Assembler::new(3, AssemblyParams::default(), t0);
-        a.push(0, feed(0, 0), t0);
-        a.push(1, feed(1, 0), t0);
+        let mut a = first_frames(3, t0);
         assert!(a.pop(t0 + Duration::from_secs(9)).is_none());
         let set = a.pop(t0 + Duration::from_secs(10)).expect("startup over");
         assert_eq!(set.delivered(), vec![true, true, false]);

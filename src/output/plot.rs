@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::eval::{self, Metrics, TrackTable};
@@ -121,13 +122,7 @@ pub fn trajectories(
 ) -> Result<(), PlotError> {
     let (xs, ys) = floor_extent(&[truth, tracks]);
     render(path, (900, 900), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 22))
-            .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(xs, ys)
-            .map_err(err)?;
+        let mut chart = cartesian(root, (title, 22), 16, (40, 50), xs, ys)?;
         chart
             .configure_mesh()
             .x_desc("x (m)")
@@ -139,14 +134,8 @@ pub fn trajectories(
         for (i, (id, lines)) in polylines(truth).into_iter().enumerate() {
             for (k, line) in lines.into_iter().enumerate() {
                 let start = line.first().copied();
-                let series = chart
-                    .draw_series(LineSeries::new(line, grey.stroke_width(5)))
-                    .map_err(err)?;
-                if i == 0 && k == 0 {
-                    series.label("ground truth").legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(5))
-                    });
-                }
+                let first = (i == 0 && k == 0).then_some("ground truth");
+                draw_line(&mut chart, line, grey.stroke_width(5), first)?;
                 if let (Some(at), 0) = (start, k) {
                     chart
                         .draw_series(std::iter::once(Text::new(
@@ -162,14 +151,8 @@ pub fn trajectories(
             let colour = Palette99::pick(i).to_rgba();
             for (k, line) in lines.into_iter().enumerate() {
                 let start = line.first().copied();
-                let series = chart
-                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(err)?;
-                if i == 0 && k == 0 {
-                    series.label("tracks").legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                    });
-                }
+                let first = (i == 0 && k == 0).then_some("tracks");
+                draw_line(&mut chart, line, colour.stroke_width(2), first)?;
                 if let Some(at) = start {
                     chart
                         .draw_series([
@@ -210,8 +193,10 @@ pub fn metrics_over_time(
     render(path, (1000, 800), |root| {
         let root = root.titled(title, (FONT, 22)).map_err(err)?;
         let (top, bottom) = root.split_vertically(460);
-        draw_scores(&top, scores, x_range.clone(), threshold_m)?;
-        draw_events(&bottom, events, x_range)
+        let upper = score_chart(&scores, threshold_m);
+        draw_frame_chart(&top, scores, x_range.clone(), upper)?;
+        let lower = event_chart(&events);
+        draw_frame_chart(&bottom, events, x_range, lower)
     })
 }
 
@@ -290,47 +275,33 @@ fn event_lines(truth: &TrackTable, tracks: &TrackTable, frames: &[u64], threshol
 }
 
 /// The upper chart: the scores so far, from the lowest (but not below -1) to 1.
-fn draw_scores(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    scores: Lines,
-    x_range: std::ops::Range<f64>,
-    threshold_m: f64,
-) -> Result<(), String> {
-    let lowest = scores
-        .iter()
-        .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
-        .fold(0.0f64, f64::min)
-        .max(-1.0);
-    let chart = FrameChart {
+fn score_chart(scores: &Lines, threshold_m: f64) -> FrameChart {
+    let lowest = values(scores).fold(0.0f64, f64::min).max(-1.0);
+    FrameChart {
         caption: format!("scores over the frames so far (match within {threshold_m} m)"),
         y_range: lowest..1.0,
         y_desc: "score",
         counts: false,
         stroke: 2,
         legend: Some(SeriesLabelPosition::LowerRight),
-    };
-    draw_frame_chart(area, scores, x_range, chart)
+    }
 }
 
 /// The lower chart: the events per frame, from 0 to the most in any frame (at least 1).
-fn draw_events(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    events: Lines,
-    x_range: std::ops::Range<f64>,
-) -> Result<(), String> {
-    let most = events
-        .iter()
-        .flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
-        .fold(1.0f64, f64::max);
-    let chart = FrameChart {
+fn event_chart(events: &Lines) -> FrameChart {
+    FrameChart {
         caption: "events per frame".into(),
-        y_range: 0.0..most + 0.5,
+        y_range: 0.0..values(events).fold(1.0f64, f64::max) + 0.5,
         y_desc: "count",
         counts: true,
         stroke: 1,
         legend: None,
-    };
-    draw_frame_chart(area, events, x_range, chart)
+    }
+}
+
+/// Every value of every line.
+fn values(lines: &Lines) -> impl Iterator<Item = f64> + '_ {
+    lines.iter().flat_map(|(_, p, _)| p.iter().map(|(_, v)| *v))
 }
 
 /// One chart of lines over the frames.
@@ -356,13 +327,14 @@ fn draw_frame_chart(
     fn frame_number(x: &f64) -> String {
         format!("{x:.0}")
     }
-    let mut plot = ChartBuilder::on(area)
-        .caption(chart.caption, (FONT, 16))
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(50)
-        .build_cartesian_2d(x_range, chart.y_range)
-        .map_err(err)?;
+    let mut plot = cartesian(
+        area,
+        (&chart.caption, 16),
+        12,
+        (36, 50),
+        x_range,
+        chart.y_range,
+    )?;
     let mut mesh = plot.configure_mesh();
     mesh.x_desc("frame")
         .x_label_formatter(&frame_number)
@@ -384,6 +356,44 @@ fn draw_frame_chart(
 
 /// Draws `chart`'s legend in the style of every chart here, at `position` (`None`:
 /// plotters' default, the upper right).
+/// A chart with metre (or frame) axes on `area`: its caption and caption size, margin,
+/// and the heights of the x and the widths of the y label areas, in pixels.
+fn cartesian<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    (caption, caption_px): (&str, u32),
+    margin_px: u32,
+    (x_labels_px, y_labels_px): (u32, u32),
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>, String>
+{
+    ChartBuilder::on(area)
+        .caption(caption, (FONT, caption_px))
+        .margin(margin_px)
+        .x_label_area_size(x_labels_px)
+        .y_label_area_size(y_labels_px)
+        .build_cartesian_2d(x, y)
+        .map_err(err)
+}
+
+/// One polyline of a trajectory; `legend` names it in the legend (the first of its kind).
+fn draw_line<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    line: Vec<(f64, f64)>,
+    style: ShapeStyle,
+    legend: Option<&'static str>,
+) -> Result<(), String> {
+    let series = chart
+        .draw_series(LineSeries::new(line, style))
+        .map_err(err)?;
+    if let Some(label) = legend {
+        series
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    }
+    Ok(())
+}
+
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     position: Option<SeriesLabelPosition>,
@@ -421,14 +431,15 @@ pub fn sweep(
     }
     let pad = ((x_hi - x_lo) * 0.05).max(0.5);
     render(path, (900, 600), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 15))
-            .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
+        let mut chart = cartesian(
+            root,
+            (title, 15),
+            16,
+            (40, 60),
+            x_lo - pad..x_hi + pad,
             // Headroom above the lines for the legend.
-            .build_cartesian_2d(x_lo - pad..x_hi + pad, 0.0..(y_hi * 1.7).max(1e-3))
-            .map_err(err)?;
+            0.0..(y_hi * 1.7).max(1e-3),
+        )?;
         chart
             .configure_mesh()
             .x_desc(x_desc)

@@ -155,12 +155,7 @@ impl RatingParams {
                 "must be at least 1",
             ));
         }
-        if !(self.jump > 0.0 && self.jump <= 1.0) {
-            return Err(InvalidParameter::new(
-                "rating.jump",
-                format!("must be in (0, 1], not {}", self.jump),
-            ));
-        }
+        crate::params::fraction("rating.jump", self.jump)?;
         if !(self.coast_noise.is_finite() && self.coast_noise >= 1.0) {
             return Err(InvalidParameter::new(
                 "rating.coast_noise",

@@ -15,7 +15,7 @@ use image::RgbImage;
 
 use crate::cue::CueName;
 use crate::cue::score::TargetJob;
-use crate::gpu::cues::{CueJob, CueLayouts, GpuCue};
+use crate::gpu::cues::{CueJob, CueLayouts, GpuCue, Submission};
 use crate::gpu::edges::EdgesKernel;
 use crate::gpu::features::FeatureKernel;
 use crate::gpu::flow::FlowKernel;
@@ -225,8 +225,13 @@ impl GpuStages {
         let mut encoder = crate::gpu::encoder(&self.ctx.device, "features");
         features.encode(&self.ctx, &mut encoder, delivered)?;
         let hypotheses = self.score.hypotheses();
+        let at = Submission {
+            ctx: &self.ctx,
+            hypotheses: &hypotheses,
+            features,
+        };
         for cue in &mut self.cues {
-            cue.encode_features(&self.ctx, &mut encoder, &hypotheses, features)?;
+            cue.encode_features(&at, &mut encoder)?;
         }
         self.ctx.queue.submit([encoder.finish()]);
         Ok(())

@@ -275,7 +275,7 @@ impl TrackerConfig {
 
     /// The lengths, radii and variances that must be positive.
     fn check_positive(&self) -> Result<(), InvalidParameter> {
-        let positive = [
+        crate::params::positive(&[
             ("lambda", self.lambda as f64),
             ("lambda_fill", self.lambda_fill as f64),
             ("repulsion_radius_m", self.repulsion_radius_m),
@@ -287,16 +287,7 @@ impl TrackerConfig {
             ("shape.size_x_m", self.shape.size_x_m),
             ("shape.size_y_m", self.shape.size_y_m),
             ("shape.height_m", self.shape.height_m),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidParameter::new(
-                    name,
-                    format!("must be positive, not {v}"),
-                ));
-            }
-        }
-        Ok(())
+        ])
     }
 
     /// The close-pass judging, the end bands and the views a target needs.
@@ -381,12 +372,7 @@ impl TrackerConfig {
 
     /// The motion model, the smoothing, the particles' height range and the scan's cell.
     fn check_motion(&self) -> Result<(), InvalidParameter> {
-        if !(self.smoothing > 0.0 && self.smoothing <= 1.0) {
-            return Err(InvalidParameter::new(
-                "smoothing",
-                format!("must be in (0, 1], not {}", self.smoothing),
-            ));
-        }
+        crate::params::fraction("smoothing", self.smoothing)?;
         if self
             .motion_sigma_m
             .iter()
@@ -403,12 +389,7 @@ impl TrackerConfig {
                 "must be [low, high] with low <= high",
             ));
         }
-        if !(self.partial_view_fraction > 0.0 && self.partial_view_fraction <= 1.0) {
-            return Err(InvalidParameter::new(
-                "partial_view_fraction",
-                format!("must be in (0, 1], not {}", self.partial_view_fraction),
-            ));
-        }
+        crate::params::fraction("partial_view_fraction", self.partial_view_fraction)?;
         if self.detect.cell_m < 0.01 {
             return Err(InvalidParameter::new(
                 "detect.cell_m",

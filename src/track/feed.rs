@@ -126,16 +126,24 @@ impl CameraFeed {
         }
     }
 
+    /// Refuses `len` entries (`what.0`) for a `w`x`h` `what.1` of `per_px` entries a pixel.
+    fn check_size(
+        &self,
+        len: usize,
+        (w, h): (u32, u32),
+        per_px: u128,
+        what: (&str, &str),
+    ) -> Result<(), FeedError> {
+        if len as u128 == w as u128 * h as u128 * per_px {
+            return Ok(());
+        }
+        Err(self.invalid(format!("{len} {} for a {w}x{h} {}", what.0, what.1)))
+    }
+
     fn check(&self) -> Result<(), FeedError> {
         let pixels = self.width_px as u64 * self.height_px as u64;
-        if self.labels.len() as u64 != pixels {
-            return Err(self.invalid(format!(
-                "{} labels for a {}x{} image",
-                self.labels.len(),
-                self.width_px,
-                self.height_px
-            )));
-        }
+        let image = (self.width_px, self.height_px);
+        self.check_size(self.labels.len(), image, 1, ("labels", "image"))?;
         if self.shadow_bins.len() != self.shadow_px.len() {
             return Err(self.invalid(format!(
                 "{} shadow bins for {} shadow pixels",
@@ -148,15 +156,8 @@ impl CameraFeed {
         {
             return Err(self.invalid("shadow pixels out of order or outside the image"));
         }
-        let thumb = self.thumb_width_px as u64 * self.thumb_height_px as u64 * 3;
-        if self.thumb_rgb.len() as u64 != thumb {
-            return Err(self.invalid(format!(
-                "{} thumb bytes for a {}x{} thumb",
-                self.thumb_rgb.len(),
-                self.thumb_width_px,
-                self.thumb_height_px
-            )));
-        }
+        let thumb = (self.thumb_width_px, self.thumb_height_px);
+        self.check_size(self.thumb_rgb.len(), thumb, 3, ("thumb bytes", "thumb"))?;
         if !self.capture_s.is_finite() {
             return Err(self.invalid("capture time is not a number"));
         }

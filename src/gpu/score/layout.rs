@@ -85,11 +85,10 @@ impl Staging {
         self.particle_count = 0;
         for (t, job) in jobs.iter().enumerate() {
             if job.views.len() != cameras {
-                return Err(GpuError::Input {
-                    what: "target job",
-                    got: format!("target {t}: {} cameras", job.views.len()),
-                    why: "one entry per camera the kernel was built for",
-                });
+                return Err(GpuError::not_per_camera(
+                    "target job",
+                    format!("target {t}: {} cameras", job.views.len()),
+                ));
             }
             self.push_target(job, precision);
             self.push_views(job);

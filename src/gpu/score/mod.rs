@@ -17,7 +17,7 @@
 mod debug;
 mod layout;
 
-use super::cues::{GpuCue, Hypotheses};
+use super::cues::{GpuCue, Hypotheses, Submission};
 use super::features::FeatureKernel;
 pub use super::prelude::Precision;
 use super::timestamps::PassTimer;
@@ -151,11 +151,10 @@ impl ScoreKernel {
         segs: &[Option<Segmentation>],
     ) -> Result<(), GpuError> {
         if segs.len() != self.label_slots.len() {
-            return Err(GpuError::Input {
-                what: "segmentations",
-                got: format!("{} cameras", segs.len()),
-                why: "one entry per camera the kernel was built for",
-            });
+            return Err(GpuError::not_per_camera(
+                "segmentations",
+                format!("{} cameras", segs.len()),
+            ));
         }
         for (c, (seg, &(first, w, h))) in segs.iter().zip(&self.label_slots).enumerate() {
             let Some(seg) = seg else { continue };
@@ -282,8 +281,13 @@ impl ScoreKernel {
         self.encode_passes(&mut encoder, views_n)?;
         if let Some(features) = features {
             let hypotheses = self.hypotheses();
+            let at = Submission {
+                ctx,
+                hypotheses: &hypotheses,
+                features,
+            };
             for cue in cues.iter_mut() {
-                cue.encode_scoring(ctx, &mut encoder, &hypotheses, features)?;
+                cue.encode_scoring(&at, &mut encoder)?;
             }
         }
         if let Some(timer) = &self.timer {

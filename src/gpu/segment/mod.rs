@@ -184,11 +184,10 @@ impl SegmentKernel {
         out: &mut [Segmentation],
     ) -> Result<(), GpuError> {
         if out.len() != self.cameras.len() {
-            return Err(GpuError::Input {
-                what: "segmentations",
-                got: format!("{} entries", out.len()),
-                why: "one entry per camera the kernel was built for",
-            });
+            return Err(GpuError::not_per_camera(
+                "segmentations",
+                format!("{} entries", out.len()),
+            ));
         }
         self.submit(ctx, images)?;
         ctx.wait()?;
@@ -222,11 +221,10 @@ impl SegmentKernel {
     ) -> Result<(), GpuError> {
         self.release_abandoned();
         if images.len() != self.cameras.len() {
-            return Err(GpuError::Input {
-                what: "frame set",
-                got: format!("{} images", images.len()),
-                why: "one entry per camera the kernel was built for",
-            });
+            return Err(GpuError::not_per_camera(
+                "frame set",
+                format!("{} images", images.len()),
+            ));
         }
         let mut encoder = crate::gpu::encoder(&ctx.device, "segment");
         for (c, (slot, image)) in self.cameras.iter_mut().zip(images).enumerate() {
