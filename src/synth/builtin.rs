@@ -10,7 +10,7 @@ use super::scenario::{
 };
 
 /// Name and one-line description of each built-in scenario.
-pub const BUILTIN: [(&str, &str); 16] = [
+pub const BUILTIN: [(&str, &str); 18] = [
     (
         "single",
         "one person walking between waypoints, pausing and turning",
@@ -59,6 +59,14 @@ pub const BUILTIN: [(&str, &str); 16] = [
     (
         "blackout",
         "four people; a short blackout, then half the light with the auto-gain reacting",
+    ),
+    (
+        "desk-lamp",
+        "four people; a warm desk lamp lights one corner from 2 s to 8 s, a second one from 5 s",
+    ),
+    (
+        "window-sun",
+        "four people; sunlight through a window lays a drifting patch on the floor, clouds pass",
     ),
     (
         "hall-crowd-25",
@@ -354,6 +362,40 @@ fn lighting_in_seconds(name: &str) -> Option<Lighting> {
                 ..Lighting::default()
             }
         }
+        "desk-lamp" => Lighting {
+            events: vec![
+                LightEvent::Lamp {
+                    start_s: 2.0,
+                    end_s: Some(8.0),
+                    position_m: [1.8, -1.6, 2.0],
+                    radius_m: 1.4,
+                    level: 0.9,
+                    rgb: [1.0, 0.86, 0.66],
+                    ramp_s: 0.3,
+                },
+                LightEvent::Lamp {
+                    start_s: 5.0,
+                    end_s: None,
+                    position_m: [-2.2, 2.1, 2.3],
+                    radius_m: 1.2,
+                    level: 0.7,
+                    rgb: [1.0, 1.0, 1.0],
+                    ramp_s: 0.0,
+                },
+            ],
+            ..Lighting::default()
+        },
+        "window-sun" => Lighting {
+            events: vec![LightEvent::Window {
+                start_s: 0.5,
+                end_s: None,
+                corners_m: [[-2.8, -0.6], [-1.2, -0.6], [-0.8, 1.4], [-2.4, 1.4]],
+                drift_m_s: [0.15, -0.02],
+                level: 1.2,
+                clouds_hz: 0.3,
+            }],
+            ..Lighting::default()
+        },
         _ => return None,
     };
     Some(lighting)

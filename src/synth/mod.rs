@@ -17,6 +17,7 @@
 mod body;
 mod builtin;
 mod lighting;
+mod local;
 mod noise;
 mod people;
 mod render;
@@ -214,7 +215,7 @@ pub fn generate(
     );
     let appearances = crowd.appearances();
     let mut gt = TrackTable::default();
-    let mut lighting_csv = lighting::csv_header(&names);
+    let mut lighting_csv = lighting::csv_header(&names, &scenario.lighting);
     lighting_csv.push('\n');
     let dt = 1.0 / scenario.fps;
     for f in 0..frames {
@@ -257,9 +258,12 @@ fn camera_views(
     to_sun: glam::DVec3,
 ) -> Vec<render::CameraView> {
     let room = scene::Room::new(&scenario.scene, rig, scenario.lighting.specular_spots, seed);
+    let lights = lighting_at(&scenario.lighting, &[], seed, 0, scenario.fps);
+    let lamps = local::lamp_positions(&lights);
+    let lamps = (!lights.local.is_empty()).then_some(lamps.as_slice());
     rig.cameras()
         .par_iter()
-        .map(|c| render::CameraView::new(c, &room, to_sun))
+        .map(|c| render::CameraView::new(c, &room, to_sun, lamps))
         .collect()
 }
 

@@ -6,6 +6,7 @@ use glam::{DVec2, DVec3};
 
 use super::body::{Capsule, intersect_capsule};
 use super::lighting::LightingFrame;
+use super::local::{LocalFrame, LocalView};
 use super::noise::{gaussian3, hash4, value_noise};
 use super::scene::Room;
 use crate::geometry::{BoxRegion, Camera, PersonBox};
@@ -58,6 +59,8 @@ pub struct CameraView {
     floor: Vec<Option<DVec2>>,
     /// Geometric specular term of the lamps (times the frame's specular strength).
     specular: Vec<f32>,
+    /// Per pixel, what local light needs (only where the scenario has lamps or windows).
+    local: Option<LocalView>,
 }
 
 /// One person in one frame, as the renderer needs it.
@@ -69,10 +72,60 @@ pub struct PersonRender {
     /// Seeds the person's cloth texture.
     pub texture_seed: u64,
     pub capsules: Vec<Capsule>,
-    /// Floor shadows of the capsules: 2D segments and radii.
-    shadow_segments: Vec<(DVec2, DVec2, f64)>,
-    shadow_min: DVec2,
-    shadow_max: DVec2,
+    /// Floor shadows of the capsules from the sun, bounded to include the contact shadow.
+    shadow: FloorShadow,
+}
+
+/// Soft shadows of capsules on the floor: 2D segments with radii, and bounds outside of
+/// which nothing is shaded.
+pub(super) struct FloorShadow {
+    pub segments: Vec<(DVec2, DVec2, f64)>,
+    pub min: DVec2,
+    pub max: DVec2,
+}
+
+impl FloorShadow {
+    /// Bounds around `segments` wide enough for their penumbra, and at least `min`..`max`.
+    pub fn new(segments: Vec<(DVec2, DVec2, f64)>, mut min: DVec2, mut max: DVec2) -> FloorShadow {
+        for (a, b, r) in &segments {
+            let margin = DVec2::splat(r * (1.0 + PENUMBRA));
+            min = min.min(a.min(*b) - margin);
+            max = max.max(a.max(*b) + margin);
+        }
+        FloorShadow { segments, min, max }
+    }
+
+    /// Whether floor point `p` is outside the bounds.
+    fn clear_at(&self, p: DVec2) -> bool {
+        p.x < self.min.x || p.y < self.min.y || p.x > self.max.x || p.y > self.max.y
+    }
+
+    /// How dark the shadow is at floor point `p` inside the bounds (0..1).
+    fn shade_within(&self, p: DVec2) -> f64 {
+        let mut shade: f64 = 0.0;
+        for (a, b, r) in &self.segments {
+            let ab = *b - *a;
+            let s = if ab.length_squared() > 1e-12 {
+                ((p - *a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let d = (p - (*a + ab * s)).length();
+            let (inner, outer) = (r * (1.0 - PENUMBRA * 0.5), r * (1.0 + PENUMBRA));
+            let x = ((outer - d) / (outer - inner)).clamp(0.0, 1.0);
+            shade = shade.max(x * x * (3.0 - 2.0 * x));
+        }
+        shade
+    }
+
+    /// How dark the shadow is at floor point `p` (0..1).
+    pub fn shade_at(&self, p: DVec2) -> f64 {
+        if self.clear_at(p) {
+            0.0
+        } else {
+            self.shade_within(p)
+        }
+    }
 }
 
 impl PersonRender {
@@ -89,47 +142,24 @@ impl PersonRender {
             .iter()
             .map(|c| (project(c.a), project(c.b), c.radius_m))
             .collect();
-        let mut shadow_min = position_m - DVec2::splat(CONTACT_RADIUS_M * 2.5);
-        let mut shadow_max = position_m + DVec2::splat(CONTACT_RADIUS_M * 2.5);
-        for (a, b, r) in &shadow_segments {
-            let margin = DVec2::splat(r * (1.0 + PENUMBRA));
-            shadow_min = shadow_min.min(a.min(*b) - margin);
-            shadow_max = shadow_max.max(a.max(*b) + margin);
-        }
+        let contact = DVec2::splat(CONTACT_RADIUS_M * 2.5);
+        let shadow = FloorShadow::new(shadow_segments, position_m - contact, position_m + contact);
         PersonRender {
             position_m,
             height_m,
             heading_rad,
             texture_seed,
             capsules,
-            shadow_segments,
-            shadow_min,
-            shadow_max,
+            shadow,
         }
     }
 
     /// Shadow darkening at a floor point: directional (0..1) and ambient contact (0..1).
     fn shadow_at(&self, p: DVec2) -> (f64, f64) {
-        if p.x < self.shadow_min.x
-            || p.y < self.shadow_min.y
-            || p.x > self.shadow_max.x
-            || p.y > self.shadow_max.y
-        {
+        if self.shadow.clear_at(p) {
             return (0.0, 0.0);
         }
-        let mut shade: f64 = 0.0;
-        for (a, b, r) in &self.shadow_segments {
-            let ab = *b - *a;
-            let s = if ab.length_squared() > 1e-12 {
-                ((p - *a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let d = (p - (*a + ab * s)).length();
-            let (inner, outer) = (r * (1.0 - PENUMBRA * 0.5), r * (1.0 + PENUMBRA));
-            let x = ((outer - d) / (outer - inner)).clamp(0.0, 1.0);
-            shade = shade.max(x * x * (3.0 - 2.0 * x));
-        }
+        let shade = self.shadow.shade_within(p);
         let d2 = (p - self.position_m).length_squared();
         let contact = CONTACT_SHADOW * (-d2 / (2.0 * CONTACT_RADIUS_M * CONTACT_RADIUS_M)).exp();
         (shade, contact)
@@ -137,7 +167,14 @@ impl PersonRender {
 }
 
 impl CameraView {
-    pub fn new(camera: &Camera, room: &Room, to_sun: DVec3) -> CameraView {
+    /// The static room as `camera` sees it; with `lamps_m` (the scenario has lamps or
+    /// windows) also what their light needs.
+    pub fn new(
+        camera: &Camera,
+        room: &Room,
+        to_sun: DVec3,
+        lamps_m: Option<&[DVec3]>,
+    ) -> CameraView {
         let (width, height) = (camera.width_px() as usize, camera.height_px() as usize);
         let n = width * height;
         let centre_m = camera.centre_m();
@@ -152,6 +189,7 @@ impl CameraView {
             depth_m: Vec::with_capacity(n),
             floor: Vec::with_capacity(n),
             specular: Vec::with_capacity(n),
+            local: lamps_m.map(|_| LocalView::with_capacity(n)),
         };
         for j in 0..height {
             for i in 0..width {
@@ -179,6 +217,9 @@ impl CameraView {
                 view.floor
                     .push(hit.is_floor.then(|| hit.point_m.truncate()));
                 view.specular.push(spec as f32);
+                if let (Some(local), Some(lamps)) = (&mut view.local, lamps_m) {
+                    local.push(room, hit.point_m, hit.normal, lamps);
+                }
             }
         }
         view
@@ -198,18 +239,24 @@ impl CameraView {
         rgb.clear();
         rgb.resize(self.width * self.height * 3, 0);
         let rects = person_rects(camera, people);
+        let bodies: Vec<&[super::body::Capsule]> =
+            people.iter().map(|p| p.capsules.as_slice()).collect();
+        let frame = LocalFrame::new(light, &bodies, self.to_sun);
+        let local = match &self.local {
+            Some(view) if !frame.is_dark() => Some((&frame, view)),
+            _ => None,
+        };
         // Gain amplifies the sensor's noise along with its signal.
         let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
         for j in 0..self.height {
             for i in 0..self.width {
                 let idx = j * self.width + i;
-                let mut colour = self.room_colour(idx, people, light);
+                let mut colour = self.room_colour(idx, people, light, local);
                 self.shade_people(
                     (i as u32, j as u32),
                     idx,
-                    people,
-                    &rects,
-                    light,
+                    (people, &rects),
+                    (light, local.map(|(f, _)| f)),
                     &mut colour,
                 );
                 let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
@@ -226,12 +273,19 @@ impl CameraView {
 
     /// The room's linear colour at pixel `idx`: ambient, sun and lamp highlights, the
     /// floor darkened by the people's shadows.
-    fn room_colour(&self, idx: usize, people: &[PersonRender], light: &LightingFrame) -> [f64; 3] {
+    fn room_colour(
+        &self,
+        idx: usize,
+        people: &[PersonRender],
+        light: &LightingFrame,
+        local: Option<(&LocalFrame, &LocalView)>,
+    ) -> [f64; 3] {
         let albedo = self.albedo[idx];
         let wb = light.rgb_gain;
         let mut ambient = light.ambient;
         let mut direct = light.directional * self.sun[idx] as f64;
         let mut specular = light.specular * self.specular[idx] as f64;
+        let mut sun_shade = 0.0;
         if let Some(p) = self.floor[idx] {
             let (mut shade, mut contact): (f64, f64) = (0.0, 0.0);
             for person in people {
@@ -242,10 +296,17 @@ impl CameraView {
             direct *= 1.0 - SHADOW_STRENGTH * shade;
             ambient *= 1.0 - contact;
             specular *= 1.0 - shade;
+            sun_shade = shade;
         }
         let mut colour = [0.0f64; 3];
         for c in 0..3 {
             colour[c] = albedo[c] as f64 * (ambient + direct) * wb[c] + specular;
+        }
+        if let Some((frame, view)) = local {
+            let added = frame.on_room(view, idx, self.sun[idx] as f64, sun_shade);
+            for c in 0..3 {
+                colour[c] += albedo[c] as f64 * added[c] * wb[c];
+            }
         }
         colour
     }
@@ -257,9 +318,8 @@ impl CameraView {
         &self,
         (iu, jv): (u32, u32),
         idx: usize,
-        people: &[PersonRender],
-        rects: &[Option<(u32, u32, u32, u32)>],
-        light: &LightingFrame,
+        (people, rects): (&[PersonRender], &[Option<ScreenRect>]),
+        (light, local): (&LightingFrame, Option<&LocalFrame>),
         colour: &mut [f64; 3],
     ) {
         let (to_sun, wb) = (self.to_sun, light.rgb_gain);
@@ -288,8 +348,9 @@ impl CameraView {
                     } else {
                         1.0
                     };
+                    let added = local.map_or([0.0; 3], |f| f.on_body(hit, normal));
                     for c in 0..3 {
-                        colour[c] = base[c] * weave * shading * wb[c];
+                        colour[c] = base[c] * weave * (shading + added[c]) * wb[c];
                     }
                 }
             }
@@ -297,9 +358,12 @@ impl CameraView {
     }
 }
 
+/// Columns and rows on screen: start inclusive, end exclusive.
+type ScreenRect = (u32, u32, u32, u32);
+
 /// Each person's screen rectangle (columns and rows, start inclusive, end exclusive),
 /// from a generous box around the body; `None` where it is out of view.
-fn person_rects(camera: &Camera, people: &[PersonRender]) -> Vec<Option<(u32, u32, u32, u32)>> {
+fn person_rects(camera: &Camera, people: &[PersonRender]) -> Vec<Option<ScreenRect>> {
     let body_box = |h: f64| PersonBox {
         size_x_m: 1.3,
         size_y_m: 1.3,
@@ -353,7 +417,7 @@ mod tests {
         let scenario = Scenario::builtin("single").unwrap();
         let room = Room::new(&scenario.scene, &rig, 2, 1);
         let camera = &rig.cameras()[0];
-        let view = CameraView::new(camera, &room, sun_direction(&scenario.lighting));
+        let view = CameraView::new(camera, &room, sun_direction(&scenario.lighting), None);
         let mut worst: f64 = 0.0;
         for j in (0..view.height).step_by(53).chain([view.height - 1]) {
             for i in (0..view.width).step_by(47).chain([view.width - 1]) {

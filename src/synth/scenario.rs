@@ -95,7 +95,7 @@ pub struct People {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Scene {
     /// Floor tile edge, metres.
     pub tile_m: f64,
@@ -112,7 +112,7 @@ pub struct Scene {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Lighting {
     /// Ambient and directional intensities at level 1.
     pub ambient: f64,
@@ -167,6 +167,43 @@ pub enum LightEvent {
         #[serde(default)]
         camera: Option<String>,
     },
+    /// A local light at `position_m`, on from `start_s` (until `end_s`, if given), taking
+    /// `ramp_s` to go from off to full and back. Below it the floor gets `level` times the
+    /// scene's nominal light (ambient plus directional) in addition, half that at
+    /// `radius_m` from the point below it, and less further out, as a point source would.
+    Lamp {
+        start_s: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        end_s: Option<f64>,
+        #[serde(deserialize_with = "crate::params::exact")]
+        position_m: [f64; 3],
+        radius_m: f64,
+        level: f64,
+        #[serde(default = "white", deserialize_with = "crate::params::exact")]
+        rgb: [f64; 3],
+        #[serde(default)]
+        ramp_s: f64,
+    },
+    /// Sunlight through a window: a patch on the floor, `corners_m` at `start_s` (a convex
+    /// quadrilateral), drifting at `drift_m_s`, adding `level` times the scene's nominal
+    /// light inside it, and on whatever of people and furniture the beam reaches there. With
+    /// `clouds_hz` above 0 it fades in and out about that often.
+    Window {
+        start_s: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        end_s: Option<f64>,
+        #[serde(deserialize_with = "crate::params::exact_rows")]
+        corners_m: [[f64; 2]; 4],
+        #[serde(default, deserialize_with = "crate::params::exact")]
+        drift_m_s: [f64; 2],
+        level: f64,
+        #[serde(default)]
+        clouds_hz: f64,
+    },
+}
+
+fn white() -> [f64; 3] {
+    [1.0; 3]
 }
 
 pub(super) fn default_rig() -> String {
@@ -249,9 +286,14 @@ impl Scenario {
                 scenario.rig = base.join(rig).to_string_lossy().into_owned();
             }
         }
-        scenario
-            .validate()
-            .map_err(|message| SynthError::File(FileError::content(path.to_owned(), message)))?;
+        scenario.validate().map_err(|message| {
+            let event = scenario.validate_events().err().map(|(i, _)| i);
+            let file = match event.and_then(|i| table_line(text, "[[lighting.events]]", i)) {
+                Some(line) => FileError::at_line(path.to_owned(), line, message),
+                None => FileError::content(path.to_owned(), message),
+            };
+            SynthError::File(file)
+        })?;
         Ok(scenario)
     }
 
@@ -341,24 +383,46 @@ impl Scenario {
         {
             return Err("lighting: colour_temperature_k within [1000, 20000], sun_elevation_deg within [5, 90]".into());
         }
-        for (i, e) in l.events.iter().enumerate() {
-            let (start, end) = e.span_s();
-            if !(start.is_finite() && end.is_finite() && start <= end) {
-                return Err(format!(
-                    "lighting.events[{i}]: start_s must not be after end_s"
-                ));
-            }
-            if let LightEvent::WhiteBalance { to_k, .. } = e
-                && !(1000.0..=20000.0).contains(to_k)
-            {
-                return Err(format!("lighting.events[{i}]: to_k within [1000, 20000]"));
-            }
+        self.validate_events()
+            .map_err(|(i, why)| format!("lighting.events[{i}]: {why}"))?;
+        if l.events.iter().filter(|e| e.is_local()).count() > MAX_LOCAL_LIGHTS {
+            return Err(format!(
+                "lighting.events: at most {MAX_LOCAL_LIGHTS} lamps and windows"
+            ));
         }
         Ok(())
     }
 }
 
+impl Scenario {
+    /// The first lighting event that cannot be used: its index and why.
+    fn validate_events(&self) -> Result<(), (usize, String)> {
+        for (i, e) in self.lighting.events.iter().enumerate() {
+            let (start, end) = e.span_s();
+            let end_ok = end.is_finite() || (e.is_local() && end == f64::INFINITY);
+            if !(start.is_finite() && end_ok && start <= end) {
+                return Err((i, "start_s must not be after end_s".into()));
+            }
+            e.validate().map_err(|why| (i, why))?;
+        }
+        Ok(())
+    }
+}
+
+/// The line (1-based) of the `index`-th `header` table (`[[lighting.events]]`) of `text`.
+fn table_line(text: &str, header: &str, index: usize) -> Option<u64> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with(header))
+        .nth(index)
+        .map(|(n, _)| n as u64 + 1)
+}
+
+/// The most lamps and windows a scenario may hold.
+pub const MAX_LOCAL_LIGHTS: usize = 8;
+
 impl LightEvent {
+    /// When it starts and ends (a local light without an end: infinity).
     pub fn span_s(&self) -> (f64, f64) {
         match *self {
             LightEvent::Ramp { start_s, end_s, .. }
@@ -366,6 +430,82 @@ impl LightEvent {
             | LightEvent::Flicker { start_s, end_s, .. }
             | LightEvent::WhiteBalance { start_s, end_s, .. }
             | LightEvent::Gain { start_s, end_s, .. } => (start_s, end_s),
+            LightEvent::Lamp { start_s, end_s, .. } | LightEvent::Window { start_s, end_s, .. } => {
+                (start_s, end_s.unwrap_or(f64::INFINITY))
+            }
+        }
+    }
+
+    /// Whether it lights part of the room rather than all of it.
+    pub fn is_local(&self) -> bool {
+        matches!(self, LightEvent::Lamp { .. } | LightEvent::Window { .. })
+    }
+
+    /// The values a hand-written file could get wrong, beyond the span.
+    fn validate(&self) -> Result<(), String> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        match self {
+            LightEvent::WhiteBalance { to_k, .. } if !(1000.0..=20000.0).contains(to_k) => {
+                Err("to_k within [1000, 20000]".into())
+            }
+            LightEvent::Lamp {
+                position_m,
+                radius_m,
+                level,
+                rgb,
+                ramp_s,
+                ..
+            } => {
+                if !finite(position_m) || position_m[2] <= 0.05 {
+                    return Err(
+                        "lamp: position_m must be finite, above the floor (z > 0.05)".into(),
+                    );
+                }
+                if !(radius_m.is_finite() && *radius_m > 0.0) {
+                    return Err(format!("lamp: radius_m must be positive, not {radius_m}"));
+                }
+                if !(level.is_finite() && (0.0..=10.0).contains(level)) {
+                    return Err(format!("lamp: level must be within [0, 10], not {level}"));
+                }
+                if !rgb.iter().all(|c| (0.0..=1.0).contains(c)) {
+                    return Err("lamp: rgb must be within [0, 1]".into());
+                }
+                if !(ramp_s.is_finite() && (0.0..=60.0).contains(ramp_s)) {
+                    return Err(format!(
+                        "lamp: ramp_s must be within [0, 60] s, not {ramp_s}"
+                    ));
+                }
+                Ok(())
+            }
+            LightEvent::Window {
+                corners_m,
+                drift_m_s,
+                level,
+                clouds_hz,
+                ..
+            } => {
+                if !corners_m.iter().all(|c| finite(c)) || !finite(drift_m_s) {
+                    return Err("window: corners_m and drift_m_s must be finite".into());
+                }
+                if !super::lighting::is_convex(corners_m) {
+                    return Err(
+                        "window: corners_m must be a convex quadrilateral, corners in order".into(),
+                    );
+                }
+                if drift_m_s.iter().any(|v| v.abs() > 5.0) {
+                    return Err("window: drift_m_s must be within 5 m/s".into());
+                }
+                if !(level.is_finite() && (0.0..=10.0).contains(level)) {
+                    return Err(format!("window: level must be within [0, 10], not {level}"));
+                }
+                if !(clouds_hz.is_finite() && (0.0..=10.0).contains(clouds_hz)) {
+                    return Err(format!(
+                        "window: clouds_hz must be within [0, 10], not {clouds_hz}"
+                    ));
+                }
+                Ok(())
+            }
+            _ => Ok(()),
         }
     }
 }
@@ -395,5 +535,47 @@ mod tests {
         std::fs::write(&path, "name = \"x\"\n[people]\nstart_inside = \"two\"\n").unwrap();
         let err = Scenario::load(&path).unwrap_err().to_string();
         assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_lamp_or_window_names_its_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.toml");
+        let file = |second: &str| {
+            format!(
+                "name = \"x\"\n[people]\nstart_inside = 2\n\n[[lighting.events]]\nkind = \"lamp\"\n\
+                 start_s = 1.0\nposition_m = [0.0, 0.0, 2.0]\nradius_m = 1.0\nlevel = 0.5\n\n\
+                 [[lighting.events]]\n{second}"
+            )
+        };
+        let window = "kind = \"window\"\nstart_s = 0.0\ncorners_m = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]\nlevel = 1.0\n";
+        std::fs::write(&path, file(window)).unwrap();
+        let s = Scenario::load(&path).unwrap();
+        assert_eq!(s.lighting.events.len(), 2);
+        for (bad, why) in [
+            (window.replace("level = 1.0", "level = -1.0"), "level"),
+            (
+                window.replace("[1.0, 1.0], [0.0, 1.0]", "[0.0, 1.0], [1.0, 1.0]"),
+                "convex",
+            ),
+            (
+                window.replace("level = 1.0", "level = 1.0\nclouds_hz = -2"),
+                "clouds_hz",
+            ),
+        ] {
+            std::fs::write(&path, file(&bad)).unwrap();
+            let err = Scenario::load(&path).unwrap_err().to_string();
+            assert!(err.contains("line 12") && err.contains(why), "{err}");
+        }
+        for (bad, why) in [
+            ("radius_m = 1.0", "radius_m = 0.0"),
+            ("level = 0.5", "level = 0.5\nramp_s = -1"),
+            ("level = 0.5", "level = 0.5\nrgb = [1.0, 2.0, 0.0]"),
+            ("level = 0.5", "level = 0.5\ncolour = [1.0, 1.0, 1.0]"),
+        ] {
+            std::fs::write(&path, file(window).replacen(bad, why, 1)).unwrap();
+            let err = Scenario::load(&path).unwrap_err().to_string();
+            assert!(err.contains("line 5"), "{why}: {err}");
+        }
     }
 }

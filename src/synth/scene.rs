@@ -257,6 +257,23 @@ impl Room {
     }
 }
 
+impl Room {
+    /// Whether nothing of the furniture stands between `point` and a light at `light_m`.
+    pub fn reaches(&self, point: DVec3, light_m: DVec3) -> bool {
+        let to = light_m - point;
+        let distance = to.length();
+        if distance < 1e-9 {
+            return true;
+        }
+        let dir = to / distance;
+        let start = point + dir * 1e-4;
+        !self
+            .furniture
+            .iter()
+            .any(|f| intersect_box(start, dir, f.min_m, f.max_m).is_some_and(|(t, _)| t < distance))
+    }
+}
+
 /// Slab test; the entry distance and the face normal, for rays starting outside.
 fn intersect_box(origin: DVec3, dir: DVec3, min: DVec3, max: DVec3) -> Option<(f64, DVec3)> {
     let mut t_near = f64::NEG_INFINITY;
