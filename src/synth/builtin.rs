@@ -4,13 +4,13 @@
 //! lighting timeline over the four-person scene.
 
 use super::scenario::{
-    LightEvent, Lighting, People, Scenario, Scene, default_background_frames, default_fps,
-    default_frames, default_height, default_pause, default_pause_probability, default_rig,
-    default_speed, default_stand, default_visitor_interval,
+    LightEvent, Lighting, People, Scenario, Scene, SceneChange, default_background_frames,
+    default_fps, default_frames, default_height, default_pause, default_pause_probability,
+    default_rig, default_speed, default_stand, default_visitor_interval,
 };
 
 /// Name and one-line description of each built-in scenario.
-pub const BUILTIN: [(&str, &str); 18] = [
+pub const BUILTIN: [(&str, &str); 19] = [
     (
         "single",
         "one person walking between waypoints, pausing and turning",
@@ -67,6 +67,10 @@ pub const BUILTIN: [(&str, &str); 18] = [
     (
         "window-sun",
         "four people; sunlight through a window lays a drifting patch on the floor, clouds pass",
+    ),
+    (
+        "furniture",
+        "four people; a box is put down in the area, a clutter object carried in, another taken away",
     ),
     (
         "hall-crowd-25",
@@ -161,11 +165,88 @@ impl Scenario {
         if let Some(people) = people_scenario(name) {
             return Some(base(people));
         }
+        if let Some(changes) = scene_changes(name) {
+            let mut scenario = base(four_people());
+            scenario.scene.changes = changes;
+            return Some(scenario);
+        }
         let lighting = lighting_scenario(name)?;
         Some(Scenario {
             lighting,
             ..base(four_people())
         })
+    }
+}
+
+/// The lamps and windows of a built-in local-light scenario.
+fn local_lighting(name: &str) -> Option<Lighting> {
+    let lighting = match name {
+        "desk-lamp" => Lighting {
+            events: vec![
+                LightEvent::Lamp {
+                    start_s: 2.0,
+                    end_s: Some(8.0),
+                    position_m: [1.8, -1.6, 2.0],
+                    radius_m: 1.4,
+                    level: 0.9,
+                    rgb: [1.0, 0.86, 0.66],
+                    ramp_s: 0.3,
+                },
+                LightEvent::Lamp {
+                    start_s: 5.0,
+                    end_s: None,
+                    position_m: [-2.2, 2.1, 2.3],
+                    radius_m: 1.2,
+                    level: 0.7,
+                    rgb: [1.0, 1.0, 1.0],
+                    ramp_s: 0.0,
+                },
+            ],
+            ..Lighting::default()
+        },
+        "window-sun" => Lighting {
+            events: vec![LightEvent::Window {
+                start_s: 0.5,
+                end_s: None,
+                corners_m: [[-2.8, -0.6], [-1.2, -0.6], [-0.8, 1.4], [-2.4, 1.4]],
+                drift_m_s: [0.15, -0.02],
+                level: 1.2,
+                clouds_hz: 0.3,
+            }],
+            ..Lighting::default()
+        },
+        _ => return None,
+    };
+    Some(lighting)
+}
+
+/// The furniture changes of a built-in scene-change scenario: objects 0-4 are the clutter,
+/// 5 the first placed box.
+fn scene_changes(name: &str) -> Option<Vec<SceneChange>> {
+    match name {
+        "furniture" => Some(vec![
+            SceneChange::Place {
+                at_s: 2.0,
+                position_m: [1.4, 1.3],
+                size_m: [0.6, 0.45, 0.8],
+                rgb: [0.18, 0.28, 0.55],
+            },
+            SceneChange::Move {
+                at_s: 4.0,
+                object: 2,
+                to_m: [-1.6, -1.2],
+            },
+            SceneChange::Remove {
+                at_s: 6.0,
+                object: 4,
+            },
+            SceneChange::Move {
+                at_s: 8.0,
+                object: 5,
+                to_m: [0.6, 2.0],
+            },
+        ]),
+        _ => None,
     }
 }
 
@@ -223,7 +304,9 @@ fn people_scenario(name: &str) -> Option<People> {
 
 /// The lighting of a built-in lighting scenario.
 fn lighting_scenario(name: &str) -> Option<Lighting> {
-    lighting_over_the_sequence(name).or_else(|| lighting_in_seconds(name))
+    lighting_over_the_sequence(name)
+        .or_else(|| lighting_in_seconds(name))
+        .or_else(|| local_lighting(name))
 }
 
 /// Lighting timelines placed as fractions of the default sequence length.
@@ -362,40 +445,6 @@ fn lighting_in_seconds(name: &str) -> Option<Lighting> {
                 ..Lighting::default()
             }
         }
-        "desk-lamp" => Lighting {
-            events: vec![
-                LightEvent::Lamp {
-                    start_s: 2.0,
-                    end_s: Some(8.0),
-                    position_m: [1.8, -1.6, 2.0],
-                    radius_m: 1.4,
-                    level: 0.9,
-                    rgb: [1.0, 0.86, 0.66],
-                    ramp_s: 0.3,
-                },
-                LightEvent::Lamp {
-                    start_s: 5.0,
-                    end_s: None,
-                    position_m: [-2.2, 2.1, 2.3],
-                    radius_m: 1.2,
-                    level: 0.7,
-                    rgb: [1.0, 1.0, 1.0],
-                    ramp_s: 0.0,
-                },
-            ],
-            ..Lighting::default()
-        },
-        "window-sun" => Lighting {
-            events: vec![LightEvent::Window {
-                start_s: 0.5,
-                end_s: None,
-                corners_m: [[-2.8, -0.6], [-1.2, -0.6], [-0.8, 1.4], [-2.4, 1.4]],
-                drift_m_s: [0.15, -0.02],
-                level: 1.2,
-                clouds_hz: 0.3,
-            }],
-            ..Lighting::default()
-        },
         _ => return None,
     };
     Some(lighting)

@@ -16,6 +16,8 @@
 
 mod body;
 mod builtin;
+mod changes;
+mod events;
 mod lighting;
 mod local;
 mod noise;
@@ -200,7 +202,28 @@ pub fn generate(
     let rig = load_rig(scenario)?;
     let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
     let to_sun = sun_direction(&scenario.lighting);
-    let views = camera_views(scenario, &rig, seed, to_sun);
+    let room = scene::Room::new(
+        &scenario.scene,
+        &rig,
+        scenario.lighting.specular_spots,
+        seed,
+    );
+    let (states, obstacles) = room
+        .furniture_states(&scenario.scene.changes, scenario.fps)
+        .map_err(|(i, why)| {
+            SynthError::File(FileError::content(
+                PathBuf::from(&scenario.name),
+                format!("scene.changes[{i}]: {why}"),
+            ))
+        })?;
+    let lights = lighting_at(&scenario.lighting, &[], seed, 0, scenario.fps);
+    let lamps = local::lamp_positions(&lights);
+    let lamps = (!lights.local.is_empty()).then_some(lamps.as_slice());
+    let views_of = |state: &scene::FurnitureState| {
+        let room = room.with_furniture(state.furniture.clone());
+        camera_views(&room, &rig, to_sun, lamps)
+    };
+    let mut views = views_of(&states[0]);
     prepare_output(scenario, &rig, seed, frames, out, &names)?;
 
     let mut scratch: Vec<Scratch> = rig.cameras().iter().map(|_| Scratch::default()).collect();
@@ -212,6 +235,7 @@ pub fn generate(
         scenario.scene.floor_rgb,
         scenario.scene.wall_rgb,
         seed,
+        &obstacles,
     );
     let appearances = crowd.appearances();
     let mut gt = TrackTable::default();
@@ -219,6 +243,9 @@ pub fn generate(
     lighting_csv.push('\n');
     let dt = 1.0 / scenario.fps;
     for f in 0..frames {
+        if let Some(state) = states.iter().skip(1).find(|s| s.first_frame == f) {
+            views = views_of(state);
+        }
         let light = lighting_at(&scenario.lighting, &names, seed, f, scenario.fps);
         lighting_csv.push_str(&light.csv_row());
         lighting_csv.push('\n');
@@ -250,20 +277,16 @@ pub fn generate(
     })
 }
 
-/// The room built for `rig`, and each camera's view of it (rays, surfaces, sunlight).
+/// Every camera's view of `room`, with what `lamps_m` need where the scene has local light.
 fn camera_views(
-    scenario: &Scenario,
+    room: &scene::Room,
     rig: &Rig,
-    seed: u64,
     to_sun: glam::DVec3,
+    lamps_m: Option<&[glam::DVec3]>,
 ) -> Vec<render::CameraView> {
-    let room = scene::Room::new(&scenario.scene, rig, scenario.lighting.specular_spots, seed);
-    let lights = lighting_at(&scenario.lighting, &[], seed, 0, scenario.fps);
-    let lamps = local::lamp_positions(&lights);
-    let lamps = (!lights.local.is_empty()).then_some(lamps.as_slice());
     rig.cameras()
         .par_iter()
-        .map(|c| render::CameraView::new(c, &room, to_sun, lamps))
+        .map(|c| render::CameraView::new(c, room, to_sun, lamps_m))
         .collect()
 }
 
@@ -374,6 +397,58 @@ fn record_truth(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn placed_moved_and_removed_furniture_shows_in_the_frames_and_not_in_the_background() {
+        let mut s = Scenario::builtin("single").unwrap();
+        s.fps = 1.0;
+        s.background_frames = 1;
+        s.lighting.noise_sigma = 0.0;
+        // The one person far away in a corner, standing still.
+        s.people.speed_m_s = [0.05, 0.05];
+        s.scene.changes = vec![
+            scenario::SceneChange::Place {
+                at_s: 1.0,
+                position_m: [0.5, 0.5],
+                size_m: [0.6, 0.6, 0.8],
+                rgb: [0.1, 0.2, 0.8],
+            },
+            scenario::SceneChange::Move {
+                at_s: 2.0,
+                object: s.scene.clutter_objects as usize,
+                to_m: [-0.8, 0.5],
+            },
+            scenario::SceneChange::Remove {
+                at_s: 3.0,
+                object: s.scene.clutter_objects as usize,
+            },
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        generate(&s, 4, 4, dir.path(), &|_| {}).unwrap();
+        let rig = ceiling4_rig();
+        let camera = &rig.cameras()[0];
+        let pixel = |kind: &str, frame: u32, at: [f64; 2]| {
+            let path = dir
+                .path()
+                .join(kind)
+                .join(camera.name())
+                .join(format!("{frame:06}.png"));
+            let image = image::open(path).unwrap().to_rgb8();
+            let p = camera.project(glam::DVec3::new(at[0], at[1], 0.8)).unwrap();
+            let px = image.get_pixel(p.x as u32, p.y as u32).0;
+            px[2] as i32 - px[0] as i32
+        };
+        // The box is blue; the floor is not.
+        let (here, there) = ([0.5, 0.5], [-0.8, 0.5]);
+        assert!(pixel("background", 0, here) < 10, "the room at frame 0");
+        assert!(pixel("frames", 0, here) < 10);
+        assert!(pixel("frames", 1, here) > 60, "placed");
+        assert!(
+            pixel("frames", 2, here) < 10 && pixel("frames", 2, there) > 60,
+            "moved"
+        );
+        assert!(pixel("frames", 3, there) < 10, "removed");
+    }
 
     #[test]
     fn unknown_builtin_rig_is_named() {

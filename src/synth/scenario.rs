@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::SynthError;
+pub use super::changes::{SceneChange, check_objects};
+pub use super::events::LightEvent;
 
 use crate::files::FileError;
 
@@ -109,6 +111,9 @@ pub struct Scene {
     pub wall_height_m: f64,
     /// Furniture-like boxes placed between the area and the walls.
     pub clutter_objects: u32,
+    /// Objects put down, taken away and carried elsewhere while the sequence runs.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<SceneChange>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -130,80 +135,6 @@ pub struct Lighting {
     /// Changes over time, applied in order.
     #[serde(default)]
     pub events: Vec<LightEvent>,
-}
-
-/// One change in the lighting timeline. Times are seconds from the first frame.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum LightEvent {
-    /// The light level moves linearly from `from` to `to` between the two times.
-    Ramp {
-        start_s: f64,
-        end_s: f64,
-        from: f64,
-        to: f64,
-    },
-    /// The light level jumps to `level` at `start_s` and back to 1 at `end_s`.
-    Step {
-        start_s: f64,
-        end_s: f64,
-        level: f64,
-    },
-    /// The level flickers randomly by up to `depth` (a fraction) at about `rate_hz`.
-    Flicker {
-        start_s: f64,
-        end_s: f64,
-        depth: f64,
-        rate_hz: f64,
-    },
-    /// The colour temperature moves linearly to `to_k` between the two times.
-    WhiteBalance { start_s: f64, end_s: f64, to_k: f64 },
-    /// Camera gain moves linearly from `from` to `to` (all cameras unless one is named).
-    Gain {
-        start_s: f64,
-        end_s: f64,
-        from: f64,
-        to: f64,
-        #[serde(default)]
-        camera: Option<String>,
-    },
-    /// A local light at `position_m`, on from `start_s` (until `end_s`, if given), taking
-    /// `ramp_s` to go from off to full and back. Below it the floor gets `level` times the
-    /// scene's nominal light (ambient plus directional) in addition, half that at
-    /// `radius_m` from the point below it, and less further out, as a point source would.
-    Lamp {
-        start_s: f64,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        end_s: Option<f64>,
-        #[serde(deserialize_with = "crate::params::exact")]
-        position_m: [f64; 3],
-        radius_m: f64,
-        level: f64,
-        #[serde(default = "white", deserialize_with = "crate::params::exact")]
-        rgb: [f64; 3],
-        #[serde(default)]
-        ramp_s: f64,
-    },
-    /// Sunlight through a window: a patch on the floor, `corners_m` at `start_s` (a convex
-    /// quadrilateral), drifting at `drift_m_s`, adding `level` times the scene's nominal
-    /// light inside it, and on whatever of people and furniture the beam reaches there. With
-    /// `clouds_hz` above 0 it fades in and out about that often.
-    Window {
-        start_s: f64,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        end_s: Option<f64>,
-        #[serde(deserialize_with = "crate::params::exact_rows")]
-        corners_m: [[f64; 2]; 4],
-        #[serde(default, deserialize_with = "crate::params::exact")]
-        drift_m_s: [f64; 2],
-        level: f64,
-        #[serde(default)]
-        clouds_hz: f64,
-    },
-}
-
-fn white() -> [f64; 3] {
-    [1.0; 3]
 }
 
 pub(super) fn default_rig() -> String {
@@ -248,6 +179,7 @@ impl Default for Scene {
             wall_margin_m: 1.6,
             wall_height_m: 3.0,
             clutter_objects: 5,
+            changes: Vec::new(),
         }
     }
 }
@@ -288,7 +220,13 @@ impl Scenario {
         }
         scenario.validate().map_err(|message| {
             let event = scenario.validate_events().err().map(|(i, _)| i);
-            let file = match event.and_then(|i| table_line(text, "[[lighting.events]]", i)) {
+            let change = scenario.validate_changes().err().map(|(i, _)| i);
+            let line = match (event, change) {
+                (Some(i), _) => table_line(text, "[[lighting.events]]", i),
+                (None, Some(i)) => table_line(text, "[[scene.changes]]", i),
+                (None, None) => None,
+            };
+            let file = match line {
                 Some(line) => FileError::at_line(path.to_owned(), line, message),
                 None => FileError::content(path.to_owned(), message),
             };
@@ -385,6 +323,8 @@ impl Scenario {
         }
         self.validate_events()
             .map_err(|(i, why)| format!("lighting.events[{i}]: {why}"))?;
+        self.validate_changes()
+            .map_err(|(i, why)| format!("scene.changes[{i}]: {why}"))?;
         if l.events.iter().filter(|e| e.is_local()).count() > MAX_LOCAL_LIGHTS {
             return Err(format!(
                 "lighting.events: at most {MAX_LOCAL_LIGHTS} lamps and windows"
@@ -395,6 +335,18 @@ impl Scenario {
 }
 
 impl Scenario {
+    /// The first scene change that cannot be used: its index and why.
+    fn validate_changes(&self) -> Result<(), (usize, String)> {
+        let changes = &self.scene.changes;
+        if changes.len() > 64 {
+            return Err((64, "at most 64 scene changes".into()));
+        }
+        for (i, c) in changes.iter().enumerate() {
+            c.validate().map_err(|why| (i, why))?;
+        }
+        check_objects(changes, self.scene.clutter_objects as usize)
+    }
+
     /// The first lighting event that cannot be used: its index and why.
     fn validate_events(&self) -> Result<(), (usize, String)> {
         for (i, e) in self.lighting.events.iter().enumerate() {
@@ -421,97 +373,8 @@ fn table_line(text: &str, header: &str, index: usize) -> Option<u64> {
 /// The most lamps and windows a scenario may hold.
 pub const MAX_LOCAL_LIGHTS: usize = 8;
 
-impl LightEvent {
-    /// When it starts and ends (a local light without an end: infinity).
-    pub fn span_s(&self) -> (f64, f64) {
-        match *self {
-            LightEvent::Ramp { start_s, end_s, .. }
-            | LightEvent::Step { start_s, end_s, .. }
-            | LightEvent::Flicker { start_s, end_s, .. }
-            | LightEvent::WhiteBalance { start_s, end_s, .. }
-            | LightEvent::Gain { start_s, end_s, .. } => (start_s, end_s),
-            LightEvent::Lamp { start_s, end_s, .. } | LightEvent::Window { start_s, end_s, .. } => {
-                (start_s, end_s.unwrap_or(f64::INFINITY))
-            }
-        }
-    }
-
-    /// Whether it lights part of the room rather than all of it.
-    pub fn is_local(&self) -> bool {
-        matches!(self, LightEvent::Lamp { .. } | LightEvent::Window { .. })
-    }
-
-    /// The values a hand-written file could get wrong, beyond the span.
-    fn validate(&self) -> Result<(), String> {
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-        match self {
-            LightEvent::WhiteBalance { to_k, .. } if !(1000.0..=20000.0).contains(to_k) => {
-                Err("to_k within [1000, 20000]".into())
-            }
-            LightEvent::Lamp {
-                position_m,
-                radius_m,
-                level,
-                rgb,
-                ramp_s,
-                ..
-            } => {
-                if !finite(position_m) || position_m[2] <= 0.05 {
-                    return Err(
-                        "lamp: position_m must be finite, above the floor (z > 0.05)".into(),
-                    );
-                }
-                if !(radius_m.is_finite() && *radius_m > 0.0) {
-                    return Err(format!("lamp: radius_m must be positive, not {radius_m}"));
-                }
-                if !(level.is_finite() && (0.0..=10.0).contains(level)) {
-                    return Err(format!("lamp: level must be within [0, 10], not {level}"));
-                }
-                if !rgb.iter().all(|c| (0.0..=1.0).contains(c)) {
-                    return Err("lamp: rgb must be within [0, 1]".into());
-                }
-                if !(ramp_s.is_finite() && (0.0..=60.0).contains(ramp_s)) {
-                    return Err(format!(
-                        "lamp: ramp_s must be within [0, 60] s, not {ramp_s}"
-                    ));
-                }
-                Ok(())
-            }
-            LightEvent::Window {
-                corners_m,
-                drift_m_s,
-                level,
-                clouds_hz,
-                ..
-            } => {
-                if !corners_m.iter().all(|c| finite(c)) || !finite(drift_m_s) {
-                    return Err("window: corners_m and drift_m_s must be finite".into());
-                }
-                if !super::lighting::is_convex(corners_m) {
-                    return Err(
-                        "window: corners_m must be a convex quadrilateral, corners in order".into(),
-                    );
-                }
-                if drift_m_s.iter().any(|v| v.abs() > 5.0) {
-                    return Err("window: drift_m_s must be within 5 m/s".into());
-                }
-                if !(level.is_finite() && (0.0..=10.0).contains(level)) {
-                    return Err(format!("window: level must be within [0, 10], not {level}"));
-                }
-                if !(clouds_hz.is_finite() && (0.0..=10.0).contains(clouds_hz)) {
-                    return Err(format!(
-                        "window: clouds_hz must be within [0, 10], not {clouds_hz}"
-                    ));
-                }
-                Ok(())
-            }
-            _ => Ok(()),
-        }
-    }
-}
-
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -537,45 +400,51 @@ mod tests {
         assert!(err.contains("line 3"), "{err}");
     }
 
-    #[test]
-    fn a_bad_lamp_or_window_names_its_line() {
+    /// `text` loaded from a scenario file.
+    pub(crate) fn load_text(text: &str) -> Result<Scenario, String> {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("s.toml");
-        let file = |second: &str| {
-            format!(
-                "name = \"x\"\n[people]\nstart_inside = 2\n\n[[lighting.events]]\nkind = \"lamp\"\n\
-                 start_s = 1.0\nposition_m = [0.0, 0.0, 2.0]\nradius_m = 1.0\nlevel = 0.5\n\n\
-                 [[lighting.events]]\n{second}"
-            )
+        std::fs::write(&path, text).unwrap();
+        Scenario::load(&path).map_err(|e| e.to_string())
+    }
+
+    /// A scenario file whose `header` table comes twice, first with `first` (lines 5 to
+    /// 10), then with `second` (from line 12 on).
+    pub(crate) fn two_tables(header: &str, first: &str, second: &str) -> String {
+        format!("name = \"x\"\n[people]\nstart_inside = 2\n\n{header}\n{first}\n{header}\n{second}")
+    }
+
+    const LAMP: &str = "kind = \"lamp\"\nstart_s = 1.0\nposition_m = [0.0, 0.0, 2.0]\nradius_m = 1.0\nlevel = 0.5\n";
+    const WINDOW: &str = "kind = \"window\"\nstart_s = 0.0\ncorners_m = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]\nlevel = 1.0\n";
+
+    #[test]
+    fn a_bad_lamp_or_window_names_its_line() {
+        let events = |first: &str, second: &str| {
+            load_text(&two_tables("[[lighting.events]]", first, second))
         };
-        let window = "kind = \"window\"\nstart_s = 0.0\ncorners_m = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]\nlevel = 1.0\n";
-        std::fs::write(&path, file(window)).unwrap();
-        let s = Scenario::load(&path).unwrap();
-        assert_eq!(s.lighting.events.len(), 2);
+        assert_eq!(events(LAMP, WINDOW).unwrap().lighting.events.len(), 2);
         for (bad, why) in [
-            (window.replace("level = 1.0", "level = -1.0"), "level"),
+            (WINDOW.replace("level = 1.0", "level = -1.0"), "level"),
             (
-                window.replace("[1.0, 1.0], [0.0, 1.0]", "[0.0, 1.0], [1.0, 1.0]"),
+                WINDOW.replace("[1.0, 1.0], [0.0, 1.0]", "[0.0, 1.0], [1.0, 1.0]"),
                 "convex",
             ),
             (
-                window.replace("level = 1.0", "level = 1.0\nclouds_hz = -2"),
+                WINDOW.replace("level = 1.0", "level = 1.0\nclouds_hz = -2"),
                 "clouds_hz",
             ),
         ] {
-            std::fs::write(&path, file(&bad)).unwrap();
-            let err = Scenario::load(&path).unwrap_err().to_string();
+            let err = events(LAMP, &bad).unwrap_err();
             assert!(err.contains("line 12") && err.contains(why), "{err}");
         }
-        for (bad, why) in [
+        for (good, bad) in [
             ("radius_m = 1.0", "radius_m = 0.0"),
             ("level = 0.5", "level = 0.5\nramp_s = -1"),
             ("level = 0.5", "level = 0.5\nrgb = [1.0, 2.0, 0.0]"),
             ("level = 0.5", "level = 0.5\ncolour = [1.0, 1.0, 1.0]"),
         ] {
-            std::fs::write(&path, file(window).replacen(bad, why, 1)).unwrap();
-            let err = Scenario::load(&path).unwrap_err().to_string();
-            assert!(err.contains("line 5"), "{why}: {err}");
+            let err = events(&LAMP.replacen(good, bad, 1), WINDOW).unwrap_err();
+            assert!(err.contains("line 5"), "{bad}: {err}");
         }
     }
 }

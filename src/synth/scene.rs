@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::noise::{hash_unit, value_noise};
-use super::scenario::Scene;
+use super::scenario::{Scene, SceneChange, check_objects};
 use crate::rig::Rig;
 
 /// An axis-aligned box standing on the floor.
@@ -257,7 +257,127 @@ impl Room {
     }
 }
 
+/// A box's floor footprint: its lower and upper corners.
+pub type Footprint = (DVec2, DVec2);
+
+/// The room's furniture from a frame on.
+pub struct FurnitureState {
+    pub first_frame: u32,
+    pub furniture: Vec<Furniture>,
+}
+
+impl Furniture {
+    /// Its footprint on the floor: the lower and upper corners.
+    pub fn footprint_m(&self) -> Footprint {
+        (self.min_m.truncate(), self.max_m.truncate())
+    }
+
+    /// The same box with its footprint centred on `centre_m`.
+    fn moved_to(&self, centre_m: DVec2) -> Furniture {
+        let half = (self.max_m - self.min_m).truncate() / 2.0;
+        Furniture {
+            min_m: (centre_m - half).extend(self.min_m.z),
+            max_m: (centre_m + half).extend(self.max_m.z),
+            rgb: self.rgb,
+        }
+    }
+}
+
 impl Room {
+    /// The same room with other furniture.
+    pub fn with_furniture(&self, furniture: Vec<Furniture>) -> Room {
+        Room {
+            config: self.config.clone(),
+            seed: self.seed,
+            walls_min_m: self.walls_min_m,
+            walls_max_m: self.walls_max_m,
+            furniture,
+            lamps_m: self.lamps_m.clone(),
+        }
+    }
+
+    /// The furniture over a sequence at `fps` as `changes` make it: the state at frame 0
+    /// (changes at 0 s included), then one from the first frame after each later change.
+    /// Also the footprints of every object a change puts down, carries or takes away, at
+    /// every place it stands: where people must not walk. An error names the change.
+    pub fn furniture_states(
+        &self,
+        changes: &[SceneChange],
+        fps: f64,
+    ) -> Result<(Vec<FurnitureState>, Vec<Footprint>), (usize, String)> {
+        check_objects(changes, self.furniture.len())?;
+        let clutter = self.furniture.len();
+        let mut objects: Vec<Option<Furniture>> =
+            self.furniture.iter().copied().map(Some).collect();
+        let placed: Vec<Furniture> = changes
+            .iter()
+            .filter_map(|c| match *c {
+                SceneChange::Place {
+                    position_m,
+                    size_m,
+                    rgb,
+                    ..
+                } => {
+                    let (centre, size) = (DVec2::from(position_m), DVec3::from(size_m));
+                    Some(Furniture {
+                        min_m: (centre - size.truncate() / 2.0).extend(0.0),
+                        max_m: (centre + size.truncate() / 2.0).extend(size.z),
+                        rgb,
+                    })
+                }
+                _ => None,
+            })
+            .collect();
+        objects.extend(placed.iter().map(|_| None));
+        let mut order: Vec<usize> = (0..changes.len()).collect();
+        order.sort_by(|a, b| changes[*a].at_s().total_cmp(&changes[*b].at_s()));
+        let place_index = |i: usize| {
+            clutter
+                + changes[..i]
+                    .iter()
+                    .filter(|c| matches!(c, SceneChange::Place { .. }))
+                    .count()
+        };
+        let mut touched = Vec::new();
+        let mut states: Vec<FurnitureState> = Vec::new();
+        let present = |objects: &[Option<Furniture>]| objects.iter().flatten().copied().collect();
+        states.push(FurnitureState {
+            first_frame: 0,
+            furniture: present(&objects),
+        });
+        for i in order {
+            match changes[i] {
+                SceneChange::Place { .. } => {
+                    let id = place_index(i);
+                    objects[id] = Some(placed[id - clutter]);
+                    touched.push(placed[id - clutter].footprint_m());
+                }
+                SceneChange::Remove { object, .. } => {
+                    if let Some(f) = objects[object].take() {
+                        touched.push(f.footprint_m());
+                    }
+                }
+                SceneChange::Move { object, to_m, .. } => {
+                    if let Some(f) = objects[object] {
+                        let moved = f.moved_to(DVec2::from(to_m));
+                        touched.extend([f.footprint_m(), moved.footprint_m()]);
+                        objects[object] = Some(moved);
+                    }
+                }
+            }
+            let frame = (changes[i].at_s() * fps - 1e-9).ceil().max(0.0) as u32;
+            let furniture = present(&objects);
+            match states.last_mut() {
+                Some(last) if last.first_frame == frame => last.furniture = furniture,
+                _ => states.push(FurnitureState {
+                    first_frame: frame,
+                    furniture,
+                }),
+            }
+        }
+        Ok((states, touched))
+    }
+
     /// Whether nothing of the furniture stands between `point` and a light at `light_m`.
     pub fn reaches(&self, point: DVec3, light_m: DVec3) -> bool {
         let to = light_m - point;

@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::appearance::{Appearance, dress_cast};
-use super::places::{EXIT_MARGIN_M, edge_or_door, random_apart, random_inside};
+use super::places::{EXIT_MARGIN_M, Obstacle, edge_or_door, random_apart, random_inside};
 use super::{Crowd, Walker};
 use crate::rig::TrackingArea;
 use crate::synth::scenario::People;
@@ -20,14 +20,22 @@ impl Crowd {
         floor_rgb: [f64; 3],
         wall_rgb: [f64; 3],
         seed: u64,
+        furniture: &[(DVec2, DVec2)],
     ) -> Crowd {
+        let obstacles: Vec<Obstacle> = furniture.iter().copied().map(Obstacle::around).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_C0DE);
         let appearances = dress_cast(&mut rng, config, floor_rgb, wall_rgb);
-        let mut walkers = place_cast(&mut rng, config, area, appearances);
+        let mut walkers = place_cast(&mut rng, config, (area, &obstacles), appearances);
         let pair_start = if config.crossing { 2 } else { 0 };
         let trio_start = pair_up(&mut walkers, config, pair_start);
         let cross_start = group_in_threes(&mut walkers, config, trio_start);
-        let stand_start = cross_in_pairs(&mut rng, &mut walkers, config, area, cross_start);
+        let stand_start = cross_in_pairs(
+            &mut rng,
+            &mut walkers,
+            config,
+            (area, &obstacles),
+            cross_start,
+        );
         make_standers(&mut rng, &mut walkers, config, stand_start);
         if config.crossing && config.start_inside >= 2 {
             cross_the_centre(&mut rng, &mut walkers, area);
@@ -37,6 +45,7 @@ impl Crowd {
             area: area.clone(),
             config: config.clone(),
             rng,
+            obstacles,
         }
     }
 }
@@ -46,7 +55,7 @@ impl Crowd {
 fn place_cast(
     rng: &mut ChaCha8Rng,
     config: &People,
-    area: &TrackingArea,
+    (area, obstacles): (&TrackingArea, &[Obstacle]),
     appearances: Vec<Appearance>,
 ) -> Vec<Walker> {
     let (min, max) = area.bounds_m();
@@ -57,7 +66,7 @@ fn place_cast(
         let (position_m, enter_in_s, leaves) = if resident {
             let placed: Vec<DVec2> = walkers.iter().map(|w| w.position_m).collect();
             (
-                random_apart(rng, area, 0.6, &placed),
+                random_apart(rng, area, (0.6, obstacles), &placed),
                 None,
                 config.residents_leave,
             )
@@ -78,7 +87,7 @@ fn place_cast(
             waypoints: if resident {
                 Vec::new()
             } else {
-                vec![random_inside(rng, area, 0.8)]
+                vec![random_inside(rng, area, 0.8, obstacles)]
             },
             pause_left_s: 0.0,
             enter_in_s,
@@ -86,6 +95,7 @@ fn place_cast(
             gone: false,
             companion_of: None,
             stands: false,
+            waypoint_s: 0.0,
         });
     }
     walkers
@@ -123,7 +133,7 @@ fn cross_in_pairs(
     rng: &mut ChaCha8Rng,
     walkers: &mut [Walker],
     config: &People,
-    area: &TrackingArea,
+    (area, obstacles): (&TrackingArea, &[Obstacle]),
     start: usize,
 ) -> usize {
     for k in 0..config.crossing_pairs as usize {
@@ -131,7 +141,7 @@ fn cross_in_pairs(
         if b >= config.start_inside as usize {
             break;
         }
-        let c = random_inside(rng, area, 3.5);
+        let c = random_inside(rng, area, 3.5, obstacles);
         let angle = rng.random_range(0.0..std::f64::consts::PI);
         cross_through(walkers, (a, b), c, DVec2::from_angle(angle) * 3.0);
     }

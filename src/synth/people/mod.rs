@@ -54,6 +54,8 @@ struct Walker {
     companion_of: Option<(usize, f64)>,
     /// Stands still for `stand_s` at the start and at every waypoint.
     stands: bool,
+    /// Seconds spent on the way to the current waypoint (counted only among furniture).
+    waypoint_s: f64,
 }
 
 /// The cast and their motion over time.
@@ -62,6 +64,9 @@ pub struct Crowd {
     area: TrackingArea,
     config: People,
     rng: ChaCha8Rng,
+    /// Furniture that a scene change puts down, carries or takes away, where people keep
+    /// out of at all times.
+    obstacles: Vec<places::Obstacle>,
 }
 
 /// Walkers steer away from anyone nearer than this, centre to centre.
@@ -112,7 +117,7 @@ mod tests {
     #[test]
     fn walkers_keep_speed_in_range_and_stay_near_the_area() {
         let s = Scenario::builtin("four-people").unwrap();
-        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 3);
+        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 3, &[]);
         let dt = 1.0 / 25.0;
         let mut last = crowd.poses();
         for _ in 0..500 {
@@ -142,7 +147,7 @@ mod tests {
             ("similar-clothes", 1001),
         ] {
             let s = Scenario::builtin(name).unwrap();
-            let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], seed);
+            let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], seed, &[]);
             let mut closest = f64::INFINITY;
             for _ in 0..(40 * 25) {
                 crowd.step(1.0 / 25.0);
@@ -163,9 +168,51 @@ mod tests {
     }
 
     #[test]
+    fn people_walk_around_furniture_and_keep_moving() {
+        let boxes = [
+            (DVec2::new(-0.5, -0.4), DVec2::new(0.5, 0.4)),
+            (DVec2::new(1.2, 1.0), DVec2::new(1.8, 2.2)),
+            (DVec2::new(-2.2, -2.4), DVec2::new(-1.4, -1.6)),
+        ];
+        for (name, seed) in [("crowd-8", 5), ("four-people", 6), ("pair-crossing", 7)] {
+            let s = Scenario::builtin(name).unwrap();
+            let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], seed, &boxes);
+            let start = crowd.poses();
+            let mut travelled = [0.0; 16];
+            let mut last = start.clone();
+            for _ in 0..(60 * 25) {
+                crowd.step(1.0 / 25.0);
+                let now = crowd.poses();
+                for (id, pose) in &now {
+                    for (lo, hi) in boxes {
+                        let inside = pose.position_m.cmpgt(lo - 0.2).all()
+                            && pose.position_m.cmplt(hi + 0.2).all();
+                        assert!(
+                            !inside,
+                            "{name}: person {id} at {} in a box",
+                            pose.position_m
+                        );
+                    }
+                    if let Some((_, before)) = last.iter().find(|(i, _)| i == id) {
+                        travelled[*id as usize] += pose.position_m.distance(before.position_m);
+                    }
+                }
+                last = now;
+            }
+            for (id, _) in &start {
+                assert!(
+                    travelled[*id as usize] > 8.0,
+                    "{name}: person {id} walked only {:.1} m in a minute",
+                    travelled[*id as usize]
+                );
+            }
+        }
+    }
+
+    #[test]
     fn visitors_enter_and_leave() {
         let s = Scenario::builtin("enter-leave").unwrap();
-        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 11);
+        let mut crowd = Crowd::new(&s.people, &area(), [0.5; 3], [0.7; 3], 11, &[]);
         let mut seen = std::collections::BTreeSet::new();
         let mut max_count = 0;
         for _ in 0..(60 * 25) {

@@ -15,12 +15,43 @@ const START_APART_M: f64 = PERSONAL_SPACE_M;
 /// A person who leaves is removed this far outside the area's bounds.
 pub(super) const EXIT_MARGIN_M: f64 = 1.2;
 
-/// A random point inside, at least [`START_APART_M`] from every point of `placed` where one
-/// is found in a few hundred draws (else the farthest found).
+/// How far people keep their centre from furniture: a body's half width and a little.
+pub(super) const FURNITURE_CLEARANCE_M: f64 = 0.35;
+
+/// A footprint on the floor people keep out of: a box's, grown by
+/// [`FURNITURE_CLEARANCE_M`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstacle {
+    pub min_m: DVec2,
+    pub max_m: DVec2,
+}
+
+impl Obstacle {
+    /// The obstacle a box with footprint `min_m`..`max_m` makes.
+    pub fn around((min_m, max_m): (DVec2, DVec2)) -> Obstacle {
+        let grow = DVec2::splat(FURNITURE_CLEARANCE_M);
+        Obstacle {
+            min_m: min_m - grow,
+            max_m: max_m + grow,
+        }
+    }
+
+    pub fn contains(&self, p: DVec2) -> bool {
+        p.x > self.min_m.x && p.y > self.min_m.y && p.x < self.max_m.x && p.y < self.max_m.y
+    }
+}
+
+/// Whether `p` is outside every obstacle.
+pub(super) fn clear_of(obstacles: &[Obstacle], p: DVec2) -> bool {
+    !obstacles.iter().any(|o| o.contains(p))
+}
+
+/// A random point inside, clear of `obstacles`, at least [`START_APART_M`] from every point
+/// of `placed` where one is found in a few hundred draws (else the farthest found).
 pub(super) fn random_apart(
     rng: &mut ChaCha8Rng,
     area: &TrackingArea,
-    margin_m: f64,
+    (margin_m, obstacles): (f64, &[Obstacle]),
     placed: &[DVec2],
 ) -> DVec2 {
     let clearance = |p: DVec2| {
@@ -29,12 +60,12 @@ pub(super) fn random_apart(
             .map(|q| q.distance(p))
             .fold(f64::INFINITY, f64::min)
     };
-    let mut best = random_inside(rng, area, margin_m);
+    let mut best = random_inside(rng, area, margin_m, obstacles);
     for _ in 0..300 {
         if clearance(best) >= START_APART_M {
             break;
         }
-        let p = random_inside(rng, area, margin_m);
+        let p = random_inside(rng, area, margin_m, obstacles);
         if clearance(p) > clearance(best) {
             best = p;
         }
@@ -42,9 +73,14 @@ pub(super) fn random_apart(
     best
 }
 
-/// A random point of the area at least `margin_m` inside its bounding rectangle, where one
-/// is found in a thousand draws (else the centre).
-pub(super) fn random_inside(rng: &mut ChaCha8Rng, area: &TrackingArea, margin_m: f64) -> DVec2 {
+/// A random point of the area at least `margin_m` inside its bounding rectangle and clear of
+/// `obstacles`, where one is found in a thousand draws (else the centre).
+pub(super) fn random_inside(
+    rng: &mut ChaCha8Rng,
+    area: &TrackingArea,
+    margin_m: f64,
+    obstacles: &[Obstacle],
+) -> DVec2 {
     let (min, max) = area.bounds_m();
     let (lo, hi) = (min + DVec2::splat(margin_m), max - DVec2::splat(margin_m));
     for _ in 0..1000 {
@@ -52,7 +88,7 @@ pub(super) fn random_inside(rng: &mut ChaCha8Rng, area: &TrackingArea, margin_m:
             rng.random_range(lo.x..=hi.x.max(lo.x)),
             rng.random_range(lo.y..=hi.y.max(lo.y)),
         );
-        if area.contains(p) {
+        if area.contains(p) && clear_of(obstacles, p) {
             return p;
         }
     }

@@ -7,12 +7,16 @@
 use glam::DVec2;
 use rand::Rng;
 
-use super::places::{EXIT_MARGIN_M, edge_or_door, random_inside};
+use super::places::{EXIT_MARGIN_M, Obstacle, edge_or_door, random_inside};
 use super::{Crowd, MIN_SEPARATION_M, PERSONAL_SPACE_M};
 use crate::rig::TrackingArea;
 
 const TURN_RATE_RAD_S: f64 = 2.5;
 const ARRIVE_M: f64 = 0.25;
+/// How far ahead a walker looks for furniture in its way.
+const LOOK_AHEAD_M: f64 = 1.5;
+/// Among furniture, a waypoint not reached in this long is given up.
+const GIVE_UP_S: f64 = 30.0;
 
 impl Crowd {
     /// Advances everyone by `dt_s`.
@@ -78,6 +82,7 @@ impl Crowd {
         let to = target - w.position_m;
         let step = to.clamp_length_max(w.speed_m_s.max(l.speed_m_s) * 1.3 * dt_s);
         let step = keep_apart(w.position_m, step, others);
+        let step = keep_out(w.position_m, step, &self.obstacles);
         let next = w.position_m + step;
         if may_step(&self.area, w.leaves, w.position_m, next) {
             w.position_m = next;
@@ -99,9 +104,10 @@ impl Crowd {
         let next = if self.walkers[i].leaves && self.rng.random_bool(0.35) {
             edge_or_door(&mut self.rng, self.config.doors, min, max, EXIT_MARGIN_M)
         } else {
-            random_inside(&mut self.rng, &self.area, 0.5)
+            random_inside(&mut self.rng, &self.area, 0.5, &self.obstacles)
         };
         self.walkers[i].waypoints.push(next);
+        self.walkers[i].waypoint_s = 0.0;
     }
 
     /// Walker `i` stands still, slowing its stride, while a pause lasts; whether it does.
@@ -120,6 +126,11 @@ impl Crowd {
     fn arrive(&mut self, i: usize) -> bool {
         let w = &mut self.walkers[i];
         let target = w.waypoints[0];
+        if !self.obstacles.is_empty() && w.waypoint_s > GIVE_UP_S {
+            // Furniture put down on the way (or on the waypoint): choose another.
+            w.waypoints.remove(0);
+            return true;
+        }
         if (target - w.position_m).length() >= ARRIVE_M {
             return false;
         }
@@ -150,12 +161,13 @@ impl Crowd {
     ) {
         let (min, max) = self.area.bounds_m();
         let w = &mut self.walkers[i];
-        let desired = step_aside(
-            i,
-            w.position_m,
-            (w.waypoints[0] - w.position_m).to_angle(),
-            positions,
-        );
+        let target = w.waypoints[0];
+        let mut straight = (target - w.position_m).to_angle();
+        if !self.obstacles.is_empty() {
+            w.waypoint_s += dt_s;
+            straight = around_furniture(w.position_m, target, straight, &self.obstacles);
+        }
+        let desired = step_aside(i, w.position_m, straight, positions);
         w.heading_rad = turn_towards(w.heading_rad, desired, TURN_RATE_RAD_S * dt_s);
         // Slow down while turning hard.
         let misalignment = angle_diff(desired, w.heading_rad).abs();
@@ -165,6 +177,7 @@ impl Crowd {
             DVec2::from_angle(w.heading_rad) * speed * dt_s,
             others,
         );
+        let step = keep_out(w.position_m, step, &self.obstacles);
         let next = w.position_m + step;
         if may_step(&self.area, w.leaves, w.position_m, next) {
             w.position_m = next;
@@ -213,6 +226,76 @@ fn keep_apart(from: DVec2, mut step: DVec2, others: &[DVec2]) -> DVec2 {
         let towards = step.dot(u);
         if towards > 0.0 {
             step -= u * towards;
+        }
+    }
+    step
+}
+
+/// The heading `desired` towards `target`, or, where furniture stands in the way within
+/// [`LOOK_AHEAD_M`], towards the corner around the nearest such piece that turns least.
+fn around_furniture(from: DVec2, target: DVec2, desired: f64, obstacles: &[Obstacle]) -> f64 {
+    let ahead = from + DVec2::from_angle(desired) * LOOK_AHEAD_M.min(from.distance(target));
+    let centre_distance = |o: &&Obstacle| from.distance((o.min_m + o.max_m) / 2.0);
+    let Some(o) = obstacles
+        .iter()
+        .filter(|o| crosses(o, from, ahead))
+        .min_by(|a, b| centre_distance(a).total_cmp(&centre_distance(b)))
+    else {
+        return desired;
+    };
+    let pad = 0.15;
+    let corners = [
+        DVec2::new(o.min_m.x - pad, o.min_m.y - pad),
+        DVec2::new(o.max_m.x + pad, o.min_m.y - pad),
+        DVec2::new(o.max_m.x + pad, o.max_m.y + pad),
+        DVec2::new(o.min_m.x - pad, o.max_m.y + pad),
+    ];
+    corners
+        .iter()
+        .filter(|c| !crosses(o, from, **c))
+        .map(|c| (*c - from).to_angle())
+        .min_by(|a, b| {
+            angle_diff(*a, desired)
+                .abs()
+                .total_cmp(&angle_diff(*b, desired).abs())
+        })
+        .unwrap_or(desired)
+}
+
+/// Whether the segment `a`-`b` passes through the inside of `o`.
+fn crosses(o: &Obstacle, a: DVec2, b: DVec2) -> bool {
+    let d = b - a;
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for axis in 0..2 {
+        let (lo, hi) = (o.min_m[axis], o.max_m[axis]);
+        if d[axis].abs() < 1e-12 {
+            if a[axis] <= lo || a[axis] >= hi {
+                return false;
+            }
+            continue;
+        }
+        let (mut u, mut v) = ((lo - a[axis]) / d[axis], (hi - a[axis]) / d[axis]);
+        if u > v {
+            std::mem::swap(&mut u, &mut v);
+        }
+        t0 = t0.max(u);
+        t1 = t1.min(v);
+    }
+    t0 < t1 - 1e-9
+}
+
+/// `step` from `from`, without its component across the face of any obstacle it would
+/// enter: people slide along furniture, never into it (one already inside may leave).
+fn keep_out(from: DVec2, mut step: DVec2, obstacles: &[Obstacle]) -> DVec2 {
+    for o in obstacles {
+        if o.contains(from) || !o.contains(from + step) {
+            continue;
+        }
+        if from.x <= o.min_m.x || from.x >= o.max_m.x {
+            step.x = 0.0;
+        }
+        if from.y <= o.min_m.y || from.y >= o.max_m.y {
+            step.y = 0.0;
         }
     }
     step
