@@ -186,7 +186,7 @@ fn local_lighting(name: &str) -> Option<Lighting> {
                 LightEvent::Lamp {
                     start_s: 2.0,
                     end_s: Some(8.0),
-                    position_m: [1.8, -1.6, 2.0],
+                    position_m: [1.8, -1.6, 2.4],
                     radius_m: 1.4,
                     level: 0.9,
                     rgb: [1.0, 0.86, 0.66],

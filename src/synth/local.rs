@@ -80,9 +80,12 @@ struct LampShadow(FloorShadow);
 
 impl LampShadow {
     fn new(lamp: DVec3, capsules: &[Capsule]) -> LampShadow {
-        // A point below the lamp lands on the floor along the ray from the lamp.
+        // A point below the lamp lands on the floor along the ray from the lamp; points
+        // higher than two thirds of the lamp's height are taken at that height, which keeps
+        // a shadow within three times its distance from below the lamp (and the renderer
+        // from shading the whole floor with every body).
         let project = |p: DVec3| {
-            let z = p.z.min(lamp.z - 0.05);
+            let z = p.z.min(lamp.z * (2.0 / 3.0));
             let scale = lamp.z / (lamp.z - z);
             ((lamp + (p.with_z(z) - lamp) * scale).truncate(), scale)
         };

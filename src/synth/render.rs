@@ -406,7 +406,59 @@ fn encode(colour: [f64; 3], camera_gain: f64, sigma: f32, noise: [f32; 3], out: 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::synth::body::Capsule;
     use crate::synth::{Scenario, ceiling4_rig, sun_direction};
+
+    #[test]
+    fn furniture_hides_the_person_behind_it() {
+        let rig = ceiling4_rig();
+        let scenario = Scenario::builtin("single").unwrap();
+        let room = Room::new(&scenario.scene, &rig, 2, 1);
+        let camera = &rig.cameras()[0];
+        let to_sun = sun_direction(&scenario.lighting);
+        let light = crate::synth::lighting_at(&scenario.lighting, &["a"; 4], 1, 0, 25.0);
+        // A red person 1.5 m beyond a tall blue box, on the line from the camera.
+        let eye = camera.centre_m().truncate();
+        let towards = (DVec2::ZERO - eye).normalize();
+        let (box_at, person_at) = (eye + towards * 2.5, eye + towards * 4.0);
+        let body = Capsule {
+            a: person_at.extend(0.3),
+            b: person_at.extend(1.6),
+            radius_m: 0.25,
+            rgb: [0.8, 0.05, 0.05],
+            stripes: None,
+            cloth: false,
+        };
+        let person = PersonRender::new(person_at, 1.7, 0.0, 1, vec![body], to_sun);
+        let pixel = camera.project(person_at.extend(1.0)).unwrap();
+        let colour = |room: &Room| {
+            let view = CameraView::new(camera, room, to_sun, None);
+            let mut rgb = Vec::new();
+            view.render(
+                camera,
+                std::slice::from_ref(&person),
+                &light,
+                1.0,
+                3,
+                &mut rgb,
+            );
+            let i = (pixel.y as usize * view.width + pixel.x as usize) * 3;
+            [rgb[i], rgb[i + 1], rgb[i + 2]]
+        };
+        let open = colour(&room);
+        assert!(open[0] > open[2] + 40, "the person is seen: {open:?}");
+        let mut furniture = room.furniture.clone();
+        furniture.push(crate::synth::scene::Furniture {
+            min_m: (box_at - DVec2::splat(0.3)).extend(0.0),
+            max_m: (box_at + DVec2::splat(0.3)).extend(2.2),
+            rgb: [0.1, 0.2, 0.8],
+        });
+        let hidden = colour(&room.with_furniture(furniture));
+        assert!(
+            hidden[2] > hidden[0] + 40,
+            "the box hides the person: {hidden:?}"
+        );
+    }
 
     #[test]
     fn traced_surfaces_project_back_to_their_pixels() {
