@@ -176,13 +176,19 @@ impl<'a> LocalFrame<'a> {
                     if view.lamps_seen[idx] & (1 << bit) == 0 {
                         continue;
                     }
+                    let Some((v, rgb)) = self.lamp_light(light, point, normal) else {
+                        continue;
+                    };
+                    // Shadows are looked for only where the lamp adds a visible amount.
                     let mut keep = 1.0;
-                    if point.z.abs() < 1e-3 {
+                    if point.z.abs() < 1e-3 && v > 1e-3 {
                         for shadow in &self.shadows[k] {
                             keep *= 1.0 - shadow.shade_at(point.truncate());
                         }
                     }
-                    self.add_lamp(light, point, normal, keep, &mut added);
+                    for (a, c) in added.iter_mut().zip(rgb) {
+                        *a += v * keep * c;
+                    }
                 }
                 LocalLight::Window { corners_m, level } => {
                     if sun <= 0.0 || !inside_convex(corners_m, self.beam_foot(point)) {
@@ -202,7 +208,13 @@ impl<'a> LocalFrame<'a> {
         let mut added = [0.0; 3];
         for light in &self.lights {
             match light {
-                LocalLight::Lamp { .. } => self.add_lamp(light, point, normal, 1.0, &mut added),
+                LocalLight::Lamp { .. } => {
+                    if let Some((v, rgb)) = self.lamp_light(light, point, normal) {
+                        for (a, c) in added.iter_mut().zip(rgb) {
+                            *a += v * c;
+                        }
+                    }
+                }
                 LocalLight::Window { corners_m, level } => {
                     let facing = normal.dot(self.to_sun).max(0.0) / self.to_sun.z;
                     if facing > 0.0 && inside_convex(corners_m, self.beam_foot(point)) {
@@ -220,15 +232,14 @@ impl<'a> LocalFrame<'a> {
         (point - self.to_sun * (point.z / self.to_sun.z)).truncate()
     }
 
-    /// A lamp's light at `point` facing `normal`, times `keep`, into `added`.
-    fn add_lamp(
+    /// A lamp's light at `point` facing `normal` (none where it faces away), and the
+    /// lamp's colour.
+    fn lamp_light(
         &self,
         light: &LocalLight,
         point: DVec3,
         normal: DVec3,
-        keep: f64,
-        added: &mut [f64; 3],
-    ) {
+    ) -> Option<(f64, [f64; 3])> {
         let LocalLight::Lamp {
             position_m,
             radius_m,
@@ -236,13 +247,13 @@ impl<'a> LocalFrame<'a> {
             level,
         } = light
         else {
-            return;
+            return None;
         };
         let to_lamp = *position_m - point;
         let distance = to_lamp.length().max(1e-6);
         let facing = normal.dot(to_lamp) / distance;
         if facing <= 0.0 {
-            return;
+            return None;
         }
         // The floor below gets the falloff exactly; other surfaces as they face the lamp
         // compared with the floor there.
@@ -250,10 +261,8 @@ impl<'a> LocalFrame<'a> {
         let d = to_lamp.truncate().length() / radius_m;
         let y = 1.0 + FALLOFF_C * d * d;
         let falloff = 1.0 / (y * y.sqrt());
-        let v = level * self.nominal * falloff * (facing / floor_cos).min(MAX_FACING) * keep;
-        for (a, c) in added.iter_mut().zip(rgb) {
-            *a += v * c;
-        }
+        let v = level * self.nominal * falloff * (facing / floor_cos).min(MAX_FACING);
+        Some((v, *rgb))
     }
 }
 
