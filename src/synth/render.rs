@@ -409,11 +409,17 @@ mod tests {
     use crate::synth::body::Capsule;
     use crate::synth::{Scenario, ceiling4_rig, sun_direction};
 
-    #[test]
-    fn furniture_hides_the_person_behind_it() {
+    /// The ceiling rig, the `single` scenario and its room.
+    fn single_room() -> (crate::rig::Rig, Scenario, Room) {
         let rig = ceiling4_rig();
         let scenario = Scenario::builtin("single").unwrap();
         let room = Room::new(&scenario.scene, &rig, 2, 1);
+        (rig, scenario, room)
+    }
+
+    #[test]
+    fn furniture_hides_the_person_behind_it() {
+        let (rig, scenario, room) = single_room();
         let camera = &rig.cameras()[0];
         let to_sun = sun_direction(&scenario.lighting);
         let light = crate::synth::lighting_at(&scenario.lighting, &["a"; 4], 1, 0, 25.0);
@@ -465,9 +471,7 @@ mod tests {
         // The renderer sees through the same lens model the tracker projects with: the
         // surface a pixel's ray hits must project to that pixel, corners included, where
         // the distortion is strongest.
-        let rig = ceiling4_rig();
-        let scenario = Scenario::builtin("single").unwrap();
-        let room = Room::new(&scenario.scene, &rig, 2, 1);
+        let (rig, scenario, room) = single_room();
         let camera = &rig.cameras()[0];
         let view = CameraView::new(camera, &room, sun_direction(&scenario.lighting), None);
         let mut worst: f64 = 0.0;
