@@ -8,6 +8,7 @@ use glam::{DVec2, DVec3};
 use super::body::Capsule;
 use super::lighting::{LightingFrame, LocalLight, inside_convex};
 use super::render::FloorShadow;
+use super::scenario::{LightEvent, Lighting};
 use super::scene::Room;
 
 /// `c` in a lamp's floor falloff `(1 + c (d / r)^2)^(-3/2)`: a point source's shape, half
@@ -62,16 +63,19 @@ impl LocalView {
     }
 }
 
-/// Where the lamps of a lighting timeline stand (they do not move), in event order.
-pub fn lamp_positions(light: &LightingFrame) -> Vec<DVec3> {
-    light
-        .local
-        .iter()
-        .filter_map(|(_, l)| match l {
-            LocalLight::Lamp { position_m, .. } => Some(*position_m),
-            LocalLight::Window { .. } => None,
-        })
-        .collect()
+/// Where the lamps of a lighting timeline stand (they do not move), in event order; `None`
+/// where it has neither lamps nor windows (the renderer then keeps nothing for them).
+pub fn lamp_positions(lighting: &Lighting) -> Option<Vec<DVec3>> {
+    lighting.events.iter().any(LightEvent::is_local).then(|| {
+        lighting
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                LightEvent::Lamp { position_m, .. } => Some(DVec3::from(*position_m)),
+                _ => None,
+            })
+            .collect()
+    })
 }
 
 /// A person's shadow on the floor from one lamp: the body's capsules projected from the
@@ -106,14 +110,31 @@ impl LampShadow {
     }
 }
 
+/// A lamp that is on in this frame, as [`LocalFrame`] shades with it.
+struct LitLamp {
+    position_m: DVec3,
+    radius_m: f64,
+    rgb: [f64; 3],
+    level: f64,
+    /// Its bit in [`LocalView`]'s mask.
+    bit: u8,
+    /// Every person's shadow from it.
+    shadows: Vec<LampShadow>,
+}
+
+/// A lamp or a window that is on, in the order of the scenario's events.
+enum Lit<'a> {
+    Lamp(LitLamp),
+    Window {
+        corners_m: &'a [DVec2; 4],
+        level: f64,
+    },
+}
+
 /// One frame's local light, ready to shade pixels: the lamps and windows that are on, and
 /// per lamp the people's shadows from it.
 pub struct LocalFrame<'a> {
-    lights: Vec<&'a LocalLight>,
-    /// Per light, the bit of its lamp in [`LocalView`]'s mask (windows: none).
-    lamp_bits: Vec<Option<u8>>,
-    /// Per light (lamps only), every person's shadow from it.
-    shadows: Vec<Vec<LampShadow>>,
+    lights: Vec<Lit<'a>>,
     to_sun: DVec3,
     nominal: f64,
 }
@@ -121,33 +142,46 @@ pub struct LocalFrame<'a> {
 impl<'a> LocalFrame<'a> {
     /// The lights of `light` that are on, with the shadows of the people's `bodies`.
     pub fn new(light: &'a LightingFrame, bodies: &[&[Capsule]], to_sun: DVec3) -> LocalFrame<'a> {
-        let mut frame = LocalFrame {
-            lights: Vec::new(),
-            lamp_bits: Vec::new(),
-            shadows: Vec::new(),
+        let mut lights = Vec::new();
+        let mut bit = 0u8;
+        for (_, l) in &light.local {
+            match *l {
+                LocalLight::Lamp {
+                    position_m,
+                    radius_m,
+                    rgb,
+                    level,
+                } => {
+                    if level > 0.0 {
+                        lights.push(Lit::Lamp(LitLamp {
+                            position_m,
+                            radius_m,
+                            rgb,
+                            level,
+                            bit,
+                            shadows: bodies
+                                .iter()
+                                .map(|capsules| LampShadow::new(position_m, capsules))
+                                .collect(),
+                        }));
+                    }
+                    bit += 1;
+                }
+                LocalLight::Window {
+                    ref corners_m,
+                    level,
+                } => {
+                    if level > 0.0 {
+                        lights.push(Lit::Window { corners_m, level });
+                    }
+                }
+            }
+        }
+        LocalFrame {
+            lights,
             to_sun,
             nominal: light.nominal,
-        };
-        let mut lamp = 0u8;
-        for (_, l) in &light.local {
-            let bit = matches!(l, LocalLight::Lamp { .. }).then_some(lamp);
-            if bit.is_some() {
-                lamp += 1;
-            }
-            if l.level() <= 0.0 {
-                continue;
-            }
-            frame.shadows.push(match l {
-                LocalLight::Lamp { position_m, .. } => bodies
-                    .iter()
-                    .map(|capsules| LampShadow::new(*position_m, capsules))
-                    .collect(),
-                LocalLight::Window { .. } => Vec::new(),
-            });
-            frame.lights.push(l);
-            frame.lamp_bits.push(bit);
         }
-        frame
     }
 
     pub fn is_dark(&self) -> bool {
@@ -167,30 +201,27 @@ impl<'a> LocalFrame<'a> {
         let point = DVec3::from(view.point_m[idx].map(f64::from));
         let normal = AXES[view.axis[idx] as usize];
         let mut added = [0.0; 3];
-        for (k, light) in self.lights.iter().enumerate() {
+        for light in &self.lights {
             match light {
-                LocalLight::Lamp { .. } => {
-                    let Some(bit) = self.lamp_bits[k] else {
-                        continue;
-                    };
-                    if view.lamps_seen[idx] & (1 << bit) == 0 {
+                Lit::Lamp(lamp) => {
+                    if view.lamps_seen[idx] & (1 << lamp.bit) == 0 {
                         continue;
                     }
-                    let Some((v, rgb)) = self.lamp_light(light, point, normal) else {
+                    let Some(v) = self.lamp_light(lamp, point, normal) else {
                         continue;
                     };
                     // Shadows are looked for only where the lamp adds a visible amount.
                     let mut keep = 1.0;
                     if point.z.abs() < 1e-3 && v > 1e-3 {
-                        for shadow in &self.shadows[k] {
+                        for shadow in &lamp.shadows {
                             keep *= 1.0 - shadow.shade_at(point.truncate());
                         }
                     }
-                    for (a, c) in added.iter_mut().zip(rgb) {
+                    for (a, c) in added.iter_mut().zip(lamp.rgb) {
                         *a += v * keep * c;
                     }
                 }
-                LocalLight::Window { corners_m, level } => {
+                Lit::Window { corners_m, level } => {
                     if sun <= 0.0 || !inside_convex(corners_m, self.beam_foot(point)) {
                         continue;
                     }
@@ -208,14 +239,14 @@ impl<'a> LocalFrame<'a> {
         let mut added = [0.0; 3];
         for light in &self.lights {
             match light {
-                LocalLight::Lamp { .. } => {
-                    if let Some((v, rgb)) = self.lamp_light(light, point, normal) {
-                        for (a, c) in added.iter_mut().zip(rgb) {
+                Lit::Lamp(lamp) => {
+                    if let Some(v) = self.lamp_light(lamp, point, normal) {
+                        for (a, c) in added.iter_mut().zip(lamp.rgb) {
                             *a += v * c;
                         }
                     }
                 }
-                LocalLight::Window { corners_m, level } => {
+                Lit::Window { corners_m, level } => {
                     let facing = normal.dot(self.to_sun).max(0.0) / self.to_sun.z;
                     if facing > 0.0 && inside_convex(corners_m, self.beam_foot(point)) {
                         let v = level * self.nominal * facing.min(MAX_FACING);
@@ -232,24 +263,10 @@ impl<'a> LocalFrame<'a> {
         (point - self.to_sun * (point.z / self.to_sun.z)).truncate()
     }
 
-    /// A lamp's light at `point` facing `normal` (none where it faces away), and the
-    /// lamp's colour.
-    fn lamp_light(
-        &self,
-        light: &LocalLight,
-        point: DVec3,
-        normal: DVec3,
-    ) -> Option<(f64, [f64; 3])> {
-        let LocalLight::Lamp {
-            position_m,
-            radius_m,
-            rgb,
-            level,
-        } = light
-        else {
-            return None;
-        };
-        let to_lamp = *position_m - point;
+    /// `lamp`'s light at `point` facing `normal` (none where it faces away), before its
+    /// colour.
+    fn lamp_light(&self, lamp: &LitLamp, point: DVec3, normal: DVec3) -> Option<f64> {
+        let to_lamp = lamp.position_m - point;
         let distance = to_lamp.length().max(1e-6);
         let facing = normal.dot(to_lamp) / distance;
         if facing <= 0.0 {
@@ -258,11 +275,10 @@ impl<'a> LocalFrame<'a> {
         // The floor below gets the falloff exactly; other surfaces as they face the lamp
         // compared with the floor there.
         let floor_cos = (to_lamp.z / distance).max(1.0 / MAX_FACING);
-        let d = to_lamp.truncate().length() / radius_m;
+        let d = to_lamp.truncate().length() / lamp.radius_m;
         let y = 1.0 + FALLOFF_C * d * d;
         let falloff = 1.0 / (y * y.sqrt());
-        let v = level * self.nominal * falloff * (facing / floor_cos).min(MAX_FACING);
-        Some((v, *rgb))
+        Some(lamp.level * self.nominal * falloff * (facing / floor_cos).min(MAX_FACING))
     }
 }
 
@@ -271,7 +287,6 @@ mod tests {
     use super::*;
     use crate::synth::lighting::lighting_at;
     use crate::synth::render::CameraView;
-    use crate::synth::scenario::LightEvent;
     use crate::synth::{Scenario, ceiling4_rig, sun_direction};
 
     #[test]
@@ -293,7 +308,7 @@ mod tests {
         let to_sun = sun_direction(&scenario.lighting);
         let frame = (t_s * scenario.fps).round() as u32;
         let light = lighting_at(&scenario.lighting, &["a"; 4], 1, frame, scenario.fps);
-        let lamps = lamp_positions(&light);
+        let lamps = lamp_positions(&scenario.lighting).unwrap_or_default();
         let camera = rig.cameras()[0].clone();
         let view = CameraView::new(&camera, &room, to_sun, Some(&lamps));
         let mut rgb = Vec::new();

@@ -216,12 +216,10 @@ pub fn generate(
                 format!("scene.changes[{i}]: {why}"),
             ))
         })?;
-    let lights = lighting_at(&scenario.lighting, &[], seed, 0, scenario.fps);
-    let lamps = local::lamp_positions(&lights);
-    let lamps = (!lights.local.is_empty()).then_some(lamps.as_slice());
+    let lamps = local::lamp_positions(&scenario.lighting);
     let views_of = |state: &scene::FurnitureState| {
         let room = room.with_furniture(state.furniture.clone());
-        camera_views(&room, &rig, to_sun, lamps)
+        camera_views(&room, &rig, to_sun, lamps.as_deref())
     };
     let mut views = views_of(&states[0]);
     prepare_output(scenario, &rig, seed, frames, out, &names)?;

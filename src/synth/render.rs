@@ -239,13 +239,14 @@ impl CameraView {
         rgb.clear();
         rgb.resize(self.width * self.height * 3, 0);
         let rects = person_rects(camera, people);
-        let bodies: Vec<&[super::body::Capsule]> =
-            people.iter().map(|p| p.capsules.as_slice()).collect();
-        let frame = LocalFrame::new(light, &bodies, self.to_sun);
-        let local = match &self.local {
-            Some(view) if !frame.is_dark() => Some((&frame, view)),
-            _ => None,
-        };
+        let frame = self.local.as_ref().map(|view| {
+            let bodies: Vec<&[Capsule]> = people.iter().map(|p| p.capsules.as_slice()).collect();
+            (LocalFrame::new(light, &bodies, self.to_sun), view)
+        });
+        let local = frame
+            .as_ref()
+            .filter(|(frame, _)| !frame.is_dark())
+            .map(|(frame, view)| (frame, *view));
         // Gain amplifies the sensor's noise along with its signal.
         let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
         for j in 0..self.height {

@@ -218,14 +218,8 @@ impl Scenario {
                 scenario.rig = base.join(rig).to_string_lossy().into_owned();
             }
         }
-        scenario.validate().map_err(|message| {
-            let event = scenario.validate_events().err().map(|(i, _)| i);
-            let change = scenario.validate_changes().err().map(|(i, _)| i);
-            let line = match (event, change) {
-                (Some(i), _) => table_line(text, "[[lighting.events]]", i),
-                (None, Some(i)) => table_line(text, "[[scene.changes]]", i),
-                (None, None) => None,
-            };
+        scenario.check().map_err(|(entry, message)| {
+            let line = entry.and_then(|(header, i)| table_line(text, header, i));
             let file = match line {
                 Some(line) => FileError::at_line(path.to_owned(), line, message),
                 None => FileError::content(path.to_owned(), message),
@@ -237,6 +231,31 @@ impl Scenario {
 
     /// Checks ranges a hand-written file could get wrong.
     pub fn validate(&self) -> Result<(), String> {
+        self.check().map_err(|(_, message)| message)
+    }
+
+    /// [`Self::validate`], with the list entry the message is about where it is one: the
+    /// header of its table (`[[lighting.events]]`) and its index.
+    fn check(&self) -> Result<(), (Option<ListEntry>, String)> {
+        self.validate_tables().map_err(|message| (None, message))?;
+        self.validate_events().map_err(|(i, why)| {
+            let message = format!("lighting.events[{i}]: {why}");
+            (Some(("[[lighting.events]]", i)), message)
+        })?;
+        self.validate_changes().map_err(|(i, why)| {
+            let message = format!("scene.changes[{i}]: {why}");
+            (Some(("[[scene.changes]]", i)), message)
+        })?;
+        let local = self.lighting.events.iter().filter(|e| e.is_local()).count();
+        if local > MAX_LOCAL_LIGHTS {
+            let message = format!("lighting.events: at most {MAX_LOCAL_LIGHTS} lamps and windows");
+            return Err((None, message));
+        }
+        Ok(())
+    }
+
+    /// The people, scene and lighting tables' own values.
+    fn validate_tables(&self) -> Result<(), String> {
         let p = &self.people;
         let range_ok = |r: [f64; 2], lo: f64, hi: f64| {
             r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1] && r[1] <= hi
@@ -321,15 +340,6 @@ impl Scenario {
         {
             return Err("lighting: colour_temperature_k within [1000, 20000], sun_elevation_deg within [5, 90]".into());
         }
-        self.validate_events()
-            .map_err(|(i, why)| format!("lighting.events[{i}]: {why}"))?;
-        self.validate_changes()
-            .map_err(|(i, why)| format!("scene.changes[{i}]: {why}"))?;
-        if l.events.iter().filter(|e| e.is_local()).count() > MAX_LOCAL_LIGHTS {
-            return Err(format!(
-                "lighting.events: at most {MAX_LOCAL_LIGHTS} lamps and windows"
-            ));
-        }
         Ok(())
     }
 }
@@ -360,6 +370,9 @@ impl Scenario {
         Ok(())
     }
 }
+
+/// An entry of a list of tables: its header (`[[lighting.events]]`) and its index.
+type ListEntry = (&'static str, usize);
 
 /// The line (1-based) of the `index`-th `header` table (`[[lighting.events]]`) of `text`.
 fn table_line(text: &str, header: &str, index: usize) -> Option<u64> {

@@ -249,11 +249,16 @@ impl Room {
 
     /// Whether the directional light reaches a point (only furniture casts static shadows).
     pub fn sunlit(&self, point: DVec3, to_sun: DVec3) -> bool {
-        let start = point + to_sun * 1e-4;
-        !self
-            .furniture
-            .iter()
-            .any(|f| intersect_box(start, to_sun, f.min_m, f.max_m).is_some())
+        !self.blocked(point, to_sun, f64::INFINITY)
+    }
+
+    /// Whether furniture stands on the ray from `point` along unit `dir` within
+    /// `distance_m` (the ray starts just off the surface at `point`).
+    fn blocked(&self, point: DVec3, dir: DVec3, distance_m: f64) -> bool {
+        let start = point + dir * 1e-4;
+        self.furniture.iter().any(|f| {
+            intersect_box(start, dir, f.min_m, f.max_m).is_some_and(|(t, _)| t < distance_m)
+        })
     }
 }
 
@@ -385,12 +390,7 @@ impl Room {
         if distance < 1e-9 {
             return true;
         }
-        let dir = to / distance;
-        let start = point + dir * 1e-4;
-        !self
-            .furniture
-            .iter()
-            .any(|f| intersect_box(start, dir, f.min_m, f.max_m).is_some_and(|(t, _)| t < distance))
+        !self.blocked(point, to / distance, distance)
     }
 }
 
