@@ -21,7 +21,7 @@ pub use grid::DetectionGrid;
 pub use params::{DEFAULT_MAX_CELLS, DetectParams};
 pub use scan::{
     Detection, OCCUPANCY_NEAR_TARGET, OCCUPANCY_OUTSIDE, OCCUPANCY_TOO_FEW_CAMERAS, OccupancyMap,
-    occupancy,
+    occupancy, top_occupancy,
 };
 
 #[cfg(test)]

@@ -15,6 +15,11 @@ pub struct DetectParams {
     /// the tracker sets it to [`crate::track::TrackerConfig::min_views`].
     #[serde(skip)]
     pub min_cameras: usize,
+    /// A person is tall: a detection becomes a target only where the top band of its box
+    /// (from 1.35 m up: head and shoulders) is at least this full, on average over the
+    /// cameras that see it unoccluded. An object put down (a box, a chair, a cabinet
+    /// lower than 1.35 m) fills the lower bands, not this. 0 turns it off.
+    pub min_top_occupancy: f64,
     /// Detections closer than this to a stronger one are suppressed.
     pub nms_radius_m: f64,
     /// Cells closer than this to an existing target are not scanned.
@@ -50,6 +55,7 @@ impl Default for DetectParams {
             cell_m: 0.1,
             min_occupancy: 0.4,
             min_camera_occupancy: 0.25,
+            min_top_occupancy: 0.35,
             min_cameras: 2,
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,

@@ -341,3 +341,11 @@ pub fn occupancy(seg: &Segmentation, region: &Region) -> f64 {
         .sum();
     inside as f64 / region.area_px().max(1) as f64
 }
+
+/// Foreground fraction of a region's top band (for the 1.8 m box, from 1.35 m up): a
+/// standing or walking person's head and shoulders, and what an object lower than that, or
+/// a patch of light on the floor seen steeply, leaves mostly empty.
+pub fn top_occupancy(seg: &Segmentation, region: &Region) -> f64 {
+    let top = &region.bands[crate::occlusion::BANDS - 1];
+    seg.count(top.u0, top.u1, top.v0, top.v1) as f64 / top.area_px().max(1) as f64
+}

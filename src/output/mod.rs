@@ -55,6 +55,7 @@ impl ImageFormat {
 
 use crate::eval::TrackFormat;
 use crate::files::FileError;
+use crate::segment::UpkeepReport;
 use crate::track::{Removal, StageTimes, StepReport, Tracker};
 
 /// What output returns when a file cannot be written.
@@ -150,7 +151,30 @@ pub struct FrameRecord {
     /// With adaptive fusion, per camera and cue: the class of its latest rating (`null`
     /// before the first) and the weight it has now (0: dropped there). Empty without.
     pub ratings: crate::rating::CueWeights,
+    /// Per camera of the rig: what keeping its background model up to date did in this
+    /// frame set; `null` for a camera that delivered no frame (or with `[background]
+    /// keep_up = false`, or from camera nodes).
+    pub background: BTreeMap<String, Option<BackgroundRecord>>,
     pub stages_ms: StageTimes,
+}
+
+/// One camera's background upkeep in one frame set, as fractions of its image.
+#[derive(Debug, Serialize)]
+pub struct BackgroundRecord {
+    /// Pixels absorbed into the background model in this frame set.
+    pub updated: f64,
+    /// Pixels that differ from the model outside every box, counting towards absorption.
+    pub waiting: f64,
+}
+
+impl BackgroundRecord {
+    pub fn new(report: &UpkeepReport, image_px: u64) -> BackgroundRecord {
+        let fraction = |px: u32| px as f64 / image_px.max(1) as f64;
+        BackgroundRecord {
+            updated: fraction(report.absorbed_px),
+            waiting: fraction(report.waiting_px),
+        }
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -228,6 +252,15 @@ impl FrameRecord {
                 .map(|&(id, reason)| RemovedRecord { id, reason })
                 .collect(),
             swapped: report.swapped.iter().map(|&(a, b)| [a, b]).collect(),
+            background: names
+                .iter()
+                .zip(&report.background)
+                .zip(tracker.background().cameras.iter())
+                .map(|((n, r), bg)| {
+                    let image_px = bg.width_px as u64 * bg.height_px as u64;
+                    (n.clone(), r.map(|r| BackgroundRecord::new(&r, image_px)))
+                })
+                .collect(),
             stages_ms: report.stage_ms,
         }
     }

@@ -12,6 +12,7 @@
 pub mod hsv;
 pub mod light;
 mod shadow;
+pub mod upkeep;
 
 pub use shadow::{FloorViews, NO_PIXEL, ShadowColours};
 
@@ -20,6 +21,7 @@ use multiversion::multiversion;
 
 pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
 pub use light::Light;
+pub use upkeep::{Upkeep, UpkeepParams, UpkeepReport};
 
 use glam::DVec2;
 

@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use image::RgbImage;
 
+use crate::background::CameraBackground;
 use crate::cue::CueName;
 use crate::cue::score::TargetJob;
 use crate::gpu::cues::{CueJob, CueLayouts, GpuCue, Submission};
@@ -439,6 +440,17 @@ impl Scorer for GpuStages {
         let scorer = GpuStages::for_backend(Backend::Gpu, setup)?;
         tracing::info!("background replaced ({label})");
         Ok(scorer)
+    }
+
+    fn write_background(
+        &mut self,
+        c: usize,
+        background: &CameraBackground,
+    ) -> Result<(), GpuError> {
+        let (ctx, segment) = (&self.ctx, &mut self.segment);
+        crate::gpu::scoped(ctx, "background upkeep", || {
+            segment.write_background(ctx, c, background)
+        })
     }
 
     fn kernel_ms(&self) -> Vec<(&'static str, f64)> {

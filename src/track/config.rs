@@ -8,7 +8,7 @@ use crate::detect::DetectParams;
 use crate::geometry::PersonBox;
 pub use crate::params::InvalidParameter;
 use crate::rating::RatingParams;
-use crate::segment::SegmentParams;
+use crate::segment::{SegmentParams, UpkeepParams};
 
 /// Paper default for the global particle budget N_p.
 pub const DEFAULT_PARTICLES: usize = 2000;
@@ -120,8 +120,19 @@ pub struct TrackerConfig {
     /// models better than the other's by more than this (the sum of the two mean
     /// Bhattacharyya coefficients; `inf`: colour never rules a trade out).
     pub swap_appearance_margin: f64,
+    /// A target that has not moved since its registration and whose box's top band has
+    /// been emptier than a person's (`[detect] min_top_occupancy`) in this many more frame
+    /// sets than not is an object, not a person, and is removed (0: never).
+    pub object_frames: u32,
+    /// A target registered more than `[background] absorb_s` after tracking started that
+    /// has not moved 0.5 m from where it was registered within this many seconds is an
+    /// object put down, and is removed (people walk in; a person who is first seen
+    /// standing still is not told from one: docs/DESIGN.md).
+    pub still_object_s: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
+    /// Keeping the background model up to date while tracking (`[background]`).
+    pub background: UpkeepParams,
     pub detect: DetectParams,
     /// The cues and their fusion (`[cue]`, `[cue.NAME]`).
     pub cue: CueConfig,
@@ -164,8 +175,11 @@ impl Default for TrackerConfig {
             confirm_frames: 3,
             confirm_radius_m: 0.25,
             partial_view_fraction: 0.15,
+            object_frames: 25,
+            still_object_s: 2.0,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
+            background: UpkeepParams::default(),
             detect: DetectParams::default(),
             cue: CueConfig::default(),
             rating: RatingParams::default(),
@@ -287,7 +301,19 @@ impl TrackerConfig {
             ("shape.size_x_m", self.shape.size_x_m),
             ("shape.size_y_m", self.shape.size_y_m),
             ("shape.height_m", self.shape.height_m),
-        ])
+            ("background.absorb_s", self.background.absorb_s),
+            ("still_object_s", self.still_object_s),
+        ])?;
+        if !(self.background.guard_margin.is_finite() && self.background.guard_margin >= 0.0) {
+            return Err(InvalidParameter::new(
+                "background.guard_margin",
+                format!(
+                    "must be 0 or more (a fraction of a box's size), not {}",
+                    self.background.guard_margin
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The close-pass judging, the end bands and the views a target needs.

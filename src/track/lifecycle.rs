@@ -6,6 +6,7 @@ use serde::Serialize;
 use super::Tracker;
 use super::weigh::overlap_free;
 use crate::cue::colour::Appearance;
+use crate::detect::top_occupancy;
 use crate::occlusion::{Region, Span};
 
 /// Unsupported targets closer than this take each other's support away: only the weakest
@@ -20,7 +21,20 @@ pub enum Removal {
     Lost,
     Coasted,
     Duplicate,
+    /// It never moved and its box's top band stayed emptier than a person's: an object
+    /// put down, or light on the floor, registered in passing.
+    Object,
 }
+
+/// A detection this near where a target was removed as an object is that object...
+pub(super) const OBJECT_PLACE_M: f64 = 0.5;
+/// ...for this many times `[background] absorb_s` after the removal: by then the object,
+/// guarded by nothing, is background.
+const OBJECT_PLACE_S_PER_ABSORB_S: f64 = 2.0;
+
+/// A target that has been this far from where it was registered has walked: it is a
+/// person, whatever shape it takes later (sitting, bending down).
+pub(super) const MOVED_M: f64 = 0.5;
 
 /// With `min_views = 1`, two targets whose boxes overlap by at least this fraction of the
 /// smaller one in every camera that sees both are on one silhouette.
@@ -34,6 +48,7 @@ impl Tracker {
         let ids: Vec<u64> = self.targets.iter().map(|t| t.id).collect();
         self.take_models(&regions);
         self.update_support(&regions);
+        self.update_stature(&regions);
         let mut removed = self.remove_expired();
         self.remove_merged(&ids, &regions, &mut removed);
         let projected = std::mem::take(&mut self.projected);
@@ -127,6 +142,61 @@ impl Tracker {
 
     /// Removes the targets that left the area, were lost, coasted too long or stayed
     /// unsupported.
+    /// Whether each target has walked since its registration, and for how long one that has
+    /// not has looked like an object: its box's top band, on average over the cameras that
+    /// see it unoccluded, emptier than [`crate::detect::DetectParams::min_top_occupancy`].
+    fn update_stature(&mut self, regions: &[Vec<Option<Region>>]) {
+        let min_top = self.config.detect.min_top_occupancy;
+        let (absorb_s, object_frames) =
+            (self.config.background.absorb_s, self.config.object_frames);
+        let still_object_s = self.config.still_object_s;
+        let now_s = self.last_timestamp_s.unwrap_or(0.0);
+        let started_s = self.first_timestamp_s.unwrap_or(now_s);
+        // The places of removed objects are kept until they can have become background.
+        self.object_places
+            .retain(|(_, removed_s)| now_s - removed_s < OBJECT_PLACE_S_PER_ABSORB_S * absorb_s);
+        for (target, regions) in self.targets.iter_mut().zip(regions) {
+            let floor_m = target.position_m.truncate();
+            target.has_moved |= floor_m.distance(target.registered_m) > MOVED_M;
+            if target.has_moved {
+                target.object_frames = 0;
+                continue;
+            }
+            // Nobody appears in the middle of a room and stands there: a person walks in.
+            // A target registered after tracking started that has not moved since, for
+            // `still_object_s`, is an object put down.
+            if target.registered_s - started_s >= absorb_s
+                && now_s - target.registered_s >= still_object_s
+            {
+                target.object_frames = target.object_frames.max(object_frames);
+                continue;
+            }
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (c, region) in regions.iter().enumerate() {
+                if let (true, Some(region), Some(seg)) =
+                    (target.visible[c], region, &self.segmentations[c])
+                {
+                    sum += top_occupancy(seg, region);
+                    n += 1;
+                }
+            }
+            // A frame set that looks like a person takes one that did not back, so that an
+            // object whose top band flickers about the threshold is still told.
+            if n > 0 && sum < min_top * n as f64 {
+                target.object_frames += 1;
+            } else if n > 0 {
+                target.object_frames = target.object_frames.saturating_sub(1);
+            }
+        }
+    }
+
+    /// Whether a detection at `position_m` is at the place of a removed object.
+    pub(super) fn at_object_place(&self, position_m: glam::DVec2) -> bool {
+        self.object_places
+            .iter()
+            .any(|(p, _)| p.distance(position_m) < OBJECT_PLACE_M)
+    }
+
     fn remove_expired(&mut self) -> Vec<(u64, Removal)> {
         let mut removed = Vec::new();
         let area = self.rig.area().clone();
@@ -138,6 +208,8 @@ impl Tracker {
             }
         }
         let config = &self.config;
+        let now_s = self.last_timestamp_s.unwrap_or(0.0);
+        let object_places = &mut self.object_places;
         // Of unsupported targets near each other (they take each other's support away),
         // only the weakest goes; the others get their support back once it has.
         let expired: Vec<usize> = (0..self.targets.len())
@@ -167,11 +239,16 @@ impl Tracker {
                 Some(Removal::Coasted)
             } else if t.unsupported_frames >= config.unsupported_frames && !spared.contains(&t.id) {
                 Some(Removal::Duplicate)
+            } else if config.object_frames > 0 && t.object_frames >= config.object_frames {
+                Some(Removal::Object)
             } else {
                 None
             };
             if let Some(why) = why {
                 removed.push((t.id, why));
+                if why == Removal::Object {
+                    object_places.push((t.position_m.truncate(), now_s));
+                }
             }
             why.is_none()
         });

@@ -14,7 +14,9 @@
 //!    its likelihood for [`TrackerConfig::lost_frames`] frames or coasted too long is
 //!    removed; of two targets closer than [`TrackerConfig::merge_distance_m`] the weaker is
 //!    removed, so two filters never settle on one person;
-//! 5. the detection scan registers new targets; the particle budget is re-split.
+//! 5. the detection scan registers new targets; the particle budget is re-split;
+//! 6. the background model is kept up to date where no target's or detection's box is
+//!    (`upkeep`).
 //!
 //! Coordinates: world metres, z up, the floor at z = 0; a target's position is its box's
 //! ground point. Every random draw comes from the target's own seeded RNG, so results do
@@ -38,6 +40,7 @@ mod score;
 mod scorer;
 mod target;
 mod times;
+mod upkeep;
 mod weigh;
 
 use std::time::Instant;
@@ -70,7 +73,7 @@ use crate::features::CameraFrames;
 use crate::occlusion::Region;
 use crate::rating::Rater;
 use crate::rig::Rig;
-use crate::segment::{FloorViews, Light, Segmentation};
+use crate::segment::{FloorViews, Light, Segmentation, Upkeep, UpkeepReport};
 
 /// What one step produced.
 #[derive(Debug, Clone, Default)]
@@ -82,6 +85,9 @@ pub struct StepReport {
     pub removed: Vec<(u64, Removal)>,
     /// Pairs of targets that traded identities after a close pass.
     pub swapped: Vec<(u64, u64)>,
+    /// Per rig camera, what keeping its background up to date did in this frame set
+    /// (`None`: no frame, camera-node input, or `[background] keep_up = false`).
+    pub background: Vec<Option<UpkeepReport>>,
     pub stage_ms: StageTimes,
 }
 
@@ -110,12 +116,20 @@ pub struct Tracker {
     relevant_rows: Vec<Vec<(u32, u32)>>,
     /// Per camera, the light of its latest frame against its background model.
     lights: Vec<Light>,
+    /// Per camera, how long each pixel has differed from the background model.
+    upkeep: Vec<Upkeep>,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
     /// Detections of the last frame set and for how many frame sets each has been seen.
     pending: Vec<(DVec2, u32)>,
     last_timestamp_s: Option<f64>,
+    /// The first frame set's timestamp: targets registered within `[background] absorb_s`
+    /// of it were in the room when tracking started.
+    first_timestamp_s: Option<f64>,
+    /// Where targets were removed as objects, and when: detections there are neither
+    /// registered nor guarded until the object has had time to become background.
+    object_places: Vec<(DVec2, f64)>,
     /// Where the image work runs (the CPU, or the GPU kernels): chosen once, and replaced
     /// by the CPU when the GPU fails mid-run.
     scorer: Box<dyn scorer::Scorer>,
@@ -168,6 +182,7 @@ impl Tracker {
             segmentations: vec![None; cameras],
             in_set: vec![false; cameras],
             lights: vec![Light::UNCHANGED; cameras],
+            upkeep: vec![Upkeep::default(); cameras],
             labels_pending: false,
             regions: Vec::new(),
             projected: Vec::new(),
@@ -176,6 +191,8 @@ impl Tracker {
             occupancy: OccupancyMap::default(),
             pending: Vec::new(),
             last_timestamp_s: None,
+            first_timestamp_s: None,
+            object_places: Vec::new(),
             scorer: Box::new(scorer::CpuScorer),
             frames: vec![None; cameras],
             cues,
@@ -231,6 +248,7 @@ impl Tracker {
         };
         self.scorer = self.scorer.rebuilt(setup)?;
         self.background = background;
+        self.upkeep.iter_mut().for_each(|u| *u = Upkeep::default());
         self.frames.iter_mut().for_each(|f| *f = None);
         Ok(())
     }
@@ -326,6 +344,7 @@ impl Tracker {
             .map(|t| (timestamp_s - t).max(1e-3))
             .unwrap_or(1.0 / crate::source::DEFAULT_FPS);
         self.last_timestamp_s = Some(timestamp_s);
+        self.first_timestamp_s.get_or_insert(timestamp_s);
 
         match input {
             InputRef::Images(set) => {
@@ -366,6 +385,13 @@ impl Tracker {
         let (detections, registered) = self.detect_new();
         times.detect = ms(t);
 
+        let t = Instant::now();
+        let background = match input {
+            InputRef::Images(set) => self.keep_background_up(set, &detections),
+            InputRef::Feeds(_) => vec![None; self.rig.cameras().len()],
+        };
+        times.background = ms(t);
+
         StepReport {
             index,
             timestamp_s,
@@ -373,6 +399,7 @@ impl Tracker {
             registered,
             removed,
             swapped,
+            background,
             stage_ms: times,
         }
     }
@@ -432,6 +459,7 @@ impl Tracker {
             .iter()
             .zip(&streaks)
             .filter(|(_, (_, n))| *n >= self.config.confirm_frames)
+            .filter(|(d, _)| !self.at_object_place(d.position_m))
             .map(|(d, _)| d.clone())
             .collect();
         self.pending = streaks;

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use super::weigh::overlap_free;
 use super::{ParticleFilter, Target, Tracker, TrackerConfig};
 use crate::cue::colour::Appearance;
-use crate::detect::{Detection, Known};
+use crate::detect::{Detection, Known, top_occupancy};
 
 /// Mixes a seed and a target ID into an independent RNG stream.
 fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
@@ -41,6 +41,7 @@ impl Tracker {
             let mut cue_models = vec![vec![None; cameras]; self.cues.len()];
             let mut visible = vec![false; cameras];
             let mut with_model = 0;
+            let mut top = (0.0, 0usize);
             for c in 0..cameras {
                 let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
                     continue;
@@ -50,6 +51,8 @@ impl Tracker {
                     continue;
                 }
                 visible[c] = true;
+                top.0 += top_occupancy(seg, &region);
+                top.1 += 1;
                 models[c] = Appearance::from_region(seg, &region);
                 for (q, cue) in self.cues.iter().enumerate() {
                     if cue.needs_model() {
@@ -59,6 +62,9 @@ impl Tracker {
                 with_model += models[c].is_some() as usize;
             }
             if with_model < self.config.min_models.min(self.config.min_views) {
+                continue;
+            }
+            if strict && top.0 < self.config.detect.min_top_occupancy * top.1 as f64 {
                 continue;
             }
             let id = self.next_id;
@@ -94,6 +100,10 @@ impl Tracker {
                 merging_frames: 0,
                 coast_frames: 0,
                 outside_frames: 0,
+                registered_m: detection.position_m,
+                registered_s: self.last_timestamp_s.unwrap_or(0.0),
+                has_moved: false,
+                object_frames: 0,
                 age_frames: 0,
                 history: Default::default(),
                 encounter: None,

@@ -10,6 +10,7 @@ use rayon::prelude::*;
 
 use super::weigh::CueMeans;
 use super::{BackendError, TargetJob};
+use crate::background::CameraBackground;
 use crate::cue::{Cue, CueName, Model, Reference, hypotheses, score};
 use crate::geometry::Camera;
 use crate::gpu::GpuError;
@@ -88,6 +89,11 @@ pub(crate) trait Scorer: Send + Sync {
     /// or without timestamp queries).
     fn kernel_ms(&self) -> Vec<(&'static str, f64)>;
 
+    /// Rewrites camera `c`'s background model where the labelling reads it (the CPU
+    /// reads the tracker's own).
+    fn write_background(&mut self, c: usize, background: &CameraBackground)
+    -> Result<(), GpuError>;
+
     /// The same kind of scorer for a new background model (the GPU uploads it again).
     fn rebuilt(&self, setup: ScorerSetup<'_>) -> Result<Box<dyn Scorer>, BackendError>;
 }
@@ -148,6 +154,9 @@ impl Scorer for CpuScorer {
     }
     fn kernel_ms(&self) -> Vec<(&'static str, f64)> {
         Vec::new()
+    }
+    fn write_background(&mut self, _: usize, _: &CameraBackground) -> Result<(), GpuError> {
+        Ok(())
     }
     fn rebuilt(&self, _: ScorerSetup<'_>) -> Result<Box<dyn Scorer>, BackendError> {
         Ok(Box::new(CpuScorer))

@@ -49,6 +49,15 @@ pub struct Target {
     pub(crate) merging_frames: u32,
     pub(crate) coast_frames: u32,
     pub(crate) outside_frames: u32,
+    /// Where it was registered, and whether it has since been farther than
+    /// [`super::lifecycle::MOVED_M`] from there.
+    pub(crate) registered_m: glam::DVec2,
+    pub(crate) registered_s: f64,
+    pub(crate) has_moved: bool,
+    /// Frame sets in which it has not moved since its registration and its box's top band
+    /// has been emptier than a person's, less those in which it has not (see
+    /// [`super::TrackerConfig::object_frames`]).
+    pub(crate) object_frames: u32,
     pub age_frames: u64,
     /// The last estimates on the floor, with their timestamps (for the walking velocity).
     pub(crate) history: std::collections::VecDeque<(f64, glam::DVec2)>,

@@ -25,10 +25,12 @@ pub struct StageTimes {
     pub flow: f64,
     /// The online rating of the cues (adaptive fusion).
     pub rating: f64,
+    /// Keeping the background model up to date (and the GPU's copy of it).
+    pub background: f64,
 }
 
 impl StageTimes {
-    pub const NAMES: [&'static str; 11] = [
+    pub const NAMES: [&'static str; 12] = [
         "segment",
         "occlusion",
         "filters",
@@ -40,13 +42,14 @@ impl StageTimes {
         "motion",
         "flow",
         "rating",
+        "background",
     ];
 
     /// The stages that only cues beyond colour have: the shared frame state and each cue's
     /// own stage.
     pub const CUE_STAGES: [&'static str; 4] = ["features", "edges", "motion", "flow"];
 
-    pub fn values(&self) -> [f64; 11] {
+    pub fn values(&self) -> [f64; 12] {
         [
             self.segment,
             self.occlusion,
@@ -59,6 +62,7 @@ impl StageTimes {
             self.motion,
             self.flow,
             self.rating,
+            self.background,
         ]
     }
 

@@ -24,6 +24,8 @@ pub(super) struct CameraSlot {
     pub(super) width: u32,
     pub(super) height: u32,
     pub(super) frame: wgpu::Texture,
+    /// The background model: rewritten where the tracker keeps it up to date.
+    background: wgpu::Texture,
     pub(super) labels: wgpu::Buffer,
     pub(super) readback: wgpu::Buffer,
     pub(super) bind_group: wgpu::BindGroup,
@@ -81,6 +83,7 @@ impl CameraSlot {
             width,
             height,
             frame,
+            background,
             labels: buffers.labels,
             readback,
             bind_group,
@@ -109,6 +112,35 @@ impl CameraSlot {
             self.staging.extend_from_slice(&[p[0], p[1], p[2], 0]);
         }
         write_rgba(ctx, &self.frame, &self.staging, self.width, self.height);
+        Ok(())
+    }
+}
+
+impl CameraSlot {
+    /// Rewrites the background texture from `background` (camera `c`'s model, updated).
+    pub(super) fn write_background(
+        &self,
+        ctx: &GpuContext,
+        c: usize,
+        background: &CameraBackground,
+    ) -> Result<(), GpuError> {
+        let n = self.width as usize * self.height as usize;
+        if background.width_px != self.width
+            || background.height_px != self.height
+            || background.mean.len() != n * 3
+            || background.spread.len() != n
+        {
+            return Err(GpuError::Input {
+                what: "background model",
+                got: format!(
+                    "camera {c}: {}x{}",
+                    background.width_px, background.height_px
+                ),
+                why: "not the size of the camera's labelling",
+            });
+        }
+        let rgba = background_rgba(background);
+        write_rgba(ctx, &self.background, &rgba, self.width, self.height);
         Ok(())
     }
 }

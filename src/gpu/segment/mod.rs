@@ -16,6 +16,7 @@ use image::RgbImage;
 
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
+use crate::background::CameraBackground;
 use crate::segment::{FloorViews, LABEL_SHADOW, Light, SegmentParams, Segmentation};
 pub use camera::CameraInput;
 use camera::CameraSlot;
@@ -199,6 +200,22 @@ impl SegmentKernel {
     /// cameras whose light changed are written).
     /// A camera past the end of `lights` is taken as unchanged, as in
     /// [`FloorViews::confirm_shadows`].
+    /// Rewrites camera `c`'s background model (kept up to date by the tracker); the next
+    /// [`SegmentKernel::submit`] labels against it.
+    pub fn write_background(
+        &mut self,
+        ctx: &GpuContext,
+        c: usize,
+        background: &CameraBackground,
+    ) -> Result<(), GpuError> {
+        let slot = self.cameras.get(c).ok_or(GpuError::Input {
+            what: "camera",
+            got: format!("camera {c}"),
+            why: "not one of the kernel's cameras",
+        })?;
+        slot.write_background(ctx, c, background)
+    }
+
     pub fn set_lights(&mut self, ctx: &GpuContext, lights: &[Light]) {
         for (c, slot) in self.cameras.iter_mut().enumerate() {
             let gain = lights.get(c).copied().unwrap_or_default().clamped().gain;
