@@ -52,6 +52,7 @@ fn segmentations(scene: &BenchScene) -> Vec<Option<Segmentation>> {
             &[],
             &SegmentParams::default(),
             &cuetrack::segment::Light::UNCHANGED,
+            None,
             seg,
         );
     }
@@ -78,6 +79,7 @@ fn stages(c: &mut Criterion) {
                 &[],
                 &params,
                 &cuetrack::segment::Light::UNCHANGED,
+                None,
                 &mut seg,
             )
         })
@@ -112,6 +114,7 @@ fn stages(c: &mut Criterion) {
                     &rows,
                     &params,
                     &light,
+                    None,
                     &mut seg,
                 )
             })
@@ -382,6 +385,7 @@ fn segment_backends(c: &mut Criterion) {
                     &rows[i],
                     &params,
                     &cuetrack::segment::Light::UNCHANGED,
+                    None,
                     seg,
                 )
             })

@@ -91,6 +91,7 @@ fn random_inputs_label_for_label() {
                 &rows,
                 &params,
                 &light,
+                None,
                 &mut cpu,
             );
             let mut gpu = vec![Segmentation::default()];
@@ -187,6 +188,7 @@ fn synthetic_frames_label_for_label() {
                 &rows[c],
                 &params,
                 &Light::UNCHANGED,
+                None,
                 &mut cpu,
             );
             assert!(
@@ -251,6 +253,7 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
                     &rows[c],
                     &params,
                     &lights[c],
+                    None,
                     &mut s,
                 );
                 Some(s)
@@ -371,6 +374,7 @@ fn shadows_confirmed_on_cameras_of_different_sizes() {
                     &[],
                     &params,
                     &Light::UNCHANGED,
+                    None,
                     &mut s,
                 );
                 Some(s)

@@ -166,6 +166,132 @@ pub fn estimate(
     Some(Light { gain })
 }
 
+/// Side of the square tiles in which light is followed locally, in pixels.
+pub const TILE_PX: u32 = 32;
+/// Every `LOCAL_STRIDE`-th pixel of every `LOCAL_STRIDE`-th row of a tile is sampled...
+const LOCAL_STRIDE: u32 = 4;
+/// ...and a tile with fewer usable samples than this says nothing about its light.
+const MIN_TILE_SAMPLES: usize = 16;
+/// The local gains are the median over this many tiles square around each tile: a person
+/// (at most two tiles wide) is a minority in it, a lamp's pool of light is not.
+const TILE_WINDOW: usize = 3;
+
+/// A camera's light per tile of [`TILE_PX`] pixels: where a lamp or a patch of sun lights
+/// part of the view, its tiles' gains differ from the camera's [`Light`].
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct LocalLight {
+    pub tiles_x: u32,
+    pub tiles_y: u32,
+    /// Per tile, row-major: the gains that scale the background there.
+    pub gains: Vec<Light>,
+}
+
+impl LocalLight {
+    /// The light at pixel `(x, y)`.
+    #[inline]
+    pub fn at(&self, x: u32, y: u32) -> &Light {
+        &self.gains[((y / TILE_PX) * self.tiles_x + x / TILE_PX) as usize]
+    }
+
+    /// Tiles whose light differs from `global`.
+    pub fn followed_tiles(&self, global: &Light) -> usize {
+        self.gains.iter().filter(|g| *g != global).count()
+    }
+}
+
+/// The local light of `image` against `background` already scaled by `global`: per tile
+/// of [`TILE_PX`] pixels, the median ratio of frame over scaled background on a sparse
+/// grid, away from `guarded` pixels (the tracked people's boxes), then the median of those
+/// over [`TILE_WINDOW`] tiles square. A local ratio within `deadband` of 1 is 1. `None`
+/// where no tile differs from `global` (segmentation then uses `global` alone), or the
+/// frame is not the background's size.
+pub fn estimate_local(
+    image: &RgbImage,
+    background: &CameraBackground,
+    global: &Light,
+    guarded: &dyn Fn(u32, u32) -> bool,
+    deadband: f32,
+) -> Option<LocalLight> {
+    let (w, h) = (image.width(), image.height());
+    let (rgb, mean) = (image.as_raw(), &background.mean);
+    if (background.width_px, background.height_px) != (w, h)
+        || mean.len() < (w * h * 3) as usize
+        || rgb.len() < (w * h * 3) as usize
+    {
+        return None;
+    }
+    let tables = global.tables();
+    let (tiles_x, tiles_y) = (w.div_ceil(TILE_PX), h.div_ceil(TILE_PX));
+    let mut ratios: Vec<Option<[u32; 3]>> = Vec::with_capacity((tiles_x * tiles_y) as usize);
+    let mut samples: [Vec<u32>; 3] = Default::default();
+    for ty in 0..tiles_y {
+        for tx in 0..tiles_x {
+            samples.iter_mut().for_each(Vec::clear);
+            let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
+            for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
+                for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(LOCAL_STRIDE as usize) {
+                    if guarded(x, y) {
+                        continue;
+                    }
+                    let p = ((y * w + x) * 3) as usize;
+                    let m: [u8; 3] = std::array::from_fn(|c| tables[c][mean[p + c] as usize]);
+                    let i = &rgb[p..p + 3];
+                    if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
+                        || i.iter().any(|&v| v == 0 || v == 255)
+                    {
+                        continue;
+                    }
+                    for c in 0..3 {
+                        samples[c].push((i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32);
+                    }
+                }
+            }
+            ratios.push((samples[0].len() >= MIN_TILE_SAMPLES).then(|| {
+                std::array::from_fn(|c| {
+                    let mid = samples[c].len() / 2;
+                    *samples[c].select_nth_unstable(mid).1
+                })
+            }));
+        }
+    }
+    let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
+    let reach = (TILE_WINDOW / 2) as i64;
+    let mut gains = Vec::with_capacity(ratios.len());
+    let mut window: [Vec<u32>; 3] = Default::default();
+    let mut any = false;
+    for ty in 0..tiles_y as i64 {
+        for tx in 0..tiles_x as i64 {
+            window.iter_mut().for_each(Vec::clear);
+            for y in (ty - reach).max(0)..(ty + reach + 1).min(tiles_y as i64) {
+                for x in (tx - reach).max(0)..(tx + reach + 1).min(tiles_x as i64) {
+                    if let Some(r) = ratios[(y * tiles_x as i64 + x) as usize] {
+                        (0..3).for_each(|c| window[c].push(r[c]));
+                    }
+                }
+            }
+            let local: [u32; 3] = std::array::from_fn(|c| {
+                if window[c].is_empty() {
+                    return UNIT;
+                }
+                let mid = window[c].len() / 2;
+                let r = *window[c].select_nth_unstable(mid).1;
+                if r.abs_diff(UNIT) <= band { UNIT } else { r }
+            });
+            any |= local != [UNIT; 3];
+            let gain = std::array::from_fn(|c| {
+                ((global.gain[c] as u64 * local[c] as u64 + UNIT as u64 / 2) / UNIT as u64)
+                    .clamp(1, MAX_GAIN as u64) as u32
+            });
+            gains.push(Light { gain });
+        }
+    }
+    any.then_some(LocalLight {
+        tiles_x,
+        tiles_y,
+        gains,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

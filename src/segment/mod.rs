@@ -20,7 +20,7 @@ use image::RgbImage;
 use multiversion::multiversion;
 
 pub use hsv::{HS_BINS, HUE_BINS, SATURATION_BINS, hs_bin, rgb_to_hsv};
-pub use light::Light;
+pub use light::{Light, LocalLight};
 pub use upkeep::{Upkeep, UpkeepParams, UpkeepReport};
 
 use glam::DVec2;
@@ -56,6 +56,9 @@ pub struct SegmentParams {
     pub follow_light: bool,
     /// Light gains within this fraction of 1 count as unchanged.
     pub light_deadband: f32,
+    /// Also follow light per tile of the image ([`light::estimate_local`]): a lamp or a
+    /// patch of sun that lights part of the view then leaves it background.
+    pub follow_local_light: bool,
 }
 
 impl Default for SegmentParams {
@@ -68,6 +71,7 @@ impl Default for SegmentParams {
             shadow_margin_m: 1.2,
             follow_light: true,
             light_deadband: 0.03,
+            follow_local_light: true,
         }
     }
 }
@@ -133,6 +137,7 @@ pub fn segment(
         &[],
         params,
         &Light::UNCHANGED,
+        None,
         out,
     );
     integrate(out);
@@ -152,6 +157,7 @@ pub fn label_pixels(
     rows: &[(u32, u32)],
     params: &SegmentParams,
     light: &Light,
+    local: Option<&LocalLight>,
     out: &mut Segmentation,
 ) {
     let (w, h) = (image.width() as usize, image.height() as usize);
@@ -185,9 +191,24 @@ pub fn label_pixels(
         while x0 < b {
             let n = (b - x0).min(CHUNK);
             let p0 = y * w + x0;
-            let mean = match &tables {
-                None => &mean[p0 * 3..(p0 + n) * 3],
-                Some([red, green, blue]) => {
+            let mean = match (&tables, local) {
+                (_, Some(local)) => {
+                    let scaled = &mut scaled[..3 * n];
+                    for (i, (s, m)) in scaled
+                        .chunks_exact_mut(3)
+                        .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
+                        .enumerate()
+                    {
+                        let g = local.at((x0 + i) as u32, y as u32).clamped().gain;
+                        for c in 0..3 {
+                            s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255)
+                                as u8;
+                        }
+                    }
+                    &*scaled
+                }
+                (None, None) => &mean[p0 * 3..(p0 + n) * 3],
+                (Some([red, green, blue]), None) => {
                     let scaled = &mut scaled[..3 * n];
                     for (s, m) in scaled
                         .chunks_exact_mut(3)
@@ -217,14 +238,15 @@ pub fn label_pixels(
                 let (r, g, bl) = (rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]);
                 let m = [mean[i * 3], mean[i * 3 + 1], mean[i * 3 + 2]];
                 let mut l = classify([r, g, bl], m, spread[p], params);
+                let here = local.map_or(light, |local| local.at((x0 + i) as u32, y as u32));
                 if l == LABEL_SHADOW {
                     if shadow_floor.get(p).copied().unwrap_or(true) {
                         out.shadow_px.push(p as u32);
                     } else {
-                        l = light.hs_bin([r, g, bl]);
+                        l = here.hs_bin([r, g, bl]);
                     }
-                } else if tables.is_some() && is_foreground(l) {
-                    l = light.hs_bin([r, g, bl]);
+                } else if (tables.is_some() || local.is_some()) && is_foreground(l) {
+                    l = here.hs_bin([r, g, bl]);
                 }
                 labels[i] = l;
             }

@@ -184,7 +184,16 @@ mod tests {
     fn labels(image: &RgbImage, bg: &CameraBackground) -> Segmentation {
         let mut seg = Segmentation::default();
         let params = SegmentParams::default();
-        label_pixels(image, bg, &[], &[], &params, &Light::UNCHANGED, &mut seg);
+        label_pixels(
+            image,
+            bg,
+            &[],
+            &[],
+            &params,
+            &Light::UNCHANGED,
+            None,
+            &mut seg,
+        );
         seg
     }
 
@@ -294,6 +303,7 @@ mod tests {
                 &[],
                 &SegmentParams::default(),
                 &light,
+                None,
                 &mut seg,
             );
             upkeep.step(

@@ -124,7 +124,7 @@ pub struct TrackerConfig {
     /// been emptier than a person's (`[detect] min_top_occupancy`) in this many more frame
     /// sets than not is an object, not a person, and is removed (0: never).
     pub object_frames: u32,
-    /// A target registered more than `[background] absorb_s` after tracking started that
+    /// A target registered more than a second after tracking started that
     /// has not moved 0.5 m from where it was registered within this many seconds is an
     /// object put down, and is removed (people walk in; a person who is first seen
     /// standing still is not told from one: docs/DESIGN.md).

@@ -6,7 +6,9 @@ use rayon::prelude::*;
 
 use super::{InputRef, Tracker};
 use crate::geometry::PersonBox;
+use crate::occlusion::Span;
 use crate::rig::Rig;
+use crate::segment::upkeep::widened;
 use crate::segment::{ShadowColours, integrate, label_pixels, light};
 use crate::source::FrameSet;
 
@@ -120,6 +122,44 @@ impl Tracker {
                     *light = measured;
                 }
             });
+        self.measure_local_light(set);
+    }
+
+    /// Each delivered camera's light per tile, away from the targets' boxes (`None` where
+    /// it is the camera's light everywhere, or `follow_local_light` is off).
+    fn measure_local_light(&mut self, set: &FrameSet) {
+        let params = self.config.segment;
+        let cameras = self.rig.cameras().len();
+        self.local_lights.resize(cameras, None);
+        if !params.follow_local_light {
+            self.local_lights.iter_mut().for_each(|l| *l = None);
+            return;
+        }
+        let margin = self.config.background.guard_margin;
+        let boxes: Vec<Vec<Span>> = (0..cameras)
+            .map(|c| {
+                self.projected
+                    .iter()
+                    .filter_map(|regions| regions.get(c).copied().flatten())
+                    .map(|r| widened(&r.span, margin))
+                    .collect()
+            })
+            .collect();
+        self.local_lights
+            .par_iter_mut()
+            .zip(set.images.par_iter())
+            .zip(self.background.cameras.par_iter())
+            .zip(self.lights.par_iter().zip(boxes.par_iter()))
+            .for_each(|(((local, image), background), (light, boxes))| {
+                *local = image.as_ref().and_then(|image| {
+                    let guarded = |x: u32, y: u32| {
+                        boxes
+                            .iter()
+                            .any(|b| (b.u0..b.u1).contains(&x) && (b.v0..b.v1).contains(&y))
+                    };
+                    light::estimate_local(image, background, light, &guarded, params.light_deadband)
+                });
+            });
     }
 
     pub(super) fn label_cpu(&mut self, set: &FrameSet) {
@@ -130,11 +170,15 @@ impl Tracker {
             .zip(self.background.cameras.par_iter())
             .zip(self.floor_views.eligible.par_iter())
             .zip(self.relevant_rows.par_iter().zip(self.lights.par_iter()))
+            .zip(self.local_lights.par_iter())
             .for_each(
-                |((((slot, image), background), floor), (rows, light))| match image {
+                |(((((slot, image), background), floor), (rows, light)), local)| match image {
                     Some(image) => {
                         let mut seg = slot.take().unwrap_or_default();
-                        label_pixels(image, background, floor, rows, &params, light, &mut seg);
+                        let local = local.as_ref();
+                        label_pixels(
+                            image, background, floor, rows, &params, light, local, &mut seg,
+                        );
                         *slot = Some(seg);
                     }
                     None => *slot = None,

@@ -32,6 +32,10 @@ pub(super) const OBJECT_PLACE_M: f64 = 0.5;
 /// guarded by nothing, is background.
 const OBJECT_PLACE_S_PER_ABSORB_S: f64 = 2.0;
 
+/// Targets registered within this many seconds of the first frame set were in the room
+/// when tracking started: standing there is no sign of an object.
+const STARTUP_S: f64 = 1.0;
+
 /// A target that has been this far from where it was registered has walked: it is a
 /// person, whatever shape it takes later (sitting, bending down).
 pub(super) const MOVED_M: f64 = 0.5;
@@ -158,16 +162,16 @@ impl Tracker {
         for (target, regions) in self.targets.iter_mut().zip(regions) {
             let floor_m = target.position_m.truncate();
             target.has_moved |= floor_m.distance(target.registered_m) > MOVED_M;
-            if target.has_moved {
+            // What was there when tracking started is in the background model: only a
+            // target registered later can be an object that came since.
+            if target.has_moved || target.registered_s - started_s < STARTUP_S {
                 target.object_frames = 0;
                 continue;
             }
             // Nobody appears in the middle of a room and stands there: a person walks in.
-            // A target registered after tracking started that has not moved since, for
-            // `still_object_s`, is an object put down.
-            if target.registered_s - started_s >= absorb_s
-                && now_s - target.registered_s >= still_object_s
-            {
+            // A target that has not moved since its registration, for `still_object_s`,
+            // is an object put down (or light on the floor).
+            if now_s - target.registered_s >= still_object_s {
                 target.object_frames = target.object_frames.max(object_frames);
                 continue;
             }
@@ -187,6 +191,14 @@ impl Tracker {
             } else if n > 0 {
                 target.object_frames = target.object_frames.saturating_sub(1);
             }
+        }
+    }
+
+    /// Whether this frame set is within [`STARTUP_S`] of the first.
+    pub(super) fn starting_up(&self) -> bool {
+        match (self.first_timestamp_s, self.last_timestamp_s) {
+            (Some(first), Some(now)) => now - first < STARTUP_S,
+            _ => true,
         }
     }
 

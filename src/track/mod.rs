@@ -73,7 +73,7 @@ use crate::features::CameraFrames;
 use crate::occlusion::Region;
 use crate::rating::Rater;
 use crate::rig::Rig;
-use crate::segment::{FloorViews, Light, Segmentation, Upkeep, UpkeepReport};
+use crate::segment::{FloorViews, Light, LocalLight, Segmentation, Upkeep, UpkeepReport};
 
 /// What one step produced.
 #[derive(Debug, Clone, Default)]
@@ -116,6 +116,8 @@ pub struct Tracker {
     relevant_rows: Vec<Vec<(u32, u32)>>,
     /// Per camera, the light of its latest frame against its background model.
     lights: Vec<Light>,
+    /// Per camera, its light per tile where that differs from `lights`.
+    local_lights: Vec<Option<LocalLight>>,
     /// Per camera, how long each pixel has differed from the background model.
     upkeep: Vec<Upkeep>,
     targets: Vec<Target>,
@@ -124,8 +126,8 @@ pub struct Tracker {
     /// Detections of the last frame set and for how many frame sets each has been seen.
     pending: Vec<(DVec2, u32)>,
     last_timestamp_s: Option<f64>,
-    /// The first frame set's timestamp: targets registered within `[background] absorb_s`
-    /// of it were in the room when tracking started.
+    /// The first frame set's timestamp: targets registered within a second of it were in
+    /// the room when tracking started.
     first_timestamp_s: Option<f64>,
     /// Where targets were removed as objects, and when: detections there are neither
     /// registered nor guarded until the object has had time to become background.
@@ -182,6 +184,7 @@ impl Tracker {
             segmentations: vec![None; cameras],
             in_set: vec![false; cameras],
             lights: vec![Light::UNCHANGED; cameras],
+            local_lights: vec![None; cameras],
             upkeep: vec![Upkeep::default(); cameras],
             labels_pending: false,
             regions: Vec::new(),

@@ -64,7 +64,12 @@ impl Tracker {
             if with_model < self.config.min_models.min(self.config.min_views) {
                 continue;
             }
-            if strict && top.0 < self.config.detect.min_top_occupancy * top.1 as f64 {
+            // What was there when tracking started is in the background model: a new
+            // object can only come later.
+            if strict
+                && !self.starting_up()
+                && top.0 < self.config.detect.min_top_occupancy * top.1 as f64
+            {
                 continue;
             }
             let id = self.next_id;
