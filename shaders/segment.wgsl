@@ -17,13 +17,16 @@ struct Params {
     sigmas: f32,
     // max(sigmas, 1)
     sigmas_floor: f32,
-    _pad: u32,
+    // Tiles per row of `tile_gains`.
+    tiles_x: u32,
     // The light's gains in units of 1/256 (`segment::Light`): the background mean is
     // scaled by them before the comparison, min(255, (m * g + 128) / 256).
     gain_r: u32,
     gain_g: u32,
     gain_b: u32,
-    _pad2: u32,
+    // 1: the light is followed per tile (`segment::LocalLight`), `tile_gains` in place
+    // of the gains above.
+    local: u32,
 }
 
 @group(0) @binding(0) var frame: texture_2d<u32>;
@@ -37,6 +40,8 @@ struct Params {
 // One bit per pixel: shadow may be here (the floor near the tracking area).
 @group(0) @binding(5) var<storage, read> shadow_floor: array<u32>;
 @group(0) @binding(6) var<storage, read_write> labels: array<u32>;
+// Per tile of TILE_PX pixels, row-major: the gains there (rgb), when `params.local` is 1.
+@group(0) @binding(7) var<storage, read> tile_gains: array<vec4<u32>>;
 
 
 fn hs_bin(c: vec3<u32>) -> u32 {
@@ -63,19 +68,23 @@ fn hs_bin(c: vec3<u32>) -> u32 {
     return h_bin * SATURATION_BINS + s_bin;
 }
 
-fn light_gain() -> vec3<u32> {
+// The light at pixel (x, y): its tile's with local light, else the camera's.
+fn light_gain(x: u32, y: u32) -> vec3<u32> {
+    if (params.local == 1u) {
+        return tile_gains[(y / TILE_PX) * params.tiles_x + x / TILE_PX].rgb;
+    }
     return vec3<u32>(params.gain_r, params.gain_g, params.gain_b);
 }
 
 // The background mean in this frame's light, as `Light::tables`.
-fn lit(m: vec3<u32>) -> vec3<u32> {
-    return min((m * light_gain() + vec3<u32>(128u)) / 256u, vec3<u32>(255u));
+fn lit(m: vec3<u32>, gain: vec3<u32>) -> vec3<u32> {
+    return min((m * gain + vec3<u32>(128u)) / 256u, vec3<u32>(255u));
 }
 
 // The pixel in the background's light: each channel divided by its gain, as
 // `Light::unlit` (a gain of 256 gives the pixel back).
-fn unlit(c: vec3<u32>) -> vec3<u32> {
-    let gain = max(light_gain(), vec3<u32>(1u));
+fn unlit(c: vec3<u32>, light: vec3<u32>) -> vec3<u32> {
+    let gain = max(light, vec3<u32>(1u));
     return min((c * 256u + gain / 2u) / gain, vec3<u32>(255u));
 }
 
@@ -105,7 +114,8 @@ fn label(p: u32) -> u32 {
     }
     let c = textureLoad(frame, vec2<u32>(x, y), 0).rgb;
     let raw = textureLoad(background, vec2<u32>(x, y), 0);
-    let bg = vec4<u32>(lit(raw.rgb), raw.a);
+    let gain = light_gain(x, y);
+    let bg = vec4<u32>(lit(raw.rgb, gain), raw.a);
     let d = vec3<i32>(c) - vec3<i32>(bg.rgb);
     let distance2 = u32(d.x * d.x + d.y * d.y + d.z * d.z);
     if (distance2 <= thresholds2[bg.a]) {
@@ -118,7 +128,7 @@ fn label(p: u32) -> u32 {
             return LABEL_SHADOW;
         }
     }
-    return hs_bin(unlit(c));
+    return hs_bin(unlit(c, gain));
 }
 
 @compute @workgroup_size(64)
@@ -196,8 +206,10 @@ fn confirm_shadows(@builtin(global_invocation_id) id: vec3<u32>) {
             continue;
         }
         if (seen_lit_elsewhere(p)) {
-            let c = textureLoad(frame, vec2<u32>(p % params.width, p / params.width), 0);
-            word = (word & ~(0xffu << (8u * k))) | (hs_bin(unlit(c.rgb)) << (8u * k));
+            let at = vec2<u32>(p % params.width, p / params.width);
+            let c = textureLoad(frame, at, 0);
+            let bin = hs_bin(unlit(c.rgb, light_gain(at.x, at.y)));
+            word = (word & ~(0xffu << (8u * k))) | (bin << (8u * k));
         }
     }
     labels[id.x] = word;

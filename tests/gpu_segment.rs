@@ -8,8 +8,10 @@ mod common;
 
 use cuetrack::background::{BackgroundModel, CameraBackground};
 use cuetrack::gpu::segment::{CameraInput, SegmentKernel};
+use cuetrack::segment::light::TILE_PX;
 use cuetrack::segment::{
-    LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Light, SegmentParams, Segmentation, label_pixels,
+    LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, Light, LocalLight, SegmentParams, Segmentation,
+    label_pixels,
 };
 use image::RgbImage;
 use rand::{Rng, SeedableRng};
@@ -82,8 +84,24 @@ fn random_inputs_label_for_label() {
             rng.random_range(256..900),
             rng.random_range(100..400),
         ];
+        // Light followed per tile: every tile its own gains.
+        let (tiles_x, tiles_y) = (w.div_ceil(TILE_PX), h.div_ceil(TILE_PX));
+        let local = LocalLight {
+            tiles_x,
+            tiles_y,
+            gains: (0..tiles_x * tiles_y)
+                .map(|_| Light {
+                    gain: std::array::from_fn(|_| rng.random_range(60..700)),
+                })
+                .collect(),
+        };
         let mut cpu = Segmentation::default();
-        for light in [Light::UNCHANGED, Light { gain }, Light::UNCHANGED] {
+        for (light, local) in [
+            (Light::UNCHANGED, None),
+            (Light { gain }, None),
+            (Light { gain }, Some(local)),
+            (Light::UNCHANGED, None),
+        ] {
             label_pixels(
                 &image,
                 &background,
@@ -91,13 +109,14 @@ fn random_inputs_label_for_label() {
                 &rows,
                 &params,
                 &light,
-                None,
+                local.as_ref(),
                 &mut cpu,
             );
             let mut gpu = vec![Segmentation::default()];
-            kernel.set_lights(&ctx, &[light]);
+            kernel.set_lights(&ctx, &[light], &[local.clone()]).unwrap();
             kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
-            compare(&format!("{w}x{h} under {light:?}"), &cpu, &gpu[0]);
+            let what = if local.is_some() { "per tile" } else { "" };
+            compare(&format!("{w}x{h} under {light:?} {what}"), &cpu, &gpu[0]);
         }
         // `cpu` holds the labels as trained (the last light). Every kind of label occurs, so the comparison covers each branch.
         for kind in [LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED] {
@@ -240,7 +259,7 @@ fn shadows_confirmed_on_the_gpu_match_the_cpu() {
             })
             .collect();
         let images: Vec<Option<&RgbImage>> = set.images.iter().map(|i| i.as_ref()).collect();
-        kernel.set_lights(&ctx, &lights);
+        kernel.set_lights(&ctx, &lights, &[]).unwrap();
         kernel.label(&ctx, &images, &mut gpu).unwrap();
         let mut cpu: Vec<Option<Segmentation>> = (0..n)
             .map(|c| {

@@ -12,6 +12,7 @@ use crate::geometry::MIN_DEPTH_M;
 use crate::occlusion::{BANDS, MIN_IN_IMAGE_FRACTION};
 use crate::segment::{
     HS_BINS, LABEL_BACKGROUND, LABEL_SHADOW, LABEL_SKIPPED, hsv::HUE_BINS, hsv::SATURATION_BINS,
+    light,
 };
 
 /// The hypothesis structs and the projection that the scoring kernels share.
@@ -66,6 +67,7 @@ pub fn constants() -> String {
         ("LABEL_SKIPPED", LABEL_SKIPPED as u64),
         ("LABEL_SHADOW", LABEL_SHADOW as u64),
         ("LABEL_BACKGROUND", LABEL_BACKGROUND as u64),
+        ("TILE_PX", light::TILE_PX as u64),
         // occlusion
         ("BANDS", BANDS as u64),
         // cue

@@ -176,6 +176,31 @@ const MIN_TILE_SAMPLES: usize = 16;
 /// (at most two tiles wide) is a minority in it, a lamp's pool of light is not.
 const TILE_WINDOW: usize = 3;
 
+/// A tile's ratios agree when, per channel, their interquartile range is at most this
+/// fraction of their median: light on a surface scales its texture, a person in front of
+/// it replaces it.
+const MAX_TILE_SPREAD: f64 = 0.1;
+
+/// The median ratio of a tile's samples per channel, or `None` where there are too few or
+/// they do not agree on one (see [`MAX_TILE_SPREAD`]).
+fn tile_ratio(samples: &mut [Vec<u32>; 3]) -> Option<[u32; 3]> {
+    if samples[0].len() < MIN_TILE_SAMPLES {
+        return None;
+    }
+    let mut ratio = [0u32; 3];
+    for (c, s) in samples.iter_mut().enumerate() {
+        let n = s.len();
+        let q1 = *s.select_nth_unstable(n / 4).1;
+        let q3 = *s.select_nth_unstable(3 * n / 4).1;
+        let median = *s.select_nth_unstable(n / 2).1;
+        if (q3 - q1) as f64 > MAX_TILE_SPREAD * median as f64 {
+            return None;
+        }
+        ratio[c] = median;
+    }
+    Some(ratio)
+}
+
 /// A camera's light per tile of [`TILE_PX`] pixels: where a lamp or a patch of sun lights
 /// part of the view, its tiles' gains differ from the camera's [`Light`].
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -196,6 +221,36 @@ impl LocalLight {
     /// Tiles whose light differs from `global`.
     pub fn followed_tiles(&self, global: &Light) -> usize {
         self.gains.iter().filter(|g| *g != global).count()
+    }
+
+    /// The bounding box (`[u0, v0, u1, v1]`, pixels, clipped to `size_px`) of the tiles
+    /// whose light differs from `global`; `None` where none does.
+    pub fn followed_bounds(&self, global: &Light, size_px: (u32, u32)) -> Option<[u32; 4]> {
+        let mut bounds: Option<[u32; 4]> = None;
+        for (i, g) in self.gains.iter().enumerate() {
+            if g == global {
+                continue;
+            }
+            let (tx, ty) = (
+                i as u32 % self.tiles_x.max(1),
+                i as u32 / self.tiles_x.max(1),
+            );
+            let tile = [
+                tx * TILE_PX,
+                ty * TILE_PX,
+                ((tx + 1) * TILE_PX).min(size_px.0),
+                ((ty + 1) * TILE_PX).min(size_px.1),
+            ];
+            bounds = Some(bounds.map_or(tile, |b| {
+                [
+                    b[0].min(tile[0]),
+                    b[1].min(tile[1]),
+                    b[2].max(tile[2]),
+                    b[3].max(tile[3]),
+                ]
+            }));
+        }
+        bounds
     }
 }
 
@@ -246,12 +301,7 @@ pub fn estimate_local(
                     }
                 }
             }
-            ratios.push((samples[0].len() >= MIN_TILE_SAMPLES).then(|| {
-                std::array::from_fn(|c| {
-                    let mid = samples[c].len() / 2;
-                    *samples[c].select_nth_unstable(mid).1
-                })
-            }));
+            ratios.push(tile_ratio(&mut samples));
         }
     }
     let band = (deadband.max(0.0) * UNIT as f32).round() as u32;

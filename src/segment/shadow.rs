@@ -8,7 +8,7 @@ use glam::{DVec2, DVec3};
 use image::RgbImage;
 use rayon::prelude::*;
 
-use super::{LABEL_BACKGROUND, LABEL_SHADOW, Light, Segmentation};
+use super::{LABEL_BACKGROUND, LABEL_SHADOW, Light, LocalLight, Segmentation};
 use crate::rig::Rig;
 
 /// No pixel: the floor point is outside that camera's image or behind it.
@@ -18,8 +18,13 @@ const NONE: u32 = NO_PIXEL;
 /// Where the bin of a shadow candidate that turns into foreground comes from.
 #[derive(Clone, Copy)]
 pub enum ShadowColours<'a> {
-    /// Each camera's frame, binned in its light.
-    Images(&'a [Option<RgbImage>], &'a [Light]),
+    /// Each camera's frame, binned in its light (per tile, where the camera's local light
+    /// is given).
+    Images(
+        &'a [Option<RgbImage>],
+        &'a [Light],
+        &'a [Option<LocalLight>],
+    ),
     /// Per camera, the bin of every shadow candidate, in the order of its segmentation's
     /// `shadow_px` (as a camera node sends them).
     Bins(&'a [Option<&'a [u8]>]),
@@ -102,7 +107,7 @@ impl FloorViews {
         images: &[Option<RgbImage>],
         lights: &[Light],
     ) -> Vec<Vec<u32>> {
-        self.confirm_shadows_with(segs, ShadowColours::Images(images, lights))
+        self.confirm_shadows_with(segs, ShadowColours::Images(images, lights, &[]))
     }
 
     /// [`FloorViews::confirm_shadows`], the bins of the pixels it turns into foreground
@@ -147,14 +152,16 @@ impl FloorViews {
                 continue;
             };
             match colours {
-                ShadowColours::Images(images, lights) => {
+                ShadowColours::Images(images, lights, locals) => {
                     let Some(image) = images.get(c).and_then(Option::as_ref) else {
                         continue;
                     };
                     let light = lights.get(c).copied().unwrap_or_default();
-                    let rgb = image.as_raw();
+                    let local = locals.get(c).and_then(Option::as_ref);
+                    let (rgb, w) = (image.as_raw(), image.width());
                     for &p in &flips {
-                        seg.labels[p as usize] = light.pixel_bin(rgb, p);
+                        let here = local.map_or(&light, |l| l.at(p % w, p / w));
+                        seg.labels[p as usize] = here.pixel_bin(rgb, p);
                     }
                 }
                 ShadowColours::Bins(bins) => {

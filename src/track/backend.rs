@@ -26,7 +26,7 @@ use crate::gpu::score::Precision;
 use crate::gpu::score::ScoreKernel;
 use crate::gpu::segment::{CameraInput, SegmentKernel};
 use crate::gpu::{GpuContext, GpuError};
-use crate::segment::{Light, Segmentation};
+use crate::segment::{Light, LocalLight, Segmentation};
 
 use super::scorer::{CpuScorer, PlanScores, Scorer, ScorerSetup, ScoringWork, cpu_cue_means};
 
@@ -337,12 +337,13 @@ impl Scorer for GpuStages {
         &mut self,
         images: &[Option<RgbImage>],
         lights: &[Light],
+        locals: &[Option<LocalLight>],
     ) -> Result<bool, GpuError> {
         let views: Vec<Option<&RgbImage>> = images.iter().map(|i| i.as_ref()).collect();
         let delivered: Vec<bool> = images.iter().map(Option::is_some).collect();
         let (ctx, segment, score) = (&self.ctx, &mut self.segment, &self.score);
         crate::gpu::scoped(ctx, "segmentation", || {
-            segment.set_lights(ctx, lights);
+            segment.set_lights(ctx, lights, locals)?;
             segment.submit(ctx, &views)?;
             crate::gpu::labels::keep(ctx, segment, score, &delivered)
         })?;

@@ -25,10 +25,11 @@ impl Tracker {
                 cue.prepare(&self.frames);
             }
         }
-        let (cameras, segs, lights, cues) = (
+        let (cameras, segs, lights, locals, cues) = (
             self.rig.cameras(),
             &self.segmentations,
             &self.lights,
+            &self.local_lights,
             &self.cues,
         );
         (0..cameras.len())
@@ -37,11 +38,16 @@ impl Tracker {
                 let image = set.images.get(c)?.as_ref()?;
                 let seg = segs.get(c)?.as_ref()?;
                 let light = lights.get(c).copied().unwrap_or_default();
-                let rgb = image.as_raw();
+                let local = locals.get(c).and_then(Option::as_ref);
+                let (rgb, w) = (image.as_raw(), image.width());
                 let shadow_bins = seg
                     .shadow_px
                     .iter()
-                    .map(|&p| light.pixel_bin(rgb, p))
+                    .map(|&p| {
+                        local
+                            .map_or(&light, |l| l.at(p % w, p / w))
+                            .pixel_bin(rgb, p)
+                    })
                     .collect();
                 let thumb = crate::rating::Thumb::of(image);
                 Some(CameraFeed {

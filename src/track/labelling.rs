@@ -44,7 +44,10 @@ impl Tracker {
     pub(super) fn segment(&mut self, set: &FrameSet) {
         self.in_set = set.images.iter().map(Option::is_some).collect();
         self.measure_light(set);
-        match self.scorer.submit_labels(&set.images, &self.lights) {
+        match self
+            .scorer
+            .submit_labels(&set.images, &self.lights, &self.local_lights)
+        {
             Ok(true) => {
                 self.labels_pending = true;
                 return;
@@ -89,7 +92,9 @@ impl Tracker {
                     .collect(),
             };
             let colours = match input {
-                InputRef::Images(set) => ShadowColours::Images(&set.images, &self.lights),
+                InputRef::Images(set) => {
+                    ShadowColours::Images(&set.images, &self.lights, &self.local_lights)
+                }
                 InputRef::Feeds(_) => ShadowColours::Bins(&bins),
             };
             self.floor_views

@@ -86,7 +86,8 @@ pub struct StepReport {
     /// Pairs of targets that traded identities after a close pass.
     pub swapped: Vec<(u64, u64)>,
     /// Per rig camera, what keeping its background up to date did in this frame set
-    /// (`None`: no frame, camera-node input, or `[background] keep_up = false`).
+    /// (`None`: no frame, or camera-node input; nothing with `[background] keep_up =
+    /// false`).
     pub background: Vec<Option<UpkeepReport>>,
     pub stage_ms: StageTimes,
 }
@@ -317,6 +318,12 @@ impl Tracker {
     /// Per rig camera, the light of its latest frame against its background model.
     pub fn lights(&self) -> &[Light] {
         &self.lights
+    }
+
+    /// Per camera, its light per tile in the latest frame set, where that was followed
+    /// (`None`: the camera's light everywhere).
+    pub fn local_lights(&self) -> &[Option<LocalLight>] {
+        &self.local_lights
     }
 
     pub fn segmentations(&self) -> &[Option<Segmentation>] {

@@ -17,7 +17,7 @@ use crate::gpu::GpuError;
 use crate::gpu::cues::CueJob;
 use crate::gpu::labels::Transfers;
 use crate::occlusion::Region;
-use crate::segment::{Light, Segmentation};
+use crate::segment::{Light, LocalLight, Segmentation};
 
 use image::RgbImage;
 
@@ -66,6 +66,7 @@ pub(crate) trait Scorer: Send + Sync {
         &mut self,
         images: &[Option<RgbImage>],
         lights: &[Light],
+        locals: &[Option<LocalLight>],
     ) -> Result<bool, GpuError>;
 
     /// The labels of the last [`Scorer::submit_labels`] into `segs`. `Ok(false)`: none
@@ -128,7 +129,12 @@ impl Scorer for CpuScorer {
     fn takes_feeds(&self) -> bool {
         true
     }
-    fn submit_labels(&mut self, _: &[Option<RgbImage>], _: &[Light]) -> Result<bool, GpuError> {
+    fn submit_labels(
+        &mut self,
+        _: &[Option<RgbImage>],
+        _: &[Light],
+        _: &[Option<LocalLight>],
+    ) -> Result<bool, GpuError> {
         Ok(false)
     }
     fn collect_labels(&mut self, _: &mut [Option<Segmentation>]) -> Result<bool, GpuError> {

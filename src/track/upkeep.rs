@@ -12,8 +12,8 @@ use crate::segment::{Upkeep, UpkeepReport};
 use crate::source::FrameSet;
 
 impl Tracker {
-    /// Per camera, what the upkeep did (`None`: the camera delivered no frame, or the
-    /// model is not kept up).
+    /// Per camera, what the upkeep did (`None`: the camera delivered no frame; nothing
+    /// where the model is not kept up).
     pub(super) fn keep_background_up(
         &mut self,
         set: &FrameSet,
@@ -22,7 +22,11 @@ impl Tracker {
         let cameras = self.rig.cameras().len();
         let params = self.config.background;
         if !params.keep_up {
-            return vec![None; cameras];
+            return set
+                .images
+                .iter()
+                .map(|i| i.as_ref().map(|_| UpkeepReport::default()))
+                .collect();
         }
         let guards = self.guards(detections, params.guard_margin);
         self.upkeep.resize_with(cameras, Upkeep::default);

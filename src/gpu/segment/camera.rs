@@ -8,7 +8,8 @@ use image::RgbImage;
 use super::super::{GpuContext, GpuError};
 use super::{SegmentUniform, label_words};
 use crate::background::CameraBackground;
-use crate::segment::{Light, SegmentParams};
+use crate::segment::light::TILE_PX;
+use crate::segment::{Light, LocalLight, SegmentParams};
 
 /// What one camera needs on the GPU.
 pub struct CameraInput<'a> {
@@ -26,6 +27,9 @@ pub(super) struct CameraSlot {
     pub(super) frame: wgpu::Texture,
     /// The background model: rewritten where the tracker keeps it up to date.
     background: wgpu::Texture,
+    /// Per tile, the local light's gains (rgb, pad), rewritten when it is followed.
+    tiles: wgpu::Buffer,
+    tiles_staging: Vec<[u32; 4]>,
     pub(super) labels: wgpu::Buffer,
     pub(super) readback: wgpu::Buffer,
     pub(super) bind_group: wgpu::BindGroup,
@@ -43,6 +47,12 @@ struct SlotBuffers {
     rows: wgpu::Buffer,
     floor: wgpu::Buffer,
     labels: wgpu::Buffer,
+    tiles: wgpu::Buffer,
+}
+
+/// Tiles per row and column of an image (as `segment::light::estimate_local` makes them).
+fn tiles_of(width: u32, height: u32) -> (u32, u32) {
+    (width.div_ceil(TILE_PX), height.div_ceil(TILE_PX))
 }
 
 impl CameraSlot {
@@ -84,6 +94,8 @@ impl CameraSlot {
             height,
             frame,
             background,
+            tiles: buffers.tiles,
+            tiles_staging: Vec::new(),
             labels: buffers.labels,
             readback,
             bind_group,
@@ -117,6 +129,33 @@ impl CameraSlot {
 }
 
 impl CameraSlot {
+    /// Writes `local`'s tile gains (camera `c`'s local light) into the tile buffer.
+    pub(super) fn write_tiles(
+        &mut self,
+        ctx: &GpuContext,
+        c: usize,
+        local: &LocalLight,
+    ) -> Result<(), GpuError> {
+        let (tiles_x, tiles_y) = tiles_of(self.width, self.height);
+        if (local.tiles_x, local.tiles_y) != (tiles_x, tiles_y)
+            || local.gains.len() != (tiles_x * tiles_y) as usize
+        {
+            return Err(GpuError::Input {
+                what: "local light",
+                got: format!("camera {c}: {}x{} tiles", local.tiles_x, local.tiles_y),
+                why: "not the tiles of the camera's image",
+            });
+        }
+        self.tiles_staging.clear();
+        for g in &local.gains {
+            let [r, gr, b] = g.clamped().gain;
+            self.tiles_staging.push([r, gr, b, 0]);
+        }
+        ctx.queue
+            .write_buffer(&self.tiles, 0, bytemuck::cast_slice(&self.tiles_staging));
+        Ok(())
+    }
+
     /// Rewrites the background texture from `background` (camera `c`'s model, updated).
     pub(super) fn write_background(
         &self,
@@ -205,9 +244,9 @@ fn initial_params(params: &SegmentParams, width: u32, height: u32) -> SegmentUni
         shadow_chroma: params.shadow_chroma,
         sigmas: params.sigmas,
         sigmas_floor: params.sigmas.max(1.0),
-        _pad: 0,
+        tiles_x: tiles_of(width, height).0,
         gain: Light::UNCHANGED.gain,
-        _pad2: 0,
+        local: 0,
     }
 }
 
@@ -272,6 +311,15 @@ fn slot_buffers(
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         }),
+        tiles: device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("segment: tile gains"),
+            size: {
+                let (x, y) = tiles_of(width, height);
+                x as u64 * y as u64 * 16
+            },
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }),
     }
 }
 
@@ -308,6 +356,7 @@ fn bind_group(
             buffer(4, &buffers.rows),
             buffer(5, &buffers.floor),
             buffer(6, &buffers.labels),
+            buffer(7, &buffers.tiles),
         ],
     })
 }

@@ -17,7 +17,7 @@ use image::RgbImage;
 use super::timestamps::PassTimer;
 use super::{GpuContext, GpuError, storage_entry, uniform_entry};
 use crate::background::CameraBackground;
-use crate::segment::{FloorViews, LABEL_SHADOW, Light, SegmentParams, Segmentation};
+use crate::segment::{FloorViews, LABEL_SHADOW, Light, LocalLight, SegmentParams, Segmentation};
 pub use camera::CameraInput;
 use camera::CameraSlot;
 use confirm::ConfirmStage;
@@ -45,10 +45,12 @@ pub struct SegmentUniform {
     pub shadow_chroma: f32,
     pub sigmas: f32,
     pub sigmas_floor: f32,
-    pub _pad: u32,
+    /// Tiles per row of the tile gains.
+    pub tiles_x: u32,
     /// The light's gains (`segment::Light`, units of 1/256) that scale the background.
     pub gain: [u32; 3],
-    pub _pad2: u32,
+    /// 1: the tile gains (`segment::LocalLight`) in place of `gain`.
+    pub local: u32,
 }
 
 /// The pipeline and every camera's resources, built once.
@@ -82,7 +84,9 @@ impl SegmentKernel {
         let device = &ctx.device;
         let module = crate::gpu::wgsl_module(device, "segment.wgsl", &shader_source());
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("segment: frame, background, params, thresholds, rows, floor, labels"),
+            label: Some(
+                "segment: frame, background, params, thresholds, rows, floor, labels, tiles",
+            ),
             entries: &[
                 super::texture_entry(0),
                 super::texture_entry(1),
@@ -91,6 +95,7 @@ impl SegmentKernel {
                 storage_entry(4, true),
                 storage_entry(5, true),
                 storage_entry(6, false),
+                storage_entry(7, true),
             ],
         });
         let pipeline_layout = crate::gpu::pipeline_layout(device, "segment", &[&layout]);
@@ -195,11 +200,6 @@ impl SegmentKernel {
         self.collect(out)
     }
 
-    /// From the next submission on, camera `c`'s background is scaled by `lights[c]`
-    /// before the comparison, as [`crate::segment::label_pixels`] scales it (only the
-    /// cameras whose light changed are written).
-    /// A camera past the end of `lights` is taken as unchanged, as in
-    /// [`FloorViews::confirm_shadows`].
     /// Rewrites camera `c`'s background model (kept up to date by the tracker); the next
     /// [`SegmentKernel::submit`] labels against it.
     pub fn write_background(
@@ -216,15 +216,34 @@ impl SegmentKernel {
         slot.write_background(ctx, c, background)
     }
 
-    pub fn set_lights(&mut self, ctx: &GpuContext, lights: &[Light]) {
+    /// From the next submission on, camera `c`'s background is scaled by `lights[c]`
+    /// before the comparison, or per tile by `locals[c]` where that is given, as
+    /// [`crate::segment::label_pixels`] scales it (only what changed is written). A camera
+    /// past the end of `lights` is taken as unchanged, as in
+    /// [`FloorViews::confirm_shadows`]; one past the end of `locals` has no local light.
+    pub fn set_lights(
+        &mut self,
+        ctx: &GpuContext,
+        lights: &[Light],
+        locals: &[Option<LocalLight>],
+    ) -> Result<(), GpuError> {
         for (c, slot) in self.cameras.iter_mut().enumerate() {
             let gain = lights.get(c).copied().unwrap_or_default().clamped().gain;
-            if slot.params.gain != gain {
+            let local = locals.get(c).and_then(Option::as_ref);
+            if let Some(local) = local {
+                slot.write_tiles(ctx, c, local)?;
+            }
+            let (tiles_x, local) = local.map_or((slot.params.tiles_x, 0), |l| (l.tiles_x, 1));
+            if (slot.params.gain, slot.params.local, slot.params.tiles_x) != (gain, local, tiles_x)
+            {
                 slot.params.gain = gain;
+                slot.params.local = local;
+                slot.params.tiles_x = tiles_x;
                 ctx.queue
                     .write_buffer(&slot.uniform, 0, bytemuck::bytes_of(&slot.params));
             }
         }
+        Ok(())
     }
 
     /// The first half of [`Self::label`]: uploads the frames, submits the segmentation
