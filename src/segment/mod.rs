@@ -149,6 +149,7 @@ pub fn segment(
 /// without being looked at. An empty `rows` labels everything. Each pixel is compared
 /// with the background mean scaled by `light` ([`light::estimate`]), and a foreground
 /// pixel's hue-saturation bin is taken in the background's light ([`Light::hs_bin`]).
+#[allow(clippy::too_many_arguments)]
 #[multiversion(targets("x86_64+avx2"))]
 pub fn label_pixels(
     image: &RgbImage,
