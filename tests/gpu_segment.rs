@@ -113,7 +113,9 @@ fn random_inputs_label_for_label() {
                 &mut cpu,
             );
             let mut gpu = vec![Segmentation::default()];
-            kernel.set_lights(&ctx, &[light], &[local.clone()]).unwrap();
+            kernel
+                .set_lights(&ctx, &[light], std::slice::from_ref(&local))
+                .unwrap();
             kernel.label(&ctx, &[Some(&image)], &mut gpu).unwrap();
             let what = if local.is_some() { "per tile" } else { "" };
             compare(&format!("{w}x{h} under {light:?} {what}"), &cpu, &gpu[0]);

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::{InputRef, Tracker};
 use crate::geometry::PersonBox;
-use crate::occlusion::Span;
+use crate::occlusion::{Region, Span};
 use crate::rig::Rig;
 use crate::segment::upkeep::widened;
 use crate::segment::{ShadowColours, integrate, label_pixels, light};
@@ -130,8 +130,9 @@ impl Tracker {
         self.measure_local_light(set);
     }
 
-    /// Each delivered camera's light per tile, away from the targets' boxes (`None` where
-    /// it is the camera's light everywhere, or `follow_local_light` is off).
+    /// Each delivered camera's light per tile, away from the targets' and the last
+    /// detections' boxes (`None` where it is the camera's light everywhere, or
+    /// `follow_local_light` is off).
     fn measure_local_light(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         let cameras = self.rig.cameras().len();
@@ -140,11 +141,24 @@ impl Tracker {
             self.local_lights.iter_mut().for_each(|l| *l = None);
             return;
         }
+        // The targets' boxes at their estimates and, while tracking starts (everyone in
+        // the room is yet to be registered), the last frame set's detections'. Later a
+        // detection may be the light itself, and guarding it would keep it.
         let margin = self.config.background.guard_margin;
+        let shape = self.config.shape;
+        let detected: Vec<Vec<Option<Region>>> = if self.starting_up() {
+            let pending = self.pending.iter();
+            pending
+                .map(|(p, _)| self.project(&shape, p.extend(0.0)))
+                .collect()
+        } else {
+            Vec::new()
+        };
         let boxes: Vec<Vec<Span>> = (0..cameras)
             .map(|c| {
                 self.projected
                     .iter()
+                    .chain(&detected)
                     .filter_map(|regions| regions.get(c).copied().flatten())
                     .map(|r| widened(&r.span, margin))
                     .collect()
