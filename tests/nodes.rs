@@ -77,11 +77,19 @@ fn split_matches_whole(scene: &Path, groups: &[&[&str]], config: TrackerConfig) 
     );
 }
 
+/// The defaults with `cues`, and what camera nodes do not do: follow light per tile (a
+/// node knows no targets to keep out of it) and keep the background up to date (each node
+/// keeps its trained model).
 fn config(cues: &str) -> TrackerConfig {
     let mut config = TrackerConfig::default();
     config.cue.enabled = cuetrack::cue::parse_list(cues).unwrap();
+    config.segment.follow_local_light = false;
+    config.background.keep_up = false;
     config
 }
+
+/// [`config`]'s differences from the defaults as a config file.
+const AS_NODES: &str = "[segment]\nfollow_local_light = false\n[background]\nkeep_up = false\n";
 
 #[test]
 fn nodes_in_process_give_the_tracks_of_one_tracker() {
@@ -162,7 +170,9 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
     let frames = 40;
     let (_dir, scene) = synth("four-people", 11, frames);
     let single = scene.join("single.csv");
-    run(&scene, &single, &[]);
+    let as_nodes = scene.join("as-nodes.toml");
+    std::fs::write(&as_nodes, AS_NODES).unwrap();
+    run(&scene, &single, &["--config", s(&as_nodes)]);
     let split = scene.join("split.csv");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let (rig, background) = (scene.join("rig.toml"), scene.join("background"));

@@ -44,6 +44,7 @@ impl Tracker {
     pub(super) fn segment(&mut self, set: &FrameSet) {
         self.in_set = set.images.iter().map(Option::is_some).collect();
         self.measure_light(set);
+        self.measure_local_light(set);
         match self
             .scorer
             .submit_labels(&set.images, &self.lights, &self.local_lights)
@@ -127,12 +128,12 @@ impl Tracker {
                     *light = measured;
                 }
             });
-        self.measure_local_light(set);
     }
 
     /// Each delivered camera's light per tile, away from the targets' and the last
     /// detections' boxes (`None` where it is the camera's light everywhere, or
-    /// `follow_local_light` is off).
+    /// `follow_local_light` is off). Camera nodes, which know no targets, do not follow
+    /// light locally.
     fn measure_local_light(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         let cameras = self.rig.cameras().len();
