@@ -74,19 +74,7 @@ pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
             };
         }
     };
-    let rgba: Vec<u8> = mask
-        .labels
-        .iter()
-        .flat_map(|&l| {
-            if crate::segment::is_foreground(l) {
-                MASK_FOREGROUND_RGBA
-            } else if l == crate::segment::LABEL_SHADOW {
-                MASK_SHADOW_RGBA
-            } else {
-                [0; 4]
-            }
-        })
-        .collect();
+    let rgba = mask_rgba(&mask);
     let Some(image) = image::RgbaImage::from_raw(mask.width_px, mask.height_px, rgba) else {
         return error(500, format!("{path}: the mask does not match its size"));
     };
@@ -102,6 +90,42 @@ pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
     let mut reply = body(200, "image/png", data);
     reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
     reply
+}
+
+/// The mask layer of one camera, RGBA: foreground and shadow, the upkeep's waiting and
+/// just absorbed pixels over them, and the outlines of the tiles where light is followed.
+fn mask_rgba(mask: &ForegroundMask) -> Vec<u8> {
+    use crate::segment::upkeep::{MARK_ABSORBED, MARK_WAITING};
+    let mut rgba: Vec<u8> = mask
+        .labels
+        .iter()
+        .enumerate()
+        .flat_map(|(p, &l)| match mask.upkeep.get(p).copied() {
+            Some(MARK_ABSORBED) => MASK_ABSORBED_RGBA,
+            Some(MARK_WAITING) if crate::segment::is_foreground(l) => MASK_WAITING_RGBA,
+            _ if crate::segment::is_foreground(l) => MASK_FOREGROUND_RGBA,
+            _ if l == crate::segment::LABEL_SHADOW => MASK_SHADOW_RGBA,
+            _ => [0; 4],
+        })
+        .collect();
+    let (w, h) = (mask.width_px, mask.height_px);
+    let mut paint = |u: u32, v: u32| {
+        if u < w && v < h {
+            let p = (v as usize * w as usize + u as usize) * 4;
+            rgba[p..p + 4].copy_from_slice(&MASK_LOCAL_LIGHT_RGBA);
+        }
+    };
+    for &[u0, v0, u1, v1] in &mask.local_light_tiles {
+        for u in u0..u1 {
+            paint(u, v0);
+            paint(u, v1.saturating_sub(1));
+        }
+        for v in v0..v1 {
+            paint(u0, v);
+            paint(u1.saturating_sub(1), v);
+        }
+    }
+    rgba
 }
 
 /// Camera `index`'s image of frame set `frame` (default: the latest).

@@ -114,11 +114,21 @@ pub struct ForegroundMask {
     /// Per pixel, row-major: the segmentation's label (a hue-saturation bin for
     /// foreground, [`crate::segment::LABEL_SHADOW`] or [`crate::segment::LABEL_BACKGROUND`]).
     pub labels: Vec<u8>,
+    /// Per pixel, the background upkeep ([`crate::segment::Upkeep::marks`]); empty without.
+    pub upkeep: Vec<u8>,
+    /// The tiles where the light was followed locally, `[u0, v0, u1, v1]` in pixels.
+    pub local_light_tiles: Vec<[u32; 4]>,
 }
 
 /// The mask layer's colours (RGBA): foreground and shadow; background is transparent.
 const MASK_FOREGROUND_RGBA: [u8; 4] = [255, 0, 255, 150];
 const MASK_SHADOW_RGBA: [u8; 4] = [0, 150, 255, 110];
+/// Foreground no box guards, counting towards absorption into the background...
+const MASK_WAITING_RGBA: [u8; 4] = [255, 140, 0, 150];
+/// ...and what was absorbed in the last second.
+const MASK_ABSORBED_RGBA: [u8; 4] = [0, 220, 60, 170];
+/// The outline of a tile where the light is followed locally.
+const MASK_LOCAL_LIGHT_RGBA: [u8; 4] = [255, 230, 0, 220];
 
 struct Shared {
     scene_json: String,

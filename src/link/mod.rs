@@ -68,6 +68,8 @@ pub struct Snapshot {
     pub targets: Vec<TargetSnapshot>,
     /// The cues' ratings per camera (empty without adaptive fusion).
     pub cues: protocol::CueWeights,
+    /// Per camera name, its background in this frame set.
+    pub background: std::collections::BTreeMap<String, Option<protocol::BackgroundState>>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -191,6 +193,7 @@ impl Shared {
             targets,
             safety: lock(&self.safety).state(),
             cues: snapshot.cues,
+            background: snapshot.background,
         }
     }
 

@@ -7,6 +7,9 @@
 use serde::{Deserialize, Serialize};
 
 pub use crate::rating::{CueWeight, CueWeights};
+pub use crate::track::BackgroundState;
+
+use std::collections::BTreeMap;
 
 /// Which targets a connection is served: every one, or these IDs.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -182,6 +185,11 @@ pub enum Reply {
         /// and the weight it has now (0: dropped there); empty without.
         #[serde(default)]
         cues: CueWeights,
+        /// Per camera name: how much of its background model was updated in this frame
+        /// set and where its light was followed locally (`null`: no frame, or a camera
+        /// node segments it).
+        #[serde(default)]
+        background: BTreeMap<String, Option<BackgroundState>>,
     },
     Selected {
         #[serde(skip_serializing_if = "Option::is_none", default)]

@@ -55,8 +55,7 @@ impl ImageFormat {
 
 use crate::eval::TrackFormat;
 use crate::files::FileError;
-use crate::segment::{Light, LocalLight, UpkeepReport};
-use crate::track::{Removal, StageTimes, StepReport, Tracker};
+use crate::track::{BackgroundState, Removal, StageTimes, StepReport, Tracker};
 
 /// What output returns when a file cannot be written.
 pub type OutputError = crate::files::FileError;
@@ -154,44 +153,8 @@ pub struct FrameRecord {
     /// Per camera of the rig: what keeping its background model up to date did in this
     /// frame set, and where light was followed locally; `null` for a camera that
     /// delivered no frame (or that a camera node segments).
-    pub background: BTreeMap<String, Option<BackgroundRecord>>,
+    pub background: BTreeMap<String, Option<BackgroundState>>,
     pub stages_ms: StageTimes,
-}
-
-/// One camera's background in one frame set, as fractions of its image.
-#[derive(Debug, Serialize)]
-pub struct BackgroundRecord {
-    /// Pixels absorbed into the background model in this frame set (0 with
-    /// `[background] keep_up = false`).
-    pub updated: f64,
-    /// Pixels that differ from the model outside every box, counting towards absorption.
-    pub waiting: f64,
-    /// Where the light was followed per tile ([`crate::segment::LocalLight`]): the
-    /// fraction of the image's tiles whose light differs from the camera's.
-    pub local_light: f64,
-    /// The bounding box of those tiles, in pixels (`[u0, v0, u1, v1]`); `null` where
-    /// there are none.
-    pub local_light_px: Option<[u32; 4]>,
-}
-
-impl BackgroundRecord {
-    pub fn new(
-        report: &UpkeepReport,
-        local: Option<&LocalLight>,
-        light: &Light,
-        size_px: (u32, u32),
-    ) -> BackgroundRecord {
-        let image_px = size_px.0 as u64 * size_px.1 as u64;
-        let fraction = |px: u32| px as f64 / image_px.max(1) as f64;
-        BackgroundRecord {
-            updated: fraction(report.absorbed_px),
-            waiting: fraction(report.waiting_px),
-            local_light: local.map_or(0.0, |l| {
-                l.followed_tiles(light) as f64 / l.gains.len().max(1) as f64
-            }),
-            local_light_px: local.and_then(|l| l.followed_bounds(light, size_px)),
-        }
-    }
 }
 
 #[derive(Debug, Serialize)]
@@ -269,20 +232,10 @@ impl FrameRecord {
                 .map(|&(id, reason)| RemovedRecord { id, reason })
                 .collect(),
             swapped: report.swapped.iter().map(|&(a, b)| [a, b]).collect(),
-            background: (0..names.len())
-                .map(|c| {
-                    let upkeep = report.background.get(c).and_then(Option::as_ref);
-                    let seg = tracker.segmentations()[c].as_ref();
-                    let record = upkeep.zip(seg).map(|(upkeep, seg)| {
-                        BackgroundRecord::new(
-                            upkeep,
-                            tracker.local_lights().get(c).and_then(Option::as_ref),
-                            &tracker.lights()[c],
-                            (seg.width_px, seg.height_px),
-                        )
-                    });
-                    (names[c].clone(), record)
-                })
+            background: names
+                .iter()
+                .cloned()
+                .zip(tracker.background_states())
                 .collect(),
             stages_ms: report.stage_ms,
         }

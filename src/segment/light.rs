@@ -223,34 +223,37 @@ impl LocalLight {
         self.gains.iter().filter(|g| *g != global).count()
     }
 
-    /// The bounding box (`[u0, v0, u1, v1]`, pixels, clipped to `size_px`) of the tiles
-    /// whose light differs from `global`; `None` where none does.
-    pub fn followed_bounds(&self, global: &Light, size_px: (u32, u32)) -> Option<[u32; 4]> {
-        let mut bounds: Option<[u32; 4]> = None;
-        for (i, g) in self.gains.iter().enumerate() {
-            if g == global {
-                continue;
-            }
-            let (tx, ty) = (
-                i as u32 % self.tiles_x.max(1),
-                i as u32 / self.tiles_x.max(1),
-            );
-            let tile = [
-                tx * TILE_PX,
-                ty * TILE_PX,
-                ((tx + 1) * TILE_PX).min(size_px.0),
-                ((ty + 1) * TILE_PX).min(size_px.1),
-            ];
-            bounds = Some(bounds.map_or(tile, |b| {
+    /// The tiles whose light differs from `global`, each `[u0, v0, u1, v1]` in pixels
+    /// (clipped to `size_px`), row-major.
+    pub fn followed_spans(&self, global: &Light, size_px: (u32, u32)) -> Vec<[u32; 4]> {
+        let tiles_x = self.tiles_x.max(1);
+        (0..self.gains.len() as u32)
+            .filter(|&i| self.gains[i as usize] != *global)
+            .map(|i| {
+                let (tx, ty) = (i % tiles_x, i / tiles_x);
                 [
-                    b[0].min(tile[0]),
-                    b[1].min(tile[1]),
-                    b[2].max(tile[2]),
-                    b[3].max(tile[3]),
+                    tx * TILE_PX,
+                    ty * TILE_PX,
+                    ((tx + 1) * TILE_PX).min(size_px.0),
+                    ((ty + 1) * TILE_PX).min(size_px.1),
                 ]
-            }));
-        }
-        bounds
+            })
+            .collect()
+    }
+
+    /// The bounding box (`[u0, v0, u1, v1]`, pixels) of [`LocalLight::followed_spans`];
+    /// `None` where no tile's light differs from `global`.
+    pub fn followed_bounds(&self, global: &Light, size_px: (u32, u32)) -> Option<[u32; 4]> {
+        self.followed_spans(global, size_px)
+            .into_iter()
+            .reduce(|b, t| {
+                [
+                    b[0].min(t[0]),
+                    b[1].min(t[1]),
+                    b[2].max(t[2]),
+                    b[3].max(t[3]),
+                ]
+            })
     }
 }
 

@@ -44,12 +44,22 @@ impl Default for UpkeepParams {
 /// Marks a pixel that does not differ from the model (or has just been absorbed).
 const AGREES: f32 = f32::NAN;
 
+/// [`Upkeep::marks`]: the pixel differs from the model, unguarded, and is counting.
+pub const MARK_WAITING: u8 = 1;
+/// [`Upkeep::marks`]: the pixel was absorbed a moment ago.
+pub const MARK_ABSORBED: u8 = 2;
+
 /// One camera's upkeep state.
 #[derive(Debug, Clone, Default)]
 pub struct Upkeep {
     /// Per pixel, since when (seconds after `origin_s`) it has differed from the model;
     /// [`AGREES`] where it does not.
     since_s: Vec<f32>,
+    /// Per pixel, when (seconds after `origin_s`) it was last absorbed; [`AGREES`] where
+    /// it never was.
+    absorbed_s: Vec<f32>,
+    /// The last frame set's time, seconds after `origin_s`.
+    now_s: f32,
     /// Per pixel, whether a guard covers it this frame set (reused).
     guarded: Vec<bool>,
     /// The timestamp the counts are kept against (the first frame set's), so that `f32`
@@ -94,9 +104,11 @@ impl Upkeep {
         }
         if self.since_s.len() != n {
             self.since_s = vec![AGREES; n];
+            self.absorbed_s = vec![AGREES; n];
         }
         let origin_s = *self.origin_s.get_or_insert(timestamp_s);
         let now_s = (timestamp_s - origin_s) as f32;
+        self.now_s = now_s;
         self.mark_guards(guards, w, h);
         let absorb_s = params.absorb_s as f32;
         let rgb = image.as_raw();
@@ -117,12 +129,33 @@ impl Upkeep {
                 let pixel = [rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]];
                 background.mean[p * 3..p * 3 + 3].copy_from_slice(&light.unlit(pixel));
                 *since = AGREES;
+                self.absorbed_s[p] = now_s;
                 report.absorbed_px += 1;
             } else {
                 report.waiting_px += 1;
             }
         }
         report
+    }
+
+    /// Per pixel, what the upkeep is doing there, for display: [`MARK_ABSORBED`] where it
+    /// was absorbed within the last `recent_s` seconds, [`MARK_WAITING`] where it differs
+    /// from the model unguarded and counts towards absorption, 0 elsewhere (empty before
+    /// the first frame set).
+    pub fn marks(&self, recent_s: f32) -> Vec<u8> {
+        self.since_s
+            .iter()
+            .zip(&self.absorbed_s)
+            .map(|(since, absorbed)| {
+                if self.now_s - absorbed <= recent_s {
+                    MARK_ABSORBED
+                } else if !since.is_nan() {
+                    MARK_WAITING
+                } else {
+                    0
+                }
+            })
+            .collect()
     }
 
     fn mark_guards(&mut self, guards: &[Span], w: u32, h: u32) {

@@ -230,6 +230,13 @@ pub fn snapshot(tracker: &Tracker, set: &Input) -> Snapshot {
             })
             .collect(),
         cues: tracker.ratings_by_camera(),
+        background: tracker
+            .rig()
+            .cameras()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .zip(tracker.background_states())
+            .collect(),
     }
 }
 
@@ -249,18 +256,28 @@ fn live_score(path: &Path, config: &ServeConfig, rig: &Rig) -> Result<LiveScore,
     Ok(LiveScore::new(truth, frames))
 }
 
+/// The GUI's mask layer shows pixels absorbed into the background this long.
+const ABSORBED_SHOWN_S: f32 = 1.0;
+
 /// The latest segmentation of every camera, for the GUI's mask layer (`None` where the
 /// camera was lost or the labels stayed on the GPU).
 fn foreground_masks(tracker: &Tracker) -> Vec<Option<Arc<ForegroundMask>>> {
     let mut masks: Vec<Option<Arc<ForegroundMask>>> = tracker
         .segmentations()
         .iter()
-        .map(|s| {
+        .enumerate()
+        .map(|(c, s)| {
             s.as_ref().map(|s| {
+                let light = tracker.lights().get(c).copied().unwrap_or_default();
+                let local = tracker.local_lights().get(c).and_then(Option::as_ref);
                 Arc::new(ForegroundMask {
                     width_px: s.width_px,
                     height_px: s.height_px,
                     labels: s.labels.clone(),
+                    upkeep: tracker.upkeep_marks(c, ABSORBED_SHOWN_S),
+                    local_light_tiles: local
+                        .map(|l| l.followed_spans(&light, (s.width_px, s.height_px)))
+                        .unwrap_or_default(),
                 })
             })
         })

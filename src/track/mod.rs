@@ -65,6 +65,7 @@ pub use register::particle_share;
 pub use target::Target;
 pub use times::StageTimes;
 use times::ms;
+pub use upkeep::BackgroundState;
 
 use crate::background::BackgroundModel;
 use crate::cue::{Cue, CueName};
@@ -121,6 +122,8 @@ pub struct Tracker {
     local_lights: Vec<Option<LocalLight>>,
     /// Per camera, how long each pixel has differed from the background model.
     upkeep: Vec<Upkeep>,
+    /// Per camera, what the upkeep did in the last frame set.
+    upkept: Vec<Option<UpkeepReport>>,
     targets: Vec<Target>,
     next_id: u64,
     occupancy: OccupancyMap,
@@ -187,6 +190,7 @@ impl Tracker {
             lights: vec![Light::UNCHANGED; cameras],
             local_lights: vec![None; cameras],
             upkeep: vec![Upkeep::default(); cameras],
+            upkept: vec![None; cameras],
             labels_pending: false,
             regions: Vec::new(),
             projected: Vec::new(),
@@ -400,6 +404,7 @@ impl Tracker {
             InputRef::Images(set) => self.keep_background_up(set, &detections),
             InputRef::Feeds(_) => vec![None; self.rig.cameras().len()],
         };
+        self.upkept.clone_from(&background);
         times.background = ms(t);
 
         StepReport {

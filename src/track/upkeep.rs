@@ -8,7 +8,7 @@ use super::Tracker;
 use crate::detect::{Detection, top_occupancy};
 use crate::occlusion::{Region, Span};
 use crate::segment::upkeep::widened;
-use crate::segment::{Upkeep, UpkeepReport};
+use crate::segment::{Light, LocalLight, Upkeep, UpkeepReport};
 use crate::source::FrameSet;
 
 impl Tracker {
@@ -95,5 +95,69 @@ impl Tracker {
             }
         }
         n > 0 && sum >= self.config.detect.min_top_occupancy * n as f64
+    }
+}
+
+/// One camera's background in one frame set, as fractions of its image: what `--json-out`
+/// and the robot link's `targets` reply say.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BackgroundState {
+    /// Pixels absorbed into the background model in this frame set (0 with
+    /// `[background] keep_up = false`).
+    pub updated: f64,
+    /// Pixels that differ from the model outside every box, counting towards absorption.
+    pub waiting: f64,
+    /// Where the light was followed per tile ([`LocalLight`]): the fraction of the
+    /// image's tiles whose light differs from the camera's.
+    pub local_light: f64,
+    /// The bounding box of those tiles in pixels, `[u0, v0, u1, v1]`; `null` where there
+    /// are none.
+    pub local_light_px: Option<[u32; 4]>,
+}
+
+impl BackgroundState {
+    pub fn new(
+        report: &UpkeepReport,
+        local: Option<&LocalLight>,
+        light: &Light,
+        size_px: (u32, u32),
+    ) -> BackgroundState {
+        let image_px = size_px.0 as u64 * size_px.1 as u64;
+        let fraction = |px: u32| px as f64 / image_px.max(1) as f64;
+        BackgroundState {
+            updated: fraction(report.absorbed_px),
+            waiting: fraction(report.waiting_px),
+            local_light: local.map_or(0.0, |l| {
+                l.followed_tiles(light) as f64 / l.gains.len().max(1) as f64
+            }),
+            local_light_px: local.and_then(|l| l.followed_bounds(light, size_px)),
+        }
+    }
+}
+
+impl Tracker {
+    /// Camera `c`'s upkeep per pixel, for display ([`Upkeep::marks`]: absorbed within the
+    /// last `recent_s`, waiting, neither); empty before its first frame or without upkeep.
+    pub fn upkeep_marks(&self, c: usize, recent_s: f32) -> Vec<u8> {
+        self.upkeep
+            .get(c)
+            .map_or_else(Vec::new, |u| u.marks(recent_s))
+    }
+
+    /// Per rig camera, its background in the last frame set (`None`: no frame, or a
+    /// camera node segmented it).
+    pub fn background_states(&self) -> Vec<Option<BackgroundState>> {
+        (0..self.rig.cameras().len())
+            .map(|c| {
+                let upkeep = self.upkept.get(c).and_then(Option::as_ref)?;
+                let seg = self.segmentations.get(c).and_then(Option::as_ref)?;
+                Some(BackgroundState::new(
+                    upkeep,
+                    self.local_lights.get(c).and_then(Option::as_ref),
+                    &self.lights[c],
+                    (seg.width_px, seg.height_px),
+                ))
+            })
+            .collect()
     }
 }
