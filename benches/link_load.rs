@@ -51,6 +51,7 @@ fn snapshot(frame: u64) -> Snapshot {
             })
             .collect(),
         cues: Default::default(),
+        background: Default::default(),
     }
 }
 

@@ -285,6 +285,7 @@ fn crowd(frame: u64, near: bool) -> Snapshot {
             })
             .collect(),
         cues: Default::default(),
+        background: Default::default(),
     }
 }
 

@@ -7,7 +7,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use cuetrack::link::protocol::{CueWeight, SceneInfo};
+use cuetrack::link::protocol::{BackgroundState, CueWeight, SceneInfo};
 use cuetrack::link::safety::SafetyConfig;
 use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
 use cuetrack::rating::Class;
@@ -58,6 +58,19 @@ fn snapshot(frame: u64, people: &[(u64, f64)]) -> Snapshot {
             )]
             .into(),
         )]
+        .into(),
+        background: [
+            (
+                "north-west".to_string(),
+                Some(BackgroundState {
+                    updated: 0.001,
+                    waiting: 0.02,
+                    local_light: 0.25,
+                    local_light_px: Some([32, 64, 320, 256]),
+                }),
+            ),
+            ("north-east".to_string(), None),
+        ]
         .into(),
     }
 }
@@ -127,6 +140,12 @@ fn polls_selection_and_subscriptions() {
     // The cues' ratings per camera: a dropped cue has weight 0.
     assert_eq!(v["cues"]["north-west"]["motion"]["class"], "bad");
     assert_eq!(v["cues"]["north-west"]["motion"]["weight"], 0.0);
+    assert_eq!(v["background"]["north-west"]["local_light"], 0.25);
+    assert_eq!(
+        v["background"]["north-west"]["local_light_px"],
+        serde_json::json!([32, 64, 320, 256])
+    );
+    assert!(v["background"]["north-east"].is_null());
     // Selection is shared: another connection sees it.
     let mut b = Client::connect(&s);
     // Changing the selection changes the system: it needs the token.
