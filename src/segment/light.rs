@@ -182,10 +182,19 @@ const TILE_WINDOW: usize = 3;
 const MAX_TILE_SPREAD: f64 = 0.1;
 
 /// The median ratio of a tile's samples per channel, or `None` where there are too few or
-/// they do not agree on one (see [`MAX_TILE_SPREAD`]).
-fn tile_ratio(samples: &mut [Vec<u32>; 3]) -> Option<[u32; 3]> {
+/// they do not agree on one (see [`MAX_TILE_SPREAD`]). A tile whose mean ratio is within
+/// half of `band` of 1 in every channel is unchanged (1), without the order statistics: in
+/// steady light that is nearly every tile.
+fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
     if samples[0].len() < MIN_TILE_SAMPLES {
         return None;
+    }
+    let steady = samples.iter().all(|s| {
+        let mean = s.iter().map(|&r| r as u64).sum::<u64>() / s.len() as u64;
+        mean.abs_diff(UNIT as u64) * 2 <= band as u64
+    });
+    if steady {
+        return Some([UNIT; 3]);
     }
     let mut ratio = [0u32; 3];
     for (c, s) in samples.iter_mut().enumerate() {
@@ -259,7 +268,7 @@ impl LocalLight {
 
 /// The local light of `image` against `background` already scaled by `global`: per tile
 /// of [`TILE_PX`] pixels, the median ratio of frame over scaled background on a sparse
-/// grid, away from `guarded` pixels (the tracked people's boxes), then the median of those
+/// grid, away from the `guards` (the tracked people's boxes), then the median of those
 /// over [`TILE_WINDOW`] tiles square. A local ratio within `deadband` of 1 is 1. `None`
 /// where no tile differs from `global` (segmentation then uses `global` alone), or the
 /// frame is not the background's size.
@@ -267,7 +276,7 @@ pub fn estimate_local(
     image: &RgbImage,
     background: &CameraBackground,
     global: &Light,
-    guarded: &dyn Fn(u32, u32) -> bool,
+    guards: &[crate::occlusion::Span],
     deadband: f32,
 ) -> Option<LocalLight> {
     let (w, h) = (image.width(), image.height());
@@ -280,6 +289,21 @@ pub fn estimate_local(
     }
     let tables = global.tables();
     let (tiles_x, tiles_y) = (w.div_ceil(TILE_PX), h.div_ceil(TILE_PX));
+    // Which sample points (x, y = 2, 6, 10, ...) a guard covers, one flag per point.
+    let (grid_w, grid_h) = (w.div_ceil(LOCAL_STRIDE), h.div_ceil(LOCAL_STRIDE));
+    let mut guarded = vec![false; (grid_w * grid_h) as usize];
+    let first_at = |from: u32| from.saturating_sub(LOCAL_STRIDE / 2).div_ceil(LOCAL_STRIDE);
+    for g in guards {
+        let (u0, u1) = (
+            first_at(g.u0).min(grid_w),
+            first_at(g.u1.min(w)).min(grid_w),
+        );
+        for gy in first_at(g.v0).min(grid_h)..first_at(g.v1.min(h)).min(grid_h) {
+            let row = (gy * grid_w) as usize;
+            guarded[row + u0 as usize..row + u1.max(u0) as usize].fill(true);
+        }
+    }
+    let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let mut ratios: Vec<Option<[u32; 3]>> = Vec::with_capacity((tiles_x * tiles_y) as usize);
     let mut samples: [Vec<u32>; 3] = Default::default();
     for ty in 0..tiles_y {
@@ -288,7 +312,7 @@ pub fn estimate_local(
             let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
             for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
                 for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(LOCAL_STRIDE as usize) {
-                    if guarded(x, y) {
+                    if guarded[((y / LOCAL_STRIDE) * grid_w + x / LOCAL_STRIDE) as usize] {
                         continue;
                     }
                     let p = ((y * w + x) * 3) as usize;
@@ -304,10 +328,9 @@ pub fn estimate_local(
                     }
                 }
             }
-            ratios.push(tile_ratio(&mut samples));
+            ratios.push(tile_ratio(&mut samples, band));
         }
     }
-    let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let reach = (TILE_WINDOW / 2) as i64;
     let mut gains = Vec::with_capacity(ratios.len());
     let mut window: [Vec<u32>; 3] = Default::default();
@@ -315,12 +338,18 @@ pub fn estimate_local(
     for ty in 0..tiles_y as i64 {
         for tx in 0..tiles_x as i64 {
             window.iter_mut().for_each(Vec::clear);
+            let mut changed = false;
             for y in (ty - reach).max(0)..(ty + reach + 1).min(tiles_y as i64) {
                 for x in (tx - reach).max(0)..(tx + reach + 1).min(tiles_x as i64) {
                     if let Some(r) = ratios[(y * tiles_x as i64 + x) as usize] {
                         (0..3).for_each(|c| window[c].push(r[c]));
+                        changed |= r != [UNIT; 3];
                     }
                 }
+            }
+            // A window of unchanged tiles is unchanged (the median of equal values).
+            if !changed {
+                window.iter_mut().for_each(Vec::clear);
             }
             let local: [u32; 3] = std::array::from_fn(|c| {
                 if window[c].is_empty() {

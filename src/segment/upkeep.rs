@@ -44,6 +44,10 @@ impl Default for UpkeepParams {
 /// Marks a pixel that does not differ from the model (or has just been absorbed).
 const AGREES: f32 = f32::NAN;
 
+/// Pixels looked at together: a run of them that agrees with the model and has nothing
+/// counting is passed over at once.
+const CHUNK_PX: usize = 64;
+
 /// [`Upkeep::marks`]: the pixel differs from the model, unguarded, and is counting.
 pub const MARK_WAITING: u8 = 1;
 /// [`Upkeep::marks`]: the pixel was absorbed a moment ago.
@@ -62,6 +66,8 @@ pub struct Upkeep {
     now_s: f32,
     /// Per pixel, whether a guard covers it this frame set (reused).
     guarded: Vec<bool>,
+    /// Per run of [`CHUNK_PX`] pixels, whether any of them is counting.
+    counting: Vec<bool>,
     /// The timestamp the counts are kept against (the first frame set's), so that `f32`
     /// keeps millisecond steps for days.
     origin_s: Option<f64>,
@@ -113,7 +119,50 @@ impl Upkeep {
         let absorb_s = params.absorb_s as f32;
         let rgb = image.as_raw();
         let mut report = UpkeepReport::default();
-        for (p, &label) in seg.labels.iter().enumerate() {
+        self.counting.resize(n.div_ceil(CHUNK_PX), false);
+        for (k, labels) in seg.labels.chunks(CHUNK_PX).enumerate() {
+            // Most of an image agrees with the model and has nothing counting: skipped
+            // 64 pixels at a time.
+            let quiet = labels
+                .iter()
+                .all(|&l| l == LABEL_BACKGROUND || l == LABEL_SKIPPED);
+            if quiet && !self.counting[k] {
+                continue;
+            }
+            let first = k * CHUNK_PX;
+            let range = first..first + labels.len();
+            self.step_pixels(
+                range,
+                seg,
+                background,
+                rgb,
+                light,
+                now_s,
+                absorb_s,
+                &mut report,
+            );
+            self.counting[k] = self.since_s[first..first + labels.len()]
+                .iter()
+                .any(|s| !s.is_nan());
+        }
+        report
+    }
+
+    /// [`Upkeep::step`] on the pixels `range`.
+    #[allow(clippy::too_many_arguments)]
+    fn step_pixels(
+        &mut self,
+        range: std::ops::Range<usize>,
+        seg: &Segmentation,
+        background: &mut CameraBackground,
+        rgb: &[u8],
+        light: &Light,
+        now_s: f32,
+        absorb_s: f32,
+        report: &mut UpkeepReport,
+    ) {
+        for p in range {
+            let label = seg.labels[p];
             if label == LABEL_SKIPPED {
                 continue;
             }
@@ -135,7 +184,6 @@ impl Upkeep {
                 report.waiting_px += 1;
             }
         }
-        report
     }
 
     /// Per pixel, what the upkeep is doing there, for display: [`MARK_ABSORBED`] where it

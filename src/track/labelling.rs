@@ -172,12 +172,7 @@ impl Tracker {
             .zip(self.lights.par_iter().zip(boxes.par_iter()))
             .for_each(|(((local, image), background), (light, boxes))| {
                 *local = image.as_ref().and_then(|image| {
-                    let guarded = |x: u32, y: u32| {
-                        boxes
-                            .iter()
-                            .any(|b| (b.u0..b.u1).contains(&x) && (b.v0..b.v1).contains(&y))
-                    };
-                    light::estimate_local(image, background, light, &guarded, params.light_deadband)
+                    light::estimate_local(image, background, light, boxes, params.light_deadband)
                 });
             });
     }
