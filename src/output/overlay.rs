@@ -24,6 +24,14 @@ const HEADER_PX: f64 = 30.0;
 
 const FOREGROUND_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2 + 100, p[2] / 2]);
 const SHADOW_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2, p[2] / 2 + 90]);
+/// Foreground outside every box, counting towards absorption into the background...
+const WAITING_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2 + 120, p[1] / 2 + 60, p[2] / 3]);
+/// ...and what was absorbed in the last second.
+const ABSORBED_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2 + 120, p[1] / 3, p[2] / 2 + 120]);
+/// The outline of a tile where the light is followed locally.
+const LOCAL_LIGHT: Rgb<u8> = Rgb([255, 230, 0]);
+/// Pixels absorbed this long ago or less are shown as absorbed.
+const ABSORBED_SHOWN_S: f32 = 1.0;
 
 fn colour_of(id: u64) -> Rgb<u8> {
     const PALETTE: [[u8; 3]; 8] = [
@@ -75,7 +83,17 @@ pub fn render_overlay_with_truth(
         let tile = grid.tile(c);
         let seg = tracker.segmentations().get(c).and_then(|s| s.as_ref());
         match (set.images.get(c).and_then(|i| i.as_ref()), seg) {
-            (Some(image), Some(seg)) => draw_view(&mut out, &grid, tile, image, seg),
+            (Some(image), Some(seg)) => {
+                let marks = tracker.upkeep_marks(c, ABSORBED_SHOWN_S);
+                draw_view(&mut out, &grid, tile, image, seg, &marks);
+                let light = tracker.lights().get(c).copied().unwrap_or_default();
+                if let Some(local) = tracker.local_lights().get(c).and_then(Option::as_ref) {
+                    let size = (image.width(), image.height());
+                    for span in local.followed_spans(&light, size) {
+                        draw_tile_outline(&mut out, &grid, tile, span);
+                    }
+                }
+            }
             _ => labels.push(Label {
                 at: (
                     (tile.0 + grid.tile_w_px / 3) as i32,
@@ -162,7 +180,7 @@ fn header_label(set: &FrameSet, tracker: &Tracker, truth: &[TruthMark], grid: &G
     Label {
         at: (8, (grid.header_px as f64 * 0.2) as i32),
         text: format!(
-            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   dashed box, id?: occluded in that view{}",
+            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   orange: waiting to become background   magenta: just absorbed   yellow: light followed locally   dashed box, id?: occluded in that view{}",
             set.index,
             set.timestamp_s,
             tracker.reported_targets().count(),
@@ -177,14 +195,17 @@ fn header_label(set: &FrameSet, tracker: &Tracker, truth: &[TruthMark], grid: &G
     }
 }
 
-/// One camera's image, scaled into its tile at `(ox, oy)`, foreground and shadow tinted.
+/// One camera's image, scaled into its tile at `(ox, oy)`, foreground and shadow tinted,
+/// and the background upkeep's `marks` over them (empty: none).
 fn draw_view(
     out: &mut RgbImage,
     grid: &Grid,
     (ox, oy): (u32, u32),
     image: &RgbImage,
     seg: &Segmentation,
+    marks: &[u8],
 ) {
+    use crate::segment::upkeep::{MARK_ABSORBED, MARK_WAITING};
     let scale = grid.scale;
     let (w, h) = (
         (image.width() as f64 * scale) as u32,
@@ -195,13 +216,43 @@ fn draw_view(
             let sx = ((x as f64 / scale) as u32).min(image.width() - 1);
             let sy = ((y as f64 / scale) as u32).min(image.height() - 1);
             let mut p = *image.get_pixel(sx, sy);
-            let label = seg.labels[(sy * seg.width_px + sx) as usize];
-            if is_foreground(label) {
+            let at = (sy * seg.width_px + sx) as usize;
+            let label = seg.labels[at];
+            let mark = marks.get(at).copied();
+            if mark == Some(MARK_ABSORBED) {
+                p = ABSORBED_TINT(p);
+            } else if mark == Some(MARK_WAITING) && is_foreground(label) {
+                p = WAITING_TINT(p);
+            } else if is_foreground(label) {
                 p = FOREGROUND_TINT(p);
             } else if label == LABEL_SHADOW {
                 p = SHADOW_TINT(p);
             }
             out.put_pixel(ox + x, oy + y, p);
+        }
+    }
+}
+
+/// The outline of the image span `[u0, v0, u1, v1]` in the tile at `(ox, oy)`.
+fn draw_tile_outline(out: &mut RgbImage, grid: &Grid, (ox, oy): (u32, u32), span: [u32; 4]) {
+    let at = |v: u32| (v as f64 * grid.scale) as u32;
+    let (x0, y0, x1, y1) = (at(span[0]), at(span[1]), at(span[2]), at(span[3]));
+    let (x1, y1) = (
+        x1.saturating_sub(1).min(grid.tile_w_px - 1),
+        y1.saturating_sub(1).min(grid.tile_h_px - 1),
+    );
+    for x in x0..=x1 {
+        for y in [y0, y1] {
+            if x < grid.tile_w_px && y < grid.tile_h_px {
+                out.put_pixel(ox + x, oy + y, LOCAL_LIGHT);
+            }
+        }
+    }
+    for y in y0..=y1 {
+        for x in [x0, x1] {
+            if x < grid.tile_w_px && y < grid.tile_h_px {
+                out.put_pixel(ox + x, oy + y, LOCAL_LIGHT);
+            }
         }
     }
 }

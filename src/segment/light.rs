@@ -269,7 +269,7 @@ impl LocalLight {
 /// The local light of `image` against `background` already scaled by `global`: per tile
 /// of [`TILE_PX`] pixels, the median ratio of frame over scaled background on a sparse
 /// grid, away from the `guards` (the tracked people's boxes), then the median of those
-/// over [`TILE_WINDOW`] tiles square. A local ratio within `deadband` of 1 is 1. `None`
+/// over 3 x 3 tiles around it. A local ratio within `deadband` of 1 is 1. `None`
 /// where no tile differs from `global` (segmentation then uses `global` alone), or the
 /// frame is not the background's size.
 pub fn estimate_local(
