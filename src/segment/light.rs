@@ -210,6 +210,25 @@ fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
     Some(ratio)
 }
 
+/// Which sample points (x, y = 2, 6, 10, ...) of a `w` x `h` image the `guards` cover, one
+/// flag per point, row-major; and the points per row.
+fn guarded_samples(guards: &[crate::occlusion::Span], w: u32, h: u32) -> (Vec<bool>, u32) {
+    let (grid_w, grid_h) = (w.div_ceil(LOCAL_STRIDE), h.div_ceil(LOCAL_STRIDE));
+    let mut guarded = vec![false; (grid_w * grid_h) as usize];
+    let first_at = |from: u32| from.saturating_sub(LOCAL_STRIDE / 2).div_ceil(LOCAL_STRIDE);
+    for g in guards {
+        let (u0, u1) = (
+            first_at(g.u0).min(grid_w),
+            first_at(g.u1.min(w)).min(grid_w),
+        );
+        for gy in first_at(g.v0).min(grid_h)..first_at(g.v1.min(h)).min(grid_h) {
+            let row = (gy * grid_w) as usize;
+            guarded[row + u0 as usize..row + u1.max(u0) as usize].fill(true);
+        }
+    }
+    (guarded, grid_w)
+}
+
 /// A camera's light per tile of [`TILE_PX`] pixels: where a lamp or a patch of sun lights
 /// part of the view, its tiles' gains differ from the camera's [`Light`].
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -289,20 +308,7 @@ pub fn estimate_local(
     }
     let tables = global.tables();
     let (tiles_x, tiles_y) = (w.div_ceil(TILE_PX), h.div_ceil(TILE_PX));
-    // Which sample points (x, y = 2, 6, 10, ...) a guard covers, one flag per point.
-    let (grid_w, grid_h) = (w.div_ceil(LOCAL_STRIDE), h.div_ceil(LOCAL_STRIDE));
-    let mut guarded = vec![false; (grid_w * grid_h) as usize];
-    let first_at = |from: u32| from.saturating_sub(LOCAL_STRIDE / 2).div_ceil(LOCAL_STRIDE);
-    for g in guards {
-        let (u0, u1) = (
-            first_at(g.u0).min(grid_w),
-            first_at(g.u1.min(w)).min(grid_w),
-        );
-        for gy in first_at(g.v0).min(grid_h)..first_at(g.v1.min(h)).min(grid_h) {
-            let row = (gy * grid_w) as usize;
-            guarded[row + u0 as usize..row + u1.max(u0) as usize].fill(true);
-        }
-    }
+    let (guarded, grid_w) = guarded_samples(guards, w, h);
     let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let mut ratios: Vec<Option<[u32; 3]>> = Vec::with_capacity((tiles_x * tiles_y) as usize);
     let mut samples: [Vec<u32>; 3] = Default::default();

@@ -195,17 +195,7 @@ pub fn label_pixels(
             let mean = match (&tables, local) {
                 (_, Some(local)) => {
                     let scaled = &mut scaled[..3 * n];
-                    for (i, (s, m)) in scaled
-                        .chunks_exact_mut(3)
-                        .zip(mean[p0 * 3..(p0 + n) * 3].chunks_exact(3))
-                        .enumerate()
-                    {
-                        let g = local.at((x0 + i) as u32, y as u32).clamped().gain;
-                        for c in 0..3 {
-                            s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255)
-                                as u8;
-                        }
-                    }
+                    scale_locally(&mean[p0 * 3..(p0 + n) * 3], local, (x0, y), scaled);
                     &*scaled
                 }
                 (None, None) => &mean[p0 * 3..(p0 + n) * 3],
@@ -252,6 +242,21 @@ pub fn label_pixels(
                 labels[i] = l;
             }
             x0 += n;
+        }
+    }
+}
+
+/// The background means `mean` of the pixels from `(x0, y)` on, scaled by the light of
+/// their tiles into `scaled`, as [`Light::tables`] scales them (and the GPU kernel).
+fn scale_locally(mean: &[u8], local: &LocalLight, (x0, y): (usize, usize), scaled: &mut [u8]) {
+    for (i, (s, m)) in scaled
+        .chunks_exact_mut(3)
+        .zip(mean.chunks_exact(3))
+        .enumerate()
+    {
+        let g = local.at((x0 + i) as u32, y as u32).clamped().gain;
+        for c in 0..3 {
+            s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255) as u8;
         }
     }
 }

@@ -64,12 +64,7 @@ impl Tracker {
             if with_model < self.config.min_models.min(self.config.min_views) {
                 continue;
             }
-            // What was there when tracking started is in the background model: a new
-            // object can only come later.
-            if strict
-                && !self.starting_up()
-                && top.0 < self.config.detect.min_top_occupancy * top.1 as f64
-            {
+            if strict && self.too_short(top) {
                 continue;
             }
             let id = self.next_id;
@@ -135,6 +130,13 @@ impl Tracker {
                 filter.resample(share, rng);
             }
         }
+    }
+
+    /// Whether a detection whose top band is `top.0` full summed over `top.1` cameras is
+    /// too short for a person. What was there when tracking started is in the background
+    /// model: a new object can only come later, so nothing is too short then.
+    fn too_short(&self, (sum, cameras): (f64, usize)) -> bool {
+        !self.starting_up() && sum < self.config.detect.min_top_occupancy * cameras as f64
     }
 
     /// Registers a target at `position_m` now (for benchmarks and tests), with models
