@@ -56,8 +56,9 @@ pub struct SegmentParams {
     pub follow_light: bool,
     /// Light gains within this fraction of 1 count as unchanged.
     pub light_deadband: f32,
-    /// Also follow light per tile of the image ([`light::estimate_local`]): a lamp or a
-    /// patch of sun that lights part of the view then leaves it background.
+    /// With `follow_light`, also follow light per tile of the image
+    /// ([`light::estimate_local`]): a lamp or a patch of sun that lights part of the view
+    /// then leaves it background.
     pub follow_local_light: bool,
 }
 

@@ -132,13 +132,13 @@ impl Tracker {
 
     /// Each delivered camera's light per tile, away from the targets' and the last
     /// detections' boxes (`None` where it is the camera's light everywhere, or
-    /// `follow_local_light` is off). Camera nodes, which know no targets, do not follow
+    /// `follow_light` or `follow_local_light` is off). Camera nodes, which know no targets, do not follow
     /// light locally.
     fn measure_local_light(&mut self, set: &FrameSet) {
         let params = self.config.segment;
         let cameras = self.rig.cameras().len();
         self.local_lights.resize(cameras, None);
-        if !params.follow_local_light {
+        if !(params.follow_light && params.follow_local_light) {
             self.local_lights.iter_mut().for_each(|l| *l = None);
             return;
         }
