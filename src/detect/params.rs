@@ -20,6 +20,14 @@ pub struct DetectParams {
     /// cameras that see it unoccluded. An object put down (a box, a chair, a cabinet
     /// lower than 1.35 m) fills the lower bands, not this. 0 turns it off.
     pub min_top_occupancy: f64,
+    /// Light is not a person: after the first second, a detection becomes a target only
+    /// where at most this share of its foreground (away from the targets' boxes, in
+    /// each camera that sees it unoccluded) is the background behind it scaled by one
+    /// factor ([`crate::segment::light::lit_share`]): the pool of a lamp switched on a
+    /// moment ago, before its light is followed. On the built-in lamp scenes people
+    /// measured at most 0.65 in any camera, lamps' pools 0.8-0.9 in their best. 1 turns
+    /// it off.
+    pub max_lit_share: f64,
     /// Detections closer than this to a stronger one are suppressed.
     pub nms_radius_m: f64,
     /// Cells closer than this to an existing target are not scanned.
@@ -56,6 +64,7 @@ impl Default for DetectParams {
             min_occupancy: 0.4,
             min_camera_occupancy: 0.25,
             min_top_occupancy: 0.35,
+            max_lit_share: 0.75,
             min_cameras: 2,
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,

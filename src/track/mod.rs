@@ -46,6 +46,7 @@ mod weigh;
 use std::time::Instant;
 
 use glam::DVec2;
+use image::RgbImage;
 use rayon::prelude::*;
 
 pub use crate::cue::colour::Appearance;
@@ -396,7 +397,11 @@ impl Tracker {
         times.lifecycle = ms(t);
 
         let t = Instant::now();
-        let (detections, registered) = self.detect_new();
+        let images = match input {
+            InputRef::Images(set) => Some(set.images.as_slice()),
+            InputRef::Feeds(_) => None,
+        };
+        let (detections, registered) = self.detect_new(images);
         times.detect = ms(t);
 
         let t = Instant::now();
@@ -441,7 +446,7 @@ impl Tracker {
     /// Step 5: the detection scan, and the registration of the detections seen in
     /// `confirm_frames` consecutive frame sets; the particle budget is re-split. Returns
     /// this frame set's detections and the IDs registered.
-    fn detect_new(&mut self) -> (Vec<Detection>, Vec<u64>) {
+    fn detect_new(&mut self, images: Option<&[Option<RgbImage>]>) -> (Vec<Detection>, Vec<u64>) {
         let known = self.known_targets();
         // With every cue dropped the frames say nothing to trust: no one is detected.
         let detections = if self.all_dropped {
@@ -478,7 +483,7 @@ impl Tracker {
             .map(|(d, _)| d.clone())
             .collect();
         self.pending = streaks;
-        let registered = self.register(&confirmed, known, true);
+        let registered = self.register(&confirmed, known, true, images);
         self.split_budget();
         (detections, registered)
     }

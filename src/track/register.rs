@@ -9,6 +9,10 @@ use super::weigh::overlap_free;
 use super::{ParticleFilter, Target, Tracker, TrackerConfig};
 use crate::cue::colour::Appearance;
 use crate::detect::{Detection, Known, top_occupancy};
+use crate::occlusion::Region;
+use crate::segment::Segmentation;
+use crate::segment::light::lit_share;
+use image::RgbImage;
 
 /// Mixes a seed and a target ID into an independent RNG stream.
 fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
@@ -26,6 +30,7 @@ impl Tracker {
         detections: &[Detection],
         mut known: Vec<Known>,
         strict: bool,
+        images: Option<&[Option<RgbImage>]>,
     ) -> Vec<u64> {
         let mut registered = Vec::new();
         if !detections.is_empty() {
@@ -42,6 +47,7 @@ impl Tracker {
             let mut visible = vec![false; cameras];
             let mut with_model = 0;
             let mut top = (0.0, 0usize);
+            let mut lit: Option<f64> = None;
             for c in 0..cameras {
                 let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
                     continue;
@@ -53,6 +59,13 @@ impl Tracker {
                 visible[c] = true;
                 top.0 += top_occupancy(seg, &region);
                 top.1 += 1;
+                let others: Vec<_> = known
+                    .iter()
+                    .filter_map(|k| k.regions[c].map(|r| r.span))
+                    .collect();
+                if let Some(share) = self.lit_share(images, c, seg, &region, &others) {
+                    lit = Some(lit.map_or(share, |l| l.max(share)));
+                }
                 models[c] = Appearance::from_region(seg, &region);
                 for (q, cue) in self.cues.iter().enumerate() {
                     if cue.needs_model() {
@@ -65,6 +78,16 @@ impl Tracker {
                 continue;
             }
             if strict && self.too_short(top) {
+                continue;
+            }
+            tracing::debug!(
+                "candidate at ({:.2}, {:.2}): top band {:.2}, lit share {:?}",
+                position_m.x,
+                position_m.y,
+                top.0 / top.1.max(1) as f64,
+                lit
+            );
+            if strict && self.too_lit(lit) {
                 continue;
             }
             let id = self.next_id;
@@ -139,6 +162,38 @@ impl Tracker {
         !self.starting_up() && sum < self.config.detect.min_top_occupancy * cameras as f64
     }
 
+    /// Whether a detection whose foreground agrees with one light by `lit` (its largest
+    /// share over the cameras that see it unoccluded) is light rather than a person (see
+    /// [`crate::detect::DetectParams::max_lit_share`]); not while tracking starts, when
+    /// the light is the trained background's.
+    fn too_lit(&self, lit: Option<f64>) -> bool {
+        !self.starting_up() && lit.is_some_and(|l| l > self.config.detect.max_lit_share)
+    }
+
+    /// Per camera `c`: [`crate::segment::light::lit_share`] of a detection's `region`, where
+    /// this frame set's image is at hand (not from camera nodes, which send labels).
+    fn lit_share(
+        &self,
+        images: Option<&[Option<RgbImage>]>,
+        c: usize,
+        seg: &Segmentation,
+        region: &Region,
+        others: &[crate::occlusion::Span],
+    ) -> Option<f64> {
+        let image = images?.get(c)?.as_ref()?;
+        let light = self.lights.get(c).copied().unwrap_or_default();
+        let local = self.local_lights.get(c).and_then(Option::as_ref);
+        lit_share(
+            image,
+            self.background.cameras.get(c)?,
+            &light,
+            local,
+            seg,
+            &region.span,
+            others,
+        )
+    }
+
     /// Registers a target at `position_m` now (for benchmarks and tests), with models
     /// sampled from the current segmentation in every camera that sees it, overlapped by
     /// other targets or not.
@@ -148,7 +203,10 @@ impl Tracker {
             position_m,
             occupancy: 1.0,
         };
-        let id = self.register(&[detection], known, false).first().copied();
+        let id = self
+            .register(&[detection], known, false, None)
+            .first()
+            .copied();
         self.split_budget();
         id
     }
