@@ -181,9 +181,6 @@ const TILE_WINDOW: usize = 3;
 const LIT_TOLERANCE: f64 = 0.12;
 /// A region with fewer usable foreground pixels than this says nothing of its light.
 const MIN_LIT_SAMPLES: usize = 24;
-/// Tiles whose whole window says nothing take their neighbours' light over at most this
-/// many tiles (see `fill_unknown`): the width of a person close to a camera.
-const FILL_PASSES: usize = 6;
 
 /// A tile's ratios agree when, per channel, their interquartile range is at most this
 /// fraction of their median: light on a surface scales its texture, a person in front of
@@ -217,83 +214,6 @@ fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
         ratio[c] = median;
     }
     Some(ratio)
-}
-
-/// Per tile, the median of the known `ratios` over [`TILE_WINDOW`] tiles square around
-/// it; `None` where none of them is known.
-fn window_medians(
-    ratios: &[Option<[u32; 3]>],
-    tiles_x: usize,
-    tiles_y: usize,
-) -> Vec<Option<[u32; 3]>> {
-    let reach = TILE_WINDOW / 2;
-    let mut window: [Vec<u32>; 3] = Default::default();
-    let mut out = Vec::with_capacity(ratios.len());
-    for ty in 0..tiles_y {
-        for tx in 0..tiles_x {
-            window.iter_mut().for_each(Vec::clear);
-            let mut changed = false;
-            for y in ty.saturating_sub(reach)..(ty + reach + 1).min(tiles_y) {
-                for x in tx.saturating_sub(reach)..(tx + reach + 1).min(tiles_x) {
-                    if let Some(r) = ratios[y * tiles_x + x] {
-                        (0..3).for_each(|c| window[c].push(r[c]));
-                        changed |= r != [UNIT; 3];
-                    }
-                }
-            }
-            out.push(if window[0].is_empty() {
-                None
-            } else if !changed {
-                // A window of unchanged tiles is unchanged (the median of equal values).
-                Some([UNIT; 3])
-            } else {
-                Some(std::array::from_fn(|c| {
-                    let mid = window[c].len() / 2;
-                    *window[c].select_nth_unstable(mid).1
-                }))
-            });
-        }
-    }
-    out
-}
-
-/// Gives each tile that says nothing of its light (a tracked person's box covers its whole
-/// window, or its samples disagree) the median of its known neighbours, one ring of tiles
-/// per pass, for at most [`FILL_PASSES`] passes: light varies smoothly over a floor, so a
-/// lamp's pool is followed under a person standing in it, too. Tiles still unknown after
-/// that keep the camera's light.
-fn fill_unknown(local: &mut [Option<[u32; 3]>], tiles_x: usize, tiles_y: usize) {
-    let mut around: [Vec<u32>; 3] = Default::default();
-    for _ in 0..FILL_PASSES {
-        let before = local.to_vec();
-        let mut filled = false;
-        for ty in 0..tiles_y {
-            for tx in 0..tiles_x {
-                if before[ty * tiles_x + tx].is_some() {
-                    continue;
-                }
-                around.iter_mut().for_each(Vec::clear);
-                for y in ty.saturating_sub(1)..(ty + 2).min(tiles_y) {
-                    for x in tx.saturating_sub(1)..(tx + 2).min(tiles_x) {
-                        if let Some(r) = before[y * tiles_x + x] {
-                            (0..3).for_each(|c| around[c].push(r[c]));
-                        }
-                    }
-                }
-                if around[0].is_empty() {
-                    continue;
-                }
-                local[ty * tiles_x + tx] = Some(std::array::from_fn(|c| {
-                    let mid = around[c].len() / 2;
-                    *around[c].select_nth_unstable(mid).1
-                }));
-                filled = true;
-            }
-        }
-        if !filled {
-            break;
-        }
-    }
 }
 
 /// Which sample points (x, y = 2, 6, 10, ...) of a `w` x `h` image the `guards` cover, one
@@ -374,8 +294,7 @@ impl LocalLight {
 /// The local light of `image` against `background` already scaled by `global`: per tile
 /// of [`TILE_PX`] pixels, the median ratio of frame over scaled background on a sparse
 /// grid, away from the `guards` (the tracked people's boxes), then the median of those
-/// over 3 x 3 tiles around it, and where those say nothing (all guarded), their
-/// neighbours' (see `fill_unknown`). A local ratio within `deadband` of 1 is 1. `None`
+/// over 3 x 3 tiles around it. A local ratio within `deadband` of 1 is 1. `None`
 /// where no tile differs from `global` (segmentation then uses `global` alone), or the
 /// frame is not the background's size.
 pub fn estimate_local(
@@ -424,21 +343,41 @@ pub fn estimate_local(
             ratios.push(tile_ratio(&mut samples, band));
         }
     }
-    let mut local = window_medians(&ratios, tiles_x as usize, tiles_y as usize);
-    fill_unknown(&mut local, tiles_x as usize, tiles_y as usize);
-    let mut gains = Vec::with_capacity(local.len());
+    let reach = (TILE_WINDOW / 2) as i64;
+    let mut gains = Vec::with_capacity(ratios.len());
+    let mut window: [Vec<u32>; 3] = Default::default();
     let mut any = false;
-    for tile in local {
-        let local: [u32; 3] = std::array::from_fn(|c| match tile {
-            Some(r) if r[c].abs_diff(UNIT) > band => r[c],
-            _ => UNIT,
-        });
-        any |= local != [UNIT; 3];
-        let gain = std::array::from_fn(|c| {
-            ((global.gain[c] as u64 * local[c] as u64 + UNIT as u64 / 2) / UNIT as u64)
-                .clamp(1, MAX_GAIN as u64) as u32
-        });
-        gains.push(Light { gain });
+    for ty in 0..tiles_y as i64 {
+        for tx in 0..tiles_x as i64 {
+            window.iter_mut().for_each(Vec::clear);
+            let mut changed = false;
+            for y in (ty - reach).max(0)..(ty + reach + 1).min(tiles_y as i64) {
+                for x in (tx - reach).max(0)..(tx + reach + 1).min(tiles_x as i64) {
+                    if let Some(r) = ratios[(y * tiles_x as i64 + x) as usize] {
+                        (0..3).for_each(|c| window[c].push(r[c]));
+                        changed |= r != [UNIT; 3];
+                    }
+                }
+            }
+            // A window of unchanged tiles is unchanged (the median of equal values).
+            if !changed {
+                window.iter_mut().for_each(Vec::clear);
+            }
+            let local: [u32; 3] = std::array::from_fn(|c| {
+                if window[c].is_empty() {
+                    return UNIT;
+                }
+                let mid = window[c].len() / 2;
+                let r = *window[c].select_nth_unstable(mid).1;
+                if r.abs_diff(UNIT) <= band { UNIT } else { r }
+            });
+            any |= local != [UNIT; 3];
+            let gain = std::array::from_fn(|c| {
+                ((global.gain[c] as u64 * local[c] as u64 + UNIT as u64 / 2) / UNIT as u64)
+                    .clamp(1, MAX_GAIN as u64) as u32
+            });
+            gains.push(Light { gain });
+        }
     }
     any.then_some(LocalLight {
         tiles_x,
@@ -624,30 +563,6 @@ mod tests {
             height_px: h,
             labels: vec![0; (w * h) as usize],
             ..Segmentation::default()
-        }
-    }
-
-    #[test]
-    fn a_pool_of_light_is_followed_under_a_person_standing_in_it() {
-        let bg = background(256, 128);
-        let mut image = lit(&bg, [1.5, 1.5, 1.5]);
-        // The box of a person close to the camera, guarded, covers columns 64..192: the
-        // 3 x 3 windows of the tiles in its middle see nothing else.
-        let guard = crate::occlusion::Span {
-            u0: 64,
-            u1: 192,
-            v0: 0,
-            v1: 128,
-        };
-        for (x, y, px) in image.enumerate_pixels_mut() {
-            if (64..192).contains(&x) {
-                px.0 = [(x * 3 % 200) as u8 + 20, (y * 5 % 180) as u8 + 30, 90];
-            }
-        }
-        let local = estimate_local(&image, &bg, &Light::UNCHANGED, &[guard], 0.03).unwrap();
-        for x in [70, 100, 128, 150, 190] {
-            let g = local.at(x, 64).factors();
-            assert!(g.iter().all(|g| (g - 1.5).abs() < 0.05), "{x}: {g:?}");
         }
     }
 

@@ -19,11 +19,6 @@ const RELEVANT_MARGIN_M: f64 = 1.0;
 /// ...widened by this many pixels (the z range of particles, rounding).
 const RELEVANT_PAD_PX: u32 = 12;
 
-/// The light is measured away from the targets' boxes widened by this share of their
-/// width and height per side: enough for arms and a stride. The tile medians pass over
-/// the odd person pixel; a wider guard would hide the pool of light people stand in.
-const LOCAL_LIGHT_GUARD_MARGIN: f64 = 0.1;
-
 /// Per camera and image row, the columns the tracker's segmentation looks at: where the
 /// region of a `shape` standing within `RELEVANT_MARGIN_M` of the area can reach.
 pub fn relevant_rows(rig: &Rig, shape: &PersonBox) -> Vec<Vec<(u32, u32)>> {
@@ -135,8 +130,8 @@ impl Tracker {
             });
     }
 
-    /// Each delivered camera's light per tile, away from the settled targets' boxes
-    /// ([`Tracker::is_settled`]) and, while tracking starts, the last detections' (`None` where it is the camera's light everywhere, or
+    /// Each delivered camera's light per tile, away from the targets' and the last
+    /// detections' boxes (`None` where it is the camera's light everywhere, or
     /// `follow_light` or `follow_local_light` is off). Camera nodes, which know no targets, do not follow
     /// light locally.
     fn measure_local_light(&mut self, set: &FrameSet) {
@@ -147,11 +142,10 @@ impl Tracker {
             self.local_lights.iter_mut().for_each(|l| *l = None);
             return;
         }
-        // The settled targets' boxes at their estimates and, while tracking starts
-        // (everyone in the room is yet to be registered), the last frame set's
-        // detections'. Later a detection, or a target just registered, may be the light
-        // itself, and guarding it would keep it.
-        let margin = LOCAL_LIGHT_GUARD_MARGIN;
+        // The targets' boxes at their estimates and, while tracking starts (everyone in
+        // the room is yet to be registered), the last frame set's detections'. Later a
+        // detection may be the light itself, and guarding it would keep it.
+        let margin = self.config.background.guard_margin;
         let shape = self.config.shape;
         let detected: Vec<Vec<Option<Region>>> = if self.starting_up() {
             let pending = self.pending.iter();
@@ -165,9 +159,6 @@ impl Tracker {
             .map(|c| {
                 self.projected
                     .iter()
-                    .zip(&self.targets)
-                    .filter(|(_, t)| self.is_settled(t))
-                    .map(|(regions, _)| regions)
                     .chain(&detected)
                     .filter_map(|regions| regions.get(c).copied().flatten())
                     .map(|r| widened(&r.span, margin))

@@ -194,15 +194,6 @@ impl Tracker {
         }
     }
 
-    /// Whether `target` was registered while tracking started, or at least
-    /// [`STARTUP_S`] ago: a target just registered after the start may be light on the
-    /// floor, which guarding would keep.
-    pub(super) fn is_settled(&self, target: &super::target::Target) -> bool {
-        let now_s = self.last_timestamp_s.unwrap_or(0.0);
-        let started_s = self.first_timestamp_s.unwrap_or(now_s);
-        target.registered_s - started_s < STARTUP_S || now_s - target.registered_s >= STARTUP_S
-    }
-
     /// Whether this frame set is within [`STARTUP_S`] of the first.
     pub(super) fn starting_up(&self) -> bool {
         match (self.first_timestamp_s, self.last_timestamp_s) {
