@@ -250,15 +250,22 @@ pub fn label_pixels(
 /// The background means `mean` of the pixels from `(x0, y)` on, scaled by the light of
 /// their tiles into `scaled`, as [`Light::tables`] scales them (and the GPU kernel).
 fn scale_locally(mean: &[u8], local: &LocalLight, (x0, y): (usize, usize), scaled: &mut [u8]) {
-    for (i, (s, m)) in scaled
-        .chunks_exact_mut(3)
-        .zip(mean.chunks_exact(3))
-        .enumerate()
-    {
+    let n = mean.len() / 3;
+    let tile = light::TILE_PX as usize;
+    let mut i = 0;
+    // A run of pixels in one tile at a time: one gain, a loop that vectorises.
+    while i < n {
+        let end = (((x0 + i) / tile + 1) * tile - x0).min(n);
         let g = local.at((x0 + i) as u32, y as u32).clamped().gain;
-        for c in 0..3 {
-            s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255) as u8;
+        for (s, m) in scaled[i * 3..end * 3]
+            .chunks_exact_mut(3)
+            .zip(mean[i * 3..end * 3].chunks_exact(3))
+        {
+            for c in 0..3 {
+                s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255) as u8;
+            }
         }
+        i = end;
     }
 }
 
