@@ -272,6 +272,19 @@ impl LocalLight {
         &self.gains[((y / TILE_PX) * self.tiles_x + x / TILE_PX) as usize]
     }
 
+    /// Whether the pixels `xs` of row `y` all lie in tiles whose light is `global`.
+    #[inline]
+    pub fn is_run_at(&self, global: &Light, xs: (usize, usize), y: usize) -> bool {
+        if xs.1 <= xs.0 {
+            return true;
+        }
+        let tile = TILE_PX as usize;
+        let row = (y / tile) * self.tiles_x as usize;
+        self.gains
+            .get(row + xs.0 / tile..=row + (xs.1 - 1) / tile)
+            .is_some_and(|run| run.iter().all(|g| g == global))
+    }
+
     /// Tiles whose light differs from `global`.
     pub fn followed_tiles(&self, global: &Light) -> usize {
         self.gains.iter().filter(|g| *g != global).count()

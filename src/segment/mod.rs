@@ -193,7 +193,9 @@ pub fn label_pixels(
         while x0 < b {
             let n = (b - x0).min(CHUNK);
             let p0 = y * w + x0;
-            let mean = match (&tables, local) {
+            // A run whose tiles all have the camera's light is scaled as without tiles.
+            let local_here = local.filter(|local| !local.is_run_at(light, (x0, x0 + n), y));
+            let mean = match (&tables, local_here) {
                 (_, Some(local)) => {
                     let scaled = &mut scaled[..3 * n];
                     scale_locally(&mean[p0 * 3..(p0 + n) * 3], local, (x0, y), scaled);
@@ -237,7 +239,7 @@ pub fn label_pixels(
                     } else {
                         l = here.hs_bin([r, g, bl]);
                     }
-                } else if (tables.is_some() || local.is_some()) && is_foreground(l) {
+                } else if (tables.is_some() || !here.is_unchanged()) && is_foreground(l) {
                     l = here.hs_bin([r, g, bl]);
                 }
                 labels[i] = l;
