@@ -44,11 +44,6 @@ impl Default for UpkeepParams {
 /// Marks a pixel that does not differ from the model (or has just been absorbed).
 const AGREES: f32 = f32::NAN;
 
-/// The upkeep looks at a camera at most this often (seconds): counting to
-/// [`UpkeepParams::absorb_s`] needs no more, and every frame set would cost the tracker
-/// a tenth of its time.
-pub const EVERY_S: f64 = 0.2;
-
 /// Pixels looked at together: a run of them that agrees with the model and has nothing
 /// counting is passed over at once.
 const CHUNK_PX: usize = 64;
@@ -73,11 +68,6 @@ pub struct Upkeep {
     guarded: Vec<bool>,
     /// Per run of [`CHUNK_PX`] pixels, whether any of them is counting.
     counting: Vec<bool>,
-    /// When it last looked, seconds after `origin_s`, and how many pixels were waiting then.
-    looked: Option<(f32, u32)>,
-    /// The guards of the frame sets since it last looked: a guard in any of them starts
-    /// its pixels' counts over, as if it had looked at every frame set.
-    guards_since: Vec<Span>,
     /// The timestamp the counts are kept against (the first frame set's), so that `f32`
     /// keeps millisecond steps for days.
     origin_s: Option<f64>,
@@ -93,19 +83,7 @@ pub struct UpkeepReport {
 }
 
 impl Upkeep {
-    /// Whether a frame set at `timestamp_s` is one the upkeep looks at: the first, and
-    /// then one at least [`EVERY_S`] after the last it looked at.
-    pub fn due(&self, timestamp_s: f64) -> bool {
-        match (self.origin_s, self.looked) {
-            (Some(origin_s), Some((looked_s, _))) => {
-                timestamp_s - origin_s - looked_s as f64 >= EVERY_S - 1e-6
-            }
-            _ => true,
-        }
-    }
-
-    /// One frame set: counts, and absorbs the pixels that have differed for long enough,
-    /// where it is [`Upkeep::due`]; otherwise it says what it saw last (nothing absorbed).
+    /// One frame set: counts, and absorbs the pixels that have differed for long enough.
     /// `guards` are spans in this camera's image. A frame or segmentation of another size
     /// than the model changes nothing.
     #[allow(clippy::too_many_arguments)]
@@ -130,13 +108,6 @@ impl Upkeep {
         {
             return UpkeepReport::default();
         }
-        if !self.due(timestamp_s) {
-            self.guards_since.extend_from_slice(guards);
-            return UpkeepReport {
-                absorbed_px: 0,
-                waiting_px: self.looked.map_or(0, |(_, waiting)| waiting),
-            };
-        }
         if self.since_s.len() != n {
             self.since_s = vec![AGREES; n];
             self.absorbed_s = vec![AGREES; n];
@@ -144,9 +115,7 @@ impl Upkeep {
         let origin_s = *self.origin_s.get_or_insert(timestamp_s);
         let now_s = (timestamp_s - origin_s) as f32;
         self.now_s = now_s;
-        self.guards_since.extend_from_slice(guards);
-        self.mark_guards(w, h);
-        self.guards_since.clear();
+        self.mark_guards(guards, w, h);
         let absorb_s = params.absorb_s as f32;
         let rgb = image.as_raw();
         let mut report = UpkeepReport::default();
@@ -162,7 +131,7 @@ impl Upkeep {
             }
             let first = k * CHUNK_PX;
             let range = first..first + labels.len();
-            self.step_pixels(
+            self.counting[k] = self.step_pixels(
                 range,
                 seg,
                 background,
@@ -172,15 +141,11 @@ impl Upkeep {
                 absorb_s,
                 &mut report,
             );
-            self.counting[k] = self.since_s[first..first + labels.len()]
-                .iter()
-                .any(|s| !s.is_nan());
         }
-        self.looked = Some((now_s, report.waiting_px));
         report
     }
 
-    /// [`Upkeep::step`] on the pixels `range`.
+    /// [`Upkeep::step`] on the pixels `range`; whether any of them is counting after it.
     #[allow(clippy::too_many_arguments)]
     fn step_pixels(
         &mut self,
@@ -192,13 +157,15 @@ impl Upkeep {
         now_s: f32,
         absorb_s: f32,
         report: &mut UpkeepReport,
-    ) {
+    ) -> bool {
+        let mut counting = false;
         for p in range {
             let label = seg.labels[p];
+            let since = &mut self.since_s[p];
             if label == LABEL_SKIPPED {
+                counting |= !since.is_nan();
                 continue;
             }
-            let since = &mut self.since_s[p];
             if label == LABEL_BACKGROUND || self.guarded[p] {
                 *since = AGREES;
                 continue;
@@ -214,8 +181,10 @@ impl Upkeep {
                 report.absorbed_px += 1;
             } else {
                 report.waiting_px += 1;
+                counting = true;
             }
         }
+        counting
     }
 
     /// Per pixel, what the upkeep is doing there, for display: [`MARK_ABSORBED`] where it
@@ -238,11 +207,10 @@ impl Upkeep {
             .collect()
     }
 
-    /// Marks the pixels under [`Upkeep::guards_since`].
-    fn mark_guards(&mut self, w: u32, h: u32) {
+    fn mark_guards(&mut self, guards: &[Span], w: u32, h: u32) {
         self.guarded.clear();
         self.guarded.resize(w as usize * h as usize, false);
-        for g in &self.guards_since {
+        for g in guards {
             let (u0, u1) = (g.u0.min(w) as usize, g.u1.min(w) as usize);
             for v in g.v0.min(h)..g.v1.min(h) {
                 let row = v as usize * w as usize;
@@ -373,28 +341,9 @@ mod tests {
         let mut upkeep = Upkeep::default();
         assert_eq!(run(100, &person, &mut bg, &mut upkeep, &[], 0.0), 0);
         assert_eq!(run(1, &person, &mut bg, &mut upkeep, &guard, 4.0), 0);
-        assert_eq!(run(125, &person, &mut bg, &mut upkeep, &[], 4.04), 0);
-        // 5 s after the guard went, it is absorbed, give or take the upkeep's steps: the
-        // guarded frame set came between two it looked at.
-        assert_eq!(run(15, &person, &mut bg, &mut upkeep, &[], 9.04), 100);
-    }
-
-    #[test]
-    fn a_guard_between_the_frame_sets_it_looks_at_still_counts() {
-        let (mut bg, mut upkeep) = (grey_background(), Upkeep::default());
-        let person = with_block([200, 40, 40]);
-        let guard = [Span {
-            u0: 0,
-            u1: W,
-            v0: 0,
-            v1: H,
-        }];
-        assert_eq!(run(101, &person, &mut bg, &mut upkeep, &[], 0.0), 0);
-        assert!(upkeep.due(4.2) && !upkeep.due(4.04));
-        // Guarded only at 4.04, a frame set it does not look at.
-        assert_eq!(run(1, &person, &mut bg, &mut upkeep, &guard, 4.04), 0);
-        assert_eq!(run(100, &person, &mut bg, &mut upkeep, &[], 4.08), 0);
-        assert_eq!(run(50, &person, &mut bg, &mut upkeep, &[], 8.08), 100);
+        assert_eq!(run(100, &person, &mut bg, &mut upkeep, &[], 4.04), 0);
+        // 5 s after the guard went, it is absorbed.
+        assert_eq!(run(1, &person, &mut bg, &mut upkeep, &[], 9.04), 100);
     }
 
     #[test]
