@@ -203,7 +203,12 @@ fn lamps_are_followed_locally() {
     );
 
     let config = dir.path().join("global.toml");
-    std::fs::write(&config, "[segment]\nfollow_local_light = false\n").unwrap();
+    // Neither the tiles nor the lit-share test at registration.
+    std::fs::write(
+        &config,
+        "[segment]\nfollow_local_light = false\n[detect]\nmax_lit_share = 1.0\n",
+    )
+    .unwrap();
     let global = scene.join("global.csv");
     run(&scene, &global, &["--config", config.to_str().unwrap()]);
     let global = metrics(&scene, &global);
