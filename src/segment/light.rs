@@ -430,11 +430,11 @@ pub fn estimate_local(
 }
 
 /// How a region's foreground pixels compare with the background behind them, scaled by
-/// the light there: the share of them whose ratio to it is, within [`LIT_TOLERANCE`] per
+/// the light there: the share of them whose ratio to it is, within 12% per
 /// channel, the region's median ratio. Light that the segmentation did not follow (a lamp
 /// switched on a moment ago) scales the floor and walls by one factor: nearly all of its
 /// pixels agree. A person replaces the background with other colours: few do. `None`
-/// where the region has fewer than [`MIN_LIT_SAMPLES`] usable foreground pixels.
+/// where the region has fewer than 24 usable foreground pixels.
 pub fn lit_share(
     image: &RgbImage,
     background: &CameraBackground,
