@@ -37,6 +37,45 @@ fn a_recording_replays_through_run_with_identical_tracks() {
         recorded,
         "the replay writes the recorded tracks"
     );
+    // What the tracker said of each camera's background replays too, line for line.
+    let json = |name: &str| {
+        let out = dir.path().join(name);
+        let json = dir.path().join(format!("{name}.jsonl"));
+        ok(&[
+            "run",
+            "--input",
+            s(&record),
+            "--out",
+            s(&out),
+            "--json-out",
+            s(&json),
+        ]);
+        // Everything but the stages' wall-clock times.
+        std::fs::read_to_string(&json)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut record: serde_json::Value = serde_json::from_str(l).unwrap();
+                record.as_object_mut().unwrap().remove("stages_ms");
+                record
+            })
+            .collect::<Vec<_>>()
+    };
+    let (first, second) = (json("a.csv"), json("b.csv"));
+    assert_eq!(first.len(), 40);
+    assert!(
+        first == second,
+        "a replay's --json-out is the same every time"
+    );
+    let last = first.last().unwrap();
+    let background = last["background"].as_object().unwrap();
+    assert_eq!(background.len(), 4, "{last}");
+    assert!(
+        background
+            .values()
+            .all(|b| b["updated"].is_number() && b["waiting"].is_number()),
+        "{last}"
+    );
     // A different seed is a different run: the comparison above can fail.
     let other = dir.path().join("other.csv");
     ok(&[
