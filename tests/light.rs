@@ -43,7 +43,12 @@ fn flicker_leaves_the_room_background_only_when_the_light_is_followed() {
     );
 
     let config = dir.path().join("off.toml");
-    std::fs::write(&config, "[segment]\nfollow_light = false\n").unwrap();
+    // Nor the lit-share test at registration, which keeps the dips' ghosts out too.
+    std::fs::write(
+        &config,
+        "[segment]\nfollow_light = false\n[detect]\nmax_lit_share = 1.0\n",
+    )
+    .unwrap();
     let fixed = scene.join("fixed.csv");
     run(&scene, &fixed, &["--config", config.to_str().unwrap()]);
     let m = metrics(&scene, &fixed);

@@ -78,18 +78,20 @@ fn split_matches_whole(scene: &Path, groups: &[&[&str]], config: TrackerConfig) 
 }
 
 /// The defaults with `cues`, and what camera nodes do not do: follow light per tile (a
-/// node knows no targets to keep out of it) and keep the background up to date (each node
-/// keeps its trained model).
+/// node knows no targets to keep out of it), keep the background up to date (each node
+/// keeps its trained model) and send the frames a detection's lit share needs.
 fn config(cues: &str) -> TrackerConfig {
     let mut config = TrackerConfig::default();
     config.cue.enabled = cuetrack::cue::parse_list(cues).unwrap();
     config.segment.follow_local_light = false;
     config.background.keep_up = false;
+    config.detect.max_lit_share = 1.0;
     config
 }
 
 /// [`config`]'s differences from the defaults as a config file.
-const AS_NODES: &str = "[segment]\nfollow_local_light = false\n[background]\nkeep_up = false\n";
+const AS_NODES: &str = "[segment]\nfollow_local_light = false\n[background]\nkeep_up = false\n\
+                        [detect]\nmax_lit_share = 1.0\n";
 
 #[test]
 fn nodes_in_process_give_the_tracks_of_one_tracker() {
