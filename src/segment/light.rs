@@ -187,43 +187,23 @@ const MIN_LIT_SAMPLES: usize = 24;
 /// it replaces it.
 const MAX_TILE_SPREAD: f64 = 0.1;
 
-/// Whether samples' summed frame is within half of `band` of their summed background in
-/// every channel.
-fn steady(samples: &[([u8; 3], [u8; 3])], band: u32) -> bool {
-    (0..3).all(|c| {
-        let (mut frame, mut model) = (0u64, 0u64);
-        for (i, m) in samples {
-            frame += i[c] as u64;
-            model += m[c] as u64;
-        }
-        frame.abs_diff(model) * UNIT as u64 * 2 <= band as u64 * model
-    })
-}
-
-/// The median ratio of a tile's samples (frame and scaled background, per channel) per
-/// channel, or `None` where there are too few or they do not agree on one (see
-/// [`MAX_TILE_SPREAD`]). A tile whose summed frame is within half of `band` of its summed
-/// background in every channel is unchanged (1), without a division per sample or the
-/// order statistics: in steady light that is nearly every tile.
-fn tile_ratio(
-    samples: &[([u8; 3], [u8; 3])],
-    ratios: &mut [Vec<u32>; 3],
-    band: u32,
-) -> Option<[u32; 3]> {
-    if samples.len() < MIN_TILE_SAMPLES {
+/// The median ratio of a tile's samples per channel, or `None` where there are too few or
+/// they do not agree on one (see [`MAX_TILE_SPREAD`]). A tile whose mean ratio is within
+/// half of `band` of 1 in every channel is unchanged (1), without the order statistics: in
+/// steady light that is nearly every tile.
+fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
+    if samples[0].len() < MIN_TILE_SAMPLES {
         return None;
     }
-    if steady(samples, band) {
+    let steady = samples.iter().all(|s| {
+        let mean = s.iter().map(|&r| r as u64).sum::<u64>() / s.len() as u64;
+        mean.abs_diff(UNIT as u64) * 2 <= band as u64
+    });
+    if steady {
         return Some([UNIT; 3]);
     }
     let mut ratio = [0u32; 3];
-    for (c, s) in ratios.iter_mut().enumerate() {
-        s.clear();
-        s.extend(
-            samples
-                .iter()
-                .map(|(i, m)| (i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32),
-        );
+    for (c, s) in samples.iter_mut().enumerate() {
         let n = s.len();
         let q1 = *s.select_nth_unstable(n / 4).1;
         let q3 = *s.select_nth_unstable(3 * n / 4).1;
@@ -350,40 +330,30 @@ pub fn estimate_local(
     let (guarded, grid_w) = guarded_samples(guards, w, h);
     let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let mut ratios: Vec<Option<[u32; 3]>> = Vec::with_capacity((tiles_x * tiles_y) as usize);
-    let mut samples: Vec<([u8; 3], [u8; 3])> = Vec::new();
-    let mut scratch: [Vec<u32>; 3] = Default::default();
-    let sample = |tx: u32, ty: u32, every: u32, samples: &mut Vec<([u8; 3], [u8; 3])>| {
-        samples.clear();
-        let step = (LOCAL_STRIDE * every) as usize;
-        let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
-        for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(step) {
-            for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(step) {
-                if guarded[((y / LOCAL_STRIDE) * grid_w + x / LOCAL_STRIDE) as usize] {
-                    continue;
-                }
-                let p = ((y * w + x) * 3) as usize;
-                let m: [u8; 3] = std::array::from_fn(|c| tables[c][mean[p + c] as usize]);
-                let i = &rgb[p..p + 3];
-                if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
-                    || i.iter().any(|&v| v == 0 || v == 255)
-                {
-                    continue;
-                }
-                samples.push(([i[0], i[1], i[2]], m));
-            }
-        }
-    };
+    let mut samples: [Vec<u32>; 3] = Default::default();
     for ty in 0..tiles_y {
         for tx in 0..tiles_x {
-            // A quarter of the samples first: in steady light they say "unchanged" at a
-            // quarter of the cost.
-            sample(tx, ty, 2, &mut samples);
-            if samples.len() >= MIN_TILE_SAMPLES / 2 && steady(&samples, band) {
-                ratios.push(Some([UNIT; 3]));
-                continue;
+            samples.iter_mut().for_each(Vec::clear);
+            let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
+            for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
+                for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(LOCAL_STRIDE as usize) {
+                    if guarded[((y / LOCAL_STRIDE) * grid_w + x / LOCAL_STRIDE) as usize] {
+                        continue;
+                    }
+                    let p = ((y * w + x) * 3) as usize;
+                    let m: [u8; 3] = std::array::from_fn(|c| tables[c][mean[p + c] as usize]);
+                    let i = &rgb[p..p + 3];
+                    if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
+                        || i.iter().any(|&v| v == 0 || v == 255)
+                    {
+                        continue;
+                    }
+                    for c in 0..3 {
+                        samples[c].push((i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32);
+                    }
+                }
             }
-            sample(tx, ty, 1, &mut samples);
-            ratios.push(tile_ratio(&samples, &mut scratch, band));
+            ratios.push(tile_ratio(&mut samples, band));
         }
     }
     let reach = (TILE_WINDOW / 2) as i64;
