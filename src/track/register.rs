@@ -37,6 +37,8 @@ impl Tracker {
             self.refresh_cpu_cues();
         }
         let cameras = self.rig.cameras().len();
+        // The lit share is measured only where `too_lit` can judge it.
+        let judge_light = strict && images.is_some() && !self.starting_up();
         for detection in detections {
             let position_m = detection.position_m.extend(0.0);
             let shape = self.config.shape;
@@ -59,12 +61,14 @@ impl Tracker {
                 visible[c] = true;
                 top.0 += top_occupancy(seg, &region);
                 top.1 += 1;
-                let others: Vec<_> = known
-                    .iter()
-                    .filter_map(|k| k.regions[c].map(|r| r.span))
-                    .collect();
-                if let Some(share) = self.lit_share(images, c, seg, &region, &others) {
-                    lit = Some(lit.map_or(share, |l| l.max(share)));
+                if judge_light {
+                    let others: Vec<_> = known
+                        .iter()
+                        .filter_map(|k| k.regions[c].map(|r| r.span))
+                        .collect();
+                    if let Some(share) = self.lit_share(images, c, seg, &region, &others) {
+                        lit = Some(lit.map_or(share, |l| l.max(share)));
+                    }
                 }
                 models[c] = Appearance::from_region(seg, &region);
                 for (q, cue) in self.cues.iter().enumerate() {
@@ -87,7 +91,7 @@ impl Tracker {
                 top.0 / top.1.max(1) as f64,
                 lit
             );
-            if strict && self.too_lit(lit) {
+            if judge_light && self.too_lit(lit) {
                 continue;
             }
             let id = self.next_id;
