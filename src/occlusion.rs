@@ -326,6 +326,169 @@ fn far_to_near(regions: &[Option<Region>]) -> Vec<usize> {
 /// Columns per bucket of the occlusion test's index.
 const OCCLUSION_BUCKET_PX: u32 = 32;
 
+/// A solid box standing in the scene (a table, a cabinet, a crate): it hides whoever is
+/// behind it from a camera, as a nearer person does. Lower and upper corners, world metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solid {
+    pub min_m: DVec3,
+    pub max_m: DVec3,
+}
+
+impl Solid {
+    /// How far along the ray from `origin` in the unit direction `dir` it enters the box,
+    /// if it does ahead of `origin` (0 where `origin` is inside).
+    pub fn entry_m(&self, origin: DVec3, dir: DVec3) -> Option<f64> {
+        let (mut near, mut far) = (0.0f64, f64::INFINITY);
+        for k in 0..3 {
+            let (o, d, lo, hi) = (origin[k], dir[k], self.min_m[k], self.max_m[k]);
+            if d.abs() < 1e-12 {
+                if o < lo || o > hi {
+                    return None;
+                }
+                continue;
+            }
+            let (a, b) = ((lo - o) / d, (hi - o) / d);
+            near = near.max(a.min(b));
+            far = far.min(a.max(b));
+            if near > far {
+                return None;
+            }
+        }
+        Some(near)
+    }
+
+    /// The pixel rectangle that holds its image in `camera` (the whole image where a corner
+    /// is behind the camera), or `None` where it is wholly outside the image.
+    fn span_in(&self, camera: &Camera) -> Option<Span> {
+        let (w, h) = (camera.width_px(), camera.height_px());
+        let mut rect = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for k in 0..8 {
+            let corner = DVec3::new(
+                if k & 1 == 0 {
+                    self.min_m.x
+                } else {
+                    self.max_m.x
+                },
+                if k & 2 == 0 {
+                    self.min_m.y
+                } else {
+                    self.max_m.y
+                },
+                if k & 4 == 0 {
+                    self.min_m.z
+                } else {
+                    self.max_m.z
+                },
+            );
+            let p = camera.world_to_camera(corner);
+            if p.z <= crate::geometry::MIN_DEPTH_M {
+                return Some(Span {
+                    u0: 0,
+                    u1: w,
+                    v0: 0,
+                    v1: h,
+                });
+            }
+            let px = camera.camera_to_pixel(p);
+            rect = [
+                rect[0].min(px.x),
+                rect[1].min(px.y),
+                rect[2].max(px.x),
+                rect[3].max(px.y),
+            ];
+        }
+        let clamp = |x: f64, n: u32| x.clamp(0.0, n as f64) as u32;
+        let span = Span {
+            u0: clamp(rect[0].floor(), w),
+            v0: clamp(rect[1].floor(), h),
+            u1: clamp(rect[2].ceil() + 1.0, w),
+            v1: clamp(rect[3].ceil() + 1.0, h),
+        };
+        (!span.is_empty()).then_some(span)
+    }
+}
+
+/// Pixel step of the sampling by which [`uncovered_fractions_with_solids`] finds the part
+/// of a region that solids hide.
+pub const SOLID_SAMPLE_STEP_PX: u32 = 2;
+
+/// [`uncovered_fractions`] with `solids` as occluders too: a region's pixel is also covered
+/// where the ray through it meets a solid before the region's plane (the vertical plane
+/// through the axis of the target standing at `bases_m[i]`, facing the camera). The share
+/// that solids hide, beyond what nearer targets already cover, is sampled every
+/// [`SOLID_SAMPLE_STEP_PX`] pixels and taken off the exact fraction; a region no solid's
+/// image overlaps keeps its exact fraction.
+pub fn uncovered_fractions_with_solids(
+    camera: &Camera,
+    regions: &[Option<Region>],
+    bases_m: &[DVec3],
+    solids: &[Solid],
+) -> Vec<f64> {
+    let mut uncovered = uncovered_fractions(regions);
+    let spans: Vec<Option<Span>> = solids.iter().map(|s| s.span_in(camera)).collect();
+    let order = far_to_near(regions);
+    let centre_m = camera.centre_m();
+    for (k, &i) in order.iter().enumerate() {
+        let Some(region) = regions[i] else { continue };
+        let in_view: Vec<&Solid> = solids
+            .iter()
+            .zip(&spans)
+            .filter(|(_, s)| s.is_some_and(|s| !s.intersect(&region.span).is_empty()))
+            .map(|(solid, _)| solid)
+            .collect();
+        if in_view.is_empty() {
+            continue;
+        }
+        // Later in the far-to-near order is nearer.
+        let nearer: Vec<Span> = order[k + 1..]
+            .iter()
+            .filter_map(|&j| regions[j])
+            .filter(|r| !r.span.intersect(&region.span).is_empty())
+            .flat_map(|r| r.bands.into_iter().filter(|b| !b.is_empty()))
+            .collect();
+        let sight = (bases_m[i] - centre_m).truncate();
+        let normal = if sight.length_squared() > 1e-12 {
+            sight.normalize().extend(0.0)
+        } else {
+            DVec3::X
+        };
+        let plane = normal.dot(bases_m[i] - centre_m);
+        let (mut samples, mut hidden) = (0u64, 0u64);
+        for band in region.bands.iter().filter(|b| !b.is_empty()) {
+            for v in (band.v0..band.v1).step_by(SOLID_SAMPLE_STEP_PX as usize) {
+                for u in (band.u0..band.u1).step_by(SOLID_SAMPLE_STEP_PX as usize) {
+                    samples += 1;
+                    let inside = |s: &Span| s.u0 <= u && u < s.u1 && s.v0 <= v && v < s.v1;
+                    if nearer.iter().any(inside) {
+                        continue;
+                    }
+                    let (origin, dir) = camera.ray(glam::DVec2::new(u as f64, v as f64));
+                    let along = normal.dot(dir);
+                    if along <= 1e-9 {
+                        continue;
+                    }
+                    let behind_m = plane / along;
+                    if in_view
+                        .iter()
+                        .any(|s| s.entry_m(origin, dir).is_some_and(|t| t < behind_m))
+                    {
+                        hidden += 1;
+                    }
+                }
+            }
+        }
+        if samples > 0 {
+            uncovered[i] = (uncovered[i] - hidden as f64 / samples as f64).max(0.0);
+        }
+    }
+    uncovered
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -378,6 +541,67 @@ mod tests {
                 "round {round}"
             );
         }
+    }
+
+    #[test]
+    fn a_solid_between_camera_and_person_hides_them_and_one_behind_does_not() {
+        use crate::geometry::{Distortion, Intrinsics};
+        let camera = Camera::looking_at(
+            "c",
+            752,
+            480,
+            Intrinsics {
+                fx_px: 400.0,
+                fy_px: 400.0,
+                cx_px: 376.0,
+                cy_px: 240.0,
+                skew_px: 0.0,
+            },
+            Distortion::default(),
+            DVec3::new(-3.0, 0.0, 2.5),
+            DVec3::new(0.0, 0.0, 0.9),
+        );
+        let shape = PersonBox::default();
+        let base = DVec3::ZERO;
+        let regions = [region(&camera, &shape, base)];
+        assert!(regions[0].is_some());
+        let fraction = |solids: &[Solid]| {
+            uncovered_fractions_with_solids(&camera, &regions, &[base], solids)[0]
+        };
+        assert_eq!(fraction(&[]), 1.0);
+        // A waist-high cabinet (0.9 m of 1.8 m) just in front of the person hides
+        // the lower part; the same cabinet behind the person hides nothing.
+        let cabinet = |x: f64| Solid {
+            min_m: DVec3::new(x - 0.3, -0.6, 0.0),
+            max_m: DVec3::new(x + 0.3, 0.6, 0.9),
+        };
+        let in_front = fraction(&[cabinet(-0.45)]);
+        assert!((0.35..0.75).contains(&in_front), "{in_front}");
+        assert_eq!(fraction(&[cabinet(1.0)]), 1.0);
+        // A wall-high one in front hides all of them.
+        let wall = Solid {
+            min_m: DVec3::new(-1.2, -2.0, 0.0),
+            max_m: DVec3::new(-1.0, 2.0, 3.0),
+        };
+        assert_eq!(fraction(&[wall]), 0.0);
+        // Beside a nearer person who covers one side, the cabinet takes off only what it
+        // hides that the nearer person does not: less than it hides alone.
+        let two = [
+            region(&camera, &shape, base),
+            region(&camera, &shape, DVec3::new(-1.5, 0.15, 0.0)),
+        ];
+        let people = uncovered_fractions(&two)[0];
+        let both = uncovered_fractions_with_solids(
+            &camera,
+            &two,
+            &[base, DVec3::new(-1.5, 0.15, 0.0)],
+            &[cabinet(-0.45)],
+        );
+        assert!(
+            both[0] < people && both[0] > people - (1.0 - in_front) + 0.05,
+            "{both:?} {people}"
+        );
+        assert_eq!(both[1], 1.0);
     }
 
     /// The reference: coordinate compression. The union of `rects` as disjoint spans in row order: one row interval after another

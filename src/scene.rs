@@ -1,12 +1,13 @@
 //! A scene folder as every command opens it: an input (a synth output, image folders,
 //! videos or a recording) with its rig, its background model and its ground truth. A synth
-//! output or a recording carries them itself (`rig.toml`, `background/`, `gt.csv`); paths
+//! output or a recording carries them itself (`rig.toml`, `background/`, `gt.csv`, a synth
+//! output also `objects.csv`); paths
 //! given on the command line or in a config take their place.
 
 use std::path::{Path, PathBuf};
 
 use crate::background::{BackgroundError, BackgroundModel};
-use crate::eval::{EvalError, TrackTable};
+use crate::eval::{EvalError, ObjectTable, TrackTable};
 use crate::rig::{Rig, RigError};
 use crate::source::{FrameSource, SourceError};
 
@@ -16,6 +17,8 @@ pub const RIG_FILE: &str = "rig.toml";
 pub const BACKGROUND_DIR: &str = "background";
 /// The ground truth a synth output carries.
 pub const TRUTH_FILE: &str = "gt.csv";
+/// The solid objects a synth output's truth lists, for the people's visibility.
+pub const OBJECTS_FILE: &str = "objects.csv";
 
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -103,5 +106,15 @@ impl Scene {
     /// The ground truth `given`, or the folder's own.
     pub fn truth(&self, given: Option<&Path>) -> Result<TrackTable, SceneError> {
         Ok(TrackTable::read(&self.paths.truth(given))?)
+    }
+
+    /// The solid objects of the folder's truth (`objects.csv`), none where it has no such
+    /// file.
+    pub fn objects(&self) -> Result<ObjectTable, SceneError> {
+        let path = self.paths.input.join(OBJECTS_FILE);
+        if !path.is_file() {
+            return Ok(ObjectTable::default());
+        }
+        Ok(ObjectTable::read(&path)?)
     }
 }

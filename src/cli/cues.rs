@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 
 use cuetrack::cue::CueName;
-use cuetrack::eval::TrackTable;
+use cuetrack::eval::{ObjectTable, TrackTable};
 use cuetrack::scene::ScenePaths;
 use cuetrack::track::{self, Tracker, TrackerConfig};
 
@@ -44,8 +44,14 @@ pub(crate) fn cues_command(command: CuesCommand) -> Result<()> {
 
 /// `cues calibrate`: each cue's scores at the true and at displaced positions.
 fn calibrate_command(scene: &SceneArgs, json: bool) -> Result<()> {
-    let (mut tracker, mut source, truth) = open_scene(scene)?;
-    let report = track::calibrate::calibrate(&mut tracker, source.as_mut(), &truth, scene.frames)?;
+    let (mut tracker, mut source, (truth, objects)) = open_scene(scene)?;
+    let report = track::calibrate::calibrate(
+        &mut tracker,
+        source.as_mut(),
+        &truth,
+        &objects,
+        scene.frames,
+    )?;
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -268,11 +274,14 @@ pub(crate) struct SceneArgs {
     frames: Option<u64>,
 }
 
+/// A scene's truth: the people, and the solid objects where it lists them.
+type Truth = (TrackTable, ObjectTable);
+
 /// A scene with ground truth opened for the cue commands: a CPU tracker with every cue,
 /// its frame source and its truth.
 pub(crate) fn open_scene(
     scene: &SceneArgs,
-) -> Result<(Tracker, Box<dyn cuetrack::source::FrameSource>, TrackTable)> {
+) -> Result<(Tracker, Box<dyn cuetrack::source::FrameSource>, Truth)> {
     let opened = ScenePaths::of(
         &scene.input,
         scene.rig.as_deref(),
@@ -280,21 +289,23 @@ pub(crate) fn open_scene(
     )
     .open()?;
     let truth = opened.truth(scene.gt.as_deref())?;
+    let objects = opened.objects()?;
     let source = opened.source()?;
     let mut config = TrackerConfig::default();
     config.cue.enabled = CueName::ALL.to_vec();
     let tracker = Tracker::new(opened.rig, opened.background, config, 1);
-    Ok((tracker, source, truth))
+    Ok((tracker, source, (truth, objects)))
 }
 
 /// Labels a scene (see `cues label`) with every cue.
 pub(crate) fn label_scene(scene: &SceneArgs) -> Result<Vec<cuetrack::rating::samples::Sample>> {
-    let (mut tracker, mut source, truth) = open_scene(scene)?;
+    let (mut tracker, mut source, (truth, objects)) = open_scene(scene)?;
     let params = tracker.config().rating.clone();
     Ok(track::labels::label(
         &mut tracker,
         source.as_mut(),
         &truth,
+        &objects,
         &params,
         scene.frames,
     )?)

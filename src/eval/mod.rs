@@ -10,6 +10,7 @@ mod assignment;
 mod clear_mot;
 mod hota;
 mod identity;
+mod objects_csv;
 mod tracks_csv;
 
 use serde::Serialize;
@@ -17,6 +18,7 @@ use serde::Serialize;
 pub use assignment::min_cost_assignment;
 pub use clear_mot::Accumulator;
 pub use hota::{ALPHA_LEVELS, Hota, alphas, hota};
+pub use objects_csv::{OBJECT_COLUMNS, ObjectTable};
 pub use tracks_csv::{COLUMNS, TrackFormat, TrackPoint, TrackTable};
 
 /// A pair further apart than this on the floor is never matched (metres).

@@ -9,6 +9,8 @@
 //! - `frames/<camera>/NNNNNN.png`: the sequence, 8-bit sRGB;
 //! - `gt.csv`: `frame,id,x,y,z`, the ground point of every person inside the tracking area;
 //! - `lighting.csv`: the lighting parameters of every frame;
+//! - `objects.csv`: the furniture's boxes in every state of the room (what hides people
+//!   besides other people: the truth's visibility counts them);
 //! - `scenario.toml`: the resolved scenario with its seed and frame count.
 //!
 //! Same scenario and seed, byte-identical output: all randomness is seeded, and per-pixel
@@ -266,6 +268,11 @@ pub fn generate(
         .map_err(FileError::write(out.join("gt.csv")))?;
     write_file(&out.join("gt.csv"), &gt_bytes)?;
     write_file(&out.join("lighting.csv"), lighting_csv.as_bytes())?;
+    let mut objects_bytes = Vec::new();
+    objects_table(&states)
+        .write(&mut objects_bytes)
+        .map_err(FileError::write(out.join(crate::scene::OBJECTS_FILE)))?;
+    write_file(&out.join(crate::scene::OBJECTS_FILE), &objects_bytes)?;
     Ok(Summary {
         frames,
         cameras: rig.cameras().len(),
@@ -372,6 +379,25 @@ fn people_to_render(
         .collect()
 }
 
+/// The room's furniture in every state, by the state's first frame: what hides people
+/// from the cameras besides other people.
+fn objects_table(states: &[scene::FurnitureState]) -> crate::eval::ObjectTable {
+    let mut table = crate::eval::ObjectTable::default();
+    for state in states {
+        let solids = (state.furniture.iter().zip(&state.numbers))
+            .map(|(f, &number)| {
+                let solid = crate::occlusion::Solid {
+                    min_m: f.min_m,
+                    max_m: f.max_m,
+                };
+                (number as u64, solid)
+            })
+            .collect();
+        table.insert(state.first_frame as u64, solids);
+    }
+    table
+}
+
 /// Adds frame `f`'s ground truth to `gt`: the ground point of everyone inside `area`.
 fn record_truth(
     gt: &mut TrackTable,
@@ -446,6 +472,25 @@ mod tests {
             "moved"
         );
         assert!(pixel("frames", 3, there) < 10, "removed");
+        // The truth lists the box where it stands in each state, for the visibility.
+        let objects =
+            crate::eval::ObjectTable::read(&dir.path().join(crate::scene::OBJECTS_FILE)).unwrap();
+        let boxes_at = |frame: u64, at: [f64; 2]| {
+            objects
+                .at(frame)
+                .iter()
+                .filter(|o| {
+                    o.min_m.x <= at[0]
+                        && at[0] <= o.max_m.x
+                        && o.min_m.y <= at[1]
+                        && at[1] <= o.max_m.y
+                })
+                .count()
+        };
+        assert_eq!(objects.states().len(), 4);
+        assert_eq!((boxes_at(0, here), boxes_at(1, here)), (0, 1));
+        assert_eq!((boxes_at(2, here), boxes_at(2, there)), (0, 1));
+        assert_eq!(boxes_at(3, there), 0);
     }
 
     #[test]

@@ -269,6 +269,9 @@ pub type Footprint = (DVec2, DVec2);
 pub struct FurnitureState {
     pub first_frame: u32,
     pub furniture: Vec<Furniture>,
+    /// Each piece's number as the scenario's changes name it (clutter first, then placed
+    /// objects in order).
+    pub numbers: Vec<usize>,
 }
 
 impl Furniture {
@@ -345,10 +348,18 @@ impl Room {
         };
         let mut touched = Vec::new();
         let mut states: Vec<FurnitureState> = Vec::new();
-        let present = |objects: &[Option<Furniture>]| objects.iter().flatten().copied().collect();
+        let present = |objects: &[Option<Furniture>]| -> (Vec<Furniture>, Vec<usize>) {
+            let standing = objects
+                .iter()
+                .enumerate()
+                .filter_map(|(k, o)| o.map(|o| (o, k)));
+            standing.unzip()
+        };
+        let (furniture, numbers) = present(&objects);
         states.push(FurnitureState {
             first_frame: 0,
-            furniture: present(&objects),
+            furniture,
+            numbers,
         });
         for i in order {
             match changes[i] {
@@ -371,12 +382,15 @@ impl Room {
                 }
             }
             let frame = (changes[i].at_s() * fps - 1e-9).ceil().max(0.0) as u32;
-            let furniture = present(&objects);
+            let (furniture, numbers) = present(&objects);
             match states.last_mut() {
-                Some(last) if last.first_frame == frame => last.furniture = furniture,
+                Some(last) if last.first_frame == frame => {
+                    (last.furniture, last.numbers) = (furniture, numbers)
+                }
                 _ => states.push(FurnitureState {
                     first_frame: frame,
                     furniture,
+                    numbers,
                 }),
             }
         }

@@ -6,7 +6,8 @@
 //! the true hypothesis, whose maximum-likelihood `lambda` is `mean(d) / 2` over the true
 //! hypotheses. This module measures that mean per cue (and, for comparison, the mean
 //! disagreement of boxes displaced by [`DISPLACEMENTS_M`]) the way the tracker scores: in
-//! the cameras where the person is visible (70% uncovered by the other people), with the
+//! the cameras where the person is visible (70% uncovered by the other people and by the
+//! scene's solid objects, where the truth lists them), with the
 //! reference at the person's previous true position and, for the cues that keep a model,
 //! the model taken where the person was first seen at least 70% uncovered in that camera
 //! (the tracker's registration asks more: no overlap with anyone beyond 30% either way).
@@ -17,8 +18,8 @@ use glam::{DVec2, DVec3};
 
 use super::Tracker;
 use crate::cue::{CueName, Model, SCORE_SCALE, hypotheses};
-use crate::eval::{TrackPoint, TrackTable};
-use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region};
+use crate::eval::{ObjectTable, TrackPoint, TrackTable};
+use crate::occlusion::{self, MIN_UNCOVERED_FRACTION, Region, Solid};
 use crate::source::{FrameSet, FrameSource};
 
 /// How far the displaced boxes are moved (eight directions each).
@@ -44,6 +45,7 @@ pub fn calibrate(
     tracker: &mut Tracker,
     source: &mut dyn FrameSource,
     truth: &TrackTable,
+    objects: &ObjectTable,
     frames: Option<u64>,
 ) -> Result<Vec<CueCalibration>, crate::source::SourceError> {
     let cues = tracker.cues.len();
@@ -51,36 +53,43 @@ pub fn calibrate(
     let mut models: BTreeMap<(u64, usize, usize), Model> = BTreeMap::new();
     let mut previous: BTreeMap<u64, DVec3> = BTreeMap::new();
     let mut sums: Sums = vec![(0.0, 0, vec![(0.0, 0); DISPLACEMENTS_M.len()]); cues];
-    prepare_with_truth(tracker, source, truth, frames, |tracker, _, people| {
-        let (regions, visible) = truth_views(tracker, people);
-        for (i, person) in people.iter().enumerate() {
-            let before = previous.get(&person.id).copied();
-            for c in 0..cameras {
-                let (Some(seg), Some(region), true) =
-                    (&tracker.segmentations[c], &regions[i][c], visible[i][c])
-                else {
-                    continue;
-                };
-                take_models(tracker, person.id, c, region, seg, &mut models);
-            }
-            let Some(before) = before else { continue };
-            let means = displaced_means(tracker, &models, person, before, &visible[i]);
-            let disagreement = |g: u32| 1.0 - g as f64 / SCORE_SCALE as f64;
-            for (means, sums) in means.iter().zip(sums.iter_mut()) {
-                // `None`: the cue could judge this person in no camera.
-                let Some(means) = means else { continue };
-                sums.0 += disagreement(means[0]);
-                sums.1 += 1;
-                for (k, displaced) in means[1..].chunks(8).enumerate() {
-                    for &g in displaced {
-                        sums.2[k].0 += disagreement(g);
-                        sums.2[k].1 += 1;
+    prepare_with_truth(
+        tracker,
+        source,
+        truth,
+        objects,
+        frames,
+        |tracker, _, people, solids| {
+            let (regions, visible) = truth_views(tracker, people, solids);
+            for (i, person) in people.iter().enumerate() {
+                let before = previous.get(&person.id).copied();
+                for c in 0..cameras {
+                    let (Some(seg), Some(region), true) =
+                        (&tracker.segmentations[c], &regions[i][c], visible[i][c])
+                    else {
+                        continue;
+                    };
+                    take_models(tracker, person.id, c, region, seg, &mut models);
+                }
+                let Some(before) = before else { continue };
+                let means = displaced_means(tracker, &models, person, before, &visible[i]);
+                let disagreement = |g: u32| 1.0 - g as f64 / SCORE_SCALE as f64;
+                for (means, sums) in means.iter().zip(sums.iter_mut()) {
+                    // `None`: the cue could judge this person in no camera.
+                    let Some(means) = means else { continue };
+                    sums.0 += disagreement(means[0]);
+                    sums.1 += 1;
+                    for (k, displaced) in means[1..].chunks(8).enumerate() {
+                        for &g in displaced {
+                            sums.2[k].0 += disagreement(g);
+                            sums.2[k].1 += 1;
+                        }
                     }
                 }
             }
-        }
-        previous = people.iter().map(|p| (p.id, p.position_m)).collect();
-    })?;
+            previous = people.iter().map(|p| (p.id, p.position_m)).collect();
+        },
+    )?;
     Ok(summarise(tracker, sums))
 }
 
@@ -90,8 +99,9 @@ pub(super) fn prepare_with_truth(
     tracker: &mut Tracker,
     source: &mut dyn FrameSource,
     truth: &TrackTable,
+    objects: &ObjectTable,
     frames: Option<u64>,
-    mut f: impl FnMut(&mut Tracker, &FrameSet, &[TrackPoint]),
+    mut f: impl FnMut(&mut Tracker, &FrameSet, &[TrackPoint], &[Solid]),
 ) -> Result<(), crate::source::SourceError> {
     let mut done = 0u64;
     while let Some(set) = source.next_set()? {
@@ -101,7 +111,7 @@ pub(super) fn prepare_with_truth(
         done += 1;
         tracker.prepare(&set);
         let people = truth.frames.get(&set.index).cloned().unwrap_or_default();
-        f(tracker, &set, &people);
+        f(tracker, &set, &people, objects.at(set.index));
     }
     Ok(())
 }
@@ -167,10 +177,11 @@ fn summarise(tracker: &Tracker, sums: Sums) -> Vec<CueCalibration> {
 }
 
 /// Every person's region per camera now (where the camera delivered a frame), and whether
-/// it is visible there: at least 70% uncovered by the others.
+/// it is visible there: at least 70% uncovered by the others and by the scene's `solids`.
 pub(super) fn truth_views(
     tracker: &Tracker,
     people: &[crate::eval::TrackPoint],
+    solids: &[Solid],
 ) -> (Vec<Vec<Option<Region>>>, Vec<Vec<bool>>) {
     let shape = tracker.config.shape;
     let cameras = tracker.rig.cameras().len();
@@ -181,10 +192,14 @@ pub(super) fn truth_views(
     let mut visible = vec![vec![false; cameras]; people.len()];
     for c in 0..cameras {
         let in_camera: Vec<Option<Region>> = regions.iter().map(|r| r[c]).collect();
-        for (i, f) in occlusion::uncovered_fractions(&in_camera)
-            .into_iter()
-            .enumerate()
-        {
+        let fractions = if solids.is_empty() {
+            occlusion::uncovered_fractions(&in_camera)
+        } else {
+            let bases: Vec<DVec3> = people.iter().map(|p| p.position_m).collect();
+            let camera = &tracker.rig.cameras()[c];
+            occlusion::uncovered_fractions_with_solids(camera, &in_camera, &bases, solids)
+        };
+        for (i, f) in fractions.into_iter().enumerate() {
             visible[i][c] = f >= MIN_UNCOVERED_FRACTION;
         }
     }

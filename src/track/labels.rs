@@ -20,7 +20,8 @@ use super::calibrate::{displaced, prepare_with_truth, take_models, truth_views};
 use crate::cue::colour::{self, Appearance};
 use crate::cue::score::{self, ViewJob};
 use crate::cue::{CueName, Model, hypotheses};
-use crate::eval::TrackTable;
+use crate::eval::{ObjectTable, TrackTable};
+use crate::occlusion::Solid;
 use crate::rating::samples::Sample;
 use crate::rating::{Class, Rater, RatingParams};
 use crate::source::FrameSource;
@@ -48,15 +49,23 @@ pub fn label(
     tracker: &mut Tracker,
     source: &mut dyn FrameSource,
     truth: &TrackTable,
+    objects: &ObjectTable,
     params: &RatingParams,
     frames: Option<u64>,
 ) -> Result<Vec<Sample>, crate::source::SourceError> {
     let mut labels = Labels::new(tracker, params);
-    prepare_with_truth(tracker, source, truth, frames, |tracker, set, people| {
-        labels.open_windows(tracker, set);
-        labels.tally(tracker, people);
-        labels.previous = people.iter().map(|p| (p.id, p.position_m)).collect();
-    })?;
+    prepare_with_truth(
+        tracker,
+        source,
+        truth,
+        objects,
+        frames,
+        |tracker, set, people, solids| {
+            labels.open_windows(tracker, set);
+            labels.tally(tracker, people, solids);
+            labels.previous = people.iter().map(|p| (p.id, p.position_m)).collect();
+        },
+    )?;
     Ok(labels.finish())
 }
 
@@ -141,10 +150,10 @@ impl Labels {
 
     /// Every visible person's models where it has none yet, then every cue's comparisons
     /// of its true box with the displaced ones, in the cameras with an open window.
-    fn tally(&mut self, tracker: &Tracker, people: &[crate::eval::TrackPoint]) {
+    fn tally(&mut self, tracker: &Tracker, people: &[crate::eval::TrackPoint], solids: &[Solid]) {
         let cameras = tracker.rig.cameras().len();
         let shape = tracker.config.shape;
-        let (regions, visible) = truth_views(tracker, people);
+        let (regions, visible) = truth_views(tracker, people, solids);
         for (i, person) in people.iter().enumerate() {
             for c in 0..cameras {
                 let (Some(seg), Some(region), true) =
