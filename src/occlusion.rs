@@ -42,6 +42,21 @@ impl Span {
     pub fn is_empty(&self) -> bool {
         self.u1 <= self.u0 || self.v1 <= self.v0
     }
+
+    /// The span grown by `across` of its width on each side and by `up_down` of its
+    /// height above and below (negative or NaN: not grown), clamped at 0; the far edges
+    /// are clamped by whoever reads it.
+    pub fn grown(&self, across: f64, up_down: f64) -> Span {
+        let grow = |length: u32, by: f64| (length as f64 * by.max(0.0)).round() as u32;
+        let grow_u = grow(self.u1.saturating_sub(self.u0), across);
+        let grow_v = grow(self.v1.saturating_sub(self.v0), up_down);
+        Span {
+            u0: self.u0.saturating_sub(grow_u),
+            u1: self.u1.saturating_add(grow_u),
+            v0: self.v0.saturating_sub(grow_v),
+            v1: self.v1.saturating_add(grow_v),
+        }
+    }
 }
 
 /// Horizontal bands of a region, bottom to top.

@@ -83,7 +83,7 @@ pub(super) fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Cover> 
                 .filter(|b| !b.is_empty())
                 .collect();
             let reach = if margin > 0.0 {
-                let widened: Vec<Span> = bands.iter().map(|&b| widen(b, margin)).collect();
+                let widened: Vec<Span> = bands.iter().map(|b| b.grown(margin, 0.0)).collect();
                 occlusion::union_by_rows(&widened)
             } else {
                 Vec::new()
@@ -94,17 +94,6 @@ pub(super) fn cover(known: &[Known], cameras: usize, margin: f64) -> Vec<Cover> 
             }
         })
         .collect()
-}
-
-/// `band` widened by `margin` of its width on each side (the left edge clamped at 0; the
-/// cover is only ever intersected with regions inside the image).
-pub(super) fn widen(band: Span, margin: f64) -> Span {
-    let grow = ((band.u1 - band.u0) as f64 * margin.max(0.0)).round() as u32;
-    Span {
-        u0: band.u0.saturating_sub(grow),
-        u1: band.u1.saturating_add(grow),
-        ..band
-    }
 }
 
 /// Occupancy of the part of `region` that no known target's silhouette overlaps, with

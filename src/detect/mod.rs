@@ -26,7 +26,7 @@ pub use scan::{
 
 #[cfg(test)]
 mod tests {
-    use super::cover::{cover, unexplained_occupancy, widen};
+    use super::cover::{cover, unexplained_occupancy};
     use super::*;
     use crate::geometry::PersonBox;
     use crate::occlusion::{self, Region, Span};
@@ -74,7 +74,7 @@ mod tests {
     }
 
     #[test]
-    fn widen_grows_both_sides_and_clamps_at_the_left_edge() {
+    fn grown_grows_both_sides_and_clamps_at_the_left_edge() {
         let band = Span {
             u0: 10,
             u1: 30,
@@ -82,7 +82,7 @@ mod tests {
             v1: 8,
         };
         assert_eq!(
-            widen(band, 0.5),
+            band.grown(0.5, 0.0),
             Span {
                 u0: 0,
                 u1: 40,
@@ -91,7 +91,7 @@ mod tests {
             }
         );
         assert_eq!(
-            widen(band, 0.25),
+            band.grown(0.25, 0.0),
             Span {
                 u0: 5,
                 u1: 35,
@@ -99,9 +99,9 @@ mod tests {
                 v1: 8
             }
         );
-        assert_eq!(widen(band, 0.0), band);
-        assert_eq!(widen(band, -1.0), band);
-        assert_eq!(widen(band, f64::NAN), band);
+        assert_eq!(band.grown(0.0, 0.0), band);
+        assert_eq!(band.grown(-1.0, 0.0), band);
+        assert_eq!(band.grown(f64::NAN, 0.0), band);
     }
 
     /// People painted as their boxes' regions in every hall16 camera: the coarse-to-fine

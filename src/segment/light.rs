@@ -41,6 +41,36 @@ impl Default for Light {
     }
 }
 
+/// `(i * 256 + m / 2) / m` for every pixel value `i` and background level `m` (0 where `m`
+/// is 0), indexed by `i * 256 + m`: the ratio of frame over background as the estimates
+/// take it, looked up instead of divided.
+static RATIOS: [u16; 256 * 256] = {
+    let mut table = [0u16; 256 * 256];
+    let mut k = 0;
+    while k < 256 * 256 {
+        let (i, m) = ((k / 256) as u32, (k % 256) as u32);
+        if m > 0 {
+            table[k] = ((i * UNIT + m / 2) / m) as u16;
+        }
+        k += 1;
+    }
+    table
+};
+
+/// The ratio of a pixel value `i` to a background level `m` (not 0), in units of
+/// [`UNIT`], rounded: `(i * 256 + m / 2) / m`.
+#[inline]
+fn ratio(i: u8, m: u8) -> u32 {
+    RATIOS[i as usize * 256 + m as usize] as u32
+}
+
+/// A background level `m` in a light whose gain is `g` (within 1..=[`MAX_GAIN`]):
+/// `min(255, (m * g + 128) / 256)`.
+#[inline]
+pub fn scaled(m: u8, g: u32) -> u8 {
+    ((m as u32 * g + UNIT / 2) / UNIT).min(255) as u8
+}
+
 impl Light {
     pub const UNCHANGED: Light = Light { gain: [UNIT; 3] };
 
@@ -56,12 +86,12 @@ impl Light {
         }
     }
 
-    /// Per channel, the scaled value of every background level: `min(255, (m * g + 128)
-    /// / 256)` (the GPU kernel computes the same).
+    /// Per channel, the scaled value of every background level, [`scaled`] (the GPU
+    /// kernel computes the same).
     pub fn tables(&self) -> [[u8; 256]; 3] {
         self.clamped()
             .gain
-            .map(|g| std::array::from_fn(|m| ((m as u32 * g + UNIT / 2) / UNIT).min(255) as u8))
+            .map(|g| std::array::from_fn(|m| scaled(m as u8, g)))
     }
 
     /// `pixel` as it would look in the background's light: each channel divided by its
@@ -137,8 +167,7 @@ pub fn estimate(
                 continue;
             }
             for c in 0..3 {
-                let ratio = (i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32;
-                histograms[c * bins + ratio.min(MAX_GAIN) as usize] += 1;
+                histograms[c * bins + ratio(i[c], m[c]).min(MAX_GAIN) as usize] += 1;
             }
             samples += 1;
         }
@@ -349,7 +378,7 @@ pub fn estimate_local(
                         continue;
                     }
                     for c in 0..3 {
-                        samples[c].push((i[c] as u32 * UNIT + m[c] as u32 / 2) / m[c] as u32);
+                        samples[c].push(ratio(i[c], m[c]));
                     }
                 }
             }
@@ -434,15 +463,13 @@ pub fn lit_share(
             {
                 continue;
             }
-            let gain = local.map_or(light, |l| l.at(x, y)).gain;
-            let m: [u32; 3] = std::array::from_fn(|c| {
-                ((mean[p * 3 + c] as u32 * gain[c] + UNIT / 2) / UNIT).min(255)
-            });
+            let gain = local.map_or(light, |l| l.at(x, y)).clamped().gain;
+            let m: [u8; 3] = std::array::from_fn(|c| scaled(mean[p * 3 + c], gain[c]));
             let i = &rgb[p * 3..p * 3 + 3];
-            if m.iter().any(|&v| v < DARKEST as u32) || i.contains(&255) {
+            if m.iter().any(|&v| v < DARKEST) || i.contains(&255) {
                 continue;
             }
-            (0..3).for_each(|c| ratios[c].push((i[c] as u32 * UNIT + m[c] / 2) / m[c]));
+            (0..3).for_each(|c| ratios[c].push(ratio(i[c], m[c])));
         }
     }
     let n = ratios[0].len();
@@ -576,6 +603,15 @@ mod tests {
             height_px: h,
             labels: vec![0; (w * h) as usize],
             ..Segmentation::default()
+        }
+    }
+
+    #[test]
+    fn the_ratio_table_is_the_division() {
+        for i in 0..=255u8 {
+            for m in 1..=255u8 {
+                assert_eq!(ratio(i, m), (i as u32 * UNIT + m as u32 / 2) / m as u32);
+            }
         }
     }
 

@@ -264,7 +264,7 @@ fn scale_locally(mean: &[u8], local: &LocalLight, (x0, y): (usize, usize), scale
             .zip(mean[i * 3..end * 3].chunks_exact(3))
         {
             for c in 0..3 {
-                s[c] = ((m[c] as u32 * g[c] + light::UNIT / 2) / light::UNIT).min(255) as u8;
+                s[c] = light::scaled(m[c], g[c]);
             }
         }
         i = end;

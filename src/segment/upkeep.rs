@@ -220,20 +220,6 @@ impl Upkeep {
     }
 }
 
-/// `span` widened by `margin` of its width on each side and of its height above and
-/// below (clamped at 0; the far edges are clamped by whoever reads it).
-pub fn widened(span: &Span, margin: f64) -> Span {
-    let margin = margin.max(0.0);
-    let grow_u = ((span.u1.saturating_sub(span.u0)) as f64 * margin).round() as u32;
-    let grow_v = ((span.v1.saturating_sub(span.v0)) as f64 * margin).round() as u32;
-    Span {
-        u0: span.u0.saturating_sub(grow_u),
-        u1: span.u1.saturating_add(grow_u),
-        v0: span.v0.saturating_sub(grow_v),
-        v1: span.v1.saturating_add(grow_v),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -324,15 +310,13 @@ mod tests {
     fn a_guarded_pixel_is_never_absorbed_and_starts_over() {
         let (mut bg, mut upkeep) = (grey_background(), Upkeep::default());
         let person = with_block([200, 40, 40]);
-        let guard = [widened(
-            &Span {
-                u0: 11,
-                u1: 19,
-                v0: 6,
-                v1: 14,
-            },
-            0.25,
-        )];
+        let guard = [Span {
+            u0: 11,
+            u1: 19,
+            v0: 6,
+            v1: 14,
+        }
+        .grown(0.25, 0.25)];
         // Sixty seconds under a guard that covers the block.
         assert_eq!(run(1500, &person, &mut bg, &mut upkeep, &guard, 0.0), 0);
         assert_eq!(fg(&labels(&person, &bg)), 100);

@@ -8,7 +8,6 @@ use super::{InputRef, Tracker};
 use crate::geometry::PersonBox;
 use crate::occlusion::{Region, Span};
 use crate::rig::Rig;
-use crate::segment::upkeep::widened;
 use crate::segment::{ShadowColours, integrate, label_pixels, light};
 use crate::source::FrameSet;
 
@@ -161,7 +160,7 @@ impl Tracker {
                     .iter()
                     .chain(&detected)
                     .filter_map(|regions| regions.get(c).copied().flatten())
-                    .map(|r| widened(&r.span, margin))
+                    .map(|r| r.span.grown(margin, margin))
                     .collect()
             })
             .collect();

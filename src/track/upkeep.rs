@@ -7,7 +7,6 @@ use rayon::prelude::*;
 use super::Tracker;
 use crate::detect::{Detection, top_occupancy};
 use crate::occlusion::{Region, Span};
-use crate::segment::upkeep::widened;
 use crate::segment::{Light, LocalLight, Upkeep, UpkeepReport};
 use crate::source::FrameSet;
 
@@ -76,7 +75,7 @@ impl Tracker {
         for regions in targets.chain(detections) {
             for (c, region) in regions.into_iter().enumerate() {
                 if let Some(region) = region {
-                    guards[c].push(widened(&region.span, margin));
+                    guards[c].push(region.span.grown(margin, margin));
                 }
             }
         }
