@@ -49,8 +49,8 @@ static RATIOS: [u16; 256 * 256] = {
     let mut k = 0;
     while k < 256 * 256 {
         let (i, m) = ((k / 256) as u32, (k % 256) as u32);
-        if m > 0 {
-            table[k] = ((i * UNIT + m / 2) / m) as u16;
+        if let Some(r) = (i * UNIT + m / 2).checked_div(m) {
+            table[k] = r as u16;
         }
         k += 1;
     }
@@ -216,21 +216,17 @@ const MIN_LIT_SAMPLES: usize = 24;
 /// it replaces it.
 const MAX_TILE_SPREAD: f64 = 0.1;
 
-/// The median ratio of a tile's samples per channel, or `None` where there are too few or
-/// they do not agree on one (see [`MAX_TILE_SPREAD`]). A tile whose mean ratio is within
-/// half of `band` of 1 in every channel is unchanged (1), without the order statistics: in
-/// steady light that is nearly every tile.
-fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
-    if samples[0].len() < MIN_TILE_SAMPLES {
-        return None;
-    }
-    let steady = samples.iter().all(|s| {
-        let mean = s.iter().map(|&r| r as u64).sum::<u64>() / s.len() as u64;
-        mean.abs_diff(UNIT as u64) * 2 <= band as u64
-    });
-    if steady {
-        return Some([UNIT; 3]);
-    }
+/// Whether a tile whose `n` samples' ratios sum to `sums` is unchanged (1): its mean ratio
+/// is within half of `band` of 1 in every channel. In steady light that is nearly every
+/// tile, and it needs no order statistics.
+fn is_steady(sums: [u64; 3], n: usize, band: u32) -> bool {
+    sums.iter()
+        .all(|&sum| (sum / n as u64).abs_diff(UNIT as u64) * 2 <= band as u64)
+}
+
+/// The median ratio of a tile's samples per channel, or `None` where they do not agree on
+/// one (see [`MAX_TILE_SPREAD`]).
+fn tile_ratio(samples: &mut [Vec<u32>; 3]) -> Option<[u32; 3]> {
     let mut ratio = [0u32; 3];
     for (c, s) in samples.iter_mut().enumerate() {
         let n = s.len();
@@ -243,6 +239,69 @@ fn tile_ratio(samples: &mut [Vec<u32>; 3], band: u32) -> Option<[u32; 3]> {
         ratio[c] = median;
     }
     Some(ratio)
+}
+
+/// The sample points of the tiles of one frame against its background scaled by the
+/// camera's light ([`estimate_local`]).
+struct TileSampler<'a> {
+    rgb: &'a [u8],
+    mean: &'a [u8],
+    tables: &'a [[u8; 256]; 3],
+    guarded: &'a [bool],
+    grid_w: u32,
+    size_px: (u32, u32),
+}
+
+impl TileSampler<'_> {
+    /// The ratio of the sample at pixel `(x, y)`, if it is usable (see
+    /// [`TileSampler::each`]).
+    #[inline]
+    fn at(&self, x: u32, y: u32) -> Option<[u32; 3]> {
+        if self.guarded[((y / LOCAL_STRIDE) * self.grid_w + x / LOCAL_STRIDE) as usize] {
+            return None;
+        }
+        let p = ((y * self.size_px.0 + x) * 3) as usize;
+        let m: [u8; 3] = std::array::from_fn(|c| self.tables[c][self.mean[p + c] as usize]);
+        let i = &self.rgb[p..p + 3];
+        if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
+            || i.iter().any(|&v| v == 0 || v == 255)
+        {
+            return None;
+        }
+        Some(std::array::from_fn(|c| ratio(i[c], m[c])))
+    }
+
+    /// Per tile of tile row `ty`, the sums of its usable samples' ratios and their number,
+    /// visiting the samples row by row across the image (in memory order).
+    fn row_sums(&self, ty: u32, sums: &mut [([u64; 3], usize)]) {
+        let (w, h) = self.size_px;
+        sums.iter_mut().for_each(|s| *s = ([0; 3], 0));
+        let y1 = ((ty + 1) * TILE_PX).min(h);
+        for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
+            for x in (LOCAL_STRIDE / 2..w).step_by(LOCAL_STRIDE as usize) {
+                if let Some(r) = self.at(x, y) {
+                    let (sum, n) = &mut sums[(x / TILE_PX) as usize];
+                    (0..3).for_each(|c| sum[c] += r[c] as u64);
+                    *n += 1;
+                }
+            }
+        }
+    }
+
+    /// Calls `f` with the ratios of every usable sample of tile `(tx, ty)`: away from the
+    /// guards, the scaled background neither too dark nor too bright, the frame unclipped.
+    #[inline]
+    fn each(&self, tx: u32, ty: u32, mut f: impl FnMut([u32; 3])) {
+        let (w, h) = self.size_px;
+        let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
+        for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
+            for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(LOCAL_STRIDE as usize) {
+                if let Some(r) = self.at(x, y) {
+                    f(r);
+                }
+            }
+        }
+    }
 }
 
 /// Which sample points (x, y = 2, 6, 10, ...) of a `w` x `h` image the `guards` cover, one
@@ -360,29 +419,29 @@ pub fn estimate_local(
     let band = (deadband.max(0.0) * UNIT as f32).round() as u32;
     let mut ratios: Vec<Option<[u32; 3]>> = Vec::with_capacity((tiles_x * tiles_y) as usize);
     let mut samples: [Vec<u32>; 3] = Default::default();
+    let sampler = TileSampler {
+        rgb,
+        mean,
+        tables: &tables,
+        guarded: &guarded,
+        grid_w,
+        size_px: (w, h),
+    };
+    let mut row = vec![([0u64; 3], 0usize); tiles_x as usize];
     for ty in 0..tiles_y {
-        for tx in 0..tiles_x {
-            samples.iter_mut().for_each(Vec::clear);
-            let (x1, y1) = (((tx + 1) * TILE_PX).min(w), ((ty + 1) * TILE_PX).min(h));
-            for y in (ty * TILE_PX + LOCAL_STRIDE / 2..y1).step_by(LOCAL_STRIDE as usize) {
-                for x in (tx * TILE_PX + LOCAL_STRIDE / 2..x1).step_by(LOCAL_STRIDE as usize) {
-                    if guarded[((y / LOCAL_STRIDE) * grid_w + x / LOCAL_STRIDE) as usize] {
-                        continue;
-                    }
-                    let p = ((y * w + x) * 3) as usize;
-                    let m: [u8; 3] = std::array::from_fn(|c| tables[c][mean[p + c] as usize]);
-                    let i = &rgb[p..p + 3];
-                    if m.iter().any(|&v| !(DARKEST..=BRIGHTEST).contains(&v))
-                        || i.iter().any(|&v| v == 0 || v == 255)
-                    {
-                        continue;
-                    }
-                    for c in 0..3 {
-                        samples[c].push(ratio(i[c], m[c]));
-                    }
-                }
-            }
-            ratios.push(tile_ratio(&mut samples, band));
+        // The sums first: a steady tile (nearly every one) needs nothing more.
+        sampler.row_sums(ty, &mut row);
+        for (tx, &(sums, n)) in (0..tiles_x).zip(&row) {
+            let ratio = if n < MIN_TILE_SAMPLES {
+                None
+            } else if is_steady(sums, n, band) {
+                Some([UNIT; 3])
+            } else {
+                samples.iter_mut().for_each(Vec::clear);
+                sampler.each(tx, ty, |r| (0..3).for_each(|c| samples[c].push(r[c])));
+                tile_ratio(&mut samples)
+            };
+            ratios.push(ratio);
         }
     }
     let reach = (TILE_WINDOW / 2) as i64;
