@@ -22,12 +22,13 @@ impl std::fmt::Display for Access {
 
 #[derive(Debug, thiserror::Error)]
 pub enum FileError {
-    /// Reading or writing it failed.
-    #[error("{path}: cannot {access}: {source}")]
+    /// Reading or writing it failed. The operating system's reason is part of the
+    /// message, not a source of its own, so that a chain of errors names it once.
+    #[error("{path}: cannot {access}: {reason}")]
     Io {
         path: PathBuf,
         access: Access,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     /// What it holds is wrong.
     #[error("{0}")]
@@ -69,10 +70,10 @@ impl FileError {
     }
 
     fn io(path: PathBuf, access: Access) -> impl FnOnce(std::io::Error) -> FileError {
-        move |source| FileError::Io {
+        move |reason| FileError::Io {
             path,
             access,
-            source,
+            reason,
         }
     }
 

@@ -24,15 +24,28 @@ pub const OBJECTS_FILE: &str = "objects.csv";
 pub enum SceneError {
     #[error(transparent)]
     Rig(#[from] RigError),
-    #[error("background {}: {error}", path.display())]
+    #[error("{}", named("background", path, error))]
     Background {
         path: PathBuf,
         error: BackgroundError,
     },
-    #[error("input {}: {error}", path.display())]
+    #[error("{}", named("input", path, error))]
     Input { path: PathBuf, error: SourceError },
     #[error(transparent)]
     Truth(#[from] EvalError),
+    #[error("input {}: no such file or folder", path.display())]
+    Missing { path: PathBuf },
+}
+
+/// `error` as the scene's `what` at `path` gave it, the path named once: an error that
+/// names a file under `path` already says where.
+fn named(what: &str, path: &Path, error: &dyn std::fmt::Display) -> String {
+    let (path, error) = (path.display().to_string(), error.to_string());
+    if error.contains(&path) {
+        format!("{what}: {error}")
+    } else {
+        format!("{what} {path}: {error}")
+    }
 }
 
 /// Where a scene's pieces are: given paths, or the folder's own.
@@ -80,6 +93,11 @@ impl ScenePaths {
 
     /// Opens the rig and the background.
     pub fn open(&self) -> Result<Scene, SceneError> {
+        if !self.input.exists() {
+            return Err(SceneError::Missing {
+                path: self.input.clone(),
+            });
+        }
         let rig = self.load_rig()?;
         let background = self.load_background(&rig)?;
         Ok(Scene {

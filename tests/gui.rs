@@ -246,6 +246,14 @@ fn the_gui_serves_views_and_guards_its_controls() {
         reply["error"].as_str().unwrap().contains("control token"),
         "{reply}"
     );
+    // An empty token field is no token, not a wrong one.
+    let (status, reply) = post(gui, "stop", Some(""), json!({}));
+    assert_eq!(status, 403);
+    let message = reply["error"].as_str().unwrap();
+    assert!(
+        message.contains("needs the control token") && !message.contains("wrong"),
+        "{reply}"
+    );
     let (status, reply) = post(gui, "stop", Some("guess"), json!({}));
     assert_eq!(status, 403);
     assert!(

@@ -176,6 +176,26 @@ fn bad_input_errors_name_the_file_and_camera() {
         "{err}"
     );
 
+    // A missing input is named once, as the input; the system's reason is said once.
+    let missing = dir.path().join("no-such-input");
+    let err = fails(&["run", "--input", s(&missing), "--out", s(&tracks)]);
+    assert!(
+        err.contains("no-such-input") && err.contains("no such file or folder"),
+        "{err}"
+    );
+    assert!(!err.contains("rig.toml"), "{err}");
+    let none = dir.path().join("none.toml");
+    let err = fails(&[
+        "run",
+        "--input",
+        s(&scene),
+        "--rig",
+        s(&none),
+        "--out",
+        s(&tracks),
+    ]);
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+
     // A rig whose image size differs from the frames.
     let text = std::fs::read_to_string(&rig).unwrap();
     let small = dir.path().join("small.toml");
@@ -202,6 +222,14 @@ fn bad_input_errors_name_the_file_and_camera() {
     .unwrap();
     let err = run_fails(args(&extra, &bg, &scene));
     assert!(err.contains("roof"), "{err}");
+
+    // A rig from another scene: the background's path is named once.
+    let renamed = dir.path().join("renamed.toml");
+    std::fs::write(&renamed, text.replace("\"north-east\"", "\"roof\"")).unwrap();
+    let err = run_fails(args(&renamed, &bg, &scene));
+    assert!(err.contains("roof"), "{err}");
+    let line = err.lines().find(|l| l.starts_with("error:")).unwrap_or("");
+    assert_eq!(line.matches(s(&bg)).count(), 1, "{err}");
 
     // A tracker config with an unknown field, and one with a value it cannot run with.
     for (name, text, expect) in [

@@ -285,7 +285,7 @@ fn error(status: u16, message: impl Into<String>) -> Reply {
 
 /// A control needs the token; `Err` is the refusal.
 fn check_token(shared: &Shared, path: &str, token: Option<&str>) -> Result<(), Reply> {
-    match token {
+    match token.filter(|t| !t.trim().is_empty()) {
         None => Err(error(
             403,
             format!("{path}: changing the system needs the control token (header {TOKEN_HEADER})"),

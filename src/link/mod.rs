@@ -104,6 +104,20 @@ struct LinkHits {
     line: LimitHits,
 }
 
+/// Whether `state` is a stop whose cause `logged` (the last one logged) does not hold yet;
+/// keeps `logged` up to date, cleared by a state that is not a stop.
+fn is_new_stop(logged: &mut Option<String>, state: &protocol::SafetyState) -> bool {
+    if !state.stop {
+        *logged = None;
+        return false;
+    }
+    if logged.as_deref() == Some(state.reason.as_str()) {
+        return false;
+    }
+    *logged = Some(state.reason.clone());
+    true
+}
+
 struct Shared {
     snapshot: Mutex<Snapshot>,
     scene: Mutex<Option<protocol::SceneInfo>>,
@@ -116,9 +130,19 @@ struct Shared {
     limits: Limits,
     connections: AtomicUsize,
     hits: LinkHits,
+    /// The latched stop's cause as last logged: a stop is logged once, not at every change
+    /// of the hazards under it.
+    logged_stop: Mutex<Option<String>>,
 }
 
 impl Shared {
+    /// Logs a stop once per cause; a clear state lets the next stop be logged again.
+    fn log_stop(&self, state: &protocol::SafetyState) {
+        if is_new_stop(&mut lock(&self.logged_stop), state) {
+            tracing::warn!("safety stop: {}", state.reason);
+        }
+    }
+
     fn now_s(&self) -> f64 {
         self.clock.elapsed().as_secs_f64()
     }
@@ -164,6 +188,7 @@ impl Shared {
 
     fn reset(&self, token: &str) -> Result<protocol::SafetyState, safety::ResetError> {
         let state = lock(&self.safety).reset(token)?;
+        self.log_stop(&state);
         self.broadcast(&self.event(state.clone()));
         Ok(state)
     }
@@ -332,6 +357,7 @@ impl LinkServer {
             clock: Instant::now(),
             limits,
             connections: AtomicUsize::new(0),
+            logged_stop: Mutex::new(None),
             hits: LinkHits {
                 connections: LimitHits::new("robot link connections (limits.link_connections)"),
                 idle: LimitHits::new("robot link idle connection (limits.idle_timeout_s)"),
@@ -350,7 +376,7 @@ impl LinkServer {
                 while !shared.shutdown.load(Ordering::Relaxed) {
                     let event = lock(&shared.safety).check_watchdog(shared.now_s());
                     if let Some(state) = event {
-                        tracing::warn!("safety stop: {}", state.reason);
+                        shared.log_stop(&state);
                         shared.broadcast(&shared.event(state));
                     }
                     std::thread::sleep(WATCHDOG_TICK);
@@ -388,9 +414,7 @@ impl LinkServer {
         *lock(&self.shared.snapshot) = snapshot;
         let event = lock(&self.shared.safety).observe(&observation, self.shared.now_s());
         if let Some(state) = event {
-            if state.stop {
-                tracing::warn!("safety stop: {}", state.reason);
-            }
+            self.shared.log_stop(&state);
             self.shared.broadcast(&self.shared.event(state));
         }
     }
@@ -436,5 +460,41 @@ impl LinkServer {
 impl Drop for LinkServer {
     fn drop(&mut self) {
         self.stop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stop_is_logged_once_per_cause_however_its_hazards_change() {
+        let state = |stop: bool, reason: &str, hazards: &[&str]| protocol::SafetyState {
+            stop,
+            reason: reason.into(),
+            latched: stop,
+            hazards: hazards.iter().map(|h| h.to_string()).collect(),
+            reset_needs: String::new(),
+        };
+        let mut logged = None;
+        assert!(is_new_stop(
+            &mut logged,
+            &state(true, "no frame set yet", &[])
+        ));
+        for hazards in [&["target 3 at 1.2 m"][..], &[], &["target 4 at 0.9 m"]] {
+            assert!(!is_new_stop(
+                &mut logged,
+                &state(true, "no frame set yet", hazards)
+            ));
+        }
+        assert!(is_new_stop(
+            &mut logged,
+            &state(true, "target 4 at 0.9 m", &[])
+        ));
+        assert!(!is_new_stop(&mut logged, &state(false, "", &[])));
+        assert!(is_new_stop(
+            &mut logged,
+            &state(true, "target 4 at 0.9 m", &[])
+        ));
     }
 }
