@@ -130,20 +130,18 @@ pub fn trajectories(
             .label_style((FONT, 14))
             .draw()
             .map_err(err)?;
-        let grey = RGBColor(150, 150, 150);
+        let grey = RGBColor(150, 150, 150).to_rgba();
+        // Every line first, then every label over them: no later line hides an id.
+        // Truth ids below their start, track ids above theirs: where both start together
+        // each stays readable.
+        let mut labels: Vec<Label> = Vec::new();
         for (i, (id, lines)) in polylines(truth).into_iter().enumerate() {
             for (k, line) in lines.into_iter().enumerate() {
                 let start = line.first().copied();
                 let first = (i == 0 && k == 0).then_some("ground truth");
                 draw_line(&mut chart, line, grey.stroke_width(5), first)?;
                 if let (Some(at), 0) = (start, k) {
-                    chart
-                        .draw_series(std::iter::once(Text::new(
-                            format!("gt {id}"),
-                            at,
-                            (FONT, 13).into_font().color(&grey),
-                        )))
-                        .map_err(err)?;
+                    labels.push((format!("gt {id}"), at, grey, (5, 2)));
                 }
             }
         }
@@ -154,18 +152,56 @@ pub fn trajectories(
                 let first = (i == 0 && k == 0).then_some("tracks");
                 draw_line(&mut chart, line, colour.stroke_width(2), first)?;
                 if let Some(at) = start {
-                    chart
-                        .draw_series([
-                            Circle::new(at, 3, colour.filled()).into_dyn(),
-                            Text::new(format!("{id}"), at, (FONT, 13).into_font().color(&colour))
-                                .into_dyn(),
-                        ])
-                        .map_err(err)?;
+                    labels.push((format!("{id}"), at, colour, (5, -15)));
                 }
             }
         }
+        let starts = labels.iter().map(|(_, at, c, _)| Circle::new(*at, 3, c.filled()));
+        chart.draw_series(starts).map_err(err)?;
+        for (text, at, colour, offset) in labels {
+            draw_halo_text(&mut chart, text, at, offset, colour)?;
+        }
         draw_legend(&mut chart, None)
     })
+}
+
+/// An id at a trajectory's start: its text, the start, its colour, its offset in pixels.
+type Label = (String, (f64, f64), RGBAColor, (i32, i32));
+
+/// `text` `offset_px` from the point `at`, in `colour` over a white halo, so that it
+/// reads over the lines under it.
+fn draw_halo_text<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    text: String,
+    at: (f64, f64),
+    offset_px: (i32, i32),
+    colour: RGBAColor,
+) -> Result<(), String> {
+    let font = (FONT, 13).into_font();
+    for (dx, dy) in [
+        (-1, -1),
+        (-1, 1),
+        (1, -1),
+        (1, 1),
+        (-2, 0),
+        (2, 0),
+        (0, -2),
+        (0, 2),
+    ] {
+        let style = font.clone().color(&WHITE);
+        let offset = (offset_px.0 + dx, offset_px.1 + dy);
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at(at) + Text::new(text.clone(), offset, style),
+            ))
+            .map_err(err)?;
+    }
+    chart
+        .draw_series(std::iter::once(
+            EmptyElement::at(at) + Text::new(text, offset_px, font.color(&colour)),
+        ))
+        .map_err(err)?;
+    Ok(())
 }
 
 /// The metrics over time: MOTA, IDF1 and HOTA over the frames up to each point (top), and
@@ -327,6 +363,14 @@ fn draw_frame_chart(
     fn frame_number(x: &f64) -> String {
         format!("{x:.0}")
     }
+    // A count's axis names whole numbers only: a tick between two says nothing.
+    fn count(y: &f64) -> String {
+        if (y - y.round()).abs() < 1e-6 {
+            format!("{y:.0}")
+        } else {
+            String::new()
+        }
+    }
     let mut plot = cartesian(
         area,
         (&chart.caption, 16),
@@ -340,11 +384,15 @@ fn draw_frame_chart(
         .x_label_formatter(&frame_number)
         .y_desc(chart.y_desc);
     if chart.counts {
-        mesh.y_label_formatter(&frame_number);
+        mesh.y_label_formatter(&count);
     }
     mesh.label_style((FONT, 14)).draw().map_err(err)?;
-    for (name, points, colour) in lines {
-        plot.draw_series(LineSeries::new(points, colour.stroke_width(chart.stroke)))
+    // Each line narrower than the one before it, drawn over it: lines that coincide (MOTA
+    // and HOTA, counts at 0) show as nested stripes, none hidden.
+    let n = lines.len() as u32;
+    for (k, (name, points, colour)) in lines.into_iter().enumerate() {
+        let width = chart.stroke + 2 * (n - 1 - k as u32);
+        plot.draw_series(LineSeries::new(points, colour.stroke_width(width)))
             .map_err(err)?
             .label(name)
             .legend(move |(x, y)| {
