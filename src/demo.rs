@@ -93,6 +93,11 @@ pub fn scene(
     if partial.exists() {
         std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
     }
+    tracing::info!(
+        "rendering the demo scene {name} ({frames} frame sets) into {}, once: later runs \
+         reuse it (about a minute on two cores)",
+        dir.display()
+    );
     crate::synth::generate(&resolved, seed, frames, &partial, on_frame)?;
     std::fs::write(partial.join(COMPLETE), b"").map_err(io(&partial))?;
     if dir.join(COMPLETE).exists() {

@@ -248,9 +248,15 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let (scene, rendered) = demo::scene(&cache, &args.scenario, args.seed, args.frames, &|_| {
-        bar.inc(1)
-    })
+    // Without a terminal the bar is hidden: a line every tenth of the frames instead.
+    let tenth = (args.frames / 10).max(1);
+    let on_frame = |f: u32| {
+        bar.inc(1);
+        if bar.is_hidden() && (f + 1) % tenth == 0 {
+            tracing::info!("rendered {} of {} frame sets", f + 1, args.frames);
+        }
+    };
+    let (scene, rendered) = demo::scene(&cache, &args.scenario, args.seed, args.frames, &on_frame)
     .with_context(|| format!("preparing the demo scene in {}", cache.display()))?;
     bar.finish_and_clear();
     tracing::info!(
