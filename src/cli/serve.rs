@@ -252,7 +252,7 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
     let tenth = (args.frames / 10).max(1);
     let on_frame = |f: u32| {
         bar.inc(1);
-        if bar.is_hidden() && (f + 1) % tenth == 0 {
+        if bar.is_hidden() && (f + 1).is_multiple_of(tenth) {
             tracing::info!("rendered {} of {} frame sets", f + 1, args.frames);
         }
     };
