@@ -52,4 +52,11 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except KeyboardInterrupt:
+        # Ctrl-C ends the client; the robot it stands for stops.
+        print("stopped by Ctrl-C: STOP")
+    except OSError as e:
+        print(f"cannot reach the tracker: {e}: STOP")
+        raise SystemExit(1)

@@ -338,6 +338,7 @@ fn the_python_example_client_works() {
             "20",
         ])
         .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
         .spawn()
     {
         Ok(c) => c,
@@ -363,7 +364,12 @@ fn the_python_example_client_works() {
         std::thread::sleep(Duration::from_millis(10));
     }
     std::thread::sleep(Duration::from_millis(100));
-    let _ = child.kill();
+    // Ctrl-C ends it with a word, not a traceback.
+    let interrupted = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(interrupted.success());
     let out = child.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -371,6 +377,10 @@ fn the_python_example_client_works() {
         "{text}"
     );
     assert!(text.contains("STOP target 4 at 1.12 m"), "{text}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("stopped by Ctrl-C: STOP"), "{text}");
+    assert!(!stderr.contains("Traceback"), "{stderr}");
+    assert!(out.status.success(), "{:?}", out.status);
 }
 
 proptest::proptest! {
