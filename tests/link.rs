@@ -328,7 +328,7 @@ fn the_python_example_client_works() {
         "reset",
     );
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/robot_client.py");
-    let mut child = match std::process::Command::new("python3")
+    let child = match std::process::Command::new("python3")
         .arg("-u")
         .arg(&script)
         .args([

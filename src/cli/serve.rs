@@ -257,7 +257,7 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
         }
     };
     let (scene, rendered) = demo::scene(&cache, &args.scenario, args.seed, args.frames, &on_frame)
-    .with_context(|| format!("preparing the demo scene in {}", cache.display()))?;
+        .with_context(|| format!("preparing the demo scene in {}", cache.display()))?;
     bar.finish_and_clear();
     tracing::info!(
         "demo scene {} ({})",

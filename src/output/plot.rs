@@ -156,7 +156,9 @@ pub fn trajectories(
                 }
             }
         }
-        let starts = labels.iter().map(|(_, at, c, _)| Circle::new(*at, 3, c.filled()));
+        let starts = labels
+            .iter()
+            .map(|(_, at, c, _)| Circle::new(*at, 3, c.filled()));
         chart.draw_series(starts).map_err(err)?;
         for (text, at, colour, offset) in labels {
             draw_halo_text(&mut chart, text, at, offset, colour)?;

@@ -257,13 +257,52 @@ pub fn rig_to_toml(rig: &Rig) -> String {
     };
     // Serialising plain numbers and strings cannot fail.
     let body = toml::to_string(&raw).unwrap_or_default();
-    format!("{RIG_FILE_HEADER}\n{body}")
+    format!("{RIG_FILE_HEADER}\n{}", tiny_in_exponent_form(&body))
+}
+
+/// `text` with every number written as `0.` and at least six zeros (the serialiser's form
+/// of a tiny float, such as a rounding error of 2e-16) in exponent form: the same value,
+/// the shortest digits that give it back.
+fn tiny_in_exponent_form(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(at) = rest.find("0.000000") {
+        // Only a number's start: not inside a longer one ("10.0000001").
+        let starts = rest[..at]
+            .chars()
+            .next_back()
+            .is_none_or(|c| !(c.is_ascii_digit() || c == '.'));
+        let len = rest[at..]
+            .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .unwrap_or(rest.len() - at);
+        let token = &rest[at..at + len];
+        out.push_str(&rest[..at]);
+        match token.parse::<f64>() {
+            Ok(v) if starts && v != 0.0 => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(token),
+        }
+        rest = &rest[at + len..];
+    }
+    out.push_str(rest);
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::path::PathBuf;
+
+    #[test]
+    fn tiny_floats_are_written_in_exponent_form_and_read_back_the_same() {
+        let text = "t = [0.00000000000000019635728044659338, -0.00000000000000019635728044659338, 10.0000001, 0.0000001, 0.5]";
+        let short = tiny_in_exponent_form(text);
+        assert_eq!(
+            short,
+            "t = [1.9635728044659338e-16, -1.9635728044659338e-16, 10.0000001, 1e-7, 0.5]"
+        );
+        let read = |t: &str| toml::from_str::<toml::Table>(t).unwrap()["t"].clone();
+        assert_eq!(read(text), read(&short));
+    }
 
     const GOOD: &str = r#"
 [area]
