@@ -115,7 +115,8 @@ pub fn scene(
 
 /// `serve`'s config for a rendered scene: the robot stands just outside the tracking area,
 /// beside its middle, so that people walking by trip the safety stop now and then; the
-/// scene's ground truth goes to the GUI (the true positions and live metrics).
+/// scene's ground truth goes to the GUI (the true positions and live metrics). Each loop
+/// starts the tracker afresh, as a headless run of the scene does.
 pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
     let paths = ScenePaths::of(scene, None, None);
     let rig = Rig::load(&paths.rig)?;
@@ -124,5 +125,6 @@ pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
     let mut config = ServeConfig::new(paths.rig, paths.input, paths.background);
     config.robot.position_m = [max.x + 0.5, (min.y + max.y) / 2.0];
     config.ground_truth = Some(truth);
+    config.restart_each_pass = true;
     Ok(config)
 }

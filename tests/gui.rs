@@ -651,3 +651,44 @@ fn training_with_a_person_in_view_keeps_them_tracked_and_revert_restores_the_mod
     assert_eq!(ids(&get_json(gui, "/api/state")), vec![id]);
     run.finish();
 }
+
+/// With `restart_each_pass` (the demo's choice), every pass of a looping replay tracks as
+/// one run of the input does: the live score of a finished pass is that of `run` and
+/// `eval` on the scene. Without it, the targets of the pass before linger into the next.
+#[test]
+fn each_pass_of_a_restarting_loop_scores_as_one_run_of_the_input() {
+    let (_dir, scene) = synth("pair-crossing", 21, 40);
+    let tracks = scene.join("once.csv");
+    common::run(&scene, &tracks, &[]);
+    let once = common::metrics(&scene, &tracks);
+    let last_pass = |restart: bool| {
+        let mut config = serve_config(&scene, TOKEN);
+        config.r#loop = true;
+        config.restart_each_pass = restart;
+        config.realtime = false;
+        config.robot.position_m = [100.0, 100.0];
+        config.ground_truth = Some(scene.join("gt.csv"));
+        let run = Served::start(config, None, Arc::new(AtomicBool::new(false)));
+        let mut pass = Value::Null;
+        wait_for("the second pass scored", Duration::from_secs(120), || {
+            let truth = get_json(run.gui, "/api/state")["view"]["truth"].clone();
+            pass = truth["last_pass"].clone();
+            truth["pass"].as_u64() >= Some(3)
+        });
+        run.finish();
+        pass
+    };
+    let restarting = last_pass(true);
+    let mota = |v: &Value| v["mota"].as_f64().unwrap();
+    assert!(
+        (mota(&restarting) - once["mota"].as_f64().unwrap()).abs() <= 0.02,
+        "a pass {restarting} against one run {once}"
+    );
+    assert_eq!(restarting["false_positives"], once["false_positives"]);
+    let lingering = last_pass(false);
+    eprintln!("one run: {once}\na pass, restarting: {restarting}\na pass, lingering: {lingering}");
+    assert!(
+        lingering["false_positives"].as_u64() > restarting["false_positives"].as_u64(),
+        "without restarts the last pass's targets linger: {lingering}"
+    );
+}

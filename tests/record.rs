@@ -103,3 +103,26 @@ fn a_recording_replays_through_run_with_identical_tracks() {
     .to_string();
     assert!(e.contains("not empty"), "{e}");
 }
+
+/// A recorded looping run that started its tracker afresh at each pass replays, through
+/// `run`, with the same restarts and the same tracks.
+#[test]
+fn a_restarting_loop_replays_with_its_restarts() {
+    let (dir, scene) = synth("pair-crossing", 12, 20);
+    let record = dir.path().join("recording");
+    let mut config = serve_config(&scene, "rec0rd");
+    config.realtime = false;
+    config.r#loop = true;
+    config.restart_each_pass = true;
+    config.frames = Some(50);
+    config.record = Some(record.clone());
+    config.tracker.particles = 600;
+    let served = Served::start(config, None, Arc::new(AtomicBool::new(false)));
+    assert_eq!(served.join().frame_sets, 50);
+    let manifest = std::fs::read_to_string(record.join("recording.toml")).unwrap();
+    assert!(manifest.contains("restarted_at = [20, 40]"), "{manifest}");
+    let recorded = std::fs::read_to_string(record.join("tracks.csv")).unwrap();
+    let replay = dir.path().join("replay.csv");
+    ok(&["run", "--input", s(&record), "--out", s(&replay)]);
+    assert_eq!(std::fs::read_to_string(&replay).unwrap(), recorded);
+}

@@ -157,8 +157,20 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
     let Scene {
         rig, background, ..
     } = scene;
-    let mut tracker =
-        Tracker::with_backend(rig, background, config.clone(), seed, args.backend.into())?;
+    // A recorded run whose looping input started over started its tracker afresh there.
+    let restarts = recording
+        .as_ref()
+        .map_or(Vec::new(), |r| r.restarted_at.clone());
+    let fresh = || {
+        Tracker::with_backend(
+            rig.clone(),
+            background.clone(),
+            config.clone(),
+            seed,
+            args.backend.into(),
+        )
+    };
+    let mut tracker = fresh()?;
     tracing::info!("backend: {}", tracker.backend_name());
     let mut outputs = RunOutputs::create(&args, &out)?;
     let bar = progress_bar(
@@ -170,6 +182,9 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
     let mut sets = 0u64;
     while args.frames.is_none_or(|m| sets < m) {
         let Some(set) = source.next_set()? else { break };
+        if restarts.contains(&set.index) {
+            tracker = fresh()?;
+        }
         let report = tracker.step(&set);
         if let (Some(why), true) = (tracker.gpu_failure(), args.no_fallback) {
             anyhow::bail!(

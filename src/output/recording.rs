@@ -51,6 +51,10 @@ pub struct RecordingManifest {
     /// keeps the first background throughout, so its tracks may differ from there on).
     #[serde(default)]
     pub retrained_at: Vec<u64>,
+    /// Frame sets at which a looping input started over and the tracker with it (a
+    /// replay starts its tracker afresh there too).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarted_at: Vec<u64>,
 }
 
 impl RecordingManifest {
@@ -119,6 +123,7 @@ impl Recorder {
             seed,
             backend: backend.to_string(),
             retrained_at: Vec::new(),
+            restarted_at: Vec::new(),
         };
         let recorder_dir = dir.to_owned();
         write_manifest(&recorder_dir, &manifest)?;
@@ -187,6 +192,12 @@ impl Recorder {
                 .unwrap_or_else(|| other(&self.dir, "the frame writer stopped".into())));
         }
         self.tracks.write(index, tracker)
+    }
+
+    /// At frame set `index` the looping input started over, and the tracker with it.
+    pub fn restarted(&mut self, index: u64) -> Result<(), OutputError> {
+        self.manifest.restarted_at.push(index);
+        write_manifest(&self.dir, &self.manifest)
     }
 
     /// From frame set `index` on, the tracker uses a background trained while running.

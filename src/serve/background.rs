@@ -27,13 +27,13 @@ impl BackgroundSwap {
         }
     }
 
-    /// Puts the previous model back, if the GUI asked and there is one.
-    pub fn revert_if_asked(&mut self, tracker: &mut Tracker, controls: &Controls) {
+    /// Puts the previous model back, if the GUI asked and there is one; true when it did.
+    pub fn revert_if_asked(&mut self, tracker: &mut Tracker, controls: &Controls) -> bool {
         if !controls.take_revert_request() {
-            return;
+            return false;
         }
         let Some(model) = self.previous.take() else {
-            return;
+            return false;
         };
         let frames = model.frames;
         let fingerprint = fingerprint(&model);
@@ -47,8 +47,12 @@ impl BackgroundSwap {
                     fingerprint,
                     can_revert: false,
                 });
+                true
             }
-            Err(e) => tracing::error!("background revert failed: {e}"),
+            Err(e) => {
+                tracing::error!("background revert failed: {e}");
+                false
+            }
         }
     }
 

@@ -50,6 +50,12 @@ pub struct ServeConfig {
     /// Replay the input again and again.
     #[serde(default)]
     pub r#loop: bool,
+    /// With `loop`: start the tracker afresh (with the background model it began the pass
+    /// with) each time the input starts over, so that each pass tracks as one run of the
+    /// input does. The demo does, since its people jump back to where they started; off,
+    /// the targets of the last pass linger as false positives for a moment.
+    #[serde(default)]
+    pub restart_each_pass: bool,
     /// The input's ground truth (a `frame,id,x,y,z` CSV such as a synth output's
     /// `gt.csv`): the GUI shows it on the floor map with live MOTA and IDF1.
     #[serde(default)]
@@ -206,6 +212,7 @@ impl ServeConfig {
             cameras: Vec::new(),
             background,
             r#loop: false,
+            restart_each_pass: false,
             ground_truth: None,
             link: default_link(),
             gui: default_gui(),

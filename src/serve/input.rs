@@ -41,6 +41,16 @@ pub fn open(
     })
 }
 
+/// The length in frame sets of the offline input that `config` replays, where it says.
+pub fn replay_length(config: &ServeConfig, rig: &Rig) -> Option<u64> {
+    if config.nodes.is_some() || !config.cameras.is_empty() {
+        return None;
+    }
+    crate::source::open(&config.input, rig)
+        .ok()
+        .and_then(|s| s.len_hint())
+}
+
 /// How often the loop looks at the stop flag while the source has nothing.
 pub const FEED_POLL: Duration = Duration::from_millis(20);
 

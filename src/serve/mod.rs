@@ -10,6 +10,12 @@
 //! Revert swap the background model ([`background`]). With `ground_truth`, every frame set
 //! is scored against it for the GUI ([`crate::gui::truth`]).
 //!
+//! With `restart_each_pass`, a looping replay starts the tracker afresh each time the
+//! input starts over (with the background model it began the pass with): a synthetic
+//! scene's people jump back to where they started, which nobody does in a real room, and
+//! the targets of the last pass would linger as false positives. Each pass then tracks as
+//! a single run of the input does.
+//!
 //! - [`config`]: the config file;
 //! - [`input`]: choosing and opening the source, read on a thread of its own;
 //! - [`sinks`]: the outputs of every step;
@@ -113,7 +119,12 @@ pub fn run(
     };
     let rig = paths.load_rig()?;
     let background = paths.load_background(&rig)?;
+    // A looping replay of an input of known length starts over every `pass_len` sets.
+    let pass_len = (source.is_none() && config.r#loop && config.restart_each_pass)
+        .then(|| input::replay_length(config, &rig))
+        .flatten();
     let (source, targets_out) = input::open(config, &rig, source)?;
+    let mut pass_background = background.clone();
     let mut tracker = Tracker::with_backend(
         rig.clone(),
         background,
@@ -136,7 +147,9 @@ pub fn run(
     let clock = Instant::now();
     let feed = Feed::start(source);
     while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
-        swap.revert_if_asked(&mut tracker, &controls);
+        if swap.revert_if_asked(&mut tracker, &controls) {
+            pass_background = tracker.background().clone();
+        }
         if !controls.running() {
             std::thread::sleep(Duration::from_millis(20));
             continue;
@@ -162,9 +175,27 @@ pub fn run(
             tracing::info!("frame set {}: enough cameras again", set.index());
             sinks.set_notice(None);
         }
+        if let Some(n) = pass_len
+            && set.index() > 0
+            && set.index().is_multiple_of(n)
+        {
+            tracing::info!(
+                "frame set {}: the input starts over, and the tracker with it",
+                set.index()
+            );
+            tracker = Tracker::with_backend(
+                rig.clone(),
+                pass_background.clone(),
+                config.tracker.clone(),
+                config.seed,
+                config.backend,
+            )?;
+            sinks.restarted(set.index());
+        }
         if let Some(outcome) = swap.take(&set, &mut tracker, &controls) {
             if matches!(outcome, crate::gui::Training::Done { .. }) {
                 sinks.retrained(set.index());
+                pass_background = tracker.background().clone();
             }
             controls.set_training(outcome);
         }

@@ -112,6 +112,16 @@ impl Sinks {
 
     /// Marks in the recording that a trained background went into use at frame set
     /// `index`.
+    /// The input started over at frame set `index`, and the tracker with it.
+    pub fn restarted(&mut self, index: u64) {
+        if let Some(r) = self.recorder.as_mut()
+            && let Err(e) = r.restarted(index)
+        {
+            tracing::error!("recording: {e}; recording stops, tracking goes on");
+            self.recorder = None;
+        }
+    }
+
     pub fn retrained(&mut self, index: u64) {
         if let Some(r) = self.recorder.as_mut()
             && let Err(e) = r.retrained(index)
@@ -245,14 +255,7 @@ pub fn snapshot(tracker: &Tracker, set: &Input) -> Snapshot {
 fn live_score(path: &Path, config: &ServeConfig, rig: &Rig) -> Result<LiveScore, ServeError> {
     let truth = crate::eval::TrackTable::read(path).map_err(ServeError::Truth)?;
     let from_truth = truth.frames.keys().next_back().map_or(1, |f| f + 1);
-    let frames = if config.cameras.is_empty() {
-        crate::source::open(&config.input, rig)
-            .ok()
-            .and_then(|s| s.len_hint())
-            .unwrap_or(from_truth)
-    } else {
-        from_truth
-    };
+    let frames = super::input::replay_length(config, rig).unwrap_or(from_truth);
     Ok(LiveScore::new(truth, frames))
 }
 
