@@ -22,13 +22,15 @@ const COMPLETE: &str = "complete";
 pub enum DemoError {
     #[error(transparent)]
     Synth(#[from] crate::synth::SynthError),
-    #[error("{path}: {source}")]
+    #[error("{path}: {reason}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error(transparent)]
     Rig(#[from] crate::rig::RigError),
+    #[error(transparent)]
+    Truth(#[from] crate::eval::EvalError),
 }
 
 /// Where rendered scenes are kept: `$CUETRACK_CACHE`, else `$XDG_CACHE_HOME/cuetrack`, else
@@ -84,7 +86,7 @@ pub fn scene(
     }
     let io = |path: &Path| {
         let path = path.to_owned();
-        move |source| DemoError::Io { path, source }
+        move |reason| DemoError::Io { path, reason }
     };
     let partial = cache.join(format!(
         "{name}-seed{seed}-{frames}f.partial-{}",
@@ -113,18 +115,35 @@ pub fn scene(
     Ok((dir, true))
 }
 
-/// `serve`'s config for a rendered scene: the robot stands just outside the tracking area,
-/// beside its middle, so that people walking by trip the safety stop now and then; the
-/// scene's ground truth goes to the GUI (the true positions and live metrics). Each loop
-/// starts the tracker afresh, as a headless run of the scene does.
+/// How much farther than the safety radius the demo's robot stands from every person.
+pub const ROBOT_CLEARANCE_M: f64 = 0.5;
+
+/// `serve`'s config for a rendered scene: the robot stands beside the middle of the
+/// tracking area's right edge, as near as the scene's people leave it: every true position
+/// stays [`ROBOT_CLEARANCE_M`] beyond the safety radius, so that after a Reset the stop
+/// holds off unless the tracker errs by that much. The scene's ground truth goes to the
+/// GUI (the true positions and live metrics). Each loop starts the tracker afresh, as a
+/// headless run of the scene does.
 pub fn serve_config(scene: &Path) -> Result<ServeConfig, DemoError> {
     let paths = ScenePaths::of(scene, None, None);
     let rig = Rig::load(&paths.rig)?;
     let (min, max) = rig.area().bounds_m();
-    let truth = paths.truth(None);
+    let truth_path = paths.truth(None);
+    let truth = crate::eval::TrackTable::read(&truth_path)?;
     let mut config = ServeConfig::new(paths.rig, paths.input, paths.background);
-    config.robot.position_m = [max.x + 0.5, (min.y + max.y) / 2.0];
-    config.ground_truth = Some(truth);
+    let clear_of = config.robot.radius_m + ROBOT_CLEARANCE_M;
+    let y = (min.y + max.y) / 2.0;
+    let nearest = |x: f64| {
+        (truth.frames.values().flatten())
+            .map(|p| glam::DVec2::new(p.position_m.x - x, p.position_m.y - y).length())
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut x = max.x + 0.5;
+    while nearest(x) < clear_of {
+        x += 0.25;
+    }
+    config.robot.position_m = [x, y];
+    config.ground_truth = Some(truth_path);
     config.restart_each_pass = true;
     Ok(config)
 }

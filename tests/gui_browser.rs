@@ -45,11 +45,12 @@ fn the_page_works_in_headless_chromium() {
 
     let frames_per_loop = 120;
     let (_dir, scene) = synth("pair-crossing", 7, frames_per_loop);
-    let mut config = serve_config(&scene, TOKEN);
+    // The demo's config: the truth in the GUI, a tracker restarted at each loop, and the
+    // robot beside the area where the scene's people leave it clear of its radius.
+    let mut config = cuetrack::demo::serve_config(&scene).unwrap();
+    let addresses = serve_config(&scene, TOKEN);
+    (config.link, config.gui, config.token) = (addresses.link, addresses.gui, addresses.token);
     config.r#loop = true;
-    config.ground_truth = Some(scene.join("gt.csv"));
-    // Out of everyone's way, so that the reset after Start clears the stop.
-    config.robot.position_m = [30.0, 30.0];
     let served = Served::start(config, None, Arc::new(AtomicBool::new(false)));
     let (gui, link) = (served.gui, served.link);
     let screenshot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("gui-browser.png");

@@ -285,7 +285,17 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
     }
     if !args.headless {
         config.r#loop = true;
-        let summary = cuetrack::serve::run(&config, None, stop_on_signal()?, print_ready)?;
+        let robot = config.robot.position_m;
+        let radius = config.robot.radius_m;
+        let ready = |ready: &cuetrack::serve::Ready| {
+            print_ready(ready);
+            println!(
+                "the robot (at {:.2}, {:.2} m, safety radius {radius} m) starts stopped, as a real \
+                 cell must: press Reset in the GUI, with the control token, to arm it",
+                robot[0], robot[1]
+            );
+        };
+        let summary = cuetrack::serve::run(&config, None, stop_on_signal()?, ready)?;
         tracing::info!("served {} frame sets", summary.frame_sets);
         return Ok(());
     }

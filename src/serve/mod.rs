@@ -34,6 +34,7 @@ use std::time::{Duration, Instant};
 pub use config::{InvalidServeConfig, NodesConfig, RobotConfig, ServeConfig, random_token};
 pub use sinks::snapshot;
 
+use crate::background::BackgroundModel;
 use crate::gui::Controls;
 use crate::gui::retrain::BackgroundState;
 use crate::scene::ScenePaths;
@@ -69,6 +70,8 @@ pub enum ServeError {
     Tracks(crate::output::OutputError),
     #[error("serve: ground truth: {0}")]
     Truth(crate::eval::EvalError),
+    #[error("serve: {0}")]
+    Restart(&'static str),
     #[error(transparent)]
     Source(#[from] SourceError),
     #[error(transparent)]
@@ -124,7 +127,18 @@ pub fn run(
         .then(|| input::replay_length(config, &rig))
         .flatten();
     let (source, targets_out) = input::open(config, &rig, source)?;
-    let mut pass_background = background.clone();
+    // The tracker for the next pass is built on a thread of its own while this one runs:
+    // building one takes longer than the link's watchdog allows between frame sets.
+    let next_tracker = |background: BackgroundModel| {
+        let (rig, tracker, seed, backend) = (
+            rig.clone(),
+            config.tracker.clone(),
+            config.seed,
+            config.backend,
+        );
+        std::thread::spawn(move || Tracker::with_backend(rig, background, tracker, seed, backend))
+    };
+    let mut spare = pass_len.map(|_| next_tracker(background.clone()));
     let mut tracker = Tracker::with_backend(
         rig.clone(),
         background,
@@ -147,8 +161,8 @@ pub fn run(
     let clock = Instant::now();
     let feed = Feed::start(source);
     while !stop.load(Ordering::Relaxed) && config.frames.is_none_or(|n| summary.frame_sets < n) {
-        if swap.revert_if_asked(&mut tracker, &controls) {
-            pass_background = tracker.background().clone();
+        if swap.revert_if_asked(&mut tracker, &controls) && spare.is_some() {
+            spare = Some(next_tracker(tracker.background().clone()));
         }
         if !controls.running() {
             std::thread::sleep(Duration::from_millis(20));
@@ -183,19 +197,20 @@ pub fn run(
                 "frame set {}: the input starts over, and the tracker with it",
                 set.index()
             );
-            tracker = Tracker::with_backend(
-                rig.clone(),
-                pass_background.clone(),
-                config.tracker.clone(),
-                config.seed,
-                config.backend,
-            )?;
+            if let Some(next) = spare.take() {
+                tracker = next.join().map_err(|_| {
+                    ServeError::Restart("building the next pass's tracker panicked")
+                })??;
+            }
+            spare = Some(next_tracker(tracker.background().clone()));
             sinks.restarted(set.index());
         }
         if let Some(outcome) = swap.take(&set, &mut tracker, &controls) {
             if matches!(outcome, crate::gui::Training::Done { .. }) {
                 sinks.retrained(set.index());
-                pass_background = tracker.background().clone();
+                if spare.is_some() {
+                    spare = Some(next_tracker(tracker.background().clone()));
+                }
             }
             controls.set_training(outcome);
         }

@@ -117,6 +117,24 @@ def main():
 
         wait.until(lambda d: int(d.find_element(By.ID, "target-count").text) > 0)
 
+        # 0. The cell starts stopped, and the banner says so; after a Reset it stays clear
+        #    for a whole loop (the demo's robot stands clear of the scene's people).
+        banner = driver.find_element(By.ID, "safety")
+        assert "the cell starts stopped" in banner.text, banner.text
+        seen["start_banner"] = banner.text
+        token = driver.find_element(By.ID, "token")
+        token.send_keys(args.token)
+        driver.find_element(By.ID, "reset").click()
+        wait.until(lambda d: d.find_element(By.ID, "safety").text.startswith("CLEAR"))
+        loop_s = args.frames_per_loop / 25.0
+        until = time.time() + loop_s + 0.5
+        while time.time() < until:
+            text = driver.find_element(By.ID, "safety").text
+            assert text.startswith("CLEAR"), f"the stop came back within a loop: {text}"
+            time.sleep(0.1)
+        seen["clear_for_s"] = round(loop_s + 0.5, 1)
+        token.clear()
+
         # 4. A wrong token is refused and changes nothing.
         token = driver.find_element(By.ID, "token")
         token.send_keys("not-the-token")

@@ -580,9 +580,15 @@ function updateBackground(bg) {
 
 // The hazards present now and the one that latched the stop are told apart: the latch's
 // cause may have gone long ago while another hazard is present.
+// A cell starts stopped: the stop latched at start-up holds until an operator arms it.
+const START_LATCH = 'no frame set yet';
+
 function safetyText(safety) {
   if (!safety.stop) return 'CLEAR: no one within the safety radius';
   const now = safety.hazards.length ? safety.hazards.join('; ') : 'no hazard';
+  if (safety.reason === START_LATCH) {
+    return `ROBOT STOP: the cell starts stopped; Reset (with the control token) arms it | now ${now} | reset needs ${safety.reset_needs}`;
+  }
   return `ROBOT STOP: now ${now} | latched by: ${safety.reason} | reset needs ${safety.reset_needs}`;
 }
 
