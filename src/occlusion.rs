@@ -8,6 +8,7 @@
 
 use glam::DVec3;
 
+pub use crate::geometry::Solid;
 use crate::geometry::{Camera, PersonBox};
 
 /// Paper: a target that stays 70% uncovered counts as visible.
@@ -341,91 +342,59 @@ fn far_to_near(regions: &[Option<Region>]) -> Vec<usize> {
 /// Columns per bucket of the occlusion test's index.
 const OCCLUSION_BUCKET_PX: u32 = 32;
 
-/// A solid box standing in the scene (a table, a cabinet, a crate): it hides whoever is
-/// behind it from a camera, as a nearer person does. Lower and upper corners, world metres.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Solid {
-    pub min_m: DVec3,
-    pub max_m: DVec3,
-}
-
-impl Solid {
-    /// How far along the ray from `origin` in the unit direction `dir` it enters the box,
-    /// if it does ahead of `origin` (0 where `origin` is inside).
-    pub fn entry_m(&self, origin: DVec3, dir: DVec3) -> Option<f64> {
-        let (mut near, mut far) = (0.0f64, f64::INFINITY);
-        for k in 0..3 {
-            let (o, d, lo, hi) = (origin[k], dir[k], self.min_m[k], self.max_m[k]);
-            if d.abs() < 1e-12 {
-                if o < lo || o > hi {
-                    return None;
-                }
-                continue;
-            }
-            let (a, b) = ((lo - o) / d, (hi - o) / d);
-            near = near.max(a.min(b));
-            far = far.min(a.max(b));
-            if near > far {
-                return None;
-            }
+/// The pixel rectangle that holds `solid`'s image in `camera` (the whole image where a corner
+/// is behind the camera), or `None` where it is wholly outside the image.
+fn solid_span(solid: &Solid, camera: &Camera) -> Option<Span> {
+    let (w, h) = (camera.width_px(), camera.height_px());
+    let mut rect = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for k in 0..8 {
+        let corner = DVec3::new(
+            if k & 1 == 0 {
+                solid.min_m.x
+            } else {
+                solid.max_m.x
+            },
+            if k & 2 == 0 {
+                solid.min_m.y
+            } else {
+                solid.max_m.y
+            },
+            if k & 4 == 0 {
+                solid.min_m.z
+            } else {
+                solid.max_m.z
+            },
+        );
+        let p = camera.world_to_camera(corner);
+        if p.z <= crate::geometry::MIN_DEPTH_M {
+            return Some(Span {
+                u0: 0,
+                u1: w,
+                v0: 0,
+                v1: h,
+            });
         }
-        Some(near)
-    }
-
-    /// The pixel rectangle that holds its image in `camera` (the whole image where a corner
-    /// is behind the camera), or `None` where it is wholly outside the image.
-    fn span_in(&self, camera: &Camera) -> Option<Span> {
-        let (w, h) = (camera.width_px(), camera.height_px());
-        let mut rect = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
+        let px = camera.camera_to_pixel(p);
+        rect = [
+            rect[0].min(px.x),
+            rect[1].min(px.y),
+            rect[2].max(px.x),
+            rect[3].max(px.y),
         ];
-        for k in 0..8 {
-            let corner = DVec3::new(
-                if k & 1 == 0 {
-                    self.min_m.x
-                } else {
-                    self.max_m.x
-                },
-                if k & 2 == 0 {
-                    self.min_m.y
-                } else {
-                    self.max_m.y
-                },
-                if k & 4 == 0 {
-                    self.min_m.z
-                } else {
-                    self.max_m.z
-                },
-            );
-            let p = camera.world_to_camera(corner);
-            if p.z <= crate::geometry::MIN_DEPTH_M {
-                return Some(Span {
-                    u0: 0,
-                    u1: w,
-                    v0: 0,
-                    v1: h,
-                });
-            }
-            let px = camera.camera_to_pixel(p);
-            rect = [
-                rect[0].min(px.x),
-                rect[1].min(px.y),
-                rect[2].max(px.x),
-                rect[3].max(px.y),
-            ];
-        }
-        let clamp = |x: f64, n: u32| x.clamp(0.0, n as f64) as u32;
-        let span = Span {
-            u0: clamp(rect[0].floor(), w),
-            v0: clamp(rect[1].floor(), h),
-            u1: clamp(rect[2].ceil() + 1.0, w),
-            v1: clamp(rect[3].ceil() + 1.0, h),
-        };
-        (!span.is_empty()).then_some(span)
     }
+    let clamp = |x: f64, n: u32| x.clamp(0.0, n as f64) as u32;
+    let span = Span {
+        u0: clamp(rect[0].floor(), w),
+        v0: clamp(rect[1].floor(), h),
+        u1: clamp(rect[2].ceil() + 1.0, w),
+        v1: clamp(rect[3].ceil() + 1.0, h),
+    };
+    (!span.is_empty()).then_some(span)
 }
 
 /// Pixel step of the sampling by which [`uncovered_fractions_with_solids`] finds the part
@@ -445,7 +414,7 @@ pub fn uncovered_fractions_with_solids(
     solids: &[Solid],
 ) -> Vec<f64> {
     let mut uncovered = uncovered_fractions(regions);
-    let spans: Vec<Option<Span>> = solids.iter().map(|s| s.span_in(camera)).collect();
+    let spans: Vec<Option<Span>> = solids.iter().map(|s| solid_span(s, camera)).collect();
     let order = far_to_near(regions);
     let centre_m = camera.centre_m();
     for (k, &i) in order.iter().enumerate() {

@@ -17,8 +17,6 @@ pub const RIG_FILE: &str = "rig.toml";
 pub const BACKGROUND_DIR: &str = "background";
 /// The ground truth a synth output carries.
 pub const TRUTH_FILE: &str = "gt.csv";
-/// The solid objects a synth output's truth lists, for the people's visibility.
-pub const OBJECTS_FILE: &str = "objects.csv";
 
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -129,7 +127,7 @@ impl Scene {
     /// The solid objects of the folder's truth (`objects.csv`), none where it has no such
     /// file.
     pub fn objects(&self) -> Result<ObjectTable, SceneError> {
-        let path = self.paths.input.join(OBJECTS_FILE);
+        let path = self.paths.input.join(crate::eval::OBJECTS_FILE);
         if !path.is_file() {
             return Ok(ObjectTable::default());
         }

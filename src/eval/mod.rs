@@ -18,7 +18,7 @@ use serde::Serialize;
 pub use assignment::min_cost_assignment;
 pub use clear_mot::Accumulator;
 pub use hota::{ALPHA_LEVELS, Hota, alphas, hota};
-pub use objects_csv::{OBJECT_COLUMNS, ObjectTable};
+pub use objects_csv::{OBJECT_COLUMNS, OBJECTS_FILE, ObjectTable};
 pub use tracks_csv::{COLUMNS, TrackFormat, TrackPoint, TrackTable};
 
 /// A pair further apart than this on the floor is never matched (metres).

@@ -14,7 +14,10 @@ use glam::DVec3;
 
 use super::EvalError;
 use crate::files::FileError;
-use crate::occlusion::Solid;
+use crate::geometry::Solid;
+
+/// The file a synth output lists its solid objects in.
+pub const OBJECTS_FILE: &str = "objects.csv";
 
 /// The column names, in order.
 pub const OBJECT_COLUMNS: [&str; 8] = [

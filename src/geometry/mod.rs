@@ -12,6 +12,8 @@
 
 mod camera;
 mod person_box;
+mod solid;
 
 pub use camera::{Camera, Distortion, Intrinsics, MIN_DEPTH_M, Projection, rodrigues};
 pub use person_box::{BoxRegion, PersonBox, PixelRect};
+pub use solid::Solid;

@@ -271,8 +271,8 @@ pub fn generate(
     let mut objects_bytes = Vec::new();
     objects_table(&states)
         .write(&mut objects_bytes)
-        .map_err(FileError::write(out.join(crate::scene::OBJECTS_FILE)))?;
-    write_file(&out.join(crate::scene::OBJECTS_FILE), &objects_bytes)?;
+        .map_err(FileError::write(out.join(crate::eval::OBJECTS_FILE)))?;
+    write_file(&out.join(crate::eval::OBJECTS_FILE), &objects_bytes)?;
     Ok(Summary {
         frames,
         cameras: rig.cameras().len(),
@@ -386,7 +386,7 @@ fn objects_table(states: &[scene::FurnitureState]) -> crate::eval::ObjectTable {
     for state in states {
         let solids = (state.furniture.iter().zip(&state.numbers))
             .map(|(f, &number)| {
-                let solid = crate::occlusion::Solid {
+                let solid = crate::geometry::Solid {
                     min_m: f.min_m,
                     max_m: f.max_m,
                 };
@@ -474,7 +474,7 @@ mod tests {
         assert!(pixel("frames", 3, there) < 10, "removed");
         // The truth lists the box where it stands in each state, for the visibility.
         let objects =
-            crate::eval::ObjectTable::read(&dir.path().join(crate::scene::OBJECTS_FILE)).unwrap();
+            crate::eval::ObjectTable::read(&dir.path().join(crate::eval::OBJECTS_FILE)).unwrap();
         let boxes_at = |frame: u64, at: [f64; 2]| {
             objects
                 .at(frame)
