@@ -128,7 +128,9 @@ pub fn run(
         .flatten();
     let (source, targets_out) = input::open(config, &rig, source)?;
     // The tracker for the next pass is built on a thread of its own while this one runs:
-    // building one takes longer than the link's watchdog allows between frame sets.
+    // building one takes longer than the link's watchdog allows between frame sets. Its
+    // parallel parts run in a pool of one thread, not in the pool the tracking uses, whose
+    // frame sets would wait behind them.
     let next_tracker = |background: BackgroundModel| {
         let (rig, tracker, seed, backend) = (
             rig.clone(),
@@ -136,7 +138,13 @@ pub fn run(
             config.seed,
             config.backend,
         );
-        std::thread::spawn(move || Tracker::with_backend(rig, background, tracker, seed, backend))
+        std::thread::spawn(move || {
+            let build = || Tracker::with_backend(rig, background, tracker, seed, backend);
+            match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+                Ok(pool) => pool.install(build),
+                Err(_) => build(),
+            }
+        })
     };
     let mut spare = pass_len.map(|_| next_tracker(background.clone()));
     let mut tracker = Tracker::with_backend(
