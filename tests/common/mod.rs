@@ -162,6 +162,8 @@ pub fn cut_scene(full: &Path, frames: u32, out: &Path) {
     copy_tree(&full.join("background"), &out.join("background"), u32::MAX);
     copy_tree(&full.join("frames"), &out.join("frames"), frames);
     std::fs::copy(full.join("rig.toml"), out.join("rig.toml")).unwrap();
+    // The furniture's states do not depend on the length.
+    std::fs::copy(full.join("objects.csv"), out.join("objects.csv")).unwrap();
     for table in ["gt.csv", "lighting.csv"] {
         let text = std::fs::read_to_string(full.join(table)).unwrap();
         let kept: String = text
