@@ -53,12 +53,12 @@ fn calibrate_command(scene: &SceneArgs, json: bool) -> Result<()> {
         scene.frames,
     )?;
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!("cue      samples  1-g true  1-g @0.1m  @0.2m  @0.3m  lambda");
+        outln!("cue      samples  1-g true  1-g @0.1m  @0.2m  @0.3m  lambda")?;
         for c in &report {
             let d = &c.displaced_disagreement;
-            println!(
+            outln!(
                 "{:<8} {:>7}  {:>8.4}  {:>9.4}  {:>5.4}  {:>5.4}  {:.4}",
                 c.cue.as_str(),
                 c.samples,
@@ -67,7 +67,7 @@ fn calibrate_command(scene: &SceneArgs, json: bool) -> Result<()> {
                 d[1],
                 d[2],
                 c.lambda
-            );
+            )?;
         }
     }
     Ok(())
@@ -110,9 +110,9 @@ fn train_command(cue: CueName, data: &[PathBuf], out: &Path, json: bool) -> Resu
         .with_context(|| format!("training the {cue} classifier"))?;
     model.save(out)?;
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!(
+        outln!(
             "{cue}: {} samples (per class, very bad first: {:?}); C = {}, gamma = {}, classes {}; cross-validated accuracy {:.3}; model in {}",
             report.samples,
             report.per_class,
@@ -125,7 +125,7 @@ fn train_command(cue: CueName, data: &[PathBuf], out: &Path, json: bool) -> Resu
             },
             report.cv_accuracy,
             out.display()
-        );
+        )?;
     }
     Ok(())
 }
@@ -147,17 +147,17 @@ fn test_command(cue: CueName, model: Option<&Path>, data: &[PathBuf], json: bool
         confusion.add(s.class, classifier.classify(&s.features));
     }
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({"cue": cue, "samples": confusion.total(), "accuracy": confusion.accuracy(), "confusion": confusion.counts})
-        );
+        )?;
     } else {
-        println!(
+        outln!(
             "{cue}: {} samples, accuracy {:.3}\n{}",
             confusion.total(),
             confusion.accuracy(),
             confusion.to_markdown()
-        );
+        )?;
     }
     Ok(())
 }
@@ -380,10 +380,10 @@ pub(crate) fn rate_command(
         let ratings = rater.ratings();
         for (c, _) in rated {
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::json!({"frame": set.index, "camera": names[c], "cues": ratings[c]})
-                );
+                )?;
             } else {
                 let cells: Vec<String> = ratings[c]
                     .iter()
@@ -392,12 +392,12 @@ pub(crate) fn rate_command(
                         format!("{}={class} ({:.2})", r.cue, r.weight)
                     })
                     .collect();
-                println!(
+                outln!(
                     "frame {:>5}  {:<14} {}",
                     set.index,
                     names[c],
                     cells.join("  ")
-                );
+                )?;
             }
         }
     }

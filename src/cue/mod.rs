@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 use crate::features::CameraFrames;
 use crate::occlusion::Region;
-use crate::params::InvalidParameter;
+use crate::params::{InvalidParameter, Range, RangeTable};
 use crate::segment::Segmentation;
 use images::FeedStore;
 
@@ -222,6 +222,40 @@ impl Default for CueConfig {
     }
 }
 
+impl CueConfig {
+    /// The range of each number of `[cue]` and `[cue.NAME]`.
+    pub const RANGES: &'static [RangeTable] = &[
+        ("cue", &[("floor", Range::open(0.0, 1.0))]),
+        ("cue.colour", &[WEIGHT]),
+        ("cue.edges", &[WEIGHT, LAMBDA]),
+        (
+            "cue.motion",
+            &[
+                WEIGHT,
+                LAMBDA,
+                ("diff_levels", Range::closed(1.0, 255.0)),
+                ("duration_frames", Range::closed(1.0, 255.0)),
+                ("min_evidence", Range::UNIT),
+            ],
+        ),
+        (
+            "cue.flow",
+            &[
+                WEIGHT,
+                LAMBDA,
+                ("tolerance_px", Range::above(0.0, 10_000.0)),
+                ("max_fb_error_px", Range::above(0.0, 1_000.0)),
+                ("min_points", Range::closed(1.0, 10_000.0)),
+            ],
+        ),
+    ];
+}
+
+/// Every cue's fusion weight.
+const WEIGHT: (&str, Range) = ("weight", Range::closed(0.0, 100.0));
+/// Every cue's variance (beside colour's, which is the tracker's `lambda`).
+const LAMBDA: (&str, Range) = ("lambda", Range::above(0.0, 100.0));
+
 /// The colour cue's fusion weight (its likelihood's parameters are the tracker's
 /// `lambda` and `lambda_fill`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -247,7 +281,8 @@ impl CueConfig {
         }
     }
 
-    /// Checks what a tracker cannot run with; the error names the field.
+    /// Checks the list of cues (the numbers are checked against [`CueConfig::RANGES`] with
+    /// the tracker's); the error names the field.
     pub fn validate(&self) -> Result<(), InvalidParameter> {
         if self.enabled.is_empty() {
             return Err(InvalidParameter::new(
@@ -259,40 +294,6 @@ impl CueConfig {
         sorted.sort();
         if sorted.windows(2).any(|w| w[0] == w[1]) {
             return Err(InvalidParameter::new("cue.enabled", "names a cue twice"));
-        }
-        if !(self.floor > 0.0 && self.floor < 1.0) {
-            return Err(InvalidParameter::new(
-                "cue.floor",
-                format!("must be in (0, 1), not {}", self.floor),
-            ));
-        }
-        for cue in CueName::ALL {
-            let w = self.weight(cue);
-            if !(w.is_finite() && w >= 0.0) {
-                return Err(InvalidParameter::new(
-                    format!("cue.{cue}.weight"),
-                    format!("must be finite and >= 0, not {w}"),
-                ));
-            }
-        }
-        crate::params::positive(&[
-            ("cue.edges.lambda", self.edges.lambda),
-            ("cue.motion.lambda", self.motion.lambda),
-            ("cue.flow.lambda", self.flow.lambda),
-            ("cue.flow.tolerance_px", self.flow.tolerance_px),
-        ])?;
-        // Beyond this the CPU's fixed-point sums could overflow; no image is this wide.
-        if self.flow.tolerance_px > 10_000.0 {
-            return Err(InvalidParameter::new(
-                "cue.flow.tolerance_px",
-                format!("must be at most 10000 px, not {}", self.flow.tolerance_px),
-            ));
-        }
-        if self.motion.duration_frames == 0 {
-            return Err(InvalidParameter::new(
-                "cue.motion.duration_frames",
-                "must be at least 1",
-            ));
         }
         Ok(())
     }
@@ -372,11 +373,11 @@ mod tests {
                 .contains("\"sound\"")
         );
         assert!(CueConfig::default().validate().is_ok());
-        let bad = CueConfig {
-            floor: 1.0,
+        let twice = CueConfig {
+            enabled: vec![CueName::Colour, CueName::Edges, CueName::Colour],
             ..CueConfig::default()
         };
-        assert_eq!(bad.validate().unwrap_err().field, "cue.floor");
+        assert_eq!(twice.validate().unwrap_err().field, "cue.enabled");
     }
 
     #[test]

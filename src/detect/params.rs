@@ -1,5 +1,7 @@
 //! The detection scan's parameters (`[detect]` of a tracker config).
 
+use crate::params::Range;
+
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DetectParams {
@@ -75,4 +77,22 @@ impl Default for DetectParams {
             coarse_fraction: 0.6,
         }
     }
+}
+
+impl DetectParams {
+    /// The range of each field (`[detect]`).
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("cell_m", Range::closed(0.01, 10.0)),
+        ("min_occupancy", Range::FRACTION),
+        ("min_camera_occupancy", Range::UNIT),
+        ("min_top_occupancy", Range::UNIT),
+        ("max_lit_share", Range::UNIT),
+        ("nms_radius_m", Range::above(0.0, 10.0)),
+        ("exclusion_radius_m", Range::closed(0.0, 10.0)),
+        ("refine_radius_m", Range::closed(0.0, 2.0)),
+        ("cover_margin", Range::closed(0.0, 2.0)),
+        ("max_cells", Range::closed(1.0, 1e9)),
+        ("coarse_above_cells", Range::closed(0.0, 1e9)),
+        ("coarse_fraction", Range::UNIT),
+    ];
 }

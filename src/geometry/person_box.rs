@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Camera;
 use super::camera::MIN_DEPTH_M;
+use crate::params::Range;
 
 /// Nair & Knoll (2010), section 3: a person is modelled as a 0.2 x 0.3 x 1.8 m box.
 pub const PAPER_BOX_SIZE_M: [f64; 3] = [0.2, 0.3, 1.8];
@@ -29,6 +30,15 @@ impl Default for PersonBox {
             height_m,
         }
     }
+}
+
+impl PersonBox {
+    /// The range of each field (`[shape]`).
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("size_x_m", Range::above(0.0, 2.0)),
+        ("size_y_m", Range::above(0.0, 2.0)),
+        ("height_m", Range::above(0.0, 3.0)),
+    ];
 }
 
 /// A rectangle in pixel coordinates, `u0 <= u < u1`, `v0 <= v < v1` (see the module docs of

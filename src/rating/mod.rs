@@ -20,7 +20,7 @@ use image::RgbImage;
 
 use crate::cue::CueName;
 use crate::features::CameraFrames;
-use crate::params::InvalidParameter;
+use crate::params::{InvalidParameter, Range};
 pub use features::Thumb;
 use features::V_BINS;
 pub use svm::{Classifier, ModelError};
@@ -148,22 +148,22 @@ impl Default for RatingParams {
 }
 
 impl RatingParams {
+    /// Checks every number against [`RatingParams::RANGES`] (as a tracker config's
+    /// `[rating]`; the tracker's config checks it with the rest).
     pub fn validate(&self) -> Result<(), InvalidParameter> {
-        if self.every_frames == 0 {
-            return Err(InvalidParameter::new(
-                "rating.every_frames",
-                "must be at least 1",
-            ));
-        }
-        crate::params::fraction("rating.jump", self.jump)?;
-        if !(self.coast_noise.is_finite() && self.coast_noise >= 1.0) {
-            return Err(InvalidParameter::new(
-                "rating.coast_noise",
-                format!("must be at least 1, not {}", self.coast_noise),
-            ));
-        }
-        Ok(())
+        let mut table = toml::Table::new();
+        let value = toml::Value::try_from(self)
+            .map_err(|e| InvalidParameter::new("rating", e.to_string()))?;
+        table.insert("rating".into(), value);
+        crate::params::check_ranges(&toml::Value::Table(table), &[("rating", Self::RANGES)])
     }
+
+    /// The range of each number (`[rating]`).
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("every_frames", Range::closed(1.0, 1e6)),
+        ("jump", Range::FRACTION),
+        ("coast_noise", Range::closed(1.0, 100.0)),
+    ];
 }
 
 /// The built-in model of a cue (LIBSVM text).

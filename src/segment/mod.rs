@@ -27,6 +27,7 @@ use glam::DVec2;
 
 use crate::background::CameraBackground;
 use crate::geometry::Camera;
+use crate::params::Range;
 use crate::rig::TrackingArea;
 
 /// Labels below [`HS_BINS`] are foreground and hold the pixel's hue-saturation bin.
@@ -75,6 +76,19 @@ impl Default for SegmentParams {
             follow_local_light: true,
         }
     }
+}
+
+impl SegmentParams {
+    /// The range of each field (`[segment]`): beyond these a camera sees no one (a
+    /// threshold of more sigmas or levels than a person differs from the floor by).
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("sigmas", Range::above(0.0, 10.0)),
+        ("min_distance_levels", Range::closed(0.0, 100.0)),
+        ("shadow_brightness", Range::UNIT),
+        ("shadow_chroma", Range::closed(0.0, 1.6)),
+        ("shadow_margin_m", Range::closed(0.0, 100.0)),
+        ("light_deadband", Range::closed(0.0, 0.5)),
+    ];
 }
 
 /// One camera's segmentation.

@@ -18,6 +18,7 @@ use image::RgbImage;
 use super::{LABEL_BACKGROUND, LABEL_SKIPPED, Light, Segmentation};
 use crate::background::CameraBackground;
 use crate::occlusion::Span;
+use crate::params::Range;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -39,6 +40,14 @@ impl Default for UpkeepParams {
             guard_margin: 0.5,
         }
     }
+}
+
+impl UpkeepParams {
+    /// The range of each field (`[background]`).
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("absorb_s", Range::above(0.0, 86_400.0)),
+        ("guard_margin", Range::closed(0.0, 10.0)),
+    ];
 }
 
 /// Marks a pixel that does not differ from the model (or has just been absorbed).

@@ -7,6 +7,7 @@ use crate::cue::CueConfig;
 use crate::detect::DetectParams;
 use crate::geometry::PersonBox;
 pub use crate::params::InvalidParameter;
+use crate::params::{Range, RangeTable};
 use crate::rating::RatingParams;
 use crate::segment::{SegmentParams, UpkeepParams};
 
@@ -187,23 +188,85 @@ impl Default for TrackerConfig {
     }
 }
 
+/// Frame counts: at most a day at 12 frame sets a second.
+const FRAMES: Range = Range::closed(1.0, 1e6);
+/// Particle counts.
+const PARTICLES: Range = Range::closed(1.0, PARTICLE_CEILING as f64);
+
+impl TrackerConfig {
+    /// The range of each top-level number; [`TrackerConfig::RANGE_TABLES`] has every
+    /// table's. A config is checked against them before anything else, with the field,
+    /// its value and its range in the error.
+    pub const RANGES: &'static [(&'static str, Range)] = &[
+        ("particles", PARTICLES),
+        ("min_particles_per_target", PARTICLES),
+        ("max_particles_per_target", PARTICLES),
+        ("max_particles", PARTICLES),
+        ("motion_sigma_m", Range::above(0.0, 1.0)),
+        ("z_range_m", Range::closed(-2.0, 2.0)),
+        ("lambda", Range::above(0.0, 100.0)),
+        ("lambda_fill", Range::above(0.0, 100.0)),
+        ("smoothing", Range::FRACTION),
+        ("lost_bhattacharyya", Range::UNIT),
+        ("lost_fill", Range::UNIT),
+        ("lost_camera_fill", Range::UNIT),
+        ("lost_frames", FRAMES),
+        ("max_coast_frames", FRAMES),
+        ("exit_frames", FRAMES),
+        ("merge_distance_m", Range::closed(0.0, 1.0)),
+        ("merge_frames", FRAMES),
+        ("min_support", Range::UNIT),
+        ("unsupported_frames", FRAMES),
+        ("min_views", Range::closed(1.0, 64.0)),
+        ("end_band", Range::UNIT),
+        ("min_models", Range::closed(1.0, 64.0)),
+        ("confirm_frames", FRAMES),
+        ("confirm_radius_m", Range::above(0.0, 5.0)),
+        ("partial_view_fraction", Range::FRACTION),
+        ("repulsion_radius_m", Range::above(0.0, 5.0)),
+        ("interaction_radius_m", Range::above(0.0, 10.0)),
+        ("max_interaction_s", Range::above(0.0, 3600.0)),
+        ("swap_ratio", Range::FRACTION),
+        ("swap_margin_m_s", Range::above(0.0, 100.0)),
+        ("swap_within_m", Range::closed(0.0, 10.0)),
+        ("swap_appearance_margin", Range::closed(0.0, f64::INFINITY)),
+        ("object_frames", Range::closed(0.0, 1e6)),
+        ("still_object_s", Range::above(0.0, 86_400.0)),
+    ];
+
+    /// Every table's ranges.
+    pub const RANGE_TABLES: &'static [RangeTable] = &[
+        ("", TrackerConfig::RANGES),
+        ("shape", PersonBox::RANGES),
+        ("segment", SegmentParams::RANGES),
+        ("background", UpkeepParams::RANGES),
+        ("detect", DetectParams::RANGES),
+        ("rating", RatingParams::RANGES),
+        CueConfig::RANGES[0],
+        CueConfig::RANGES[1],
+        CueConfig::RANGES[2],
+        CueConfig::RANGES[3],
+        CueConfig::RANGES[4],
+    ];
+}
+
 /// A tracker parameter file that cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{path}: cannot read tracker config: {source}")]
+    #[error("{path}: cannot read tracker config: {reason}")]
     Read {
         path: String,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
-    #[error("{path}: invalid tracker config: {source}")]
+    #[error("{path}: invalid tracker config: {reason}")]
     Parse {
         path: String,
-        source: toml::de::Error,
+        reason: toml::de::Error,
     },
-    #[error("{path}: invalid tracker config: {source}")]
+    #[error("{path}: invalid tracker config: {reason}")]
     Invalid {
         path: String,
-        source: InvalidParameter,
+        reason: InvalidParameter,
     },
 }
 
@@ -212,9 +275,9 @@ pub enum ConfigError {
 /// `fixtures/tracker.toml` lists every field with its default.
 pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
         path: name.clone(),
-        source,
+        reason,
     })?;
     parse_config(&text, &name)
 }
@@ -222,13 +285,13 @@ pub fn load_config(path: &std::path::Path) -> Result<TrackerConfig, ConfigError>
 /// [`load_config`] on the text of a file; `name` is only used in error messages.
 pub fn parse_config(text: &str, name: &str) -> Result<TrackerConfig, ConfigError> {
     let name = name.to_string();
-    let config: TrackerConfig = toml::from_str(text).map_err(|source| ConfigError::Parse {
+    let config: TrackerConfig = toml::from_str(text).map_err(|reason| ConfigError::Parse {
         path: name.clone(),
-        source,
+        reason,
     })?;
     config
         .validate()
-        .map_err(|source| ConfigError::Invalid { path: name, source })?;
+        .map_err(|reason| ConfigError::Invalid { path: name, reason })?;
     Ok(config)
 }
 
@@ -277,91 +340,24 @@ impl TrackerConfig {
         }
     }
 
-    /// Checks the values a tracker cannot run with.
+    /// Checks the values a tracker cannot run with: every number in its range
+    /// ([`TrackerConfig::RANGE_TABLES`]), then what the fields ask of each other.
     pub fn validate(&self) -> Result<(), InvalidParameter> {
-        self.check_positive()?;
-        self.check_passes_and_views()?;
+        let settings = toml::Value::try_from(self)
+            .map_err(|e| InvalidParameter::new("(the whole config)", e.to_string()))?;
+        crate::params::check_ranges(&settings, Self::RANGE_TABLES)?;
         self.check_particles()?;
-        self.check_motion()?;
-        self.cue.validate()?;
-        self.rating.validate()
+        if self.z_range_m[0] > self.z_range_m[1] {
+            return Err(InvalidParameter::new(
+                "z_range_m",
+                "must be [low, high] with low <= high",
+            ));
+        }
+        self.cue.validate()
     }
 
-    /// The lengths, radii and variances that must be positive.
-    fn check_positive(&self) -> Result<(), InvalidParameter> {
-        crate::params::positive(&[
-            ("lambda", self.lambda as f64),
-            ("lambda_fill", self.lambda_fill as f64),
-            ("repulsion_radius_m", self.repulsion_radius_m),
-            ("interaction_radius_m", self.interaction_radius_m),
-            ("max_interaction_s", self.max_interaction_s),
-            ("swap_ratio", self.swap_ratio),
-            ("swap_margin_m_s", self.swap_margin_m_s),
-            ("detect.cell_m", self.detect.cell_m),
-            ("shape.size_x_m", self.shape.size_x_m),
-            ("shape.size_y_m", self.shape.size_y_m),
-            ("shape.height_m", self.shape.height_m),
-            ("background.absorb_s", self.background.absorb_s),
-            ("still_object_s", self.still_object_s),
-        ])?;
-        if !(self.background.guard_margin.is_finite() && self.background.guard_margin >= 0.0) {
-            return Err(InvalidParameter::new(
-                "background.guard_margin",
-                format!(
-                    "must be 0 or more (a fraction of a box's size), not {}",
-                    self.background.guard_margin
-                ),
-            ));
-        }
-        Ok(())
-    }
-
-    /// The close-pass judging, the end bands and the views a target needs.
-    fn check_passes_and_views(&self) -> Result<(), InvalidParameter> {
-        if !(self.swap_within_m.is_finite() && self.swap_within_m >= 0.0) {
-            return Err(InvalidParameter::new(
-                "swap_within_m",
-                format!(
-                    "must be 0 (no close-pass judging) or positive, not {}",
-                    self.swap_within_m
-                ),
-            ));
-        }
-        if self.swap_appearance_margin.is_nan() || self.swap_appearance_margin < 0.0 {
-            return Err(InvalidParameter::new(
-                "swap_appearance_margin",
-                format!(
-                    "must be 0 or more (inf: colour never rules a trade out), not {}",
-                    self.swap_appearance_margin
-                ),
-            ));
-        }
-        if !(self.end_band.is_finite() && (0.0..=1.0).contains(&self.end_band)) {
-            return Err(InvalidParameter::new(
-                "end_band",
-                format!("must be in [0, 1] (0: no end bands), not {}", self.end_band),
-            ));
-        }
-        if self.min_views == 0 {
-            return Err(InvalidParameter::new(
-                "min_views",
-                "must be at least 1 (the paper's is 2)".to_owned(),
-            ));
-        }
-        Ok(())
-    }
-
-    /// The particle budget and its split (and the coarse scan's fraction).
+    /// The particle budget and its split.
     fn check_particles(&self) -> Result<(), InvalidParameter> {
-        if self.max_particles > PARTICLE_CEILING {
-            return Err(InvalidParameter::new(
-                "max_particles",
-                format!(
-                    "must be at most {PARTICLE_CEILING}, not {}",
-                    self.max_particles
-                ),
-            ));
-        }
         let cap = self.max_particles;
         if self.particles > cap || self.min_particles_per_target > cap {
             return Err(InvalidParameter::new(
@@ -379,47 +375,6 @@ impl TrackerConfig {
                     "must be at least min_particles_per_target ({}), not {}",
                     self.min_particles_per_target, self.max_particles_per_target
                 ),
-            ));
-        }
-        if !(0.0..=1.0).contains(&self.detect.coarse_fraction) {
-            return Err(InvalidParameter::new(
-                "detect.coarse_fraction",
-                format!("must be in [0, 1], not {}", self.detect.coarse_fraction),
-            ));
-        }
-        if self.particles == 0 || self.min_particles_per_target == 0 {
-            return Err(InvalidParameter::new(
-                "particles and min_particles_per_target",
-                "must be at least 1",
-            ));
-        }
-        Ok(())
-    }
-
-    /// The motion model, the smoothing, the particles' height range and the scan's cell.
-    fn check_motion(&self) -> Result<(), InvalidParameter> {
-        crate::params::fraction("smoothing", self.smoothing)?;
-        if self
-            .motion_sigma_m
-            .iter()
-            .any(|s| !(s.is_finite() && *s >= 0.0))
-        {
-            return Err(InvalidParameter::new(
-                "motion_sigma_m",
-                "must be finite and not negative",
-            ));
-        }
-        if self.z_range_m.iter().any(|z| !z.is_finite()) || self.z_range_m[0] > self.z_range_m[1] {
-            return Err(InvalidParameter::new(
-                "z_range_m",
-                "must be [low, high] with low <= high",
-            ));
-        }
-        crate::params::fraction("partial_view_fraction", self.partial_view_fraction)?;
-        if self.detect.cell_m < 0.01 {
-            return Err(InvalidParameter::new(
-                "detect.cell_m",
-                "below 0.01 m would make a huge grid",
             ));
         }
         Ok(())
@@ -535,6 +490,20 @@ mod tests {
         ];
         for config in bad {
             assert!(config.validate().is_err(), "{config:?}");
+        }
+        // Every table is checked, and the error gives the field, the value and the range.
+        let mut floor = TrackerConfig::default();
+        floor.cue.floor = 1.0;
+        let mut sigmas = TrackerConfig::default();
+        sigmas.segment.sigmas = f32::INFINITY;
+        let mut jump = TrackerConfig::default();
+        jump.rating.jump = f32::NAN;
+        for (config, says) in [
+            (floor, "cue.floor is 1, outside its range (0, 1)"),
+            (sigmas, "segment.sigmas is inf, outside its range (0, 10]"),
+            (jump, "rating.jump is NaN, outside its range (0, 1]"),
+        ] {
+            assert_eq!(config.validate().unwrap_err().to_string(), says);
         }
         assert!(TrackerConfig::default().validate().is_ok());
         let raised = TrackerConfig {
