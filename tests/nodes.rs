@@ -236,3 +236,152 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
     );
     assert!(x.lines().count() > frames as usize, "someone is tracked");
 }
+
+/// A feed of `camera` (`w` x `h`) that shows an empty room: every pixel background.
+fn empty_room_feed(camera: &str, (w, h): (u32, u32), frame: u64, capture_s: f64) -> Vec<u8> {
+    let step = cuetrack::rating::features::THUMB_STEP;
+    let (tw, th) = (w.div_ceil(step), h.div_ceil(step));
+    CameraFeed {
+        version: cuetrack::node::FEED_VERSION,
+        camera: camera.into(),
+        frame,
+        capture_s,
+        light: [256; 3],
+        width_px: w,
+        height_px: h,
+        labels: vec![cuetrack::segment::LABEL_BACKGROUND; (w * h) as usize],
+        shadow_px: Vec::new(),
+        shadow_bins: Vec::new(),
+        cues: Vec::new(),
+        thumb_width_px: tw,
+        thumb_height_px: th,
+        thumb_rgb: vec![128; (tw * th * 3) as usize],
+    }
+    .encode()
+}
+
+#[test]
+fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
+    let frames = 60;
+    let (_dir, scene) = synth("four-people", 12, frames);
+    let single = scene.join("single.csv");
+    let as_nodes = scene.join("as-nodes.toml");
+    std::fs::write(&as_nodes, AS_NODES).unwrap();
+    run(&scene, &single, &["--config", s(&as_nodes)]);
+    let split = scene.join("split.csv");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (rig_path, background) = (scene.join("rig.toml"), scene.join("background"));
+    let config = scene.join("serve.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\n\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
+            s(&rig_path),
+            s(&background)
+        ),
+    )
+    .unwrap();
+    // Served until stopped, so that the rogues below come while it runs.
+    let tracker = spawn(&[
+        "serve",
+        "--config",
+        s(&config),
+        "--out",
+        s(&split),
+        "--link",
+        "127.0.0.1:0",
+        "--gui",
+        "127.0.0.1:0",
+        "--token",
+        "test-token",
+    ]);
+    let node = |extra: &[&str]| {
+        let mut args = vec![
+            "node",
+            "--rig",
+            s(&rig_path),
+            "--background",
+            s(&background),
+            "--input",
+            s(&scene),
+            "--connect",
+            &endpoint,
+            "--config",
+            s(&as_nodes),
+        ];
+        args.extend_from_slice(extra);
+        spawn(&args)
+    };
+    let honest = node(&[]);
+    // A raw Zenoh client on the same endpoint: once the real node's feeds flow, one frame
+    // set of empty rooms a billion seconds ahead with the last frame number, then one that
+    // would move the frame index back.
+    let rig = Rig::load(&rig_path).unwrap();
+    let session = cuetrack::node::open_session(&[], std::slice::from_ref(&endpoint)).unwrap();
+    let publishers: Vec<_> = rig
+        .cameras()
+        .iter()
+        .map(|c| {
+            use zenoh::Wait;
+            let key = cuetrack::node::camera_key(cuetrack::node::DEFAULT_SITE, c.name());
+            (c, session.declare_publisher(key).wait().unwrap())
+        })
+        .collect();
+    let targets = {
+        use zenoh::Wait;
+        let key = cuetrack::node::targets_key(cuetrack::node::DEFAULT_SITE);
+        session.declare_subscriber(key).wait().unwrap()
+    };
+    targets
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .unwrap()
+        .expect("the tracker publishes its first frame set's targets");
+    for (frame, capture_s) in [(u64::MAX, 1e9), (5, 2e9)] {
+        for (c, publisher) in &publishers {
+            use zenoh::Wait;
+            let feed = empty_room_feed(c.name(), (c.width_px(), c.height_px()), frame, capture_s);
+            publisher.put(feed).wait().unwrap();
+        }
+    }
+    finish(honest, "node", 120);
+    // A stock node with the same settings claiming cameras that the honest node holds.
+    let mut rogue = node(&["--cameras", "north-east,south-west"]);
+    let asked = std::time::Instant::now();
+    let rogue_failed = loop {
+        if let Some(status) = rogue.try_wait().unwrap() {
+            break !status.success();
+        }
+        if asked.elapsed().as_secs() > 60 {
+            rogue.kill().ok();
+            break false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let rogue_log = log_of(&mut rogue);
+    assert!(
+        rogue_failed && rogue_log.contains("is held by node"),
+        "the second node was not refused:\n{rogue_log}"
+    );
+    let stopped = Command::new("kill")
+        .args(["-TERM", &tracker.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(stopped.success());
+    let log = finish(tracker, "serve --nodes", 60);
+    let (x, y) = (
+        std::fs::read_to_string(&single).unwrap(),
+        std::fs::read_to_string(&split).unwrap(),
+    );
+    assert!(
+        x == y,
+        "the forgeries changed the tracks\nserve log:\n{log}"
+    );
+    assert!(
+        log.contains("refused: no node has joined") || log.contains("refused: the camera is held"),
+        "the forged feeds went unreported:\n{log}"
+    );
+    assert!(
+        log.contains("join refused"),
+        "the rogue's join went unreported:\n{log}"
+    );
+}

@@ -7,8 +7,16 @@
 //! So a replay split over nodes that loses no frame gives the same frame sets as one
 //! process, however far one node runs ahead of another; a live node that drops a frame
 //! holds nothing up. At the start every camera is waited for up to
-//! [`AssemblyParams::startup_s`]. A feed older than the last set handed on is late and
-//! dropped, and so is any feed beyond [`AssemblyParams::max_pending`] sets of backlog.
+//! [`AssemblyParams::startup_s`].
+//!
+//! A feed is refused, counted and never queued where it cannot belong to the sets being
+//! made: older than the last set handed on, a second frame of its camera in one set, a
+//! frame number not after its camera's last, a capture time more than
+//! [`AssemblyParams::max_ahead_s`] ahead of the sets (or, before the first set, of the
+//! other cameras), or past its camera's share of the backlog
+//! ([`AssemblyParams::max_pending`] feeds, [`AssemblyParams::max_pending_bytes`] over
+//! all cameras). Only a feed taken counts as hearing from its camera: a camera whose
+//! feeds are all refused goes silent and is lost, with the refusal as the reason.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -18,6 +26,9 @@ use crate::track::{CameraFeed, FeedSet};
 /// Why a camera is missing from a set when it delivered a later frame instead.
 pub const SKIPPED: &str = "no frame at this capture time";
 
+/// The largest step in frame number between two feeds of a camera.
+pub const MAX_FRAME_STEP: u64 = 1_000_000;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AssemblyParams {
     /// Feeds within this many seconds of a set's capture time join it.
@@ -26,8 +37,16 @@ pub struct AssemblyParams {
     pub silent_s: f64,
     /// How long the first set waits for cameras never heard from.
     pub startup_s: f64,
-    /// The most sets held back waiting for a camera; past it the oldest goes on without it.
+    /// The most feeds of one camera waiting in sets; more are refused. Past this many
+    /// sets waiting, the oldest goes on without the cameras it waits for.
     pub max_pending: usize,
+    /// The most bytes of feeds waiting in sets, shared equally among the cameras; a
+    /// camera past its share has its feeds refused.
+    pub max_pending_bytes: usize,
+    /// A feed captured further than this ahead of the sets being made is refused: ahead
+    /// of the last set handed on plus the time since, or, before the first set, of the
+    /// median of the other cameras' latest feeds.
+    pub max_ahead_s: f64,
 }
 
 impl Default for AssemblyParams {
@@ -37,6 +56,8 @@ impl Default for AssemblyParams {
             silent_s: 1.0,
             startup_s: 10.0,
             max_pending: 250,
+            max_pending_bytes: 256 << 20,
+            max_ahead_s: 30.0,
         }
     }
 }
@@ -53,49 +74,100 @@ pub enum Pushed {
     Taken,
     /// Older than the last set handed on, or a second frame of the camera in one set.
     Late(String),
+    /// Cannot belong to the sets being made (see the module's rules).
+    Refused(String),
+}
+
+/// One camera as the assembler knows it.
+#[derive(Debug, Clone, Default)]
+struct CameraState {
+    /// When its latest feed was taken, and that feed's capture time and frame.
+    heard: Option<(Instant, f64, u64)>,
+    /// Why its latest feed was turned away, if it was.
+    refused: Option<String>,
+    /// Its feeds waiting in sets, and their bytes.
+    waiting: usize,
+    waiting_bytes: usize,
 }
 
 pub struct Assembler {
     params: AssemblyParams,
-    cameras: usize,
     started: Instant,
-    /// Per camera: when it was last heard from, and the capture time of its latest feed.
-    heard: Vec<Option<(Instant, f64)>>,
+    cameras: Vec<CameraState>,
     pending: Vec<Pending>,
-    last: Option<(u64, f64)>,
+    /// The last set handed on: its index and capture time, and when.
+    last: Option<(u64, f64, Instant)>,
 }
 
 impl Assembler {
     pub fn new(cameras: usize, params: AssemblyParams, now: Instant) -> Assembler {
         Assembler {
             params,
-            cameras,
             started: now,
-            heard: vec![None; cameras],
+            cameras: vec![CameraState::default(); cameras],
             pending: Vec::new(),
             last: None,
         }
     }
 
+    /// Whether camera `camera` has room for a feed of `bytes` bytes in the backlog: the
+    /// check that can be made before the feed is decoded.
+    pub fn admits(&mut self, camera: usize, bytes: usize) -> Result<(), String> {
+        let share = self.params.max_pending_bytes / self.cameras.len().max(1);
+        let Some(state) = self.cameras.get_mut(camera) else {
+            return Err(format!("no camera {camera}"));
+        };
+        let why = if state.waiting >= self.params.max_pending {
+            format!("{} of its feeds wait already", state.waiting)
+        } else if state.waiting_bytes + bytes > share {
+            format!(
+                "its feeds waiting would pass its {:.0} MB of the backlog",
+                share as f64 / 1e6
+            )
+        } else {
+            return Ok(());
+        };
+        state.refused = Some(why.clone());
+        Err(why)
+    }
+
+    /// When camera `camera`'s latest feed was taken.
+    pub fn heard_at(&self, camera: usize) -> Option<Instant> {
+        self.cameras.get(camera)?.heard.map(|(when, _, _)| when)
+    }
+
     /// Takes camera `camera`'s feed (`camera` in rig order, `< cameras`).
     pub fn push(&mut self, camera: usize, feed: CameraFeed, now: Instant) -> Pushed {
-        let t = feed.capture_s;
-        if camera >= self.cameras {
-            return Pushed::Late(format!("no camera {camera}"));
+        let bytes = feed.heap_bytes();
+        if let Err(why) = self.admits(camera, bytes) {
+            return Pushed::Refused(why);
         }
-        self.heard[camera] = Some((now, t));
-        if let Some((_, last)) = self.last
+        if let Err(why) = self.check(camera, &feed, now) {
+            self.cameras[camera].refused = Some(why.clone());
+            return Pushed::Refused(why);
+        }
+        let t = feed.capture_s;
+        if let Some((_, last, _)) = self.last
             && t <= last + self.params.tolerance_s
         {
-            return Pushed::Late(format!(
-                "captured at {t:.3} s, not after the last frame set's {last:.3} s"
-            ));
+            let why = format!("captured at {t:.3} s, not after the last frame set's {last:.3} s");
+            self.cameras[camera].refused = Some(why.clone());
+            return Pushed::Late(why);
         }
         let tol = self.params.tolerance_s;
         let at = self
             .pending
             .iter()
             .position(|p| (p.capture_s - t).abs() <= tol);
+        if let Some(i) = at
+            && self.pending[i].feeds[camera].is_some()
+        {
+            return Pushed::Late(format!(
+                "a second frame within {:.0} ms of {:.3} s",
+                tol * 1e3,
+                self.pending[i].capture_s
+            ));
+        }
         let set = match at {
             Some(i) => &mut self.pending[i],
             None => {
@@ -105,39 +177,86 @@ impl Assembler {
                     Pending {
                         capture_s: t,
                         frame: feed.frame,
-                        feeds: vec![None; self.cameras],
+                        feeds: vec![None; self.cameras.len()],
                     },
                 );
                 &mut self.pending[i]
             }
         };
-        if set.feeds[camera].is_some() {
-            return Pushed::Late(format!(
-                "a second frame within {:.0} ms of {:.3} s",
-                tol * 1e3,
-                set.capture_s
-            ));
-        }
+        let state = &mut self.cameras[camera];
+        state.heard = Some((now, t, feed.frame));
+        state.refused = None;
+        state.waiting += 1;
+        state.waiting_bytes += bytes;
         set.feeds[camera] = Some(Arc::new(feed));
         Pushed::Taken
+    }
+
+    /// The rules of capture time and frame number (see the module's).
+    fn check(&self, camera: usize, feed: &CameraFeed, now: Instant) -> Result<(), String> {
+        let t = feed.capture_s;
+        if !t.is_finite() {
+            return Err(format!("capture time {t}"));
+        }
+        // A camera back from silence (its node restarted) may start its count afresh.
+        let silent = Duration::from_secs_f64(self.params.silent_s);
+        if let Some((when, _, last)) = self.cameras[camera].heard
+            && now.duration_since(when) < silent
+            && (feed.frame <= last || feed.frame - last > MAX_FRAME_STEP)
+        {
+            return Err(format!("frame {} after its frame {last}", feed.frame));
+        }
+        let reference = match self.last {
+            Some((_, capture_s, when)) => Some(capture_s + now.duration_since(when).as_secs_f64()),
+            None => {
+                let mut others: Vec<f64> = self
+                    .cameras
+                    .iter()
+                    .enumerate()
+                    .filter(|(c, _)| *c != camera)
+                    .filter_map(|(_, s)| {
+                        s.heard
+                            .map(|(when, t, _)| t + now.duration_since(when).as_secs_f64())
+                    })
+                    .collect();
+                others.sort_by(f64::total_cmp);
+                // With fewer than two others, one camera's word against another's.
+                (others.len() >= 2).then(|| others[others.len() / 2])
+            }
+        };
+        if let Some(reference) = reference
+            && t > reference + self.params.max_ahead_s
+        {
+            return Err(format!(
+                "captured at {t:.3} s, {:.1} s ahead of the others",
+                t - reference
+            ));
+        }
+        Ok(())
     }
 
     /// Why camera `c` is not waited for in the oldest set (captured at `capture_s`), or
     /// `None` while it is.
     fn gone(&self, c: usize, capture_s: f64, now: Instant) -> Option<String> {
         let silent = Duration::from_secs_f64(self.params.silent_s);
-        match self.heard[c] {
+        let state = &self.cameras[c];
+        let refused = || match &state.refused {
+            Some(why) => format!("; its feeds are refused ({why})"),
+            None => String::new(),
+        };
+        match state.heard {
             None if now.duration_since(self.started)
                 >= silent.max(Duration::from_secs_f64(self.params.startup_s)) =>
             {
-                Some("its node has not been heard from".into())
+                Some(format!("its node has not been heard from{}", refused()))
             }
             None => None,
-            Some((when, _)) if now.duration_since(when) >= silent => Some(format!(
-                "its node has been silent for {:.1} s",
-                now.duration_since(when).as_secs_f64()
+            Some((when, _, _)) if now.duration_since(when) >= silent => Some(format!(
+                "its node has been silent for {:.1} s{}",
+                now.duration_since(when).as_secs_f64(),
+                refused()
             )),
-            Some((_, latest)) if latest > capture_s + self.params.tolerance_s => {
+            Some((_, latest, _)) if latest > capture_s + self.params.tolerance_s => {
                 Some(SKIPPED.into())
             }
             Some(_) => None,
@@ -149,7 +268,7 @@ impl Assembler {
     pub fn pop(&mut self, now: Instant) -> Option<FeedSet> {
         let first = self.pending.first()?;
         let overflow = self.pending.len() > self.params.max_pending;
-        let mut missing = vec![None; self.cameras];
+        let mut missing = vec![None; self.cameras.len()];
         for (c, why) in missing.iter_mut().enumerate() {
             if first.feeds[c].is_some() {
                 continue;
@@ -161,11 +280,17 @@ impl Assembler {
             }
         }
         let set = self.pending.remove(0);
+        for (state, feed) in self.cameras.iter_mut().zip(&set.feeds) {
+            if let Some(feed) = feed {
+                state.waiting -= 1;
+                state.waiting_bytes -= feed.heap_bytes();
+            }
+        }
         let index = match self.last {
-            Some((i, _)) => set.frame.max(i + 1),
+            Some((i, _, _)) => set.frame.max(i.saturating_add(1)),
             None => set.frame,
         };
-        self.last = Some((index, set.capture_s));
+        self.last = Some((index, set.capture_s, now));
         Some(FeedSet {
             index,
             timestamp_s: set.capture_s,
@@ -256,5 +381,91 @@ mod tests {
         assert!(a.pop(t0 + Duration::from_secs(9)).is_none());
         let set = a.pop(t0 + Duration::from_secs(10)).expect("startup over");
         assert_eq!(set.delivered(), vec![true, true, false]);
+    }
+
+    #[test]
+    fn a_forged_feed_far_ahead_cannot_take_over_the_sets() {
+        let t0 = Instant::now();
+        let mut a = Assembler::new(4, AssemblyParams::default(), t0);
+        // Before any set: three cameras heard, a fourth claims a time far ahead.
+        for c in 0..3 {
+            assert_eq!(a.push(c, feed(c, 0), t0), Pushed::Taken);
+        }
+        let mut forged = feed(3, u64::MAX);
+        forged.capture_s = 1e9;
+        assert!(
+            matches!(a.push(3, forged.clone(), t0), Pushed::Refused(why) if why.contains("ahead"))
+        );
+        a.push(3, feed(3, 0), t0);
+        assert_eq!(a.pop(t0).map(|s| s.available()), Some(4));
+        // Once sets flow, every camera's forgery is refused, and the honest feeds go on.
+        for c in 0..4 {
+            let mut forged = forged.clone();
+            forged.camera = format!("c{c}");
+            assert!(matches!(a.push(c, forged, t0), Pushed::Refused(_)));
+        }
+        for c in 0..4 {
+            assert_eq!(a.push(c, feed(c, 1), t0), Pushed::Taken);
+        }
+        let set = a.pop(t0).expect("the honest set");
+        assert_eq!((set.index, set.available()), (1, 4));
+        // Not finite, or not after the camera's last frame: refused too.
+        let mut nan = feed(0, 2);
+        nan.capture_s = f64::NAN;
+        assert!(matches!(a.push(0, nan, t0), Pushed::Refused(_)));
+        assert!(
+            matches!(a.push(0, feed(0, 1), t0), Pushed::Refused(why) if why.contains("frame 1 after"))
+        );
+    }
+
+    #[test]
+    fn a_camera_whose_feeds_are_all_refused_is_lost_and_says_why() {
+        let t0 = Instant::now();
+        let mut a = first_frames(3, t0);
+        a.push(2, feed(2, 0), t0);
+        assert!(a.pop(t0).is_some());
+        // Camera 2's clock runs a million seconds ahead from now on.
+        for f in 1..30 {
+            let at = t0 + Duration::from_millis(40 * f);
+            a.push(0, feed(0, f), at);
+            a.push(1, feed(1, f), at);
+            let mut ahead = feed(2, f);
+            ahead.capture_s += 1e6;
+            assert!(matches!(a.push(2, ahead, at), Pushed::Refused(_)));
+        }
+        let later = t0 + Duration::from_millis(1200);
+        let set = a.pop(later).expect("camera 2 silent");
+        let why = set.missing[2].as_deref().unwrap();
+        assert!(why.contains("silent") && why.contains("ahead"), "{why}");
+    }
+
+    #[test]
+    fn a_flooding_camera_is_held_to_its_share_of_the_backlog() {
+        let t0 = Instant::now();
+        let params = AssemblyParams {
+            max_pending: 10,
+            ..AssemblyParams::default()
+        };
+        let mut a = Assembler::new(2, params, t0);
+        // Camera 0 runs ahead, far faster than camera 1 delivers.
+        let taken = (0..1000)
+            .filter(|&f| a.push(0, feed(0, f), t0) == Pushed::Taken)
+            .count();
+        assert_eq!(taken, 10);
+        assert!(a.admits(0, 1).is_err());
+        // Camera 1 still gets its feeds in, and the sets go on.
+        assert_eq!(a.push(1, feed(1, 0), t0), Pushed::Taken);
+        assert_eq!(a.pop(t0).map(|s| s.available()), Some(2));
+        assert!(a.admits(0, 1).is_ok());
+        let bytes = Assembler::new(
+            2,
+            AssemblyParams {
+                max_pending_bytes: 100,
+                ..params
+            },
+            t0,
+        )
+        .admits(0, 51);
+        assert!(bytes.unwrap_err().contains("MB of the backlog"));
     }
 }

@@ -121,6 +121,16 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                 .map_err(zenoh_error)
         })
         .collect::<Result<Vec<_>, _>>()?;
+    let hello = super::join::Hello {
+        version: super::join::JOIN_VERSION,
+        node: super::join::new_node_id(),
+        cameras: rig.cameras().iter().map(|c| c.name().to_string()).collect(),
+        rig: crate::rig::rig_to_toml(&full),
+        front: super::join::front_settings(&options.tracker),
+    };
+    if !join(&session, &options.site, &hello, &stop, &options.connect)? {
+        return Ok(NodeSummary::default());
+    }
     // Nothing goes out before the tracker listens: a replay would lose its first frames.
     if !wait_for_tracker(&publishers, &stop, &options.connect) {
         return Ok(NodeSummary::default());
@@ -167,8 +177,9 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
             let Some(feed) = feed else { continue };
             let bytes = feed.encode();
             summary.bytes += bytes.len() as u64;
-            let mut sent = Vec::with_capacity(8);
+            let mut sent = Vec::with_capacity(8 + super::join::NODE_ID_BYTES);
             sent.extend_from_slice(&unix_now_s().to_le_bytes());
+            sent.extend_from_slice(hello.node.as_bytes());
             publisher
                 .put(bytes)
                 .attachment(sent)
@@ -219,6 +230,50 @@ fn node_source(
         let source = crate::source::open_cameras(&ordered, rig)?;
         (source, (0..names.len()).collect())
     })
+}
+
+/// Asks the tracker at `connect` to take `hello`, until it answers: `Ok(true)` once taken,
+/// `Ok(false)` where `stop` was raised first, the tracker's reason where it refused.
+fn join(
+    session: &zenoh::Session,
+    site: &str,
+    hello: &super::join::Hello,
+    stop: &AtomicBool,
+    connect: &[String],
+) -> Result<bool, NodeError> {
+    let payload = serde_json::to_vec(hello).map_err(zenoh_error)?;
+    let mut waited = Instant::now();
+    tracing::info!(
+        "node {} of camera(s) {} joining the tracker at {}",
+        hello.node,
+        hello.cameras.join(", "),
+        connect.join(", ")
+    );
+    while !stop.load(Ordering::Relaxed) {
+        let replies = session
+            .get(super::join::join_key(site))
+            .payload(payload.clone())
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .map_err(zenoh_error)?;
+        while let Ok(reply) = replies.recv() {
+            let Ok(sample) = reply.result() else { continue };
+            match serde_json::from_slice(&sample.payload().to_bytes()) {
+                Ok(super::join::Welcome::Accepted) => {
+                    tracing::info!("the tracker took node {}", hello.node);
+                    return Ok(true);
+                }
+                Ok(super::join::Welcome::Refused(why)) => return Err(NodeError::Refused(why)),
+                Err(e) => tracing::warn!("the tracker's answer to the join: {e}"),
+            }
+        }
+        if waited.elapsed() > Duration::from_secs(10) {
+            tracing::info!("still waiting for the tracker");
+            waited = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Ok(false)
 }
 
 /// Waits until the tracker at `connect` listens to every publisher; `false` where `stop`

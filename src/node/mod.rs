@@ -21,6 +21,7 @@
 
 pub mod assemble;
 pub mod camera;
+pub mod join;
 pub mod tracker;
 
 use zenoh::Wait;
@@ -49,6 +50,8 @@ pub enum NodeError {
         value: String,
         message: String,
     },
+    #[error("the tracker refused this node: {0}")]
+    Refused(String),
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
     #[error(transparent)]

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 use super::assemble::{self, Assembler, AssemblyParams, Pushed};
+use super::join::{self, Hello, NODE_ID_BYTES, Welcome};
 use super::{
     CameraFeed, NodeError, check_chunk, open_session, targets_key, unix_now_s, zenoh_error,
 };
@@ -19,6 +20,8 @@ struct Traffic {
     feeds: u64,
     bytes: u64,
     late: u64,
+    /// Feeds turned away by the assembler's rules (capture time, frame number, backlog).
+    refused: u64,
     bad: u64,
     /// Frame sets the camera missed while it delivered later frames.
     skipped: u64,
@@ -31,11 +34,21 @@ pub struct NodeSource {
     sizes: Vec<(u32, u32)>,
     subscriber:
         zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    joins: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    /// The rig and the front settings a node must have to join.
+    rig: Rig,
+    front: String,
+    /// Per camera: the node that holds it, and when it joined.
+    holders: Vec<Option<(String, Instant)>>,
+    silent: Duration,
+    startup: Duration,
     assembler: Assembler,
     prefix: String,
     traffic: Vec<Traffic>,
     reported: Instant,
     lost: Vec<bool>,
+    /// Camera names fed that the rig does not have, each warned of once.
+    unknown: std::collections::BTreeSet<String>,
     /// The session lives as long as its subscriber (dropping it closes both).
     _session: zenoh::Session,
 }
@@ -62,6 +75,12 @@ impl TargetsPublisher {
 /// silent (so silence is noticed within this of `silent_ms`).
 const POLL: Duration = Duration::from_millis(20);
 
+/// The most unknown camera names remembered (each warned of once).
+const MAX_UNKNOWN: usize = 64;
+
+/// The most latencies kept per camera between reports.
+const MAX_LATENCIES: usize = 10_000;
+
 /// How often the tracker logs each node camera's traffic.
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 
@@ -69,6 +88,7 @@ impl NodeSource {
     /// Listens on `listen` for the nodes of `rig`'s cameras at `site`.
     pub fn open(
         rig: &Rig,
+        tracker: &crate::track::TrackerConfig,
         listen: &str,
         site: &str,
         params: AssemblyParams,
@@ -87,6 +107,10 @@ impl NodeSource {
             .declare_publisher(targets_key(site))
             .wait()
             .map_err(zenoh_error)?;
+        let joins = session
+            .declare_queryable(join::join_key(site))
+            .wait()
+            .map_err(zenoh_error)?;
         let n = rig.cameras().len();
         tracing::info!("waiting for camera nodes on {listen} (site \"{site}\")");
         Ok((
@@ -98,11 +122,18 @@ impl NodeSource {
                     .map(|c| (c.width_px(), c.height_px()))
                     .collect(),
                 subscriber,
+                joins,
+                rig: rig.clone(),
+                front: join::front_settings(tracker),
+                holders: vec![None; n],
+                silent: Duration::from_secs_f64(params.silent_s),
+                startup: Duration::from_secs_f64(params.silent_s.max(params.startup_s)),
                 assembler: Assembler::new(n, params, Instant::now()),
                 prefix,
                 traffic: vec![Traffic::default(); n],
                 reported: Instant::now(),
                 lost: vec![false; n],
+                unknown: Default::default(),
                 _session: session.clone(),
             },
             TargetsPublisher {
@@ -112,7 +143,58 @@ impl NodeSource {
         ))
     }
 
+    /// Answers the nodes asking to join.
+    fn answer_joins(&mut self) {
+        while let Ok(Some(query)) = self.joins.try_recv() {
+            let hello = query
+                .payload()
+                .ok_or_else(|| "no hello".to_string())
+                .and_then(|p| {
+                    serde_json::from_slice::<Hello>(&p.to_bytes()).map_err(|e| e.to_string())
+                });
+            let now = Instant::now();
+            let verdict = hello.and_then(|hello| {
+                let at = join::judge(&hello, &self.rig, &self.front, |c| {
+                    let (node, joined) = self.holders[c].as_ref()?;
+                    // A holder whose camera has gone silent has gone (a restarted node
+                    // takes over); one that has sent nothing yet has the start's grace.
+                    let alive = match self.assembler.heard_at(c).filter(|h| h >= joined) {
+                        Some(heard) => now.duration_since(heard) < self.silent,
+                        None => now.duration_since(*joined) < self.startup,
+                    };
+                    (alive && *node != hello.node).then(|| node.clone())
+                })
+                .map_err(|why| format!("node {}: {why}", hello.node))?;
+                Ok((hello, at))
+            });
+            let welcome = match verdict {
+                Ok((hello, at)) => {
+                    let names: Vec<&str> = at.iter().map(|&c| self.cameras[c].as_str()).collect();
+                    tracing::info!(
+                        "node {} joined with camera(s) {}",
+                        hello.node,
+                        names.join(", ")
+                    );
+                    for c in at {
+                        self.holders[c] = Some((hello.node.clone(), now));
+                    }
+                    Welcome::Accepted
+                }
+                Err(why) => {
+                    tracing::warn!("a node's join refused: {why}");
+                    Welcome::Refused(why)
+                }
+            };
+            let reply = serde_json::to_vec(&welcome).unwrap_or_default();
+            if let Err(e) = query.reply(query.key_expr().clone(), reply).wait() {
+                tracing::warn!("answering a node's join: {e}");
+            }
+        }
+    }
+
     /// Takes one sample: decoded, checked against its camera and handed to the assembler.
+    /// Each camera's first bad or refused feed since the last report is warned of; the
+    /// rest are counted in the report.
     fn take(&mut self, sample: zenoh::sample::Sample) {
         let now = Instant::now();
         let key = sample.key_expr().as_str();
@@ -120,38 +202,86 @@ impl NodeSource {
             return;
         };
         let Some(c) = self.cameras.iter().position(|n| n == name) else {
-            tracing::warn!("a feed for camera \"{name}\", which the rig does not have: ignored");
+            if self.unknown.len() < MAX_UNKNOWN && self.unknown.insert(name.to_string()) {
+                tracing::warn!(
+                    "feeds for camera \"{name}\", which the rig does not have: ignored (not warned of again)"
+                );
+            }
             return;
         };
         let payload = sample.payload().to_bytes();
         let traffic = &mut self.traffic[c];
         traffic.bytes += payload.len() as u64;
-        if let Some(sent) = sample
-            .attachment()
-            .and_then(|a| <[u8; 8]>::try_from(&a.to_bytes()[..]).ok())
-        {
-            traffic
-                .latency_s
-                .push(unix_now_s() - f64::from_le_bytes(sent));
+        let first = traffic.refused + traffic.bad == 0;
+        // The attachment: the send time (8 bytes, f64 LE) and the node's ID.
+        let attachment = sample.attachment().map(|a| a.to_bytes().to_vec());
+        let (sent, node) = match attachment.as_deref() {
+            Some(a) if a.len() == 8 + NODE_ID_BYTES => (
+                <[u8; 8]>::try_from(&a[..8]).ok().map(f64::from_le_bytes),
+                std::str::from_utf8(&a[8..]).ok(),
+            ),
+            _ => (None, None),
+        };
+        let holder = self.holders[c].as_ref().map(|(n, _)| n.as_str());
+        if node.is_none() || node != holder {
+            traffic.refused += 1;
+            if first {
+                let from = node.map_or("a sender that is no node".to_string(), |n| {
+                    format!("node {n}")
+                });
+                match holder {
+                    Some(h) => tracing::warn!(
+                        "camera {name}: feed from {from} refused: the camera is held by node {h}"
+                    ),
+                    None => tracing::warn!(
+                        "camera {name}: feed from {from} refused: no node has joined with it"
+                    ),
+                }
+            }
+            return;
+        }
+        if let Some(sent) = sent {
+            let latency = unix_now_s() - sent;
+            if latency.is_finite() && traffic.latency_s.len() < MAX_LATENCIES {
+                traffic.latency_s.push(latency);
+            }
+        }
+        if let Err(why) = self.assembler.admits(c, payload.len()) {
+            traffic.refused += 1;
+            if first {
+                tracing::warn!("camera {name}: feed refused: {why}");
+            }
+            return;
         }
         let (w, h) = self.sizes[c];
         let feed = CameraFeed::decode(&payload).and_then(|f| f.check_camera(w, h).map(|()| f));
-        match feed {
+        let why = match feed {
             Ok(feed) if feed.camera == name => match self.assembler.push(c, feed, now) {
-                Pushed::Taken => traffic.feeds += 1,
+                Pushed::Taken => {
+                    traffic.feeds += 1;
+                    return;
+                }
                 Pushed::Late(why) => {
                     traffic.late += 1;
                     tracing::debug!("camera {name}: feed dropped: {why}");
+                    return;
+                }
+                Pushed::Refused(why) => {
+                    traffic.refused += 1;
+                    format!("feed refused: {why}")
                 }
             },
             Ok(feed) => {
                 traffic.bad += 1;
-                tracing::warn!("on {key}: a feed of camera \"{}\": dropped", feed.camera);
+                format!("a feed of camera \"{}\" on {key}: dropped", feed.camera)
             }
             Err(e) => {
                 traffic.bad += 1;
-                tracing::warn!("on {key}: {e}: dropped");
+                format!("on {key}: {e}: dropped")
             }
+        };
+        if first {
+            tracing::warn!("camera {name}: {why} (more are counted in the traffic report)");
         }
     }
 
@@ -169,13 +299,14 @@ impl NodeSource {
                     .map_or(f64::NAN, |s| s * 1e3)
             };
             tracing::info!(
-                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, latency median {:.1} ms, p95 {:.1} ms; {} sets skipped, {} late, {} bad",
+                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, latency median {:.1} ms, p95 {:.1} ms; {} sets skipped, {} late, {} refused, {} bad",
                 t.feeds as f64 / seconds,
                 t.bytes as f64 / seconds / 1e3,
                 at(0.5),
                 at(0.95),
                 t.skipped,
                 t.late,
+                t.refused,
                 t.bad
             );
             *t = Traffic::default();
@@ -231,6 +362,7 @@ impl InputSource for NodeSource {
                 return Ok(Some(Input::Feeds(set)));
             }
             self.report();
+            self.answer_joins();
             match self.subscriber.recv_timeout(POLL) {
                 Ok(Some(sample)) => {
                     self.take(sample);

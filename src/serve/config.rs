@@ -325,6 +325,27 @@ impl ServeConfig {
             }
         }
         crate::node::check_chunk("nodes.site", &nodes.site)?;
+        let address = nodes.listen.split_once('/').map(|(_, rest)| {
+            // Zenoh endpoints may carry `?metadata` and `#config` after the address.
+            rest.split(['?', '#']).next().unwrap_or(rest)
+        });
+        match address {
+            None => {
+                return Err(InvalidServeConfig::Setting(format!(
+                    "nodes.listen {}: a Zenoh endpoint, PROTOCOL/ADDRESS (tcp/127.0.0.1:7447)",
+                    nodes.listen
+                )));
+            }
+            Some(address) if !self.allow_remote && !crate::gui::is_loopback(address) => {
+                return Err(InvalidServeConfig::Setting(format!(
+                    "nodes.listen {}: reachable from other machines, and the camera feeds and the \
+                     targets with it; pass --allow-remote (allow_remote = true) to listen there \
+                     anyway",
+                    nodes.listen
+                )));
+            }
+            Some(_) => {}
+        }
         if !self.cameras.is_empty() {
             return Err(InvalidServeConfig::Setting(
                 "nodes and cameras: the cameras are the nodes'; give one of them".into(),
@@ -397,5 +418,36 @@ mod tests {
         }
         config.token = Some("secret".into());
         assert!(config.validate().is_ok());
+    }
+
+    #[test]
+    fn nodes_listening_beyond_this_machine_need_allow_remote() {
+        let mut config = ServeConfig::new("rig.toml".into(), "in".into(), "bg".into());
+        for (listen, remote) in [
+            ("tcp/127.0.0.1:7447", false),
+            ("tcp/[::1]:7447", false),
+            ("tcp/0.0.0.0:7447", true),
+            ("tcp/[::]:7447#iface=eth0", true),
+        ] {
+            config.nodes = Some(NodesConfig::new(listen.into()));
+            config.allow_remote = false;
+            match config.validate() {
+                Ok(()) => assert!(!remote, "{listen} was allowed"),
+                Err(e) => {
+                    assert!(remote, "{listen}: {e}");
+                    assert!(e.to_string().contains("--allow-remote"), "{e}");
+                }
+            }
+            config.allow_remote = true;
+            assert!(config.validate().is_ok(), "{listen} with allow_remote");
+        }
+        config.nodes = Some(NodesConfig::new("7447".into()));
+        assert!(
+            config
+                .validate()
+                .unwrap_err()
+                .to_string()
+                .contains("PROTOCOL/ADDRESS")
+        );
     }
 }

@@ -21,8 +21,13 @@ pub fn open(
     Ok(match (given, &config.nodes) {
         (Some(s), _) => (Box::new(ImageInput(s)), None),
         (None, Some(nodes)) => {
-            let (source, publisher) =
-                NodeSource::open(rig, &nodes.listen, &nodes.site, nodes.params())?;
+            let (source, publisher) = NodeSource::open(
+                rig,
+                &config.tracker,
+                &nodes.listen,
+                &nodes.site,
+                nodes.params(),
+            )?;
             (Box::new(source), Some(publisher))
         }
         (None, None) if !config.cameras.is_empty() => {

@@ -62,6 +62,16 @@ pub enum FeedError {
 }
 
 impl CameraFeed {
+    /// The bytes its images and lists hold.
+    pub fn heap_bytes(&self) -> usize {
+        self.labels.len()
+            + self.shadow_px.len() * 4
+            + self.shadow_bins.len()
+            + self.cues.iter().map(|(_, c)| c.len()).sum::<usize>()
+            + self.thumb_rgb.len()
+            + self.camera.len()
+    }
+
     /// The feed's segmentation (labels and shadow candidates; the integral image is made
     /// at the tracker).
     pub fn segmentation(&self) -> Segmentation {
