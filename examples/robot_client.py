@@ -4,10 +4,14 @@
 Polls the targets every 100 ms (the paper's rate) and stops the robot whenever the
 server reports or pushes a safety stop, or the connection is lost.
 
-    python3 examples/robot_client.py --host 127.0.0.1 --port 7700
+    python3 examples/robot_client.py --host 127.0.0.1 --port 7700 [--token-file FILE]
+
+With the control token (--token-file, or CUETRACK_TOKEN) it presents it first, so that
+clients without it cannot take its place on a full link.
 """
 import argparse
 import json
+import os
 import socket
 import time
 
@@ -31,9 +35,16 @@ def main():
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=7700)
     parser.add_argument("--interval-ms", type=int, default=100)
+    parser.add_argument("--token-file", help="a file whose first line is the control token")
     args = parser.parse_args()
+    token = os.environ.get("CUETRACK_TOKEN")
+    if args.token_file:
+        with open(args.token_file) as f:
+            token = f.readline().strip()
     stopped = True  # fail-safe until the server says otherwise
     with socket.create_connection((args.host, args.port)) as sock:
+        if token:
+            sock.sendall(json.dumps({"request": "auth", "token": token}).encode() + b"\n")
         sock.sendall(json.dumps({"request": "subscribe", "interval_ms": args.interval_ms}).encode() + b"\n")
         for message in lines(sock):
             kind = message.get("reply")
@@ -46,6 +57,8 @@ def main():
                 lost = message.get("cameras_lost") or []
                 lost_note = f' (cameras lost: {", ".join(lost)})' if lost else ""
                 print(f'frame {message["frame"]}: {"STOP " if stopped else ""}{people}{lost_note}')
+            elif kind == "authenticated":
+                print("control token accepted")
             elif kind == "error":
                 print("error:", message["message"])
     print("connection lost: STOP")

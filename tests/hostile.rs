@@ -153,6 +153,9 @@ fn a_host_that_is_not_this_machine_is_refused() {
         (format!("tracker.lab:{port}"), 200),
         (format!("rebound.example:{port}"), 421),
         (format!("127.0.0.1.rebound.example:{port}"), 421),
+        // Two Host headers, even both this machine's, are malformed.
+        (format!("127.0.0.1:{port}\r\nHost: rebound.example"), 400),
+        (format!("127.0.0.1:{port}\r\nHost: 127.0.0.1:{port}"), 400),
     ] {
         assert_eq!(
             get_status(served.gui, "/api/state", &host, within),
@@ -210,11 +213,16 @@ fn link_connections_beyond_the_limit_are_told_and_closed() {
     let held: Vec<TcpStream> = (0..3)
         .map(|_| TcpStream::connect(server.local_addr()).unwrap())
         .collect();
-    // Each held connection has been greeted, so the server counts it.
+    // Each held connection has been greeted, so the server counts it, and has presented
+    // the token, so that no newcomer takes its place.
     for c in &held {
         let mut r = lines(c);
         let mut line = String::new();
         r.read_line(&mut line).unwrap();
+        (&*c)
+            .write_all(format!("{{\"request\":\"auth\",\"token\":\"{TOKEN}\"}}\n").as_bytes())
+            .unwrap();
+        assert_eq!(next_reply(&mut r).unwrap()["reply"], "authenticated");
     }
     let extra = TcpStream::connect(server.local_addr()).unwrap();
     let reply = next_reply(&mut lines(&extra)).expect("a refusal");
@@ -239,6 +247,67 @@ fn link_connections_beyond_the_limit_are_told_and_closed() {
             .any(|(what, n)| what.contains("connections") && *n >= 1),
         "{counts:?}"
     );
+}
+
+#[test]
+fn subscribers_without_the_token_cannot_lock_the_robot_out() {
+    let server = link(cuetrack::limits::Limits::default());
+    let limit = cuetrack::limits::Limits::default().link_connections;
+    // Every slot held by a subscriber that never presents the token.
+    let squatters: Vec<TcpStream> = (0..limit)
+        .map(|_| {
+            let c = TcpStream::connect(server.local_addr()).unwrap();
+            (&c).write_all(b"{\"request\":\"subscribe\",\"interval_ms\":60000}\n")
+                .unwrap();
+            let mut r = lines(&c);
+            assert_eq!(next_reply(&mut r).unwrap()["reply"], "subscribed");
+            c
+        })
+        .collect();
+    // The robot's controller still gets in, and keeps its place once it has the token.
+    let robot = TcpStream::connect(server.local_addr()).unwrap();
+    let mut replies = lines(&robot);
+    (&robot)
+        .write_all(format!("{{\"request\":\"auth\",\"token\":\"{TOKEN}\"}}\n").as_bytes())
+        .unwrap();
+    assert_eq!(next_reply(&mut replies).unwrap()["reply"], "authenticated");
+    // The oldest squatter made room, and was told why.
+    let evicted = next_reply(&mut lines(&squatters[0])).expect("told");
+    assert!(
+        evicted["message"]
+            .as_str()
+            .unwrap()
+            .contains("control token"),
+        "{evicted}"
+    );
+    // More newcomers without the token take the other squatters' places, not the robot's.
+    let newcomers: Vec<TcpStream> = (0..8)
+        .map(|_| TcpStream::connect(server.local_addr()).unwrap())
+        .collect();
+    for _ in 0..3 {
+        (&robot).write_all(b"{\"request\":\"safety\"}\n").unwrap();
+        assert_eq!(next_reply(&mut replies).unwrap()["reply"], "safety");
+    }
+    // A wrong token is refused and authenticates nothing.
+    let stranger = &newcomers[0];
+    (&*stranger)
+        .write_all(b"{\"request\":\"auth\",\"token\":\"guess\"}\n")
+        .unwrap();
+    let mut r = lines(stranger);
+    let refused = loop {
+        let v = next_reply(&mut r).unwrap();
+        if v["reply"] != "safety" {
+            break v;
+        }
+    };
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("wrong control token"),
+        "{refused}"
+    );
+    drop((squatters, newcomers));
 }
 
 #[test]

@@ -214,6 +214,12 @@ async fn respond(
 ) -> hyper::Response<Full<Bytes>> {
     let (parts, body) = request.into_parts();
     let path = parts.uri.path().to_string();
+    // A request with two Host headers is malformed (RFC 9112, 3.2): which one a proxy
+    // in front went by cannot be known.
+    if parts.headers.get_all(HOST).iter().nth(1).is_some() {
+        shared.http_hits.host.hit("two Host headers");
+        return to_hyper(super::error(400, "two Host headers".to_string()));
+    }
     let host = parts.headers.get(HOST).and_then(|h| h.to_str().ok());
     match host {
         Some(h) if host_allowed(h, &shared.allowed_hosts) => {}

@@ -55,11 +55,16 @@ pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
         Err(reply) => return reply,
     };
     let found = kept(shared, frame, |s| {
-        (s.masks.get(index).cloned().flatten(), s.frame)
+        (
+            s.masks.get(index).cloned().flatten(),
+            s.mask_pngs.get(index).cloned().flatten(),
+            s.frame,
+        )
     });
     let (mask, frame) = match found {
-        Some((Some(mask), frame)) => (mask, frame),
-        Some((None, frame)) => {
+        Some((_, Some(png), frame)) => return mask_reply(png.to_vec(), frame),
+        Some((Some(mask), None, frame)) => (mask, frame),
+        Some((None, None, frame)) => {
             return error(
                 503,
                 format!(
@@ -87,7 +92,19 @@ pub(super) fn mask(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
     if let Err(e) = image.write_with_encoder(encoder) {
         return error(500, format!("{path}: cannot encode: {e}"));
     }
-    let mut reply = body(200, "image/png", data);
+    let mut kept = lock(&shared.images);
+    if let Some(entry) = kept
+        .iter_mut()
+        .find(|s| s.frame == frame)
+        .and_then(|s| s.mask_pngs.get_mut(index))
+    {
+        *entry = Some(Arc::new(data.clone()));
+    }
+    mask_reply(data, frame)
+}
+
+fn mask_reply(png: Vec<u8>, frame: u64) -> Reply {
+    let mut reply = body(200, "image/png", png);
     reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
     reply
 }

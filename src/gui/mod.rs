@@ -104,6 +104,9 @@ struct Images {
     images: Vec<Option<Arc<RgbImage>>>,
     jpegs: Vec<Option<Arc<Vec<u8>>>>,
     masks: Vec<Option<Arc<ForegroundMask>>>,
+    /// The masks' PNG encodings, made on first request: a flood of mask requests
+    /// encodes each once.
+    mask_pngs: Vec<Option<Arc<Vec<u8>>>>,
 }
 
 /// One camera's segmentation as the mask layer shows it.
@@ -219,6 +222,7 @@ impl GuiServer {
         kept.push_back(Images {
             frame,
             jpegs: vec![None; images.len()],
+            mask_pngs: vec![None; masks.len()],
             images,
             masks,
         });

@@ -19,7 +19,11 @@ pub(super) fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     while !shared.shutdown.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, peer)) => {
-                if shared.connections.load(Ordering::Relaxed) >= shared.limits.link_connections {
+                let held = shared.connections.load(Ordering::Relaxed);
+                let limit = shared.limits.link_connections;
+                // A full link makes room by closing its oldest connection without the
+                // token; the ones closing still count, up to EVICTING over the limit.
+                if held >= limit && (held >= limit + EVICTING || !evict_one(&shared)) {
                     refuse(stream, peer, &shared);
                 } else {
                     shared.connections.fetch_add(1, Ordering::Relaxed);
@@ -41,6 +45,38 @@ pub(super) fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     for c in connections {
         let _ = c.join();
     }
+}
+
+/// How many connections over `link_connections` may be closing to make room at once.
+const EVICTING: usize = 16;
+
+/// Closes the oldest connection that has not presented the control token, telling it why;
+/// `false` where every connection has.
+fn evict_one(shared: &Shared) -> bool {
+    let outboxes = lock(&shared.outboxes);
+    let Some(oldest) = outboxes
+        .iter()
+        .filter(|o| !o.authenticated.load(Ordering::Relaxed) && !o.evicted.load(Ordering::Relaxed))
+        .min_by_key(|o| o.opened)
+    else {
+        return false;
+    };
+    oldest.evicted.store(true, Ordering::Relaxed);
+    let limit = shared.limits.link_connections;
+    shared.hits.connections.hit(&format!(
+        "{limit} connections held: closed the oldest without the token"
+    ));
+    let message = format!(
+        "connection limit ({limit}) reached: closing this connection, which has not presented \
+         the control token (auth), to make room"
+    );
+    let mut state = lock(&oldest.lines);
+    state
+        .queue
+        .push_back((Reply::Error { seq: None, message }.to_line(), false));
+    state.closed = true;
+    oldest.ready.notify_all();
+    true
 }
 
 /// One connection too many: told so and closed, from the accepting thread, without
@@ -77,6 +113,9 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
             dropped: 0,
         }),
         ready: Condvar::new(),
+        opened: Instant::now(),
+        authenticated: std::sync::atomic::AtomicBool::new(false),
+        evicted: std::sync::atomic::AtomicBool::new(false),
     });
     lock(&shared.outboxes).push(outbox.clone());
     // A fresh connection learns the safety state at once.

@@ -81,10 +81,17 @@ pub struct TargetSnapshot {
     pub visible_cameras: Vec<String>,
 }
 
-/// A connection's outgoing lines.
+/// A connection's outgoing lines, and what the link knows of the connection.
 struct Outbox {
     lines: Mutex<OutboxState>,
     ready: Condvar,
+    /// When it was accepted.
+    opened: Instant,
+    /// It has presented the control token (`auth`, or a `select` or `reset` with it): a
+    /// full link never closes it to make room.
+    authenticated: AtomicBool,
+    /// Closed to make room for a newcomer.
+    evicted: AtomicBool,
 }
 
 struct OutboxState {
@@ -223,7 +230,19 @@ impl Shared {
     }
 
     fn handle(&self, request: Request, outbox: &Outbox) -> Reply {
+        if let Some(token) = request.token()
+            && lock(&self.safety).token_matches(token)
+        {
+            outbox.authenticated.store(true, Ordering::Relaxed);
+        }
         match request {
+            Request::Auth { seq, .. } => match outbox.authenticated.load(Ordering::Relaxed) {
+                true => Reply::Authenticated { seq },
+                false => Reply::Error {
+                    seq,
+                    message: "auth refused: wrong control token".into(),
+                },
+            },
             Request::Targets { seq, selected_only } => self.targets_reply(seq, selected_only),
             Request::Select { seq, ids, token } => {
                 if !lock(&self.safety).token_matches(&token) {

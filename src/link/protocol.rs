@@ -82,6 +82,13 @@ pub enum Request {
         #[serde(default)]
         seq: Option<u64>,
     },
+    /// Presents the control token: a full link closes connections that have not (oldest
+    /// first) to make room for a newcomer, never one that has.
+    Auth {
+        #[serde(default)]
+        seq: Option<u64>,
+        token: String,
+    },
 }
 
 /// The `scene` reply's content.
@@ -104,7 +111,18 @@ impl Request {
             | Request::Subscribe { seq, .. }
             | Request::Safety { seq }
             | Request::Scene { seq }
+            | Request::Auth { seq, .. }
             | Request::Reset { seq, .. } => *seq,
+        }
+    }
+
+    /// The control token it carries, if any.
+    pub fn token(&self) -> Option<&str> {
+        match self {
+            Request::Select { token, .. }
+            | Request::Reset { token, .. }
+            | Request::Auth { token, .. } => Some(token),
+            _ => None,
         }
     }
 }
@@ -200,6 +218,11 @@ pub enum Reply {
         #[serde(skip_serializing_if = "Option::is_none", default)]
         seq: Option<u64>,
         interval_ms: u64,
+    },
+    /// The connection presented the control token.
+    Authenticated {
+        #[serde(skip_serializing_if = "Option::is_none", default)]
+        seq: Option<u64>,
     },
     Safety {
         #[serde(skip_serializing_if = "Option::is_none", default)]
