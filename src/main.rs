@@ -79,6 +79,9 @@ fn main() {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     if let Err(e) = dispatch(Cli::parse()) {
+        if e.downcast_ref::<cli::StdoutClosed>().is_some() {
+            return;
+        }
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

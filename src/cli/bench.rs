@@ -95,9 +95,9 @@ pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
             )
         })?;
         if args.json {
-            println!("{}", serde_json::to_string(&results)?);
+            outln!("{}", serde_json::to_string(&results)?)?;
         } else {
-            print!("{}", cuetrack::bench::sweep_table(what, &results));
+            out!("{}", cuetrack::bench::sweep_table(what, &results))?;
         }
         if let Some(path) = &args.plot {
             let Some(first) = results.first() else {
@@ -127,7 +127,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
                 &cuetrack::bench::sweep_series(what, &results),
             )?;
             if !args.json {
-                println!("plot in {}", path.display());
+                outln!("plot in {}", path.display())?;
             }
         }
         return Ok(());
@@ -140,9 +140,9 @@ pub(crate) fn bench_command(args: BenchArgs) -> Result<()> {
     let scene = cuetrack::bench::prepare(&config)?;
     let result = cuetrack::bench::run(&scene, &config)?;
     if args.json {
-        println!("{}", serde_json::to_string(&result)?);
+        outln!("{}", serde_json::to_string(&result)?)?;
     } else {
-        print!("{}", result.to_table());
+        out!("{}", result.to_table())?;
     }
     Ok(())
 }

@@ -20,9 +20,9 @@ pub(crate) fn eval_command(args: EvalArgs) -> Result<()> {
     }
     let metrics = eval::evaluate(&gt, &tracks, args.threshold_m)?;
     if args.json {
-        println!("{}", serde_json::to_string(&metrics)?);
+        outln!("{}", serde_json::to_string(&metrics)?)?;
     } else {
-        print!("{}", metrics.to_table());
+        out!("{}", metrics.to_table())?;
     }
     if let Some(dir) = &args.plot {
         use cuetrack::output::plot;
@@ -48,7 +48,7 @@ pub(crate) fn eval_command(args: EvalArgs) -> Result<()> {
             &name,
         )?;
         if !args.json {
-            println!("plots in {}", dir.display());
+            outln!("plots in {}", dir.display())?;
         }
     }
     Ok(())

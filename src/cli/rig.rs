@@ -67,7 +67,7 @@ pub(crate) fn rig_command(command: RigCommand) -> Result<()> {
         }
         RigCommand::Show { rig } => {
             let rig = Rig::load(&rig)?;
-            print!("{}", show_rig(&rig));
+            out!("{}", show_rig(&rig))?;
             Ok(())
         }
         RigCommand::Project { rig, points } => {

@@ -131,10 +131,10 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
         config
             .validate()
             .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
-        print!(
+        out!(
             "{}",
             track::config_to_toml(&config).context("writing the tracker config as TOML")?
-        );
+        )?;
         return Ok(());
     }
     let (Some(input), Some(out)) = (args.input.clone(), args.out.clone()) else {

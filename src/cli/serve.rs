@@ -289,10 +289,12 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
         let radius = config.robot.radius_m;
         let ready = |ready: &cuetrack::serve::Ready| {
             print_ready(ready);
-            println!(
+            // A closed stdout does not stop the demo: the GUI and the link serve on.
+            let _ = outln!(
                 "the robot (at {:.2}, {:.2} m, safety radius {radius} m) starts stopped, as a real \
                  cell must: press Reset in the GUI, with the control token, to arm it",
-                robot[0], robot[1]
+                robot[0],
+                robot[1]
             );
         };
         let summary = cuetrack::serve::run(&config, None, stop_on_signal()?, ready)?;
@@ -314,13 +316,15 @@ pub(crate) fn demo_command(args: DemoArgs) -> Result<()> {
         let mut value = serde_json::to_value(&metrics)?;
         value["frame_sets"] = summary.frame_sets.into();
         value["seconds"] = seconds.into();
-        println!("{value}");
+        outln!("{value}")?;
     } else {
-        println!(
+        outln!(
             "demo: {} frame sets of {} (seed {}) in {seconds:.1} s",
-            summary.frame_sets, args.scenario, args.seed
-        );
-        print!("{}", metrics.to_table());
+            summary.frame_sets,
+            args.scenario,
+            args.seed
+        )?;
+        out!("{}", metrics.to_table())?;
     }
     Ok(())
 }
@@ -339,9 +343,13 @@ pub(crate) fn stop_on_signal() -> Result<std::sync::Arc<std::sync::atomic::Atomi
     Ok(stop)
 }
 
+/// Where the servers listen, on stdout; a closed stdout does not stop them.
 pub(crate) fn print_ready(ready: &cuetrack::serve::Ready) {
     // The token is not put in the address: a browser would keep it in its history.
-    println!("GUI: http://{}/", ready.gui);
-    println!("robot link: {}", ready.link);
-    println!("control token: {}", ready.token);
+    let _ = outln!(
+        "GUI: http://{}/\nrobot link: {}\ncontrol token: {}",
+        ready.gui,
+        ready.link,
+        ready.token
+    );
 }

@@ -50,7 +50,7 @@ pub(crate) struct BackgroundArgs {
 pub(crate) fn synth_command(args: SynthArgs) -> Result<()> {
     if args.list {
         for (name, description) in synth::BUILTIN {
-            println!("{name:<16} {description}");
+            outln!("{name:<16} {description}")?;
         }
         return Ok(());
     }

@@ -173,7 +173,7 @@ fn camera_from_raw(c: &RawCamera) -> Result<Camera, (&'static str, String)> {
     let rotation = DMat3::from_cols_array_2d(&c.rotation).transpose();
     check_rotation(rotation).map_err(|m| ("rotation", m))?;
     let [k1, k2, p1, p2, k3] = c.distortion;
-    Ok(Camera::new(
+    let camera = Camera::new(
         c.name.as_str(),
         c.width_px,
         c.height_px,
@@ -187,7 +187,20 @@ fn camera_from_raw(c: &RawCamera) -> Result<Camera, (&'static str, String)> {
         Distortion { k1, k2, p1, p2, k3 },
         rotation,
         DVec3::from_array(c.translation_m),
-    ))
+    );
+    // The tracker's boxes stand on the floor (z = 0, z up) seen from above: a camera
+    // under it (a rig mirrored through the floor) would see them upside down.
+    let height_m = camera.centre_m().z;
+    if height_m <= 0.0 {
+        return Err((
+            "translation_m",
+            format!(
+                "puts the camera's centre at z = {height_m:.2} m, at or under the floor; cameras \
+                 look at the floor from above it (z up)"
+            ),
+        ));
+    }
+    Ok(camera)
 }
 
 /// Camera names become folder names (`frames/<camera>/`), so they must be plain: letters,
@@ -316,7 +329,7 @@ fx_px = 400.0
 fy_px = 400.0
 cx_px = 375.5
 cy_px = 239.5
-rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+rotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
 translation_m = [0.0, 0.0, 3.0]
 
 [[camera]]
@@ -328,7 +341,7 @@ fy_px = 400.0
 cx_px = 375.5
 cy_px = 239.5
 distortion = [-0.05, 0.0, 0.0, 0.0, 0.0]
-rotation = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+rotation = [[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
 translation_m = [0.0, 0.0, 3.0]
 "#;
 
@@ -370,18 +383,28 @@ translation_m = [0.0, 0.0, 3.0]
     fn validation_errors_name_camera_line_and_field() {
         let cases = [
             (
-                GOOD.replacen("[0.0, 1.0, 0.0], [-1.0", "[0.0, 1.1, 0.0], [-1.0", 1),
+                GOOD.replacen("[0.0, -1.0, 0.0], [-1.0", "[0.0, -1.1, 0.0], [-1.0", 1),
                 "rotation",
                 "orthonormal",
             ),
             (
                 GOOD.replacen(
+                    "[[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]",
                     "[[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]",
-                    "[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]",
                     1,
                 ),
                 "rotation",
                 "reflection",
+            ),
+            (
+                // Camera b mirrored through the floor: under it, looking up.
+                GOOD.replacen(
+                    "[[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]",
+                    "[[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]",
+                    1,
+                ),
+                "translation_m",
+                "under the floor",
             ),
             (
                 GOOD.replacen("fx_px = 400.0", "fx_px = -2.0", 1),

@@ -87,8 +87,11 @@ fn pair(
     Ok(by_number.into_iter().collect())
 }
 
+/// The largest capture time a recording may hold, in seconds (Unix times are about 2e9).
+pub const MAX_TIMESTAMP_S: f64 = 1e12;
+
 /// A recording's `timestamps.csv` (`frame,timestamp_s`): the frame sets it holds and their
-/// capture times.
+/// capture times, which must increase with the frame number.
 pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f64>, SourceError> {
     let text = std::fs::read_to_string(path).map_err(FileError::read(path))?;
     let mut stamps = std::collections::BTreeMap::new();
@@ -115,11 +118,29 @@ pub fn read_timestamps(path: &Path) -> Result<std::collections::BTreeMap<u64, f6
             .ok()
             .filter(|t: &f64| t.is_finite())
             .ok_or_else(|| bad("not a finite time"))?;
-        if stamps.insert(frame, t).is_some() {
+        if t.abs() > MAX_TIMESTAMP_S {
+            return Err(bad(&format!("a time beyond {MAX_TIMESTAMP_S:e} s")));
+        }
+        if stamps.insert(frame, (t, i)).is_some() {
             return Err(bad("frame listed twice"));
         }
     }
-    Ok(stamps)
+    let mut previous: Option<(u64, f64)> = None;
+    for (&frame, &(t, i)) in &stamps {
+        if let Some((before, t0)) = previous
+            && t <= t0
+        {
+            return Err(SourceError::File(FileError::content(
+                path.to_owned(),
+                format!(
+                    "line {}: frame {frame} at {t} s, not after frame {before} at {t0} s",
+                    i + 1
+                ),
+            )));
+        }
+        previous = Some((frame, t));
+    }
+    Ok(stamps.into_iter().map(|(f, (t, _))| (f, t)).collect())
 }
 
 /// The image files of one folder, sorted by name.
@@ -330,6 +351,37 @@ impl ImageFolders {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recording_timestamps_must_be_finite_and_increase() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("timestamps.csv");
+        let read = |body: &str| {
+            std::fs::write(&path, format!("frame,timestamp_s\n{body}")).unwrap();
+            read_timestamps(&path).map_err(|e| e.to_string())
+        };
+        let good = read("0,0.0\n2,0.08\n1,0.04\n").unwrap();
+        assert_eq!(
+            good.into_iter().collect::<Vec<_>>(),
+            [(0, 0.0), (1, 0.04), (2, 0.08)]
+        );
+        for (body, says) in [
+            ("0,0.0\n1,1e300\n", "line 3: a time beyond"),
+            ("0,0.0\n1,inf\n", "line 3: not a finite time"),
+            (
+                "0,0.5\n1,0.25\n",
+                "line 3: frame 1 at 0.25 s, not after frame 0 at 0.5 s",
+            ),
+            ("0,0.5\n1,0.5\n", "not after frame 0"),
+            ("0,0.0\n0,0.1\n", "frame listed twice"),
+        ] {
+            let e = read(body).unwrap_err();
+            assert!(
+                e.contains(says) && e.contains("timestamps.csv"),
+                "{body}: {e}"
+            );
+        }
+    }
 
     #[test]
     fn frame_numbers_are_the_last_digits_of_the_stem() {

@@ -83,13 +83,19 @@ impl FrameSource for Replay {
         self.emitted += 1;
         if self.paced {
             let now = Instant::now();
-            let offset = Duration::from_secs_f64(set.timestamp_s.max(0.0));
+            // A time too large for a duration (a forged file) is paced as a stall.
+            let offset =
+                Duration::try_from_secs_f64(set.timestamp_s.max(0.0)).unwrap_or(Duration::ZERO);
             let mut started = *self.started.get_or_insert(now);
-            if now.duration_since(started + offset).as_secs_f64() > STALL_S {
+            let due = started.checked_add(offset).unwrap_or(now);
+            if now.duration_since(due).as_secs_f64() > STALL_S {
                 started = now.checked_sub(offset).unwrap_or(now);
                 self.started = Some(started);
             }
-            if let Some(wait) = (started + offset).checked_duration_since(now) {
+            if let Some(wait) = started
+                .checked_add(offset)
+                .and_then(|due| due.checked_duration_since(now))
+            {
                 std::thread::sleep(wait);
             }
         }
