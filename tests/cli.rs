@@ -374,3 +374,30 @@ fn a_tracking_area_too_large_for_the_scan_grid_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn a_closed_stdout_ends_a_command_quietly() {
+    let (_dir, scene) = common::synth("pair-crossing", 3, 2);
+    let gt = scene.join("gt.csv");
+    for args in [
+        vec!["eval", "--gt", s(&gt), "--tracks", s(&gt)],
+        vec!["run", "--print-config"],
+        vec!["rig", "show", s(&scene.join("rig.toml"))],
+    ] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cuetrack"))
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The reader goes before the command writes: `cuetrack ... | true`.
+        drop(child.stdout.take());
+        let output = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            output.status.success() && !stderr.contains("panicked"),
+            "{args:?}: {}\n{stderr}",
+            output.status
+        );
+    }
+}
