@@ -181,11 +181,14 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
     let frames_s = frames.to_string();
     // A node stalled by a loaded machine must not count as down here: with a generous
     // silence the check is about the data, not the timing.
+    // The node key, made before the processes start (serve would make it, but the nodes
+    // may read it first).
+    cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
     let config = scene.join("serve.toml");
     std::fs::write(
         &config,
         format!(
-            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\n",
+            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\nkey_file = \"node.key\"\n",
             s(&rig),
             s(&background)
         ),
@@ -206,6 +209,7 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
         "--token",
         "test-token",
     ]);
+    let key = scene.join("node.key");
     let node = |cameras: &str| {
         spawn(&[
             "node",
@@ -219,6 +223,8 @@ fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
             cameras,
             "--connect",
             &endpoint,
+            "--node-key-file",
+            s(&key),
         ])
     };
     let a = node("north-east,north-west");
@@ -271,11 +277,14 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
     let split = scene.join("split.csv");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let (rig_path, background) = (scene.join("rig.toml"), scene.join("background"));
+    // The node key, made before the processes start (serve would make it, but the nodes
+    // may read it first).
+    let (node_key, _) = cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
     let config = scene.join("serve.toml");
     std::fs::write(
         &config,
         format!(
-            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\n\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
+            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\nkey_file = \"node.key\"\n\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
             s(&rig_path),
             s(&background)
         ),
@@ -312,12 +321,20 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
         args.extend_from_slice(extra);
         spawn(&args)
     };
-    let honest = node(&[]);
+    let key = s(&node_key.file).to_string();
+    let honest = node(&["--node-key-file", &key]);
+    // A stock node without the key: the tracker's listener refuses it.
+    let keyless = node(&[]);
     // A raw Zenoh client on the same endpoint: once the real node's feeds flow, one frame
     // set of empty rooms a billion seconds ahead with the last frame number, then one that
     // would move the frame index back.
     let rig = Rig::load(&rig_path).unwrap();
-    let session = cuetrack::node::open_session(&[], std::slice::from_ref(&endpoint)).unwrap();
+    let session = cuetrack::node::open_session(
+        &[],
+        std::slice::from_ref(&endpoint),
+        cuetrack::node::Auth::Client(&node_key),
+    )
+    .unwrap();
     let publishers: Vec<_> = rig
         .cameras()
         .iter()
@@ -345,7 +362,12 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
     }
     finish(honest, "node", 120);
     // A stock node with the same settings claiming cameras that the honest node holds.
-    let mut rogue = node(&["--cameras", "north-east,south-west"]);
+    let mut rogue = node(&[
+        "--cameras",
+        "north-east,south-west",
+        "--node-key-file",
+        &key,
+    ]);
     let asked = std::time::Instant::now();
     let rogue_failed = loop {
         if let Some(status) = rogue.try_wait().unwrap() {
@@ -361,6 +383,14 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
     assert!(
         rogue_failed && rogue_log.contains("is held by node"),
         "the second node was not refused:\n{rogue_log}"
+    );
+    let mut keyless = keyless;
+    keyless.kill().ok();
+    keyless.wait().ok();
+    let keyless_log = log_of(&mut keyless);
+    assert!(
+        !keyless_log.contains("the tracker took node"),
+        "a node without the key joined:\n{keyless_log}"
     );
     let stopped = Command::new("kill")
         .args(["-TERM", &tracker.id().to_string()])

@@ -36,6 +36,10 @@ pub(crate) struct NodeArgs {
     /// The site in the key expressions; the tracker's (default "default").
     #[arg(long, default_value = cuetrack::node::DEFAULT_SITE)]
     site: String,
+    /// The tracker's node key file (serve makes it and prints where): without the key the
+    /// tracker refuses the node.
+    #[arg(long, env = "CUETRACK_NODE_KEY_FILE")]
+    node_key_file: Option<PathBuf>,
     /// Tracker config (TOML): the same as the tracker's `[tracker]`, so that segmentation
     /// and the cues are the tracker's (default: the defaults).
     #[arg(long)]
@@ -87,7 +91,12 @@ pub(crate) fn node_command(args: NodeArgs) -> Result<()> {
         cameras.push(name.to_string());
         devices.push(device.to_string());
     }
+    let key = match &args.node_key_file {
+        Some(path) => Some(cuetrack::node::NodeKey::load(path)?),
+        None => None,
+    };
     let options = cuetrack::node::NodeOptions {
+        key,
         rig: args.rig,
         cameras,
         devices,

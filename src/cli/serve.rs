@@ -87,6 +87,11 @@ pub(crate) struct ServeArgs {
     /// With --nodes: the site in the key expressions (default "default").
     #[arg(long)]
     site: Option<String>,
+    /// With --nodes: the node key file, made (mode 0600) where it does not exist; every
+    /// node must present the key (default: the config's, else
+    /// ~/.local/state/cuetrack/node.key).
+    #[arg(long)]
+    node_key_file: Option<PathBuf>,
     /// Replay the input again and again.
     #[arg(long = "loop")]
     looping: bool,
@@ -185,6 +190,12 @@ pub(crate) fn serve_command(args: ServeArgs) -> Result<()> {
         match config.nodes.as_mut() {
             Some(nodes) => nodes.site = site,
             None => anyhow::bail!("serve: --site needs --nodes (or a [nodes] table)"),
+        }
+    }
+    if let Some(file) = args.node_key_file {
+        match config.nodes.as_mut() {
+            Some(nodes) => nodes.key_file = Some(file),
+            None => anyhow::bail!("serve: --node-key-file needs --nodes (or a [nodes] table)"),
         }
     }
     config.r#loop |= args.looping;

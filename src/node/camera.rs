@@ -34,6 +34,8 @@ pub struct NodeOptions {
     pub epoch_unix_s: Option<f64>,
     /// Stop after this many frames (default: the input's end).
     pub frames: Option<u64>,
+    /// The tracker's node key ([`super::key`]); without it the tracker refuses the node.
+    pub key: Option<super::NodeKey>,
 }
 
 /// What a node did.
@@ -109,7 +111,16 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
     let (mut source, at_source) = node_source(options, &paths, &full, &rig, &at)?;
     let mut tracker =
         crate::track::Tracker::new(rig.clone(), background, options.tracker.clone(), 0);
-    let session = open_session(&[], &options.connect)?;
+    let auth = match &options.key {
+        Some(key) => super::Auth::Client(key),
+        None => {
+            tracing::warn!(
+                "no node key (--node-key-file): a tracker with one, as every cuetrack serve has, refuses this node"
+            );
+            super::Auth::None
+        }
+    };
+    let session = open_session(&[], &options.connect, auth)?;
     let publishers = rig
         .cameras()
         .iter()
@@ -268,7 +279,9 @@ fn join(
             }
         }
         if waited.elapsed() > Duration::from_secs(10) {
-            tracing::info!("still waiting for the tracker");
+            tracing::info!(
+                "still waiting for the tracker (one that is up refuses a node without its node key)"
+            );
             waited = Instant::now();
         }
         std::thread::sleep(Duration::from_millis(100));

@@ -22,6 +22,7 @@
 pub mod assemble;
 pub mod camera;
 pub mod join;
+pub mod key;
 pub mod tracker;
 
 use zenoh::Wait;
@@ -29,6 +30,7 @@ use zenoh::Wait;
 pub use crate::track::feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use assemble::{Assembler, AssemblyParams, Pushed};
 pub use camera::{NodeOptions, NodeSummary, node_cameras, node_rig, part_of, run_node};
+pub use key::NodeKey;
 pub use tracker::{NodeSource, TargetsPublisher};
 
 use crate::source::SourceError;
@@ -52,6 +54,8 @@ pub enum NodeError {
     },
     #[error("the tracker refused this node: {0}")]
     Refused(String),
+    #[error(transparent)]
+    Key(#[from] crate::files::FileError),
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
     #[error(transparent)]
@@ -81,17 +85,45 @@ pub fn targets_key(site: &str) -> String {
     format!("cuetrack/{site}/targets")
 }
 
+/// How a session authenticates ([`key`]).
+#[derive(Debug, Clone, Copy)]
+pub enum Auth<'a> {
+    /// The tracker's listener: every connection must present this key.
+    Listener(&'a NodeKey),
+    /// A node (or any client) presenting this key.
+    Client(&'a NodeKey),
+    /// Presenting none: a tracker refuses it.
+    None,
+}
+
 /// A Zenoh session in peer mode without multicast scouting, listening on `listen` and
-/// connecting to `connect` (endpoints such as `tcp/127.0.0.1:7447`).
-pub fn open_session(listen: &[String], connect: &[String]) -> Result<zenoh::Session, NodeError> {
+/// connecting to `connect` (endpoints such as `tcp/127.0.0.1:7447`), authenticated by
+/// `auth`.
+pub fn open_session(
+    listen: &[String],
+    connect: &[String],
+    auth: Auth<'_>,
+) -> Result<zenoh::Session, NodeError> {
     let mut config = zenoh::Config::default();
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-    let settings = [
+    let text = |s: &str| serde_json::to_string(s).unwrap_or_default();
+    let mut settings = vec![
         ("mode", "\"peer\"".to_string()),
         ("scouting/multicast/enabled", "false".to_string()),
         ("listen/endpoints", json(listen)),
         ("connect/endpoints", json(connect)),
     ];
+    match auth {
+        Auth::Listener(key) => settings.push((
+            "transport/auth/usrpwd/dictionary_file",
+            text(&key.file.display().to_string()),
+        )),
+        Auth::Client(key) => {
+            settings.push(("transport/auth/usrpwd/user", text(key::KEY_USER)));
+            settings.push(("transport/auth/usrpwd/password", text(key.secret())));
+        }
+        Auth::None => {}
+    }
     for (key, value) in settings {
         config
             .insert_json5(key, &value)

@@ -8,7 +8,8 @@ use zenoh::Wait;
 use super::assemble::{self, Assembler, AssemblyParams, Pushed};
 use super::join::{self, Hello, NODE_ID_BYTES, Welcome};
 use super::{
-    CameraFeed, NodeError, check_chunk, open_session, targets_key, unix_now_s, zenoh_error,
+    Auth, CameraFeed, NodeError, NodeKey, check_chunk, open_session, targets_key, unix_now_s,
+    zenoh_error,
 };
 use crate::rig::Rig;
 use crate::source::SourceError;
@@ -91,13 +92,14 @@ impl NodeSource {
         tracker: &crate::track::TrackerConfig,
         listen: &str,
         site: &str,
+        key: &NodeKey,
         params: AssemblyParams,
     ) -> Result<(NodeSource, TargetsPublisher), NodeError> {
         check_chunk("site", site)?;
         for c in rig.cameras() {
             check_chunk("camera", c.name())?;
         }
-        let session = open_session(&[listen.to_string()], &[])?;
+        let session = open_session(&[listen.to_string()], &[], Auth::Listener(key))?;
         let prefix = format!("cuetrack/{site}/cameras/");
         let subscriber = session
             .declare_subscriber(format!("{prefix}*"))

@@ -132,6 +132,11 @@ pub struct NodesConfig {
     /// How long the first frame set waits for cameras never heard from.
     #[serde(default = "default_startup_ms")]
     pub startup_ms: f64,
+    /// The node key's file: every node must present the key (`cuetrack node
+    /// --node-key-file`). Made (mode 0600) where it does not exist; default
+    /// `$XDG_STATE_HOME/cuetrack/node.key` (`~/.local/state/cuetrack/node.key`).
+    #[serde(default)]
+    pub key_file: Option<PathBuf>,
 }
 
 fn default_site() -> String {
@@ -158,7 +163,27 @@ impl NodesConfig {
             tolerance_ms: default_tolerance_ms(),
             silent_ms: default_silent_ms(),
             startup_ms: default_startup_ms(),
+            key_file: None,
         }
+    }
+
+    /// The node key: `key_file`'s, or the default file's, made now where it does not
+    /// exist (and said so).
+    pub fn node_key(&self) -> Result<crate::node::NodeKey, crate::files::FileError> {
+        let file = self
+            .key_file
+            .clone()
+            .unwrap_or_else(crate::node::key::default_key_file);
+        let (key, made) = crate::node::NodeKey::load_or_create(&file)?;
+        if made {
+            tracing::info!("made a new node key in {}", file.display());
+        }
+        tracing::info!(
+            "node key: {} (each node needs it: cuetrack node --node-key-file {})",
+            file.display(),
+            file.display()
+        );
+        Ok(key)
     }
 
     pub fn params(&self) -> crate::node::AssemblyParams {
@@ -249,6 +274,7 @@ impl ServeConfig {
                 *p = base.join(&*p);
             }
         }
+        let key_file = config.nodes.as_mut().and_then(|n| n.key_file.as_mut());
         for p in [
             &mut config.out,
             &mut config.token_file,
@@ -257,6 +283,7 @@ impl ServeConfig {
         ]
         .into_iter()
         .flatten()
+        .chain(key_file)
         {
             if p.is_relative() {
                 *p = base.join(&*p);

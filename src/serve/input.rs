@@ -21,11 +21,13 @@ pub fn open(
     Ok(match (given, &config.nodes) {
         (Some(s), _) => (Box::new(ImageInput(s)), None),
         (None, Some(nodes)) => {
+            let key = nodes.node_key().map_err(crate::node::NodeError::from)?;
             let (source, publisher) = NodeSource::open(
                 rig,
                 &config.tracker,
                 &nodes.listen,
                 &nodes.site,
+                &key,
                 nodes.params(),
             )?;
             (Box::new(source), Some(publisher))
