@@ -36,8 +36,8 @@ pub(crate) struct NodeArgs {
     /// The site in the key expressions; the tracker's (default "default").
     #[arg(long, default_value = cuetrack::node::DEFAULT_SITE)]
     site: String,
-    /// The tracker's node key file (serve makes it and prints where): without the key the
-    /// tracker refuses the node.
+    /// The tracker's node key file (serve makes it and prints where). Default: none, and
+    /// a tracker refuses a node without its key.
     #[arg(long, env = "CUETRACK_NODE_KEY_FILE")]
     node_key_file: Option<PathBuf>,
     /// Tracker config (TOML): the same as the tracker's `[tracker]`, so that segmentation
