@@ -45,7 +45,7 @@ impl Default for UpkeepParams {
 impl UpkeepParams {
     /// The range of each field (`[background]`).
     pub const RANGES: &'static [(&'static str, Range)] = &[
-        ("absorb_s", Range::above(0.0, 86_400.0)),
+        ("absorb_s", Range::above(0.0, 1e9)),
         ("guard_margin", Range::closed(0.0, 10.0)),
     ];
 }

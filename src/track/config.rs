@@ -231,7 +231,8 @@ impl TrackerConfig {
         ("swap_within_m", Range::closed(0.0, 10.0)),
         ("swap_appearance_margin", Range::closed(0.0, f64::INFINITY)),
         ("object_frames", Range::closed(0.0, 1e6)),
-        ("still_object_s", Range::above(0.0, 86_400.0)),
+        // 1e9 (three decades) in effect turns the rule off.
+        ("still_object_s", Range::above(0.0, 1e9)),
     ];
 
     /// Every table's ranges.
