@@ -234,7 +234,11 @@ fn bad_input_errors_name_the_file_and_camera() {
     // A tracker config with an unknown field, and one with a value it cannot run with.
     for (name, text, expect) in [
         ("typo.toml", "particels = 10\n", "particels"),
-        ("zero.toml", "lambda = 0.0\n", "lambda must be positive"),
+        (
+            "zero.toml",
+            "lambda = 0.0\n",
+            "lambda is 0, outside its range (0, 100]",
+        ),
     ] {
         let config = dir.path().join(name);
         std::fs::write(&config, text).unwrap();
