@@ -230,9 +230,10 @@ impl Shared {
     }
 
     fn handle(&self, request: Request, outbox: &Outbox) -> Reply {
-        if let Some(token) = request.token()
-            && lock(&self.safety).token_matches(token)
-        {
+        let token_ok = request
+            .token()
+            .is_some_and(|token| lock(&self.safety).token_matches(token));
+        if token_ok {
             outbox.authenticated.store(true, Ordering::Relaxed);
         }
         match request {
@@ -244,8 +245,8 @@ impl Shared {
                 },
             },
             Request::Targets { seq, selected_only } => self.targets_reply(seq, selected_only),
-            Request::Select { seq, ids, token } => {
-                if !lock(&self.safety).token_matches(&token) {
+            Request::Select { seq, ids, .. } => {
+                if !token_ok {
                     return Reply::Error {
                         seq,
                         message: "select refused: wrong control token".into(),

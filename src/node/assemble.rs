@@ -131,9 +131,23 @@ impl Assembler {
         Err(why)
     }
 
-    /// When camera `camera`'s latest feed was taken.
-    pub fn heard_at(&self, camera: usize) -> Option<Instant> {
-        self.cameras.get(camera)?.heard.map(|(when, _, _)| when)
+    /// Whether a node that took camera `camera` at `since` is still there: its feeds
+    /// have come within [`AssemblyParams::silent_s`], or, before its first, the start's
+    /// grace ([`AssemblyParams::startup_s`], at least the silence) has not run out.
+    pub fn live_since(&self, camera: usize, since: Instant, now: Instant) -> bool {
+        let heard = self
+            .cameras
+            .get(camera)
+            .and_then(|s| s.heard)
+            .map(|(when, _, _)| when)
+            .filter(|&when| when >= since);
+        match heard {
+            Some(when) => now.duration_since(when).as_secs_f64() < self.params.silent_s,
+            None => {
+                now.duration_since(since).as_secs_f64()
+                    < self.params.silent_s.max(self.params.startup_s)
+            }
+        }
     }
 
     /// Takes camera `camera`'s feed (`camera` in rig order, `< cameras`).

@@ -41,8 +41,6 @@ pub struct NodeSource {
     front: String,
     /// Per camera: the node that holds it, and when it joined.
     holders: Vec<Option<(String, Instant)>>,
-    silent: Duration,
-    startup: Duration,
     assembler: Assembler,
     prefix: String,
     traffic: Vec<Traffic>,
@@ -128,8 +126,6 @@ impl NodeSource {
                 rig: rig.clone(),
                 front: join::front_settings(tracker),
                 holders: vec![None; n],
-                silent: Duration::from_secs_f64(params.silent_s),
-                startup: Duration::from_secs_f64(params.silent_s.max(params.startup_s)),
                 assembler: Assembler::new(n, params, Instant::now()),
                 prefix,
                 traffic: vec![Traffic::default(); n],
@@ -158,12 +154,9 @@ impl NodeSource {
             let verdict = hello.and_then(|hello| {
                 let at = join::judge(&hello, &self.rig, &self.front, |c| {
                     let (node, joined) = self.holders[c].as_ref()?;
-                    // A holder whose camera has gone silent has gone (a restarted node
-                    // takes over); one that has sent nothing yet has the start's grace.
-                    let alive = match self.assembler.heard_at(c).filter(|h| h >= joined) {
-                        Some(heard) => now.duration_since(heard) < self.silent,
-                        None => now.duration_since(*joined) < self.startup,
-                    };
+                    // A holder whose camera has gone silent has gone: a restarted node
+                    // takes over.
+                    let alive = self.assembler.live_since(c, *joined, now);
                     (alive && *node != hello.node).then(|| node.clone())
                 })
                 .map_err(|why| format!("node {}: {why}", hello.node))?;
