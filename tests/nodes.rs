@@ -6,7 +6,7 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 
@@ -167,75 +167,117 @@ fn finish(mut child: Child, what: &str, limit_s: u64) -> String {
     }
 }
 
-#[test]
-fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
-    let frames = 40;
-    let (_dir, scene) = synth("four-people", 11, frames);
-    let single = scene.join("single.csv");
-    let as_nodes = scene.join("as-nodes.toml");
-    std::fs::write(&as_nodes, AS_NODES).unwrap();
-    run(&scene, &single, &["--config", s(&as_nodes)]);
-    let split = scene.join("split.csv");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let (rig, background) = (scene.join("rig.toml"), scene.join("background"));
-    let frames_s = frames.to_string();
-    // A node stalled by a loaded machine must not count as down here: with a generous
-    // silence the check is about the data, not the timing.
-    // The node key, made before the processes start (serve would make it, but the nodes
-    // may read it first).
-    cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
-    let config = scene.join("serve.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\nkey_file = \"node.key\"\n",
-            s(&rig),
-            s(&background)
-        ),
-    )
-    .unwrap();
-    let tracker = spawn(&[
-        "serve",
-        "--config",
-        s(&config),
-        "--out",
-        s(&split),
-        "--frames",
-        &frames_s,
-        "--link",
-        "127.0.0.1:0",
-        "--gui",
-        "127.0.0.1:0",
-        "--token",
-        "test-token",
-    ]);
-    let key = scene.join("node.key");
-    let node = |cameras: &str| {
-        spawn(&[
+/// A scene set up for `serve --nodes` and `cuetrack node` processes on loopback: `run`'s
+/// tracks of it with the nodes' settings, a free endpoint, the node key and a serve
+/// config that listens there, with `tracker` (TOML) after it.
+struct OverZenoh {
+    _dir: tempfile::TempDir,
+    scene: PathBuf,
+    /// `run`'s tracks, and serve's.
+    single: PathBuf,
+    split: PathBuf,
+    endpoint: String,
+    key: cuetrack::node::NodeKey,
+    config: PathBuf,
+    /// The nodes' settings as a tracker config file.
+    as_nodes: PathBuf,
+}
+
+impl OverZenoh {
+    fn new(seed: u64, frames: u32, tracker: &str) -> OverZenoh {
+        let (dir, scene) = synth("four-people", seed, frames);
+        let single = scene.join("single.csv");
+        let as_nodes = scene.join("as-nodes.toml");
+        std::fs::write(&as_nodes, AS_NODES).unwrap();
+        run(&scene, &single, &["--config", s(&as_nodes)]);
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        // The node key, made before the processes start (serve would make it, but the
+        // nodes may read it first).
+        let (key, _) = cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
+        // A node stalled by a loaded machine must not count as down here: with a generous
+        // silence the check is about the data, not the timing.
+        let config = scene.join("serve.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\nkey_file = \"node.key\"\n{tracker}",
+                s(&scene.join("rig.toml")),
+                s(&scene.join("background"))
+            ),
+        )
+        .unwrap();
+        OverZenoh {
+            _dir: dir,
+            split: scene.join("split.csv"),
+            scene,
+            single,
+            endpoint,
+            key,
+            config,
+            as_nodes,
+        }
+    }
+
+    /// `serve --nodes` on the config, writing the split tracks, with `extra` options.
+    fn serve(&self, extra: &[&str]) -> Child {
+        let mut args = vec![
+            "serve",
+            "--config",
+            s(&self.config),
+            "--out",
+            s(&self.split),
+            "--link",
+            "127.0.0.1:0",
+            "--gui",
+            "127.0.0.1:0",
+            "--token",
+            "test-token",
+        ];
+        args.extend_from_slice(extra);
+        spawn(&args)
+    }
+
+    /// A node replaying the scene to the endpoint, with `extra` options.
+    fn node(&self, extra: &[&str]) -> Child {
+        let (rig, background) = (self.scene.join("rig.toml"), self.scene.join("background"));
+        let mut args = vec![
             "node",
             "--rig",
             s(&rig),
             "--background",
             s(&background),
             "--input",
-            s(&scene),
-            "--cameras",
-            cameras,
+            s(&self.scene),
             "--connect",
-            &endpoint,
-            "--node-key-file",
-            s(&key),
-        ])
-    };
+            &self.endpoint,
+        ];
+        args.extend_from_slice(extra);
+        spawn(&args)
+    }
+
+    /// `run`'s tracks and serve's.
+    fn tracks(&self) -> (String, String) {
+        (
+            std::fs::read_to_string(&self.single).unwrap(),
+            std::fs::read_to_string(&self.split).unwrap(),
+        )
+    }
+}
+
+#[test]
+fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
+    let frames = 40;
+    let z = OverZenoh::new(11, frames, "");
+    let frames_s = frames.to_string();
+    let tracker = z.serve(&["--frames", &frames_s]);
+    let key = s(&z.key.file);
+    let node = |cameras: &str| z.node(&["--cameras", cameras, "--node-key-file", key]);
     let a = node("north-east,north-west");
     let b = node("south-west,south-east");
     let log = finish(tracker, "serve --nodes", 300);
     finish(a, "node north-east,north-west", 60);
     finish(b, "node south-west,south-east", 60);
-    let (x, y) = (
-        std::fs::read_to_string(&single).unwrap(),
-        std::fs::read_to_string(&split).unwrap(),
-    );
+    let (x, y) = z.tracks();
     assert!(
         x == y,
         "the split run's tracks differ from run's\nserve log:\n{log}"
@@ -268,71 +310,30 @@ fn empty_room_feed(camera: &str, (w, h): (u32, u32), frame: u64, capture_s: f64)
 
 #[test]
 fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
-    let frames = 60;
-    let (_dir, scene) = synth("four-people", 12, frames);
-    let single = scene.join("single.csv");
-    let as_nodes = scene.join("as-nodes.toml");
-    std::fs::write(&as_nodes, AS_NODES).unwrap();
-    run(&scene, &single, &["--config", s(&as_nodes)]);
-    let split = scene.join("split.csv");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let (rig_path, background) = (scene.join("rig.toml"), scene.join("background"));
-    // The node key, made before the processes start (serve would make it, but the nodes
-    // may read it first).
-    let (node_key, _) = cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
-    let config = scene.join("serve.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "rig = {:?}\ninput = \"\"\nbackground = {:?}\n\n[nodes]\nlisten = {endpoint:?}\nsilent_ms = 60000.0\nstartup_ms = 60000.0\nkey_file = \"node.key\"\n\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
-            s(&rig_path),
-            s(&background)
-        ),
-    )
-    .unwrap();
+    let z = OverZenoh::new(
+        12,
+        60,
+        "\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
+    );
     // Served until stopped, so that the rogues below come while it runs.
-    let tracker = spawn(&[
-        "serve",
-        "--config",
-        s(&config),
-        "--out",
-        s(&split),
-        "--link",
-        "127.0.0.1:0",
-        "--gui",
-        "127.0.0.1:0",
-        "--token",
-        "test-token",
-    ]);
+    let tracker = z.serve(&[]);
     let node = |extra: &[&str]| {
-        let mut args = vec![
-            "node",
-            "--rig",
-            s(&rig_path),
-            "--background",
-            s(&background),
-            "--input",
-            s(&scene),
-            "--connect",
-            &endpoint,
-            "--config",
-            s(&as_nodes),
-        ];
+        let mut args = vec!["--config", s(&z.as_nodes)];
         args.extend_from_slice(extra);
-        spawn(&args)
+        z.node(&args)
     };
-    let key = s(&node_key.file).to_string();
-    let honest = node(&["--node-key-file", &key]);
+    let key = s(&z.key.file);
+    let honest = node(&["--node-key-file", key]);
     // A stock node without the key: the tracker's listener refuses it.
     let keyless = node(&[]);
     // A raw Zenoh client on the same endpoint: once the real node's feeds flow, one frame
     // set of empty rooms a billion seconds ahead with the last frame number, then one that
     // would move the frame index back.
-    let rig = Rig::load(&rig_path).unwrap();
+    let rig = Rig::load(&z.scene.join("rig.toml")).unwrap();
     let session = cuetrack::node::open_session(
         &[],
-        std::slice::from_ref(&endpoint),
-        cuetrack::node::Auth::Client(&node_key),
+        std::slice::from_ref(&z.endpoint),
+        cuetrack::node::Auth::Client(&z.key),
     )
     .unwrap();
     let publishers: Vec<_> = rig
@@ -362,12 +363,7 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
     }
     finish(honest, "node", 120);
     // A stock node with the same settings claiming cameras that the honest node holds.
-    let mut rogue = node(&[
-        "--cameras",
-        "north-east,south-west",
-        "--node-key-file",
-        &key,
-    ]);
+    let mut rogue = node(&["--cameras", "north-east,south-west", "--node-key-file", key]);
     let asked = std::time::Instant::now();
     let rogue_failed = loop {
         if let Some(status) = rogue.try_wait().unwrap() {
@@ -398,10 +394,7 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
         .unwrap();
     assert!(stopped.success());
     let log = finish(tracker, "serve --nodes", 60);
-    let (x, y) = (
-        std::fs::read_to_string(&single).unwrap(),
-        std::fs::read_to_string(&split).unwrap(),
-    );
+    let (x, y) = z.tracks();
     assert!(
         x == y,
         "the forgeries changed the tracks\nserve log:\n{log}"
