@@ -57,7 +57,8 @@ fn slow_post(addr: SocketAddr, token: Option<&str>, length: usize) -> TcpStream 
 #[test]
 fn slow_bodies_neither_freeze_the_gui_nor_keep_serve_from_stopping() {
     let (_dir, scene) = synth("single", 3, 20);
-    let served = serve(&scene, |_| {});
+    // Bodies being read are being answered: only the global cap is tested here.
+    let served = serve(&scene, |c| c.limits.gui_connections_per_peer = 64);
     let gui = served.gui;
     let held: Vec<TcpStream> = (0..16).map(|_| slow_post(gui, Some(TOKEN), 1000)).collect();
     let host = gui.to_string();
@@ -81,6 +82,58 @@ fn slow_bodies_neither_freeze_the_gui_nor_keep_serve_from_stopping() {
         stopping.elapsed()
     );
     drop(held);
+}
+
+/// A connection that sends the start of a request header and then nothing.
+fn slowloris(addr: SocketAddr) -> Option<TcpStream> {
+    let mut stream = TcpStream::connect(addr).ok()?;
+    stream
+        .write_all(format!("GET /api/state HTTP/1.1\r\nHost: {addr}\r\nX-a: ").as_bytes())
+        .ok()?;
+    Some(stream)
+}
+
+#[test]
+fn a_slowloris_that_renews_its_connections_does_not_starve_the_gui() {
+    let (_dir, scene) = synth("single", 3, 20);
+    let served = serve(&scene, |_| {});
+    let gui = served.gui;
+    let caps = cuetrack::limits::Limits::default();
+    // More half-sent headers than the GUI holds, renewed as soon as one is closed.
+    let stop = Arc::new(AtomicBool::new(false));
+    let attacker = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut held: Vec<TcpStream> = Vec::new();
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                held.retain(|s| {
+                    let mut b = [0u8; 1];
+                    s.set_nonblocking(true).ok();
+                    !matches!((&*s).read(&mut b), Ok(0) | Ok(_))
+                });
+                while held.len() < caps.gui_connections + 8 {
+                    match slowloris(gui) {
+                        Some(s) => held.push(s),
+                        None => break,
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        })
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    let host = gui.to_string();
+    let answered = (0..40)
+        .filter(|_| {
+            let status = get_status(gui, "/api/state", &host, Duration::from_secs(2));
+            std::thread::sleep(Duration::from_millis(50));
+            status == Some(200)
+        })
+        .count();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    attacker.join().unwrap();
+    assert_eq!(answered, 40, "polls answered under a slowloris");
+    served.finish();
 }
 
 #[test]
@@ -251,8 +304,12 @@ fn link_connections_beyond_the_limit_are_told_and_closed() {
 
 #[test]
 fn subscribers_without_the_token_cannot_lock_the_robot_out() {
-    let server = link(cuetrack::limits::Limits::default());
     let limit = cuetrack::limits::Limits::default().link_connections;
+    // As if from as many addresses: the share of one address is not what is tested here.
+    let server = link(cuetrack::limits::Limits {
+        link_connections_per_peer: limit,
+        ..Default::default()
+    });
     // Every slot held by a subscriber that never presents the token.
     let squatters: Vec<TcpStream> = (0..limit)
         .map(|_| {
@@ -308,6 +365,54 @@ fn subscribers_without_the_token_cannot_lock_the_robot_out() {
         "{refused}"
     );
     drop((squatters, newcomers));
+}
+
+#[test]
+fn one_address_holds_only_its_share_of_the_link() {
+    let server = link(cuetrack::limits::Limits {
+        link_connections_per_peer: 2,
+        ..Default::default()
+    });
+    let greeted = |c: &TcpStream| {
+        let mut line = String::new();
+        lines(c).read_line(&mut line).unwrap();
+    };
+    let auth = |c: &TcpStream| {
+        (&*c)
+            .write_all(format!("{{\"request\":\"auth\",\"token\":\"{TOKEN}\"}}\n").as_bytes())
+            .unwrap();
+        assert_eq!(next_reply(&mut lines(c)).unwrap()["reply"], "authenticated");
+    };
+    // Two without the token: a third from the same address closes the oldest.
+    let first = TcpStream::connect(server.local_addr()).unwrap();
+    greeted(&first);
+    let second = TcpStream::connect(server.local_addr()).unwrap();
+    greeted(&second);
+    let third = TcpStream::connect(server.local_addr()).unwrap();
+    greeted(&third);
+    let told = next_reply(&mut lines(&first)).expect("told");
+    assert!(
+        told["message"]
+            .as_str()
+            .unwrap()
+            .contains("of this address"),
+        "{told}"
+    );
+    assert!(next_reply(&mut lines(&first)).is_none(), "then closed");
+    // Both left hold the token: one more from that address is refused.
+    auth(&second);
+    auth(&third);
+    let fourth = TcpStream::connect(server.local_addr()).unwrap();
+    let refused = next_reply(&mut lines(&fourth)).expect("a refusal");
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("connection limit per address (2)"),
+        "{refused}"
+    );
+    (&second).write_all(b"{\"request\":\"safety\"}\n").unwrap();
+    assert_eq!(next_reply(&mut lines(&second)).unwrap()["reply"], "safety");
 }
 
 #[test]
@@ -492,5 +597,99 @@ fn a_source_stuck_for_good_asserts_the_stop_and_does_not_keep_serve_from_stoppin
         stopping.elapsed() < Duration::from_secs(2),
         "{:?}",
         stopping.elapsed()
+    );
+}
+
+/// The JSON body of one GET, or `None` when no whole reply came within `within`.
+fn get_json(addr: SocketAddr, path: &str, within: Duration) -> Option<Value> {
+    let mut stream = TcpStream::connect(addr).ok()?;
+    stream.set_read_timeout(Some(within)).ok()?;
+    let head = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    stream.write_all(head.as_bytes()).ok()?;
+    let mut reply = Vec::new();
+    let _ = stream.read_to_end(&mut reply);
+    let text = String::from_utf8_lossy(&reply);
+    serde_json::from_str(text.split_once("\r\n\r\n")?.1).ok()
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn idle_link_connections_cannot_take_the_descriptors_that_cameras_need() {
+    let (_dir, scene) = synth("single", 4, 20);
+    let (link, gui) = (free_port(), free_port());
+    let link_addr: SocketAddr = format!("127.0.0.1:{link}").parse().unwrap();
+    let gui_addr: SocketAddr = format!("127.0.0.1:{gui}").parse().unwrap();
+    let mut serve = std::process::Command::new("prlimit")
+        .arg("--nofile=256:256")
+        .arg(env!("CARGO_BIN_EXE_cuetrack"))
+        .args(["serve", "--loop", "--token", TOKEN])
+        .arg("--rig")
+        .arg(scene.join("rig.toml"))
+        .arg("--background")
+        .arg(scene.join("background"))
+        .arg("--input")
+        .arg(&scene)
+        .args([
+            "--link",
+            &link_addr.to_string(),
+            "--gui",
+            &gui_addr.to_string(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("prlimit and cuetrack start");
+    let state = |within| get_json(gui_addr, "/api/state", within);
+    let started = Instant::now();
+    let first = loop {
+        if let Some(s) =
+            state(Duration::from_secs(5)).filter(|s| s["view"]["frame"].as_u64() > Some(0))
+        {
+            break s;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "serve never tracked"
+        );
+        assert!(serve.try_wait().unwrap().is_none(), "serve exited");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // 300 connections that never send a request: more than the descriptors left.
+    let idle: Vec<TcpStream> = (0..300)
+        .filter_map(|_| TcpStream::connect(link_addr).ok())
+        .collect();
+    std::thread::sleep(Duration::from_secs(3));
+    let frame = |s: &Value| s["view"]["frame"].as_u64().unwrap_or(0);
+    let mut last = first;
+    for _ in 0..5 {
+        let now = state(Duration::from_secs(10)).expect("the GUI answers");
+        assert!(serve.try_wait().unwrap().is_none(), "serve stays up");
+        assert!(frame(&now) > frame(&last), "frame sets keep coming: {now}");
+        let live = now["view"]["cameras_live"].as_array().unwrap();
+        assert!(
+            live.iter().all(|l| l.as_bool() == Some(true)),
+            "every camera reads: {now}"
+        );
+        last = now;
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    drop(idle);
+    serve.kill().unwrap();
+    let mut log = String::new();
+    serve.stderr.take().unwrap().read_to_string(&mut log).ok();
+    assert!(
+        !log.contains("dropped") && !log.contains("Too many open files"),
+        "{log}"
+    );
+    assert!(
+        log.contains("descriptor limit (256)"),
+        "the caps were fitted: {log}"
     );
 }

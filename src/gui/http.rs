@@ -2,8 +2,11 @@
 //! so that every limit of the resource budget is one setting or one timer, and a slow
 //! client costs a parked task, never a thread.
 //!
-//! - At most `limits.gui_connections` connections at once; one more gets a 503 and is
-//!   closed.
+//! - At most `limits.gui_connections` connections at once, `gui_connections_per_peer` of
+//!   them from one address. A newcomer past either closes the oldest connection (of that
+//!   address) whose request header has not arrived yet, which is what a slowloris holds;
+//!   where all are being answered it gets a 503 and is closed (a flood of them closed
+//!   unanswered, so that refusing holds few descriptors).
 //! - Each connection serves one request (`Connection: close`), and the whole exchange
 //!   (header, body, reply) must finish within `limits.slow_client_timeout_s`; hyper also
 //!   closes a connection whose header has not arrived by then.
@@ -18,9 +21,9 @@
 //! on the blocking pool since a camera view may need a JPEG encoding.
 
 use std::convert::Infallible;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -40,6 +43,9 @@ const ROUTE_THREADS: usize = 2;
 
 pub(super) struct HttpHits {
     pub connections: LimitHits,
+    pub per_peer: LimitHits,
+    pub evicted: LimitHits,
+    pub accept: LimitHits,
     pub slow: LimitHits,
     pub body: LimitHits,
     pub host: LimitHits,
@@ -49,6 +55,11 @@ impl HttpHits {
     pub fn new() -> HttpHits {
         HttpHits {
             connections: LimitHits::new("GUI connections (limits.gui_connections)"),
+            per_peer: LimitHits::new(
+                "GUI connections from one address (limits.gui_connections_per_peer)",
+            ),
+            evicted: LimitHits::new("GUI connection still sending its header, closed to make room"),
+            accept: LimitHits::new("GUI accept failed (out of descriptors?)"),
             slow: LimitHits::new("GUI slow client (limits.slow_client_timeout_s)"),
             body: LimitHits::new("GUI request body (limits.max_body_bytes)"),
             host: LimitHits::new("GUI Host header not this machine"),
@@ -56,10 +67,18 @@ impl HttpHits {
     }
 
     pub fn counts(&self) -> Vec<(&'static str, u64)> {
-        [&self.connections, &self.slow, &self.body, &self.host]
-            .iter()
-            .map(|h| (h.what(), h.count()))
-            .collect()
+        [
+            &self.connections,
+            &self.per_peer,
+            &self.evicted,
+            &self.accept,
+            &self.slow,
+            &self.body,
+            &self.host,
+        ]
+        .iter()
+        .map(|h| (h.what(), h.count()))
+        .collect()
     }
 }
 
@@ -127,15 +146,103 @@ impl Http {
     }
 }
 
+/// Refusals (503) being written at once; past that, a connection is closed unanswered.
+pub const REFUSING: usize = crate::limits::GUI_REFUSING;
+/// Connections closed to make room that may still be ending at once.
+pub const CLOSING: usize = crate::limits::GUI_CLOSING;
+
+/// One connection held.
+struct Held {
+    id: u64,
+    peer: IpAddr,
+    opened: std::time::Instant,
+    /// Its request's header has arrived (hyper called the service).
+    answering: AtomicBool,
+    /// Raised to close it to make room.
+    close: Notify,
+}
+
+/// The connections held, so that a full server can make room: a newcomer past the cap
+/// (or its address's share) closes the oldest connection whose request header has not
+/// arrived yet, which is what a slowloris holds; where every one is being answered, the
+/// newcomer gets 503.
+#[derive(Default)]
+struct Registry {
+    held: std::sync::Mutex<(u64, Vec<Arc<Held>>)>,
+    closing: std::sync::atomic::AtomicUsize,
+}
+
+enum Crowded {
+    Peer,
+    All,
+    /// There is one to close, but [`CLOSING`] are closing already.
+    Closing,
+}
+
+impl Registry {
+    fn admit(&self, peer: IpAddr, limits: &Limits) -> Result<Arc<Held>, Crowded> {
+        let mut guard = crate::sync::lock(&self.held);
+        let (next, held) = &mut *guard;
+        let from_peer = held.iter().filter(|h| h.peer == peer).count();
+        let full = if from_peer >= limits.gui_connections_per_peer {
+            Some(Crowded::Peer)
+        } else if held.len() >= limits.gui_connections {
+            Some(Crowded::All)
+        } else {
+            None
+        };
+        if let Some(full) = full {
+            let oldest = held
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| matches!(full, Crowded::All) || h.peer == peer)
+                .filter(|(_, h)| !h.answering.load(Ordering::Relaxed))
+                .min_by_key(|(_, h)| h.opened)
+                .map(|(i, _)| i);
+            match oldest {
+                Some(_) if self.closing.load(Ordering::Relaxed) >= CLOSING => {
+                    return Err(Crowded::Closing);
+                }
+                Some(i) => {
+                    let evicted = held.swap_remove(i);
+                    self.closing.fetch_add(1, Ordering::Relaxed);
+                    evicted.close.notify_one();
+                }
+                None => return Err(full),
+            }
+        }
+        *next += 1;
+        let h = Arc::new(Held {
+            id: *next,
+            peer,
+            opened: std::time::Instant::now(),
+            answering: AtomicBool::new(false),
+            close: Notify::new(),
+        });
+        held.push(h.clone());
+        Ok(h)
+    }
+
+    /// `h` has ended; `closed` where it was closed to make room.
+    fn ended(&self, h: &Held, closed: bool) {
+        if closed {
+            self.closing.fetch_sub(1, Ordering::Relaxed);
+        } else {
+            crate::sync::lock(&self.held).1.retain(|o| o.id != h.id);
+        }
+    }
+}
+
 async fn accept_loop(listener: tokio::net::TcpListener, shared: Arc<Shared>, limits: Limits) {
-    let permits = Arc::new(Semaphore::new(limits.gui_connections));
+    let refusing = Arc::new(Semaphore::new(REFUSING));
+    let registry = Arc::new(Registry::default());
     let limits = Arc::new(limits);
     loop {
         let (mut stream, peer) = match listener.accept().await {
             Ok(c) => c,
             Err(e) => {
                 // Out of descriptors, most likely: wait instead of spinning.
-                tracing::warn!("GUI: accept failed: {e}");
+                shared.http_hits.accept.hit(&e.to_string());
                 tokio::time::sleep(Duration::from_millis(100)).await;
                 continue;
             }
@@ -143,27 +250,45 @@ async fn accept_loop(listener: tokio::net::TcpListener, shared: Arc<Shared>, lim
         if shared.shutdown.load(Ordering::Relaxed) {
             return;
         }
-        let Ok(permit) = permits.clone().try_acquire_owned() else {
-            shared.http_hits.connections.hit(&format!(
-                "{peer}: {} connections held",
-                limits.gui_connections
-            ));
-            tokio::spawn(async move {
-                let refusal = "HTTP/1.1 503 Service Unavailable\r\nConnection: close\r\nContent-Length: 0\r\nRetry-After: 1\r\n\r\n";
-                let _ = tokio::time::timeout(
-                    Duration::from_secs(1),
-                    stream.write_all(refusal.as_bytes()),
-                )
-                .await;
-            });
-            continue;
+        // Connections closing to make room end within a turn of the runtime: let them.
+        let mut admitted = registry.admit(peer.ip(), &limits);
+        for _ in 0..CLOSING {
+            if !matches!(admitted, Err(Crowded::Closing)) {
+                break;
+            }
+            tokio::task::yield_now().await;
+            admitted = registry.admit(peer.ip(), &limits);
+        }
+        let held = match admitted {
+            Ok(held) => held,
+            Err(full) => {
+                let (hits, cap) = match full {
+                    Crowded::Peer => (&shared.http_hits.per_peer, limits.gui_connections_per_peer),
+                    Crowded::All | Crowded::Closing => {
+                        (&shared.http_hits.connections, limits.gui_connections)
+                    }
+                };
+                hits.hit(&format!("{peer}: {cap} connections held"));
+                // Told so, within bounds: a flood of refusals must not hold descriptors.
+                let Ok(refusal) = refusing.clone().try_acquire_owned() else {
+                    continue;
+                };
+                tokio::spawn(async move {
+                    let text = "HTTP/1.1 503 Service Unavailable\r\nConnection: close\r\nContent-Length: 0\r\nRetry-After: 1\r\n\r\n";
+                    let write = stream.write_all(text.as_bytes());
+                    let _ = tokio::time::timeout(Duration::from_secs(1), write).await;
+                    drop(refusal);
+                });
+                continue;
+            }
         };
-        let (shared, limits) = (shared.clone(), limits.clone());
+        let (shared, limits, registry) = (shared.clone(), limits.clone(), registry.clone());
         tokio::spawn(async move {
             let deadline = limits.slow_client_timeout();
             let service = {
-                let (shared, limits) = (shared.clone(), limits.clone());
+                let (shared, limits, held) = (shared.clone(), limits.clone(), held.clone());
                 hyper::service::service_fn(move |request| {
+                    held.answering.store(true, Ordering::Relaxed);
                     let (shared, limits) = (shared.clone(), limits.clone());
                     async move { Ok::<_, Infallible>(respond(&shared, &limits, request).await) }
                 })
@@ -174,13 +299,22 @@ async fn accept_loop(listener: tokio::net::TcpListener, shared: Arc<Shared>, lim
                 .max_buf_size(limits.max_header_bytes)
                 .keep_alive(false)
                 .serve_connection(TokioIo::new(stream), service);
-            match tokio::time::timeout(deadline, connection).await {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) if e.is_timeout() => shared.http_hits.slow.hit(&format!("{peer}")),
-                Ok(Err(e)) => tracing::debug!("GUI: {peer}: {e}"),
-                Err(_) => shared.http_hits.slow.hit(&format!("{peer}")),
-            }
-            drop(permit);
+            let closed = tokio::select! {
+                served = tokio::time::timeout(deadline, connection) => {
+                    match served {
+                        Ok(Ok(())) => {}
+                        Ok(Err(e)) if e.is_timeout() => shared.http_hits.slow.hit(&format!("{peer}")),
+                        Ok(Err(e)) => tracing::debug!("GUI: {peer}: {e}"),
+                        Err(_) => shared.http_hits.slow.hit(&format!("{peer}")),
+                    }
+                    false
+                }
+                _ = held.close.notified() => {
+                    shared.http_hits.evicted.hit(&format!("{peer}"));
+                    true
+                }
+            };
+            registry.ended(&held, closed);
         });
     }
 }

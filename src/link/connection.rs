@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
@@ -18,25 +18,28 @@ pub(super) fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     let mut connections: Vec<JoinHandle<()>> = Vec::new();
     while !shared.shutdown.load(Ordering::Relaxed) {
         match listener.accept() {
-            Ok((stream, peer)) => {
-                let held = shared.connections.load(Ordering::Relaxed);
-                let limit = shared.limits.link_connections;
-                // A full link makes room by closing its oldest connection without the
-                // token; the ones closing still count, up to EVICTING over the limit.
-                if held >= limit && (held >= limit + EVICTING || !evict_one(&shared)) {
-                    refuse(stream, peer, &shared);
-                } else {
+            Ok((stream, peer)) => match admit(&shared, peer.ip()) {
+                Ok(()) => {
                     shared.connections.fetch_add(1, Ordering::Relaxed);
+                    *lock(&shared.per_peer).entry(peer.ip()).or_default() += 1;
                     let shared = shared.clone();
                     connections.push(std::thread::spawn(move || {
                         serve(stream, peer, &shared);
                         shared.connections.fetch_sub(1, Ordering::Relaxed);
+                        let mut per_peer = lock(&shared.per_peer);
+                        if let Some(n) = per_peer.get_mut(&peer.ip()) {
+                            *n -= 1;
+                            if *n == 0 {
+                                per_peer.remove(&peer.ip());
+                            }
+                        }
                     }));
                 }
-            }
+                Err(message) => refuse(stream, message),
+            },
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::sleep(POLL / 10),
             Err(e) => {
-                tracing::warn!("robot link: accept failed: {e}");
+                shared.hits.accept.hit(&e.to_string());
                 std::thread::sleep(POLL);
             }
         }
@@ -47,28 +50,75 @@ pub(super) fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     }
 }
 
-/// How many connections over `link_connections` may be closing to make room at once.
-const EVICTING: usize = 16;
+/// How many connections over `link_connections` (or over a peer's share) may be closing
+/// to make room at once.
+const EVICTING: usize = crate::limits::LINK_EVICTING;
 
-/// Closes the oldest connection that has not presented the control token, telling it why;
-/// `false` where every connection has.
-fn evict_one(shared: &Shared) -> bool {
+/// Whether a connection from `peer` may be served: a peer at its share, or a full link,
+/// makes room by closing the oldest connection (of that peer, or of all) without the
+/// token; the ones closing still count, up to [`EVICTING`] over. The refusal's message
+/// otherwise.
+fn admit(shared: &Shared, peer: IpAddr) -> Result<(), String> {
+    let held = shared.connections.load(Ordering::Relaxed);
+    let limit = shared.limits.link_connections;
+    let from_peer = lock(&shared.per_peer).get(&peer).copied().unwrap_or(0);
+    let share = shared.limits.link_connections_per_peer;
+    if from_peer >= share {
+        if from_peer < share + EVICTING && evict_one(shared, Some(peer)) {
+            return Ok(());
+        }
+        shared
+            .hits
+            .per_peer
+            .hit(&format!("{peer}: {share} connections held"));
+        return Err(format!(
+            "connection limit per address ({share}) reached for {peer}; closing"
+        ));
+    }
+    if held >= limit {
+        if held < limit + EVICTING && evict_one(shared, None) {
+            return Ok(());
+        }
+        shared
+            .hits
+            .connections
+            .hit(&format!("{peer}: {limit} connections held"));
+        return Err(format!("connection limit ({limit}) reached; closing"));
+    }
+    Ok(())
+}
+
+/// Closes the oldest connection (from `peer`, where given) that has not presented the
+/// control token, telling it why; `false` where every one has.
+fn evict_one(shared: &Shared, peer: Option<IpAddr>) -> bool {
     let outboxes = lock(&shared.outboxes);
     let Some(oldest) = outboxes
         .iter()
+        .filter(|o| peer.is_none_or(|p| o.peer == p))
         .filter(|o| !o.authenticated.load(Ordering::Relaxed) && !o.evicted.load(Ordering::Relaxed))
         .min_by_key(|o| o.opened)
     else {
         return false;
     };
     oldest.evicted.store(true, Ordering::Relaxed);
-    let limit = shared.limits.link_connections;
-    shared.hits.connections.hit(&format!(
-        "{limit} connections held: closed the oldest without the token"
+    let (limit, hits) = match peer {
+        Some(_) => (
+            shared.limits.link_connections_per_peer,
+            &shared.hits.per_peer,
+        ),
+        None => (shared.limits.link_connections, &shared.hits.connections),
+    };
+    let whose = if peer.is_some() {
+        " of this address"
+    } else {
+        ""
+    };
+    hits.hit(&format!(
+        "{limit} connections{whose} held: closed the oldest without the token"
     ));
     let message = format!(
-        "connection limit ({limit}) reached: closing this connection, which has not presented \
-         the control token (auth), to make room"
+        "connection limit{whose} ({limit}) reached: closing this connection, which has not \
+         presented the control token (auth), to make room"
     );
     let mut state = lock(&oldest.lines);
     state
@@ -81,13 +131,7 @@ fn evict_one(shared: &Shared) -> bool {
 
 /// One connection too many: told so and closed, from the accepting thread, without
 /// waiting on it.
-fn refuse(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
-    let limit = shared.limits.link_connections;
-    shared
-        .hits
-        .connections
-        .hit(&format!("{peer}: {limit} connections held"));
-    let message = format!("connection limit ({limit}) reached; closing");
+fn refuse(stream: TcpStream, message: String) {
     let _ = stream.set_nonblocking(true);
     let _ = (&stream).write_all(Reply::Error { seq: None, message }.to_line().as_bytes());
     let _ = stream.shutdown(std::net::Shutdown::Both);
@@ -114,6 +158,7 @@ fn serve(stream: TcpStream, peer: SocketAddr, shared: &Arc<Shared>) {
         }),
         ready: Condvar::new(),
         opened: Instant::now(),
+        peer: peer.ip(),
         authenticated: std::sync::atomic::AtomicBool::new(false),
         evicted: std::sync::atomic::AtomicBool::new(false),
     });

@@ -85,8 +85,9 @@ pub struct TargetSnapshot {
 struct Outbox {
     lines: Mutex<OutboxState>,
     ready: Condvar,
-    /// When it was accepted.
+    /// When it was accepted, and from where.
     opened: Instant,
+    peer: std::net::IpAddr,
     /// It has presented the control token (`auth`, or a `select` or `reset` with it): a
     /// full link never closes it to make room.
     authenticated: AtomicBool,
@@ -105,6 +106,8 @@ struct OutboxState {
 
 struct LinkHits {
     connections: LimitHits,
+    per_peer: LimitHits,
+    accept: LimitHits,
     idle: LimitHits,
     dropped: LimitHits,
     slow: LimitHits,
@@ -136,6 +139,8 @@ struct Shared {
     clock: Instant,
     limits: Limits,
     connections: AtomicUsize,
+    /// Connections held per peer address.
+    per_peer: Mutex<std::collections::HashMap<std::net::IpAddr, usize>>,
     hits: LinkHits,
     /// The latched stop's cause as last logged: a stop is logged once, not at every change
     /// of the hazards under it.
@@ -329,10 +334,18 @@ impl LinkHandle {
     /// Per limit of the link's budget, how often it was hit.
     pub fn limit_counts(&self) -> Vec<(&'static str, u64)> {
         let h = &self.shared.hits;
-        [&h.connections, &h.idle, &h.dropped, &h.slow, &h.line]
-            .iter()
-            .map(|h| (h.what(), h.count()))
-            .collect()
+        [
+            &h.connections,
+            &h.per_peer,
+            &h.accept,
+            &h.idle,
+            &h.dropped,
+            &h.slow,
+            &h.line,
+        ]
+        .iter()
+        .map(|h| (h.what(), h.count()))
+        .collect()
     }
 }
 
@@ -377,9 +390,14 @@ impl LinkServer {
             clock: Instant::now(),
             limits,
             connections: AtomicUsize::new(0),
+            per_peer: Mutex::new(Default::default()),
             logged_stop: Mutex::new(None),
             hits: LinkHits {
                 connections: LimitHits::new("robot link connections (limits.link_connections)"),
+                per_peer: LimitHits::new(
+                    "robot link connections from one address (limits.link_connections_per_peer)",
+                ),
+                accept: LimitHits::new("robot link accept failed (out of descriptors?)"),
                 idle: LimitHits::new("robot link idle connection (limits.idle_timeout_s)"),
                 dropped: LimitHits::new("robot link lines dropped for a client not reading"),
                 slow: LimitHits::new("robot link client not reading, disconnected"),

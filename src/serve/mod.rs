@@ -80,6 +80,8 @@ pub enum ServeError {
     Backend(#[from] crate::track::BackendError),
     #[error(transparent)]
     Gui(#[from] crate::gui::GuiError),
+    #[error("serve: {0}")]
+    Descriptors(#[from] crate::limits::DescriptorShortage),
 }
 
 impl From<crate::node::NodeError> for ServeError {
@@ -104,6 +106,32 @@ pub struct Ready {
     pub token: String,
 }
 
+/// `config` with its connection caps fitted to the process's descriptor limit (raised to
+/// the hard limit first), so that clients can never take the descriptors that cameras,
+/// files and the recording need.
+fn fit_descriptors(config: &ServeConfig, cameras: usize) -> Result<ServeConfig, ServeError> {
+    let (limit, raised_from) = crate::limits::raise_descriptor_limit();
+    if let Some(soft) = raised_from {
+        tracing::debug!("descriptor limit raised from {soft} to {limit}");
+    }
+    let limits = config.limits.fit_descriptors(cameras, limit)?;
+    if limits != config.limits {
+        tracing::warn!(
+            "the descriptor limit ({limit}) holds {} robot link and {} GUI connections, not \
+             the {} and {} configured (raise it to {} for those)",
+            limits.link_connections,
+            limits.gui_connections,
+            config.limits.link_connections,
+            config.limits.gui_connections,
+            config.limits.descriptors_needed(cameras)
+        );
+    }
+    Ok(ServeConfig {
+        limits,
+        ..config.clone()
+    })
+}
+
 /// Runs until the source ends, `config.frames` frame sets are done, or `stop` is raised.
 /// `on_ready` is called once the link and the GUI listen, before the first frame set.
 /// `source` replaces the one the config names.
@@ -121,6 +149,7 @@ pub fn run(
         background: config.background.clone(),
     };
     let rig = paths.load_rig()?;
+    let config = &fit_descriptors(config, rig.cameras().len())?;
     let background = paths.load_background(&rig)?;
     // A looping replay of an input of known length starts over every `pass_len` sets.
     let pass_len = (source.is_none() && config.r#loop && config.restart_each_pass)

@@ -21,6 +21,7 @@ const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 pub struct ImageFolders {
     cameras: Vec<String>,
+    drops: super::DropLog,
     sizes_px: Vec<(u32, u32)>,
     sets: Vec<PairedFiles>,
     fps: f64,
@@ -240,6 +241,7 @@ impl ImageFolders {
         }
         Ok(ImageFolders {
             cameras: names,
+            drops: Default::default(),
             sizes_px,
             sets,
             fps,
@@ -305,7 +307,7 @@ impl FrameSource for ImageFolders {
                 None => Err(format!("no image for frame set {index} in its folder")),
             })
             .collect();
-        assemble(index, timestamp_s, &self.cameras, images).map(Some)
+        assemble(index, timestamp_s, &self.cameras, images, &mut self.drops).map(Some)
     }
 
     fn len_hint(&self) -> Option<u64> {

@@ -213,13 +213,65 @@ fn synth_fps(path: &Path) -> Option<f64> {
     value.get("fps")?.as_float().filter(|f| *f > 0.0)
 }
 
+/// How often a camera that keeps dropping its frames is logged again.
+const DROPS_RELOG: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// What is logged of cameras dropping their frames: the first drop of a spell, with its
+/// reason, then at most once a minute with a count, and the end of the spell; never once
+/// per frame set (a camera that cannot be read for minutes must not flood the log).
+#[derive(Debug, Default)]
+pub(crate) struct DropLog {
+    /// Per camera in a spell of drops: its first frame set, drops since, and when last
+    /// logged.
+    spells: std::collections::HashMap<String, (u64, u64, std::time::Instant)>,
+}
+
+impl DropLog {
+    /// Camera `name` dropped frame set `index` for `why`; whether it was logged.
+    pub(crate) fn dropped(&mut self, index: u64, name: &str, why: &str) -> bool {
+        let now = std::time::Instant::now();
+        match self.spells.get_mut(name) {
+            None => {
+                tracing::warn!("frame set {index}: camera \"{name}\" dropped: {why}");
+                self.spells.insert(name.to_string(), (index, 1, now));
+                true
+            }
+            Some((since, count, logged)) => {
+                *count += 1;
+                if now.duration_since(*logged) < DROPS_RELOG {
+                    return false;
+                }
+                *logged = now;
+                tracing::warn!(
+                    "frame set {index}: camera \"{name}\" dropped {count} frame sets since \
+                     frame set {since}; the latest: {why}"
+                );
+                true
+            }
+        }
+    }
+
+    /// Camera `name` delivered frame set `index`; whether the end of a spell was logged.
+    pub(crate) fn delivered(&mut self, index: u64, name: &str) -> bool {
+        let Some((since, count, _)) = self.spells.remove(name) else {
+            return false;
+        };
+        tracing::info!(
+            "frame set {index}: camera \"{name}\" delivers again, after {count} dropped \
+             frame set(s) since {since}"
+        );
+        true
+    }
+}
+
 /// Combines per-camera results into a frame set, applying the [`min_cameras`] rule.
-/// `reasons` holds, per dropped camera, why it was dropped.
+/// `reasons` holds, per dropped camera, why it was dropped; `drops` logs them.
 pub(crate) fn assemble(
     index: u64,
     timestamp_s: f64,
     cameras: &[String],
     images: Vec<Result<RgbImage, String>>,
+    drops: &mut DropLog,
 ) -> Result<FrameSet, SourceError> {
     let mut reasons = Vec::new();
     let mut missing = Vec::with_capacity(images.len());
@@ -228,11 +280,12 @@ pub(crate) fn assemble(
         .zip(cameras)
         .map(|(r, name)| match r {
             Ok(image) => {
+                drops.delivered(index, name);
                 missing.push(None);
                 Some(image)
             }
             Err(why) => {
-                tracing::warn!("frame set {index}: camera \"{name}\" dropped: {why}");
+                drops.dropped(index, name, &why);
                 reasons.push(format!("{name}: {why}"));
                 missing.push(Some(why));
                 None
@@ -285,4 +338,25 @@ pub fn open_cameras(paths: &[String], rig: &Rig) -> Result<Box<dyn FrameSource>,
 #[cfg(not(feature = "v4l"))]
 pub fn open_cameras(_paths: &[String], _rig: &Rig) -> Result<Box<dyn FrameSource>, SourceError> {
     Err(SourceError::NoLiveCameras)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_camera_that_keeps_dropping_is_logged_once_per_spell() {
+        let mut drops = DropLog::default();
+        let logged: usize = (0..500)
+            .map(|i| drops.dropped(i, "north", &format!("{i:06}.png: Too many open files")))
+            .filter(|&l| l)
+            .count();
+        assert_eq!(logged, 1, "one line for 500 drops in a minute");
+        // Another camera's spell is its own.
+        assert!(drops.dropped(500, "south", "gone"));
+        // The spell ends once, and the next drop starts a new one.
+        assert!(drops.delivered(501, "north"));
+        assert!(!drops.delivered(502, "north"));
+        assert!(drops.dropped(503, "north", "gone"));
+    }
 }

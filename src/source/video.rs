@@ -13,6 +13,7 @@ use crate::rig::Rig;
 
 pub struct VideoFiles {
     cameras: Vec<String>,
+    drops: super::DropLog,
     streams: Vec<Stream>,
     fps: f64,
     frames_hint: Option<u64>,
@@ -153,6 +154,7 @@ impl VideoFiles {
         }
         Ok(VideoFiles {
             cameras: rig.cameras().iter().map(|c| c.name().to_owned()).collect(),
+            drops: Default::default(),
             streams,
             fps: fps.unwrap_or(DEFAULT_FPS),
             frames_hint,
@@ -217,7 +219,14 @@ impl FrameSource for VideoFiles {
             return Ok(None);
         }
         self.next += 1;
-        assemble(index, index as f64 / self.fps, &self.cameras, images).map(Some)
+        assemble(
+            index,
+            index as f64 / self.fps,
+            &self.cameras,
+            images,
+            &mut self.drops,
+        )
+        .map(Some)
     }
 
     fn len_hint(&self) -> Option<u64> {
