@@ -115,6 +115,14 @@ fn nodes_in_process_give_the_tracks_of_one_tracker() {
     );
 }
 
+/// The process tests take turns: on a small machine, a flood measured beside other
+/// trackers and nodes measures the machine.
+static PROCESSES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn take_turn() -> std::sync::MutexGuard<'static, ()> {
+    PROCESSES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_cuetrack")
 }
@@ -166,6 +174,9 @@ fn finish(mut child: Child, what: &str, limit_s: u64) -> String {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
 }
+
+/// [`AS_NODES`] as serve's `[tracker]`.
+const AS_TRACKER: &str = "\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n";
 
 /// A scene set up for `serve --nodes` and `cuetrack node` processes on loopback: `run`'s
 /// tracks of it with the nodes' settings, a free endpoint, the node key and a serve
@@ -266,6 +277,7 @@ impl OverZenoh {
 
 #[test]
 fn nodes_over_zenoh_on_loopback_write_the_tracks_of_run() {
+    let _turn = take_turn();
     let frames = 40;
     let z = OverZenoh::new(11, frames, "");
     let frames_s = frames.to_string();
@@ -310,11 +322,8 @@ fn empty_room_feed(camera: &str, (w, h): (u32, u32), frame: u64, capture_s: f64)
 
 #[test]
 fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
-    let z = OverZenoh::new(
-        12,
-        60,
-        "\n[tracker.segment]\nfollow_local_light = false\n[tracker.background]\nkeep_up = false\n[tracker.detect]\nmax_lit_share = 1.0\n",
-    );
+    let _turn = take_turn();
+    let z = OverZenoh::new(12, 60, AS_TRACKER);
     // Served until stopped, so that the rogues below come while it runs.
     let tracker = z.serve(&[]);
     let node = |extra: &[&str]| {
@@ -406,5 +415,230 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
     assert!(
         log.contains("join refused"),
         "the rogue's join went unreported:\n{log}"
+    );
+}
+
+fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+/// Sends SIGTERM to `child`.
+fn terminate(child: &Child) {
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+}
+
+#[test]
+fn a_node_whose_clock_is_far_ahead_loses_only_its_own_cameras() {
+    let _turn = take_turn();
+    let frames = 40;
+    let z = OverZenoh::new(13, 60, AS_TRACKER);
+    // A camera whose node joined but sends nothing is lost after 4 s, not a minute.
+    let config = std::fs::read_to_string(&z.config)
+        .unwrap()
+        .replace("silent_ms = 60000.0", "silent_ms = 2000.0")
+        .replace("startup_ms = 60000.0", "startup_ms = 4000.0");
+    std::fs::write(&z.config, config).unwrap();
+    let frames_s = frames.to_string();
+    let tracker = z.serve(&["--frames", &frames_s]);
+    let key = s(&z.key.file);
+    let honest = z.node(&[
+        "--cameras",
+        "north-east,north-west,south-west",
+        "--node-key-file",
+        key,
+        "--config",
+        s(&z.as_nodes),
+    ]);
+    // Its first frame is due a million seconds from now.
+    let far = format!("{:.3}", unix_now_s() + 1e6);
+    let ahead = z.node(&[
+        "--cameras",
+        "south-east",
+        "--node-key-file",
+        key,
+        "--config",
+        s(&z.as_nodes),
+        "--epoch",
+        &far,
+    ]);
+    let log = finish(tracker, "serve --nodes", 180);
+    finish(honest, "the honest node", 60);
+    // The node far ahead stops when told, however far ahead its next frame is.
+    terminate(&ahead);
+    let ahead_log = finish(ahead, "the node far ahead", 10);
+    assert!(
+        ahead_log.contains("--epoch is ahead of this clock"),
+        "{ahead_log}"
+    );
+    assert!(
+        log.contains("camera south-east lost: its node has not been heard from"),
+        "the far node's camera was not reported lost:\n{log}"
+    );
+    for camera in ["north-east", "north-west", "south-west"] {
+        assert!(
+            !log.contains(&format!("camera {camera} lost")),
+            "{camera} was lost:\n{log}"
+        );
+    }
+    // Tracking went on with the other cameras: the people of the scene are tracked
+    // through the frame sets served.
+    let (_, split) = z.tracks();
+    let rows = split.lines().skip(1).count();
+    let tracked_sets: std::collections::BTreeSet<&str> = split
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next())
+        .collect();
+    assert!(
+        rows >= frames as usize && tracked_sets.len() >= frames as usize / 2,
+        "{rows} rows over {} frame sets:\n{log}",
+        tracked_sets.len()
+    );
+}
+
+/// Resident memory of process `pid`, in bytes.
+fn rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
+}
+
+#[test]
+fn a_node_publishing_at_ten_times_its_rate_keeps_serve_bounded() {
+    let _turn = take_turn();
+    let z = OverZenoh::new(14, 40, AS_TRACKER);
+    let tracker = z.serve(&[]);
+    // The scene's feeds as a node with the tracker's settings computes them.
+    let rig = Rig::load(&z.scene.join("rig.toml")).unwrap();
+    let background = BackgroundModel::open(&z.scene.join("background"), &rig).unwrap();
+    let mut front = Tracker::new(rig.clone(), background, config("colour,edges"), 0);
+    let mut source = Replay::open(&z.scene, &rig, false).unwrap().unpaced();
+    let mut feeds: Vec<Vec<CameraFeed>> = Vec::new();
+    while let Some(set) = source.next_set().unwrap() {
+        feeds.push(front.front(&set).into_iter().map(Option::unwrap).collect());
+    }
+    // Two nodes join as nodes do, with the key and the tracker's rig and settings: one of
+    // three cameras at their rate, and one of north-east at ten times it.
+    let session = cuetrack::node::open_session(
+        &[],
+        std::slice::from_ref(&z.endpoint),
+        cuetrack::node::Auth::Client(&z.key),
+    )
+    .unwrap();
+    let join = |cameras: &[&str]| {
+        let hello = cuetrack::node::join::Hello {
+            version: cuetrack::node::join::JOIN_VERSION,
+            node: cuetrack::node::join::new_node_id(),
+            cameras: cameras.iter().map(|c| c.to_string()).collect(),
+            rig: cuetrack::rig::rig_to_toml(&rig),
+            front: cuetrack::node::join::front_settings(&config("colour,edges")),
+        };
+        let joined = (0..100).any(|_| {
+            use zenoh::Wait;
+            let replies = session
+                .get(cuetrack::node::join::join_key(cuetrack::node::DEFAULT_SITE))
+                .payload(serde_json::to_vec(&hello).unwrap())
+                .timeout(std::time::Duration::from_secs(1))
+                .wait()
+                .unwrap();
+            let answer = replies.recv().ok().and_then(|r| r.result().ok().cloned());
+            let accepted = answer.is_some_and(|s| {
+                matches!(
+                    serde_json::from_slice(&s.payload().to_bytes()),
+                    Ok(cuetrack::node::join::Welcome::Accepted)
+                )
+            });
+            if !accepted {
+                std::thread::sleep(std::time::Duration::from_millis(200));
+            }
+            accepted
+        });
+        assert!(joined, "the tracker took the node of {cameras:?}");
+        hello.node
+    };
+    let steady = join(&["north-west", "south-west", "south-east"]);
+    let flood = join(&["north-east"]);
+    let publishers: Vec<_> = rig
+        .cameras()
+        .iter()
+        .map(|c| {
+            use zenoh::Wait;
+            let key = cuetrack::node::camera_key(cuetrack::node::DEFAULT_SITE, c.name());
+            let node = if c.name() == "north-east" {
+                &flood
+            } else {
+                &steady
+            };
+            (session.declare_publisher(key).wait().unwrap(), node.clone())
+        })
+        .collect();
+    // 25 frames a second is the rate; north-east sends 250, each with its own capture time
+    // and frame number, for 60 s, the frames of the scene over and over.
+    let start = unix_now_s();
+    let (mut sent, mut peak) = (0u64, 0u64);
+    let clock = std::time::Instant::now();
+    let mut next_look = 0.0;
+    while clock.elapsed().as_secs_f64() < 60.0 {
+        let frame = sent;
+        let set = &feeds[(frame as usize / 10) % feeds.len()];
+        for (feed, (publisher, node)) in set.iter().zip(&publishers) {
+            use zenoh::Wait;
+            if node == &steady && frame % 10 != 0 {
+                continue;
+            }
+            let mut feed = feed.clone();
+            feed.frame = frame;
+            feed.capture_s = start + frame as f64 / 250.0;
+            let mut attachment = unix_now_s().to_le_bytes().to_vec();
+            attachment.extend_from_slice(node.as_bytes());
+            publisher
+                .put(feed.encode())
+                .attachment(attachment)
+                .wait()
+                .unwrap();
+        }
+        sent += 1;
+        let due = sent as f64 / 250.0;
+        let ahead = due - clock.elapsed().as_secs_f64();
+        if ahead > 0.0 {
+            std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+        }
+        if clock.elapsed().as_secs_f64() >= next_look {
+            peak = peak.max(rss_bytes(tracker.id()));
+            next_look += 1.0;
+        }
+    }
+    let rate = sent as f64 / clock.elapsed().as_secs_f64();
+    drop(publishers);
+    drop(session);
+    terminate(&tracker);
+    let log = finish(tracker, "serve --nodes", 60);
+    let (_, split) = z.tracks();
+    let sets: std::collections::BTreeSet<&str> = split
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next())
+        .collect();
+    eprintln!(
+        "north-east at {rate:.0} feeds/s for 60 s; serve's peak resident memory {:.0} MB; {} frame sets tracked",
+        peak as f64 / 1e6,
+        sets.len()
+    );
+    assert!(rate > 200.0, "the flood reached {rate:.0} feeds/s");
+    assert!(peak < 1 << 30, "serve reached {peak} bytes:\n{log}");
+    assert!(
+        sets.len() >= 60,
+        "tracking went on ({} sets):\n{log}",
+        sets.len()
     );
 }

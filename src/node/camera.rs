@@ -13,6 +13,11 @@ use crate::rig::Rig;
 use crate::scene::ScenePaths;
 use crate::source::{FrameSet, FrameSource, SourceError};
 
+/// A paced frame due further ahead than this is warned of.
+const FAR_AHEAD_S: f64 = 60.0;
+/// How often a node waiting for a frame's time looks for a stop.
+const STOP_POLL: Duration = Duration::from_millis(100);
+
 /// Where a node's frames come from, and how fast they go out.
 #[derive(Debug, Clone)]
 pub struct NodeOptions {
@@ -149,6 +154,7 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
     let mut summary = NodeSummary::default();
     let live = !options.devices.is_empty();
     let mut wall_offset: Option<f64> = None;
+    let mut warned_ahead = false;
     while !stop.load(Ordering::Relaxed) && options.frames.is_none_or(|n| summary.frames < n) {
         // A node started late (or restarted) joins at the frame due now.
         if let Some(epoch) = options.epoch_unix_s {
@@ -171,8 +177,25 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
                 summary.skipped += 1;
                 continue;
             }
-            if ahead > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(ahead));
+            if ahead > FAR_AHEAD_S && !warned_ahead {
+                tracing::warn!(
+                    "frame {} is due {ahead:.0} s from now (--epoch is ahead of this clock); \
+                     the tracker counts these cameras lost until then",
+                    set.index
+                );
+                warned_ahead = true;
+            }
+            // In slices, so that a stop is heard however far ahead the frame is.
+            let due_at = Instant::now() + Duration::from_secs_f64(ahead.clamp(0.0, 1e9));
+            while !stop.load(Ordering::Relaxed) && Instant::now() < due_at {
+                std::thread::sleep(
+                    due_at
+                        .saturating_duration_since(Instant::now())
+                        .min(STOP_POLL),
+                );
+            }
+            if stop.load(Ordering::Relaxed) {
+                break;
             }
         }
         let mut feeds = tracker.front(&part_of(&set, &at_source));

@@ -340,6 +340,22 @@ impl InputSource for NodeSource {
                     }
                 }
                 let needed = crate::source::min_cameras(self.cameras.len());
+                // A set of too few cameras whose others have later frames already (a
+                // camera sending faster than the rest, or out of step with them) is not
+                // a loss of cameras: its feeds are dropped and counted as skipped.
+                let others_ahead = set
+                    .missing
+                    .iter()
+                    .flatten()
+                    .all(|why| why == assemble::SKIPPED);
+                if set.available() < needed && others_ahead {
+                    for (c, feed) in set.feeds.iter().enumerate() {
+                        if feed.is_some() {
+                            self.traffic[c].skipped += 1;
+                        }
+                    }
+                    continue;
+                }
                 if set.available() < needed {
                     return Err(SourceError::TooFewCameras {
                         index: set.index,
