@@ -88,6 +88,41 @@ fn a_recording_replays_through_run_with_identical_tracks() {
         "6",
     ]);
     assert_ne!(std::fs::read_to_string(&other).unwrap(), recorded);
+    // A changed file of the recording is warned of, and --strict refuses to replay it.
+    let manifest = std::fs::read_to_string(record.join("recording.toml")).unwrap();
+    assert!(manifest.contains("tracker_toml = \"sha256:"), "{manifest}");
+    let strict = |what: &str| {
+        let out = dir.path().join("strict.csv");
+        let e = common::fails(&["run", "--input", s(&record), "--out", s(&out), "--strict"]);
+        assert!(
+            e.contains(what) && e.contains("has changed since it was recorded"),
+            "{e}"
+        );
+    };
+    let tracker_toml = record.join("tracker.toml");
+    let original = std::fs::read_to_string(&tracker_toml).unwrap();
+    std::fs::write(
+        &tracker_toml,
+        original.replace("particles = 600", "particles = 300"),
+    )
+    .unwrap();
+    let warned = common::cuetrack(&["run", "--input", s(&record), "--out", s(&other)]);
+    assert!(warned.status.success());
+    let log = String::from_utf8_lossy(&warned.stderr);
+    assert!(
+        log.contains("tracker.toml has changed since it was recorded"),
+        "{log}"
+    );
+    strict("tracker.toml");
+    std::fs::write(&tracker_toml, &original).unwrap();
+    let rig_toml = record.join("rig.toml");
+    let rig = std::fs::read_to_string(&rig_toml).unwrap();
+    std::fs::write(&rig_toml, format!("{rig}\n# edited\n")).unwrap();
+    strict("rig.toml");
+    std::fs::write(&rig_toml, &rig).unwrap();
+    // Restored, it replays under --strict as recorded.
+    ok(&["run", "--input", s(&record), "--out", s(&other), "--strict"]);
+    assert_eq!(std::fs::read_to_string(&other).unwrap(), recorded);
     // A recording never overwrites one.
     let mut again = serve_config(&scene, "rec0rd");
     again.record = Some(record.clone());

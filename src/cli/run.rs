@@ -38,6 +38,10 @@ pub(crate) struct RunArgs {
     /// The tracker's seed (default 1; a recording's own).
     #[arg(long)]
     seed: Option<u64>,
+    /// Replaying a recording: refuse to run where its rig, tracker config or background
+    /// has changed since it was recorded (default: warn and run).
+    #[arg(long)]
+    strict: bool,
     /// Tracker parameters (TOML, any fields of `TrackerConfig`; the rest keep their
     /// defaults; a recording's own by default). fixtures/tracker.toml lists them all.
     #[arg(long)]
@@ -148,6 +152,7 @@ pub(crate) fn run_command(args: RunArgs) -> Result<()> {
         .unwrap_or(1);
     if let Some(r) = &recording {
         log_replay(r, &args, &input, seed);
+        check_recording(r, &args, &input)?;
     }
     let config = run_config(&args, recording.as_ref())?;
     config
@@ -230,6 +235,40 @@ fn log_replay(
             "the recorded run swapped in a background trained from the GUI at frame set {first}; this replay keeps the first background, so its tracks may differ from there on"
         );
     }
+}
+
+/// Warns of each file of the recording that the replay reads and that has changed since
+/// it was recorded; with --strict, refuses to run.
+fn check_recording(
+    r: &cuetrack::output::recording::RecordingManifest,
+    args: &RunArgs,
+    input: &std::path::Path,
+) -> Result<()> {
+    if r.checksums.is_none() {
+        tracing::info!(
+            "{}: keeps no checksums, so changes to its files cannot be told",
+            input.join(cuetrack::output::recording::MANIFEST).display()
+        );
+        return Ok(());
+    }
+    let changed = r.changed(
+        input,
+        cuetrack::output::recording::Replayed {
+            rig: args.rig.is_none(),
+            tracker: args.config.is_none(),
+            background: args.background.is_none(),
+        },
+    );
+    if changed.is_empty() {
+        return Ok(());
+    }
+    if args.strict {
+        bail!("{}; --strict refuses to replay it", changed.join("; "));
+    }
+    for c in &changed {
+        tracing::warn!("{c}: the replay's tracks may differ from the recorded run's");
+    }
+    Ok(())
 }
 
 /// The progress of a run of `total` frame sets (a spinner where the source does not say).

@@ -7,8 +7,9 @@
 //!   camera missing from a set has no file there;
 //! - `timestamps.csv`: `frame,timestamp_s`, each frame set's capture time;
 //! - `rig.toml`, `background/` (the model in use at the start), `tracker.toml` (the
-//!   tracker's config) and `recording.toml` (seed, backend, and the frame sets at which a
-//!   background trained from the GUI was swapped in);
+//!   tracker's config) and `recording.toml` (seed, backend, the frame sets at which a
+//!   background trained from the GUI was swapped in, and SHA-256 checksums of the rig,
+//!   the config and the background, which a replay checks);
 //! - `tracks.csv`: the tracker's output as it ran.
 //!
 //! `cuetrack run --input DIR` takes the rig, background, config and seed from the
@@ -55,6 +56,88 @@ pub struct RecordingManifest {
     /// replay starts its tracker afresh there too).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub restarted_at: Vec<u64>,
+    /// SHA-256 of what a replay takes from the recording, as written (absent from
+    /// recordings made before they were kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksums: Option<Checksums>,
+}
+
+/// What a replay takes from a recording, fingerprinted: `sha256:HEX` of `rig.toml` and
+/// `tracker.toml` (what `sha256sum` prints), and of the `background/` folder (its files in
+/// name order, each as its relative path, a zero byte, its length and its bytes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Checksums {
+    pub rig_toml: String,
+    pub tracker_toml: String,
+    pub background: String,
+}
+
+/// Which of a recording's files a replay reads (a flag that names another file skips
+/// the recording's).
+#[derive(Debug, Clone, Copy)]
+pub struct Replayed {
+    pub rig: bool,
+    pub tracker: bool,
+    pub background: bool,
+}
+
+impl Checksums {
+    /// The checksums of the recording in `dir` as its files are now.
+    pub fn of(dir: &Path) -> Result<Checksums, String> {
+        Ok(Checksums {
+            rig_toml: file_sha256(&dir.join("rig.toml"))?,
+            tracker_toml: file_sha256(&dir.join("tracker.toml"))?,
+            background: folder_sha256(&dir.join("background"))?,
+        })
+    }
+}
+
+fn hex(digest: &[u8]) -> String {
+    let mut s = String::with_capacity(7 + digest.len() * 2);
+    s.push_str("sha256:");
+    for b in digest {
+        s.push_str(&format!("{b:02x}"));
+    }
+    s
+}
+
+fn file_sha256(path: &Path) -> Result<String, String> {
+    use sha2::Digest;
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    Ok(hex(&sha2::Sha256::digest(&bytes)))
+}
+
+fn folder_sha256(dir: &Path) -> Result<String, String> {
+    use sha2::Digest;
+    let mut files = Vec::new();
+    let mut folders = vec![dir.to_path_buf()];
+    while let Some(folder) = folders.pop() {
+        let entries = std::fs::read_dir(&folder)
+            .map_err(|e| format!("{}: cannot read: {e}", folder.display()))?;
+        for entry in entries {
+            let path = entry
+                .map_err(|e| format!("{}: cannot read: {e}", folder.display()))?
+                .path();
+            if path.is_dir() {
+                folders.push(path);
+            } else {
+                files.push(path);
+            }
+        }
+    }
+    files.sort();
+    let mut hasher = sha2::Sha256::new();
+    for path in files {
+        let relative = path.strip_prefix(dir).unwrap_or(&path);
+        let bytes =
+            std::fs::read(&path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        hasher.update(relative.to_string_lossy().as_bytes());
+        hasher.update([0]);
+        hasher.update((bytes.len() as u64).to_le_bytes());
+        hasher.update(&bytes);
+    }
+    Ok(hex(&hasher.finalize()))
 }
 
 impl RecordingManifest {
@@ -68,6 +151,43 @@ impl RecordingManifest {
         toml::from_str(&text)
             .map(Some)
             .map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// What of the recording in `dir` has changed since it was recorded, among the files a
+    /// replay reads: one line per file; empty where nothing has (or the recording keeps no
+    /// checksums).
+    pub fn changed(&self, dir: &Path, replayed: Replayed) -> Vec<String> {
+        let Some(recorded) = &self.checksums else {
+            return Vec::new();
+        };
+        let now = match Checksums::of(dir) {
+            Ok(now) => now,
+            Err(e) => return vec![e],
+        };
+        [
+            (replayed.rig, "rig.toml", &recorded.rig_toml, &now.rig_toml),
+            (
+                replayed.tracker,
+                "tracker.toml",
+                &recorded.tracker_toml,
+                &now.tracker_toml,
+            ),
+            (
+                replayed.background,
+                "background/",
+                &recorded.background,
+                &now.background,
+            ),
+        ]
+        .into_iter()
+        .filter(|(read, _, was, is)| *read && was != is)
+        .map(|(_, name, was, is)| {
+            format!(
+                "{} has changed since it was recorded ({is}, recorded {was})",
+                dir.join(name).display()
+            )
+        })
+        .collect()
     }
 }
 
@@ -124,6 +244,7 @@ impl Recorder {
             backend: backend.to_string(),
             retrained_at: Vec::new(),
             restarted_at: Vec::new(),
+            checksums: Some(Checksums::of(dir).map_err(|e| other(dir, e))?),
         };
         let recorder_dir = dir.to_owned();
         write_manifest(&recorder_dir, &manifest)?;
