@@ -71,13 +71,26 @@ Same scenario and seed give byte-identical output."
 }
 
 fn main() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    {
+        use tracing_subscriber::prelude::*;
+        let env = tracing_subscriber::EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| "info".into());
+        let log = tracing_subscriber::fmt::layer()
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .with_filter(env);
+        // Zenoh says at debug level only that it refused a node without the key.
+        let refusals = cuetrack::node::refused::RefusedNodes.with_filter(
+            tracing_subscriber::filter::Targets::new().with_target(
+                cuetrack::node::refused::ACCEPT_TARGET,
+                tracing::Level::DEBUG,
+            ),
+        );
+        tracing_subscriber::registry()
+            .with(log)
+            .with(refusals)
+            .init();
+    }
     if let Err(e) = dispatch(Cli::parse()) {
         if e.downcast_ref::<cli::StdoutClosed>().is_some() {
             return;

@@ -416,6 +416,11 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
         log.contains("join refused"),
         "the rogue's join went unreported:\n{log}"
     );
+    assert_eq!(
+        log.matches("camera node connection refused").count(),
+        1,
+        "the keyless node's refusal is logged once:\n{log}"
+    );
 }
 
 fn unix_now_s() -> f64 {

@@ -23,6 +23,7 @@ pub mod assemble;
 pub mod camera;
 pub mod join;
 pub mod key;
+pub mod refused;
 pub mod tracker;
 
 use zenoh::Wait;

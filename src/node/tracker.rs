@@ -48,6 +48,9 @@ pub struct NodeSource {
     lost: Vec<bool>,
     /// Camera names fed that the rig does not have, each warned of once.
     unknown: std::collections::BTreeSet<String>,
+    /// Connections refused for want of the node key: how many were logged.
+    refused_seen: u64,
+    refused: crate::limits::LimitHits,
     /// The session lives as long as its subscriber (dropping it closes both).
     _session: zenoh::Session,
 }
@@ -132,6 +135,10 @@ impl NodeSource {
                 reported: Instant::now(),
                 lost: vec![false; n],
                 unknown: Default::default(),
+                refused_seen: super::refused::refused().0,
+                refused: crate::limits::LimitHits::new(
+                    "camera node connection refused: no node key, or another",
+                ),
                 _session: session.clone(),
             },
             TargetsPublisher {
@@ -280,6 +287,15 @@ impl NodeSource {
         }
     }
 
+    /// Logs the connections the listener refused since last looked, sparingly.
+    fn log_refusals(&mut self) {
+        let (count, why) = super::refused::refused();
+        while self.refused_seen < count {
+            self.refused_seen += 1;
+            self.refused.hit(why.unwrap_or("no node key"));
+        }
+    }
+
     fn report(&mut self) {
         let seconds = self.reported.elapsed().as_secs_f64();
         if seconds < REPORT_EVERY.as_secs_f64() {
@@ -373,6 +389,7 @@ impl InputSource for NodeSource {
                 return Ok(Some(Input::Feeds(set)));
             }
             self.report();
+            self.log_refusals();
             self.answer_joins();
             match self.subscriber.recv_timeout(POLL) {
                 Ok(Some(sample)) => {
