@@ -64,7 +64,9 @@ fn admit(shared: &Shared, peer: IpAddr) -> Result<(), String> {
     let from_peer = lock(&shared.per_peer).get(&peer).copied().unwrap_or(0);
     let share = shared.limits.link_connections_per_peer;
     if from_peer >= share {
-        if from_peer < share + EVICTING && evict_one(shared, Some(peer)) {
+        // The closing ones count against the whole link's slack too.
+        if from_peer < share + EVICTING && held < limit + EVICTING && evict_one(shared, Some(peer))
+        {
             return Ok(());
         }
         shared
