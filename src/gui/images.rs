@@ -195,3 +195,38 @@ pub(super) fn camera(shared: &Shared, path: &str, frame: Option<u64>) -> Reply {
     reply.headers.push(("X-Cuetrack-Frame", frame.to_string()));
     reply
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mask_is_encoded_once_per_frame_set_whoever_asks() {
+        let routes = Routes::new("t", 1).unwrap();
+        let shared = &routes.shared;
+        let labels = vec![crate::segment::LABEL_BACKGROUND; 8];
+        lock(&shared.images).push_back(Images {
+            frame: 7,
+            images: vec![None],
+            jpegs: vec![None],
+            masks: vec![Some(Arc::new(ForegroundMask {
+                width_px: 4,
+                height_px: 2,
+                labels,
+                upkeep: Vec::new(),
+                local_light_tiles: Vec::new(),
+            }))],
+            mask_pngs: vec![None],
+        });
+        let first = mask(shared, "/api/mask/0.png", None);
+        assert_eq!(first.status, 200);
+        // With the mask itself gone, only its encoding kept from the first request can
+        // answer the next ones.
+        lock(&shared.images)[0].masks[0] = None;
+        for _ in 0..3 {
+            let again = mask(shared, "/api/mask/0.png", Some(7));
+            assert_eq!(again.status, 200);
+            assert_eq!(again.body, first.body);
+        }
+    }
+}
