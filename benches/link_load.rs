@@ -184,6 +184,8 @@ fn with_tracker(clients: usize, secs: u64) {
     .expect("demo scene");
     let mut config = cuetrack::demo::serve_config(&scene).expect("serve config");
     config.r#loop = true;
+    // The clients stand for robots on as many hosts: one address may hold them all.
+    config.limits.link_connections_per_peer = clients.max(1);
     config.link = "127.0.0.1:0".into();
     config.gui = "127.0.0.1:0".into();
     let stop = Arc::new(AtomicBool::new(false));
@@ -248,15 +250,25 @@ fn soak(clients: usize, secs: u64) {
         "{},{}",
         config.robot.position_m[0], config.robot.position_m[1]
     );
+    // The clients stand for robots on as many hosts: one address may hold them all.
+    let config_file =
+        std::env::temp_dir().join(format!("cuetrack-soak-{}.toml", std::process::id()));
+    std::fs::write(
+        &config_file,
+        format!(
+            "rig = {:?}\ninput = {:?}\nbackground = {:?}\n[limits]\nlink_connections_per_peer = {}\n",
+            scene.join("rig.toml").display().to_string(),
+            scene.display().to_string(),
+            scene.join("background").display().to_string(),
+            clients.max(1)
+        ),
+    )
+    .expect("soak serve config");
     let mut child = Command::new(env!("CARGO_BIN_EXE_cuetrack"))
-        .args([
-            "serve",
-            "--loop",
-            "--link",
-            "127.0.0.1:0",
-            "--gui",
-            "127.0.0.1:0",
-        ])
+        .arg("serve")
+        .arg("--config")
+        .arg(&config_file)
+        .args(["--loop", "--link", "127.0.0.1:0", "--gui", "127.0.0.1:0"])
         .arg("--input")
         .arg(&scene)
         .arg("--rig")
@@ -354,7 +366,13 @@ fn main() {
         with_tracker(clients, secs);
         return;
     }
-    let server = LinkServer::start(
+    // The clients stand for robots on as many hosts: one address may hold them all.
+    let limits = cuetrack::limits::Limits {
+        link_connections_per_peer: clients.max(1),
+        link_connections: clients.max(cuetrack::limits::Limits::default().link_connections),
+        ..Default::default()
+    };
+    let server = LinkServer::start_with(
         "127.0.0.1:0",
         SafetyConfig {
             robot_m: glam::DVec2::ZERO,
@@ -362,6 +380,7 @@ fn main() {
             watchdog_s: 0.2,
             token: "load".into(),
         },
+        limits,
     )
     .expect("link server");
     let addr = server.local_addr();
