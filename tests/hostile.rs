@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use common::{Served, serve_config, synth};
+use common::{Served, free_port, serve_config, synth};
 use cuetrack::link::safety::SafetyConfig;
 use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
 use cuetrack::source::{FrameSet, FrameSource, SourceError};
@@ -610,14 +610,6 @@ fn get_json(addr: SocketAddr, path: &str, within: Duration) -> Option<Value> {
     let _ = stream.read_to_end(&mut reply);
     let text = String::from_utf8_lossy(&reply);
     serde_json::from_str(text.split_once("\r\n\r\n")?.1).ok()
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 #[test]

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 
-use common::{run, s, synth};
+use common::{free_port, run, s, synth};
 use cuetrack::background::BackgroundModel;
 use cuetrack::node::{CameraFeed, node_cameras, node_rig, part_of};
 use cuetrack::rig::Rig;
@@ -135,14 +135,6 @@ fn spawn(args: &[&str]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("cuetrack starts")
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// What `child` wrote to its (piped) standard error.
@@ -496,16 +488,21 @@ fn a_node_whose_clock_is_far_ahead_loses_only_its_own_cameras() {
     // through the frame sets served.
     let (_, split) = z.tracks();
     let rows = split.lines().skip(1).count();
-    let tracked_sets: std::collections::BTreeSet<&str> = split
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').next())
-        .collect();
+    let tracked_sets: std::collections::BTreeSet<&str> = tracked_frames(&split);
     assert!(
         rows >= frames as usize && tracked_sets.len() >= frames as usize / 2,
         "{rows} rows over {} frame sets:\n{log}",
         tracked_sets.len()
     );
+}
+
+/// The frame sets that a tracks file has rows for.
+fn tracked_frames(tracks: &str) -> std::collections::BTreeSet<&str> {
+    tracks
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').next())
+        .collect()
 }
 
 /// Resident memory of process `pid`, in bytes.
@@ -629,11 +626,7 @@ fn a_node_publishing_at_ten_times_its_rate_keeps_serve_bounded() {
     terminate(&tracker);
     let log = finish(tracker, "serve --nodes", 60);
     let (_, split) = z.tracks();
-    let sets: std::collections::BTreeSet<&str> = split
-        .lines()
-        .skip(1)
-        .filter_map(|l| l.split(',').next())
-        .collect();
+    let sets: std::collections::BTreeSet<&str> = tracked_frames(&split);
     eprintln!(
         "north-east at {rate:.0} feeds/s for 60 s; serve's peak resident memory {:.0} MB; {} frame sets tracked",
         peak as f64 / 1e6,

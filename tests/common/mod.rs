@@ -337,3 +337,12 @@ impl Served {
         self.thread.join().expect("serve thread").expect("serve")
     }
 }
+
+/// A loopback port free at the moment of asking.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
