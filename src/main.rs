@@ -73,18 +73,18 @@ Same scenario and seed give byte-identical output."
 fn main() {
     {
         use tracing_subscriber::prelude::*;
-        let env =
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+        // Zenoh's TLS link warns of every refused handshake (counted and logged sparingly
+        // below) and of every connection that skips the name check (nodes check the key).
+        let env = tracing_subscriber::EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| "info,zenoh_link_tls=error".into());
         let log = tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
             .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
             .with_filter(env);
-        // Zenoh says at debug level only that it refused a node without the key.
+        // Zenoh's warnings of the handshakes it refused, counted.
         let refusals = cuetrack::node::refused::RefusedNodes.with_filter(
-            tracing_subscriber::filter::Targets::new().with_target(
-                cuetrack::node::refused::ACCEPT_TARGET,
-                tracing::Level::DEBUG,
-            ),
+            tracing_subscriber::filter::Targets::new()
+                .with_target(cuetrack::node::refused::ACCEPT_TARGET, tracing::Level::WARN),
         );
         tracing_subscriber::registry()
             .with(log)

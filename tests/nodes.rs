@@ -554,12 +554,17 @@ fn a_node_publishing_at_ten_times_its_rate_keeps_serve_bounded() {
                 .wait()
                 .unwrap();
             let answer = replies.recv().ok().and_then(|r| r.result().ok().cloned());
-            let accepted = answer.is_some_and(|s| {
-                matches!(
-                    serde_json::from_slice(&s.payload().to_bytes()),
-                    Ok(cuetrack::node::join::Welcome::Accepted)
-                )
-            });
+            let accepted =
+                answer.is_some_and(|s| match serde_json::from_slice(&s.payload().to_bytes()) {
+                    Ok(cuetrack::node::join::Welcome::Accepted { proof }) => {
+                        assert!(
+                            z.key.proves(&hello.node, &proof),
+                            "the welcome proves the key"
+                        );
+                        true
+                    }
+                    _ => false,
+                });
             if !accepted {
                 std::thread::sleep(std::time::Duration::from_millis(200));
             }
@@ -639,4 +644,140 @@ fn a_node_publishing_at_ten_times_its_rate_keeps_serve_bounded() {
         "tracking went on ({} sets):\n{log}",
         sets.len()
     );
+}
+
+/// A TCP relay between `listen` and `to` that keeps every byte it passes, both ways.
+fn recording_relay(to: u16) -> (u16, Arc<std::sync::Mutex<Vec<u8>>>) {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let kept = seen.clone();
+    std::thread::spawn(move || {
+        for inbound in listener.incoming() {
+            let Ok(inbound) = inbound else { return };
+            let Ok(outbound) = std::net::TcpStream::connect(("127.0.0.1", to)) else {
+                return;
+            };
+            for (mut from, mut into) in [
+                (inbound.try_clone().unwrap(), outbound.try_clone().unwrap()),
+                (outbound, inbound),
+            ] {
+                let kept = kept.clone();
+                std::thread::spawn(move || {
+                    let mut buffer = [0u8; 16384];
+                    while let Ok(n) = from.read(&mut buffer) {
+                        if n == 0 || into.write_all(&buffer[..n]).is_err() {
+                            break;
+                        }
+                        kept.lock().unwrap().extend_from_slice(&buffer[..n]);
+                    }
+                    into.shutdown(std::net::Shutdown::Both).ok();
+                });
+            }
+        }
+    });
+    (port, seen)
+}
+
+/// Whether a sample put by `client` on `key` reaches `subscriber` within `within`.
+fn reaches(
+    client: &zenoh::Session,
+    key: &str,
+    payload: &[u8],
+    subscriber: &zenoh::pubsub::Subscriber<
+        zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
+    >,
+    within: std::time::Duration,
+) -> bool {
+    use zenoh::Wait;
+    let start = std::time::Instant::now();
+    while start.elapsed() < within {
+        client.put(key, payload.to_vec()).wait().ok();
+        if let Ok(Some(sample)) = subscriber.recv_timeout(std::time::Duration::from_millis(200)) {
+            return sample.payload().to_bytes().as_ref() == payload;
+        }
+    }
+    false
+}
+
+#[test]
+fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
+    use cuetrack::node::{Auth, NodeKey, open_session};
+    use zenoh::Wait;
+    let dir = tempfile::tempdir().unwrap();
+    let (key, _) = NodeKey::load_or_create(&dir.path().join("node.key")).unwrap();
+    let (other, _) = NodeKey::load_or_create(&dir.path().join("other.key")).unwrap();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let tracker = open_session(std::slice::from_ref(&endpoint), &[], Auth::Listener(&key)).unwrap();
+    let subscriber = tracker
+        .declare_subscriber("cuetrack/test/cameras/*")
+        .wait()
+        .unwrap();
+    let topic = "cuetrack/test/cameras/north-east";
+    let marker = b"a plain marker that must not cross the wire as it is".to_vec();
+    let long = std::time::Duration::from_secs(30);
+    let short = std::time::Duration::from_secs(4);
+
+    // With the key, through a relay that keeps the bytes: the sample arrives, and its
+    // bytes are nowhere on the wire.
+    let (relay, wire) = recording_relay(port);
+    let relayed = format!("tcp/127.0.0.1:{relay}");
+    let holder = open_session(&[], std::slice::from_ref(&relayed), Auth::Client(&key)).unwrap();
+    assert!(
+        reaches(&holder, topic, &marker, &subscriber, long),
+        "the key holder's sample did not arrive"
+    );
+    let wire = wire.lock().unwrap().clone();
+    assert!(
+        wire.len() > marker.len(),
+        "the relay saw {} bytes",
+        wire.len()
+    );
+    assert!(
+        !wire.windows(marker.len()).any(|w| w == marker.as_slice()),
+        "the sample crossed the wire in the clear"
+    );
+    // TLS 1.3 records of application data (type 23) follow the handshake (type 22).
+    assert_eq!(
+        wire[0], 22,
+        "the connection does not start with a TLS handshake"
+    );
+    holder.close().wait().ok();
+
+    // Another key, no key, and a stock Zenoh client over plain TCP reach nothing.
+    let wrong = open_session(&[], std::slice::from_ref(&endpoint), Auth::Client(&other)).unwrap();
+    assert!(
+        !reaches(&wrong, topic, &marker, &subscriber, short),
+        "another key's sample arrived"
+    );
+    wrong.close().wait().ok();
+    let keyless = open_session(&[], std::slice::from_ref(&endpoint), Auth::None).unwrap();
+    assert!(
+        !reaches(&keyless, topic, &marker, &subscriber, short),
+        "a keyless sample arrived"
+    );
+    keyless.close().wait().ok();
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+    ] {
+        config.insert_json5(k, &v).unwrap();
+    }
+    let plain = zenoh::open(config).wait().unwrap();
+    assert!(
+        !reaches(&plain, topic, &marker, &subscriber, short),
+        "a plain TCP sample arrived"
+    );
+    plain.close().wait().ok();
+
+    // Endpoints of other protocols are refused.
+    let e = match open_session(&[], &["udp/127.0.0.1:7447".to_string()], Auth::Client(&key)) {
+        Ok(_) => panic!("a udp endpoint was taken"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("udp/127.0.0.1:7447") && e.contains("TLS"), "{e}");
 }

@@ -81,7 +81,8 @@ pub(crate) struct ServeArgs {
     #[arg(long = "camera")]
     cameras: Vec<String>,
     /// Take the cameras from camera nodes (`cuetrack node`) instead of --input: listen on
-    /// this Zenoh endpoint, e.g. tcp/0.0.0.0:7447 (default: the config's `[nodes]`).
+    /// this Zenoh endpoint, e.g. tcp/0.0.0.0:7447, always over TLS with the node key
+    /// (default: the config's `[nodes]`).
     #[arg(long, value_name = "ENDPOINT")]
     nodes: Option<String>,
     /// With --nodes: the site in the key expressions (default "default").

@@ -144,7 +144,14 @@ pub fn run_node(options: &NodeOptions, stop: Arc<AtomicBool>) -> Result<NodeSumm
         rig: crate::rig::rig_to_toml(&full),
         front: super::join::front_settings(&options.tracker),
     };
-    if !join(&session, &options.site, &hello, &stop, &options.connect)? {
+    if !join(
+        &session,
+        &options.site,
+        &hello,
+        options.key.as_ref(),
+        &stop,
+        &options.connect,
+    )? {
         return Ok(NodeSummary::default());
     }
     // Nothing goes out before the tracker listens: a replay would lose its first frames.
@@ -267,11 +274,13 @@ fn node_source(
 }
 
 /// Asks the tracker at `connect` to take `hello`, until it answers: `Ok(true)` once taken,
-/// `Ok(false)` where `stop` was raised first, the tracker's reason where it refused.
+/// `Ok(false)` where `stop` was raised first, the tracker's reason where it refused, or
+/// where it could not prove that it holds `key`.
 fn join(
     session: &zenoh::Session,
     site: &str,
     hello: &super::join::Hello,
+    key: Option<&super::NodeKey>,
     stop: &AtomicBool,
     connect: &[String],
 ) -> Result<bool, NodeError> {
@@ -293,7 +302,10 @@ fn join(
         while let Ok(reply) = replies.recv() {
             let Ok(sample) = reply.result() else { continue };
             match serde_json::from_slice(&sample.payload().to_bytes()) {
-                Ok(super::join::Welcome::Accepted) => {
+                Ok(super::join::Welcome::Accepted { proof }) => {
+                    if !key.is_some_and(|key| key.proves(&hello.node, &proof)) {
+                        return Err(NodeError::Unproven(connect.join(", ")));
+                    }
                     tracing::info!("the tracker took node {}", hello.node);
                     return Ok(true);
                 }
@@ -303,7 +315,7 @@ fn join(
         }
         if waited.elapsed() > Duration::from_secs(10) {
             tracing::info!(
-                "still waiting for the tracker (one that is up refuses a node without its node key)"
+                "still waiting for the tracker (one that is up refuses a node without its node key, or with another)"
             );
             waited = Instant::now();
         }

@@ -1,7 +1,9 @@
 //! How a node joins the tracker: before any feed, it asks on [`join_key`] to hold its
 //! cameras, saying which rig and which per-camera settings it runs with. The tracker
 //! takes it only where both are its own and no other live node holds one of the cameras;
-//! either way both sides say why. Each feed then carries its node's ID, and the tracker
+//! either way both sides say why. A tracker that takes a node proves it holds the node key
+//! ([`crate::node::NodeKey::welcome_proof`] of the node's fresh ID), and the node sends
+//! no feed to one that cannot. Each feed then carries its node's ID, and the tracker
 //! takes a camera's feeds only from the node that holds the camera.
 
 use serde::{Deserialize, Serialize};
@@ -10,7 +12,7 @@ use crate::rig::Rig;
 use crate::track::TrackerConfig;
 
 /// The version of [`Hello`]: a node and a tracker of other versions do not join.
-pub const JOIN_VERSION: u16 = 1;
+pub const JOIN_VERSION: u16 = 2;
 
 /// Bytes of a node ID.
 pub const NODE_ID_BYTES: usize = 16;
@@ -32,7 +34,11 @@ pub struct Hello {
 /// The tracker's answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Welcome {
-    Accepted,
+    /// Taken; `proof` is the node key's [`crate::node::NodeKey::welcome_proof`] of the
+    /// node's ID.
+    Accepted {
+        proof: String,
+    },
     Refused(String),
 }
 

@@ -1,17 +1,23 @@
-//! The node key: the secret a camera node presents to the tracker, through Zenoh's
-//! user-password authentication. The tracker's listener refuses a connection that does
-//! not present it, before any of its samples is read; the node proves it knows the key by
-//! an HMAC of a nonce the tracker sends, so the key never crosses the network.
+//! The node key: the secret that tracker and camera nodes share. Their Zenoh traffic runs
+//! over TLS 1.3 with mutual authentication, and both sides' certificates come from the
+//! key ([`NodeKey::tls`]): an Ed25519 key derived from it, in a self-signed certificate
+//! that each side also takes as its only authority of its own. A peer without the key
+//! cannot show such a certificate, so the tracker's listener refuses it inside the
+//! handshake, before any of its samples is read, and a node refuses a tracker without
+//! it. The key itself never crosses the network.
 //!
-//! A key file holds one line, `cuetrack-node:<64 hex digits>`, which is also the
-//! dictionary format Zenoh reads on the tracker's side. `serve` creates the file (mode
-//! 0600) where it does not exist.
+//! Zenoh's TLS client also trusts the public web authorities and does not check the
+//! tracker's name (nodes reach it by address); so a node further asks the tracker, as it
+//! joins, to prove the key ([`NodeKey::welcome_proof`]) before it sends a feed.
+//!
+//! A key file holds one line, `cuetrack-node:<64 hex digits>`. `serve` creates the file
+//! (mode 0600) where it does not exist.
 
 use std::path::{Path, PathBuf};
 
 use crate::files::FileError;
 
-/// The user name every node presents.
+/// What the line of a key file begins with.
 pub const KEY_USER: &str = "cuetrack-node";
 
 /// Hex digits of a key made here.
@@ -74,10 +80,78 @@ impl NodeKey {
         ))
     }
 
-    /// The password Zenoh's authentication is given.
+    /// The key itself.
     pub fn secret(&self) -> &str {
         &self.key
     }
+
+    /// The TLS identity every holder of this key derives alike: an Ed25519 key made from
+    /// `SHA-256(domain, key)`, and a self-signed certificate of it for both ends of a
+    /// connection (no CA bit, server and client use, valid 1975 to 4096).
+    pub fn tls(&self) -> Result<TlsIdentity, String> {
+        use sha2::Digest;
+        let seed = sha2::Sha256::new()
+            .chain_update(b"cuetrack node key, tls identity\0")
+            .chain_update(self.key.as_bytes())
+            .finalize();
+        // PKCS#8 v1 of an Ed25519 private key (RFC 8410): a fixed prefix, then the seed.
+        let mut pkcs8 = vec![
+            0x30, 0x2e, 0x02, 0x01, 0x00, 0x30, 0x05, 0x06, 0x03, 0x2b, 0x65, 0x70, 0x04, 0x22,
+            0x04, 0x20,
+        ];
+        pkcs8.extend_from_slice(&seed);
+        let key =
+            rcgen::KeyPair::try_from(pkcs8).map_err(|e| format!("deriving the TLS key: {e}"))?;
+        let mut params = rcgen::CertificateParams::default();
+        let mut name = rcgen::DistinguishedName::new();
+        name.push(rcgen::DnType::CommonName, "cuetrack node key");
+        params.distinguished_name = name;
+        params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
+        params.extended_key_usages = vec![
+            rcgen::ExtendedKeyUsagePurpose::ServerAuth,
+            rcgen::ExtendedKeyUsagePurpose::ClientAuth,
+        ];
+        let certificate = params
+            .self_signed(&key)
+            .map_err(|e| format!("making the TLS certificate: {e}"))?;
+        Ok(TlsIdentity {
+            certificate: certificate.pem(),
+            private_key: key.serialize_pem(),
+        })
+    }
+
+    /// What a tracker answers a joining node with, to show it holds this key: an
+    /// HMAC-SHA-256 of the node's fresh ID, in hex.
+    pub fn welcome_proof(&self, node: &str) -> String {
+        use hmac::Mac;
+        let mut mac = hmac::Hmac::<sha2::Sha256>::new_from_slice(self.key.as_bytes())
+            .expect("HMAC takes a key of any length");
+        mac.update(b"cuetrack welcome\0");
+        mac.update(node.as_bytes());
+        mac.finalize()
+            .into_bytes()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+
+    /// Whether `proof` is [`NodeKey::welcome_proof`] of `node`, compared in constant time.
+    pub fn proves(&self, node: &str, proof: &str) -> bool {
+        let ours = self.welcome_proof(node);
+        ours.len() == proof.len()
+            && ours
+                .bytes()
+                .zip(proof.bytes())
+                .fold(0u8, |d, (a, b)| d | (a ^ b))
+                == 0
+    }
+}
+
+/// A node key's TLS identity, as PEM ([`NodeKey::tls`]).
+#[derive(Clone)]
+pub struct TlsIdentity {
+    pub certificate: String,
+    pub private_key: String,
 }
 
 /// Where `serve` keeps its node key when given none: `$XDG_STATE_HOME/cuetrack/node.key`,
@@ -150,5 +224,24 @@ mod tests {
             !format!("{made:?}").contains(made.secret()),
             "Debug hides the key"
         );
+    }
+
+    #[test]
+    fn a_keys_tls_identity_and_proof_are_the_same_wherever_derived_and_its_own() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, _) = NodeKey::load_or_create(&dir.path().join("a.key")).unwrap();
+        let (b, _) = NodeKey::load_or_create(&dir.path().join("b.key")).unwrap();
+        let again = NodeKey::load(&a.file).unwrap();
+        let (ta, tb, tagain) = (a.tls().unwrap(), b.tls().unwrap(), again.tls().unwrap());
+        assert_eq!(ta.certificate, tagain.certificate);
+        assert_eq!(ta.private_key, tagain.private_key);
+        assert_ne!(ta.certificate, tb.certificate);
+        assert!(ta.certificate.starts_with("-----BEGIN CERTIFICATE-----"));
+        assert!(ta.private_key.starts_with("-----BEGIN PRIVATE KEY-----"));
+        let proof = a.welcome_proof("00ff");
+        assert!(again.proves("00ff", &proof));
+        assert!(!b.proves("00ff", &proof), "another key");
+        assert!(!a.proves("00fe", &proof), "another node");
+        assert!(!a.proves("00ff", &proof[1..]), "a shorter proof");
     }
 }

@@ -12,8 +12,9 @@
 //! - `cuetrack/<site>/targets`: the targets of every frame set, as the robot link's
 //!   `targets` reply (JSON, safety state included).
 //!
-//! Zenoh runs in peer mode over TCP with multicast scouting off: the tracker listens on its
-//! endpoint and the nodes connect to it. Feeds are published reliably and with
+//! Zenoh runs in peer mode over TLS 1.3 with mutual authentication by the node key
+//! ([`key`]) and multicast scouting off: the tracker listens on its endpoint and the nodes
+//! connect to it. Feeds are published reliably and with
 //! congestion control `Block`: a slow tracker slows its nodes rather than losing frames.
 //!
 //! The camera side is [`camera`] ([`run_node`]), the tracker's side [`tracker`]
@@ -53,6 +54,15 @@ pub enum NodeError {
         value: String,
         message: String,
     },
+    #[error("Zenoh endpoint {0}: node traffic runs over TLS; give tcp/HOST:PORT or tls/HOST:PORT")]
+    Endpoint(String),
+    #[error("the node key's TLS identity: {0}")]
+    Tls(String),
+    #[error(
+        "the tracker at {0} took this node without proving that it holds the node key: \
+         no feed was sent to it"
+    )]
+    Unproven(String),
     #[error("the tracker refused this node: {0}")]
     Refused(String),
     #[error(transparent)]
@@ -89,48 +99,96 @@ pub fn targets_key(site: &str) -> String {
 /// How a session authenticates ([`key`]).
 #[derive(Debug, Clone, Copy)]
 pub enum Auth<'a> {
-    /// The tracker's listener: every connection must present this key.
+    /// The tracker's listener: every connection must show this key's certificate.
     Listener(&'a NodeKey),
-    /// A node (or any client) presenting this key.
+    /// A node (or any client) showing this key's certificate.
     Client(&'a NodeKey),
-    /// Presenting none: a tracker refuses it.
+    /// Showing none: a tracker refuses it.
     None,
 }
 
+/// The TLS endpoint of `endpoint`: node traffic always runs over TLS, so `tcp/ADDRESS`
+/// means `tls/ADDRESS`; other protocols are refused.
+pub fn tls_endpoint(endpoint: &str) -> Result<String, NodeError> {
+    match endpoint.split_once('/') {
+        Some(("tcp" | "tls", address)) if !address.is_empty() => Ok(format!("tls/{address}")),
+        _ => Err(NodeError::Endpoint(endpoint.to_string())),
+    }
+}
+
 /// A Zenoh session in peer mode without multicast scouting, listening on `listen` and
-/// connecting to `connect` (endpoints such as `tcp/127.0.0.1:7447`), authenticated by
-/// `auth`.
+/// connecting to `connect` (endpoints such as `tcp/127.0.0.1:7447`, taken as TLS:
+/// [`tls_endpoint`]), authenticated by `auth` through mutual TLS ([`key`]).
 pub fn open_session(
     listen: &[String],
     connect: &[String],
     auth: Auth<'_>,
 ) -> Result<zenoh::Session, NodeError> {
+    use base64::Engine;
     let mut config = zenoh::Config::default();
-    let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-    let text = |s: &str| serde_json::to_string(s).unwrap_or_default();
+    let json = |v: &[String]| -> Result<String, NodeError> {
+        let v = v
+            .iter()
+            .map(|e| tls_endpoint(e))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(serde_json::to_string(&v).unwrap_or_else(|_| "[]".into()))
+    };
+    let pem = |s: &str| {
+        format!(
+            "\"{}\"",
+            base64::engine::general_purpose::STANDARD.encode(s)
+        )
+    };
+    // (key, value, whether the value is a secret that an error must not show)
     let mut settings = vec![
-        ("mode", "\"peer\"".to_string()),
-        ("scouting/multicast/enabled", "false".to_string()),
-        ("listen/endpoints", json(listen)),
-        ("connect/endpoints", json(connect)),
+        ("mode", "\"peer\"".to_string(), false),
+        ("scouting/multicast/enabled", "false".to_string(), false),
+        ("listen/endpoints", json(listen)?, false),
+        ("connect/endpoints", json(connect)?, false),
+        // Nodes reach the tracker by address; the certificate, not the name, is its proof.
+        (
+            "transport/link/tls/verify_name_on_connect",
+            "false".to_string(),
+            false,
+        ),
     ];
-    match auth {
-        Auth::Listener(key) => settings.push((
-            "transport/auth/usrpwd/dictionary_file",
-            text(&key.file.display().to_string()),
-        )),
-        Auth::Client(key) => {
-            settings.push(("transport/auth/usrpwd/user", text(key::KEY_USER)));
-            settings.push(("transport/auth/usrpwd/password", text(key.secret())));
-        }
-        Auth::None => {}
+    let key = match auth {
+        Auth::Listener(key) | Auth::Client(key) => Some(key),
+        Auth::None => None,
+    };
+    if let Some(key) = key {
+        let tls = key.tls().map_err(NodeError::Tls)?;
+        let (private_key, certificate) = match auth {
+            Auth::Listener(_) => (
+                "transport/link/tls/listen_private_key_base64",
+                "transport/link/tls/listen_certificate_base64",
+            ),
+            _ => (
+                "transport/link/tls/connect_private_key_base64",
+                "transport/link/tls/connect_certificate_base64",
+            ),
+        };
+        settings.extend([
+            ("transport/link/tls/enable_mtls", "true".to_string(), false),
+            (
+                "transport/link/tls/root_ca_certificate_base64",
+                pem(&tls.certificate),
+                false,
+            ),
+            (private_key, pem(&tls.private_key), true),
+            (certificate, pem(&tls.certificate), false),
+        ]);
     }
-    for (key, value) in settings {
+    for (key, value, secret) in settings {
         config
             .insert_json5(key, &value)
             .map_err(|e| NodeError::ZenohConfig {
                 key: key.into(),
-                value: value.clone(),
+                value: if secret {
+                    "(secret)".into()
+                } else {
+                    value.clone()
+                },
                 message: e.to_string(),
             })?;
     }

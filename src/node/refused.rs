@@ -1,6 +1,7 @@
-//! Connections that the tracker's Zenoh listener refused for want of the node key. Zenoh
-//! refuses them inside its handshake and says so only at debug level, from its accepting
-//! task; [`RefusedNodes`], a layer of the process's log subscriber, counts those events,
+//! Connections that the tracker's Zenoh listener refused in the TLS handshake, for want
+//! of the node key's certificate. Zenoh logs each one as a warning of its accepting task,
+//! with a hint about descriptors that does not apply; [`RefusedNodes`], a layer of the
+//! process's log subscriber, counts those events (the process's own log leaves them out),
 //! and the tracker's node source logs them sparingly ([`crate::limits::LimitHits`]): the
 //! first one at once, then at most once a minute with a count.
 
@@ -10,8 +11,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use tracing::field::{Field, Visit};
 use tracing_subscriber::layer::Context;
 
-/// Where Zenoh logs a handshake it gave up on.
-pub const ACCEPT_TARGET: &str = "zenoh_transport::unicast::establishment::accept";
+/// Where Zenoh logs a TLS connection it could not accept.
+pub const ACCEPT_TARGET: &str = "zenoh_link_tls::unicast";
+
+/// The words by which Zenoh's accepting task ends those warnings.
+const ACCEPT_HINT: &str = "Hint: increase the system open file limit";
 
 static REFUSED: AtomicU64 = AtomicU64::new(0);
 static LAST: Mutex<Option<&'static str>> = Mutex::new(None);
@@ -21,21 +25,28 @@ pub fn refused() -> (u64, Option<&'static str>) {
     (REFUSED.load(Ordering::Relaxed), *crate::sync::lock(&LAST))
 }
 
-/// Why a handshake message of Zenoh's user-password extension refused a connection.
+/// Why the TLS listener refused a connection, from the warning it logged.
 pub fn reason(message: &str) -> Option<&'static str> {
-    if !message.contains("UsrPwd extension") {
+    if !message.contains(ACCEPT_HINT) {
         return None;
     }
-    Some(
-        if message.contains("Invalid user") || message.contains("Invalid password") {
-            "it presented another node key"
-        } else {
-            "it presented no node key"
-        },
-    )
+    let m = message.to_ascii_lowercase();
+    Some(if m.contains("no certificates") {
+        "it showed no certificate: it has no node key"
+    } else if m.contains("invalid peer certificate") {
+        "its certificate is of another node key"
+    } else if m.contains("alert") {
+        "it refused the tracker's certificate: it has no node key, or another"
+    } else if m.contains("timeout") || m.contains("timed out") {
+        "its TLS handshake did not finish in time"
+    } else if m.contains("os error") {
+        "the listener could not accept it: out of descriptors?"
+    } else {
+        "its TLS handshake failed: not a node of this key, or not TLS"
+    })
 }
 
-/// The log layer that counts refusals; give it [`ACCEPT_TARGET`] at debug level.
+/// The log layer that counts refusals; give it [`ACCEPT_TARGET`] at warning level.
 pub struct RefusedNodes;
 
 struct Message(String);
@@ -68,14 +79,23 @@ mod tests {
 
     #[test]
     fn zenohs_refusals_are_told_apart() {
+        let hint = |e: &str| format!("{e}. {ACCEPT_HINT}.");
         assert_eq!(
-            reason("UsrPwd extension - Recv InitSyn. Expected extension."),
-            Some("it presented no node key")
+            reason(&hint("peer sent no certificates")),
+            Some("it showed no certificate: it has no node key")
         );
         assert_eq!(
-            reason("UsrPwd extension - Recv OpenSyn. Invalid password."),
-            Some("it presented another node key")
+            reason(&hint("invalid peer certificate: BadSignature")),
+            Some("its certificate is of another node key")
         );
-        assert_eq!(reason("Failed to accept link before deadline"), None);
+        assert_eq!(
+            reason(&hint("received fatal alert: UnknownCA")),
+            Some("it refused the tracker's certificate: it has no node key, or another")
+        );
+        assert_eq!(
+            reason(&hint("Timeout during TLS handshake")),
+            Some("its TLS handshake did not finish in time")
+        );
+        assert_eq!(reason("Skipping name verification of TLS server"), None);
     }
 }

@@ -39,6 +39,8 @@ pub struct NodeSource {
     /// The rig and the front settings a node must have to join.
     rig: Rig,
     front: String,
+    /// The node key, for the proof a welcome carries.
+    key: NodeKey,
     /// Per camera: the node that holds it, and when it joined.
     holders: Vec<Option<(String, Instant)>>,
     assembler: Assembler,
@@ -128,6 +130,7 @@ impl NodeSource {
                 joins,
                 rig: rig.clone(),
                 front: join::front_settings(tracker),
+                key: key.clone(),
                 holders: vec![None; n],
                 assembler: Assembler::new(n, params, Instant::now()),
                 prefix,
@@ -136,9 +139,7 @@ impl NodeSource {
                 lost: vec![false; n],
                 unknown: Default::default(),
                 refused_seen: super::refused::refused().0,
-                refused: crate::limits::LimitHits::new(
-                    "camera node connection refused: no node key, or another",
-                ),
+                refused: crate::limits::LimitHits::new("camera node connection refused"),
                 _session: session.clone(),
             },
             TargetsPublisher {
@@ -180,7 +181,9 @@ impl NodeSource {
                     for c in at {
                         self.holders[c] = Some((hello.node.clone(), now));
                     }
-                    Welcome::Accepted
+                    Welcome::Accepted {
+                        proof: self.key.welcome_proof(&hello.node),
+                    }
                 }
                 Err(why) => {
                     tracing::warn!("a node's join refused: {why}");

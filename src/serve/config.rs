@@ -118,7 +118,8 @@ pub struct ServeConfig {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NodesConfig {
-    /// The Zenoh endpoint the tracker listens on, e.g. `tcp/0.0.0.0:7447`.
+    /// The Zenoh endpoint the tracker listens on, e.g. `tcp/0.0.0.0:7447` (always TLS:
+    /// `tcp/` and `tls/` are the same).
     pub listen: String,
     /// The site, the second chunk of every key expression.
     #[serde(default = "default_site")]
@@ -373,6 +374,9 @@ impl ServeConfig {
             }
             Some(_) => {}
         }
+        if let Err(e) = crate::node::tls_endpoint(&nodes.listen) {
+            return Err(InvalidServeConfig::Setting(format!("nodes.listen: {e}")));
+        }
         if !self.cameras.is_empty() {
             return Err(InvalidServeConfig::Setting(
                 "nodes and cameras: the cameras are the nodes'; give one of them".into(),
@@ -476,5 +480,11 @@ mod tests {
                 .to_string()
                 .contains("PROTOCOL/ADDRESS")
         );
+        // Node traffic is TLS: tls/ is tcp/'s twin, and nothing else is taken.
+        config.nodes = Some(NodesConfig::new("tls/127.0.0.1:7447".into()));
+        assert!(config.validate().is_ok());
+        config.nodes = Some(NodesConfig::new("udp/127.0.0.1:7447".into()));
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("udp/127.0.0.1:7447") && e.contains("TLS"), "{e}");
     }
 }
