@@ -43,8 +43,9 @@ enum Command {
         long_about = "Render a synthetic multi-camera scene with ground truth.\n\n\
 Writes into --out: rig.toml, background/<camera>/NNNNNN.png (empty-scene frames),\n\
 frames/<camera>/NNNNNN.png, gt.csv (frame,id,x,y,z of people inside the tracking\n\
-area), lighting.csv (per-frame lighting), objects.csv (the furniture in each state of the\n\
-room) and scenario.toml (regenerates the output).\n\
+area), lighting.csv (per-frame lighting), cameras.csv (per-frame knocks and lens\n\
+troubles of each camera), objects.csv (the furniture in each state of the room) and\n\
+scenario.toml (regenerates the output).\n\
 Same scenario and seed give byte-identical output."
     )]
     Synth(synth::SynthArgs),

@@ -4,13 +4,13 @@
 //! lighting timeline over the four-person scene.
 
 use super::scenario::{
-    LightEvent, Lighting, People, Scenario, Scene, SceneChange, default_background_frames,
-    default_fps, default_frames, default_height, default_pause, default_pause_probability,
-    default_rig, default_speed, default_stand, default_visitor_interval,
+    CameraEvent, Cameras, LightEvent, Lighting, People, Scenario, Scene, SceneChange,
+    default_background_frames, default_fps, default_frames, default_height, default_pause,
+    default_pause_probability, default_rig, default_speed, default_stand, default_visitor_interval,
 };
 
 /// Name and one-line description of each built-in scenario.
-pub const BUILTIN: [(&str, &str); 19] = [
+pub const BUILTIN: [(&str, &str); 21] = [
     (
         "single",
         "one person walking between waypoints, pausing and turning",
@@ -71,6 +71,14 @@ pub const BUILTIN: [(&str, &str); 19] = [
     (
         "furniture",
         "four people; a box is put down in the area, a clutter object carried in, another taken away",
+    ),
+    (
+        "knocked-camera",
+        "four people; at 5 s the south-east camera is knocked 2 degrees aside and 1 down, and stays",
+    ),
+    (
+        "lens-trouble",
+        "four people; one camera defocused (2-8 s), the low sun in another (4-10 s), a third smudged (6-11 s)",
     ),
     (
         "hall-crowd-25",
@@ -139,6 +147,7 @@ pub fn hall_crowd(name: &str, n: u32) -> Scenario {
             ..Scene::default()
         },
         lighting: Lighting::default(),
+        cameras: Cameras::default(),
     }
 }
 
@@ -158,12 +167,18 @@ impl Scenario {
             people,
             scene: Scene::default(),
             lighting: Lighting::default(),
+            cameras: Cameras::default(),
         };
         if let Some(n) = hall_crowd_size(name) {
             return Some(hall_crowd(name, n));
         }
         if let Some(people) = people_scenario(name) {
             return Some(base(people));
+        }
+        if let Some(events) = camera_troubles(name) {
+            let mut scenario = base(four_people());
+            scenario.cameras.events = events;
+            return Some(scenario);
         }
         if let Some(changes) = scene_changes(name) {
             let mut scenario = base(four_people());
@@ -244,6 +259,41 @@ fn scene_changes(name: &str) -> Option<Vec<SceneChange>> {
                 at_s: 8.0,
                 object: 5,
                 to_m: [0.6, 2.0],
+            },
+        ]),
+        _ => None,
+    }
+}
+
+/// The camera events of a built-in camera-trouble scenario (cameras of ceiling4).
+fn camera_troubles(name: &str) -> Option<Vec<CameraEvent>> {
+    match name {
+        "knocked-camera" => Some(vec![CameraEvent::Bump {
+            camera: "south-east".into(),
+            at_s: 5.0,
+            rotation_deg: [2.0, -1.0, 0.0],
+            translation_m: [0.0; 3],
+        }]),
+        "lens-trouble" => Some(vec![
+            CameraEvent::Blur {
+                camera: "north-west".into(),
+                start_s: 2.0,
+                end_s: 8.0,
+                sigma_px: 3.5,
+            },
+            CameraEvent::Glare {
+                camera: "north-east".into(),
+                start_s: 4.0,
+                end_s: 10.0,
+                centre_px: [520.0, 150.0],
+                radius_px: 220.0,
+                level: 1.6,
+            },
+            CameraEvent::Haze {
+                camera: "south-west".into(),
+                start_s: 6.0,
+                end_s: 11.0,
+                amount: 0.55,
             },
         ]),
         _ => None,

@@ -18,6 +18,7 @@
 
 mod body;
 mod builtin;
+pub mod camera_events;
 mod changes;
 mod events;
 mod lighting;
@@ -37,6 +38,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub use builtin::{BUILTIN, hall_crowd};
+pub use camera_events::{CameraEvent, Cameras};
 pub use lighting::{LightingFrame, lighting_at, sun_direction};
 pub use people::{Appearance, Pose};
 pub use rigs::{
@@ -113,6 +115,7 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
 struct Scratch {
     rgb: Vec<u8>,
     png: Vec<u8>,
+    lens: render::LensBuffers,
 }
 
 fn write_png(
@@ -147,6 +150,8 @@ struct FrameSet<'a> {
     index: u32,
     people: &'a [render::PersonRender],
     light: &'a LightingFrame,
+    /// Each camera's troubles (none where empty).
+    cameras: &'a [camera_events::CameraState],
     /// Seeds the sensor noise; mixed with the camera and frame index per image.
     noise_key: u64,
 }
@@ -166,12 +171,15 @@ fn write_frame_set(
         .enumerate()
         .try_for_each(|(ci, ((camera, view), buffers))| {
             let key = noise::hash4(set.noise_key, ci as u64, set.index as u64, 0);
-            view.render(
+            buffers.lens.lens = set
+                .cameras
+                .get(ci)
+                .map(|c| c.lens.clone())
+                .unwrap_or_default();
+            view.render_through(
                 camera,
-                set.people,
-                set.light,
-                set.light.camera_gain[ci],
-                key,
+                (set.people, set.light, set.light.camera_gain[ci], key),
+                &mut buffers.lens,
                 &mut buffers.rgb,
             );
             let path = out
@@ -203,6 +211,14 @@ pub fn generate(
     })?;
     let rig = load_rig(scenario)?;
     let names: Vec<&str> = rig.cameras().iter().map(|c| c.name()).collect();
+    scenario
+        .validate_camera_events(Some(&names))
+        .map_err(|(i, why)| {
+            SynthError::File(FileError::content(
+                PathBuf::from(&scenario.name),
+                format!("cameras.events[{i}]: {why}"),
+            ))
+        })?;
     let to_sun = sun_direction(&scenario.lighting);
     let room = scene::Room::new(
         &scenario.scene,
@@ -219,11 +235,11 @@ pub fn generate(
             ))
         })?;
     let lamps = local::lamp_positions(&scenario.lighting);
-    let views_of = |state: &scene::FurnitureState| {
+    let views_of = |state: &scene::FurnitureState, rig: &Rig| {
         let room = room.with_furniture(state.furniture.clone());
-        camera_views(&room, &rig, to_sun, lamps.as_deref())
+        camera_views(&room, rig, to_sun, lamps.as_deref())
     };
-    let mut views = views_of(&states[0]);
+    let mut views = views_of(&states[0], &rig);
     prepare_output(scenario, &rig, seed, frames, out, &names)?;
 
     let mut scratch: Vec<Scratch> = rig.cameras().iter().map(|_| Scratch::default()).collect();
@@ -241,10 +257,35 @@ pub fn generate(
     let mut gt = TrackTable::default();
     let mut lighting_csv = lighting::csv_header(&names, &scenario.lighting);
     lighting_csv.push('\n');
+    let mut cameras_csv = format!("{}\n", camera_events::CSV_HEADER);
+    // The cameras where they truly are: the rig's, moved by the knocks so far.
+    let mut true_rig = rig.clone();
+    let mut knocks = vec![0; names.len()];
+    let mut furniture = &states[0];
     let dt = 1.0 / scenario.fps;
     for f in 0..frames {
-        if let Some(state) = states.iter().skip(1).find(|s| s.first_frame == f) {
-            views = views_of(state);
+        let troubles: Vec<camera_events::CameraState> = names
+            .iter()
+            .map(|name| {
+                camera_events::CameraState::at(&scenario.cameras.events, name, f as f64 * dt)
+            })
+            .collect();
+        camera_events::csv_rows(f, &names, &troubles, &mut cameras_csv);
+        let knocked = troubles.iter().zip(&knocks).any(|(t, &k)| t.bumps != k);
+        if knocked {
+            let moved = rig.cameras().iter().zip(&troubles);
+            true_rig = Rig::new(
+                moved.map(|(c, t)| t.true_camera(c)).collect(),
+                rig.area().clone(),
+            );
+            knocks = troubles.iter().map(|t| t.bumps).collect();
+        }
+        let refurnished = states.iter().skip(1).find(|s| s.first_frame == f);
+        if let Some(state) = refurnished {
+            furniture = state;
+        }
+        if knocked || refurnished.is_some() {
+            views = views_of(furniture, &true_rig);
         }
         let light = lighting_at(&scenario.lighting, &names, seed, f, scenario.fps);
         lighting_csv.push_str(&light.csv_row());
@@ -257,9 +298,10 @@ pub fn generate(
             index: f,
             people: &people,
             light: &light,
+            cameras: &troubles,
             noise_key: noise::hash4(seed, 0xF4A3E, 0, 0),
         };
-        write_frame_set(&rig, &views, &mut scratch, out, &set)?;
+        write_frame_set(&true_rig, &views, &mut scratch, out, &set)?;
         on_frame(f);
         crowd.step(dt);
     }
@@ -268,6 +310,7 @@ pub fn generate(
         .map_err(FileError::write(out.join("gt.csv")))?;
     write_file(&out.join("gt.csv"), &gt_bytes)?;
     write_file(&out.join("lighting.csv"), lighting_csv.as_bytes())?;
+    write_file(&out.join(camera_events::CSV_FILE), cameras_csv.as_bytes())?;
     let mut objects_bytes = Vec::new();
     objects_table(&states)
         .write(&mut objects_bytes)
@@ -348,6 +391,7 @@ fn write_background(
             index: b,
             people: &[],
             light: &steady,
+            cameras: &[],
             noise_key: noise::hash4(seed, 0xBAC6, 0, 0),
         };
         write_frame_set(rig, views, scratch, out, &set)?;
@@ -491,6 +535,69 @@ mod tests {
         assert_eq!((boxes_at(0, here), boxes_at(1, here)), (0, 1));
         assert_eq!((boxes_at(2, here), boxes_at(2, there)), (0, 1));
         assert_eq!(boxes_at(3, there), 0);
+    }
+
+    #[test]
+    fn a_cameras_troubles_show_only_in_its_images_and_the_rig_keeps_its_calibration() {
+        let mut s = Scenario::builtin("single").unwrap();
+        s.fps = 1.0;
+        s.background_frames = 1;
+        let calm = tempfile::tempdir().unwrap();
+        generate(&s, 4, 3, calm.path(), &|_| {}).unwrap();
+        s.cameras.events = vec![
+            CameraEvent::Haze {
+                camera: "north-west".into(),
+                start_s: 0.0,
+                end_s: 1.0,
+                amount: 0.5,
+            },
+            CameraEvent::Bump {
+                camera: "south-east".into(),
+                at_s: 1.0,
+                rotation_deg: [2.0, -1.0, 0.0],
+                translation_m: [0.0; 3],
+            },
+        ];
+        let troubled = tempfile::tempdir().unwrap();
+        generate(&s, 4, 3, troubled.path(), &|_| {}).unwrap();
+        let same = |path: &str| {
+            std::fs::read(calm.path().join(path)).unwrap()
+                == std::fs::read(troubled.path().join(path)).unwrap()
+        };
+        assert!(
+            same("rig.toml"),
+            "the rig is the calibration from before the knock"
+        );
+        for (frame, changed) in [(0, "north-west"), (1, "south-east"), (2, "south-east")] {
+            for camera in ["north-east", "north-west", "south-west", "south-east"] {
+                let image = format!("frames/{camera}/{frame:06}.png");
+                assert_eq!(same(&image), camera != changed, "{image}");
+            }
+        }
+        for camera in ["north-west", "south-east"] {
+            assert!(same(&format!("background/{camera}/000000.png")));
+        }
+        let csv = std::fs::read_to_string(troubled.path().join(camera_events::CSV_FILE)).unwrap();
+        assert!(
+            csv.contains("\n0,north-west,0,0,0,0,0,0,0,0,0.5\n"),
+            "{csv}"
+        );
+        assert!(csv.contains("\n1,north-west,0,0,0,0,0,0,0,0,0\n"), "{csv}");
+        assert!(csv.contains("\n2,south-east,2,-1,0,0,0,0,0,0,0\n"), "{csv}");
+        // A camera the rig does not have is named.
+        s.cameras.events[0] = CameraEvent::Blur {
+            camera: "attic".into(),
+            start_s: 0.0,
+            end_s: 1.0,
+            sigma_px: 2.0,
+        };
+        let e = generate(&s, 4, 1, troubled.path(), &|_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cameras.events[0]") && e.contains("attic"),
+            "{e}"
+        );
     }
 
     #[test]

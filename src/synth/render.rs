@@ -63,6 +63,15 @@ pub struct CameraView {
     local: Option<LocalView>,
 }
 
+/// What a camera's lens does to a frame ([`super::camera_events::Lens`]), with the
+/// buffers it needs between frames.
+#[derive(Default)]
+pub struct LensBuffers {
+    pub lens: super::camera_events::Lens,
+    linear: Vec<[f64; 3]>,
+    scratch: Vec<[f64; 3]>,
+}
+
 /// One person in one frame, as the renderer needs it.
 pub struct PersonRender {
     pub position_m: DVec2,
@@ -227,6 +236,7 @@ impl CameraView {
 
     /// Renders one frame into `rgb` (8-bit sRGB, row-major, 3 bytes per pixel).
     /// `noise_key` seeds the sensor noise for this camera and frame.
+    #[cfg(test)]
     pub fn render(
         &self,
         camera: &Camera,
@@ -234,6 +244,23 @@ impl CameraView {
         light: &LightingFrame,
         camera_gain: f64,
         noise_key: u64,
+        rgb: &mut Vec<u8>,
+    ) {
+        self.render_through(
+            camera,
+            (people, light, camera_gain, noise_key),
+            &mut LensBuffers::default(),
+            rgb,
+        )
+    }
+
+    /// [`Self::render`] through `buffers.lens`: the scene's light in linear colour, then
+    /// what the lens does to it, then the sensor's gain and noise.
+    pub fn render_through(
+        &self,
+        camera: &Camera,
+        (people, light, camera_gain, noise_key): (&[PersonRender], &LightingFrame, f64, u64),
+        buffers: &mut LensBuffers,
         rgb: &mut Vec<u8>,
     ) {
         rgb.clear();
@@ -249,26 +276,46 @@ impl CameraView {
             .map(|(frame, view)| (frame, *view));
         // Gain amplifies the sensor's noise along with its signal.
         let sigma = (light.noise_sigma * camera_gain.max(0.0).sqrt()) as f32;
+        let shade = |i: usize, j: usize| {
+            let idx = j * self.width + i;
+            let mut colour = self.room_colour(idx, people, light, local);
+            self.shade_people(
+                (i as u32, j as u32),
+                idx,
+                (people, &rects),
+                (light, local.map(|(f, _)| f)),
+                &mut colour,
+            );
+            colour
+        };
+        let sensor = |idx: usize, colour: [f64; 3], rgb: &mut [u8]| {
+            let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
+            encode(
+                colour,
+                camera_gain,
+                sigma,
+                noise,
+                &mut rgb[idx * 3..idx * 3 + 3],
+            );
+        };
+        if buffers.lens.is_clear() {
+            for j in 0..self.height {
+                for i in 0..self.width {
+                    sensor(j * self.width + i, shade(i, j), rgb);
+                }
+            }
+            return;
+        }
+        let linear = &mut buffers.linear;
+        linear.clear();
         for j in 0..self.height {
             for i in 0..self.width {
-                let idx = j * self.width + i;
-                let mut colour = self.room_colour(idx, people, light, local);
-                self.shade_people(
-                    (i as u32, j as u32),
-                    idx,
-                    (people, &rects),
-                    (light, local.map(|(f, _)| f)),
-                    &mut colour,
-                );
-                let noise = gaussian3(hash4(noise_key, idx as u64, 0, 0));
-                encode(
-                    colour,
-                    camera_gain,
-                    sigma,
-                    noise,
-                    &mut rgb[idx * 3..idx * 3 + 3],
-                );
+                linear.push(shade(i, j));
             }
+        }
+        super::camera_events::apply(&buffers.lens, self.width, linear, &mut buffers.scratch);
+        for (idx, colour) in linear.iter().enumerate() {
+            sensor(idx, *colour, rgb);
         }
     }
 

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::SynthError;
+pub use super::camera_events::{CameraEvent, Cameras};
 pub use super::changes::{SceneChange, check_objects};
 pub use super::events::LightEvent;
 
@@ -36,6 +37,9 @@ pub struct Scenario {
     pub scene: Scene,
     #[serde(default)]
     pub lighting: Lighting,
+    /// Troubles of single cameras: knocks, defocus, glare, haze.
+    #[serde(default, skip_serializing_if = "Cameras::is_empty")]
+    pub cameras: Cameras,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -246,6 +250,10 @@ impl Scenario {
             let message = format!("scene.changes[{i}]: {why}");
             (Some(("[[scene.changes]]", i)), message)
         })?;
+        self.validate_camera_events(None).map_err(|(i, why)| {
+            let message = format!("cameras.events[{i}]: {why}");
+            (Some(("[[cameras.events]]", i)), message)
+        })?;
         let local = self.lighting.events.iter().filter(|e| e.is_local()).count();
         if local > MAX_LOCAL_LIGHTS {
             let message = format!("lighting.events: at most {MAX_LOCAL_LIGHTS} lamps and windows");
@@ -357,6 +365,25 @@ impl Scenario {
         check_objects(changes, self.scene.clutter_objects as usize)
     }
 
+    /// The first camera event that cannot be used, its index and why; with `cameras`
+    /// (the rig's names), also one that names no camera of the rig.
+    pub fn validate_camera_events(&self, cameras: Option<&[&str]>) -> Result<(), (usize, String)> {
+        let events = &self.cameras.events;
+        if events.len() > super::camera_events::MAX_CAMERA_EVENTS {
+            return Err((
+                super::camera_events::MAX_CAMERA_EVENTS,
+                format!(
+                    "at most {} camera events",
+                    super::camera_events::MAX_CAMERA_EVENTS
+                ),
+            ));
+        }
+        for (i, e) in events.iter().enumerate() {
+            e.validate(cameras).map_err(|why| (i, why))?;
+        }
+        Ok(())
+    }
+
     /// The first lighting event that cannot be used: its index and why.
     fn validate_events(&self) -> Result<(), (usize, String)> {
         for (i, e) in self.lighting.events.iter().enumerate() {
@@ -459,5 +486,41 @@ pub(crate) mod tests {
             let err = events(&LAMP.replacen(good, bad, 1), WINDOW).unwrap_err();
             assert!(err.contains("line 5"), "{bad}: {err}");
         }
+    }
+
+    #[test]
+    fn a_bad_camera_event_names_its_line() {
+        const BLUR: &str = "kind = \"blur\"\ncamera = \"north-west\"\nstart_s = 1.0\nend_s = 2.0\nsigma_px = 3.0\n";
+        const BUMP: &str = "kind = \"bump\"\ncamera = \"south-east\"\nat_s = 1.0\nrotation_deg = [2.0, 0.0, 0.0]\n";
+        let events =
+            |first: &str, second: &str| load_text(&two_tables("[[cameras.events]]", first, second));
+        assert_eq!(events(BLUR, BUMP).unwrap().cameras.events.len(), 2);
+        for (bad, why) in [
+            (
+                BUMP.replace("[2.0, 0.0, 0.0]", "[90.0, 0.0, 0.0]"),
+                "rotation_deg",
+            ),
+            (BUMP.replace("at_s = 1.0", "at_s = -1.0"), "negative"),
+            (BUMP.replace("at_s = 1.0", "at_s = nan"), "finite"),
+            (
+                BUMP.replace("at_s = 1.0", "at_s = 1.0\ntranslation_m = [0.0, 9.0, 0.0]"),
+                "translation_m",
+            ),
+        ] {
+            let err = events(BLUR, &bad).unwrap_err();
+            assert!(err.contains("line 12") && err.contains(why), "{err}");
+        }
+        for (good, bad) in [
+            ("sigma_px = 3.0", "sigma_px = 0.0"),
+            ("end_s = 2.0", "end_s = 0.5"),
+            ("sigma_px = 3.0", "sigma_px = 3.0\nlevel = 1.0"),
+        ] {
+            let err = events(&BLUR.replacen(good, bad, 1), BUMP).unwrap_err();
+            assert!(err.contains("line 5"), "{bad}: {err}");
+        }
+        let haze = "kind = \"haze\"\ncamera = \"x\"\nstart_s = 0.0\nend_s = 1.0\namount = 1.5\n";
+        assert!(events(BLUR, haze).unwrap_err().contains("amount"));
+        let glare = "kind = \"glare\"\ncamera = \"x\"\nstart_s = 0.0\nend_s = 1.0\ncentre_px = [1.0, 2.0]\nradius_px = 0.5\nlevel = 1.0\n";
+        assert!(events(BLUR, glare).unwrap_err().contains("radius_px"));
     }
 }

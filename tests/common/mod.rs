@@ -164,7 +164,7 @@ pub fn cut_scene(full: &Path, frames: u32, out: &Path) {
     std::fs::copy(full.join("rig.toml"), out.join("rig.toml")).unwrap();
     // The furniture's states do not depend on the length.
     std::fs::copy(full.join("objects.csv"), out.join("objects.csv")).unwrap();
-    for table in ["gt.csv", "lighting.csv"] {
+    for table in ["gt.csv", "lighting.csv", "cameras.csv"] {
         let text = std::fs::read_to_string(full.join(table)).unwrap();
         let kept: String = text
             .split_inclusive('\n')
