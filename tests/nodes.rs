@@ -781,3 +781,98 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
     };
     assert!(e.contains("udp/127.0.0.1:7447") && e.contains("TLS"), "{e}");
 }
+
+/// A listener whose certificate a node's TLS accepts, as Zenoh's TLS client accepts any
+/// publicly issued one, but whose name is not the node key's: the node sends it nothing
+/// and takes nothing from it.
+#[test]
+fn a_listener_that_passes_the_tls_check_without_the_keys_name_gets_nothing() {
+    use base64::Engine;
+    use cuetrack::node::{Auth, NodeKey, open_session};
+    use zenoh::Wait;
+    let dir = tempfile::tempdir().unwrap();
+    let (key, _) = NodeKey::load_or_create(&dir.path().join("node.key")).unwrap();
+    let tls = key.tls().unwrap();
+    // A certificate of another name, issued under the key's own: the node's TLS trusts
+    // it as it would trust a public authority's.
+    let issuer = {
+        let mut params = rcgen::CertificateParams::default();
+        let mut name = rcgen::DistinguishedName::new();
+        name.push(rcgen::DnType::CommonName, tls.common_name.as_str());
+        params.distinguished_name = name;
+        rcgen::Issuer::new(params, rcgen::KeyPair::from_pem(&tls.private_key).unwrap())
+    };
+    let leaf_key = rcgen::KeyPair::generate_for(&rcgen::PKCS_ED25519).unwrap();
+    let mut params = rcgen::CertificateParams::new(vec!["tracker.example.com".into()]).unwrap();
+    params
+        .distinguished_name
+        .push(rcgen::DnType::CommonName, "tracker.example.com");
+    params.extended_key_usages = vec![
+        rcgen::ExtendedKeyUsagePurpose::ServerAuth,
+        rcgen::ExtendedKeyUsagePurpose::ClientAuth,
+    ];
+    let leaf = params.signed_by(&leaf_key, &issuer).unwrap();
+    let b64 = |s: &str| {
+        format!(
+            "\"{}\"",
+            base64::engine::general_purpose::STANDARD.encode(s)
+        )
+    };
+    let port = free_port();
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("listen/endpoints", format!("[\"tls/127.0.0.1:{port}\"]")),
+        (
+            "transport/link/tls/listen_private_key_base64",
+            b64(&leaf_key.serialize_pem()),
+        ),
+        (
+            "transport/link/tls/listen_certificate_base64",
+            b64(&leaf.pem()),
+        ),
+    ] {
+        config.insert_json5(k, &v).unwrap();
+    }
+    let impostor = zenoh::open(config).wait().unwrap();
+    let feeds = impostor.declare_subscriber("cuetrack/**").wait().unwrap();
+    let joins = impostor
+        .declare_queryable(cuetrack::node::join::join_key("test"))
+        .wait()
+        .unwrap();
+    let node = open_session(&[], &[format!("tcp/127.0.0.1:{port}")], Auth::Client(&key)).unwrap();
+    // The TLS link stands (so the refusal below is the name's, not the handshake's) ...
+    let start = std::time::Instant::now();
+    while node.info().peers_zid().wait().next().is_none() {
+        assert!(
+            start.elapsed().as_secs() < 30,
+            "the node's TLS link to the listener never stood"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // ... and neither a feed nor a join goes over it.
+    let marker = b"a feed for the tracker only".to_vec();
+    let short = std::time::Duration::from_secs(4);
+    assert!(
+        !reaches(
+            &node,
+            "cuetrack/test/cameras/north-east",
+            &marker,
+            &feeds,
+            short
+        ),
+        "a feed reached the impostor"
+    );
+    let replies = node
+        .get(cuetrack::node::join::join_key("test"))
+        .payload(b"hello".to_vec())
+        .timeout(std::time::Duration::from_secs(1))
+        .wait()
+        .unwrap();
+    while replies.recv().is_ok() {}
+    assert!(
+        joins.try_recv().ok().flatten().is_none(),
+        "a join reached the impostor"
+    );
+}

@@ -20,6 +20,10 @@ use crate::files::FileError;
 /// What the line of a key file begins with.
 pub const KEY_USER: &str = "cuetrack-node";
 
+/// The shortest key taken: a peer that reaches the listener sees the key's certificate,
+/// so a short key could be guessed offline.
+const MIN_KEY_CHARS: usize = 32;
+
 /// Hex digits of a key made here.
 const KEY_HEX_DIGITS: usize = 64;
 
@@ -44,13 +48,14 @@ impl NodeKey {
         let key = line
             .strip_prefix(KEY_USER)
             .and_then(|rest| rest.strip_prefix(':'))
-            .filter(|k| k.len() >= 16 && k.chars().all(|c| c.is_ascii_graphic()))
+            .filter(|k| k.len() >= MIN_KEY_CHARS && k.chars().all(|c| c.is_ascii_graphic()))
             .ok_or_else(|| {
                 FileError::content(
                     file.to_owned(),
                     format!(
-                        "not a node key: its first line must be {KEY_USER}:KEY, KEY at least 16 \
-                         printable characters (serve makes one where the file does not exist)"
+                        "not a node key: its first line must be {KEY_USER}:KEY, KEY at least \
+                         {MIN_KEY_CHARS} printable characters (serve makes one where the file \
+                         does not exist)"
                     ),
                 )
             })?;
@@ -103,8 +108,9 @@ impl NodeKey {
         let key =
             rcgen::KeyPair::try_from(pkcs8).map_err(|e| format!("deriving the TLS key: {e}"))?;
         let mut params = rcgen::CertificateParams::default();
+        let common_name = self.common_name();
         let mut name = rcgen::DistinguishedName::new();
-        name.push(rcgen::DnType::CommonName, "cuetrack node key");
+        name.push(rcgen::DnType::CommonName, common_name.as_str());
         params.distinguished_name = name;
         params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
         params.extended_key_usages = vec![
@@ -117,7 +123,21 @@ impl NodeKey {
         Ok(TlsIdentity {
             certificate: certificate.pem(),
             private_key: key.serialize_pem(),
+            common_name,
         })
+    }
+
+    /// The common name of the key's certificate: `cuetrack node key` and a fingerprint.
+    /// No public authority issues a certificate of such a name (it is not a domain), so
+    /// a peer whose certificate carries it holds the key.
+    pub fn common_name(&self) -> String {
+        use sha2::Digest;
+        let print = sha2::Sha256::new()
+            .chain_update(b"cuetrack node key, name\0")
+            .chain_update(self.key.as_bytes())
+            .finalize();
+        let hex: String = print[..8].iter().map(|b| format!("{b:02x}")).collect();
+        format!("cuetrack node key {hex}")
     }
 
     /// What a tracker answers a joining node with, to show it holds this key: an
@@ -152,6 +172,8 @@ impl NodeKey {
 pub struct TlsIdentity {
     pub certificate: String,
     pub private_key: String,
+    /// The certificate's common name ([`NodeKey::common_name`]).
+    pub common_name: String,
 }
 
 /// Where `serve` keeps its node key when given none: `$XDG_STATE_HOME/cuetrack/node.key`,

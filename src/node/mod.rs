@@ -143,6 +143,10 @@ pub fn open_session(
     let mut settings = vec![
         ("mode", "\"peer\"".to_string(), false),
         ("scouting/multicast/enabled", "false".to_string(), false),
+        // Peers connect only where they are told to, and only over TLS: no peer that
+        // another announces, and never plain TCP.
+        ("scouting/gossip/enabled", "false".to_string(), false),
+        ("transport/link/protocols", "[\"tls\"]".to_string(), false),
         ("listen/endpoints", json(listen)?, false),
         ("connect/endpoints", json(connect)?, false),
         // Nodes reach the tracker by address; the certificate, not the name, is its proof.
@@ -177,6 +181,7 @@ pub fn open_session(
             ),
             (private_key, pem(&tls.private_key), true),
             (certificate, pem(&tls.certificate), false),
+            ("access_control", access_control(&tls.common_name), false),
         ]);
     }
     for (key, value, secret) in settings {
@@ -193,6 +198,30 @@ pub fn open_session(
             })?;
     }
     zenoh::open(config).wait().map_err(zenoh_error)
+}
+
+/// Zenoh's access control for a session of the node key whose certificate is named
+/// `common_name`: nothing goes to or comes from a peer whose certificate has another name.
+/// Zenoh's TLS client also trusts the public web authorities; a listener with a publicly
+/// issued certificate would pass its check, but no such certificate has this name.
+fn access_control(common_name: &str) -> String {
+    serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [{
+            "id": "everything",
+            "messages": [
+                "put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
+            ],
+            "flows": ["egress", "ingress"],
+            "permission": "allow",
+            "key_exprs": ["**"],
+        }],
+        "subjects": [{ "id": "the-node-key", "cert_common_names": [common_name] }],
+        "policies": [{ "rules": ["everything"], "subjects": ["the-node-key"] }],
+    })
+    .to_string()
 }
 
 pub(super) fn unix_now_s() -> f64 {
