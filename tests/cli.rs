@@ -67,8 +67,8 @@ fn synth_is_deterministic_and_its_truth_scores_perfectly() {
     let (ta, tb) = (read_tree(&a), read_tree(&b));
     assert_eq!(
         ta.len(),
-        5 + 4 * (30 + 8),
-        "rig, scenario, gt, lighting, objects and the PNGs"
+        6 + 4 * (30 + 8),
+        "rig, scenario, gt, lighting, cameras, objects and the PNGs"
     );
     assert!(
         ta == tb,
