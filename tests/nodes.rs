@@ -680,6 +680,20 @@ fn recording_relay(to: u16) -> (u16, Arc<std::sync::Mutex<Vec<u8>>>) {
     (port, seen)
 }
 
+/// A stock Zenoh peer without multicast scouting, with `settings` (key, JSON5 value).
+fn stock_peer(settings: &[(&str, String)]) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    let base = [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ];
+    for (k, v) in base.iter().chain(settings) {
+        config.insert_json5(k, v).unwrap();
+    }
+    zenoh::open(config).wait().unwrap()
+}
+
 /// Whether a sample put by `client` on `key` reaches `subscriber` within `within`.
 fn reaches(
     client: &zenoh::Session,
@@ -759,15 +773,7 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
         "a keyless sample arrived"
     );
     keyless.close().wait().ok();
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"peer\"".to_string()),
-        ("scouting/multicast/enabled", "false".to_string()),
-        ("connect/endpoints", format!("[\"{endpoint}\"]")),
-    ] {
-        config.insert_json5(k, &v).unwrap();
-    }
-    let plain = zenoh::open(config).wait().unwrap();
+    let plain = stock_peer(&[("connect/endpoints", format!("[\"{endpoint}\"]"))]);
     assert!(
         !reaches(&plain, topic, &marker, &subscriber, short),
         "a plain TCP sample arrived"
@@ -819,10 +825,7 @@ fn a_listener_that_passes_the_tls_check_without_the_keys_name_gets_nothing() {
         )
     };
     let port = free_port();
-    let mut config = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"peer\"".to_string()),
-        ("scouting/multicast/enabled", "false".to_string()),
+    let impostor = stock_peer(&[
         ("listen/endpoints", format!("[\"tls/127.0.0.1:{port}\"]")),
         (
             "transport/link/tls/listen_private_key_base64",
@@ -832,10 +835,7 @@ fn a_listener_that_passes_the_tls_check_without_the_keys_name_gets_nothing() {
             "transport/link/tls/listen_certificate_base64",
             b64(&leaf.pem()),
         ),
-    ] {
-        config.insert_json5(k, &v).unwrap();
-    }
-    let impostor = zenoh::open(config).wait().unwrap();
+    ]);
     let feeds = impostor.declare_subscriber("cuetrack/**").wait().unwrap();
     let joins = impostor
         .declare_queryable(cuetrack::node::join::join_key("test"))

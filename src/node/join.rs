@@ -48,11 +48,7 @@ pub fn join_key(site: &str) -> String {
 
 /// A fresh node ID.
 pub fn new_node_id() -> String {
-    use rand::Rng;
-    let mut rng = rand::rng();
-    (0..NODE_ID_BYTES / 2)
-        .map(|_| format!("{:02x}", rng.random::<u8>()))
-        .collect()
+    super::hex(&rand::random::<[u8; NODE_ID_BYTES / 2]>())
 }
 
 /// The settings a node's half of a step reads, as TOML: the segmentation, the

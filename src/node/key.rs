@@ -136,8 +136,7 @@ impl NodeKey {
             .chain_update(b"cuetrack node key, name\0")
             .chain_update(self.key.as_bytes())
             .finalize();
-        let hex: String = print[..8].iter().map(|b| format!("{b:02x}")).collect();
-        format!("cuetrack node key {hex}")
+        format!("cuetrack node key {}", super::hex(&print[..8]))
     }
 
     /// What a tracker answers a joining node with, to show it holds this key: an
@@ -148,11 +147,7 @@ impl NodeKey {
             .expect("HMAC takes a key of any length");
         mac.update(b"cuetrack welcome\0");
         mac.update(node.as_bytes());
-        mac.finalize()
-            .into_bytes()
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect()
+        super::hex(&mac.finalize().into_bytes())
     }
 
     /// Whether `proof` is [`NodeKey::welcome_proof`] of `node`, compared in constant time.
@@ -194,11 +189,7 @@ pub fn default_key_file() -> PathBuf {
 }
 
 fn random_key() -> String {
-    use rand::Rng;
-    let mut rng = rand::rng();
-    (0..KEY_HEX_DIGITS / 2)
-        .map(|_| format!("{:02x}", rng.random::<u8>()))
-        .collect()
+    super::hex(&rand::random::<[u8; KEY_HEX_DIGITS / 2]>())
 }
 
 /// Creates `path` (it must not exist) readable by its owner only, holding `text`.

@@ -156,22 +156,22 @@ pub fn open_session(
             false,
         ),
     ];
-    let key = match auth {
-        Auth::Listener(key) | Auth::Client(key) => Some(key),
+    // The key, and where its private key and certificate go for this end.
+    let identity = match auth {
+        Auth::Listener(key) => Some((
+            key,
+            "transport/link/tls/listen_private_key_base64",
+            "transport/link/tls/listen_certificate_base64",
+        )),
+        Auth::Client(key) => Some((
+            key,
+            "transport/link/tls/connect_private_key_base64",
+            "transport/link/tls/connect_certificate_base64",
+        )),
         Auth::None => None,
     };
-    if let Some(key) = key {
+    if let Some((key, private_key, certificate)) = identity {
         let tls = key.tls().map_err(NodeError::Tls)?;
-        let (private_key, certificate) = match auth {
-            Auth::Listener(_) => (
-                "transport/link/tls/listen_private_key_base64",
-                "transport/link/tls/listen_certificate_base64",
-            ),
-            _ => (
-                "transport/link/tls/connect_private_key_base64",
-                "transport/link/tls/connect_certificate_base64",
-            ),
-        };
         settings.extend([
             ("transport/link/tls/enable_mtls", "true".to_string(), false),
             (
@@ -222,6 +222,11 @@ fn access_control(common_name: &str) -> String {
         "policies": [{ "rules": ["everything"], "subjects": ["the-node-key"] }],
     })
     .to_string()
+}
+
+/// `bytes` in lowercase hex.
+pub(crate) fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 pub(super) fn unix_now_s() -> f64 {

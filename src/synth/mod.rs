@@ -171,15 +171,12 @@ fn write_frame_set(
         .enumerate()
         .try_for_each(|(ci, ((camera, view), buffers))| {
             let key = noise::hash4(set.noise_key, ci as u64, set.index as u64, 0);
-            buffers.lens.lens = set
-                .cameras
-                .get(ci)
-                .map(|c| c.lens.clone())
-                .unwrap_or_default();
+            let clear = camera_events::Lens::default();
+            let lens = set.cameras.get(ci).map_or(&clear, |c| &c.lens);
             view.render_through(
                 camera,
                 (set.people, set.light, set.light.camera_gain[ci], key),
-                &mut buffers.lens,
+                (lens, &mut buffers.lens),
                 &mut buffers.rgb,
             );
             let path = out

@@ -5,6 +5,7 @@
 use glam::{DVec2, DVec3};
 
 use super::body::{Capsule, intersect_capsule};
+use super::camera_events::Lens;
 use super::lighting::LightingFrame;
 use super::local::{LocalFrame, LocalView};
 use super::noise::{gaussian3, hash4, value_noise};
@@ -63,11 +64,10 @@ pub struct CameraView {
     local: Option<LocalView>,
 }
 
-/// What a camera's lens does to a frame ([`super::camera_events::Lens`]), with the
-/// buffers it needs between frames.
+/// The buffers a troubled lens needs ([`CameraView::render_through`]), kept between
+/// frames.
 #[derive(Default)]
 pub struct LensBuffers {
-    pub lens: super::camera_events::Lens,
     linear: Vec<[f64; 3]>,
     scratch: Vec<[f64; 3]>,
 }
@@ -249,18 +249,18 @@ impl CameraView {
         self.render_through(
             camera,
             (people, light, camera_gain, noise_key),
-            &mut LensBuffers::default(),
+            (&Lens::default(), &mut LensBuffers::default()),
             rgb,
         )
     }
 
-    /// [`Self::render`] through `buffers.lens`: the scene's light in linear colour, then
-    /// what the lens does to it, then the sensor's gain and noise.
+    /// [`Self::render`] through `lens`: the scene's light in linear colour, then what the
+    /// lens does to it, then the sensor's gain and noise.
     pub fn render_through(
         &self,
         camera: &Camera,
         (people, light, camera_gain, noise_key): (&[PersonRender], &LightingFrame, f64, u64),
-        buffers: &mut LensBuffers,
+        (lens, buffers): (&Lens, &mut LensBuffers),
         rgb: &mut Vec<u8>,
     ) {
         rgb.clear();
@@ -298,7 +298,7 @@ impl CameraView {
                 &mut rgb[idx * 3..idx * 3 + 3],
             );
         };
-        if buffers.lens.is_clear() {
+        if lens.is_clear() {
             for j in 0..self.height {
                 for i in 0..self.width {
                     sensor(j * self.width + i, shade(i, j), rgb);
@@ -313,7 +313,7 @@ impl CameraView {
                 linear.push(shade(i, j));
             }
         }
-        super::camera_events::apply(&buffers.lens, self.width, linear, &mut buffers.scratch);
+        super::camera_events::apply(lens, self.width, linear, &mut buffers.scratch);
         for (idx, colour) in linear.iter().enumerate() {
             sensor(idx, *colour, rgb);
         }
