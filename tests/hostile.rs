@@ -579,7 +579,10 @@ fn a_source_stuck_for_good_asserts_the_stop_and_does_not_keep_serve_from_stoppin
             break;
         }
         let v: Value = serde_json::from_str(&line).unwrap();
+        // The stall after the source's last set (frame 9): a loaded machine may stall the
+        // watchdog earlier too, and that one clears with the next set.
         if v["reply"] == "safety_event"
+            && v["frame"] == 9
             && v["hazards"].as_array().is_some_and(|h| {
                 h.iter()
                     .any(|h| h.as_str().unwrap().contains("no frame set for"))
