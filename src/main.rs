@@ -74,10 +74,10 @@ Same scenario and seed give byte-identical output."
 fn main() {
     {
         use tracing_subscriber::prelude::*;
-        // Zenoh's TLS link warns of every refused handshake (counted and logged sparingly
+        // Zenoh's QUIC link warns of every refused handshake (counted and logged sparingly
         // below) and of every connection that skips the name check (nodes check the key).
         let env = tracing_subscriber::EnvFilter::try_from_default_env()
-            .unwrap_or_else(|_| "info,zenoh_link_tls=error".into());
+            .unwrap_or_else(|_| "info,zenoh_link_commons::quic=error".into());
         let log = tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
             .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))

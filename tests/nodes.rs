@@ -193,7 +193,7 @@ impl OverZenoh {
         let as_nodes = scene.join("as-nodes.toml");
         std::fs::write(&as_nodes, AS_NODES).unwrap();
         run(&scene, &single, &["--config", s(&as_nodes)]);
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let endpoint = format!("quic/127.0.0.1:{}", free_port());
         // The node key, made before the processes start (serve would make it, but the
         // nodes may read it first).
         let (key, _) = cuetrack::node::NodeKey::load_or_create(&scene.join("node.key")).unwrap();
@@ -646,34 +646,32 @@ fn a_node_publishing_at_ten_times_its_rate_keeps_serve_bounded() {
     );
 }
 
-/// A TCP relay between `listen` and `to` that keeps every byte it passes, both ways.
-fn recording_relay(to: u16) -> (u16, Arc<std::sync::Mutex<Vec<u8>>>) {
-    use std::io::{Read, Write};
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
+/// A UDP relay on a loopback port to `to` for one client, keeping every datagram both
+/// ways.
+fn recording_relay(to: u16) -> (u16, Arc<std::sync::Mutex<Vec<Vec<u8>>>>) {
+    let front = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = front.local_addr().unwrap().port();
+    let back = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    back.connect(("127.0.0.1", to)).unwrap();
     let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let client = Arc::new(std::sync::Mutex::new(None));
+    let (kept, to_client) = (seen.clone(), client.clone());
+    let (front_in, back_out) = (front.try_clone().unwrap(), back.try_clone().unwrap());
+    std::thread::spawn(move || {
+        let mut buffer = [0u8; 65536];
+        while let Ok((n, from)) = front_in.recv_from(&mut buffer) {
+            *to_client.lock().unwrap() = Some(from);
+            kept.lock().unwrap().push(buffer[..n].to_vec());
+            back_out.send(&buffer[..n]).ok();
+        }
+    });
     let kept = seen.clone();
     std::thread::spawn(move || {
-        for inbound in listener.incoming() {
-            let Ok(inbound) = inbound else { return };
-            let Ok(outbound) = std::net::TcpStream::connect(("127.0.0.1", to)) else {
-                return;
-            };
-            for (mut from, mut into) in [
-                (inbound.try_clone().unwrap(), outbound.try_clone().unwrap()),
-                (outbound, inbound),
-            ] {
-                let kept = kept.clone();
-                std::thread::spawn(move || {
-                    let mut buffer = [0u8; 16384];
-                    while let Ok(n) = from.read(&mut buffer) {
-                        if n == 0 || into.write_all(&buffer[..n]).is_err() {
-                            break;
-                        }
-                        kept.lock().unwrap().extend_from_slice(&buffer[..n]);
-                    }
-                    into.shutdown(std::net::Shutdown::Both).ok();
-                });
+        let mut buffer = [0u8; 65536];
+        while let Ok(n) = back.recv(&mut buffer) {
+            kept.lock().unwrap().push(buffer[..n].to_vec());
+            if let Some(to) = *client.lock().unwrap() {
+                front.send_to(&buffer[..n], to).ok();
             }
         }
     });
@@ -723,7 +721,7 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
     let (key, _) = NodeKey::load_or_create(&dir.path().join("node.key")).unwrap();
     let (other, _) = NodeKey::load_or_create(&dir.path().join("other.key")).unwrap();
     let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = format!("quic/127.0.0.1:{port}");
     let tracker = open_session(std::slice::from_ref(&endpoint), &[], Auth::Listener(&key)).unwrap();
     let subscriber = tracker
         .declare_subscriber("cuetrack/test/cameras/*")
@@ -737,30 +735,36 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
     // With the key, through a relay that keeps the bytes: the sample arrives, and its
     // bytes are nowhere on the wire.
     let (relay, wire) = recording_relay(port);
-    let relayed = format!("tcp/127.0.0.1:{relay}");
+    let relayed = format!("quic/127.0.0.1:{relay}");
     let holder = open_session(&[], std::slice::from_ref(&relayed), Auth::Client(&key)).unwrap();
     assert!(
         reaches(&holder, topic, &marker, &subscriber, long),
         "the key holder's sample did not arrive"
     );
     let wire = wire.lock().unwrap().clone();
+    let bytes: usize = wire.iter().map(Vec::len).sum();
+    assert!(bytes > marker.len(), "the relay saw {bytes} bytes");
     assert!(
-        wire.len() > marker.len(),
-        "the relay saw {} bytes",
-        wire.len()
-    );
-    assert!(
-        !wire.windows(marker.len()).any(|w| w == marker.as_slice()),
+        !wire
+            .iter()
+            .any(|d| d.windows(marker.len()).any(|w| w == marker.as_slice())),
         "the sample crossed the wire in the clear"
     );
-    // TLS 1.3 records of application data (type 23) follow the handshake (type 22).
+    // QUIC version 1: the client's first datagram is a long-header Initial packet
+    // (RFC 9000, 17.2.2), whose TLS 1.3 handshake is encrypted ...
     assert_eq!(
-        wire[0], 22,
-        "the connection does not start with a TLS handshake"
+        (wire[0][0] & 0xf0, &wire[0][1..5]),
+        (0xc0, &[0u8, 0, 0, 1][..]),
+        "the connection does not start with a QUIC Initial packet"
+    );
+    // ... and everything after the handshake is short-header, 1-RTT protected.
+    assert!(
+        wire.iter().any(|d| d[0] & 0xc0 == 0x40),
+        "no 1-RTT packet crossed the wire"
     );
     holder.close().wait().ok();
 
-    // Another key, no key, and a stock Zenoh client over plain TCP reach nothing.
+    // Another key, no key, and a stock Zenoh peer reach nothing.
     let wrong = open_session(&[], std::slice::from_ref(&endpoint), Auth::Client(&other)).unwrap();
     assert!(
         !reaches(&wrong, topic, &marker, &subscriber, short),
@@ -776,7 +780,7 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
     let plain = stock_peer(&[("connect/endpoints", format!("[\"{endpoint}\"]"))]);
     assert!(
         !reaches(&plain, topic, &marker, &subscriber, short),
-        "a plain TCP sample arrived"
+        "a stock Zenoh peer's sample arrived"
     );
     plain.close().wait().ok();
 
@@ -785,10 +789,17 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
         Ok(_) => panic!("a udp endpoint was taken"),
         Err(e) => e.to_string(),
     };
-    assert!(e.contains("udp/127.0.0.1:7447") && e.contains("TLS"), "{e}");
+    assert!(
+        e.contains("udp/127.0.0.1:7447") && e.contains("quic/"),
+        "{e}"
+    );
+    // So are plain TCP and Zenoh's own TLS link.
+    for endpoint in ["tcp/127.0.0.1:7447", "tls/127.0.0.1:7447"] {
+        assert!(open_session(&[], &[endpoint.to_string()], Auth::Client(&key)).is_err());
+    }
 }
 
-/// A listener whose certificate a node's TLS accepts, as Zenoh's TLS client accepts any
+/// A listener whose certificate a node's TLS accepts, as Zenoh's QUIC client accepts any
 /// publicly issued one, but whose name is not the node key's: the node sends it nothing
 /// and takes nothing from it.
 #[test]
@@ -826,7 +837,7 @@ fn a_listener_that_passes_the_tls_check_without_the_keys_name_gets_nothing() {
     };
     let port = free_port();
     let impostor = stock_peer(&[
-        ("listen/endpoints", format!("[\"tls/127.0.0.1:{port}\"]")),
+        ("listen/endpoints", format!("[\"quic/127.0.0.1:{port}\"]")),
         (
             "transport/link/tls/listen_private_key_base64",
             b64(&leaf_key.serialize_pem()),
@@ -841,13 +852,13 @@ fn a_listener_that_passes_the_tls_check_without_the_keys_name_gets_nothing() {
         .declare_queryable(cuetrack::node::join::join_key("test"))
         .wait()
         .unwrap();
-    let node = open_session(&[], &[format!("tcp/127.0.0.1:{port}")], Auth::Client(&key)).unwrap();
-    // The TLS link stands (so the refusal below is the name's, not the handshake's) ...
+    let node = open_session(&[], &[format!("quic/127.0.0.1:{port}")], Auth::Client(&key)).unwrap();
+    // The QUIC link stands (so the refusal below is the name's, not the handshake's) ...
     let start = std::time::Instant::now();
     while node.info().peers_zid().wait().next().is_none() {
         assert!(
             start.elapsed().as_secs() < 30,
-            "the node's TLS link to the listener never stood"
+            "the node's QUIC link to the listener never stood"
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
     }

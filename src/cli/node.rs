@@ -29,8 +29,8 @@ pub(crate) struct NodeArgs {
     /// With --input: the rig cameras this node runs, comma-separated (default: all).
     #[arg(long, value_delimiter = ',')]
     cameras: Vec<String>,
-    /// The tracker's Zenoh endpoint (`serve --nodes`), e.g. tcp/192.168.1.10:7447, always
-    /// over TLS with the node key (repeat for several).
+    /// The tracker's Zenoh endpoint (`serve --nodes`), e.g. quic/192.168.1.10:7447, always
+    /// over QUIC with the node key (repeat for several).
     #[arg(long, required = true)]
     connect: Vec<String>,
     /// The site in the key expressions; the tracker's (default "default").

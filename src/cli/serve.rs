@@ -81,7 +81,7 @@ pub(crate) struct ServeArgs {
     #[arg(long = "camera")]
     cameras: Vec<String>,
     /// Take the cameras from camera nodes (`cuetrack node`) instead of --input: listen on
-    /// this Zenoh endpoint, e.g. tcp/0.0.0.0:7447, always over TLS with the node key
+    /// this Zenoh endpoint, e.g. quic/0.0.0.0:7447, always over QUIC with the node key
     /// (default: the config's `[nodes]`).
     #[arg(long, value_name = "ENDPOINT")]
     nodes: Option<String>,

@@ -12,8 +12,8 @@
 //! - `cuetrack/<site>/targets`: the targets of every frame set, as the robot link's
 //!   `targets` reply (JSON, safety state included).
 //!
-//! Zenoh runs in peer mode over TLS 1.3 with mutual authentication by the node key
-//! ([`key`]) and multicast scouting off: the tracker listens on its endpoint and the nodes
+//! Zenoh runs in peer mode over QUIC (TLS 1.3 inside, on UDP) with mutual authentication
+//! by the node key ([`key`]) and multicast scouting off: the tracker listens on its endpoint and the nodes
 //! connect to it. Feeds are published reliably and with
 //! congestion control `Block`: a slow tracker slows its nodes rather than losing frames.
 //!
@@ -54,7 +54,9 @@ pub enum NodeError {
         value: String,
         message: String,
     },
-    #[error("Zenoh endpoint {0}: node traffic runs over TLS; give tcp/HOST:PORT or tls/HOST:PORT")]
+    #[error(
+        "Zenoh endpoint {0}: node traffic runs over QUIC (UDP, TLS 1.3 inside); give quic/HOST:PORT"
+    )]
     Endpoint(String),
     #[error("the node key's TLS identity: {0}")]
     Tls(String),
@@ -107,18 +109,20 @@ pub enum Auth<'a> {
     None,
 }
 
-/// The TLS endpoint of `endpoint`: node traffic always runs over TLS, so `tcp/ADDRESS`
-/// means `tls/ADDRESS`; other protocols are refused.
-pub fn tls_endpoint(endpoint: &str) -> Result<String, NodeError> {
+/// `endpoint` if it is one that node traffic can take: `quic/ADDRESS`. Zenoh's QUIC link
+/// runs TLS 1.3 with the node key inside; plain `tcp/` would be unencrypted, and Zenoh's
+/// `tls/` link reads and writes one rustls connection from two tasks at once, which
+/// corrupts memory under a two-way load (eclipse-zenoh/zenoh#2557). Both are refused.
+pub fn node_endpoint(endpoint: &str) -> Result<String, NodeError> {
     match endpoint.split_once('/') {
-        Some(("tcp" | "tls", address)) if !address.is_empty() => Ok(format!("tls/{address}")),
+        Some(("quic", address)) if !address.is_empty() => Ok(endpoint.to_string()),
         _ => Err(NodeError::Endpoint(endpoint.to_string())),
     }
 }
 
 /// A Zenoh session in peer mode without multicast scouting, listening on `listen` and
-/// connecting to `connect` (endpoints such as `tcp/127.0.0.1:7447`, taken as TLS:
-/// [`tls_endpoint`]), authenticated by `auth` through mutual TLS ([`key`]).
+/// connecting to `connect` (endpoints such as `quic/127.0.0.1:7447`: [`node_endpoint`]),
+/// authenticated by `auth` through mutual TLS ([`key`]).
 pub fn open_session(
     listen: &[String],
     connect: &[String],
@@ -129,7 +133,7 @@ pub fn open_session(
     let json = |v: &[String]| -> Result<String, NodeError> {
         let v = v
             .iter()
-            .map(|e| tls_endpoint(e))
+            .map(|e| node_endpoint(e))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(serde_json::to_string(&v).unwrap_or_else(|_| "[]".into()))
     };
@@ -143,10 +147,10 @@ pub fn open_session(
     let mut settings = vec![
         ("mode", "\"peer\"".to_string(), false),
         ("scouting/multicast/enabled", "false".to_string(), false),
-        // Peers connect only where they are told to, and only over TLS: no peer that
+        // Peers connect only where they are told to, and only over QUIC: no peer that
         // another announces, and never plain TCP.
         ("scouting/gossip/enabled", "false".to_string(), false),
-        ("transport/link/protocols", "[\"tls\"]".to_string(), false),
+        ("transport/link/protocols", "[\"quic\"]".to_string(), false),
         ("listen/endpoints", json(listen)?, false),
         ("connect/endpoints", json(connect)?, false),
         // Nodes reach the tracker by address; the certificate, not the name, is its proof.
@@ -202,7 +206,7 @@ pub fn open_session(
 
 /// Zenoh's access control for a session of the node key whose certificate is named
 /// `common_name`: nothing goes to or comes from a peer whose certificate has another name.
-/// Zenoh's TLS client also trusts the public web authorities; a listener with a publicly
+/// Zenoh's QUIC client also trusts the public web authorities; a listener with a publicly
 /// issued certificate would pass its check, but no such certificate has this name.
 fn access_control(common_name: &str) -> String {
     serde_json::json!({

@@ -310,14 +310,17 @@ impl NodeSource {
             let at = |q: f64| {
                 latency
                     .get(((latency.len() as f64 - 1.0) * q).round().max(0.0) as usize)
-                    .map_or(f64::NAN, |s| s * 1e3)
+                    .map_or(0.0, |s| s * 1e3)
+            };
+            let latency = if latency.is_empty() {
+                "no feed to time".to_string()
+            } else {
+                format!("latency median {:.1} ms, p95 {:.1} ms", at(0.5), at(0.95))
             };
             tracing::info!(
-                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, latency median {:.1} ms, p95 {:.1} ms; {} sets skipped, {} late, {} refused, {} bad",
+                "node camera {name}: {:.1} feeds/s, {:.0} kB/s, {latency}; {} sets skipped, {} late, {} refused, {} bad",
                 t.feeds as f64 / seconds,
                 t.bytes as f64 / seconds / 1e3,
-                at(0.5),
-                at(0.95),
                 t.skipped,
                 t.late,
                 t.refused,

@@ -118,8 +118,8 @@ pub struct ServeConfig {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NodesConfig {
-    /// The Zenoh endpoint the tracker listens on, e.g. `tcp/0.0.0.0:7447` (always TLS:
-    /// `tcp/` and `tls/` are the same).
+    /// The Zenoh endpoint the tracker listens on, e.g. `quic/0.0.0.0:7447` (QUIC, with TLS 1.3
+    /// and the node key inside).
     pub listen: String,
     /// The site, the second chunk of every key expression.
     #[serde(default = "default_site")]
@@ -360,7 +360,7 @@ impl ServeConfig {
         match address {
             None => {
                 return Err(InvalidServeConfig::Setting(format!(
-                    "nodes.listen {}: a Zenoh endpoint, PROTOCOL/ADDRESS (tcp/127.0.0.1:7447)",
+                    "nodes.listen {}: a Zenoh endpoint, PROTOCOL/ADDRESS (quic/127.0.0.1:7447)",
                     nodes.listen
                 )));
             }
@@ -374,7 +374,7 @@ impl ServeConfig {
             }
             Some(_) => {}
         }
-        if let Err(e) = crate::node::tls_endpoint(&nodes.listen) {
+        if let Err(e) = crate::node::node_endpoint(&nodes.listen) {
             return Err(InvalidServeConfig::Setting(format!("nodes.listen: {e}")));
         }
         if !self.cameras.is_empty() {
@@ -455,10 +455,10 @@ mod tests {
     fn nodes_listening_beyond_this_machine_need_allow_remote() {
         let mut config = ServeConfig::new("rig.toml".into(), "in".into(), "bg".into());
         for (listen, remote) in [
-            ("tcp/127.0.0.1:7447", false),
-            ("tcp/[::1]:7447", false),
-            ("tcp/0.0.0.0:7447", true),
-            ("tcp/[::]:7447#iface=eth0", true),
+            ("quic/127.0.0.1:7447", false),
+            ("quic/[::1]:7447", false),
+            ("quic/0.0.0.0:7447", true),
+            ("quic/[::]:7447#iface=eth0", true),
         ] {
             config.nodes = Some(NodesConfig::new(listen.into()));
             config.allow_remote = false;
@@ -480,11 +480,15 @@ mod tests {
                 .to_string()
                 .contains("PROTOCOL/ADDRESS")
         );
-        // Node traffic is TLS: tls/ is tcp/'s twin, and nothing else is taken.
-        config.nodes = Some(NodesConfig::new("tls/127.0.0.1:7447".into()));
-        assert!(config.validate().is_ok());
-        config.nodes = Some(NodesConfig::new("udp/127.0.0.1:7447".into()));
-        let e = config.validate().unwrap_err().to_string();
-        assert!(e.contains("udp/127.0.0.1:7447") && e.contains("TLS"), "{e}");
+        // Node traffic is QUIC: plain TCP, Zenoh's TLS link and the rest are refused.
+        for refused in [
+            "tcp/127.0.0.1:7447",
+            "tls/127.0.0.1:7447",
+            "udp/127.0.0.1:7447",
+        ] {
+            config.nodes = Some(NodesConfig::new(refused.into()));
+            let e = config.validate().unwrap_err().to_string();
+            assert!(e.contains(refused) && e.contains("quic/HOST:PORT"), "{e}");
+        }
     }
 }

@@ -339,10 +339,13 @@ impl Served {
 }
 
 /// A loopback port free at the moment of asking.
+/// A loopback port that is free for TCP (the link, the GUI) and UDP (Zenoh's QUIC) alike.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    loop {
+        let tcp = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = tcp.local_addr().unwrap().port();
+        if std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
 }

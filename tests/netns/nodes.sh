@@ -72,7 +72,7 @@ fi
 "$bin" run --input scene --rig scene/rig.toml --background bg --out single.csv 2>/dev/null
 
 RUST_LOG=info ip netns exec ct-tracker "$bin" serve --rig scene/rig.toml --background bg \
-    --nodes tcp/0.0.0.0:7447 --allow-remote --node-key-file node.key --out split.csv \
+    --nodes quic/0.0.0.0:7447 --allow-remote --node-key-file node.key --out split.csv \
     --link 127.0.0.1:0 --gui 127.0.0.1:0 --token netns-test 2> tracker.log &
 tracker=$!
 if [ "$port" = 7448 ]; then
@@ -86,7 +86,7 @@ sleep 2
 epoch=$(($(date +%s) + 4))
 node() { # name address cameras log
     RUST_LOG=info ip netns exec "ct-node-$1" "$bin" node --rig scene/rig.toml --background bg \
-        --input scene --cameras "$3" --connect "tcp/$2:$port" --epoch "$epoch" \
+        --input scene --cameras "$3" --connect "quic/$2:$port" --epoch "$epoch" \
         --node-key-file node.key 2>> "$4" &
 }
 node a 10.77.1.1 north-east,north-west node-a.log
