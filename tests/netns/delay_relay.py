@@ -10,6 +10,7 @@ overtakes the one before it in its direction), so jitter only delays.
 """
 import asyncio
 import random
+import socket
 import sys
 
 
@@ -34,10 +35,15 @@ class Delayed:
             wait = due - self.loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
-            try:
-                self.send(data)
-            except OSError:
-                pass
+            # Everything due by now goes at once: one timer per burst, not per datagram.
+            batch = [data]
+            while not self.queue.empty() and self.queue._queue[0][0] <= self.loop.time():
+                batch.append(self.queue.get_nowait()[1])
+            for data in batch:
+                try:
+                    self.send(data)
+                except OSError:
+                    pass
 
 
 class Back(asyncio.DatagramProtocol):
@@ -77,19 +83,28 @@ class Front(asyncio.DatagramProtocol):
         transport, _ = await loop.create_datagram_endpoint(
             lambda: Back(to_client), remote_addr=self.target
         )
+        big_buffers(transport)
         client["to_target"] = Delayed(transport.sendto, self.delay_s, self.jitter_s)
         for data in client.pop("pending"):
             client["to_target"].put(data)
+
+
+def big_buffers(transport):
+    """Room for bursts: a relay that falls behind must not drop what it was given."""
+    sock = transport.get_extra_info("socket")
+    for option in (socket.SO_RCVBUF, socket.SO_SNDBUF):
+        sock.setsockopt(socket.SOL_SOCKET, option, 8 << 20)
 
 
 async def main():
     host, port, target_host, target_port, delay_ms, jitter_ms = sys.argv[1:7]
     delay_s, jitter_s = float(delay_ms) / 1e3, float(jitter_ms) / 1e3
     loop = asyncio.get_running_loop()
-    await loop.create_datagram_endpoint(
+    transport, _ = await loop.create_datagram_endpoint(
         lambda: Front((target_host, int(target_port)), delay_s, jitter_s),
         local_addr=(host, int(port)),
     )
+    big_buffers(transport)
     await asyncio.Event().wait()
 
 

@@ -44,7 +44,7 @@ impair() { # namespace device
         ip netns exec "$1" iptables -A OUTPUT -o "$2" -m statistic --mode random \
             --probability "$(python3 -c "print(float('${loss%\%}') / 100)")" -j DROP
         echo "$1/$2: no netem in this kernel; tbf rate $rate, iptables random drop $loss"
-        port=7448
+        if [ "${delay%ms}" != 0 ] || [ "${jitter%ms}" != 0 ]; then port=7448; fi
     fi
 }
 
