@@ -793,10 +793,14 @@ fn node_traffic_is_encrypted_and_reaches_the_tracker_only_with_the_node_key() {
         e.contains("udp/127.0.0.1:7447") && e.contains("quic/"),
         "{e}"
     );
-    // So are plain TCP and Zenoh's own TLS link.
-    for endpoint in ["tcp/127.0.0.1:7447", "tls/127.0.0.1:7447"] {
-        assert!(open_session(&[], &[endpoint.to_string()], Auth::Client(&key)).is_err());
-    }
+    // tcp/ is taken as quic/: the same port, over QUIC, with the key.
+    let as_tcp = format!("tcp/127.0.0.1:{port}");
+    let holder = open_session(&[], &[as_tcp], Auth::Client(&key)).unwrap();
+    assert!(
+        reaches(&holder, topic, &marker, &subscriber, long),
+        "the sample over a tcp/ endpoint did not arrive"
+    );
+    holder.close().wait().ok();
 }
 
 /// A listener whose certificate a node's TLS accepts, as Zenoh's QUIC client accepts any

@@ -55,7 +55,7 @@ pub enum NodeError {
         message: String,
     },
     #[error(
-        "Zenoh endpoint {0}: node traffic runs over QUIC (UDP, TLS 1.3 inside); give quic/HOST:PORT"
+        "Zenoh endpoint {0}: node traffic runs over QUIC (UDP, TLS 1.3 inside); give quic/HOST:PORT (tcp/ and tls/ are taken as quic/)"
     )]
     Endpoint(String),
     #[error("the node key's TLS identity: {0}")]
@@ -109,13 +109,17 @@ pub enum Auth<'a> {
     None,
 }
 
-/// `endpoint` if it is one that node traffic can take: `quic/ADDRESS`. Zenoh's QUIC link
-/// runs TLS 1.3 with the node key inside; plain `tcp/` would be unencrypted, and Zenoh's
-/// `tls/` link reads and writes one rustls connection from two tasks at once, which
-/// corrupts memory under a two-way load (eclipse-zenoh/zenoh#2557). Both are refused.
+/// The QUIC endpoint of `endpoint`: node traffic runs over Zenoh's QUIC link, with TLS
+/// 1.3 and the node key inside, so `tcp/ADDRESS` and `tls/ADDRESS` are taken as
+/// `quic/ADDRESS` (the same port number, on UDP; [`open_session`] says so once); other
+/// protocols are refused. Zenoh's own `tls/` link is never used: it reads and writes one
+/// rustls connection from two tasks at once, which corrupts memory under a two-way load
+/// (eclipse-zenoh/zenoh#2557).
 pub fn node_endpoint(endpoint: &str) -> Result<String, NodeError> {
     match endpoint.split_once('/') {
-        Some(("quic", address)) if !address.is_empty() => Ok(endpoint.to_string()),
+        Some(("quic" | "tcp" | "tls", address)) if !address.is_empty() => {
+            Ok(format!("quic/{address}"))
+        }
         _ => Err(NodeError::Endpoint(endpoint.to_string())),
     }
 }
@@ -133,8 +137,16 @@ pub fn open_session(
     let json = |v: &[String]| -> Result<String, NodeError> {
         let v = v
             .iter()
-            .map(|e| node_endpoint(e))
-            .collect::<Result<Vec<_>, _>>()?;
+            .map(|e| {
+                let quic = node_endpoint(e)?;
+                if &quic != e {
+                    tracing::info!(
+                        "Zenoh endpoint {e} is taken as {quic}: node traffic runs over QUIC, on UDP"
+                    );
+                }
+                Ok(quic)
+            })
+            .collect::<Result<Vec<_>, NodeError>>()?;
         Ok(serde_json::to_string(&v).unwrap_or_else(|_| "[]".into()))
     };
     let pem = |s: &str| {

@@ -480,15 +480,16 @@ mod tests {
                 .to_string()
                 .contains("PROTOCOL/ADDRESS")
         );
-        // Node traffic is QUIC: plain TCP, Zenoh's TLS link and the rest are refused.
-        for refused in [
-            "tcp/127.0.0.1:7447",
-            "tls/127.0.0.1:7447",
-            "udp/127.0.0.1:7447",
-        ] {
-            config.nodes = Some(NodesConfig::new(refused.into()));
-            let e = config.validate().unwrap_err().to_string();
-            assert!(e.contains(refused) && e.contains("quic/HOST:PORT"), "{e}");
+        // Node traffic is QUIC: tcp/ and tls/ are taken as quic/, and the rest refused.
+        for taken in ["tcp/127.0.0.1:7447", "tls/127.0.0.1:7447"] {
+            config.nodes = Some(NodesConfig::new(taken.into()));
+            assert!(config.validate().is_ok());
         }
+        config.nodes = Some(NodesConfig::new("udp/127.0.0.1:7447".into()));
+        let e = config.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("udp/127.0.0.1:7447") && e.contains("quic/HOST:PORT"),
+            "{e}"
+        );
     }
 }
