@@ -1,12 +1,12 @@
 //! The node key: the secret that tracker and camera nodes share. Their Zenoh traffic runs
-//! over TLS 1.3 with mutual authentication, and both sides' certificates come from the
-//! key ([`NodeKey::tls`]): an Ed25519 key derived from it, in a self-signed certificate
-//! that each side also takes as its only authority of its own. A peer without the key
+//! over QUIC (TLS 1.3 inside) with mutual authentication, and both sides' certificates
+//! come from the key ([`NodeKey::tls`]): an Ed25519 key derived from it, in a self-signed
+//! certificate that each side also takes as its only authority of its own. A peer without the key
 //! cannot show such a certificate, so the tracker's listener refuses it inside the
 //! handshake, before any of its samples is read, and a node refuses a tracker without
 //! it. The key itself never crosses the network.
 //!
-//! Zenoh's TLS client also trusts the public web authorities and does not check the
+//! Zenoh's QUIC client also trusts the public web authorities and does not check the
 //! tracker's name (nodes reach it by address); so a node further asks the tracker, as it
 //! joins, to prove the key ([`NodeKey::welcome_proof`]) before it sends a feed.
 //!
