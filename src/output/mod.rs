@@ -154,6 +154,9 @@ pub struct FrameRecord {
     /// frame set, and where light was followed locally; `null` for a camera that
     /// delivered no frame (or that a camera node segments).
     pub background: BTreeMap<String, Option<BackgroundState>>,
+    /// Per camera of the rig: its state (ok, degraded, drifted, lost) and its agreement
+    /// with the others about where the people stand.
+    pub camera_health: BTreeMap<String, crate::track::CameraHealth>,
     pub stages_ms: StageTimes,
 }
 
@@ -178,6 +181,7 @@ impl FrameRecord {
             .map(|c| c.name().to_owned())
             .collect();
         FrameRecord {
+            camera_health: names.iter().cloned().zip(tracker.camera_health()).collect(),
             ratings: tracker.ratings_by_camera(),
             light: names
                 .iter()

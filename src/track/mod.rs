@@ -30,6 +30,7 @@ mod cues;
 pub mod feed;
 pub mod filter;
 mod front;
+mod health;
 mod input;
 mod labelling;
 pub mod labels;
@@ -59,6 +60,7 @@ pub use config::{
 use cues::rater_for;
 pub use feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use filter::ParticleFilter;
+pub use health::{CameraHealth, HealthState};
 pub use input::{FeedSet, ImageInput, Input, InputRef, InputSource};
 pub use labelling::relevant_rows;
 pub use lifecycle::Removal;
@@ -104,6 +106,9 @@ pub struct Tracker {
     /// Per camera, whether it delivered a frame in this frame set (known before its labels
     /// are, on the GPU path).
     in_set: Vec<bool>,
+    /// Per camera, whether it delivered a frame in this frame set, drifted or not
+    /// (`in_set` leaves a drifted camera out).
+    delivered: Vec<bool>,
     /// The GPU's labels of this frame set have been submitted but not read back yet
     /// ([`Tracker::await_labels`]).
     labels_pending: bool,
@@ -156,6 +161,13 @@ pub struct Tracker {
     cue_weights: Vec<[f32; 4]>,
     /// Every cue is dropped in every camera: the targets coast.
     all_dropped: bool,
+    /// Per camera, its agreement with the others ([`health`]).
+    drift: Vec<health::Drift>,
+    /// Per camera, the background it was calibrated with, to align its frames to (kept
+    /// when the background is retrained: the calibration has not changed).
+    references: Vec<Option<health::Reference>>,
+    /// When the frames were last aligned to their references.
+    last_aligned_s: Option<f64>,
 }
 
 impl Tracker {
@@ -178,6 +190,11 @@ impl Tracker {
             .adaptive
             .then(|| rater_for(&config, cameras))
             .flatten();
+        let references = background
+            .cameras
+            .par_iter()
+            .map(|b| Some(health::Reference::new(b)))
+            .collect();
         Tracker {
             floor_views,
             relevant_rows,
@@ -188,6 +205,7 @@ impl Tracker {
             seed,
             segmentations: vec![None; cameras],
             in_set: vec![false; cameras],
+            delivered: vec![false; cameras],
             lights: vec![Light::UNCHANGED; cameras],
             local_lights: vec![None; cameras],
             upkeep: vec![Upkeep::default(); cameras],
@@ -210,6 +228,9 @@ impl Tracker {
             rater,
             cue_weights: vec![[1.0; 4]; cameras],
             all_dropped: false,
+            drift: vec![health::Drift::default(); cameras],
+            references,
+            last_aligned_s: None,
         }
     }
 
@@ -370,6 +391,7 @@ impl Tracker {
             }
             InputRef::Feeds(set) => self.take_feeds(set, &mut times),
         }
+        self.leave_out_drifted();
         let t = Instant::now();
         self.rate_cues(input);
         times.rating = ms(t);
@@ -394,6 +416,11 @@ impl Tracker {
         let t = Instant::now();
         let swapped = self.resolve_crossings(timestamp_s);
         let removed = self.lifecycle();
+        let images = match input {
+            InputRef::Images(set) => Some(set.images.as_slice()),
+            InputRef::Feeds(_) => None,
+        };
+        self.check_cameras(timestamp_s, images);
         times.lifecycle = ms(t);
 
         let t = Instant::now();
@@ -452,12 +479,22 @@ impl Tracker {
         let detections = if self.all_dropped {
             Vec::new()
         } else {
-            self.grid.scan(
+            // A drifted camera's foreground is not where its calibration says: it is left
+            // out of the scan.
+            let drifted: Vec<(usize, Option<Segmentation>)> = (0..self.segmentations.len())
+                .filter(|&c| !self.in_set[c])
+                .map(|c| (c, self.segmentations[c].take()))
+                .collect();
+            let detections = self.grid.scan(
                 &self.segmentations,
                 &known,
                 &self.config.detect,
                 &mut self.occupancy,
-            )
+            );
+            for (c, seg) in drifted {
+                self.segmentations[c] = seg;
+            }
+            detections
         };
         // A detection becomes a target once it has been seen in
         // `confirm_frames` consecutive frame sets at nearly the same place.

@@ -1,0 +1,408 @@
+//! Camera health: how well each camera agrees with the others about where the tracked
+//! people stand.
+//!
+//! For every target that a camera sees whole and alone, the foreground's centroid in a
+//! window around the target's projected box is compared with the box's centre: a camera
+//! whose calibration still holds sees its people where the others put them, and a knocked
+//! one sees all of them shifted alike (a rotation of 2 degrees moves the whole image by
+//! about the focal length times 0.035). Each camera keeps the offsets of the last
+//! [`WINDOW_S`]; its residual is the length of their median, so noise cancels and a
+//! common shift does not. A camera whose residual stays at [`DRIFT_PX`] or more, and
+//! at twice the others', is `drifted`.
+
+use std::collections::VecDeque;
+
+use glam::{DMat3, DVec2, DVec3};
+
+use crate::geometry::Camera;
+use serde::Serialize;
+
+use super::Tracker;
+use image::RgbImage;
+use rayon::prelude::*;
+pub use shift::{Reference, Shift};
+
+mod shift;
+use crate::occlusion::{self, Region, Span};
+use crate::segment::Segmentation;
+
+/// How far back a camera's offsets count, seconds.
+pub const WINDOW_S: f64 = 2.0;
+/// A residual at which a camera is taken for knocked, pixels.
+/// An image that has moved this far against its calibrated background (pixels, at half
+/// the image's height from its centre) is taken for a knocked camera's.
+pub const MOVED_PX: f64 = 4.0;
+/// How often each camera's frame is aligned to its background, seconds.
+pub const ALIGN_EVERY_S: f64 = 0.2;
+/// Offsets a window needs before its residual says anything.
+pub const MIN_SAMPLES: usize = 8;
+/// Targets a camera's residual needs on an axis before it says anything.
+pub const MIN_TARGETS: usize = 2;
+/// How long a camera's residual must stay high before it is flagged, and low before the
+/// flag is lifted, seconds.
+pub const SUSTAIN_S: f64 = 0.5;
+pub const CLEAR_S: f64 = 1.0;
+/// A target seen with less of it uncovered is not measured.
+const MIN_UNCOVERED: f64 = 0.95;
+/// A target younger than this (frame sets) is not measured: its estimate is still settling.
+const MIN_AGE_FRAMES: u64 = 10;
+
+/// A camera's state, as every output names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HealthState {
+    Ok,
+    /// Its cues are rated down, but it still scores.
+    Degraded,
+    /// It disagrees with the others: left out of scoring and detection.
+    Drifted,
+    /// No frame in this set.
+    Lost,
+}
+
+/// One camera's health in one frame set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CameraHealth {
+    pub state: HealthState,
+    /// The length of the median offset over the window (`null` before it has
+    /// [`MIN_SAMPLES`]).
+    pub residual_px: Option<f64>,
+    /// The median offset itself, pixels right and down.
+    pub offset_px: Option<[f64; 2]>,
+    /// How many residuals the window holds.
+    pub samples: usize,
+    /// How far its latest frame has moved against the background it was calibrated with,
+    /// pixels right and down, and its roll, degrees (`null` before the first alignment,
+    /// or where it found too little texture to say).
+    pub shift_px: Option<[f64; 2]>,
+    pub roll_deg: Option<f64>,
+}
+
+/// One camera's residuals over the window, per image axis (right, down) and target, and
+/// whether it is flagged.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Drift {
+    /// Per axis: (timestamp, target ID, residual in pixels).
+    residuals: [VecDeque<(f64, u64, f64)>; 2],
+    pub(super) drifted: bool,
+    /// Since when the image's shift has said otherwise than the flag.
+    contrary_since_s: Option<f64>,
+    /// The latest alignment of its frame to its calibrated background.
+    shift: Option<Shift>,
+}
+
+impl Drift {
+    fn push(&mut self, timestamp_s: f64, axis: usize, id: u64, residual_px: f64) {
+        self.residuals[axis].push_back((timestamp_s, id, residual_px));
+    }
+
+    fn forget_before(&mut self, timestamp_s: f64) {
+        for queue in &mut self.residuals {
+            while queue.front().is_some_and(|(t, ..)| *t < timestamp_s) {
+                queue.pop_front();
+            }
+        }
+    }
+
+    fn samples(&self) -> usize {
+        self.residuals.iter().map(VecDeque::len).sum()
+    }
+
+    /// The camera's residual over the window, per axis. Each target's residuals give their
+    /// median (a target needs [`MIN_SAMPLES`]); the camera's is the one of those nearest to
+    /// zero where they all have one sign, and zero where they disagree: a knock shifts
+    /// every person alike, a person's odd silhouette only its own. An axis with fewer than
+    /// [`MIN_TARGETS`] such targets says nothing (0); `None` where neither says anything.
+    fn median(&self) -> Option<DVec2> {
+        let axis = |queue: &VecDeque<(f64, u64, f64)>| -> Option<f64> {
+            let mut by_target: std::collections::BTreeMap<u64, Vec<f64>> = Default::default();
+            for &(_, id, r) in queue {
+                by_target.entry(id).or_default().push(r);
+            }
+            let medians: Vec<f64> = by_target
+                .into_values()
+                .filter(|v| v.len() >= MIN_SAMPLES)
+                .map(|mut v| {
+                    v.sort_by(f64::total_cmp);
+                    v[v.len() / 2]
+                })
+                .collect();
+            if medians.len() < MIN_TARGETS {
+                return None;
+            }
+            if medians.iter().all(|&m| m > 0.0) {
+                medians.into_iter().reduce(f64::min)
+            } else if medians.iter().all(|&m| m < 0.0) {
+                medians.into_iter().reduce(f64::max)
+            } else {
+                Some(0.0)
+            }
+        };
+        match (axis(&self.residuals[0]), axis(&self.residuals[1])) {
+            (None, None) => None,
+            (u, v) => Some(DVec2::new(u.unwrap_or(0.0), v.unwrap_or(0.0))),
+        }
+    }
+}
+
+/// The offset of the foreground's centroid from the centre of `span` along one image axis
+/// (0: columns, 1: rows), pixels. The centroid is taken over the span's own extent across
+/// the axis and, along it, over the span widened by `margin_px` each side. Lines (columns
+/// or rows) that leave the image or that another target's span reaches into are left out,
+/// each with its mirror image about the span's centre, so that leaving them out does not
+/// move the centroid. `None` where too many of the span's own lines are left out or too
+/// little of it is foreground for a person.
+pub fn profile_offset(
+    seg: &Segmentation,
+    span: &Span,
+    others: &[Span],
+    axis: usize,
+    margin_px: u32,
+) -> Option<f64> {
+    let (start, end, across0, across1, limit) = match axis {
+        0 => (span.u0, span.u1, span.v0, span.v1, seg.width_px),
+        _ => (span.v0, span.v1, span.u0, span.u1, seg.height_px),
+    };
+    if end <= start || across1 <= across0 {
+        return None;
+    }
+    let (lo, hi) = (start as i64 - margin_px as i64, end as i64 + margin_px as i64);
+    let masked = |p: i64| {
+        if p < 0 || p >= limit as i64 {
+            return true;
+        }
+        let p = p as u32;
+        others.iter().any(|o| {
+            let (o0, o1, oa0, oa1) = match axis {
+                0 => (o.u0, o.u1, o.v0, o.v1),
+                _ => (o.v0, o.v1, o.u0, o.u1),
+            };
+            o0 <= p && p < o1 && oa0 < across1 && oa1 > across0
+        })
+    };
+    let line = |p: i64| match axis {
+        0 => seg.count(p as u32, p as u32 + 1, across0, across1),
+        _ => seg.count(across0, across1, p as u32, p as u32 + 1),
+    } as f64;
+    let mirror = |p: i64| start as i64 + end as i64 - 1 - p;
+    let own_kept = (start as i64..end as i64)
+        .filter(|&p| !masked(p) && !masked(mirror(p)))
+        .count();
+    if (own_kept as f64) < 0.7 * (end - start) as f64 {
+        return None;
+    }
+    let (mut total, mut moment, mut own) = (0.0, 0.0, 0.0);
+    for p in lo..hi {
+        if masked(p) || masked(mirror(p)) {
+            continue;
+        }
+        let n = line(p);
+        total += n;
+        moment += (p as f64 + 0.5) * n;
+        if (start as i64..end as i64).contains(&p) {
+            own += n;
+        }
+    }
+    if own < 0.3 * own_kept as f64 * (across1 - across0) as f64 {
+        return None;
+    }
+    Some(moment / total - (start + end) as f64 / 2.0)
+}
+
+impl Tracker {
+    /// Measures every camera's residuals in this frame set (after the filters moved the
+    /// targets) and flags the cameras that disagree.
+    /// Leaves the drifted cameras out of this frame set's scoring and detection (they are
+    /// still measured).
+    pub(super) fn leave_out_drifted(&mut self) {
+        self.delivered.clone_from(&self.in_set);
+        for (in_set, drift) in self.in_set.iter_mut().zip(&self.drift) {
+            *in_set &= !drift.drifted;
+        }
+    }
+
+    pub(super) fn check_cameras(&mut self, timestamp_s: f64, images: Option<&[Option<RgbImage>]>) {
+        let cameras = self.rig.cameras().len();
+        // Per camera, each target's uncovered fraction at its new estimate, drifted
+        // cameras included.
+        let uncovered: Vec<Vec<f64>> = (0..cameras)
+            .map(|c| {
+                let regions: Vec<Option<Region>> = self
+                    .projected
+                    .iter()
+                    .map(|r| r.get(c).copied().flatten())
+                    .collect();
+                occlusion::uncovered_fractions(&regions)
+            })
+            .collect();
+        for (i, target) in self.targets.iter().enumerate() {
+            if target.is_coasting() || target.age_frames < MIN_AGE_FRAMES {
+                continue;
+            }
+            let Some(spans) = self.projected.get(i) else {
+                continue;
+            };
+            let centre_m = target.position_m + DVec3::new(0.0, 0.0, target.shape.height_m / 2.0);
+            // (camera, axis, offset, how the offset moves per metre of world x, y, z)
+            let id = target.id;
+            let mut seen: Vec<(usize, usize, f64, DVec3)> = Vec::new();
+            for c in 0..cameras {
+                let Some(seg) = self.segmentations[c].as_ref().filter(|_| self.delivered[c]) else {
+                    continue;
+                };
+                if uncovered[c][i] < MIN_UNCOVERED {
+                    continue;
+                }
+                let Some(span) = spans.get(c).copied().flatten().map(|r| r.span) else {
+                    continue;
+                };
+                let Some(jacobian) = jacobian(&self.rig.cameras()[c], centre_m) else {
+                    continue;
+                };
+                let others: Vec<Span> = self
+                    .projected
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != i)
+                    .filter_map(|(_, r)| r.get(c).copied().flatten().map(|r| r.span))
+                    .collect();
+                let (w, h) = (span.u1 - span.u0, span.v1 - span.v0);
+                let margins = [w.max(20), (h / 5).max(15)];
+                for (axis, margin) in margins.into_iter().enumerate() {
+                    if let Some(offset) = profile_offset(seg, &span, &others, axis, margin) {
+                        let row = DVec3::new(jacobian[0][axis], jacobian[1][axis], jacobian[2][axis]);
+                        seen.push((c, axis, offset, row));
+                    }
+                }
+            }
+            for &(c, axis, offset, row) in &seen {
+                let others: Vec<(f64, DVec3)> = seen
+                    .iter()
+                    .filter(|&&(o, ..)| o != c && !self.drift[o].drifted)
+                    .map(|&(_, _, o, r)| (o, r))
+                    .collect();
+                if others.len() < 3 {
+                    continue;
+                }
+                let shift = consensus_shift(&others);
+                self.drift[c].push(timestamp_s, axis, id, offset - row.dot(shift));
+            }
+        }
+        for drift in &mut self.drift {
+            drift.forget_before(timestamp_s - WINDOW_S);
+        }
+        if let Some(images) = images {
+            self.align_cameras(images, timestamp_s);
+        }
+    }
+
+    /// Aligns each delivered camera's frame to its calibrated background (every
+    /// [`ALIGN_EVERY_S`]) and flags the cameras whose image has moved.
+    fn align_cameras(&mut self, images: &[Option<RgbImage>], timestamp_s: f64) {
+        if self
+            .last_aligned_s
+            .is_some_and(|t| timestamp_s - t < ALIGN_EVERY_S && timestamp_s >= t)
+        {
+            return;
+        }
+        self.last_aligned_s = Some(timestamp_s);
+        let cameras = self.rig.cameras().len();
+        let boxes: Vec<Vec<Span>> = (0..cameras)
+            .map(|c| {
+                self.projected
+                    .iter()
+                    .filter_map(|r| r.get(c).copied().flatten().map(|r| r.span))
+                    .collect()
+            })
+            .collect();
+        let shifts: Vec<Option<Shift>> = (0..cameras)
+            .into_par_iter()
+            .map(|c| {
+                let frame = images.get(c)?.as_ref()?;
+                self.references.get(c)?.as_ref()?.align(frame, &boxes[c])
+            })
+            .collect();
+        for (c, shift) in shifts.into_iter().enumerate() {
+            let Some(shift) = shift else { continue };
+            let camera = &self.rig.cameras()[c];
+            let radius_px = 0.5 * camera.width_px().min(camera.height_px()) as f64;
+            let moved = shift.moved_px(radius_px);
+            let drift = &mut self.drift[c];
+            drift.shift = Some(shift);
+            let (contrary, hold_s) = if drift.drifted {
+                (moved < MOVED_PX / 2.0, CLEAR_S)
+            } else {
+                (moved >= MOVED_PX, SUSTAIN_S)
+            };
+            if !contrary {
+                drift.contrary_since_s = None;
+            } else if timestamp_s - *drift.contrary_since_s.get_or_insert(timestamp_s) >= hold_s {
+                drift.drifted = !drift.drifted;
+                drift.contrary_since_s = None;
+            }
+        }
+    }
+
+    /// Every rig camera's health in the last frame set, in rig order.
+    pub fn camera_health(&self) -> Vec<CameraHealth> {
+        (0..self.rig.cameras().len())
+            .map(|c| {
+                let drift = &self.drift[c];
+                let median = drift.median();
+                let state = if !self.delivered[c] {
+                    HealthState::Lost
+                } else if drift.drifted {
+                    HealthState::Drifted
+                } else if self.cue_weights[c].iter().any(|&w| w < 1.0) {
+                    HealthState::Degraded
+                } else {
+                    HealthState::Ok
+                };
+                CameraHealth {
+                    state,
+                    residual_px: median.map(|m| (m.length() * 10.0).round() / 10.0),
+                    offset_px: median
+                        .map(|m| [(m.x * 10.0).round() / 10.0, (m.y * 10.0).round() / 10.0]),
+                    samples: drift.samples(),
+                    shift_px: drift
+                        .shift
+                        .map(|s| [round1(s.shift_px.x), round1(s.shift_px.y)]),
+                    roll_deg: drift.shift.map(|s| (s.roll_rad.to_degrees() * 100.0).round() / 100.0),
+                }
+            })
+            .collect()
+    }
+}
+
+/// How a target's box centre moves in `camera`'s image per metre along world x, y and z,
+/// pixels (`None` behind the camera).
+fn jacobian(camera: &Camera, centre_m: DVec3) -> Option<[DVec2; 3]> {
+    const STEP_M: f64 = 0.05;
+    let at = camera.project(centre_m)?;
+    let mut j = [DVec2::ZERO; 3];
+    for (axis, column) in j.iter_mut().enumerate() {
+        let mut moved = centre_m;
+        moved[axis] += STEP_M;
+        *column = (camera.project(moved)? - at) / STEP_M;
+    }
+    Some(j)
+}
+
+/// The shift of a target (metres, world x, y, z) that best explains the offsets other
+/// cameras measured, each with its Jacobian: least squares with a prior that keeps the
+/// shift to the tracker's usual error.
+fn consensus_shift(seen: &[(f64, DVec3)]) -> DVec3 {
+    /// The offsets' noise over the shift's prior spread, squared (3 px over 0.2 m).
+    const PRIOR: f64 = 225.0;
+    let mut a = DMat3::from_diagonal(DVec3::splat(PRIOR));
+    let mut b = DVec3::ZERO;
+    for &(offset, row) in seen {
+        a += DMat3::from_cols(row * row.x, row * row.y, row * row.z);
+        b += row * offset;
+    }
+    a.inverse() * b
+}
+
+fn round1(x: f64) -> f64 {
+    (x * 10.0).round() / 10.0
+}
