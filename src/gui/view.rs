@@ -118,6 +118,8 @@ pub struct FrameView {
     pub cameras_live: Vec<bool>,
     /// Per rig camera without a frame in this set: why, where the source said.
     pub cameras_missing: Vec<Option<String>>,
+    /// Per rig camera (in rig order): its health (state, why, and its figures).
+    pub camera_health: Vec<crate::track::CameraHealth>,
     pub targets: Vec<TargetView>,
     /// Where new people were registered this frame set.
     pub detections_m: Vec<[f64; 2]>,
@@ -270,6 +272,7 @@ impl ViewBuilder {
                 .into_iter()
                 .map(|(c, w)| (c.as_str(), w))
                 .collect(),
+            camera_health: tracker.camera_health(),
             cue_ratings: tracker
                 .ratings()
                 .into_iter()

@@ -70,6 +70,8 @@ pub struct Snapshot {
     pub cues: protocol::CueWeights,
     /// Per camera name, its background in this frame set.
     pub background: std::collections::BTreeMap<String, Option<protocol::BackgroundState>>,
+    /// Per camera name, its health in this frame set.
+    pub camera_health: std::collections::BTreeMap<String, protocol::CameraHealth>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -231,6 +233,7 @@ impl Shared {
             safety: lock(&self.safety).state(),
             cues: snapshot.cues,
             background: snapshot.background,
+            camera_health: snapshot.camera_health,
         }
     }
 
@@ -449,7 +452,34 @@ impl LinkServer {
                 .collect(),
             cameras_live: snapshot.cameras_live,
         };
+        let changed: Vec<String> = {
+            let before = lock(&self.shared.snapshot);
+            snapshot
+                .camera_health
+                .iter()
+                .filter_map(|(camera, health)| {
+                    // The first frame set tells of the cameras that start other than ok.
+                    let was = before
+                        .camera_health
+                        .get(camera)
+                        .map_or(protocol::HealthState::Ok, |h| h.state);
+                    (was != health.state).then(|| {
+                        Reply::CameraEvent {
+                            frame: snapshot.frame,
+                            camera: camera.clone(),
+                            state: health.state,
+                            was,
+                            reason: health.reason.clone(),
+                        }
+                        .to_line()
+                    })
+                })
+                .collect()
+        };
         *lock(&self.shared.snapshot) = snapshot;
+        for line in &changed {
+            self.shared.broadcast(line);
+        }
         let event = lock(&self.shared.safety).observe(&observation, self.shared.now_s());
         if let Some(state) = event {
             self.shared.log_stop(&state);

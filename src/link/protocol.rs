@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use crate::rating::{CueWeight, CueWeights};
-pub use crate::track::BackgroundState;
+pub use crate::track::{BackgroundState, CameraHealth, HealthState};
 
 use std::collections::BTreeMap;
 
@@ -208,6 +208,10 @@ pub enum Reply {
         /// node segments it).
         #[serde(default)]
         background: BTreeMap<String, Option<BackgroundState>>,
+        /// Per camera name: its state (`ok`, `degraded`, `drifted`, `lost`), why, and the
+        /// figures it was judged by.
+        #[serde(default)]
+        camera_health: BTreeMap<String, CameraHealth>,
     },
     Selected {
         #[serde(skip_serializing_if = "Option::is_none", default)]
@@ -248,6 +252,15 @@ pub enum Reply {
         frame: u64,
         #[serde(flatten)]
         state: SafetyState,
+    },
+    /// Pushed to every connection the moment a camera's state changes (never dropped):
+    /// `frame` is the frame set that changed it.
+    CameraEvent {
+        frame: u64,
+        camera: String,
+        state: HealthState,
+        was: HealthState,
+        reason: Option<String>,
     },
     Error {
         #[serde(skip_serializing_if = "Option::is_none", default)]

@@ -15,7 +15,7 @@ use crate::node::TargetsPublisher;
 use crate::output::TracksWriter;
 use crate::output::recording::Recorder;
 use crate::rig::Rig;
-use crate::track::{Input, StepReport, Tracker};
+use crate::track::{HealthState, Input, StepReport, Tracker};
 
 /// Every output of a running `serve`.
 pub struct Sinks {
@@ -204,24 +204,41 @@ fn start_link(config: &ServeConfig, rig: &Rig, token: &str) -> Result<LinkServer
 
 /// The frame set as the link serves it.
 pub fn snapshot(tracker: &Tracker, set: &Input) -> Snapshot {
+    let cameras = tracker.rig().cameras();
+    let health = tracker.camera_health();
+    // A drifted camera counts as lost: its frames do not say where anyone is.
+    let lost = |c: usize| {
+        matches!(
+            health.get(c).map(|h| h.state),
+            Some(HealthState::Lost | HealthState::Drifted)
+        ) || !set.delivered().get(c).copied().unwrap_or(false)
+    };
     Snapshot {
         frame: set.index(),
         timestamp_s: set.timestamp_s(),
-        cameras_live: set.available(),
-        cameras_lost: tracker
-            .rig()
-            .cameras()
-            .iter()
-            .zip(set.delivered())
-            .filter(|(_, delivered)| !delivered)
-            .map(|(c, _)| c.name().to_string())
+        cameras_live: (0..cameras.len()).filter(|&c| !lost(c)).count(),
+        cameras_lost: (0..cameras.len())
+            .filter(|&c| lost(c))
+            .map(|c| cameras[c].name().to_string())
             .collect(),
-        camera_faults: tracker
-            .rig()
-            .cameras()
+        camera_faults: cameras
             .iter()
             .zip(set.missing())
-            .filter_map(|(c, why)| why.as_ref().map(|w| format!("{}: {w}", c.name())))
+            .zip(&health)
+            .filter_map(|((c, why), h)| match (why, h.state) {
+                (Some(w), _) => Some(format!("{}: {w}", c.name())),
+                (None, HealthState::Drifted) => Some(format!(
+                    "{}: {}",
+                    c.name(),
+                    h.reason.as_deref().unwrap_or("drifted")
+                )),
+                _ => None,
+            })
+            .collect(),
+        camera_health: cameras
+            .iter()
+            .map(|c| c.name().to_owned())
+            .zip(health.iter().cloned())
             .collect(),
         targets: tracker
             .reported_targets()

@@ -160,6 +160,15 @@ function drawCamera(i, img, view, mask) {
     ctx.fillStyle = it.visible ? '#fff' : '#ddd';
     ctx.fillText(it.label, r.x + 4, r.y + 17);
   }
+  const health = (view.camera_health || [])[i];
+  if (img && health && health.state === 'drifted') {
+    // Its boxes are drawn where its calibration says: a knocked camera's miss the people.
+    ctx.fillStyle = 'rgba(198,40,40,0.8)';
+    ctx.fillRect(0, height - 40, width, 40);
+    ctx.fillStyle = '#fff';
+    ctx.font = 'bold 20px sans-serif';
+    ctx.fillText(`DRIFTED: moved ${(health.moved_px || 0).toFixed(1)} px, left out of tracking`, 12, height - 13);
+  }
   cam.labels = labels.map((it) => it.rect);
   cam.drawn = view.frame;
   cam.canvas.dataset.drawnFrame = String(view.frame);
@@ -175,6 +184,18 @@ function updateCameras(view) {
     const name = scene.cameras[i].name;
     const why = (view.cameras_missing || [])[i];
     cam.caption.textContent = name;
+    const health = (view.camera_health || [])[i];
+    if (live && health && health.state !== 'ok') {
+      const tag = document.createElement('span');
+      tag.className = `health ${health.state}`;
+      tag.textContent = health.state.toUpperCase();
+      tag.title = health.reason || '';
+      const why = document.createElement('span');
+      why.className = 'health-reason';
+      why.textContent = health.reason || '';
+      cam.caption.append(' ', tag, ' ', why);
+    }
+    cam.caption.dataset.health = health ? health.state : '';
     if (!live) {
       const lost = document.createElement('span');
       lost.className = 'lost';

@@ -15,7 +15,9 @@ use std::collections::VecDeque;
 use glam::{DMat3, DVec2, DVec3};
 
 use crate::geometry::Camera;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::cue::CueName;
 
 use super::Tracker;
 use image::RgbImage;
@@ -48,34 +50,51 @@ const MIN_UNCOVERED: f64 = 0.95;
 const MIN_AGE_FRAMES: u64 = 10;
 
 /// A camera's state, as every output names it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum HealthState {
     Ok,
     /// Its cues are rated down, but it still scores.
     Degraded,
-    /// It disagrees with the others: left out of scoring and detection.
+    /// Its image has moved against its calibration: left out of scoring and detection.
     Drifted,
-    /// No frame in this set.
+    /// No frame in this frame set.
     Lost,
 }
 
+impl HealthState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HealthState::Ok => "ok",
+            HealthState::Degraded => "degraded",
+            HealthState::Drifted => "drifted",
+            HealthState::Lost => "lost",
+        }
+    }
+}
+
 /// One camera's health in one frame set.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CameraHealth {
     pub state: HealthState,
-    /// The length of the median offset over the window (`null` before it has
-    /// [`MIN_SAMPLES`]).
+    /// Why it is not `ok`, in words (`null` when it is).
+    pub reason: Option<String>,
+    /// How far its latest aligned frame has moved against the background it was
+    /// calibrated with, pixels at half the image's height from its centre (shift and roll
+    /// together); `null` before the first alignment, or where there was too little texture
+    /// to say.
+    pub moved_px: Option<f64>,
+    /// That alignment's shift, pixels right and down, and its roll, degrees.
+    pub shift_px: Option<[f64; 2]>,
+    pub roll_deg: Option<f64>,
+    /// Its agreement with the other cameras about where the tracked people stand: the
+    /// residual between where the others put each person and where its own silhouette
+    /// does, over the last [`WINDOW_S`], pixels (`null` until it has seen enough).
     pub residual_px: Option<f64>,
-    /// The median offset itself, pixels right and down.
+    /// That residual per image axis, pixels right and down.
     pub offset_px: Option<[f64; 2]>,
     /// How many residuals the window holds.
     pub samples: usize,
-    /// How far its latest frame has moved against the background it was calibrated with,
-    /// pixels right and down, and its roll, degrees (`null` before the first alignment,
-    /// or where it found too little texture to say).
-    pub shift_px: Option<[f64; 2]>,
-    pub roll_deg: Option<f64>,
 }
 
 /// One camera's residuals over the window, per image axis (right, down) and target, and
@@ -166,7 +185,10 @@ pub fn profile_offset(
     if end <= start || across1 <= across0 {
         return None;
     }
-    let (lo, hi) = (start as i64 - margin_px as i64, end as i64 + margin_px as i64);
+    let (lo, hi) = (
+        start as i64 - margin_px as i64,
+        end as i64 + margin_px as i64,
+    );
     let masked = |p: i64| {
         if p < 0 || p >= limit as i64 {
             return true;
@@ -270,7 +292,8 @@ impl Tracker {
                 let margins = [w.max(20), (h / 5).max(15)];
                 for (axis, margin) in margins.into_iter().enumerate() {
                     if let Some(offset) = profile_offset(seg, &span, &others, axis, margin) {
-                        let row = DVec3::new(jacobian[0][axis], jacobian[1][axis], jacobian[2][axis]);
+                        let row =
+                            DVec3::new(jacobian[0][axis], jacobian[1][axis], jacobian[2][axis]);
                         seen.push((c, axis, offset, row));
                     }
                 }
@@ -349,25 +372,52 @@ impl Tracker {
             .map(|c| {
                 let drift = &self.drift[c];
                 let median = drift.median();
-                let state = if !self.delivered[c] {
-                    HealthState::Lost
+                let rated_down: Vec<String> = CueName::ALL
+                    .iter()
+                    .filter(|&&q| self.config.cue.enabled.contains(&q))
+                    .filter_map(|&q| {
+                        let w = self.cue_weights[c][q as usize];
+                        (w < 1.0).then(|| match w {
+                            0.0 => format!("{} dropped", q.as_str()),
+                            w => format!("{} weighted {w:.2}", q.as_str()),
+                        })
+                    })
+                    .collect();
+                let moved = drift.shift.map(|s| {
+                    let camera = &self.rig.cameras()[c];
+                    s.moved_px(0.5 * camera.width_px().min(camera.height_px()) as f64)
+                });
+                let (state, reason) = if !self.delivered[c] {
+                    (
+                        HealthState::Lost,
+                        Some("no frame in this frame set".to_string()),
+                    )
                 } else if drift.drifted {
-                    HealthState::Drifted
-                } else if self.cue_weights[c].iter().any(|&w| w < 1.0) {
-                    HealthState::Degraded
+                    let why = format!(
+                        "its image has moved {:.1} px against the background it was \
+                         calibrated with: knocked? left out until it is back or recalibrated",
+                        moved.unwrap_or(0.0)
+                    );
+                    (HealthState::Drifted, Some(why))
+                } else if !rated_down.is_empty() {
+                    let why = format!("cues rated down: {}", rated_down.join(", "));
+                    (HealthState::Degraded, Some(why))
                 } else {
-                    HealthState::Ok
+                    (HealthState::Ok, None)
                 };
                 CameraHealth {
                     state,
-                    residual_px: median.map(|m| (m.length() * 10.0).round() / 10.0),
-                    offset_px: median
-                        .map(|m| [(m.x * 10.0).round() / 10.0, (m.y * 10.0).round() / 10.0]),
-                    samples: drift.samples(),
+                    reason,
+                    moved_px: moved.map(round1),
                     shift_px: drift
                         .shift
                         .map(|s| [round1(s.shift_px.x), round1(s.shift_px.y)]),
-                    roll_deg: drift.shift.map(|s| (s.roll_rad.to_degrees() * 100.0).round() / 100.0),
+                    roll_deg: drift
+                        .shift
+                        .map(|s| (s.roll_rad.to_degrees() * 100.0).round() / 100.0),
+                    residual_px: median.map(|m| round1(m.length())),
+                    offset_px: median.map(|m| [round1(m.x), round1(m.y)]),
+                    samples: drift.samples(),
                 }
             })
             .collect()

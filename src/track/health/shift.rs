@@ -21,15 +21,21 @@ use crate::occlusion::Span;
 /// The pyramid's levels: each halves the one before; level 0 is the frame.
 const FINEST: usize = 2;
 const COARSEST: usize = 4;
+/// The local mean taken off each level is over this many pixels each side.
+const LOCAL_RADIUS: usize = 3;
 /// Gauss-Newton iterations per level.
 const ITERATIONS: usize = 8;
 /// Reference pixels kept per level: the most textured of each cell of this many pixels
-/// square.
+/// square (half as many on the coarser levels, which have fewer pixels).
 const CELL_PX: usize = 4;
+/// A level needs this many reference pixels outside the people's boxes.
+const MIN_TEXELS: usize = 40;
 /// A reference pixel needs at least this gradient (grey levels per pixel) to be kept.
 const MIN_GRADIENT: f32 = 4.0;
-/// The robust weight's knee, grey levels.
-const HUBER: f32 = 12.0;
+/// Tukey's weight falls to zero at this many robust standard deviations of the
+/// residuals, which are taken as at least [`MIN_SIGMA`] grey levels.
+const TUKEY: f64 = 4.685;
+const MIN_SIGMA: f64 = 1.5;
 /// An alignment that keeps less than this share of its pixels as inliers says nothing.
 const MIN_INLIERS: f64 = 0.4;
 
@@ -69,13 +75,19 @@ impl Grey {
                     let row = (y * factor + dy) * width;
                     for dx in 0..factor {
                         let i = (row + x * factor + dx) * 3;
-                        sum += 0.299 * rgb[i] as f32 + 0.587 * rgb[i + 1] as f32 + 0.114 * rgb[i + 2] as f32;
+                        sum += 0.299 * rgb[i] as f32
+                            + 0.587 * rgb[i + 1] as f32
+                            + 0.114 * rgb[i + 2] as f32;
                     }
                 }
                 pixels[y * w + x] = sum * scale;
             }
         }
-        Grey { width: w, height: h, pixels }
+        Grey {
+            width: w,
+            height: h,
+            pixels,
+        }
     }
 
     fn half(&self) -> Grey {
@@ -87,17 +99,59 @@ impl Grey {
                 pixels[y * w + x] = 0.25 * (at(0, 0) + at(1, 0) + at(0, 1) + at(1, 1));
             }
         }
-        Grey { width: w, height: h, pixels }
+        Grey {
+            width: w,
+            height: h,
+            pixels,
+        }
     }
 
-    /// Levels `FINEST..=COARSEST` of the pyramid of an RGB frame.
+    /// Levels `FINEST..=COARSEST` of the pyramid of an RGB frame, each less its local
+    /// mean: the light's slow changes over the image (a lamp's pool, a window's patch, a
+    /// vignette) go, the texture stays.
     fn pyramid(rgb: &[u8], width: usize, height: usize) -> Vec<Grey> {
         let mut levels = vec![Grey::from_rgb(rgb, width, height, 1 << FINEST)];
         for _ in FINEST..COARSEST {
             let next = levels[levels.len() - 1].half();
             levels.push(next);
         }
-        levels
+        levels.iter().map(Grey::less_local_mean).collect()
+    }
+
+    /// The image less its mean over a square of `2 * LOCAL_RADIUS + 1` pixels.
+    fn less_local_mean(&self) -> Grey {
+        let (w, h) = (self.width, self.height);
+        // Summed-area table, one row and column of zeros in front.
+        let mut sums = vec![0.0f64; (w + 1) * (h + 1)];
+        for y in 0..h {
+            let mut row = 0.0;
+            for x in 0..w {
+                row += self.pixels[y * w + x] as f64;
+                sums[(y + 1) * (w + 1) + x + 1] = sums[y * (w + 1) + x + 1] + row;
+            }
+        }
+        let mut pixels = vec![0.0f32; w * h];
+        for y in 0..h {
+            let (y0, y1) = (
+                y.saturating_sub(LOCAL_RADIUS),
+                (y + LOCAL_RADIUS + 1).min(h),
+            );
+            for x in 0..w {
+                let (x0, x1) = (
+                    x.saturating_sub(LOCAL_RADIUS),
+                    (x + LOCAL_RADIUS + 1).min(w),
+                );
+                let at = |u: usize, v: usize| sums[v * (w + 1) + u];
+                let sum = at(x1, y1) + at(x0, y0) - at(x0, y1) - at(x1, y0);
+                let mean = sum / ((x1 - x0) * (y1 - y0)) as f64;
+                pixels[y * w + x] = self.pixels[y * w + x] - mean as f32;
+            }
+        }
+        Grey {
+            width: w,
+            height: h,
+            pixels,
+        }
     }
 
     /// Bilinear value and gradient at (x, y); `None` outside.
@@ -142,7 +196,11 @@ impl Reference {
     pub fn new(background: &CameraBackground) -> Reference {
         let (w, h) = (background.width_px as usize, background.height_px as usize);
         let levels = Grey::pyramid(&background.mean, w, h);
-        let texels = levels.iter().map(textured).collect();
+        let texels = levels
+            .iter()
+            .enumerate()
+            .map(|(k, level)| textured(level, if k == 0 { CELL_PX } else { CELL_PX / 2 }))
+            .collect();
         Reference {
             width_px: background.width_px,
             height_px: background.height_px,
@@ -157,7 +215,11 @@ impl Reference {
         if frame.width() != self.width_px || frame.height() != self.height_px {
             return None;
         }
-        let levels = Grey::pyramid(frame.as_raw(), frame.width() as usize, frame.height() as usize);
+        let levels = Grey::pyramid(
+            frame.as_raw(),
+            frame.width() as usize,
+            frame.height() as usize,
+        );
         let centre = DVec2::new(self.width_px as f64 / 2.0, self.height_px as f64 / 2.0);
         // Parameters in frame pixels: shift x, shift y, roll; and the light: gain, offset.
         let (mut shift, mut roll, mut gain, mut offset) = (DVec2::ZERO, 0.0f64, 1.0f64, 0.0f64);
@@ -179,34 +241,58 @@ impl Reference {
                     })
                 })
                 .collect();
-            if texels.len() < 50 {
-                return None;
+            // A coarse level that the people leave too little texture is skipped.
+            if texels.len() < MIN_TEXELS {
+                if level == FINEST {
+                    return None;
+                }
+                continue;
             }
             let c = centre / scale;
             for _ in 0..ITERATIONS {
                 let (sin, cos) = roll.sin_cos();
                 let mut normal = [[0.0f64; 5]; 5];
                 let mut rhs = [0.0f64; 5];
-                let (mut kept, mut total) = (0.0, 0.0);
+                // Residuals first, for their spread; then Tukey's weights, which give a
+                // pixel that does not match at all (a person not yet tracked, a moved
+                // chair) no say.
+                let mut samples: Vec<(f64, [f64; 5])> = Vec::with_capacity(texels.len());
                 for t in &texels {
                     let (px, py) = (t.x as f64 - c.x, t.y as f64 - c.y);
                     let x = c.x + cos * px - sin * py + shift.x / scale;
                     let y = c.y + sin * px + cos * py + shift.y / scale;
-                    total += 1.0;
                     let Some((value, gx, gy)) = image.sample(x, y) else {
                         continue;
                     };
                     let r = value as f64 - gain * t.value as f64 - offset;
-                    let weight = if r.abs() <= HUBER as f64 {
-                        kept += 1.0;
-                        1.0
-                    } else {
-                        HUBER as f64 / r.abs()
-                    };
                     let (gx, gy) = (gx as f64, gy as f64);
                     // d(x, y)/d(roll) at the current roll.
                     let (dxr, dyr) = (-sin * px - cos * py, cos * px - sin * py);
-                    let j = [gx / scale, gy / scale, gx * dxr + gy * dyr, -(t.value as f64), -1.0];
+                    let j = [
+                        gx / scale,
+                        gy / scale,
+                        gx * dxr + gy * dyr,
+                        -(t.value as f64),
+                        -1.0,
+                    ];
+                    samples.push((r, j));
+                }
+                let total = texels.len() as f64;
+                if samples.len() < MIN_TEXELS {
+                    return None;
+                }
+                let mut abs: Vec<f64> = samples.iter().map(|(r, _)| r.abs()).collect();
+                abs.sort_by(f64::total_cmp);
+                let sigma = (1.4826 * abs[abs.len() / 2]).max(MIN_SIGMA);
+                let knee = TUKEY * sigma;
+                let mut kept = 0.0;
+                for &(r, j) in &samples {
+                    if r.abs() >= knee {
+                        continue;
+                    }
+                    kept += 1.0;
+                    let u = 1.0 - (r / knee).powi(2);
+                    let weight = u * u;
                     for a in 0..5 {
                         rhs[a] -= weight * j[a] * r;
                         for b in 0..5 {
@@ -229,6 +315,9 @@ impl Reference {
                 }
             }
         }
+        if std::env::var_os("CUETRACK_HEALTH_DEBUG").is_some() {
+            eprintln!("ALIGN inliers {inliers:.2} gain {gain:.2} shift {shift:?} roll {roll:.4}");
+        }
         (inliers >= MIN_INLIERS && gain > 0.1).then_some(Shift {
             shift_px: shift,
             roll_rad: roll,
@@ -237,13 +326,13 @@ impl Reference {
 }
 
 /// The most textured pixel of each cell, where it is textured at all.
-fn textured(level: &Grey) -> Vec<Texel> {
+fn textured(level: &Grey, cell_px: usize) -> Vec<Texel> {
     let mut texels = Vec::new();
-    for cy in (2..level.height.saturating_sub(2)).step_by(CELL_PX) {
-        for cx in (2..level.width.saturating_sub(2)).step_by(CELL_PX) {
+    for cy in (2..level.height.saturating_sub(2)).step_by(cell_px) {
+        for cx in (2..level.width.saturating_sub(2)).step_by(cell_px) {
             let mut best: Option<(f32, usize, usize)> = None;
-            for y in cy..(cy + CELL_PX).min(level.height - 2) {
-                for x in cx..(cx + CELL_PX).min(level.width - 2) {
+            for y in cy..(cy + cell_px).min(level.height - 2) {
+                for x in cx..(cx + cell_px).min(level.width - 2) {
                     let at = |u: usize, v: usize| level.pixels[v * level.width + u];
                     let gx = 0.5 * (at(x + 1, y) - at(x - 1, y));
                     let gy = 0.5 * (at(x, y + 1) - at(x, y - 1));
@@ -328,14 +417,21 @@ mod tests {
     #[test]
     fn a_still_camera_has_not_moved_whatever_the_light() {
         let (background, frame) = scene((0, 0), 0.6);
-        let shift = Reference::new(&background).align(&frame, &[]).expect("aligned");
+        let shift = Reference::new(&background)
+            .align(&frame, &[])
+            .expect("aligned");
         assert!(shift.moved_px(200.0) < 0.5, "{shift:?}");
     }
 
     #[test]
     fn a_knocked_camera_is_seen_to_have_moved() {
         let (background, frame) = scene((14, -7), 1.0);
-        let shift = Reference::new(&background).align(&frame, &[]).expect("aligned");
-        assert!((shift.shift_px - DVec2::new(14.0, -7.0)).length() < 1.0, "{shift:?}");
+        let shift = Reference::new(&background)
+            .align(&frame, &[])
+            .expect("aligned");
+        assert!(
+            (shift.shift_px - DVec2::new(14.0, -7.0)).length() < 1.0,
+            "{shift:?}"
+        );
     }
 }
