@@ -460,6 +460,7 @@ fn crowd(frame: u64, near: bool) -> Snapshot {
             .collect(),
         cues: Default::default(),
         background: Default::default(),
+        camera_health: Default::default(),
     }
 }
 

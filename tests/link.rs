@@ -7,7 +7,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
-use cuetrack::link::protocol::{BackgroundState, CueWeight, SceneInfo};
+use cuetrack::link::protocol::{BackgroundState, CameraHealth, CueWeight, HealthState, SceneInfo};
 use cuetrack::link::safety::SafetyConfig;
 use cuetrack::link::{LinkServer, Snapshot, TargetSnapshot};
 use cuetrack::rating::Class;
@@ -72,6 +72,23 @@ fn snapshot(frame: u64, people: &[(u64, f64)]) -> Snapshot {
             ("north-east".to_string(), None),
         ]
         .into(),
+        camera_health: ["north-east", "north-west", "south-east", "south-west"]
+            .map(|c| (c.to_string(), health(HealthState::Ok)))
+            .into(),
+    }
+}
+
+fn health(state: HealthState) -> CameraHealth {
+    let drifted = state == HealthState::Drifted;
+    CameraHealth {
+        state,
+        reason: drifted.then(|| "its image has moved 17.5 px".to_string()),
+        moved_px: Some(if drifted { 17.5 } else { 0.1 }),
+        shift_px: Some(if drifted { [16.0, 7.0] } else { [0.1, 0.0] }),
+        roll_deg: Some(0.0),
+        residual_px: None,
+        offset_px: None,
+        samples: 0,
     }
 }
 
@@ -428,4 +445,44 @@ fn scene_names_the_cameras_the_area_and_the_robot() {
     assert_eq!(v["area_m"][2][0], 3.0);
     assert_eq!(v["robot_m"][0], 0.5);
     assert_eq!(v["radius_m"], 2.0);
+}
+
+#[test]
+fn a_camera_that_changes_state_is_pushed_to_every_connection_once() {
+    let s = server();
+    s.publish(snapshot(1, &[(5, 6.0)]));
+    let mut a = Client::connect(&s);
+    let mut b = Client::connect(&s);
+    let mut knocked = snapshot(2, &[(5, 6.0)]);
+    knocked
+        .camera_health
+        .insert("south-east".into(), health(HealthState::Drifted));
+    knocked.cameras_live = 3;
+    knocked.cameras_lost = vec!["south-east".into()];
+    s.publish(knocked.clone());
+    for c in [&mut a, &mut b] {
+        let v = c.next_of("camera_event");
+        assert_eq!(v["camera"], "south-east", "{v}");
+        assert_eq!(v["state"], "drifted", "{v}");
+        assert_eq!(v["was"], "ok", "{v}");
+        assert_eq!(v["frame"], 2, "{v}");
+        assert!(v["reason"].as_str().unwrap().contains("moved"), "{v}");
+    }
+    // The same state again is no news; the targets reply carries it.
+    knocked.frame = 3;
+    s.publish(knocked);
+    let v = a.ask(r#"{"request":"targets"}"#, "targets");
+    assert_eq!(v["camera_health"]["south-east"]["state"], "drifted", "{v}");
+    assert_eq!(v["camera_health"]["south-east"]["moved_px"], 17.5, "{v}");
+    assert_eq!(v["camera_health"]["north-east"]["state"], "ok", "{v}");
+    assert_eq!(v["cameras_lost"], serde_json::json!(["south-east"]), "{v}");
+    // Back in place: one event, to ok.
+    s.publish(snapshot(4, &[(5, 6.0)]));
+    let v = a.next_of("camera_event");
+    assert_eq!(
+        (v["state"].as_str(), v["was"].as_str()),
+        (Some("ok"), Some("drifted")),
+        "{v}"
+    );
+    assert_eq!(v["frame"], 4, "{v}");
 }

@@ -1,0 +1,91 @@
+//! Camera health: a camera knocked 2 degrees is flagged `drifted` within 3 s, left out of
+//! tracking (which holds), and no camera is flagged in a scene where none was knocked; the
+//! health reaches `--json-out` with its figures.
+
+mod common;
+
+use common::{metrics, run, synth};
+
+const FPS: f64 = 25.0;
+
+/// Per frame set, each camera's `camera_health` entry, from a `--json-out` file.
+fn health(json: &std::path::Path) -> Vec<serde_json::Map<String, serde_json::Value>> {
+    std::fs::read_to_string(json)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["camera_health"].as_object().unwrap().clone()
+        })
+        .collect()
+}
+
+/// The first frame at which each camera is `drifted`.
+fn first_drifted(records: &[serde_json::Map<String, serde_json::Value>]) -> Vec<(String, usize)> {
+    let mut first: Vec<(String, usize)> = Vec::new();
+    for (frame, cameras) in records.iter().enumerate() {
+        for (name, h) in cameras {
+            if h["state"] == "drifted" && !first.iter().any(|(n, _)| n == name) {
+                first.push((name.clone(), frame));
+            }
+        }
+    }
+    first
+}
+
+#[test]
+fn a_knocked_camera_is_flagged_within_3_s_and_tracking_holds() {
+    // The built-in knock: the south-east camera, 2 degrees aside and 1 down at 5 s.
+    let (_dir, scene) = synth("knocked-camera", 7303, 225);
+    let knock_frame = (5.0 * FPS) as usize;
+    let tracks = scene.join("tracks.csv");
+    let json = scene.join("out.jsonl");
+    run(&scene, &tracks, &["--json-out", json.to_str().unwrap()]);
+    let records = health(&json);
+    let first = first_drifted(&records);
+    assert_eq!(first.len(), 1, "one camera flagged: {first:?}");
+    let (name, frame) = &first[0];
+    assert_eq!(name, "south-east");
+    assert!(
+        *frame >= knock_frame && *frame <= knock_frame + (3.0 * FPS) as usize,
+        "flagged at frame {frame}, knocked at {knock_frame}"
+    );
+    let after = &records[records.len() - 1]["south-east"];
+    assert_eq!(after["state"], "drifted", "{after}");
+    assert!(after["moved_px"].as_f64().unwrap() > 10.0, "{after}");
+    assert!(
+        after["reason"].as_str().unwrap().contains("moved"),
+        "{after}"
+    );
+    for h in records[records.len() - 1].values() {
+        assert!(
+            h["residual_px"].is_null() || h["residual_px"].is_number(),
+            "{h}"
+        );
+    }
+    let m = metrics(&scene, &tracks);
+    assert!(m["mota"].as_f64().unwrap() >= 0.9, "through the knock: {m}");
+}
+
+#[test]
+fn no_camera_is_flagged_where_none_was_knocked() {
+    // Lamps switched on and off, the light drifting on the floor: the light moves, the
+    // cameras do not.
+    for scenario in ["desk-lamp", "window-sun"] {
+        let (_dir, scene) = synth(scenario, 7304, 200);
+        let tracks = scene.join("tracks.csv");
+        let json = scene.join("out.jsonl");
+        run(&scene, &tracks, &["--json-out", json.to_str().unwrap()]);
+        let records = health(&json);
+        assert_eq!(first_drifted(&records), Vec::new(), "{scenario}");
+        let moved = records
+            .iter()
+            .flat_map(|r| r.values())
+            .filter_map(|h| h["moved_px"].as_f64())
+            .fold(0.0, f64::max);
+        assert!(
+            moved < 2.0,
+            "{scenario}: the most any camera moved: {moved} px"
+        );
+    }
+}
