@@ -20,6 +20,7 @@ pub(crate) mod common;
 pub(crate) mod cues;
 pub(crate) mod eval;
 pub(crate) mod node;
+pub(crate) mod refine;
 pub(crate) mod rig;
 pub(crate) mod run;
 pub(crate) mod serve;

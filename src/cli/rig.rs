@@ -65,6 +65,14 @@ pub(crate) fn rig_command(command: RigCommand) -> Result<()> {
             tracing::info!("wrote {} cameras to {}", rig.cameras().len(), out.display());
             Ok(())
         }
+        RigCommand::Refine(a) => super::refine::refine_command(
+            &a.input,
+            a.rig.as_deref(),
+            a.background.as_deref(),
+            a.config.as_deref(),
+            &a.out,
+            a.json,
+        ),
         RigCommand::Show { rig } => {
             let rig = Rig::load(&rig)?;
             out!("{}", show_rig(&rig))?;
@@ -139,6 +147,11 @@ pub(crate) enum RigCommand {
         #[arg(long, default_value_t = 0.5)]
         area_margin_m: f64,
     },
+    /// Re-seat knocked cameras: track through the input, and turn each camera the run
+    /// flags `drifted` back to where its image moved against the background it was
+    /// calibrated with (the others held fixed); prints each camera's correction and its
+    /// residual against the tracked people before and after.
+    Refine(super::refine::RefineArgs),
     /// Print one line per camera: resolution, focal length, position, where it looks.
     Show {
         /// Rig file (TOML).

@@ -8,6 +8,7 @@ mod area;
 mod file;
 pub mod points;
 pub mod qualisys;
+pub mod refine;
 pub mod tsai;
 pub mod wildtrack;
 

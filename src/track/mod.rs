@@ -60,7 +60,7 @@ pub use config::{
 use cues::rater_for;
 pub use feed::{CameraFeed, FEED_VERSION, FeedError};
 pub use filter::ParticleFilter;
-pub use health::{CameraHealth, HealthState};
+pub use health::{CameraHealth, HealthState, PersonObservation, Shift};
 pub use input::{FeedSet, ImageInput, Input, InputRef, InputSource};
 pub use labelling::relevant_rows;
 pub use lifecycle::Removal;
@@ -168,6 +168,8 @@ pub struct Tracker {
     references: Vec<Option<health::Reference>>,
     /// When the frames were last aligned to their references.
     last_aligned_s: Option<f64>,
+    /// Where the cameras saw the tracked people in the last frame set.
+    observations: Vec<health::PersonObservation>,
 }
 
 impl Tracker {
@@ -193,7 +195,8 @@ impl Tracker {
         let references = background
             .cameras
             .par_iter()
-            .map(|b| Some(health::Reference::new(b)))
+            .zip(rig.cameras().par_iter())
+            .map(|(b, camera)| health::Reference::new(b, camera))
             .collect();
         Tracker {
             floor_views,
@@ -231,6 +234,7 @@ impl Tracker {
             drift: vec![health::Drift::default(); cameras],
             references,
             last_aligned_s: None,
+            observations: Vec::new(),
         }
     }
 

@@ -73,20 +73,31 @@ impl HealthState {
     }
 }
 
+/// Where one camera saw one tracked person: the centroid of the person's silhouette, per
+/// image axis (pixels; `None` on an axis where another person was in the way).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PersonObservation {
+    pub camera: usize,
+    /// The target's estimate (its box's ground point) and shape.
+    pub position_m: DVec3,
+    pub shape: crate::geometry::PersonBox,
+    pub observed_px: [Option<f64>; 2],
+}
+
 /// One camera's health in one frame set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CameraHealth {
     pub state: HealthState,
     /// Why it is not `ok`, in words (`null` when it is).
     pub reason: Option<String>,
-    /// How far its latest aligned frame has moved against the background it was
-    /// calibrated with, pixels at half the image's height from its centre (shift and roll
-    /// together); `null` before the first alignment, or where there was too little texture
-    /// to say.
+    /// How far its image has moved against the background it was calibrated with, from
+    /// the latest alignment of a frame to it: the most any of a 3 x 3 grid of points over
+    /// the image moved, pixels (`null` before the first alignment, or where there was too
+    /// little texture to say).
     pub moved_px: Option<f64>,
-    /// That alignment's shift, pixels right and down, and its roll, degrees.
-    pub shift_px: Option<[f64; 2]>,
-    pub roll_deg: Option<f64>,
+    /// The turn that alignment found, degrees about the camera's own axes: x (pitch, the
+    /// image moving up positive), y (yaw), z (roll).
+    pub turn_deg: Option<[f64; 3]>,
     /// Its agreement with the other cameras about where the tracked people stand: the
     /// residual between where the others put each person and where its own silhouette
     /// does, over the last [`WINDOW_S`], pixels (`null` until it has seen enough).
@@ -108,6 +119,8 @@ pub(super) struct Drift {
     contrary_since_s: Option<f64>,
     /// The latest alignment of its frame to its calibrated background.
     shift: Option<Shift>,
+    /// The shift its background model has been moved by, while it is drifted.
+    moved_by: Option<Shift>,
 }
 
 impl Drift {
@@ -245,6 +258,7 @@ impl Tracker {
 
     pub(super) fn check_cameras(&mut self, timestamp_s: f64, images: Option<&[Option<RgbImage>]>) {
         let cameras = self.rig.cameras().len();
+        let mut observations = Vec::new();
         // Per camera, each target's uncovered fraction at its new estimate, drifted
         // cameras included.
         let uncovered: Vec<Vec<f64>> = (0..cameras)
@@ -289,13 +303,27 @@ impl Tracker {
                     .filter_map(|(_, r)| r.get(c).copied().flatten().map(|r| r.span))
                     .collect();
                 let (w, h) = (span.u1 - span.u0, span.v1 - span.v0);
-                let margins = [w.max(20), (h / 5).max(15)];
+                let margins = [(2 * w).max(30), (h / 4).max(20)];
+                let mut observed = [None, None];
                 for (axis, margin) in margins.into_iter().enumerate() {
                     if let Some(offset) = profile_offset(seg, &span, &others, axis, margin) {
+                        let centre = match axis {
+                            0 => (span.u0 + span.u1) as f64 / 2.0,
+                            _ => (span.v0 + span.v1) as f64 / 2.0,
+                        };
+                        observed[axis] = Some(centre + offset);
                         let row =
                             DVec3::new(jacobian[0][axis], jacobian[1][axis], jacobian[2][axis]);
                         seen.push((c, axis, offset, row));
                     }
+                }
+                if observed.iter().any(Option::is_some) {
+                    observations.push(PersonObservation {
+                        camera: c,
+                        position_m: target.position_m,
+                        shape: target.shape,
+                        observed_px: observed,
+                    });
                 }
             }
             for &(c, axis, offset, row) in &seen {
@@ -314,9 +342,21 @@ impl Tracker {
         for drift in &mut self.drift {
             drift.forget_before(timestamp_s - WINDOW_S);
         }
+        self.observations = observations;
         if let Some(images) = images {
             self.align_cameras(images, timestamp_s);
         }
+    }
+
+    /// Where the cameras saw the tracked people in the last frame set: each silhouette's
+    /// centroid, for the targets a camera sees whole and alone.
+    pub fn person_observations(&self) -> &[PersonObservation] {
+        &self.observations
+    }
+
+    /// Per rig camera, the latest alignment of its frame to its calibrated background.
+    pub fn camera_shifts(&self) -> Vec<Option<Shift>> {
+        self.drift.iter().map(|d| d.shift).collect()
     }
 
     /// Aligns each delivered camera's frame to its calibrated background (every
@@ -347,9 +387,7 @@ impl Tracker {
             .collect();
         for (c, shift) in shifts.into_iter().enumerate() {
             let Some(shift) = shift else { continue };
-            let camera = &self.rig.cameras()[c];
-            let radius_px = 0.5 * camera.width_px().min(camera.height_px()) as f64;
-            let moved = shift.moved_px(radius_px);
+            let moved = shift.moved_px;
             let drift = &mut self.drift[c];
             drift.shift = Some(shift);
             let (contrary, hold_s) = if drift.drifted {
@@ -362,6 +400,39 @@ impl Tracker {
             } else if timestamp_s - *drift.contrary_since_s.get_or_insert(timestamp_s) >= hold_s {
                 drift.drifted = !drift.drifted;
                 drift.contrary_since_s = None;
+            }
+        }
+        self.move_backgrounds();
+    }
+
+    /// A drifted camera's background model is its calibrated background moved as its
+    /// image has, so that its segmentation (and the people it sees, which health
+    /// measures) holds while it is left out; one that is back in place gets its calibrated
+    /// background back.
+    fn move_backgrounds(&mut self) {
+        let mut model = None;
+        for c in 0..self.drift.len() {
+            let Some(reference) = self.references.get(c).and_then(Option::as_ref) else {
+                continue;
+            };
+            let drift = &self.drift[c];
+            let moved = match (drift.drifted, drift.shift, drift.moved_by) {
+                (true, Some(now), by)
+                    if by.is_none_or(|b| b.differs(&now, focal_px(&self.rig, c))) =>
+                {
+                    Some((reference.moved_background(&now), Some(now)))
+                }
+                (false, _, Some(_)) => Some((reference.background().clone(), None)),
+                _ => None,
+            };
+            if let Some((background, by)) = moved {
+                model.get_or_insert_with(|| self.background.clone()).cameras[c] = background;
+                self.drift[c].moved_by = by;
+            }
+        }
+        if let Some(model) = model {
+            if let Err(e) = self.set_background(model) {
+                tracing::warn!("moving a drifted camera's background: {e}");
             }
         }
     }
@@ -383,10 +454,7 @@ impl Tracker {
                         })
                     })
                     .collect();
-                let moved = drift.shift.map(|s| {
-                    let camera = &self.rig.cameras()[c];
-                    s.moved_px(0.5 * camera.width_px().min(camera.height_px()) as f64)
-                });
+                let moved = drift.shift.map(|s| s.moved_px);
                 let (state, reason) = if !self.delivered[c] {
                     (
                         HealthState::Lost,
@@ -409,12 +477,11 @@ impl Tracker {
                     state,
                     reason,
                     moved_px: moved.map(round1),
-                    shift_px: drift
-                        .shift
-                        .map(|s| [round1(s.shift_px.x), round1(s.shift_px.y)]),
-                    roll_deg: drift
-                        .shift
-                        .map(|s| (s.roll_rad.to_degrees() * 100.0).round() / 100.0),
+                    turn_deg: drift.shift.map(|s| {
+                        s.rotation_rad
+                            .to_array()
+                            .map(|a| (a.to_degrees() * 100.0).round() / 100.0)
+                    }),
                     residual_px: median.map(|m| round1(m.length())),
                     offset_px: median.map(|m| [round1(m.x), round1(m.y)]),
                     samples: drift.samples(),
@@ -455,4 +522,9 @@ fn consensus_shift(seen: &[(f64, DVec3)]) -> DVec3 {
 
 fn round1(x: f64) -> f64 {
     (x * 10.0).round() / 10.0
+}
+
+/// A camera's focal length, pixels.
+fn focal_px(rig: &crate::rig::Rig, c: usize) -> f64 {
+    rig.cameras()[c].intrinsics().fx_px
 }

@@ -12,10 +12,12 @@
 //! boxes and, by a robust weight, whatever else does not match (a lamp's pool, a moved
 //! chair, glare).
 
-use glam::DVec2;
+use glam::{DMat3, DVec2, DVec3};
 use image::RgbImage;
+use rayon::prelude::*;
 
 use crate::background::CameraBackground;
+use crate::geometry::Camera;
 use crate::occlusion::Span;
 
 /// The pyramid's levels: each halves the one before; level 0 is the frame.
@@ -39,19 +41,25 @@ const MIN_SIGMA: f64 = 1.5;
 /// An alignment that keeps less than this share of its pixels as inliers says nothing.
 const MIN_INLIERS: f64 = 0.4;
 
-/// One alignment: the image's shift against the reference (pixels of the frame, right
-/// and down) and its roll (radians, clockwise in the image).
+/// One alignment: how the camera has turned since its background was trained, as a
+/// rotation vector in its own frame (x right, y down the image, z along the view; radians),
+/// and how far that moves its image.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Shift {
-    pub shift_px: DVec2,
-    pub roll_rad: f64,
+    pub rotation_rad: DVec3,
+    /// The most the turn moves any of a 3 x 3 grid of points spread over the image, pixels.
+    pub moved_px: f64,
 }
 
 impl Shift {
-    /// How far the image moved at `radius_px` from the centre, at most: the length of the
-    /// shift plus what the roll moves there.
-    pub fn moved_px(&self, radius_px: f64) -> f64 {
-        self.shift_px.length() + self.roll_rad.abs() * radius_px
+    /// Whether `other` is a turn more than about a pixel away.
+    pub fn differs(&self, other: &Shift, focal_px: f64) -> bool {
+        (self.rotation_rad - other.rotation_rad).length() * focal_px > 1.0
+    }
+
+    /// The turn as a rotation matrix (applied to camera coordinates).
+    pub fn matrix(&self) -> DMat3 {
+        crate::geometry::rodrigues(self.rotation_rad)
     }
 }
 
@@ -181,30 +189,103 @@ struct Texel {
     x: f32,
     y: f32,
     value: f32,
+    /// Its ray in the camera's frame (undistorted, z = 1).
+    ray: DVec3,
 }
 
 /// One camera's reference: the textured pixels of its calibrated background, per level.
 #[derive(Debug, Clone)]
 pub struct Reference {
+    camera: Camera,
     width_px: u32,
     height_px: u32,
     /// Per level, `FINEST..=COARSEST`.
     texels: Vec<Vec<Texel>>,
+    /// The background itself, to move where a knocked camera now sees it.
+    background: CameraBackground,
 }
 
 impl Reference {
-    pub fn new(background: &CameraBackground) -> Reference {
+    /// `None` where the background is not the camera's size.
+    pub fn new(background: &CameraBackground, camera: &Camera) -> Option<Reference> {
+        if (background.width_px, background.height_px) != (camera.width_px(), camera.height_px()) {
+            return None;
+        }
         let (w, h) = (background.width_px as usize, background.height_px as usize);
         let levels = Grey::pyramid(&background.mean, w, h);
         let texels = levels
             .iter()
             .enumerate()
-            .map(|(k, level)| textured(level, if k == 0 { CELL_PX } else { CELL_PX / 2 }))
+            .map(|(k, level)| {
+                let scale = (1usize << (FINEST + k)) as f64;
+                let mut texels = textured(level, if k == 0 { CELL_PX } else { CELL_PX / 2 });
+                for t in &mut texels {
+                    let pixel = DVec2::new(t.x as f64 + 0.5, t.y as f64 + 0.5) * scale - 0.5;
+                    t.ray = camera.pixel_to_normalized(pixel).extend(1.0);
+                }
+                texels
+            })
             .collect();
-        Reference {
+        Some(Reference {
+            camera: camera.clone(),
             width_px: background.width_px,
             height_px: background.height_px,
             texels,
+            background: background.clone(),
+        })
+    }
+
+    /// The calibrated background as it is.
+    pub fn background(&self) -> &CameraBackground {
+        &self.background
+    }
+
+    /// The calibrated background moved as `shift` says the camera's image has: what the
+    /// knocked camera sees of the empty room. Pixels it now sees that the background never
+    /// showed get the widest spread, so they are never foreground.
+    pub fn moved_background(&self, shift: &Shift) -> CameraBackground {
+        let b = &self.background;
+        let (w, h) = (b.width_px as usize, b.height_px as usize);
+        // A frame pixel shows what the background showed along the ray turned back.
+        let back = shift.matrix().transpose();
+        let rows: Vec<(Vec<u8>, Vec<u8>)> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut mean = vec![0u8; w * 3];
+                let mut spread = vec![u8::MAX; w];
+                for x in 0..w {
+                    let ray = self
+                        .camera
+                        .pixel_to_normalized(DVec2::new(x as f64, y as f64));
+                    let r = back * ray.extend(1.0);
+                    if r.z <= 1e-6 {
+                        continue;
+                    }
+                    let src = self
+                        .camera
+                        .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
+                    let (sx, sy) = (src.x.round(), src.y.round());
+                    if sx < 0.0 || sy < 0.0 || sx >= w as f64 || sy >= h as f64 {
+                        continue;
+                    }
+                    let j = sy as usize * w + sx as usize;
+                    mean[3 * x..3 * x + 3].copy_from_slice(&b.mean[3 * j..3 * j + 3]);
+                    spread[x] = b.spread[j];
+                }
+                (mean, spread)
+            })
+            .collect();
+        let (mut mean, mut spread) = (Vec::with_capacity(w * h * 3), Vec::with_capacity(w * h));
+        for (m, s) in rows {
+            mean.extend(m);
+            spread.extend(s);
+        }
+        CameraBackground {
+            camera: b.camera.clone(),
+            width_px: b.width_px,
+            height_px: b.height_px,
+            mean,
+            spread,
         }
     }
 
@@ -220,16 +301,15 @@ impl Reference {
             frame.width() as usize,
             frame.height() as usize,
         );
-        let centre = DVec2::new(self.width_px as f64 / 2.0, self.height_px as f64 / 2.0);
-        // Parameters in frame pixels: shift x, shift y, roll; and the light: gain, offset.
-        let (mut shift, mut roll, mut gain, mut offset) = (DVec2::ZERO, 0.0f64, 1.0f64, 0.0f64);
+        let k = *self.camera.intrinsics();
+        // The turn, and the light: gain, offset.
+        let (mut turn, mut gain, mut offset) = (DMat3::IDENTITY, 1.0f64, 0.0f64);
         let mut inliers = 0.0;
         for level in (FINEST..=COARSEST).rev() {
             let image = &levels[level - FINEST];
             let scale = (1usize << level) as f64;
-            let texels: Vec<Texel> = self.texels[level - FINEST]
+            let texels: Vec<&Texel> = self.texels[level - FINEST]
                 .iter()
-                .copied()
                 .filter(|t| {
                     let (u, v) = ((t.x as f64 + 0.5) * scale, (t.y as f64 + 0.5) * scale);
                     !boxes.iter().any(|b| {
@@ -248,9 +328,7 @@ impl Reference {
                 }
                 continue;
             }
-            let c = centre / scale;
             for _ in 0..ITERATIONS {
-                let (sin, cos) = roll.sin_cos();
                 let mut normal = [[0.0f64; 5]; 5];
                 let mut rhs = [0.0f64; 5];
                 // Residuals first, for their spread; then Tukey's weights, which give a
@@ -258,24 +336,29 @@ impl Reference {
                 // chair) no say.
                 let mut samples: Vec<(f64, [f64; 5])> = Vec::with_capacity(texels.len());
                 for t in &texels {
-                    let (px, py) = (t.x as f64 - c.x, t.y as f64 - c.y);
-                    let x = c.x + cos * px - sin * py + shift.x / scale;
-                    let y = c.y + sin * px + cos * py + shift.y / scale;
-                    let Some((value, gx, gy)) = image.sample(x, y) else {
+                    let r = turn * t.ray;
+                    if r.z <= 1e-6 {
+                        continue;
+                    }
+                    let n = DVec2::new(r.x / r.z, r.y / r.z);
+                    let p = (self.camera.normalized_to_pixel(n) + 0.5) / scale - 0.5;
+                    let Some((value, gx, gy)) = image.sample(p.x, p.y) else {
                         continue;
                     };
-                    let r = value as f64 - gain * t.value as f64 - offset;
-                    let (gx, gy) = (gx as f64, gy as f64);
-                    // d(x, y)/d(roll) at the current roll.
-                    let (dxr, dyr) = (-sin * px - cos * py, cos * px - sin * py);
-                    let j = [
-                        gx / scale,
-                        gy / scale,
-                        gx * dxr + gy * dyr,
-                        -(t.value as f64),
-                        -1.0,
-                    ];
-                    samples.push((r, j));
+                    let residual = value as f64 - gain * t.value as f64 - offset;
+                    // d(pixel)/d(turn): a small turn w more moves the ray by w x r; the
+                    // lens's own bending is left out of the derivative.
+                    let (gx, gy) = (gx as f64 / scale, gy as f64 / scale);
+                    let mut j = [0.0; 5];
+                    for (axis, e) in [DVec3::X, DVec3::Y, DVec3::Z].into_iter().enumerate() {
+                        let dr = e.cross(r);
+                        let du = k.fx_px * (dr.x / r.z - r.x * dr.z / (r.z * r.z));
+                        let dv = k.fy_px * (dr.y / r.z - r.y * dr.z / (r.z * r.z));
+                        j[axis] = gx * du + gy * dv;
+                    }
+                    j[3] = -(t.value as f64);
+                    j[4] = -1.0;
+                    samples.push((residual, j));
                 }
                 let total = texels.len() as f64;
                 if samples.len() < MIN_TEXELS {
@@ -300,28 +383,49 @@ impl Reference {
                         }
                     }
                 }
-                inliers = if total > 0.0 { kept / total } else { 0.0 };
+                inliers = kept / total;
                 for (a, row) in normal.iter_mut().enumerate() {
                     row[a] *= 1.0 + 1e-3;
                     row[a] += 1e-6;
                 }
                 let step = solve5(normal, rhs)?;
-                shift += DVec2::new(step[0], step[1]);
-                roll += step[2];
+                turn = crate::geometry::rodrigues(DVec3::new(step[0], step[1], step[2])) * turn;
                 gain += step[3];
                 offset += step[4];
-                if !(shift.is_finite() && roll.is_finite() && gain.is_finite()) {
+                if !(turn.is_finite() && gain.is_finite() && offset.is_finite()) {
                     return None;
                 }
             }
         }
-        if std::env::var_os("CUETRACK_HEALTH_DEBUG").is_some() {
-            eprintln!("ALIGN inliers {inliers:.2} gain {gain:.2} shift {shift:?} roll {roll:.4}");
+        if inliers < MIN_INLIERS || gain <= 0.1 {
+            return None;
         }
-        (inliers >= MIN_INLIERS && gain > 0.1).then_some(Shift {
-            shift_px: shift,
-            roll_rad: roll,
+        let (axis, angle) = glam::DQuat::from_mat3(&turn).to_axis_angle();
+        let rotation_rad = axis * angle;
+        Some(Shift {
+            rotation_rad,
+            moved_px: self.moved_px(&turn),
         })
+    }
+
+    /// The most `turn` moves any of a 3 x 3 grid of points over the image, pixels.
+    fn moved_px(&self, turn: &DMat3) -> f64 {
+        let (w, h) = (self.width_px as f64, self.height_px as f64);
+        let mut most: f64 = 0.0;
+        for i in 0..3 {
+            for j in 0..3 {
+                let p = DVec2::new(w * (0.1 + 0.4 * i as f64), h * (0.1 + 0.4 * j as f64));
+                let r = *turn * self.camera.pixel_to_normalized(p).extend(1.0);
+                if r.z <= 1e-6 {
+                    return f64::INFINITY;
+                }
+                let q = self
+                    .camera
+                    .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
+                most = most.max(q.distance(p));
+            }
+        }
+        most
     }
 }
 
@@ -347,6 +451,7 @@ fn textured(level: &Grey, cell_px: usize) -> Vec<Texel> {
                     x: x as f32,
                     y: y as f32,
                     value: level.pixels[y * level.width + x],
+                    ray: DVec3::ZERO,
                 });
             }
         }
@@ -382,56 +487,89 @@ fn solve5(mut a: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{Distortion, Intrinsics};
 
-    /// A textured background (random blobs on a gradient) and the same scene shifted.
-    fn scene(shift: (i64, i64), gain: f32) -> (CameraBackground, RgbImage) {
+    fn camera() -> Camera {
+        Camera::looking_at(
+            "c",
+            752,
+            480,
+            Intrinsics {
+                fx_px: 418.0,
+                fy_px: 419.5,
+                cx_px: 378.0,
+                cy_px: 241.0,
+                skew_px: 0.0,
+            },
+            Distortion {
+                k1: -0.07,
+                ..Distortion::default()
+            },
+            DVec3::new(4.0, 4.0, 2.6),
+            DVec3::ZERO,
+        )
+    }
+
+    /// A textured background.
+    fn background() -> CameraBackground {
         let (w, h) = (752u32, 480u32);
-        let value = |x: i64, y: i64| -> u8 {
-            let (xf, yf) = (x as f32, y as f32);
-            let v = 100.0
-                + 50.0 * ((xf / 23.0).sin() * (yf / 17.0).cos())
-                + 30.0 * ((xf / 7.3 + yf / 11.0).sin());
-            v.clamp(0.0, 255.0) as u8
-        };
         let mut mean = Vec::with_capacity((w * h * 3) as usize);
-        for y in 0..h as i64 {
-            for x in 0..w as i64 {
-                let v = value(x, y);
+        for y in 0..h {
+            for x in 0..w {
+                let (xf, yf) = (x as f32, y as f32);
+                let v = 100.0
+                    + 50.0 * ((xf / 23.0).sin() * (yf / 17.0).cos())
+                    + 30.0 * ((xf / 7.3 + yf / 11.0).sin());
+                let v = v.clamp(0.0, 255.0) as u8;
                 mean.extend([v, v, v]);
             }
         }
-        let frame = RgbImage::from_fn(w, h, |x, y| {
-            let v = (value(x as i64 - shift.0, y as i64 - shift.1) as f32 * gain).min(255.0) as u8;
-            image::Rgb([v, v, v])
-        });
-        let background = CameraBackground {
+        CameraBackground {
             camera: "c".into(),
             width_px: w,
             height_px: h,
             spread: vec![4; (w * h) as usize],
             mean,
-        };
-        (background, frame)
+        }
+    }
+
+    fn frame(b: &CameraBackground, gain: f32) -> RgbImage {
+        let pixels = b
+            .mean
+            .iter()
+            .map(|&v| (v as f32 * gain).min(255.0) as u8)
+            .collect();
+        RgbImage::from_raw(b.width_px, b.height_px, pixels).unwrap()
     }
 
     #[test]
     fn a_still_camera_has_not_moved_whatever_the_light() {
-        let (background, frame) = scene((0, 0), 0.6);
-        let shift = Reference::new(&background)
-            .align(&frame, &[])
+        let reference = Reference::new(&background(), &camera()).unwrap();
+        let shift = reference
+            .align(&frame(&background(), 0.6), &[])
             .expect("aligned");
-        assert!(shift.moved_px(200.0) < 0.5, "{shift:?}");
+        assert!(shift.moved_px < 0.5, "{shift:?}");
     }
 
     #[test]
-    fn a_knocked_camera_is_seen_to_have_moved() {
-        let (background, frame) = scene((14, -7), 1.0);
-        let shift = Reference::new(&background)
-            .align(&frame, &[])
+    fn a_knocked_camera_is_seen_to_have_turned() {
+        let reference = Reference::new(&background(), &camera()).unwrap();
+        let knock = Shift {
+            rotation_rad: DVec3::new(
+                -1.0f64.to_radians(),
+                2.0f64.to_radians(),
+                0.3f64.to_radians(),
+            ),
+            moved_px: 0.0,
+        };
+        let knocked = reference.moved_background(&knock);
+        let shift = reference
+            .align(&frame(&knocked, 1.0), &[])
             .expect("aligned");
-        assert!(
-            (shift.shift_px - DVec2::new(14.0, -7.0)).length() < 1.0,
-            "{shift:?}"
-        );
+        let off = (shift.rotation_rad - knock.rotation_rad)
+            .length()
+            .to_degrees();
+        assert!(off < 0.1, "{shift:?}, {off} degrees off");
+        assert!(shift.moved_px > 14.0, "{shift:?}");
     }
 }

@@ -1,0 +1,179 @@
+//! `cuetrack rig refine`: re-seats the cameras that a run finds knocked.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use cuetrack::rig::Rig;
+use cuetrack::rig::refine::{correction_deg, residual_px, rotated_by_shift};
+use cuetrack::scene::{Scene, ScenePaths};
+use cuetrack::track::{HealthState, PersonObservation, Shift, Tracker, TrackerConfig};
+
+/// One camera's line of the report.
+#[derive(Debug, Serialize)]
+struct Refined {
+    camera: String,
+    /// Whether the run flagged it `drifted` (only those are re-seated), and the frame set
+    /// where it first did.
+    drifted_at: Option<u64>,
+    /// The turn applied, degrees about the camera's x, y and z axes (pitch, yaw, roll).
+    correction_deg: [f64; 3],
+    /// Its residual against the tracked people with the given rig and the refined one,
+    /// pixels, over the frame sets where the other cameras placed the people (for a
+    /// drifted camera, those after it was flagged).
+    residual_before_px: Option<f64>,
+    residual_after_px: Option<f64>,
+    observations: usize,
+}
+
+pub(crate) fn refine_command(
+    input: &Path,
+    rig: Option<&Path>,
+    background: Option<&Path>,
+    config: Option<&Path>,
+    out: &Path,
+    json: bool,
+) -> Result<()> {
+    let scene = ScenePaths::of(input, rig, background).open()?;
+    let mut source = scene.source()?;
+    let config = match config {
+        Some(path) => cuetrack::track::load_config(path)?,
+        None => TrackerConfig::default(),
+    };
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
+    let Scene {
+        rig, background, ..
+    } = scene;
+    let cameras = rig.cameras().len();
+    let mut tracker = Tracker::new(rig.clone(), background, config, 1);
+    let mut drifted_at: Vec<Option<u64>> = vec![None; cameras];
+    let mut shifts: Vec<Vec<Shift>> = vec![Vec::new(); cameras];
+    let mut observations: Vec<(u64, PersonObservation)> = Vec::new();
+    let mut sets = 0u64;
+    while let Some(set) = source.next_set()? {
+        tracker.step(&set);
+        let index = set.index;
+        for (c, h) in tracker.camera_health().iter().enumerate() {
+            if h.state == HealthState::Drifted {
+                drifted_at[c].get_or_insert(index);
+            }
+        }
+        for (c, shift) in tracker.camera_shifts().into_iter().enumerate() {
+            if let (Some(shift), Some(_)) = (shift, drifted_at[c]) {
+                shifts[c].push(shift);
+            }
+        }
+        observations.extend(tracker.person_observations().iter().map(|o| (index, *o)));
+        sets += 1;
+    }
+    anyhow::ensure!(
+        sets > 0,
+        "{}: no frame sets to refine from",
+        input.display()
+    );
+    let mut refined_cameras = Vec::with_capacity(cameras);
+    let mut report = Vec::with_capacity(cameras);
+    for (c, camera) in rig.cameras().iter().enumerate() {
+        let seen: Vec<&PersonObservation> = observations
+            .iter()
+            .filter(|(i, o)| o.camera == c && drifted_at[c].is_none_or(|d| *i >= d))
+            .map(|(_, o)| o)
+            .collect();
+        let refined = match median_shift(&shifts[c]) {
+            Some(shift) if drifted_at[c].is_some() => rotated_by_shift(camera, &shift),
+            _ => camera.clone(),
+        };
+        report.push(Refined {
+            camera: camera.name().to_owned(),
+            drifted_at: drifted_at[c],
+            correction_deg: correction_deg(camera, &refined).map(|a| (a * 1000.0).round() / 1000.0),
+            residual_before_px: residual_px(camera, &seen).map(round1),
+            residual_after_px: residual_px(&refined, &seen).map(round1),
+            observations: seen.len(),
+        });
+        refined_cameras.push(refined);
+    }
+    let refined = Rig::new(refined_cameras, rig.area().clone());
+    refined
+        .save(out)
+        .with_context(|| format!("writing the refined rig to {}", out.display()))?;
+    let stdout = std::io::stdout();
+    let mut w = std::io::BufWriter::new(stdout.lock());
+    if json {
+        writeln!(w, "{}", serde_json::to_string(&report)?)?;
+    } else {
+        writeln!(
+            w,
+            "camera        drifted at  correction (pitch, yaw, roll deg)  residual before -> after px  observations"
+        )?;
+        for r in &report {
+            let px = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+            writeln!(
+                w,
+                "{:<13} {:>10}  {:>+7.2} {:>+7.2} {:>+7.2}              {:>6} -> {:<6}              {}",
+                r.camera,
+                r.drifted_at.map_or("-".to_string(), |f| f.to_string()),
+                r.correction_deg[0],
+                r.correction_deg[1],
+                r.correction_deg[2],
+                px(r.residual_before_px),
+                px(r.residual_after_px),
+                r.observations
+            )?;
+        }
+    }
+    w.flush()?;
+    tracing::info!(
+        "{sets} frame sets; {} camera(s) re-seated -> {}",
+        report.iter().filter(|r| r.drifted_at.is_some()).count(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// The median of each of the alignments' figures.
+fn median_shift(shifts: &[Shift]) -> Option<Shift> {
+    if shifts.is_empty() {
+        return None;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let axis = |k: usize| median(shifts.iter().map(|s| s.rotation_rad[k]).collect());
+    Some(Shift {
+        rotation_rad: glam::DVec3::new(axis(0), axis(1), axis(2)),
+        moved_px: median(shifts.iter().map(|s| s.moved_px).collect()),
+    })
+}
+
+fn round1(x: f64) -> f64 {
+    (x * 10.0).round() / 10.0
+}
+
+#[derive(clap::Args)]
+pub(crate) struct RefineArgs {
+    /// Input: a synth output, a recording, or a folder of per-camera image folders or
+    /// videos, in which the people walk while a camera is knocked.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Rig file (TOML; default: the input's rig.toml).
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
+    /// Background the cameras were calibrated with (default: the input's background/).
+    #[arg(long)]
+    pub background: Option<PathBuf>,
+    /// Tracker parameters (TOML; default: the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The refined rig file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the report as one JSON array instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
