@@ -63,8 +63,64 @@ fn a_knocked_camera_is_flagged_within_3_s_and_tracking_holds() {
             "{h}"
         );
     }
+    let turn: Vec<f64> = after["turn_deg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_f64().unwrap())
+        .collect();
+    let truth = [-1.0, 2.0, 0.0];
+    assert!(
+        turn.iter().zip(truth).all(|(a, b)| (a - b).abs() < 0.15),
+        "the turn found {turn:?}, the knock (pitch, yaw, roll) {truth:?}"
+    );
     let m = metrics(&scene, &tracks);
     assert!(m["mota"].as_f64().unwrap() >= 0.9, "through the knock: {m}");
+
+    // `rig refine` re-seats it, and only it.
+    let refined = scene.join("refined.toml");
+    let report = common::ok(&[
+        "rig",
+        "refine",
+        "--input",
+        scene.to_str().unwrap(),
+        "--out",
+        refined.to_str().unwrap(),
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
+    for camera in report.as_array().unwrap() {
+        let correction: Vec<f64> = camera["correction_deg"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a.as_f64().unwrap())
+            .collect();
+        let want = if camera["camera"] == "south-east" {
+            assert!(camera["drifted_at"].is_u64(), "{camera}");
+            truth
+        } else {
+            assert!(camera["drifted_at"].is_null(), "{camera}");
+            [0.0; 3]
+        };
+        assert!(
+            correction
+                .iter()
+                .zip(want)
+                .all(|(a, b)| (a - b).abs() < 0.15),
+            "{camera}"
+        );
+    }
+    let rig = cuetrack::rig::Rig::load(&refined).unwrap();
+    let before = cuetrack::rig::Rig::load(&scene.join("rig.toml")).unwrap();
+    let moved = |name: &str| {
+        let (a, b) = (before.camera(name).unwrap(), rig.camera(name).unwrap());
+        (a.rotation() - b.rotation())
+            .to_cols_array()
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+    };
+    assert!(moved("south-east") > 0.01 && moved("north-west") == 0.0);
 }
 
 #[test]
