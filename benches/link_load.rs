@@ -52,6 +52,7 @@ fn snapshot(frame: u64) -> Snapshot {
             .collect(),
         cues: Default::default(),
         background: Default::default(),
+        camera_health: Default::default(),
     }
 }
 

@@ -282,11 +282,11 @@ impl Tracker {
             // (camera, axis, offset, how the offset moves per metre of world x, y, z)
             let id = target.id;
             let mut seen: Vec<(usize, usize, f64, DVec3)> = Vec::new();
-            for c in 0..cameras {
+            for (c, uncovered) in uncovered.iter().enumerate() {
                 let Some(seg) = self.segmentations[c].as_ref().filter(|_| self.delivered[c]) else {
                     continue;
                 };
-                if uncovered[c][i] < MIN_UNCOVERED {
+                if uncovered[i] < MIN_UNCOVERED {
                     continue;
                 }
                 let Some(span) = spans.get(c).copied().flatten().map(|r| r.span) else {
@@ -430,10 +430,10 @@ impl Tracker {
                 self.drift[c].moved_by = by;
             }
         }
-        if let Some(model) = model {
-            if let Err(e) = self.set_background(model) {
-                tracing::warn!("moving a drifted camera's background: {e}");
-            }
+        if let Some(model) = model
+            && let Err(e) = self.set_background(model)
+        {
+            tracing::warn!("moving a drifted camera's background: {e}");
         }
     }
 

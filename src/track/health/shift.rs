@@ -460,6 +460,7 @@ fn textured(level: &Grey, cell_px: usize) -> Vec<Texel> {
 }
 
 /// Solves a symmetric 5x5 system by Gaussian elimination with partial pivoting.
+#[allow(clippy::needless_range_loop)] // the elimination reads as it is written in books
 fn solve5(mut a: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
     for col in 0..5 {
         let pivot = (col..5).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
