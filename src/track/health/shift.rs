@@ -511,16 +511,30 @@ mod tests {
         )
     }
 
-    /// A textured background.
+    /// A textured background: value noise at two scales, like a floor's and a wall's
+    /// texture (not periodic, so no level of the pyramid sees it aliased).
     fn background() -> CameraBackground {
         let (w, h) = (752u32, 480u32);
+        let hash = |i: i64, j: i64, salt: i64| -> f32 {
+            let mut x = (i * 73_856_093) ^ (j * 19_349_663) ^ (salt * 83_492_791);
+            x = (x ^ (x >> 13)).wrapping_mul(0x5bd1_e995);
+            ((x ^ (x >> 15)) & 0xffff) as f32 / 65535.0
+        };
+        let noise = |x: f32, y: f32, cell: f32, salt: i64| {
+            let (gx, gy) = (x / cell, y / cell);
+            let (i, j) = (gx.floor() as i64, gy.floor() as i64);
+            let (fx, fy) = (gx - gx.floor(), gy - gy.floor());
+            let v = |a: i64, b: i64| hash(i + a, j + b, salt);
+            (1.0 - fx) * (1.0 - fy) * v(0, 0)
+                + fx * (1.0 - fy) * v(1, 0)
+                + (1.0 - fx) * fy * v(0, 1)
+                + fx * fy * v(1, 1)
+        };
         let mut mean = Vec::with_capacity((w * h * 3) as usize);
         for y in 0..h {
             for x in 0..w {
                 let (xf, yf) = (x as f32, y as f32);
-                let v = 100.0
-                    + 50.0 * ((xf / 23.0).sin() * (yf / 17.0).cos())
-                    + 30.0 * ((xf / 7.3 + yf / 11.0).sin());
+                let v = 40.0 + 120.0 * noise(xf, yf, 40.0, 1) + 70.0 * noise(xf, yf, 9.0, 2);
                 let v = v.clamp(0.0, 255.0) as u8;
                 mean.extend([v, v, v]);
             }
