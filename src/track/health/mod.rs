@@ -1,46 +1,50 @@
-//! Camera health: how well each camera agrees with the others about where the tracked
-//! people stand.
+//! Camera health: whether each camera still sees the room where its calibration says,
+//! and how well it agrees with the others about where the tracked people stand.
 //!
-//! For every target that a camera sees whole and alone, the foreground's centroid in a
-//! window around the target's projected box is compared with the box's centre: a camera
-//! whose calibration still holds sees its people where the others put them, and a knocked
-//! one sees all of them shifted alike (a rotation of 2 degrees moves the whole image by
-//! about the focal length times 0.035). Each camera keeps the offsets of the last
-//! [`WINDOW_S`]; its residual is the length of their median, so noise cancels and a
-//! common shift does not. A camera whose residual stays at [`DRIFT_PX`] or more, and
-//! at twice the others', is `drifted`.
+//! - **Drift** ([`shift`]): five times a second each camera's frame is aligned to the
+//!   background it was calibrated with, for the turn of the camera that carries one onto
+//!   the other. A camera that has not moved finds none, whatever the light, the lens or
+//!   the people do (under 0.2 px on every built-in scene); a knocked one finds its knock.
+//!   One that has moved [`MOVED_PX`] or more for [`SUSTAIN_S`] is `drifted`: left out of
+//!   scoring and detection, and counted as lost by the robot link, until it has been back
+//!   under half that for [`CLEAR_S`]. While it is drifted its background model is its
+//!   calibrated background turned with it, so that its segmentation holds.
+//! - **Agreement** (reported, not acted on): per target that a camera sees whole, where
+//!   its silhouette's centroid lies against the box, less what the other cameras' offsets
+//!   explain by moving the target; over [`WINDOW_S`], per target the median, and per
+//!   camera the smallest of those where they agree in sign.
+//! - **State**: `lost` (no frame), `drifted`, `degraded` (adaptive fusion rates some of
+//!   its cues down), else `ok`; with the reason in words.
 
 use std::collections::VecDeque;
 
 use glam::{DMat3, DVec2, DVec3};
-
-use crate::geometry::Camera;
-use serde::{Deserialize, Serialize};
-
-use crate::cue::CueName;
-
-use super::Tracker;
 use image::RgbImage;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::Tracker;
+use crate::cue::CueName;
+use crate::geometry::Camera;
 pub use shift::{Reference, Shift};
 
-mod shift;
 use crate::occlusion::{self, Region, Span};
 use crate::segment::Segmentation;
 
-/// How far back a camera's offsets count, seconds.
+mod shift;
+
+/// How far back a camera's residuals count, seconds.
 pub const WINDOW_S: f64 = 2.0;
-/// A residual at which a camera is taken for knocked, pixels.
-/// An image that has moved this far against its calibrated background (pixels, at half
-/// the image's height from its centre) is taken for a knocked camera's.
+/// An image that has moved this far against its calibrated background (the most any of a
+/// 3 x 3 grid of points over it moved, pixels) is taken for a knocked camera's.
 pub const MOVED_PX: f64 = 4.0;
 /// How often each camera's frame is aligned to its background, seconds.
 pub const ALIGN_EVERY_S: f64 = 0.2;
-/// Offsets a window needs before its residual says anything.
+/// Residuals a target needs in the window before its median counts.
 pub const MIN_SAMPLES: usize = 8;
 /// Targets a camera's residual needs on an axis before it says anything.
 pub const MIN_TARGETS: usize = 2;
-/// How long a camera's residual must stay high before it is flagged, and low before the
+/// How long a camera's image must stay moved before it is flagged, and back before the
 /// flag is lifted, seconds.
 pub const SUSTAIN_S: f64 = 0.5;
 pub const CLEAR_S: f64 = 1.0;

@@ -1,16 +1,16 @@
-//! How far a camera's image has moved against its calibrated background: a direct
+//! How far a camera has turned since its background was trained: a direct
 //! (Lucas-Kanade) alignment of the current frame to the background the camera was
-//! trained on, for a shift right and down and a roll about the image centre, with a gain
-//! and an offset for the light.
+//! calibrated with, for a turn of the camera about its own centre (pitch, yaw, roll, seen
+//! through its lens model), with a gain and an offset for the light.
 //!
 //! A camera that has not moved sees its background where it was, whatever the light, the
 //! lens or the people do: they change the pixels' values, not where the floor's and the
-//! walls' texture lies. A knocked camera sees all of it moved. The alignment works on a
-//! coarse-to-fine pyramid of grey images (an eighth, a sixteenth and a quarter of the
-//! frame's size are not enough to find sub-pixel texture, so the finest level is a
-//! quarter), on the textured pixels of the reference only, and leaves out the people's
-//! boxes and, by a robust weight, whatever else does not match (a lamp's pool, a moved
-//! chair, glare).
+//! walls' texture lies. A knocked camera sees all of it moved, and a turn moves the image
+//! the same way at every depth. The alignment works coarse to fine on levels of a quarter,
+//! an eighth and a sixteenth of the frame's size, each less its local mean (so a lamp's
+//! pool or a window's patch is gone), on the most textured pixels of the reference, and
+//! leaves out the people's boxes and, by Tukey's weight, whatever else does not match (a
+//! person not yet tracked, a moved chair, glare).
 
 use glam::{DMat3, DVec2, DVec3};
 use image::RgbImage;
