@@ -166,8 +166,8 @@ pub struct Tracker {
     /// Per camera, the background it was calibrated with, to align its frames to (kept
     /// when the background is retrained: the calibration has not changed).
     references: Vec<Option<health::Reference>>,
-    /// When the frames were last aligned to their references.
-    last_aligned_s: Option<f64>,
+    /// Frame sets since the frames were last aligned to their references.
+    sets_since_aligned: u32,
     /// Where the cameras saw the tracked people in the last frame set.
     observations: Vec<health::PersonObservation>,
 }
@@ -233,7 +233,7 @@ impl Tracker {
             all_dropped: false,
             drift: vec![health::Drift::default(); cameras],
             references,
-            last_aligned_s: None,
+            sets_since_aligned: health::ALIGN_EVERY_SETS,
             observations: Vec::new(),
         }
     }

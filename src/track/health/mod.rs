@@ -38,8 +38,9 @@ pub const WINDOW_S: f64 = 2.0;
 /// An image that has moved this far against its calibrated background (the most any of a
 /// 3 x 3 grid of points over it moved, pixels) is taken for a knocked camera's.
 pub const MOVED_PX: f64 = 4.0;
-/// How often each camera's frame is aligned to its background, seconds.
-pub const ALIGN_EVERY_S: f64 = 0.2;
+/// How often each camera's frame is aligned to its background, frame sets (five times a
+/// second at 25 fps).
+pub const ALIGN_EVERY_SETS: u32 = 5;
 /// Residuals a target needs in the window before its median counts.
 pub const MIN_SAMPLES: usize = 8;
 /// Targets a camera's residual needs on an axis before it says anything.
@@ -364,15 +365,13 @@ impl Tracker {
     }
 
     /// Aligns each delivered camera's frame to its calibrated background (every
-    /// [`ALIGN_EVERY_S`]) and flags the cameras whose image has moved.
+    /// [`ALIGN_EVERY_SETS`] frame sets) and flags the cameras whose image has moved.
     fn align_cameras(&mut self, images: &[Option<RgbImage>], timestamp_s: f64) {
-        if self
-            .last_aligned_s
-            .is_some_and(|t| timestamp_s - t < ALIGN_EVERY_S && timestamp_s >= t)
-        {
+        if self.sets_since_aligned + 1 < ALIGN_EVERY_SETS {
+            self.sets_since_aligned += 1;
             return;
         }
-        self.last_aligned_s = Some(timestamp_s);
+        self.sets_since_aligned = 0;
         let cameras = self.rig.cameras().len();
         let boxes: Vec<Vec<Span>> = (0..cameras)
             .map(|c| {
