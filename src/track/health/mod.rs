@@ -105,7 +105,7 @@ pub struct CameraHealth {
     pub turn_deg: Option<[f64; 3]>,
     /// Its agreement with the other cameras about where the tracked people stand: the
     /// residual between where the others put each person and where its own silhouette
-    /// does, over the last [`WINDOW_S`], pixels (`null` until it has seen enough).
+    /// does, over the last 2 s, pixels (`null` until it has seen enough).
     pub residual_px: Option<f64>,
     /// That residual per image axis, pixels right and down.
     pub offset_px: Option<[f64; 2]>,
