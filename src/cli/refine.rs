@@ -7,8 +7,8 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 
 use cuetrack::rig::Rig;
-use cuetrack::rig::refine::{correction_deg, residual_px, rotated_by_shift};
 use cuetrack::scene::{Scene, ScenePaths};
+use cuetrack::track::refine::{correction_deg, residual_px, rotated_by_shift};
 use cuetrack::track::{HealthState, PersonObservation, Shift, Tracker, TrackerConfig};
 
 /// One camera's line of the report.

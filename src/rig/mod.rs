@@ -8,7 +8,6 @@ mod area;
 mod file;
 pub mod points;
 pub mod qualisys;
-pub mod refine;
 pub mod tsai;
 pub mod wildtrack;
 

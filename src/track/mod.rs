@@ -35,6 +35,7 @@ mod input;
 mod labelling;
 pub mod labels;
 mod lifecycle;
+pub mod refine;
 mod regions;
 mod register;
 mod score;

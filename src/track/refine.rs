@@ -10,9 +10,9 @@
 
 use glam::DMat3;
 
+use super::{PersonObservation, Shift};
 use crate::geometry::Camera;
 use crate::occlusion;
-use crate::track::{PersonObservation, Shift};
 
 /// Observations an axis needs before its median residual says anything.
 pub const MIN_OBSERVATIONS: usize = 10;
