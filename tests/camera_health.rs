@@ -89,6 +89,31 @@ fn a_knocked_camera_is_flagged_within_3_s_and_tracking_holds() {
         "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
+    // The residual against the people, after: the re-seated camera's comes down to the
+    // level of the cameras that were never knocked.
+    let residual = |camera: &serde_json::Value, when: &str| {
+        camera[format!("residual_{when}_px")]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{camera}: no residual {when}"))
+    };
+    let healthy = report
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["camera"] != "south-east")
+        .map(|c| residual(c, "after"))
+        .fold(0.0, f64::max);
+    let knocked = report
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["camera"] == "south-east")
+        .unwrap();
+    assert!(
+        residual(knocked, "before") > 2.0 * residual(knocked, "after")
+            && residual(knocked, "after") <= healthy.max(3.0),
+        "south-east's residual, before and after, against the others' {healthy}: {knocked}"
+    );
     for camera in report.as_array().unwrap() {
         let correction: Vec<f64> = camera["correction_deg"]
             .as_array()

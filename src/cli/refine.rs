@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use cuetrack::rig::Rig;
 use cuetrack::scene::{Scene, ScenePaths};
-use cuetrack::track::refine::{correction_deg, residual_px, rotated_by_shift};
+use cuetrack::track::refine::{correction_deg, reseated_background, residual_px, rotated_by_shift};
 use cuetrack::track::{HealthState, PersonObservation, Shift, Tracker, TrackerConfig};
 
 /// One camera's line of the report.
@@ -20,9 +20,9 @@ struct Refined {
     drifted_at: Option<u64>,
     /// The turn applied, degrees about the camera's x, y and z axes (pitch, yaw, roll).
     correction_deg: [f64; 3],
-    /// Its residual against the tracked people with the given rig and the refined one,
-    /// pixels, over the frame sets where the other cameras placed the people (for a
-    /// drifted camera, those after it was flagged).
+    /// Its residual against the tracked people, pixels, from the first flag on (over the
+    /// whole run where no camera was flagged): with the given rig, and tracked again with
+    /// the refined rig and the re-seated cameras' backgrounds turned with them.
     residual_before_px: Option<f64>,
     residual_after_px: Option<f64>,
     observations: usize,
@@ -36,8 +36,8 @@ pub(crate) fn refine_command(
     out: &Path,
     json: bool,
 ) -> Result<()> {
-    let scene = ScenePaths::of(input, rig, background).open()?;
-    let mut source = scene.source()?;
+    let paths = ScenePaths::of(input, rig, background);
+    let scene = paths.open()?;
     let config = match config {
         Some(path) => cuetrack::track::load_config(path)?,
         None => TrackerConfig::default(),
@@ -45,59 +45,67 @@ pub(crate) fn refine_command(
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
-    let Scene {
-        rig, background, ..
-    } = scene;
-    let cameras = rig.cameras().len();
-    let mut tracker = Tracker::new(rig.clone(), background, config, 1);
-    let mut drifted_at: Vec<Option<u64>> = vec![None; cameras];
-    let mut shifts: Vec<Vec<Shift>> = vec![Vec::new(); cameras];
-    let mut observations: Vec<(u64, PersonObservation)> = Vec::new();
-    let mut sets = 0u64;
-    while let Some(set) = source.next_set()? {
-        tracker.step(&set);
-        let index = set.index;
-        for (c, h) in tracker.camera_health().iter().enumerate() {
-            if h.state == HealthState::Drifted {
-                drifted_at[c].get_or_insert(index);
-            }
-        }
-        for (c, shift) in tracker.camera_shifts().into_iter().enumerate() {
-            if let (Some(shift), Some(_)) = (shift, drifted_at[c]) {
-                shifts[c].push(shift);
-            }
-        }
-        observations.extend(tracker.person_observations().iter().map(|o| (index, *o)));
-        sets += 1;
-    }
+    let given = run_pass(&scene, &scene.rig, &scene.background, &config, 0)?;
     anyhow::ensure!(
-        sets > 0,
+        given.sets > 0,
         "{}: no frame sets to refine from",
         input.display()
     );
+    let (rig, cameras) = (&scene.rig, scene.rig.cameras().len());
+    // The flagged cameras turned back by their median turn after the flag, and what each
+    // sees of the empty room where it now stands.
     let mut refined_cameras = Vec::with_capacity(cameras);
+    let mut reseated = scene.background.clone();
+    for (c, camera) in rig.cameras().iter().enumerate() {
+        let shift = median_shift(&given.shifts[c]).filter(|_| given.drifted_at[c].is_some());
+        let Some(shift) = shift else {
+            refined_cameras.push(camera.clone());
+            continue;
+        };
+        if let Some(b) = scene
+            .background
+            .cameras
+            .get(c)
+            .and_then(|b| reseated_background(b, camera, &shift))
+        {
+            reseated.cameras[c] = b;
+        }
+        refined_cameras.push(rotated_by_shift(camera, &shift));
+    }
+    let refined = Rig::new(refined_cameras, rig.area().clone());
+    // The residuals after: the same frames from the first flag on, tracked again with the
+    // refined rig, so that every silhouette is measured around the box the refined
+    // calibration places.
+    let first_flag = given.drifted_at.iter().flatten().min().copied();
+    let after = match first_flag {
+        Some(from) => Some(run_pass(&scene, &refined, &reseated, &config, from)?),
+        None => None,
+    };
     let mut report = Vec::with_capacity(cameras);
     for (c, camera) in rig.cameras().iter().enumerate() {
-        let seen: Vec<&PersonObservation> = observations
-            .iter()
-            .filter(|(i, o)| o.camera == c && drifted_at[c].is_none_or(|d| *i >= d))
-            .map(|(_, o)| o)
-            .collect();
-        let refined = match median_shift(&shifts[c]) {
-            Some(shift) if drifted_at[c].is_some() => rotated_by_shift(camera, &shift),
-            _ => camera.clone(),
+        let since = |observations: &[(u64, PersonObservation)]| -> Vec<PersonObservation> {
+            observations
+                .iter()
+                .filter(|(i, o)| o.camera == c && first_flag.is_none_or(|d| *i >= d))
+                .map(|(_, o)| *o)
+                .collect()
+        };
+        let before = since(&given.observations);
+        let refined_camera = &refined.cameras()[c];
+        let residual_after = match &after {
+            Some(after) => residual_px(refined_camera, &refs(&since(&after.observations))),
+            None => residual_px(camera, &refs(&before)),
         };
         report.push(Refined {
             camera: camera.name().to_owned(),
-            drifted_at: drifted_at[c],
-            correction_deg: correction_deg(camera, &refined).map(|a| (a * 1000.0).round() / 1000.0),
-            residual_before_px: residual_px(camera, &seen).map(round1),
-            residual_after_px: residual_px(&refined, &seen).map(round1),
-            observations: seen.len(),
+            drifted_at: given.drifted_at[c],
+            correction_deg: correction_deg(camera, refined_camera)
+                .map(|a| (a * 1000.0).round() / 1000.0),
+            residual_before_px: residual_px(camera, &refs(&before)).map(round1),
+            residual_after_px: residual_after.map(round1),
+            observations: before.len(),
         });
-        refined_cameras.push(refined);
     }
-    let refined = Rig::new(refined_cameras, rig.area().clone());
     refined
         .save(out)
         .with_context(|| format!("writing the refined rig to {}", out.display()))?;
@@ -128,11 +136,67 @@ pub(crate) fn refine_command(
     }
     w.flush()?;
     tracing::info!(
-        "{sets} frame sets; {} camera(s) re-seated -> {}",
+        "{} frame sets; {} camera(s) re-seated -> {}",
+        given.sets,
         report.iter().filter(|r| r.drifted_at.is_some()).count(),
         out.display()
     );
     Ok(())
+}
+
+fn refs(observations: &[PersonObservation]) -> Vec<&PersonObservation> {
+    observations.iter().collect()
+}
+
+/// What one tracking pass over the scene saw.
+struct Pass {
+    /// Per camera, the frame set where it was first flagged `drifted`.
+    drifted_at: Vec<Option<u64>>,
+    /// Per camera, its alignments from its flag on.
+    shifts: Vec<Vec<Shift>>,
+    /// Every person observation, with its frame set.
+    observations: Vec<(u64, PersonObservation)>,
+    sets: u64,
+}
+
+/// Tracks the scene's frame sets from index `from` on with `rig` and `background`.
+fn run_pass(
+    scene: &Scene,
+    rig: &Rig,
+    background: &cuetrack::background::BackgroundModel,
+    config: &TrackerConfig,
+    from: u64,
+) -> Result<Pass> {
+    let mut source = scene.source()?;
+    let cameras = rig.cameras().len();
+    let mut tracker = Tracker::new(rig.clone(), background.clone(), config.clone(), 1);
+    let mut pass = Pass {
+        drifted_at: vec![None; cameras],
+        shifts: vec![Vec::new(); cameras],
+        observations: Vec::new(),
+        sets: 0,
+    };
+    while let Some(set) = source.next_set()? {
+        if set.index < from {
+            continue;
+        }
+        tracker.step(&set);
+        let index = set.index;
+        for (c, h) in tracker.camera_health().iter().enumerate() {
+            if h.state == HealthState::Drifted {
+                pass.drifted_at[c].get_or_insert(index);
+            }
+        }
+        for (c, shift) in tracker.camera_shifts().into_iter().enumerate() {
+            if let (Some(shift), Some(_)) = (shift, pass.drifted_at[c]) {
+                pass.shifts[c].push(shift);
+            }
+        }
+        pass.observations
+            .extend(tracker.person_observations().iter().map(|o| (index, *o)));
+        pass.sets += 1;
+    }
+    Ok(pass)
 }
 
 /// The median of each of the alignments' figures.

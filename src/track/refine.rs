@@ -10,7 +10,8 @@
 
 use glam::DMat3;
 
-use super::{PersonObservation, Shift};
+use super::{PersonObservation, Shift, health::Reference};
+use crate::background::CameraBackground;
 use crate::geometry::Camera;
 use crate::occlusion;
 
@@ -20,6 +21,17 @@ pub const MIN_OBSERVATIONS: usize = 10;
 /// `camera` turned about its centre as `shift` says it has.
 pub fn rotated_by_shift(camera: &Camera, shift: &Shift) -> Camera {
     with_rotation(camera, shift.matrix() * camera.rotation())
+}
+
+/// What a camera re-seated by `shift` sees of the empty room: its calibrated `background`
+/// turned as its image was (`None` where the background does not fit the camera). A run
+/// with the refined rig and this background measures the camera where it now stands.
+pub fn reseated_background(
+    background: &CameraBackground,
+    calibrated: &Camera,
+    shift: &Shift,
+) -> Option<CameraBackground> {
+    Some(Reference::new(background, calibrated)?.moved_background(shift))
 }
 
 /// `camera` with another world-to-camera rotation, its centre kept.
