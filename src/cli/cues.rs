@@ -34,11 +34,12 @@ pub(crate) fn cues_command(command: CuesCommand) -> Result<()> {
         CuesCommand::Rate {
             input,
             rig,
+            background,
             frames,
             every,
             models,
             json,
-        } => rate_command(&input, rig, frames, every, models, json),
+        } => rate_command(&input, rig, background, frames, every, models, json),
     }
 }
 
@@ -227,6 +228,11 @@ pub(crate) enum CuesCommand {
         /// Default: INPUT/rig.toml.
         #[arg(long)]
         rig: Option<PathBuf>,
+        /// The cameras' background (a model or empty-scene frames), which the lens
+        /// features compare the frames with (default: INPUT/background where it exists;
+        /// without one those features are neutral).
+        #[arg(long)]
+        background: Option<PathBuf>,
         /// Stop after this many frame sets (default: all of them).
         #[arg(long)]
         frames: Option<u64>,
@@ -349,14 +355,20 @@ pub(crate) fn load_samples(
 pub(crate) fn rate_command(
     input: &Path,
     rig: Option<PathBuf>,
+    background: Option<PathBuf>,
     frames: Option<u64>,
     every: Option<u32>,
     models: Option<PathBuf>,
     json: bool,
 ) -> Result<()> {
     use cuetrack::rating::{self, Rater, RatingParams};
-    let paths = ScenePaths::of(input, rig.as_deref(), None);
+    let paths = ScenePaths::of(input, rig.as_deref(), background.as_deref());
     let rig = paths.load_rig()?;
+    let background = if background.is_some() || input.join("background").exists() {
+        Some(paths.load_background(&rig)?)
+    } else {
+        None
+    };
     let mut source = paths.open_source(&rig)?;
     let mut params = RatingParams::default();
     if let Some(k) = every {
@@ -368,6 +380,9 @@ pub(crate) fn rate_command(
     let classifiers = rating::load_models(&cues, params.models.as_deref())?;
     let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
     let mut rater = Rater::new(params, cues, classifiers, names.len());
+    if let Some(background) = &background {
+        rater.set_backgrounds(background);
+    }
     let mut state: Vec<Option<cuetrack::features::CameraFrames>> = vec![None; names.len()];
     let mut done = 0u64;
     while let Some(set) = source.next_set()? {

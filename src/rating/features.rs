@@ -8,10 +8,15 @@
 //!
 //! | cue | features |
 //! |---|---|
-//! | colour | the V-channel histogram ([`V_BINS`] bins, the paper's lighting feature), mean saturation, the fraction of nearly grey pixels, the V histogram's jump since the last rating |
-//! | edges | mean gradient magnitude, its square root, the fractions above 0.1 and 0.25, mean V, the dark fraction, the jump |
+//! | colour | the V-channel histogram ([`V_BINS`] bins, the paper's lighting feature), mean saturation, the fraction of nearly grey pixels, the V histogram's jump since the last rating; against the camera's background: contrast, saturation, the washed-out fraction |
+//! | edges | mean gradient magnitude, its square root, the fractions above 0.1 and 0.25, mean V, the dark fraction, the jump; against the camera's background: sharpness, contrast, the washed-out fraction |
 //! | motion | the changed fraction (frame difference > 15 of 255) and above 40, the mean absolute difference, the global brightness change, mean V, the jump |
 //! | flow | the flow cue's own grid: tracked fraction, forward-backward error (px / 4, at most 1), the flow-magnitude histogram (4 bins); the mean absolute difference, mean V, the jump |
+//!
+//! The features against the background ([`Lens`]) compare the frame with the camera's
+//! trained background: they see what a camera's lens does to the image whatever the
+//! view holds (a defocus, a smudge, the sun in it), where the others describe the image
+//! alone.
 
 use image::RgbImage;
 
@@ -38,13 +43,19 @@ pub struct Thumb {
 
 impl Thumb {
     pub fn of(image: &RgbImage) -> Thumb {
-        let (w, h) = (
-            image.width().div_ceil(THUMB_STEP),
-            image.height().div_ceil(THUMB_STEP),
-        );
+        Thumb::of_raw(image.width(), image.height(), image.as_raw())
+    }
+
+    /// The thumb of an RGB image of `width` x `height` pixels, interleaved and row-major
+    /// (a background model's mean); an empty thumb where `raw` is too short for them.
+    pub fn of_raw(width: u32, height: u32, raw: &[u8]) -> Thumb {
+        if raw.len() < width as usize * height as usize * 3 {
+            return Thumb::default();
+        }
+        let (w, h) = (width.div_ceil(THUMB_STEP), height.div_ceil(THUMB_STEP));
         let n = (w * h) as usize;
         let (mut rgb, mut value) = (vec![0u8; 3 * n], vec![0u8; n]);
-        let (raw, stride) = (image.as_raw(), image.width() as usize * 3);
+        let stride = width as usize * 3;
         let step = THUMB_STEP as usize;
         for (y, (rgb_row, value_row)) in rgb
             .chunks_exact_mut(3 * w as usize)
@@ -140,8 +151,8 @@ fn mean(values: impl Iterator<Item = f32>) -> f32 {
 /// How many features a cue's classifier takes.
 pub fn len(cue: CueName) -> usize {
     match cue {
-        CueName::Colour => V_BINS + 3,
-        CueName::Edges => 7,
+        CueName::Colour => V_BINS + 3 + 3,
+        CueName::Edges => 7 + 3,
         CueName::Motion => 6,
         CueName::Flow => 9,
     }
@@ -156,6 +167,9 @@ pub struct View<'a> {
     pub jump: f32,
     /// The tracker's frame state of the camera (kept when a cue beyond colour is in use).
     pub frames: Option<&'a CameraFrames>,
+    /// The thumb of the camera's trained background (`None`: none is known, as for
+    /// footage rated without one; the lens features are then neutral).
+    pub background: Option<&'a Thumb>,
 }
 
 /// The features of `cue` in a camera ([`len`] of them, each in [0, 1]).
@@ -168,11 +182,14 @@ pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
             f.push(mean(saturation.iter().map(|&s| s as f32 / 255.0)));
             f.push(mean(saturation.iter().map(|&s| (s < 26) as u8 as f32)));
             f.push(view.jump);
+            let lens = Lens::of(t, view.background);
+            f.extend([lens.contrast / 2.0, lens.saturation / 2.0, lens.washed]);
             f
         }
         CueName::Edges => {
             let g = gradients(t);
             let m = mean(g.iter().copied());
+            let lens = Lens::of(t, view.background);
             vec![
                 m,
                 m.sqrt(),
@@ -181,6 +198,9 @@ pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
                 t.mean_value(),
                 t.dark_fraction(),
                 view.jump,
+                lens.sharpness / 2.0,
+                lens.contrast / 2.0,
+                lens.washed,
             ]
         }
         CueName::Motion => {
@@ -212,6 +232,82 @@ pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
             }
         })
         .collect()
+}
+
+/// What the lens does to a camera's image, measured against its trained background on the
+/// same samples: ratios are 1 for a clear lens, whatever the light's level (a dimmer room
+/// scales the frame's spread, its mean and its gradients alike).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lens {
+    /// The frame's coefficient of variation of grey over the background's: a smudge pulls
+    /// the image towards grey and lowers it.
+    pub contrast: f32,
+    /// Mean gradient over the frame's spread, against the background's: a defocus lowers
+    /// the gradients more than the spread.
+    pub sharpness: f32,
+    /// Mean saturation against the background's: glare and haze wash out colour.
+    pub saturation: f32,
+    /// The fraction of samples far brighter than the background in the frame's light
+    /// (by over 40 levels): the sun in the lens.
+    pub washed: f32,
+}
+
+impl Lens {
+    /// Neutral: no background to compare with.
+    pub const CLEAR: Lens = Lens {
+        contrast: 1.0,
+        sharpness: 1.0,
+        saturation: 1.0,
+        washed: 0.0,
+    };
+
+    /// The frame's lens against `background` (the same size), or [`Lens::CLEAR`].
+    pub fn of(frame: &Thumb, background: Option<&Thumb>) -> Lens {
+        let Some(b) = background.filter(|b| {
+            (b.width_px, b.height_px) == (frame.width_px, frame.height_px)
+                && b.rgb.len() == frame.rgb.len()
+        }) else {
+            return Lens::CLEAR;
+        };
+        let (gf, gb) = (frame.grey(), b.grey());
+        let (mf, sf) = mean_and_spread(&gf);
+        let (mb, sb) = mean_and_spread(&gb);
+        if mf < 1.0 || mb < 1.0 || sf <= 0.0 || sb <= 0.0 {
+            return Lens::CLEAR;
+        }
+        let contrast = (sf / mf) / (sb / mb);
+        let (df, db) = (
+            mean(gradients(frame).into_iter()),
+            mean(gradients(b).into_iter()),
+        );
+        let sharpness = if db > 0.0 { (df / sf) / (db / sb) } else { 1.0 };
+        let saturation_of = |t: &Thumb| mean(t.saturation().iter().map(|&s| s as f32));
+        let (satf, satb) = (saturation_of(frame), saturation_of(b));
+        let saturation = if satb > 0.0 { satf / satb } else { 1.0 };
+        let gain = mf / mb;
+        let washed = mean(
+            gf.iter()
+                .zip(&gb)
+                .map(|(&f, &b)| (f as f32 > b as f32 * gain + 40.0) as u8 as f32),
+        );
+        Lens {
+            contrast,
+            sharpness,
+            saturation,
+            washed,
+        }
+    }
+}
+
+fn mean_and_spread(values: &[u8]) -> (f32, f32) {
+    let n = values.len().max(1) as f64;
+    let (mut sum, mut squares) = (0.0f64, 0.0f64);
+    for &v in values {
+        sum += v as f64;
+        squares += (v as f64) * (v as f64);
+    }
+    let m = sum / n;
+    (m as f32, (squares / n - m * m).max(0.0).sqrt() as f32)
 }
 
 /// Gradient magnitudes (|dx| + |dy| of central differences, over 2 x 255) inside the
@@ -286,6 +382,7 @@ mod tests {
                         previous,
                         jump: histogram_jump(&a.v_histogram(), &b.v_histogram()),
                         frames: None,
+                        background: Some(&b),
                     },
                 );
                 assert_eq!(f.len(), len(cue), "{cue}");
@@ -294,5 +391,63 @@ mod tests {
         }
         assert_eq!(histogram_jump(&b.v_histogram(), &b.v_histogram()), 0.0);
         assert_eq!(b.v_histogram()[0], 1.0);
+    }
+
+    #[test]
+    fn the_lens_features_see_a_defocus_a_smudge_and_the_sun_but_not_the_light() {
+        // A textured background: a checkerboard of 8 px squares in two colours.
+        let (w, h) = (256u32, 192u32);
+        let texture = |x: u32, y: u32| {
+            if ((x / 8) + (y / 8)) % 2 == 0 {
+                [170.0f32, 110.0, 60.0]
+            } else {
+                [60.0, 90.0, 150.0]
+            }
+        };
+        let image = |f: &dyn Fn(u32, u32) -> [f32; 3]| {
+            RgbImage::from_fn(w, h, |x, y| {
+                image::Rgb(f(x, y).map(|v| v.round().clamp(0.0, 255.0) as u8))
+            })
+        };
+        let background = Thumb::of(&image(&texture));
+        let lens =
+            |f: &dyn Fn(u32, u32) -> [f32; 3]| Lens::of(&Thumb::of(&image(f)), Some(&background));
+        let clear = lens(&texture);
+        assert!((clear.contrast - 1.0).abs() < 1e-3 && (clear.sharpness - 1.0).abs() < 1e-3);
+        assert_eq!(clear.washed, 0.0);
+        // Half the light: every ratio stays.
+        let dim = lens(&|x, y| texture(x, y).map(|v| v * 0.5));
+        assert!((dim.contrast - 1.0).abs() < 0.05, "{dim:?}");
+        assert!((dim.sharpness - 1.0).abs() < 0.05, "{dim:?}");
+        assert!((dim.saturation - 1.0).abs() < 0.05, "{dim:?}");
+        // A smudge: halfway to grey.
+        let haze = lens(&|x, y| texture(x, y).map(|v| 0.5 * v + 0.5 * 128.0));
+        assert!(haze.contrast < 0.6 && haze.saturation < 0.7, "{haze:?}");
+        // A defocus: a 9 x 9 box blur.
+        let blurred = |x: u32, y: u32| {
+            let mut sum = [0.0f32; 3];
+            for dy in -4i32..=4 {
+                for dx in -4i32..=4 {
+                    let (sx, sy) = (
+                        (x as i32 + dx).clamp(0, w as i32 - 1),
+                        (y as i32 + dy).clamp(0, h as i32 - 1),
+                    );
+                    let c = texture(sx as u32, sy as u32);
+                    (0..3).for_each(|k| sum[k] += c[k] / 81.0);
+                }
+            }
+            sum
+        };
+        let blur = lens(&blurred);
+        assert!(blur.sharpness < 0.8, "{blur:?}");
+        // The sun in a corner.
+        let glare = lens(&|x, y| {
+            if x < w / 3 && y < h / 3 {
+                [255.0; 3]
+            } else {
+                texture(x, y)
+            }
+        });
+        assert!(glare.washed > 0.05, "{glare:?}");
     }
 }

@@ -259,6 +259,8 @@ struct CameraRating {
     previous: Option<Thumb>,
     /// The V histogram at the camera's last rating.
     rated_v: Option<[f32; V_BINS]>,
+    /// The thumb of the camera's trained background, for the lens features.
+    background: Option<Thumb>,
     cues: Vec<CueState>,
 }
 
@@ -300,6 +302,14 @@ impl Rater {
                     ..CameraRating::default()
                 })
                 .collect(),
+        }
+    }
+
+    /// Sets the backgrounds the lens features compare each camera's frames with (a model
+    /// per camera, in rig order; a camera without one keeps neutral lens features).
+    pub fn set_backgrounds(&mut self, model: &crate::background::BackgroundModel) {
+        for (camera, b) in self.cameras.iter_mut().zip(&model.cameras) {
+            camera.background = Some(Thumb::of_raw(b.width_px, b.height_px, &b.mean));
         }
     }
 
@@ -359,6 +369,7 @@ impl Rater {
                     previous: camera.previous.as_ref(),
                     jump,
                     frames: frames.get(c).and_then(Option::as_ref),
+                    background: camera.background.as_ref(),
                 };
                 let features: Vec<Vec<f32>> =
                     cues.iter().map(|&q| features::of(q, &view)).collect();

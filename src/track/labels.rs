@@ -91,12 +91,13 @@ impl Labels {
         let cameras = tracker.rig.cameras().len();
         let mut names = vec![CueName::Colour];
         names.extend(tracker.cues.iter().map(|c| c.name()));
-        let rater = Rater::new(
+        let mut rater = Rater::new(
             params.clone(),
             names.clone(),
             vec![None; names.len()],
             cameras,
         );
+        rater.set_backgrounds(&tracker.background);
         Labels {
             tally: vec![vec![(0u64, 0u64); names.len()]; cameras],
             names,

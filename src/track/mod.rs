@@ -192,7 +192,11 @@ impl Tracker {
             .rating
             .adaptive
             .then(|| rater_for(&config, cameras))
-            .flatten();
+            .flatten()
+            .map(|mut rater| {
+                rater.set_backgrounds(&background);
+                rater
+            });
         let references = background
             .cameras
             .par_iter()
@@ -282,6 +286,9 @@ impl Tracker {
             ..self.scorer_setup()
         };
         self.scorer = self.scorer.rebuilt(setup)?;
+        if let Some(rater) = &mut self.rater {
+            rater.set_backgrounds(&background);
+        }
         self.background = background;
         self.upkeep.iter_mut().for_each(|u| *u = Upkeep::default());
         self.frames.iter_mut().for_each(|f| *f = None);
@@ -484,10 +491,12 @@ impl Tracker {
         let detections = if self.all_dropped {
             Vec::new()
         } else {
-            // A drifted camera's foreground is not where its calibration says: it is left
-            // out of the scan.
+            // A drifted camera's foreground is not where its calibration says, and a
+            // camera whose cues are rated OK or worse sees through a troubled lens: both
+            // are left out of the scan.
+            let scans = self.scanning_cameras();
             let drifted: Vec<(usize, Option<Segmentation>)> = (0..self.segmentations.len())
-                .filter(|&c| !self.in_set[c])
+                .filter(|&c| !scans[c])
                 .map(|c| (c, self.segmentations[c].take()))
                 .collect();
             let detections = self.grid.scan(

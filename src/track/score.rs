@@ -106,7 +106,13 @@ impl Tracker {
         cue_jobs: &[Vec<CueJob>],
         f: impl FnOnce(&mut dyn Scorer, &ScoringWork<'_>) -> T,
     ) -> T {
-        let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
+        let jobs = jobs_of(
+            &self.targets,
+            &plan.indices,
+            &plan.picked,
+            &plan.excludes,
+            &self.cue_weights,
+        );
         let work = ScoringWork {
             cameras: self.rig.cameras(),
             segs: &self.segmentations,
@@ -119,13 +125,22 @@ impl Tracker {
     }
 }
 
+/// The least factor colour's rating puts on a camera's view weight: a camera where colour
+/// is dropped still holds a little of a target's colour mean and fill, so a target that
+/// only such cameras see keeps a likelihood.
+const MIN_COLOUR_RATING: f32 = 1.0 / 64.0;
+
 /// The scoring jobs of the targets `indices` (those `picked` has cameras for), each view
-/// with its model and the spans of nearer targets (`excludes`) it skips.
+/// with its model and the spans of nearer targets (`excludes`) it skips. A view's weight
+/// is its picked weight times colour's rating weight in its camera (`ratings`, per camera
+/// and cue; at least [`MIN_COLOUR_RATING`]): the colour cue, like the others, enters its
+/// mean over the cameras by its rating there.
 fn jobs_of<'a>(
     targets: &'a [Target],
     indices: &[usize],
     picked: &[Option<Vec<Option<f32>>>],
     excludes: &'a [Vec<Vec<Span>>],
+    ratings: &[[f32; 4]],
 ) -> Vec<TargetJob<'a>> {
     indices
         .iter()
@@ -136,8 +151,14 @@ fn jobs_of<'a>(
                 .iter()
                 .enumerate()
                 .map(|(c, w)| {
+                    let rating = ratings.get(c).map_or(1.0, |r| r[CueName::Colour as usize]);
+                    let weight = if rating >= 1.0 {
+                        (*w)?
+                    } else {
+                        (*w)? * rating.max(MIN_COLOUR_RATING)
+                    };
                     Some(ViewJob {
-                        weight: (*w)?,
+                        weight,
                         model: target.models[c].as_ref()?,
                         exclude: &excludes[i][c],
                     })
@@ -294,7 +315,13 @@ impl Tracker {
     /// Every scoring target's particle weights from its scores, applied to its filter.
     fn apply_scores(&mut self, plan: &ScoringPlan, means: &[Vec<u32>], cue_means: &[CueMeans]) {
         let (segs, cameras) = (&self.segmentations, self.rig.cameras());
-        let jobs = jobs_of(&self.targets, &plan.indices, &plan.picked, &plan.excludes);
+        let jobs = jobs_of(
+            &self.targets,
+            &plan.indices,
+            &plan.picked,
+            &plan.excludes,
+            &self.cue_weights,
+        );
         let others: Vec<(u64, DVec2)> = self
             .targets
             .iter()

@@ -14,7 +14,9 @@
 //!   explain by moving the target; over [`WINDOW_S`], per target the median, and per
 //!   camera the smallest of those where they agree in sign.
 //! - **State**: `lost` (no frame), `drifted`, `degraded` (adaptive fusion rates some of
-//!   its cues down), else `ok`; with the reason in words.
+//!   its cues down: it still scores, each cue by its rating there, and one with a cue
+//!   rated OK or worse is left out of the detection scan), else `ok`; with the reason in
+//!   words.
 
 use std::collections::VecDeque;
 
@@ -51,6 +53,9 @@ pub const SUSTAIN_S: f64 = 0.5;
 pub const CLEAR_S: f64 = 1.0;
 /// A target seen with less of it uncovered is not measured.
 const MIN_UNCOVERED: f64 = 0.95;
+/// A camera with a cue rating weight at or below this (OK: 0.5) is left out of the
+/// detection scan.
+pub const SCAN_RATING: f32 = 0.5;
 /// A target younger than this (frame sets) is not measured: its estimate is still settling.
 const MIN_AGE_FRAMES: u64 = 10;
 
@@ -438,6 +443,24 @@ impl Tracker {
         {
             tracing::warn!("moving a drifted camera's background: {e}");
         }
+    }
+
+    /// Per camera, whether its segmentation takes part in the detection scan: it is in
+    /// the frame set (not drifted) and adaptive fusion rates none of its cues in use
+    /// [`Class::Ok`](crate::rating::Class::Ok) or worse (a blurred, glared or hazed
+    /// lens turns the background test's foreground into noise).
+    pub(super) fn scanning_cameras(&self) -> Vec<bool> {
+        (0..self.in_set.len())
+            .map(|c| {
+                self.in_set[c]
+                    && self
+                        .config
+                        .cue
+                        .enabled
+                        .iter()
+                        .all(|&q| self.cue_weights[c][q as usize] > SCAN_RATING)
+            })
+            .collect()
     }
 
     /// Every rig camera's health in the last frame set, in rig order.
