@@ -170,3 +170,54 @@ fn no_camera_is_flagged_where_none_was_knocked() {
         );
     }
 }
+
+#[test]
+fn lens_trouble_is_rated_per_camera_and_tracking_holds() {
+    // The built-in lens trouble: north-west defocused 2-8 s, the sun in north-east's lens
+    // 4-10 s, south-west smudged 6-11 s; south-east stays clear.
+    let (_dir, scene) = synth("lens-trouble", 7305, 275);
+    let tracks = scene.join("tracks.csv");
+    let json = scene.join("out.jsonl");
+    run(&scene, &tracks, &["--json-out", json.to_str().unwrap()]);
+    let troubles = [
+        ("north-west", 2.0, 8.0),
+        ("north-east", 4.0, 10.0),
+        ("south-west", 6.0, 11.0),
+    ];
+    // Per camera, whether some cue was rated OK or worse during its trouble, and ever.
+    let mut during = std::collections::BTreeSet::new();
+    let mut ever = std::collections::BTreeSet::new();
+    for line in std::fs::read_to_string(&json).unwrap().lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let t = v["timestamp_s"].as_f64().unwrap();
+        for (camera, cues) in v["ratings"].as_object().unwrap() {
+            let cues = cues.as_object().unwrap();
+            if cues.values().any(|r| r["weight"].as_f64().unwrap() < 1.0) {
+                assert_eq!(
+                    v["camera_health"][camera]["state"], "degraded",
+                    "{camera} at {t} s"
+                );
+            }
+            let down = cues
+                .values()
+                .any(|r| ["ok", "bad", "very-bad"].contains(&r["class"].as_str().unwrap()));
+            if !down {
+                continue;
+            }
+            ever.insert(camera.clone());
+            let troubled = troubles
+                .iter()
+                .any(|&(c, start, end)| c == camera && (start..end + 0.5).contains(&t));
+            if troubled {
+                during.insert(camera.clone());
+            }
+        }
+    }
+    assert!(during.len() >= 2, "rated down in their trouble: {during:?}");
+    assert!(!ever.contains("south-east"), "the clear camera: {ever:?}");
+    let m = metrics(&scene, &tracks);
+    assert!(
+        m["mota"].as_f64().unwrap() >= 0.9 && m["idf1"].as_f64().unwrap() >= 0.85,
+        "through the lens trouble: {m}"
+    );
+}

@@ -204,6 +204,9 @@ pub struct CueState {
     /// OK ratings in a row while dropped.
     #[serde(skip)]
     ok_streak: u32,
+    /// The class before the latest.
+    #[serde(skip)]
+    previous: Option<Class>,
 }
 
 impl Default for CueState {
@@ -212,6 +215,7 @@ impl Default for CueState {
             class: None,
             live: true,
             ok_streak: 0,
+            previous: None,
         }
     }
 }
@@ -220,7 +224,7 @@ impl CueState {
     /// Takes a new rating: Bad or worse drops a live cue; a dropped one comes back after
     /// a Good rating or two OK ones in a row.
     pub fn rate(&mut self, class: Class) {
-        self.class = Some(class);
+        self.previous = self.class.replace(class);
         if self.live {
             if class <= Class::Bad {
                 self.live = false;
@@ -241,13 +245,14 @@ impl CueState {
         }
     }
 
-    /// The weight the cue has in this camera: its class's while live (1 before the first
-    /// rating), 0 while dropped.
+    /// The weight the cue has in this camera: while live, the better of its last two
+    /// classes' (1 before the first rating), so that one rating down at a passing moment
+    /// (a lamp switched on, a jump of the light) does not re-weigh it; 0 while dropped.
     pub fn weight(&self) -> f32 {
         match (self.live, self.class) {
             (false, _) => 0.0,
             (true, None) => 1.0,
-            (true, Some(c)) => c.weight(),
+            (true, Some(c)) => self.previous.map_or(c, |p| p.max(c)).weight(),
         }
     }
 }
@@ -393,6 +398,17 @@ impl Rater {
             .get(camera)
             .map(|c| c.cues[q].weight())
             .unwrap_or(1.0)
+    }
+
+    /// Whether camera `camera`'s latest rating put some cue at [`Class::Ok`] or worse
+    /// (whatever its weight: one such rating does not yet re-weigh a live cue).
+    pub fn rated_down(&self, camera: usize) -> bool {
+        self.cameras.get(camera).is_some_and(|c| {
+            c.thumb.is_some()
+                && c.cues
+                    .iter()
+                    .any(|s| s.class.is_some_and(|k| k <= Class::Ok))
+        })
     }
 
     /// Whether every cue is dropped in every camera that delivered a frame.

@@ -83,6 +83,9 @@ impl Tracker {
             }
         }
         self.all_dropped = rater.all_dropped();
+        for (c, down) in self.rated_down.iter_mut().enumerate() {
+            *down = rater.rated_down(c);
+        }
     }
 
     /// Per camera, the class and weight of every rated cue (empty without adaptive

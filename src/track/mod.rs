@@ -162,6 +162,9 @@ pub struct Tracker {
     cue_weights: Vec<[f32; 4]>,
     /// Every cue is dropped in every camera: the targets coast.
     all_dropped: bool,
+    /// Per camera, whether its latest rating put some cue at OK or worse: it is then left
+    /// out of the detection scan.
+    rated_down: Vec<bool>,
     /// Per camera, its agreement with the others ([`health`]).
     drift: Vec<health::Drift>,
     /// Per camera, the background it was calibrated with, to align its frames to (kept
@@ -236,6 +239,7 @@ impl Tracker {
             rater,
             cue_weights: vec![[1.0; 4]; cameras],
             all_dropped: false,
+            rated_down: vec![false; cameras],
             drift: vec![health::Drift::default(); cameras],
             references,
             sets_since_aligned: health::ALIGN_EVERY_SETS,

@@ -446,13 +446,15 @@ impl Tracker {
     }
 
     /// Per camera, whether its segmentation takes part in the detection scan: it is in
-    /// the frame set (not drifted) and adaptive fusion rates none of its cues in use
-    /// [`Class::Ok`](crate::rating::Class::Ok) or worse (a blurred, glared or hazed
-    /// lens turns the background test's foreground into noise).
+    /// the frame set (not drifted), adaptive fusion's latest rating puts none of its cues
+    /// at OK or worse, and none weighs OK or less (a blurred, glared or hazed lens turns
+    /// the background test's foreground into noise; the scan leaves such a camera out at
+    /// its first rating down).
     pub(super) fn scanning_cameras(&self) -> Vec<bool> {
         (0..self.in_set.len())
             .map(|c| {
                 self.in_set[c]
+                    && !self.rated_down[c]
                     && self
                         .config
                         .cue
