@@ -398,7 +398,7 @@ mod tests {
         // A textured background: a checkerboard of 8 px squares in two colours.
         let (w, h) = (256u32, 192u32);
         let texture = |x: u32, y: u32| {
-            if ((x / 8) + (y / 8)) % 2 == 0 {
+            if ((x / 8) + (y / 8)).is_multiple_of(2) {
                 [170.0f32, 110.0, 60.0]
             } else {
                 [60.0, 90.0, 150.0]
