@@ -252,7 +252,34 @@ pub struct Lens {
     pub washed: f32,
 }
 
+/// Below this contrast against the background a lens is smudged: a hazed image (0.46-0.54
+/// at a haze of 0.55) against clear ones (at least 0.89 through every lighting, lamp and
+/// furniture scene measured).
+pub const MIN_CONTRAST: f32 = 0.7;
+/// Above this washed-out share the sun is in the lens (0.21-0.22 under the built-in
+/// glare; at most 0.084 beside a lamp).
+pub const MAX_WASHED: f32 = 0.15;
+
 impl Lens {
+    /// What is wrong with the lens, in words, where its image says so: its contrast has
+    /// collapsed ([`MIN_CONTRAST`]) or a bloom washes it out ([`MAX_WASHED`]). The
+    /// background test cannot segment such an image.
+    pub fn trouble(&self) -> Option<String> {
+        if self.washed > MAX_WASHED {
+            Some(format!(
+                "{:.0}% of its image is washed out: the sun in the lens?",
+                100.0 * self.washed
+            ))
+        } else if self.contrast < MIN_CONTRAST {
+            Some(format!(
+                "its contrast is {:.2} of its background's: a smudged lens?",
+                self.contrast
+            ))
+        } else {
+            None
+        }
+    }
+
     /// Neutral: no background to compare with.
     pub const CLEAR: Lens = Lens {
         contrast: 1.0,

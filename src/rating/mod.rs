@@ -21,8 +21,8 @@ use image::RgbImage;
 use crate::cue::CueName;
 use crate::features::CameraFrames;
 use crate::params::{InvalidParameter, Range};
-pub use features::Thumb;
 use features::V_BINS;
+pub use features::{Lens, Thumb};
 pub use svm::{Classifier, ModelError};
 
 /// The paper's five classes; the discriminants are the LIBSVM labels.
@@ -266,6 +266,8 @@ struct CameraRating {
     rated_v: Option<[f32; V_BINS]>,
     /// The thumb of the camera's trained background, for the lens features.
     background: Option<Thumb>,
+    /// What the lens showed at the camera's last rating.
+    lens: Option<features::Lens>,
     cues: Vec<CueState>,
 }
 
@@ -378,12 +380,16 @@ impl Rater {
                 };
                 let features: Vec<Vec<f32>> =
                     cues.iter().map(|&q| features::of(q, &view)).collect();
+                let lens = view
+                    .background
+                    .map(|b| features::Lens::of(view.thumb, Some(b)));
                 for ((x, model), state) in features.iter().zip(models).zip(&mut camera.cues) {
                     if let Some(model) = model {
                         state.rate(model.classify(x));
                     }
                 }
                 camera.rated_v = Some(v);
+                camera.lens = lens;
                 Some((c, features))
             })
             .collect()
@@ -409,6 +415,14 @@ impl Rater {
                     .iter()
                     .any(|s| s.class.is_some_and(|k| k <= Class::Ok))
         })
+    }
+
+    /// What is wrong with camera `camera`'s lens at its latest rating, in words
+    /// ([`features::Lens::trouble`]; `None` where nothing is, or no background is known).
+    pub fn lens_trouble(&self, camera: usize) -> Option<String> {
+        let c = self.cameras.get(camera)?;
+        c.thumb.as_ref()?;
+        c.lens.as_ref()?.trouble()
     }
 
     /// Whether every cue is dropped in every camera that delivered a frame.

@@ -83,8 +83,14 @@ impl Tracker {
             }
         }
         self.all_dropped = rater.all_dropped();
-        for (c, down) in self.rated_down.iter_mut().enumerate() {
+        for (c, (down, lens)) in self
+            .rated_down
+            .iter_mut()
+            .zip(&mut self.lens_trouble)
+            .enumerate()
+        {
             *down = rater.rated_down(c);
+            *lens = rater.lens_trouble(c);
         }
     }
 

@@ -165,6 +165,9 @@ pub struct Tracker {
     /// Per camera, whether its latest rating put some cue at OK or worse: it is then left
     /// out of the detection scan.
     rated_down: Vec<bool>,
+    /// Per camera, what its latest rating found wrong with its lens (a smudge, the sun in
+    /// it): it is then `degraded` and left out of the detection scan.
+    lens_trouble: Vec<Option<String>>,
     /// Per camera, its agreement with the others ([`health`]).
     drift: Vec<health::Drift>,
     /// Per camera, the background it was calibrated with, to align its frames to (kept
@@ -240,6 +243,7 @@ impl Tracker {
             cue_weights: vec![[1.0; 4]; cameras],
             all_dropped: false,
             rated_down: vec![false; cameras],
+            lens_trouble: vec![None; cameras],
             drift: vec![health::Drift::default(); cameras],
             references,
             sets_since_aligned: health::ALIGN_EVERY_SETS,

@@ -446,8 +446,9 @@ impl Tracker {
     }
 
     /// Per camera, whether its segmentation takes part in the detection scan: it is in
-    /// the frame set (not drifted), adaptive fusion's latest rating puts none of its cues
-    /// at OK or worse, and none weighs OK or less (a blurred, glared or hazed lens turns
+    /// the frame set (not drifted), its lens shows no trouble at the latest rating
+    /// ([`crate::rating::Lens::trouble`]), adaptive fusion's latest rating puts none of
+    /// its cues at OK or worse, and none weighs OK or less (a blurred, glared or hazed lens turns
     /// the background test's foreground into noise; the scan leaves such a camera out at
     /// its first rating down).
     pub(super) fn scanning_cameras(&self) -> Vec<bool> {
@@ -455,6 +456,7 @@ impl Tracker {
             .map(|c| {
                 self.in_set[c]
                     && !self.rated_down[c]
+                    && self.lens_trouble[c].is_none()
                     && self
                         .config
                         .cue
@@ -495,6 +497,12 @@ impl Tracker {
                         moved.unwrap_or(0.0)
                     );
                     (HealthState::Drifted, Some(why))
+                } else if let Some(lens) = &self.lens_trouble[c] {
+                    let mut why = format!("{lens} Left out of the detection scan");
+                    if !rated_down.is_empty() {
+                        why += &format!("; cues rated down: {}", rated_down.join(", "));
+                    }
+                    (HealthState::Degraded, Some(why))
                 } else if !rated_down.is_empty() {
                     let why = format!("cues rated down: {}", rated_down.join(", "));
                     (HealthState::Degraded, Some(why))
