@@ -1,6 +1,8 @@
 //! Camera health: a camera knocked 2 degrees is flagged `drifted` within 3 s, left out of
 //! tracking (which holds), and no camera is flagged in a scene where none was knocked; the
-//! health reaches `--json-out` with its figures.
+//! health reaches `--json-out` with its figures; a glared and a smudged lens are
+//! `degraded` through their trouble, and tracking holds; `rig refine` re-seats the
+//! knocked camera and brings its residual down.
 
 mod common;
 
@@ -184,12 +186,26 @@ fn lens_trouble_is_rated_per_camera_and_tracking_holds() {
         ("north-east", 4.0, 10.0),
         ("south-west", 6.0, 11.0),
     ];
-    // Per camera, whether some cue was rated OK or worse during its trouble, and ever.
+    // Per camera, whether some cue was rated OK or worse during its trouble, and ever;
+    // per camera, frame sets `degraded` and all, well inside its trouble.
     let mut during = std::collections::BTreeSet::new();
     let mut ever = std::collections::BTreeSet::new();
+    let mut degraded = std::collections::BTreeMap::<String, (u32, u32)>::new();
     for line in std::fs::read_to_string(&json).unwrap().lines() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         let t = v["timestamp_s"].as_f64().unwrap();
+        for (camera, h) in v["camera_health"].as_object().unwrap() {
+            let trouble = troubles.iter().find(|&&(c, ..)| c == camera);
+            match trouble {
+                Some(&(_, start, end)) if (start + 0.5..end).contains(&t) => {
+                    let n = degraded.entry(camera.clone()).or_default();
+                    n.0 += (h["state"] == "degraded") as u32;
+                    n.1 += 1;
+                }
+                Some(&(_, start, end)) if (start..end + 0.5).contains(&t) => {}
+                _ => assert_eq!(h["state"], "ok", "{camera} at {t} s: {h}"),
+            }
+        }
         for (camera, cues) in v["ratings"].as_object().unwrap() {
             let cues = cues.as_object().unwrap();
             if cues.values().any(|r| r["weight"].as_f64().unwrap() < 1.0) {
@@ -214,6 +230,14 @@ fn lens_trouble_is_rated_per_camera_and_tracking_holds() {
         }
     }
     assert!(during.len() >= 2, "rated down in their trouble: {during:?}");
+    // The sun in the lens and the smudge are seen by the lens check, throughout.
+    for camera in ["north-east", "south-west"] {
+        let (down, all) = degraded[camera];
+        assert!(
+            down as f64 >= 0.9 * all as f64,
+            "{camera} degraded in {down} of {all} frame sets of its trouble"
+        );
+    }
     assert!(!ever.contains("south-east"), "the clear camera: {ever:?}");
     let m = metrics(&scene, &tracks);
     assert!(

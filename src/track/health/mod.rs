@@ -14,8 +14,9 @@
 //!   explain by moving the target; over [`WINDOW_S`], per target the median, and per
 //!   camera the smallest of those where they agree in sign.
 //! - **State**: `lost` (no frame), `drifted`, `degraded` (adaptive fusion rates some of
-//!   its cues down: it still scores, each cue by its rating there, and one with a cue
-//!   rated OK or worse is left out of the detection scan), else `ok`; with the reason in
+//!   its cues down, or its lens features show a smudge or the sun in the lens: it still
+//!   scores, each cue by its rating there, and one with a cue rated OK or worse, or with
+//!   lens trouble, is left out of the detection scan), else `ok`; with the reason in
 //!   words.
 
 use std::collections::VecDeque;
