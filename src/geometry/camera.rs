@@ -194,6 +194,20 @@ impl Camera {
         -(self.rotation.transpose() * self.translation_m)
     }
 
+    /// This camera (its lens and image) at another pose: world-to-camera `rotation` and
+    /// its centre at `centre_m` in the world.
+    pub fn with_pose(&self, rotation: DMat3, centre_m: DVec3) -> Camera {
+        Camera::new(
+            self.name(),
+            self.width_px(),
+            self.height_px(),
+            *self.intrinsics(),
+            *self.distortion(),
+            rotation,
+            -(rotation * centre_m),
+        )
+    }
+
     /// The optical axis as a unit vector in the world frame.
     pub fn forward_world(&self) -> DVec3 {
         self.rotation.row(2)

@@ -252,16 +252,7 @@ impl CameraState {
             * DMat3::from_rotation_x(pitch)
             * DMat3::from_rotation_y(yaw);
         let rotation = delta * camera.rotation();
-        let centre = camera.centre_m() + DVec3::from(self.bump_m);
-        Camera::new(
-            camera.name(),
-            camera.width_px(),
-            camera.height_px(),
-            *camera.intrinsics(),
-            *camera.distortion(),
-            rotation,
-            -(rotation * centre),
-        )
+        camera.with_pose(rotation, camera.centre_m() + DVec3::from(self.bump_m))
     }
 }
 

@@ -36,16 +36,7 @@ pub fn reseated_background(
 
 /// `camera` with another world-to-camera rotation, its centre kept.
 fn with_rotation(camera: &Camera, rotation: DMat3) -> Camera {
-    let centre = camera.centre_m();
-    Camera::new(
-        camera.name(),
-        camera.width_px(),
-        camera.height_px(),
-        *camera.intrinsics(),
-        *camera.distortion(),
-        rotation,
-        -(rotation * centre),
-    )
+    camera.with_pose(rotation, camera.centre_m())
 }
 
 /// The rotation that carries `from` to `to` (both world-to-camera), as angles about the
