@@ -167,9 +167,10 @@ pub struct View<'a> {
     pub jump: f32,
     /// The tracker's frame state of the camera (kept when a cue beyond colour is in use).
     pub frames: Option<&'a CameraFrames>,
-    /// The thumb of the camera's trained background (`None`: none is known, as for
-    /// footage rated without one; the lens features are then neutral).
-    pub background: Option<&'a Thumb>,
+    /// What the lens does to the thumb against the camera's trained background
+    /// ([`Lens::of`]; [`Lens::CLEAR`] where none is known, as for footage rated without
+    /// one: the lens features are then neutral).
+    pub lens: Lens,
 }
 
 /// The features of `cue` in a camera ([`len`] of them, each in [0, 1]).
@@ -182,14 +183,14 @@ pub fn of(cue: CueName, view: &View<'_>) -> Vec<f32> {
             f.push(mean(saturation.iter().map(|&s| s as f32 / 255.0)));
             f.push(mean(saturation.iter().map(|&s| (s < 26) as u8 as f32)));
             f.push(view.jump);
-            let lens = Lens::of(t, view.background);
+            let lens = view.lens;
             f.extend([lens.contrast / 2.0, lens.saturation / 2.0, lens.washed]);
             f
         }
         CueName::Edges => {
             let g = gradients(t);
             let m = mean(g.iter().copied());
-            let lens = Lens::of(t, view.background);
+            let lens = view.lens;
             vec![
                 m,
                 m.sqrt(),
@@ -409,7 +410,7 @@ mod tests {
                         previous,
                         jump: histogram_jump(&a.v_histogram(), &b.v_histogram()),
                         frames: None,
-                        background: Some(&b),
+                        lens: Lens::of(&a, Some(&b)),
                     },
                 );
                 assert_eq!(f.len(), len(cue), "{cue}");

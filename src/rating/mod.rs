@@ -371,18 +371,20 @@ impl Rater {
                 if !(due || jump > threshold || camera.rated_v.is_none()) {
                     return None;
                 }
+                let thumb = camera.thumb.as_ref()?;
+                let lens = camera
+                    .background
+                    .as_ref()
+                    .map(|b| features::Lens::of(thumb, Some(b)));
                 let view = features::View {
-                    thumb: camera.thumb.as_ref()?,
+                    thumb,
                     previous: camera.previous.as_ref(),
                     jump,
                     frames: frames.get(c).and_then(Option::as_ref),
-                    background: camera.background.as_ref(),
+                    lens: lens.unwrap_or(features::Lens::CLEAR),
                 };
                 let features: Vec<Vec<f32>> =
                     cues.iter().map(|&q| features::of(q, &view)).collect();
-                let lens = view
-                    .background
-                    .map(|b| features::Lens::of(view.thumb, Some(b)));
                 for ((x, model), state) in features.iter().zip(models).zip(&mut camera.cues) {
                     if let Some(model) = model {
                         state.rate(model.classify(x));
