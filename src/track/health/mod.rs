@@ -54,9 +54,6 @@ pub const SUSTAIN_S: f64 = 0.5;
 pub const CLEAR_S: f64 = 1.0;
 /// A target seen with less of it uncovered is not measured.
 const MIN_UNCOVERED: f64 = 0.95;
-/// A camera with a cue rating weight at or below this (OK: 0.5) is left out of the
-/// detection scan.
-pub const SCAN_RATING: f32 = 0.5;
 /// A target younger than this (frame sets) is not measured: its estimate is still settling.
 const MIN_AGE_FRAMES: u64 = 10;
 
@@ -448,23 +445,15 @@ impl Tracker {
 
     /// Per camera, whether its segmentation takes part in the detection scan: it is in
     /// the frame set (not drifted), its lens shows no trouble at the latest rating
-    /// ([`crate::rating::Lens::trouble`]), adaptive fusion's latest rating puts none of
-    /// its cues at OK or worse, and none weighs OK or less (a blurred, glared or hazed lens turns
-    /// the background test's foreground into noise; the scan leaves such a camera out at
-    /// its first rating down).
+    /// ([`crate::rating::Lens::trouble`]), and adaptive fusion's latest rating puts none
+    /// of its cues at OK or worse (a blurred, glared or hazed lens turns the background
+    /// test's foreground into noise; the scan leaves such a camera out at its first
+    /// rating down). A cue weighing OK or less has such a latest rating too: a live cue
+    /// weighs the better of its last two classes, and a dropped one was last rated OK or
+    /// worse.
     pub(super) fn scanning_cameras(&self) -> Vec<bool> {
         (0..self.in_set.len())
-            .map(|c| {
-                self.in_set[c]
-                    && !self.rated_down[c]
-                    && self.lens_trouble[c].is_none()
-                    && self
-                        .config
-                        .cue
-                        .enabled
-                        .iter()
-                        .all(|&q| self.cue_weights[c][q as usize] > SCAN_RATING)
-            })
+            .map(|c| self.in_set[c] && !self.rated_down[c] && self.lens_trouble[c].is_none())
             .collect()
     }
 
