@@ -83,25 +83,22 @@ pub(crate) fn refine_command(
     };
     let mut report = Vec::with_capacity(cameras);
     for (c, camera) in rig.cameras().iter().enumerate() {
-        let since = |observations: &[(u64, PersonObservation)]| -> Vec<PersonObservation> {
-            observations
-                .iter()
-                .filter(|(i, o)| o.camera == c && first_flag.is_none_or(|d| *i >= d))
-                .map(|(_, o)| *o)
-                .collect()
-        };
-        let before = since(&given.observations);
+        let before = seen_since(&given.observations, c, first_flag);
         let refined_camera = &refined.cameras()[c];
+        let residual_before = residual_px(camera, &before);
         let residual_after = match &after {
-            Some(after) => residual_px(refined_camera, &refs(&since(&after.observations))),
-            None => residual_px(camera, &refs(&before)),
+            Some(after) => residual_px(
+                refined_camera,
+                &seen_since(&after.observations, c, first_flag),
+            ),
+            None => residual_before,
         };
         report.push(Refined {
             camera: camera.name().to_owned(),
             drifted_at: given.drifted_at[c],
             correction_deg: correction_deg(camera, refined_camera)
                 .map(|a| (a * 1000.0).round() / 1000.0),
-            residual_before_px: residual_px(camera, &refs(&before)).map(round1),
+            residual_before_px: residual_before.map(round1),
             residual_after_px: residual_after.map(round1),
             observations: before.len(),
         });
@@ -144,8 +141,17 @@ pub(crate) fn refine_command(
     Ok(())
 }
 
-fn refs(observations: &[PersonObservation]) -> Vec<&PersonObservation> {
-    observations.iter().collect()
+/// Camera `c`'s observations from frame set `from` on (all of them without one).
+fn seen_since(
+    observations: &[(u64, PersonObservation)],
+    c: usize,
+    from: Option<u64>,
+) -> Vec<&PersonObservation> {
+    observations
+        .iter()
+        .filter(|(i, o)| o.camera == c && from.is_none_or(|d| *i >= d))
+        .map(|(_, o)| o)
+        .collect()
 }
 
 /// What one tracking pass over the scene saw.
