@@ -76,6 +76,23 @@ fn a_knocked_camera_is_flagged_within_3_s_and_tracking_holds() {
         turn.iter().zip(truth).all(|(a, b)| (a - b).abs() < 0.15),
         "the turn found {turn:?}, the knock (pitch, yaw, roll) {truth:?}"
     );
+    // Its frames are turned back by that turn, and it scores again.
+    assert_eq!(after["steadied"], true, "{after}");
+    let text = std::fs::read_to_string(&json).unwrap();
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let scoring = last["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| {
+            t["visible_cameras"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|c| c == "south-east")
+        })
+        .count();
+    assert!(scoring > 0, "no target scored in south-east: {last}");
     let m = metrics(&scene, &tracks);
     assert!(m["mota"].as_f64().unwrap() >= 0.9, "through the knock: {m}");
 

@@ -85,6 +85,7 @@ fn health(state: HealthState) -> CameraHealth {
         reason: drifted.then(|| "its image has moved 17.5 px".to_string()),
         moved_px: Some(if drifted { 17.5 } else { 0.1 }),
         turn_deg: Some(if drifted { [-1.0, 2.0, 0.0] } else { [0.0; 3] }),
+        steadied: drifted,
         residual_px: None,
         offset_px: None,
         samples: 0,

@@ -45,7 +45,13 @@ pub(crate) fn refine_command(
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker config: {e}"))?;
-    let given = run_pass(&scene, &scene.rig, &scene.background, &config, 0)?;
+    // The rig as given is measured as it is: a drifted camera's frames are not turned back
+    // onto its calibration in this pass, so that its residual shows the knock.
+    let as_given = TrackerConfig {
+        steady_drifted: false,
+        ..config.clone()
+    };
+    let given = run_pass(&scene, &scene.rig, &scene.background, &as_given, 0)?;
     anyhow::ensure!(
         given.sets > 0,
         "{}: no frame sets to refine from",

@@ -130,6 +130,10 @@ pub struct TrackerConfig {
     /// object put down, and is removed (people walk in; a person who is first seen
     /// standing still is not told from one: docs/DESIGN.md).
     pub still_object_s: f64,
+    /// A camera flagged `drifted` (knocked) whose turn holds still has its frames turned
+    /// back by that turn onto its calibrated view and scores again; `false`: it is left
+    /// out until it is back or recalibrated.
+    pub steady_drifted: bool,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     /// Keeping the background model up to date while tracking (`[background]`).
@@ -178,6 +182,7 @@ impl Default for TrackerConfig {
             partial_view_fraction: 0.15,
             object_frames: 25,
             still_object_s: 2.0,
+            steady_drifted: true,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             background: UpkeepParams::default(),

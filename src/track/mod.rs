@@ -402,11 +402,28 @@ impl Tracker {
         self.last_timestamp_s = Some(timestamp_s);
         self.first_timestamp_s.get_or_insert(timestamp_s);
 
+        // A knocked camera's frames turned back onto its calibration (camera health); its
+        // alignment reads its frames as they came.
+        let raw_images = match input {
+            InputRef::Images(set) => Some(set.images.as_slice()),
+            InputRef::Feeds(_) => None,
+        };
+        let t = Instant::now();
+        let steadied = match input {
+            InputRef::Images(set) => self.steadied(set),
+            InputRef::Feeds(_) => None,
+        };
+        let steady_ms = ms(t);
+        let input = match &steadied {
+            Some(set) => InputRef::Images(set),
+            None => input,
+        };
         match input {
             InputRef::Images(set) => {
                 let t = Instant::now();
                 self.segment(set);
-                times.segment = ms(t);
+                // Turning a knocked camera's frames back counts as segmentation.
+                times.segment = ms(t) + steady_ms;
                 self.prepare_cues(set, &mut times);
             }
             InputRef::Feeds(set) => self.take_feeds(set, &mut times),
@@ -436,11 +453,7 @@ impl Tracker {
         let t = Instant::now();
         let swapped = self.resolve_crossings(timestamp_s);
         let removed = self.lifecycle();
-        let images = match input {
-            InputRef::Images(set) => Some(set.images.as_slice()),
-            InputRef::Feeds(_) => None,
-        };
-        self.check_cameras(timestamp_s, images);
+        self.check_cameras(timestamp_s, raw_images);
         times.lifecycle = ms(t);
 
         let t = Instant::now();

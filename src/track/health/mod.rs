@@ -5,10 +5,13 @@
 //!   background it was calibrated with, for the turn of the camera that carries one onto
 //!   the other. A camera that has not moved finds none, whatever the light, the lens or
 //!   the people do (under 0.2 px on every built-in scene); a knocked one finds its knock.
-//!   One that has moved [`MOVED_PX`] or more for [`SUSTAIN_S`] is `drifted`: left out of
-//!   scoring and detection, and counted as lost by the robot link, until it has been back
-//!   under half that for [`CLEAR_S`]. While it is drifted its background model is its
-//!   calibrated background turned with it, so that its segmentation holds.
+//!   A camera is left out of scoring and detection from the first alignment that finds it
+//!   moved [`MOVED_PX`] or more; one that stays so for [`SUSTAIN_S`] is `drifted`, and
+//!   counted as lost by the robot link until it has been back under half that for
+//!   [`CLEAR_S`]. Once two alignments in a row find the same turn, its frames are turned
+//!   back by it onto its calibrated view ([`Steady`]) and it scores again (with
+//!   `steady_drifted`, the default; without, its background model is its calibrated
+//!   background turned with it and it stays out).
 //! - **Agreement** (reported, not acted on): per target that a camera sees whole, where
 //!   its silhouette's centroid lies against the box, less what the other cameras' offsets
 //!   explain by moving the target; over [`WINDOW_S`], per target the median, and per
@@ -29,10 +32,11 @@ use serde::{Deserialize, Serialize};
 use super::Tracker;
 use crate::cue::CueName;
 use crate::geometry::Camera;
-pub use shift::{Reference, Shift};
+pub use shift::{Reference, Shift, Steady};
 
 use crate::occlusion::{self, Region, Span};
 use crate::segment::Segmentation;
+use crate::source::FrameSet;
 
 mod shift;
 
@@ -64,7 +68,10 @@ pub enum HealthState {
     Ok,
     /// Its cues are rated down, but it still scores.
     Degraded,
-    /// Its image has moved against its calibration: left out of scoring and detection.
+    /// Its image has moved against its calibration: left out of scoring and detection
+    /// until its frames are turned back by the turn it has taken
+    /// ([`CameraHealth::steadied`]), and counted as lost by the robot link until it is
+    /// back or recalibrated.
     Drifted,
     /// No frame in this frame set.
     Lost,
@@ -106,6 +113,10 @@ pub struct CameraHealth {
     /// The turn that alignment found, degrees about the camera's own axes: x (pitch, the
     /// image moving up positive), y (yaw), z (roll).
     pub turn_deg: Option<[f64; 3]>,
+    /// Whether its frames are turned back onto its calibrated view by that turn, so that
+    /// it scores again while drifted.
+    #[serde(default)]
+    pub steadied: bool,
     /// Its agreement with the other cameras about where the tracked people stand: the
     /// residual between where the others put each person and where its own silhouette
     /// does, over the last 2 s, pixels (`null` until it has seen enough).
@@ -127,11 +138,30 @@ pub(super) struct Drift {
     contrary_since_s: Option<f64>,
     /// The latest alignment of its frame to its calibrated background.
     shift: Option<Shift>,
-    /// The shift its background model has been moved by, while it is drifted.
+    /// The alignment before the latest.
+    previous: Option<Shift>,
+    /// The shift its background model has been moved by, while it is drifted (without
+    /// `steady_drifted`).
     moved_by: Option<Shift>,
+    /// What turns its frames back onto its calibrated view, while it is drifted and its
+    /// turn holds still (with `steady_drifted`).
+    pub(super) steady: Option<Steady>,
 }
 
 impl Drift {
+    /// Whether its image is taken to have moved: it is drifted, or its latest alignment
+    /// has seen it move and it is not yet flagged.
+    fn moved(&self) -> bool {
+        self.drifted || self.contrary_since_s.is_some()
+    }
+
+    /// Whether the camera scores and scans in this frame set: not while its image has
+    /// moved (a knock is left out from the first alignment that sees it), unless its
+    /// frames are turned back onto its calibration.
+    fn scores(&self) -> bool {
+        !self.moved() || self.steady.is_some()
+    }
+
     fn push(&mut self, timestamp_s: f64, axis: usize, id: u64, residual_px: f64) {
         self.residuals[axis].push_back((timestamp_s, id, residual_px));
     }
@@ -255,13 +285,42 @@ pub fn profile_offset(
 impl Tracker {
     /// Measures every camera's residuals in this frame set (after the filters moved the
     /// targets) and flags the cameras that disagree.
-    /// Leaves the drifted cameras out of this frame set's scoring and detection (they are
-    /// still measured).
+    /// Leaves the moved cameras out of this frame set's scoring and detection (they are
+    /// still measured): a drifted camera whose frames are not turned back, and one whose
+    /// latest alignment has seen it move before it is flagged.
     pub(super) fn leave_out_drifted(&mut self) {
         self.delivered.clone_from(&self.in_set);
         for (in_set, drift) in self.in_set.iter_mut().zip(&self.drift) {
-            *in_set &= !drift.drifted;
+            *in_set &= drift.scores();
         }
+    }
+
+    /// `set` with each steadied camera's frame turned back onto its calibrated view
+    /// ([`Steady`]); `None` where no camera is steadied.
+    pub(super) fn steadied(&self, set: &FrameSet) -> Option<FrameSet> {
+        if self.drift.iter().all(|d| d.steady.is_none()) {
+            return None;
+        }
+        let images = set
+            .images
+            .iter()
+            .enumerate()
+            .map(|(c, image)| {
+                let steady = self.drift.get(c).and_then(|d| d.steady.as_ref());
+                match (image, steady) {
+                    (Some(frame), Some(steady)) => {
+                        Some(steady.apply(frame).unwrap_or_else(|| frame.clone()))
+                    }
+                    (image, _) => image.clone(),
+                }
+            })
+            .collect();
+        Some(FrameSet {
+            index: set.index,
+            timestamp_s: set.timestamp_s,
+            images,
+            missing: set.missing.clone(),
+        })
     }
 
     pub(super) fn check_cameras(&mut self, timestamp_s: f64, images: Option<&[Option<RgbImage>]>) {
@@ -395,7 +454,7 @@ impl Tracker {
             let Some(shift) = shift else { continue };
             let moved = shift.moved_px;
             let drift = &mut self.drift[c];
-            drift.shift = Some(shift);
+            drift.previous = drift.shift.replace(shift);
             let (contrary, hold_s) = if drift.drifted {
                 (moved < MOVED_PX / 2.0, CLEAR_S)
             } else {
@@ -408,7 +467,43 @@ impl Tracker {
                 drift.contrary_since_s = None;
             }
         }
-        self.move_backgrounds();
+        if self.config.steady_drifted {
+            self.steady_drifted();
+        } else {
+            self.move_backgrounds();
+        }
+    }
+
+    /// A moved camera whose last two alignments found the same turn has its frames turned
+    /// back by it from the next frame set on, and scores again (before it is flagged, if
+    /// the turn holds still sooner); one whose turn is still changing is left out until it
+    /// holds still; one back in place is itself again.
+    fn steady_drifted(&mut self) {
+        for c in 0..self.drift.len() {
+            let focal = focal_px(&self.rig, c);
+            let Some(reference) = self.references.get(c).and_then(Option::as_ref) else {
+                continue;
+            };
+            let drift = &mut self.drift[c];
+            let holding = match (drift.shift, drift.previous) {
+                (Some(now), Some(before)) if drift.moved() && !now.differs(&before, focal) => {
+                    Some(now)
+                }
+                _ => None,
+            };
+            match holding {
+                None => drift.steady = None,
+                Some(now) => {
+                    if drift
+                        .steady
+                        .as_ref()
+                        .is_none_or(|s| s.shift.differs(&now, focal))
+                    {
+                        drift.steady = Some(reference.steady(&now));
+                    }
+                }
+            }
+        }
     }
 
     /// A drifted camera's background model is its calibrated background moved as its
@@ -481,12 +576,30 @@ impl Tracker {
                         Some("no frame in this frame set".to_string()),
                     )
                 } else if drift.drifted {
+                    let then = if drift.steady.is_some() {
+                        "its frames are turned back by that turn and it scores again; \
+                         recalibrate it"
+                    } else {
+                        "left out until its turn holds still, it is back, or it is recalibrated"
+                    };
                     let why = format!(
                         "its image has moved {:.1} px against the background it was \
-                         calibrated with: knocked? left out until it is back or recalibrated",
+                         calibrated with: knocked? {then}",
                         moved.unwrap_or(0.0)
                     );
                     (HealthState::Drifted, Some(why))
+                } else if drift.moved() {
+                    let then = if drift.steady.is_some() {
+                        "its frames are turned back by that turn and it scores"
+                    } else {
+                        "left out until its turn holds still"
+                    };
+                    let why = format!(
+                        "its image has moved {:.1} px against the background it was \
+                         calibrated with, drifted if it stays so for {SUSTAIN_S} s: {then}",
+                        moved.unwrap_or(0.0)
+                    );
+                    (HealthState::Degraded, Some(why))
                 } else if let Some(lens) = &self.lens_trouble[c] {
                     let mut why = format!("{lens} Left out of the detection scan");
                     if !rated_down.is_empty() {
@@ -508,6 +621,7 @@ impl Tracker {
                             .to_array()
                             .map(|a| (a.to_degrees() * 100.0).round() / 100.0)
                     }),
+                    steadied: drift.moved() && drift.steady.is_some(),
                     residual_px: median.map(|m| round1(m.length())),
                     offset_px: median.map(|m| [round1(m.x), round1(m.y)]),
                     samples: drift.samples(),

@@ -289,6 +289,39 @@ impl Reference {
         }
     }
 
+    /// What turns a camera's frames, turned by `shift`, back onto its calibrated view:
+    /// for each pixel of that view, where the turned camera's frame shows it.
+    pub fn steady(&self, shift: &Shift) -> Steady {
+        let (w, h) = (self.width_px as usize, self.height_px as usize);
+        let turn = shift.matrix();
+        let source_px: Vec<[f32; 2]> = (0..h)
+            .into_par_iter()
+            .flat_map_iter(|y| {
+                let turn = &turn;
+                (0..w).map(move |x| {
+                    let ray = self
+                        .camera
+                        .pixel_to_normalized(DVec2::new(x as f64, y as f64));
+                    let r = *turn * ray.extend(1.0);
+                    if r.z <= 1e-6 {
+                        return [f32::NAN; 2];
+                    }
+                    let src = self
+                        .camera
+                        .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
+                    [src.x as f32, src.y as f32]
+                })
+            })
+            .collect();
+        Steady {
+            shift: *shift,
+            width_px: self.width_px,
+            height_px: self.height_px,
+            source_px,
+            fill: self.background.mean.clone(),
+        }
+    }
+
     /// Aligns `frame` to the reference, leaving out `boxes` (the people's spans, frame
     /// pixels). `None` where the frame does not fit the reference, too little texture is
     /// left or the alignment does not hold (a blackout, a frame of another scene).
@@ -426,6 +459,57 @@ impl Reference {
             }
         }
         most
+    }
+}
+
+/// A knocked camera's frames turned back onto its calibrated view ([`Reference::steady`]):
+/// its segmentation against its calibrated background, and its boxes from its calibration,
+/// hold again. A turn about the camera's own centre moves every depth alike, so this is
+/// exact for a turn; a shift of the camera's position is taken up as the turn nearest it.
+#[derive(Debug, Clone)]
+pub struct Steady {
+    /// The turn it undoes.
+    pub shift: Shift,
+    width_px: u32,
+    height_px: u32,
+    /// Per pixel of the calibrated view, row by row: where the frame shows it (NaN where
+    /// the turned camera does not see it).
+    source_px: Vec<[f32; 2]>,
+    /// What stands in where the frame does not reach: the calibrated background's mean, so
+    /// that it is never foreground.
+    fill: Vec<u8>,
+}
+
+impl Steady {
+    /// `frame` turned back, sampled bilinearly; `None` where it is not the camera's size.
+    pub fn apply(&self, frame: &RgbImage) -> Option<RgbImage> {
+        if (frame.width(), frame.height()) != (self.width_px, self.height_px) {
+            return None;
+        }
+        let (w, h) = (self.width_px as usize, self.height_px as usize);
+        let src = frame.as_raw();
+        let mut out = vec![0u8; w * h * 3];
+        out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
+            for x in 0..w {
+                let i = y * w + x;
+                let [sx, sy] = self.source_px[i];
+                let px = &mut row[3 * x..3 * x + 3];
+                if !(sx >= 0.0 && sy >= 0.0 && sx <= (w - 1) as f32 && sy <= (h - 1) as f32) {
+                    px.copy_from_slice(&self.fill[3 * i..3 * i + 3]);
+                    continue;
+                }
+                let (x0, y0) = (sx as usize, sy as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                for (k, value) in px.iter_mut().enumerate() {
+                    let at = |u: usize, v: usize| src[3 * (v * w + u) + k] as f32;
+                    let top = at(x0, y0) + fx * (at(x1, y0) - at(x0, y0));
+                    let bottom = at(x0, y1) + fx * (at(x1, y1) - at(x0, y1));
+                    *value = (top + fy * (bottom - top)).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        });
+        RgbImage::from_raw(self.width_px, self.height_px, out)
     }
 }
 
@@ -586,5 +670,43 @@ mod tests {
             .to_degrees();
         assert!(off < 0.1, "{shift:?}, {off} degrees off");
         assert!(shift.moved_px > 14.0, "{shift:?}");
+    }
+
+    #[test]
+    fn a_knocked_cameras_frame_is_turned_back_onto_its_calibration() {
+        let b = background();
+        let reference = Reference::new(&b, &camera()).unwrap();
+        let knock = Shift {
+            rotation_rad: DVec3::new(-1.0f64.to_radians(), 2.0f64.to_radians(), 0.0),
+            moved_px: 0.0,
+        };
+        let knocked = frame(&reference.moved_background(&knock), 1.0);
+        let shift = reference.align(&knocked, &[]).expect("aligned");
+        let steadied = reference.steady(&shift).apply(&knocked).expect("same size");
+        // Away from the border the knocked camera no longer sees, the steadied frame is
+        // the background within the nearest-pixel resampling of the knock itself.
+        let mean_error = |image: &RgbImage| {
+            let (mut sum, mut n) = (0.0, 0.0);
+            for y in 40..440 {
+                for x in 60..692 {
+                    let i = 3 * (y * 752 + x);
+                    sum += (image.as_raw()[i] as f64 - b.mean[i] as f64).abs();
+                    n += 1.0;
+                }
+            }
+            sum / n
+        };
+        let (before, after) = (mean_error(&knocked), mean_error(&steadied));
+        assert!(
+            after < 0.2 * before,
+            "{before} grey levels off before, {after} after"
+        );
+        assert!(after < 6.0, "{after} grey levels off");
+        assert!(
+            reference
+                .steady(&shift)
+                .apply(&RgbImage::new(10, 10))
+                .is_none()
+        );
     }
 }
