@@ -150,9 +150,11 @@ pub(super) struct Drift {
 
 impl Drift {
     /// Whether its image is taken to have moved: it is drifted, or its latest alignment
-    /// has seen it move and it is not yet flagged.
+    /// has seen it move and it is not yet flagged. The first alignment of a run alone does
+    /// not say so (with no one tracked yet, a crowd can hide the room from it); a camera
+    /// that starts moved is flagged as any other.
     fn moved(&self) -> bool {
-        self.drifted || self.contrary_since_s.is_some()
+        self.drifted || (self.contrary_since_s.is_some() && self.previous.is_some())
     }
 
     /// Whether the camera scores and scans in this frame set: not while its image has
