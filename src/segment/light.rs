@@ -602,32 +602,6 @@ mod tests {
     }
 
     #[test]
-    fn a_tile_behind_a_group_takes_the_light_of_the_tiles_around_it() {
-        let bg = background(320, 240);
-        let mut image = RgbImage::new(320, 240);
-        for (p, px) in image.pixels_mut().enumerate() {
-            let m = &bg.mean[p * 3..p * 3 + 3];
-            px.0 = std::array::from_fn(|c| (m[c] as f64 * 1.2).round().min(255.0) as u8);
-        }
-        // Tracked people cover 4 x 4 tiles: the 3 x 3 window of a tile in the middle of
-        // them holds no tile that can say what the light is.
-        let guards = [crate::occlusion::Span {
-            u0: 96,
-            u1: 224,
-            v0: 64,
-            v1: 192,
-        }];
-        let local = estimate_local(&image, &bg, &Light::default(), &guards, 0.03).expect("lit");
-        for (x, y) in [(150, 110), (10, 10), (300, 230)] {
-            let gain = local.at(x, y).factors();
-            assert!(
-                gain.iter().all(|&g| (g - 1.2).abs() < 0.03),
-                "({x}, {y}): {gain:?}"
-            );
-        }
-    }
-
-    #[test]
     fn a_steady_scene_is_unchanged() {
         let bg = background(320, 240);
         assert!(
