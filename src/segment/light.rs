@@ -205,10 +205,6 @@ const MIN_TILE_SAMPLES: usize = 16;
 /// The local gains are the median over this many tiles square around each tile: a person
 /// (at most two tiles wide) is a minority in it, a lamp's pool of light is not.
 const TILE_WINDOW: usize = 3;
-/// A tile whose window holds no tile that can say (the tracked people cover them all)
-/// takes the median of a window this many tiles each side instead, widened a tile at a
-/// time: a lamp's pool of light is wider than a group of people.
-const MAX_TILE_REACH: i64 = 3;
 /// Foreground pixels whose ratio to the lit background is this near (a fraction of) the
 /// region's median ratio agree with one light ([`lit_share`]).
 const LIT_TOLERANCE: f64 = 0.12;
@@ -456,18 +452,12 @@ pub fn estimate_local(
         for tx in 0..tiles_x as i64 {
             window.iter_mut().for_each(Vec::clear);
             let mut changed = false;
-            // A tile whose window lies wholly behind people borrows from a wider one.
-            for reach in (reach..=MAX_TILE_REACH).step_by(reach.max(1) as usize) {
-                for y in (ty - reach).max(0)..(ty + reach + 1).min(tiles_y as i64) {
-                    for x in (tx - reach).max(0)..(tx + reach + 1).min(tiles_x as i64) {
-                        if let Some(r) = ratios[(y * tiles_x as i64 + x) as usize] {
-                            (0..3).for_each(|c| window[c].push(r[c]));
-                            changed |= r != [UNIT; 3];
-                        }
+            for y in (ty - reach).max(0)..(ty + reach + 1).min(tiles_y as i64) {
+                for x in (tx - reach).max(0)..(tx + reach + 1).min(tiles_x as i64) {
+                    if let Some(r) = ratios[(y * tiles_x as i64 + x) as usize] {
+                        (0..3).for_each(|c| window[c].push(r[c]));
+                        changed |= r != [UNIT; 3];
                     }
-                }
-                if !window[0].is_empty() {
-                    break;
                 }
             }
             // A window of unchanged tiles is unchanged (the median of equal values).
