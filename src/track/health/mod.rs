@@ -5,7 +5,7 @@
 //!   background it was calibrated with, for the turn of the camera that carries one onto
 //!   the other. A camera that has not moved finds none, whatever the light, the lens or
 //!   the people do (under 0.2 px on every built-in scene); a knocked one finds its knock.
-//!   A camera is left out of scoring and detection from the first alignment that finds it
+//!   A camera is left out of scoring and detection once two alignments in a row find it
 //!   moved [`MOVED_PX`] or more; one that stays so for [`SUSTAIN_S`] is `drifted`, and
 //!   counted as lost by the robot link until it has been back under half that for
 //!   [`CLEAR_S`]. Once two alignments in a row find the same turn, its frames are turned
@@ -149,17 +149,18 @@ pub(super) struct Drift {
 }
 
 impl Drift {
-    /// Whether its image is taken to have moved: it is drifted, or its latest alignment
-    /// has seen it move and it is not yet flagged. The first alignment of a run alone does
-    /// not say so (with no one tracked yet, a crowd can hide the room from it); a camera
-    /// that starts moved is flagged as any other.
+    /// Whether its image is taken to have moved: it is drifted, or its last two alignments
+    /// have both seen it move and it is not yet flagged. One alignment alone does not say
+    /// so: glare, or a crowd before anyone is tracked, can hide the room from it once.
     fn moved(&self) -> bool {
-        self.drifted || (self.contrary_since_s.is_some() && self.previous.is_some())
+        self.drifted
+            || (self.contrary_since_s.is_some()
+                && self.previous.is_some_and(|p| p.moved_px >= MOVED_PX))
     }
 
     /// Whether the camera scores and scans in this frame set: not while its image has
-    /// moved (a knock is left out from the first alignment that sees it), unless its
-    /// frames are turned back onto its calibration.
+    /// moved (a knock is left out from the second alignment that sees it, 0.2 s after the
+    /// first), unless its frames are turned back onto its calibration.
     fn scores(&self) -> bool {
         !self.moved() || self.steady.is_some()
     }
