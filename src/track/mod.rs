@@ -404,14 +404,10 @@ impl Tracker {
 
         // A knocked camera's frames turned back onto its calibration (camera health); its
         // alignment reads its frames as they came.
-        let raw_images = match input {
-            InputRef::Images(set) => Some(set.images.as_slice()),
-            InputRef::Feeds(_) => None,
-        };
         let t = Instant::now();
-        let steadied = match input {
-            InputRef::Images(set) => self.steadied(set),
-            InputRef::Feeds(_) => None,
+        let (raw_images, steadied) = match input {
+            InputRef::Images(set) => (Some(set.images.as_slice()), self.steadied(set)),
+            InputRef::Feeds(_) => (None, None),
         };
         let steady_ms = ms(t);
         let input = match &steadied {

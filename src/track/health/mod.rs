@@ -573,6 +573,13 @@ impl Tracker {
                     })
                     .collect();
                 let moved = drift.shift.map(|s| s.moved_px);
+                let moved_by = || {
+                    format!(
+                        "its image has moved {:.1} px against the background it was \
+                         calibrated with",
+                        moved.unwrap_or(0.0)
+                    )
+                };
                 let (state, reason) = if !self.delivered[c] {
                     (
                         HealthState::Lost,
@@ -585,11 +592,7 @@ impl Tracker {
                     } else {
                         "left out until its turn holds still, it is back, or it is recalibrated"
                     };
-                    let why = format!(
-                        "its image has moved {:.1} px against the background it was \
-                         calibrated with: knocked? {then}",
-                        moved.unwrap_or(0.0)
-                    );
+                    let why = format!("{}: knocked? {then}", moved_by());
                     (HealthState::Drifted, Some(why))
                 } else if drift.moved() {
                     let then = if drift.steady.is_some() {
@@ -598,9 +601,8 @@ impl Tracker {
                         "left out until its turn holds still"
                     };
                     let why = format!(
-                        "its image has moved {:.1} px against the background it was \
-                         calibrated with, drifted if it stays so for {SUSTAIN_S} s: {then}",
-                        moved.unwrap_or(0.0)
+                        "{}, drifted if it stays so for {SUSTAIN_S} s: {then}",
+                        moved_by()
                     );
                     (HealthState::Degraded, Some(why))
                 } else if let Some(lens) = &self.lens_trouble[c] {
@@ -624,7 +626,7 @@ impl Tracker {
                             .to_array()
                             .map(|a| (a.to_degrees() * 100.0).round() / 100.0)
                     }),
-                    steadied: drift.moved() && drift.steady.is_some(),
+                    steadied: drift.steady.is_some(),
                     residual_px: median.map(|m| round1(m.length())),
                     offset_px: median.map(|m| [round1(m.x), round1(m.y)]),
                     samples: drift.samples(),

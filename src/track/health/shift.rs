@@ -254,16 +254,9 @@ impl Reference {
                 let mut mean = vec![0u8; w * 3];
                 let mut spread = vec![u8::MAX; w];
                 for x in 0..w {
-                    let ray = self
-                        .camera
-                        .pixel_to_normalized(DVec2::new(x as f64, y as f64));
-                    let r = back * ray.extend(1.0);
-                    if r.z <= 1e-6 {
+                    let Some(src) = self.turned_px(&back, DVec2::new(x as f64, y as f64)) else {
                         continue;
-                    }
-                    let src = self
-                        .camera
-                        .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
+                    };
                     let (sx, sy) = (src.x.round(), src.y.round());
                     if sx < 0.0 || sy < 0.0 || sx >= w as f64 || sy >= h as f64 {
                         continue;
@@ -298,19 +291,12 @@ impl Reference {
             .into_par_iter()
             .flat_map_iter(|y| {
                 let turn = &turn;
-                (0..w).map(move |x| {
-                    let ray = self
-                        .camera
-                        .pixel_to_normalized(DVec2::new(x as f64, y as f64));
-                    let r = *turn * ray.extend(1.0);
-                    if r.z <= 1e-6 {
-                        return [f32::NAN; 2];
-                    }
-                    let src = self
-                        .camera
-                        .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
-                    [src.x as f32, src.y as f32]
-                })
+                (0..w).map(
+                    move |x| match self.turned_px(turn, DVec2::new(x as f64, y as f64)) {
+                        Some(src) => [src.x as f32, src.y as f32],
+                        None => [f32::NAN; 2],
+                    },
+                )
             })
             .collect();
         Steady {
@@ -448,17 +434,23 @@ impl Reference {
         for i in 0..3 {
             for j in 0..3 {
                 let p = DVec2::new(w * (0.1 + 0.4 * i as f64), h * (0.1 + 0.4 * j as f64));
-                let r = *turn * self.camera.pixel_to_normalized(p).extend(1.0);
-                if r.z <= 1e-6 {
+                let Some(q) = self.turned_px(turn, p) else {
                     return f64::INFINITY;
-                }
-                let q = self
-                    .camera
-                    .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z));
+                };
                 most = most.max(q.distance(p));
             }
         }
         most
+    }
+
+    /// Where `pixel`'s ray, turned by `turn` (in the camera's frame), meets the image;
+    /// `None` where it turns behind the camera.
+    fn turned_px(&self, turn: &DMat3, pixel: DVec2) -> Option<DVec2> {
+        let r = *turn * self.camera.pixel_to_normalized(pixel).extend(1.0);
+        (r.z > 1e-6).then(|| {
+            self.camera
+                .normalized_to_pixel(DVec2::new(r.x / r.z, r.y / r.z))
+        })
     }
 }
 
