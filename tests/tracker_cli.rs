@@ -410,3 +410,95 @@ fn bench_runs_the_hall() {
     let err = fails(&["bench", "--rig", "hall16", "--cameras", "17"]);
     assert!(err.contains("2 to 16"), "{err}");
 }
+
+/// Three of the four cameras show the empty room for 1.6 s (a frozen feed): with one view
+/// of them left the people are lost. When the cameras see them again they are registered
+/// again, and those who look like no one else take their old IDs back (`reidentified` in
+/// `--json-out`). Two of these four look alike (a coefficient of 0.86 between them); of
+/// those the one who comes back first would be taken for either and gets a new ID, which
+/// no ID may be handed to another person to avoid. `reid_s = 0` gives every one a new ID.
+#[test]
+fn people_found_again_after_an_outage_keep_their_ids() {
+    let (_dir, scene) = synth("four-people", 13, 110);
+    for camera in ["north-west", "south-west", "south-east"] {
+        let empty = scene.join(format!("background/{camera}/000000.png"));
+        for frame in 25..65 {
+            let file = scene.join(format!("frames/{camera}/{frame:06}.png"));
+            std::fs::copy(&empty, &file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        }
+    }
+    // `frame,id,x,y,...` rows: (frame, id, x, y).
+    let rows = |path: &Path| -> Vec<(u64, u64, f64, f64)> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                Some((
+                    f.first()?.parse().ok()?,
+                    f.get(1)?.parse().ok()?,
+                    f.get(2)?.parse().ok()?,
+                    f.get(3)?.parse().ok()?,
+                ))
+            })
+            .collect()
+    };
+    let truth = rows(&scene.join("gt.csv"));
+    // Per track ID, the people (truth IDs) nearest it, outside the outage.
+    let people_of = |tracks: &[(u64, u64, f64, f64)]| {
+        let mut people = std::collections::BTreeMap::<u64, std::collections::BTreeSet<u64>>::new();
+        for &(frame, id, x, y) in tracks.iter().filter(|t| !(25..70).contains(&t.0)) {
+            let nearest = truth
+                .iter()
+                .filter(|t| t.0 == frame)
+                .map(|t| (((t.2 - x).powi(2) + (t.3 - y).powi(2)).sqrt(), t.1))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((_, person)) = nearest.filter(|n| n.0 < 1.0) {
+                people.entry(id).or_default().insert(person);
+            }
+        }
+        people
+    };
+    let ids = |tracks: &[(u64, u64, f64, f64)], frames: std::ops::Range<u64>| {
+        tracks
+            .iter()
+            .filter(|t| frames.contains(&t.0))
+            .map(|t| t.1)
+            .collect::<std::collections::BTreeSet<u64>>()
+    };
+    let (tracks, json) = (scene.join("tracks.csv"), scene.join("out.jsonl"));
+    run(&scene, &tracks, &["--json-out", s(&json)]);
+    let tracked = rows(&tracks);
+    let before = ids(&tracked, 0..25);
+    assert_eq!(
+        before.len(),
+        4,
+        "four people tracked before the outage: {before:?}"
+    );
+    for (id, people) in people_of(&tracked) {
+        assert_eq!(people.len(), 1, "ID {id} was given to people {people:?}");
+    }
+    let text = std::fs::read_to_string(&json).unwrap();
+    let reidentified: Vec<serde_json::Value> = text
+        .lines()
+        .flat_map(|line| {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            v["reidentified"].as_array().unwrap().clone()
+        })
+        .collect();
+    assert!(reidentified.len() >= 2, "{reidentified:?}");
+    let kept = ids(&tracked, 80..110).intersection(&before).count();
+    assert_eq!(kept, reidentified.len(), "{reidentified:?}");
+    for r in &reidentified {
+        let score = r["score"].as_f64().unwrap();
+        assert!(score >= 0.75 && r["gap_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
+
+    let config = scene.join("no-reid.toml");
+    std::fs::write(&config, "reid_s = 0.0\n").unwrap();
+    let plain = scene.join("plain.csv");
+    run(&scene, &plain, &["--config", s(&config)]);
+    let fresh = ids(&rows(&plain), 80..110);
+    assert!(fresh.is_disjoint(&before), "{fresh:?} against {before:?}");
+}

@@ -30,6 +30,11 @@ pub struct DetectParams {
     /// measured at most 0.65 in any camera, lamps' pools 0.8-0.9 in their best. 1 turns
     /// it off.
     pub max_lit_share: f64,
+    /// A lamp's pool does not turn into a person from one frame set to the next: a
+    /// detection within `confirm_radius_m` (top level) of one refused as light in the frame
+    /// set before is refused while its share is above this (the share of a pool beside
+    /// people wavers as they move). 1: as `max_lit_share` alone.
+    pub held_lit_share: f64,
     /// Detections closer than this to a stronger one are suppressed.
     pub nms_radius_m: f64,
     /// Cells closer than this to an existing target are not scanned.
@@ -67,6 +72,7 @@ impl Default for DetectParams {
             min_camera_occupancy: 0.25,
             min_top_occupancy: 0.35,
             max_lit_share: 0.75,
+            held_lit_share: 0.6,
             min_cameras: 2,
             nms_radius_m: 0.4,
             exclusion_radius_m: 0.5,
@@ -87,6 +93,7 @@ impl DetectParams {
         ("min_camera_occupancy", Range::UNIT),
         ("min_top_occupancy", Range::UNIT),
         ("max_lit_share", Range::UNIT),
+        ("held_lit_share", Range::UNIT),
         ("nms_radius_m", Range::above(0.0, 10.0)),
         ("exclusion_radius_m", Range::closed(0.0, 10.0)),
         ("refine_radius_m", Range::closed(0.0, 2.0)),

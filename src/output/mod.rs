@@ -140,6 +140,10 @@ pub struct FrameRecord {
     pub detections: Vec<DetectionRecord>,
     pub registered: Vec<u64>,
     pub removed: Vec<RemovedRecord>,
+    /// Registrations of this frame set (also in `registered`) that took back the ID of a
+    /// target lost or gone out of the area: its ID, the colour models' mean Bhattacharyya
+    /// coefficient against the departed one's, the seconds and metres since.
+    pub reidentified: Vec<crate::track::Reidentified>,
     /// Pairs of targets that traded identities after a close pass (their filters had come
     /// out on each other's person).
     pub swapped: Vec<[u64; 2]>,
@@ -235,6 +239,7 @@ impl FrameRecord {
                 .iter()
                 .map(|&(id, reason)| RemovedRecord { id, reason })
                 .collect(),
+            reidentified: report.reidentified.clone(),
             swapped: report.swapped.iter().map(|&(a, b)| [a, b]).collect(),
             background: names
                 .iter()

@@ -134,6 +134,16 @@ pub struct TrackerConfig {
     /// back by that turn onto its calibrated view and scores again; `false`: it is left
     /// out until it is back or recalibrated.
     pub steady_drifted: bool,
+    /// A target lost, coasted out or gone out of the area is kept this many seconds: a
+    /// new registration that looks like it and could have walked there takes its ID back
+    /// (0: never; [`super::reid`]).
+    pub reid_s: f64,
+    /// ...when its colour models' mean Bhattacharyya coefficient against the kept one's is
+    /// at least this...
+    pub reid_min_score: f64,
+    /// ...and beats every other kept target within reach, and every target tracked now, by
+    /// this.
+    pub reid_margin: f64,
     pub shape: PersonBox,
     pub segment: SegmentParams,
     /// Keeping the background model up to date while tracking (`[background]`).
@@ -183,6 +193,9 @@ impl Default for TrackerConfig {
             object_frames: 25,
             still_object_s: 2.0,
             steady_drifted: true,
+            reid_s: 30.0,
+            reid_min_score: 0.75,
+            reid_margin: 0.1,
             shape: PersonBox::default(),
             segment: SegmentParams::default(),
             background: UpkeepParams::default(),
@@ -238,6 +251,9 @@ impl TrackerConfig {
         ("object_frames", Range::closed(0.0, 1e6)),
         // 1e9 (three decades) in effect turns the rule off.
         ("still_object_s", Range::above(0.0, 1e9)),
+        ("reid_s", Range::closed(0.0, 86_400.0)),
+        ("reid_min_score", Range::UNIT),
+        ("reid_margin", Range::UNIT),
     ];
 
     /// Every table's ranges.

@@ -222,6 +222,8 @@ impl Tracker {
         let config = &self.config;
         let now_s = self.last_timestamp_s.unwrap_or(0.0);
         let object_places = &mut self.object_places;
+        let departed = &mut self.departed;
+        let keep_departed = config.reid_s > 0.0;
         // Of unsupported targets near each other (they take each other's support away),
         // only the weakest goes; the others get their support back once it has.
         let expired: Vec<usize> = (0..self.targets.len())
@@ -260,6 +262,19 @@ impl Tracker {
                 removed.push((t.id, why));
                 if why == Removal::Object {
                     object_places.push((t.position_m.truncate(), now_s));
+                }
+                if keep_departed
+                    && super::reid::may_return(why)
+                    && now_s - t.registered_s >= super::reid::MIN_LIFE_S
+                {
+                    departed.push(super::reid::Departed {
+                        id: t.id,
+                        position_m: t.position_m.truncate(),
+                        removed_s: now_s,
+                        reason: why,
+                        models: t.models.clone(),
+                        has_moved: t.has_moved,
+                    });
                 }
             }
             why.is_none()

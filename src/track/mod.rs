@@ -38,6 +38,7 @@ mod lifecycle;
 pub mod refine;
 mod regions;
 mod register;
+pub mod reid;
 mod score;
 mod scorer;
 mod target;
@@ -66,6 +67,7 @@ pub use input::{FeedSet, ImageInput, Input, InputRef, InputSource};
 pub use labelling::relevant_rows;
 pub use lifecycle::Removal;
 pub use register::particle_share;
+pub use reid::Reidentified;
 pub use target::Target;
 pub use times::StageTimes;
 use times::ms;
@@ -88,6 +90,8 @@ pub struct StepReport {
     pub detections: Vec<Detection>,
     pub registered: Vec<u64>,
     pub removed: Vec<(u64, Removal)>,
+    /// Registrations of this frame set that took a departed target's ID back ([`reid`]).
+    pub reidentified: Vec<Reidentified>,
     /// Pairs of targets that traded identities after a close pass.
     pub swapped: Vec<(u64, u64)>,
     /// Per rig camera, what keeping its background up to date did in this frame set
@@ -143,6 +147,15 @@ pub struct Tracker {
     /// Where targets were removed as objects, and when: detections there are neither
     /// registered nor guarded until the object has had time to become background.
     object_places: Vec<(DVec2, f64)>,
+    /// Where detections were refused as light in the last frame set.
+    lit_refused: Vec<DVec2>,
+    /// Targets lost or gone out of the area, kept for re-identification ([`reid`]).
+    departed: Vec<reid::Departed>,
+    /// Registrations of this frame set that took a departed target's ID back.
+    reidentified: Vec<Reidentified>,
+    /// Re-identifications so far: each re-identified target's filter draws from a stream
+    /// of its own.
+    reid_count: u64,
     /// Where the image work runs (the CPU, or the GPU kernels): chosen once, and replaced
     /// by the CPU when the GPU fails mid-run.
     scorer: Box<dyn scorer::Scorer>,
@@ -234,6 +247,10 @@ impl Tracker {
             last_timestamp_s: None,
             first_timestamp_s: None,
             object_places: Vec::new(),
+            lit_refused: Vec::new(),
+            departed: Vec::new(),
+            reidentified: Vec::new(),
+            reid_count: 0,
             scorer: Box::new(scorer::CpuScorer),
             frames: vec![None; cameras],
             cues,
@@ -474,6 +491,7 @@ impl Tracker {
             detections,
             registered,
             removed,
+            reidentified: std::mem::take(&mut self.reidentified),
             swapped,
             background,
             stage_ms: times,
@@ -543,12 +561,22 @@ impl Tracker {
                 (d.position_m, before + 1)
             })
             .collect();
-        let confirmed: Vec<Detection> = detections
+        // One that may be a target lost a moment ago is registered at once if it is
+        // re-identified as it ([`reid`]): its appearance is the confirmation.
+        let now_s = self.last_timestamp_s.unwrap_or(0.0);
+        self.forget_departed(now_s);
+        let confirmed: Vec<(Detection, bool)> = detections
             .iter()
             .zip(&streaks)
-            .filter(|(_, (_, n))| *n >= self.config.confirm_frames)
             .filter(|(d, _)| !self.at_object_place(d.position_m))
-            .map(|(d, _)| d.clone())
+            .filter_map(|(d, (_, n))| {
+                if *n >= self.config.confirm_frames {
+                    Some((d.clone(), false))
+                } else {
+                    self.may_be_returning(d.position_m, now_s)
+                        .then(|| (d.clone(), true))
+                }
+            })
             .collect();
         self.pending = streaks;
         let registered = self.register(&confirmed, known, true, images);

@@ -14,6 +14,9 @@ use crate::segment::Segmentation;
 use crate::segment::light::lit_share;
 use image::RgbImage;
 
+/// Mixed into the seed for the filters of re-identified targets.
+const REID_STREAMS: u64 = 0x5245_4944_0000_0000;
+
 /// Mixes a seed and a target ID into an independent RNG stream.
 fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
     let mut z = seed ^ id.wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -24,10 +27,11 @@ fn target_rng(seed: u64, id: u64) -> ChaCha8Rng {
 
 impl Tracker {
     /// Registers detections as targets, strongest first: models from the cameras where the
-    /// new target is unoccluded by all other targets, old and new.
+    /// new target is unoccluded by all other targets, old and new. A detection marked
+    /// `true` is registered only if it is re-identified as a departed target.
     pub(super) fn register(
         &mut self,
-        detections: &[Detection],
+        detections: &[(Detection, bool)],
         mut known: Vec<Known>,
         strict: bool,
         images: Option<&[Option<RgbImage>]>,
@@ -39,7 +43,13 @@ impl Tracker {
         let cameras = self.rig.cameras().len();
         // The lit share is measured only where `too_lit` can judge it.
         let judge_light = strict && images.is_some() && !self.starting_up();
-        for detection in detections {
+        // Where a detection was refused as light in the frame set before.
+        let lit_before = if strict {
+            std::mem::take(&mut self.lit_refused)
+        } else {
+            Vec::new()
+        };
+        for (detection, only_returning) in detections {
             let position_m = detection.position_m.extend(0.0);
             let shape = self.config.shape;
             let projected = self.project(&shape, position_m);
@@ -91,12 +101,55 @@ impl Tracker {
                 top.0 / top.1.max(1) as f64,
                 lit
             );
-            if judge_light && self.too_lit(lit) {
+            if judge_light {
+                let held = lit_before
+                    .iter()
+                    .any(|p| p.distance(detection.position_m) <= self.config.confirm_radius_m);
+                if self.too_lit(lit, held) {
+                    self.lit_refused.push(detection.position_m);
+                    continue;
+                }
+            }
+            let now_s = self.last_timestamp_s.unwrap_or(0.0);
+            let returning = (self.config.reid_s > 0.0)
+                .then(|| {
+                    let live: Vec<&[Option<Appearance>]> =
+                        self.targets.iter().map(|t| t.models.as_slice()).collect();
+                    super::reid::best_match(
+                        &self.departed,
+                        &live,
+                        &models,
+                        detection.position_m,
+                        now_s,
+                        &self.config,
+                    )
+                })
+                .flatten();
+            if *only_returning && returning.is_none() {
                 continue;
             }
-            let id = self.next_id;
-            self.next_id += 1;
-            let mut rng = target_rng(self.seed, id);
+            let (id, mut rng, has_moved) = match returning {
+                Some((i, found)) => {
+                    let departed = self.departed.remove(i);
+                    tracing::debug!(
+                        "target {} re-identified ({:.3}) {:.2} s and {:.2} m after it was {:?}",
+                        found.id,
+                        found.score,
+                        found.gap_s,
+                        found.distance_m,
+                        departed.reason
+                    );
+                    self.reidentified.push(found);
+                    self.reid_count += 1;
+                    let rng = target_rng(self.seed ^ REID_STREAMS, self.reid_count);
+                    (departed.id, rng, departed.has_moved)
+                }
+                None => {
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    (id, target_rng(self.seed, id), false)
+                }
+            };
             let sigma = DVec3::from(self.config.motion_sigma_m);
             let filter = ParticleFilter::new(
                 position_m,
@@ -129,7 +182,7 @@ impl Tracker {
                 outside_frames: 0,
                 registered_m: detection.position_m,
                 registered_s: self.last_timestamp_s.unwrap_or(0.0),
-                has_moved: false,
+                has_moved,
                 object_frames: 0,
                 age_frames: 0,
                 history: Default::default(),
@@ -168,10 +221,17 @@ impl Tracker {
 
     /// Whether a detection whose foreground agrees with one light by `lit` (its largest
     /// share over the cameras that see it unoccluded) is light rather than a person (see
-    /// [`crate::detect::DetectParams::max_lit_share`]); not while tracking starts, when
-    /// the light is the trained background's.
-    fn too_lit(&self, lit: Option<f64>) -> bool {
-        !self.starting_up() && lit.is_some_and(|l| l > self.config.detect.max_lit_share)
+    /// [`crate::detect::DetectParams::max_lit_share`]; `held`: one near it was refused as
+    /// light in the frame set before, [`crate::detect::DetectParams::held_lit_share`]);
+    /// not while tracking starts, when the light is the trained background's.
+    fn too_lit(&self, lit: Option<f64>, held: bool) -> bool {
+        let detect = &self.config.detect;
+        let max = if held {
+            detect.held_lit_share.min(detect.max_lit_share)
+        } else {
+            detect.max_lit_share
+        };
+        !self.starting_up() && lit.is_some_and(|l| l > max)
     }
 
     /// Per camera `c`: [`crate::segment::light::lit_share`] of a detection's `region`, where
@@ -208,7 +268,7 @@ impl Tracker {
             occupancy: 1.0,
         };
         let id = self
-            .register(&[detection], known, false, None)
+            .register(&[(detection, false)], known, false, None)
             .first()
             .copied();
         self.split_budget();

@@ -10,7 +10,8 @@ use crate::geometry::PersonBox;
 
 #[derive(Debug, Clone)]
 pub struct Target {
-    /// Unique over the run; never reused.
+    /// Unique over the run among the targets tracked at once; a target that was lost or
+    /// left takes its ID back when it is re-identified ([`super::reid`]).
     pub id: u64,
     /// Smoothed estimate of the box's ground point.
     pub position_m: DVec3,
