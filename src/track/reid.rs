@@ -165,7 +165,7 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cue::colour::HS_BINS;
+    use crate::segment::HS_BINS;
 
     fn model(bin: usize, spread: f32) -> Option<Appearance> {
         let mut bins = [0f32; HS_BINS];
