@@ -8,7 +8,8 @@
 //! [`TrackerConfig::reid_s`]. A registration is compared with every kept one that it
 //! could have walked to since ([`MAX_WALK_M_S`], plus [`REACH_SLACK_M`] for the lost
 //! estimate's error): the score is the mean Bhattacharyya coefficient of the two colour
-//! models over the cameras in which both have one. The best takes its ID back when it
+//! models over the cameras in which both have one (at least as many as a registration
+//! needs models in). The best takes its ID back when it
 //! scores at least [`TrackerConfig::reid_min_score`] and beats by
 //! [`TrackerConfig::reid_margin`] every other kept target within reach and every target
 //! tracked now: where two people look alike (colour alone cannot tell them apart), the
@@ -87,7 +88,8 @@ pub(super) fn best_match(
     now_s: f64,
     config: &TrackerConfig,
 ) -> Option<(usize, Reidentified)> {
-    let min_cameras = config.min_models.max(1);
+    // As many cameras as a registration needs models in.
+    let min_cameras = config.min_models.min(config.min_views).max(1);
     let mut scored: Vec<(usize, f64, f64)> = departed
         .iter()
         .enumerate()
