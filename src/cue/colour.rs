@@ -58,6 +58,16 @@ impl Appearance {
         }
     }
 
+    /// The Bhattacharyya coefficient of this model and `other`: 1 for the same
+    /// histogram, 0 for histograms that share no bin.
+    pub fn coefficient(&self, other: &Appearance) -> f64 {
+        self.sqrt_bins
+            .iter()
+            .zip(&other.sqrt_bins)
+            .map(|(p, q)| (*p as f64) * (*q as f64))
+            .sum()
+    }
+
     /// The histogram of every foreground pixel in `region` (row by row, each row over its
     /// band's columns), or `None` when there are fewer than [`MIN_MODEL_PIXELS`].
     pub fn from_region(seg: &Segmentation, region: &Region) -> Option<Appearance> {

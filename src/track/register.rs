@@ -37,6 +37,7 @@ impl Tracker {
         images: Option<&[Option<RgbImage>]>,
     ) -> Vec<u64> {
         let mut registered = Vec::new();
+        let now_s = self.last_timestamp_s.unwrap_or(0.0);
         if !detections.is_empty() {
             self.refresh_cpu_cues();
         }
@@ -60,6 +61,7 @@ impl Tracker {
             let mut with_model = 0;
             let mut top = (0.0, 0usize);
             let mut lit: Option<f64> = None;
+            let mut shares = Vec::new();
             for c in 0..cameras {
                 let (Some(region), Some(seg)) = (regions[c], &self.segmentations[c]) else {
                     continue;
@@ -78,6 +80,7 @@ impl Tracker {
                         .collect();
                     if let Some(share) = self.lit_share(images, c, seg, &region, &others) {
                         lit = Some(lit.map_or(share, |l| l.max(share)));
+                        shares.push((c, share));
                     }
                 }
                 models[c] = Appearance::from_region(seg, &region);
@@ -95,11 +98,12 @@ impl Tracker {
                 continue;
             }
             tracing::debug!(
-                "candidate at ({:.2}, {:.2}): top band {:.2}, lit share {:?}",
+                "candidate at ({:.2}, {:.2}): top band {:.2}, lit share {:?} (per camera {:?})",
                 position_m.x,
                 position_m.y,
                 top.0 / top.1.max(1) as f64,
-                lit
+                lit,
+                shares
             );
             if judge_light {
                 let held = lit_before
@@ -110,8 +114,8 @@ impl Tracker {
                     continue;
                 }
             }
-            let now_s = self.last_timestamp_s.unwrap_or(0.0);
-            let returning = (self.config.reid_s > 0.0)
+            // `departed` is empty while re-identification is off.
+            let returning = (!self.departed.is_empty())
                 .then(|| {
                     let live: Vec<&[Option<Appearance>]> =
                         self.targets.iter().map(|t| t.models.as_slice()).collect();
@@ -181,7 +185,7 @@ impl Tracker {
                 coast_frames: 0,
                 outside_frames: 0,
                 registered_m: detection.position_m,
-                registered_s: self.last_timestamp_s.unwrap_or(0.0),
+                registered_s: now_s,
                 has_moved,
                 object_frames: 0,
                 age_frames: 0,

@@ -64,13 +64,7 @@ fn likeness(a: &[Option<Appearance>], b: &[Option<Appearance>]) -> (f64, usize) 
     let (mut sum, mut n) = (0.0, 0);
     for (x, y) in a.iter().zip(b) {
         if let (Some(x), Some(y)) = (x, y) {
-            let bc: f64 = x
-                .sqrt_bins
-                .iter()
-                .zip(&y.sqrt_bins)
-                .map(|(p, q)| (*p as f64) * (*q as f64))
-                .sum();
-            sum += bc;
+            sum += x.coefficient(y);
             n += 1;
         }
     }
@@ -94,10 +88,7 @@ pub(super) fn best_match(
         .iter()
         .enumerate()
         .filter_map(|(i, d)| {
-            if !within_reach(d, position_m, now_s) {
-                return None;
-            }
-            let distance_m = d.position_m.distance(position_m);
+            let distance_m = within_reach(d, position_m, now_s)?;
             let (score, shared) = likeness(&d.models, models);
             (shared >= min_cameras).then_some((i, score, distance_m))
         })
@@ -142,19 +133,21 @@ pub(super) fn best_match(
 /// registered before it has been confirmed, if it is re-identified as it.
 pub const QUICK_RETURN_S: f64 = 1.0;
 
-/// Whether `position_m` is within reach at `now_s` of a target that departed from `d`.
-fn within_reach(d: &Departed, position_m: DVec2, now_s: f64) -> bool {
+/// How far `position_m` is from where the target `d` departed, if it is within reach at
+/// `now_s`.
+fn within_reach(d: &Departed, position_m: DVec2, now_s: f64) -> Option<f64> {
     let gap_s = (now_s - d.removed_s).max(0.0);
-    d.position_m.distance(position_m) <= MAX_WALK_M_S * gap_s + REACH_SLACK_M
+    let distance_m = d.position_m.distance(position_m);
+    (distance_m <= MAX_WALK_M_S * gap_s + REACH_SLACK_M).then_some(distance_m)
 }
 
 impl Tracker {
     /// Whether a detection at `position_m` may be a target lost within
     /// [`QUICK_RETURN_S`], within reach.
     pub(super) fn may_be_returning(&self, position_m: DVec2, now_s: f64) -> bool {
-        self.departed
-            .iter()
-            .any(|d| now_s - d.removed_s <= QUICK_RETURN_S && within_reach(d, position_m, now_s))
+        self.departed.iter().any(|d| {
+            now_s - d.removed_s <= QUICK_RETURN_S && within_reach(d, position_m, now_s).is_some()
+        })
     }
 
     /// Forgets the departed targets kept longer than [`TrackerConfig::reid_s`].
