@@ -94,6 +94,13 @@ fn the_page_works_in_headless_chromium() {
     assert_eq!(seen["selection_modes"].as_array().map(Vec::len), Some(2));
     assert!(!seen["kept_ids"]["before"].as_array().unwrap().is_empty());
     assert!(seen["reverted"].as_str().unwrap().contains("restored"));
+    for control in ["reset", "stop", "start", "train", "revert"] {
+        assert!(
+            seen["confirmed"][control].is_string(),
+            "{control} not confirmed: {seen}"
+        );
+    }
+    assert_eq!(seen["fps_when_stopped"], "-");
     let png = image::open(&screenshot).unwrap();
     assert!(
         png.width() >= 1000,

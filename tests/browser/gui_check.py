@@ -126,6 +126,9 @@ def main():
         token.send_keys(args.token)
         driver.find_element(By.ID, "reset").click()
         wait.until(lambda d: d.find_element(By.ID, "safety").text.startswith("CLEAR"))
+        # Each control that was taken says so.
+        wait.until(lambda d: "stop is released" in d.find_element(By.ID, "message").text)
+        seen["confirmed"] = {"reset": driver.find_element(By.ID, "message").text}
         # A stop the watchdog asserts (a frame set late on a loaded machine) is not the
         # robot's place: only a target within the radius fails the check.
         loop_s = args.frames_per_loop / 25.0
@@ -156,7 +159,12 @@ def main():
         token.send_keys(args.token)
         driver.find_element(By.ID, "stop").click()
         wait.until(lambda d: d.find_element(By.ID, "run-state").text == "stopped")
+        wait.until(lambda d: d.find_element(By.ID, "message").text.startswith("stopped"))
+        seen["confirmed"]["stop"] = driver.find_element(By.ID, "message").text
         time.sleep(0.6)
+        # A stopped tracker shows no frame rate, not its last one.
+        assert driver.find_element(By.ID, "fps").text == "-", driver.find_element(By.ID, "fps").text
+        seen["fps_when_stopped"] = "-"
         body = driver.find_element(By.TAG_NAME, "body")
         frame = int(body.get_attribute("data-frame"))
         rows = driver.find_elements(By.CSS_SELECTOR, "#targets tr.target")
@@ -306,7 +314,10 @@ def main():
 
         # 5. Start again: frame sets flow; the screenshot shows the running system.
         driver.find_element(By.ID, "start").click()
+        wait.until(lambda d: d.find_element(By.ID, "message").text.startswith("started"))
+        seen["confirmed"]["start"] = driver.find_element(By.ID, "message").text
         wait.until(lambda d: int(d.find_element(By.TAG_NAME, "body").get_attribute("data-frame")) > frame + 5)
+        assert driver.find_element(By.ID, "fps").text != "-"
         # 6. Train the background from the next 5 frame sets: progress, then done.
         # 12. ... with people in view, once this pass's people are tracked (the start of a
         # pass has the last pass's targets still coasting), ending well within the pass.
@@ -325,9 +336,27 @@ def main():
         frames = driver.find_element(By.ID, "train-frames")
         frames.clear()
         frames.send_keys("5")
+        # The control row keeps its layout while the training's words change (measured
+        # within the row: the banner above may grow with a watchdog stop meanwhile).
+        def reset_in_row():
+            # Both boxes in one script, so that nothing moves between the two readings.
+            return driver.execute_script(
+                "const r = document.getElementById('controls').getBoundingClientRect();"
+                "const b = document.getElementById('reset').getBoundingClientRect();"
+                "return [b.left - r.left, b.top - r.top, r.height];")
+        reset_at = reset_in_row()
         driver.find_element(By.ID, "train").click()
-        wait.until(lambda d: d.find_element(By.ID, "train-state").text.startswith("trained from 5"))
+        wait.until(lambda d: "training a new background from the next 5" in d.find_element(By.ID, "message").text)
+        seen["confirmed"]["train"] = driver.find_element(By.ID, "message").text
+        moved = set()
+        while not driver.find_element(By.ID, "train-state").text.startswith("trained from 5"):
+            moved.add((driver.find_element(By.ID, "train-state").text.split(" ")[0],
+                       reset_in_row() != reset_at))
+            time.sleep(0.02)
+        moved.add(("trained", reset_in_row() != reset_at))
+        assert not any(m for _, m in moved), f"the control row reflowed: {sorted(moved)}"
         seen["training"] = driver.find_element(By.ID, "train-state").text
+        seen["row_kept_through"] = sorted(w for w, _ in moved)
         wait.until(lambda d: background.get_attribute("data-source") == "trained")
         trained_fingerprint = background.get_attribute("data-fingerprint")
         assert trained_fingerprint != initial_fingerprint
@@ -347,6 +376,8 @@ def main():
         revert = driver.find_element(By.ID, "revert")
         assert revert.is_enabled()
         revert.click()
+        wait.until(lambda d: "reverting" in d.find_element(By.ID, "message").text)
+        seen["confirmed"]["revert"] = driver.find_element(By.ID, "message").text
         wait.until(lambda d: background.get_attribute("data-source") == "reverted")
         assert background.get_attribute("data-fingerprint") == initial_fingerprint
         assert "previous model restored" in background.text, background.text

@@ -23,8 +23,16 @@ const colour = (id) => `hsl(${(id * 67) % 360}, 85%, 45%)`;
   }
 })();
 
-async function control(action, body) {
-  $('message').textContent = '';
+// The control row's message: what a control did (`ok`), or why it was refused.
+function say(text, ok) {
+  const m = $('message');
+  m.textContent = text;
+  m.className = ok ? 'ok' : 'error';
+}
+
+// POSTs a control; on success says `done` (a string, or a function of the reply).
+async function control(action, body, done) {
+  say('', true);
   try {
     const r = await fetch('/api/' + action, {
       method: 'POST',
@@ -32,19 +40,27 @@ async function control(action, body) {
       body: JSON.stringify(body || {}),
     });
     const reply = await r.json();
-    if (!r.ok) $('message').textContent = reply.error || r.statusText;
+    if (!r.ok) {
+      say(reply.error || r.statusText, false);
+    } else if (done) {
+      say(typeof done === 'function' ? done(reply) : done, true);
+    }
     return r.ok;
   } catch (e) {
-    $('message').textContent = String(e);
+    say(String(e), false);
     return false;
   }
 }
 
-$('start').onclick = () => control('start');
-$('stop').onclick = () => control('stop');
-$('reset').onclick = () => control('reset');
-$('train').onclick = () => control('train', { frames: Number($('train-frames').value) });
-$('revert').onclick = () => control('revert-background');
+$('start').onclick = () => control('start', {}, 'started: tracking the cameras');
+$('stop').onclick = () => control('stop', {}, 'stopped: no frame sets are tracked, and the robot is stopped');
+// A reset is refused while a hazard is present, so a taken one has released the stop.
+$('reset').onclick = () => control('reset', {}, 'reset: the stop is released, the robot may move');
+$('train').onclick = () => {
+  const frames = Number($('train-frames').value);
+  control('train', { frames }, `training a new background from the next ${frames} frame sets`);
+};
+$('revert').onclick = () => control('revert-background', {}, 'reverting to the background the last training replaced');
 $('mode-all').onchange = () => control('select', { ids: 'all' });
 $('mode-these').onchange = () => {
   if (state) control('select', { ids: state.view.targets.map((t) => t.id) });
@@ -277,8 +293,11 @@ function drawFloor(view, safety) {
     const [u] = px(x, 0);
     ctx.strokeStyle = Math.abs(x) < 1e-9 ? '#9aa' : '#e4e6ea';
     ctx.beginPath(); ctx.moveTo(u, 0); ctx.lineTo(u, plotH); ctx.stroke();
-    ctx.textAlign = 'center';
-    ctx.fillText(`${+x.toFixed(1)}`, u, plotH + 13);
+    // A tick's label stays inside the canvas: the last one is drawn leftwards.
+    const label = `${+x.toFixed(1)}`;
+    const half = ctx.measureText(label).width / 2;
+    ctx.textAlign = u + half > canvas.width - 1 ? 'right' : 'center';
+    ctx.fillText(label, ctx.textAlign === 'right' ? canvas.width - 1 : u, plotH + 13);
   }
   for (let y = Math.ceil(y0 / step) * step; y <= yEnd + 1e-9; y += step) {
     const [, v] = px(0, y);
@@ -385,9 +404,17 @@ function drawFloor(view, safety) {
     ctx.arc(u, v, 7, 0, 2 * Math.PI);
     ctx.fillStyle = colour(t.id);
     ctx.fill();
-    ctx.fillStyle = '#000';
-    ctx.font = 'bold 13px sans-serif';
-    ctx.fillText(String(t.id), u + 9, v - 6);
+  }
+  // The targets' IDs last, above and right of the truth's squares (18 px) and over a
+  // white halo, so that neither a square, a trail nor another target hides them.
+  ctx.font = 'bold 13px sans-serif';
+  ctx.lineWidth = 3;
+  ctx.strokeStyle = '#fff';
+  ctx.fillStyle = '#000';
+  for (const t of view.targets) {
+    const [u, v] = px(t.position_m[0], t.position_m[1]);
+    ctx.strokeText(String(t.id), u + 11, v - 11);
+    ctx.fillText(String(t.id), u + 11, v - 11);
   }
   ctx.restore();
   // Scale bar, under the plot's right end.
@@ -490,11 +517,29 @@ function draw3d(view) {
   ctx.strokeStyle = '#1565c0';
   ctx.fillStyle = '#1565c0';
   ctx.font = '12px sans-serif';
+  const labels = [];
   for (const cam of scene.cameras) {
     for (const corner of cam.frustum_m) polyline(ctx, project, [cam.centre_m, corner]);
     polyline(ctx, project, cam.frustum_m, true);
+    // The name goes behind the camera, on the side away from its frustum on screen, so
+    // that it lies across none of its lines.
     const p = project(cam.centre_m);
-    if (p) ctx.fillText(cam.name, p[0] + 4, p[1] - 4);
+    const corners = cam.frustum_m.map(project);
+    if (!p || corners.some((q) => !q)) continue;
+    let [du, dv] = [0, 0];
+    for (const q of corners) { du += q[0] / corners.length; dv += q[1] / corners.length; }
+    [du, dv] = [p[0] - du, p[1] - dv];
+    const n = Math.hypot(du, dv) || 1;
+    labels.push([cam.name, p[0] + (14 * du) / n, p[1] + (14 * dv) / n + 4, du < 0 ? 'right' : 'left']);
+  }
+  ctx.lineWidth = 3;
+  ctx.strokeStyle = '#f7f8fa';
+  for (const [name, u, v, align] of labels) {
+    // Kept inside the canvas where a camera stands near its edge.
+    const w = ctx.measureText(name).width;
+    const left = Math.max(2, Math.min(canvas.width - w - 2, align === 'right' ? u - w : u));
+    ctx.strokeText(name, left, v);
+    ctx.fillText(name, left, v);
   }
   ctx.lineWidth = 2;
   const [w, d, h] = scene.shape_m;
@@ -616,7 +661,8 @@ function safetyText(safety) {
 function updateStatus(s) {
   const v = s.view;
   $('frame').textContent = String(v.frame);
-  $('fps').textContent = v.fps.toFixed(1);
+  // A stopped tracker processes nothing: its last rate would mislead.
+  $('fps').textContent = s.running ? v.fps.toFixed(1) : '-';
   $('run-state').textContent = s.running ? 'running' : 'stopped';
   $('backend').textContent = s.backend;
   const banner = $('safety');
