@@ -130,9 +130,9 @@ fn overlays_scale_and_encode_as_asked_and_occupancy_maps_are_drawn() {
             "--overlay",
             s(&overlay),
             "--overlay-scale",
-            "0.5",
+            "0.75",
             "--overlay-format",
-            "jpeg",
+            "png",
             "--occupancy-out",
             s(&occupancy),
         ]
@@ -140,10 +140,11 @@ fn overlays_scale_and_encode_as_asked_and_occupancy_maps_are_drawn() {
     );
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     ok(&refs);
-    let jpeg = image::open(overlay.join("000005.jpg")).unwrap();
-    // Four 752x480 views at half size, two by two, under a header strip.
-    assert_eq!(jpeg.width(), 2 * 376);
-    assert!(jpeg.height() > 2 * 240 && jpeg.height() < 2 * 240 + 60);
+    let png = image::open(overlay.join("000005.png")).unwrap();
+    // Four 752x480 views at three quarters, two by two, under a header strip (its legend
+    // on two lines).
+    assert_eq!(png.width(), 2 * 564);
+    assert!(png.height() > 2 * 360 + 20 && png.height() < 2 * 360 + 70);
     assert_drawn(&occupancy.join("000005.png"));
     let bad = common::cuetrack(&[
         "run",

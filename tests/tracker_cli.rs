@@ -147,13 +147,13 @@ fn deterministic_with_complete_outputs() {
     }
     assert_eq!(std::fs::read_dir(&overlay).unwrap().count(), 30);
     assert_eq!(std::fs::read_dir(&occupancy).unwrap().count(), 30);
-    let png = image::open(overlay.join("000029.png")).unwrap();
-    // Four 752x480 views, two by two, under the header strip.
-    assert_eq!(png.width(), 2 * 752);
+    // By default JPEG at half size: four 752x480 views, two by two, under the header.
+    let jpeg = image::open(overlay.join("000029.jpg")).unwrap();
+    assert_eq!(jpeg.width(), 2 * 376);
     assert!(
-        (2 * 480 + 20..2 * 480 + 60).contains(&png.height()),
+        (2 * 240 + 10..2 * 240 + 60).contains(&jpeg.height()),
         "{}",
-        png.height()
+        jpeg.height()
     );
 }
 

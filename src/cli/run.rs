@@ -76,12 +76,13 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "GT", requires = "overlay")]
     overlay_truth: Option<PathBuf>,
     /// The overlay's size: each camera's view at this fraction of its size, in (0, 1]
-    /// (views are also kept at most 800 px wide).
-    #[arg(long, default_value_t = 1.0, value_parser = parse_scale)]
+    /// (views are also kept at most 800 px wide). Half size keeps a frame set of four
+    /// 752x480 views near 115 KB in JPEG; 1 gives every pixel.
+    #[arg(long, default_value_t = 0.5, value_parser = parse_scale)]
     overlay_scale: f64,
-    /// The overlay's encoding: png (lossless) or jpeg (quality 85, about a tenth of the
-    /// size).
-    #[arg(long, value_enum, default_value = "png")]
+    /// The overlay's encoding: jpeg (quality 85, about a tenth of the size) or png
+    /// (lossless).
+    #[arg(long, value_enum, default_value = "jpeg")]
     overlay_format: cuetrack::output::ImageFormat,
     /// Write one occupancy map PNG per frame set into this folder: the detection scan's
     /// unexplained foreground per floor cell, with the area, metre axes, a colour bar and

@@ -19,8 +19,12 @@ use crate::track::Tracker;
 /// Tiles are shrunk until they are at most this wide.
 pub const MAX_TILE_WIDTH_PX: u32 = 800;
 
-/// Height of the header strip at scale 1.
+/// Height of the header strip at scale 1, for one line.
 const HEADER_PX: f64 = 30.0;
+/// Lines of a wrapped header, apart by this many text sizes...
+const LINE_SPACING: f64 = 1.35;
+/// ...and its entries by this.
+const HEADER_GAP: &str = "   ";
 
 const FOREGROUND_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2 + 100, p[2] / 2]);
 const SHADOW_TINT: fn(Rgb<u8>) -> Rgb<u8> = |p| Rgb([p[0] / 2, p[1] / 2, p[2] / 2 + 90]);
@@ -72,13 +76,30 @@ pub fn render_overlay_with_truth(
     truth: &[TruthMark],
 ) -> RgbImage {
     let cameras = tracker.rig().cameras();
-    let grid = Grid::new(cameras, scale);
+    let mut grid = Grid::new(cameras, scale);
+    let header = header_lines(set, tracker, truth, &grid);
+    // One line's strip, taller by a line for each further line.
+    let first_line_px = grid.header_px;
+    grid.header_px +=
+        (header.len().saturating_sub(1) as f64 * grid.text_px * LINE_SPACING).round() as u32;
     let mut out = RgbImage::from_pixel(
         grid.cols * grid.tile_w_px,
         grid.rows * grid.tile_h_px + grid.header_px,
         Rgb([20, 20, 20]),
     );
-    let mut labels = vec![header_label(set, tracker, truth, &grid)];
+    let mut labels: Vec<Label> = header
+        .into_iter()
+        .enumerate()
+        .map(|(k, text)| Label {
+            at: (
+                8,
+                (first_line_px as f64 * 0.2 + k as f64 * grid.text_px * LINE_SPACING) as i32,
+            ),
+            text,
+            size_px: grid.text_px,
+            colour: Rgb([255, 255, 255]),
+        })
+        .collect();
     for (c, camera) in cameras.iter().enumerate() {
         let tile = grid.tile(c);
         let seg = tracker.segmentations().get(c).and_then(|s| s.as_ref());
@@ -175,24 +196,50 @@ impl Grid {
     }
 }
 
-/// The header line: frame set, time, number of targets and the legend.
-fn header_label(set: &FrameSet, tracker: &Tracker, truth: &[TruthMark], grid: &Grid) -> Label {
-    Label {
-        at: (8, (grid.header_px as f64 * 0.2) as i32),
-        text: format!(
-            "frame set {}   t = {:.2} s   {} targets   green: foreground   blue: shadow   orange: waiting to become background   magenta: just absorbed   yellow: light followed locally   dashed box, id?: occluded in that view{}",
-            set.index,
-            set.timestamp_s,
-            tracker.reported_targets().count(),
-            if truth.is_empty() {
-                ""
-            } else {
-                "   white cross: ground truth (grey: ignored)"
-            }
-        ),
-        size_px: grid.text_px,
-        colour: Rgb([255, 255, 255]),
+/// The header's lines: frame set, time, number of targets and the legend, wrapped
+/// between its entries to the overlay's width (one camera's view is narrower than the
+/// legend).
+fn header_lines(
+    set: &FrameSet,
+    tracker: &Tracker,
+    truth: &[TruthMark],
+    grid: &Grid,
+) -> Vec<String> {
+    let mut entries = vec![
+        format!("frame set {}", set.index),
+        format!("t = {:.2} s", set.timestamp_s),
+        format!("{} targets", tracker.reported_targets().count()),
+        "green: foreground".to_owned(),
+        "blue: shadow".to_owned(),
+        "orange: waiting to become background".to_owned(),
+        "magenta: just absorbed".to_owned(),
+        "yellow: light followed locally".to_owned(),
+        "dashed box, id?: occluded in that view".to_owned(),
+    ];
+    if !truth.is_empty() {
+        entries.push("white cross: ground truth (grey: ignored)".to_owned());
     }
+    super::plot::register_font();
+    let font = (super::plot::FONT, grid.text_px).into_font();
+    let room = (grid.cols * grid.tile_w_px).saturating_sub(16) as i64;
+    // A text's width in pixels; where the font cannot say, a generous estimate.
+    let width = |text: &str| -> i64 {
+        font.box_size(text).map_or(
+            (text.chars().count() as f64 * grid.text_px * 0.62) as i64,
+            |(w, _)| w as i64,
+        )
+    };
+    let mut lines: Vec<String> = Vec::new();
+    for entry in entries {
+        match lines.last_mut() {
+            Some(line) if width(&format!("{line}{HEADER_GAP}{entry}")) <= room => {
+                line.push_str(HEADER_GAP);
+                line.push_str(&entry);
+            }
+            _ => lines.push(entry),
+        }
+    }
+    lines
 }
 
 /// One camera's image, scaled into its tile at `(ox, oy)`, foreground and shadow tinted,
