@@ -218,3 +218,75 @@ fn lamps_are_followed_locally() {
         "the camera's light alone leaves the lamps as ghosts: {global} against {local}"
     );
 }
+
+/// Where a lamp lights the floor beside a person walking into its pool (`desk-lamp` seed
+/// 8102, the second lamp, 10.5-11.5 s), the person's filter stays behind on the lit floor:
+/// it is foreground there, and the person's clothes are of the floor's colours. Such a
+/// track is light in every camera that sees it and is removed as `light`, far from
+/// anyone; with the rule off it lingers as a false positive to the end.
+#[test]
+fn a_track_left_on_a_lamps_pool_is_removed_as_light() {
+    let (dir, scene) = synth("desk-lamp", 8102, 300);
+    let tracks = scene.join("tracks.csv");
+    let json = scene.join("run.jsonl");
+    run(&scene, &tracks, &["--json-out", json.to_str().unwrap()]);
+    let truth = rows(&scene.join("gt.csv"));
+    let rows = rows(&tracks);
+    let mut removed_as_light = 0;
+    for line in std::fs::read_to_string(&json).unwrap().lines() {
+        let record: serde_json::Value = serde_json::from_str(line).unwrap();
+        let frame = record["frame"].as_u64().unwrap();
+        for r in record["removed"].as_array().unwrap() {
+            if r["reason"] != "light" {
+                continue;
+            }
+            removed_as_light += 1;
+            let id = r["id"].as_u64().unwrap();
+            // Its last estimate, against every true person of that frame set.
+            let last = rows
+                .iter()
+                .filter(|t| t.1 == id && t.0 < frame)
+                .max_by_key(|t| t.0)
+                .unwrap();
+            for person in truth.iter().filter(|p| p.0 == last.0) {
+                let d = ((person.2 - last.2).powi(2) + (person.3 - last.3).powi(2)).sqrt();
+                assert!(
+                    d > 0.5,
+                    "target {id}, removed as light at frame set {frame}, was {d:.2} m from person {}",
+                    person.1
+                );
+            }
+        }
+    }
+    assert!(removed_as_light >= 1, "no track was removed as light");
+    let on = metrics(&scene, &tracks);
+
+    let config = dir.path().join("off.toml");
+    std::fs::write(&config, "lit_frames = 0\n").unwrap();
+    let off = scene.join("off.csv");
+    run(&scene, &off, &["--config", config.to_str().unwrap()]);
+    let off = metrics(&scene, &off);
+    assert!(
+        2 * on["false_positives"].as_u64().unwrap() < off["false_positives"].as_u64().unwrap(),
+        "light removal: {on}; off: {off}"
+    );
+    assert!(on["mota"].as_f64().unwrap() >= 0.98, "{on}");
+}
+
+/// The `frame,id,x,y` of a tracks or truth CSV.
+fn rows(path: &std::path::Path) -> Vec<(u64, u64, f64, f64)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].parse().unwrap(),
+            )
+        })
+        .collect()
+}

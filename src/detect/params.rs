@@ -27,7 +27,10 @@ pub struct DetectParams {
     /// each camera that sees it unoccluded) is the background behind it scaled by one
     /// factor ([`crate::segment::light::lit_share`]): the pool of a lamp switched on a
     /// moment ago, before its light is followed. On the built-in lamp scenes people
-    /// measured at most 0.65 in any camera, lamps' pools 0.8-0.9 in their best. 1 turns
+    /// measured at most 0.65 in any camera as they were registered, lamps' pools 0.8-0.9
+    /// in their best (a person tracked under a lamp later scored 0.92 in a view where
+    /// their box was mostly lit floor, and under 0.4 in another). It is also the bar of
+    /// [`crate::track::TrackerConfig::lit_frames`] for tracked targets. 0.5 to 1; 1 turns
     /// it off.
     pub max_lit_share: f64,
     /// A lamp's pool does not turn into a person from one frame set to the next: a
@@ -92,7 +95,9 @@ impl DetectParams {
         ("min_occupancy", Range::FRACTION),
         ("min_camera_occupancy", Range::UNIT),
         ("min_top_occupancy", Range::UNIT),
-        ("max_lit_share", Range::UNIT),
+        // At most half a box's foreground under one light is what a person shows; a bar
+        // that low would refuse people, and remove them as light once tracked.
+        ("max_lit_share", Range::closed(0.5, 1.0)),
         ("held_lit_share", Range::UNIT),
         ("nms_radius_m", Range::above(0.0, 10.0)),
         ("exclusion_radius_m", Range::closed(0.0, 10.0)),

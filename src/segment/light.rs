@@ -511,6 +511,11 @@ pub fn lit_share(
     {
         return None;
     }
+    // Only the spans that meet this one can cover its pixels.
+    let others: Vec<&crate::occlusion::Span> = others
+        .iter()
+        .filter(|o| !o.intersect(span).is_empty())
+        .collect();
     let mut ratios: [Vec<u32>; 3] = Default::default();
     for y in (span.v0.min(h)..span.v1.min(h)).step_by(2) {
         for x in (span.u0.min(w)..span.u1.min(w)).step_by(2) {

@@ -57,6 +57,12 @@ pub struct TrackerConfig {
     pub lost_camera_fill: f32,
     /// A target lost this many frames in a row is removed.
     pub lost_frames: u32,
+    /// A target whose box is light rather than a person in every camera that sees it (at
+    /// least [`TrackerConfig::min_views`]; its lit share above
+    /// [`crate::detect::DetectParams::max_lit_share`] in each, see
+    /// [`crate::segment::light::lit_share`]) this many frame sets in a row is removed: its
+    /// filter has slid onto a pool of light (0: never).
+    pub lit_frames: u32,
     /// A target that cannot be scored this many frames in a row is removed.
     pub max_coast_frames: u32,
     /// A target outside the area this many frames in a row is removed.
@@ -171,6 +177,7 @@ impl Default for TrackerConfig {
             lost_fill: 0.25,
             lost_camera_fill: 0.1,
             lost_frames: 10,
+            lit_frames: 3,
             max_coast_frames: 25,
             exit_frames: 3,
             merge_distance_m: 0.15,
@@ -229,6 +236,7 @@ impl TrackerConfig {
         ("lost_fill", Range::UNIT),
         ("lost_camera_fill", Range::UNIT),
         ("lost_frames", FRAMES),
+        ("lit_frames", Range::closed(0.0, 1e6)),
         ("max_coast_frames", FRAMES),
         ("exit_frames", FRAMES),
         ("merge_distance_m", Range::closed(0.0, 1.0)),

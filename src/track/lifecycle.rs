@@ -8,6 +8,7 @@ use super::weigh::overlap_free;
 use crate::cue::colour::Appearance;
 use crate::detect::top_occupancy;
 use crate::occlusion::{Region, Span};
+use image::RgbImage;
 
 /// Unsupported targets closer than this take each other's support away: only the weakest
 /// of them is removed at a time.
@@ -24,6 +25,8 @@ pub enum Removal {
     /// It never moved and its box's top band stayed emptier than a person's: an object
     /// put down, or light on the floor, registered in passing.
     Object,
+    /// Its box was light in every camera that sees it ([`super::TrackerConfig::lit_frames`]).
+    Light,
 }
 
 /// A detection this near where a target was removed as an object is that object...
@@ -45,7 +48,8 @@ pub(super) const MOVED_M: f64 = 0.5;
 const SAME_SILHOUETTE_OVERLAP: f64 = 0.7;
 
 impl Tracker {
-    pub(super) fn lifecycle(&mut self) -> Vec<(u64, Removal)> {
+    /// `images`: this frame set's, where at hand (for [`Tracker::update_lit`]).
+    pub(super) fn lifecycle(&mut self, images: Option<&[Option<RgbImage>]>) -> Vec<(u64, Removal)> {
         // Regions at the new estimates, for the models and the support below.
         self.project_targets();
         let regions = self.target_regions();
@@ -53,6 +57,7 @@ impl Tracker {
         self.take_models(&regions);
         self.update_support(&regions);
         self.update_stature(&regions);
+        self.update_lit(images, &regions);
         let mut removed = self.remove_expired();
         self.remove_merged(&ids, &regions, &mut removed);
         let projected = std::mem::take(&mut self.projected);
@@ -249,6 +254,8 @@ impl Tracker {
                 Some(Removal::LeftArea)
             } else if t.low_frames >= config.lost_frames {
                 Some(Removal::Lost)
+            } else if config.lit_frames > 0 && t.lit_frames >= config.lit_frames {
+                Some(Removal::Light)
             } else if t.coast_frames >= config.max_coast_frames {
                 Some(Removal::Coasted)
             } else if t.unsupported_frames >= config.unsupported_frames && !spared.contains(&t.id) {

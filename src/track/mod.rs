@@ -463,17 +463,19 @@ impl Tracker {
         self.resample(dt_s);
         times.resample = ms(t);
 
-        let t = Instant::now();
-        let swapped = self.resolve_crossings(timestamp_s);
-        let removed = self.lifecycle();
-        self.check_cameras(timestamp_s, raw_images);
-        times.lifecycle = ms(t);
-
-        let t = Instant::now();
+        // The frames (camera nodes send labels, not images), for the lit shares of the
+        // targets' boxes and of the detections.
         let images = match input {
             InputRef::Images(set) => Some(set.images.as_slice()),
             InputRef::Feeds(_) => None,
         };
+        let t = Instant::now();
+        let swapped = self.resolve_crossings(timestamp_s);
+        let removed = self.lifecycle(images);
+        self.check_cameras(timestamp_s, raw_images);
+        times.lifecycle = ms(t);
+
+        let t = Instant::now();
         let (detections, registered) = self.detect_new(images);
         times.detect = ms(t);
 

@@ -181,6 +181,7 @@ impl Tracker {
                 filter,
                 rng,
                 low_frames: 0,
+                lit_frames: 0,
                 merging_frames: 0,
                 coast_frames: 0,
                 outside_frames: 0,
@@ -236,6 +237,58 @@ impl Tracker {
             detect.max_lit_share
         };
         !self.starting_up() && lit.is_some_and(|l| l > max)
+    }
+
+    /// Counts, per target, the frame sets in a row in which its box (`regions`, at the new
+    /// estimates) is light rather than a person in every camera that sees it: its lit
+    /// share above [`crate::detect::DetectParams::max_lit_share`] in each of at least
+    /// [`TrackerConfig::min_views`] cameras. A filter that has slid off its person onto a
+    /// pool of light scores well on it (lit floor is foreground, and of the floor's colours
+    /// where the clothes are like them), but a person is a person in some view. Counted
+    /// only where the light can be judged (this frame set's images at hand, tracking
+    /// started); elsewhere the count starts again.
+    pub(super) fn update_lit(
+        &mut self,
+        images: Option<&[Option<RgbImage>]>,
+        regions: &[Vec<Option<Region>>],
+    ) {
+        let judge = self.config.lit_frames > 0 && images.is_some() && !self.starting_up();
+        let max = self.config.detect.max_lit_share;
+        let lit: Vec<bool> = (0..self.targets.len())
+            .map(|i| {
+                judge && {
+                    let mut views = 0;
+                    let all_lit = (0..self.rig.cameras().len()).all(|c| {
+                        let (Some(region), Some(seg)) = (regions[i][c], &self.segmentations[c])
+                        else {
+                            return true;
+                        };
+                        if !self.targets[i].visible[c] {
+                            return true;
+                        }
+                        let others: Vec<_> = regions
+                            .iter()
+                            .enumerate()
+                            .filter(|&(j, _)| j != i)
+                            .filter_map(|(_, r)| r[c].map(|r| r.span))
+                            .collect();
+                        match self.lit_share(images, c, seg, &region, &others) {
+                            Some(share) if share > max => {
+                                views += 1;
+                                true
+                            }
+                            // A view without enough foreground to say: not counted.
+                            None => true,
+                            Some(_) => false,
+                        }
+                    });
+                    all_lit && views >= self.config.min_views
+                }
+            })
+            .collect();
+        for (target, lit) in self.targets.iter_mut().zip(lit) {
+            target.lit_frames = if lit { target.lit_frames + 1 } else { 0 };
+        }
     }
 
     /// Per camera `c`: [`crate::segment::light::lit_share`] of a detection's `region`, where

@@ -3,8 +3,8 @@
 //!
 //! A target is lost where its filter drifts off its person (a group in a corner, a camera
 //! out of the scan) or where the person leaves the area; the person is registered again a
-//! few frame sets later, or when they come back. What a lost, coasted-out or departed
-//! target looked like (its colour model per camera) is kept for
+//! few frame sets later, or when they come back. What a lost, coasted-out, departed or
+//! light-removed target looked like (its colour model per camera) is kept for
 //! [`TrackerConfig::reid_s`]. A registration is compared with every kept one that it
 //! could have walked to since ([`MAX_WALK_M_S`], plus [`REACH_SLACK_M`] for the lost
 //! estimate's error): the score is the mean Bhattacharyya coefficient of the two colour
@@ -55,7 +55,12 @@ pub struct Reidentified {
 
 /// Whether a target removed for `reason` may come back under its ID.
 pub(super) fn may_return(reason: Removal) -> bool {
-    matches!(reason, Removal::Lost | Removal::Coasted | Removal::LeftArea)
+    // A target removed as light had slid off its person onto a pool of light: the person
+    // may well be registered again.
+    matches!(
+        reason,
+        Removal::Lost | Removal::Coasted | Removal::LeftArea | Removal::Light
+    )
 }
 
 /// The mean Bhattacharyya coefficient of two per-camera colour models over the cameras

@@ -47,6 +47,9 @@ pub struct Target {
     pub filter: ParticleFilter,
     pub(crate) rng: ChaCha8Rng,
     pub(crate) low_frames: u32,
+    /// Frame sets in a row in which its box was light in every camera that sees it
+    /// ([`super::TrackerConfig::lit_frames`]).
+    pub(crate) lit_frames: u32,
     pub(crate) merging_frames: u32,
     pub(crate) coast_frames: u32,
     pub(crate) outside_frames: u32,
