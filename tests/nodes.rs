@@ -324,12 +324,11 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
         z.node(&args)
     };
     let key = s(&z.key.file);
-    let honest = node(&["--node-key-file", key]);
-    // A stock node without the key: the tracker's listener refuses it.
-    let keyless = node(&[]);
     // A raw Zenoh client on the same endpoint: once the real node's feeds flow, one frame
     // set of empty rooms a billion seconds ahead with the last frame number, then one that
-    // would move the frame index back.
+    // would move the frame index back. It subscribes to the targets before the node
+    // starts: a node that had sent its whole scene first (a loaded machine) would leave
+    // nothing to wait for.
     let rig = Rig::load(&z.scene.join("rig.toml")).unwrap();
     let session = cuetrack::node::open_session(
         &[],
@@ -351,6 +350,9 @@ fn forged_feeds_and_a_second_node_for_held_cameras_change_nothing() {
         let key = cuetrack::node::targets_key(cuetrack::node::DEFAULT_SITE);
         session.declare_subscriber(key).wait().unwrap()
     };
+    let honest = node(&["--node-key-file", key]);
+    // A stock node without the key: the tracker's listener refuses it.
+    let keyless = node(&[]);
     targets
         .recv_timeout(std::time::Duration::from_secs(120))
         .unwrap()
