@@ -230,8 +230,8 @@ fn a_track_left_on_a_lamps_pool_is_removed_as_light() {
     let tracks = scene.join("tracks.csv");
     let json = scene.join("run.jsonl");
     run(&scene, &tracks, &["--json-out", json.to_str().unwrap()]);
-    let truth = rows(&scene.join("gt.csv"));
-    let rows = rows(&tracks);
+    let truth = common::rows(&scene.join("gt.csv"));
+    let rows = common::rows(&tracks);
     let mut removed_as_light = 0;
     for line in std::fs::read_to_string(&json).unwrap().lines() {
         let record: serde_json::Value = serde_json::from_str(line).unwrap();
@@ -271,22 +271,4 @@ fn a_track_left_on_a_lamps_pool_is_removed_as_light() {
         "light removal: {on}; off: {off}"
     );
     assert!(on["mota"].as_f64().unwrap() >= 0.98, "{on}");
-}
-
-/// The `frame,id,x,y` of a tracks or truth CSV.
-fn rows(path: &std::path::Path) -> Vec<(u64, u64, f64, f64)> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[0].parse().unwrap(),
-                f[1].parse().unwrap(),
-                f[2].parse().unwrap(),
-                f[3].parse().unwrap(),
-            )
-        })
-        .collect()
 }

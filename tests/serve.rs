@@ -35,24 +35,6 @@ fn read(reader: &mut BufReader<TcpStream>) -> Value {
     serde_json::from_str(&line).unwrap()
 }
 
-/// Ground-truth positions by frame: (frame, id, x, y).
-fn truth(scene: &std::path::Path) -> Vec<(u64, u64, f64, f64)> {
-    std::fs::read_to_string(scene.join("gt.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[0].parse().unwrap(),
-                f[1].parse().unwrap(),
-                f[2].parse().unwrap(),
-                f[3].parse().unwrap(),
-            )
-        })
-        .collect()
-}
-
 /// Starts `cuetrack serve` on a synth output with the link on a free port, writing tracks
 /// to `tracks`; `extra` adds flags. Returns the process and its stdout.
 fn spawn_serve(
@@ -104,7 +86,7 @@ fn the_stop_reaches_a_client_in_the_frame_set_of_the_crossing() {
     // The robot stands beside the crossing: everyone starts more than 2.4 m away and one
     // person later passes within 1.8 m (checked on the ground truth).
     let robot = (1.9, 0.0);
-    let gt = truth(&scene);
+    let gt = common::rows(&scene.join("gt.csv"));
     let distance =
         |g: &(u64, u64, f64, f64)| ((g.2 - robot.0).powi(2) + (g.3 - robot.1).powi(2)).sqrt();
     assert!(gt.iter().filter(|g| g.0 < 5).all(|g| distance(g) > 2.4));

@@ -349,3 +349,21 @@ pub fn free_port() -> u16 {
         }
     }
 }
+
+/// The `(frame, id, x, y)` rows of a tracks or ground-truth CSV (`frame,id,x,y,z`).
+pub fn rows(path: &Path) -> Vec<(u64, u64, f64, f64)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].parse().unwrap(),
+            )
+        })
+        .collect()
+}
